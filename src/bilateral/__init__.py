@@ -1,0 +1,26 @@
+"""bilateral: disturbance-observer based bilateral teleoperation.
+
+Quick use::
+
+    import bilateral as bl
+    sc = bl.load_scenario("bilateral-free-contact")
+    sc = sc.with_changes({"controller.force_gain": 1.5})
+    traj = bl.simulate(sc, batch=4)
+    traj["x_s"].shape        # (4, T)
+"""
+
+from .errors import ConfigError, SimulationUnstable
+from .scenarios import Scenario, list_scenarios, load_scenario
+from .sim import Trajectory, simulate
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "ConfigError",
+    "Scenario",
+    "SimulationUnstable",
+    "Trajectory",
+    "list_scenarios",
+    "load_scenario",
+    "simulate",
+]

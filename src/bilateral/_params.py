@@ -1,0 +1,132 @@
+"""Frozen, validated parameter dataclasses.
+
+Every block's parameters are a frozen dataclass whose fields are declared with
+:func:`param`, which records the allowed range, the unit and where the default
+comes from. :func:`validate` checks a whole dataclass instance and raises a
+:class:`~bilateral.errors.ConfigError` naming the field and its range.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+from .errors import ConfigError
+
+_INF = math.inf
+
+
+def param(
+    default: Any,
+    *,
+    lo: float | None = None,
+    hi: float | None = None,
+    lo_open: bool = False,
+    hi_open: bool = False,
+    choices: tuple | None = None,
+    unit: str = "",
+    doc: str = "",
+    source: str = "",
+) -> Any:
+    """Declare a validated parameter field.
+
+    Parameters
+    ----------
+    default : object
+        Default value (immutable: floats, ints, strings, bools or tuples).
+    lo, hi : float, optional
+        Closed bounds unless ``lo_open`` / ``hi_open``.
+    choices : tuple, optional
+        Allowed values for a string field.
+    unit, doc, source : str
+        Unit, one-line meaning, and where the default comes from (the thesis
+        section or a stated assumption). Shown by ``bilateral show``.
+    """
+    meta = dict(lo=lo, hi=hi, lo_open=lo_open, hi_open=hi_open, choices=choices,
+                unit=unit, doc=doc, source=source)
+    return dataclasses.field(default=default, metadata=meta)
+
+
+def allowed_text(meta: dict) -> str:
+    """Describe the allowed values of a field in words."""
+    if meta.get("choices"):
+        return "one of " + ", ".join(repr(c) for c in meta["choices"])
+    lo, hi = meta.get("lo"), meta.get("hi")
+    left = "(" if meta.get("lo_open") else "["
+    right = ")" if meta.get("hi_open") else "]"
+    lo_s = "-inf" if lo is None else f"{lo:g}"
+    hi_s = "inf" if hi is None else f"{hi:g}"
+    if lo is None:
+        left = "("
+    if hi is None:
+        right = ")"
+    unit = f" {meta['unit']}" if meta.get("unit") else ""
+    return f"{left}{lo_s}, {hi_s}{right}{unit}"
+
+
+def check_value(key: str, value: Any, default: Any, meta: dict) -> Any:
+    """Check one value against its declaration and return it coerced to the field type."""
+    allowed = allowed_text(meta)
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise ConfigError(key, f"expected true or false, got {value!r}", "true, false")
+        return value
+    if isinstance(default, str):
+        if not isinstance(value, str):
+            raise ConfigError(key, f"expected a string, got {value!r}", allowed)
+        if meta.get("choices") and value not in meta["choices"]:
+            raise ConfigError(key, f"{value!r} is not allowed", allowed)
+        return value
+    if isinstance(default, tuple):
+        if not isinstance(value, list | tuple):
+            raise ConfigError(key, f"expected a list of numbers, got {value!r}", allowed)
+        out = []
+        for j, item in enumerate(value):
+            out.append(check_value(f"{key}[{j}]", item, 0.0, meta))
+        return tuple(out)
+    if isinstance(default, int):
+        if isinstance(value, bool) or not isinstance(value, int):
+            if isinstance(value, float) and value.is_integer():
+                value = int(value)
+            else:
+                raise ConfigError(key, f"expected an integer, got {value!r}", allowed)
+    elif isinstance(default, float):
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ConfigError(key, f"expected a number, got {value!r}", allowed)
+        value = float(value)
+    if isinstance(value, float) and not math.isfinite(value) and not (
+        value == _INF and meta.get("hi") is None
+    ):
+        raise ConfigError(key, f"{value!r} is not a finite number", allowed)
+    lo, hi = meta.get("lo"), meta.get("hi")
+    if lo is not None and (value < lo or (meta.get("lo_open") and value == lo)):
+        raise ConfigError(key, f"{value!r} is out of range", allowed)
+    if hi is not None and (value > hi or (meta.get("hi_open") and value == hi)):
+        raise ConfigError(key, f"{value!r} is out of range", allowed)
+    return value
+
+
+def validate(obj: Any, prefix: str = "") -> None:
+    """Validate every :func:`param` field of a (frozen) dataclass instance in place.
+
+    Values are coerced to the declared type (``1`` becomes ``1.0`` for a float
+    field). Raises :class:`ConfigError` on the first bad field.
+    """
+    for f in dataclasses.fields(obj):
+        if "lo" not in f.metadata:
+            continue
+        key = f"{prefix}{f.name}"
+        value = check_value(key, getattr(obj, f.name), f.default, f.metadata)
+        object.__setattr__(obj, f.name, value)
+
+
+class Params:
+    """Mixin for frozen parameter dataclasses: validates on construction."""
+
+    def __post_init__(self) -> None:
+        validate(self)
+
+    def replace(self, **changes: Any):
+        """Return a copy with some fields changed, validated again."""
+        return dataclasses.replace(self, **changes)

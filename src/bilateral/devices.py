@@ -1,0 +1,209 @@
+"""A device: one motor's sensing and actuation side (encoder, velocity, DOB, RFOB, drive limit).
+
+This is the code that runs on a master or slave controller every sample, in the
+simulator and in the real-time loop alike. It works on explicit arrays:
+
+* ``P`` — parameters, ``N_PARAMS`` rows starting at row ``p0``, built once by
+  :func:`pack_device`;
+* ``S`` — state, ``N_STATE`` rows starting at row ``s0``, built by
+  :func:`initial_device_state`;
+
+and the kernels :func:`device_sense` and :func:`device_actuate` update column ``b``.
+Rows are fields, columns are batch elements, so each field is a contiguous
+``(B,)`` array (batch on axis 0 of every field) and the sample loop vectorises
+over the batch. The offsets let a whole system keep *one* parameter array and
+*one* state array: with a dozen separate arrays the compiler cannot prove they
+do not overlap and gives up vectorising (measured: 4x slower batched).
+:class:`Device` wraps the kernels for one-sample-at-a-time use (real time).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from ._params import Params, param
+from .filters import PSEUDO_DERIVATIVE_METHODS, lowpass_pole, pseudo_derivative_coefficients
+from .filters import pseudo_derivative_step
+from .observers.dob import acceleration_to_current, dob_update
+from .observers.rfob import known_friction, rfob_update
+from .plants.motor import quantise
+
+VELOCITY_SOURCES = ("pseudo_derivative", "exact")
+
+# parameter rows
+P_PERIOD, P_KN, P_MN, P_VEL_POLE, P_VEL_GAIN, P_EXACT_VELOCITY = 0, 1, 2, 3, 4, 5
+P_DOB_POLE, P_RFOB_POLE, P_KNOWN_VISCOUS, P_KNOWN_COULOMB, P_COULOMB_VEL = 6, 7, 8, 9, 10
+P_KNOWN_GRAVITY, P_MAX_CURRENT, P_RESOLUTION = 11, 12, 13
+N_PARAMS = 14
+
+# state rows
+S_X_PREV, S_V_PD, S_V_PREV, S_TAU_HAT, S_F_HAT, S_I_PREV = 0, 1, 2, 3, 4, 5
+N_STATE = 6
+STATE_FIELDS = ("x_enc_prev", "v_pseudo_derivative", "v_prev", "tau_hat", "f_hat", "i_prev")
+
+
+@dataclass(frozen=True)
+class EstimatorParams(Params):
+    """What a device's controller knows and how it estimates (identical on master and slave)."""
+
+    nominal_mass_kg: float = param(0.5, lo=0.0, lo_open=True, hi=1e3, unit="kg",
+                                   doc="nominal mass M_n",
+                                   source="assumption: thesis gives no M_n for the ADA motors")
+    nominal_force_constant_n_per_a: float = param(
+        10.0, lo=0.0, lo_open=True, hi=1e4, unit="N/A", doc="nominal force constant K_n",
+        source="assumption: b = K_n/M_n = 20 >= 1.5625 needed by Table 3.1 (errata)")
+    velocity_source: str = param("pseudo_derivative", choices=VELOCITY_SOURCES,
+                                 doc="velocity used by controller and observers "
+                                     "('exact' = ideal sensor, for analysis)")
+    velocity_cutoff_rad_s: float = param(200.0, lo=0.0, lo_open=True, hi=1e5, unit="rad/s",
+                                         doc="pseudo-derivative cut-off",
+                                         source="thesis §3.1.3: g = 200 for velocity")
+    velocity_discretisation: str = param("tustin", choices=PSEUDO_DERIVATIVE_METHODS,
+                                         doc="discretisation of the pseudo-derivative")
+    dob_cutoff_rad_s: float = param(1000.0, lo=0.0, lo_open=True, hi=1e5, unit="rad/s",
+                                    doc="DOB low-pass cut-off g",
+                                    source="thesis §3.1.3: g = 1000 for the DOB")
+    rfob_cutoff_rad_s: float = param(1000.0, lo=0.0, lo_open=True, hi=1e5, unit="rad/s",
+                                     doc="RFOB low-pass cut-off g_r",
+                                     source="assumption: equal to the DOB cut-off")
+    known_viscous_n_s_per_m: float = param(2.0, lo=0.0, hi=1e4, unit="N s/m",
+                                           doc="identified viscous friction removed by the RFOB",
+                                           source="assumption: identified exactly")
+    known_coulomb_n: float = param(0.3, lo=0.0, hi=1e3, unit="N",
+                                   doc="identified Coulomb friction removed by the RFOB",
+                                   source="assumption: identified exactly")
+    coulomb_velocity_m_s: float = param(0.002, lo=0.0, lo_open=True, hi=1.0, unit="m/s",
+                                        doc="boundary layer of the known Coulomb term (sat(v/v_c))",
+                                        source="assumption: 2 quantisation steps per sample")
+    known_gravity_n: float = param(0.0, lo=-1e4, hi=1e4, unit="N",
+                                   doc="identified gravity removed by the RFOB")
+
+
+def pack_device(est: EstimatorParams, max_force_n: float, encoder_resolution_m: float,
+                period_s: float) -> np.ndarray:
+    """Kernel coefficients of one device, shape ``(N_PARAMS,)``."""
+    p = np.zeros(N_PARAMS)
+    pole, gain = pseudo_derivative_coefficients(est.velocity_cutoff_rad_s, period_s,
+                                                est.velocity_discretisation)
+    p[P_PERIOD] = period_s
+    p[P_KN] = est.nominal_force_constant_n_per_a
+    p[P_MN] = est.nominal_mass_kg
+    p[P_VEL_POLE], p[P_VEL_GAIN] = pole, gain
+    p[P_EXACT_VELOCITY] = 1.0 if est.velocity_source == "exact" else 0.0
+    p[P_DOB_POLE] = lowpass_pole(est.dob_cutoff_rad_s, period_s)
+    p[P_RFOB_POLE] = lowpass_pole(est.rfob_cutoff_rad_s, period_s)
+    p[P_KNOWN_VISCOUS] = est.known_viscous_n_s_per_m
+    p[P_KNOWN_COULOMB] = est.known_coulomb_n
+    p[P_COULOMB_VEL] = est.coulomb_velocity_m_s
+    p[P_KNOWN_GRAVITY] = est.known_gravity_n
+    p[P_MAX_CURRENT] = max_force_n / est.nominal_force_constant_n_per_a
+    p[P_RESOLUTION] = encoder_resolution_m
+    return p
+
+
+def initial_device_state(P: np.ndarray, initial_position_m: np.ndarray) -> np.ndarray:
+    """Device state at rest at the given positions, shape ``(N_STATE, B)``; ``P`` is ``(N_PARAMS, B)``."""
+    batch = P.shape[1]
+    S = np.zeros((N_STATE, batch))
+    res = P[P_RESOLUTION]
+    x0 = np.asarray(initial_position_m, dtype=float) * np.ones(batch)
+    S[S_X_PREV] = np.where(res > 0, res * np.floor(x0 / np.where(res > 0, res, 1.0) + 0.5), x0)
+    return S
+
+
+@njit(inline="always", cache=True)
+def device_sense(P, p0, S, s0, b, x_true, v_true):
+    """Sense and estimate at the start of a sample.
+
+    Parameters
+    ----------
+    P, S : ndarray, shape (n_params, B), (n_state, B)
+        Parameter and state arrays holding this device at rows ``p0``, ``s0``
+        onwards; column ``b`` is read and updated.
+    p0, s0 : int
+        First row of the device's parameters and state.
+    b : int
+        Batch element.
+    x_true, v_true : float
+        True position (m) and velocity (m/s); the velocity is used only when
+        ``velocity_source = 'exact'``.
+
+    Returns
+    -------
+    x_enc, v, tau_hat, f_hat : float
+        Encoder position (m), velocity used (m/s), DOB disturbance estimate (N)
+        and RFOB reaction force estimate (N).
+
+    Notes
+    -----
+    Order: ``x[k] = Q(x)``; ``v[k]`` = pseudo-derivative (or exact);
+    ``tau_hat[k]`` from ``i[k-1]`` and ``v[k] - v[k-1]`` (DOB); ``f_hat[k]`` likewise
+    with the known friction and gravity removed (RFOB).
+    """
+    x_enc = quantise(x_true, P[p0 + P_RESOLUTION, b])
+    v_pd = pseudo_derivative_step(P[p0 + P_VEL_POLE, b], P[p0 + P_VEL_GAIN, b], S[s0 + S_V_PD, b],
+                                  x_enc, S[s0 + S_X_PREV, b])
+    exact = P[p0 + P_EXACT_VELOCITY, b]
+    v = v_true if exact > 0.5 else v_pd
+    kn = P[p0 + P_KN, b]
+    mn = P[p0 + P_MN, b]
+    period = P[p0 + P_PERIOD, b]
+    i_prev = S[s0 + S_I_PREV, b]
+    v_prev = S[s0 + S_V_PREV, b]
+    tau_hat = dob_update(P[p0 + P_DOB_POLE, b], kn, mn, period, S[s0 + S_TAU_HAT, b], i_prev, v, v_prev)
+    known = known_friction(P[p0 + P_KNOWN_VISCOUS, b], P[p0 + P_KNOWN_COULOMB, b], P[p0 + P_COULOMB_VEL, b], v)
+    f_hat = rfob_update(P[p0 + P_RFOB_POLE, b], kn, mn, period, S[s0 + S_F_HAT, b], i_prev, v, v_prev,
+                        known + P[p0 + P_KNOWN_GRAVITY, b])
+    S[s0 + S_X_PREV, b] = x_enc
+    S[s0 + S_V_PD, b] = v_pd
+    S[s0 + S_V_PREV, b] = v
+    S[s0 + S_TAU_HAT, b] = tau_hat
+    S[s0 + S_F_HAT, b] = f_hat
+    return x_enc, v, tau_hat, f_hat
+
+
+@njit(inline="always", cache=True)
+def device_actuate(P, p0, S, s0, b, acceleration_ref):
+    """Turn an acceleration reference into the current to apply (DOB compensation, saturation).
+
+    The saturated current is stored as ``i[k]`` for the next observer update.
+    Returns the current, A.
+    """
+    current = acceleration_to_current(acceleration_ref, S[s0 + S_TAU_HAT, b], P[p0 + P_MN, b],
+                                      P[p0 + P_KN, b], P[p0 + P_MAX_CURRENT, b])
+    S[s0 + S_I_PREV, b] = current
+    return current
+
+
+class Device:
+    """One device's estimators and drive, stepped one sample at a time (real-time use).
+
+    Parameters
+    ----------
+    estimators : EstimatorParams
+    max_force_n, encoder_resolution_m, period_s : float
+    initial_position_m : float
+
+    Examples
+    --------
+    >>> dev = Device(EstimatorParams(), 12.0, 1e-6, 1e-3)
+    >>> x_enc, v, tau_hat, f_hat = dev.sense(0.0, 0.0)
+    >>> current = dev.actuate(0.0)
+    """
+
+    def __init__(self, estimators: EstimatorParams, max_force_n: float,
+                 encoder_resolution_m: float, period_s: float,
+                 initial_position_m: float = 0.0) -> None:
+        self.params = pack_device(estimators, max_force_n, encoder_resolution_m, period_s)[:, None]
+        self.state = initial_device_state(self.params, np.array([initial_position_m]))
+
+    def sense(self, x_true: float, v_true: float = float("nan")):
+        """Encoder position, velocity, DOB and RFOB estimates at this sample (see device_sense)."""
+        return device_sense(self.params, 0, self.state, 0, 0, x_true, v_true)
+
+    def actuate(self, acceleration_ref: float) -> float:
+        """Current to apply for an acceleration reference (see device_actuate)."""
+        return device_actuate(self.params, 0, self.state, 0, 0, acceleration_ref)

@@ -1,0 +1,58 @@
+"""Exceptions raised by ``bilateral``.
+
+Both carry enough information for a one-line message: the command line prints
+``str(error)`` and exits with a non-zero code, never a traceback.
+"""
+
+from __future__ import annotations
+
+
+class ConfigError(ValueError):
+    """A configuration value is unknown, of the wrong type, or out of range.
+
+    Attributes
+    ----------
+    key : str
+        Dotted name of the offending field, e.g. ``"controller.decay_rate_rad_s"``.
+    allowed : str
+        Human-readable description of what is allowed.
+    """
+
+    def __init__(self, key: str, message: str, allowed: str = "") -> None:
+        self.key = key
+        self.message = message
+        self.allowed = allowed
+        text = f"{key}: {message}"
+        if allowed:
+            text += f" (allowed: {allowed})"
+        super().__init__(text)
+
+
+class SimulationUnstable(RuntimeError):
+    """A simulation produced a non-finite or runaway value and was stopped.
+
+    Attributes
+    ----------
+    signal : str
+        Name of the first signal that left its admissible range.
+    time_s : float
+        Simulation time of the sample at which it was detected.
+    batch_index : int
+        Batch element in which it happened first.
+    value : float
+        The offending value.
+    """
+
+    def __init__(self, signal: str, time_s: float, batch_index: int, value: float, limit: float):
+        self.signal = signal
+        self.time_s = time_s
+        self.batch_index = batch_index
+        self.value = value
+        self.limit = limit
+        kind = "became non-finite" if value != value or abs(value) == float("inf") else (
+            f"ran away to {value:.4g} (limit ±{limit:.4g})"
+        )
+        super().__init__(
+            f"simulation unstable: {signal} {kind} at t = {time_s:.4f} s "
+            f"(batch element {batch_index}); the run was stopped there"
+        )

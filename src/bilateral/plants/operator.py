@@ -1,0 +1,129 @@
+"""The operator on the master side: an impedance (hand) driven by an intended motion.
+
+The hand is a mass-spring-damper attached to the master handle::
+
+    f_op = k_h (x_int - x_m) + d_h (v_int - v_m) - m_h x_m''
+
+so a stiff hand with no mass tracks a computer-generated reference (the thesis's
+"computer generated" runs), and a soft hand with mass is a "human" whose
+intended motion is resisted by what the master reflects. The hand mass moves with
+the handle, so the master's moving mass becomes ``M + m_h``.
+
+The intended motion is open loop: it depends on time only, so it is generated
+for the whole horizon before the sample loop (``intended_motion``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from .._params import Params, param
+from ..errors import ConfigError
+
+INTENT_KINDS = ("waypoints", "sine", "random", "hold")
+
+
+@dataclass(frozen=True)
+class OperatorParams(Params):
+    """Operator hand impedance and intended motion."""
+
+    hand_mass_kg: float = param(0.3, lo=0.0, hi=100.0, unit="kg", doc="hand mass m_h",
+                                source="assumption: a finger-and-wrist grip, 0.3 kg")
+    hand_stiffness_n_per_m: float = param(400.0, lo=0.0, hi=1e7, unit="N/m",
+                                          doc="hand stiffness k_h",
+                                          source="assumption: relaxed grip, a few hundred N/m")
+    hand_damping_n_s_per_m: float = param(8.0, lo=0.0, hi=1e5, unit="N s/m",
+                                          doc="hand damping d_h", source="assumption")
+    intent: str = param("waypoints", choices=INTENT_KINDS, doc="kind of intended motion")
+    waypoint_times_s: tuple = param((0.0, 1.0, 3.0, 4.0), lo=0.0, hi=1e6, unit="s",
+                                    doc="waypoint times (intent = 'waypoints')")
+    waypoint_positions_m: tuple = param((0.0, 0.004, 0.004, 0.0), lo=-1.0, hi=1.0, unit="m",
+                                        doc="waypoint positions, joined by minimum-jerk segments")
+    offset_m: float = param(0.0, lo=-1.0, hi=1.0, unit="m", doc="offset ('sine', 'random')")
+    amplitude_m: float = param(0.005, lo=0.0, hi=1.0, unit="m",
+                               doc="amplitude ('sine'); RMS ('random')")
+    frequency_hz: float = param(0.5, lo=0.0, hi=100.0, unit="Hz", doc="frequency ('sine')")
+    bandwidth_hz: float = param(1.0, lo=0.0, lo_open=True, hi=100.0, unit="Hz",
+                                doc="highest frequency of the seeded random motion ('random')")
+
+
+def _minimum_jerk(times: np.ndarray, points: np.ndarray, t: np.ndarray):
+    x = np.full_like(t, points[0])
+    v = np.zeros_like(t)
+    x[t >= times[-1]] = points[-1]
+    for j in range(len(times) - 1):
+        t0, t1 = times[j], times[j + 1]
+        inside = (t >= t0) & (t < t1)
+        if not inside.any():
+            continue
+        span = t1 - t0
+        s = (t[inside] - t0) / span
+        x[inside] = points[j] + (points[j + 1] - points[j]) * (10 * s**3 - 15 * s**4 + 6 * s**5)
+        v[inside] = (points[j + 1] - points[j]) * (30 * s**2 - 60 * s**3 + 30 * s**4) / span
+    return x, v
+
+
+def intended_motion(params: OperatorParams, t: np.ndarray, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Intended position and velocity of the hand at the times ``t``.
+
+    Parameters
+    ----------
+    params : OperatorParams
+    t : ndarray, shape (T,)
+        Sample times, s.
+    seed : int
+        Seed of the ``'random'`` intent (a sum of 16 sinusoids with seeded
+        phases, spread up to ``bandwidth_hz`` with a 1/f amplitude law, scaled
+        to the RMS ``amplitude_m``); unused otherwise.
+
+    Returns
+    -------
+    x_int, v_int : ndarray, shape (T,)
+        Intended position (m) and velocity (m/s); the velocity is the exact
+        derivative of the position.
+    """
+    kind = params.intent
+    if kind == "hold":
+        return np.full_like(t, params.offset_m), np.zeros_like(t)
+    if kind == "waypoints":
+        times = np.asarray(params.waypoint_times_s, dtype=float)
+        points = np.asarray(params.waypoint_positions_m, dtype=float)
+        if len(times) != len(points) or len(times) < 1:
+            raise ConfigError("operator.waypoint_times_s",
+                              f"{len(times)} times for {len(points)} positions",
+                              "as many times as positions, at least one")
+        if np.any(np.diff(times) <= 0):
+            raise ConfigError("operator.waypoint_times_s", "times must increase strictly",
+                              "strictly increasing times")
+        return _minimum_jerk(times, points, t)
+    if kind == "sine":
+        w = 2 * np.pi * params.frequency_hz
+        return (params.offset_m + params.amplitude_m * np.sin(w * t),
+                params.amplitude_m * w * np.cos(w * t))
+    if kind == "random":
+        rng = np.random.default_rng(seed)
+        n = 16
+        freqs = params.bandwidth_hz * np.linspace(1.0 / n, 1.0, n)
+        amps = 1.0 / freqs
+        amps *= params.amplitude_m / np.sqrt(0.5 * np.sum(amps**2))
+        phases = rng.uniform(0, 2 * np.pi, n)
+        w = 2 * np.pi * freqs
+        arg = np.outer(t, w) + phases
+        # x = offset + fade(t) (S(t) - S(0)) with S = sum a sin(w t + phi): starts at
+        # the offset at rest, and the fade-in (0.5 s) avoids a jump in velocity
+        tau = 0.5
+        fade = 1.0 - np.exp(-t / tau)
+        s_rel = np.sin(arg) @ amps - np.sin(phases) @ amps
+        x_out = params.offset_m + fade * s_rel
+        v_out = fade * (np.cos(arg) @ (amps * w)) + np.exp(-t / tau) / tau * s_rel
+        return x_out, v_out
+    raise ConfigError("operator.intent", f"{kind!r} is not known", ", ".join(INTENT_KINDS))
+
+
+@njit(inline="always", cache=True)
+def hand_force(stiffness: float, damping: float, x_int: float, v_int: float, x: float, v: float) -> float:
+    """Spring-damper part of the hand force on the master, +x, N: ``k_h (x_int - x) + d_h (v_int - v)``."""
+    return stiffness * (x_int - x) + damping * (v_int - v)

@@ -1,0 +1,28 @@
+"""Simulation settings (time base, sub-stepping, recording, runaway limits)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from .._params import Params, param
+
+
+@dataclass(frozen=True)
+class SimParams(Params):
+    """How a scenario is simulated."""
+
+    duration_s: float = param(10.0, lo=0.0, lo_open=True, hi=1e5, unit="s",
+                              doc="simulated time")
+    period_s: float = param(0.001, lo=1e-6, hi=0.1, unit="s", doc="control period T",
+                            source="thesis §2.1.4: 1 kHz")
+    substeps: int = param(10, lo=10, hi=10000, unit="",
+                          doc="physics sub-steps per control period (currents held)",
+                          source="issue: >= 10")
+    seed: int = param(0, lo=0, hi=2**63 - 1, doc="seed of every random element of the run")
+    record_every: int = param(1, lo=1, hi=10**6, doc="record every n-th sample")
+    runaway_position_m: float = param(1.0, lo=0.0, lo_open=True, hi=1e6, unit="m",
+                                      doc="a true position beyond ±this stops the run as unstable",
+                                      source="assumption: far beyond any linear-motor stroke")
+    runaway_velocity_m_s: float = param(20.0, lo=0.0, lo_open=True, hi=1e6, unit="m/s",
+                                        doc="a true velocity beyond ±this stops the run as unstable",
+                                        source="assumption: far beyond 12 N on 0.5 kg for a stroke")

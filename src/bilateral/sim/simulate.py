@@ -1,0 +1,206 @@
+"""Assemble a (batch of) scenario(s) into arrays, run the sample loop, return a Trajectory."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from .. import devices
+from ..controllers import bilateral
+from ..controllers.bilateral import pack_bilateral
+from ..errors import ConfigError, SimulationUnstable
+from ..plants.operator import intended_motion
+from . import engine
+from .trajectory import Trajectory
+
+
+def expand_batch(scenario, batch: int | None = None,
+                 sweep: Mapping[str, Sequence[Any]] | None = None) -> list:
+    """The list of per-element scenarios for ``simulate``.
+
+    ``batch=B`` gives B copies whose ``sim.seed`` is ``seed + b`` (only random
+    elements differ); ``sweep={"key": values, ...}`` gives one element per value
+    (all value lists of equal length). Both may be combined only if ``B`` equals
+    the sweep length.
+    """
+    if isinstance(scenario, list | tuple):
+        if batch is not None or sweep:
+            raise ConfigError("batch", "give either a list of scenarios or batch/sweep", "one")
+        return list(scenario)
+    n = None
+    if sweep:
+        lengths = {k: len(v) for k, v in sweep.items()}
+        if len(set(lengths.values())) != 1:
+            raise ConfigError("sweep", f"value lists differ in length: {lengths}", "equal lengths")
+        n = next(iter(lengths.values()))
+    if batch is not None:
+        if isinstance(batch, bool) or not isinstance(batch, int | np.integer) or batch < 1:
+            raise ConfigError("batch", f"{batch!r} is not a positive integer", "1, 2, ...")
+        if n is not None and n != batch:
+            raise ConfigError("batch", f"{batch} differs from the sweep length {n}",
+                              f"batch = {n} or leave it out")
+        n = int(batch)
+    n = n or 1
+    seed = scenario.sim.seed
+    out = []
+    for b in range(n):
+        changes: dict[str, Any] = {}
+        if sweep:
+            changes.update({k: (v[b].item() if hasattr(v[b], "item") else v[b])
+                            for k, v in sweep.items()})
+        if "sim.seed" not in changes and n > 1:
+            changes["sim.seed"] = seed + b
+        out.append(scenario.with_changes(changes) if changes else scenario)
+    return out
+
+
+def _check_structural(scenarios: list) -> None:
+    from ..scenarios.schema import STRUCTURAL
+
+    first = scenarios[0]
+    for key in STRUCTURAL:
+        ref = first.get(key)
+        for b, sc in enumerate(scenarios[1:], start=1):
+            if sc.get(key) != ref:
+                raise ConfigError(key, f"differs across the batch (element {b}: {sc.get(key)!r}, "
+                                  f"element 0: {ref!r})", "the same value for every element")
+
+
+def _motor_row(m, extra_mass_kg: float = 0.0) -> np.ndarray:
+    return np.array([1.0 / (m.mass_kg + extra_mass_kg), m.force_constant_n_per_a, m.viscous_n_s_per_m, m.coulomb_n,
+                     m.static_n, m.stick_velocity_m_s, m.gravity_n])
+
+
+def _param_column(sc) -> np.ndarray:
+    """All kernel parameters of one scenario, in the engine's row layout."""
+    period = sc.sim.period_s
+    col = np.zeros(engine.N_P)
+    col[engine.MOTOR_M_P0:engine.MOTOR_M_P0 + engine.N_MOTOR] = _motor_row(
+        sc.master, sc.operator.hand_mass_kg)
+    col[engine.MOTOR_S_P0:engine.MOTOR_S_P0 + engine.N_MOTOR] = _motor_row(sc.slave)
+    for p0, motor in ((engine.DEV_M_P0, sc.master), (engine.DEV_S_P0, sc.slave)):
+        col[p0:p0 + devices.N_PARAMS] = devices.pack_device(
+            sc.estimators, motor.max_force_n, sc.encoder.resolution_m, period)
+    col[engine.CTRL_P0:engine.CTRL_P0 + bilateral.N_PARAMS] = pack_bilateral(
+        sc.controller, sc.estimators.nominal_mass_kg)
+    op = sc.operator
+    col[engine.OPER_P0:engine.OPER_P0 + 3] = (op.hand_mass_kg, op.hand_stiffness_n_per_m,
+                                              op.hand_damping_n_s_per_m)
+    env = sc.environment
+    col[engine.WALL_P0:engine.WALL_P0 + 3] = (
+        env.position_m, env.stiffness_n_per_m if env.enabled else 0.0,
+        env.damping_n_s_per_m if env.enabled else 0.0)
+    return col
+
+
+def assemble(scenarios: list) -> dict[str, Any]:
+    """Pack per-element parameters and initial states into the kernel's ``(rows, B)`` arrays."""
+    _check_structural(scenarios)
+    first = scenarios[0]
+    period = first.sim.period_s
+    n_samples = int(round(first.sim.duration_s / period)) + 1
+    t = np.arange(n_samples) * period
+    P = np.ascontiguousarray(np.stack([_param_column(sc) for sc in scenarios], axis=1))
+    S = np.zeros((engine.N_S, len(scenarios)))
+    S[engine.X_M] = [sc.master.initial_position_m for sc in scenarios]
+    S[engine.X_S] = [sc.slave.initial_position_m for sc in scenarios]
+    for p0, s0, row in ((engine.DEV_M_P0, engine.DEV_M_S0, engine.X_M),
+                        (engine.DEV_S_P0, engine.DEV_S_S0, engine.X_S)):
+        S[s0:s0 + devices.N_STATE] = devices.initial_device_state(
+            P[p0:p0 + devices.N_PARAMS], S[row])
+
+    # distinct intended motions only (a sweep of gains shares one)
+    keys: dict[tuple, int] = {}
+    rows_x, rows_v, row_of = [], [], np.zeros(len(scenarios), dtype=np.int64)
+    for b, sc in enumerate(scenarios):
+        op = sc.operator
+        key = (op, sc.sim.seed if op.intent == "random" else None)
+        if key not in keys:
+            keys[key] = len(rows_x)
+            xi, vi = intended_motion(op, t, sc.sim.seed)
+            rows_x.append(xi)
+            rows_v.append(vi)
+        row_of[b] = keys[key]
+    return {"P": P, "S": S, "intent_x": np.ascontiguousarray(np.stack(rows_x)),
+            "intent_v": np.ascontiguousarray(np.stack(rows_v)), "intent_row": row_of, "t": t}
+
+
+def simulate(scenario, batch: int | None = None, sweep: Mapping[str, Sequence[Any]] | None = None,
+             *, progress: bool = False) -> Trajectory:
+    """Simulate a scenario (or a batch of them) and return its :class:`Trajectory`.
+
+    Parameters
+    ----------
+    scenario : Scenario or list of Scenario
+        What to run. A list runs one batch element per scenario.
+    batch : int, optional
+        Number of copies, each with ``sim.seed + b``.
+    sweep : mapping of dotted key to sequence, optional
+        Per-element values, e.g. ``{"controller.force_gain": [0.5, 1, 2]}``.
+    progress : bool
+        Show a progress bar (the horizon is run in segments; state is explicit,
+        so segments continue exactly).
+
+    Returns
+    -------
+    Trajectory
+        Signals of shape ``(B, T)``, ``T = duration / (period * record_every) + 1``.
+
+    Raises
+    ------
+    ConfigError
+        A bad or inconsistent parameter.
+    SimulationUnstable
+        A state became non-finite or ran away; ``err.trajectory`` holds the run
+        up to that point.
+    """
+    scenarios = expand_batch(scenario, batch, sweep)
+    a = assemble(scenarios)
+    first = scenarios[0]
+    every = first.sim.record_every
+    n_samples = a["t"].shape[0]
+    n_rec = (n_samples + every - 1) // every
+    batch_size = len(scenarios)
+    out = np.full((len(engine.SIGNALS), n_rec, batch_size), np.nan)
+    fail_code = np.zeros(batch_size, dtype=np.int64)
+    fail_step = np.full(batch_size, -1, dtype=np.int64)
+    fail_value = np.zeros(batch_size)
+
+    # segments of whole recording intervals, about one simulated second each
+    seg = max(every, (int(round(1.0 / first.sim.period_s)) // every) * every)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=n_samples, unit="sample", desc=first.name, leave=False)
+    try:
+        for k0 in range(0, n_samples, seg):
+            k1 = min(n_samples, k0 + seg)
+            engine.run_bilateral(
+                a["P"], a["S"], a["intent_x"], a["intent_v"], a["intent_row"],
+                first.sim.period_s, first.sim.substeps, every,
+                first.sim.runaway_position_m, first.sim.runaway_velocity_m_s,
+                out, fail_code, fail_step, fail_value, k0, k1)
+            if bar is not None:
+                bar.update(k1 - k0)
+            if fail_code.any():
+                break
+    finally:
+        if bar is not None:
+            bar.close()
+
+    t_rec = a["t"][::every]
+    traj = Trajectory(t_rec, {name: out[i].T for i, name in enumerate(engine.SIGNALS)},
+                      [sc.to_toml(comments=False) for sc in scenarios])
+    if fail_code.any():
+        failed = np.flatnonzero(fail_code)
+        b = failed[np.argmin(fail_step[failed])]
+        code = int(fail_code[b])
+        limit = first.sim.runaway_position_m if code <= 2 else first.sim.runaway_velocity_m_s
+        err = SimulationUnstable(engine.HEALTH_SIGNALS[code - 1], float(a["t"][fail_step[b]]),
+                                 int(b), float(fail_value[b]), limit)
+        err.trajectory = traj
+        raise err
+    return traj

@@ -1,0 +1,124 @@
+"""Simulation (or real-time log) results: named signals with batch on axis 0."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+
+UNITS = {
+    "t": "s", "x_m": "m", "x_s": "m", "v_m": "m/s", "v_s": "m/s",
+    "x_m_enc": "m", "x_s_enc": "m", "v_m_hat": "m/s", "v_s_hat": "m/s",
+    "f_m_hat": "N", "f_s_hat": "N", "d_m_hat": "N", "d_s_hat": "N",
+    "i_m": "A", "i_s": "A", "a_m_ref": "m/s^2", "a_s_ref": "m/s^2",
+    "f_op": "N", "f_env": "N", "x_int": "m",
+}
+
+DESCRIPTIONS = {
+    "x_m": "true master position", "x_s": "true slave position",
+    "v_m": "true master velocity", "v_s": "true slave velocity",
+    "x_m_enc": "master encoder reading", "x_s_enc": "slave encoder reading",
+    "v_m_hat": "master velocity used by the controller", "v_s_hat": "slave velocity used",
+    "f_m_hat": "master RFOB reaction force estimate", "f_s_hat": "slave RFOB estimate",
+    "d_m_hat": "master DOB disturbance estimate", "d_s_hat": "slave DOB estimate",
+    "i_m": "master current (saturated)", "i_s": "slave current (saturated)",
+    "a_m_ref": "master acceleration reference", "a_s_ref": "slave acceleration reference",
+    "f_op": "true force of the hand on the master (+x), sample mean",
+    "f_env": "true force of the wall on the slave (towards -x), sample mean",
+    "x_int": "operator's intended position",
+}
+
+
+class Trajectory:
+    """Time series of a run: ``t`` of shape ``(T,)`` and signals of shape ``(B, T)``.
+
+    Parameters
+    ----------
+    t : ndarray, shape (T,)
+        Sample times, s.
+    signals : dict of str to ndarray, shape (B, T)
+        Named signals (see ``DESCRIPTIONS`` and ``UNITS``).
+    scenario_toml : list of str
+        The resolved scenario of each batch element (enough to rerun it).
+    """
+
+    def __init__(self, t: np.ndarray, signals: dict[str, np.ndarray],
+                 scenario_toml: list[str] | None = None) -> None:
+        self.t = np.asarray(t, dtype=float)
+        self.signals = {k: np.atleast_2d(np.asarray(v, dtype=float)) for k, v in signals.items()}
+        self.scenario_toml = list(scenario_toml or [])
+        for name, value in self.signals.items():
+            if value.shape[1] != self.t.shape[0]:
+                raise ValueError(f"signal {name} has {value.shape[1]} samples, t has {len(self.t)}")
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        if name == "t":
+            return self.t
+        try:
+            return self.signals[name]
+        except KeyError:
+            raise KeyError(f"no signal {name!r}; signals: {', '.join(self.names)}") from None
+
+    def __contains__(self, name: str) -> bool:
+        return name == "t" or name in self.signals
+
+    @property
+    def names(self) -> list[str]:
+        return list(self.signals)
+
+    @property
+    def batch_size(self) -> int:
+        return next(iter(self.signals.values())).shape[0]
+
+    def select(self, b: int) -> Trajectory:
+        """Batch element ``b`` as a single-run trajectory."""
+        toml = self.scenario_toml[b : b + 1] if self.scenario_toml else []
+        return Trajectory(self.t, {k: v[b : b + 1] for k, v in self.signals.items()}, toml)
+
+    # -- files -------------------------------------------------------------------------
+    def save(self, folder: str | Path, formats: tuple[str, ...] = ("npz", "csv", "mat")) -> list[Path]:
+        """Write ``trajectory.npz`` / ``.csv`` / ``.mat`` into ``folder``; returns the paths."""
+        folder = Path(folder)
+        folder.mkdir(parents=True, exist_ok=True)
+        written = []
+        if "npz" in formats:
+            path = folder / "trajectory.npz"
+            np.savez_compressed(path, t=self.t, **self.signals,
+                                _units=json.dumps(UNITS), _scenario=json.dumps(self.scenario_toml))
+            written.append(path)
+        if "csv" in formats:
+            path = folder / "trajectory.csv"
+            self._write_csv(path)
+            written.append(path)
+        if "mat" in formats:
+            from scipy.io import savemat
+
+            path = folder / "trajectory.mat"
+            savemat(path, {"t": self.t, **self.signals}, do_compression=True)
+            written.append(path)
+        return written
+
+    def _write_csv(self, path: Path) -> None:
+        names = self.names
+        batch = self.batch_size
+        with path.open("w", newline="") as handle:
+            writer = csv.writer(handle)
+            head = ["t"] + [f"{n} [{UNITS.get(n, '')}]" for n in names]
+            writer.writerow((["batch"] if batch > 1 else []) + head)
+            for b in range(batch):
+                block = np.column_stack([self.t] + [self.signals[n][b] for n in names])
+                for row in block:
+                    writer.writerow(([b] if batch > 1 else []) + [f"{v:.9g}" for v in row])
+
+    @classmethod
+    def load(cls, path: str | Path) -> Trajectory:
+        """Read a ``trajectory.npz`` written by :meth:`save` (or a folder holding one)."""
+        path = Path(path)
+        if path.is_dir():
+            path = path / "trajectory.npz"
+        with np.load(path, allow_pickle=False) as data:
+            signals = {k: data[k] for k in data.files if k != "t" and not k.startswith("_")}
+            toml = json.loads(str(data["_scenario"])) if "_scenario" in data.files else []
+            return cls(data["t"], signals, toml)
