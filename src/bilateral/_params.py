@@ -61,7 +61,7 @@ def allowed_text(meta: dict) -> str:
         left = "("
     if hi is None:
         right = ")"
-    unit = f" {meta['unit']}" if meta.get("unit") else ""
+    unit = f" {meta['unit']}" if meta.get("unit") not in (None, "", "1") else ""
     return f"{left}{lo_s}, {hi_s}{right}{unit}"
 
 

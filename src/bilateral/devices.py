@@ -25,8 +25,12 @@ import numpy as np
 from numba import njit
 
 from ._params import Params, param
-from .filters import PSEUDO_DERIVATIVE_METHODS, lowpass_pole, pseudo_derivative_coefficients
-from .filters import pseudo_derivative_step
+from .filters import (
+    PSEUDO_DERIVATIVE_METHODS,
+    lowpass_pole,
+    pseudo_derivative_coefficients,
+    pseudo_derivative_step,
+)
 from .observers.dob import acceleration_to_current, dob_update
 from .observers.rfob import known_friction, rfob_update
 from .plants.motor import quantise
@@ -154,7 +158,8 @@ def device_sense(P, p0, S, s0, b, x_true, v_true):
     i_prev = S[s0 + S_I_PREV, b]
     v_prev = S[s0 + S_V_PREV, b]
     tau_hat = dob_update(P[p0 + P_DOB_POLE, b], kn, mn, period, S[s0 + S_TAU_HAT, b], i_prev, v, v_prev)
-    known = known_friction(P[p0 + P_KNOWN_VISCOUS, b], P[p0 + P_KNOWN_COULOMB, b], P[p0 + P_COULOMB_VEL, b], v)
+    known = known_friction(P[p0 + P_KNOWN_VISCOUS, b], P[p0 + P_KNOWN_COULOMB, b],
+                           P[p0 + P_COULOMB_VEL, b], v)
     f_hat = rfob_update(P[p0 + P_RFOB_POLE, b], kn, mn, period, S[s0 + S_F_HAT, b], i_prev, v, v_prev,
                         known + P[p0 + P_KNOWN_GRAVITY, b])
     S[s0 + S_X_PREV, b] = x_enc

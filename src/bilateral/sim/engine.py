@@ -63,8 +63,8 @@ SIGNALS = (
     "x_m", "x_s", "v_m", "v_s",
     "x_m_enc", "x_s_enc", "v_m_hat", "v_s_hat",
     "f_m_hat", "f_s_hat", "d_m_hat", "d_s_hat",
-    "i_m", "i_s", "a_m_ref", "a_s_ref",
-    "f_op", "f_env", "x_int",
+    "i_m", "i_s", "a_m_ref", "a_s_ref", "x_int",
+    "f_op", "f_env",
 )
 # the state row each recorded signal is copied from (f_op, f_env: sums over sub-steps)
 RECORD_ROWS = np.array([
@@ -74,9 +74,9 @@ RECORD_ROWS = np.array([
     DEV_M_S0 + devices.S_F_HAT, DEV_S_S0 + devices.S_F_HAT,
     DEV_M_S0 + devices.S_TAU_HAT, DEV_S_S0 + devices.S_TAU_HAT,
     DEV_M_S0 + devices.S_I_PREV, DEV_S_S0 + devices.S_I_PREV,
-    A_M_REF, A_S_REF, F_OP_SUM, F_ENV_SUM, X_INT,
+    A_M_REF, A_S_REF, X_INT, F_OP_SUM, F_ENV_SUM,
 ], dtype=np.int64)
-N_AT_SAMPLE_START = len(SIGNALS) - 3  # f_op and f_env are recorded after the physics
+N_AT_SAMPLE_START = len(SIGNALS) - 2  # f_op and f_env (the last two) are recorded after the physics
 R_FOP, R_FENV = SIGNALS.index("f_op"), SIGNALS.index("f_env")
 
 HEALTH_SIGNALS = ("x_m", "x_s", "v_m", "v_s", "d_m_hat", "d_s_hat", "f_m_hat", "f_s_hat")

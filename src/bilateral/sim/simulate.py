@@ -69,8 +69,10 @@ def _check_structural(scenarios: list) -> None:
 
 
 def _motor_row(m, extra_mass_kg: float = 0.0) -> np.ndarray:
-    return np.array([1.0 / (m.mass_kg + extra_mass_kg), m.force_constant_n_per_a, m.viscous_n_s_per_m, m.coulomb_n,
-                     m.static_n, m.stick_velocity_m_s, m.gravity_n])
+    """True motor parameters in the engine's ``M_*`` row order (the hand's mass moves with the master)."""
+    return np.array([1.0 / (m.mass_kg + extra_mass_kg), m.force_constant_n_per_a,
+                     m.viscous_n_s_per_m, m.coulomb_n, m.static_n, m.stick_velocity_m_s,
+                     m.gravity_n])
 
 
 def _param_column(sc) -> np.ndarray:

@@ -1,0 +1,182 @@
+"""Command line: ``bilateral list | show | run | demo``.
+
+A thin layer over the API: every command maps to ``load_scenario``,
+``Scenario.with_changes``, ``simulate`` and the metrics and figures. Errors in
+the input print one line naming the key and its allowed range (exit code 2); an
+unstable simulation prints where and when it stopped (exit code 3).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+import tomllib
+from pathlib import Path
+
+import numpy as np
+
+from .errors import ConfigError, SimulationUnstable
+
+DEMO_SCENARIO = "bilateral-free-contact"
+DEFAULT_OUT = Path("bilateral-out")
+
+
+def _parse_set(items: list[str]) -> dict:
+    changes = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        if not sep or not key:
+            raise ConfigError(item, "expected key=value", "e.g. controller.force_gain=2.0")
+        try:
+            value = tomllib.loads(f"v = {text}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = text  # a bare word such as operator.intent=random
+        changes[key.strip()] = value
+    return changes
+
+
+def _cmd_list(_args) -> int:
+    from .scenarios import list_scenarios
+
+    scenarios = list_scenarios()
+    width = max(len(sc.name) for sc in scenarios)
+    fig_width = max(len(sc.figure) for sc in scenarios)
+    print(f"{'name':<{width}}  {'thesis figure':<{fig_width}}  summary")
+    for sc in scenarios:
+        print(f"{sc.name:<{width}}  {sc.figure:<{fig_width}}  {sc.summary}")
+    return 0
+
+
+def _cmd_show(args) -> int:
+    from .scenarios import load_scenario
+
+    sc = load_scenario(args.name).with_changes(_parse_set(args.set))
+    sys.stdout.write(sc.to_toml())
+    return 0
+
+
+def _format_table(metrics: dict, units: dict, descriptions: dict) -> str:
+    rows = []
+    batch = len(next(iter(metrics.values())))
+    for name, values in metrics.items():
+        finite = values[np.isfinite(values)]
+        if finite.size == 0:
+            text = "n/a"
+        elif batch == 1:
+            text = f"{finite[0]:.4g}"
+        else:
+            text = f"{finite.mean():.4g} (min {finite.min():.4g}, max {finite.max():.4g})"
+        rows.append((name, text, units.get(name, ""), descriptions.get(name, "")))
+    w0 = max(len(r[0]) for r in rows)
+    w1 = max(len(r[1]) for r in rows)
+    w2 = max(len(r[2]) for r in rows)
+    lines = [f"{'metric':<{w0}}  {'value':>{w1}}  {'unit':<{w2}}  meaning"]
+    lines += [f"{a:<{w0}}  {b:>{w1}}  {c:<{w2}}  {d}" for a, b, c, d in rows]
+    return "\n".join(lines)
+
+
+def run_scenario(name: str, changes: dict, out: Path | None, batch: int | None = None,
+                 figures: bool = True, quiet: bool = False) -> Path:
+    """Run a scenario and write its results folder; returns the folder."""
+    from .analysis.metrics import DESCRIPTIONS, UNITS, scenario_metrics
+    from .plot.figures import finite_or_none, save_bilateral_figures
+    from .scenarios import load_scenario
+    from .sim.simulate import expand_batch, simulate
+
+    sc = load_scenario(name).with_changes(changes)
+    folder = Path(out) if out is not None else DEFAULT_OUT / sc.name
+    scenarios = expand_batch(sc, batch)
+    started = time.perf_counter()
+    samples = int(round(sc.sim.duration_s / sc.sim.period_s)) * len(scenarios)
+    try:
+        traj = simulate(scenarios, progress=not quiet and samples >= 200_000)
+    except SimulationUnstable as err:
+        folder.mkdir(parents=True, exist_ok=True)
+        err.trajectory.save(folder, formats=("npz",))
+        (folder / "scenario.toml").write_text(sc.to_toml(), encoding="utf-8")
+        raise
+    elapsed = time.perf_counter() - started
+    folder.mkdir(parents=True, exist_ok=True)
+    written = traj.save(folder)
+    (folder / "scenario.toml").write_text(sc.to_toml(), encoding="utf-8")
+    metrics = scenario_metrics(traj, scenarios)
+    payload = {
+        "scenario": sc.name,
+        "batch": len(scenarios),
+        "simulated_s": sc.sim.duration_s,
+        "wall_s": elapsed,
+        "units": UNITS,
+        "metrics": {k: (finite_or_none(v)[0] if len(scenarios) == 1 else finite_or_none(v))
+                    for k, v in metrics.items()},
+    }
+    (folder / "metrics.json").write_text(json.dumps(payload, indent=2) + "\n", encoding="utf-8")
+    if figures:
+        written += save_bilateral_figures(
+            traj, folder, sc.environment.position_m if sc.environment.enabled else None,
+            sc.controller.position_scale, sc.controller.force_scale)
+    if not quiet:
+        print(f"{sc.name}: {sc.sim.duration_s:g} s simulated x {len(scenarios)} in "
+              f"{elapsed:.3f} s wall")
+        print(_format_table(metrics, UNITS, DESCRIPTIONS))
+        print(f"results in {folder}/: " + ", ".join(p.name for p in written)
+              + ", metrics.json, scenario.toml")
+    return folder
+
+
+def _cmd_run(args) -> int:
+    run_scenario(args.name, _parse_set(args.set), args.out, args.batch, not args.no_figures)
+    return 0
+
+
+def _cmd_demo(args) -> int:
+    print(f"demo: {DEMO_SCENARIO} — the thesis §2.2.4 experiment (Fig 2.5, 2.6)")
+    folder = run_scenario(DEMO_SCENARIO, {}, args.out)
+    print(f"figures: {folder / 'fig_2_5_tracking.png'}, {folder / 'fig_2_6_errors.png'}")
+    print(f"numbers: {folder / 'metrics.json'}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="bilateral",
+        description="Disturbance-observer based bilateral teleoperation: simulate the thesis "
+                    "experiments, change any parameter, get figures and metrics.")
+    sub = parser.add_subparsers(dest="command", required=True)
+    sub.add_parser("list", help="list the shipped scenarios").set_defaults(func=_cmd_list)
+    show = sub.add_parser("show", help="print a scenario, fully resolved, as TOML")
+    show.add_argument("name", help="preset name or path to a .toml file")
+    show.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    show.set_defaults(func=_cmd_show)
+    run = sub.add_parser("run", help="simulate a scenario and write its results")
+    run.add_argument("name", help="preset name or path to a .toml file")
+    run.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                     help="change a field, e.g. --set controller.force_gain=2 (repeatable)")
+    run.add_argument("--out", type=Path, default=None,
+                     help=f"results folder (default {DEFAULT_OUT}/NAME)")
+    run.add_argument("--batch", type=int, default=None,
+                     help="run B copies with seeds seed..seed+B-1")
+    run.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    run.set_defaults(func=_cmd_run)
+    demo = sub.add_parser("demo", help="run the main experiment and say where its results are")
+    demo.add_argument("--out", type=Path, default=None)
+    demo.set_defaults(func=_cmd_demo)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except ConfigError as err:
+        print(f"bilateral: error: {err}", file=sys.stderr)
+        return 2
+    except SimulationUnstable as err:
+        print(f"bilateral: {err}", file=sys.stderr)
+        return 3
+
+
+if __name__ == "__main__":
+    sys.exit(main())

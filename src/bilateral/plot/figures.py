@@ -1,0 +1,81 @@
+"""Figures equivalent to the thesis's Fig 2.5 (tracking) and Fig 2.6 (errors)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..sim.trajectory import Trajectory
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def save_bilateral_figures(traj: Trajectory, folder: str | Path, wall_position_m: float | None = None,
+                           position_scale: float = 1.0, force_scale: float = 1.0,
+                           b: int = 0) -> list[Path]:
+    """Write ``fig_2_5_tracking.png`` and ``fig_2_6_errors.png`` for batch element ``b``.
+
+    Fig 2.5: positions of master and slave (and the wall), and forces — the RFOB
+    estimates with the true hand and wall forces dashed, in the RFOB sign
+    convention (``f_m_hat ≈ -f_op``, ``f_s_hat ≈ f_env``).
+    Fig 2.6: position error ``x_m - alpha x_s`` and force sum ``f_m_hat + beta f_s_hat``.
+    """
+    plt = _pyplot()
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    t = traj.t
+    mm = 1e3
+
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    ax1.plot(t, traj["x_m"][b] * mm, label="master $x_m$")
+    ax1.plot(t, position_scale * traj["x_s"][b] * mm, "--", label=r"slave $\alpha x_s$")
+    if "x_int" in traj:
+        ax1.plot(t, traj["x_int"][b] * mm, ":", color="grey", lw=1, label="hand intent")
+    if wall_position_m is not None:
+        ax1.axhline(position_scale * wall_position_m * mm, color="k", lw=0.8, label="wall")
+    ax1.set_ylabel("position [mm]")
+    ax1.legend(loc="upper left", fontsize=8)
+    ax1.set_title("Bilateral control tracking (cf. thesis Fig 2.5)")
+    ax2.plot(t, traj["f_m_hat"][b], label=r"master $\hat f_m$")
+    ax2.plot(t, force_scale * traj["f_s_hat"][b], label=r"slave $\beta \hat f_s$")
+    ax2.plot(t, -traj["f_op"][b], ":", lw=1, label=r"$-f_{op}$ (true)")
+    ax2.plot(t, force_scale * traj["f_env"][b], ":", lw=1, label=r"$\beta f_{env}$ (true)")
+    ax2.set_ylabel("force [N]")
+    ax2.set_xlabel("time [s]")
+    ax2.legend(loc="upper left", fontsize=8, ncol=2)
+    fig.tight_layout()
+    p1 = folder / "fig_2_5_tracking.png"
+    fig.savefig(p1, dpi=110)
+    plt.close(fig)
+
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+    ax1.plot(t, (traj["x_m"][b] - position_scale * traj["x_s"][b]) * 1e6)
+    ax1.set_ylabel(r"$x_m - \alpha x_s$ [µm]")
+    ax1.set_title("Bilateral control errors (cf. thesis Fig 2.6)")
+    ax2.plot(t, traj["f_m_hat"][b] + force_scale * traj["f_s_hat"][b],
+             label=r"$\hat f_m + \beta \hat f_s$ (RFOB)")
+    ax2.plot(t, traj["f_op"][b] - force_scale * traj["f_env"][b], ":", lw=1,
+             label=r"$f_{op} - \beta f_{env}$ (true)")
+    ax2.set_ylabel("force sum [N]")
+    ax2.set_xlabel("time [s]")
+    ax2.legend(loc="upper left", fontsize=8)
+    for ax in (ax1, ax2):
+        ax.axhline(0.0, color="k", lw=0.5)
+    fig.tight_layout()
+    p2 = folder / "fig_2_6_errors.png"
+    fig.savefig(p2, dpi=110)
+    plt.close(fig)
+    return [p1, p2]
+
+
+def finite_or_none(values: np.ndarray):
+    """JSON-friendly list: NaN becomes None."""
+    return [None if not np.isfinite(v) else float(v) for v in np.ravel(values)]

@@ -1,0 +1,144 @@
+"""Closed-loop properties of the delay-free bilateral controller (thesis §2.2, Table 2.1)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import FREE_OFFSET, FRICTIONLESS
+
+import bilateral as bl
+from bilateral.analysis import decay_rate
+from bilateral.controllers import BilateralParams
+
+
+def _eps(traj, sc):
+    c = sc.controller
+    v_dif = traj["v_m"][0] - c.position_scale * traj["v_s"][0]
+    x_dif = traj["x_m"][0] - c.position_scale * traj["x_s"][0]
+    return c.velocity_weight_s * v_dif + c.position_weight * x_dif
+
+
+@pytest.mark.parametrize("decay", [25.0, 40.0, 80.0])
+def test_differential_error_decays_at_rate_kx_with_exact_velocity(base, decay):
+    sc = base.with_changes({**FREE_OFFSET, "estimators.velocity_source": "exact",
+                            "controller.decay_rate_rad_s": decay})
+    traj = bl.simulate(sc)
+    eps = _eps(traj, sc)
+    # band: from 3/4 of the start down to 50x the 1 µm quantisation floor C2 * 1 µm
+    noise_floor = sc.controller.position_weight * 1e-6
+    rate = decay_rate(traj.t, eps, 50 * noise_floor, 0.75 * abs(eps[0]))
+    assert rate == pytest.approx(decay, rel=0.10)
+
+
+def test_pseudo_derivative_velocity_slows_the_decay(base):
+    """With the 200 rad/s pseudo-derivative the envelope of eps decays at about 0.75 K_x.
+
+    Reported in the docs; the lag of the velocity filter costs decay rate and
+    adds an oscillation, it does not destabilise.
+    """
+    sc = base.with_changes({**FREE_OFFSET, "estimators.velocity_source": "pseudo_derivative"})
+    traj = bl.simulate(sc)
+    rate = decay_rate(traj.t, _eps(traj, sc), 2e-3, 0.03, window_s=0.02)
+    exact = bl.simulate(sc.with_changes({"estimators.velocity_source": "exact"}))
+    rate_exact = decay_rate(exact.t, _eps(exact, sc), 2e-3, 0.03, window_s=0.02)
+    assert 0.5 * 40.0 < rate < rate_exact
+
+
+def test_table_2_1_gains():
+    p = BilateralParams(decay_rate_rad_s=30.0, velocity_weight_s=2.0, position_weight=50.0,
+                        force_gain=1.5)
+    k1, k2, k3 = p.table_2_1(0.5)
+    assert k1 == pytest.approx(-30.0 * 50.0 / 2.0)
+    assert k2 == pytest.approx(-(30.0 * 2.0 + 50.0) / 2.0)
+    assert k3 == pytest.approx(-1.5 / 0.5)
+    # the differential mode s^2 - K2 s - K1 factors as (s + K_x)(s + C2/C1) (eq 17-18)
+    roots = np.sort(np.roots([1.0, -k2, -k1]).real)
+    assert roots == pytest.approx(np.sort([-30.0, -25.0]))
+
+
+def _steady_contact(base, extra=None):
+    # a hand pushing into the wall and holding still: intent 5 mm behind the wall
+    sc = base.with_changes({
+        **FRICTIONLESS, "sim.duration_s": 4.0, "operator.intent": "waypoints",
+        "operator.waypoint_times_s": [0.0, 1.5], "operator.waypoint_positions_m": [0.0, 0.012],
+        **(extra or {})})
+    return sc, bl.simulate(sc)
+
+
+def test_force_sum_vanishes_in_steady_contact_and_true_forces_agree(base):
+    # ideal encoder: with 1 µm quantisation the RFOB sees velocity steps of
+    # c * 1 µm and the force sum has a small limit cycle (next test)
+    sc, traj = _steady_contact(base, {"encoder.resolution_m": 0.0})
+    tail = traj.t > 3.5
+    f_env = traj["f_env"][0, tail]
+    assert f_env.min() > 1.0  # really pressing the wall
+    force_sum = traj["f_m_hat"][0, tail] + traj["f_s_hat"][0, tail]
+    assert np.abs(force_sum).max() < 1e-3 * f_env.mean()
+    # the operator feels what the environment pushes (eq 2), measured on the true forces
+    assert traj["f_op"][0, tail] == pytest.approx(f_env, rel=2e-3)
+    # the RFOB reads K_n i where the motor makes K i: at rest the estimates are the
+    # true forces times K_n / K (eq 15 assumes dK = 0); master: reaction, opposite sign
+    gain = sc.estimators.nominal_force_constant_n_per_a / sc.slave.force_constant_n_per_a
+    assert traj["f_s_hat"][0, tail] == pytest.approx(gain * f_env, rel=2e-3)
+    gain_m = sc.estimators.nominal_force_constant_n_per_a / sc.master.force_constant_n_per_a
+    assert -traj["f_m_hat"][0, tail] == pytest.approx(gain_m * traj["f_op"][0, tail], rel=2e-3)
+
+
+def test_quantised_encoder_leaves_a_small_force_sum_limit_cycle(base):
+    sc, traj = _steady_contact(base)
+    tail = traj.t > 3.5
+    force_sum = traj["f_m_hat"][0, tail] + traj["f_s_hat"][0, tail]
+    assert np.sqrt(np.mean(force_sum**2)) < 0.05
+    assert traj["f_op"][0, tail].mean() == pytest.approx(traj["f_env"][0, tail].mean(), rel=0.01)
+
+
+def test_force_scaling_beta_scales_the_reflected_force(base):
+    sc, traj = _steady_contact(base, {"controller.force_scale": 2.0, "encoder.resolution_m": 0.0})
+    tail = traj.t > 3.5
+    assert traj["f_op"][0, tail] == pytest.approx(2.0 * traj["f_env"][0, tail], rel=5e-3)
+
+
+def test_position_scaling_alpha_scales_the_slave_motion(base):
+    sc = base.with_changes({**FRICTIONLESS, "environment.enabled": False,
+                            "controller.position_scale": 2.0, "sim.duration_s": 3.0})
+    traj = bl.simulate(sc)
+    settled = (traj.t > 2.2) & (traj.t < 2.9)  # holding at 5 mm: x_m = 2 x_s
+    assert traj["x_m"][0, settled] == pytest.approx(2.0 * traj["x_s"][0, settled], abs=5e-6)
+
+
+def test_common_mode_follows_e4_not_printed_eq_19(base):
+    """E4: with a DOB, F_m + F_s = -(M_n/K_f) x_com''.
+
+    The printed F = M_n x'' (eqs 19-20) has the wrong sign.
+    """
+    sc = base.with_changes({**FRICTIONLESS, "environment.enabled": False, "sim.duration_s": 3.0,
+                            "estimators.velocity_source": "exact", "operator.intent": "sine",
+                            "operator.amplitude_m": 0.005, "operator.frequency_hz": 2.0})
+    traj = bl.simulate(sc)
+    v_com = traj["v_m"][0] + traj["v_s"][0]
+    a_com = np.gradient(v_com, traj.t)
+    force_sum = traj["f_m_hat"][0] + traj["f_s_hat"][0]
+    mn, kf = sc.estimators.nominal_mass_kg, sc.controller.force_gain
+    predicted = -(mn / kf) * a_com
+    moving = np.abs(predicted) > 0.05
+    assert moving.sum() > 200
+    corr = np.corrcoef(force_sum[moving], predicted[moving])[0, 1]
+    assert corr > 0.95
+    # the printed form (F = +M_n x'') would be anti-correlated
+    assert np.corrcoef(force_sum[moving], mn * a_com[moving])[0, 1] < -0.9
+
+
+def test_force_gain_margin_matches_the_preset_rationale(base):
+    lifted = {"master.max_force_n": 1e6, "slave.max_force_n": 1e6}
+    bl.simulate(base.with_changes({**lifted, "controller.force_gain": 3.0}))
+    with pytest.raises(bl.SimulationUnstable):
+        bl.simulate(base.with_changes({**lifted, "controller.force_gain": 3.5}))
+
+
+def test_default_scenario_tracks_and_reflects(base):
+    traj = bl.simulate(base)
+    e_x = traj["x_m"][0] - traj["x_s"][0]
+    assert np.abs(e_x).max() < 1e-4  # well under 0.1 mm everywhere
+    contact = traj["f_env"][0] > 0.5
+    assert contact.mean() > 0.2
+    assert np.sqrt(np.mean((traj["f_m_hat"][0] + traj["f_s_hat"][0])[contact] ** 2)) < 0.2

@@ -1,0 +1,92 @@
+"""The sample loop: batching, recording, instability detection."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import bilateral as bl
+from bilateral.sim import engine
+
+
+def test_batch_of_b_equals_b_single_runs_bit_for_bit(base):
+    gains = [0.5, 1.0, 1.5, 2.0]
+    sc = base.with_changes({"sim.duration_s": 2.0})
+    batch = bl.simulate(sc, sweep={"controller.force_gain": gains})
+    assert batch.batch_size == 4
+    for b, kf in enumerate(gains):
+        changes = {"controller.force_gain": kf, "sim.seed": sc.sim.seed + b}
+        single = bl.simulate(sc.with_changes(changes))
+        for name in single.names:
+            np.testing.assert_array_equal(batch[name][b], single[name][0], err_msg=name)
+
+
+def test_batch_larger_than_a_chunk_equals_singles(base):
+    # crosses the chunk boundary of the vectorised loop
+    sc = base.with_changes({"sim.duration_s": 0.3, "operator.intent": "random"})
+    n = engine.CHUNK + 3
+    batch = bl.simulate(sc, batch=n)
+    for b in (0, engine.CHUNK - 1, engine.CHUNK, n - 1):
+        single = bl.simulate(sc.with_changes({"sim.seed": b}))
+        np.testing.assert_array_equal(batch["x_s"][b], single["x_s"][0])
+    # random intents differ by seed
+    assert not np.array_equal(batch["x_int"][0], batch["x_int"][1])
+
+
+def test_record_every_subsamples_the_same_run(base):
+    sc = base.with_changes({"sim.duration_s": 2.0})
+    full = bl.simulate(sc)
+    decimated = bl.simulate(sc.with_changes({"sim.record_every": 7}))
+    np.testing.assert_array_equal(decimated.t, full.t[::7])
+    for name in ("x_m", "x_s", "f_m_hat", "i_s"):
+        np.testing.assert_array_equal(decimated[name][0], full[name][0, ::7])
+
+
+def test_progress_segments_do_not_change_the_result(base):
+    sc = base.with_changes({"sim.duration_s": 2.5})
+    a = bl.simulate(sc, progress=True)
+    b = bl.simulate(sc)
+    np.testing.assert_array_equal(a["x_s"], b["x_s"])
+
+
+def test_signals_are_named_and_shaped(base):
+    traj = bl.simulate(base.with_changes({"sim.duration_s": 1.0}), batch=2)
+    for name in ("x_m", "x_s", "v_m", "v_s", "f_m_hat", "f_s_hat", "f_op", "f_env",
+                 "i_m", "i_s", "d_m_hat", "d_s_hat"):
+        assert traj[name].shape == (2, 1001)
+    assert traj.t[-1] == pytest.approx(1.0)
+    assert np.isfinite(np.stack([traj[n] for n in traj.names])).all()
+
+
+def test_instability_stops_and_names_signal_and_time(base):
+    sc = base.with_changes({"controller.force_gain": 30.0, "master.max_force_n": 1e6,
+                            "slave.max_force_n": 1e6})
+    with pytest.raises(bl.SimulationUnstable) as info:
+        bl.simulate(sc)
+    err = info.value
+    assert err.signal in engine.HEALTH_SIGNALS
+    assert 0.5 < err.time_s < 10.0
+    assert str(err.time_s)[:4] in str(err) or f"{err.time_s:.4f}" in str(err)
+    # the partial trajectory is kept, and stops where the run was stopped
+    t = err.trajectory.t
+    x = err.trajectory["x_m"][0]
+    assert np.isfinite(x[t < err.time_s]).all()
+    assert np.isnan(x[t > err.time_s + 0.01]).all()
+
+
+def test_nan_in_the_loop_is_detected_not_propagated(base):
+    # a runaway position limit below the motion stops the run at once, naming x_m or x_s
+    sc = base.with_changes({"sim.runaway_position_m": 0.001})
+    with pytest.raises(bl.SimulationUnstable) as info:
+        bl.simulate(sc)
+    assert info.value.signal in ("x_m", "x_s")
+    assert "ran away" in str(info.value)
+
+
+def test_saturation_is_applied_and_fed_back(base):
+    sc = base.with_changes({"master.max_force_n": 0.6, "slave.max_force_n": 0.6})
+    traj = bl.simulate(sc)
+    i_max = 0.6 / sc.estimators.nominal_force_constant_n_per_a
+    assert np.abs(traj["i_m"]).max() <= i_max + 1e-15
+    assert np.abs(traj["i_s"]).max() == pytest.approx(i_max)
+    assert np.isfinite(traj["d_s_hat"]).all()
