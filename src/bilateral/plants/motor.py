@@ -114,7 +114,10 @@ def motor_substep(
     stuck = slow & (abs(drive) <= static)
     direction = velocity if not slow else drive
     sign = 1.0 if direction > 0.0 else -1.0
-    friction = coulomb * sign + (0.0 if slow else viscous * velocity)
+    # breaking away, kinetic friction can at most cancel the drive (matters when the
+    # static level is set below the Coulomb level: the motor must not move backwards)
+    kinetic = min(coulomb, abs(drive)) if slow else coulomb
+    friction = kinetic * sign + (0.0 if slow else viscous * velocity)
     acceleration = (drive - friction) * inverse_mass
     acceleration = 0.0 if stuck else acceleration
     new_velocity = velocity + acceleration * dt

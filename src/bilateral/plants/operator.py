@@ -77,7 +77,8 @@ def intended_motion(params: OperatorParams, t: np.ndarray, seed: int) -> tuple[n
     seed : int
         Seed of the ``'random'`` intent (a sum of 16 sinusoids with seeded
         phases, spread up to ``bandwidth_hz`` with a 1/f amplitude law, scaled
-        to the RMS ``amplitude_m``); unused otherwise.
+        to the RMS ``amplitude_m`` about ``offset_m``, faded in over about a
+        second from rest at the offset); unused otherwise.
 
     Returns
     -------
@@ -85,6 +86,7 @@ def intended_motion(params: OperatorParams, t: np.ndarray, seed: int) -> tuple[n
         Intended position (m) and velocity (m/s); the velocity is the exact
         derivative of the position.
     """
+    t = np.asarray(t, dtype=float)
     kind = params.intent
     if kind == "hold":
         return np.full_like(t, params.offset_m), np.zeros_like(t)
@@ -112,13 +114,16 @@ def intended_motion(params: OperatorParams, t: np.ndarray, seed: int) -> tuple[n
         phases = rng.uniform(0, 2 * np.pi, n)
         w = 2 * np.pi * freqs
         arg = np.outer(t, w) + phases
-        # x = offset + fade(t) (S(t) - S(0)) with S = sum a sin(w t + phi): starts at
-        # the offset at rest, and the fade-in (0.5 s) avoids a jump in velocity
+        # x = offset + fade(t) S(t), S = sum a sin(w t + phi) (zero mean, RMS = amplitude),
+        # fade = (1 - exp(-t/tau))^2: starts at the offset at rest (fade = fade' = 0 at
+        # t = 0) and is centred on the offset once faded in (tau = 0.5 s)
         tau = 0.5
-        fade = 1.0 - np.exp(-t / tau)
-        s_rel = np.sin(arg) @ amps - np.sin(phases) @ amps
-        x_out = params.offset_m + fade * s_rel
-        v_out = fade * (np.cos(arg) @ (amps * w)) + np.exp(-t / tau) / tau * s_rel
+        rise = 1.0 - np.exp(-t / tau)
+        fade = rise**2
+        fade_rate = 2.0 * rise * np.exp(-t / tau) / tau
+        s_val = np.sin(arg) @ amps
+        x_out = params.offset_m + fade * s_val
+        v_out = fade * (np.cos(arg) @ (amps * w)) + fade_rate * s_val
         return x_out, v_out
     raise ConfigError("operator.intent", f"{kind!r} is not known", ", ".join(INTENT_KINDS))
 

@@ -6,7 +6,8 @@ from importlib import resources
 from pathlib import Path
 
 from ..errors import ConfigError
-from .schema import SECTIONS, STRUCTURAL, Scenario
+from ..sim.params import STRUCTURAL
+from .schema import SECTIONS, Scenario
 
 __all__ = ["SECTIONS", "STRUCTURAL", "Scenario", "list_scenarios", "load_scenario"]
 

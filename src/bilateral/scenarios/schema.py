@@ -39,8 +39,6 @@ SECTIONS: dict[str, type] = {
     "environment": WallParams,
 }
 DESCRIPTIVE = ("name", "summary", "figure", "rationale")
-# fields that shape the sample loop and so must agree across a batch
-STRUCTURAL = ("sim.duration_s", "sim.period_s", "sim.substeps", "sim.record_every")
 
 
 def _build_section(section: str, values: dict[str, Any]):

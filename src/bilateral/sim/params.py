@@ -6,6 +6,9 @@ from dataclasses import dataclass
 
 from .._params import Params, param
 
+# fields that shape the sample loop and so must agree across a batch
+STRUCTURAL = ("sim.duration_s", "sim.period_s", "sim.substeps", "sim.record_every")
+
 
 @dataclass(frozen=True)
 class SimParams(Params):

@@ -13,6 +13,7 @@ from ..controllers.bilateral import pack_bilateral
 from ..errors import ConfigError, SimulationUnstable
 from ..plants.operator import intended_motion
 from . import engine
+from .params import STRUCTURAL
 from .trajectory import Trajectory
 
 
@@ -57,8 +58,6 @@ def expand_batch(scenario, batch: int | None = None,
 
 
 def _check_structural(scenarios: list) -> None:
-    from ..scenarios.schema import STRUCTURAL
-
     first = scenarios[0]
     for key in STRUCTURAL:
         ref = first.get(key)
