@@ -176,7 +176,8 @@ def _run_element(P, b, intent_x, intent_v, row, n, record_every, out):
             slow = abs(v_m) < mm_vst
             stuck = slow & (abs(drive) <= mm_fs)
             sign = 1.0 if (drive if slow else v_m) > 0.0 else -1.0
-            acc = (drive - (mm_fc * sign + (0.0 if slow else mm_b * v_m))) * mm_inv
+            kin = (abs(drive) if abs(drive) < mm_fc else mm_fc) if slow else mm_fc
+            acc = (drive - (kin * sign + (0.0 if slow else mm_b * v_m))) * mm_inv
             acc = 0.0 if stuck else acc
             nv = v_m + acc * dt
             nv = 0.0 if (stuck | ((nv * v_m < 0.0) & (abs(drive) <= mm_fc))) else nv
@@ -191,7 +192,8 @@ def _run_element(P, b, intent_x, intent_v, row, n, record_every, out):
             slow = abs(v_s) < ms_vst
             stuck = slow & (abs(drive) <= ms_fs)
             sign = 1.0 if (drive if slow else v_s) > 0.0 else -1.0
-            acc = (drive - (ms_fc * sign + (0.0 if slow else ms_b * v_s))) * ms_inv
+            kin = (abs(drive) if abs(drive) < ms_fc else ms_fc) if slow else ms_fc
+            acc = (drive - (kin * sign + (0.0 if slow else ms_b * v_s))) * ms_inv
             acc = 0.0 if stuck else acc
             nv = v_s + acc * dt
             nv = 0.0 if (stuck | ((nv * v_s < 0.0) & (abs(drive) <= ms_fc))) else nv
@@ -382,7 +384,9 @@ def run_batch_inner(P, intent_x, intent_v, intent_row, record_every, out, fail_s
                     stuck = slow & (abs(drive) <= p[F_MM_FS * W + i])
                     sign = 1.0 if (drive if slow else v_m) > 0.0 else -1.0
                     fc = p[F_MM_FC * W + i]
-                    acc = (drive - (fc * sign + (0.0 if slow else p[F_MM_B * W + i] * v_m))) \
+                    # breaking away, kinetic friction can at most cancel the drive
+                    kin = (abs(drive) if abs(drive) < fc else fc) if slow else fc
+                    acc = (drive - (kin * sign + (0.0 if slow else p[F_MM_B * W + i] * v_m))) \
                         * p[F_MM_INV * W + i]
                     acc = 0.0 if stuck else acc
                     nv = v_m + acc * dt
@@ -400,7 +404,9 @@ def run_batch_inner(P, intent_x, intent_v, intent_row, record_every, out, fail_s
                     stuck = slow & (abs(drive) <= p[F_MS_FS * W + i])
                     sign = 1.0 if (drive if slow else v_s) > 0.0 else -1.0
                     fc = p[F_MS_FC * W + i]
-                    acc = (drive - (fc * sign + (0.0 if slow else p[F_MS_B * W + i] * v_s))) \
+                    # breaking away, kinetic friction can at most cancel the drive
+                    kin = (abs(drive) if abs(drive) < fc else fc) if slow else fc
+                    acc = (drive - (kin * sign + (0.0 if slow else p[F_MS_B * W + i] * v_s))) \
                         * p[F_MS_INV * W + i]
                     acc = 0.0 if stuck else acc
                     nv = v_s + acc * dt

@@ -105,7 +105,9 @@ def motor_substep(m: MotorConstants, current: float, applied: float, x: float, v
     stuck = slow and abs(drive) <= m.static
     direction = drive if slow else v
     sign = 1.0 if direction > 0.0 else -1.0
-    friction = m.coulomb * sign + (0.0 if slow else m.viscous * v)
+    # breaking away, kinetic friction can at most cancel the drive
+    kinetic = min(m.coulomb, abs(drive)) if slow else m.coulomb
+    friction = kinetic * sign + (0.0 if slow else m.viscous * v)
     acceleration = 0.0 if stuck else (drive - friction) * m.inv_mass
     new_v = v + acceleration * dt
     # friction alone must not reverse the motion within one sub-step

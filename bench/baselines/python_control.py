@@ -34,7 +34,7 @@ DEV_S_STATES = tuple(f"dev_s.{f}" for f in DEVICE_STATE_FIELDS)
 
 
 def monolithic_system(c: LoopConstants) -> control.NonlinearIOSystem:
-    """One discrete ``nlsys``: states plant + devices, inputs the intent, outputs ``x_s, f_s_hat``."""
+    """One discrete ``nlsys``: states plant + devices, input the intent, outputs x_s, f_s_hat."""
 
     def update(t, x, u, params):
         v = x.tolist()  # Python floats: the pure-Python kernels run at full speed

@@ -12,8 +12,8 @@ and the kernels :func:`device_sense` and :func:`device_actuate` update column ``
 Rows are fields, columns are batch elements, so each field is a contiguous
 ``(B,)`` array (batch on axis 0 of every field) and the sample loop vectorises
 over the batch. The offsets let a whole system keep *one* parameter array and
-*one* state array: with a dozen separate arrays the compiler cannot prove they
-do not overlap and gives up vectorising (measured: 4x slower batched).
+*one* state array (with a dozen separate arrays each needs an overlap check
+against the others; see ``bench/simd_report.py`` for what the compiler emits).
 :class:`Device` wraps the kernels for one-sample-at-a-time use (real time).
 """
 

@@ -15,8 +15,11 @@ processed. For sample ``k`` (time ``t_k = k T``)::
 All parameters of a batch live in one array ``P`` of shape ``(N_P, B)`` and all
 state in one array ``S`` of shape ``(N_S, B)``; each block owns a band of rows
 (``*_P0`` / ``*_S0`` below). The batch is split into chunks; each chunk runs the
-whole horizon with the batch as the innermost loop of every phase, which the
-compiler vectorises (SIMD across batch elements). Single runs take the same path
+whole horizon with the batch as the innermost loop of every phase, a loop shape
+meant for SIMD across batch elements. The compiler does not vectorise it yet
+(``bench/simd_report.py`` counts 0 vector instructions: the row spacing of ``P``
+and ``S`` is known only at run time), so batched throughput is about 1.7e7
+system-steps/s against 5.8e7 for a hand-fused SIMD loop; see ``bench/``. Single runs take the same path
 with a chunk of one, and each element's arithmetic does not depend on the batch
 size, so a batch of B is bit-for-bit B single runs.
 """

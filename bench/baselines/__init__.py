@@ -1,0 +1,1 @@
+"""Baseline implementations of the bilateral sample loop, for ``bench/run.py``."""

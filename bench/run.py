@@ -1,0 +1,586 @@
+"""Benchmark of the ``bilateral-free-contact`` sample loop: the engine against baselines.
+
+Run from the repository root::
+
+    python bench/run.py            # full: 10 s horizons, batch of 1000 (a few minutes)
+    python bench/run.py --quick    # smoke test: shorter horizons, smaller batch (< 1 min)
+    python bench/run.py --json results.json
+
+Every implementation simulates the same loop (same sample order, equations,
+parameters and intended motion) and is checked against the engine's single
+run: the script exits with status 1 if one disagrees beyond its stated
+tolerance, or fails to run. Targets are printed as PASS / MISS (``--strict``:
+exit status 2 on a MISS). See bench/README.md for what each row is.
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import importlib
+import importlib.metadata
+import json
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+import traceback
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+import bilateral
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))  # the baselines package lives next to this script
+
+from baselines import common  # noqa: E402
+
+SCENARIO = "bilateral-free-contact"
+REAL_TIME_STEPS_PER_S = 1000.0  # the control rate: 1 kHz
+
+# agreement with the engine's single run, by kind of implementation
+TOL_EXACT_X = 1e-9  # m: the same discrete loop in the same operation order
+TOL_EXACT_F = 1e-6  # N
+# a continuous plant is another integrator of the same equations; stick-slip makes the
+# trajectory sensitive to that (the discrete loop itself moves by ~2 mm when its sub-steps
+# are doubled), so this is a sanity bound only
+TOL_CONT_X = 5e-3  # m
+TOL_CONT_F = 5.0  # N
+
+TARGET_SINGLE_X_RT = 2000.0
+TARGET_FUSED_RATIO = 2.0
+TARGET_BATCH = 5e7
+TARGET_CLI_S = 2.0
+
+
+@dataclass
+class Row:
+    """One line of the results table."""
+
+    name: str
+    steps_per_s: float | None  # control samples per second (batched: system-steps per second)
+    horizon_s: float | None  # simulated seconds per run
+    batch: int = 1
+    seconds: float | None = None  # wall time of the timed call (best of the repeats)
+    repeats: int = 0
+    dx: float | None = None  # max |x_s - x_s(engine)|, m
+    df: float | None = None  # max |f_s_hat - f_s_hat(engine)|, N
+    tol_x: float | None = None
+    tol_f: float | None = None
+    note: str = ""
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def agrees(self) -> bool:
+        if self.tol_x is None or self.dx is None:
+            return True
+        return bool(self.dx <= self.tol_x and (self.df is None or self.df <= self.tol_f))
+
+
+def best_time(fn: Callable[[], object], repeats: int) -> tuple[float, object]:
+    """Best wall time of ``repeats`` calls (time.perf_counter) and the last result."""
+    best = float("inf")
+    result = None
+    for _ in range(repeats):
+        gc.collect()
+        t0 = time.perf_counter()
+        result = fn()
+        best = min(best, time.perf_counter() - t0)
+    return best, result
+
+
+def max_diff(a, b) -> float:
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    if a.shape != b.shape:
+        raise ValueError(f"shapes differ: {a.shape} vs {b.shape}")
+    return float(np.max(np.abs(a - b))) if a.size else 0.0
+
+
+class Bench:
+    """Runs every implementation and collects rows."""
+
+    def __init__(self, quick: bool) -> None:
+        self.quick = quick
+        self.sc = bilateral.load_scenario(SCENARIO)
+        self.c = common.loop_constants(self.sc)
+        self.n = common.n_samples(self.sc)
+        self.period = self.sc.sim.period_s
+        self.ix, self.iv = common.intent(self.sc)
+        self.batch = 256 if quick else 1000
+        self.record_every = 10
+        # python-level frameworks: shorter horizons in --quick (3 s: the slave has left its
+        # stiction and moved by then, so the agreement check is not trivial)
+        self.n_framework = 3001 if quick else self.n
+        self.repeats_fast = 3
+        self.rows: list[Row] = []
+        self.ref: dict[str, np.ndarray] = {}
+
+    # -- helpers ---------------------------------------------------------------------------------
+    def horizon(self, n: int) -> float:
+        return (n - 1) * self.period
+
+    def check(self, row: Row, x_s, f_s, n: int, exact: bool = True, every: int = 1) -> None:
+        """Fill the agreement of ``row`` from trajectories over samples ``0 .. n-1``."""
+        ref_x = self.ref["x_s"][:n:every]
+        ref_f = self.ref["f_s_hat"][:n:every]
+        x_s = np.asarray(x_s)
+        f_s = np.asarray(f_s)
+        if x_s.ndim == 2:  # a batch: (T, B), every element against the single run
+            ref_x, ref_f = ref_x[:, None], ref_f[:, None]
+        row.dx = max_diff(x_s, np.broadcast_to(ref_x, x_s.shape))
+        row.df = max_diff(f_s, np.broadcast_to(ref_f, f_s.shape))
+        row.tol_x, row.tol_f = (TOL_EXACT_X, TOL_EXACT_F) if exact else (TOL_CONT_X, TOL_CONT_F)
+
+    def add(self, row: Row) -> Row:
+        self.rows.append(row)
+        rate = f"{row.steps_per_s:.3g} steps/s" if row.steps_per_s else "n/a"
+        print(f"  {row.name:<42} {rate:>18}", flush=True)
+        return row
+
+    def guarded(self, name: str, fn: Callable[[], None]) -> None:
+        """Run one measurement; a failure becomes a row that says why (no number)."""
+        try:
+            fn()
+        except Exception as err:  # report and carry on with the other implementations
+            detail = f"{type(err).__name__}: {err}".splitlines()[0][:160]
+            self.add(Row(name, None, None, note=f"failed: {detail}"))
+            if os.environ.get("BENCH_DEBUG"):
+                traceback.print_exc()
+
+    # -- 1: engine single run --------------------------------------------------------------------
+    def engine_single(self) -> None:
+        sc = self.sc
+        bilateral.simulate(sc)  # warm-up: loads/compiles the kernel
+        seconds, traj = best_time(lambda: bilateral.simulate(sc), self.repeats_fast)
+        self.ref = {"x_s": traj["x_s"][0].copy(), "f_s_hat": traj["f_s_hat"][0].copy()}
+        row = Row("engine single: simulate(sc)", self.n / seconds,
+                  self.horizon(self.n), seconds=seconds, repeats=self.repeats_fast,
+                  note="reference trajectory")
+        row.dx = row.df = 0.0
+        self.add(row)
+
+    def engine_internals(self):
+        """The engine's kernel and assembly (internal API: may change while the project moves)."""
+        simulate_mod = importlib.import_module("bilateral.sim.simulate")
+        engine = importlib.import_module("bilateral.sim.engine")
+        return simulate_mod, engine
+
+    def _engine_kernel(self, scenarios: list, every: int) -> tuple[dict, Callable[[], np.ndarray]]:
+        """Assembled arrays and a function that runs the whole horizon in one kernel call."""
+        simulate_mod, engine = self.engine_internals()
+        a = simulate_mod.assemble(scenarios)
+        sim = scenarios[0].sim
+        n = a["t"].shape[0]
+        batch = len(scenarios)
+        out = np.full((len(engine.SIGNALS), (n + every - 1) // every, batch), np.nan)
+        fail_code = np.zeros(batch, dtype=np.int64)
+        fail_step = np.full(batch, -1, dtype=np.int64)
+        fail_value = np.zeros(batch)
+        state0 = a["S"].copy()
+
+        def kernel() -> np.ndarray:
+            S = state0.copy()  # fresh state: the kernel updates it in place
+            fail_code[:] = 0
+            engine.run_bilateral(a["P"], S, a["intent_x"], a["intent_v"], a["intent_row"],
+                                 sim.period_s, sim.substeps, every, sim.runaway_position_m,
+                                 sim.runaway_velocity_m_s, out, fail_code, fail_step, fail_value,
+                                 0, n)
+            if fail_code.any():
+                raise RuntimeError("engine kernel reported an unstable element")
+            return out
+
+        return {"signals": engine.SIGNALS}, kernel
+
+    def engine_single_kernel(self) -> None:
+        meta, kernel = self._engine_kernel([self.sc], 1)
+        kernel()
+        seconds, out = best_time(kernel, self.repeats_fast)
+        sig = meta["signals"]
+        row = Row("engine single, kernel only", self.n / seconds,
+                  self.horizon(self.n), seconds=seconds, repeats=self.repeats_fast,
+                  note="one run_bilateral call over the horizon: no assembly, no Trajectory")
+        self.check(row, out[sig.index("x_s"), :, 0], out[sig.index("f_s_hat"), :, 0], self.n)
+        self.add(row)
+
+    # -- 2: engine batched -----------------------------------------------------------------------
+    def engine_batch(self) -> None:
+        B, every = self.batch, self.record_every
+        sc = self.sc.with_changes({"sim.record_every": every})
+        bilateral.simulate(sc, batch=B)  # warm-up
+        seconds, traj = best_time(lambda: bilateral.simulate(sc, batch=B), self.repeats_fast)
+        row = Row("engine batched: simulate(batch=B)", B * self.n / seconds,
+                  self.horizon(self.n), batch=B, seconds=seconds, repeats=self.repeats_fast,
+                  note=f"sim.record_every = {every}; setup + kernel + Trajectory")
+        self.check(row, traj["x_s"].T, traj["f_s_hat"].T, self.n, every=every)
+        self.add(row)
+
+        # the Python-side setup inside simulate(): per-element scenarios, then packing
+        simulate_mod, _ = self.engine_internals()
+        t_expand, scenarios = best_time(lambda: simulate_mod.expand_batch(sc, B),
+                                        self.repeats_fast)
+        t_assemble, _ = best_time(lambda: simulate_mod.assemble(scenarios), self.repeats_fast)
+        setup = t_expand + t_assemble
+        meta, kernel = self._engine_kernel(scenarios, every)
+        kernel()
+        k_seconds, out = best_time(kernel, self.repeats_fast)
+        sig = meta["signals"]
+        krow = Row("engine batched, kernel only", B * self.n / k_seconds,
+                   self.horizon(self.n), batch=B, seconds=k_seconds, repeats=self.repeats_fast,
+                   note=f"Python-side setup, not included: expand_batch {t_expand:.3f} s "
+                        f"+ assemble {t_assemble:.3f} s = {setup:.3f} s",
+                   extra={"setup_s": setup, "expand_batch_s": t_expand,
+                          "assemble_s": t_assemble})
+        self.check(krow, out[sig.index("x_s")], out[sig.index("f_s_hat")], self.n, every=every)
+        self.add(krow)
+
+    # -- 3: pure Python --------------------------------------------------------------------------
+    def pure_python(self) -> None:
+        from baselines import pure_python
+
+        n = self.n
+        seconds, out = best_time(lambda: pure_python.run(self.c, self.ix, self.iv, n),
+                                 self.repeats_fast)
+        row = Row("pure Python", n / seconds, self.horizon(n),
+                  seconds=seconds, repeats=self.repeats_fast,
+                  note="scalar floats and math, one function call per block")
+        self.check(row, out["x_s"], out["f_s_hat"], n)
+        self.add(row)
+
+    # -- 4: python-control -----------------------------------------------------------------------
+    def python_control(self) -> None:
+        from baselines import python_control as pc
+
+        n = self.n_framework
+        short = "" if n == self.n else f"shortened horizon {self.horizon(n):g} s"
+        what = {"python-control nlsys (one system)":
+                "one discrete nlsys, whole sample in its update function",
+                "python-control interconnect":
+                "plant nlsys + controller nlsys (feedthrough) via control.interconnect"}
+        for label, build in (("python-control nlsys (one system)", pc.monolithic_system),
+                             ("python-control interconnect",
+                              pc.interconnected_system)):
+            def one(label=label, build=build) -> None:
+                sys_ = build(self.c)
+                repeats = 1 if self.quick else 2
+                seconds, out = best_time(lambda: pc.simulate(sys_, self.c, self.ix, self.iv, n),
+                                         repeats)
+                row = Row(label, n / seconds, self.horizon(n), seconds=seconds,
+                          repeats=repeats, note=", ".join(filter(None, [short, what[label]])))
+                self.check(row, out["x_s"], out["f_s_hat"], n)
+                self.add(row)
+
+            self.guarded(label, one)
+
+    # -- 5: bdsim --------------------------------------------------------------------------------
+    def bdsim(self) -> None:
+        from baselines import bdsim_impl as bi
+
+        n = self.n_framework
+        short = "" if n == self.n else f"shortened horizon {self.horizon(n):g} s"
+
+        def discrete() -> None:
+            runner, bd = bi.discrete_diagram(self.c, self.ix, self.iv)
+            repeats = 1 if self.quick else 2
+            seconds, out = best_time(lambda: bi.simulate(runner, bd, self.c, n), repeats)
+            row = Row("bdsim discrete (clocked blocks)", n / seconds, self.horizon(n),
+                      seconds=seconds, repeats=repeats,
+                      note=", ".join(filter(None, [short, "intent source + clocked plant + "
+                                                   "clocked controller (feedthrough), 1 kHz"])))
+            self.check(row, out["x_s"], out["f_s_hat"], n)
+            self.add(row)
+
+        def continuous() -> None:
+            runner, bd = bi.continuous_diagram(self.c, self.ix, self.iv)
+            seconds, out = best_time(
+                lambda: bi.simulate(runner, bd, self.c, n, continuous=True), 1)
+            note = "plant ODE by bdsim's solve_ivp (RK45, max_step 1 ms), held currents; " \
+                   "another integrator, so only a sanity tolerance"
+            row = Row("bdsim hybrid (continuous plant)", n / seconds, self.horizon(n),
+                      seconds=seconds, repeats=1, note=(short + "; " if short else "") + note)
+            self.check(row, out["x_s"], out["f_s_hat"], n, exact=False)
+            self.add(row)
+
+        self.guarded("bdsim discrete (clocked blocks)", discrete)
+        self.guarded("bdsim hybrid (continuous plant)", continuous)
+
+    # -- 6: hand-fused numba ---------------------------------------------------------------------
+    def fused(self) -> None:
+        from baselines import fused_numba as fz
+
+        n = self.n
+        P1 = np.ascontiguousarray(fz.pack(self.c)[:, None])
+        IX = np.ascontiguousarray(self.ix[None])
+        IV = np.ascontiguousarray(self.iv[None])
+        out1 = np.full((len(fz.SIGNALS), n, 1), np.nan)
+        fz.run_single(P1, IX, IV, 1, out1)  # compile (or load from cache)
+        seconds, fail = best_time(lambda: fz.run_single(P1, IX, IV, 1, out1), self.repeats_fast)
+        if fail >= 0:
+            raise RuntimeError(f"fused single run unstable at sample {fail}")
+        row = Row("hand-fused numba single", n / seconds, self.horizon(n),
+                  seconds=seconds, repeats=self.repeats_fast, note="kernel only")
+        self.check(row, out1[fz.SIGNALS.index("x_s"), :, 0],
+                   out1[fz.SIGNALS.index("f_s_hat"), :, 0], n)
+        self.add(row)
+
+        B, every = self.batch, self.record_every
+        PB = fz.pack_batch(self.c, B)
+        rows = np.zeros(B, dtype=np.int64)
+        fail_step = np.zeros(B, dtype=np.int64)
+        outB = np.full((len(fz.SIGNALS), (n + every - 1) // every, B), np.nan)
+        for label, note, fn in (
+                ("prange/element", "prange over elements, scalar code", fz.run_batch_elements),
+                ("SIMD chunks", f"prange over chunks of {fz.W}, batch innermost (vectorised)",
+                 fz.run_batch_inner)):
+            outB[:] = np.nan
+            fn(PB, IX, IV, rows, every, outB, fail_step)
+            seconds, _ = best_time(lambda fn=fn: fn(PB, IX, IV, rows, every, outB, fail_step),
+                                   self.repeats_fast)
+            if (fail_step >= 0).any():
+                raise RuntimeError("fused batch reported an unstable element")
+            row = Row(f"hand-fused numba batched, {label}", B * n / seconds,
+                      self.horizon(n), batch=B, seconds=seconds, repeats=self.repeats_fast,
+                      note=f"kernel only; {note}")
+            self.check(row, outB[fz.SIGNALS.index("x_s")], outB[fz.SIGNALS.index("f_s_hat")],
+                       n, every=every)
+            self.add(row)
+
+    # -- CLI -------------------------------------------------------------------------------------
+    def cli(self) -> dict:
+        """Wall time of a second ``bilateral run`` (the first may compile and fill caches)."""
+        exe = Path(sys.executable).parent / ("bilateral.exe" if os.name == "nt" else "bilateral")
+        if exe.exists():
+            cmd = [str(exe)]
+        elif shutil.which("bilateral"):
+            cmd = [shutil.which("bilateral")]
+        else:
+            cmd = [sys.executable, "-m", "bilateral"]
+        result = {"command": " ".join(cmd + ["run", SCENARIO, "--out", "<tmpdir>"]),
+                  "available": False, "first_s": None, "second_s": None,
+                  "no_figures_s": None, "detail": ""}
+        # as on a user's machine: bytecode caching on (some shells and tools set
+        # PYTHONDONTWRITEBYTECODE, which recompiles every imported module each run)
+        env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+        with tempfile.TemporaryDirectory() as tmp:
+            times = []
+            # twice as asked, then once without figures (information: where the time goes)
+            for attempt, extra in enumerate(([], [], ["--no-figures"])):
+                out_dir = Path(tmp) / f"run{attempt}"
+                t0 = time.perf_counter()
+                proc = subprocess.run(cmd + ["run", SCENARIO, "--out", str(out_dir)] + extra,
+                                      capture_output=True, text=True, timeout=600, env=env)
+                times.append(time.perf_counter() - t0)
+                if proc.returncode != 0:
+                    if attempt == 2:  # the information run only
+                        break
+                    tail = (proc.stderr or proc.stdout).strip().splitlines()
+                    result["detail"] = f"exit {proc.returncode}: {tail[-1] if tail else ''}"
+                    return result
+        result.update(available=True, first_s=times[0], second_s=times[1],
+                      no_figures_s=times[2] if len(times) == 3 and proc.returncode == 0
+                      else None)
+        return result
+
+
+def format_table(bench: Bench) -> str:
+    """The results table: one line per implementation, its note on the line below."""
+    engine = next((r for r in bench.rows if r.name.startswith("engine single:")), None)
+    base = engine.steps_per_s if engine and engine.steps_per_s else None
+    head = (f"{'implementation':<42} {'B':>5} {'steps/s':>9} {'x real':>8} {'vs engine':>9} "
+            f"{'horizon':>7} {'max|dx_s| m':>11} {'max|df_s| N':>11}  agrees")
+    lines = [head, "-" * len(head)]
+    for r in bench.rows:
+        if r.steps_per_s is None:
+            lines.append(f"{r.name:<42} {'':>5} {'n/a':>9}   {r.note}")
+            continue
+        ratio = f"{r.steps_per_s / base:.3g}x" if base else "n/a"
+        if r is engine:
+            dx = df = ok = "ref"
+        else:
+            dx = f"{r.dx:.1e}" if r.dx is not None else "-"
+            df = f"{r.df:.1e}" if r.df is not None else "-"
+            ok = "yes" if r.agrees else "NO"
+        x_real = r.steps_per_s / REAL_TIME_STEPS_PER_S
+        x_real_text = f"{x_real:.0f}" if x_real >= 10 else f"{x_real:.2g}"
+        lines.append(f"{r.name:<42} {r.batch:>5} {r.steps_per_s:>9.3g} "
+                     f"{x_real_text:>8} {ratio:>9} "
+                     f"{r.horizon_s:>6.3g}s {dx:>11} {df:>11}  {ok}")
+        if r.note:
+            lines.append(f"    {r.note}")
+    lines.append("steps/s: control samples per second of wall time; for B > 1 system-steps/s "
+                 "= B x samples / wall time. x real = steps/s / 1000.")
+    lines.append(f"tolerances: same discrete loop |dx_s| <= {TOL_EXACT_X:g} m and "
+                 f"|df_s_hat| <= {TOL_EXACT_F:g} N; continuous plant (sanity only) "
+                 f"{TOL_CONT_X:g} m, {TOL_CONT_F:g} N")
+    return "\n".join(lines)
+
+
+def evaluate_targets(bench: Bench, cli: dict) -> list[dict]:
+    by_name = {r.name: r for r in bench.rows}
+
+    def find(prefix: str) -> Row | None:
+        return next((r for n, r in by_name.items() if n.startswith(prefix) and r.steps_per_s),
+                    None)
+
+    engine = find("engine single:")
+    engine_kernel = find("engine single, kernel")
+    fused = find("hand-fused numba single")
+    batch = find("engine batched:")
+    batch_kernel = find("engine batched, kernel")
+    fused_batch = [r for r in bench.rows if r.name.startswith("hand-fused numba batched")
+                   and r.steps_per_s]
+    targets = []
+
+    def target(name: str, value, ok: bool | None, shown: str, info: str = "") -> None:
+        status = "n/a" if ok is None else ("PASS" if ok else "MISS")
+        targets.append({"target": name, "value": value, "status": status, "shown": shown,
+                        "info": info})
+
+    if engine:
+        x_rt = engine.steps_per_s / REAL_TIME_STEPS_PER_S
+        info = (f"kernel only: {engine_kernel.steps_per_s / REAL_TIME_STEPS_PER_S:.0f}x"
+                if engine_kernel else "")
+        target(f"engine single run >= {TARGET_SINGLE_X_RT:g}x real time", x_rt,
+               x_rt >= TARGET_SINGLE_X_RT, f"{x_rt:.0f}x real time", info)
+    if engine and fused:
+        ratio = fused.steps_per_s / engine.steps_per_s
+        info = (f"kernel only: {fused.steps_per_s / engine_kernel.steps_per_s:.2f}x"
+                if engine_kernel else "")
+        target(f"engine single within {TARGET_FUSED_RATIO:g}x of hand-fused single", ratio,
+               ratio <= TARGET_FUSED_RATIO, f"hand-fused is {ratio:.2f}x faster", info)
+    if batch:
+        info = []
+        if batch_kernel:
+            info.append(f"kernel only: {batch_kernel.steps_per_s:.3g}")
+        if fused_batch:
+            best = max(fused_batch, key=lambda r: r.steps_per_s)
+            info.append(f"hand-fused best: {best.steps_per_s:.3g}")
+        target(f"engine batched >= {TARGET_BATCH:.0e} system-steps/s (B={batch.batch})",
+               batch.steps_per_s, batch.steps_per_s >= TARGET_BATCH,
+               f"{batch.steps_per_s:.3g} system-steps/s", "; ".join(info))
+    if cli["available"]:
+        target(f"second `bilateral run` < {TARGET_CLI_S:g} s wall", cli["second_s"],
+               cli["second_s"] < TARGET_CLI_S, f"{cli['second_s']:.2f} s",
+               f"first run {cli['first_s']:.2f} s" + (
+                   f"; with --no-figures {cli['no_figures_s']:.2f} s"
+                   if cli.get("no_figures_s") else ""))
+    else:
+        target(f"second `bilateral run` < {TARGET_CLI_S:g} s wall", None, None,
+               "CLI not available", cli["detail"])
+    return targets
+
+
+def machine_info() -> dict:
+    import numba
+
+    info = {"python": platform.python_version(), "numpy": np.__version__,
+            "numba": numba.__version__, "cpu_count": os.cpu_count(),
+            "numba_threads": numba.config.NUMBA_NUM_THREADS,
+            "machine": platform.machine(), "processor": platform.processor() or "",
+            "bilateral": getattr(bilateral, "__version__", "?")}
+    try:
+        from llvmlite import binding
+
+        info["cpu"] = binding.get_host_cpu_name()
+    except Exception:  # only descriptive
+        pass
+    for mod in ("control", "bdsim"):
+        try:
+            info[mod] = importlib.metadata.version(mod)
+        except Exception:
+            info[mod] = "not installed"
+    if hasattr(os, "getloadavg"):
+        info["load_average_at_start"] = os.getloadavg()[0]
+    return info
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true",
+                        help="smoke test: 3 s horizons for the Python frameworks, batch of 256")
+    parser.add_argument("--json", type=Path, default=None, metavar="PATH",
+                        help="also write the results as JSON")
+    parser.add_argument("--strict", action="store_true", help="exit 2 if a target is missed")
+    parser.add_argument("--no-cli", action="store_true", help="skip the `bilateral run` timing")
+    args = parser.parse_args(argv)
+
+    t_start = time.perf_counter()
+    bench = Bench(args.quick)
+    info = machine_info()
+    print(f"bilateral loop benchmark: scenario {SCENARIO}, {bench.n} samples "
+          f"({bench.horizon(bench.n):g} s at {1 / bench.period:g} Hz), "
+          f"{bench.c.n_sub} physics sub-steps per sample"
+          f"{'  [--quick]' if args.quick else ''}")
+    print(f"machine: {info.get('cpu', info['machine'])}, {info['cpu_count']} CPUs, "
+          f"numba {info['numba']} with {info['numba_threads']} threads, python {info['python']}, "
+          f"control {info['control']}, bdsim {info['bdsim']}")
+    print("measuring (best of 3 for the fast ones; numba compiles or loads caches first):")
+
+    bench.engine_single()  # the reference: everything else is checked against it
+    bench.guarded("engine single, kernel only", bench.engine_single_kernel)
+    bench.guarded("engine batched", bench.engine_batch)
+    bench.guarded("hand-fused numba", bench.fused)
+    bench.guarded("pure Python", bench.pure_python)
+    bench.python_control()
+    bench.bdsim()
+
+    if args.no_cli:
+        cli = {"available": False, "detail": "skipped (--no-cli)", "first_s": None,
+               "second_s": None, "command": ""}
+    else:
+        print("  timing `bilateral run` twice ...", flush=True)
+        try:
+            cli = bench.cli()
+        except Exception as err:
+            cli = {"available": False, "detail": f"{type(err).__name__}: {err}",
+                   "first_s": None, "second_s": None, "command": ""}
+
+    print()
+    print(format_table(bench))
+    print()
+    targets = evaluate_targets(bench, cli)
+    print("targets" + (" (--quick: smaller batch and horizons, indicative only)"
+                       if args.quick else ""))
+    for t in targets:
+        info_text = f"   ({t['info']})" if t["info"] else ""
+        print(f"  {t['status']:<5} {t['target']:<58} {t['shown']}{info_text}")
+
+    disagree = [r for r in bench.rows if r.steps_per_s is not None and not r.agrees]
+    failed = [r for r in bench.rows if r.steps_per_s is None]
+    print()
+    if failed:
+        print("not measured: " + "; ".join(f"{r.name} ({r.note})" for r in failed))
+    if disagree:
+        print("DISAGREEMENT beyond tolerance: " + ", ".join(
+            f"{r.name} (dx_s {r.dx:.2e} m > {r.tol_x:g} or df {r.df:.2e} N > {r.tol_f:g})"
+            for r in disagree))
+    else:
+        print("agreement: every measured implementation is within its tolerance of the engine")
+    print(f"total benchmark time {time.perf_counter() - t_start:.0f} s")
+
+    if args.json:
+        payload = {"scenario": SCENARIO, "quick": args.quick, "samples": bench.n,
+                   "machine": info, "rows": [asdict(r) | {"agrees": r.agrees}
+                                             for r in bench.rows],
+                   "targets": targets, "cli": cli,
+                   "tolerances": {"exact_x_m": TOL_EXACT_X, "exact_f_n": TOL_EXACT_F,
+                                  "continuous_x_m": TOL_CONT_X, "continuous_f_n": TOL_CONT_F}}
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(payload, indent=2, default=float))
+        print(f"results written to {args.json}")
+
+    if disagree or failed:  # a row that did not run has not shown that it agrees
+        return 1
+    if args.strict and any(t["status"] == "MISS" for t in targets):
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
