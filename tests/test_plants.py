@@ -185,7 +185,8 @@ def test_wall_force_leaving_fast_is_zero_not_negative():
 
 def _check_derivative(x, v, h, jerk_bound):
     fd = (x[2:] - x[:-2]) / (2 * h)
-    tol = 2 * (h**2 / 6 * jerk_bound + 4 * np.finfo(float).eps * np.max(np.abs(x)) / h)
+    # the floor covers rounding of values near the smallest normal float
+    tol = 2 * (h**2 / 6 * jerk_bound + 4 * np.finfo(float).eps * np.max(np.abs(x)) / h) + 1e-300
     assert np.max(np.abs(fd - v[1:-1])) <= tol
 
 
@@ -197,7 +198,7 @@ def _check_derivative(x, v, h, jerk_bound):
 )
 def test_waypoint_intent_passes_waypoints_at_rest_and_v_is_derivative_of_x(gaps, start, data):
     times = np.concatenate([[start], start + np.cumsum(gaps)])
-    points = np.array(data.draw(st.lists(st.floats(-0.01, 0.01), min_size=len(times),
+    points = np.array(data.draw(st.lists(st.floats(-0.01, 0.01, allow_subnormal=False), min_size=len(times),
                                          max_size=len(times))))
     params = OperatorParams(intent="waypoints", waypoint_times_s=tuple(times.tolist()),
                             waypoint_positions_m=tuple(points.tolist()))
