@@ -81,3 +81,22 @@ def test_waypoints_must_match(base):
     with pytest.raises(ConfigError) as info:
         bl.simulate(base.with_changes({"operator.waypoint_times_s": [0.0, 1.0]}))
     assert info.value.key == "operator.waypoint_times_s"
+
+
+def test_unknown_world_names_the_key_and_the_worlds():
+    with pytest.raises(ConfigError) as info:
+        bl.Scenario.from_dict({"world": "moon"})
+    assert info.value.key == "world" and "bilateral" in info.value.allowed
+
+
+def test_section_of_another_world_is_refused(base):
+    data = base.to_dict()
+    data["grasp_object"] = {}
+    with pytest.raises(ConfigError) as info:
+        bl.Scenario.from_dict(data)
+    assert info.value.key == "grasp_object" and "controller" in info.value.allowed
+
+
+def test_resolved_toml_names_its_world(base):
+    assert base.to_toml().startswith('world = "bilateral"')
+    assert bl.Scenario.from_toml(base.to_toml()).world == "bilateral"

@@ -80,8 +80,7 @@ def _format_table(metrics: dict, units: dict, descriptions: dict) -> str:
 def run_scenario(name: str, changes: dict, out: Path | None, batch: int | None = None,
                  figures: bool = True, quiet: bool = False) -> Path:
     """Run a scenario and write its results folder; returns the folder."""
-    from .analysis.metrics import DESCRIPTIONS, UNITS, scenario_metrics
-    from .plot.figures import finite_or_none, save_bilateral_figures
+    from .plot.figures import finite_or_none
     from .scenarios import load_scenario
     from .sim.simulate import expand_batch, simulate
 
@@ -101,25 +100,25 @@ def run_scenario(name: str, changes: dict, out: Path | None, batch: int | None =
     folder.mkdir(parents=True, exist_ok=True)
     written = traj.save(folder)
     (folder / "scenario.toml").write_text(sc.to_toml(), encoding="utf-8")
-    metrics = scenario_metrics(traj, scenarios)
+    metrics = sc.spec.entry("metrics")(traj, scenarios)
+    units, descriptions = sc.spec.metric_docs()
     payload = {
         "scenario": sc.name,
         "batch": len(scenarios),
         "simulated_s": sc.sim.duration_s,
         "wall_s": elapsed,
-        "units": UNITS,
+        "world": sc.world,
+        "units": {k: units.get(k, "") for k in metrics},
         "metrics": {k: (finite_or_none(v)[0] if len(scenarios) == 1 else finite_or_none(v))
                     for k, v in metrics.items()},
     }
     (folder / "metrics.json").write_text(json.dumps(payload, indent=2) + "\n", encoding="utf-8")
     if figures:
-        written += save_bilateral_figures(
-            traj, folder, sc.environment.position_m if sc.environment.enabled else None,
-            sc.controller.position_scale, sc.controller.force_scale)
+        written += sc.spec.entry("figures")(traj, folder, sc)
     if not quiet:
         print(f"{sc.name}: {sc.sim.duration_s:g} s simulated x {len(scenarios)} in "
               f"{elapsed:.3f} s wall")
-        print(_format_table(metrics, UNITS, DESCRIPTIONS))
+        print(_format_table(metrics, units, descriptions))
         print(f"results in {folder}/: " + ", ".join(p.name for p in written)
               + ", metrics.json, scenario.toml")
     return folder

@@ -79,3 +79,11 @@ def save_bilateral_figures(traj: Trajectory, folder: str | Path, wall_position_m
 def finite_or_none(values: np.ndarray):
     """JSON-friendly list: NaN becomes None."""
     return [None if not np.isfinite(v) else float(v) for v in np.ravel(values)]
+
+
+def bilateral_scenario_figures(traj: Trajectory, folder: str | Path, scenario) -> list[Path]:
+    """The ``bilateral`` world's figures (Fig 2.5, 2.6) for batch element 0."""
+    env = scenario.environment
+    return save_bilateral_figures(traj, folder, env.position_m if env.enabled else None,
+                                  scenario.controller.position_scale,
+                                  scenario.controller.force_scale)

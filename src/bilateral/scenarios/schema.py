@@ -1,11 +1,14 @@
 """A scenario: every parameter of one experiment, validated, with a TOML form.
 
-A scenario has named sections, each a frozen parameter dataclass::
+A scenario belongs to a *world* (``world = "bilateral"`` by default; see
+:mod:`bilateral.scenarios.worlds`), which fixes its named sections, each a frozen
+parameter dataclass. For the bilateral world::
 
     [sim] [master] [slave] [encoder] [estimators] [controller] [operator] [environment]
 
 plus a few descriptive keys (``name``, ``summary``, ``figure``, ``rationale``).
-Presets live in ``presets/*.toml`` and only state what differs from the defaults;
+Sections are attributes: ``sc.controller.force_gain``. Presets live in
+``presets/*.toml`` and only state what differs from the defaults;
 ``Scenario.to_toml()`` writes the fully resolved form, which loads back to the
 same scenario (``bilateral show NAME`` prints it, ``scenario.toml`` in every run
 folder is it).
@@ -20,29 +23,21 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from .._params import allowed_text
-from ..controllers.bilateral import BilateralParams
-from ..devices import EstimatorParams
 from ..errors import ConfigError
-from ..plants.environment import WallParams
-from ..plants.motor import EncoderParams, MotorParams
-from ..plants.operator import OperatorParams
-from ..sim.params import SimParams
+from .worlds import WORLDS, World
 
-SECTIONS: dict[str, type] = {
-    "sim": SimParams,
-    "master": MotorParams,
-    "slave": MotorParams,
-    "encoder": EncoderParams,
-    "estimators": EstimatorParams,
-    "controller": BilateralParams,
-    "operator": OperatorParams,
-    "environment": WallParams,
-}
 DESCRIPTIVE = ("name", "summary", "figure", "rationale")
+# the sections of the default world, kept for callers that predate worlds
+SECTIONS: dict[str, type] = dict(WORLDS["bilateral"].sections)
 
 
-def _build_section(section: str, values: dict[str, Any]):
-    cls = SECTIONS[section]
+def _world_of(name: Any) -> World:
+    if not isinstance(name, str) or name not in WORLDS:
+        raise ConfigError("world", f"unknown world {name!r}", "one of " + ", ".join(sorted(WORLDS)))
+    return WORLDS[name]
+
+
+def _build_section(section: str, cls: type, values: dict[str, Any]):
     names = {f.name for f in dataclasses.fields(cls)}
     for key in values:
         if key not in names:
@@ -54,44 +49,86 @@ def _build_section(section: str, values: dict[str, Any]):
         raise ConfigError(f"{section}.{err.key}", err.message, err.allowed) from None
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=True)
 class Scenario:
-    """One fully specified experiment."""
+    """One fully specified experiment.
+
+    Parameters
+    ----------
+    name, summary, figure, rationale : str
+        Descriptive keys (``figure`` names the thesis figure it reproduces).
+    world : str
+        Which physical set-up (see :data:`bilateral.scenarios.worlds.WORLDS`).
+    sections : mapping of section name to parameter dataclass
+        Missing sections take their defaults; unknown ones are refused.
+        Also accepted as keyword arguments: ``Scenario(controller=BilateralParams(...))``.
+    """
 
     name: str = "custom"
     summary: str = ""
     figure: str = ""
     rationale: str = ""
-    sim: SimParams = field(default_factory=SimParams)
-    master: MotorParams = field(default_factory=MotorParams)
-    slave: MotorParams = field(default_factory=MotorParams)
-    encoder: EncoderParams = field(default_factory=EncoderParams)
-    estimators: EstimatorParams = field(default_factory=EstimatorParams)
-    controller: BilateralParams = field(default_factory=BilateralParams)
-    operator: OperatorParams = field(default_factory=OperatorParams)
-    environment: WallParams = field(default_factory=WallParams)
+    world: str = "bilateral"
+    sections: dict[str, Any] = field(default_factory=dict)
 
-    def __post_init__(self) -> None:
-        _check_integrator(self)
+    def __init__(self, name: str = "custom", summary: str = "", figure: str = "",
+                 rationale: str = "", world: str = "bilateral",
+                 sections: dict[str, Any] | None = None, **section_kwargs: Any) -> None:
+        spec = _world_of(world)
+        given = dict(sections or {})
+        given.update(section_kwargs)
+        for key, value in given.items():
+            if key not in spec.sections:
+                raise ConfigError(key, f"not a section of world {world!r}",
+                                  "one of " + ", ".join(spec.sections))
+            if not isinstance(value, spec.sections[key]):
+                raise ConfigError(key, f"expected {spec.sections[key].__name__}, "
+                                  f"got {type(value).__name__}", spec.sections[key].__name__)
+        resolved = {key: given.get(key, cls()) for key, cls in spec.sections.items()}
+        for key, value in (("name", name), ("summary", summary), ("figure", figure),
+                           ("rationale", rationale), ("world", world), ("sections", resolved)):
+            object.__setattr__(self, key, value)
+        if spec.check is not None:
+            spec.check(self)
+
+    def __getattr__(self, name: str) -> Any:
+        # called only when normal lookup fails: sections read as attributes
+        if name != "sections":
+            sections = self.__dict__.get("sections", {})
+            if name in sections:
+                return sections[name]
+        raise AttributeError(f"{type(self).__name__} of world {self.__dict__.get('world')!r} "
+                             f"has no section or field {name!r}")
+
+    __hash__ = None  # sections is a dict
+
+    @property
+    def spec(self) -> World:
+        """The :class:`~bilateral.scenarios.worlds.World` this scenario belongs to."""
+        return WORLDS[self.world]
 
     # -- construction -------------------------------------------------------------
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> Scenario:
         """Build from a nested mapping (parsed TOML); unknown keys are errors."""
-        kwargs: dict[str, Any] = {}
+        spec = _world_of(data.get("world", "bilateral"))
+        kwargs: dict[str, Any] = {"world": spec.name}
+        sections: dict[str, Any] = {}
         for key, value in data.items():
+            if key == "world":
+                continue
             if key in DESCRIPTIVE:
                 if not isinstance(value, str):
                     raise ConfigError(key, f"expected a string, got {value!r}", "a string")
                 kwargs[key] = value
-            elif key in SECTIONS:
+            elif key in spec.sections:
                 if not isinstance(value, dict):
                     raise ConfigError(key, "expected a table", f"[{key}] with keys")
-                kwargs[key] = _build_section(key, value)
+                sections[key] = _build_section(key, spec.sections[key], value)
             else:
-                raise ConfigError(key, "unknown key",
-                                  "one of " + ", ".join(list(DESCRIPTIVE) + list(SECTIONS)))
-        return cls(**kwargs)
+                raise ConfigError(key, f"unknown key for world {spec.name!r}",
+                                  "one of " + ", ".join(["world", *DESCRIPTIVE, *spec.sections]))
+        return cls(sections=sections, **kwargs)
 
     @classmethod
     def from_toml(cls, text: str) -> Scenario:
@@ -103,19 +140,21 @@ class Scenario:
 
     def to_dict(self) -> dict[str, Any]:
         data: dict[str, Any] = {k: getattr(self, k) for k in DESCRIPTIVE}
-        for section in SECTIONS:
-            data[section] = dataclasses.asdict(getattr(self, section))
+        data["world"] = self.world
+        for section, obj in self.sections.items():
+            data[section] = dataclasses.asdict(obj)
         return data
 
     # -- changes --------------------------------------------------------------------
     def get(self, key: str) -> Any:
         """Value of a dotted key such as ``"controller.force_gain"``."""
         section, _, name = key.partition(".")
-        if section in DESCRIPTIVE and not name:
+        if (section in DESCRIPTIVE or section == "world") and not name:
             return getattr(self, section)
-        if section not in SECTIONS or not name:
-            raise ConfigError(key, "unknown key", "section.field, e.g. controller.force_gain")
-        obj = getattr(self, section)
+        if section not in self.sections or not name:
+            raise ConfigError(key, "unknown key",
+                              "section.field with section one of " + ", ".join(self.sections))
+        obj = self.sections[section]
         if not hasattr(obj, name):
             names = sorted(f.name for f in dataclasses.fields(obj))
             raise ConfigError(key, "unknown key", "one of " + ", ".join(names))
@@ -136,13 +175,12 @@ class Scenario:
     # -- output ----------------------------------------------------------------------
     def to_toml(self, comments: bool = True) -> str:
         """The fully resolved scenario as TOML, with units, meaning and source as comments."""
-        lines = []
+        lines = [f"world = {_toml_value(self.world)}"]
         for key in DESCRIPTIVE:
             lines.append(f"{key} = {_toml_value(getattr(self, key))}")
-        for section in SECTIONS:
+        for section, obj in self.sections.items():
             lines.append("")
             lines.append(f"[{section}]")
-            obj = getattr(self, section)
             for f in dataclasses.fields(obj):
                 text = f"{f.name} = {_toml_value(getattr(obj, f.name))}"
                 if comments:
@@ -173,41 +211,3 @@ def _toml_value(value: Any) -> str:
     raise TypeError(f"cannot write {value!r} as TOML")
 
 
-def _check_integrator(sc: Scenario) -> None:
-    """Refuse stiffness/damping that the fixed physics sub-step cannot integrate stably.
-
-    Semi-implicit Euler on ``m x'' = -k x - d x'`` is accurate for ``dt sqrt(k/m) << 1``
-    and stable for ``dt d / m < 2``; we demand ``dt sqrt(k/m) <= 0.2`` and
-    ``dt d / m <= 0.5`` so the simulated contact is faithful, not just bounded.
-    """
-    dt = sc.sim.period_s / sc.sim.substeps
-    m_master = sc.master.mass_kg + sc.operator.hand_mass_kg
-    checks = [
-        ("operator.hand_stiffness_n_per_m", sc.operator.hand_stiffness_n_per_m, m_master, "k"),
-        ("operator.hand_damping_n_s_per_m",
-         sc.operator.hand_damping_n_s_per_m + sc.master.viscous_n_s_per_m, m_master, "d"),
-        ("master.viscous_n_s_per_m", sc.master.viscous_n_s_per_m, m_master, "d"),
-        ("slave.viscous_n_s_per_m", sc.slave.viscous_n_s_per_m, sc.slave.mass_kg, "d"),
-    ]
-    if sc.environment.enabled:
-        checks += [
-            ("environment.stiffness_n_per_m", sc.environment.stiffness_n_per_m,
-             sc.slave.mass_kg, "k"),
-            ("environment.damping_n_s_per_m",
-             sc.environment.damping_n_s_per_m + sc.slave.viscous_n_s_per_m, sc.slave.mass_kg, "d"),
-        ]
-    for key, value, mass, kind in checks:
-        if kind == "k":
-            limit = mass * (0.2 / dt) ** 2
-            unit = "N/m"
-        else:
-            limit = 0.5 * mass / dt
-            unit = "N s/m"
-        if value > limit:
-            raise ConfigError(
-                key, f"{value:g} is too {'stiff' if kind == 'k' else 'damped'} for the physics "
-                f"sub-step {dt:g} s (raise sim.substeps)",
-                f"<= {limit:.4g} {unit} at sim.substeps = {sc.sim.substeps}")
-    if sc.sim.duration_s < sc.sim.period_s:
-        raise ConfigError("sim.duration_s", "shorter than one control period",
-                          f">= sim.period_s = {sc.sim.period_s:g} s")

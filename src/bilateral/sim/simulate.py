@@ -158,6 +158,14 @@ def simulate(scenario, batch: int | None = None, sweep: Mapping[str, Sequence[An
         up to that point.
     """
     scenarios = expand_batch(scenario, batch, sweep)
+    worlds = {sc.world for sc in scenarios}
+    if len(worlds) != 1:
+        raise ConfigError("world", f"a batch mixes worlds {sorted(worlds)}", "one world per batch")
+    return scenarios[0].spec.entry("simulate")(scenarios, progress)
+
+
+def simulate_bilateral(scenarios: list, progress: bool = False) -> Trajectory:
+    """Run a batch of ``bilateral``-world scenarios through :func:`engine.run_bilateral`."""
     a = assemble(scenarios)
     first = scenarios[0]
     every = first.sim.record_every
