@@ -1,0 +1,268 @@
+"""Configuration of a real-time run: the scenario, the real-time settings and the emulated channels.
+
+Both processes load the same :class:`RealtimeConfig`; the handshake compares
+:meth:`RealtimeConfig.digest` (SHA-256 of the resolved TOML) and refuses to start
+on a mismatch. The file form is::
+
+    [realtime]            # RealtimeParams
+    [control_channel]     # DelayParams, master -> slave (emulated on the slave's receive side)
+    [measurement_channel] # DelayParams, slave -> master (emulated on the master's receive side)
+
+next to the scenario (a preset name or TOML file, with ``--set`` changes). A
+scenario whose world has its own ``control_channel`` / ``measurement_channel``
+sections (the network world) supplies them; the real-time file must then not
+repeat them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from .._params import Params, allowed_text, param
+from ..errors import ConfigError
+from ..network.delay import DelayParams
+
+SCHEDULING = ("auto", "fifo", "normal")
+OPERATOR_SOURCES = ("hand", "script", "file")
+CHANNELS = ("control_channel", "measurement_channel")
+
+
+@dataclass(frozen=True)
+class RealtimeParams(Params):
+    """How the two processes run, talk and stay safe."""
+
+    watchdog_timeout_s: float = param(
+        0.1, lo=1e-3, hi=10.0, unit="s",
+        doc="a side goes safe when no new peer data arrived for this long",
+        source="field notes: EtherCAT 100 ms; must exceed the gaps of the emulated jitter "
+               "(checked: > variable delay + 10 periods)")
+    startup_timeout_s: float = param(
+        2.0, lo=0.01, hi=600.0, unit="s",
+        doc="the first peer data must arrive within this time after the start, "
+            "plus the emulated constant delay",
+        source="assumption: generous for a LAN; the loop is already running")
+    soft_start_s: float = param(0.5, lo=0.0, hi=60.0, unit="s",
+                                doc="currents ramp in linearly over this time after the first data",
+                                source="assumption: no jerk when the peers' states differ")
+    safe_ramp_s: float = param(0.2, lo=0.0, hi=60.0, unit="s",
+                               doc="in the safe state the current ramps to zero over this time, "
+                                   "then the device is disabled",
+                               source="field notes: EtherCAT outputs to zero/ramp/hold")
+    hold_bandwidth_rad_s: float = param(
+        20.0, lo=0.0, hi=1e4, unit="rad/s",
+        doc="slave safe hold: a_ref = -w^2 (x - x_hold) - 2 zeta w v",
+        source="assumption: half the differential-mode poles (40 rad/s), no overshoot")
+    hold_damping_ratio: float = param(1.0, lo=0.0, hi=10.0, unit="1",
+                                      doc="zeta of the safe hold", source="assumption: critical")
+    max_packet_age_s: float = param(
+        1.5, lo=1e-3, hi=600.0, unit="s",
+        doc="older packets are dropped (replay window in time; must exceed the emulated delay)",
+        source="assumption: 500 ms + 50 ms delays with a margin (checked)")
+    clock_tolerance_s: float = param(0.05, lo=0.0, hi=10.0, unit="s",
+                                     doc="packets stamped further than this in the future are dropped",
+                                     source="assumption: the handshake offset error is below RTT/2")
+    sequence_window: int = param(1024, lo=16, hi=2**20, unit="packets",
+                                 doc="sequence numbers further behind the newest are dropped",
+                                 source="assumption: > 50 ms of reordering at 1 kHz with margin")
+    max_datagrams_per_tick: int = param(64, lo=1, hi=10**5, unit="packets",
+                                        doc="at most this many datagrams are read per tick "
+                                            "(a flood cannot stall the loop)",
+                                        source="assumption: 1 expected, duplicates and bursts fit")
+    emulator_capacity: int = param(8192, lo=16, hi=10**7, unit="packets",
+                                   doc="packets the emulated network can hold in flight",
+                                   source="assumption: > (max delay / period) x 2 copies (checked)")
+    handshake_timeout_s: float = param(10.0, lo=0.1, hi=3600.0, unit="s",
+                                       doc="give up if the peer has not answered within this time")
+    start_delay_s: float = param(0.3, lo=0.01, hi=60.0, unit="s",
+                                 doc="the loops start this long after the handshake completes",
+                                 source="assumption: room for the START exchange to be repeated")
+    scheduling: str = param("auto", choices=SCHEDULING,
+                            doc="'auto': SCHED_FIFO and locked memory if permitted, else normal "
+                                "(said at start); 'fifo': refuse to run without; 'normal'")
+    fifo_priority: int = param(80, lo=1, hi=99, unit="", doc="SCHED_FIFO priority",
+                               source="assumption: above kernel threads' default 50")
+    spin_margin_s: float = param(3e-4, lo=0.0, hi=0.01, unit="s",
+                                 doc="normal scheduling: sleep until this long before the deadline, "
+                                     "then spin (never under FIFO)",
+                                 source="field notes: 170 µs-1 ms p99 wake-up lateness here")
+    log_flush_s: float = param(0.1, lo=1e-3, hi=10.0, unit="s",
+                               doc="the log is written and flushed in blocks of this duration",
+                               source="issue: a killed process loses at most a fraction of a second")
+    log_fsync: bool = param(True, doc="fsync each log block (durable against power loss too)")
+    operator_source: str = param("hand", choices=OPERATOR_SOURCES,
+                                 doc="master operator: 'hand' (simulated hand and intent), "
+                                     "'script' (handle moved exactly along the intent), "
+                                     "'file' (recorded intent through the simulated hand)")
+    operator_file: str = param("", doc="recorded intent for operator_source = 'file': an .npz "
+                                       "with t and x_int (or x_m), or a .csv with columns t, x")
+    estop_at_s: float = param(math.inf, lo=0.0, unit="s",
+                              doc="the master raises an e-stop at this time (scripted tests; "
+                                  "inf = never)")
+
+
+def _default_channel() -> DelayParams:
+    # no emulated delay unless asked for: a plain real-time run over the real network
+    return DelayParams(constant_s=0.0, variable="none", variable_s=0.0)
+
+
+def _section(cls: type, name: str, values: Any):
+    if not isinstance(values, dict):
+        raise ConfigError(name, "expected a table", f"[{name}] with keys")
+    names = {f.name for f in dataclasses.fields(cls)}
+    base = dataclasses.asdict(_default_channel()) if cls is DelayParams else {}
+    for key in values:
+        if key not in names:
+            raise ConfigError(f"{name}.{key}", "unknown key", "one of " + ", ".join(sorted(names)))
+    try:
+        return cls(**{**base, **values})
+    except ConfigError as err:
+        raise ConfigError(f"{name}.{err.key}", err.message, err.allowed) from None
+
+
+@dataclass(frozen=True)
+class RealtimeConfig:
+    """A scenario plus what the real-time run needs; identical on both sides.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    realtime : RealtimeParams
+    control_channel, measurement_channel : DelayParams
+        Emulated delay master → slave and slave → master.
+    """
+
+    scenario: Any
+    realtime: RealtimeParams
+    control_channel: DelayParams
+    measurement_channel: DelayParams
+
+    def __post_init__(self) -> None:
+        self.check()
+
+    @classmethod
+    def build(cls, scenario, data: dict[str, Any] | None = None) -> RealtimeConfig:
+        """From a scenario and the parsed real-time TOML (sections realtime and the channels)."""
+        data = dict(data or {})
+        for key in data:
+            if key not in ("realtime", *CHANNELS):
+                raise ConfigError(key, "unknown section of the real-time configuration",
+                                  "realtime, control_channel, measurement_channel")
+        rt = _section(RealtimeParams, "realtime", data.get("realtime", {}))
+        channels = {}
+        for name in CHANNELS:
+            in_scenario = name in scenario.sections
+            if in_scenario and name in data:
+                raise ConfigError(name, f"given twice (the scenario of world {scenario.world!r} "
+                                  "has it)", "set it in the scenario")
+            if in_scenario:
+                channels[name] = scenario.sections[name]
+            else:
+                channels[name] = _section(DelayParams, name, data.get(name, {}))
+        return cls(scenario, rt, channels["control_channel"], channels["measurement_channel"])
+
+    @classmethod
+    def from_toml(cls, scenario, text: str) -> RealtimeConfig:
+        try:
+            data = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as err:
+            raise ConfigError("realtime", f"not valid TOML: {err}") from None
+        return cls.build(scenario, data)
+
+    def with_changes(self, changes: dict[str, Any]) -> RealtimeConfig:
+        """Change dotted keys of the real-time sections (``realtime.watchdog_timeout_s``, ...)."""
+        data = self.to_dict()
+        for key, value in changes.items():
+            section, _, name = key.partition(".")
+            if section not in data or not name:
+                raise ConfigError(key, "unknown key", "realtime.*, control_channel.*, "
+                                  "measurement_channel.*")
+            data[section][name] = value
+        return RealtimeConfig.build(self.scenario, data)
+
+    def to_dict(self) -> dict[str, Any]:
+        out = {"realtime": dataclasses.asdict(self.realtime)}
+        for name in CHANNELS:
+            if name not in self.scenario.sections:
+                out[name] = dataclasses.asdict(getattr(self, name))
+        return out
+
+    def to_toml(self) -> str:
+        """The scenario and the real-time sections, fully resolved."""
+        from ..scenarios.schema import _toml_value
+
+        lines = [self.scenario.to_toml(comments=False).rstrip("\n")]
+        for section, values in self.to_dict().items():
+            lines += ["", f"[{section}]"]
+            lines += [f"{k} = {_toml_value(v)}" for k, v in values.items()]
+        return "\n".join(lines) + "\n"
+
+    def digest(self) -> bytes:
+        """SHA-256 of :meth:`to_toml`: what the handshake compares (32 bytes)."""
+        return hashlib.sha256(self.to_toml().encode("utf-8")).digest()
+
+    @property
+    def period_s(self) -> float:
+        return self.scenario.sim.period_s
+
+    def check(self) -> None:
+        """Constraints between sections: watchdog vs jitter, packet age vs delay, store size."""
+        rt = self.realtime
+        period = self.period_s
+        for name in CHANNELS:
+            ch = getattr(self, name)
+            jitter = ch.max_delay_s - ch.constant_s
+            spread = max(jitter, ch.duplicate_lag_s if ch.duplicate_probability > 0 else 0.0)
+            need = spread + 10 * period
+            if rt.watchdog_timeout_s <= need:
+                raise ConfigError(
+                    "realtime.watchdog_timeout_s",
+                    f"{rt.watchdog_timeout_s:g} s does not tolerate the {name} jitter "
+                    f"({jitter:g} s): newest-packet gaps reach the jitter width",
+                    f"> {need:g} s (jitter + 10 periods)")
+            worst = ch.max_delay_s + (ch.duplicate_lag_s if ch.duplicate_probability > 0 else 0.0)
+            if rt.max_packet_age_s <= worst + rt.clock_tolerance_s:
+                raise ConfigError("realtime.max_packet_age_s",
+                                  f"{rt.max_packet_age_s:g} s would drop every packet of the "
+                                  f"{name} (delay up to {worst:g} s)",
+                                  f"> {worst + rt.clock_tolerance_s:g} s")
+            in_flight = 2 * (worst / period + 1) + rt.max_datagrams_per_tick
+            if rt.emulator_capacity < in_flight:
+                raise ConfigError("realtime.emulator_capacity",
+                                  f"{rt.emulator_capacity} cannot hold the {name}'s packets in flight",
+                                  f">= {math.ceil(in_flight)}")
+        if rt.sequence_window * period <= rt.watchdog_timeout_s:
+            raise ConfigError("realtime.sequence_window",
+                              f"{rt.sequence_window} packets span less than the watchdog timeout",
+                              f"> {rt.watchdog_timeout_s / period:g}")
+        if rt.operator_source == "file" and not rt.operator_file:
+            raise ConfigError("realtime.operator_file", "empty", "a path, for operator_source = 'file'")
+
+
+def load_realtime_config(scenario, path: str | Path | None = None,
+                         changes: dict[str, Any] | None = None) -> RealtimeConfig:
+    """Scenario + optional real-time TOML file + dotted changes → :class:`RealtimeConfig`."""
+    text = ""
+    if path is not None:
+        try:
+            text = Path(path).read_text(encoding="utf-8")
+        except OSError as err:
+            raise ConfigError("realtime", f"cannot read {str(path)!r}: {err.strerror}",
+                              "a readable TOML file") from None
+    cfg = RealtimeConfig.from_toml(scenario, text)
+    return cfg.with_changes(changes) if changes else cfg
+
+
+def describe(params: Params) -> str:
+    """One line per field: name = value  # doc; allowed; source (for the docs)."""
+    out = []
+    for f in dataclasses.fields(params):
+        meta = f.metadata
+        out.append(f"{f.name} = {getattr(params, f.name)!r}  # {meta.get('doc', '')}; "
+                   f"allowed {allowed_text(meta)}")
+    return "\n".join(out)

@@ -1,0 +1,355 @@
+"""The receive and send side of one peer link: drain, check, emulate the network, keep the newest.
+
+Every tick :meth:`Link.poll` reads every datagram waiting on the (non-blocking)
+transport, at most ``max_datagrams_per_tick`` of them, and for each:
+
+1. checks it (:meth:`Codec.check`: length, magic, version, MAC), then the session
+   id and that its values are finite; whatever fails is dropped and counted;
+2. hands a DATA packet to the **emulated network**: it is released at
+   ``max(arrival, start + seq T + delay_s[seq])`` (the schedule of
+   :func:`bilateral.network.delay.packet_schedule`, indexed by the sender's tick;
+   a lost packet is dropped, a duplicated one released twice), so a 500 ms +
+   jitter channel runs on loopback, reproducibly, exactly as in the simulator;
+3. hands a control packet (ESTOP, BYE) straight to the side: control packets
+   bypass the emulated delay and loss (an e-stop should not be lost to an
+   emulation), but need their own strictly increasing sequence number and a
+   timestamp inside the age window.
+
+Then the released DATA packets pass the **replay window**: a packet older than
+``max_packet_age_s`` (or from the future beyond ``clock_tolerance_s``), or more
+than ``sequence_window`` sequence numbers behind the newest, is dropped; a
+sequence number already received (a duplicate or a replay) is dropped; an older
+packet seen for the first time (reordered) is counted ``late`` and not used.
+What remains is the newest packet, and only it is used (the receiver keeps the
+newest packet by sequence; it never invents one).
+
+The pending store and the window are preallocated arrays updated by compiled
+kernels, so nothing grows while the loop runs.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from . import packets
+
+COUNTERS = (
+    "rx_datagrams",       # datagrams read from the socket
+    "rx_truncated",       # wrong length
+    "rx_garbage",         # wrong magic
+    "rx_bad_version",
+    "rx_bad_mac",         # wrong key or altered
+    "rx_bad_kind",
+    "rx_wrong_session",   # valid MAC, another session (e.g. replayed from an earlier run)
+    "rx_bad_value",       # non-finite payload or sequence number out of range
+    "rx_repeated",        # a sequence number already received: duplicate or replay
+    "rx_outside_window",  # timestamp outside the age window, or sequence too far behind
+    "rx_late",            # older than the newest, first time seen (reordered): not used
+    "rx_newest",          # became the newest data (used by the controller)
+    "rx_control",         # accepted control packets (e-stop, bye)
+    "emu_lost",           # dropped by the emulated loss model
+    "emu_duplicated",     # extra copies made by the emulated duplication model
+    "emu_overflow",       # the emulator's pending store was full
+    "tx_packets",
+    "tx_errors",
+    "rx_flood_ticks",     # ticks on which the drain stopped at max_datagrams_per_tick
+)
+C = {name: j for j, name in enumerate(COUNTERS)}
+_CHECK_COUNTER = {packets.TRUNCATED: C["rx_truncated"], packets.GARBAGE: C["rx_garbage"],
+                  packets.BAD_VERSION: C["rx_bad_version"], packets.BAD_MAC: C["rx_bad_mac"],
+                  packets.BAD_KIND: C["rx_bad_kind"]}
+_MAX_SEQ = 2**62
+
+# rows of the newest-packet state (float64 array)
+R_SEQ, R_T_SEND, R_FLAGS, R_RELEASED_AT, R_T_ECHO = range(5)
+
+
+@njit(cache=True)
+def emulator_push(release_at, seq, t_send, t_echo, flags, values, count, r, s, ts, te, fl, v):
+    """Append one packet to the pending store; False if the store is full."""
+    n = count[0]
+    if n >= release_at.shape[0]:
+        return False
+    release_at[n] = r
+    seq[n] = s
+    t_send[n] = ts
+    t_echo[n] = te
+    flags[n] = fl
+    for j in range(values.shape[1]):
+        values[n, j] = v[j]
+    count[0] = n + 1
+    return True
+
+
+@njit(cache=True)
+def release_due(now, peer_offset, max_age, tolerance, window, release_at, seq, t_send, t_echo,
+                flags, values, count, seen, newest, current, counters, c_outside, c_repeated, c_late,
+                c_newest):
+    """Release the pending packets due at ``now`` through the replay window.
+
+    Parameters
+    ----------
+    now : float
+        Local clock, s.
+    peer_offset : float
+        Peer clock minus local clock, s (from the handshake).
+    max_age, tolerance : float
+        Age window ``-tolerance <= now - t_send_local <= max_age``, s.
+    window : int
+        Sequence window ``W``: a packet more than ``W`` behind the newest is dropped.
+    release_at, seq, t_send, t_echo, flags, values, count
+        The pending store (``count[0]`` entries); released entries are removed.
+    seen : ndarray of int64, shape (W,)
+        ``seen[s % W] == s`` iff sequence ``s`` was received.
+    newest : ndarray, shape (5,)
+        ``R_SEQ, R_T_SEND, R_FLAGS, R_RELEASED_AT, R_T_ECHO`` of the newest packet
+        (seq -1: none yet).
+    current : ndarray, shape (6,)
+        Values of the newest packet, updated in place.
+    counters : ndarray of int64
+        Counters, incremented at the given indices.
+
+    Returns
+    -------
+    int
+        Number of packets that became the newest.
+    """
+    fresh = 0
+    i = 0
+    while i < count[0]:
+        if release_at[i] > now:
+            i += 1
+            continue
+        s = seq[i]
+        age = now - (t_send[i] - peer_offset)
+        top = np.int64(newest[R_SEQ])
+        if age > max_age or age < -tolerance:
+            counters[c_outside] += 1
+        elif top >= 0 and s <= top - window:
+            counters[c_outside] += 1
+        elif seen[s % window] == s:
+            counters[c_repeated] += 1
+        else:
+            seen[s % window] = s
+            if s > top:
+                newest[R_SEQ] = s
+                newest[R_T_SEND] = t_send[i]
+                newest[R_FLAGS] = flags[i]
+                newest[R_RELEASED_AT] = now
+                newest[R_T_ECHO] = t_echo[i]
+                for j in range(current.shape[0]):
+                    current[j] = values[i, j]
+                counters[c_newest] += 1
+                fresh += 1
+            else:
+                counters[c_late] += 1
+        # remove entry i by moving the last one into its place
+        last = count[0] - 1
+        release_at[i] = release_at[last]
+        seq[i] = seq[last]
+        t_send[i] = t_send[last]
+        t_echo[i] = t_echo[last]
+        flags[i] = flags[last]
+        for j in range(values.shape[1]):
+            values[i, j] = values[last, j]
+        count[0] = last
+    return fresh
+
+
+class Link:
+    """One side's end of the link to its peer.
+
+    Parameters
+    ----------
+    transport : Transport
+        Non-blocking datagram transport (:class:`~bilateral.realtime.transport.UdpTransport`
+        or a mock).
+    codec : Codec
+    session : int
+        Session id agreed in the handshake.
+    peer_offset_s : float
+        Peer clock minus local clock, s.
+    start_local_s : float
+        Time of tick 0 in the local clock, s (both sides tick on the same grid).
+    period_s : float
+    params : RealtimeParams
+    schedule : PacketSchedule or None
+        Emulated delay of the incoming direction (None: no emulation).
+
+    Attributes
+    ----------
+    current : ndarray, shape (6,)
+        Values of the newest DATA packet.
+    newest : ndarray, shape (5,)
+        Its sequence number, send time (peer clock), flags, local release time and the
+        echo of this side's own send time.
+    counters : ndarray of int64, shape (len(COUNTERS),)
+    estop, bye : bool
+        An authenticated e-stop / goodbye was received.
+    """
+
+    def __init__(self, transport, codec: packets.Codec, session: int, peer_offset_s: float,
+                 start_local_s: float, period_s: float, params, schedule=None) -> None:
+        self.transport = transport
+        self.codec = codec
+        self.session = int(session)
+        self.peer_offset_s = float(peer_offset_s)
+        self.start_local_s = float(start_local_s)
+        self.period_s = float(period_s)
+        self.max_age_s = float(params.max_packet_age_s)
+        self.tolerance_s = float(params.clock_tolerance_s)
+        self.window = int(params.sequence_window)
+        self.max_datagrams = int(params.max_datagrams_per_tick)
+        cap = int(params.emulator_capacity)
+        self._release_at = np.zeros(cap)
+        self._seq = np.zeros(cap, dtype=np.int64)
+        self._t_send = np.zeros(cap)
+        self._t_echo = np.zeros(cap)
+        self._flags = np.zeros(cap, dtype=np.int64)
+        self._values = np.zeros((cap, packets.N_VALUES))
+        self._count = np.zeros(1, dtype=np.int64)
+        self._seen = np.full(self.window, -1, dtype=np.int64)
+        self.newest = np.array([-1.0, math.nan, 0.0, -math.inf, 0.0])
+        self.current = np.zeros(packets.N_VALUES)
+        self.counters = np.zeros(len(COUNTERS), dtype=np.int64)
+        self._rx = bytearray(2048)
+        self._tx = bytearray(packets.PACKET_SIZE)
+        self._ctrl_seq = 0
+        self._peer_ctrl_seq = -1
+        self.estop = False
+        self.bye = False
+        self.bye_flags = 0
+        if schedule is not None:
+            self._delay = np.ascontiguousarray(schedule.delay_s, dtype=float)
+            self._dup = np.ascontiguousarray(schedule.duplicate_delay_s, dtype=float)
+        else:
+            self._delay = None
+            self._dup = None
+        self._c = (C["rx_outside_window"], C["rx_repeated"], C["rx_late"], C["rx_newest"])
+
+    # -- receive ---------------------------------------------------------------------------
+    def poll(self, now: float) -> int:
+        """Drain the transport, release due packets; returns how many became the newest."""
+        counters = self.counters
+        got = 0
+        while got < self.max_datagrams:
+            n = self.transport.recv_into(self._rx)
+            if n <= 0:
+                break
+            got += 1
+            counters[0] += 1
+            self._accept(self._rx, n, now)
+        if got >= self.max_datagrams:
+            counters[C["rx_flood_ticks"]] += 1
+        c = self._c
+        return release_due(now, self.peer_offset_s, self.max_age_s, self.tolerance_s, self.window,
+                           self._release_at, self._seq, self._t_send, self._t_echo, self._flags,
+                           self._values,
+                           self._count, self._seen, self.newest, self.current, counters,
+                           c[0], c[1], c[2], c[3])
+
+    def _accept(self, buf: bytearray, n: int, now: float) -> None:
+        counters = self.counters
+        verdict = self.codec.check(buf, n)
+        if verdict != packets.OK:
+            counters[_CHECK_COUNTER[verdict]] += 1
+            return
+        kind, flags, session, seq, t_send, t_echo = packets.header(buf)
+        if session != self.session:
+            counters[C["rx_wrong_session"]] += 1
+            return
+        if not (math.isfinite(t_send) and math.isfinite(t_echo) and seq < _MAX_SEQ):
+            counters[C["rx_bad_value"]] += 1
+            return
+        if kind == packets.DATA:
+            vals = packets.values(buf)
+            if not all(map(math.isfinite, vals)):
+                counters[C["rx_bad_value"]] += 1
+                return
+            self._emulate(now, seq, t_send, t_echo, flags, vals)
+        elif kind in (packets.ESTOP, packets.BYE):
+            age = now - (t_send - self.peer_offset_s)
+            if age > self.max_age_s or age < -self.tolerance_s:
+                counters[C["rx_outside_window"]] += 1
+            elif seq <= self._peer_ctrl_seq:
+                counters[C["rx_repeated"]] += 1
+            else:
+                self._peer_ctrl_seq = seq
+                counters[C["rx_control"]] += 1
+                if kind == packets.ESTOP:
+                    self.estop = True
+                else:
+                    self.bye = True
+                    self.bye_flags = flags
+        # late handshake packets (a repeated HELLO, START) are authentic but no longer needed
+
+    def _emulate(self, now: float, seq: int, t_send: float, t_echo: float, flags: int, vals) -> None:
+        c = self.counters
+        store = (self._release_at, self._seq, self._t_send, self._t_echo, self._flags, self._values,
+                 self._count)
+        if self._delay is None:
+            if not emulator_push(*store, now, seq, t_send, t_echo, flags, vals):
+                c[C["emu_overflow"]] += 1
+            return
+        j = seq % self._delay.shape[0]
+        delay = self._delay[j]
+        if not math.isfinite(delay):
+            c[C["emu_lost"]] += 1
+            return
+        due = self.start_local_s + seq * self.period_s
+        if not emulator_push(*store, max(now, due + delay), seq, t_send, t_echo, flags, vals):
+            c[C["emu_overflow"]] += 1
+        dup = self._dup[j]
+        if math.isfinite(dup):
+            c[C["emu_duplicated"]] += 1
+            if not emulator_push(*store, max(now, due + dup), seq, t_send, t_echo, flags, vals):
+                c[C["emu_overflow"]] += 1
+
+    # -- state of the newest data ----------------------------------------------------------
+    @property
+    def has_data(self) -> bool:
+        return self.newest[R_SEQ] >= 0
+
+    def age_s(self, now: float) -> float:
+        """Age of the newest data: local time minus its send time in the local clock, s."""
+        return now - (self.newest[R_T_SEND] - self.peer_offset_s)
+
+    @property
+    def rtt_s(self) -> float:
+        """Round trip seen by the newest packet: its release minus the echoed own send time, s."""
+        echo = self.newest[R_T_ECHO]
+        return self.newest[R_RELEASED_AT] - echo if echo > 0.0 else math.nan
+
+    @property
+    def pending(self) -> int:
+        """Packets held by the emulated network."""
+        return int(self._count[0])
+
+    # -- send ------------------------------------------------------------------------------
+    def send_data(self, seq: int, flags: int, t_send: float, values) -> None:
+        """Send one DATA packet carrying ``values`` (6 floats); echoes the newest peer timestamp."""
+        t_echo = self.newest[R_T_SEND]
+        self.codec.encode_values(self._tx, packets.DATA, flags, self.session, seq, t_send,
+                                 t_echo if t_echo == t_echo else 0.0, values)
+        self._send()
+
+    def send_control(self, kind: int, flags: int, t_send: float) -> None:
+        """Send an ESTOP or BYE with the next control sequence number."""
+        self._ctrl_seq += 1
+        self.codec.encode_values(self._tx, kind, flags, self.session, self._ctrl_seq, t_send, 0.0,
+                                 _ZEROS)
+        self._send()
+
+    def _send(self) -> None:
+        try:
+            self.transport.send(self._tx)
+            self.counters[C["tx_packets"]] += 1
+        except OSError:
+            # the peer's port closed (ICMP unreachable) or the buffer is full: the watchdogs cope
+            self.counters[C["tx_errors"]] += 1
+
+
+_ZEROS = (0.0,) * packets.N_VALUES

@@ -1,0 +1,150 @@
+"""The run log: fixed-size binary records, written durably while the loop runs.
+
+File layout::
+
+    b"BLRTLOG1"  uint32 n  n bytes of UTF-8 JSON header  records...
+
+The header holds the role, the fields, the period, the resolved configuration
+and its hash. Each record is one tick: ``len(FIELDS)`` little-endian float64
+(integers are exact below 2**53). The loop fills preallocated blocks of
+``log_flush_s`` worth of records; a writer thread appends each full block,
+flushes and (optionally) fsyncs it, so the loop never waits on the disk and a
+killed process loses at most the block being filled (about 0.1 s) — the reader
+drops a torn last record. If the disk falls behind by every block, records are
+dropped and counted (``log_dropped``) rather than blocking the loop.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import queue
+import struct
+import threading
+from pathlib import Path
+
+import numpy as np
+
+from .link import COUNTERS
+
+MAGIC = b"BLRTLOG1"
+
+FIELDS = (
+    "k", "t", "lateness_s", "compute_s", "work_s", "mode", "causes", "overruns", "log_dropped",
+    "x_true", "v_true", "f_ext", "x_int",
+    "x_enc", "v_hat", "d_hat", "f_hat", "a_ref", "i_cmd", "ramp",
+    "remote_seq", "remote_age_s", "rtt_s", "r0", "r1", "r2", "r3", "r4", "r5",
+    *COUNTERS,
+)
+F = {name: j for j, name in enumerate(FIELDS)}
+N_FIELDS = len(FIELDS)
+COUNTER0 = F[COUNTERS[0]]
+RECORD_BYTES = 8 * N_FIELDS
+
+
+class LogWriter:
+    """Append-only run log with a background writer.
+
+    Parameters
+    ----------
+    path : Path
+    header : dict
+        JSON-serialisable description (role, config, ...); FIELDS are added.
+    block_records : int
+        Records per block (``log_flush_s / period``).
+    n_blocks : int
+        Blocks in the ring: how far the disk may lag behind, in blocks.
+    fsync : bool
+        fsync every block.
+    """
+
+    def __init__(self, path: str | Path, header: dict, block_records: int, n_blocks: int = 16,
+                 fsync: bool = True) -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._file = open(self.path, "wb")
+        head = json.dumps({**header, "fields": list(FIELDS), "record_bytes": RECORD_BYTES}).encode()
+        self._file.write(MAGIC + struct.pack("<I", len(head)) + head)
+        self._file.flush()
+        os.fsync(self._file.fileno())
+        self._blocks = np.full((n_blocks, block_records, N_FIELDS), np.nan)
+        self._busy = [False] * n_blocks
+        self._block = 0
+        self._fill = 0
+        self.dropped = 0
+        self.records = 0
+        self._fsync = fsync
+        self._queue: queue.SimpleQueue = queue.SimpleQueue()
+        self._thread = threading.Thread(target=self._writer, name="bilateral-log", daemon=True)
+        self._thread.start()
+        self._closed = False
+
+    def row(self) -> np.ndarray | None:
+        """The next record to fill (a view), or None when every block waits for the disk."""
+        if self._busy[self._block]:
+            self.dropped += 1
+            return None
+        return self._blocks[self._block, self._fill]
+
+    def commit(self) -> None:
+        """The row returned by :meth:`row` is complete."""
+        if self._busy[self._block]:
+            return
+        self.records += 1
+        self._fill += 1
+        if self._fill == self._blocks.shape[1]:
+            self._hand_over(self._fill)
+
+    def _hand_over(self, n: int) -> None:
+        b = self._block
+        self._busy[b] = True
+        self._queue.put((b, n))
+        self._block = (b + 1) % self._blocks.shape[0]
+        self._fill = 0
+
+    def _writer(self) -> None:
+        while True:
+            item = self._queue.get()
+            if item is None:
+                return
+            b, n = item
+            self._file.write(memoryview(self._blocks[b, :n]).cast("B"))
+            self._file.flush()
+            if self._fsync:
+                os.fsync(self._file.fileno())
+            self._busy[b] = False
+
+    def close(self) -> None:
+        """Write what is left, flush, fsync and close (idempotent)."""
+        if self._closed:
+            return
+        self._closed = True
+        if self._fill and not self._busy[self._block]:
+            self._hand_over(self._fill)
+        self._queue.put(None)
+        self._thread.join()
+        self._file.flush()
+        os.fsync(self._file.fileno())
+        self._file.close()
+
+
+def read_log(path: str | Path) -> tuple[dict, np.ndarray]:
+    """``(header, records)`` of a run log; ``records`` has shape ``(n, len(fields))``.
+
+    A torn last record (a killed process) is dropped.
+    """
+    data = Path(path).read_bytes()
+    if data[:8] != MAGIC or len(data) < 12:
+        raise ValueError(f"{path}: not a bilateral real-time log")
+    (n_head,) = struct.unpack_from("<I", data, 8)
+    header = json.loads(data[12:12 + n_head].decode())
+    width = len(header["fields"])
+    body = data[12 + n_head:]
+    n = len(body) // (8 * width)
+    records = np.frombuffer(body[: n * 8 * width], dtype="<f8").reshape(n, width)
+    return header, records
+
+
+def column(header: dict, records: np.ndarray, name: str) -> np.ndarray:
+    """One field of every record."""
+    return records[:, header["fields"].index(name)]

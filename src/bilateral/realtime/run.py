@@ -1,0 +1,263 @@
+"""Run one side in real time: warm up, handshake, the periodic loop, shut down, report.
+
+The loop is periodic on absolute deadlines ``start + k T``: it waits for the
+deadline (:class:`~bilateral.realtime.timing.Waiter`), runs :meth:`Side.tick`,
+and goes on to ``k + 1``. A tick that wakes a whole period or more late is an
+*overrun*: the missed ticks are skipped and counted, never caught up in a burst.
+While the loop runs the garbage collector is frozen and disabled, every array
+is preallocated, and nothing is printed; the log is written by a background
+thread.
+"""
+
+from __future__ import annotations
+
+import gc
+import json
+import math
+import signal
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import packets
+from .config import RealtimeConfig
+from .controllers import make_side_controller
+from .devices import make_device
+from .handshake import master_handshake, slave_handshake
+from .link import COUNTERS, Link
+from .log import LogWriter
+from .side import MODE_NAMES, SAFE, Side, cause_names
+from .timing import MonotonicClock, Waiter, enter_realtime, leave_realtime, percentiles_us
+from .transport import MockTransport, UdpTransport
+
+EXIT_OK, EXIT_SAFE_STOP, EXIT_HANDSHAKE = 0, 4, 5
+
+
+@dataclass
+class RunResult:
+    """What a side reports at the end (also written to ``ROLE.summary.json``)."""
+
+    role: str
+    exit_code: int
+    summary: dict = field(default_factory=dict)
+
+
+def incoming_schedule(config: RealtimeConfig, role: str):
+    """The emulated delay schedule of the channel this side receives on (None: no emulation)."""
+    from ..network.delay import packet_schedule
+
+    name = "measurement_channel" if role == "master" else "control_channel"
+    channel = getattr(config, name)
+    if (channel.max_delay_s == 0.0 and channel.loss == "none"
+            and channel.duplicate_probability == 0.0):
+        return None
+    sc = config.scenario
+    period = sc.sim.period_s
+    n = int(math.ceil(sc.sim.duration_s / period)) + int(math.ceil(1.0 / period)) + 16
+    # one seed per direction, reproducible from the scenario's seed
+    seed = sc.sim.seed * 2 + (0 if name == "control_channel" else 1)
+    return packet_schedule(channel, n, period, seed)
+
+
+def warm_up(config: RealtimeConfig, role: str, ticks: int = 50) -> None:
+    """Compile every kernel the loop calls before the loop starts (numba compiles on first call)."""
+    from .timing import FakeClock
+
+    clock = FakeClock()
+    end = MockTransport()
+    codec = packets.Codec(b"w" * 32)
+    link = Link(end, codec, 1, 0.0, 0.0, config.period_s, config.realtime,
+                incoming_schedule(config, role))
+    device = make_device("sim", config, role)
+    side = Side(role, config, device, make_side_controller(config, role), link, clock, 0.0)
+    buf = bytearray(packets.PACKET_SIZE)
+    for k in range(ticks):
+        codec.encode_values(buf, packets.DATA, 0, 1, k, clock.now(), 0.0, (0.0,) * packets.N_VALUES)
+        end.inject(buf)
+        side.tick(k, clock.now())
+        clock.advance(config.period_s)
+    side.request_shutdown()
+    k = ticks
+    while not side.finished and k < ticks + 10_000:
+        side.tick(k, clock.now())
+        clock.advance(config.period_s)
+        k += 1
+
+
+def _summary(side: Side, status, lateness, compute, work, n_ticks: int, session, log_path) -> dict:
+    counters = {name: int(side.link.counters[j]) for j, name in enumerate(COUNTERS)}
+    n = min(n_ticks, lateness.shape[0])
+    return {
+        "role": side.role,
+        "scheduling": status.message,
+        "fifo": status.fifo,
+        "locked_memory": status.locked_memory,
+        "ticks": int(n_ticks),
+        "overruns": int(side.overruns),
+        "lateness": percentiles_us(lateness[:n]),
+        "compute": percentiles_us(compute[:n]),
+        "work": percentiles_us(work[:n]),
+        "mode": MODE_NAMES[side.mode],
+        "entry_causes": cause_names(side.entry_causes),
+        "causes": cause_names(side.causes),
+        "packets": counters,
+        "handshake_rtt_s": session.rtt_s,
+        "peer_offset_s": session.peer_offset_s,
+        "log": str(log_path) if log_path is not None else None,
+        "log_records": int(side.log.records) if side.log is not None else 0,
+        "log_dropped": int(side.log.dropped) if side.log is not None else 0,
+    }
+
+
+def format_summary(s: dict) -> str:
+    """A short human-readable report of a summary."""
+    lat, comp = s["lateness"], s["compute"]
+    p = s["packets"]
+    drops = {k: v for k, v in p.items() if v and k not in ("rx_datagrams", "rx_newest", "tx_packets")}
+    return "\n".join([
+        f"{s['role']}: {s['ticks']} ticks, {s['overruns']} overruns; {s['scheduling']}",
+        f"  lateness p50 {lat['p50_us']:.1f} µs, p99 {lat['p99_us']:.1f} µs, "
+        f"p99.9 {lat['p99.9_us']:.1f} µs, max {lat['max_us']:.1f} µs",
+        f"  controller+observer compute p50 {comp['p50_us']:.1f} µs, p99 {comp['p99_us']:.1f} µs",
+        f"  packets: sent {p['tx_packets']}, received {p['rx_datagrams']}, used {p['rx_newest']}; "
+        + (", ".join(f"{k} {v}" for k, v in drops.items()) or "nothing dropped"),
+        f"  ended {s['mode']}: " + (", ".join(s["entry_causes"]) or "-")
+        + (f"; log {s['log']} ({s['log_records']} records)" if s["log"] else ""),
+    ])
+
+
+def run_side(role: str, config: RealtimeConfig, key: bytes, listen: tuple[str, int],
+             peer: tuple[str, int] | None, out_dir: Path | None, device_spec: str = "sim",
+             quiet: bool = False) -> RunResult:
+    """Run the master or the slave until the end of the scenario, a stop or a fault.
+
+    Returns a :class:`RunResult` whose ``exit_code`` is 0 for a normal end (the
+    scenario's duration, SIGINT/SIGTERM, or the peer's normal end), 4 for a stop
+    in the safe state for any other cause (watchdog, e-stop, fault), 5 when the
+    handshake timed out. A configuration mismatch raises ConfigError.
+    """
+    from .handshake import HandshakeTimeout
+
+    def say(text: str) -> None:
+        if not quiet:
+            print(text, file=sys.stderr, flush=True)
+
+    rt = config.realtime
+    period = config.period_s
+    codec = packets.Codec(key)
+    digest = config.digest()
+    say(f"{role}: configuration {digest.hex()[:16]}…, period {period * 1e3:g} ms, "
+        f"duration {config.scenario.sim.duration_s:g} s; compiling…")
+    warm_up(config, role)
+    device = make_device(device_spec, config, role)
+    controller = make_side_controller(config, role)
+    schedule = incoming_schedule(config, role)
+    transport = UdpTransport(listen, peer)
+    clock = MonotonicClock()
+    status = enter_realtime(rt.scheduling, rt.fifo_priority)
+    say(f"{role}: {status.message}")
+    stop = {"shutdown": False, "estop": False}
+
+    def on_stop(signum, frame):  # noqa: ARG001
+        stop["shutdown"] = True
+
+    def on_estop(signum, frame):  # noqa: ARG001
+        stop["estop"] = True
+
+    old = {s: signal.signal(s, on_stop) for s in (signal.SIGINT, signal.SIGTERM)}
+    old[signal.SIGUSR1] = signal.signal(signal.SIGUSR1, on_estop)
+    log = None
+    try:
+        say(f"{role}: listening on {transport.address[0]}:{transport.address[1]}"
+            + (f", peer {peer[0]}:{peer[1]}" if peer else "") + "; handshake…")
+        shake = master_handshake if role == "master" else slave_handshake
+        try:
+            session = shake(transport, codec, clock, digest, period, rt)
+        except HandshakeTimeout as err:
+            say(f"{role}: handshake failed: {err}")
+            return RunResult(role, EXIT_HANDSHAKE, {"error": str(err)})
+        say(f"{role}: session {session.session:08x}, peer clock offset "
+            f"{session.peer_offset_s * 1e6:.1f} µs; running")
+        log_path = None
+        if out_dir is not None:
+            out_dir = Path(out_dir)
+            out_dir.mkdir(parents=True, exist_ok=True)
+            (out_dir / "config.toml").write_text(config.to_toml(), encoding="utf-8")
+            log_path = out_dir / f"{role}.log"
+            block = max(1, int(round(rt.log_flush_s / period)))
+            log = LogWriter(log_path, {"role": role, "period_s": period, "config": config.to_toml(),
+                                       "config_hash": digest.hex(), "session": session.session,
+                                       "scheduling": status.message}, block, fsync=rt.log_fsync)
+        link = Link(transport, codec, session.session, session.peer_offset_s, session.start_local_s,
+                    period, rt, schedule)
+        side = Side(role, config, device, controller, link, clock, session.start_local_s, log)
+        n_max = int(math.ceil((config.scenario.sim.duration_s + rt.safe_ramp_s
+                               + rt.startup_timeout_s + 1.0) / period))
+        lateness = np.full(n_max, np.nan)
+        compute = np.full(n_max, np.nan)
+        work = np.full(n_max, np.nan)
+        waiter = Waiter(0.0 if status.fifo else rt.spin_margin_s)
+        n_ticks = _loop(side, waiter, clock, session.start_local_s, period, stop, lateness, compute,
+                        work)
+        side.say_goodbye(clock.now())
+        summary = _summary(side, status, lateness, compute, work, n_ticks, session, log_path)
+    except BaseException:
+        device.write_current(0.0)
+        device.disable()
+        raise
+    finally:
+        device.disable()
+        for s, handler in old.items():
+            signal.signal(s, handler)
+        if status.fifo or status.locked_memory:
+            leave_realtime()
+        transport.close()
+        if log is not None:
+            log.close()
+    if out_dir is not None:
+        summary["log_records"] = int(log.records)
+        (Path(out_dir) / f"{role}.summary.json").write_text(json.dumps(summary, indent=2) + "\n",
+                                                              encoding="utf-8")
+    say(format_summary(summary))
+    code = EXIT_SAFE_STOP if side.faulted else EXIT_OK
+    return RunResult(role, code, summary)
+
+
+def _loop(side: Side, waiter: Waiter, clock, start_s: float, period_s: float, stop: dict,
+          lateness: np.ndarray, compute: np.ndarray, work: np.ndarray) -> int:
+    """The periodic loop; returns the number of ticks run. Nothing here allocates arrays or prints."""
+    n_max = lateness.shape[0]
+    k = 0
+    ticks = 0
+    gc.collect()
+    gc.freeze()
+    gc.disable()
+    try:
+        while side.mode != SAFE:
+            deadline = start_s + k * period_s
+            waiter.wait(deadline)
+            now = clock.now()
+            late = now - deadline
+            if late >= period_s:
+                # overrun: skip to the current period, never a burst of catch-up ticks
+                missed = int(late // period_s)
+                k += missed
+                side.overruns += missed
+                late -= missed * period_s
+            if stop["shutdown"]:
+                side.request_shutdown()
+            if stop["estop"]:
+                side.request_estop()
+            side.tick(k, now, late)
+            j = ticks % n_max
+            lateness[j] = late
+            compute[j] = side.last_compute_s
+            work[j] = clock.now() - now
+            ticks += 1
+            k += 1
+    finally:
+        gc.enable()
+        gc.unfreeze()
+    return ticks

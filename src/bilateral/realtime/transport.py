@@ -1,0 +1,122 @@
+"""Datagram transports: non-blocking UDP, and an in-memory pair for tests.
+
+A transport has three methods: ``send(data)`` to the peer, ``recv_into(buf) -> n``
+(0 when nothing is waiting; never blocks) and ``close()``. The UDP transport
+learns its peer from the handshake (:meth:`UdpTransport.set_peer`).
+"""
+
+from __future__ import annotations
+
+import collections
+import socket
+
+from ..errors import ConfigError
+
+RECEIVE_BUFFER_BYTES = 1 << 20  # the default (~256 datagrams) silently drops bursts
+
+
+def parse_address(text: str, key: str) -> tuple[str, int]:
+    """``"HOST:PORT"`` → ``(host, port)``; :class:`ConfigError` naming ``key`` otherwise."""
+    host, sep, port = str(text).rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 <= int(port) <= 65535:
+        raise ConfigError(key, f"{text!r} is not HOST:PORT", "e.g. 127.0.0.1:9000, 0.0.0.0:9000")
+    return host.strip("[]"), int(port)
+
+
+class UdpTransport:
+    """A non-blocking UDP socket bound to ``listen`` and sending to one peer.
+
+    Parameters
+    ----------
+    listen : (host, port)
+        Local address (port 0: any free port).
+    peer : (host, port), optional
+        Where to send; the slave learns it from the master's first authenticated HELLO.
+    """
+
+    def __init__(self, listen: tuple[str, int], peer: tuple[str, int] | None = None) -> None:
+        family = socket.AF_INET6 if ":" in listen[0] else socket.AF_INET
+        self.sock = socket.socket(family, socket.SOCK_DGRAM)
+        try:
+            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECEIVE_BUFFER_BYTES)
+        except OSError:
+            pass  # a smaller buffer still works; bursts beyond it are lost and the watchdog copes
+        self.sock.bind(listen)
+        self.sock.setblocking(False)
+        self.peer = peer
+        self.last_sender: tuple | None = None
+
+    @property
+    def address(self) -> tuple[str, int]:
+        return self.sock.getsockname()[:2]
+
+    def set_peer(self, peer) -> None:
+        self.peer = tuple(peer)
+
+    def send(self, data) -> None:
+        if self.peer is not None:
+            self.sock.sendto(data, self.peer)
+
+    def recv_into(self, buf) -> int:
+        try:
+            n, sender = self.sock.recvfrom_into(buf)
+        except (BlockingIOError, InterruptedError):
+            return 0
+        except OSError:
+            # e.g. ECONNREFUSED reported for an earlier send: nothing to read now
+            return 0
+        self.last_sender = sender
+        # a datagram longer than the buffer is truncated by the kernel: report it as too long
+        return n if n < len(buf) else len(buf) + 1
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+class MockTransport:
+    """One end of an in-memory datagram pair (see :func:`mock_pair`).
+
+    ``outbox_hook(data) -> list[bytes]`` may rewrite what is sent (drop, duplicate,
+    corrupt): faults are injected there. ``inject(data)`` places a datagram in
+    this end's inbox directly (an attacker on the wire).
+    """
+
+    def __init__(self) -> None:
+        self.inbox: collections.deque[bytes] = collections.deque()
+        self.peer: MockTransport | None = None
+        self.outbox_hook = None
+        self.sent = 0
+        self.closed = False
+
+    def send(self, data) -> None:
+        if self.closed:
+            raise OSError("closed")
+        data = bytes(data)
+        self.sent += 1
+        out = [data] if self.outbox_hook is None else self.outbox_hook(data)
+        if self.peer is not None and not self.peer.closed:
+            self.peer.inbox.extend(out)
+
+    def inject(self, data: bytes) -> None:
+        self.inbox.append(bytes(data))
+
+    def recv_into(self, buf) -> int:
+        if not self.inbox:
+            return 0
+        data = self.inbox.popleft()
+        n = min(len(data), len(buf))
+        buf[:n] = data[:n]
+        return n if len(data) < len(buf) else len(buf) + 1
+
+    def set_peer(self, peer) -> None:
+        pass
+
+    def close(self) -> None:
+        self.closed = True
+
+
+def mock_pair() -> tuple[MockTransport, MockTransport]:
+    """Two connected in-memory transports ``(master_end, slave_end)``."""
+    a, b = MockTransport(), MockTransport()
+    a.peer, b.peer = b, a
+    return a, b
