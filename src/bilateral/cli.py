@@ -1,4 +1,4 @@
-"""Command line: ``bilateral list | show | run | demo``.
+"""Command line: ``bilateral list | show | run | demo | rt | plot``.
 
 A thin layer over the API: every command maps to ``load_scenario``,
 ``Scenario.with_changes``, ``simulate`` and the metrics and figures. Errors in
@@ -137,6 +137,21 @@ def _cmd_demo(args) -> int:
     return 0
 
 
+def _cmd_rt(args) -> int:
+    from .realtime import command
+
+    if args.role == "keygen":
+        return command.keygen(args.key_file)
+    return command.run_rt(args.role, args.name, _parse_set(args.set), args.rt_config, args.key,
+                          args.listen, args.peer, args.out, args.device)
+
+
+def _cmd_plot(args) -> int:
+    from .realtime import command
+
+    return command.plot(args.path)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="bilateral",
@@ -161,6 +176,40 @@ def build_parser() -> argparse.ArgumentParser:
     demo = sub.add_parser("demo", help="run the main experiment and say where its results are")
     demo.add_argument("--out", type=Path, default=None)
     demo.set_defaults(func=_cmd_demo)
+    rt = sub.add_parser("rt", help="run the master or the slave in real time over UDP "
+                                   "(see docs/realtime.md)")
+    rt_sub = rt.add_subparsers(dest="role", required=True)
+    for role in ("master", "slave"):
+        side = rt_sub.add_parser(role, help=f"run the {role} side")
+        side.add_argument("name", help="preset name or path to a .toml scenario (same on both sides)")
+        side.add_argument("--key", type=Path, required=True,
+                          help="shared key file (bilateral rt keygen FILE)")
+        if role == "slave":
+            side.add_argument("--listen", required=True, metavar="HOST:PORT",
+                              help="address to listen on, e.g. 0.0.0.0:9000")
+            side.set_defaults(peer=None)
+        else:
+            side.add_argument("--peer", required=True, metavar="HOST:PORT",
+                              help="the slave's address")
+            side.add_argument("--listen", default=None, metavar="HOST:PORT",
+                              help="local address (default: any, a free port)")
+        side.add_argument("--rt-config", type=Path, default=None,
+                          help="TOML with [realtime], [control_channel], [measurement_channel]")
+        side.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                          help="change a scenario or real-time field, e.g. "
+                               "--set realtime.watchdog_timeout_s=0.2 (repeatable)")
+        side.add_argument("--out", type=Path, default=None,
+                          help="run folder for the log (default bilateral-out/rt-NAME)")
+        side.add_argument("--device", default="sim",
+                          help="'sim' (simulated plant) or package.module:Class of a driver")
+        side.set_defaults(func=_cmd_rt)
+    keygen = rt_sub.add_parser("keygen", help="write a new shared key file")
+    keygen.add_argument("key_file", type=Path)
+    keygen.set_defaults(func=_cmd_rt)
+    plot = sub.add_parser("plot", help="turn a real-time run's logs into a trajectory, "
+                                       "metrics and figures")
+    plot.add_argument("path", type=Path, help="run folder (or one of its .log files)")
+    plot.set_defaults(func=_cmd_plot)
     return parser
 
 

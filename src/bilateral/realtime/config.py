@@ -236,10 +236,6 @@ class RealtimeConfig:
                 raise ConfigError("realtime.emulator_capacity",
                                   f"{rt.emulator_capacity} cannot hold the {name}'s packets in flight",
                                   f">= {math.ceil(in_flight)}")
-        if rt.sequence_window * period <= rt.watchdog_timeout_s:
-            raise ConfigError("realtime.sequence_window",
-                              f"{rt.sequence_window} packets span less than the watchdog timeout",
-                              f"> {rt.watchdog_timeout_s / period:g}")
         if rt.operator_source == "file" and not rt.operator_file:
             raise ConfigError("realtime.operator_file", "empty", "a path, for operator_source = 'file'")
 

@@ -21,7 +21,6 @@ with REFUSE before it stops).
 from __future__ import annotations
 
 import secrets
-import time
 from dataclasses import dataclass
 
 from ..errors import ConfigError
@@ -57,7 +56,7 @@ def _mismatch(own_hash: bytes, own_period: float, peer_hash: bytes, peer_period:
 
 
 def master_handshake(transport, codec: packets.Codec, clock, config_hash: bytes, period_s: float,
-                     params, sleep=time.sleep) -> Session:
+                     params) -> Session:
     """Run the master's side of the handshake; returns the agreed :class:`Session`."""
     session = secrets.randbits(32) or 1
     tx = bytearray(packets.PACKET_SIZE)
@@ -96,7 +95,8 @@ def master_handshake(transport, codec: packets.Codec, clock, config_hash: bytes,
                 if 0.0 <= rtt < params.handshake_timeout_s:
                     samples.append((rtt, t_send - 0.5 * (t_echo + t3)))
                     next_send = t3  # next probe at once
-        sleep(0.0005)
+        # block on the socket: the answer is stamped the moment it arrives (offset error < RTT/2)
+        transport.wait(max(0.0, next_send - clock.now()))
     rtt, offset = min(samples)
     start = clock.now() + params.start_delay_s
     next_send = clock.now()
@@ -118,11 +118,11 @@ def master_handshake(transport, codec: packets.Codec, clock, config_hash: bytes,
             if sess == session and kind == packets.START_ACK:
                 return Session(session, offset, start, rtt)
         else:
-            sleep(0.0005)
+            transport.wait(max(0.0, next_send - clock.now()))
 
 
 def slave_handshake(transport, codec: packets.Codec, clock, config_hash: bytes, period_s: float,
-                    params, sleep=time.sleep) -> Session:
+                    params) -> Session:
     """Run the slave's side: answer HELLOs, refuse a mismatch, acknowledge the start time.
 
     Returns shortly before the agreed start (it keeps acknowledging repeated
@@ -142,7 +142,7 @@ def slave_handshake(transport, codec: packets.Codec, clock, config_hash: bytes, 
             raise HandshakeTimeout(f"no master within {params.handshake_timeout_s:g} s")
         n = transport.recv_into(rx)
         if n <= 0:
-            sleep(0.0005)
+            transport.wait(RESEND_S)
             continue
         if codec.check(rx, n) != packets.OK:
             continue

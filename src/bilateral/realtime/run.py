@@ -33,6 +33,8 @@ from .timing import MonotonicClock, Waiter, enter_realtime, leave_realtime, perc
 from .transport import MockTransport, UdpTransport
 
 EXIT_OK, EXIT_SAFE_STOP, EXIT_HANDSHAKE = 0, 4, 5
+# seed streams of the two channels, as in the network simulation (sim/network_simulate.py)
+CONTROL_STREAM, MEASUREMENT_STREAM = 1, 2
 
 
 @dataclass
@@ -55,10 +57,11 @@ def incoming_schedule(config: RealtimeConfig, role: str):
         return None
     sc = config.scenario
     period = sc.sim.period_s
-    n = int(math.ceil(sc.sim.duration_s / period)) + int(math.ceil(1.0 / period)) + 16
-    # one seed per direction, reproducible from the scenario's seed
-    seed = sc.sim.seed * 2 + (0 if name == "control_channel" else 1)
-    return packet_schedule(channel, n, period, seed)
+    # the simulator's schedule exactly: as many packets as samples, the same seed streams
+    # (sim.seed, 1) and (sim.seed, 2); ticks past the end (the shutdown ramp) wrap around
+    n = int(round(sc.sim.duration_s / period)) + 1
+    stream = CONTROL_STREAM if name == "control_channel" else MEASUREMENT_STREAM
+    return packet_schedule(channel, n, period, (sc.sim.seed, stream))
 
 
 def warm_up(config: RealtimeConfig, role: str, ticks: int = 50) -> None:
@@ -188,6 +191,7 @@ def run_side(role: str, config: RealtimeConfig, key: bytes, listen: tuple[str, i
             log_path = out_dir / f"{role}.log"
             block = max(1, int(round(rt.log_flush_s / period)))
             log = LogWriter(log_path, {"role": role, "period_s": period, "config": config.to_toml(),
+                                       "scenario": config.scenario.to_toml(comments=False),
                                        "config_hash": digest.hex(), "session": session.session,
                                        "scheduling": status.message}, block, fsync=rt.log_fsync)
         link = Link(transport, codec, session.session, session.peer_offset_s, session.start_local_s,

@@ -1,14 +1,17 @@
 """Datagram transports: non-blocking UDP, and an in-memory pair for tests.
 
-A transport has three methods: ``send(data)`` to the peer, ``recv_into(buf) -> n``
-(0 when nothing is waiting; never blocks) and ``close()``. The UDP transport
+A transport has four methods: ``send(data)`` to the peer, ``recv_into(buf) -> n``
+(0 when nothing is waiting; never blocks), ``wait(timeout_s)`` (block until
+something arrives; used by the handshake, never by the loop) and ``close()``. The UDP transport
 learns its peer from the handshake (:meth:`UdpTransport.set_peer`).
 """
 
 from __future__ import annotations
 
 import collections
+import select
 import socket
+import time
 
 from ..errors import ConfigError
 
@@ -69,6 +72,10 @@ class UdpTransport:
         # a datagram longer than the buffer is truncated by the kernel: report it as too long
         return n if n < len(buf) else len(buf) + 1
 
+    def wait(self, timeout_s: float) -> None:
+        """Block until a datagram is waiting or ``timeout_s`` passed (handshake only, not the loop)."""
+        select.select([self.sock], [], [], max(0.0, timeout_s))
+
     def close(self) -> None:
         self.sock.close()
 
@@ -110,6 +117,10 @@ class MockTransport:
 
     def set_peer(self, peer) -> None:
         pass
+
+    def wait(self, timeout_s: float) -> None:
+        if not self.inbox:
+            time.sleep(min(max(0.0, timeout_s), 0.0005))
 
     def close(self) -> None:
         self.closed = True

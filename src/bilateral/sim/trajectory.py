@@ -15,6 +15,12 @@ UNITS = {
     "i_m": "A", "i_s": "A", "a_m_ref": "m/s^2", "a_s_ref": "m/s^2",
     "f_op": "N", "f_env": "N", "x_int": "m",
 }
+# real-time runs (bilateral.realtime.trajectory): per side, _m master, _s slave
+UNITS.update({
+    "lateness_m": "s", "lateness_s": "s", "compute_m": "s", "compute_s": "s",
+    "mode_m": "1", "mode_s": "1", "data_age_m": "s", "data_age_s": "s",
+    "ramp_m": "1", "ramp_s": "1",
+})
 
 DESCRIPTIONS = {
     "x_m": "true master position", "x_s": "true slave position",
@@ -29,6 +35,18 @@ DESCRIPTIONS = {
     "f_env": "true force of the wall on the slave (towards -x), sample mean",
     "x_int": "operator's intended position",
 }
+DESCRIPTIONS.update({
+    "lateness_m": "real time: master tick wake-up after its deadline",
+    "lateness_s": "real time: slave tick wake-up after its deadline",
+    "compute_m": "real time: master estimator + controller + actuation time per tick",
+    "compute_s": "real time: slave estimator + controller + actuation time per tick",
+    "mode_m": "real time: master mode (0 wait, 1 run, 2 safe ramp, 3 safe)",
+    "mode_s": "real time: slave mode (0 wait, 1 run, 2 safe ramp, 3 safe)",
+    "data_age_m": "real time: age of the slave data used by the master",
+    "data_age_s": "real time: age of the master data used by the slave",
+    "ramp_m": "real time: master current ramp (soft start / safe ramp) factor",
+    "ramp_s": "real time: slave current ramp factor",
+})
 
 
 class Trajectory:

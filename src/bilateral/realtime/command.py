@@ -1,0 +1,108 @@
+"""What ``bilateral rt master | slave | keygen`` and ``bilateral plot`` do (the CLI's thin layer)."""
+
+from __future__ import annotations
+
+import json
+import secrets
+import sys
+from pathlib import Path
+
+from ..errors import ConfigError
+
+RT_SECTIONS = ("realtime", "control_channel", "measurement_channel")
+
+
+def split_changes(scenario_sections, changes: dict) -> tuple[dict, dict]:
+    """Dotted changes for the scenario and for the real-time sections."""
+    sc, rt = {}, {}
+    for key, value in changes.items():
+        section = key.partition(".")[0]
+        if section in RT_SECTIONS and section not in scenario_sections:
+            rt[key] = value
+        else:
+            sc[key] = value
+    return sc, rt
+
+
+def build_config(name: str, changes: dict, rt_file: Path | None):
+    from ..scenarios import load_scenario
+    from ..scenarios.schema import Scenario
+    from .config import load_realtime_config
+
+    base = load_scenario(name)
+    sc_changes, rt_changes = split_changes(base.sections, changes)
+    scenario: Scenario = base.with_changes(sc_changes) if sc_changes else base
+    return load_realtime_config(scenario, rt_file, rt_changes)
+
+
+def keygen(path: Path) -> int:
+    """Write a new 32-byte key as hex, readable by the owner only."""
+    path = Path(path)
+    if path.exists():
+        raise ConfigError("key", f"{str(path)!r} exists; not overwriting", "a new file name")
+    path.write_text(secrets.token_hex(32) + "\n", encoding="ascii")
+    path.chmod(0o600)
+    print(f"wrote a 32-byte key to {path}; copy it to the other machine over a secure channel")
+    return 0
+
+
+def run_rt(role: str, name: str, changes: dict, rt_file: Path | None, key_file: Path,
+           listen: str | None, peer: str | None, out: Path | None, device: str) -> int:
+    from .packets import load_key
+    from .run import run_side
+    from .transport import parse_address
+
+    config = build_config(name, changes, rt_file)
+    key = load_key(key_file)
+    if role == "slave":
+        if listen is None:
+            raise ConfigError("--listen", "the slave needs an address to listen on", "HOST:PORT")
+        local = parse_address(listen, "--listen")
+        remote = None
+    else:
+        if peer is None:
+            raise ConfigError("--peer", "the master needs the slave's address", "HOST:PORT")
+        remote = parse_address(peer, "--peer")
+        local = parse_address(listen, "--listen") if listen else (
+            "::" if ":" in remote[0] else "0.0.0.0", 0)
+    folder = Path(out) if out is not None else Path("bilateral-out") / f"rt-{config.scenario.name}"
+    result = run_side(role, config, key, local, remote, folder, device)
+    return result.exit_code
+
+
+def plot(path: Path, quiet: bool = False) -> int:
+    """Convert a run's logs to trajectory.npz/.csv, print the metrics and timing, write figures."""
+    from ..plot.realtime import realtime_figures
+    from ..scenarios.schema import Scenario
+    from .trajectory import logs_to_trajectory
+
+    path = Path(path)
+    try:
+        traj, headers = logs_to_trajectory(path)
+    except (FileNotFoundError, ValueError) as err:
+        raise ConfigError("path", str(err), "a real-time run folder or a master/slave .log") from None
+    folder = path if path.is_dir() else path.parent
+    written = traj.save(folder, formats=("npz", "csv"))
+    scenario = Scenario.from_toml(traj.scenario_toml[0]) if traj.scenario_toml[0] else None
+    metrics = {}
+    if scenario is not None and traj.t.size > 1:
+        metrics = scenario.spec.entry("metrics")(traj, [scenario])
+        written += scenario.spec.entry("figures")(traj, folder, scenario)
+    written += realtime_figures(traj, folder)
+    if not quiet:
+        from ..cli import _format_table
+
+        for role, header in headers.items():
+            print(f"{role}: {header.get('scheduling', '')}")
+        if metrics:
+            units, descriptions = scenario.spec.metric_docs()
+            print(_format_table(metrics, units, descriptions))
+        print(f"{traj.t.size} common ticks; written: " + ", ".join(p.name for p in written))
+        summaries = [folder / f"{role}.summary.json" for role in headers]
+        for s in summaries:
+            if s.is_file():
+                from .run import format_summary
+
+                print(format_summary(json.loads(s.read_text(encoding="utf-8"))))
+    sys.stdout.flush()
+    return 0

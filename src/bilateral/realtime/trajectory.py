@@ -1,0 +1,82 @@
+"""Real-time run logs → :class:`~bilateral.sim.trajectory.Trajectory` (the simulator's result format).
+
+The two sides tick on the same grid (tick ``k`` at ``start + k T`` on both,
+agreed in the handshake), so their records are joined on ``k``. Ticks that one
+side skipped (overruns) or that are missing from a killed side's log are left
+out, so every signal is defined at every kept tick and the metrics of
+:mod:`bilateral.analysis.metrics` apply unchanged. Signals of a side whose log
+is absent are NaN.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..sim.trajectory import Trajectory
+from .log import column, read_log
+
+# trajectory signal <- (side, log field)
+SIGNAL_MAP = {
+    "x_m": ("master", "x_true"), "x_s": ("slave", "x_true"),
+    "v_m": ("master", "v_true"), "v_s": ("slave", "v_true"),
+    "x_m_enc": ("master", "x_enc"), "x_s_enc": ("slave", "x_enc"),
+    "v_m_hat": ("master", "v_hat"), "v_s_hat": ("slave", "v_hat"),
+    "f_m_hat": ("master", "f_hat"), "f_s_hat": ("slave", "f_hat"),
+    "d_m_hat": ("master", "d_hat"), "d_s_hat": ("slave", "d_hat"),
+    "i_m": ("master", "i_cmd"), "i_s": ("slave", "i_cmd"),
+    "a_m_ref": ("master", "a_ref"), "a_s_ref": ("slave", "a_ref"),
+    "x_int": ("master", "x_int"),
+    "f_op": ("master", "f_ext"), "f_env": ("slave", "f_ext"),
+    "lateness_m": ("master", "lateness_s"), "lateness_s": ("slave", "lateness_s"),
+    "compute_m": ("master", "compute_s"), "compute_s": ("slave", "compute_s"),
+    "mode_m": ("master", "mode"), "mode_s": ("slave", "mode"),
+    "data_age_m": ("master", "remote_age_s"), "data_age_s": ("slave", "remote_age_s"),
+    "ramp_m": ("master", "ramp"), "ramp_s": ("slave", "ramp"),
+}
+
+
+def find_logs(path: str | Path) -> dict[str, Path]:
+    """``{'master': path, 'slave': path}`` from a run folder or one log file."""
+    path = Path(path)
+    if path.is_dir():
+        found = {role: path / f"{role}.log" for role in ("master", "slave")
+                 if (path / f"{role}.log").is_file()}
+    elif path.is_file():
+        header, _ = read_log(path)
+        found = {header["role"]: path}
+        other = path.with_name(("slave" if header["role"] == "master" else "master") + ".log")
+        if other.is_file():
+            found[read_log(other)[0]["role"]] = other
+    else:
+        found = {}
+    if not found:
+        raise FileNotFoundError(f"no master.log or slave.log at {path}")
+    return found
+
+
+def logs_to_trajectory(path: str | Path) -> tuple[Trajectory, dict]:
+    """Join the logs of a run into a single-run Trajectory; returns it and the headers by role."""
+    logs = find_logs(path)
+    data = {role: read_log(p) for role, p in logs.items()}
+    ks = None
+    for _role, (header, records) in data.items():
+        k = column(header, records, "k").astype(np.int64)
+        ks = k if ks is None else np.intersect1d(ks, k)
+    ks = np.unique(ks)
+    any_header = next(iter(data.values()))[0]
+    period = float(any_header["period_s"])
+    signals = {}
+    for name, (role, field) in SIGNAL_MAP.items():
+        values = np.full(ks.shape[0], np.nan)
+        if role in data:
+            header, records = data[role]
+            k = column(header, records, "k").astype(np.int64)
+            # the last record of a tick wins (there is one per tick)
+            idx = np.searchsorted(k, ks)
+            values = column(header, records, field)[np.clip(idx, 0, len(k) - 1)]
+        signals[name] = values[None, :]
+    headers = {role: header for role, (header, _records) in data.items()}
+    toml = [any_header.get("scenario", "")]
+    return Trajectory(ks * period, signals, toml), headers
