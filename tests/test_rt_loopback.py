@@ -1,0 +1,284 @@
+"""Both processes on loopback: emulated 500 ms delay, injected faults, the master killed mid-run.
+
+Each test runs ``bilateral rt slave`` and ``bilateral rt master`` as subprocesses
+for a few seconds at 1 kHz (normal scheduling: CI has no root) and judges them by
+their logs and summaries only.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import bilateral
+from bilateral.realtime import packets as pk
+from bilateral.realtime.log import column, read_log
+from bilateral.realtime.side import SAFE, SAFE_RAMP
+from bilateral.realtime.trajectory import logs_to_trajectory
+
+KEY_HEX = "5a" * 32
+SRC = str(Path(bilateral.__file__).resolve().parents[1])
+COMMON = ["--set", "environment.enabled=false", "--set", "realtime.scheduling=normal",
+          "--set", "realtime.log_fsync=false"]
+
+
+def _free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _sets(changes: dict) -> list[str]:
+    out = []
+    for k, v in changes.items():
+        out += ["--set", f"{k}={v}"]
+    return out
+
+
+def _launch(role, addr, out, key, changes):
+    env = dict(os.environ)
+    env["PYTHONPATH"] = SRC + os.pathsep + env.get("PYTHONPATH", "")
+    where = ["--listen", addr] if role == "slave" else ["--peer", addr]
+    cmd = [sys.executable, "-m", "bilateral", "rt", role, "bilateral-free-contact", *where,
+           "--key", str(key), "--out", str(out), *COMMON, *_sets(changes)]
+    return subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _run_pair(tmp_path, changes, slave_addr=None, master_peer=None, kill_master_after_s=None):
+    key = tmp_path / "key"
+    key.write_text(KEY_HEX)
+    port = _free_port()
+    slave_addr = slave_addr or f"127.0.0.1:{port}"
+    out = tmp_path / "run"
+    slave = _launch("slave", slave_addr, out, key, changes)
+    master = _launch("master", master_peer or slave_addr, out, key, changes)
+    if kill_master_after_s is not None:
+        # wait for the loops to run (the master says so on stderr), then kill it without warning
+        line = ""
+        while "running" not in line:
+            line = master.stderr.readline()
+            assert line, "master ended before running"
+        time.sleep(kill_master_after_s)
+        master.send_signal(signal.SIGKILL)
+    m_out, m_err = master.communicate(timeout=60)
+    s_out, s_err = slave.communicate(timeout=60)
+    return master.returncode, slave.returncode, out, m_err, s_err
+
+
+def _summary(out, role):
+    return json.loads((out / f"{role}.summary.json").read_text())
+
+
+def _check_log_complete(out, role, summary):
+    header, rec = read_log(out / f"{role}.log")
+    k = column(header, rec, "k")
+    assert rec.shape[0] == summary["ticks"] == summary["log_records"]
+    assert np.all(np.diff(k) >= 1)  # one record per tick run, in order; skips are overruns
+    assert int(k[-1] - k[0] + 1) == rec.shape[0] + summary["overruns"]
+    return header, rec
+
+
+DELAY = {f"{ch}.{k}": v for ch in ("control_channel", "measurement_channel")
+         for k, v in (("constant_s", 0.5), ("variable", "uniform"), ("variable_s", 0.02),
+                      ("delivery", "reorder"))}
+
+
+def test_loopback_500_ms_delay_slave_tracks_and_log_is_complete(tmp_path):
+    changes = {**DELAY, "sim.duration_s": 3.0, "realtime.operator_source": "script",
+               "controller.force_gain": 0.0, "realtime.watchdog_timeout_s": 0.25}
+    rc_m, rc_s, out, m_err, s_err = _run_pair(tmp_path, changes)
+    assert (rc_m, rc_s) == (0, 0), m_err + s_err
+    for role in ("master", "slave"):
+        s = _summary(out, role)
+        assert s["packets"]["rx_bad_mac"] == 0 and s["packets"]["rx_wrong_session"] == 0
+        assert s["entry_causes"] in (["shutdown"], ["shutdown", "peer_shutdown"])
+        assert s["packets"]["rx_late"] > 0  # the emulated jitter reordered packets
+        _check_log_complete(out, role, s)
+    traj, _ = logs_to_trajectory(out)
+    t, x_m, x_s = traj.t, traj["x_m"][0], traj["x_s"][0]
+    age = traj["data_age_s"][0]
+    used = np.isfinite(age)
+    # the slave's data is 500-520 ms old (plus scheduling lateness on a loaded machine)
+    assert 0.5 - 1e-3 <= np.median(age[used]) <= 0.52 + 5e-3
+    # the slave follows the master's position of half a second before (minimum-jerk move of
+    # 5 mm in 1.5 s, position coupling at 40 rad/s): the error bound of the lockstep test
+    late = (t >= 1.6) & (t <= 2.9)
+    x_m_delayed = np.interp(t[late] - 0.51, t, x_m)
+    v_max = 1.875 * 0.005 / 1.5
+    assert np.max(np.abs(x_s[late] - x_m_delayed)) <= v_max * (2 / 40 + 0.02 + 0.01)
+    assert np.max(x_s) > 0.003
+
+
+class FaultProxy(threading.Thread):
+    """A UDP relay between master and slave that injects faults into the master → slave stream."""
+
+    def __init__(self, slave_addr, key: bytes, t_faults_s=1.2):
+        super().__init__(daemon=True)
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.settimeout(0.05)
+        self.slave = slave_addr
+        self.master = None
+        self.key = key
+        self.t_faults = t_faults_s
+        self.stop = False
+        self.injected = {"garbage": 0, "truncated": 0, "bad_version": 0, "bad_mac": 0,
+                         "wrong_session": 0, "duplicated": 0, "replayed": 0, "reordered": 0,
+                         "dropped": 0}
+        self.captured: list[bytes] = []
+        self.t0 = None
+
+    @property
+    def address(self):
+        return f"127.0.0.1:{self.sock.getsockname()[1]}"
+
+    def run(self):
+        held = None
+        n_data = 0
+        while not self.stop:
+            try:
+                data, sender = self.sock.recvfrom(2048)
+            except TimeoutError:
+                continue
+            if sender == self.slave:
+                if self.master is not None:
+                    self.sock.sendto(data, self.master)
+                continue
+            self.master = sender
+            is_data = len(data) == pk.PACKET_SIZE and data[5] == pk.DATA
+            if not is_data:
+                self.sock.sendto(data, self.slave)
+                continue
+            if self.t0 is None:
+                self.t0 = time.monotonic()
+            t = time.monotonic() - self.t0
+            n_data += 1
+            if t < self.t_faults:
+                if n_data % 50 == 0:
+                    self.captured.append(data)
+                self.sock.sendto(data, self.slave)
+                continue
+            phase = int((t - self.t_faults) / 0.1)  # a new fault every 100 ms
+            if phase == 0:  # a loss burst of 60 ms (below the 250 ms watchdog)
+                if t - self.t_faults < 0.06:
+                    self.injected["dropped"] += 1
+                    continue
+            elif phase == 1:  # every packet twice
+                self.sock.sendto(data, self.slave)
+                self.injected["duplicated"] += 1
+            elif phase == 2:  # swap neighbours
+                if held is None:
+                    held = data
+                    continue
+                self.sock.sendto(data, self.slave)
+                data, held = held, None
+                self.injected["reordered"] += 1
+            elif phase == 3 and n_data % 5 == 0:  # garbage of every kind
+                self._attack(data)
+            elif phase == 4 and self.captured:  # replay captured packets
+                self.sock.sendto(self.captured.pop(), self.slave)
+                self.injected["replayed"] += 1
+            self.sock.sendto(data, self.slave)
+
+    def _attack(self, data: bytes):
+        send = lambda d: self.sock.sendto(d, self.slave)  # noqa: E731
+        send(os.urandom(pk.PACKET_SIZE))
+        self.injected["garbage"] += 1
+        send(data[:40])
+        self.injected["truncated"] += 1
+        v = bytearray(data)
+        v[4] = pk.VERSION + 1
+        send(bytes(v))
+        self.injected["bad_version"] += 1
+        f = bytearray(data)
+        f[30] ^= 0xFF  # tampered timestamp
+        send(bytes(f))
+        self.injected["bad_mac"] += 1
+        wrong = bytearray(pk.PACKET_SIZE)
+        pk.Codec(b"W" * 32).encode_values(wrong, pk.DATA, 0, 1, 10**6, 0.0, 0.0, (0.0,) * 6)
+        send(bytes(wrong))
+        self.injected["bad_mac"] += 1
+        # a correctly signed packet of another session (an earlier run)
+        other = bytearray(pk.PACKET_SIZE)
+        kind, flags, session, seq, t_send, t_echo = pk.header(data)
+        pk.Codec(self.key).encode_values(other, pk.DATA, 0, session ^ 1, seq + 1, t_send, t_echo,
+                                         (1.0,) * 6)
+        send(bytes(other))
+        self.injected["wrong_session"] += 1
+
+
+def test_loopback_fault_injection_drops_and_counts_everything(tmp_path):
+    port = _free_port()
+    slave_addr = ("127.0.0.1", port)
+    proxy = FaultProxy(slave_addr, bytes.fromhex(KEY_HEX))
+    proxy.start()
+    changes = {"sim.duration_s": 2.5, "realtime.operator_source": "script",
+               "controller.force_gain": 0.0, "realtime.watchdog_timeout_s": 0.25}
+    try:
+        rc_m, rc_s, out, m_err, s_err = _run_pair(tmp_path, changes, slave_addr=f"127.0.0.1:{port}",
+                                                  master_peer=proxy.address)
+    finally:
+        proxy.stop = True
+        proxy.join(2)
+    assert (rc_m, rc_s) == (0, 0), m_err + s_err
+    inj = proxy.injected
+    assert all(inj[k] > 0 for k in inj), inj
+    p = _summary(out, "slave")["packets"]
+    assert p["rx_garbage"] + p["rx_truncated"] + p["rx_bad_version"] >= 1
+    # each kind of bad datagram is recognised as what it is (random bytes are garbage
+    # unless they happen to start with the magic)
+    assert p["rx_truncated"] == inj["truncated"]
+    assert p["rx_bad_version"] == inj["bad_version"]
+    assert p["rx_bad_mac"] == inj["bad_mac"]
+    assert p["rx_garbage"] == inj["garbage"]
+    assert p["rx_wrong_session"] == inj["wrong_session"]
+    # duplicates and replays are recognised by sequence number (a replay more than
+    # sequence_window packets or max_packet_age_s old falls outside the window instead);
+    # swapped neighbours are late
+    assert p["rx_repeated"] + p["rx_outside_window"] == inj["duplicated"] + inj["replayed"]
+    assert p["rx_repeated"] >= inj["duplicated"]
+    assert p["rx_late"] == inj["reordered"]
+    header, rec = _check_log_complete(out, "slave", _summary(out, "slave"))
+    # the slave ran through it all: never safe before the end of the run
+    t = column(header, rec, "t")
+    mode = column(header, rec, "mode")
+    assert np.all(mode[t < 2.5 - 0.01] < SAFE_RAMP)
+
+
+def test_master_killed_slave_goes_safe_within_the_watchdog_time(tmp_path):
+    timeout = 0.2
+    changes = {"sim.duration_s": 6.0, "realtime.watchdog_timeout_s": timeout,
+               "realtime.operator_source": "script"}
+    rc_m, rc_s, out, _m_err, s_err = _run_pair(tmp_path, changes, kill_master_after_s=1.5)
+    assert rc_m == -signal.SIGKILL
+    assert rc_s == 4, s_err  # stopped in the safe state, not a normal end
+    s = _summary(out, "slave")
+    assert s["entry_causes"] == ["watchdog"]
+    header, rec = _check_log_complete(out, "slave", s)
+    t = column(header, rec, "t")
+    mode = column(header, rec, "mode")
+    seq = column(header, rec, "remote_seq")
+    lateness = column(header, rec, "lateness_s")
+    j_safe = int(np.argmax(mode >= SAFE_RAMP))
+    j_last_new = int(np.flatnonzero(np.diff(seq) > 0)[-1]) + 1
+    # the watchdog fired on the first tick after `timeout` of silence
+    silence = t[j_safe] - t[j_last_new]
+    assert timeout < silence + lateness[j_last_new] + 1e-6
+    assert silence <= timeout + 1e-3 + lateness[j_safe]
+    assert mode[-1] == SAFE and column(header, rec, "i_cmd")[-1] == 0.0
+    assert t[-1] - t[j_safe] <= 0.2 + 0.01 + lateness[-1]  # safe_ramp_s
+    # the killed master's log is intact up to its last fraction of a second
+    mh, mrec = read_log(out / "master.log")
+    mk = column(mh, mrec, "k")
+    assert np.all(np.diff(mk) >= 1)
+    assert mk[-1] >= seq.max() - 2 * 100 - 50  # at most ~two 100 ms blocks lost
