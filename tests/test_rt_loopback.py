@@ -18,7 +18,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 import bilateral
 from bilateral.realtime import packets as pk
