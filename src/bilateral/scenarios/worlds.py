@@ -33,6 +33,7 @@ from ..devices import EstimatorParams
 from ..plants.environment import WallParams
 from ..plants.motor import EncoderParams, MotorParams
 from ..plants.operator import OperatorParams
+from ..sim.network_params import NETWORK_SECTIONS
 from ..sim.params import SimParams
 
 
@@ -82,6 +83,15 @@ WORLDS: dict[str, World] = {
         simulate="bilateral.sim.simulate:simulate_bilateral",
         metrics="bilateral.analysis.metrics:scenario_metrics",
         figures="bilateral.plot.figures:bilateral_scenario_figures",
+        check=_check_bilateral,
+    ),
+    "network": World(
+        name="network",
+        doc="master and slave over delayed control/measurement channels, network DOB (thesis §3.1)",
+        sections=NETWORK_SECTIONS,
+        simulate="bilateral.sim.network_simulate:simulate_network",
+        metrics="bilateral.analysis.network_metrics:network_metrics",
+        figures="bilateral.plot.network_figures:network_scenario_figures",
         check=_check_bilateral,
     ),
 }

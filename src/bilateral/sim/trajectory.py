@@ -14,6 +14,9 @@ UNITS = {
     "f_m_hat": "N", "f_s_hat": "N", "d_m_hat": "N", "d_s_hat": "N",
     "i_m": "A", "i_s": "A", "a_m_ref": "m/s^2", "a_s_ref": "m/s^2",
     "f_op": "N", "f_env": "N", "x_int": "m",
+    # network world (thesis §3.1)
+    "x_hat": "m", "v_hat": "m/s", "tau_nw_hat": "N", "x_d": "m", "v_d": "m/s",
+    "i_c": "A", "i_rx": "A", "age_meas": "s", "age_ctrl": "s",
 }
 
 DESCRIPTIONS = {
@@ -28,6 +31,15 @@ DESCRIPTIONS = {
     "f_op": "true force of the hand on the master (+x), sample mean",
     "f_env": "true force of the wall on the slave (towards -x), sample mean",
     "x_int": "operator's intended position",
+    # network world (thesis §3.1)
+    "x_hat": "network-DOB estimate of the slave position (leads x_s by D_c, errata E14)",
+    "v_hat": "network-DOB estimate of the slave velocity",
+    "tau_nw_hat": "estimated network disturbance (eq 56-57)",
+    "x_d": "delayed slave position held by the master", "v_d": "delayed slave velocity held",
+    "i_c": "control current sent by the master (eq 65)",
+    "i_rx": "control current held by the slave (newest packet received)",
+    "age_meas": "age of the slave data held by the master (NaN before the first packet)",
+    "age_ctrl": "age of the control current held by the slave (NaN before the first packet)",
 }
 
 

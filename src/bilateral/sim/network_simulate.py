@@ -1,0 +1,154 @@
+"""Assemble and run a batch of ``network``-world scenarios (:func:`network_engine.run_network`)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from .. import devices
+from ..controllers import master_drive, network_position
+from ..controllers.master_drive import pack_master_drive
+from ..controllers.network_position import pack_network_position
+from ..errors import SimulationUnstable
+from ..network.channel import delivery_plan
+from ..plants.operator import intended_motion
+from . import network_engine as eng
+from .trajectory import Trajectory
+
+# seeds of the two channels' schedules are children of sim.seed, distinct per channel
+CONTROL_STREAM, MEASUREMENT_STREAM = 1, 2
+
+
+def _check_structural(scenarios: list) -> None:
+    from .simulate import _check_structural as check
+
+    check(scenarios)
+
+
+def _motor_row(m, extra_mass_kg: float = 0.0) -> np.ndarray:
+    return np.array([1.0 / (m.mass_kg + extra_mass_kg), m.force_constant_n_per_a,
+                     m.viscous_n_s_per_m, m.coulomb_n, m.static_n, m.stick_velocity_m_s,
+                     m.gravity_n])
+
+
+def _param_column(sc) -> np.ndarray:
+    """All kernel parameters of one scenario, in the network engine's row layout."""
+    period = sc.sim.period_s
+    hand = sc.master_drive.mode == "hand"
+    op = sc.operator
+    col = np.zeros(eng.N_P)
+    col[eng.MOTOR_M_P0:eng.MOTOR_M_P0 + eng.N_MOTOR] = _motor_row(
+        sc.master, op.hand_mass_kg if hand else 0.0)
+    col[eng.MOTOR_S_P0:eng.MOTOR_S_P0 + eng.N_MOTOR] = _motor_row(sc.slave)
+    for p0, motor in ((eng.DEV_M_P0, sc.master), (eng.DEV_S_P0, sc.slave)):
+        col[p0:p0 + devices.N_PARAMS] = devices.pack_device(
+            sc.estimators, motor.max_force_n, sc.encoder.resolution_m, period)
+    col[eng.CTRL_P0:eng.CTRL_P0 + network_position.N_PARAMS] = pack_network_position(
+        sc.controller, sc.estimators, period)
+    col[eng.DRIVE_P0:eng.DRIVE_P0 + master_drive.N_PARAMS] = pack_master_drive(sc.master_drive)
+    # the hand is attached only when it moves the master; a reference drives it otherwise
+    col[eng.OPER_P0:eng.OPER_P0 + 3] = ((op.hand_mass_kg, op.hand_stiffness_n_per_m,
+                                        op.hand_damping_n_s_per_m) if hand else (0.0, 0.0, 0.0))
+    env = sc.environment
+    col[eng.WALL_P0:eng.WALL_P0 + 3] = (
+        env.position_m, env.stiffness_n_per_m if env.enabled else 0.0,
+        env.damping_n_s_per_m if env.enabled else 0.0)
+    return col
+
+
+def assemble_network(scenarios: list) -> dict[str, Any]:
+    """Parameters, initial state, delivery plans, ring buffer and intents of a batch."""
+    _check_structural(scenarios)
+    first = scenarios[0]
+    period = first.sim.period_s
+    n_samples = int(round(first.sim.duration_s / period)) + 1
+    t = np.arange(n_samples) * period
+    batch = len(scenarios)
+    P = np.ascontiguousarray(np.stack([_param_column(sc) for sc in scenarios], axis=1))
+    S = np.zeros((eng.N_S, batch))
+    S[eng.X_M] = [sc.master.initial_position_m for sc in scenarios]
+    S[eng.X_S] = [sc.slave.initial_position_m for sc in scenarios]
+    for p0, s0, row in ((eng.DEV_M_P0, eng.DEV_M_S0, eng.X_M), (eng.DEV_S_P0, eng.DEV_S_S0, eng.X_S)):
+        S[s0:s0 + devices.N_STATE] = devices.initial_device_state(P[p0:p0 + devices.N_PARAMS], S[row])
+    # until the first measurement arrives the master holds its assumption about the slave
+    S[eng.X_D] = [sc.controller.assumed_slave_initial_position_m for sc in scenarios]
+    S[eng.CTRL_S0 + network_position.S_X_HAT] = S[eng.X_D]
+    S[eng.MEAS_SEQ] = -1.0
+    S[eng.CTRL_SEQ] = -1.0
+    S[eng.AGE_MEAS] = np.nan
+    S[eng.AGE_CTRL] = np.nan
+
+    seeds = [sc.sim.seed for sc in scenarios]
+    plan_c, len_c = delivery_plan([sc.control_channel for sc in scenarios], n_samples, period,
+                                  [(s, CONTROL_STREAM) for s in seeds])
+    plan_m, len_m = delivery_plan([sc.measurement_channel for sc in scenarios], n_samples, period,
+                                  [(s, MEASUREMENT_STREAM) for s in seeds])
+    ring = np.zeros((eng.N_RING, max(len_c, len_m), batch))
+
+    keys: dict[tuple, int] = {}
+    rows_x, rows_v, row_of = [], [], np.zeros(batch, dtype=np.int64)
+    for b, sc in enumerate(scenarios):
+        op = sc.operator
+        key = (op, sc.sim.seed if op.intent == "random" else None)
+        if key not in keys:
+            keys[key] = len(rows_x)
+            xi, vi = intended_motion(op, t, sc.sim.seed)
+            rows_x.append(xi)
+            rows_v.append(vi)
+        row_of[b] = keys[key]
+    return {"P": P, "S": S, "ring": ring,
+            "plan_meas": np.ascontiguousarray(plan_m.T), "plan_ctrl": np.ascontiguousarray(plan_c.T),
+            "intent_x": np.ascontiguousarray(np.stack(rows_x)),
+            "intent_v": np.ascontiguousarray(np.stack(rows_v)), "intent_row": row_of, "t": t}
+
+
+def simulate_network(scenarios: list, progress: bool = False) -> Trajectory:
+    """Run a batch of ``network``-world scenarios; see :func:`bilateral.sim.simulate.simulate`."""
+    a = assemble_network(scenarios)
+    first = scenarios[0]
+    every = first.sim.record_every
+    n_samples = a["t"].shape[0]
+    n_rec = (n_samples + every - 1) // every
+    batch = len(scenarios)
+    out = np.full((len(eng.SIGNALS), n_rec, batch), np.nan)
+    fail_code = np.zeros(batch, dtype=np.int64)
+    fail_step = np.full(batch, -1, dtype=np.int64)
+    fail_value = np.zeros(batch)
+    seg = max(every, (int(round(1.0 / first.sim.period_s)) // every) * every)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=n_samples, unit="sample", desc=first.name, leave=False)
+    try:
+        for k0 in range(0, n_samples, seg):
+            k1 = min(n_samples, k0 + seg)
+            eng.run_network(a["P"], a["S"], a["ring"], a["plan_meas"], a["plan_ctrl"],
+                            a["intent_x"], a["intent_v"], a["intent_row"], first.sim.period_s,
+                            first.sim.substeps, every, first.sim.runaway_position_m,
+                            first.sim.runaway_velocity_m_s, out, fail_code, fail_step, fail_value,
+                            k0, k1)
+            if bar is not None:
+                bar.update(k1 - k0)
+            if fail_code.any():
+                break
+    finally:
+        if bar is not None:
+            bar.close()
+    t_rec = a["t"][::every]
+    traj = Trajectory(t_rec, {name: out[i].T for i, name in enumerate(eng.SIGNALS)},
+                      [sc.to_toml(comments=False) for sc in scenarios])
+    if fail_code.any():
+        failed = np.flatnonzero(fail_code)
+        b = failed[np.argmin(fail_step[failed])]
+        code = int(fail_code[b])
+        kind = eng._HEALTH_KIND[code - 1]
+        limit = (first.sim.runaway_position_m if kind == 0 else
+                 first.sim.runaway_velocity_m_s if kind == 1 else float("inf"))
+        err = SimulationUnstable(eng.HEALTH_SIGNALS[code - 1], float(a["t"][fail_step[b]]), int(b),
+                                 float(fail_value[b]), limit)
+        err.trajectory = traj
+        raise err
+    return traj
+
