@@ -53,10 +53,21 @@ def test_newest_packet_is_used_and_older_ones_are_not():
 def test_reordered_packet_is_late_not_used():
     link, wire = _link()
     wire.inject(_data(5))
-    wire.inject(_data(3))  # overtaken, first time seen
     link.poll(_now(5))
+    wire.inject(_data(3))  # overtaken, first time seen
+    link.poll(_now(6))
     assert link.newest[0] == 5
     assert link.counters[C["rx_late"]] == 1 and link.counters[C["rx_repeated"]] == 0
+
+
+def test_of_packets_arriving_in_one_tick_only_the_newest_is_used():
+    link, wire = _link()
+    for seq in (4, 6, 5):  # in any order
+        wire.inject(_data(seq, values=(float(seq),) + (0.0,) * 5))
+    assert link.poll(_now(6)) == 1
+    assert link.newest[0] == 6 and link.current[0] == 6.0
+    assert link.counters[C["rx_superseded"]] == 2 and link.counters[C["rx_late"]] == 0
+    assert link.counters[C["rx_newest"]] == 1
 
 
 def test_replays_outside_the_windows_are_dropped():

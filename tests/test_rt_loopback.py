@@ -44,23 +44,24 @@ def _sets(changes: dict) -> list[str]:
     return out
 
 
-def _launch(role, addr, out, key, changes):
+def _launch(role, addr, out, key, changes, scenario="bilateral-free-contact"):
     env = dict(os.environ)
     env["PYTHONPATH"] = SRC + os.pathsep + env.get("PYTHONPATH", "")
     where = ["--listen", addr] if role == "slave" else ["--peer", addr]
-    cmd = [sys.executable, "-m", "bilateral", "rt", role, "bilateral-free-contact", *where,
+    cmd = [sys.executable, "-m", "bilateral", "rt", role, scenario, *where,
            "--key", str(key), "--out", str(out), *COMMON, *_sets(changes)]
     return subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
-def _run_pair(tmp_path, changes, slave_addr=None, master_peer=None, kill_master_after_s=None):
+def _run_pair(tmp_path, changes, slave_addr=None, master_peer=None, kill_master_after_s=None,
+              scenario="bilateral-free-contact"):
     key = tmp_path / "key"
     key.write_text(KEY_HEX)
     port = _free_port()
     slave_addr = slave_addr or f"127.0.0.1:{port}"
     out = tmp_path / "run"
-    slave = _launch("slave", slave_addr, out, key, changes)
-    master = _launch("master", master_peer or slave_addr, out, key, changes)
+    slave = _launch("slave", slave_addr, out, key, changes, scenario)
+    master = _launch("master", master_peer or slave_addr, out, key, changes, scenario)
     if kill_master_after_s is not None:
         # wait for the loops to run (the master says so on stderr), then kill it without warning
         line = ""
@@ -83,39 +84,37 @@ def _check_log_complete(out, role, summary):
     k = column(header, rec, "k")
     assert rec.shape[0] == summary["ticks"] == summary["log_records"]
     assert np.all(np.diff(k) >= 1)  # one record per tick run, in order; skips are overruns
-    assert int(k[-1] - k[0] + 1) == rec.shape[0] + summary["overruns"]
+    # ticks 0..k_last were each run or skipped as an overrun (a late first tick included)
+    assert int(k[-1]) + 1 == rec.shape[0] + summary["overruns"]
     return header, rec
 
 
-DELAY = {f"{ch}.{k}": v for ch in ("control_channel", "measurement_channel")
-         for k, v in (("constant_s", 0.5), ("variable", "uniform"), ("variable_s", 0.02),
-                      ("delivery", "reorder"))}
-
-
 def test_loopback_500_ms_delay_slave_tracks_and_log_is_complete(tmp_path):
-    changes = {**DELAY, "sim.duration_s": 3.0, "realtime.operator_source": "script",
-               "controller.force_gain": 0.0, "realtime.watchdog_timeout_s": 0.25}
-    rc_m, rc_s, out, m_err, s_err = _run_pair(tmp_path, changes)
+    # the network world's position controller over 500 ms + U(0, 20 ms) both ways (thesis
+    # §3.1.3, Fig 3.3): the master follows a 3 mm step, the slave follows the master
+    changes = {"sim.duration_s": 2.5, "realtime.watchdog_timeout_s": 0.25}
+    rc_m, rc_s, out, m_err, s_err = _run_pair(tmp_path, changes, scenario="delay-step")
     assert (rc_m, rc_s) == (0, 0), m_err + s_err
     for role in ("master", "slave"):
         s = _summary(out, role)
         assert s["packets"]["rx_bad_mac"] == 0 and s["packets"]["rx_wrong_session"] == 0
         assert s["entry_causes"] in (["shutdown"], ["shutdown", "peer_shutdown"])
-        assert s["packets"]["rx_late"] > 0  # the emulated jitter reordered packets
+        # an order-preserving channel never delivers a packet late; its jitter bunches them
+        assert s["packets"]["rx_late"] == 0 and s["packets"]["rx_superseded"] > 0
         _check_log_complete(out, role, s)
     traj, _ = logs_to_trajectory(out)
-    t, x_m, x_s = traj.t, traj["x_m"][0], traj["x_s"][0]
     age = traj["data_age_s"][0]
     used = np.isfinite(age)
     # the slave's data is 500-520 ms old (plus scheduling lateness on a loaded machine)
     assert 0.5 - 1e-3 <= np.median(age[used]) <= 0.52 + 5e-3
-    # the slave follows the master's position of half a second before (minimum-jerk move of
-    # 5 mm in 1.5 s, position coupling at 40 rad/s): the error bound of the lockstep test
-    late = (t >= 1.6) & (t <= 2.9)
-    x_m_delayed = np.interp(t[late] - 0.51, t, x_m)
-    v_max = 1.875 * 0.005 / 1.5
-    assert np.max(np.abs(x_s[late] - x_m_delayed)) <= v_max * (2 / 40 + 0.02 + 0.01)
-    assert np.max(x_s) > 0.003
+    # the slave tracks: the processes reproduce the simulation of the same scenario (same
+    # kernels, same delay schedule) up to packets used a tick or two late by a late wake-up
+    sc = bilateral.load_scenario("delay-step").with_changes({"sim.duration_s": 2.5})
+    sim = bilateral.simulate(sc)
+    x_s_sim = np.interp(traj.t, sim.t, sim["x_s"][0])
+    v_max = np.abs(sim["v_s"][0]).max()
+    assert np.max(np.abs(traj["x_s"][0] - x_s_sim)) <= 3 * sc.sim.period_s * v_max
+    assert traj["x_s"][0][-1] > 0.9 * 0.003  # it got there (static ratio 0.975, errata E15)
 
 
 class FaultProxy(threading.Thread):
@@ -142,7 +141,7 @@ class FaultProxy(threading.Thread):
         return f"127.0.0.1:{self.sock.getsockname()[1]}"
 
     def run(self):
-        held = None
+        held, n_held = None, 0
         n_data = 0
         while not self.stop:
             try:
@@ -175,13 +174,15 @@ class FaultProxy(threading.Thread):
             elif phase == 1:  # every packet twice
                 self.sock.sendto(data, self.slave)
                 self.injected["duplicated"] += 1
-            elif phase == 2:  # swap neighbours
+            elif phase == 2:  # reorder: hold one packet back behind the next ten
                 if held is None:
-                    held = data
+                    held, n_held = data, 0
                     continue
-                self.sock.sendto(data, self.slave)
-                data, held = held, None
-                self.injected["reordered"] += 1
+                n_held += 1
+                if n_held == 10:
+                    self.sock.sendto(data, self.slave)
+                    data, held = held, None
+                    self.injected["reordered"] += 1
             elif phase == 3 and n_data % 5 == 0:  # garbage of every kind
                 self._attack(data)
             elif phase == 4 and self.captured:  # replay captured packets
@@ -243,10 +244,11 @@ def test_loopback_fault_injection_drops_and_counts_everything(tmp_path):
     assert p["rx_wrong_session"] == inj["wrong_session"]
     # duplicates and replays are recognised by sequence number (a replay more than
     # sequence_window packets or max_packet_age_s old falls outside the window instead);
-    # swapped neighbours are late
+    # a packet held back behind ten newer ones is late (unless the slave stalled for ten
+    # ticks and got them all at once: then it is superseded)
     assert p["rx_repeated"] + p["rx_outside_window"] == inj["duplicated"] + inj["replayed"]
     assert p["rx_repeated"] >= inj["duplicated"]
-    assert p["rx_late"] == inj["reordered"]
+    assert 0.8 * inj["reordered"] <= p["rx_late"] <= inj["reordered"]
     header, rec = _check_log_complete(out, "slave", _summary(out, "slave"))
     # the slave ran through it all: never safe before the end of the run
     t = column(header, rec, "t")

@@ -15,6 +15,7 @@ import bilateral as bl
 from bilateral.errors import ConfigError
 from bilateral.realtime import handshake, packets
 from bilateral.realtime import side as sd
+from bilateral.realtime.link import C
 from bilateral.realtime.run import incoming_schedule
 from bilateral.realtime.timing import MonotonicClock, enter_realtime
 from bilateral.realtime.transport import mock_pair
@@ -52,7 +53,7 @@ def test_watchdog_never_trips_on_a_jittery_500_ms_channel():
     p.run_until(2.9)
     assert p.master.mode == sd.RUN and p.slave.mode == sd.RUN
     assert p.slave.causes == 0 and p.master.causes == 0
-    assert p.slave.link.counters[10] > 500  # rx_late: the channel did reorder
+    assert p.slave.link.counters[C["rx_late"]] > 500  # the channel did reorder
 
 
 def test_watchdog_timeout_must_exceed_the_channel_jitter():
@@ -132,7 +133,7 @@ def test_a_forged_estop_without_the_key_is_ignored():
         buf, packets.ESTOP, 0, h.SESSION, 99, p.clock.t, 0.0, (0.0,) * 6)
     p.wire_s.inject(bytes(buf))
     p.run_until(1.0)
-    assert p.slave.mode == sd.RUN and p.slave.link.counters[4] == 1  # rx_bad_mac
+    assert p.slave.mode == sd.RUN and p.slave.link.counters[C["rx_bad_mac"]] == 1
 
 
 def test_soft_start_ramps_the_current_in():
@@ -272,3 +273,18 @@ def test_fifo_refusal_is_reported_or_raised(monkeypatch):
     assert not status.fifo and "SCHED_FIFO NOT permitted" in status.message
     with pytest.raises(ConfigError, match="realtime.scheduling"):
         enter_realtime("fifo", 80, lock_memory=False)
+
+
+@pytest.mark.parametrize("preset, seconds", [("delay-step", 2.0), ("delay-human", 4.0)])
+def test_network_world_pair_reproduces_the_network_simulator_bit_for_bit(preset, seconds):
+    # the emulated network uses the simulator's schedules (same seeds), a packet due at a
+    # tick is used at that tick, and both sides run the simulator's kernels: with the soft
+    # start off, the two processes' trajectories ARE the simulation
+    cfg = h.config({"sim.duration_s": seconds}, {"realtime.soft_start_s": 0.0}, scenario=preset)
+    p = _delayed_pair(cfg)
+    r = h.record(p, seconds - cfg.period_s)
+    traj = bl.simulate(cfg.scenario)
+    n = r["x_s"].size
+    for name in ("x_m", "x_s", "i_m", "i_s"):
+        np.testing.assert_array_equal(r[name], traj[name][0][:n], err_msg=name)
+    assert np.abs(r["x_s"]).max() > 0.002  # the slave moved

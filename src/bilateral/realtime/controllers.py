@@ -1,14 +1,20 @@
 """Per-side controllers: the simulator's controller kernels split between two processes.
 
-A side controller is a small step object with two methods, called once per tick:
+A side controller is a small step object with two methods, called once per tick
+(``acceleration`` first, then ``payload``), and two flags:
 
-``payload(out, x, v, f)``
-    fill ``out`` (6 floats) with what this side sends to its peer, from its own
+``acceleration(k, x, v, f, remote, has_remote) -> a_ref``
+    the acceleration reference (m/s²) of this side at tick ``k`` from its own
     encoder position ``x`` (m), velocity ``v`` (m/s) and reaction-force estimate
-    ``f`` (N);
-``acceleration(x, v, f, remote) -> a_ref``
-    the acceleration reference (m/s²) of this side from its own measurement and
-    the newest payload received from the peer (``remote``, 6 floats).
+    ``f`` (N), and the newest payload received from the peer (``remote``, 6
+    floats; ``has_remote`` is False until the first one arrived);
+``payload(out, x, v, f)``
+    fill ``out`` (6 floats) with what this side sends to its peer;
+``needs_peer``
+    True if the side may only drive its motor once peer data arrived (until
+    then the loop applies no current but still calls the controller);
+``powered``
+    False for a side whose motor gets no current at all (an unpowered handle).
 
 The real-time loop owns the clock, the transport and the safety logic; the
 controller does not know which one drives it. The same compiled kernels as the
@@ -20,6 +26,12 @@ from __future__ import annotations
 import numpy as np
 
 from ..controllers.bilateral import bilateral_accelerations, pack_bilateral
+from ..controllers.master_drive import master_reference_acceleration
+from ..controllers.network_position import (
+    network_master_step,
+    pack_network_position,
+    slave_acceleration,
+)
 from ..errors import ConfigError
 
 
@@ -40,6 +52,8 @@ class BilateralSide:
     """
 
     name = "bilateral"
+    needs_peer = True
+    powered = True
 
     def __init__(self, params, nominal_mass_kg: float, role: str) -> None:
         self.P = np.ascontiguousarray(pack_bilateral(params, nominal_mass_kg)[:, None])
@@ -50,10 +64,91 @@ class BilateralSide:
         out[1] = v
         out[2] = f
 
-    def acceleration(self, x: float, v: float, f: float, remote: np.ndarray) -> float:
+    def acceleration(self, k: int, x: float, v: float, f: float, remote: np.ndarray,
+                     has_remote: bool) -> float:
         if self.is_master:
             return bilateral_accelerations(self.P, 0, 0, x, v, f, remote[0], remote[1], remote[2])[0]
         return bilateral_accelerations(self.P, 0, 0, remote[0], remote[1], remote[2], x, v, f)[1]
+
+
+class NetworkPositionMaster:
+    """Master of the network position controller (thesis §3.1.2, eqs 56-58, 63, 65).
+
+    Every tick, from the start (it needs no slave data: until the first
+    measurement it uses the assumed initial slave position): the network DOB
+    estimates the slave from its delayed measurement (``remote[0:2]`` = the
+    slave's encoder position and velocity), the PD of eq 65 gives the control
+    current ``i_c`` that is sent (``out[0]``). The master itself is moved as the
+    scenario's ``[master_drive]`` says: position-controlled along the intended
+    motion (``reference``), or an unpowered handle moved by the hand (``hand``).
+    The kernels are the network simulator's (``network_master_step``,
+    ``master_reference_acceleration``).
+    """
+
+    name = "network_position"
+    needs_peer = False
+
+    def __init__(self, scenario) -> None:
+        from ..controllers import network_position as npc
+        from ..controllers.master_drive import pack_master_drive
+        from ..plants.operator import intended_motion
+
+        period = scenario.sim.period_s
+        self._npc = npc
+        self.P = np.ascontiguousarray(pack_network_position(scenario.controller, scenario.estimators,
+                                                            period)[:, None])
+        self.S = np.zeros((npc.N_STATE, 1))
+        assumed = scenario.controller.assumed_slave_initial_position_m
+        self.S[npc.S_X_HAT, 0] = assumed
+        self.x_assumed = assumed
+        self.drive = np.ascontiguousarray(np.array(pack_master_drive(scenario.master_drive))[:, None])
+        self.powered = scenario.master_drive.mode != "hand"
+        n = int(round(scenario.sim.duration_s / period)) + 2
+        x_ref, v_ref = intended_motion(scenario.operator, np.arange(n) * period, scenario.sim.seed)
+        self.x_ref = np.ascontiguousarray(x_ref)
+        self.v_ref = np.ascontiguousarray(v_ref)
+        self.i_c = 0.0
+
+    def acceleration(self, k: int, x: float, v: float, f: float, remote: np.ndarray,
+                     has_remote: bool) -> float:
+        x_d = remote[0] if has_remote else self.x_assumed
+        v_d = remote[1] if has_remote else 0.0
+        self.i_c = network_master_step(self.P, 0, self.S, 0, 0, x, v, x_d, v_d)[0]
+        if not self.powered:
+            return 0.0
+        j = min(k, self.x_ref.shape[0] - 1)
+        return master_reference_acceleration(self.drive, 0, 0, self.x_ref[j], self.v_ref[j], x, v)
+
+    def payload(self, out: np.ndarray, x: float, v: float, f: float) -> None:
+        out[0] = self.i_c
+        out[1] = x
+        out[2] = v
+
+
+class NetworkPositionSlave:
+    """Slave of the network position controller: ``a_s = b (i_rx - K_P x_s - K_D v_s)`` (eq 63).
+
+    ``i_rx`` is the newest control current received (``remote[0]``); the slave
+    sends its encoder position and velocity (``out[0:2]``) for the master's
+    network DOB. Kernel: the network simulator's ``slave_acceleration``.
+    """
+
+    name = "network_position"
+    needs_peer = True
+    powered = True
+
+    def __init__(self, scenario) -> None:
+        self.P = np.ascontiguousarray(pack_network_position(scenario.controller, scenario.estimators,
+                                                            scenario.sim.period_s)[:, None])
+
+    def acceleration(self, k: int, x: float, v: float, f: float, remote: np.ndarray,
+                     has_remote: bool) -> float:
+        return slave_acceleration(self.P, 0, 0, remote[0] if has_remote else 0.0, x, v)
+
+    def payload(self, out: np.ndarray, x: float, v: float, f: float) -> None:
+        out[0] = x
+        out[1] = v
+        out[2] = f
 
 
 def make_side_controller(config, role: str):
@@ -61,4 +156,7 @@ def make_side_controller(config, role: str):
     sc = config.scenario
     if sc.world == "bilateral":
         return BilateralSide(sc.controller, sc.estimators.nominal_mass_kg, role)
-    raise ConfigError("world", f"no real-time side controller for world {sc.world!r}", "bilateral")
+    if sc.world == "network":
+        return NetworkPositionMaster(sc) if role == "master" else NetworkPositionSlave(sc)
+    raise ConfigError("world", f"no real-time side controller for world {sc.world!r}",
+                      "bilateral, network")

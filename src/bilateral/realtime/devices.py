@@ -158,12 +158,15 @@ class SimulatedDevice(DeviceInterface):
         sc = config.scenario
         rt = config.realtime
         motor = sc.master if role == "master" else sc.slave
+        # network world, master position-controlled along a reference: no hand attached
+        hand_attached = role == "master" and not (
+            "master_drive" in sc.sections and sc.master_drive.mode == "reference")
         self.period_s = sc.sim.period_s
         self.n_sub = int(sc.sim.substeps)
         self.resolution_m = sc.encoder.resolution_m
         self.max_current_a = motor.max_force_n / sc.estimators.nominal_force_constant_n_per_a
         q = np.zeros(N_Q)
-        hand_mass = sc.operator.hand_mass_kg if role == "master" else 0.0
+        hand_mass = sc.operator.hand_mass_kg if hand_attached else 0.0
         q[Q_INV_MASS] = 1.0 / (motor.mass_kg + hand_mass)
         q[Q_K], q[Q_VISCOUS], q[Q_COULOMB] = (motor.force_constant_n_per_a, motor.viscous_n_s_per_m,
                                               motor.coulomb_n)
@@ -172,8 +175,9 @@ class SimulatedDevice(DeviceInterface):
         t = np.arange(n_ticks) * self.period_s
         if role == "master":
             op = sc.operator
-            q[Q_HAND_MASS], q[Q_HAND_K], q[Q_HAND_D] = (op.hand_mass_kg, op.hand_stiffness_n_per_m,
-                                                        op.hand_damping_n_s_per_m)
+            if hand_attached:
+                q[Q_HAND_MASS], q[Q_HAND_K], q[Q_HAND_D] = (
+                    op.hand_mass_kg, op.hand_stiffness_n_per_m, op.hand_damping_n_s_per_m)
             if rt.operator_source == "file":
                 x_int, v_int = load_recorded_intent(rt.operator_file, t)
             else:

@@ -125,8 +125,9 @@ def slave_handshake(transport, codec: packets.Codec, clock, config_hash: bytes, 
                     params) -> Session:
     """Run the slave's side: answer HELLOs, refuse a mismatch, acknowledge the start time.
 
-    Returns shortly before the agreed start (it keeps acknowledging repeated
-    STARTs until then, in case an acknowledgement was lost).
+    Returns as soon as the start time is agreed; should the acknowledgement be
+    lost, the repeated START is acknowledged again by the loop's
+    :class:`~bilateral.realtime.link.Link`.
     """
     tx = bytearray(packets.PACKET_SIZE)
     rx = bytearray(2048)
@@ -136,9 +137,9 @@ def slave_handshake(transport, codec: packets.Codec, clock, config_hash: bytes, 
     seq = 0
     while True:
         now = clock.now()
-        if agreed is not None and now >= agreed.start_local_s - 0.25 * params.start_delay_s:
+        if agreed is not None:
             return agreed
-        if agreed is None and now > deadline:
+        if now > deadline:
             raise HandshakeTimeout(f"no master within {params.handshake_timeout_s:g} s")
         n = transport.recv_into(rx)
         if n <= 0:

@@ -19,8 +19,9 @@ Then the released DATA packets pass the **replay window**: a packet older than
 ``max_packet_age_s`` (or from the future beyond ``clock_tolerance_s``), or more
 than ``sequence_window`` sequence numbers behind the newest, is dropped; a
 sequence number already received (a duplicate or a replay) is dropped; an older
-packet seen for the first time (reordered) is counted ``late`` and not used.
-What remains is the newest packet, and only it is used (the receiver keeps the
+packet seen for the first time (reordered) is counted ``late`` and not used;
+of several packets released in one tick only the newest is used, the others
+are counted ``superseded``. What remains is the newest packet, and only it is used (the receiver keeps the
 newest packet by sequence; it never invents one).
 
 The pending store and the window are preallocated arrays updated by compiled
@@ -47,7 +48,8 @@ COUNTERS = (
     "rx_bad_value",       # non-finite payload or sequence number out of range
     "rx_repeated",        # a sequence number already received: duplicate or replay
     "rx_outside_window",  # timestamp outside the age window, or sequence too far behind
-    "rx_late",            # older than the newest, first time seen (reordered): not used
+    "rx_late",            # older than the newest held, first time seen (reordered): not used
+    "rx_superseded",      # in order, but a newer packet arrived in the same tick: not used
     "rx_newest",          # became the newest data (used by the controller)
     "rx_control",         # accepted control packets (e-stop, bye)
     "emu_lost",           # dropped by the emulated loss model
@@ -87,7 +89,7 @@ def emulator_push(release_at, seq, t_send, t_echo, flags, values, count, r, s, t
 @njit(cache=True)
 def release_due(now, peer_offset, max_age, tolerance, window, release_at, seq, t_send, t_echo,
                 flags, values, count, seen, newest, current, counters, c_outside, c_repeated, c_late,
-                c_newest):
+                c_superseded, c_newest):
     """Release the pending packets due at ``now`` through the replay window.
 
     Parameters
@@ -115,17 +117,36 @@ def release_due(now, peer_offset, max_age, tolerance, window, release_at, seq, t
     Returns
     -------
     int
-        Number of packets that became the newest.
+        1 if a packet became the newest, else 0.
+
+    Notes
+    -----
+    Of the packets released by one call only the one with the largest sequence
+    number can become the newest; the others are late (older than what was
+    held before: reordered), superseded (newer than that, but not the newest of
+    this tick) or repeated. This is the
+    simulator's receiver (``network.delay.newest_by_tick``), and it does not
+    depend on the order in which the packets sit in the store. Kept entries are
+    compacted in order.
     """
+    top = np.int64(newest[R_SEQ])
+    held = top
     fresh = 0
-    i = 0
-    while i < count[0]:
+    w = 0
+    for i in range(count[0]):
         if release_at[i] > now:
-            i += 1
+            if w != i:
+                release_at[w] = release_at[i]
+                seq[w] = seq[i]
+                t_send[w] = t_send[i]
+                t_echo[w] = t_echo[i]
+                flags[w] = flags[i]
+                for j in range(values.shape[1]):
+                    values[w, j] = values[i, j]
+            w += 1
             continue
         s = seq[i]
         age = now - (t_send[i] - peer_offset)
-        top = np.int64(newest[R_SEQ])
         if age > max_age or age < -tolerance:
             counters[c_outside] += 1
         elif top >= 0 and s <= top - window:
@@ -135,6 +156,10 @@ def release_due(now, peer_offset, max_age, tolerance, window, release_at, seq, t
         else:
             seen[s % window] = s
             if s > top:
+                if fresh:
+                    counters[c_superseded] += 1  # the previous best of this tick
+                top = s
+                fresh = 1
                 newest[R_SEQ] = s
                 newest[R_T_SEND] = t_send[i]
                 newest[R_FLAGS] = flags[i]
@@ -142,20 +167,12 @@ def release_due(now, peer_offset, max_age, tolerance, window, release_at, seq, t
                 newest[R_T_ECHO] = t_echo[i]
                 for j in range(current.shape[0]):
                     current[j] = values[i, j]
-                counters[c_newest] += 1
-                fresh += 1
-            else:
+            elif s <= held:
                 counters[c_late] += 1
-        # remove entry i by moving the last one into its place
-        last = count[0] - 1
-        release_at[i] = release_at[last]
-        seq[i] = seq[last]
-        t_send[i] = t_send[last]
-        t_echo[i] = t_echo[last]
-        flags[i] = flags[last]
-        for j in range(values.shape[1]):
-            values[i, j] = values[last, j]
-        count[0] = last
+            else:
+                counters[c_superseded] += 1
+    count[0] = w
+    counters[c_newest] += fresh
     return fresh
 
 
@@ -228,7 +245,8 @@ class Link:
         else:
             self._delay = None
             self._dup = None
-        self._c = (C["rx_outside_window"], C["rx_repeated"], C["rx_late"], C["rx_newest"])
+        self._c = (C["rx_outside_window"], C["rx_repeated"], C["rx_late"], C["rx_superseded"],
+                   C["rx_newest"])
 
     # -- receive ---------------------------------------------------------------------------
     def poll(self, now: float) -> int:
@@ -249,7 +267,7 @@ class Link:
                            self._release_at, self._seq, self._t_send, self._t_echo, self._flags,
                            self._values,
                            self._count, self._seen, self.newest, self.current, counters,
-                           c[0], c[1], c[2], c[3])
+                           c[0], c[1], c[2], c[3], c[4])
 
     def _accept(self, buf: bytearray, n: int, now: float) -> None:
         counters = self.counters
@@ -284,7 +302,12 @@ class Link:
                 else:
                     self.bye = True
                     self.bye_flags = flags
-        # late handshake packets (a repeated HELLO, START) are authentic but no longer needed
+        elif kind == packets.START:
+            # the master repeats START until acknowledged: our first acknowledgement was lost
+            self.codec.encode_start(self._tx, packets.START_ACK, self.session, seq, now, t_send,
+                                    self.start_local_s, -self.peer_offset_s)
+            self._send()
+        # a late HELLO is authentic but no longer needed
 
     def _emulate(self, now: float, seq: int, t_send: float, t_echo: float, flags: int, vals) -> None:
         c = self.counters

@@ -7,7 +7,8 @@ For tick ``k`` (deadline ``start + k T``), :meth:`Side.tick` does, in this order
                   peer's goodbye, end of run, faults -> causes; any cause latches the safe state
     3. device     read encoder and current; the estimators (velocity, DOB, RFOB: the
                   simulator's kernels, bilateral.devices.Device)
-    4. control    RUN: controller(own state, peer's newest data), soft-start ramp;
+    4. control    RUN: controller(tick, own state, peer's newest data), soft-start ramp
+                  (WAIT: the controller runs but no current is applied);
                   SAFE_RAMP: slave holds position with damping, master stops driving
                   force back; the current ramps to zero, then the device is disabled
     5. actuate    DOB compensation and saturation (device_actuate), the applied
@@ -176,7 +177,9 @@ class Side:
         self.causes |= causes
         if causes and self.mode < SAFE_RAMP:
             self._enter_safe(now, x)
-        if self.mode == WAIT and link.has_data:
+        controller = self.controller
+        has_remote = link.has_data
+        if self.mode == WAIT and (has_remote or not controller.needs_peer):
             self.mode = RUN
             self.t_first_data = now
 
@@ -186,12 +189,16 @@ class Side:
         if self.mode == RUN:
             soft = self.rt.soft_start_s
             ramp = 1.0 if soft <= 0.0 else min(1.0, (now - self.t_first_data) / soft)
-            a_ref = self.controller.acceleration(x, v, f_hat, self.remote)
-            current = self.estimator.actuate(a_ref) * ramp
+            a_ref = controller.acceleration(k, x, v, f_hat, self.remote, has_remote)
+            current = self.estimator.actuate(a_ref) * ramp if controller.powered else 0.0
+        elif self.mode == WAIT:
+            # no current yet, but a controller with state keeps it current (and may have
+            # something to send)
+            controller.acceleration(k, x, v, f_hat, self.remote, has_remote)
         elif self.mode == SAFE_RAMP:
             span = self.rt.safe_ramp_s
             ramp = 0.0 if span <= 0.0 else max(0.0, 1.0 - (now - self.t_safe) / span)
-            if self.is_master:
+            if self.is_master or not controller.powered:
                 # stop driving force back to the operator: the last current fades out
                 current = self.i_at_safe * ramp
             else:
