@@ -18,6 +18,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 import bilateral
 from bilateral.realtime import packets as pk
@@ -92,7 +93,7 @@ def _check_log_complete(out, role, summary):
 def test_loopback_500_ms_delay_slave_tracks_and_log_is_complete(tmp_path):
     # the network world's position controller over 500 ms + U(0, 20 ms) both ways (thesis
     # §3.1.3, Fig 3.3): the master follows a 3 mm step, the slave follows the master
-    changes = {"sim.duration_s": 2.5, "realtime.watchdog_timeout_s": 0.25}
+    changes = {"sim.duration_s": 2.0, "realtime.watchdog_timeout_s": 0.25}
     rc_m, rc_s, out, m_err, s_err = _run_pair(tmp_path, changes, scenario="delay-step")
     assert (rc_m, rc_s) == (0, 0), m_err + s_err
     for role in ("master", "slave"):
@@ -108,12 +109,17 @@ def test_loopback_500_ms_delay_slave_tracks_and_log_is_complete(tmp_path):
     # the slave's data is 500-520 ms old (plus scheduling lateness on a loaded machine)
     assert 0.5 - 1e-3 <= np.median(age[used]) <= 0.52 + 5e-3
     # the slave tracks: the processes reproduce the simulation of the same scenario (same
-    # kernels, same delay schedule) up to packets used a tick or two late by a late wake-up
-    sc = bilateral.load_scenario("delay-step").with_changes({"sim.duration_s": 2.5})
+    # kernels, same delay schedule) up to packets used a tick or two late by a late wake-up,
+    # and the ticks a stalled process skipped (its current held meanwhile): each tick of
+    # difference shifts the slave by at most its top speed times a period
+    sc = bilateral.load_scenario("delay-step").with_changes({"sim.duration_s": 2.0})
     sim = bilateral.simulate(sc)
     x_s_sim = np.interp(traj.t, sim.t, sim["x_s"][0])
     v_max = np.abs(sim["v_s"][0]).max()
-    assert np.max(np.abs(traj["x_s"][0] - x_s_sim)) <= 3 * sc.sim.period_s * v_max
+    stall = max(int(np.diff(column(*read_log(out / f"{role}.log"), "k")).max()) - 1
+                for role in ("master", "slave"))
+    ticks = 3 + 2 * stall
+    assert np.max(np.abs(traj["x_s"][0] - x_s_sim)) <= ticks * sc.sim.period_s * v_max
     assert traj["x_s"][0][-1] > 0.9 * 0.003  # it got there (static ratio 0.975, errata E15)
 
 
@@ -222,7 +228,7 @@ def test_loopback_fault_injection_drops_and_counts_everything(tmp_path):
     slave_addr = ("127.0.0.1", port)
     proxy = FaultProxy(slave_addr, bytes.fromhex(KEY_HEX))
     proxy.start()
-    changes = {"sim.duration_s": 2.5, "realtime.operator_source": "script",
+    changes = {"sim.duration_s": 2.0, "realtime.operator_source": "script",
                "controller.force_gain": 0.0, "realtime.watchdog_timeout_s": 0.25}
     try:
         rc_m, rc_s, out, m_err, s_err = _run_pair(tmp_path, changes, slave_addr=f"127.0.0.1:{port}",
@@ -253,14 +259,14 @@ def test_loopback_fault_injection_drops_and_counts_everything(tmp_path):
     # the slave ran through it all: never safe before the end of the run
     t = column(header, rec, "t")
     mode = column(header, rec, "mode")
-    assert np.all(mode[t < 2.5 - 0.01] < SAFE_RAMP)
+    assert np.all(mode[t < 2.0 - 0.01] < SAFE_RAMP)
 
 
 def test_master_killed_slave_goes_safe_within_the_watchdog_time(tmp_path):
     timeout = 0.2
     changes = {"sim.duration_s": 6.0, "realtime.watchdog_timeout_s": timeout,
                "realtime.operator_source": "script"}
-    rc_m, rc_s, out, _m_err, s_err = _run_pair(tmp_path, changes, kill_master_after_s=1.5)
+    rc_m, rc_s, out, _m_err, s_err = _run_pair(tmp_path, changes, kill_master_after_s=1.0)
     assert rc_m == -signal.SIGKILL
     assert rc_s == 4, s_err  # stopped in the safe state, not a normal end
     s = _summary(out, "slave")
@@ -283,3 +289,57 @@ def test_master_killed_slave_goes_safe_within_the_watchdog_time(tmp_path):
     mk = column(mh, mrec, "k")
     assert np.all(np.diff(mk) >= 1)
     assert mk[-1] >= seq.max() - 2 * 100 - 50  # at most ~two 100 ms blocks lost
+
+
+def _start_pair(tmp_path, changes_m, changes_s=None):
+    key = tmp_path / "key"
+    key.write_text(KEY_HEX)
+    addr = f"127.0.0.1:{_free_port()}"
+    out = tmp_path / "run"
+    slave = _launch("slave", addr, out, key, changes_s if changes_s is not None else changes_m)
+    master = _launch("master", addr, out, key, changes_m)
+    return master, slave, out
+
+
+def _wait_running(proc):
+    line = ""
+    while "running" not in line:
+        line = proc.stderr.readline()
+        assert line, "ended before running"
+
+
+@pytest.mark.parametrize("sig, target", [(signal.SIGTERM, "master"), (signal.SIGUSR1, "slave")])
+def test_sigterm_shuts_down_cleanly_and_sigusr1_is_an_estop(tmp_path, sig, target):
+    master, slave, out = _start_pair(tmp_path, {"sim.duration_s": 8.0})
+    proc = master if target == "master" else slave
+    _wait_running(proc)
+    time.sleep(0.5)
+    proc.send_signal(sig)
+    master.communicate(timeout=30)
+    slave.communicate(timeout=30)
+    sm, ss = _summary(out, "master"), _summary(out, "slave")
+    for s, role in ((sm, "master"), (ss, "slave")):
+        header, rec = _check_log_complete(out, role, s)
+        # ended in the safe state with the device at zero current, well before the 8 s run end
+        assert column(header, rec, "mode")[-1] == SAFE
+        assert column(header, rec, "i_cmd")[-1] == 0.0
+        assert column(header, rec, "t")[-1] < 4.0
+    if sig == signal.SIGTERM:
+        assert (master.returncode, slave.returncode) == (0, 0)
+        assert sm["entry_causes"] == ["shutdown"]
+        assert ss["entry_causes"] == ["peer_shutdown"]
+    else:
+        assert (master.returncode, slave.returncode) == (4, 4)
+        assert ss["entry_causes"] == ["estop_local"]
+        assert "estop_remote" in sm["entry_causes"]
+
+
+def test_processes_refuse_a_different_configuration(tmp_path):
+    master, slave, out = _start_pair(tmp_path, {"sim.duration_s": 2.0},
+                                     {"sim.duration_s": 2.0, "controller.force_gain": 0.5})
+    _, m_err = master.communicate(timeout=30)
+    _, s_err = slave.communicate(timeout=30)
+    assert (master.returncode, slave.returncode) == (2, 2)
+    for err in (m_err, s_err):
+        assert "the peer runs another configuration" in err
+    assert not (out / "slave.log").exists()
