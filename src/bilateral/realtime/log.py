@@ -103,6 +103,12 @@ class LogWriter:
         self._fill = 0
 
     def _writer(self) -> None:
+        # a thread started by a SCHED_FIFO loop inherits its policy: the disk writer must not
+        # compete with the loop at real-time priority (on Linux, pid 0 is this thread)
+        try:
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        except (OSError, AttributeError):
+            pass
         while True:
             item = self._queue.get()
             if item is None:

@@ -163,13 +163,17 @@ def run_side(role: str, config: RealtimeConfig, key: bytes, listen: tuple[str, i
     say(f"{role}: {status.message}")
     stop = {"shutdown": False, "estop": False}
 
+    def interrupt(signum, frame):  # noqa: ARG001
+        raise KeyboardInterrupt
+
     def on_stop(signum, frame):  # noqa: ARG001
         stop["shutdown"] = True
 
     def on_estop(signum, frame):  # noqa: ARG001
         stop["estop"] = True
 
-    old = {s: signal.signal(s, on_stop) for s in (signal.SIGINT, signal.SIGTERM)}
+    # until the loop runs, SIGINT/SIGTERM abort the handshake; then they request a shutdown
+    old = {s: signal.signal(s, interrupt) for s in (signal.SIGINT, signal.SIGTERM)}
     old[signal.SIGUSR1] = signal.signal(signal.SIGUSR1, on_estop)
     log = None
     try:
@@ -178,9 +182,12 @@ def run_side(role: str, config: RealtimeConfig, key: bytes, listen: tuple[str, i
         shake = master_handshake if role == "master" else slave_handshake
         try:
             session = shake(transport, codec, clock, digest, period, rt)
-        except HandshakeTimeout as err:
-            say(f"{role}: handshake failed: {err}")
-            return RunResult(role, EXIT_HANDSHAKE, {"error": str(err)})
+        except (HandshakeTimeout, KeyboardInterrupt) as err:
+            why = str(err) or "interrupted"
+            say(f"{role}: handshake failed: {why}")
+            return RunResult(role, EXIT_HANDSHAKE, {"error": why})
+        for s in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(s, on_stop)
         say(f"{role}: session {session.session:08x}, peer clock offset "
             f"{session.peer_offset_s * 1e6:.1f} µs; running")
         log_path = None
