@@ -137,6 +137,85 @@ def _cmd_demo(args) -> int:
     return 0
 
 
+def _parse_map(items: list[str]) -> list[tuple[str, tuple[float, float]]]:
+    out = []
+    for item in items:
+        key, sep, text = item.partition("=")
+        lo, colon, hi = text.partition(":")
+        try:
+            bounds = (float(lo), float(hi))
+        except ValueError:
+            bounds = None
+        if not sep or not colon or bounds is None or not bounds[0] < bounds[1]:
+            raise ConfigError("--map", f"{item!r} is not PARAM=lo:hi with lo < hi",
+                              "e.g. controller.network_observer_cutoff_rad_s=50:3000")
+        out.append((key.strip(), bounds))
+    if len(out) != 2:
+        raise ConfigError("--map", f"{len(out)} parameters given", "exactly two PARAM=lo:hi")
+    return out
+
+
+def _verdict_line(v) -> str:
+    d = v.details
+    if v.test == "thesis_lmi":
+        lmi = {True: "feasible", False: "infeasible", None: f"not solved ({d['lmi_status']})"}
+        word = {True: "STABLE for every delay (certificate)", False: "UNSTABLE (A1+A2 not Hurwitz)",
+                None: "no certificate: inconclusive"}[v.stable]
+        return (f"A1 Hurwitz {d['A1_hurwitz']}, A1+A2 Hurwitz {d['A1_plus_A2_hurwitz']}, "
+                f"LMI of eq 68 {lmi[d['lmi_feasible']]} -> {word}")
+    head = (f"p0 Hurwitz {d['p0_hurwitz']}, sup|p1/p0| = {d['sup_abs_p1_over_p0']:.3g} "
+            f"at {d['sup_at_rad_s']:.4g} rad/s; ")
+    if v.delay_independent:
+        return head + "delay-independent -> STABLE for every constant delay"
+    margin = v.delay_margin_s
+    word = "STABLE" if v.stable else "UNSTABLE"
+    return head + (f"delay margin {margin * 1e3:.4g} ms vs delay {v.delay_s * 1e3:.4g} ms -> {word}")
+
+
+def _cmd_stability(args) -> int:
+    from .analysis.stability import gains_of, stability_map, stability_report
+    from .scenarios import load_scenario
+
+    sc = load_scenario(args.name).with_changes(_parse_set(args.set))
+    if sc.world != "network":
+        raise ConfigError("scenario", f"world {sc.world!r} has no delay-stability analysis",
+                          "a scenario of world 'network'")
+    verdicts = stability_report(sc)
+    payload = {"scenario": sc.name, "world": sc.world,
+               "tests": [v.to_json() for v in verdicts]}
+    if args.map:
+        from .plot.stability_figures import save_stability_map
+
+        (px, rx), (py, ry) = _parse_map(args.map)
+        result = stability_map(sc, px, rx, py, ry, n=args.n, model=args.model,
+                               progress=not args.json)
+        folder = Path(args.out) if args.out is not None else DEFAULT_OUT / sc.name
+        path = save_stability_map(result, folder / "stability_map.png",
+                                  point=(float(sc.get(px)), float(sc.get(py))))
+        finite = np.isfinite(result["margin_s"])
+        payload["map"] = {"figure": str(path), "model": args.model, "param_x": px, "param_y": py,
+                          "points": int(result["margin_s"].size),
+                          "stable_fraction": float(result["stable"].mean()),
+                          "delay_independent_fraction": float(result["delay_independent"].mean()),
+                          "min_finite_margin_s": (float(result["margin_s"][finite].min())
+                                                  if finite.any() else None)}
+    if args.json:
+        print(json.dumps(payload, indent=2))
+        return 0
+    g = gains_of(sc)
+    print(f"{sc.name}: b = K_n/M_n = {g['b']:.4g}, K_Pc = {g['kpc']:g}, K_Dc = {g['kdc']:g}, "
+          f"K_P = {g['kp']:g}, K_D = {g['kd']:g}, network-observer cut-off {g['g']:g} rad/s; "
+          f"worst-case delays D_c = {g['control_delay_s']:g} s, D_m = {g['measurement_delay_s']:g} s")
+    for v in verdicts:
+        print(f"  {v.test:<21} {v.model}")
+        print(f"  {'':<21} {_verdict_line(v)}")
+    if "map" in payload:
+        m = payload["map"]
+        print(f"map: {m['points']} points, stable {m['stable_fraction']:.0%}, delay-independent "
+              f"{m['delay_independent_fraction']:.0%}; figure {m['figure']}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="bilateral",
@@ -158,6 +237,24 @@ def build_parser() -> argparse.ArgumentParser:
                      help="run B copies with seeds seed..seed+B-1")
     run.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     run.set_defaults(func=_cmd_run)
+    stab = sub.add_parser(
+        "stability", help="delay stability of a network scenario: the thesis's test and the exact one",
+        description="Prints what each test says for the scenario's gains (delays: constant + variable "
+                    "bound of each channel). --json keys: scenario, world, tests[] with test, model, "
+                    "delay_s (s: D_c for eq 66, round trip for the built loop), stable, "
+                    "delay_independent, delay_margin_s (s; null when infinite or not given), details; "
+                    "and map{} with --map.")
+    stab.add_argument("name", help="preset name or path to a .toml file (world 'network')")
+    stab.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    stab.add_argument("--map", nargs=2, metavar="PARAM=lo:hi", default=None,
+                      help="draw the delay margin over two parameters")
+    stab.add_argument("--n", type=int, default=41, help="grid points per axis of the map")
+    stab.add_argument("--model", choices=("real_loop", "thesis_exact"), default="real_loop",
+                      help="which model the map shows")
+    stab.add_argument("--out", type=Path, default=None,
+                      help=f"folder of the map figure (default {DEFAULT_OUT}/NAME)")
+    stab.add_argument("--json", action="store_true", help="print the verdicts as JSON")
+    stab.set_defaults(func=_cmd_stability)
     demo = sub.add_parser("demo", help="run the main experiment and say where its results are")
     demo.add_argument("--out", type=Path, default=None)
     demo.set_defaults(func=_cmd_demo)

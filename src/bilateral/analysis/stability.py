@@ -1,0 +1,501 @@
+"""Stability of position control under delay: the thesis's test and the exact one.
+
+Two models of the closed loop of §3.1 are analysed.
+
+**The thesis's model (eq 66).** The thesis replaces the estimate by the delayed
+slave itself, ``x_hat_s(t - D_c) -> x_s(t - D_c)``, which gives the delay system
+``x' = A1 x + A2 x(t - D_c)`` of eq 67 with (the gains of eqs 63 and 65 are
+current gains, so every one of them carries ``b = K_n/M_n``; errata E15)::
+
+    A1 = [[0, 1], [-b K_P, -b K_D]],   A2 = [[0, 0], [-b K_Pc, -b K_Dc]]
+
+Its test (eq 68; errata E16): ``A1 + A2`` Hurwitz and positive definite ``P, S, R``
+with ``A1' P + P A1 + P A2 S^-1 A2' P + S + R = 0``. With ``R > 0`` free this is the
+strict Riccati inequality, and by a Schur complement the linear matrix inequality::
+
+    [[A1' P + P A1 + S, P A2], [A2' P, -S]] < 0,   P > 0, S > 0
+
+a Lyapunov-Krasovskii certificate of stability for *every* constant delay. Its
+characteristic quasi-polynomial is ``s^2 + b K_D s + b K_P + b (K_Dc s + K_Pc) e^(-s D_c)``.
+
+**The loop that is really built.** With ``x~(t) = x_s(t + D_c)`` the loop has one
+delay, the round trip ``T_rt = D_m + D_c``, and five states (slave position and
+velocity, the estimator's integrated model current, and the network DOB's two
+corrections). For a nominal slave (ideal DOB) and exact velocities its
+characteristic quasi-polynomial is ``p0(s) + p1(s) e^(-s T_rt)`` with::
+
+    p0 = (s^2 + b K_D s + b K_P)(s^3 + g s^2 + g b k_d s + g b k_p)
+    p1 = b s^3 (K_Dc s + K_Pc),     k_p = K_P + K_Pc,  k_d = K_D + K_Dc
+
+(``g``: the network-observer cut-off). Exact tests for ``p0 + p1 e^(-s tau)`` with
+``deg p1 < deg p0`` (a retarded system):
+
+* stable for every delay (delay-independent) iff ``p0`` is Hurwitz and
+  ``|p1(jw)| < |p0(jw)|`` for all ``w >= 0``;
+* otherwise, if stable at ``tau = 0``, the delay margin is the smallest
+  ``tau = ((-arg(-p0(jw)/p1(jw))) mod 2 pi) / w`` over the frequencies where
+  ``|p0(jw)| = |p1(jw)|`` (the real roots of a polynomial in ``w``).
+
+Every test is an entry of :data:`TESTS`: a function of a scenario returning a
+:class:`Verdict`. Adding a test (e.g. the local force loop through the
+environment) is adding an entry.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from ..controllers.network_position import b_of
+
+# numerical tolerances: roots of |p0|^2 - |p1|^2 within this of the real axis are real
+_REAL_ROOT_TOL = 1e-7
+
+
+# -- polynomials --------------------------------------------------------------------
+def polyval_jw(coeffs: np.ndarray, w) -> np.ndarray:
+    """``p(jw)`` for coefficients highest power first."""
+    return np.polyval(np.asarray(coeffs, dtype=float), 1j * np.asarray(w, dtype=float))
+
+
+def is_hurwitz_poly(coeffs: np.ndarray) -> tuple[bool, float]:
+    """Whether all roots have negative real part, and the largest real part."""
+    roots = np.roots(np.asarray(coeffs, dtype=float))
+    top = float(roots.real.max()) if roots.size else -math.inf
+    return top < 0.0, top
+
+
+def is_hurwitz(matrix: np.ndarray) -> tuple[bool, float]:
+    """Whether all eigenvalues have negative real part, and the largest real part."""
+    top = float(np.linalg.eigvals(np.asarray(matrix, dtype=float)).real.max())
+    return top < 0.0, top
+
+
+def _magnitude_difference(p0: np.ndarray, p1: np.ndarray) -> np.ndarray:
+    """Coefficients (in ``w``, highest first) of ``|p0(jw)|^2 - |p1(jw)|^2``."""
+    def squared(p):
+        n = len(p) - 1
+        # p(jw) = sum c_k (jw)^(n-k): split into real and imaginary polynomials in w
+        re = np.zeros(n + 1)
+        im = np.zeros(n + 1)
+        for k, c in enumerate(p):
+            power = n - k
+            unit = 1j ** power
+            (re if power % 2 == 0 else im)[k] = c * (unit.real if power % 2 == 0 else unit.imag)
+        return np.polyadd(np.polymul(re, re), np.polymul(im, im))
+
+    return np.polysub(squared(np.asarray(p0, float)), squared(np.asarray(p1, float)))
+
+
+def crossing_frequencies(p0: np.ndarray, p1: np.ndarray) -> np.ndarray:
+    """Frequencies ``w > 0`` (rad/s) where ``|p0(jw)| = |p1(jw)|``, ascending."""
+    diff = np.trim_zeros(_magnitude_difference(p0, p1), "f")
+    if diff.size <= 1:
+        return np.empty(0)
+    roots = np.roots(diff)
+    scale = np.maximum(1.0, np.abs(roots))
+    real = roots[np.abs(roots.imag) <= _REAL_ROOT_TOL * scale].real
+    return np.sort(real[real > 0])
+
+
+def delay_margin(p0: np.ndarray, p1: np.ndarray) -> float:
+    """Smallest delay at which ``p0 + p1 e^(-s tau)`` gains a root on the imaginary axis (s).
+
+    ``inf`` if there is none (no crossing frequency) and ``0`` if the loop is
+    already unstable without delay (``p0 + p1`` not Hurwitz).
+    """
+    stable0, _ = is_hurwitz_poly(np.polyadd(p0, p1))
+    if not stable0:
+        return 0.0
+    ws = crossing_frequencies(p0, p1)
+    best = math.inf
+    for w in ws:
+        ratio = -polyval_jw(p0, w) / polyval_jw(p1, w)
+        tau = ((-np.angle(ratio)) % (2 * np.pi)) / w
+        best = min(best, float(tau))
+    return best
+
+
+def sup_ratio(p0: np.ndarray, p1: np.ndarray, w_max: float | None = None,
+              n: int = 20001) -> tuple[float, float]:
+    """``max_w |p1(jw)/p0(jw)|`` on a log grid and where it is attained (for reporting)."""
+    roots = np.abs(np.roots(p0))
+    top = max(10.0, 100.0 * float(roots.max())) if w_max is None else w_max
+    w = np.concatenate([[0.0], np.logspace(-3, math.log10(top), n)])
+    r = np.abs(polyval_jw(p1, w) / polyval_jw(p0, w))
+    i = int(np.argmax(r))
+    return float(r[i]), float(w[i])
+
+
+# -- the two models ---------------------------------------------------------------------
+def thesis_matrices(kpc: float, kdc: float, kp: float, kd: float, b: float) -> tuple[np.ndarray, np.ndarray]:
+    """``A1, A2`` of eq 66 with the factor ``b`` (errata E15); pass ``b = 1`` for the printed form."""
+    a1 = np.array([[0.0, 1.0], [-b * kp, -b * kd]])
+    a2 = np.array([[0.0, 0.0], [-b * kpc, -b * kdc]])
+    return a1, a2
+
+
+def thesis_quasipolynomial(kpc, kdc, kp, kd, b) -> tuple[np.ndarray, np.ndarray]:
+    """``p0, p1`` of eq 66: ``s^2 + b K_D s + b K_P`` and ``b (K_Dc s + K_Pc)``, delay ``D_c``."""
+    return np.array([1.0, b * kd, b * kp]), np.array([b * kdc, b * kpc])
+
+
+def real_loop_quasipolynomial(kpc, kdc, kp, kd, b, g) -> tuple[np.ndarray, np.ndarray]:
+    """``p0, p1`` of the loop that is built (module docstring), delay ``T_rt = D_m + D_c``."""
+    local = np.array([1.0, b * kd, b * kp])
+    estimator = np.array([1.0, g, g * b * (kd + kdc), g * b * (kp + kpc)])
+    p0 = np.polymul(local, estimator)
+    p1 = b * np.polymul([1.0, 0.0, 0.0, 0.0], [kdc, kpc])
+    return p0, p1
+
+
+def real_loop_matrices(kpc, kdc, kp, kd, b, g) -> tuple[np.ndarray, np.ndarray]:
+    """``A1, A2`` of the built loop, states ``[x~, v~, xi, dv, dx]``, delay ``T_rt``.
+
+    ``x~ = x_s(t + D_c)``, ``xi = ∫ b u`` (the model velocity), ``dv' = g (xi - v_d - dv)``,
+    ``dx' = dv``, ``x_hat = x~(t - T_rt) + dx``, ``v_hat = v~(t - T_rt) + dv``,
+    ``i_c = -K_Pc x_hat - K_Dc v_hat`` (reference removed).
+    """
+    kp_t, kd_t = kp + kpc, kd + kdc
+    a1 = np.zeros((5, 5))
+    a2 = np.zeros((5, 5))
+    a1[0, 1] = 1.0
+    # v~' = b (i_c - K_P x~ - K_D v~)
+    a1[1, 0], a1[1, 1], a1[1, 3], a1[1, 4] = -b * kp, -b * kd, -b * kdc, -b * kpc
+    a2[1, 0], a2[1, 1] = -b * kpc, -b * kdc
+    # xi' = b (i_c - K_P x_hat - K_D v_hat) = -b (k_p x_hat + k_d v_hat)
+    a1[2, 3], a1[2, 4] = -b * kd_t, -b * kp_t
+    a2[2, 0], a2[2, 1] = -b * kp_t, -b * kd_t
+    # dv' = g (xi - v~(t - T_rt) - dv)
+    a1[3, 2], a1[3, 3] = g, -g
+    a2[3, 1] = -g
+    a1[4, 3] = 1.0
+    return a1, a2
+
+
+def lmi_delay_independent(a1: np.ndarray, a2: np.ndarray) -> dict:
+    """Feasibility of eq 68 as the LMI ``[[A1'P + PA1 + S, PA2], [A2'P, -S]] < 0``, ``P, S > 0``.
+
+    The LMI is homogeneous, so strict feasibility is tested as ``P >= I``,
+    ``S >= I``, ``LMI <= -I`` after scaling the matrices to unit norm
+    (``cvxpy`` with the bundled Clarabel solver).
+
+    Returns
+    -------
+    dict
+        ``feasible`` (bool or None if the solver failed), ``status`` (solver status).
+    """
+    import cvxpy as cp
+
+    n = a1.shape[0]
+    scale = max(np.abs(a1).max(), np.abs(a2).max(), 1.0)
+    m1, m2 = a1 / scale, a2 / scale   # same feasibility: the LMI is linear in (A1, A2) given P, S
+    P = cp.Variable((n, n), symmetric=True)
+    S = cp.Variable((n, n), symmetric=True)
+    block = cp.bmat([[m1.T @ P + P @ m1 + S, P @ m2], [m2.T @ P, -S]])
+    eye = np.eye(n)
+    cons = [P >> eye, S >> eye, 0.5 * (block + block.T) << -np.eye(2 * n) * 1e-6]
+    prob = cp.Problem(cp.Minimize(cp.trace(P) + cp.trace(S)), cons)
+    try:
+        prob.solve(solver=cp.CLARABEL)
+    except cp.error.SolverError as err:  # pragma: no cover - solver breakdown
+        return {"feasible": None, "status": f"solver error: {err}"}
+    status = str(prob.status)
+    if status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
+        return {"feasible": True, "status": status}
+    if status in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE):
+        return {"feasible": False, "status": status}
+    return {"feasible": None, "status": status}
+
+
+# -- verdicts ------------------------------------------------------------------------------
+@dataclass
+class Verdict:
+    """What one stability test says for one scenario.
+
+    Attributes
+    ----------
+    test : str
+        Key of the test in :data:`TESTS`.
+    model : str
+        What is analysed, in words.
+    delay_s : float
+        The delay the model is evaluated at (s): ``D_c`` for eq 66, ``T_rt`` for the built loop.
+    stable : bool or None
+        The verdict at that delay (None: inconclusive, e.g. an infeasible sufficient test).
+    delay_independent : bool or None
+        Stable for every constant delay.
+    delay_margin_s : float or None
+        Exact delay margin (``inf`` if delay-independent); None if the test gives none.
+    details : dict
+        Test-specific values (matrices, Hurwitz checks, sup |p1/p0|, ...).
+    """
+
+    test: str
+    model: str
+    delay_s: float
+    stable: bool | None
+    delay_independent: bool | None
+    delay_margin_s: float | None
+    details: dict = field(default_factory=dict)
+
+    def to_json(self) -> dict:
+        """JSON-safe dict: an infinite margin is ``null`` with ``delay_independent = true``."""
+        out = asdict(self)
+        m = out["delay_margin_s"]
+        out["delay_margin_s"] = None if m is None or not math.isfinite(m) else float(m)
+        out["details"] = _jsonable(out["details"])
+        return out
+
+
+def _jsonable(value):
+    if isinstance(value, dict):
+        return {k: _jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _jsonable(value.tolist())
+    if isinstance(value, np.bool_ | bool):
+        return bool(value)
+    if isinstance(value, float | np.floating):
+        return float(value) if math.isfinite(value) else None
+    return value
+
+
+def gains_of(scenario) -> dict:
+    """Controller gains, ``b`` and delays of a network-world scenario (worst-case delays)."""
+    c = scenario.controller
+    return {
+        "kpc": c.position_gain_a_per_m, "kdc": c.velocity_gain_a_s_per_m,
+        "kp": c.convergence_position_gain_a_per_m, "kd": c.convergence_velocity_gain_a_s_per_m,
+        "b": b_of(scenario.estimators), "g": c.network_observer_cutoff_rad_s,
+        "control_delay_s": scenario.control_channel.max_delay_s,
+        "measurement_delay_s": scenario.measurement_channel.max_delay_s,
+    }
+
+
+def _exact(test, model, delay_s, p0, p1, extra=None) -> Verdict:
+    p0_ok, p0_top = is_hurwitz_poly(p0)
+    ratio, w_at = sup_ratio(p0, p1)
+    margin = delay_margin(p0, p1)
+    crossings = crossing_frequencies(p0, p1)
+    independent = bool(p0_ok and crossings.size == 0
+                       and abs(np.polyval(p1, 0.0)) < abs(np.polyval(p0, 0.0)))
+    if independent:
+        margin = math.inf
+    details = {"p0": p0, "p1": p1, "p0_hurwitz": p0_ok, "p0_max_real_part": p0_top,
+               "sup_abs_p1_over_p0": ratio, "sup_at_rad_s": w_at,
+               "crossing_frequencies_rad_s": crossings}
+    details.update(extra or {})
+    return Verdict(test, model, delay_s, bool(margin > delay_s), independent, margin, details)
+
+
+def check_thesis_lmi(scenario) -> Verdict:
+    """Eqs 66-68 as the thesis states them (with b): Hurwitz checks and the LMI."""
+    g = gains_of(scenario)
+    a1, a2 = thesis_matrices(g["kpc"], g["kdc"], g["kp"], g["kd"], g["b"])
+    h1, t1 = is_hurwitz(a1)
+    h12, t12 = is_hurwitz(a1 + a2)
+    lmi = lmi_delay_independent(a1, a2)
+    feasible = lmi["feasible"]
+    # the LMI is sufficient only: infeasible means "no certificate", not "unstable"
+    stable = True if (feasible and h12) else (False if not h12 else None)
+    return Verdict("thesis_lmi", "eq 66 (x_hat replaced by x_s, gains with b), eq 68 as an LMI",
+                   g["control_delay_s"], stable, True if (feasible and h12) else None, None,
+                   {"A1": a1, "A2": a2, "A1_hurwitz": h1, "A1_max_real_part": t1,
+                    "A1_plus_A2_hurwitz": h12, "A1_plus_A2_max_real_part": t12,
+                    "lmi_feasible": feasible, "lmi_status": lmi["status"]})
+
+
+def check_thesis_exact(scenario) -> Verdict:
+    """The exact delay margin of the eq-66 model (gains with b), at delay D_c."""
+    g = gains_of(scenario)
+    p0, p1 = thesis_quasipolynomial(g["kpc"], g["kdc"], g["kp"], g["kd"], g["b"])
+    return _exact("thesis_exact", "eq 66 (x_hat replaced by x_s, gains with b), exact", g["control_delay_s"],
+                  p0, p1)
+
+
+def check_thesis_printed_exact(scenario) -> Verdict:
+    """The exact delay margin of eq 66 exactly as printed (gains without b), at delay D_c."""
+    g = gains_of(scenario)
+    p0, p1 = thesis_quasipolynomial(g["kpc"], g["kdc"], g["kp"], g["kd"], 1.0)
+    return _exact("thesis_printed_exact", "eq 66 as printed (no factor b), exact", g["control_delay_s"],
+                  p0, p1)
+
+
+def check_real_loop(scenario) -> Verdict:
+    """The exact test of the built loop (nominal slave, exact velocities), at T_rt = D_m + D_c."""
+    g = gains_of(scenario)
+    p0, p1 = real_loop_quasipolynomial(g["kpc"], g["kdc"], g["kp"], g["kd"], g["b"], g["g"])
+    a1, a2 = real_loop_matrices(g["kpc"], g["kdc"], g["kp"], g["kd"], g["b"], g["g"])
+    lmi = lmi_delay_independent(a1, a2)
+    return _exact("real_loop", "the built loop: slave + network DOB + PD, one round-trip delay",
+                  g["control_delay_s"] + g["measurement_delay_s"], p0, p1,
+                  {"lmi_feasible_on_built_loop": lmi["feasible"], "lmi_status_on_built_loop": lmi["status"]})
+
+
+TESTS: dict[str, Callable] = {
+    "thesis_lmi": check_thesis_lmi,
+    "thesis_exact": check_thesis_exact,
+    "thesis_printed_exact": check_thesis_printed_exact,
+    "real_loop": check_real_loop,
+}
+
+
+def stability_report(scenario, tests: list[str] | None = None) -> list[Verdict]:
+    """Run the named tests (default: all of :data:`TESTS`) on a network-world scenario."""
+    names = list(TESTS) if tests is None else tests
+    return [TESTS[name](scenario) for name in names]
+
+
+# -- vectorised margins and the stability map -----------------------------------------------------
+def _batched_polyval(coeffs: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Horner on the last axis: ``coeffs`` (N, n+1) highest first, ``s`` (N, m) -> (N, m)."""
+    out = np.zeros(s.shape, dtype=complex)
+    for j in range(coeffs.shape[1]):
+        out = out * s + coeffs[:, j:j + 1]
+    return out
+
+
+def _batched_conv(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    out = np.zeros((a.shape[0], a.shape[1] + b.shape[1] - 1))
+    for j in range(a.shape[1]):
+        out[:, j:j + b.shape[1]] += a[:, j:j + 1] * b
+    return out
+
+
+def _batched_roots(coeffs: np.ndarray) -> np.ndarray:
+    """Roots of polynomials with a non-zero leading coefficient, (N, n+1) -> (N, n), via companions."""
+    n = coeffs.shape[1] - 1
+    monic = coeffs[:, 1:] / coeffs[:, :1]
+    comp = np.zeros((coeffs.shape[0], n, n))
+    comp[:, 0, :] = -monic
+    comp[:, np.arange(1, n), np.arange(n - 1)] = 1.0
+    return np.linalg.eigvals(comp)
+
+
+def _magnitude_difference_in_w2(p0: np.ndarray, p1: np.ndarray) -> np.ndarray:
+    """``|p0(jw)|^2 - |p1(jw)|^2`` as a polynomial in ``x = w^2`` (highest first), batched."""
+    def mirror(p):  # coefficients of p(-s)
+        n = p.shape[1] - 1
+        sign = np.array([(-1.0) ** (n - k) for k in range(n + 1)])
+        return p * sign
+
+    n0 = p0.shape[1]
+    p1 = np.concatenate([np.zeros((p1.shape[0], n0 - p1.shape[1])), p1], axis=1)
+    q = _batched_conv(p0, mirror(p0)) - _batched_conv(p1, mirror(p1))   # even in s, degree 2n
+    deg = q.shape[1] - 1
+    powers = deg - np.arange(deg + 1)                 # power of s of each column
+    even = powers % 2 == 0
+    # q(jw) = sum q_2i (-1)^i w^2i
+    return q[:, even] * ((-1.0) ** (powers[even] // 2))
+
+
+def batched_delay_margins(p0: np.ndarray, p1: np.ndarray) -> dict[str, np.ndarray]:
+    """Delay margins of many quasi-polynomials ``p0 + p1 e^(-s tau)`` at once.
+
+    Parameters
+    ----------
+    p0, p1 : ndarray, shape (N, n0), (N, n1)
+        Coefficients, highest power first; ``p0`` has a non-zero leading coefficient.
+
+    Returns
+    -------
+    dict
+        ``margin_s`` (N,) (``inf``: delay-independent or no crossing, ``0``: unstable
+        without delay), ``delay_independent`` (N,) bool, ``stable_at_zero`` (N,) bool.
+    """
+    p0 = np.asarray(p0, dtype=float)
+    p1 = np.asarray(p1, dtype=float)
+    n0 = p0.shape[1]
+    p1_full = np.concatenate([np.zeros((p1.shape[0], n0 - p1.shape[1])), p1], axis=1)
+    stable0 = (_batched_roots(p0 + p1_full).real < 0).all(axis=1)
+    p0_hurwitz = (_batched_roots(p0).real < 0).all(axis=1)
+    x = _batched_roots(_magnitude_difference_in_w2(p0, p1))
+    real = (np.abs(x.imag) <= _REAL_ROOT_TOL * np.maximum(1.0, np.abs(x))) & (x.real > 0)
+    w = np.sqrt(np.where(real, x.real, 1.0))
+    s = 1j * w
+    ratio = -_batched_polyval(p0, s) / _batched_polyval(p1_full, s)
+    tau = np.where(real, ((-np.angle(ratio)) % (2 * np.pi)) / w, np.inf)
+    margin = tau.min(axis=1)
+    zero_ok = np.abs(p1_full[:, -1]) < np.abs(p0[:, -1])
+    independent = p0_hurwitz & ~real.any(axis=1) & zero_ok
+    margin = np.where(stable0, margin, 0.0)
+    margin = np.where(independent, np.inf, margin)
+    return {"margin_s": margin, "delay_independent": independent, "stable_at_zero": stable0}
+
+
+MAP_MODELS = ("real_loop", "thesis_exact")
+
+
+def stability_map(scenario, param_x: str, range_x: tuple[float, float], param_y: str,
+                  range_y: tuple[float, float], n: int = 41, model: str = "real_loop",
+                  progress: bool = False) -> dict:
+    """Delay margin over a grid of two scenario parameters.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        A network-world scenario; every grid point is ``scenario.with_changes`` of it
+        (so the parameters are validated and any field may be mapped, delays included).
+    param_x, param_y : str
+        Dotted keys, e.g. ``"controller.network_observer_cutoff_rad_s"``.
+    range_x, range_y : (float, float)
+        Closed ranges; ``n`` points each (log-spaced if both ends are positive and
+        their ratio exceeds 20, else linear).
+    model : {"real_loop", "thesis_exact"}
+    progress : bool
+        A tqdm bar over the grid points (building the scenarios dominates).
+
+    Returns
+    -------
+    dict
+        ``x``, ``y`` (n,), ``margin_s`` (n, n) indexed ``[iy, ix]``, ``delay_s`` (n, n)
+        (the delay the model runs at: ``T_rt`` or ``D_c``), ``delay_independent``
+        (n, n) bool, ``stable`` (n, n) bool, and the inputs.
+    """
+    from ..errors import ConfigError
+
+    if model not in MAP_MODELS:
+        raise ConfigError("model", f"{model!r} is not known", ", ".join(MAP_MODELS))
+
+    def axis(lo, hi):
+        if lo > 0 and hi > 0 and max(hi / lo, lo / hi) > 20:
+            return np.geomspace(lo, hi, n)
+        return np.linspace(lo, hi, n)
+
+    xs, ys = axis(*range_x), axis(*range_y)
+    points = [(x, y) for y in ys for x in xs]
+    it = points
+    if progress:
+        from tqdm import tqdm
+
+        it = tqdm(points, desc="stability map", unit="point", leave=False)
+    rows = []
+    for x, y in it:
+        sc = scenario.with_changes({param_x: float(x), param_y: float(y)})
+        rows.append(gains_of(sc))
+    gains = {k: np.array([r[k] for r in rows]) for k in rows[0]}
+    one = np.ones_like(gains["b"])
+    b, kp, kd, kpc, kdc = gains["b"], gains["kp"], gains["kd"], gains["kpc"], gains["kdc"]
+    if model == "real_loop":
+        local = np.stack([one, b * kd, b * kp], axis=1)
+        g = gains["g"]
+        est = np.stack([one, g, g * b * (kd + kdc), g * b * (kp + kpc)], axis=1)
+        p0 = _batched_conv(local, est)
+        p1 = np.stack([b * kdc, b * kpc, 0 * one, 0 * one, 0 * one], axis=1)
+        delay = gains["control_delay_s"] + gains["measurement_delay_s"]
+    else:
+        p0 = np.stack([one, b * kd, b * kp], axis=1)
+        p1 = np.stack([b * kdc, b * kpc], axis=1)
+        delay = gains["control_delay_s"]
+    res = batched_delay_margins(p0, p1)
+    shape = (len(ys), len(xs))
+    margin = res["margin_s"].reshape(shape)
+    return {"x": xs, "y": ys, "param_x": param_x, "param_y": param_y, "model": model,
+            "margin_s": margin, "delay_s": delay.reshape(shape),
+            "delay_independent": res["delay_independent"].reshape(shape),
+            "stable": margin > delay.reshape(shape)}

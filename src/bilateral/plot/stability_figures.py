@@ -1,0 +1,64 @@
+"""The stability map: delay margin over two parameters, with contours and the stable region."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .figures import _pyplot
+
+MARGIN_LEVELS_S = (0.002, 0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0)
+
+
+def save_stability_map(result: dict, path: str | Path, point: tuple[float, float] | None = None,
+                       title: str = "") -> Path:
+    """Write the map of :func:`bilateral.analysis.stability.stability_map` as a PNG.
+
+    Colour: log10 of the finite delay margin; grey: stable for every delay
+    (delay-independent); black: unstable even without delay. Thin contours: the
+    margin levels of ``MARGIN_LEVELS_S``; thick red contour: where the margin equals
+    the delay the model runs at (stable on the side where the margin is larger).
+    ``point`` marks the scenario itself.
+    """
+    plt = _pyplot()
+    from matplotlib.colors import ListedColormap
+
+    x, y = result["x"], result["y"]
+    margin = np.asarray(result["margin_s"], dtype=float)
+    fig, ax = plt.subplots(figsize=(7, 5.2))
+    finite = np.isfinite(margin) & (margin > 0)
+    logm = np.where(finite, np.log10(np.where(finite, margin, 1.0)), np.nan)
+    mesh = ax.pcolormesh(x, y, logm, shading="nearest", cmap="viridis")
+    ax.pcolormesh(x, y, np.where(np.isinf(margin), 1.0, np.nan), shading="nearest",
+                  cmap=ListedColormap(["0.85"]), vmin=0, vmax=1)
+    ax.pcolormesh(x, y, np.where(margin == 0, 1.0, np.nan), shading="nearest",
+                  cmap=ListedColormap(["0.1"]), vmin=0, vmax=1)
+    cbar = fig.colorbar(mesh, ax=ax)
+    cbar.set_label("log10 delay margin (s)")
+    if finite.sum() >= 4:
+        capped = np.where(np.isfinite(margin), margin, 1e6)
+        levels = [v for v in MARGIN_LEVELS_S if np.nanmin(capped) < v < np.nanmax(capped)]
+        if levels:
+            cs = ax.contour(x, y, capped, levels=levels, colors="w", linewidths=0.7)
+            ax.clabel(cs, fmt=lambda v: f"{v * 1e3:g} ms", fontsize=7)
+    excess = np.where(np.isfinite(margin), margin, 1e6) - result["delay_s"]
+    if np.nanmin(excess) < 0 < np.nanmax(excess):
+        ax.contour(x, y, excess, levels=[0.0], colors="r", linewidths=2.0)
+    if point is not None:
+        ax.plot(*point, "r*", markersize=12, label="scenario")
+        ax.legend(loc="upper right", fontsize=8)
+    for axis, values in (("x", x), ("y", y)):
+        if values[0] > 0 and values[-1] / values[0] > 20:
+            getattr(ax, f"set_{axis}scale")("log")
+    ax.set_xlabel(result["param_x"])
+    ax.set_ylabel(result["param_y"])
+    model = {"real_loop": "built loop, delay T_rt", "thesis_exact": "eq 66 model, delay D_c"}
+    ax.set_title(title or f"delay margin ({model.get(result['model'], result['model'])}); "
+                          "grey: any delay, red: margin = delay", fontsize=9)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
