@@ -44,6 +44,7 @@ environment) is adding an entry.
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 
@@ -186,13 +187,15 @@ def lmi_delay_independent(a1: np.ndarray, a2: np.ndarray) -> dict:
     Returns
     -------
     dict
-        ``feasible`` (bool or None if the solver failed), ``status`` (solver status).
+        ``feasible``: True only for a certificate verified on the unscaled matrices,
+        False if the solver proves infeasibility, None otherwise (inaccurate or
+        failed solve); ``status``: the solver status.
     """
     import cvxpy as cp
 
     n = a1.shape[0]
     scale = max(np.abs(a1).max(), np.abs(a2).max(), 1.0)
-    m1, m2 = a1 / scale, a2 / scale   # same feasibility: the LMI is linear in (A1, A2) given P, S
+    m1, m2 = a1 / scale, a2 / scale   # same feasibility: (P, S) for (A/c) is (P, c S) for A
     P = cp.Variable((n, n), symmetric=True)
     S = cp.Variable((n, n), symmetric=True)
     block = cp.bmat([[m1.T @ P + P @ m1 + S, P @ m2], [m2.T @ P, -S]])
@@ -200,14 +203,23 @@ def lmi_delay_independent(a1: np.ndarray, a2: np.ndarray) -> dict:
     cons = [P >> eye, S >> eye, 0.5 * (block + block.T) << -np.eye(2 * n) * 1e-6]
     prob = cp.Problem(cp.Minimize(cp.trace(P) + cp.trace(S)), cons)
     try:
-        prob.solve(solver=cp.CLARABEL)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # "solution may be inaccurate": checked below instead
+            prob.solve(solver=cp.CLARABEL)
     except cp.error.SolverError as err:  # pragma: no cover - solver breakdown
         return {"feasible": None, "status": f"solver error: {err}"}
     status = str(prob.status)
-    if status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
-        return {"feasible": True, "status": status}
-    if status in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE):
+    if status == cp.INFEASIBLE:
         return {"feasible": False, "status": status}
+    if P.value is not None and S.value is not None:
+        # verify the certificate on the unscaled matrices rather than trust the status
+        # (P, S) certifies (A1/c, A2/c) exactly when (P, c S) certifies (A1, A2)
+        p_val, s_val = P.value, scale * S.value
+        lmi = np.block([[a1.T @ p_val + p_val @ a1 + s_val, p_val @ a2], [a2.T @ p_val, -s_val]])
+        ok = (np.linalg.eigvalsh(0.5 * (lmi + lmi.T)).max() < 0
+              and np.linalg.eigvalsh(p_val).min() > 0 and np.linalg.eigvalsh(s_val).min() > 0)
+        if ok:
+            return {"feasible": True, "status": status}
     return {"feasible": None, "status": status}
 
 

@@ -1,0 +1,186 @@
+"""Delay stability (``analysis/stability.py``, ``bilateral stability``): models, exact tests, LMI.
+
+The exact delay margin is checked three ways: against the closed form of a
+first-order loop, by the root it puts on the imaginary axis, and by simulating
+the built loop at 0.9x and 1.1x of it (ideal plant, 10 kHz so that the delays can
+be set to 0.1 ms; a finite margin needs a slow network observer, g = 150 rad/s).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import bilateral as bl
+from bilateral.analysis import stability as stab
+from bilateral.cli import main
+
+FAST = settings(max_examples=25, deadline=None, derandomize=True, database=None)
+THESIS = dict(kpc=980.0, kdc=2.1, kp=25.0, kd=8.0, b=20.0)
+
+
+@FAST
+@given(a=st.floats(0.1, 50.0), k=st.floats(0.1, 100.0))
+def test_first_order_margin_matches_the_closed_form(a, k):
+    # s + a + k e^{-s tau}: delay-independent iff k < a, else tau* = acos(-a/k) / sqrt(k^2 - a^2)
+    p0, p1 = np.array([1.0, a]), np.array([k])
+    margin = stab.delay_margin(p0, p1)
+    if k < a * (1 - 1e-9):
+        assert math.isinf(margin)
+    elif k > a * (1 + 1e-6):
+        expected = math.acos(-a / k) / math.sqrt(k * k - a * a)
+        assert margin == pytest.approx(expected, rel=1e-7)
+
+
+@FAST
+@given(kpc=st.floats(10, 3000), kdc=st.floats(0.1, 10), g=st.floats(20, 3000), b=st.floats(2, 50))
+def test_state_space_matches_the_quasi_polynomial_and_margin_is_a_crossing(kpc, kdc, g, b):
+    kp, kd = 25.0, 8.0
+    p0, p1 = stab.real_loop_quasipolynomial(kpc, kdc, kp, kd, b, g)
+    a1, a2 = stab.real_loop_matrices(kpc, kdc, kp, kd, b, g)
+    rng = np.random.default_rng(int(kpc * 1000) % 2**32)
+    for _ in range(2):
+        s = complex(*rng.normal(0, 50, 2))
+        e = np.exp(-s * 0.01)
+        det = np.linalg.det(s * np.eye(5) - a1 - a2 * e)
+        assert det == pytest.approx(np.polyval(p0, s) + np.polyval(p1, s) * e, rel=1e-8)
+    margin = stab.delay_margin(p0, p1)
+    if 0 < margin < math.inf:
+        # at the margin a root sits on the imaginary axis at one crossing frequency
+        w = stab.crossing_frequencies(p0, p1)
+        residual = np.abs(np.polyval(p0, 1j * w) + np.polyval(p1, 1j * w) * np.exp(-1j * w * margin))
+        assert residual.min() <= 1e-6 * np.abs(np.polyval(p0, 1j * w)).max()
+    # the batched map code agrees with the scalar one
+    res = stab.batched_delay_margins(p0[None], p1[None])
+    assert res["margin_s"][0] == pytest.approx(margin, rel=1e-9) or (
+        math.isinf(margin) and math.isinf(res["margin_s"][0]))
+
+
+def test_magnitude_polynomial_is_the_difference_of_squared_magnitudes():
+    p0, p1 = stab.real_loop_quasipolynomial(**THESIS, g=300.0)
+    w = np.array([0.0, 1.0, 37.0, 210.0, 5000.0])
+    poly = stab._magnitude_difference(p0, p1)
+    direct = np.abs(np.polyval(p0, 1j * w)) ** 2 - np.abs(np.polyval(p1, 1j * w)) ** 2
+    np.testing.assert_allclose(np.polyval(poly, w), direct, rtol=1e-9)
+    batched = stab._magnitude_difference_in_w2(p0[None], np.pad(p1, (1, 0))[None])[0]
+    np.testing.assert_allclose(np.polyval(batched, w**2), direct, rtol=1e-9)
+
+
+def test_thesis_model_needs_b_and_cannot_explain_half_a_second():
+    # eq 66 with b (E15): the margin is milliseconds, far below the 500 ms of §3.1.3
+    p0, p1 = stab.thesis_quasipolynomial(**THESIS)
+    with_b = stab.delay_margin(p0, p1)
+    printed = stab.delay_margin(*stab.thesis_quasipolynomial(**{**THESIS, "b": 1.0}))
+    assert 0 < with_b < 0.05 and 0 < printed < 0.05
+    assert with_b != pytest.approx(printed, rel=0.01)       # A1, A2 depend on b (E16)
+    a1, a2 = stab.thesis_matrices(**THESIS)
+    assert stab.is_hurwitz(a1)[0] and stab.is_hurwitz(a1 + a2)[0]
+    # both Hurwitz conditions hold, yet the LMI (a delay-independent test) must fail,
+    # because |p1(0)| > |p0(0)|: no delay-independent certificate can exist
+    assert abs(np.polyval(p1, 0)) > abs(np.polyval(p0, 0))
+    assert stab.lmi_delay_independent(a1, a2)["feasible"] is False
+
+
+@pytest.mark.parametrize("kpc,kdc", [(2.0, 0.1), (10.0, 0.5), (980.0, 2.1), (300.0, 20.0)])
+def test_lmi_feasible_implies_delay_independent(kpc, kdc):
+    # E16: eq 68 is a delay-independent Lyapunov-Krasovskii test, sufficient only
+    a1, a2 = stab.thesis_matrices(kpc, kdc, 25.0, 8.0, 20.0)
+    feasible = stab.lmi_delay_independent(a1, a2)["feasible"]
+    p0, p1 = stab.thesis_quasipolynomial(kpc, kdc, 25.0, 8.0, 20.0)
+    if feasible:
+        assert math.isinf(stab.delay_margin(p0, p1))
+    if kpc == 2.0:
+        assert feasible is True   # A2 tiny against A1: a certificate exists
+
+
+def test_built_loop_with_thesis_gains_is_delay_independent():
+    sc = bl.load_scenario("delay-step")
+    verdicts = {v.test: v for v in stab.stability_report(sc)}
+    real = verdicts["real_loop"]
+    assert real.delay_independent and real.stable and math.isinf(real.delay_margin_s)
+    assert real.details["sup_abs_p1_over_p0"] < 1
+    assert verdicts["thesis_exact"].stable is False
+    assert verdicts["thesis_exact"].delay_margin_s < sc.control_channel.constant_s
+    assert verdicts["thesis_lmi"].stable is None        # inconclusive: no certificate
+    # below g = (K_P + K_Pc)/(K_D + K_Dc) = 99.5 rad/s p0 is not Hurwitz: the loop is
+    # stable without delay but only up to a finite margin, far below the scenario's
+    slow = stab.check_real_loop(sc.with_changes({"controller.network_observer_cutoff_rad_s": 90.0}))
+    assert not slow.details["p0_hurwitz"] and not slow.delay_independent
+    assert 0 < slow.delay_margin_s < 0.05 and slow.stable is False
+
+
+def _ideal(g_nw: float, period: float):
+    return bl.Scenario(world="network").with_changes({
+        "sim.duration_s": 2.5, "sim.period_s": period, "operator.intent": "hold",
+        "slave.initial_position_m": 0.001, "slave.coulomb_n": 0.0, "slave.static_n": 0.0,
+        "slave.viscous_n_s_per_m": 0.0, "slave.mass_kg": 0.5, "slave.force_constant_n_per_a": 10.0,
+        "master.coulomb_n": 0.0, "master.static_n": 0.0, "master.viscous_n_s_per_m": 0.0,
+        "estimators.velocity_source": "exact", "encoder.resolution_m": 0.0,
+        "control_channel.variable": "none", "measurement_channel.variable": "none",
+        "controller.network_observer_cutoff_rad_s": g_nw})
+
+
+def test_simulation_is_stable_below_and_unstable_above_the_computed_margin():
+    period = 1e-4
+    sc = _ideal(150.0, period)
+    margin = stab.check_real_loop(sc).delay_margin_s
+    assert 0.005 < margin < 0.05
+    late = {}
+    for factor in (0.9, 1.1):
+        n = int(round(factor * margin / period))
+        run = sc.with_changes({"control_channel.constant_s": (n // 2) * period,
+                               "measurement_channel.constant_s": (n - n // 2) * period})
+        tr = bl.simulate(run)
+        i_c, t = np.abs(tr["i_c"][0]), tr.t
+        early, end = i_c[(t > 0.5) & (t < 1.0)].max(), i_c[t > 2.0].max()
+        late[factor] = end / early
+    assert late[0.9] < 0.1          # decays
+    assert late[1.1] > 0.9          # grows into a limit cycle at the current limit
+
+
+def test_stability_map_is_vectorised_and_matches_single_points():
+    sc = bl.load_scenario("delay-step")
+    res = stab.stability_map(sc, "controller.network_observer_cutoff_rad_s", (60.0, 2000.0),
+                             "controller.position_gain_a_per_m", (200.0, 2000.0), n=7)
+    assert res["margin_s"].shape == (7, 7)
+    for iy, ix in ((0, 0), (3, 2), (6, 6), (6, 0)):
+        point = sc.with_changes({"controller.network_observer_cutoff_rad_s": float(res["x"][ix]),
+                                 "controller.position_gain_a_per_m": float(res["y"][iy])})
+        single = stab.check_real_loop(point).delay_margin_s
+        assert res["margin_s"][iy, ix] == pytest.approx(single, rel=1e-9) or (
+            math.isinf(single) and math.isinf(res["margin_s"][iy, ix]))
+    # the thesis's model over delay x gain: stable exactly while D_c is below the margin,
+    # so along the delay axis a row is stable up to some delay and unstable beyond
+    res = stab.stability_map(sc, "control_channel.constant_s", (0.0, 0.05),
+                             "controller.position_gain_a_per_m", (100.0, 1000.0), n=6, model="thesis_exact")
+    np.testing.assert_array_equal(res["stable"], res["margin_s"] > res["delay_s"])
+    assert np.all(np.diff(res["stable"].astype(int), axis=1) <= 0)
+    assert res["stable"].any() and not res["stable"].all()
+
+
+def test_cli_stability_json_and_map(tmp_path, capsys):
+    assert main(["stability", "delay-step", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    tests = {t["test"]: t for t in data["tests"]}
+    assert set(tests) == set(stab.TESTS)
+    assert tests["real_loop"]["delay_independent"] is True and tests["real_loop"]["delay_margin_s"] is None
+    assert tests["thesis_exact"]["stable"] is False and tests["thesis_exact"]["delay_margin_s"] > 0
+    assert tests["thesis_lmi"]["details"]["lmi_feasible"] is False
+    assert main(["stability", "delay-step", "--map", "controller.network_observer_cutoff_rad_s=50:2000",
+                 "controller.position_gain_a_per_m=100:2000", "--n", "6", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "real_loop" in out and (tmp_path / "stability_map.png").stat().st_size > 1000
+
+
+def test_cli_stability_refuses_bad_input(capsys):
+    assert main(["stability", "bilateral-free-contact"]) == 2
+    assert "network" in capsys.readouterr().err
+    assert main(["stability", "delay-step", "--map", "controller.position_gain_a_per_m=5:1",
+                 "controller.velocity_gain_a_s_per_m=0:3"]) == 2
+    assert main(["stability", "delay-step", "--map", "controller.nonsense=1:2",
+                 "controller.velocity_gain_a_s_per_m=0:3"]) == 2
