@@ -211,12 +211,30 @@ def test_thesis_velocity_filter_destabilises_the_slave_loop_at_1khz():
             "operator.intent": "hold", "slave.initial_position_m": 0.001,
             "controller.position_gain_a_per_m": 0.0, "controller.velocity_gain_a_s_per_m": 0.0}
     late = {}
-    for cutoff in (200.0, 300.0):
+    for cutoff in (200.0, 500.0):
         tr = bl.simulate(network({**base, "estimators.velocity_cutoff_rad_s": cutoff}))
         late[cutoff] = np.abs(tr["i_s"][0, -300:]).max()
     i_max = 12.0 / 10.0
     assert late[200.0] > 0.5 * i_max        # a limit cycle at the current limit
-    assert late[300.0] < 1e-3 * i_max       # the preset's 300 rad/s: decays
+    assert late[500.0] < 1e-3 * i_max       # the presets' 500 rad/s: decays
+
+
+def test_velocity_filter_300_is_unstable_over_a_round_trip_and_500_is_not():
+    # the presets' plant without its nonlinear parts, constant 0.5 s delays: with 300 rad/s a
+    # ~400 rad/s oscillation grows (discrete loop gain 1.43 there), with 500 rad/s it does not
+    sc = bl.load_scenario("delay-step").with_changes({
+        "sim.duration_s": 8.0, "control_channel.variable": "none", "measurement_channel.variable": "none",
+        "slave.coulomb_n": 0.0, "slave.static_n": 0.0, "master.coulomb_n": 0.0, "master.static_n": 0.0,
+        "encoder.resolution_m": 0.0})
+    growth = {}
+    for cutoff in (300.0, 500.0):
+        tr = bl.simulate(sc.with_changes({"estimators.velocity_cutoff_rad_s": cutoff}))
+        i_s, t = tr["i_s"][0], tr.t
+        ripple = i_s - np.convolve(i_s, np.ones(15) / 15, "same")   # the fast part only
+        growth[cutoff] = (np.abs(ripple[(t > 7.0) & (t < 7.9)]).max()
+                          / np.abs(ripple[(t > 3.0) & (t < 3.9)]).max())
+    assert growth[300.0] > 2.0
+    assert growth[500.0] < 1.0
 
 
 def test_hand_mode_master_is_unpowered_and_moved_by_the_hand():

@@ -184,3 +184,38 @@ def test_cli_stability_refuses_bad_input(capsys):
                  "controller.velocity_gain_a_s_per_m=0:3"]) == 2
     assert main(["stability", "delay-step", "--map", "controller.nonsense=1:2",
                  "controller.velocity_gain_a_s_per_m=0:3"]) == 2
+
+
+def test_discrete_margin_agrees_with_the_closed_loop_matrix_and_the_continuous_model():
+    from bilateral.analysis import discrete_loop as dl
+
+    # ideal plant: at 1 kHz the discrete margin is within 5 % of the continuous one, at
+    # 10 kHz within 0.5 %; the full loop matrix is stable just below it and unstable above
+    for period, tol in ((1e-3, 0.05), (1e-4, 0.005)):
+        sc = _ideal(150.0, period)
+        r = dl.discrete_margin(sc, n_grid=20001)
+        assert r["margin_s"] == pytest.approx(stab.check_real_loop(sc).delay_margin_s, rel=tol)
+    sc = _ideal(150.0, 1e-3)
+    models = dl.side_models(sc)
+    n_star = dl.discrete_margin(sc, n_grid=20001)["margin_samples"]
+    below, above = math.floor(n_star), math.ceil(n_star)
+    for n_c in (0, below // 2):
+        assert dl.spectral_radius(dl.closed_loop_matrix(models, n_c, below - n_c)) < 1.0
+    assert dl.spectral_radius(dl.closed_loop_matrix(models, above // 2, above - above // 2)) > 1.0
+
+
+def test_discrete_test_explains_the_velocity_filter_choice():
+    from bilateral.analysis import discrete_loop as dl
+
+    sc = bl.load_scenario("delay-step")
+    thesis = dl.discrete_margin(sc.with_changes({"estimators.velocity_cutoff_rad_s": 200.0}), n_grid=4001)
+    assert not thesis["slave_schur"]                      # the slave alone is unstable
+    r300 = sc.with_changes({"estimators.velocity_cutoff_rad_s": 300.0})
+    d300 = dl.discrete_margin(r300, n_grid=4001)
+    assert d300["sup_loop_gain"] > 1 and d300["margin_samples"] < 1
+    assert dl.spectral_radius(dl.closed_loop_matrix(dl.side_models(r300), 1, 0)) > 1.0
+    preset = stab.check_discrete_loop(sc)                 # 500 rad/s
+    assert preset.delay_independent and preset.stable and preset.details["sup_loop_gain"] < 1
+    models = dl.side_models(sc)
+    for n in (1, 37, 150):
+        assert dl.spectral_radius(dl.closed_loop_matrix(models, n, n)) < 1.0

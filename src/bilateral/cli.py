@@ -163,8 +163,12 @@ def _verdict_line(v) -> str:
                 None: "no certificate: inconclusive"}[v.stable]
         return (f"A1 Hurwitz {d['A1_hurwitz']}, A1+A2 Hurwitz {d['A1_plus_A2_hurwitz']}, "
                 f"LMI of eq 68 {lmi[d['lmi_feasible']]} -> {word}")
-    head = (f"p0 Hurwitz {d['p0_hurwitz']}, sup|p1/p0| = {d['sup_abs_p1_over_p0']:.3g} "
-            f"at {d['sup_at_rad_s']:.4g} rad/s; ")
+    if v.test == "discrete_loop":
+        head = (f"slave alone stable {d['slave_schur']}, master alone stable {d['master_schur']}, "
+                f"without delay stable {d['stable_without_delay']}, sup|L0| = {d['sup_loop_gain']:.3g}; ")
+    else:
+        head = (f"p0 Hurwitz {d['p0_hurwitz']}, sup|p1/p0| = {d['sup_abs_p1_over_p0']:.3g} "
+                f"at {d['sup_at_rad_s']:.4g} rad/s; ")
     if v.delay_independent:
         return head + "delay-independent -> STABLE for every constant delay"
     margin = v.delay_margin_s
@@ -180,13 +184,16 @@ def _cmd_stability(args) -> int:
     if sc.world != "network":
         raise ConfigError("scenario", f"world {sc.world!r} has no delay-stability analysis",
                           "a scenario of world 'network'")
+    spec = _parse_map(args.map) if args.map else None
+    for key, _range in spec or ():
+        sc.get(key)  # unknown keys fail before the analysis runs
     verdicts = stability_report(sc)
     payload = {"scenario": sc.name, "world": sc.world,
                "tests": [v.to_json() for v in verdicts]}
     if args.map:
         from .plot.stability_figures import save_stability_map
 
-        (px, rx), (py, ry) = _parse_map(args.map)
+        (px, rx), (py, ry) = spec
         result = stability_map(sc, px, rx, py, ry, n=args.n, model=args.model,
                                progress=not args.json)
         folder = Path(args.out) if args.out is not None else DEFAULT_OUT / sc.name

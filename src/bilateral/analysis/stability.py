@@ -349,11 +349,26 @@ def check_real_loop(scenario) -> Verdict:
                   {"lmi_feasible_on_built_loop": lmi["feasible"], "lmi_status_on_built_loop": lmi["status"]})
 
 
+def check_discrete_loop(scenario) -> Verdict:
+    """The exact discrete-time test of the loop as it runs (filters, DOBs, sampling), at T_rt."""
+    from .discrete_loop import discrete_margin
+
+    g = gains_of(scenario)
+    r = discrete_margin(scenario)
+    margin = math.inf if r["delay_independent"] else r["margin_s"]
+    delay = g["control_delay_s"] + g["measurement_delay_s"]
+    return Verdict("discrete_loop", "the loop as it runs at the sample rate, linear part of the plants "
+                   "(velocity filter, DOBs, true mass and force constant)", delay,
+                   bool(margin > delay), r["delay_independent"], margin,
+                   {k: v for k, v in r.items() if k not in ("margin_s",)})
+
+
 TESTS: dict[str, Callable] = {
     "thesis_lmi": check_thesis_lmi,
     "thesis_exact": check_thesis_exact,
     "thesis_printed_exact": check_thesis_printed_exact,
     "real_loop": check_real_loop,
+    "discrete_loop": check_discrete_loop,
 }
 
 
