@@ -141,6 +141,9 @@ def test_estimate_predicts_the_delay_free_response_e14():
     # the velocity estimate is a velocity: v_hat(t) ~ v_s(t + D_c) (E13; x(t - D_m) + dv would not be)
     v_err = tr["v_hat"][0][window] - tr["v_s"][0][1500 + n_c:]
     assert np.abs(v_err).max() < 0.05 * w * amp
+    dv = tr["v_hat"][0] - tr["v_d"][0]
+    printed = (tr["x_d"][0] + dv)[window] - tr["v_s"][0][1500 + n_c:]     # eq 58 as printed
+    assert np.abs(printed).max() > 0.05 * w * amp
 
 
 def test_initial_mismatch_decays_at_the_convergence_rate():

@@ -65,9 +65,11 @@ class NetworkPositionParams(Params):
     network_observer_cutoff_rad_s: float = param(
         1000.0, lo=0.0, lo_open=True, hi=1e5, unit="rad/s",
         doc="cut-off g of the network DOB low-pass",
-        source="assumption (thesis gives none): equal to the slave DOB; the loop is then stable "
-               "for every delay with sup|p1/p0| = 0.09 (it needs g > (K_P+K_Pc)/(K_D+K_Dc) = 99.5 "
-               "to be stable at all, g >= ~210 to be delay-independent); see docs/delay.md")
+        source="assumption (thesis gives none): 1000 rad/s, as the slave DOB. The loop needs "
+               "g > (K_P+K_Pc)/(K_D+K_Dc) = 99.5 to have a Hurwitz p0 and g > 200.6 to be stable "
+               "for every delay (continuous model); at 1000 the continuous sup|p1/p0| is 0.088 and "
+               "the discrete loop gain of the delay-step plant 0.36 (2000 would give only 0.28 "
+               "and pass more measurement jitter); see docs/delay.md")
     assumed_slave_initial_position_m: float = param(
         0.0, lo=-1.0, hi=1.0, unit="m",
         doc="slave position the master assumes until the first measurement arrives",
