@@ -138,6 +138,10 @@ def test_estimate_predicts_the_delay_free_response_e14():
     w = 2 * np.pi * freq
     assert np.abs(ahead).max() < 2 * (2 * w * amp / g)
     assert np.abs(now).max() > 0.5 * 2 * amp * np.sin(w * d_c / 2)
+    # literally the delay-free response: the same run with both delays zero
+    free = bl.simulate(sc.with_changes({"control_channel.constant_s": 0.0,
+                                        "measurement_channel.constant_s": 0.0}))
+    assert np.abs(x_hat[1500:] - free["x_s"][0][1500:]).max() < 2 * w * amp / g
     # the velocity estimate is a velocity: v_hat(t) ~ v_s(t + D_c) (E13; x(t - D_m) + dv would not be)
     v_err = tr["v_hat"][0][window] - tr["v_s"][0][1500 + n_c:]
     assert np.abs(v_err).max() < 0.05 * w * amp

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..network.delay import packet_schedule, stale_arrivals
+from ..sim.network_simulate import CONTROL_STREAM, MEASUREMENT_STREAM
 from ..sim.trajectory import Trajectory
 
 SETTLING_BAND = 0.05   # settled: within 5 % of the step size of the final value
@@ -24,6 +26,8 @@ UNITS = {
     "mean_age_measurement_s": "s", "max_age_measurement_s": "s",
     "mean_age_control_s": "s", "max_age_control_s": "s",
     "saturation_fraction_slave": "1",
+    "lost_packets_control": "1", "lost_packets_measurement": "1",
+    "stale_arrivals_control": "1", "stale_arrivals_measurement": "1",
 }
 
 DESCRIPTIONS = {
@@ -42,6 +46,10 @@ DESCRIPTIONS = {
     "mean_age_control_s": "mean age of the control current held by the slave",
     "max_age_control_s": "max age of the control current held by the slave",
     "saturation_fraction_slave": "fraction of samples at the slave current limit",
+    "lost_packets_control": "control packets lost (never delivered)",
+    "lost_packets_measurement": "measurement packets lost (never delivered)",
+    "stale_arrivals_control": "control copies that arrived but were not used (duplicates, overtaken)",
+    "stale_arrivals_measurement": "measurement copies that arrived but were not used",
 }
 
 
@@ -135,6 +143,13 @@ def network_metrics(traj: Trajectory, scenarios: list) -> dict[str, np.ndarray]:
             age = age[np.isfinite(age)]
             out[f"mean_age_{key}_s"][b] = age.mean() if age.size else np.nan
             out[f"max_age_{key}_s"][b] = age.max() if age.size else np.nan
+        # the channels' schedules are deterministic given the seed: count what they did
+        n_ticks = int(round(sc.sim.duration_s / sc.sim.period_s)) + 1
+        for key, params, stream in (("control", sc.control_channel, CONTROL_STREAM),
+                                    ("measurement", sc.measurement_channel, MEASUREMENT_STREAM)):
+            sched = packet_schedule(params, n_ticks, sc.sim.period_s, (sc.sim.seed, stream))
+            out[f"lost_packets_{key}"][b] = float(sched.lost.sum())
+            out[f"stale_arrivals_{key}"][b] = float(stale_arrivals(sched, n_ticks).sum())
         i_max = sc.slave.max_force_n / sc.estimators.nominal_force_constant_n_per_a
         out["saturation_fraction_slave"][b] = np.mean(np.abs(traj["i_s"][b]) >= i_max * (1 - 1e-9))
     return out
