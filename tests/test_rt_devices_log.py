@@ -159,3 +159,52 @@ def test_cli_errors_are_one_line(tmp_path, capsys):
                      "--key", str(tmp_path / "k"), "--set", "realtime.watchdog_timeout_s=0"])
     assert code == 2 and "realtime.watchdog_timeout_s" in capsys.readouterr().err
     assert cli.main(["plot", str(tmp_path / "nothing")]) == 2
+
+
+def test_network_run_logs_give_the_simulators_signals_and_metrics(tmp_path):
+    from bilateral.realtime.run import incoming_schedule, log_header
+
+    cfg = h.config({"sim.duration_s": 2.0}, {"realtime.soft_start_s": 0.0}, scenario="delay-step")
+    logs = {}
+    p = h.pair(cfg, incoming_schedule(cfg, "slave"), incoming_schedule(cfg, "master"))
+    for role, side in (("master", p.master), ("slave", p.slave)):
+        logs[role] = side.log = LogWriter(tmp_path / f"{role}.log",
+                                          log_header(role, cfg, side.controller, h.SESSION, "fake"),
+                                          100, fsync=False)
+    p.run_until(2.0 - cfg.period_s)
+    for log in logs.values():
+        log.close()
+    traj, _ = logs_to_trajectory(tmp_path)
+    sim = bl.simulate(cfg.scenario)
+    n = traj.t.size
+    for name in ("x_m", "x_s", "x_hat", "v_hat", "tau_nw_hat", "i_c", "x_d", "v_d", "i_rx"):
+        np.testing.assert_array_equal(traj[name][0], sim[name][0][:n], err_msg=name)
+    for name in ("age_meas", "age_ctrl"):
+        np.testing.assert_allclose(traj[name][0], sim[name][0][:n], atol=1e-9, err_msg=name)
+    assert np.all(traj["recorded_m"] == 1) and np.all(traj["recorded_s"] == 1)
+    sc = cfg.scenario
+    got = sc.spec.entry("metrics")(traj, [sc])
+    want = sc.spec.entry("metrics")(sim.select(0), [sc])
+    for name in ("tracking_error_rms_m", "prediction_error_rms_m", "static_position_ratio"):
+        np.testing.assert_allclose(got[name], want[name], rtol=1e-3, err_msg=name)
+
+
+def test_skipped_ticks_are_interpolated_and_marked(tmp_path):
+    cfg = h.config({"sim.duration_s": 1.0})
+    head = {"period_s": cfg.period_s, "config": cfg.to_toml(),
+            "scenario": cfg.scenario.to_toml(comments=False)}
+    for role in ("master", "slave"):
+        log = LogWriter(tmp_path / f"{role}.log", {**head, "role": role}, 10, fsync=False)
+        for k in range(100):
+            if role == "slave" and 40 <= k < 45:
+                continue  # an overrun of five ticks
+            row = log.row()
+            row[:] = 0.0
+            row[FIELDS.index("k")] = k
+            row[FIELDS.index("x_true")] = 1e-3 * k
+            log.commit()
+        log.close()
+    traj, _ = logs_to_trajectory(tmp_path)
+    assert traj.t.size == 100 and np.allclose(np.diff(traj.t), cfg.period_s)
+    np.testing.assert_allclose(traj["x_s"][0], 1e-3 * np.arange(100))
+    assert traj["recorded_s"][0][40:45].sum() == 0 and traj["recorded_s"][0].sum() == 95

@@ -14,7 +14,11 @@ A side controller is a small step object with two methods, called once per tick
     True if the side may only drive its motor once peer data arrived (until
     then the loop applies no current but still calls the controller);
 ``powered``
-    False for a side whose motor gets no current at all (an unpowered handle).
+    False for a side whose motor gets no current at all (an unpowered handle);
+``aux``, ``AUX_NAMES``, ``REMOTE_NAMES``, ``AGE_NAME``
+    up to 4 internal values logged every tick and the trajectory signal names of
+    those, of the peer's payload values and of the age of the peer's data (so a
+    run's log converts to the same signals as the world's simulation).
 
 The real-time loop owns the clock, the transport and the safety logic; the
 controller does not know which one drives it. The same compiled kernels as the
@@ -33,6 +37,8 @@ from ..controllers.network_position import (
     slave_acceleration,
 )
 from ..errors import ConfigError
+
+N_AUX = 4  # internal values a side controller may log per tick
 
 
 class BilateralSide:
@@ -54,10 +60,14 @@ class BilateralSide:
     name = "bilateral"
     needs_peer = True
     powered = True
+    AUX_NAMES: tuple[str, ...] = ()
+    REMOTE_NAMES: tuple[str, ...] = ()
+    AGE_NAME = ""
 
     def __init__(self, params, nominal_mass_kg: float, role: str) -> None:
         self.P = np.ascontiguousarray(pack_bilateral(params, nominal_mass_kg)[:, None])
         self.is_master = role == "master"
+        self.aux = np.zeros(N_AUX)
 
     def payload(self, out: np.ndarray, x: float, v: float, f: float) -> None:
         out[0] = x
@@ -87,6 +97,9 @@ class NetworkPositionMaster:
 
     name = "network_position"
     needs_peer = False
+    AUX_NAMES = ("x_hat", "v_hat", "tau_nw_hat", "i_c")
+    REMOTE_NAMES = ("x_d", "v_d")
+    AGE_NAME = "age_meas"
 
     def __init__(self, scenario) -> None:
         from ..controllers import network_position as npc
@@ -108,12 +121,19 @@ class NetworkPositionMaster:
         self.x_ref = np.ascontiguousarray(x_ref)
         self.v_ref = np.ascontiguousarray(v_ref)
         self.i_c = 0.0
+        self.aux = np.zeros(N_AUX)
+        self.aux[0] = assumed
 
     def acceleration(self, k: int, x: float, v: float, f: float, remote: np.ndarray,
                      has_remote: bool) -> float:
         x_d = remote[0] if has_remote else self.x_assumed
         v_d = remote[1] if has_remote else 0.0
-        self.i_c = network_master_step(self.P, 0, self.S, 0, 0, x, v, x_d, v_d)[0]
+        self.i_c, x_hat, v_hat = network_master_step(self.P, 0, self.S, 0, 0, x, v, x_d, v_d)
+        aux = self.aux
+        aux[0] = x_hat
+        aux[1] = v_hat
+        aux[2] = self.S[self._npc.S_TAU_NW, 0]
+        aux[3] = self.i_c
         if not self.powered:
             return 0.0
         j = min(k, self.x_ref.shape[0] - 1)
@@ -136,10 +156,14 @@ class NetworkPositionSlave:
     name = "network_position"
     needs_peer = True
     powered = True
+    AUX_NAMES: tuple[str, ...] = ()
+    REMOTE_NAMES = ("i_rx",)
+    AGE_NAME = "age_ctrl"
 
     def __init__(self, scenario) -> None:
         self.P = np.ascontiguousarray(pack_network_position(scenario.controller, scenario.estimators,
                                                             scenario.sim.period_s)[:, None])
+        self.aux = np.zeros(N_AUX)
 
     def acceleration(self, k: int, x: float, v: float, f: float, remote: np.ndarray,
                      has_remote: bool) -> float:

@@ -34,6 +34,7 @@ FIELDS = (
     "x_true", "v_true", "f_ext", "x_int",
     "x_enc", "v_hat", "d_hat", "f_hat", "a_ref", "i_cmd", "ramp",
     "remote_seq", "remote_age_s", "rtt_s", "r0", "r1", "r2", "r3", "r4", "r5",
+    "aux0", "aux1", "aux2", "aux3",
     *COUNTERS,
 )
 F = {name: j for j, name in enumerate(FIELDS)}

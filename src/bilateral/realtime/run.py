@@ -64,6 +64,15 @@ def incoming_schedule(config: RealtimeConfig, role: str):
     return packet_schedule(channel, n, period, (sc.sim.seed, stream))
 
 
+def log_header(role: str, config: RealtimeConfig, controller, session: int, scheduling: str) -> dict:
+    """What a side's log header records (see :mod:`bilateral.realtime.log`)."""
+    return {"role": role, "period_s": config.period_s, "config": config.to_toml(),
+            "scenario": config.scenario.to_toml(comments=False),
+            "config_hash": config.digest().hex(), "session": session, "scheduling": scheduling,
+            "aux_names": list(controller.AUX_NAMES), "remote_names": list(controller.REMOTE_NAMES),
+            "age_name": controller.AGE_NAME}
+
+
 def warm_up(config: RealtimeConfig, role: str, ticks: int = 50) -> None:
     """Compile every kernel the loop calls before the loop starts (numba compiles on first call)."""
     from .timing import FakeClock
@@ -197,10 +206,8 @@ def run_side(role: str, config: RealtimeConfig, key: bytes, listen: tuple[str, i
             (out_dir / "config.toml").write_text(config.to_toml(), encoding="utf-8")
             log_path = out_dir / f"{role}.log"
             block = max(1, int(round(rt.log_flush_s / period)))
-            log = LogWriter(log_path, {"role": role, "period_s": period, "config": config.to_toml(),
-                                       "scenario": config.scenario.to_toml(comments=False),
-                                       "config_hash": digest.hex(), "session": session.session,
-                                       "scheduling": status.message}, block, fsync=rt.log_fsync)
+            log = LogWriter(log_path, log_header(role, config, controller, session.session,
+                                                 status.message), block, fsync=rt.log_fsync)
         link = Link(transport, codec, session.session, session.peer_offset_s, session.start_local_s,
                     period, rt, schedule)
         side = Side(role, config, device, controller, link, clock, session.start_local_s, log)

@@ -237,7 +237,8 @@ class Side:
                 row[F["remote_seq"]] = link.newest[R_SEQ]
                 row[F["remote_age_s"]] = link.age_s(now)
                 row[F["rtt_s"]] = link.rtt_s
-                row[F["r0"]:COUNTER0] = self.remote
+                row[F["r0"]:F["aux0"]] = self.remote
+                row[F["aux0"]:COUNTER0] = self.controller.aux
                 row[COUNTER0:] = link.counters
                 # the tick's work so far: everything but this record's commit
                 row[F["work_s"]] = self.clock.now() - now

@@ -1,11 +1,14 @@
 """Real-time run logs → :class:`~bilateral.sim.trajectory.Trajectory` (the simulator's result format).
 
 The two sides tick on the same grid (tick ``k`` at ``start + k T`` on both,
-agreed in the handshake), so their records are joined on ``k``. Ticks that one
-side skipped (overruns) or that are missing from a killed side's log are left
-out, so every signal is defined at every kept tick and the metrics of
-:mod:`bilateral.analysis.metrics` apply unchanged. Signals of a side whose log
-is absent are NaN.
+agreed in the handshake), so their records are joined on ``k``, over the ticks
+both logs cover, on a uniform grid as in a simulation. A tick one side skipped
+(an overrun) is filled by linear interpolation between that side's neighbouring
+records, and marked 0 in ``recorded_m`` / ``recorded_s`` (1 where the side ran
+the tick), so the world's metrics apply unchanged. Signals of a side whose log
+is absent are NaN. Beyond the common signals, each side controller names its
+logged internals, the peer's payload values and the data age (the network
+world's ``x_hat``, ``x_d``, ``i_rx``, ``age_meas``, ...), as its simulator does.
 """
 
 from __future__ import annotations
@@ -56,27 +59,48 @@ def find_logs(path: str | Path) -> dict[str, Path]:
     return found
 
 
+def _side_fields(header: dict) -> dict[str, str]:
+    """Extra trajectory signal -> log field of one side, from the names its controller gave."""
+    out = {name: f"aux{j}" for j, name in enumerate(header.get("aux_names", []))}
+    out.update({name: f"r{j}" for j, name in enumerate(header.get("remote_names", []))})
+    if header.get("age_name"):
+        out[header["age_name"]] = "remote_age_s"
+    return out
+
+
 def logs_to_trajectory(path: str | Path) -> tuple[Trajectory, dict]:
     """Join the logs of a run into a single-run Trajectory; returns it and the headers by role."""
     logs = find_logs(path)
     data = {role: read_log(p) for role, p in logs.items()}
-    ks = None
-    for _role, (header, records) in data.items():
-        k = column(header, records, "k").astype(np.int64)
-        ks = k if ks is None else np.intersect1d(ks, k)
-    ks = np.unique(ks)
+    lo, hi = -np.inf, np.inf
+    for header, records in data.values():
+        if records.shape[0] == 0:
+            raise ValueError(f"the {header['role']} log holds no records")
+        k = column(header, records, "k")
+        lo, hi = max(lo, k[0]), min(hi, k[-1])
+    if hi < lo:
+        raise ValueError("the logs have no tick in common")
+    ks = np.arange(int(lo), int(hi) + 1)
     any_header = next(iter(data.values()))[0]
     period = float(any_header["period_s"])
+    wanted = dict(SIGNAL_MAP)
+    for role, (header, _records) in data.items():
+        wanted.update({name: (role, field) for name, field in _side_fields(header).items()})
     signals = {}
-    for name, (role, field) in SIGNAL_MAP.items():
+    for name, (role, field) in wanted.items():
         values = np.full(ks.shape[0], np.nan)
         if role in data:
             header, records = data[role]
-            k = column(header, records, "k").astype(np.int64)
-            # the last record of a tick wins (there is one per tick)
-            idx = np.searchsorted(k, ks)
-            values = column(header, records, field)[np.clip(idx, 0, len(k) - 1)]
+            k = column(header, records, "k")
+            values = np.interp(ks, k, column(header, records, field))
         signals[name] = values[None, :]
+    for role, suffix in (("master", "m"), ("slave", "s")):
+        ran = np.zeros(ks.shape[0])
+        if role in data:
+            header, records = data[role]
+            k = column(header, records, "k").astype(np.int64)
+            ran[np.isin(ks, k)] = 1.0
+        signals[f"recorded_{suffix}"] = ran[None, :]
     headers = {role: header for role, (header, _records) in data.items()}
     toml = [any_header.get("scenario", "")]
     return Trajectory(ks * period, signals, toml), headers

@@ -22,7 +22,7 @@ UNITS = {
 UNITS.update({
     "lateness_m": "s", "lateness_s": "s", "compute_m": "s", "compute_s": "s",
     "mode_m": "1", "mode_s": "1", "data_age_m": "s", "data_age_s": "s",
-    "ramp_m": "1", "ramp_s": "1",
+    "ramp_m": "1", "ramp_s": "1", "recorded_m": "1", "recorded_s": "1",
 })
 
 DESCRIPTIONS = {
@@ -58,6 +58,8 @@ DESCRIPTIONS.update({
     "data_age_s": "real time: age of the master data used by the slave",
     "ramp_m": "real time: master current ramp (soft start / safe ramp) factor",
     "ramp_s": "real time: slave current ramp factor",
+    "recorded_m": "real time: 1 where the master ran the tick, 0 where it skipped it (interpolated)",
+    "recorded_s": "real time: 1 where the slave ran the tick, 0 where it skipped it (interpolated)",
 })
 
 
