@@ -288,3 +288,18 @@ def test_network_world_pair_reproduces_the_network_simulator_bit_for_bit(preset,
     for name in ("x_m", "x_s", "i_m", "i_s"):
         np.testing.assert_array_equal(r[name], traj[name][0][:n], err_msg=name)
     assert np.abs(r["x_s"]).max() > 0.002  # the slave moved
+
+
+@pytest.mark.parametrize("burst_s, trips", [(0.08, False), (0.15, True)])
+def test_a_loss_burst_trips_the_watchdog_only_if_longer_than_its_timeout(burst_s, trips):
+    cfg = h.config(FREE)  # watchdog 0.1 s
+    p = h.pair(cfg)
+    p.run_until(1.0)
+    t0 = p.clock.t
+    p.wire_m.outbox_hook = lambda data: [] if t0 <= p.clock.t < t0 + burst_s else [data]
+    p.run_until(1.5)
+    assert (p.slave.mode >= sd.SAFE_RAMP) == trips
+    assert p.master.mode == sd.RUN or trips  # the master hears the slave throughout
+    if trips:
+        assert p.slave.entry_causes == sd.CAUSE_WATCHDOG
+        assert cfg.realtime.watchdog_timeout_s < p.slave.t_safe - t0 <= burst_s

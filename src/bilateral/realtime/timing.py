@@ -30,6 +30,7 @@ from ..errors import ConfigError
 _CLOCK_MONOTONIC = 1
 _TIMER_ABSTIME = 1
 _MCL_CURRENT, _MCL_FUTURE = 1, 2
+_EINTR = 4
 
 
 class MonotonicClock:
@@ -85,8 +86,10 @@ class Waiter:
             sec = math.floor(deadline_s)
             self._ts.tv_sec = sec
             self._ts.tv_nsec = int((deadline_s - sec) * 1e9)
-            # returns EINTR on a signal: the loop then re-checks its flags, which is what we want
-            self._nanosleep(_CLOCK_MONOTONIC, _TIMER_ABSTIME, self._ts_ref, None)
+            # a signal interrupts the sleep (EINTR): sleep again, the tick must not run early;
+            # the handlers only set flags, which the next tick reads
+            while self._nanosleep(_CLOCK_MONOTONIC, _TIMER_ABSTIME, self._ts_ref, None) == _EINTR:
+                pass
         else:
             remaining = deadline_s - time.monotonic()
             if remaining > 0:
