@@ -159,6 +159,10 @@ def test_cli_errors_are_one_line(tmp_path, capsys):
                      "--key", str(tmp_path / "k"), "--set", "realtime.watchdog_timeout_s=0"])
     assert code == 2 and "realtime.watchdog_timeout_s" in capsys.readouterr().err
     assert cli.main(["plot", str(tmp_path / "nothing")]) == 2
+    assert cli.main(["rt", "show", "delay-step"]) == 0
+    shown = capsys.readouterr().out
+    assert "[realtime]" in shown and "# a side goes safe" in shown
+    assert h.config(scenario="delay-step").digest().hex() in shown
 
 
 def test_network_run_logs_give_the_simulators_signals_and_metrics(tmp_path):
@@ -208,3 +212,25 @@ def test_skipped_ticks_are_interpolated_and_marked(tmp_path):
     assert traj.t.size == 100 and np.allclose(np.diff(traj.t), cfg.period_s)
     np.testing.assert_allclose(traj["x_s"][0], 1e-3 * np.arange(100))
     assert traj["recorded_s"][0][40:45].sum() == 0 and traj["recorded_s"][0].sum() == 95
+
+
+def test_realtime_config_file_and_dotted_changes(tmp_path):
+    from bilateral.realtime.command import build_config
+
+    path = tmp_path / "rt.toml"
+    path.write_text("[realtime]\nwatchdog_timeout_s = 0.3\n\n[control_channel]\nconstant_s = 0.2\n"
+                    'variable = "uniform"\nvariable_s = 0.01\n')
+    cfg = build_config("bilateral-free-contact", {"controller.force_gain": 0.5,
+                                                  "realtime.soft_start_s": 0.1}, path)
+    assert cfg.realtime.watchdog_timeout_s == 0.3 and cfg.realtime.soft_start_s == 0.1
+    assert cfg.control_channel.constant_s == 0.2 and cfg.measurement_channel.constant_s == 0.0
+    assert cfg.scenario.controller.force_gain == 0.5
+    # a network-world scenario's channels are scenario fields
+    net = build_config("delay-step", {"control_channel.constant_s": 0.3}, None)
+    assert net.control_channel.constant_s == 0.3 == net.scenario.control_channel.constant_s
+    path.write_text("[realtme]\n")
+    with pytest.raises(ConfigError, match="realtme"):
+        build_config("bilateral-free-contact", {}, path)
+    path.write_text("[realtime]\nwatchdog_timeout = 1\n")
+    with pytest.raises(ConfigError, match="realtime.watchdog_timeout"):
+        build_config("bilateral-free-contact", {}, path)

@@ -142,6 +142,8 @@ def _cmd_rt(args) -> int:
 
     if args.role == "keygen":
         return command.keygen(args.key_file)
+    if args.role == "show":
+        return command.show(args.name, _parse_set(args.set), args.rt_config)
     return command.run_rt(args.role, args.name, _parse_set(args.set), args.rt_config, args.key,
                           args.listen, args.peer, args.out, args.device)
 
@@ -307,6 +309,11 @@ def build_parser() -> argparse.ArgumentParser:
         side.add_argument("--device", default="sim",
                           help="'sim' (simulated plant) or package.module:Class of a driver")
         side.set_defaults(func=_cmd_rt)
+    rt_show = rt_sub.add_parser("show", help="print the resolved real-time configuration and its hash")
+    rt_show.add_argument("name", help="preset name or path to a .toml scenario")
+    rt_show.add_argument("--rt-config", type=Path, default=None)
+    rt_show.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    rt_show.set_defaults(func=_cmd_rt)
     keygen = rt_sub.add_parser("keygen", help="write a new shared key file")
     keygen.add_argument("key_file", type=Path)
     keygen.set_defaults(func=_cmd_rt)

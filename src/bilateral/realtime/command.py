@@ -35,6 +35,14 @@ def build_config(name: str, changes: dict, rt_file: Path | None):
     return load_realtime_config(scenario, rt_file, rt_changes)
 
 
+def show(name: str, changes: dict, rt_file: Path | None) -> int:
+    """Print the resolved real-time configuration (what both sides must agree on) and its hash."""
+    config = build_config(name, changes, rt_file)
+    sys.stdout.write(config.to_toml(comments=True))
+    print(f"# configuration hash (compared by the handshake): {config.digest().hex()}")
+    return 0
+
+
 def keygen(path: Path) -> int:
     """Write a new 32-byte key as hex, readable by the owner only."""
     path = Path(path)

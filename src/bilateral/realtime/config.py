@@ -192,18 +192,27 @@ class RealtimeConfig:
                 out[name] = dataclasses.asdict(getattr(self, name))
         return out
 
-    def to_toml(self) -> str:
-        """The scenario and the real-time sections, fully resolved."""
+    def to_toml(self, comments: bool = False) -> str:
+        """The scenario and the real-time sections, fully resolved (with units and ranges if asked)."""
         from ..scenarios.schema import _toml_value
 
-        lines = [self.scenario.to_toml(comments=False).rstrip("\n")]
-        for section, values in self.to_dict().items():
+        lines = [self.scenario.to_toml(comments=comments).rstrip("\n")]
+        for section in self.to_dict():
+            obj = getattr(self, section)
             lines += ["", f"[{section}]"]
-            lines += [f"{k} = {_toml_value(v)}" for k, v in values.items()]
+            for f in dataclasses.fields(obj):
+                text = f"{f.name} = {_toml_value(getattr(obj, f.name))}"
+                if comments:
+                    meta = f.metadata
+                    note = f"{meta.get('doc', '')}; allowed {allowed_text(meta)}"
+                    if meta.get("source"):
+                        note += f"; source: {meta['source']}"
+                    text = f"{text:<44} # {note}"
+                lines.append(text)
         return "\n".join(lines) + "\n"
 
     def digest(self) -> bytes:
-        """SHA-256 of :meth:`to_toml`: what the handshake compares (32 bytes)."""
+        """SHA-256 of :meth:`to_toml` (without comments): what the handshake compares (32 bytes)."""
         return hashlib.sha256(self.to_toml().encode("utf-8")).digest()
 
     @property
@@ -252,13 +261,3 @@ def load_realtime_config(scenario, path: str | Path | None = None,
                               "a readable TOML file") from None
     cfg = RealtimeConfig.from_toml(scenario, text)
     return cfg.with_changes(changes) if changes else cfg
-
-
-def describe(params: Params) -> str:
-    """One line per field: name = value  # doc; allowed; source (for the docs)."""
-    out = []
-    for f in dataclasses.fields(params):
-        meta = f.metadata
-        out.append(f"{f.name} = {getattr(params, f.name)!r}  # {meta.get('doc', '')}; "
-                   f"allowed {allowed_text(meta)}")
-    return "\n".join(out)
