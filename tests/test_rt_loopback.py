@@ -108,19 +108,30 @@ def test_loopback_500_ms_delay_slave_tracks_and_log_is_complete(tmp_path):
     used = np.isfinite(age)
     # the slave's data is 500-520 ms old (plus scheduling lateness on a loaded machine)
     assert 0.5 - 1e-3 <= np.median(age[used]) <= 0.52 + 5e-3
-    # the slave tracks: the processes reproduce the simulation of the same scenario (same
-    # kernels, same delay schedule) up to packets used a tick or two late by a late wake-up,
-    # and the ticks a stalled process skipped (its current held meanwhile): each tick of
-    # difference shifts the slave by at most its top speed times a period
+    # the slave tracks: it settles where the structure says, x_s / x_m = K_Pc / (K_Pc + K_P)
+    # = 0.975, up to the slow mismatch mode (3.2 rad/s) that is still decaying 1 s after the
+    # step reached the slave (e^-3.2 = 4 % of the transient left)
     sc = bilateral.load_scenario("delay-step").with_changes({"sim.duration_s": 2.0})
+    # the run proper: the shutdown ramp after 2 s (master unpowered, slave holding) is not
+    # part of the scenario
+    run = traj.t <= 2.0 - 1e-3
+    traj = bilateral.Trajectory(traj.t[run], {k: v[:, run] for k, v in traj.signals.items()},
+                                traj.scenario_toml)
+    got = sc.spec.entry("metrics")(traj, [sc])
+    assert abs(got["static_position_ratio"][0] - sc.controller.static_position_ratio()) < 0.04
+    # and, where neither process skipped a tick, the processes reproduce the simulation of
+    # the same scenario (same kernels, same delay schedule) up to packets used a tick late by
+    # a late wake-up: each tick of difference shifts the slave by at most v_max T. (A skipped
+    # tick holds a current for two periods mid-step, which the simulation knows nothing of.)
     sim = bilateral.simulate(sc)
-    x_s_sim = np.interp(traj.t, sim.t, sim["x_s"][0])
-    v_max = np.abs(sim["v_s"][0]).max()
-    stall = max(int(np.diff(column(*read_log(out / f"{role}.log"), "k")).max()) - 1
-                for role in ("master", "slave"))
-    ticks = 3 + 2 * stall
-    assert np.max(np.abs(traj["x_s"][0] - x_s_sim)) <= ticks * sc.sim.period_s * v_max
-    assert traj["x_s"][0][-1] > 0.9 * 0.003  # it got there (static ratio 0.975, errata E15)
+    skipped = sum(_summary(out, role)["overruns"] for role in ("master", "slave"))
+    if skipped == 0:
+        x_s_sim = np.interp(traj.t, sim.t, sim["x_s"][0])
+        v_max = np.abs(sim["v_s"][0]).max()
+        assert np.max(np.abs(traj["x_s"][0] - x_s_sim)) <= 3 * sc.sim.period_s * v_max
+    else:
+        want = sc.spec.entry("metrics")(sim.select(0), [sc])
+        assert got["tracking_error_rms_m"][0] <= 2 * want["tracking_error_rms_m"][0]
 
 
 class FaultProxy(threading.Thread):
@@ -278,12 +289,15 @@ def test_master_killed_slave_goes_safe_within_the_watchdog_time(tmp_path):
     lateness = column(header, rec, "lateness_s")
     j_safe = int(np.argmax(mode >= SAFE_RAMP))
     j_last_new = int(np.flatnonzero(np.diff(seq) > 0)[-1]) + 1
-    # the watchdog fired on the first tick after `timeout` of silence
-    silence = t[j_safe] - t[j_last_new]
-    assert timeout < silence + lateness[j_last_new] + 1e-6
-    assert silence <= timeout + 1e-3 + lateness[j_safe]
+    # the watchdog fired on the first tick run after `timeout` of silence (t is each tick's
+    # wake-up time, the clock the watchdog reads): not one tick earlier, not one tick later
+    assert t[j_safe - 1] - t[j_last_new] <= timeout + 1e-9 < t[j_safe] - t[j_last_new]
+    # and the tick after the previous one, unless the loop skipped ticks in between
+    assert t[j_safe] - t[j_safe - 1] <= 1e-3 + lateness[j_safe] + 1e-9 or int(
+        column(header, rec, "k")[j_safe] - column(header, rec, "k")[j_safe - 1]) > 1
     assert mode[-1] == SAFE and column(header, rec, "i_cmd")[-1] == 0.0
-    assert t[-1] - t[j_safe] <= 0.2 + 0.01 + lateness[-1]  # safe_ramp_s
+    # the ramp to zero took safe_ramp_s = 0.2 s, to the first tick after it
+    assert t[-2] - t[j_safe] < 0.2 <= t[-1] - t[j_safe] + 1e-9
     # the killed master's log is intact up to its last fraction of a second
     mh, mrec = read_log(out / "master.log")
     mk = column(mh, mrec, "k")
