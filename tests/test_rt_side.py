@@ -303,3 +303,41 @@ def test_a_loss_burst_trips_the_watchdog_only_if_longer_than_its_timeout(burst_s
     if trips:
         assert p.slave.entry_causes == sd.CAUSE_WATCHDOG
         assert cfg.realtime.watchdog_timeout_s < p.slave.t_safe - t0 <= burst_s
+
+
+def test_an_overrun_skips_ahead_and_is_counted_never_caught_up():
+    from bilateral.realtime.run import _loop
+
+    cfg = h.config({**FREE, "sim.duration_s": 0.05}, {"realtime.safe_ramp_s": 0.02})
+    p = h.pair(cfg)
+    clock, T = p.clock, cfg.period_s
+    seen = []
+
+    class StallingWaiter:
+        """Wakes exactly at each deadline, except once: 3.5 periods late (a stall)."""
+
+        def wait(self, deadline):
+            clock.t = max(clock.t, deadline)
+            if len(seen) == 10:
+                clock.t += 3.5 * T
+
+    tick = p.master.tick
+
+    def spy(k, now, late):
+        seen.append((k, now, late))
+        tick(k, now, late)
+
+    p.master.tick = spy
+    n = 200
+    lateness, compute, work = np.zeros(n), np.zeros(n), np.zeros(n)
+    ticks = _loop(p.master, StallingWaiter(), clock, p.start_s, T, {"shutdown": False, "estop": False},
+                  lateness, compute, work)
+    ks = np.array([s[0] for s in seen])
+    assert ticks == len(seen) and p.master.overruns == 3
+    # one jump of 4 ticks at the stall, every other step one tick: no burst of catch-up ticks
+    steps = np.diff(ks)
+    assert steps[9] == 4 and np.all(np.delete(steps, 9) == 1)
+    wake = np.array([s[1] for s in seen])
+    assert np.all(np.diff(wake) > 0.4 * T)  # never two ticks back to back
+    # the tick run after the stall is half a period late against its own deadline, not 3.5
+    assert seen[10][0] == 13 and abs(seen[10][2] - 0.5 * T) < 1e-9
