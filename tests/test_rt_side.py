@@ -341,3 +341,26 @@ def test_an_overrun_skips_ahead_and_is_counted_never_caught_up():
     assert np.all(np.diff(wake) > 0.4 * T)  # never two ticks back to back
     # the tick run after the stall is half a period late against its own deadline, not 3.5
     assert seen[10][0] == 13 and abs(seen[10][2] - 0.5 * T) < 1e-9
+
+
+def test_handshake_survives_a_lost_start_acknowledgement():
+    cfg = h.config(FREE, {"realtime.handshake_timeout_s": 2.0})
+    wire_m, wire_s = mock_pair()
+    dropped = []
+
+    def drop_first_start_ack(data):
+        if data[5] == packets.START_ACK and not dropped:
+            dropped.append(data)
+            return []
+        return [data]
+
+    wire_s.outbox_hook = drop_first_start_ack
+    codec = packets.Codec(h.KEY)
+    clock = MonotonicClock()
+    out = {}
+    thread = threading.Thread(target=lambda: out.setdefault("slave", handshake.slave_handshake(
+        wire_s, codec, clock, cfg.digest(), cfg.period_s, cfg.realtime)))
+    thread.start()
+    m = handshake.master_handshake(wire_m, codec, clock, cfg.digest(), cfg.period_s, cfg.realtime)
+    thread.join(5)
+    assert dropped and out["slave"].session == m.session

@@ -125,8 +125,9 @@ def slave_handshake(transport, codec: packets.Codec, clock, config_hash: bytes, 
                     params) -> Session:
     """Run the slave's side: answer HELLOs, refuse a mismatch, acknowledge the start time.
 
-    Returns as soon as the start time is agreed; should the acknowledgement be
-    lost, the repeated START is acknowledged again by the loop's
+    Returns shortly (three resend intervals) after the start time is agreed,
+    acknowledging every repeated START meanwhile in case an acknowledgement was
+    lost; later repeats are acknowledged by the loop's
     :class:`~bilateral.realtime.link.Link`.
     """
     tx = bytearray(packets.PACKET_SIZE)
@@ -134,16 +135,17 @@ def slave_handshake(transport, codec: packets.Codec, clock, config_hash: bytes, 
     deadline = clock.now() + params.handshake_timeout_s
     session = None
     agreed: Session | None = None
+    agreed_at = 0.0
     seq = 0
     while True:
         now = clock.now()
-        if agreed is not None:
+        if agreed is not None and now >= agreed_at + 3 * RESEND_S:
             return agreed
-        if now > deadline:
+        if agreed is None and now > deadline:
             raise HandshakeTimeout(f"no master within {params.handshake_timeout_s:g} s")
         n = transport.recv_into(rx)
         if n <= 0:
-            transport.wait(RESEND_S)
+            transport.wait(RESEND_S if agreed is None else max(0.0, agreed_at + 3 * RESEND_S - now))
             continue
         if codec.check(rx, n) != packets.OK:
             continue
@@ -167,6 +169,7 @@ def slave_handshake(transport, codec: packets.Codec, clock, config_hash: bytes, 
             start_master, offset = packets.start_payload(rx)
             if agreed is None:
                 agreed = Session(session, -offset, start_master + offset, float("nan"))
+                agreed_at = now
             seq += 1
             codec.encode_start(tx, packets.START_ACK, session, seq, clock.now(), t_send,
                                agreed.start_local_s, offset)
