@@ -155,27 +155,6 @@ def _parse_map(items: list[str]) -> list[tuple[str, tuple[float, float]]]:
     return out
 
 
-def _verdict_line(v) -> str:
-    d = v.details
-    if v.test == "thesis_lmi":
-        lmi = {True: "feasible", False: "infeasible", None: f"not solved ({d['lmi_status']})"}
-        word = {True: "STABLE for every delay (certificate)", False: "UNSTABLE (A1+A2 not Hurwitz)",
-                None: "no certificate: inconclusive"}[v.stable]
-        return (f"A1 Hurwitz {d['A1_hurwitz']}, A1+A2 Hurwitz {d['A1_plus_A2_hurwitz']}, "
-                f"LMI of eq 68 {lmi[d['lmi_feasible']]} -> {word}")
-    if v.test == "discrete_loop":
-        head = (f"slave alone stable {d['slave_schur']}, master alone stable {d['master_schur']}, "
-                f"without delay stable {d['stable_without_delay']}, sup|L0| = {d['sup_loop_gain']:.3g}; ")
-    else:
-        head = (f"p0 Hurwitz {d['p0_hurwitz']}, sup|p1/p0| = {d['sup_abs_p1_over_p0']:.3g} "
-                f"at {d['sup_at_rad_s']:.4g} rad/s; ")
-    if v.delay_independent:
-        return head + "delay-independent -> STABLE for every constant delay"
-    margin = v.delay_margin_s
-    word = "STABLE" if v.stable else "UNSTABLE"
-    return head + (f"delay margin {margin * 1e3:.4g} ms vs delay {v.delay_s * 1e3:.4g} ms -> {word}")
-
-
 def _cmd_stability(args) -> int:
     from .analysis.stability import gains_of, stability_map, stability_report
     from .scenarios import load_scenario
@@ -215,7 +194,7 @@ def _cmd_stability(args) -> int:
           f"worst-case delays D_c = {g['control_delay_s']:g} s, D_m = {g['measurement_delay_s']:g} s")
     for v in verdicts:
         print(f"  {v.test:<21} {v.model}")
-        print(f"  {'':<21} {_verdict_line(v)}")
+        print(f"  {'':<21} {v.summary()}")
     if "map" in payload:
         m = payload["map"]
         print(f"map: {m['points']} points, stable {m['stable_fraction']:.0%}, delay-independent "
@@ -249,8 +228,8 @@ def build_parser() -> argparse.ArgumentParser:
         description="Prints what each test says for the scenario's gains (delays: constant + variable "
                     "bound of each channel). --json keys: scenario, world, tests[] with test, model, "
                     "delay_s (s: D_c for eq 66, round trip for the built loop), stable, "
-                    "delay_independent, delay_margin_s (s; null when infinite or not given), details; "
-                    "and map{} with --map.")
+                    "delay_independent, delay_margin_s (s; null when infinite or not given), "
+                    "summary, details; and map{} with --map.")
     stab.add_argument("name", help="preset name or path to a .toml file (world 'network')")
     stab.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     stab.add_argument("--map", nargs=2, metavar="PARAM=lo:hi", default=None,

@@ -37,8 +37,10 @@ characteristic quasi-polynomial is ``p0(s) + p1(s) e^(-s T_rt)`` with::
   ``|p0(jw)| = |p1(jw)|`` (the real roots of a polynomial in ``w``).
 
 Every test is an entry of :data:`TESTS`: a function of a scenario returning a
-:class:`Verdict`. Adding a test (e.g. the local force loop through the
-environment) is adding an entry.
+:class:`Verdict` (its findings in ``head``, its verdict in ``stable``,
+``delay_independent``, ``delay_margin_s``). Adding a test (e.g. the local force
+loop through the environment) is writing ``check_NAME(scenario) -> Verdict`` and
+adding it to :data:`TESTS`; ``bilateral stability`` prints and exports it unchanged.
 """
 
 from __future__ import annotations
@@ -244,6 +246,8 @@ class Verdict:
         Exact delay margin (``inf`` if delay-independent); None if the test gives none.
     details : dict
         Test-specific values (matrices, Hurwitz checks, sup |p1/p0|, ...).
+    head : str
+        The test's findings in words (the start of :meth:`summary`).
     """
 
     test: str
@@ -253,6 +257,19 @@ class Verdict:
     delay_independent: bool | None
     delay_margin_s: float | None
     details: dict = field(default_factory=dict)
+    head: str = ""
+
+    def summary(self) -> str:
+        """One line: the findings, then the verdict at ``delay_s``."""
+        if self.delay_independent:
+            tail = "stable for every constant delay -> STABLE"
+        elif self.delay_margin_s is not None:
+            word = "STABLE" if self.stable else "UNSTABLE"
+            tail = (f"delay margin {self.delay_margin_s * 1e3:.4g} ms vs delay "
+                    f"{self.delay_s * 1e3:.4g} ms -> {word}")
+        else:
+            tail = {True: "STABLE", False: "UNSTABLE", None: "inconclusive"}[self.stable]
+        return f"{self.head}; {tail}" if self.head else tail
 
     def to_json(self) -> dict:
         """JSON-safe dict: an infinite margin is ``null`` with ``delay_independent = true``."""
@@ -260,6 +277,8 @@ class Verdict:
         m = out["delay_margin_s"]
         out["delay_margin_s"] = None if m is None or not math.isfinite(m) else float(m)
         out["details"] = _jsonable(out["details"])
+        out.pop("head")
+        out["summary"] = self.summary()
         return out
 
 
@@ -302,7 +321,8 @@ def _exact(test, model, delay_s, p0, p1, extra=None) -> Verdict:
                "sup_abs_p1_over_p0": ratio, "sup_at_rad_s": w_at,
                "crossing_frequencies_rad_s": crossings}
     details.update(extra or {})
-    return Verdict(test, model, delay_s, bool(margin > delay_s), independent, margin, details)
+    head = f"p0 Hurwitz {p0_ok}, sup|p1/p0| = {ratio:.3g} at {w_at:.4g} rad/s"
+    return Verdict(test, model, delay_s, bool(margin > delay_s), independent, margin, details, head)
 
 
 def check_thesis_lmi(scenario) -> Verdict:
@@ -319,7 +339,10 @@ def check_thesis_lmi(scenario) -> Verdict:
                    g["control_delay_s"], stable, True if (feasible and h12) else None, None,
                    {"A1": a1, "A2": a2, "A1_hurwitz": h1, "A1_max_real_part": t1,
                     "A1_plus_A2_hurwitz": h12, "A1_plus_A2_max_real_part": t12,
-                    "lmi_feasible": feasible, "lmi_status": lmi["status"]})
+                    "lmi_feasible": feasible, "lmi_status": lmi["status"]},
+                   f"A1 Hurwitz {h1}, A1+A2 Hurwitz {h12}, LMI of eq 68 "
+                   + {True: "feasible (certificate)", False: "infeasible (no certificate)",
+                      None: f"not solved ({lmi['status']})"}[feasible])
 
 
 def check_thesis_exact(scenario) -> Verdict:
@@ -360,7 +383,9 @@ def check_discrete_loop(scenario) -> Verdict:
     return Verdict("discrete_loop", "the loop as it runs at the sample rate, linear part of the plants "
                    "(velocity filter, DOBs, true mass and force constant)", delay,
                    bool(margin > delay), r["delay_independent"], margin,
-                   {k: v for k, v in r.items() if k not in ("margin_s",)})
+                   {k: v for k, v in r.items() if k not in ("margin_s",)},
+                   f"slave alone stable {r['slave_schur']}, master alone stable {r['master_schur']}, "
+                   f"stable without delay {r['stable_without_delay']}, sup|L0| = {r['sup_loop_gain']:.3g}")
 
 
 TESTS: dict[str, Callable] = {
