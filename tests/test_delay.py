@@ -97,6 +97,15 @@ def test_fifo_only_lengthens_delays_and_is_the_running_maximum(params, seed):
         assert np.allclose(fifo.arrival_s()[ok], np.maximum.accumulate(a), rtol=0, atol=1e-12)
 
 
+@FAST
+@given(params=any_params, seed=st.integers(0, 2**32))
+def test_delays_stay_within_their_stated_bounds(params, seed):
+    sched = packet_schedule(params, 2000, 1e-3, seed)
+    ok = np.isfinite(sched.delay_s)
+    assert np.all(sched.delay_s[ok] >= params.constant_s - 1e-12)
+    assert np.all(sched.delay_s[ok] <= params.max_delay_s + 1e-12)
+
+
 def test_reorder_mode_does_reorder():
     params = DelayParams(constant_s=0.5, variable="uniform", variable_s=0.02, delivery="reorder")
     sched = packet_schedule(params, 5000, 1e-3, 1)

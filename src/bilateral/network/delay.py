@@ -100,8 +100,15 @@ class DelayParams(Params):
 
     @property
     def max_delay_s(self) -> float:
-        """Largest delay a delivered original can have before the FIFO rule (s)."""
-        return self.constant_s + (0.0 if self.variable == "none" else self.variable_s)
+        """Upper bound on the delay of every delivered original (s).
+
+        ``constant_s + variable_s``; with FIFO delivery and duplicates a packet may
+        also queue behind the duplicate of an earlier one, up to ``duplicate_lag_s`` more.
+        """
+        bound = self.constant_s + (0.0 if self.variable == "none" else self.variable_s)
+        if self.delivery == "order_preserving" and self.duplicate_probability > 0:
+            bound += self.duplicate_lag_s
+        return bound
 
     @property
     def mean_delay_s(self) -> float:
