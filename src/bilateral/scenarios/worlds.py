@@ -29,11 +29,16 @@ from dataclasses import dataclass
 from typing import Any
 
 from ..controllers.bilateral import BilateralParams
+from ..controllers.velocity import DriveParams
 from ..devices import EstimatorParams
+from ..observers.comparison import ComparisonParams
+from ..observers.functional import FunctionalObserverParams
+from ..plants.disturbance import DisturbanceParams
 from ..plants.environment import WallParams
 from ..plants.motor import EncoderParams, MotorParams
 from ..plants.operator import OperatorParams
 from ..sim.params import SimParams
+from .checks_fobs import check_fobs
 
 
 @dataclass(frozen=True)
@@ -83,5 +88,23 @@ WORLDS: dict[str, World] = {
         metrics="bilateral.analysis.metrics:scenario_metrics",
         figures="bilateral.plot.figures:bilateral_scenario_figures",
         check=_check_bilateral,
+    ),
+    "fobs": World(
+        name="fobs",
+        doc="one linear motor, the functional observer of thesis §2.4 against classical estimators",
+        sections={
+            "sim": SimParams,
+            "motor": MotorParams,
+            "encoder": EncoderParams,
+            "estimators": EstimatorParams,
+            "observer": FunctionalObserverParams,
+            "comparison": ComparisonParams,
+            "drive": DriveParams,
+            "disturbance": DisturbanceParams,
+        },
+        simulate="bilateral.sim.fobs_simulate:simulate_fobs",
+        metrics="bilateral.analysis.fobs_metrics:fobs_metrics",
+        figures="bilateral.plot.fobs_figures:fobs_scenario_figures",
+        check=check_fobs,
     ),
 }

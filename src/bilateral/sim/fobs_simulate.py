@@ -1,0 +1,153 @@
+"""Assemble ``fobs``-world scenarios into arrays, run :func:`fobs_engine.run_fobs`, return a Trajectory."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import ConfigError, SimulationUnstable
+from ..filters import lowpass_pole, pseudo_derivative_coefficients
+from ..observers import functional as fo
+from ..observers.comparison import offline_second_derivative
+from ..profiles import sample_profile
+from . import fobs_engine as fe
+from .params import STRUCTURAL
+from .trajectory import Trajectory
+
+_MODES = {"current": fe.MODE_CURRENT, "velocity": fe.MODE_VELOCITY}
+_FEEDBACK = {"pseudo_derivative": fe.FEEDBACK_PD, "functional_observer": fe.FEEDBACK_FOBS,
+             "exact": fe.FEEDBACK_EXACT}
+
+
+def _observer_coeffs(sc, configuration: str) -> np.ndarray:
+    est = sc.estimators
+    return fo.pack_functional_observer(configuration, sc.observer.cutoff(configuration),
+                                       est.nominal_force_constant_n_per_a, est.nominal_mass_kg,
+                                       sc.sim.period_s)
+
+
+def _param_column(sc) -> np.ndarray:
+    """All kernel parameters of one scenario, in the ``fobs_engine`` row layout."""
+    period = sc.sim.period_s
+    m, est, drive = sc.motor, sc.estimators, sc.drive
+    col = np.zeros(fe.N_P)
+    col[fe.M_INV_MASS:fe.M_GRAVITY + 1] = (1.0 / m.mass_kg, m.force_constant_n_per_a, m.viscous_n_s_per_m,
+                                           m.coulomb_n, m.static_n, m.stick_velocity_m_s, m.gravity_n)
+    col[fe.P_KN] = est.nominal_force_constant_n_per_a
+    col[fe.P_MN] = est.nominal_mass_kg
+    col[fe.P_RESOLUTION] = sc.encoder.resolution_m
+    col[fe.P_MAX_CURRENT] = m.max_force_n / est.nominal_force_constant_n_per_a
+    col[fe.P_PD_POLE], col[fe.P_PD_GAIN] = pseudo_derivative_coefficients(
+        est.velocity_cutoff_rad_s, period, est.velocity_discretisation)
+    col[fe.P_DD_POLE], col[fe.P_DD_GAIN] = pseudo_derivative_coefficients(
+        sc.comparison.double_derivative_cutoff_rad_s, period, est.velocity_discretisation)
+    col[fe.P_DOB_POLE] = lowpass_pole(est.dob_cutoff_rad_s, period)
+    col[fe.P_MODE] = _MODES[drive.mode]
+    col[fe.P_VEL_GAIN] = drive.velocity_gain_rad_s
+    col[fe.P_FEEDBACK] = _FEEDBACK[drive.feedback]
+    col[fe.P_DOB_COMP] = 1.0 if drive.dob_compensation else 0.0
+    for p0, cfg in ((fe.FO_V_P0, "velocity"), (fe.FO_A_P0, "acceleration"), (fe.FO_D_P0, "disturbance")):
+        col[p0:p0 + fo.N_COEFFS] = _observer_coeffs(sc, cfg)
+    return col
+
+
+def _initial_state(P: np.ndarray, scenarios: list) -> np.ndarray:
+    """At rest at ``motor.initial_position_m``, every filter in its steady state there."""
+    S = np.zeros((fe.N_S, len(scenarios)))
+    x0 = np.array([sc.motor.initial_position_m for sc in scenarios])
+    res = P[fe.P_RESOLUTION]
+    x_enc0 = np.where(res > 0, res * np.floor(x0 / np.where(res > 0, res, 1.0) + 0.5), x0)
+    S[fe.X] = x0
+    S[fe.X_ENC_PREV] = x_enc0
+    S[fe.X_ENC] = x_enc0
+    for p0, y1, y2 in ((fe.FO_V_P0, fe.FO_V_Y1, fe.FO_V_Y2), (fe.FO_A_P0, fe.FO_A_Y1, fe.FO_A_Y2),
+                       (fe.FO_D_P0, fe.FO_D_Y1, fe.FO_D_Y2)):
+        for b in range(len(scenarios)):
+            S[y1, b], S[y2, b] = fo.initial_filter_state(P[p0:p0 + fo.N_COEFFS, b], x_enc0[b])
+    return S
+
+
+def input_profiles(sc, t: np.ndarray) -> np.ndarray:
+    """The ``IN_*`` input rows of one scenario at the sample times, shape ``(N_IN, T)``."""
+    d, dist = sc.drive, sc.disturbance
+    rows = np.zeros((fe.N_IN, t.shape[0]))
+    rows[fe.IN_CURRENT] = sample_profile(d.current_times_s, d.current_values_a, d.current_interpolation,
+                                         t)[0]
+    rows[fe.IN_V_REF], rows[fe.IN_A_FF] = sample_profile(d.velocity_times_s, d.velocity_values_m_s,
+                                                         d.velocity_interpolation, t)
+    rows[fe.IN_F_EXT] = sample_profile(dist.times_s, dist.values_n, dist.interpolation, t)[0]
+    return rows
+
+
+def _check_structural(scenarios: list) -> None:
+    first = scenarios[0]
+    keys = (*STRUCTURAL, "comparison.offline_window_samples")
+    for key in keys:
+        for b, sc in enumerate(scenarios[1:], start=1):
+            if sc.get(key) != first.get(key):
+                raise ConfigError(key, f"differs across the batch (element {b}: {sc.get(key)!r}, "
+                                  f"element 0: {first.get(key)!r})", "the same value for every element")
+
+
+def simulate_fobs(scenarios: list, progress: bool = False) -> Trajectory:
+    """Run a batch of ``fobs``-world scenarios; adds the offline differentiator ``a_offline``."""
+    _check_structural(scenarios)
+    first = scenarios[0]
+    period = first.sim.period_s
+    every = first.sim.record_every
+    n_samples = int(round(first.sim.duration_s / period)) + 1
+    t = np.arange(n_samples) * period
+    P = np.ascontiguousarray(np.stack([_param_column(sc) for sc in scenarios], axis=1))
+    S = _initial_state(P, scenarios)
+    keys: dict[tuple, int] = {}
+    rows, row_of = [], np.zeros(len(scenarios), dtype=np.int64)
+    for b, sc in enumerate(scenarios):
+        key = (sc.drive, sc.disturbance)
+        if key not in keys:
+            keys[key] = len(rows)
+            rows.append(input_profiles(sc, t))
+        row_of[b] = keys[key]
+    inputs = np.ascontiguousarray(np.stack(rows))
+
+    n_rec = (n_samples + every - 1) // every
+    batch = len(scenarios)
+    out = np.full((len(fe.SIGNALS), n_rec, batch), np.nan)
+    fail_code = np.zeros(batch, dtype=np.int64)
+    fail_step = np.full(batch, -1, dtype=np.int64)
+    fail_value = np.zeros(batch)
+    seg = max(every, (int(round(1.0 / period)) // every) * every)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=n_samples, unit="sample", desc=first.name, leave=False)
+    try:
+        for k0 in range(0, n_samples, seg):
+            k1 = min(n_samples, k0 + seg)
+            fe.run_fobs(P, S, inputs, row_of, period, first.sim.substeps, every,
+                        first.sim.runaway_position_m, first.sim.runaway_velocity_m_s,
+                        out, fail_code, fail_step, fail_value, k0, k1)
+            if bar is not None:
+                bar.update(k1 - k0)
+            if fail_code.any():
+                break
+    finally:
+        if bar is not None:
+            bar.close()
+
+    signals = {name: out[i].T for i, name in enumerate(fe.SIGNALS)}
+    # offline: the whole encoder record is known after the run (record_every = 1 needed for
+    # a 5-sample window in samples; with decimation it spans 5 recorded samples)
+    signals["a_offline"] = offline_second_derivative(signals["x_enc"], period * every,
+                                                     first.comparison.offline_window_samples)
+    traj = Trajectory(t[::every], signals, [sc.to_toml(comments=False) for sc in scenarios])
+    if fail_code.any():
+        failed = np.flatnonzero(fail_code)
+        b = failed[np.argmin(fail_step[failed])]
+        code = int(fail_code[b])
+        limit = first.sim.runaway_position_m if code == 1 else (
+            first.sim.runaway_velocity_m_s if code == 2 else np.inf)
+        err = SimulationUnstable(fe.HEALTH_SIGNALS[code - 1], float(t[fail_step[b]]), int(b),
+                                 float(fail_value[b]), limit)
+        err.trajectory = traj
+        raise err
+    return traj
