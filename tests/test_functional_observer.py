@@ -170,7 +170,8 @@ def test_sampled_observer_error_is_independent_of_the_current_exactly(configurat
 # --- Table 2.3 and erratum E10 ------------------------------------------------------------
 
 
-@pytest.mark.parametrize(("configuration", "alpha", "beta"), (("velocity", 0.0, 1.0), ("acceleration", 1.0, 0.0)))
+@pytest.mark.parametrize(("configuration", "alpha", "beta"),
+                         (("velocity", 0.0, 1.0), ("acceleration", 1.0, 0.0)))
 def test_table_2_3_realises_the_corrected_eq_53(configuration, alpha, beta):
     g = 300.0
     s = 1j * _omega()

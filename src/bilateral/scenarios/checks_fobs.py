@@ -20,6 +20,7 @@ def check_fobs(sc) -> None:
                           f"{dt:g} s (raise sim.substeps)",
                           f"<= {limit:.4g} N s/m at sim.substeps = {sc.sim.substeps}")
     n_rec = int(round(sc.sim.duration_s / sc.sim.period_s)) // sc.sim.record_every + 1
-    if n_rec < sc.comparison.offline_window_samples:
+    window = sc.comparison.offline_window_samples
+    if n_rec < window:
         raise ConfigError("sim.duration_s", "too short for the offline differentiator's window",
-                          f">= {sc.comparison.offline_window_samples * sc.sim.period_s * sc.sim.record_every:g} s")
+                          f">= {window * sc.sim.period_s * sc.sim.record_every:g} s")
