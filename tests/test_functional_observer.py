@@ -216,3 +216,16 @@ def test_unknown_configuration_is_a_config_error():
         fo.table_2_3("jerk", 200.0, KN, MN)
     with pytest.raises(ConfigError, match="velocity_cutoff_rad_s"):
         fo.FunctionalObserverParams(velocity_cutoff_rad_s=0.0)
+
+
+def test_without_current_the_acceleration_configuration_is_the_double_filtered_derivative():
+    # H2 of the acceleration configuration is g^2 s^2/(s+g)^2 = (s g/(s+g))^2: with no current
+    # the functional observer has nothing to add, so a disturbance-driven acceleration is
+    # estimated exactly as well (and as late) as by the double-filtered derivative
+    sc = bl.load_scenario("fobs-acceleration-pulses").with_changes({
+        "drive.current_times_s": [0.0], "drive.current_values_a": [0.0],
+        "disturbance.times_s": [0.0, 0.1, 0.15, 0.5, 0.55],
+        "disturbance.values_n": [0.0, 2.0, 0.0, -2.0, 0.0]})
+    traj = bl.simulate(sc)
+    assert np.all(traj["i"] == 0.0) and np.abs(traj["a_true"]).max() > 2.0
+    np.testing.assert_allclose(traj["a_fobs"], traj["a_dd"], rtol=0, atol=1e-9)

@@ -14,6 +14,10 @@ UNITS = {
     "f_m_hat": "N", "f_s_hat": "N", "d_m_hat": "N", "d_s_hat": "N",
     "i_m": "A", "i_s": "A", "a_m_ref": "m/s^2", "a_s_ref": "m/s^2",
     "f_op": "N", "f_env": "N", "x_int": "m",
+    # world fobs
+    "x_true": "m", "v_true": "m/s", "x_enc": "m", "i": "A", "v_ref": "m/s", "f_ext": "N",
+    "a_true": "m/s^2", "d_true": "N", "v_fobs": "m/s", "v_pd": "m/s", "a_fobs": "m/s^2",
+    "a_dd": "m/s^2", "a_offline": "m/s^2", "d_fobs": "N", "d_dob": "N",
 }
 
 DESCRIPTIONS = {
@@ -28,6 +32,19 @@ DESCRIPTIONS = {
     "f_op": "true force of the hand on the master (+x), sample mean",
     "f_env": "true force of the wall on the slave (towards -x), sample mean",
     "x_int": "operator's intended position",
+    # world fobs
+    "x_true": "true motor position", "v_true": "true motor velocity",
+    "x_enc": "encoder reading", "i": "applied current (saturated)",
+    "v_ref": "velocity reference", "f_ext": "external force on the motor (+x), held over the sample",
+    "a_true": "true acceleration, mean over the last sample",
+    "d_true": "true lumped disturbance K_n i[k-1] - M_n a_true (eq 11)",
+    "v_fobs": "functional observer, velocity configuration",
+    "v_pd": "first-order filtered derivative of the encoder",
+    "a_fobs": "functional observer, acceleration configuration",
+    "a_dd": "double-filtered second derivative of the encoder",
+    "a_offline": "offline second derivative of the encoder record (centred window)",
+    "d_fobs": "functional observer, disturbance configuration",
+    "d_dob": "classical DOB disturbance estimate",
 }
 
 
