@@ -183,6 +183,7 @@ class Bench:
         fail_code = np.zeros(batch, dtype=np.int64)
         fail_step = np.full(batch, -1, dtype=np.int64)
         fail_value = np.zeros(batch)
+        done_step = np.zeros(batch, dtype=np.int64)
         state0 = a["S"].copy()
 
         def kernel() -> np.ndarray:
@@ -191,7 +192,7 @@ class Bench:
             engine.run_bilateral(a["P"], S, a["intent_x"], a["intent_v"], a["intent_row"],
                                  sim.period_s, sim.substeps, every, sim.runaway_position_m,
                                  sim.runaway_velocity_m_s, out, fail_code, fail_step, fail_value,
-                                 0, n)
+                                 done_step, 0, n)
             if fail_code.any():
                 raise RuntimeError("engine kernel reported an unstable element")
             return out

@@ -21,16 +21,18 @@ def test_batch_of_b_equals_b_single_runs_bit_for_bit(base):
             np.testing.assert_array_equal(batch[name][b], single[name][0], err_msg=name)
 
 
-def test_batch_larger_than_a_chunk_equals_singles(base):
-    # crosses the chunk boundary of the vectorised loop
+@pytest.mark.parametrize("batch", [engine.LANES + 1, 2 * engine.LANES + engine.MIN_REAL_LANES])
+def test_vector_chunks_and_remainders_equal_single_runs(base, batch):
+    # LANES + 1: a vector chunk, then one element on its own; 2 LANES + MIN_REAL_LANES:
+    # two full chunks and a padded one. Each element must not notice which kind ran it.
     sc = base.with_changes({"sim.duration_s": 0.3, "operator.intent": "random"})
-    n = engine.CHUNK + 3
-    batch = bl.simulate(sc, batch=n)
-    for b in (0, engine.CHUNK - 1, engine.CHUNK, n - 1):
+    out = bl.simulate(sc, batch=batch)
+    for b in sorted({0, engine.LANES - 1, engine.LANES, batch - 1}):
         single = bl.simulate(sc.with_changes({"sim.seed": b}))
-        np.testing.assert_array_equal(batch["x_s"][b], single["x_s"][0])
+        for name in single.names:
+            np.testing.assert_array_equal(out[name][b], single[name][0], err_msg=f"{name}[{b}]")
     # random intents differ by seed
-    assert not np.array_equal(batch["x_int"][0], batch["x_int"][1])
+    assert not np.array_equal(out["x_int"][0], out["x_int"][1])
 
 
 def test_record_every_subsamples_the_same_run(base):
@@ -90,3 +92,16 @@ def test_saturation_is_applied_and_fed_back(base):
     assert np.abs(traj["i_m"]).max() <= i_max + 1e-15
     assert np.abs(traj["i_s"]).max() == pytest.approx(i_max)
     assert np.isfinite(traj["d_s_hat"]).all()
+
+
+def test_unstable_element_of_a_batch_is_named_and_the_rest_kept(base):
+    sc = base.with_changes({"master.max_force_n": 1e6, "slave.max_force_n": 1e6,
+                            "sim.duration_s": 4.0})
+    with pytest.raises(bl.SimulationUnstable) as info:
+        bl.simulate(sc, sweep={"controller.force_gain": [1.0, 30.0]})
+    err = info.value
+    assert err.batch_index == 1
+    t = err.trajectory.t
+    for name in err.trajectory.names:
+        assert np.isfinite(err.trajectory[name][0][t < err.time_s]).all(), name
+        assert np.isnan(err.trajectory[name][1][t > err.time_s + 0.01]).all(), name

@@ -67,20 +67,19 @@ def allowed_text(meta: dict) -> str:
 
 def check_value(key: str, value: Any, default: Any, meta: dict) -> Any:
     """Check one value against its declaration and return it coerced to the field type."""
-    allowed = allowed_text(meta)
     if isinstance(default, bool):
         if not isinstance(value, bool):
             raise ConfigError(key, f"expected true or false, got {value!r}", "true, false")
         return value
     if isinstance(default, str):
         if not isinstance(value, str):
-            raise ConfigError(key, f"expected a string, got {value!r}", allowed)
+            raise ConfigError(key, f"expected a string, got {value!r}", allowed_text(meta))
         if meta.get("choices") and value not in meta["choices"]:
-            raise ConfigError(key, f"{value!r} is not allowed", allowed)
+            raise ConfigError(key, f"{value!r} is not allowed", allowed_text(meta))
         return value
     if isinstance(default, tuple):
         if not isinstance(value, list | tuple):
-            raise ConfigError(key, f"expected a list of numbers, got {value!r}", allowed)
+            raise ConfigError(key, f"expected a list of numbers, got {value!r}", allowed_text(meta))
         out = []
         for j, item in enumerate(value):
             out.append(check_value(f"{key}[{j}]", item, 0.0, meta))
@@ -90,20 +89,20 @@ def check_value(key: str, value: Any, default: Any, meta: dict) -> Any:
             if isinstance(value, float) and value.is_integer():
                 value = int(value)
             else:
-                raise ConfigError(key, f"expected an integer, got {value!r}", allowed)
+                raise ConfigError(key, f"expected an integer, got {value!r}", allowed_text(meta))
     elif isinstance(default, float):
         if isinstance(value, bool) or not isinstance(value, int | float):
-            raise ConfigError(key, f"expected a number, got {value!r}", allowed)
+            raise ConfigError(key, f"expected a number, got {value!r}", allowed_text(meta))
         value = float(value)
     if isinstance(value, float) and not math.isfinite(value) and not (
         value == _INF and meta.get("hi") is None
     ):
-        raise ConfigError(key, f"{value!r} is not a finite number", allowed)
+        raise ConfigError(key, f"{value!r} is not a finite number", allowed_text(meta))
     lo, hi = meta.get("lo"), meta.get("hi")
     if lo is not None and (value < lo or (meta.get("lo_open") and value == lo)):
-        raise ConfigError(key, f"{value!r} is out of range", allowed)
+        raise ConfigError(key, f"{value!r} is out of range", allowed_text(meta))
     if hi is not None and (value > hi or (meta.get("hi_open") and value == hi)):
-        raise ConfigError(key, f"{value!r} is out of range", allowed)
+        raise ConfigError(key, f"{value!r} is out of range", allowed_text(meta))
     return value
 
 

@@ -19,6 +19,8 @@ from __future__ import annotations
 
 from numba import njit
 
+from .._kernels import clip
+
 
 @njit(inline="always", cache=True)
 def dob_update(
@@ -85,4 +87,4 @@ def acceleration_to_current(
     DOB up).
     """
     current = (nominal_mass * acceleration_ref + tau_hat) / nominal_force_constant
-    return min(max(current, -max_current), max_current)
+    return clip(current, -max_current, max_current)

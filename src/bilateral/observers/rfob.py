@@ -13,6 +13,8 @@ from __future__ import annotations
 
 from numba import njit
 
+from .._kernels import clip
+
 
 @njit(inline="always", cache=True)
 def known_friction(viscous: float, coulomb: float, coulomb_velocity: float, velocity: float) -> float:
@@ -24,7 +26,7 @@ def known_friction(viscous: float, coulomb: float, coulomb_velocity: float, velo
     vectorises across the batch).
     """
     ratio = velocity / coulomb_velocity
-    return viscous * velocity + coulomb * min(max(ratio, -1.0), 1.0)
+    return viscous * velocity + coulomb * clip(ratio, -1.0, 1.0)
 
 
 @njit(inline="always", cache=True)

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 from numba import njit
 
+from .._kernels import smaller
 from .._params import Params, param
 
 
@@ -116,7 +117,7 @@ def motor_substep(
     sign = 1.0 if direction > 0.0 else -1.0
     # breaking away, kinetic friction can at most cancel the drive (matters when the
     # static level is set below the Coulomb level: the motor must not move backwards)
-    kinetic = min(coulomb, abs(drive)) if slow else coulomb
+    kinetic = smaller(coulomb, abs(drive)) if slow else coulomb
     friction = kinetic * sign + (0.0 if slow else viscous * velocity)
     acceleration = (drive - friction) * inverse_mass
     acceleration = 0.0 if stuck else acceleration

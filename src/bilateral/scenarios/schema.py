@@ -84,7 +84,8 @@ class Scenario:
             if not isinstance(value, spec.sections[key]):
                 raise ConfigError(key, f"expected {spec.sections[key].__name__}, "
                                   f"got {type(value).__name__}", spec.sections[key].__name__)
-        resolved = {key: given.get(key, cls()) for key, cls in spec.sections.items()}
+        resolved = {key: given[key] if key in given else cls()
+                    for key, cls in spec.sections.items()}
         for key, value in (("name", name), ("summary", summary), ("figure", figure),
                            ("rationale", rationale), ("world", world), ("sections", resolved)):
             object.__setattr__(self, key, value)
@@ -161,16 +162,56 @@ class Scenario:
         return getattr(obj, name)
 
     def with_changes(self, changes: dict[str, Any]) -> Scenario:
-        """A new, validated scenario with dotted keys changed."""
-        data = self.to_dict()
+        """A new, validated scenario with dotted keys changed.
+
+        Only the changed sections are rebuilt (and validated again); the others
+        are shared with this scenario, which is safe because they are frozen.
+        """
+        kwargs: dict[str, Any] = {k: getattr(self, k) for k in DESCRIPTIVE}
+        world = self.world
+        by_section: dict[str, dict[str, Any]] = {}
         for key, value in changes.items():
             self.get(key)  # unknown keys fail here with the allowed names
             section, _, name = key.partition(".")
-            if name:
-                data[section][name] = value
+            if not name:
+                if section == "world":
+                    world = value
+                else:
+                    kwargs[section] = value
             else:
-                data[section] = value
-        return Scenario.from_dict(data)
+                by_section.setdefault(section, {})[name] = value
+        if world != self.world:
+            # other sections: rebuild from scratch, so that they are checked against the new world
+            data = self.to_dict()
+            data.update(kwargs)
+            data["world"] = world
+            for section, values in by_section.items():
+                data[section].update(values)
+            return Scenario.from_dict(data)
+        for key in DESCRIPTIVE:
+            if not isinstance(kwargs[key], str):
+                raise ConfigError(key, f"expected a string, got {kwargs[key]!r}", "a string")
+        sections = dict(self.sections)
+        for section, values in by_section.items():
+            try:
+                sections[section] = dataclasses.replace(sections[section], **values)
+            except ConfigError as err:
+                raise ConfigError(f"{section}.{err.key}", err.message, err.allowed) from None
+        return Scenario(world=world, sections=sections, **kwargs)
+
+    def with_seed(self, seed: int) -> Scenario:
+        """A copy with ``sim.seed`` changed: ``with_changes({"sim.seed": seed})``, made cheap.
+
+        The seed is validated; the cross-section check is not repeated because
+        no other field depends on the seed (``simulate(sc, batch=1000)`` makes a
+        thousand of these).
+        """
+        sim = dataclasses.replace(self.sections["sim"], seed=seed)
+        new = object.__new__(Scenario)
+        for key in (*DESCRIPTIVE, "world"):
+            object.__setattr__(new, key, getattr(self, key))
+        object.__setattr__(new, "sections", {**self.sections, "sim": sim})
+        return new
 
     # -- output ----------------------------------------------------------------------
     def to_toml(self, comments: bool = True) -> str:

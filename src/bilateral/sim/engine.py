@@ -14,14 +14,14 @@ processed. For sample ``k`` (time ``t_k = k T``)::
 
 All parameters of a batch live in one array ``P`` of shape ``(N_P, B)`` and all
 state in one array ``S`` of shape ``(N_S, B)``; each block owns a band of rows
-(``*_P0`` / ``*_S0`` below). The batch is split into chunks; each chunk runs the
-whole horizon with the batch as the innermost loop of every phase, a loop shape
-meant for SIMD across batch elements. The compiler does not vectorise it yet
-(``bench/simd_report.py`` counts 0 vector instructions: the row spacing of ``P``
-and ``S`` is known only at run time), so batched throughput is about 1.7e7
-system-steps/s against 5.8e7 for a hand-fused SIMD loop; see ``bench/``. Single runs take the same path
-with a chunk of one, and each element's arithmetic does not depend on the batch
-size, so a batch of B is bit-for-bit B single runs.
+(``*_P0`` / ``*_S0`` below). The batch is cut into chunks of ``LANES`` elements;
+each chunk copies its columns into private ``(rows, LANES)`` arrays, runs the
+segment with the lanes as the innermost loop of every phase, and writes its state
+back. Because ``LANES`` is a compile-time constant the compiler vectorises those
+loops across the lanes (``bench/simd_report.py`` counts the packed instructions;
+``bench/run.py`` measures the throughput). Single runs and small remainders take
+the same code with one lane; each element's arithmetic does not depend on the
+batch, so a batch of B is bit-for-bit B single runs.
 """
 
 from __future__ import annotations
@@ -86,7 +86,16 @@ HEALTH_SIGNALS = ("x_m", "x_s", "v_m", "v_s", "d_m_hat", "d_s_hat", "f_m_hat", "
 _HEALTH_ROWS = (X_M, X_S, V_M, V_S, DEV_M_S0 + devices.S_TAU_HAT, DEV_S_S0 + devices.S_TAU_HAT,
                 DEV_M_S0 + devices.S_F_HAT, DEV_S_S0 + devices.S_F_HAT)
 
-CHUNK = 128
+# Lanes of one vector chunk. A compile-time constant, so that the chunk's private
+# (rows, LANES) arrays have constant row strides: LLVM then sees every row at a
+# constant offset from one base pointer, proves the rows disjoint and vectorises
+# across the lanes. With the caller's (rows, B) arrays the row stride is known only
+# at run time, LLVM would need an overlap check for every pair of rows, gives up
+# and emits scalar code (bench/simd_report.py counts the packed instructions).
+LANES = 16
+# a remainder of fewer real elements than this runs one element at a time; more,
+# as one vector chunk padded with copies of its last element
+MIN_REAL_LANES = 4
 
 
 @njit(inline="always", cache=True)
@@ -101,9 +110,134 @@ def _first_violation(S, b, x_limit, v_limit):
     return 0, 0.0
 
 
+@njit(inline="always", cache=True)
+def _any_violation(s, i, x_limit, v_limit):
+    """Whether lane ``i`` violates a health limit (straight-line code: it vectorises)."""
+    bad = not (abs(s[X_M, i]) <= x_limit)
+    bad |= not (abs(s[X_S, i]) <= x_limit)
+    bad |= not (abs(s[V_M, i]) <= v_limit)
+    bad |= not (abs(s[V_S, i]) <= v_limit)
+    bad |= not (abs(s[DEV_M_S0 + devices.S_TAU_HAT, i]) <= np.inf)
+    bad |= not (abs(s[DEV_S_S0 + devices.S_TAU_HAT, i]) <= np.inf)
+    bad |= not (abs(s[DEV_M_S0 + devices.S_F_HAT, i]) <= np.inf)
+    bad |= not (abs(s[DEV_S_S0 + devices.S_F_HAT, i]) <= np.inf)
+    return bad
+
+
+@njit(inline="always", cache=True)
+def _run_chunk(P, S, intent_x, intent_v, intent_row, period_s, n_sub, record_every,
+               x_limit, v_limit, out, fail_code, fail_step, fail_value, done_step, k_start, k_end,
+               lo, width, lanes):
+    """Samples ``k_start <= k < k_end`` of elements ``lo .. lo + width - 1``.
+
+    ``lanes`` is a literal at each call site (``LANES`` or 1), so after inlining it
+    is a compile-time constant. The chunk works on private copies ``p``, ``s`` of
+    its columns of ``P``, ``S`` (lanes beyond ``width`` are copies of the last
+    element, computed and discarded) and writes ``s`` back at the end, with the
+    last sample it completed in ``done_step``.
+    """
+    dt = period_s / n_sub
+    p = np.empty((N_P, lanes))
+    s = np.empty((N_S, lanes))
+    src = np.empty(lanes, dtype=np.int64)
+    for i in range(lanes):
+        src[i] = intent_row[lo + (i if i < width else width - 1)]
+    for r in range(N_P):
+        for i in range(lanes):
+            p[r, i] = P[r, lo + (i if i < width else width - 1)]
+    for r in range(N_S):
+        for i in range(lanes):
+            s[r, i] = S[r, lo + (i if i < width else width - 1)]
+    k_done = k_end - 1
+    for k in range(k_start, k_end):
+        # 1: operator intent at t_k
+        for i in range(lanes):
+            s[X_INT, i] = intent_x[src[i], k]
+            s[V_INT, i] = intent_v[src[i], k]
+        # 2-5: sensing, control, actuation
+        for i in range(lanes):
+            x_m_enc, v_m_hat, d_m, f_m = device_sense(p, DEV_M_P0, s, DEV_M_S0, i,
+                                                      s[X_M, i], s[V_M, i])
+            x_s_enc, v_s_hat, d_s, f_s = device_sense(p, DEV_S_P0, s, DEV_S_S0, i,
+                                                      s[X_S, i], s[V_S, i])
+            a_m, a_s = bilateral_accelerations(p, CTRL_P0, i, x_m_enc, v_m_hat, f_m,
+                                               x_s_enc, v_s_hat, f_s)
+            device_actuate(p, DEV_M_P0, s, DEV_M_S0, i, a_m)
+            device_actuate(p, DEV_S_P0, s, DEV_S_S0, i, a_s)
+            s[A_M_REF, i] = a_m
+            s[A_S_REF, i] = a_s
+            s[F_OP_SUM, i] = 0.0
+            s[F_ENV_SUM, i] = 0.0
+        # 6: record the signals at t_k
+        rec = k % record_every == 0
+        k_rec = k // record_every
+        if rec:
+            for r in range(N_AT_SAMPLE_START):
+                row = RECORD_ROWS[r]
+                for i in range(width):
+                    out[r, k_rec, lo + i] = s[row, i]
+        # 7: physics, currents held over the sample
+        for j in range(n_sub):
+            for i in range(lanes):
+                v_int = s[V_INT, i]
+                x_int = s[X_INT, i] + v_int * (j * dt)
+                x_m = s[X_M, i]
+                v_m = s[V_M, i]
+                f_spring = hand_force(p[OPER_P0 + O_STIFFNESS, i], p[OPER_P0 + O_DAMPING, i],
+                                      x_int, v_int, x_m, v_m)
+                x_m, v_m, acc_m = motor_substep(
+                    p[MOTOR_M_P0 + M_INV_MASS, i], p[MOTOR_M_P0 + M_K, i],
+                    p[MOTOR_M_P0 + M_VISCOUS, i], p[MOTOR_M_P0 + M_COULOMB, i],
+                    p[MOTOR_M_P0 + M_STATIC, i], p[MOTOR_M_P0 + M_STICK_V, i],
+                    p[MOTOR_M_P0 + M_GRAVITY, i], s[DEV_M_S0 + devices.S_I_PREV, i],
+                    f_spring, x_m, v_m, dt)
+                s[F_OP_SUM, i] += f_spring - p[OPER_P0 + O_MASS, i] * acc_m
+                s[X_M, i] = x_m
+                s[V_M, i] = v_m
+                x_s = s[X_S, i]
+                v_s = s[V_S, i]
+                f_env = wall_force(p[WALL_P0 + W_POSITION, i], p[WALL_P0 + W_STIFFNESS, i],
+                                   p[WALL_P0 + W_DAMPING, i], x_s, v_s)
+                x_s, v_s, acc_s = motor_substep(
+                    p[MOTOR_S_P0 + M_INV_MASS, i], p[MOTOR_S_P0 + M_K, i],
+                    p[MOTOR_S_P0 + M_VISCOUS, i], p[MOTOR_S_P0 + M_COULOMB, i],
+                    p[MOTOR_S_P0 + M_STATIC, i], p[MOTOR_S_P0 + M_STICK_V, i],
+                    p[MOTOR_S_P0 + M_GRAVITY, i], s[DEV_S_S0 + devices.S_I_PREV, i],
+                    -f_env, x_s, v_s, dt)
+                s[F_ENV_SUM, i] += f_env
+                s[X_S, i] = x_s
+                s[V_S, i] = v_s
+        # 8: sample means of the true forces, and health
+        if rec:
+            for i in range(width):
+                out[R_FOP, k_rec, lo + i] = s[F_OP_SUM, i] / n_sub
+                out[R_FENV, k_rec, lo + i] = s[F_ENV_SUM, i] / n_sub
+        bad = False
+        for i in range(lanes):
+            bad |= _any_violation(s, i, x_limit, v_limit)
+        if bad:
+            failed = False
+            for i in range(width):
+                code, value = _first_violation(s, i, x_limit, v_limit)
+                if code != 0 and fail_code[lo + i] == 0:
+                    fail_code[lo + i] = code
+                    fail_step[lo + i] = k
+                    fail_value[lo + i] = value
+                    failed = True
+            if failed:
+                k_done = k
+                break
+    for r in range(N_S):
+        for i in range(width):
+            S[r, lo + i] = s[r, i]
+    for i in range(width):
+        done_step[lo + i] = k_done
+
+
 @njit(parallel=True, cache=True)
 def run_bilateral(P, S, intent_x, intent_v, intent_row, period_s, n_sub, record_every,
-                  x_limit, v_limit, out, fail_code, fail_step, fail_value, k_start, k_end):
+                  x_limit, v_limit, out, fail_code, fail_step, fail_value, done_step,
+                  k_start, k_end):
     """Run samples ``k_start <= k < k_end`` of the delay-free bilateral loop.
 
     Parameters
@@ -131,86 +265,37 @@ def run_bilateral(P, S, intent_x, intent_v, intent_row, period_s, n_sub, record_
         Health code and sample of the first violation per element (0 / -1 if none).
     fail_value : ndarray, shape (B,)
         The offending value.
+    done_step : ndarray of int64, shape (B,)
+        Written: the last sample each element completed (``k_end - 1``, or the
+        sample at which its chunk stopped on a violation). Recorded samples
+        after it are left unwritten.
     k_start, k_end : int
         Sample range to run.
+
+    Notes
+    -----
+    The batch is cut into tasks, run in parallel: vector chunks of ``LANES``
+    elements, then the remainder either as one padded vector chunk or one
+    element at a time (fewer than ``MIN_REAL_LANES`` left; a single run is one
+    such task). Both task kinds run the same inlined code on the same
+    per-element expressions, so each element's result does not depend on which
+    kind ran it: a batch of B is bit-for-bit B single runs.
     """
     batch = S.shape[1]
-    dt = period_s / n_sub
-    n_chunks = (batch + CHUNK - 1) // CHUNK
-    for c in prange(n_chunks):
-        lo = c * CHUNK
-        hi = min(batch, lo + CHUNK)
-        for k in range(k_start, k_end):
-            # 1: operator intent at t_k
-            for b in range(lo, hi):
-                S[X_INT, b] = intent_x[intent_row[b], k]
-                S[V_INT, b] = intent_v[intent_row[b], k]
-            # 2-5: sensing, control, actuation
-            for b in range(lo, hi):
-                x_m_enc, v_m_hat, d_m, f_m = device_sense(P, DEV_M_P0, S, DEV_M_S0, b,
-                                                          S[X_M, b], S[V_M, b])
-                x_s_enc, v_s_hat, d_s, f_s = device_sense(P, DEV_S_P0, S, DEV_S_S0, b,
-                                                          S[X_S, b], S[V_S, b])
-                a_m, a_s = bilateral_accelerations(P, CTRL_P0, b, x_m_enc, v_m_hat, f_m,
-                                                   x_s_enc, v_s_hat, f_s)
-                device_actuate(P, DEV_M_P0, S, DEV_M_S0, b, a_m)
-                device_actuate(P, DEV_S_P0, S, DEV_S_S0, b, a_s)
-                S[A_M_REF, b] = a_m
-                S[A_S_REF, b] = a_s
-                S[F_OP_SUM, b] = 0.0
-                S[F_ENV_SUM, b] = 0.0
-            # 6: record the signals at t_k
-            rec = k % record_every == 0
-            k_rec = k // record_every
-            if rec:
-                for r in range(N_AT_SAMPLE_START):
-                    row = RECORD_ROWS[r]
-                    for b in range(lo, hi):
-                        out[r, k_rec, b] = S[row, b]
-            # 7: physics, currents held over the sample
-            for j in range(n_sub):
-                for b in range(lo, hi):
-                    v_int = S[V_INT, b]
-                    x_int = S[X_INT, b] + v_int * (j * dt)
-                    x_m = S[X_M, b]
-                    v_m = S[V_M, b]
-                    hand_mass = P[OPER_P0 + O_MASS, b]
-                    f_spring = hand_force(P[OPER_P0 + O_STIFFNESS, b], P[OPER_P0 + O_DAMPING, b],
-                                          x_int, v_int, x_m, v_m)
-                    x_m, v_m, acc_m = motor_substep(
-                        P[MOTOR_M_P0 + M_INV_MASS, b], P[MOTOR_M_P0 + M_K, b],
-                        P[MOTOR_M_P0 + M_VISCOUS, b], P[MOTOR_M_P0 + M_COULOMB, b],
-                        P[MOTOR_M_P0 + M_STATIC, b], P[MOTOR_M_P0 + M_STICK_V, b],
-                        P[MOTOR_M_P0 + M_GRAVITY, b], S[DEV_M_S0 + devices.S_I_PREV, b],
-                        f_spring, x_m, v_m, dt)
-                    S[F_OP_SUM, b] += f_spring - hand_mass * acc_m
-                    S[X_M, b] = x_m
-                    S[V_M, b] = v_m
-                    x_s = S[X_S, b]
-                    v_s = S[V_S, b]
-                    f_env = wall_force(P[WALL_P0 + W_POSITION, b], P[WALL_P0 + W_STIFFNESS, b],
-                                       P[WALL_P0 + W_DAMPING, b], x_s, v_s)
-                    x_s, v_s, acc_s = motor_substep(
-                        P[MOTOR_S_P0 + M_INV_MASS, b], P[MOTOR_S_P0 + M_K, b],
-                        P[MOTOR_S_P0 + M_VISCOUS, b], P[MOTOR_S_P0 + M_COULOMB, b],
-                        P[MOTOR_S_P0 + M_STATIC, b], P[MOTOR_S_P0 + M_STICK_V, b],
-                        P[MOTOR_S_P0 + M_GRAVITY, b], S[DEV_S_S0 + devices.S_I_PREV, b],
-                        -f_env, x_s, v_s, dt)
-                    S[F_ENV_SUM, b] += f_env
-                    S[X_S, b] = x_s
-                    S[V_S, b] = v_s
-            # 8: sample means of the true forces, and health
-            if rec:
-                for b in range(lo, hi):
-                    out[R_FOP, k_rec, b] = S[F_OP_SUM, b] / n_sub
-                    out[R_FENV, k_rec, b] = S[F_ENV_SUM, b] / n_sub
-            failed = False
-            for b in range(lo, hi):
-                code, value = _first_violation(S, b, x_limit, v_limit)
-                if code != 0 and fail_code[b] == 0:
-                    fail_code[b] = code
-                    fail_step[b] = k
-                    fail_value[b] = value
-                    failed = True
-            if failed:
-                break
+    n_full = batch // LANES
+    rest = batch - n_full * LANES
+    padded = rest >= MIN_REAL_LANES
+    n_vector = n_full + (1 if padded else 0)
+    n_tasks = n_vector + (0 if padded else rest)
+    for task in prange(n_tasks):
+        if task < n_vector:
+            lo = task * LANES
+            width = LANES if task < n_full else rest
+            _run_chunk(P, S, intent_x, intent_v, intent_row, period_s, n_sub, record_every,
+                       x_limit, v_limit, out, fail_code, fail_step, fail_value, done_step,
+                       k_start, k_end, lo, width, LANES)
+        else:
+            lo = n_full * LANES + (task - n_vector)
+            _run_chunk(P, S, intent_x, intent_v, intent_row, period_s, n_sub, record_every,
+                       x_limit, v_limit, out, fail_code, fail_step, fail_value, done_step,
+                       k_start, k_end, lo, 1, 1)

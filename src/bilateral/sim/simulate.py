@@ -51,9 +51,10 @@ def expand_batch(scenario, batch: int | None = None,
         if sweep:
             changes.update({k: (v[b].item() if hasattr(v[b], "item") else v[b])
                             for k, v in sweep.items()})
+        element = scenario.with_changes(changes) if changes else scenario
         if "sim.seed" not in changes and n > 1:
-            changes["sim.seed"] = seed + b
-        out.append(scenario.with_changes(changes) if changes else scenario)
+            element = element.with_seed(seed + b)
+        out.append(element)
     return out
 
 
@@ -103,7 +104,15 @@ def assemble(scenarios: list) -> dict[str, Any]:
     period = first.sim.period_s
     n_samples = int(round(first.sim.duration_s / period)) + 1
     t = np.arange(n_samples) * period
-    P = np.ascontiguousarray(np.stack([_param_column(sc) for sc in scenarios], axis=1))
+    # elements that differ only in their seed share one column (the seed is not a parameter)
+    columns: dict[tuple, np.ndarray] = {}
+    for sc in scenarios:
+        key = tuple(v for k, v in sc.sections.items() if k != "sim") + (sc.sim.period_s,)
+        if key not in columns:
+            columns[key] = _param_column(sc)
+    P = np.ascontiguousarray(np.stack(
+        [columns[tuple(v for k, v in sc.sections.items() if k != "sim") + (sc.sim.period_s,)]
+         for sc in scenarios], axis=1))
     S = np.zeros((engine.N_S, len(scenarios)))
     S[engine.X_M] = [sc.master.initial_position_m for sc in scenarios]
     S[engine.X_S] = [sc.slave.initial_position_m for sc in scenarios]
@@ -172,7 +181,9 @@ def simulate_bilateral(scenarios: list, progress: bool = False) -> Trajectory:
     n_samples = a["t"].shape[0]
     n_rec = (n_samples + every - 1) // every
     batch_size = len(scenarios)
-    out = np.full((len(engine.SIGNALS), n_rec, batch_size), np.nan)
+    # every recorded sample is written unless a run stops early; then the rest is set to NaN
+    out = np.empty((len(engine.SIGNALS), n_rec, batch_size))
+    done_step = np.full(batch_size, -1, dtype=np.int64)
     fail_code = np.zeros(batch_size, dtype=np.int64)
     fail_step = np.full(batch_size, -1, dtype=np.int64)
     fail_value = np.zeros(batch_size)
@@ -191,7 +202,7 @@ def simulate_bilateral(scenarios: list, progress: bool = False) -> Trajectory:
                 a["P"], a["S"], a["intent_x"], a["intent_v"], a["intent_row"],
                 first.sim.period_s, first.sim.substeps, every,
                 first.sim.runaway_position_m, first.sim.runaway_velocity_m_s,
-                out, fail_code, fail_step, fail_value, k0, k1)
+                out, fail_code, fail_step, fail_value, done_step, k0, k1)
             if bar is not None:
                 bar.update(k1 - k0)
             if fail_code.any():
@@ -200,9 +211,12 @@ def simulate_bilateral(scenarios: list, progress: bool = False) -> Trajectory:
         if bar is not None:
             bar.close()
 
+    if fail_code.any():
+        for b in range(batch_size):
+            out[:, done_step[b] // every + 1:, b] = np.nan
     t_rec = a["t"][::every]
     traj = Trajectory(t_rec, {name: out[i].T for i, name in enumerate(engine.SIGNALS)},
-                      [sc.to_toml(comments=False) for sc in scenarios])
+                      lambda: [sc.to_toml(comments=False) for sc in scenarios])
     if fail_code.any():
         failed = np.flatnonzero(fail_code)
         b = failed[np.argmin(fail_step[failed])]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -40,18 +41,27 @@ class Trajectory:
         Sample times, s.
     signals : dict of str to ndarray, shape (B, T)
         Named signals (see ``DESCRIPTIONS`` and ``UNITS``).
-    scenario_toml : list of str
-        The resolved scenario of each batch element (enough to rerun it).
+    scenario_toml : list of str, or a callable returning it
+        The resolved scenario of each batch element (enough to rerun it). A
+        callable is called on first use (writing a thousand TOML texts costs
+        more than simulating them, and most batched runs never save them).
     """
 
     def __init__(self, t: np.ndarray, signals: dict[str, np.ndarray],
-                 scenario_toml: list[str] | None = None) -> None:
+                 scenario_toml: list[str] | Callable[[], list[str]] | None = None) -> None:
         self.t = np.asarray(t, dtype=float)
         self.signals = {k: np.atleast_2d(np.asarray(v, dtype=float)) for k, v in signals.items()}
-        self.scenario_toml = list(scenario_toml or [])
+        self._scenario_toml = scenario_toml if callable(scenario_toml) else list(scenario_toml or [])
         for name, value in self.signals.items():
             if value.shape[1] != self.t.shape[0]:
                 raise ValueError(f"signal {name} has {value.shape[1]} samples, t has {len(self.t)}")
+
+    @property
+    def scenario_toml(self) -> list[str]:
+        """The resolved scenario TOML of each batch element."""
+        if callable(self._scenario_toml):
+            self._scenario_toml = list(self._scenario_toml())
+        return self._scenario_toml
 
     def __getitem__(self, name: str) -> np.ndarray:
         if name == "t":
