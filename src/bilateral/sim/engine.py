@@ -98,6 +98,21 @@ LANES = 16
 MIN_REAL_LANES = 4
 
 
+@njit(cache=True)
+def allocate_record(n_signals, n_records, batch):
+    """An uninitialised ``(n_signals, n_records, batch)`` float64 array for ``out``.
+
+    Allocated by numba's allocator rather than NumPy's. Why: NumPy asks the
+    kernel for transparent huge pages on large arrays (``madvise``), and where
+    THP defragmentation is ``madvise`` (a common Linux default) the first touch
+    then waits for memory compaction. Measured on the 2-core benchmark machine
+    for a 152 MB record (B = 1000, 10 s, every 10th sample): 0.33 s to touch
+    with NumPy's allocation against 0.045 s with this one, i.e. longer than the
+    simulation itself.
+    """
+    return np.empty((n_signals, n_records, batch))
+
+
 @njit(inline="always", cache=True)
 def _first_violation(S, b, x_limit, v_limit):
     """Code (1-based index into HEALTH_SIGNALS) and value of the first bad state, (0, 0.0) if none."""

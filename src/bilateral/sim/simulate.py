@@ -182,7 +182,7 @@ def simulate_bilateral(scenarios: list, progress: bool = False) -> Trajectory:
     n_rec = (n_samples + every - 1) // every
     batch_size = len(scenarios)
     # every recorded sample is written unless a run stops early; then the rest is set to NaN
-    out = np.empty((len(engine.SIGNALS), n_rec, batch_size))
+    out = engine.allocate_record(len(engine.SIGNALS), n_rec, batch_size)
     done_step = np.full(batch_size, -1, dtype=np.int64)
     fail_code = np.zeros(batch_size, dtype=np.int64)
     fail_step = np.full(batch_size, -1, dtype=np.int64)
