@@ -104,15 +104,16 @@ def assemble(scenarios: list) -> dict[str, Any]:
     period = first.sim.period_s
     n_samples = int(round(first.sim.duration_s / period)) + 1
     t = np.arange(n_samples) * period
-    # elements that differ only in their seed share one column (the seed is not a parameter)
+    # elements that share their (frozen) sections, as the copies of a batch do, share one
+    # column: keyed by identity, which is cheap; equal but distinct objects get their own
     columns: dict[tuple, np.ndarray] = {}
+    picked = []
     for sc in scenarios:
-        key = tuple(v for k, v in sc.sections.items() if k != "sim") + (sc.sim.period_s,)
+        key = tuple(id(v) for k, v in sc.sections.items() if k != "sim") + (sc.sim.period_s,)
         if key not in columns:
             columns[key] = _param_column(sc)
-    P = np.ascontiguousarray(np.stack(
-        [columns[tuple(v for k, v in sc.sections.items() if k != "sim") + (sc.sim.period_s,)]
-         for sc in scenarios], axis=1))
+        picked.append(columns[key])
+    P = np.ascontiguousarray(np.stack(picked, axis=1))
     S = np.zeros((engine.N_S, len(scenarios)))
     S[engine.X_M] = [sc.master.initial_position_m for sc in scenarios]
     S[engine.X_S] = [sc.slave.initial_position_m for sc in scenarios]
