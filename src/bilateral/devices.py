@@ -1,5 +1,7 @@
-"""A device: one motor's sensing and actuation side (encoder, velocity, DOB, RFOB, drive limit).
+"""A device: one motor's sensing and actuation side (encoder, estimators, drive limit).
 
+The estimators are the velocity (pseudo-derivative, or the functional observer of
+thesis §2.4), the DOB (or the functional observer's disturbance) and the RFOB.
 This is the code that runs on a master or slave controller every sample, in the
 simulator and in the real-time loop alike. It works on explicit arrays:
 
@@ -31,22 +33,31 @@ from .filters import (
     pseudo_derivative_coefficients,
     pseudo_derivative_step,
 )
+from .observers import functional as fo
 from .observers.dob import acceleration_to_current, dob_update
 from .observers.rfob import known_friction, rfob_update
 from .plants.motor import quantise
 
-VELOCITY_SOURCES = ("pseudo_derivative", "exact")
+VELOCITY_SOURCES = ("pseudo_derivative", "exact", "functional_observer")
+DISTURBANCE_SOURCES = ("dob", "functional_observer")
 
 # parameter rows
 P_PERIOD, P_KN, P_MN, P_VEL_POLE, P_VEL_GAIN, P_EXACT_VELOCITY = 0, 1, 2, 3, 4, 5
 P_DOB_POLE, P_RFOB_POLE, P_KNOWN_VISCOUS, P_KNOWN_COULOMB, P_COULOMB_VEL = 6, 7, 8, 9, 10
 P_KNOWN_GRAVITY, P_MAX_CURRENT, P_RESOLUTION = 11, 12, 13
-N_PARAMS = 14
+# functional observer (thesis §2.4): flags, then its velocity and disturbance coefficients
+P_FOBS_VELOCITY, P_FOBS_DISTURBANCE = 14, 15
+P_FO_V0 = 16
+P_FO_D0 = P_FO_V0 + fo.N_COEFFS
+N_PARAMS = P_FO_D0 + fo.N_COEFFS
 
-# state rows
+# state rows (S_TAU_HAT: the disturbance estimate compensated, S_TAU_DOB: the DOB's own)
 S_X_PREV, S_V_PD, S_V_PREV, S_TAU_HAT, S_F_HAT, S_I_PREV = 0, 1, 2, 3, 4, 5
-N_STATE = 6
-STATE_FIELDS = ("x_enc_prev", "v_pseudo_derivative", "v_prev", "tau_hat", "f_hat", "i_prev")
+S_FO_V_Y1, S_FO_V_Y2, S_FO_D_Y1, S_FO_D_Y2, S_TAU_DOB = 6, 7, 8, 9, 10
+N_STATE = 11
+STATE_FIELDS = ("x_enc_prev", "v_pseudo_derivative", "v_prev", "tau_hat", "f_hat", "i_prev",
+                "fobs_velocity_y1", "fobs_velocity_y2", "fobs_disturbance_y1", "fobs_disturbance_y2",
+                "tau_dob")
 
 
 @dataclass(frozen=True)
@@ -84,6 +95,18 @@ class EstimatorParams(Params):
                                         source="assumption: 2 quantisation steps per sample")
     known_gravity_n: float = param(0.0, lo=-1e4, hi=1e4, unit="N",
                                    doc="identified gravity removed by the RFOB")
+    disturbance_source: str = param("dob", choices=DISTURBANCE_SOURCES,
+                                    doc="disturbance estimate compensated by the acceleration control")
+    functional_observer_velocity_cutoff_rad_s: float = param(
+        200.0, lo=0.0, lo_open=True, hi=1e5, unit="rad/s",
+        doc="g of the functional observer's velocity configuration (velocity_source = "
+            "'functional_observer')",
+        source="assumption: equal to the pseudo-derivative's 200 rad/s (thesis §3.1.3)")
+    functional_observer_disturbance_cutoff_rad_s: float = param(
+        1000.0, lo=0.0, lo_open=True, hi=1e5, unit="rad/s",
+        doc="g of the functional observer's disturbance configuration (disturbance_source = "
+            "'functional_observer')",
+        source="assumption: equal to the DOB's 1000 rad/s (thesis §3.1.3)")
 
 
 def pack_device(est: EstimatorParams, max_force_n: float, encoder_resolution_m: float,
@@ -105,6 +128,13 @@ def pack_device(est: EstimatorParams, max_force_n: float, encoder_resolution_m: 
     p[P_KNOWN_GRAVITY] = est.known_gravity_n
     p[P_MAX_CURRENT] = max_force_n / est.nominal_force_constant_n_per_a
     p[P_RESOLUTION] = encoder_resolution_m
+    p[P_FOBS_VELOCITY] = 1.0 if est.velocity_source == "functional_observer" else 0.0
+    p[P_FOBS_DISTURBANCE] = 1.0 if est.disturbance_source == "functional_observer" else 0.0
+    kn, mn = est.nominal_force_constant_n_per_a, est.nominal_mass_kg
+    p[P_FO_V0:P_FO_V0 + fo.N_COEFFS] = fo.pack_functional_observer(
+        "velocity", est.functional_observer_velocity_cutoff_rad_s, kn, mn, period_s)
+    p[P_FO_D0:P_FO_D0 + fo.N_COEFFS] = fo.pack_functional_observer(
+        "disturbance", est.functional_observer_disturbance_cutoff_rad_s, kn, mn, period_s)
     return p
 
 
@@ -115,6 +145,10 @@ def initial_device_state(P: np.ndarray, initial_position_m: np.ndarray) -> np.nd
     res = P[P_RESOLUTION]
     x0 = np.asarray(initial_position_m, dtype=float) * np.ones(batch)
     S[S_X_PREV] = np.where(res > 0, res * np.floor(x0 / np.where(res > 0, res, 1.0) + 0.5), x0)
+    # the functional observer's filters at rest at the encoder reading (no start-up transient)
+    for c0, y1, y2 in ((P_FO_V0, S_FO_V_Y1, S_FO_V_Y2), (P_FO_D0, S_FO_D_Y1, S_FO_D_Y2)):
+        S[y1] = P[c0 + fo.C_F1_X] * S[S_X_PREV]
+        S[y2] = P[c0 + fo.C_F2_X] * S[S_X_PREV] + S[y1]
     return S
 
 
@@ -138,26 +172,44 @@ def device_sense(P, p0, S, s0, b, x_true, v_true):
     Returns
     -------
     x_enc, v, tau_hat, f_hat : float
-        Encoder position (m), velocity used (m/s), DOB disturbance estimate (N)
-        and RFOB reaction force estimate (N).
+        Encoder position (m), velocity used (m/s), disturbance estimate compensated
+        (N; the DOB's, or the functional observer's) and RFOB reaction force estimate (N).
 
     Notes
     -----
-    Order: ``x[k] = Q(x)``; ``v[k]`` = pseudo-derivative (or exact);
-    ``tau_hat[k]`` from ``i[k-1]`` and ``v[k] - v[k-1]`` (DOB); ``f_hat[k]`` likewise
-    with the known friction and gravity removed (RFOB).
+    Order: ``x[k] = Q(x)``; the pseudo-derivative and the functional observer
+    (velocity and disturbance configurations, from ``x[k]`` and ``i[k-1]``, thesis
+    §2.4) both run; ``v[k]`` = pseudo-derivative, exact, or functional observer
+    (``velocity_source``); ``tau_dob[k]`` from ``i[k-1]`` and ``v[k] - v[k-1]`` (DOB);
+    ``tau_hat[k]`` = DOB or functional observer (``disturbance_source``); ``f_hat[k]``
+    as the DOB with the known friction and gravity removed (RFOB).
     """
     x_enc = quantise(x_true, P[p0 + P_RESOLUTION, b])
+    x_prev = S[s0 + S_X_PREV, b]
+    i_prev = S[s0 + S_I_PREV, b]
     v_pd = pseudo_derivative_step(P[p0 + P_VEL_POLE, b], P[p0 + P_VEL_GAIN, b], S[s0 + S_V_PD, b],
-                                  x_enc, S[s0 + S_X_PREV, b])
+                                  x_enc, x_prev)
+    v_fo, v_y1, v_y2 = fo.functional_observer_update(
+        P[p0 + P_FO_V0 + fo.C_POLE, b], P[p0 + P_FO_V0 + fo.C_GAIN, b],
+        P[p0 + P_FO_V0 + fo.C_F1_I, b], P[p0 + P_FO_V0 + fo.C_F1_X, b],
+        P[p0 + P_FO_V0 + fo.C_F2_I, b], P[p0 + P_FO_V0 + fo.C_F2_X, b],
+        P[p0 + P_FO_V0 + fo.C_OUT_I, b], P[p0 + P_FO_V0 + fo.C_OUT_X, b],
+        S[s0 + S_FO_V_Y1, b], S[s0 + S_FO_V_Y2, b], x_enc, x_prev, i_prev)
+    d_fo, d_y1, d_y2 = fo.functional_observer_update(
+        P[p0 + P_FO_D0 + fo.C_POLE, b], P[p0 + P_FO_D0 + fo.C_GAIN, b],
+        P[p0 + P_FO_D0 + fo.C_F1_I, b], P[p0 + P_FO_D0 + fo.C_F1_X, b],
+        P[p0 + P_FO_D0 + fo.C_F2_I, b], P[p0 + P_FO_D0 + fo.C_F2_X, b],
+        P[p0 + P_FO_D0 + fo.C_OUT_I, b], P[p0 + P_FO_D0 + fo.C_OUT_X, b],
+        S[s0 + S_FO_D_Y1, b], S[s0 + S_FO_D_Y2, b], x_enc, x_prev, i_prev)
     exact = P[p0 + P_EXACT_VELOCITY, b]
-    v = v_true if exact > 0.5 else v_pd
+    v_est = v_fo if P[p0 + P_FOBS_VELOCITY, b] > 0.5 else v_pd
+    v = v_true if exact > 0.5 else v_est
     kn = P[p0 + P_KN, b]
     mn = P[p0 + P_MN, b]
     period = P[p0 + P_PERIOD, b]
-    i_prev = S[s0 + S_I_PREV, b]
     v_prev = S[s0 + S_V_PREV, b]
-    tau_hat = dob_update(P[p0 + P_DOB_POLE, b], kn, mn, period, S[s0 + S_TAU_HAT, b], i_prev, v, v_prev)
+    tau_dob = dob_update(P[p0 + P_DOB_POLE, b], kn, mn, period, S[s0 + S_TAU_DOB, b], i_prev, v, v_prev)
+    tau_hat = d_fo if P[p0 + P_FOBS_DISTURBANCE, b] > 0.5 else tau_dob
     known = known_friction(P[p0 + P_KNOWN_VISCOUS, b], P[p0 + P_KNOWN_COULOMB, b],
                            P[p0 + P_COULOMB_VEL, b], v)
     f_hat = rfob_update(P[p0 + P_RFOB_POLE, b], kn, mn, period, S[s0 + S_F_HAT, b], i_prev, v, v_prev,
@@ -167,6 +219,11 @@ def device_sense(P, p0, S, s0, b, x_true, v_true):
     S[s0 + S_V_PREV, b] = v
     S[s0 + S_TAU_HAT, b] = tau_hat
     S[s0 + S_F_HAT, b] = f_hat
+    S[s0 + S_FO_V_Y1, b] = v_y1
+    S[s0 + S_FO_V_Y2, b] = v_y2
+    S[s0 + S_FO_D_Y1, b] = d_y1
+    S[s0 + S_FO_D_Y2, b] = d_y2
+    S[s0 + S_TAU_DOB, b] = tau_dob
     return x_enc, v, tau_hat, f_hat
 
 
