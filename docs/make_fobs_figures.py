@@ -115,6 +115,39 @@ def disturbance_variants() -> str:
     return "\n".join(rows)
 
 
+# both devices free and frictionless, no hand, slave 1 mm behind: only the differential mode moves
+# (the FREE_OFFSET variant of tests/conftest.py)
+FREE_OFFSET = {
+    "master.coulomb_n": 0.0, "master.static_n": 0.0, "slave.coulomb_n": 0.0, "slave.static_n": 0.0,
+    "estimators.known_coulomb_n": 0.0, "environment.enabled": False, "operator.hand_mass_kg": 0.0,
+    "operator.hand_stiffness_n_per_m": 0.0, "operator.hand_damping_n_s_per_m": 0.0,
+    "operator.intent": "hold", "slave.initial_position_m": 0.001, "sim.duration_s": 0.5,
+}
+
+
+def device_table() -> str:
+    """bilateral-free-contact with each velocity and disturbance source of the devices."""
+    from bilateral.analysis import decay_rate
+
+    base = bl.load_scenario("bilateral-free-contact")
+    rows = ["| velocity_source | disturbance_source | decay rate of ε (K_x = 40) [1/s] | "
+            "position error RMS [µm] | force sum in contact RMS [N] |", "|---|---|---|---|---|"]
+    for velocity in ("exact", "pseudo_derivative", "functional_observer"):
+        for disturbance in ("dob", "functional_observer"):
+            sources = {"estimators.velocity_source": velocity, "estimators.disturbance_source": disturbance}
+            sc = base.with_changes({**FREE_OFFSET, **sources})
+            traj = bl.simulate(sc)
+            c = sc.controller
+            eps = (c.velocity_weight_s * (traj["v_m"][0] - traj["v_s"][0])
+                   + c.position_weight * (traj["x_m"][0] - traj["x_s"][0]))
+            rate = decay_rate(traj.t, eps, 2e-3, 0.03, window_s=0.02)
+            full = base.with_changes(sources)
+            m = full.spec.entry("metrics")(bl.simulate(full), [full])
+            rows.append(f"| `{velocity}` | `{disturbance}` | {rate:.1f} | "
+                        f"{m['position_error_rms_m'][0] * 1e6:.1f} | {m['force_sum_contact_rms_n'][0]:.3f} |")
+    return "\n".join(rows)
+
+
 def main() -> None:
     runs = {}
     for name, quantity, filename, fig in FIGURES:
@@ -133,6 +166,8 @@ def main() -> None:
     print(velocity_noise(runs["fobs-velocity-step"][0]))
     print()
     print(disturbance_variants())
+    print()
+    print(device_table())
 
 
 if __name__ == "__main__":
