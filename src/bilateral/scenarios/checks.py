@@ -43,3 +43,31 @@ def check_bilateral_integrator(sc) -> None:
     if sc.sim.duration_s < sc.sim.period_s:
         raise ConfigError("sim.duration_s", "shorter than one control period",
                           f">= sim.period_s = {sc.sim.period_s:g} s")
+
+
+def check_grasp_integrator(sc) -> None:
+    """Refuse an object (or motor friction) that the fixed physics sub-step cannot integrate.
+
+    The object couples the two motors through their relative motion, whose mass is
+    the reduced mass ``m_m m_s / (m_m + m_s)``; the same limits as for the wall apply
+    to it: ``dt sqrt(K_o/m_red) <= 0.2`` and ``dt (D_o + B) / m_red <= 0.5``.
+    """
+    dt = sc.sim.period_s / sc.sim.substeps
+    m_red = sc.master.mass_kg * sc.slave.mass_kg / (sc.master.mass_kg + sc.slave.mass_kg)
+    viscous = max(sc.master.viscous_n_s_per_m, sc.slave.viscous_n_s_per_m)
+    checks = [
+        ("object.stiffness_n_per_m", sc.object.stiffness_n_per_m, m_red, "k"),
+        ("object.damping_n_s_per_m", sc.object.damping_n_s_per_m + viscous, m_red, "d"),
+        ("master.viscous_n_s_per_m", sc.master.viscous_n_s_per_m, sc.master.mass_kg, "d"),
+        ("slave.viscous_n_s_per_m", sc.slave.viscous_n_s_per_m, sc.slave.mass_kg, "d"),
+    ]
+    for key, value, mass, kind in checks:
+        limit = mass * (0.2 / dt) ** 2 if kind == "k" else 0.5 * mass / dt
+        if value > limit:
+            raise ConfigError(
+                key, f"{value:g} is too {'stiff' if kind == 'k' else 'damped'} for the physics "
+                f"sub-step {dt:g} s (raise sim.substeps)",
+                f"<= {limit:.4g} {'N/m' if kind == 'k' else 'N s/m'} at sim.substeps = {sc.sim.substeps}")
+    if sc.sim.duration_s < sc.sim.period_s:
+        raise ConfigError("sim.duration_s", "shorter than one control period",
+                          f">= sim.period_s = {sc.sim.period_s:g} s")

@@ -29,8 +29,10 @@ from dataclasses import dataclass
 from typing import Any
 
 from ..controllers.bilateral import BilateralParams
+from ..controllers.grasping import GraspParams, GraspReferenceParams
 from ..devices import EstimatorParams
 from ..plants.environment import WallParams
+from ..plants.grasped_object import ObjectParams
 from ..plants.motor import EncoderParams, MotorParams
 from ..plants.operator import OperatorParams
 from ..sim.params import SimParams
@@ -65,6 +67,12 @@ def _check_bilateral(sc) -> None:
     check_bilateral_integrator(sc)
 
 
+def _check_grasp(sc) -> None:
+    from .checks import check_grasp_integrator
+
+    check_grasp_integrator(sc)
+
+
 WORLDS: dict[str, World] = {
     "bilateral": World(
         name="bilateral",
@@ -83,5 +91,23 @@ WORLDS: dict[str, World] = {
         metrics="bilateral.analysis.metrics:scenario_metrics",
         figures="bilateral.plot.figures:bilateral_scenario_figures",
         check=_check_bilateral,
+    ),
+    "grasp": World(
+        name="grasp",
+        doc="two linear motors facing each other squeeze an object: grasping force control (thesis §2.3)",
+        sections={
+            "sim": SimParams,
+            "master": MotorParams,
+            "slave": MotorParams,
+            "encoder": EncoderParams,
+            "estimators": EstimatorParams,
+            "object": ObjectParams,
+            "controller": GraspParams,
+            "reference": GraspReferenceParams,
+        },
+        simulate="bilateral.sim.grasp_simulate:simulate_grasp",
+        metrics="bilateral.analysis.grasp_metrics:grasp_scenario_metrics",
+        figures="bilateral.plot.grasp_figures:grasp_scenario_figures",
+        check=_check_grasp,
     ),
 }

@@ -1,0 +1,109 @@
+"""Assemble a batch of ``grasp``-world scenarios, run :func:`grasp_engine.run_grasp`, return a Trajectory."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from .. import devices
+from ..controllers import grasping
+from ..errors import SimulationUnstable
+from . import grasp_engine as eng
+from .simulate import _check_structural
+from .trajectory import Trajectory
+
+
+def _motor_row(m) -> np.ndarray:
+    """True motor parameters in the grasp engine's ``M_*`` row order."""
+    return np.array([1.0 / m.mass_kg, m.force_constant_n_per_a, m.viscous_n_s_per_m, m.coulomb_n,
+                     m.static_n, m.stick_velocity_m_s, m.gravity_n])
+
+
+def _param_column(sc) -> np.ndarray:
+    """All kernel parameters of one scenario, in the grasp engine's row layout."""
+    period = sc.sim.period_s
+    col = np.zeros(eng.N_P)
+    col[eng.MOTOR_M_P0:eng.MOTOR_M_P0 + eng.N_MOTOR] = _motor_row(sc.master)
+    col[eng.MOTOR_S_P0:eng.MOTOR_S_P0 + eng.N_MOTOR] = _motor_row(sc.slave)
+    for p0, motor in ((eng.DEV_M_P0, sc.master), (eng.DEV_S_P0, sc.slave)):
+        col[p0:p0 + devices.N_PARAMS] = devices.pack_device(
+            sc.estimators, motor.max_force_n, sc.encoder.resolution_m, period)
+    col[eng.CTRL_P0:eng.CTRL_P0 + grasping.N_PARAMS] = grasping.pack_grasp(sc.controller)
+    col[eng.REF_P0:eng.REF_P0 + grasping.N_REFERENCE] = grasping.pack_grasp_reference(sc.reference)
+    col[eng.OBJ_P0:eng.OBJ_P0 + 2] = (sc.object.stiffness_n_per_m, sc.object.damping_n_s_per_m)
+    return col
+
+
+def assemble_grasp(scenarios: list) -> dict[str, Any]:
+    """Pack per-element parameters and initial states into the kernel's ``(rows, B)`` arrays.
+
+    Returns ``{"P", "S", "t"}``; :func:`run_assembled_grasp` runs them.
+    """
+    _check_structural(scenarios)
+    first = scenarios[0]
+    period = first.sim.period_s
+    n_samples = int(round(first.sim.duration_s / period)) + 1
+    P = np.ascontiguousarray(np.stack([_param_column(sc) for sc in scenarios], axis=1))
+    S = np.zeros((eng.N_S, len(scenarios)))
+    S[eng.X_M] = [sc.master.initial_position_m for sc in scenarios]
+    S[eng.X_S] = [sc.slave.initial_position_m for sc in scenarios]
+    for p0, s0, row in ((eng.DEV_M_P0, eng.DEV_M_S0, eng.X_M), (eng.DEV_S_P0, eng.DEV_S_S0, eng.X_S)):
+        S[s0:s0 + devices.N_STATE] = devices.initial_device_state(P[p0:p0 + devices.N_PARAMS], S[row])
+    return {"P": P, "S": S, "t": np.arange(n_samples) * period}
+
+
+def run_assembled_grasp(a: dict[str, Any], scenarios: list, progress: bool = False) -> Trajectory:
+    """Run arrays from :func:`assemble_grasp` (in segments of about one simulated second).
+
+    Raises
+    ------
+    SimulationUnstable
+        A state became non-finite or ran away; ``err.trajectory`` holds the run so far.
+    """
+    first = scenarios[0]
+    every = first.sim.record_every
+    n_samples = a["t"].shape[0]
+    n_rec = (n_samples + every - 1) // every
+    batch_size = len(scenarios)
+    out = np.full((len(eng.SIGNALS), n_rec, batch_size), np.nan)
+    fail_code = np.zeros(batch_size, dtype=np.int64)
+    fail_step = np.full(batch_size, -1, dtype=np.int64)
+    fail_value = np.zeros(batch_size)
+    seg = max(every, (int(round(1.0 / first.sim.period_s)) // every) * every)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=n_samples, unit="sample", desc=first.name, leave=False)
+    try:
+        for k0 in range(0, n_samples, seg):
+            k1 = min(n_samples, k0 + seg)
+            eng.run_grasp(a["P"], a["S"], first.sim.period_s, first.sim.substeps, every,
+                          first.sim.runaway_position_m, first.sim.runaway_velocity_m_s,
+                          out, fail_code, fail_step, fail_value, k0, k1)
+            if bar is not None:
+                bar.update(k1 - k0)
+            if fail_code.any():
+                break
+    finally:
+        if bar is not None:
+            bar.close()
+
+    traj = Trajectory(a["t"][::every], {name: out[i].T for i, name in enumerate(eng.SIGNALS)},
+                      [sc.to_toml(comments=False) for sc in scenarios])
+    if fail_code.any():
+        failed = np.flatnonzero(fail_code)
+        b = failed[np.argmin(fail_step[failed])]
+        code = int(fail_code[b])
+        limit = first.sim.runaway_position_m if code <= 2 else first.sim.runaway_velocity_m_s
+        err = SimulationUnstable(eng.HEALTH_SIGNALS[code - 1], float(a["t"][fail_step[b]]),
+                                 int(b), float(fail_value[b]), limit)
+        err.trajectory = traj
+        raise err
+    return traj
+
+
+def simulate_grasp(scenarios: list, progress: bool = False) -> Trajectory:
+    """The ``grasp`` world's ``simulate`` entry: run a batch through :func:`grasp_engine.run_grasp`."""
+    return run_assembled_grasp(assemble_grasp(scenarios), scenarios, progress)
