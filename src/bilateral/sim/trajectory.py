@@ -14,6 +14,8 @@ UNITS = {
     "f_m_hat": "N", "f_s_hat": "N", "d_m_hat": "N", "d_s_hat": "N",
     "i_m": "A", "i_s": "A", "a_m_ref": "m/s^2", "a_s_ref": "m/s^2",
     "f_op": "N", "f_env": "N", "x_int": "m",
+    # grasp world (thesis §2.3)
+    "x_o": "m", "x_o_ref": "m", "v_o_ref": "m/s", "f_g_ref": "N", "f_g_hat": "N", "f_obj": "N",
 }
 
 DESCRIPTIONS = {
@@ -28,6 +30,13 @@ DESCRIPTIONS = {
     "f_op": "true force of the hand on the master (+x), sample mean",
     "f_env": "true force of the wall on the slave (towards -x), sample mean",
     "x_int": "operator's intended position",
+    # grasp world (thesis §2.3): master and slave contact points on one axis (errata E6)
+    "x_o": "true centre of the grasped object (x_m + x_s)/2",
+    "x_o_ref": "reference of the object centre", "v_o_ref": "its velocity (analytic)",
+    "f_g_ref": "grasp force reference",
+    "f_g_hat": "grasp force of the controller's model K_o (x_m - x_s) + D_o (v_m - v_s), from the "
+               "encoders and the velocity used",
+    "f_obj": "true force of the object on each actuator (>= 0), sample mean",
 }
 
 
