@@ -86,7 +86,8 @@ class GraspReferenceParams(Params):
     """References: a sinusoidal centre position and a constant or sinusoidal grasp force."""
 
     position_offset_m: float = param(0.0, lo=-1.0, hi=1.0, unit="m",
-                                     doc="mean of x_o_ref (x_o = 0: centred at first contact)")
+                                     doc="mean of x_o_ref (x_o = 0: centred at first contact)",
+                                     source="assumption: centred where the grasp starts")
     position_amplitude_m: float = param(0.005, lo=0.0, hi=1.0, unit="m",
                                         doc="amplitude of x_o_ref = offset + A sin(2 pi f t)",
                                         source="assumption: thesis §2.3.5 says 'sinus', no values")
@@ -100,7 +101,8 @@ class GraspReferenceParams(Params):
                                      doc="amplitude of F_ref = mean + A sin(2 pi f t) (0: constant)",
                                      source="thesis §2.3.5: constant or sinus force reference")
     force_frequency_hz: float = param(0.5, lo=0.0, hi=1e3, unit="Hz",
-                                      doc="frequency of the sinusoidal part of F_ref")
+                                      doc="frequency of the sinusoidal part of F_ref",
+                                      source="assumption: comparable to the position reference")
 
 
 def pack_grasp(params: GraspParams) -> np.ndarray:
