@@ -108,12 +108,14 @@ def test_kernel_imposes_the_error_dynamics_exactly():
     """With ideal acceleration tracking, eps_f' = -K_f eps_f and eps_x' = -K_x eps_x hold pointwise."""
     p = GraspParams()
     ref = GraspReferenceParams(force_amplitude_n=1.0, force_frequency_hz=2.0)
-    P = np.concatenate([grasping.pack_grasp(p), grasping.pack_grasp_reference(ref)])[:, None]
+    P = grasping.pack_grasp(p)[:, None]
     rng = np.random.default_rng(1)
+    times = rng.uniform(0.0, 2.0, size=20)
+    refs = grasping.grasp_reference_signals(ref, times)
     ko, do = p.object_stiffness_n_per_m, p.object_damping_n_s_per_m
-    for _ in range(20):
-        x_m, v_m, x_s, v_s, t = rng.normal(size=5) * (1e-3, 1e-2, 1e-3, 1e-2, 1.0)
-        x_r, v_r, a_r, f_r, df_r = grasping.grasp_references(P, grasping.N_PARAMS, 0, t)
+    for n in range(times.size):
+        x_m, v_m, x_s, v_s = rng.normal(size=4) * (1e-3, 1e-2, 1e-3, 1e-2)
+        x_r, v_r, a_r, f_r, df_r = refs[:, n]
         a_m, a_s = grasping.grasp_accelerations(P, 0, 0, x_m, v_m, x_s, v_s, x_r, v_r, a_r, f_r, df_r)
         e_f = f_r - ko * (x_m - x_s) - do * (v_m - v_s)
         de_f = df_r - ko * (v_m - v_s) - do * (a_m - a_s)
@@ -128,12 +130,9 @@ def test_references_have_analytic_derivatives():
     ref = GraspReferenceParams(position_offset_m=0.001, position_amplitude_m=0.004,
                                position_frequency_hz=1.3, force_mean_n=2.0, force_amplitude_n=0.7,
                                force_frequency_hz=2.1)
-    P = grasping.pack_grasp_reference(ref)[:, None]
     h = 1e-6
     for t in (0.0, 0.37, 1.9):
-        here = grasping.grasp_references(P, 0, 0, t)
-        up = grasping.grasp_references(P, 0, 0, t + h)
-        down = grasping.grasp_references(P, 0, 0, t - h)
+        here, up, down = grasping.grasp_reference_signals(ref, np.array([t, t + h, t - h])).T
         assert here[1] == pytest.approx((up[0] - down[0]) / (2 * h), rel=1e-6)
         assert here[2] == pytest.approx((up[1] - down[1]) / (2 * h), rel=1e-6)
         assert here[4] == pytest.approx((up[3] - down[3]) / (2 * h), rel=1e-6)
@@ -380,17 +379,32 @@ def test_batch_of_b_equals_b_single_runs_bit_for_bit(sine):
             np.testing.assert_array_equal(batch[name][b], single[name][0], err_msg=name)
 
 
-def test_batch_across_a_chunk_boundary_and_segments_equal_singles(sine):
+@pytest.mark.parametrize("extra", [2, 5])
+def test_batch_across_a_chunk_boundary_and_segments_equal_singles(sine, extra):
+    """A full vector chunk plus a remainder run one lane at a time (2) or as a padded chunk (5)."""
     sc = sine.with_changes({"sim.duration_s": 0.05})
-    n = grasp_engine.CHUNK + 2
+    n = grasp_engine.LANES + extra
     stiffness = np.linspace(500.0, 1500.0, n)
     batch = bl.simulate(sc, sweep={"object.stiffness_n_per_m": stiffness})
-    for b in (0, grasp_engine.CHUNK - 1, grasp_engine.CHUNK, n - 1):
+    for b in (0, grasp_engine.LANES - 1, grasp_engine.LANES, n - 1):
         single = bl.simulate(sc.with_changes({"object.stiffness_n_per_m": float(stiffness[b]),
                                               "sim.seed": b}))
-        np.testing.assert_array_equal(batch["f_obj"][b], single["f_obj"][0])
+        for name in ("f_obj", "x_s", "i_m", "f_g_hat"):
+            np.testing.assert_array_equal(batch[name][b], single[name][0], err_msg=name)
     long = sine.with_changes({"sim.duration_s": 2.5})
     np.testing.assert_array_equal(bl.simulate(long, progress=True)["x_s"], bl.simulate(long)["x_s"])
+
+
+def test_an_unstable_element_stops_alone_and_leaves_nan_after_it(step):
+    """In a batch, the diverging element is reported; the others are kept up to where the run stopped."""
+    sc = step.with_changes({**LIFTED, "sim.duration_s": 1.0})
+    with pytest.raises(bl.SimulationUnstable) as info:
+        bl.simulate(sc, sweep={"controller.force_decay_rate_rad_s": [40.0, 400.0]})
+    err = info.value
+    assert err.batch_index == 1
+    traj = err.trajectory
+    assert np.isfinite(traj["x_m"][0][traj.t < 0.9 * err.time_s]).all()
+    assert np.isnan(traj["x_m"][1][traj.t > err.time_s + 0.01]).all()
 
 
 def test_saturation_is_applied_and_fed_back_to_the_dob(step):

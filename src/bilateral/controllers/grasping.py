@@ -45,8 +45,7 @@ from .._params import Params, param
 P_K1, P_K2, P_K3, P_K4, P_K5, P_K6, P_KO, P_DO = range(8)
 N_PARAMS = 8
 
-R_X_OFFSET, R_X_AMPLITUDE, R_X_OMEGA, R_F_MEAN, R_F_AMPLITUDE, R_F_OMEGA = range(6)
-N_REFERENCE = 6
+REFERENCE_SIGNALS = ("x_o_ref", "v_o_ref", "a_o_ref", "f_g_ref", "df_g_ref")
 
 
 @dataclass(frozen=True)
@@ -121,33 +120,23 @@ def _printed_eq37_pack_grasp(params: GraspParams) -> np.ndarray:
     return packed
 
 
-def pack_grasp_reference(ref: GraspReferenceParams) -> np.ndarray:
-    """Reference coefficients (offset, amplitude, omega of x_o; mean, amplitude, omega of F)."""
-    two_pi = 2.0 * math.pi
-    return np.array([ref.position_offset_m, ref.position_amplitude_m, two_pi * ref.position_frequency_hz,
-                     ref.force_mean_n, ref.force_amplitude_n, two_pi * ref.force_frequency_hz])
+def grasp_reference_signals(ref: GraspReferenceParams, t: np.ndarray) -> np.ndarray:
+    """The references at the sample times and their analytic derivatives, shape ``(5, T)``.
 
-
-@njit(inline="always", cache=True)
-def grasp_references(P, p0, b, t):
-    """The references at time ``t`` and their analytic derivatives.
-
-    Returns
-    -------
-    x_ref, v_ref, a_ref : float
-        ``x_o_ref = x0 + A sin(w t)`` and its first two derivatives (m, m/s, m/s²).
-    f_ref, df_ref : float
-        ``F_ref = F0 + A_f sin(w_f t)`` (N) and its derivative (N/s), analytic
-        (not differentiated numerically: the reference is known, thesis §2.3.3).
+    Rows (``REFERENCE_SIGNALS``): ``x_o_ref = x0 + A sin(w t)`` (m), its first and
+    second derivatives (m/s, m/s²), ``F_ref = F0 + A_f sin(w_f t)`` (N) and its
+    derivative (N/s). The derivatives are analytic, not differentiated
+    numerically: the reference is known in advance (thesis §2.3.3). They are
+    generated once per distinct reference, outside the compiled loop, like the
+    operator's intended motion of the bilateral world.
     """
-    w = P[p0 + R_X_OMEGA, b]
-    amp = P[p0 + R_X_AMPLITUDE, b]
-    s = math.sin(w * t)
-    c = math.cos(w * t)
-    wf = P[p0 + R_F_OMEGA, b]
-    amp_f = P[p0 + R_F_AMPLITUDE, b]
-    return (P[p0 + R_X_OFFSET, b] + amp * s, amp * w * c, -amp * w * w * s,
-            P[p0 + R_F_MEAN, b] + amp_f * math.sin(wf * t), amp_f * wf * math.cos(wf * t))
+    t = np.asarray(t, dtype=float)
+    w = 2.0 * math.pi * ref.position_frequency_hz
+    wf = 2.0 * math.pi * ref.force_frequency_hz
+    amp, amp_f = ref.position_amplitude_m, ref.force_amplitude_n
+    s, c = np.sin(w * t), np.cos(w * t)
+    return np.stack([ref.position_offset_m + amp * s, amp * w * c, -amp * w * w * s,
+                     ref.force_mean_n + amp_f * np.sin(wf * t), amp_f * wf * np.cos(wf * t)])
 
 
 @njit(inline="always", cache=True)

@@ -3,7 +3,8 @@
 :func:`run_grasp` holds the fixed order in which sample ``k`` (time ``t_k = k T``)
 is processed::
 
-    1. references x_o_ref, its derivatives, F_ref and F_ref' at t_k (analytic)
+    1. references x_o_ref, its derivatives, F_ref and F_ref' at t_k (generated
+                  beforehand from the [reference] section; derivatives analytic)
     2. master     encoder, velocity, DOB, RFOB              (device_sense)
     3. slave      encoder, velocity, DOB, RFOB              (device_sense)
     4. controller Table 2.2 -> a_m_ref, a_s_ref             (grasp_accelerations)
@@ -19,9 +20,13 @@ is processed::
 Both actuators share one axis and one positive direction (errata E6), so the
 squeeze is ``x_m - x_s`` and the centre is ``(x_m + x_s)/2``. The layout follows
 :mod:`bilateral.sim.engine`: one parameter array ``P`` (rows, B), one state array
-``S`` (rows, B), bands addressed by the ``*_P0`` / ``*_S0`` constants, chunks of
-the batch with the batch innermost in every phase, no reduction across the batch
-and no ``fastmath``: a batch of B is bit-for-bit B single runs.
+``S`` (rows, B), bands addressed by the ``*_P0`` / ``*_S0`` constants; the batch is
+cut into chunks of ``engine.LANES`` elements, each copied into private
+``(rows, LANES)`` arrays so that the compiler can vectorise across the lanes, with
+the lanes innermost in every phase. The references are generated beforehand (one
+row per distinct reference, like the bilateral world's intended motions). There
+is no reduction across the batch and no ``fastmath``: a batch of B is bit-for-bit
+B single runs.
 """
 
 from __future__ import annotations
@@ -31,10 +36,11 @@ from numba import njit, prange
 
 from .. import devices
 from ..controllers import grasping
-from ..controllers.grasping import grasp_accelerations, grasp_references, modelled_grasp_force
+from ..controllers.grasping import grasp_accelerations, modelled_grasp_force
 from ..devices import device_actuate, device_sense
 from ..plants.grasped_object import object_force
 from ..plants.motor import motor_substep
+from .engine import LANES, MIN_REAL_LANES
 
 # rows of one motor's true parameters (the same order as motor_substep's arguments)
 M_INV_MASS, M_K, M_VISCOUS, M_COULOMB, M_STATIC, M_STICK_V, M_GRAVITY = range(7)
@@ -47,8 +53,7 @@ MOTOR_S_P0 = MOTOR_M_P0 + N_MOTOR
 DEV_M_P0 = MOTOR_S_P0 + N_MOTOR
 DEV_S_P0 = DEV_M_P0 + devices.N_PARAMS
 CTRL_P0 = DEV_S_P0 + devices.N_PARAMS
-REF_P0 = CTRL_P0 + grasping.N_PARAMS
-OBJ_P0 = REF_P0 + grasping.N_REFERENCE
+OBJ_P0 = CTRL_P0 + grasping.N_PARAMS
 N_P = OBJ_P0 + 2
 
 # state layout: true plant, the two devices, and per-sample scratch values
@@ -56,8 +61,10 @@ X_M, V_M, X_S, V_S = range(4)
 DEV_M_S0 = 4
 DEV_S_S0 = DEV_M_S0 + devices.N_STATE
 A_M_REF = DEV_S_S0 + devices.N_STATE
-A_S_REF, X_O, X_O_REF, V_O_REF, F_G_REF, F_G_HAT, F_OBJ_SUM = range(A_M_REF + 1, A_M_REF + 8)
-N_S = F_OBJ_SUM + 1
+A_S_REF, X_O, F_G_HAT, F_OBJ_SUM = range(A_M_REF + 1, A_M_REF + 5)
+# the references at t_k, rows in the order of grasping.REFERENCE_SIGNALS
+X_O_REF, V_O_REF, A_O_REF, F_G_REF, DF_G_REF = range(F_OBJ_SUM + 1, F_OBJ_SUM + 6)
+N_S = DF_G_REF + 1
 
 SIGNALS = (
     "x_m", "x_s", "v_m", "v_s",
@@ -83,7 +90,6 @@ HEALTH_SIGNALS = ("x_m", "x_s", "v_m", "v_s", "d_m_hat", "d_s_hat", "f_m_hat", "
 _HEALTH_ROWS = (X_M, X_S, V_M, V_S, DEV_M_S0 + devices.S_TAU_HAT, DEV_S_S0 + devices.S_TAU_HAT,
                 DEV_M_S0 + devices.S_F_HAT, DEV_S_S0 + devices.S_F_HAT)
 
-CHUNK = 128
 
 
 @njit(inline="always", cache=True)
@@ -99,15 +105,128 @@ def _first_violation(S, b, x_limit, v_limit):
 
 
 @njit(inline="always", cache=True)
-def _motor_substep(P, p0, current, applied_force, x, v, b, dt):
-    return motor_substep(P[p0 + M_INV_MASS, b], P[p0 + M_K, b], P[p0 + M_VISCOUS, b],
-                         P[p0 + M_COULOMB, b], P[p0 + M_STATIC, b], P[p0 + M_STICK_V, b],
-                         P[p0 + M_GRAVITY, b], current, applied_force, x, v, dt)
+def _any_violation(s, i, x_limit, v_limit):
+    """Whether lane ``i`` violates a health limit (straight-line code: it vectorises)."""
+    bad = not (abs(s[X_M, i]) <= x_limit)
+    bad |= not (abs(s[X_S, i]) <= x_limit)
+    bad |= not (abs(s[V_M, i]) <= v_limit)
+    bad |= not (abs(s[V_S, i]) <= v_limit)
+    bad |= not (abs(s[DEV_M_S0 + devices.S_TAU_HAT, i]) <= np.inf)
+    bad |= not (abs(s[DEV_S_S0 + devices.S_TAU_HAT, i]) <= np.inf)
+    bad |= not (abs(s[DEV_M_S0 + devices.S_F_HAT, i]) <= np.inf)
+    bad |= not (abs(s[DEV_S_S0 + devices.S_F_HAT, i]) <= np.inf)
+    return bad
+
+
+@njit(inline="always", cache=True)
+def _motor_substep(p, p0, current, applied_force, x, v, i, dt):
+    return motor_substep(p[p0 + M_INV_MASS, i], p[p0 + M_K, i], p[p0 + M_VISCOUS, i],
+                         p[p0 + M_COULOMB, i], p[p0 + M_STATIC, i], p[p0 + M_STICK_V, i],
+                         p[p0 + M_GRAVITY, i], current, applied_force, x, v, dt)
+
+
+@njit(inline="always", cache=True)
+def _run_chunk(P, S, refs, ref_row, n_sub, record_every, x_limit, v_limit, dt,
+               out, fail_code, fail_step, fail_value, done_step, k_start, k_end, lo, width, lanes):
+    """Samples ``k_start <= k < k_end`` of elements ``lo .. lo + width - 1``.
+
+    ``lanes`` is a literal at each call site (``LANES`` or 1), so after inlining it
+    is a compile-time constant. The chunk works on private copies ``p``, ``s`` of
+    its columns (lanes beyond ``width`` are copies of the last element, computed
+    and discarded) and writes ``s`` back at the end, with the last sample it
+    completed in ``done_step``.
+    """
+    p = np.empty((N_P, lanes))
+    s = np.empty((N_S, lanes))
+    src = np.empty(lanes, dtype=np.int64)
+    for i in range(lanes):
+        src[i] = ref_row[lo + (i if i < width else width - 1)]
+    for r in range(N_P):
+        for i in range(lanes):
+            p[r, i] = P[r, lo + (i if i < width else width - 1)]
+    for r in range(N_S):
+        for i in range(lanes):
+            s[r, i] = S[r, lo + (i if i < width else width - 1)]
+    k_done = k_end - 1
+    for k in range(k_start, k_end):
+        # 1: references at t_k (generated beforehand, derivatives analytic)
+        for i in range(lanes):
+            s[X_O_REF, i] = refs[src[i], 0, k]
+            s[V_O_REF, i] = refs[src[i], 1, k]
+            s[A_O_REF, i] = refs[src[i], 2, k]
+            s[F_G_REF, i] = refs[src[i], 3, k]
+            s[DF_G_REF, i] = refs[src[i], 4, k]
+        for i in range(lanes):
+            # 2-3: sensing and estimation on both devices
+            x_m_enc, v_m_hat, d_m, f_m = device_sense(p, DEV_M_P0, s, DEV_M_S0, i, s[X_M, i], s[V_M, i])
+            x_s_enc, v_s_hat, d_s, f_s = device_sense(p, DEV_S_P0, s, DEV_S_S0, i, s[X_S, i], s[V_S, i])
+            # 4: Table 2.2 (eq 37 corrected)
+            a_m, a_s = grasp_accelerations(p, CTRL_P0, i, x_m_enc, v_m_hat, x_s_enc, v_s_hat,
+                                           s[X_O_REF, i], s[V_O_REF, i], s[A_O_REF, i],
+                                           s[F_G_REF, i], s[DF_G_REF, i])
+            # 5: through the DOBs; the saturated current is stored for the next sample
+            device_actuate(p, DEV_M_P0, s, DEV_M_S0, i, a_m)
+            device_actuate(p, DEV_S_P0, s, DEV_S_S0, i, a_s)
+            s[A_M_REF, i] = a_m
+            s[A_S_REF, i] = a_s
+            s[X_O, i] = 0.5 * (s[X_M, i] + s[X_S, i])
+            s[F_G_HAT, i] = modelled_grasp_force(p, CTRL_P0, i, x_m_enc, v_m_hat, x_s_enc, v_s_hat)
+            s[F_OBJ_SUM, i] = 0.0
+        # 6: record the signals at t_k
+        rec = k % record_every == 0
+        k_rec = k // record_every
+        if rec:
+            for r in range(N_AT_SAMPLE_START):
+                row = RECORD_ROWS[r]
+                for i in range(width):
+                    out[r, k_rec, lo + i] = s[row, i]
+        # 7: physics; both motors see the same object force, computed before either moves
+        for _j in range(n_sub):
+            for i in range(lanes):
+                x_m = s[X_M, i]
+                v_m = s[V_M, i]
+                x_s = s[X_S, i]
+                v_s = s[V_S, i]
+                f_obj = object_force(p[OBJ_P0 + OBJ_STIFFNESS, i], p[OBJ_P0 + OBJ_DAMPING, i],
+                                     x_m - x_s, v_m - v_s)
+                x_m, v_m, _ = _motor_substep(p, MOTOR_M_P0, s[DEV_M_S0 + devices.S_I_PREV, i],
+                                             -f_obj, x_m, v_m, i, dt)
+                x_s, v_s, _ = _motor_substep(p, MOTOR_S_P0, s[DEV_S_S0 + devices.S_I_PREV, i],
+                                             f_obj, x_s, v_s, i, dt)
+                s[F_OBJ_SUM, i] += f_obj
+                s[X_M, i] = x_m
+                s[V_M, i] = v_m
+                s[X_S, i] = x_s
+                s[V_S, i] = v_s
+        # 8: sample mean of the true object force, and health
+        if rec:
+            for i in range(width):
+                out[R_FOBJ, k_rec, lo + i] = s[F_OBJ_SUM, i] / n_sub
+        bad = False
+        for i in range(lanes):
+            bad |= _any_violation(s, i, x_limit, v_limit)
+        if bad:
+            failed = False
+            for i in range(width):
+                code, value = _first_violation(s, i, x_limit, v_limit)
+                if code != 0 and fail_code[lo + i] == 0:
+                    fail_code[lo + i] = code
+                    fail_step[lo + i] = k
+                    fail_value[lo + i] = value
+                    failed = True
+            if failed:
+                k_done = k
+                break
+    for r in range(N_S):
+        for i in range(width):
+            S[r, lo + i] = s[r, i]
+    for i in range(width):
+        done_step[lo + i] = k_done
 
 
 @njit(parallel=True, cache=True)
-def run_grasp(P, S, period_s, n_sub, record_every, x_limit, v_limit,
-              out, fail_code, fail_step, fail_value, k_start, k_end):
+def run_grasp(P, S, refs, ref_row, period_s, n_sub, record_every, x_limit, v_limit,
+              out, fail_code, fail_step, fail_value, done_step, k_start, k_end):
     """Run samples ``k_start <= k < k_end`` of the grasping loop.
 
     Parameters
@@ -117,6 +236,10 @@ def run_grasp(P, S, period_s, n_sub, record_every, x_limit, v_limit,
     S : ndarray, shape (N_S, B)
         All state, updated in place; the horizon can be run in segments that
         continue exactly.
+    refs : ndarray, shape (R, 5, T)
+        Distinct references (rows as ``grasping.REFERENCE_SIGNALS``); element ``b``
+        uses ``refs[ref_row[b]]``.
+    ref_row : ndarray of int64, shape (B,)
     period_s : float
         Control period, s.
     n_sub : int
@@ -131,76 +254,33 @@ def run_grasp(P, S, period_s, n_sub, record_every, x_limit, v_limit,
         Health code and sample of the first violation per element (0 / -1 if none).
     fail_value : ndarray, shape (B,)
         The offending value.
+    done_step : ndarray of int64, shape (B,)
+        Written: the last sample each element completed. Recorded samples after
+        it are left unwritten.
     k_start, k_end : int
         Sample range to run.
+
+    Notes
+    -----
+    Tasks as in :func:`bilateral.sim.engine.run_bilateral`: vector chunks of
+    ``LANES`` elements, then the remainder as one padded vector chunk or one
+    element at a time. Both run the same inlined code on the same per-element
+    expressions, so a batch of B is bit-for-bit B single runs.
     """
     batch = S.shape[1]
     dt = period_s / n_sub
-    n_chunks = (batch + CHUNK - 1) // CHUNK
-    for c in prange(n_chunks):
-        lo = c * CHUNK
-        hi = min(batch, lo + CHUNK)
-        for k in range(k_start, k_end):
-            t = k * period_s
-            for b in range(lo, hi):
-                # 1: references at t_k
-                x_ref, v_ref, a_ref, f_ref, df_ref = grasp_references(P, REF_P0, b, t)
-                # 2-3: sensing and estimation on both devices
-                x_m_enc, v_m_hat, d_m, f_m = device_sense(P, DEV_M_P0, S, DEV_M_S0, b,
-                                                          S[X_M, b], S[V_M, b])
-                x_s_enc, v_s_hat, d_s, f_s = device_sense(P, DEV_S_P0, S, DEV_S_S0, b,
-                                                          S[X_S, b], S[V_S, b])
-                # 4: Table 2.2
-                a_m, a_s = grasp_accelerations(P, CTRL_P0, b, x_m_enc, v_m_hat, x_s_enc, v_s_hat,
-                                               x_ref, v_ref, a_ref, f_ref, df_ref)
-                # 5: through the DOBs; the saturated current is stored for the next sample
-                device_actuate(P, DEV_M_P0, S, DEV_M_S0, b, a_m)
-                device_actuate(P, DEV_S_P0, S, DEV_S_S0, b, a_s)
-                S[A_M_REF, b] = a_m
-                S[A_S_REF, b] = a_s
-                S[X_O, b] = 0.5 * (S[X_M, b] + S[X_S, b])
-                S[X_O_REF, b] = x_ref
-                S[V_O_REF, b] = v_ref
-                S[F_G_REF, b] = f_ref
-                S[F_G_HAT, b] = modelled_grasp_force(P, CTRL_P0, b, x_m_enc, v_m_hat, x_s_enc, v_s_hat)
-                S[F_OBJ_SUM, b] = 0.0
-            # 6: record the signals at t_k
-            rec = k % record_every == 0
-            k_rec = k // record_every
-            if rec:
-                for r in range(N_AT_SAMPLE_START):
-                    row = RECORD_ROWS[r]
-                    for b in range(lo, hi):
-                        out[r, k_rec, b] = S[row, b]
-            # 7: physics; both motors see the same object force, computed before either moves
-            for _j in range(n_sub):
-                for b in range(lo, hi):
-                    x_m = S[X_M, b]
-                    v_m = S[V_M, b]
-                    x_s = S[X_S, b]
-                    v_s = S[V_S, b]
-                    f_obj = object_force(P[OBJ_P0 + OBJ_STIFFNESS, b], P[OBJ_P0 + OBJ_DAMPING, b],
-                                         x_m - x_s, v_m - v_s)
-                    x_m, v_m, _ = _motor_substep(P, MOTOR_M_P0, S[DEV_M_S0 + devices.S_I_PREV, b],
-                                                 -f_obj, x_m, v_m, b, dt)
-                    x_s, v_s, _ = _motor_substep(P, MOTOR_S_P0, S[DEV_S_S0 + devices.S_I_PREV, b],
-                                                 f_obj, x_s, v_s, b, dt)
-                    S[F_OBJ_SUM, b] += f_obj
-                    S[X_M, b] = x_m
-                    S[V_M, b] = v_m
-                    S[X_S, b] = x_s
-                    S[V_S, b] = v_s
-            # 8: sample mean of the true object force, and health
-            if rec:
-                for b in range(lo, hi):
-                    out[R_FOBJ, k_rec, b] = S[F_OBJ_SUM, b] / n_sub
-            failed = False
-            for b in range(lo, hi):
-                code, value = _first_violation(S, b, x_limit, v_limit)
-                if code != 0 and fail_code[b] == 0:
-                    fail_code[b] = code
-                    fail_step[b] = k
-                    fail_value[b] = value
-                    failed = True
-            if failed:
-                break
+    n_full = batch // LANES
+    rest = batch - n_full * LANES
+    padded = rest >= MIN_REAL_LANES
+    n_vector = n_full + (1 if padded else 0)
+    n_tasks = n_vector + (0 if padded else rest)
+    for task in prange(n_tasks):
+        if task < n_vector:
+            lo = task * LANES
+            width = LANES if task < n_full else rest
+            _run_chunk(P, S, refs, ref_row, n_sub, record_every, x_limit, v_limit, dt, out,
+                       fail_code, fail_step, fail_value, done_step, k_start, k_end, lo, width, LANES)
+        else:
+            lo = n_full * LANES + (task - n_vector)
+            _run_chunk(P, S, refs, ref_row, n_sub, record_every, x_limit, v_limit, dt, out,
+                       fail_code, fail_step, fail_value, done_step, k_start, k_end, lo, 1, 1)

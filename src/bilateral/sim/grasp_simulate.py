@@ -10,6 +10,7 @@ from .. import devices
 from ..controllers import grasping
 from ..errors import SimulationUnstable
 from . import grasp_engine as eng
+from .engine import allocate_record
 from .simulate import _check_structural
 from .trajectory import Trajectory
 
@@ -30,7 +31,6 @@ def _param_column(sc) -> np.ndarray:
         col[p0:p0 + devices.N_PARAMS] = devices.pack_device(
             sc.estimators, motor.max_force_n, sc.encoder.resolution_m, period)
     col[eng.CTRL_P0:eng.CTRL_P0 + grasping.N_PARAMS] = grasping.pack_grasp(sc.controller)
-    col[eng.REF_P0:eng.REF_P0 + grasping.N_REFERENCE] = grasping.pack_grasp_reference(sc.reference)
     col[eng.OBJ_P0:eng.OBJ_P0 + 2] = (sc.object.stiffness_n_per_m, sc.object.damping_n_s_per_m)
     return col
 
@@ -38,7 +38,8 @@ def _param_column(sc) -> np.ndarray:
 def assemble_grasp(scenarios: list) -> dict[str, Any]:
     """Pack per-element parameters and initial states into the kernel's ``(rows, B)`` arrays.
 
-    Returns ``{"P", "S", "t"}``; :func:`run_assembled_grasp` runs them.
+    Returns ``{"P", "S", "refs", "ref_row", "t"}``; :func:`run_assembled_grasp` runs them.
+    Distinct references are generated once (a sweep of gains shares one).
     """
     _check_structural(scenarios)
     first = scenarios[0]
@@ -50,7 +51,15 @@ def assemble_grasp(scenarios: list) -> dict[str, Any]:
     S[eng.X_S] = [sc.slave.initial_position_m for sc in scenarios]
     for p0, s0, row in ((eng.DEV_M_P0, eng.DEV_M_S0, eng.X_M), (eng.DEV_S_P0, eng.DEV_S_S0, eng.X_S)):
         S[s0:s0 + devices.N_STATE] = devices.initial_device_state(P[p0:p0 + devices.N_PARAMS], S[row])
-    return {"P": P, "S": S, "t": np.arange(n_samples) * period}
+    t = np.arange(n_samples) * period
+    rows: dict[Any, int] = {}
+    refs, ref_row = [], np.zeros(len(scenarios), dtype=np.int64)
+    for b, sc in enumerate(scenarios):
+        if sc.reference not in rows:
+            rows[sc.reference] = len(refs)
+            refs.append(grasping.grasp_reference_signals(sc.reference, t))
+        ref_row[b] = rows[sc.reference]
+    return {"P": P, "S": S, "refs": np.ascontiguousarray(np.stack(refs)), "ref_row": ref_row, "t": t}
 
 
 def run_assembled_grasp(a: dict[str, Any], scenarios: list, progress: bool = False) -> Trajectory:
@@ -66,7 +75,9 @@ def run_assembled_grasp(a: dict[str, Any], scenarios: list, progress: bool = Fal
     n_samples = a["t"].shape[0]
     n_rec = (n_samples + every - 1) // every
     batch_size = len(scenarios)
-    out = np.full((len(eng.SIGNALS), n_rec, batch_size), np.nan)
+    # every recorded sample is written unless a run stops early; then the rest is set to NaN
+    out = allocate_record(len(eng.SIGNALS), n_rec, batch_size)
+    done_step = np.full(batch_size, -1, dtype=np.int64)
     fail_code = np.zeros(batch_size, dtype=np.int64)
     fail_step = np.full(batch_size, -1, dtype=np.int64)
     fail_value = np.zeros(batch_size)
@@ -79,9 +90,10 @@ def run_assembled_grasp(a: dict[str, Any], scenarios: list, progress: bool = Fal
     try:
         for k0 in range(0, n_samples, seg):
             k1 = min(n_samples, k0 + seg)
-            eng.run_grasp(a["P"], a["S"], first.sim.period_s, first.sim.substeps, every,
-                          first.sim.runaway_position_m, first.sim.runaway_velocity_m_s,
-                          out, fail_code, fail_step, fail_value, k0, k1)
+            eng.run_grasp(a["P"], a["S"], a["refs"], a["ref_row"], first.sim.period_s,
+                          first.sim.substeps, every, first.sim.runaway_position_m,
+                          first.sim.runaway_velocity_m_s, out, fail_code, fail_step, fail_value,
+                          done_step, k0, k1)
             if bar is not None:
                 bar.update(k1 - k0)
             if fail_code.any():
@@ -90,8 +102,11 @@ def run_assembled_grasp(a: dict[str, Any], scenarios: list, progress: bool = Fal
         if bar is not None:
             bar.close()
 
+    if fail_code.any():
+        for b in range(batch_size):
+            out[:, done_step[b] // every + 1:, b] = np.nan
     traj = Trajectory(a["t"][::every], {name: out[i].T for i, name in enumerate(eng.SIGNALS)},
-                      [sc.to_toml(comments=False) for sc in scenarios])
+                      lambda: [sc.to_toml(comments=False) for sc in scenarios])
     if fail_code.any():
         failed = np.flatnonzero(fail_code)
         b = failed[np.argmin(fail_step[failed])]
