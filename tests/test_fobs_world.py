@@ -132,3 +132,29 @@ def test_cli_runs_fobs_velocity_step(tmp_path, capsys):
     assert metrics["v_fobs_error_rms"] < metrics["v_pd_error_rms"]
     assert (out / "fobs_velocity.png").stat().st_size > 10_000
     assert "v_fobs_error_rms" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("feedback", ["pseudo_derivative", "functional_observer", "exact"])
+def test_velocity_loop_reaches_each_reference_with_any_feedback(feedback):
+    # DOB acceleration control cancels friction and the mass mismatch, so the proportional
+    # loop has no steady error; each reference level is held for 0.6 s (30 loop time constants)
+    sc = bl.load_scenario("fobs-velocity-step").with_changes({"drive.feedback": feedback})
+    traj = bl.simulate(sc)
+    d = sc.drive
+    for t_start, t_end, level in zip(d.velocity_times_s, (*d.velocity_times_s[1:], sc.sim.duration_s),
+                                     d.velocity_values_m_s, strict=True):
+        late = (traj.t > t_end - 0.1) & (traj.t < t_end)
+        assert np.mean(traj["v_true"][0, late]) == pytest.approx(level, abs=1e-3), (t_start, level)
+
+
+def test_without_dob_compensation_friction_leaves_a_steady_velocity_error():
+    sc = bl.load_scenario("fobs-velocity-step").with_changes({"drive.dob_compensation": False})
+    traj = bl.simulate(sc)
+    late = (traj.t > 0.7) & (traj.t < 0.8)       # reference 50 mm/s
+    # P loop alone: in steady motion K i = F_c + B v with i = M_n K_v (v_ref - v) / K_n, so the
+    # speed falls short by (F_c + B v) K_n / (K M_n K_v), about 16 mm/s here
+    m, est = sc.motor, sc.estimators
+    v = np.mean(traj["v_true"][0, late])
+    expected = ((m.coulomb_n + m.viscous_n_s_per_m * v) * est.nominal_force_constant_n_per_a
+                / (m.force_constant_n_per_a * est.nominal_mass_kg * sc.drive.velocity_gain_rad_s))
+    assert 0.05 - v == pytest.approx(expected, rel=0.02)
