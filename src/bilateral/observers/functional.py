@@ -22,18 +22,17 @@ realised with two first-order low-passes ``Q = g/(s+g)`` (Fig 2.15):
     H_1 = sigma_0 (sigma_3 + sigma_2 Q + sigma_1 Q^2),
     H_2 = mu_0 (mu_3 + mu_2 Q + mu_1 Q^2)                                 (eqs 54-55)
 
-with the gains of Table 2.3 (:func:`table_2_3`). The three configurations:
+with the gains of Table 2.3 (:func:`table_2_3`). The three configurations
+(estimate; error = estimate - truth):
 
-=============  =========================  ================================  =====================
-configuration  ``Z``                      estimate                          error (estimate-truth)
-=============  =========================  ================================  =====================
-velocity       ``s X``                    ``v + s/(M_n (s+g)^2) T_dis``     ``s/(M_n (s+g)^2) T``
-acceleration   ``s^2 X``                  ``(K_n I - Q^2 T_dis)/M_n``       ``(1 - Q^2) T / M_n``
-disturbance    ``K_n I - M_n s^2 X`` (E11) ``Q^2 T_dis``                     ``(Q^2 - 1) T``
-=============  =========================  ================================  =====================
+* velocity, ``Z = s X``: ``v + s/(M_n (s+g)^2) T_dis``; error ``s/(M_n (s+g)^2) T_dis``;
+* acceleration, ``Z = s^2 X``: ``(K_n I - Q^2 T_dis)/M_n``; error ``(1 - Q^2) T_dis/M_n``;
+* disturbance, ``Z = K_n I - M_n s^2 X`` (E11): ``Q^2 T_dis``; error ``(Q^2 - 1) T_dis``.
 
-Discretisation (chosen so the discrete observer *is* the continuous one on the
-sampled plant, see Notes of :func:`functional_observer_update`): both low-passes
+Discretisation (chosen so that the sampled observer keeps the defining property
+exactly, an error independent of the current on the sampled nominal plant, and
+matches the continuous ``H_1``, ``H_2`` within 2 % up to a tenth of the Nyquist
+frequency; see Notes of :func:`functional_observer_update`): both low-passes
 are Tustin, ``y[k] = p y[k-1] + c (u[k] + u[k-1])``, ``p = (2-gT)/(2+gT)``,
 ``c = gT/(2+gT)``, for the position part of their input; the current part of
 their input is the held current, whose exact integral over the last sample is
