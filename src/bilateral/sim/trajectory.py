@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -14,6 +15,12 @@ UNITS = {
     "f_m_hat": "N", "f_s_hat": "N", "d_m_hat": "N", "d_s_hat": "N",
     "i_m": "A", "i_s": "A", "a_m_ref": "m/s^2", "a_s_ref": "m/s^2",
     "f_op": "N", "f_env": "N", "x_int": "m",
+    # grasp world (thesis §2.3)
+    "x_o": "m", "x_o_ref": "m", "v_o_ref": "m/s", "f_g_ref": "N", "f_g_hat": "N", "f_obj": "N",
+    # world fobs
+    "x_true": "m", "v_true": "m/s", "x_enc": "m", "i": "A", "v_ref": "m/s", "f_ext": "N",
+    "a_true": "m/s^2", "d_true": "N", "v_fobs": "m/s", "v_pd": "m/s", "a_fobs": "m/s^2",
+    "a_dd": "m/s^2", "a_offline": "m/s^2", "d_fobs": "N", "d_dob": "N",
     # network world (thesis §3.1)
     "x_hat": "m", "v_hat": "m/s", "tau_nw_hat": "N", "x_d": "m", "v_d": "m/s",
     "i_c": "A", "i_rx": "A", "age_meas": "s", "age_ctrl": "s",
@@ -37,6 +44,26 @@ DESCRIPTIONS = {
     "f_op": "true force of the hand on the master (+x), sample mean",
     "f_env": "true force of the wall on the slave (towards -x), sample mean",
     "x_int": "operator's intended position",
+    # grasp world (thesis §2.3): master and slave contact points on one axis (errata E6)
+    "x_o": "true centre of the grasped object (x_m + x_s)/2",
+    "x_o_ref": "reference of the object centre", "v_o_ref": "its velocity (analytic)",
+    "f_g_ref": "grasp force reference",
+    "f_g_hat": "grasp force of the controller's model K_o (x_m - x_s) + D_o (v_m - v_s), from the "
+               "encoders and the velocity used",
+    "f_obj": "true force of the object on each actuator (>= 0), sample mean",
+    # world fobs
+    "x_true": "true motor position", "v_true": "true motor velocity",
+    "x_enc": "encoder reading", "i": "applied current (saturated)",
+    "v_ref": "velocity reference", "f_ext": "external force on the motor (+x), held over the sample",
+    "a_true": "true acceleration, mean over the last sample",
+    "d_true": "true lumped disturbance K_n i[k-1] - M_n a_true (eq 11)",
+    "v_fobs": "functional observer, velocity configuration",
+    "v_pd": "first-order filtered derivative of the encoder",
+    "a_fobs": "functional observer, acceleration configuration",
+    "a_dd": "double-filtered second derivative of the encoder",
+    "a_offline": "offline second derivative of the encoder record (centred window)",
+    "d_fobs": "functional observer, disturbance configuration",
+    "d_dob": "classical DOB disturbance estimate",
     # network world (thesis §3.1)
     "x_hat": "network-DOB estimate of the slave position (leads x_s by D_c, errata E14)",
     "v_hat": "network-DOB estimate of the slave velocity",
@@ -72,18 +99,27 @@ class Trajectory:
         Sample times, s.
     signals : dict of str to ndarray, shape (B, T)
         Named signals (see ``DESCRIPTIONS`` and ``UNITS``).
-    scenario_toml : list of str
-        The resolved scenario of each batch element (enough to rerun it).
+    scenario_toml : list of str, or a callable returning it
+        The resolved scenario of each batch element (enough to rerun it). A
+        callable is called on first use (writing a thousand TOML texts costs
+        more than simulating them, and most batched runs never save them).
     """
 
     def __init__(self, t: np.ndarray, signals: dict[str, np.ndarray],
-                 scenario_toml: list[str] | None = None) -> None:
+                 scenario_toml: list[str] | Callable[[], list[str]] | None = None) -> None:
         self.t = np.asarray(t, dtype=float)
         self.signals = {k: np.atleast_2d(np.asarray(v, dtype=float)) for k, v in signals.items()}
-        self.scenario_toml = list(scenario_toml or [])
+        self._scenario_toml = scenario_toml if callable(scenario_toml) else list(scenario_toml or [])
         for name, value in self.signals.items():
             if value.shape[1] != self.t.shape[0]:
                 raise ValueError(f"signal {name} has {value.shape[1]} samples, t has {len(self.t)}")
+
+    @property
+    def scenario_toml(self) -> list[str]:
+        """The resolved scenario TOML of each batch element."""
+        if callable(self._scenario_toml):
+            self._scenario_toml = list(self._scenario_toml())
+        return self._scenario_toml
 
     def __getitem__(self, name: str) -> np.ndarray:
         if name == "t":
