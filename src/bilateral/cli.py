@@ -137,6 +137,15 @@ def _cmd_demo(args) -> int:
     return 0
 
 
+def _cmd_report(args) -> int:
+    from .report import write_report
+
+    path = write_report(args.out, args.only or None, embed_figures=not args.link_figures,
+                        changes=_parse_set(args.set))
+    print(f"report: {path}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="bilateral",
@@ -161,6 +170,16 @@ def build_parser() -> argparse.ArgumentParser:
     demo = sub.add_parser("demo", help="run the main experiment and say where its results are")
     demo.add_argument("--out", type=Path, default=None)
     demo.set_defaults(func=_cmd_demo)
+    report = sub.add_parser("report", help="run every shipped scenario and write one Markdown report")
+    report.add_argument("--out", type=Path, default=DEFAULT_OUT / "report",
+                        help=f"folder of report.md and its figures (default {DEFAULT_OUT}/report)")
+    report.add_argument("--only", action="append", default=[], metavar="NAME",
+                        help="include only this preset (repeatable)")
+    report.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="change a field in every scenario, e.g. --set sim.duration_s=1")
+    report.add_argument("--link-figures", action="store_true",
+                        help="link the PNG files instead of embedding them in report.md")
+    report.set_defaults(func=_cmd_report)
     return parser
 
 
