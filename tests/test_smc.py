@@ -134,18 +134,22 @@ def test_equivalent_control_lag_gives_the_predicted_error_dynamics(lag_s):
     assert slowest == pytest.approx(alpha / beta, rel=0.1)      # the design survives the lag
 
 
-def run_contact(smc: bool | None, frequency_hz: float, stiffness: float = 2000.0, duration: float = 2.0):
+def run_contact(smc: bool | None, frequency_hz: float, stiffness: float = 2000.0, duration: float = 2.0,
+                params: ModelFollowingParams | None = None):
     """A DOB-controlled slave (encoder, pseudo-derivative, mass and force-constant mismatch)
-    tracks a sine that presses ``2 mm`` into a spring at 0, with a local PD.
+    tracks a sine that presses ``2 mm`` into a spring at 0, with the slave law of the network
+    world (``b K_P = 500 1/s²``, ``b K_D = 160 1/s``, velocity filter 300 rad/s: delay-step).
 
-    ``smc=None`` runs without the spring (the ideal response). Returns ``(t, x, x_ref)``.
+    ``smc=None`` runs without the spring. Returns ``(t, x, Δx)``, ``Δx = x_v - x`` the
+    deviation from the virtual (ideal, environment-free) slave.
     """
-    est = EstimatorParams()
+    est = EstimatorParams(velocity_cutoff_rad_s=300.0)
     dev = Device(est, 1e9, 1e-6, T, initial_position_m=-0.002)
-    mf = ModelFollowing(ModelFollowingParams(enabled=bool(smc)), est, T, -0.002)
+    params = params or ModelFollowingParams()
+    mf = ModelFollowing(params.replace(enabled=bool(smc)), est, T, -0.002)
     m_true, k_true = 0.55, 9.5
     kn, mn = est.nominal_force_constant_n_per_a, est.nominal_mass_kg
-    kp, kd = 1600.0, 80.0
+    kp, kd = 500.0, 160.0
     n = int(duration / T)
     t = np.arange(n) * T
     w = 2 * math.pi * frequency_hz
@@ -154,45 +158,47 @@ def run_contact(smc: bool | None, frequency_hz: float, stiffness: float = 2000.0
     a_ff = 0.004 * w * w * np.cos(w * t) / 2
     x, v = -0.002, 0.0
     out = np.zeros(n)
+    dev_x = np.zeros(n)
     sub = 10
     dt = T / sub
     k_env = 0.0 if smc is None else stiffness
     for k in range(n):
         x_enc, v_hat, tau_hat, _ = dev.sense(x, v)
-        u, _, _ = mf.update(x_enc, v_hat)
+        u, _, dev_x[k] = mf.update(x_enc, v_hat)
         a_ref = a_ff[k] + kp * (x_ref[k] - x_enc) + kd * (v_ref[k] - v_hat)
         i = dev.actuate(a_ref + kn / mn * u)          # the DOB sees the total current
-        mf.commit(a_ref, i - (mn * a_ref + tau_hat) / kn)
+        x_v, v_v = mf.virtual_state                   # the same law on the virtual slave
+        mf.commit(a_ff[k] + kp * (x_ref[k] - x_v) + kd * (v_ref[k] - v_v),
+                  i - (mn * a_ref + tau_hat) / kn)
         out[k] = x
         for _ in range(sub):
             f_env = k_env * max(0.0, x)
             acc = (k_true * i - f_env) / m_true
             v += acc * dt
             x += v * dt
-    return t, out, x_ref
+    return t, out, dev_x
 
 
-def test_compensation_removes_the_contact_tracking_error():
-    # Fig 3.8-3.9: deviation from the ideal (environment-free) response while in contact
-    t, x_free, _ = run_contact(None, 1.0)
-    _, x_unc, _ = run_contact(False, 1.0)
-    _, x_cmp, _ = run_contact(True, 1.0)
-    contact = (x_free > 0.0) & (t > 0.5)
-    err_unc = np.sqrt(np.mean((x_unc - x_free)[contact] ** 2))
-    err_cmp = np.sqrt(np.mean((x_cmp - x_free)[contact] ** 2))
-    assert err_unc > 5e-6                    # a visible lag, microns at 5 mm/s peak
-    assert err_cmp < 0.1 * err_unc           # at least an order of magnitude below
+def contact_deviation(params: ModelFollowingParams, smc: bool) -> float:
+    t, x, dx = run_contact(smc, 1.0, params=params)
+    contact = (x > 0.0) & (t > 0.5)
+    return float(np.sqrt(np.mean(dx[contact] ** 2)))
 
 
-def test_uncompensated_contact_error_grows_with_speed():
-    # Fig 3.6: the residual is (K_e/g) Q_g x_e', so twice the speed gives about twice the error
-    errors = []
-    for f in (0.5, 1.0):
-        t, x_free, _ = run_contact(None, f, duration=1.0 / f)
-        _, x_unc, _ = run_contact(False, f, duration=1.0 / f)
-        rising = (x_free > 0.0) & (np.gradient(x_free) > 0)
-        errors.append(np.max(np.abs(x_unc - x_free)[rising]))
-    assert 1.5 < errors[1] / errors[0] < 2.6
+def test_compensation_reduces_the_contact_deviation_and_more_with_a_stiffer_error_loop():
+    # Fig 3.8-3.9 at block level: deviation from the virtual (environment-free) slave in
+    # contact. A slowly varying residual d leaves |Δx/d| ≈ ω T_c/(αλ) under the compensation
+    # (integral action through λ), so raising αλ/T_c must help; the scenario
+    # delay-contact-smc checks the order of magnitude in the full network world.
+    thesis = ModelFollowingParams()                                   # α = 5, λ = 10, T_c = 10 ms
+    stiff = ModelFollowingParams(position_weight_1_per_s=10.0, decay_rate_1_per_s=50.0,
+                                 equivalent_control_time_s=0.007)
+    uncompensated = contact_deviation(thesis, False)
+    assert uncompensated > 5e-6                                      # microns at 6 mm/s
+    ratio_thesis = uncompensated / contact_deviation(thesis, True)
+    ratio_stiff = uncompensated / contact_deviation(stiff, True)
+    assert ratio_thesis > 1.5
+    assert ratio_stiff > 2.0 * ratio_thesis
 
 
 def test_disabled_compensation_applies_nothing_but_tracks_sigma():

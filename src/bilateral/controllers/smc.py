@@ -4,10 +4,11 @@ A DOB leaves the residual ``δτ = (s/g) Q_g τ_dis`` (eq 69): the filtered
 derivative of the disturbance. Environment contact makes ``τ_dis`` rise fast
 and with one sign, so the slave lags its reference in proportion to the speed
 of the motion (Fig 3.6). The compensation runs a *virtual* slave: the nominal
-plant ``M_n x_v'' = K_n i_ref`` with no environment, driven by the same current
-reference ``i_ref = M_n a_ref / K_n`` as the actual slave. A sliding-mode
-controller on the virtual-minus-actual error pushes the actual slave onto the
-virtual (environment-free) trajectory::
+plant ``M_n x_v'' = K_n i_v`` with no environment (no disturbance at all),
+"identical to the actual slave system" and "fed with the same input": it runs
+the slave's own control law on its own state with the same received command,
+so it produces the ideal, environment-free trajectory. A sliding-mode
+controller on the virtual-minus-actual error pushes the actual slave onto it::
 
     ξ = [Δx, Δv] = [x_v - x, v_v - v]                              (eq 70)
     σ = α Δx + β Δv                                                (eq 71)
@@ -153,8 +154,9 @@ def model_following_update(P, p0, S, s0, b, x, v):
 
     Notes
     -----
-    The virtual plant is updated exactly (ZOH) with the reference of the last
-    sample, ``a[k-1] = K_n i_ref[k-1] / M_n``::
+    The virtual plant is updated exactly (ZOH) with the acceleration the caller
+    computed for it at the last sample (the slave's law on the virtual state,
+    :func:`model_following_commit`)::
 
         x_v[k] = x_v[k-1] + T v_v[k-1] + T²/2 a[k-1],   v_v[k] = v_v[k-1] + T a[k-1]
 
@@ -196,10 +198,15 @@ def model_following_update(P, p0, S, s0, b, x, v):
 
 
 @njit(inline="always", cache=True)
-def model_following_commit(S, s0, b, a_ref, u_applied):
-    """Store this sample's reference ``a_ref`` (m/s², drives the virtual plant next sample)
-    and the compensation current actually applied ``u_applied`` (A)."""
-    S[s0 + S_A_REF, b] = a_ref
+def model_following_commit(S, s0, b, a_virtual, u_applied):
+    """Store the virtual plant's acceleration for the coming sample and the compensation applied.
+
+    ``a_virtual`` (m/s²) is the slave's control law evaluated on the virtual
+    state ``S[s0 + S_X_V], S[s0 + S_V_V]`` with the same input as the actual
+    slave; it is held over the coming sample (ZOH). ``u_applied`` (A) is the
+    compensation that reached the motor after the drive limit.
+    """
+    S[s0 + S_A_REF, b] = a_virtual
     S[s0 + S_U, b] = u_applied
 
 
@@ -231,6 +238,11 @@ class ModelFollowing:
         """``(u, σ, Δx)`` of this sample (see :func:`model_following_update`)."""
         return model_following_update(self.params, 0, self.state, 0, 0, x, v)
 
-    def commit(self, a_ref: float, u_applied: float) -> None:
-        """Store the reference and applied compensation (see :func:`model_following_commit`)."""
-        model_following_commit(self.state, 0, 0, a_ref, u_applied)
+    @property
+    def virtual_state(self) -> tuple[float, float]:
+        """Virtual position (m) and velocity (m/s) at this sample (after :meth:`update`)."""
+        return float(self.state[S_X_V, 0]), float(self.state[S_V_V, 0])
+
+    def commit(self, a_virtual: float, u_applied: float) -> None:
+        """Store the virtual acceleration and applied compensation (see :func:`model_following_commit`)."""
+        model_following_commit(self.state, 0, 0, a_virtual, u_applied)

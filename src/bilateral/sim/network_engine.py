@@ -4,15 +4,19 @@ One function, :func:`run_network`, holds the fixed order in which sample ``k``
 (time ``t_k = k T``) is processed::
 
      1. operator    the intended motion x_int[k], v_int[k] (generated beforehand)
-     2. slave       encoder, velocity, DOB                         (device_sense)
-     3. send meas   (x_s, v_s) as packet k of the measurement channel (channel_send)
-     4. master      encoder, velocity, DOB                         (device_sense)
-     5. recv meas   newest measurement packet arrived by t_k -> x_d, v_d, its age
+     2. slave       encoder, velocity, DOB, RFOB                   (device_sense)
+     3. send meas   (x_s, v_s, f_s) as packet k of the measurement channel (channel_send)
+     4. master      encoder, velocity, DOB, RFOB                   (device_sense)
+     5. recv meas   newest measurement packet arrived by t_k -> x_d, v_d, f_d, its age
+    5b. stiffness   K̂ from the pair (x_d, f_d), once per new packet (stiffness_update)
      6. controller  network DOB, estimate, PD of eq 65 -> i_c      (network_master_step)
      7. send ctrl   i_c as packet k of the control channel
      8. recv ctrl   newest control packet arrived by t_k -> i_rx, its age
-     9. actuation   slave: b (i_rx - K_P x_s - K_D v_s) through its DOB; master: its
-                    reference tracking, or no current when moved by the hand
+     9. actuation   slave: b (i_rx - K_P x_s - K_D v_s) plus the model-following
+                    compensation u (model_following_update; 0 when disabled) through its
+                    DOB, which sees the total current; master: its reference tracking, or,
+                    moved by the hand, no current or its local force loop (eqs 77-79:
+                    master_force_acceleration with the delayed or the estimated force)
     10. record      the signals at t_k
     11. physics     n_sub sub-steps of hand + master and of slave + wall, currents held
     12. health      stop if a state or the estimate is non-finite or runs away
@@ -38,9 +42,11 @@ import numpy as np
 from numba import njit, prange
 
 from .. import devices
-from ..controllers import master_drive, network_position
+from ..controllers import force_delay, master_drive, network_position, smc
+from ..controllers.force_delay import master_force_acceleration, stiffness_update
 from ..controllers.master_drive import master_reference_acceleration
 from ..controllers.network_position import network_master_step, slave_acceleration
+from ..controllers.smc import model_following_commit, model_following_update
 from ..devices import device_actuate, device_sense
 from ..network.channel import channel_receive, channel_send
 from ..plants.environment import wall_force
@@ -62,7 +68,11 @@ CTRL_P0 = DEV_S_P0 + devices.N_PARAMS
 DRIVE_P0 = CTRL_P0 + network_position.N_PARAMS
 OPER_P0 = DRIVE_P0 + master_drive.N_PARAMS
 WALL_P0 = OPER_P0 + 3
-N_P = WALL_P0 + 3
+# force under delay (thesis §3.1.4-3.2): slave compensation, master force loop, stiffness estimate
+SMC_P0 = WALL_P0 + 3
+FORCE_P0 = SMC_P0 + smc.N_PARAMS
+ADAPT_P0 = FORCE_P0 + force_delay.N_FORCE_PARAMS
+N_P = ADAPT_P0 + force_delay.N_ADAPT_PARAMS
 
 # state layout
 X_M, V_M, X_S, V_S = range(4)
@@ -73,17 +83,22 @@ CTRL_S0 = DEV_S_S0 + devices.N_STATE
 MEAS_SEQ = CTRL_S0 + network_position.N_STATE
 X_D, V_D, CTRL_SEQ, I_RX, AGE_MEAS, AGE_CTRL = range(MEAS_SEQ + 1, MEAS_SEQ + 7)
 A_M_REF, A_S_REF, F_OP_SUM, F_ENV_SUM, X_INT, V_INT = range(AGE_CTRL + 1, AGE_CTRL + 7)
-N_S = V_INT + 1
+# force under delay: SMC band, stiffness estimate, held delayed slave force, per-sample values
+SMC_S0 = V_INT + 1
+ADAPT_S0 = SMC_S0 + smc.N_STATE
+F_D, F_USED, U_SMC = range(ADAPT_S0 + force_delay.N_ADAPT_STATE, ADAPT_S0 + force_delay.N_ADAPT_STATE + 3)
+N_S = U_SMC + 1
 
 # rows of the ring buffer shared by both channels
-RING_I_C, RING_X_S, RING_V_S = 0, 1, 2
-N_RING = 3
+RING_I_C, RING_X_S, RING_V_S, RING_F_S = 0, 1, 2, 3
+N_RING = 4
 
 SIGNALS = (
     "x_m", "x_s", "v_m", "v_s",
     "x_m_enc", "x_s_enc", "v_m_hat", "v_s_hat", "d_m_hat", "d_s_hat",
     "i_m", "i_s", "a_m_ref", "a_s_ref", "x_int",
     "x_hat", "v_hat", "tau_nw_hat", "x_d", "v_d", "i_c", "i_rx", "age_meas", "age_ctrl",
+    "f_m_hat", "f_s_hat", "f_s_delayed", "f_s_used", "k_hat", "x_virtual", "sigma", "u_smc",
     "f_op", "f_env",
 )
 RECORD_ROWS = np.array([
@@ -95,7 +110,10 @@ RECORD_ROWS = np.array([
     A_M_REF, A_S_REF, X_INT,
     CTRL_S0 + network_position.S_X_HAT, CTRL_S0 + network_position.S_V_HAT,
     CTRL_S0 + network_position.S_TAU_NW, X_D, V_D, CTRL_S0 + network_position.S_I_C, I_RX,
-    AGE_MEAS, AGE_CTRL, F_OP_SUM, F_ENV_SUM,
+    AGE_MEAS, AGE_CTRL,
+    DEV_M_S0 + devices.S_F_HAT, DEV_S_S0 + devices.S_F_HAT, F_D, F_USED,
+    ADAPT_S0 + force_delay.S_STIFFNESS, SMC_S0 + smc.S_X_V, SMC_S0 + smc.S_SIGMA, U_SMC,
+    F_OP_SUM, F_ENV_SUM,
 ], dtype=np.int64)
 N_AT_SAMPLE_START = len(SIGNALS) - 2  # f_op, f_env are sub-step means, recorded after the physics
 R_FOP, R_FENV = SIGNALS.index("f_op"), SIGNALS.index("f_env")
@@ -164,24 +182,29 @@ def run_network(P, S, ring, plan_meas, plan_ctrl, intent_x, intent_v, intent_row
                 S[V_INT, b] = intent_v[intent_row[b], k]
             for b in range(lo, hi):
                 # 2-3: slave senses and sends its measurement
-                x_s_enc, v_s_hat, _d_s, _f_s = device_sense(P, DEV_S_P0, S, DEV_S_S0, b,
-                                                            S[X_S, b], S[V_S, b])
+                x_s_enc, v_s_hat, _d_s, f_s_hat = device_sense(P, DEV_S_P0, S, DEV_S_S0, b,
+                                                               S[X_S, b], S[V_S, b])
                 channel_send(ring, RING_X_S, b, k, x_s_enc)
                 channel_send(ring, RING_V_S, b, k, v_s_hat)
+                channel_send(ring, RING_F_S, b, k, f_s_hat)   # with x_s_enc: one slave instant
                 # 4-5: master senses and receives the newest measurement
-                x_m_enc, v_m_hat, _d_m, _f_m = device_sense(P, DEV_M_P0, S, DEV_M_S0, b,
-                                                            S[X_M, b], S[V_M, b])
+                x_m_enc, v_m_hat, _d_m, f_m_hat = device_sense(P, DEV_M_P0, S, DEV_M_S0, b,
+                                                               S[X_M, b], S[V_M, b])
                 seq = plan_meas[k, b]
                 held = S[MEAS_SEQ, b]
                 _, x_d = channel_receive(ring, RING_X_S, b, seq, held, S[X_D, b])
                 seq_m, v_d = channel_receive(ring, RING_V_S, b, seq, held, S[V_D, b])
+                _, f_d = channel_receive(ring, RING_F_S, b, seq, held, S[F_D, b])
+                S[F_D, b] = f_d
+                # 5b: stiffness estimate from the pair (x_d, f_d) of one slave instant, once per packet
+                k_hat = stiffness_update(P, ADAPT_P0, S, ADAPT_S0, b, x_d, f_d, seq_m > held)
                 S[MEAS_SEQ, b] = seq_m
                 S[X_D, b] = x_d
                 S[V_D, b] = v_d
                 S[AGE_MEAS, b] = (k - seq_m) * period_s if seq_m >= 0.0 else np.nan
                 # 6-7: network DOB and PD; send the control current
-                i_c, _x_hat, _v_hat = network_master_step(P, CTRL_P0, S, CTRL_S0, b, x_m_enc, v_m_hat,
-                                                          x_d, v_d)
+                i_c, x_hat, _v_hat = network_master_step(P, CTRL_P0, S, CTRL_S0, b, x_m_enc, v_m_hat,
+                                                         x_d, v_d)
                 channel_send(ring, RING_I_C, b, k, i_c)
                 # 8: slave receives the newest control packet (no current before the first)
                 seq_c, i_rx = channel_receive(ring, RING_I_C, b, plan_ctrl[k, b], S[CTRL_SEQ, b],
@@ -191,13 +214,27 @@ def run_network(P, S, ring, plan_meas, plan_ctrl, intent_x, intent_v, intent_row
                 S[AGE_CTRL, b] = (k - seq_c) * period_s if seq_c >= 0.0 else np.nan
                 # 9: actuation
                 a_s = slave_acceleration(P, CTRL_P0, b, i_rx, x_s_enc, v_s_hat)
-                device_actuate(P, DEV_S_P0, S, DEV_S_S0, b, a_s)
+                # 9b: model-following compensation u (0 when disabled); the DOB sees the total
+                u_s, _sigma, _dx = model_following_update(P, SMC_P0, S, SMC_S0, b, x_s_enc, v_s_hat)
+                i_s = device_actuate(P, DEV_S_P0, S, DEV_S_S0, b, a_s + P[SMC_P0 + smc.P_B, b] * u_s)
+                u_applied = i_s - (P[DEV_S_P0 + devices.P_MN, b] * a_s
+                                   + S[DEV_S_S0 + devices.S_TAU_HAT, b]) / P[DEV_S_P0 + devices.P_KN, b]
+                u_applied = u_applied if P[SMC_P0 + smc.P_ENABLED, b] > 0.5 else 0.0
+                # the virtual slave runs the slave's own law on its own state, same input i_rx
+                a_v = slave_acceleration(P, CTRL_P0, b, i_rx, S[SMC_S0 + smc.S_X_V, b],
+                                         S[SMC_S0 + smc.S_V_V, b])
+                model_following_commit(S, SMC_S0, b, a_v, u_applied)
+                S[U_SMC, b] = u_applied
                 hand_mode = P[DRIVE_P0 + master_drive.P_MODE_HAND, b] > 0.5
                 a_m = master_reference_acceleration(P, DRIVE_P0, b, S[X_INT, b], S[V_INT, b],
                                                     x_m_enc, v_m_hat)
-                a_m = 0.0 if hand_mode else a_m
+                # 9c: the handle's local force loop (eqs 77-79), when a force is fed back
+                a_f, f_used = master_force_acceleration(P, FORCE_P0, b, f_m_hat, f_d, x_hat, k_hat)
+                force_on = P[FORCE_P0 + force_delay.P_MODE, b] > 0.5
+                S[F_USED, b] = f_used
+                a_m = (a_f if force_on else 0.0) if hand_mode else a_m
                 device_actuate(P, DEV_M_P0, S, DEV_M_S0, b, a_m)
-                if hand_mode:
+                if hand_mode and not force_on:
                     # an unpowered handle: no current, and its DOB sees none
                     S[DEV_M_S0 + devices.S_I_PREV, b] = 0.0
                 S[A_M_REF, b] = a_m

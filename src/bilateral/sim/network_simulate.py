@@ -7,9 +7,11 @@ from typing import Any
 import numpy as np
 
 from .. import devices
-from ..controllers import master_drive, network_position
+from ..controllers import force_delay, master_drive, network_position, smc
+from ..controllers.force_delay import initial_stiffness_state, pack_force_feedback, pack_stiffness_adaptation
 from ..controllers.master_drive import pack_master_drive
 from ..controllers.network_position import pack_network_position
+from ..controllers.smc import initial_model_following_state, pack_model_following
 from ..errors import SimulationUnstable
 from ..network.channel import delivery_plan
 from ..plants.operator import intended_motion
@@ -54,6 +56,13 @@ def _param_column(sc) -> np.ndarray:
     col[eng.WALL_P0:eng.WALL_P0 + 3] = (
         env.position_m, env.stiffness_n_per_m if env.enabled else 0.0,
         env.damping_n_s_per_m if env.enabled else 0.0)
+    # force under delay: the master knows where the environment is (§3.2.2)
+    col[eng.SMC_P0:eng.SMC_P0 + smc.N_PARAMS] = pack_model_following(sc.compensation, sc.estimators,
+                                                                      period)
+    col[eng.FORCE_P0:eng.FORCE_P0 + force_delay.N_FORCE_PARAMS] = pack_force_feedback(
+        sc.force, sc.estimators.nominal_mass_kg, env.position_m)
+    col[eng.ADAPT_P0:eng.ADAPT_P0 + force_delay.N_ADAPT_PARAMS] = pack_stiffness_adaptation(
+        sc.adaptation, period, env.position_m + sc.force.wall_position_error_m)
     return col
 
 
@@ -78,6 +87,9 @@ def assemble_network(scenarios: list) -> dict[str, Any]:
     S[eng.CTRL_SEQ] = -1.0
     S[eng.AGE_MEAS] = np.nan
     S[eng.AGE_CTRL] = np.nan
+    S[eng.SMC_S0:eng.SMC_S0 + smc.N_STATE] = initial_model_following_state(S[eng.X_S])
+    S[eng.ADAPT_S0:eng.ADAPT_S0 + force_delay.N_ADAPT_STATE] = np.concatenate(
+        [initial_stiffness_state(sc.adaptation) for sc in scenarios], axis=1)
 
     seeds = [sc.sim.seed for sc in scenarios]
     plan_c, len_c = delivery_plan([sc.control_channel for sc in scenarios], n_samples, period,
