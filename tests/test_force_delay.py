@@ -165,20 +165,32 @@ def test_estimate_is_projected_onto_non_negative_stiffness():
 def test_master_force_loop_uses_the_chosen_slave_force(mode):
     # a_m = -(K_f/M_n)(F̂_m + F_s): eq 78 with the delayed force, eq 79 with K̂ max(0, x̂_s - x_w)
     params = ForceFeedbackParams(feedback=mode, force_gain=2.0)
-    P = pack_force_feedback(params, nominal_mass_kg=0.5, wall_position_m=0.01)[:, None]
+    P = pack_force_feedback(params, nominal_mass_kg=0.5, wall_position_m=0.01, period_s=T)[:, None]
+    S = np.zeros((1, 1))
     f_m_hat, f_s_delayed, x_s_hat, k_hat = -1.0, 3.0, 0.012, 1500.0
-    a, used = master_force_acceleration(P, 0, 0, f_m_hat, f_s_delayed, x_s_hat, k_hat)
+    for _ in range(2000):                       # the received force is low-passed (ZOH pole)
+        a, used = master_force_acceleration(P, 0, S, 0, 0, f_m_hat, f_s_delayed, x_s_hat, k_hat)
     expected_used = {"none": 0.0, "delayed": 3.0, "estimated": 1500.0 * 0.002}[mode]
     assert used == pytest.approx(expected_used, rel=1e-12)
     assert a == pytest.approx(-(2.0 / 0.5) * (f_m_hat + expected_used), rel=1e-12)
-    # before the (known) wall the estimate is zero whatever K̂
-    _, before = master_force_acceleration(P, 0, 0, 0.0, 0.0, 0.009, k_hat)
-    assert before == 0.0
+    if mode == "estimated":
+        # before the (known) wall the estimate is zero whatever K̂
+        _, before = master_force_acceleration(P, 0, S, 0, 0, 0.0, 0.0, 0.009, k_hat)
+        assert before == 0.0
+
+
+def test_delayed_force_is_low_passed_with_the_exact_zoh_step():
+    params = ForceFeedbackParams(feedback="delayed", delayed_force_cutoff_rad_s=20.0)
+    P = pack_force_feedback(params, 0.5, 0.0, T)[:, None]
+    S = np.zeros((1, 1))
+    used = [master_force_acceleration(P, 0, S, 0, 0, 0.0, 1.0, 0.0, 0.0)[1] for _ in range(100)]
+    n = np.arange(1, 101)
+    np.testing.assert_allclose(used, 1.0 - np.exp(-20.0 * T) ** n, rtol=1e-12)
 
 
 def test_wall_location_error_shifts_the_estimate():
     params = ForceFeedbackParams(feedback="estimated", wall_position_error_m=0.001)
-    P = pack_force_feedback(params, 0.5, 0.01)[:, None]
-    _, used = master_force_acceleration(P, 0, 0, 0.0, 0.0, 0.012, 1000.0)
+    P = pack_force_feedback(params, 0.5, 0.01, T)[:, None]
+    _, used = master_force_acceleration(P, 0, np.zeros((1, 1)), 0, 0, 0.0, 0.0, 0.012, 1000.0)
     assert used == pytest.approx(1000.0 * 0.001, rel=1e-12)
     assert math.isfinite(used)

@@ -11,6 +11,8 @@ the characteristic quasi-polynomial::
     p0(s) = (M_n/K_f) s² (s + g_r) + g_r (m s² + d_h s + k_h)
     p1(s) = g_r (d_e s + K_e)
 
+(times ``(s + g_f)`` and ``g_f`` with a low-pass ``g_f`` on the received force)
+
 where ``m = m_h + (M - M_n)`` is the mass the master RFOB sees as external
 (hand mass and mass mismatch), ``d_h``, ``k_h`` the hand damping and stiffness,
 and ``g_r`` the RFOB cut-off (both forces pass through an RFOB; ``g_r = inf``
@@ -56,7 +58,8 @@ def force_loop(nominal_mass_kg: float, force_gain: float, hand_mass_kg: float,
                environment_stiffness_n_per_m: float, environment_damping_n_s_per_m: float = 0.0,
                round_trip_delay_s: float = 0.0, rfob_cutoff_rad_s: float = math.inf,
                scheme: str = "delayed", stiffness_estimate_n_per_m: float | None = None,
-               mass_mismatch_kg: float = 0.0) -> QuasiPolynomial:
+               mass_mismatch_kg: float = 0.0,
+               feedback_cutoff_rad_s: float = math.inf) -> QuasiPolynomial:
     """Characteristic quasi-polynomial of the master force loop in contact.
 
     Parameters
@@ -77,6 +80,9 @@ def force_loop(nominal_mass_kg: float, force_gain: float, hand_mass_kg: float,
         ``K̂`` for the estimated scheme (default: ``K_e``, i.e. converged).
     mass_mismatch_kg : float
         ``M - M_n`` of the master.
+    feedback_cutoff_rad_s : float
+        Low-pass ``g_f/(s + g_f)`` on the received force (``'delayed'`` only;
+        ``inf``: none): ``p0`` is multiplied by ``(s + g_f)``, ``p1`` by ``g_f``.
 
     Returns
     -------
@@ -101,6 +107,9 @@ def force_loop(nominal_mass_kg: float, force_gain: float, hand_mass_kg: float,
         filt = np.array([g])
     if scheme == "delayed":
         p1 = np.polymul(filt, [environment_damping_n_s_per_m, environment_stiffness_n_per_m])
+        if not math.isinf(feedback_cutoff_rad_s):
+            p0 = np.polymul(p0, [1.0, feedback_cutoff_rad_s])
+            p1 = feedback_cutoff_rad_s * p1
         return QuasiPolynomial(np.trim_zeros(p0, "f"), np.trim_zeros(p1, "f") if p1.any() else p1,
                                round_trip_delay_s)
     k_hat = (environment_stiffness_n_per_m if stiffness_estimate_n_per_m is None

@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..sim.trajectory import Trajectory
+from . import force_delay_metrics
 
 SETTLING_BAND = 0.05   # settled: within 5 % of the step size of the final value
 FINAL_FRACTION = 0.1   # the final value is the mean over the last 10 % of the run
@@ -43,6 +44,10 @@ DESCRIPTIONS = {
     "max_age_control_s": "max age of the control current held by the slave",
     "saturation_fraction_slave": "fraction of samples at the slave current limit",
 }
+
+# contact and force under delay (thesis §3.1.4-3.2)
+UNITS.update(force_delay_metrics.UNITS)
+DESCRIPTIONS.update(force_delay_metrics.DESCRIPTIONS)
 
 
 def _shifted(x: np.ndarray, n: int) -> np.ndarray:
@@ -113,7 +118,7 @@ def network_metrics(traj: Trajectory, scenarios: list) -> dict[str, np.ndarray]:
     """Metrics per batch element (see ``DESCRIPTIONS``)."""
     t = traj.t
     period = t[1] - t[0] if t.shape[0] > 1 else scenarios[0].sim.period_s
-    names = list(UNITS)
+    names = [n for n in UNITS if n not in force_delay_metrics.UNITS]
     out = {name: np.full(len(scenarios), np.nan) for name in names}
     for b, sc in enumerate(scenarios):
         d_c = effective_control_delay_s(traj, b, sc)
@@ -137,4 +142,5 @@ def network_metrics(traj: Trajectory, scenarios: list) -> dict[str, np.ndarray]:
             out[f"max_age_{key}_s"][b] = age.max() if age.size else np.nan
         i_max = sc.slave.max_force_n / sc.estimators.nominal_force_constant_n_per_a
         out["saturation_fraction_slave"][b] = np.mean(np.abs(traj["i_s"][b]) >= i_max * (1 - 1e-9))
+    out.update(force_delay_metrics.force_delay_metrics(traj, scenarios))
     return out

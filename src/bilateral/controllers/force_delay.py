@@ -62,13 +62,16 @@ from numba import njit
 
 from .._params import Params, param
 from ..errors import ConfigError
+from ..filters import lowpass_pole
 
 FORCE_FEEDBACK_KINDS = ("none", "delayed", "estimated")
 ADAPTATION_LAWS = ("normalised", "gradient", "frozen")
 
-# parameter rows of the force controller
-P_FORCE_GAIN_PER_MASS, P_MODE, P_WALL = range(3)
-N_FORCE_PARAMS = 3
+# parameter rows and state of the force controller
+P_FORCE_GAIN_PER_MASS, P_MODE, P_WALL, P_FILTER_POLE = range(4)
+N_FORCE_PARAMS = 4
+S_F_FILTERED = 0
+N_FORCE_STATE = 1
 MODE_NONE, MODE_DELAYED, MODE_ESTIMATED = 0.0, 1.0, 2.0
 
 # parameter rows of the stiffness estimator
@@ -93,6 +96,12 @@ class ForceFeedbackParams(Params):
                               doc="K_f: a_m_ref = -(K_f/M_n)(F̂_m + F_s)",
                               source="assumption: 1, the operator feels the nominal mass "
                                      "(as the delay-free controller)")
+    delayed_force_cutoff_rad_s: float = param(
+        20.0, lo=0.0, lo_open=True, hi=1e5, unit="rad/s",
+        doc="low-pass on the received slave force before the master feels it ('delayed')",
+        source="assumption: the slave RFOB also reports the high-passed current of its DOB loop "
+               "(about 0.3 N RMS in free motion); fed back unfiltered through the round trip it "
+               "shakes the handle (docs/force-delay.md)")
     wall_position_error_m: float = param(0.0, lo=-1.0, hi=1.0, unit="m",
                                          doc="error of the master's a-priori knowledge of the "
                                              "environment location (0 = known exactly)",
@@ -142,9 +151,10 @@ class StiffnessAdaptationParams(Params):
 
 
 def pack_force_feedback(params: ForceFeedbackParams, nominal_mass_kg: float,
-                        wall_position_m: float) -> np.ndarray:
+                        wall_position_m: float, period_s: float) -> np.ndarray:
     """Kernel coefficients of the master force loop, shape ``(N_FORCE_PARAMS,)``."""
     p = np.zeros(N_FORCE_PARAMS)
+    p[P_FILTER_POLE] = lowpass_pole(params.delayed_force_cutoff_rad_s, period_s)
     p[P_FORCE_GAIN_PER_MASS] = params.force_gain / nominal_mass_kg
     p[P_MODE] = float(FORCE_FEEDBACK_KINDS.index(params.feedback))
     p[P_WALL] = wall_position_m + params.wall_position_error_m
@@ -224,14 +234,15 @@ def stiffness_update(P, p0, S, s0, b, x_s_pair, f_s_pair, is_new):
 
 
 @njit(inline="always", cache=True)
-def master_force_acceleration(P, p0, b, f_m_hat, f_s_delayed, x_s_hat, k_hat):
+def master_force_acceleration(P, p0, S, s0, b, f_m_hat, f_s_delayed, x_s_hat, k_hat):
     """Master acceleration reference of the local force loop (eqs 77-79), m/s².
 
     Parameters
     ----------
-    P : ndarray
-        Force-loop coefficients at rows ``p0``.
-    p0, b : int
+    P, S : ndarray
+        Force-loop coefficients at rows ``p0``, its state (the filtered received
+        force) at row ``s0``.
+    p0, s0, b : int
     f_m_hat : float
         Master RFOB reaction force estimate (N).
     f_s_delayed : float
@@ -245,12 +256,15 @@ def master_force_acceleration(P, p0, b, f_m_hat, f_s_delayed, x_s_hat, k_hat):
     -------
     a_m_ref, f_s_used : float
         ``-(K_f/M_n)(F̂_m + F_s_used)`` and the slave force used: 0 (``'none'``),
-        the delayed force (``'delayed'``), or ``K̂ max(0, x̂_s - x_w)``
-        (``'estimated'``).
+        the delayed force through the ZOH low-pass ``delayed_force_cutoff_rad_s``
+        (``'delayed'``), or ``K̂ max(0, x̂_s - x_w)`` (``'estimated'``).
     """
     mode = P[p0 + P_MODE, b]
+    pole = P[p0 + P_FILTER_POLE, b]
+    f_filtered = pole * S[s0 + S_F_FILTERED, b] + (1.0 - pole) * f_s_delayed
+    S[s0 + S_F_FILTERED, b] = f_filtered
     f_est = k_hat * deformation(x_s_hat, P[p0 + P_WALL, b])
-    f_used = f_s_delayed if mode == MODE_DELAYED else (f_est if mode == MODE_ESTIMATED else 0.0)
+    f_used = f_filtered if mode == MODE_DELAYED else (f_est if mode == MODE_ESTIMATED else 0.0)
     return -P[p0 + P_FORCE_GAIN_PER_MASS, b] * (f_m_hat + f_used), f_used
 
 

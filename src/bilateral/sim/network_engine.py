@@ -86,7 +86,8 @@ A_M_REF, A_S_REF, F_OP_SUM, F_ENV_SUM, X_INT, V_INT = range(AGE_CTRL + 1, AGE_CT
 # force under delay: SMC band, stiffness estimate, held delayed slave force, per-sample values
 SMC_S0 = V_INT + 1
 ADAPT_S0 = SMC_S0 + smc.N_STATE
-F_D, F_USED, U_SMC = range(ADAPT_S0 + force_delay.N_ADAPT_STATE, ADAPT_S0 + force_delay.N_ADAPT_STATE + 3)
+FORCE_S0 = ADAPT_S0 + force_delay.N_ADAPT_STATE
+F_D, F_USED, U_SMC = range(FORCE_S0 + force_delay.N_FORCE_STATE, FORCE_S0 + force_delay.N_FORCE_STATE + 3)
 N_S = U_SMC + 1
 
 # rows of the ring buffer shared by both channels
@@ -229,7 +230,8 @@ def run_network(P, S, ring, plan_meas, plan_ctrl, intent_x, intent_v, intent_row
                 a_m = master_reference_acceleration(P, DRIVE_P0, b, S[X_INT, b], S[V_INT, b],
                                                     x_m_enc, v_m_hat)
                 # 9c: the handle's local force loop (eqs 77-79), when a force is fed back
-                a_f, f_used = master_force_acceleration(P, FORCE_P0, b, f_m_hat, f_d, x_hat, k_hat)
+                a_f, f_used = master_force_acceleration(P, FORCE_P0, S, FORCE_S0, b, f_m_hat, f_d,
+                                                   x_hat, k_hat)
                 force_on = P[FORCE_P0 + force_delay.P_MODE, b] > 0.5
                 S[F_USED, b] = f_used
                 a_m = (a_f if force_on else 0.0) if hand_mode else a_m

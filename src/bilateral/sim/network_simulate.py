@@ -60,7 +60,7 @@ def _param_column(sc) -> np.ndarray:
     col[eng.SMC_P0:eng.SMC_P0 + smc.N_PARAMS] = pack_model_following(sc.compensation, sc.estimators,
                                                                       period)
     col[eng.FORCE_P0:eng.FORCE_P0 + force_delay.N_FORCE_PARAMS] = pack_force_feedback(
-        sc.force, sc.estimators.nominal_mass_kg, env.position_m)
+        sc.force, sc.estimators.nominal_mass_kg, env.position_m, period)
     col[eng.ADAPT_P0:eng.ADAPT_P0 + force_delay.N_ADAPT_PARAMS] = pack_stiffness_adaptation(
         sc.adaptation, period, env.position_m + sc.force.wall_position_error_m)
     return col
