@@ -86,3 +86,19 @@ def test_estimated_force_removes_the_delay_from_the_loop(k_hat, rfob):
     assert qp.delay_s == 0.0 and not np.any(qp.p1)
     assert is_hurwitz(qp.p0)
     assert delay_margin(qp) == math.inf
+
+
+def test_bilateral_stability_reports_the_force_loop_of_the_force_scenarios():
+    import bilateral as bl
+    from bilateral.analysis.stability import stability_report
+
+    local = {v.test: v for v in stability_report(bl.load_scenario("delay-force-local"),
+                                                 ["force_loop_delayed", "force_loop_estimated"])}
+    # the soft 100 N/m sponge: the delayed local loop is stable for every delay
+    assert local["force_loop_delayed"].delay_independent
+    adaptive = {v.test: v for v in stability_report(bl.load_scenario("delay-force-adaptive"),
+                                                    ["force_loop_delayed", "force_loop_estimated"])}
+    # the 1 kN/m wall: the delayed loop would be unstable, the estimated one has no delay in it
+    assert adaptive["force_loop_delayed"].stable is False
+    assert adaptive["force_loop_estimated"].delay_independent
+    assert adaptive["force_loop_estimated"].stable

@@ -123,54 +123,42 @@ def force_loop(nominal_mass_kg: float, force_gain: float, hand_mass_kg: float,
 
 def crossing_frequencies(qp: QuasiPolynomial) -> np.ndarray:
     """Frequencies ω > 0 (rad/s) where ``|p0(jω)| = |p1(jω)|``: the only places a root can cross."""
-    p0, p1 = np.asarray(qp.p0, float), np.asarray(qp.p1, float)
-    # |p(jω)|² = p(jω) p(-jω) is a polynomial in ω; roots of |p0|² - |p1|²
-    def mag2(p):
-        n = len(p) - 1
-        pj = np.array([c * (1j) ** (n - i) for i, c in enumerate(p)])       # p(jω) in ω
-        pmj = np.array([c * (-1j) ** (n - i) for i, c in enumerate(p)])     # p(-jω)
-        return np.real(np.polymul(pj, pmj))
-    diff = np.polysub(mag2(p0), mag2(p1))
-    if not np.any(diff):
-        return np.zeros(0)
-    roots = np.roots(np.trim_zeros(diff, "f"))
-    w = np.real(roots[(np.abs(np.imag(roots)) < 1e-9 * np.maximum(1.0, np.abs(roots)))
-                      & (np.real(roots) > 0)])
-    return np.unique(np.round(w, 12))
+    from .stability import crossing_frequencies as crossings
+
+    return crossings(np.asarray(qp.p0, float), np.asarray(qp.p1, float))
 
 
 def is_hurwitz(p: np.ndarray) -> bool:
     """All roots of the polynomial ``p`` (highest power first) in the open left half plane."""
+    from .stability import is_hurwitz_poly
+
     p = np.trim_zeros(np.asarray(p, dtype=float), "f")
-    if len(p) <= 1:
-        return True
-    return bool(np.all(np.real(np.roots(p)) < 0))
+    return True if len(p) <= 1 else bool(is_hurwitz_poly(p)[0])
 
 
 def delay_margin(qp: QuasiPolynomial) -> float:
     """Smallest delay (s) at which a root of ``p0 + p1 exp(-sτ)`` reaches the imaginary axis.
 
-    Returns ``inf`` when the loop is stable for every delay, ``0`` when it is
-    unstable already without delay. Retarded case only (``deg p1 < deg p0``).
-
-    Notes
-    -----
-    At a crossing frequency ``ω_c`` (``|p0(jω_c)| = |p1(jω_c)|``) the root sits on
-    the axis when ``exp(-jω_c τ) = -p0(jω_c)/p1(jω_c)``; the smallest positive
-    such ``τ`` over all crossings is the margin (the loop is stable at τ = 0 and
-    cannot change before a root crosses).
+    ``inf`` when the loop is stable for every delay, ``0`` when it is unstable
+    already without delay (:func:`bilateral.analysis.stability.delay_margin`;
+    retarded case only, ``deg p1 < deg p0``).
     """
+    from .stability import delay_margin as margin
+
     p0 = np.trim_zeros(np.asarray(qp.p0, float), "f")
     p1 = np.trim_zeros(np.asarray(qp.p1, float), "f") if np.any(qp.p1) else np.zeros(1)
     if len(p1) >= len(p0):
         raise ValueError("neutral or advanced quasi-polynomial: deg p1 must be below deg p0")
-    if not is_hurwitz(np.polyadd(p0, p1)):
-        return 0.0
-    if not np.any(p1):
-        return math.inf
-    taus = []
-    for w in crossing_frequencies(QuasiPolynomial(p0, p1, 0.0)):
-        ratio = -np.polyval(p0, 1j * w) / np.polyval(p1, 1j * w)
-        phase = -np.angle(ratio)          # ω τ = -arg(ratio) mod 2π
-        taus.append((phase % (2 * math.pi)) / w)
-    return min(taus) if taus else math.inf
+    return margin(p0, p1)
+
+
+def scenario_force_loop(scenario, scheme: str) -> QuasiPolynomial:
+    """:func:`force_loop` with the parameters of a network-world scenario (worst-case delays)."""
+    op, env, est, force = scenario.operator, scenario.environment, scenario.estimators, scenario.force
+    return force_loop(
+        est.nominal_mass_kg, force.force_gain, op.hand_mass_kg, op.hand_stiffness_n_per_m,
+        op.hand_damping_n_s_per_m, env.stiffness_n_per_m, env.damping_n_s_per_m,
+        scenario.control_channel.max_delay_s + scenario.measurement_channel.max_delay_s,
+        est.rfob_cutoff_rad_s, scheme=scheme,
+        mass_mismatch_kg=scenario.master.mass_kg - est.nominal_mass_kg,
+        feedback_cutoff_rad_s=force.delayed_force_cutoff_rad_s)

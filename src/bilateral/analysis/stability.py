@@ -37,8 +37,9 @@ characteristic quasi-polynomial is ``p0(s) + p1(s) e^(-s T_rt)`` with::
   ``|p0(jw)| = |p1(jw)|`` (the real roots of a polynomial in ``w``).
 
 Every test is an entry of :data:`TESTS`: a function of a scenario returning a
-:class:`Verdict`. Adding a test (e.g. the local force loop through the
-environment) is adding an entry.
+:class:`Verdict`. Adding a test is adding an entry: the master's local force
+loop through the environment (§3.2, errata E20; :mod:`bilateral.analysis.force_loop`)
+is one with the delayed force and one with the estimated force.
 """
 
 from __future__ import annotations
@@ -363,12 +364,36 @@ def check_discrete_loop(scenario) -> Verdict:
                    {k: v for k, v in r.items() if k not in ("margin_s",)})
 
 
+def check_force_loop_delayed(scenario) -> Verdict:
+    """The master's local force loop through the environment with the delayed force (E20), at T_rt."""
+    from .force_loop import scenario_force_loop
+
+    qp = scenario_force_loop(scenario, "delayed")
+    return _exact("force_loop_delayed", "local force loop (eqs 77-78): hand, master, round trip, "
+                  "environment, delayed slave force (E20)", qp.delay_s, qp.p0, qp.p1,
+                  {"environment_stiffness_n_per_m": scenario.environment.stiffness_n_per_m})
+
+
+def check_force_loop_estimated(scenario) -> Verdict:
+    """The same loop with the estimated force K̂ x̂_e (eq 79, converged K̂ = K_e): no delay in it."""
+    from .force_loop import scenario_force_loop
+
+    qp = scenario_force_loop(scenario, "estimated")
+    delay = scenario.control_channel.max_delay_s + scenario.measurement_channel.max_delay_s
+    return _exact("force_loop_estimated", "force loop with the estimated force K̂ x̂_e (eq 79): "
+                  "the round trip is not in it", delay, qp.p0, np.zeros(1),
+                  {"environment_stiffness_n_per_m": scenario.environment.stiffness_n_per_m})
+
+
 TESTS: dict[str, Callable] = {
     "thesis_lmi": check_thesis_lmi,
     "thesis_exact": check_thesis_exact,
     "thesis_printed_exact": check_thesis_printed_exact,
     "real_loop": check_real_loop,
     "discrete_loop": check_discrete_loop,
+    # force under delay (thesis §3.2)
+    "force_loop_delayed": check_force_loop_delayed,
+    "force_loop_estimated": check_force_loop_estimated,
 }
 
 
