@@ -19,7 +19,7 @@ import numpy as np
 
 from .errors import ConfigError, SimulationUnstable
 
-DEMO_SCENARIO = "bilateral-free-contact"
+DEMO_SCENARIO = "teleop-delay"
 DEFAULT_OUT = Path("bilateral-out")
 
 
@@ -130,9 +130,36 @@ def _cmd_run(args) -> int:
 
 
 def _cmd_demo(args) -> int:
-    print(f"demo: {DEMO_SCENARIO} — the thesis §2.2.4 experiment (Fig 2.5, 2.6)")
-    folder = run_scenario(DEMO_SCENARIO, {}, args.out)
-    print(f"figures: {folder / 'fig_2_5_tracking.png'}, {folder / 'fig_2_6_errors.png'}")
+    from .scenarios import load_scenario
+
+    sc = load_scenario(DEMO_SCENARIO)
+    print(f"demo: {DEMO_SCENARIO} — {sc.summary}")
+    folder = run_scenario(DEMO_SCENARIO, {}, args.out, quiet=True)
+    m = json.loads((folder / "metrics.json").read_text(encoding="utf-8"))["metrics"]
+
+    def q(key, scale=1.0, fmt=".3g"):
+        value = m.get(key)
+        return "n/a" if value is None else format(value * scale, fmt)
+
+    d_c, d_m = sc.control_channel, sc.measurement_channel
+    print(f"network: {d_c.constant_s * 1e3:g} ms + up to {d_c.variable_s * 1e3:g} ms to the slave, "
+          f"{d_m.constant_s * 1e3:g} ms + up to {d_m.variable_s * 1e3:g} ms back "
+          f"(mean data age {q('mean_age_control_s', 1e3)} / {q('mean_age_measurement_s', 1e3)} ms)")
+    print(f"position: the slave follows the master {q('mean_age_control_s', 1e3)} ms late, RMS error "
+          f"{q('tracking_error_rms_m', 1e3)} mm (max {q('tracking_error_max_m', 1e3)} mm); in contact "
+          f"it keeps {q('contact_deviation_rms_m', 1e6)} µm RMS from its ideal path (SMC on)")
+    print(f"force: what the operator feels leads the actual contact force by "
+          f"{q('force_lead_over_actual_s', 1e3, '.0f')} ms and the measured force as it arrives by "
+          f"{q('force_lead_over_delayed_s', 1e3, '.0f')} ms (cross-correlation); felt-force error "
+          f"{q('felt_force_error_rms_n')} N RMS, peak contact {q('peak_contact_force_n')} N")
+    print(f"stiffness: K̂ {sc.adaptation.initial_stiffness_n_per_m:g} -> "
+          f"{q('stiffness_after_contact_1_n_per_m', 1, '.0f')} -> "
+          f"{q('stiffness_after_contact_2_n_per_m', 1, '.0f')} -> "
+          f"{q('stiffness_final_n_per_m', 1, '.0f')} N/m over {q('contact_count', 1, '.0f')} contacts "
+          f"(true {sc.environment.stiffness_n_per_m:g} N/m, error "
+          f"{q('stiffness_final_relative_error', 100, '+.1f')} %)")
+    figures = sorted(p.name for p in folder.glob("*.png"))
+    print(f"figures: {', '.join(str(folder / f) for f in figures)}")
     print(f"numbers: {folder / 'metrics.json'}")
     return 0
 

@@ -77,4 +77,8 @@ def network_scenario_figures(traj: Trajectory, folder: str | Path, scenario) -> 
 
     title = f"{scenario.name}: {scenario.figure}" if scenario.figure else scenario.name
     d_c = round(effective_control_delay_s(traj, 0, scenario), 3)
-    return save_network_figures(traj, folder, d_c, title=title)
+    paths = save_network_figures(traj, folder, d_c, title=title)
+    # contact and force under delay (thesis §3.1.4-3.2), where they apply
+    from .force_delay_figures import force_delay_figures
+
+    return paths + force_delay_figures(traj, folder, scenario)

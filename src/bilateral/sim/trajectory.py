@@ -17,6 +17,9 @@ UNITS = {
     # network world (thesis §3.1)
     "x_hat": "m", "v_hat": "m/s", "tau_nw_hat": "N", "x_d": "m", "v_d": "m/s",
     "i_c": "A", "i_rx": "A", "age_meas": "s", "age_ctrl": "s",
+    # force under delay (thesis §3.1.4-3.2)
+    "f_s_delayed": "N", "f_s_used": "N", "k_hat": "N/m", "x_virtual": "m", "sigma": "m/s",
+    "u_smc": "A",
 }
 
 DESCRIPTIONS = {
@@ -40,6 +43,14 @@ DESCRIPTIONS = {
     "i_rx": "control current held by the slave (newest packet received)",
     "age_meas": "age of the slave data held by the master (NaN before the first packet)",
     "age_ctrl": "age of the control current held by the slave (NaN before the first packet)",
+    # force under delay (thesis §3.1.4-3.2)
+    "f_s_delayed": "slave RFOB force as received by the master (D_m late, newest packet)",
+    "f_s_used": "slave force the master's force loop uses: the received one low-passed (eq 78) or "
+                "K̂ max(0, x̂_s - x_w) (eq 79); 0 without force feedback",
+    "k_hat": "master's estimate of the environment stiffness (eq 83 corrected, E19)",
+    "x_virtual": "virtual slave of the model-following block: the slave law, same input, no environment",
+    "sigma": "sliding variable α Δx + β Δv of the model-following SMC (eq 71)",
+    "u_smc": "model-following compensation current applied to the slave (E17)",
 }
 
 

@@ -1,0 +1,95 @@
+"""Contact and force under delay in the network world (thesis §3.1.4-3.2): the shipped presets.
+
+The expected delays come from the structure, not from the runs: the network
+observer predicts the slave ``D_c`` ahead (errata E14), so a force reconstructed
+from it on the master leads the actual contact force by ``D_c``, and the
+measured force, which reaches the master ``D_m`` after it happens, by
+``D_c + D_m``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import bilateral as bl
+from bilateral.analysis.network_metrics import network_metrics
+from bilateral.cli import main
+
+
+def run(name: str, changes: dict | None = None):
+    sc = bl.load_scenario(name)
+    sc = sc.with_changes(changes) if changes else sc
+    traj = bl.simulate(sc)
+    return sc, traj, {k: float(v[0]) for k, v in network_metrics(traj, [sc]).items()}
+
+
+@pytest.fixture(scope="module")
+def contact_runs():
+    return run("delay-contact")[2], run("delay-contact-smc")[2]
+
+
+def test_compensation_keeps_the_slave_an_order_of_magnitude_closer_to_its_ideal_path(contact_runs):
+    # Figs 3.8-3.9: deviation from the virtual (environment-free) slave while in contact
+    off, on = contact_runs
+    assert off["contact_count"] == on["contact_count"] == 3
+    assert off["contact_deviation_rms_m"] > 10e-6                 # tens of microns without it
+    assert on["contact_deviation_rms_m"] <= 0.1 * off["contact_deviation_rms_m"]
+    for j in (1, 2, 3):                                           # every press improves
+        assert on[f"contact_deviation_rms_{j}_m"] < 0.2 * off[f"contact_deviation_rms_{j}_m"]
+
+
+def test_uncompensated_contact_deviation_grows_with_the_speed_of_the_press(contact_runs):
+    # Fig 3.6: the residual (s/g) Q_g f_env is a filtered derivative of the contact force
+    off, _ = contact_runs
+    speeds = [off[f"contact_peak_speed_{j}_m_s"] for j in (1, 2, 3)]
+    devs = [off[f"contact_deviation_rms_{j}_m"] for j in (1, 2, 3)]
+    assert speeds[0] < speeds[1] < speeds[2]
+    assert devs[0] < devs[1] < devs[2]
+    assert off["dob_residual_rms_n"] > 0
+
+
+def test_compensation_with_the_thesis_gains_helps_less_at_the_same_lag(contact_runs):
+    # with T_c = 5 ms the rejection is about ω T_c/(αλ): the thesis's αλ = 50 against 500
+    off, on = contact_runs
+    _, _, thesis = run("delay-contact-smc", {"compensation.position_weight_1_per_s": 5.0,
+                                             "compensation.decay_rate_1_per_s": 10.0})
+    assert on["contact_deviation_rms_m"] < thesis["contact_deviation_rms_m"] < off["contact_deviation_rms_m"]
+
+
+@pytest.mark.parametrize("d_c,d_m", [(0.3, 0.6), (0.5, 0.5)])
+def test_estimated_force_leads_the_actual_force_by_dc_and_the_received_one_by_the_round_trip(d_c, d_m):
+    changes = {"control_channel.constant_s": d_c, "control_channel.variable": "none",
+               "measurement_channel.constant_s": d_m, "measurement_channel.variable": "none"}
+    _, _, m = run("delay-force-adaptive", changes)
+    assert m["force_lead_over_actual_s"] == pytest.approx(d_c, abs=0.05)
+    assert m["force_lead_over_delayed_s"] == pytest.approx(d_c + d_m, abs=0.05)
+
+
+def test_stiffness_converges_over_the_contacts_from_k_o():
+    sc, traj, m = run("delay-force-adaptive")
+    assert traj["k_hat"][0][0] == sc.adaptation.initial_stiffness_n_per_m == 10.0     # E21
+    k_true = sc.environment.stiffness_n_per_m
+    after = [m[f"stiffness_after_contact_{j}_n_per_m"] for j in (1, 2, 3)]
+    assert after[0] > 0.5 * k_true                       # the first contact teaches most
+    assert after[0] < after[1] < after[2] <= m["stiffness_final_n_per_m"] * 1.001
+    assert abs(m["stiffness_final_relative_error"]) < 0.1
+    # before the first contact the operator felt nothing from the 10 N/m guess
+    first = np.flatnonzero(traj["f_env"][0] > 0.05)[0]
+    assert np.max(traj["f_s_used"][0][:first]) < 0.05
+
+
+def test_local_force_control_feels_the_force_one_measurement_delay_late():
+    sc, _, m = run("delay-force-local")
+    d_m = sc.measurement_channel.constant_s
+    assert m["force_lead_over_delayed_s"] == pytest.approx(0.0, abs=0.03)     # the 20 rad/s filter
+    assert -m["force_lead_over_actual_s"] == pytest.approx(d_m + 0.5 * sc.measurement_channel.variable_s,
+                                                           abs=0.1)
+
+
+def test_demo_runs_the_teleoperation_and_summarises_position_and_force(tmp_path, capsys):
+    assert main(["demo", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "teleop-delay" in out and "position:" in out and "force:" in out and "stiffness:" in out
+    assert (tmp_path / "fig_3_13_adaptive_force.png").is_file()
+    assert (tmp_path / "fig_3_9_errors.png").is_file()
