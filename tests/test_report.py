@@ -36,3 +36,9 @@ def test_cli_report_links_figures_on_request(tmp_path, capsys):
     assert "](bilateral-free-contact/fig_2_5_tracking.png)" in text
     assert "report:" in capsys.readouterr().out
 
+
+
+def test_table_cells_escape_the_pipe():
+    from bilateral.report import _cell
+
+    assert _cell("max |x_s - x_m|") == "max \\|x_s - x_m\\|"

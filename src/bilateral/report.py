@@ -58,6 +58,11 @@ def cited_errata(*texts: str) -> list[str]:
     return [f"E{n}" for n in sorted(numbers) if f"E{n}" in ERRATA]
 
 
+def _cell(text: str) -> str:
+    """Text safe inside a Markdown table cell."""
+    return str(text).replace("|", "\\|").replace("\n", " ")
+
+
 def _format(value: float) -> str:
     return "n/a" if not np.isfinite(value) else f"{value:.4g}"
 
@@ -123,7 +128,7 @@ def write_report(out: str | Path, names: list[str] | None = None, embed_figures:
         lines += ["**Changed from the presets for this report:** "
                   + ", ".join(f"`{k} = {v!r}`" for k, v in changes.items()), ""]
     lines += ["| scenario | world | thesis figure | summary |", "|---|---|---|---|"]
-    lines += [f"| [{sc.name}](#{sc.name}) | {sc.world} | {sc.figure} | {sc.summary} |"
+    lines += [f"| [{sc.name}](#{sc.name}) | {sc.world} | {_cell(sc.figure)} | {_cell(sc.summary)} |"
               for sc in scenarios]
     for sc in scenarios:
         if progress:
@@ -142,8 +147,8 @@ def write_report(out: str | Path, names: list[str] | None = None, embed_figures:
             lines += [f"**The run stopped:** {result['failure']}.", ""]
         lines += ["| metric | value | unit | meaning |", "|---|---:|---|---|"]
         for key, value in result["metrics"].items():
-            lines.append(f"| `{key}` | {_format(value)} | {result['units'].get(key, '')} | "
-                         f"{result['descriptions'].get(key, '')} |")
+            lines.append(f"| `{key}` | {_format(value)} | {_cell(result['units'].get(key, ''))} | "
+                         f"{_cell(result['descriptions'].get(key, ''))} |")
         lines.append("")
         for path in result["figures"]:
             lines += [_image(path, out, embed_figures), ""]

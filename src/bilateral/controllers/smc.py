@@ -31,8 +31,8 @@ manifold σ = 0 the position error decays at ``α/β`` (time constant ``β/α``)
 **The equivalent-control lag T_c.** Summed, the corrected recursion is
 ``b u = (σ + λ Σ T σ) / (β T)``: a velocity feedback of gain ``1/T`` (1000 1/s at
 1 kHz) on the error. On the ideal error plant it is exactly eq 72; on a real
-slave it goes through the DOB, whose 200 rad/s velocity filter makes the
-DOB-compensated motor a lightly damped resonance near ``sqrt(g g_v) ≈ 450 rad/s``,
+slave it goes through the DOB, whose slower velocity filter (cut-off ``g_v``)
+makes the DOB-compensated motor a lightly damped resonance near ``sqrt(g g_v)``,
 and that loop is unstable. ``equivalent_control_time_s = T_c`` scales the step
 by ``T/T_c`` (``u`` follows the E17 target through a first-order lag): the error
 dynamics become ``β T_c s³ + β s² + (α + βλ) s + αλ = 0``, which keeps the roots
@@ -97,8 +97,9 @@ class ModelFollowingParams(Params):
         doc="T_c: the recursion's step is scaled by T/T_c (a first-order lag of time constant "
             "T_c on the equivalent control); T_c <= T is the E17 recursion itself",
         source="chosen: with T_c = T the recursion is a 1/T = 1000 1/s velocity loop, unstable "
-               "through the slave's DOB and 200 rad/s velocity filter; 10 ms is stable with "
-               "margin (docs/force-delay.md)")
+               "through the slave's DOB and velocity filter (network presets, 500 rad/s: unstable "
+               "at 1-1.5 ms, stable from 2 ms; slower filters need more); 10 ms keeps a margin "
+               "(docs/force-delay.md)")
 
 
 def pack_model_following(params: ModelFollowingParams, estimators: EstimatorParams,
