@@ -93,3 +93,27 @@ def test_demo_runs_the_teleoperation_and_summarises_position_and_force(tmp_path,
     assert "teleop-delay" in out and "position:" in out and "force:" in out and "stiffness:" in out
     assert (tmp_path / "fig_3_13_adaptive_force.png").is_file()
     assert (tmp_path / "fig_3_9_errors.png").is_file()
+
+
+def test_blocks_that_are_off_do_not_touch_the_run():
+    # compensation disabled and no force feedback: their gains cannot change the trajectory
+    sc = bl.load_scenario("delay-contact").with_changes({"sim.duration_s": 3.0})
+    ref = bl.simulate(sc)
+    other = bl.simulate(sc.with_changes({"compensation.decay_rate_1_per_s": 77.0,
+                                         "adaptation.gain_1_per_m2_s": 5.0,
+                                         "force.force_gain": 3.0}))
+    for name in ("x_m", "x_s", "i_s", "i_m"):
+        np.testing.assert_array_equal(ref[name], other[name])
+    assert not np.any(ref["u_smc"])
+
+
+def test_a_batch_with_every_block_on_is_bit_for_bit_the_single_runs():
+    common = {"sim.duration_s": 4.0}
+    scs = [bl.load_scenario("teleop-delay").with_changes(common),
+           bl.load_scenario("delay-force-adaptive").with_changes(common),
+           bl.load_scenario("delay-force-local").with_changes(common)]
+    batch = bl.simulate(scs)
+    for b, sc in enumerate(scs):
+        single = bl.simulate(sc)
+        for name in ("x_s", "x_m", "k_hat", "u_smc", "f_s_used"):
+            np.testing.assert_array_equal(batch[name][b], single[name][0])
