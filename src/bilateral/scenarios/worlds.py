@@ -29,12 +29,19 @@ from dataclasses import dataclass
 from typing import Any
 
 from ..controllers.bilateral import BilateralParams
+from ..controllers.grasping import GraspParams, GraspReferenceParams
+from ..controllers.velocity import DriveParams
 from ..devices import EstimatorParams
+from ..observers.comparison import ComparisonParams
+from ..observers.functional import FunctionalObserverParams
+from ..plants.disturbance import DisturbanceParams
 from ..plants.environment import WallParams
+from ..plants.grasped_object import ObjectParams
 from ..plants.motor import EncoderParams, MotorParams
 from ..plants.operator import OperatorParams
 from ..sim.network_params import NETWORK_SECTIONS
 from ..sim.params import SimParams
+from .checks_fobs import check_fobs
 
 
 @dataclass(frozen=True)
@@ -66,6 +73,12 @@ def _check_bilateral(sc) -> None:
     check_bilateral_integrator(sc)
 
 
+def _check_grasp(sc) -> None:
+    from .checks import check_grasp_integrator
+
+    check_grasp_integrator(sc)
+
+
 WORLDS: dict[str, World] = {
     "bilateral": World(
         name="bilateral",
@@ -84,6 +97,42 @@ WORLDS: dict[str, World] = {
         metrics="bilateral.analysis.metrics:scenario_metrics",
         figures="bilateral.plot.figures:bilateral_scenario_figures",
         check=_check_bilateral,
+    ),
+    "grasp": World(
+        name="grasp",
+        doc="two linear motors facing each other squeeze an object: grasping force control (thesis §2.3)",
+        sections={
+            "sim": SimParams,
+            "master": MotorParams,
+            "slave": MotorParams,
+            "encoder": EncoderParams,
+            "estimators": EstimatorParams,
+            "object": ObjectParams,
+            "controller": GraspParams,
+            "reference": GraspReferenceParams,
+        },
+        simulate="bilateral.sim.grasp_simulate:simulate_grasp",
+        metrics="bilateral.analysis.grasp_metrics:grasp_scenario_metrics",
+        figures="bilateral.plot.grasp_figures:grasp_scenario_figures",
+        check=_check_grasp,
+    ),
+    "fobs": World(
+        name="fobs",
+        doc="one linear motor, the functional observer of thesis §2.4 against classical estimators",
+        sections={
+            "sim": SimParams,
+            "motor": MotorParams,
+            "encoder": EncoderParams,
+            "estimators": EstimatorParams,
+            "observer": FunctionalObserverParams,
+            "comparison": ComparisonParams,
+            "drive": DriveParams,
+            "disturbance": DisturbanceParams,
+        },
+        simulate="bilateral.sim.fobs_simulate:simulate_fobs",
+        metrics="bilateral.analysis.fobs_metrics:fobs_metrics",
+        figures="bilateral.plot.fobs_figures:fobs_scenario_figures",
+        check=check_fobs,
     ),
     "network": World(
         name="network",
