@@ -5,7 +5,7 @@ from __future__ import annotations
 import re
 
 from bilateral.cli import main
-from bilateral.report import cited_errata, figure_key, write_report
+from bilateral.report import cited_errata, figure_key, section_errata, write_report
 
 
 def test_figure_order_and_errata_citations():
@@ -42,3 +42,10 @@ def test_table_cells_escape_the_pipe():
     from bilateral.report import _cell
 
     assert _cell("max |x_s - x_m|") == "max \\|x_s - x_m\\|"
+
+
+def test_errata_of_the_thesis_section_a_figure_names():
+    assert section_errata("Fig 3.3 (thesis §3.1.3)") == ["E12", "E13", "E14", "E15", "E16"]
+    assert "E17" in section_errata("Fig 3.8 (thesis §3.1.5)")
+    assert section_errata("Fig 3.11 (thesis §3.2.1)") == ["E20"]
+    assert section_errata("no section") == []

@@ -4,7 +4,8 @@
 points (``Scenario.spec.entry("simulate" | "metrics" | "figures")``), so a
 scenario of any world, from any branch, appears without a change here. The
 sections follow the thesis's figure order (parsed from each preset's ``figure``
-key); an erratum is noted wherever a preset's text cites it (``E17``, ...).
+key); an erratum is noted wherever a preset's text cites it (``E17``, ...) or
+belongs to the thesis section its ``figure`` names (``§3.1.4``).
 """
 
 from __future__ import annotations
@@ -42,7 +43,15 @@ ERRATA = {
     "E20": "§3.2.1: the master's force loop through the environment carries the round-trip delay",
     "E21": "§3.2.3: 'K_e = 10 N/m' is the initial estimate K̂_e(0)",
 }
+# the thesis section each erratum belongs to (docs/errata.md, summary table)
+ERRATA_SECTIONS = {
+    "E1": "2.1.1", "E2": "2.1.2", "E3": "2.1.3", "E4": "2.2.2", "E5": "2.2.1", "E6": "2.3.1",
+    "E7": "2.3.3", "E8": "2.3.4", "E9": "2.4.1", "E10": "2.4.2", "E11": "2.4.2", "E12": "3.1.2",
+    "E13": "3.1.2", "E14": "3.1.2", "E15": "3.1.2", "E16": "3.1.2", "E17": "3.1.4", "E18": "3.2.2",
+    "E19": "3.2.2", "E20": "3.2.1", "E21": "3.2.3",
+}
 _ERRATUM = re.compile(r"\bE(\d{1,2})\b")
+_SECTION = re.compile(r"§\s*(\d+)\.(\d+)(?:\.(\d+))?")
 _FIGURE = re.compile(r"Fig(?:ure)?s?\.?\s*(\d+)\.(\d+)")
 
 
@@ -56,6 +65,25 @@ def cited_errata(*texts: str) -> list[str]:
     """Errata cited in the texts, in numerical order (``E17``, ``E19``, ...)."""
     numbers = {int(m) for text in texts for m in _ERRATUM.findall(text or "")}
     return [f"E{n}" for n in sorted(numbers) if f"E{n}" in ERRATA]
+
+
+def section_errata(figure: str) -> list[str]:
+    """Errata of the thesis section a preset's ``figure`` names (``§3.1.4``), up to its subsection.
+
+    A run of §3.1.4 meets the errata of §3.1.2-§3.1.4, not those of §3.2; a figure
+    without a section gives none.
+    """
+    found = _SECTION.search(figure or "")
+    if not found:
+        return []
+    chapter, section = int(found.group(1)), int(found.group(2))
+    sub = int(found.group(3)) if found.group(3) else 99
+    out = []
+    for key, where in ERRATA_SECTIONS.items():
+        c, s_, u = (int(x) for x in where.split("."))
+        if (c, s_) == (chapter, section) and u <= sub:
+            out.append(key)
+    return out
 
 
 def _cell(text: str) -> str:
@@ -152,7 +180,8 @@ def write_report(out: str | Path, names: list[str] | None = None, embed_figures:
         lines.append("")
         for path in result["figures"]:
             lines += [_image(path, out, embed_figures), ""]
-        errata = cited_errata(sc.summary, sc.figure, sc.rationale)
+        errata = sorted(set(cited_errata(sc.summary, sc.figure, sc.rationale))
+                        | set(section_errata(sc.figure)), key=lambda e: int(e[1:]))
         if errata:
             lines += ["**Errata that apply:**", ""]
             lines += [f"- **{e}** — {ERRATA[e]}" for e in errata]
