@@ -59,6 +59,9 @@ def contact() -> None:
                              "deviation from the ideal path, with and without compensation (cf. Fig 3.9)")
     run("delay-contact-smc", {"compensation.position_weight_1_per_s": 5.0,
                               "compensation.decay_rate_1_per_s": 10.0})
+    # the lag T_c: full speed (T_c = T, E17 itself) to 10 ms
+    for lag in (0.001, 0.0015, 0.002, 0.003, 0.005, 0.01):
+        run("delay-contact-smc", {"compensation.equivalent_control_time_s": lag})
 
 
 def force() -> None:

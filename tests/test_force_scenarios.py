@@ -117,3 +117,12 @@ def test_a_batch_with_every_block_on_is_bit_for_bit_the_single_runs():
         single = bl.simulate(sc)
         for name in ("x_s", "x_m", "k_hat", "u_smc", "f_s_used"):
             np.testing.assert_array_equal(batch[name][b], single[name][0])
+
+
+def test_the_e17_recursion_at_full_speed_limit_cycles_through_the_slave_dob(contact_runs):
+    # T_c = T: a 1/T velocity loop through the DOB-compensated slave (velocity filter below the
+    # DOB cut-off): the slave rattles at its current limit and ends far from its ideal path
+    off, on = contact_runs
+    _, _, fast = run("delay-contact-smc", {"compensation.equivalent_control_time_s": 0.001})
+    assert fast["saturation_fraction_slave"] > 0.1 > on["saturation_fraction_slave"]
+    assert fast["contact_deviation_rms_m"] > off["contact_deviation_rms_m"]
