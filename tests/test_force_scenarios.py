@@ -126,3 +126,9 @@ def test_the_e17_recursion_at_full_speed_limit_cycles_through_the_slave_dob(cont
     _, _, fast = run("delay-contact-smc", {"compensation.equivalent_control_time_s": 0.001})
     assert fast["saturation_fraction_slave"] > 0.1 > on["saturation_fraction_slave"]
     assert fast["contact_deviation_rms_m"] > off["contact_deviation_rms_m"]
+
+
+def test_force_feedback_needs_the_hand_on_the_handle():
+    sc = bl.load_scenario("delay-step").with_changes({"force.feedback": "delayed"})
+    with pytest.raises(bl.ConfigError, match="force.feedback"):
+        bl.simulate(sc)

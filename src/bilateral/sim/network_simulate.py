@@ -12,7 +12,7 @@ from ..controllers.force_delay import initial_stiffness_state, pack_force_feedba
 from ..controllers.master_drive import pack_master_drive
 from ..controllers.network_position import pack_network_position
 from ..controllers.smc import initial_model_following_state, pack_model_following
-from ..errors import SimulationUnstable
+from ..errors import ConfigError, SimulationUnstable
 from ..network.channel import delivery_plan
 from ..plants.operator import intended_motion
 from . import network_engine as eng
@@ -57,6 +57,9 @@ def _param_column(sc) -> np.ndarray:
         env.position_m, env.stiffness_n_per_m if env.enabled else 0.0,
         env.damping_n_s_per_m if env.enabled else 0.0)
     # force under delay: the master knows where the environment is (§3.2.2)
+    if sc.force.feedback != "none" and not hand:
+        raise ConfigError("force.feedback", f"{sc.force.feedback!r} needs a handle moved by the hand",
+                          "'none' with master_drive.mode = 'reference'; or master_drive.mode = 'hand'")
     col[eng.SMC_P0:eng.SMC_P0 + smc.N_PARAMS] = pack_model_following(sc.compensation, sc.estimators,
                                                                       period)
     col[eng.FORCE_P0:eng.FORCE_P0 + force_delay.N_FORCE_PARAMS] = pack_force_feedback(
