@@ -138,12 +138,12 @@ def run_contact(smc: bool | None, frequency_hz: float, stiffness: float = 2000.0
                 params: ModelFollowingParams | None = None):
     """A DOB-controlled slave (encoder, pseudo-derivative, mass and force-constant mismatch)
     tracks a sine that presses ``2 mm`` into a spring at 0, with the slave law of the network
-    world (``b K_P = 500 1/s²``, ``b K_D = 160 1/s``, velocity filter 300 rad/s: delay-step).
+    world (``b K_P = 500 1/s²``, ``b K_D = 160 1/s``, velocity filter 500 rad/s: delay-step).
 
     ``smc=None`` runs without the spring. Returns ``(t, x, Δx)``, ``Δx = x_v - x`` the
     deviation from the virtual (ideal, environment-free) slave.
     """
-    est = EstimatorParams(velocity_cutoff_rad_s=300.0)
+    est = EstimatorParams(velocity_cutoff_rad_s=500.0)
     dev = Device(est, 1e9, 1e-6, T, initial_position_m=-0.002)
     params = params or ModelFollowingParams()
     mf = ModelFollowing(params.replace(enabled=bool(smc)), est, T, -0.002)
@@ -192,7 +192,7 @@ def test_compensation_reduces_the_contact_deviation_and_more_with_a_stiffer_erro
     # delay-contact-smc checks the order of magnitude in the full network world.
     thesis = ModelFollowingParams()                                   # α = 5, λ = 10, T_c = 10 ms
     stiff = ModelFollowingParams(position_weight_1_per_s=10.0, decay_rate_1_per_s=50.0,
-                                 equivalent_control_time_s=0.007)
+                                 equivalent_control_time_s=0.005)      # the presets' gains
     uncompensated = contact_deviation(thesis, False)
     assert uncompensated > 5e-6                                      # microns at 6 mm/s
     ratio_thesis = uncompensated / contact_deviation(thesis, True)
