@@ -22,7 +22,7 @@ import tomllib
 from dataclasses import dataclass, field
 from typing import Any
 
-from .._params import allowed_text
+from .._params import allowed_text, check_value
 from ..errors import ConfigError
 from .worlds import WORLDS, World
 
@@ -206,7 +206,11 @@ class Scenario:
         no other field depends on the seed (``simulate(sc, batch=1000)`` makes a
         thousand of these).
         """
-        sim = dataclasses.replace(self.sections["sim"], seed=seed)
+        old = self.sections["sim"]
+        meta = next(f for f in dataclasses.fields(old) if f.name == "seed")
+        sim = object.__new__(type(old))
+        sim.__dict__.update(old.__dict__)
+        object.__setattr__(sim, "seed", check_value("sim.seed", seed, meta.default, meta.metadata))
         new = object.__new__(Scenario)
         for key in (*DESCRIPTIVE, "world"):
             object.__setattr__(new, key, getattr(self, key))

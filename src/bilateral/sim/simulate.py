@@ -127,7 +127,8 @@ def assemble(scenarios: list) -> dict[str, Any]:
     rows_x, rows_v, row_of = [], [], np.zeros(len(scenarios), dtype=np.int64)
     for b, sc in enumerate(scenarios):
         op = sc.operator
-        key = (op, sc.sim.seed if op.intent == "random" else None)
+        # by identity (cheap; the copies of a batch share one object), then by seed if random
+        key = (id(op), sc.sim.seed if op.intent == "random" else None)
         if key not in keys:
             keys[key] = len(rows_x)
             xi, vi = intended_motion(op, t, sc.sim.seed)
