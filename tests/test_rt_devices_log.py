@@ -165,32 +165,45 @@ def test_cli_errors_are_one_line(tmp_path, capsys):
     assert h.config(scenario="delay-step").digest().hex() in shown
 
 
-def test_network_run_logs_give_the_simulators_signals_and_metrics(tmp_path):
+@pytest.mark.parametrize("preset, seconds, extra", [
+    ("delay-step", 2.0, ()),
+    # the slave reaches the wall at 3 mm after about 5.5 s
+    ("teleop-delay", 7.0, ("f_s_delayed", "f_s_used", "k_hat", "x_virtual", "sigma", "u_smc")),
+])
+def test_network_run_logs_give_the_simulators_signals_and_metrics(tmp_path, preset, seconds, extra):
     from bilateral.realtime.run import incoming_schedule, log_header
 
-    cfg = h.config({"sim.duration_s": 2.0}, {"realtime.soft_start_s": 0.0}, scenario="delay-step")
+    cfg = h.config({"sim.duration_s": seconds}, {"realtime.soft_start_s": 0.0}, scenario=preset)
     logs = {}
     p = h.pair(cfg, incoming_schedule(cfg, "slave"), incoming_schedule(cfg, "master"))
     for role, side in (("master", p.master), ("slave", p.slave)):
+        # a fake clock ticks far faster than 1 kHz: give the writer room for the whole run
+        # (a writer that falls behind drops records rather than block the loop)
         logs[role] = side.log = LogWriter(tmp_path / f"{role}.log",
                                           log_header(role, cfg, side.controller, h.SESSION, "fake"),
-                                          100, fsync=False)
-    p.run_until(2.0 - cfg.period_s)
+                                          100, n_blocks=int(seconds * 10) + 2, fsync=False)
+    p.run_until(seconds - cfg.period_s)
     for log in logs.values():
         log.close()
     traj, _ = logs_to_trajectory(tmp_path)
     sim = bl.simulate(cfg.scenario)
     n = traj.t.size
-    for name in ("x_m", "x_s", "x_hat", "v_hat", "tau_nw_hat", "i_c", "x_d", "v_d", "i_rx"):
+    for name in ("x_m", "x_s", "x_hat", "v_hat", "tau_nw_hat", "i_c", "x_d", "v_d", "i_rx",
+                 *extra):
         np.testing.assert_array_equal(traj[name][0], sim[name][0][:n], err_msg=name)
     for name in ("age_meas", "age_ctrl"):
         np.testing.assert_allclose(traj[name][0], sim[name][0][:n], atol=1e-9, err_msg=name)
     assert np.all(traj["recorded_m"] == 1) and np.all(traj["recorded_s"] == 1)
+    assert logs["master"].dropped == 0 and logs["slave"].dropped == 0
     sc = cfg.scenario
     got = sc.spec.entry("metrics")(traj, [sc])
-    want = sc.spec.entry("metrics")(sim.select(0), [sc])
+    # the same ticks: the simulation has one more sample, at t = duration
+    sim_n = bl.Trajectory(sim.t[:n], {k: v[:, :n] for k, v in sim.signals.items()})
+    want = sc.spec.entry("metrics")(sim_n, [sc])
     for name in ("tracking_error_rms_m", "prediction_error_rms_m", "static_position_ratio"):
-        np.testing.assert_allclose(got[name], want[name], rtol=1e-3, err_msg=name)
+        np.testing.assert_allclose(got[name], want[name], rtol=1e-9, err_msg=name)
+    if extra:
+        assert np.abs(sim["f_s_used"][0][:n]).max() > 0  # the force loop was exercised
 
 
 def test_skipped_ticks_are_interpolated_and_marked(tmp_path):

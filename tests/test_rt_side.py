@@ -275,11 +275,16 @@ def test_fifo_refusal_is_reported_or_raised(monkeypatch):
         enter_realtime("fifo", 80, lock_memory=False)
 
 
-@pytest.mark.parametrize("preset, seconds", [("delay-step", 2.0), ("delay-human", 4.0)])
-def test_network_world_pair_reproduces_the_network_simulator_bit_for_bit(preset, seconds):
+NETWORK_PRESETS = sorted(sc.name for sc in bl.list_scenarios() if sc.world == "network")
+
+
+@pytest.mark.parametrize("preset", NETWORK_PRESETS)
+def test_network_world_pair_reproduces_the_network_simulator_bit_for_bit(preset):
     # the emulated network uses the simulator's schedules (same seeds), a packet due at a
-    # tick is used at that tick, and both sides run the simulator's kernels: with the soft
-    # start off, the two processes' trajectories ARE the simulation
+    # tick is used at that tick, and both sides run the simulator's kernels (position
+    # control, network DOB, model-following compensation, force feedback, stiffness
+    # adaptation): with the soft start off, the two sides' trajectories ARE the simulation
+    seconds = min(4.0, bl.load_scenario(preset).sim.duration_s)
     cfg = h.config({"sim.duration_s": seconds}, {"realtime.soft_start_s": 0.0}, scenario=preset)
     p = _delayed_pair(cfg)
     r = h.record(p, seconds - cfg.period_s)

@@ -14,6 +14,7 @@ import numpy as np
 from ..network.delay import packet_schedule, stale_arrivals
 from ..sim.network_simulate import CONTROL_STREAM, MEASUREMENT_STREAM
 from ..sim.trajectory import Trajectory
+from . import force_delay_metrics
 
 SETTLING_BAND = 0.05   # settled: within 5 % of the step size of the final value
 FINAL_FRACTION = 0.1   # the final value is the mean over the last 10 % of the run
@@ -51,6 +52,10 @@ DESCRIPTIONS = {
     "stale_arrivals_control": "control copies that arrived but were not used (duplicates, overtaken)",
     "stale_arrivals_measurement": "measurement copies that arrived but were not used",
 }
+
+# contact and force under delay (thesis §3.1.4-3.2)
+UNITS.update(force_delay_metrics.UNITS)
+DESCRIPTIONS.update(force_delay_metrics.DESCRIPTIONS)
 
 
 def _shifted(x: np.ndarray, n: int) -> np.ndarray:
@@ -121,7 +126,7 @@ def network_metrics(traj: Trajectory, scenarios: list) -> dict[str, np.ndarray]:
     """Metrics per batch element (see ``DESCRIPTIONS``)."""
     t = traj.t
     period = t[1] - t[0] if t.shape[0] > 1 else scenarios[0].sim.period_s
-    names = list(UNITS)
+    names = [n for n in UNITS if n not in force_delay_metrics.UNITS]
     out = {name: np.full(len(scenarios), np.nan) for name in names}
     for b, sc in enumerate(scenarios):
         d_c = effective_control_delay_s(traj, b, sc)
@@ -152,4 +157,5 @@ def network_metrics(traj: Trajectory, scenarios: list) -> dict[str, np.ndarray]:
             out[f"stale_arrivals_{key}"][b] = float(stale_arrivals(sched, n_ticks).sum())
         i_max = sc.slave.max_force_n / sc.estimators.nominal_force_constant_n_per_a
         out["saturation_fraction_slave"][b] = np.mean(np.abs(traj["i_s"][b]) >= i_max * (1 - 1e-9))
+    out.update(force_delay_metrics.force_delay_metrics(traj, scenarios))
     return out

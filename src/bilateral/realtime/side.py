@@ -163,7 +163,8 @@ class Side:
     def tick(self, k: int, now: float, lateness_s: float = 0.0) -> None:
         """Run tick ``k`` woken at ``now`` (local clock, s), ``lateness_s`` after its deadline."""
         link = self.link
-        if link.poll(now):
+        fresh = link.poll(now) > 0
+        if fresh:
             self.watchdog.feed(now)
         causes = self._causes(now)
 
@@ -189,12 +190,16 @@ class Side:
         if self.mode == RUN:
             soft = self.rt.soft_start_s
             ramp = 1.0 if soft <= 0.0 else min(1.0, (now - self.t_first_data) / soft)
-            a_ref = controller.acceleration(k, x, v, f_hat, self.remote, has_remote)
+            a_ref = controller.acceleration(k, x, v, f_hat, self.remote, has_remote, fresh)
             current = self.estimator.actuate(a_ref) * ramp if controller.powered else 0.0
+            if not math.isfinite(current):
+                current = 0.0
+            controller.commit(current, d_hat)
         elif self.mode == WAIT:
             # no current yet, but a controller with state keeps it current (and may have
             # something to send)
-            controller.acceleration(k, x, v, f_hat, self.remote, has_remote)
+            controller.acceleration(k, x, v, f_hat, self.remote, has_remote, fresh)
+            controller.commit(0.0, d_hat)
         elif self.mode == SAFE_RAMP:
             span = self.rt.safe_ramp_s
             ramp = 0.0 if span <= 0.0 else max(0.0, 1.0 - (now - self.t_safe) / span)
