@@ -90,12 +90,16 @@ def plot(path: Path, quiet: bool = False) -> int:
     except (FileNotFoundError, ValueError) as err:
         raise ConfigError("path", str(err), "a real-time run folder or a master/slave .log") from None
     folder = path if path.is_dir() else path.parent
+    # the whole run (waiting, ramps) is saved; the world's metrics and figures see the
+    # scenario's own grid, 0 .. duration, as a simulation of it would
     written = traj.save(folder, formats=("npz", "csv"))
     scenario = Scenario.from_toml(traj.scenario_toml[0]) if traj.scenario_toml[0] else None
     metrics = {}
     if scenario is not None and traj.t.size > 1:
-        metrics = scenario.spec.entry("metrics")(traj, [scenario])
-        written += scenario.spec.entry("figures")(traj, folder, scenario)
+        n_ticks = int(round(scenario.sim.duration_s / scenario.sim.period_s)) + 1
+        run, _ = logs_to_trajectory(path, n_ticks)
+        metrics = scenario.spec.entry("metrics")(run, [scenario])
+        written += scenario.spec.entry("figures")(run, folder, scenario)
     written += realtime_figures(traj, folder)
     if not quiet:
         from ..cli import _format_table

@@ -68,8 +68,14 @@ def _side_fields(header: dict) -> dict[str, str]:
     return out
 
 
-def logs_to_trajectory(path: str | Path) -> tuple[Trajectory, dict]:
-    """Join the logs of a run into a single-run Trajectory; returns it and the headers by role."""
+def logs_to_trajectory(path: str | Path, n_ticks: int | None = None) -> tuple[Trajectory, dict]:
+    """Join the logs of a run into a single-run Trajectory; returns it and the headers by role.
+
+    ``n_ticks``: put the trajectory on ticks ``0 .. n_ticks - 1``, the grid of a
+    simulation of the same scenario (values before a side's first or after its
+    last record are held, and marked not recorded); default: the ticks both logs
+    cover.
+    """
     logs = find_logs(path)
     data = {role: read_log(p) for role, p in logs.items()}
     lo, hi = -np.inf, np.inf
@@ -80,7 +86,7 @@ def logs_to_trajectory(path: str | Path) -> tuple[Trajectory, dict]:
         lo, hi = max(lo, k[0]), min(hi, k[-1])
     if hi < lo:
         raise ValueError("the logs have no tick in common")
-    ks = np.arange(int(lo), int(hi) + 1)
+    ks = np.arange(int(lo), int(hi) + 1) if n_ticks is None else np.arange(int(n_ticks))
     any_header = next(iter(data.values()))[0]
     period = float(any_header["period_s"])
     wanted = dict(SIGNAL_MAP)
