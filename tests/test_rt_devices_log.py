@@ -247,3 +247,17 @@ def test_realtime_config_file_and_dotted_changes(tmp_path):
     path.write_text("[realtime]\nwatchdog_timeout = 1\n")
     with pytest.raises(ConfigError, match="realtime.watchdog_timeout"):
         build_config("bilateral-free-contact", {}, path)
+
+
+def test_recorded_intent_is_also_the_network_masters_reference(tmp_path):
+    from bilateral.realtime.controllers import make_side_controller
+
+    path = tmp_path / "ref.csv"
+    path.write_text("0,0\n1,0.001\n2,0.001\n")
+    cfg = h.config({"sim.duration_s": 2.0}, {"realtime.operator_source": "file",
+                                              "realtime.operator_file": str(path)},
+                   scenario="delay-step")
+    master = make_side_controller(cfg, "master")
+    dev = SimulatedDevice(cfg, "master")
+    np.testing.assert_array_equal(master.x_ref, dev.intent_x)
+    assert master.x_ref[1000] == pytest.approx(0.001)

@@ -123,11 +123,12 @@ class NetworkPositionMaster:
     REMOTE_NAMES = ("x_d", "v_d", "f_s_delayed")
     AGE_NAME = "age_meas"
 
-    def __init__(self, scenario) -> None:
+    def __init__(self, scenario, operator_file: str = "") -> None:
         from ..controllers import force_delay
         from ..controllers import network_position as npc
         from ..controllers.master_drive import pack_master_drive
         from ..plants.operator import intended_motion
+        from .devices import load_recorded_intent
 
         period = scenario.sim.period_s
         est = scenario.estimators
@@ -153,7 +154,11 @@ class NetworkPositionMaster:
             scenario.adaptation, period, wall + force.wall_position_error_m)[:, None])
         self.Sa = np.ascontiguousarray(initial_stiffness_state(scenario.adaptation))
         n = int(round(scenario.sim.duration_s / period)) + 2
-        x_ref, v_ref = intended_motion(scenario.operator, np.arange(n) * period, scenario.sim.seed)
+        t = np.arange(n) * period
+        # the reference a position-controlled master follows: the scenario's intended motion,
+        # or the recorded one (realtime.operator_source = 'file')
+        x_ref, v_ref = (load_recorded_intent(operator_file, t) if operator_file
+                        else intended_motion(scenario.operator, t, scenario.sim.seed))
         self.x_ref = np.ascontiguousarray(x_ref)
         self.v_ref = np.ascontiguousarray(v_ref)
         self.i_c = 0.0
@@ -258,6 +263,9 @@ def make_side_controller(config, role: str):
     if sc.world == "bilateral":
         return BilateralSide(sc.controller, sc.estimators.nominal_mass_kg, role)
     if sc.world == "network":
-        return NetworkPositionMaster(sc) if role == "master" else NetworkPositionSlave(sc)
+        if role == "slave":
+            return NetworkPositionSlave(sc)
+        rt = config.realtime
+        return NetworkPositionMaster(sc, rt.operator_file if rt.operator_source == "file" else "")
     raise ConfigError("world", f"no real-time side controller for world {sc.world!r}",
                       "bilateral, network")
