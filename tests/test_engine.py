@@ -105,3 +105,19 @@ def test_unstable_element_of_a_batch_is_named_and_the_rest_kept(base):
     for name in err.trajectory.names:
         assert np.isfinite(err.trajectory[name][0][t < err.time_s]).all(), name
         assert np.isnan(err.trajectory[name][1][t > err.time_s + 0.01]).all(), name
+
+
+def test_chunks_mixing_functional_observer_and_pseudo_derivative_equal_single_runs(base):
+    # the engine runs the functional observer only in chunks where some element selects it;
+    # an element that does not must not notice whether its chunk ran it
+    sc = base.with_changes({"sim.duration_s": 0.2})
+    n = engine.LANES + 2
+    sources = ["functional_observer" if b in (1, engine.LANES) else "pseudo_derivative"
+               for b in range(n)]
+    out = bl.simulate(sc, sweep={"estimators.velocity_source": sources})
+    for b in (0, 1, engine.LANES, n - 1):
+        single = bl.simulate(sc.with_changes({"estimators.velocity_source": sources[b],
+                                              "sim.seed": sc.sim.seed + b}))
+        for name in single.names:
+            np.testing.assert_array_equal(out[name][b], single[name][0], err_msg=f"{name}[{b}]")
+    assert not np.array_equal(out["v_s_hat"][0], out["v_s_hat"][1])

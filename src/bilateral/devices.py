@@ -54,10 +54,12 @@ N_PARAMS = P_FO_D0 + fo.N_COEFFS
 # state rows (S_TAU_HAT: the disturbance estimate compensated, S_TAU_DOB: the DOB's own)
 S_X_PREV, S_V_PD, S_V_PREV, S_TAU_HAT, S_F_HAT, S_I_PREV = 0, 1, 2, 3, 4, 5
 S_FO_V_Y1, S_FO_V_Y2, S_FO_D_Y1, S_FO_D_Y2, S_TAU_DOB = 6, 7, 8, 9, 10
-N_STATE = 11
+# the functional observer's outputs of this sample, read by the selection in device_sense_estimates
+S_FO_V, S_FO_D = 11, 12
+N_STATE = 13
 STATE_FIELDS = ("x_enc_prev", "v_pseudo_derivative", "v_prev", "tau_hat", "f_hat", "i_prev",
                 "fobs_velocity_y1", "fobs_velocity_y2", "fobs_disturbance_y1", "fobs_disturbance_y2",
-                "tau_dob")
+                "tau_dob", "fobs_velocity", "fobs_disturbance")
 
 
 @dataclass(frozen=True)
@@ -177,18 +179,26 @@ def device_sense(P, p0, S, s0, b, x_true, v_true):
 
     Notes
     -----
-    Order: ``x[k] = Q(x)``; the pseudo-derivative and the functional observer
-    (velocity and disturbance configurations, from ``x[k]`` and ``i[k-1]``, thesis
-    §2.4) both run; ``v[k]`` = pseudo-derivative, exact, or functional observer
-    (``velocity_source``); ``tau_dob[k]`` from ``i[k-1]`` and ``v[k] - v[k-1]`` (DOB);
-    ``tau_hat[k]`` = DOB or functional observer (``disturbance_source``); ``f_hat[k]``
-    as the DOB with the known friction and gravity removed (RFOB).
+    :func:`device_functional_observer` then :func:`device_sense_estimates`. A
+    batched loop may run the first only when some element selects the
+    functional observer (its outputs are otherwise unused), with identical
+    results.
+    """
+    device_functional_observer(P, p0, S, s0, b, x_true)
+    return device_sense_estimates(P, p0, S, s0, b, x_true, v_true)
+
+
+@njit(inline="always", cache=True)
+def device_functional_observer(P, p0, S, s0, b, x_true):
+    """The functional observer's velocity and disturbance configurations (thesis §2.4).
+
+    From the encoder reading ``x[k] = Q(x)``, ``x[k-1]`` and ``i[k-1]``; stores
+    the two outputs in rows ``S_FO_V``, ``S_FO_D`` for
+    :func:`device_sense_estimates`, which must run after it in the same sample.
     """
     x_enc = quantise(x_true, P[p0 + P_RESOLUTION, b])
     x_prev = S[s0 + S_X_PREV, b]
     i_prev = S[s0 + S_I_PREV, b]
-    v_pd = pseudo_derivative_step(P[p0 + P_VEL_POLE, b], P[p0 + P_VEL_GAIN, b], S[s0 + S_V_PD, b],
-                                  x_enc, x_prev)
     v_fo, v_y1, v_y2 = fo.functional_observer_update(
         P[p0 + P_FO_V0 + fo.C_POLE, b], P[p0 + P_FO_V0 + fo.C_GAIN, b],
         P[p0 + P_FO_V0 + fo.C_F1_I, b], P[p0 + P_FO_V0 + fo.C_F1_X, b],
@@ -201,15 +211,45 @@ def device_sense(P, p0, S, s0, b, x_true, v_true):
         P[p0 + P_FO_D0 + fo.C_F2_I, b], P[p0 + P_FO_D0 + fo.C_F2_X, b],
         P[p0 + P_FO_D0 + fo.C_OUT_I, b], P[p0 + P_FO_D0 + fo.C_OUT_X, b],
         S[s0 + S_FO_D_Y1, b], S[s0 + S_FO_D_Y2, b], x_enc, x_prev, i_prev)
+    S[s0 + S_FO_V_Y1, b] = v_y1
+    S[s0 + S_FO_V_Y2, b] = v_y2
+    S[s0 + S_FO_D_Y1, b] = d_y1
+    S[s0 + S_FO_D_Y2, b] = d_y2
+    S[s0 + S_FO_V, b] = v_fo
+    S[s0 + S_FO_D, b] = d_fo
+
+
+@njit(inline="always", cache=True)
+def uses_functional_observer(P, p0, b):
+    """Whether element ``b`` of this device selects the functional observer for anything."""
+    return (P[p0 + P_FOBS_VELOCITY, b] > 0.5) | (P[p0 + P_FOBS_DISTURBANCE, b] > 0.5)
+
+
+@njit(inline="always", cache=True)
+def device_sense_estimates(P, p0, S, s0, b, x_true, v_true):
+    """Encoder, pseudo-derivative, DOB and RFOB, and the choice of velocity and disturbance.
+
+    Order: ``x[k] = Q(x)``; ``v[k]`` = pseudo-derivative, exact, or the functional
+    observer's (``velocity_source``; rows written by :func:`device_functional_observer`
+    this sample); ``tau_dob[k]`` from ``i[k-1]`` and ``v[k] - v[k-1]`` (DOB);
+    ``tau_hat[k]`` = DOB or functional observer (``disturbance_source``);
+    ``f_hat[k]`` as the DOB with the known friction and gravity removed (RFOB).
+    Returns ``x_enc, v, tau_hat, f_hat`` as :func:`device_sense`.
+    """
+    x_enc = quantise(x_true, P[p0 + P_RESOLUTION, b])
+    x_prev = S[s0 + S_X_PREV, b]
+    i_prev = S[s0 + S_I_PREV, b]
+    v_pd = pseudo_derivative_step(P[p0 + P_VEL_POLE, b], P[p0 + P_VEL_GAIN, b], S[s0 + S_V_PD, b],
+                                  x_enc, x_prev)
     exact = P[p0 + P_EXACT_VELOCITY, b]
-    v_est = v_fo if P[p0 + P_FOBS_VELOCITY, b] > 0.5 else v_pd
+    v_est = S[s0 + S_FO_V, b] if P[p0 + P_FOBS_VELOCITY, b] > 0.5 else v_pd
     v = v_true if exact > 0.5 else v_est
     kn = P[p0 + P_KN, b]
     mn = P[p0 + P_MN, b]
     period = P[p0 + P_PERIOD, b]
     v_prev = S[s0 + S_V_PREV, b]
     tau_dob = dob_update(P[p0 + P_DOB_POLE, b], kn, mn, period, S[s0 + S_TAU_DOB, b], i_prev, v, v_prev)
-    tau_hat = d_fo if P[p0 + P_FOBS_DISTURBANCE, b] > 0.5 else tau_dob
+    tau_hat = S[s0 + S_FO_D, b] if P[p0 + P_FOBS_DISTURBANCE, b] > 0.5 else tau_dob
     known = known_friction(P[p0 + P_KNOWN_VISCOUS, b], P[p0 + P_KNOWN_COULOMB, b],
                            P[p0 + P_COULOMB_VEL, b], v)
     f_hat = rfob_update(P[p0 + P_RFOB_POLE, b], kn, mn, period, S[s0 + S_F_HAT, b], i_prev, v, v_prev,
@@ -219,10 +259,6 @@ def device_sense(P, p0, S, s0, b, x_true, v_true):
     S[s0 + S_V_PREV, b] = v
     S[s0 + S_TAU_HAT, b] = tau_hat
     S[s0 + S_F_HAT, b] = f_hat
-    S[s0 + S_FO_V_Y1, b] = v_y1
-    S[s0 + S_FO_V_Y2, b] = v_y2
-    S[s0 + S_FO_D_Y1, b] = d_y1
-    S[s0 + S_FO_D_Y2, b] = d_y2
     S[s0 + S_TAU_DOB, b] = tau_dob
     return x_enc, v, tau_hat, f_hat
 

@@ -4,8 +4,8 @@ One function, :func:`run_bilateral`, holds the fixed order in which a sample is
 processed. For sample ``k`` (time ``t_k = k T``)::
 
     1. operator   the intended motion x_int[k], v_int[k] (generated beforehand)
-    2. master     encoder, velocity, DOB, RFOB              (device_sense)
-    3. slave      encoder, velocity, DOB, RFOB              (device_sense)
+    2. master     encoder, velocity, DOB, RFOB              (device_sense: the functional
+    3. slave      encoder, velocity, DOB, RFOB               observer, if used, then the rest)
     4. controller Table 2.1 -> a_m_ref, a_s_ref             (bilateral_accelerations)
     5. actuation  DOB compensation, saturation -> i_m, i_s  (device_actuate)
     6. record     the signals at t_k
@@ -32,7 +32,12 @@ from numba import njit, prange
 from .. import devices
 from ..controllers import bilateral
 from ..controllers.bilateral import bilateral_accelerations
-from ..devices import device_actuate, device_sense
+from ..devices import (
+    device_actuate,
+    device_functional_observer,
+    device_sense_estimates,
+    uses_functional_observer,
+)
 from ..plants.environment import wall_force
 from ..plants.motor import motor_substep
 from ..plants.operator import hand_force
@@ -163,6 +168,11 @@ def _run_chunk(P, S, intent_x, intent_v, intent_row, period_s, n_sub, record_eve
     for r in range(N_S):
         for i in range(lanes):
             s[r, i] = S[r, lo + (i if i < width else width - 1)]
+    # the functional observer runs only in chunks where some element selects it: its
+    # outputs are unused otherwise, and it costs about 7 % of the loop
+    with_fobs = False
+    for i in range(lanes):
+        with_fobs |= uses_functional_observer(p, DEV_M_P0, i) | uses_functional_observer(p, DEV_S_P0, i)
     k_done = k_end - 1
     for k in range(k_start, k_end):
         # 1: operator intent at t_k
@@ -170,11 +180,15 @@ def _run_chunk(P, S, intent_x, intent_v, intent_row, period_s, n_sub, record_eve
             s[X_INT, i] = intent_x[src[i], k]
             s[V_INT, i] = intent_v[src[i], k]
         # 2-5: sensing, control, actuation
+        if with_fobs:
+            for i in range(lanes):
+                device_functional_observer(p, DEV_M_P0, s, DEV_M_S0, i, s[X_M, i])
+                device_functional_observer(p, DEV_S_P0, s, DEV_S_S0, i, s[X_S, i])
         for i in range(lanes):
-            x_m_enc, v_m_hat, d_m, f_m = device_sense(p, DEV_M_P0, s, DEV_M_S0, i,
-                                                      s[X_M, i], s[V_M, i])
-            x_s_enc, v_s_hat, d_s, f_s = device_sense(p, DEV_S_P0, s, DEV_S_S0, i,
-                                                      s[X_S, i], s[V_S, i])
+            x_m_enc, v_m_hat, d_m, f_m = device_sense_estimates(p, DEV_M_P0, s, DEV_M_S0, i,
+                                                                s[X_M, i], s[V_M, i])
+            x_s_enc, v_s_hat, d_s, f_s = device_sense_estimates(p, DEV_S_P0, s, DEV_S_S0, i,
+                                                                s[X_S, i], s[V_S, i])
             a_m, a_s = bilateral_accelerations(p, CTRL_P0, i, x_m_enc, v_m_hat, f_m,
                                                x_s_enc, v_s_hat, f_s)
             device_actuate(p, DEV_M_P0, s, DEV_M_S0, i, a_m)
