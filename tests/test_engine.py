@@ -110,7 +110,7 @@ def test_unstable_element_of_a_batch_is_named_and_the_rest_kept(base):
 def test_chunks_mixing_functional_observer_and_pseudo_derivative_equal_single_runs(base):
     # the engine runs the functional observer only in chunks where some element selects it;
     # an element that does not must not notice whether its chunk ran it
-    sc = base.with_changes({"sim.duration_s": 0.2})
+    sc = base.with_changes({"sim.duration_s": 1.3})  # the master breaks away at about 1.02 s
     n = engine.LANES + 2
     sources = ["functional_observer" if b in (1, engine.LANES) else "pseudo_derivative"
                for b in range(n)]
