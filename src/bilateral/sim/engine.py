@@ -38,16 +38,16 @@ from ..devices import (
     device_sense_estimates,
     uses_functional_observer,
 )
-from ..plants.environment import wall_force
-from ..plants.motor import motor_substep
-from ..plants.operator import hand_force
-
-# rows of one motor's true parameters (M_INV_MASS: 1 / moving mass, hand included)
-M_INV_MASS, M_K, M_VISCOUS, M_COULOMB, M_STATIC, M_STICK_V, M_GRAVITY = range(7)
-N_MOTOR = 7
-# rows of the operator and the wall
-O_MASS, O_STIFFNESS, O_DAMPING = range(3)
-W_POSITION, W_STIFFNESS, W_DAMPING = range(3)
+from ._shared import (
+    FINITE,
+    N_MOTOR,
+    POSITION,
+    VELOCITY,
+    any_violation,
+    first_violation,
+    hand_master_substep,
+    wall_slave_substep,
+)
 
 # parameter layout
 MOTOR_M_P0 = 0
@@ -90,6 +90,7 @@ R_FOP, R_FENV = SIGNALS.index("f_op"), SIGNALS.index("f_env")
 HEALTH_SIGNALS = ("x_m", "x_s", "v_m", "v_s", "d_m_hat", "d_s_hat", "f_m_hat", "f_s_hat")
 _HEALTH_ROWS = (X_M, X_S, V_M, V_S, DEV_M_S0 + devices.S_TAU_HAT, DEV_S_S0 + devices.S_TAU_HAT,
                 DEV_M_S0 + devices.S_F_HAT, DEV_S_S0 + devices.S_F_HAT)
+_HEALTH_KINDS = (POSITION, POSITION, VELOCITY, VELOCITY, FINITE, FINITE, FINITE, FINITE)
 
 # Lanes of one vector chunk. A compile-time constant, so that the chunk's private
 # (rows, LANES) arrays have constant row strides: LLVM then sees every row at a
@@ -116,32 +117,6 @@ def allocate_record(n_signals, n_records, batch):
     simulation itself.
     """
     return np.empty((n_signals, n_records, batch))
-
-
-@njit(inline="always", cache=True)
-def _first_violation(S, b, x_limit, v_limit):
-    """Code (1-based index into HEALTH_SIGNALS) and value of the first bad state, (0, 0.0) if none."""
-    # `not (|x| <= limit)` is also true for NaN; estimates must only stay finite
-    for code in range(len(_HEALTH_ROWS)):
-        value = S[_HEALTH_ROWS[code], b]
-        limit = x_limit if code < 2 else (v_limit if code < 4 else np.inf)
-        if not abs(value) <= limit:
-            return code + 1, value
-    return 0, 0.0
-
-
-@njit(inline="always", cache=True)
-def _any_violation(s, i, x_limit, v_limit):
-    """Whether lane ``i`` violates a health limit (straight-line code: it vectorises)."""
-    bad = not (abs(s[X_M, i]) <= x_limit)
-    bad |= not (abs(s[X_S, i]) <= x_limit)
-    bad |= not (abs(s[V_M, i]) <= v_limit)
-    bad |= not (abs(s[V_S, i]) <= v_limit)
-    bad |= not (abs(s[DEV_M_S0 + devices.S_TAU_HAT, i]) <= np.inf)
-    bad |= not (abs(s[DEV_S_S0 + devices.S_TAU_HAT, i]) <= np.inf)
-    bad |= not (abs(s[DEV_M_S0 + devices.S_F_HAT, i]) <= np.inf)
-    bad |= not (abs(s[DEV_S_S0 + devices.S_F_HAT, i]) <= np.inf)
-    return bad
 
 
 @njit(inline="always", cache=True)
@@ -213,30 +188,15 @@ def _run_chunk(P, S, intent_x, intent_v, intent_row, period_s, n_sub, record_eve
         for j in range(n_sub):
             for i in range(lanes):
                 v_int = s[V_INT, i]
-                x_int = s[X_INT, i] + v_int * (j * dt)
-                x_m = s[X_M, i]
-                v_m = s[V_M, i]
-                f_spring = hand_force(p[OPER_P0 + O_STIFFNESS, i], p[OPER_P0 + O_DAMPING, i],
-                                      x_int, v_int, x_m, v_m)
-                x_m, v_m, acc_m = motor_substep(
-                    p[MOTOR_M_P0 + M_INV_MASS, i], p[MOTOR_M_P0 + M_K, i],
-                    p[MOTOR_M_P0 + M_VISCOUS, i], p[MOTOR_M_P0 + M_COULOMB, i],
-                    p[MOTOR_M_P0 + M_STATIC, i], p[MOTOR_M_P0 + M_STICK_V, i],
-                    p[MOTOR_M_P0 + M_GRAVITY, i], s[DEV_M_S0 + devices.S_I_PREV, i],
-                    f_spring, x_m, v_m, dt)
-                s[F_OP_SUM, i] += f_spring - p[OPER_P0 + O_MASS, i] * acc_m
+                x_m, v_m, f_op = hand_master_substep(
+                    p, MOTOR_M_P0, OPER_P0, i, s[DEV_M_S0 + devices.S_I_PREV, i],
+                    s[X_INT, i] + v_int * (j * dt), v_int, s[X_M, i], s[V_M, i], dt)
+                s[F_OP_SUM, i] += f_op
                 s[X_M, i] = x_m
                 s[V_M, i] = v_m
-                x_s = s[X_S, i]
-                v_s = s[V_S, i]
-                f_env = wall_force(p[WALL_P0 + W_POSITION, i], p[WALL_P0 + W_STIFFNESS, i],
-                                   p[WALL_P0 + W_DAMPING, i], x_s, v_s)
-                x_s, v_s, acc_s = motor_substep(
-                    p[MOTOR_S_P0 + M_INV_MASS, i], p[MOTOR_S_P0 + M_K, i],
-                    p[MOTOR_S_P0 + M_VISCOUS, i], p[MOTOR_S_P0 + M_COULOMB, i],
-                    p[MOTOR_S_P0 + M_STATIC, i], p[MOTOR_S_P0 + M_STICK_V, i],
-                    p[MOTOR_S_P0 + M_GRAVITY, i], s[DEV_S_S0 + devices.S_I_PREV, i],
-                    -f_env, x_s, v_s, dt)
+                x_s, v_s, f_env = wall_slave_substep(
+                    p, MOTOR_S_P0, WALL_P0, i, s[DEV_S_S0 + devices.S_I_PREV, i],
+                    s[X_S, i], s[V_S, i], dt)
                 s[F_ENV_SUM, i] += f_env
                 s[X_S, i] = x_s
                 s[V_S, i] = v_s
@@ -247,11 +207,11 @@ def _run_chunk(P, S, intent_x, intent_v, intent_row, period_s, n_sub, record_eve
                 out[R_FENV, k_rec, lo + i] = s[F_ENV_SUM, i] / n_sub
         bad = False
         for i in range(lanes):
-            bad |= _any_violation(s, i, x_limit, v_limit)
+            bad |= any_violation(s, i, _HEALTH_ROWS, _HEALTH_KINDS, x_limit, v_limit)
         if bad:
             failed = False
             for i in range(width):
-                code, value = _first_violation(s, i, x_limit, v_limit)
+                code, value = first_violation(s, i, _HEALTH_ROWS, _HEALTH_KINDS, x_limit, v_limit)
                 if code != 0 and fail_code[lo + i] == 0:
                     fail_code[lo + i] = code
                     fail_step[lo + i] = k

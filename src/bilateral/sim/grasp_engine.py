@@ -39,12 +39,17 @@ from ..controllers import grasping
 from ..controllers.grasping import grasp_accelerations, modelled_grasp_force
 from ..devices import device_actuate, device_sense
 from ..plants.grasped_object import object_force
-from ..plants.motor import motor_substep
+from ._shared import (
+    FINITE,
+    N_MOTOR,
+    POSITION,
+    VELOCITY,
+    any_violation,
+    first_violation,
+    motor_substep_rows,
+)
 from .engine import LANES, MIN_REAL_LANES
 
-# rows of one motor's true parameters (the same order as motor_substep's arguments)
-M_INV_MASS, M_K, M_VISCOUS, M_COULOMB, M_STATIC, M_STICK_V, M_GRAVITY = range(7)
-N_MOTOR = 7
 OBJ_STIFFNESS, OBJ_DAMPING = range(2)
 
 # parameter layout
@@ -89,40 +94,8 @@ R_FOBJ = SIGNALS.index("f_obj")
 HEALTH_SIGNALS = ("x_m", "x_s", "v_m", "v_s", "d_m_hat", "d_s_hat", "f_m_hat", "f_s_hat")
 _HEALTH_ROWS = (X_M, X_S, V_M, V_S, DEV_M_S0 + devices.S_TAU_HAT, DEV_S_S0 + devices.S_TAU_HAT,
                 DEV_M_S0 + devices.S_F_HAT, DEV_S_S0 + devices.S_F_HAT)
+_HEALTH_KINDS = (POSITION, POSITION, VELOCITY, VELOCITY, FINITE, FINITE, FINITE, FINITE)
 
-
-
-@njit(inline="always", cache=True)
-def _first_violation(S, b, x_limit, v_limit):
-    """Code (1-based index into HEALTH_SIGNALS) and value of the first bad state, (0, 0.0) if none."""
-    # `not (|x| <= limit)` is also true for NaN; estimates must only stay finite
-    for code in range(len(_HEALTH_ROWS)):
-        value = S[_HEALTH_ROWS[code], b]
-        limit = x_limit if code < 2 else (v_limit if code < 4 else np.inf)
-        if not abs(value) <= limit:
-            return code + 1, value
-    return 0, 0.0
-
-
-@njit(inline="always", cache=True)
-def _any_violation(s, i, x_limit, v_limit):
-    """Whether lane ``i`` violates a health limit (straight-line code: it vectorises)."""
-    bad = not (abs(s[X_M, i]) <= x_limit)
-    bad |= not (abs(s[X_S, i]) <= x_limit)
-    bad |= not (abs(s[V_M, i]) <= v_limit)
-    bad |= not (abs(s[V_S, i]) <= v_limit)
-    bad |= not (abs(s[DEV_M_S0 + devices.S_TAU_HAT, i]) <= np.inf)
-    bad |= not (abs(s[DEV_S_S0 + devices.S_TAU_HAT, i]) <= np.inf)
-    bad |= not (abs(s[DEV_M_S0 + devices.S_F_HAT, i]) <= np.inf)
-    bad |= not (abs(s[DEV_S_S0 + devices.S_F_HAT, i]) <= np.inf)
-    return bad
-
-
-@njit(inline="always", cache=True)
-def _motor_substep(p, p0, current, applied_force, x, v, i, dt):
-    return motor_substep(p[p0 + M_INV_MASS, i], p[p0 + M_K, i], p[p0 + M_VISCOUS, i],
-                         p[p0 + M_COULOMB, i], p[p0 + M_STATIC, i], p[p0 + M_STICK_V, i],
-                         p[p0 + M_GRAVITY, i], current, applied_force, x, v, dt)
 
 
 @njit(inline="always", cache=True)
@@ -189,10 +162,10 @@ def _run_chunk(P, S, refs, ref_row, n_sub, record_every, x_limit, v_limit, dt,
                 v_s = s[V_S, i]
                 f_obj = object_force(p[OBJ_P0 + OBJ_STIFFNESS, i], p[OBJ_P0 + OBJ_DAMPING, i],
                                      x_m - x_s, v_m - v_s)
-                x_m, v_m, _ = _motor_substep(p, MOTOR_M_P0, s[DEV_M_S0 + devices.S_I_PREV, i],
-                                             -f_obj, x_m, v_m, i, dt)
-                x_s, v_s, _ = _motor_substep(p, MOTOR_S_P0, s[DEV_S_S0 + devices.S_I_PREV, i],
-                                             f_obj, x_s, v_s, i, dt)
+                x_m, v_m, _ = motor_substep_rows(p, MOTOR_M_P0, i, s[DEV_M_S0 + devices.S_I_PREV, i],
+                                                 -f_obj, x_m, v_m, dt)
+                x_s, v_s, _ = motor_substep_rows(p, MOTOR_S_P0, i, s[DEV_S_S0 + devices.S_I_PREV, i],
+                                                 f_obj, x_s, v_s, dt)
                 s[F_OBJ_SUM, i] += f_obj
                 s[X_M, i] = x_m
                 s[V_M, i] = v_m
@@ -204,11 +177,11 @@ def _run_chunk(P, S, refs, ref_row, n_sub, record_every, x_limit, v_limit, dt,
                 out[R_FOBJ, k_rec, lo + i] = s[F_OBJ_SUM, i] / n_sub
         bad = False
         for i in range(lanes):
-            bad |= _any_violation(s, i, x_limit, v_limit)
+            bad |= any_violation(s, i, _HEALTH_ROWS, _HEALTH_KINDS, x_limit, v_limit)
         if bad:
             failed = False
             for i in range(width):
-                code, value = _first_violation(s, i, x_limit, v_limit)
+                code, value = first_violation(s, i, _HEALTH_ROWS, _HEALTH_KINDS, x_limit, v_limit)
                 if code != 0 and fail_code[lo + i] == 0:
                     fail_code[lo + i] = code
                     fail_step[lo + i] = k

@@ -10,15 +10,10 @@ from .. import devices
 from ..controllers import grasping
 from ..errors import SimulationUnstable
 from . import grasp_engine as eng
+from ._shared import motor_rows as _motor_row
 from .engine import allocate_record
 from .simulate import _check_structural
 from .trajectory import Trajectory
-
-
-def _motor_row(m) -> np.ndarray:
-    """True motor parameters in the grasp engine's ``M_*`` row order."""
-    return np.array([1.0 / m.mass_kg, m.force_constant_n_per_a, m.viscous_n_s_per_m, m.coulomb_n,
-                     m.static_n, m.stick_velocity_m_s, m.gravity_n])
 
 
 def _param_column(sc) -> np.ndarray:

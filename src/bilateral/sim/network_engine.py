@@ -49,15 +49,24 @@ from ..controllers.network_position import network_master_step, slave_accelerati
 from ..controllers.smc import model_following_commit, model_following_update
 from ..devices import device_actuate, device_sense
 from ..network.channel import channel_receive, channel_send
-from ..plants.environment import wall_force
-from ..plants.motor import motor_substep
-from ..plants.operator import hand_force
+from ._shared import (  # noqa: F401  (M_* re-exported: the discrete-loop analysis reads them)
+    FINITE,
+    M_COULOMB,
+    M_GRAVITY,
+    M_INV_MASS,
+    M_K,
+    M_STATIC,
+    M_STICK_V,
+    M_VISCOUS,
+    N_MOTOR,
+    POSITION,
+    VELOCITY,
+    first_violation,
+    hand_master_substep,
+    wall_slave_substep,
+)
 
-# rows of one motor's true parameters (M_INV_MASS: 1 / moving mass, hand included)
-M_INV_MASS, M_K, M_VISCOUS, M_COULOMB, M_STATIC, M_STICK_V, M_GRAVITY = range(7)
-N_MOTOR = 7
-O_MASS, O_STIFFNESS, O_DAMPING = range(3)
-W_POSITION, W_STIFFNESS, W_DAMPING = range(3)
+# the motor band's row names (M_*) are those of ._shared, imported above
 
 # parameter layout
 MOTOR_M_P0 = 0
@@ -123,22 +132,9 @@ HEALTH_SIGNALS = ("x_m", "x_s", "v_m", "v_s", "x_hat", "v_hat", "d_m_hat", "d_s_
 _HEALTH_ROWS = (X_M, X_S, V_M, V_S, CTRL_S0 + network_position.S_X_HAT,
                 CTRL_S0 + network_position.S_V_HAT, DEV_M_S0 + devices.S_TAU_HAT,
                 DEV_S_S0 + devices.S_TAU_HAT, CTRL_S0 + network_position.S_TAU_NW)
-# which limit applies: 0 position, 1 velocity, 2 finite only
-_HEALTH_KIND = (0, 0, 1, 1, 0, 1, 2, 2, 2)
+_HEALTH_KINDS = (POSITION, POSITION, VELOCITY, VELOCITY, POSITION, VELOCITY, FINITE, FINITE, FINITE)
 
 CHUNK = 128
-
-
-@njit(inline="always", cache=True)
-def _first_violation(S, b, x_limit, v_limit):
-    """Code (1-based index into HEALTH_SIGNALS) and value of the first bad state, (0, 0.0) if none."""
-    for code in range(len(_HEALTH_ROWS)):
-        value = S[_HEALTH_ROWS[code], b]
-        kind = _HEALTH_KIND[code]
-        limit = x_limit if kind == 0 else (v_limit if kind == 1 else np.inf)
-        if not abs(value) <= limit:
-            return code + 1, value
-    return 0, 0.0
 
 
 @njit(parallel=True, cache=True)
@@ -255,30 +251,15 @@ def run_network(P, S, ring, plan_meas, plan_ctrl, intent_x, intent_v, intent_row
             for j in range(n_sub):
                 for b in range(lo, hi):
                     v_int = S[V_INT, b]
-                    x_int = S[X_INT, b] + v_int * (j * dt)
-                    x_m = S[X_M, b]
-                    v_m = S[V_M, b]
-                    f_spring = hand_force(P[OPER_P0 + O_STIFFNESS, b], P[OPER_P0 + O_DAMPING, b],
-                                          x_int, v_int, x_m, v_m)
-                    x_m, v_m, acc_m = motor_substep(
-                        P[MOTOR_M_P0 + M_INV_MASS, b], P[MOTOR_M_P0 + M_K, b],
-                        P[MOTOR_M_P0 + M_VISCOUS, b], P[MOTOR_M_P0 + M_COULOMB, b],
-                        P[MOTOR_M_P0 + M_STATIC, b], P[MOTOR_M_P0 + M_STICK_V, b],
-                        P[MOTOR_M_P0 + M_GRAVITY, b], S[DEV_M_S0 + devices.S_I_PREV, b],
-                        f_spring, x_m, v_m, dt)
-                    S[F_OP_SUM, b] += f_spring - P[OPER_P0 + O_MASS, b] * acc_m
+                    x_m, v_m, f_op = hand_master_substep(
+                        P, MOTOR_M_P0, OPER_P0, b, S[DEV_M_S0 + devices.S_I_PREV, b],
+                        S[X_INT, b] + v_int * (j * dt), v_int, S[X_M, b], S[V_M, b], dt)
+                    S[F_OP_SUM, b] += f_op
                     S[X_M, b] = x_m
                     S[V_M, b] = v_m
-                    x_s = S[X_S, b]
-                    v_s = S[V_S, b]
-                    f_env = wall_force(P[WALL_P0 + W_POSITION, b], P[WALL_P0 + W_STIFFNESS, b],
-                                       P[WALL_P0 + W_DAMPING, b], x_s, v_s)
-                    x_s, v_s, _acc_s = motor_substep(
-                        P[MOTOR_S_P0 + M_INV_MASS, b], P[MOTOR_S_P0 + M_K, b],
-                        P[MOTOR_S_P0 + M_VISCOUS, b], P[MOTOR_S_P0 + M_COULOMB, b],
-                        P[MOTOR_S_P0 + M_STATIC, b], P[MOTOR_S_P0 + M_STICK_V, b],
-                        P[MOTOR_S_P0 + M_GRAVITY, b], S[DEV_S_S0 + devices.S_I_PREV, b],
-                        -f_env, x_s, v_s, dt)
+                    x_s, v_s, f_env = wall_slave_substep(
+                        P, MOTOR_S_P0, WALL_P0, b, S[DEV_S_S0 + devices.S_I_PREV, b],
+                        S[X_S, b], S[V_S, b], dt)
                     S[F_ENV_SUM, b] += f_env
                     S[X_S, b] = x_s
                     S[V_S, b] = v_s
@@ -289,7 +270,7 @@ def run_network(P, S, ring, plan_meas, plan_ctrl, intent_x, intent_v, intent_row
                     out[R_FENV, k_rec, b] = S[F_ENV_SUM, b] / n_sub
             failed = False
             for b in range(lo, hi):
-                code, value = _first_violation(S, b, x_limit, v_limit)
+                code, value = first_violation(S, b, _HEALTH_ROWS, _HEALTH_KINDS, x_limit, v_limit)
                 if code != 0 and fail_code[b] == 0:
                     fail_code[b] = code
                     fail_step[b] = k

@@ -16,6 +16,8 @@ from ..errors import ConfigError, SimulationUnstable
 from ..network.channel import delivery_plan
 from ..plants.operator import intended_motion
 from . import network_engine as eng
+from ._shared import POSITION, VELOCITY
+from ._shared import motor_rows as _motor_row
 from .trajectory import Trajectory
 
 # seeds of the two channels' schedules are children of sim.seed, distinct per channel
@@ -26,12 +28,6 @@ def _check_structural(scenarios: list) -> None:
     from .simulate import _check_structural as check
 
     check(scenarios)
-
-
-def _motor_row(m, extra_mass_kg: float = 0.0) -> np.ndarray:
-    return np.array([1.0 / (m.mass_kg + extra_mass_kg), m.force_constant_n_per_a,
-                     m.viscous_n_s_per_m, m.coulomb_n, m.static_n, m.stick_velocity_m_s,
-                     m.gravity_n])
 
 
 def _param_column(sc) -> np.ndarray:
@@ -153,14 +149,14 @@ def simulate_network(scenarios: list, progress: bool = False) -> Trajectory:
             bar.close()
     t_rec = a["t"][::every]
     traj = Trajectory(t_rec, {name: out[i].T for i, name in enumerate(eng.SIGNALS)},
-                      [sc.to_toml(comments=False) for sc in scenarios])
+                      lambda: [sc.to_toml(comments=False) for sc in scenarios])
     if fail_code.any():
         failed = np.flatnonzero(fail_code)
         b = failed[np.argmin(fail_step[failed])]
         code = int(fail_code[b])
-        kind = eng._HEALTH_KIND[code - 1]
-        limit = (first.sim.runaway_position_m if kind == 0 else
-                 first.sim.runaway_velocity_m_s if kind == 1 else float("inf"))
+        kind = eng._HEALTH_KINDS[code - 1]
+        limit = (first.sim.runaway_position_m if kind == POSITION else
+                 first.sim.runaway_velocity_m_s if kind == VELOCITY else float("inf"))
         err = SimulationUnstable(eng.HEALTH_SIGNALS[code - 1], float(a["t"][fail_step[b]]), int(b),
                                  float(fail_value[b]), limit)
         err.trajectory = traj

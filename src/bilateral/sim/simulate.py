@@ -13,6 +13,7 @@ from ..controllers.bilateral import pack_bilateral
 from ..errors import ConfigError, SimulationUnstable
 from ..plants.operator import intended_motion
 from . import engine
+from ._shared import motor_rows as _motor_row
 from .params import STRUCTURAL
 from .trajectory import Trajectory
 
@@ -66,13 +67,6 @@ def _check_structural(scenarios: list) -> None:
             if sc.get(key) != ref:
                 raise ConfigError(key, f"differs across the batch (element {b}: {sc.get(key)!r}, "
                                   f"element 0: {ref!r})", "the same value for every element")
-
-
-def _motor_row(m, extra_mass_kg: float = 0.0) -> np.ndarray:
-    """True motor parameters in the engine's ``M_*`` row order (the hand's mass moves with the master)."""
-    return np.array([1.0 / (m.mass_kg + extra_mass_kg), m.force_constant_n_per_a,
-                     m.viscous_n_s_per_m, m.coulomb_n, m.static_n, m.stick_velocity_m_s,
-                     m.gravity_n])
 
 
 def _param_column(sc) -> np.ndarray:

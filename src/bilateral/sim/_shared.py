@@ -1,0 +1,99 @@
+"""Kernels shared by the sample loops of the worlds: row-addressed plant sub-steps, health.
+
+Each world's loop has its own row layout; these kernels take the first row of
+each block (``*_p0``) as an argument, a literal at every call site, so after
+inlining they compile to the same code as written out in place.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from ..plants.environment import wall_force
+from ..plants.motor import motor_substep
+from ..plants.operator import hand_force
+
+# rows of one motor's true parameters (M_INV_MASS: 1 / moving mass, hand included)
+M_INV_MASS, M_K, M_VISCOUS, M_COULOMB, M_STATIC, M_STICK_V, M_GRAVITY = range(7)
+N_MOTOR = 7
+# rows of the operator's hand and of the wall
+O_MASS, O_STIFFNESS, O_DAMPING = range(3)
+W_POSITION, W_STIFFNESS, W_DAMPING = range(3)
+
+
+def motor_rows(motor, extra_mass_kg: float = 0.0) -> np.ndarray:
+    """True motor parameters in ``M_*`` row order (a hand's mass moves with the master)."""
+    return np.array([1.0 / (motor.mass_kg + extra_mass_kg), motor.force_constant_n_per_a,
+                     motor.viscous_n_s_per_m, motor.coulomb_n, motor.static_n,
+                     motor.stick_velocity_m_s, motor.gravity_n])
+
+
+@njit(inline="always", cache=True)
+def motor_substep_rows(p, motor_p0, b, current, applied_force, x, v, dt):
+    """:func:`~bilateral.plants.motor.motor_substep` with the motor's parameters read from rows."""
+    return motor_substep(p[motor_p0 + M_INV_MASS, b], p[motor_p0 + M_K, b],
+                         p[motor_p0 + M_VISCOUS, b], p[motor_p0 + M_COULOMB, b],
+                         p[motor_p0 + M_STATIC, b], p[motor_p0 + M_STICK_V, b],
+                         p[motor_p0 + M_GRAVITY, b], current, applied_force, x, v, dt)
+
+
+@njit(inline="always", cache=True)
+def hand_master_substep(p, motor_p0, oper_p0, b, current, x_int, v_int, x, v, dt):
+    """One physics sub-step of the master held by the hand.
+
+    The hand is a spring-damper to the intended motion plus a mass moving with
+    the master (included in the master's inverse mass). Returns the new position
+    and velocity and the force the hand exerts on the master,
+    ``f_op = k_h (x_int - x) + d_h (v_int - v) - m_h a``, N.
+    """
+    f_spring = hand_force(p[oper_p0 + O_STIFFNESS, b], p[oper_p0 + O_DAMPING, b],
+                          x_int, v_int, x, v)
+    x, v, acc = motor_substep_rows(p, motor_p0, b, current, f_spring, x, v, dt)
+    return x, v, f_spring - p[oper_p0 + O_MASS, b] * acc
+
+
+@njit(inline="always", cache=True)
+def wall_slave_substep(p, motor_p0, wall_p0, b, current, x, v, dt):
+    """One physics sub-step of the slave against the wall.
+
+    Returns the new position and velocity and the wall's force on the slave
+    (towards -x, >= 0), N, evaluated at the start of the sub-step.
+    """
+    f_env = wall_force(p[wall_p0 + W_POSITION, b], p[wall_p0 + W_STIFFNESS, b],
+                       p[wall_p0 + W_DAMPING, b], x, v)
+    x, v, _acc = motor_substep_rows(p, motor_p0, b, current, -f_env, x, v, dt)
+    return x, v, f_env
+
+
+# kinds of health check (per checked row): a true position, a true velocity, an estimate
+POSITION, VELOCITY, FINITE = 0, 1, 2
+
+
+@njit(inline="always", cache=True)
+def _limit(kind, x_limit, v_limit):
+    return x_limit if kind == POSITION else (v_limit if kind == VELOCITY else np.inf)
+
+
+@njit(inline="always", cache=True)
+def first_violation(S, b, rows, kinds, x_limit, v_limit):
+    """Code (1-based index into ``rows``) and value of the first bad state, (0, 0.0) if none.
+
+    ``rows`` are the state rows checked and ``kinds`` their kind: a true position
+    (limit ``x_limit``), a true velocity (``v_limit``) or an estimate that must
+    only stay finite. ``not (|x| <= limit)`` is also true for NaN.
+    """
+    for code in range(len(rows)):
+        value = S[rows[code], b]
+        if not abs(value) <= _limit(kinds[code], x_limit, v_limit):
+            return code + 1, value
+    return 0, 0.0
+
+
+@njit(inline="always", cache=True)
+def any_violation(s, i, rows, kinds, x_limit, v_limit):
+    """Whether column ``i`` violates a limit of :func:`first_violation` (branch-free: it vectorises)."""
+    bad = False
+    for r in range(len(rows)):
+        bad |= not (abs(s[rows[r], i]) <= _limit(kinds[r], x_limit, v_limit))
+    return bad
