@@ -44,6 +44,7 @@ from ..filters import pseudo_derivative_step
 from ..observers import functional as fo
 from ..observers.dob import dob_update
 from ..plants.motor import motor_substep, quantise
+from ._shared import FINITE, POSITION, VELOCITY, first_violation
 
 # parameter rows: true motor (M_INV_MASS: 1 / moving mass)
 M_INV_MASS, M_K, M_VISCOUS, M_COULOMB, M_STATIC, M_STICK_V, M_GRAVITY = range(7)
@@ -77,19 +78,9 @@ RECORD_ROWS = np.array([X, V, X_ENC, I_PREV, V_REF, F_EXT, A_TRUE, D_TRUE,
 
 HEALTH_SIGNALS = ("x_true", "v_true", "v_fobs", "v_pd", "a_fobs", "a_dd", "d_fobs", "d_dob")
 _HEALTH_ROWS = (X, V, V_FOBS, V_PD, A_FOBS, A_DD, D_FOBS, TAU_DOB)
+_HEALTH_KINDS = (POSITION, VELOCITY, FINITE, FINITE, FINITE, FINITE, FINITE, FINITE)
 
 CHUNK = 128
-
-
-@njit(inline="always", cache=True)
-def _first_violation(S, b, x_limit, v_limit):
-    """Code (1-based index into HEALTH_SIGNALS) and value of the first bad state, (0, 0.0) if none."""
-    for code in range(len(_HEALTH_ROWS)):
-        value = S[_HEALTH_ROWS[code], b]
-        limit = x_limit if code < 1 else (v_limit if code < 2 else np.inf)
-        if not abs(value) <= limit:
-            return code + 1, value
-    return 0, 0.0
 
 
 @njit(inline="always", cache=True)
@@ -205,7 +196,7 @@ def run_fobs(P, S, inputs, input_row, period_s, n_sub, record_every, x_limit, v_
             # 7: health
             failed = False
             for b in range(lo, hi):
-                code, value = _first_violation(S, b, x_limit, v_limit)
+                code, value = first_violation(S, b, _HEALTH_ROWS, _HEALTH_KINDS, x_limit, v_limit)
                 if code != 0 and fail_code[b] == 0:
                     fail_code[b] = code
                     fail_step[b] = k

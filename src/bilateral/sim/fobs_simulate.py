@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import ConfigError, SimulationUnstable
+from ..errors import ConfigError
 from ..filters import lowpass_pole, pseudo_derivative_coefficients
 from ..observers import functional as fo
 from ..observers.comparison import offline_second_derivative
 from ..profiles import sample_profile
 from . import fobs_engine as fe
 from .params import STRUCTURAL
+from .segments import run_in_segments, unstable_error
 from .trajectory import Trajectory
 
 _MODES = {"current": fe.MODE_CURRENT, "velocity": fe.MODE_VELOCITY}
@@ -114,40 +115,23 @@ def simulate_fobs(scenarios: list, progress: bool = False) -> Trajectory:
     fail_code = np.zeros(batch, dtype=np.int64)
     fail_step = np.full(batch, -1, dtype=np.int64)
     fail_value = np.zeros(batch)
-    seg = max(every, (int(round(1.0 / period)) // every) * every)
-    bar = None
-    if progress:
-        from tqdm import tqdm
 
-        bar = tqdm(total=n_samples, unit="sample", desc=first.name, leave=False)
-    try:
-        for k0 in range(0, n_samples, seg):
-            k1 = min(n_samples, k0 + seg)
-            fe.run_fobs(P, S, inputs, row_of, period, first.sim.substeps, every,
-                        first.sim.runaway_position_m, first.sim.runaway_velocity_m_s,
-                        out, fail_code, fail_step, fail_value, k0, k1)
-            if bar is not None:
-                bar.update(k1 - k0)
-            if fail_code.any():
-                break
-    finally:
-        if bar is not None:
-            bar.close()
+    def run_segment(k0: int, k1: int) -> None:
+        fe.run_fobs(P, S, inputs, row_of, period, first.sim.substeps, every,
+                    first.sim.runaway_position_m, first.sim.runaway_velocity_m_s,
+                    out, fail_code, fail_step, fail_value, k0, k1)
+
+    run_in_segments(run_segment, n_samples, every, period, fail_code, progress, first.name)
 
     signals = {name: out[i].T for i, name in enumerate(fe.SIGNALS)}
     # offline: the whole encoder record is known after the run (record_every = 1 needed for
     # a 5-sample window in samples; with decimation it spans 5 recorded samples)
     signals["a_offline"] = offline_second_derivative(signals["x_enc"], period * every,
                                                      first.comparison.offline_window_samples)
-    traj = Trajectory(t[::every], signals, [sc.to_toml(comments=False) for sc in scenarios])
-    if fail_code.any():
-        failed = np.flatnonzero(fail_code)
-        b = failed[np.argmin(fail_step[failed])]
-        code = int(fail_code[b])
-        limit = first.sim.runaway_position_m if code == 1 else (
-            first.sim.runaway_velocity_m_s if code == 2 else np.inf)
-        err = SimulationUnstable(fe.HEALTH_SIGNALS[code - 1], float(t[fail_step[b]]), int(b),
-                                 float(fail_value[b]), limit)
+    traj = Trajectory(t[::every], signals, lambda: [sc.to_toml(comments=False) for sc in scenarios])
+    err = unstable_error(t, fail_code, fail_step, fail_value, fe.HEALTH_SIGNALS,
+                         fe._HEALTH_KINDS, first.sim)
+    if err is not None:
         err.trajectory = traj
         raise err
     return traj

@@ -8,10 +8,10 @@ import numpy as np
 
 from .. import devices
 from ..controllers import grasping
-from ..errors import SimulationUnstable
 from . import grasp_engine as eng
 from ._shared import motor_rows as _motor_row
 from .engine import allocate_record
+from .segments import blank_unrun, run_in_segments, unstable_error
 from .simulate import _check_structural
 from .trajectory import Trajectory
 
@@ -76,39 +76,22 @@ def run_assembled_grasp(a: dict[str, Any], scenarios: list, progress: bool = Fal
     fail_code = np.zeros(batch_size, dtype=np.int64)
     fail_step = np.full(batch_size, -1, dtype=np.int64)
     fail_value = np.zeros(batch_size)
-    seg = max(every, (int(round(1.0 / first.sim.period_s)) // every) * every)
-    bar = None
-    if progress:
-        from tqdm import tqdm
 
-        bar = tqdm(total=n_samples, unit="sample", desc=first.name, leave=False)
-    try:
-        for k0 in range(0, n_samples, seg):
-            k1 = min(n_samples, k0 + seg)
-            eng.run_grasp(a["P"], a["S"], a["refs"], a["ref_row"], first.sim.period_s,
-                          first.sim.substeps, every, first.sim.runaway_position_m,
-                          first.sim.runaway_velocity_m_s, out, fail_code, fail_step, fail_value,
-                          done_step, k0, k1)
-            if bar is not None:
-                bar.update(k1 - k0)
-            if fail_code.any():
-                break
-    finally:
-        if bar is not None:
-            bar.close()
+    def run_segment(k0: int, k1: int) -> None:
+        eng.run_grasp(a["P"], a["S"], a["refs"], a["ref_row"], first.sim.period_s,
+                      first.sim.substeps, every, first.sim.runaway_position_m,
+                      first.sim.runaway_velocity_m_s, out, fail_code, fail_step, fail_value,
+                      done_step, k0, k1)
 
+    run_in_segments(run_segment, n_samples, every, first.sim.period_s, fail_code, progress,
+                    first.name)
     if fail_code.any():
-        for b in range(batch_size):
-            out[:, done_step[b] // every + 1:, b] = np.nan
+        blank_unrun(out, done_step, every)
     traj = Trajectory(a["t"][::every], {name: out[i].T for i, name in enumerate(eng.SIGNALS)},
                       lambda: [sc.to_toml(comments=False) for sc in scenarios])
-    if fail_code.any():
-        failed = np.flatnonzero(fail_code)
-        b = failed[np.argmin(fail_step[failed])]
-        code = int(fail_code[b])
-        limit = first.sim.runaway_position_m if code <= 2 else first.sim.runaway_velocity_m_s
-        err = SimulationUnstable(eng.HEALTH_SIGNALS[code - 1], float(a["t"][fail_step[b]]),
-                                 int(b), float(fail_value[b]), limit)
+    err = unstable_error(a["t"], fail_code, fail_step, fail_value, eng.HEALTH_SIGNALS,
+                         eng._HEALTH_KINDS, first.sim)
+    if err is not None:
         err.trajectory = traj
         raise err
     return traj

@@ -12,12 +12,12 @@ from ..controllers.force_delay import initial_stiffness_state, pack_force_feedba
 from ..controllers.master_drive import pack_master_drive
 from ..controllers.network_position import pack_network_position
 from ..controllers.smc import initial_model_following_state, pack_model_following
-from ..errors import ConfigError, SimulationUnstable
+from ..errors import ConfigError
 from ..network.channel import delivery_plan
 from ..plants.operator import intended_motion
 from . import network_engine as eng
-from ._shared import POSITION, VELOCITY
 from ._shared import motor_rows as _motor_row
+from .segments import run_in_segments, unstable_error
 from .trajectory import Trajectory
 
 # seeds of the two channels' schedules are children of sim.seed, distinct per channel
@@ -126,39 +126,21 @@ def simulate_network(scenarios: list, progress: bool = False) -> Trajectory:
     fail_code = np.zeros(batch, dtype=np.int64)
     fail_step = np.full(batch, -1, dtype=np.int64)
     fail_value = np.zeros(batch)
-    seg = max(every, (int(round(1.0 / first.sim.period_s)) // every) * every)
-    bar = None
-    if progress:
-        from tqdm import tqdm
 
-        bar = tqdm(total=n_samples, unit="sample", desc=first.name, leave=False)
-    try:
-        for k0 in range(0, n_samples, seg):
-            k1 = min(n_samples, k0 + seg)
-            eng.run_network(a["P"], a["S"], a["ring"], a["plan_meas"], a["plan_ctrl"],
-                            a["intent_x"], a["intent_v"], a["intent_row"], first.sim.period_s,
-                            first.sim.substeps, every, first.sim.runaway_position_m,
-                            first.sim.runaway_velocity_m_s, out, fail_code, fail_step, fail_value,
-                            k0, k1)
-            if bar is not None:
-                bar.update(k1 - k0)
-            if fail_code.any():
-                break
-    finally:
-        if bar is not None:
-            bar.close()
-    t_rec = a["t"][::every]
-    traj = Trajectory(t_rec, {name: out[i].T for i, name in enumerate(eng.SIGNALS)},
+    def run_segment(k0: int, k1: int) -> None:
+        eng.run_network(a["P"], a["S"], a["ring"], a["plan_meas"], a["plan_ctrl"],
+                        a["intent_x"], a["intent_v"], a["intent_row"], first.sim.period_s,
+                        first.sim.substeps, every, first.sim.runaway_position_m,
+                        first.sim.runaway_velocity_m_s, out, fail_code, fail_step, fail_value,
+                        k0, k1)
+
+    run_in_segments(run_segment, n_samples, every, first.sim.period_s, fail_code, progress,
+                    first.name)
+    traj = Trajectory(a["t"][::every], {name: out[i].T for i, name in enumerate(eng.SIGNALS)},
                       lambda: [sc.to_toml(comments=False) for sc in scenarios])
-    if fail_code.any():
-        failed = np.flatnonzero(fail_code)
-        b = failed[np.argmin(fail_step[failed])]
-        code = int(fail_code[b])
-        kind = eng._HEALTH_KINDS[code - 1]
-        limit = (first.sim.runaway_position_m if kind == POSITION else
-                 first.sim.runaway_velocity_m_s if kind == VELOCITY else float("inf"))
-        err = SimulationUnstable(eng.HEALTH_SIGNALS[code - 1], float(a["t"][fail_step[b]]), int(b),
-                                 float(fail_value[b]), limit)
+    err = unstable_error(a["t"], fail_code, fail_step, fail_value, eng.HEALTH_SIGNALS,
+                         eng._HEALTH_KINDS, first.sim)
+    if err is not None:
         err.trajectory = traj
         raise err
     return traj

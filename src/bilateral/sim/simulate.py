@@ -10,11 +10,12 @@ import numpy as np
 from .. import devices
 from ..controllers import bilateral
 from ..controllers.bilateral import pack_bilateral
-from ..errors import ConfigError, SimulationUnstable
+from ..errors import ConfigError
 from ..plants.operator import intended_motion
 from . import engine
 from ._shared import motor_rows as _motor_row
 from .params import STRUCTURAL
+from .segments import blank_unrun, run_in_segments, unstable_error
 from .trajectory import Trajectory
 
 
@@ -184,42 +185,22 @@ def simulate_bilateral(scenarios: list, progress: bool = False) -> Trajectory:
     fail_step = np.full(batch_size, -1, dtype=np.int64)
     fail_value = np.zeros(batch_size)
 
-    # segments of whole recording intervals, about one simulated second each
-    seg = max(every, (int(round(1.0 / first.sim.period_s)) // every) * every)
-    bar = None
-    if progress:
-        from tqdm import tqdm
+    def run_segment(k0: int, k1: int) -> None:
+        engine.run_bilateral(
+            a["P"], a["S"], a["intent_x"], a["intent_v"], a["intent_row"],
+            first.sim.period_s, first.sim.substeps, every,
+            first.sim.runaway_position_m, first.sim.runaway_velocity_m_s,
+            out, fail_code, fail_step, fail_value, done_step, k0, k1)
 
-        bar = tqdm(total=n_samples, unit="sample", desc=first.name, leave=False)
-    try:
-        for k0 in range(0, n_samples, seg):
-            k1 = min(n_samples, k0 + seg)
-            engine.run_bilateral(
-                a["P"], a["S"], a["intent_x"], a["intent_v"], a["intent_row"],
-                first.sim.period_s, first.sim.substeps, every,
-                first.sim.runaway_position_m, first.sim.runaway_velocity_m_s,
-                out, fail_code, fail_step, fail_value, done_step, k0, k1)
-            if bar is not None:
-                bar.update(k1 - k0)
-            if fail_code.any():
-                break
-    finally:
-        if bar is not None:
-            bar.close()
-
+    run_in_segments(run_segment, n_samples, every, first.sim.period_s, fail_code, progress,
+                    first.name)
     if fail_code.any():
-        for b in range(batch_size):
-            out[:, done_step[b] // every + 1:, b] = np.nan
-    t_rec = a["t"][::every]
-    traj = Trajectory(t_rec, {name: out[i].T for i, name in enumerate(engine.SIGNALS)},
+        blank_unrun(out, done_step, every)
+    traj = Trajectory(a["t"][::every], {name: out[i].T for i, name in enumerate(engine.SIGNALS)},
                       lambda: [sc.to_toml(comments=False) for sc in scenarios])
-    if fail_code.any():
-        failed = np.flatnonzero(fail_code)
-        b = failed[np.argmin(fail_step[failed])]
-        code = int(fail_code[b])
-        limit = first.sim.runaway_position_m if code <= 2 else first.sim.runaway_velocity_m_s
-        err = SimulationUnstable(engine.HEALTH_SIGNALS[code - 1], float(a["t"][fail_step[b]]),
-                                 int(b), float(fail_value[b]), limit)
+    err = unstable_error(a["t"], fail_code, fail_step, fail_value, engine.HEALTH_SIGNALS,
+                         engine._HEALTH_KINDS, first.sim)
+    if err is not None:
         err.trajectory = traj
         raise err
     return traj

@@ -1,0 +1,69 @@
+"""Running a world's sample loop in segments, and turning its health codes into an error.
+
+Every world's ``simulate`` does the same around its kernel: run the horizon in
+segments of about one simulated second (so a progress bar can move; the state is
+explicit, so segments continue exactly), stop at the first segment in which an
+element failed, and raise :class:`~bilateral.errors.SimulationUnstable` naming
+the first failure with the partial trajectory attached.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from ..errors import SimulationUnstable
+from ._shared import POSITION, VELOCITY
+
+
+def run_in_segments(run_segment: Callable[[int, int], None], n_samples: int, record_every: int,
+                    period_s: float, fail_code: np.ndarray, progress: bool = False,
+                    name: str = "") -> None:
+    """Call ``run_segment(k0, k1)`` over ``0 <= k < n_samples`` until an element fails.
+
+    Segments are whole recording intervals of about one simulated second.
+    """
+    seg = max(record_every, (int(round(1.0 / period_s)) // record_every) * record_every)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=n_samples, unit="sample", desc=name, leave=False)
+    try:
+        for k0 in range(0, n_samples, seg):
+            k1 = min(n_samples, k0 + seg)
+            run_segment(k0, k1)
+            if bar is not None:
+                bar.update(k1 - k0)
+            if fail_code.any():
+                break
+    finally:
+        if bar is not None:
+            bar.close()
+
+
+def blank_unrun(out: np.ndarray, done_step: np.ndarray, record_every: int) -> None:
+    """Set to NaN the recorded samples after each element's last completed sample."""
+    for b in range(out.shape[2]):
+        out[:, done_step[b] // record_every + 1:, b] = np.nan
+
+
+def unstable_error(t: np.ndarray, fail_code: np.ndarray, fail_step: np.ndarray,
+                   fail_value: np.ndarray, health_signals: Sequence[str],
+                   health_kinds: Sequence[int], sim) -> SimulationUnstable | None:
+    """The error for the earliest failing element, or None if none failed.
+
+    ``health_kinds[code - 1]`` says which limit applied (``_shared.POSITION``,
+    ``VELOCITY`` or ``FINITE``); ``sim`` is the scenario's ``SimParams``.
+    """
+    if not fail_code.any():
+        return None
+    failed = np.flatnonzero(fail_code)
+    b = failed[np.argmin(fail_step[failed])]
+    code = int(fail_code[b])
+    kind = health_kinds[code - 1]
+    limit = (sim.runaway_position_m if kind == POSITION else
+             sim.runaway_velocity_m_s if kind == VELOCITY else float("inf"))
+    return SimulationUnstable(health_signals[code - 1], float(t[fail_step[b]]), int(b),
+                              float(fail_value[b]), limit)
