@@ -97,3 +97,69 @@ def any_violation(s, i, rows, kinds, x_limit, v_limit):
     for r in range(len(rows)):
         bad |= not (abs(s[rows[r], i]) <= _limit(kinds[r], x_limit, v_limit))
     return bad
+
+
+# -- vector chunks (see engine.py: private (rows, lanes) copies with a compile-time stride) --
+
+@njit(inline="always", cache=True)
+def chunk_copy(A, lo, width, lanes):
+    """Columns ``lo .. lo + width - 1`` of ``A`` as a private ``(rows, lanes)`` array.
+
+    Lanes beyond ``width`` repeat the last column (computed and discarded).
+    ``lanes`` must be a literal at the call site.
+    """
+    a = np.empty((A.shape[0], lanes))
+    for r in range(A.shape[0]):
+        for i in range(lanes):
+            a[r, i] = A[r, lo + (i if i < width else width - 1)]
+    return a
+
+
+@njit(inline="always", cache=True)
+def chunk_index(index, lo, width, lanes):
+    """``index[lo + i]`` per lane, padded as :func:`chunk_copy`."""
+    out = np.empty(lanes, dtype=np.int64)
+    for i in range(lanes):
+        out[i] = index[lo + (i if i < width else width - 1)]
+    return out
+
+
+@njit(inline="always", cache=True)
+def chunk_record(out, s, record_rows, n_rows, k_rec, lo, width):
+    """Store rows ``record_rows[:n_rows]`` of the chunk state as recorded sample ``k_rec``."""
+    for r in range(n_rows):
+        row = record_rows[r]
+        for i in range(width):
+            out[r, k_rec, lo + i] = s[row, i]
+
+
+@njit(inline="always", cache=True)
+def chunk_health(s, rows, kinds, x_limit, v_limit, lanes, width, lo, k,
+                 fail_code, fail_step, fail_value):
+    """Check every lane (vectorised); on a violation note each failing element's first one.
+
+    Returns whether an element of the chunk failed at sample ``k``.
+    """
+    bad = False
+    for i in range(lanes):
+        bad |= any_violation(s, i, rows, kinds, x_limit, v_limit)
+    failed = False
+    if bad:
+        for i in range(width):
+            code, value = first_violation(s, i, rows, kinds, x_limit, v_limit)
+            if code != 0 and fail_code[lo + i] == 0:
+                fail_code[lo + i] = code
+                fail_step[lo + i] = k
+                fail_value[lo + i] = value
+                failed = True
+    return failed
+
+
+@njit(inline="always", cache=True)
+def chunk_write_back(S, s, lo, width, done_step, k_done):
+    """Store the chunk state in its columns of ``S`` and the last completed sample."""
+    for r in range(S.shape[0]):
+        for i in range(width):
+            S[r, lo + i] = s[r, i]
+    for i in range(width):
+        done_step[lo + i] = k_done

@@ -43,8 +43,11 @@ from ._shared import (
     N_MOTOR,
     POSITION,
     VELOCITY,
-    any_violation,
-    first_violation,
+    chunk_copy,
+    chunk_health,
+    chunk_index,
+    chunk_record,
+    chunk_write_back,
     hand_master_substep,
     wall_slave_substep,
 )
@@ -132,17 +135,9 @@ def _run_chunk(P, S, intent_x, intent_v, intent_row, period_s, n_sub, record_eve
     last sample it completed in ``done_step``.
     """
     dt = period_s / n_sub
-    p = np.empty((N_P, lanes))
-    s = np.empty((N_S, lanes))
-    src = np.empty(lanes, dtype=np.int64)
-    for i in range(lanes):
-        src[i] = intent_row[lo + (i if i < width else width - 1)]
-    for r in range(N_P):
-        for i in range(lanes):
-            p[r, i] = P[r, lo + (i if i < width else width - 1)]
-    for r in range(N_S):
-        for i in range(lanes):
-            s[r, i] = S[r, lo + (i if i < width else width - 1)]
+    p = chunk_copy(P, lo, width, lanes)
+    s = chunk_copy(S, lo, width, lanes)
+    src = chunk_index(intent_row, lo, width, lanes)
     # the functional observer runs only in chunks where some element selects it: its
     # outputs are unused otherwise, and it costs about 7 % of the loop
     with_fobs = False
@@ -180,10 +175,7 @@ def _run_chunk(P, S, intent_x, intent_v, intent_row, period_s, n_sub, record_eve
         rec = k % record_every == 0
         k_rec = k // record_every
         if rec:
-            for r in range(N_AT_SAMPLE_START):
-                row = RECORD_ROWS[r]
-                for i in range(width):
-                    out[r, k_rec, lo + i] = s[row, i]
+            chunk_record(out, s, RECORD_ROWS, N_AT_SAMPLE_START, k_rec, lo, width)
         # 7: physics, currents held over the sample
         for j in range(n_sub):
             for i in range(lanes):
@@ -205,26 +197,11 @@ def _run_chunk(P, S, intent_x, intent_v, intent_row, period_s, n_sub, record_eve
             for i in range(width):
                 out[R_FOP, k_rec, lo + i] = s[F_OP_SUM, i] / n_sub
                 out[R_FENV, k_rec, lo + i] = s[F_ENV_SUM, i] / n_sub
-        bad = False
-        for i in range(lanes):
-            bad |= any_violation(s, i, _HEALTH_ROWS, _HEALTH_KINDS, x_limit, v_limit)
-        if bad:
-            failed = False
-            for i in range(width):
-                code, value = first_violation(s, i, _HEALTH_ROWS, _HEALTH_KINDS, x_limit, v_limit)
-                if code != 0 and fail_code[lo + i] == 0:
-                    fail_code[lo + i] = code
-                    fail_step[lo + i] = k
-                    fail_value[lo + i] = value
-                    failed = True
-            if failed:
-                k_done = k
-                break
-    for r in range(N_S):
-        for i in range(width):
-            S[r, lo + i] = s[r, i]
-    for i in range(width):
-        done_step[lo + i] = k_done
+        if chunk_health(s, _HEALTH_ROWS, _HEALTH_KINDS, x_limit, v_limit, lanes, width, lo, k,
+                        fail_code, fail_step, fail_value):
+            k_done = k
+            break
+    chunk_write_back(S, s, lo, width, done_step, k_done)
 
 
 @njit(parallel=True, cache=True)

@@ -44,8 +44,11 @@ from ._shared import (
     N_MOTOR,
     POSITION,
     VELOCITY,
-    any_violation,
-    first_violation,
+    chunk_copy,
+    chunk_health,
+    chunk_index,
+    chunk_record,
+    chunk_write_back,
     motor_substep_rows,
 )
 from .engine import LANES, MIN_REAL_LANES
@@ -109,17 +112,9 @@ def _run_chunk(P, S, refs, ref_row, n_sub, record_every, x_limit, v_limit, dt,
     and discarded) and writes ``s`` back at the end, with the last sample it
     completed in ``done_step``.
     """
-    p = np.empty((N_P, lanes))
-    s = np.empty((N_S, lanes))
-    src = np.empty(lanes, dtype=np.int64)
-    for i in range(lanes):
-        src[i] = ref_row[lo + (i if i < width else width - 1)]
-    for r in range(N_P):
-        for i in range(lanes):
-            p[r, i] = P[r, lo + (i if i < width else width - 1)]
-    for r in range(N_S):
-        for i in range(lanes):
-            s[r, i] = S[r, lo + (i if i < width else width - 1)]
+    p = chunk_copy(P, lo, width, lanes)
+    s = chunk_copy(S, lo, width, lanes)
+    src = chunk_index(ref_row, lo, width, lanes)
     k_done = k_end - 1
     for k in range(k_start, k_end):
         # 1: references at t_k (generated beforehand, derivatives analytic)
@@ -149,10 +144,7 @@ def _run_chunk(P, S, refs, ref_row, n_sub, record_every, x_limit, v_limit, dt,
         rec = k % record_every == 0
         k_rec = k // record_every
         if rec:
-            for r in range(N_AT_SAMPLE_START):
-                row = RECORD_ROWS[r]
-                for i in range(width):
-                    out[r, k_rec, lo + i] = s[row, i]
+            chunk_record(out, s, RECORD_ROWS, N_AT_SAMPLE_START, k_rec, lo, width)
         # 7: physics; both motors see the same object force, computed before either moves
         for _j in range(n_sub):
             for i in range(lanes):
@@ -175,26 +167,11 @@ def _run_chunk(P, S, refs, ref_row, n_sub, record_every, x_limit, v_limit, dt,
         if rec:
             for i in range(width):
                 out[R_FOBJ, k_rec, lo + i] = s[F_OBJ_SUM, i] / n_sub
-        bad = False
-        for i in range(lanes):
-            bad |= any_violation(s, i, _HEALTH_ROWS, _HEALTH_KINDS, x_limit, v_limit)
-        if bad:
-            failed = False
-            for i in range(width):
-                code, value = first_violation(s, i, _HEALTH_ROWS, _HEALTH_KINDS, x_limit, v_limit)
-                if code != 0 and fail_code[lo + i] == 0:
-                    fail_code[lo + i] = code
-                    fail_step[lo + i] = k
-                    fail_value[lo + i] = value
-                    failed = True
-            if failed:
-                k_done = k
-                break
-    for r in range(N_S):
-        for i in range(width):
-            S[r, lo + i] = s[r, i]
-    for i in range(width):
-        done_step[lo + i] = k_done
+        if chunk_health(s, _HEALTH_ROWS, _HEALTH_KINDS, x_limit, v_limit, lanes, width, lo, k,
+                        fail_code, fail_step, fail_value):
+            k_done = k
+            break
+    chunk_write_back(S, s, lo, width, done_step, k_done)
 
 
 @njit(parallel=True, cache=True)
