@@ -282,3 +282,15 @@ def test_network_sections_are_validated():
     with pytest.raises(bl.ConfigError) as err:
         network({"master_drive.mode": "robot"})
     assert err.value.key == "master_drive.mode"
+
+
+def test_step_metrics_are_not_made_up_for_a_motion_that_returns():
+    # repeated presses end where they started: a static ratio or settling time would be noise
+    from bilateral.analysis.network_metrics import step_response_metrics
+
+    t = np.arange(0.0, 4.0, 1e-3)
+    press = 0.003 * np.sin(np.pi * t / 4.0) ** 2  # out and back
+    assert np.isnan(step_response_metrics(t, press, 0.97 * press, 0.5, 1.0)).all()
+    step = np.where(t > 0.5, 0.003, 0.0)
+    settling, first, ratio = step_response_metrics(t, step, 0.97 * step, 0.0, 1.0)
+    assert ratio == pytest.approx(0.97) and settling == pytest.approx(0.0, abs=2e-3)

@@ -83,12 +83,14 @@ def step_response_metrics(t: np.ndarray, reference: np.ndarray, response: np.nda
     Returns
     -------
     settling_time_s, first_settling_time_s, static_ratio : float
-        NaN where the reference does not change.
+        NaN where the reference is not a step: where it does not change, or where
+        its net change is less than half its range (a motion that returns, such
+        as repeated presses: a "final over initial" ratio means nothing there).
     """
     n = t.shape[0]
     n_final = max(1, int(FINAL_FRACTION * n))
     ref_change = reference[-n_final:].mean() - reference[0]
-    if not abs(ref_change) > 1e-9:
+    if not abs(ref_change) > 1e-9 or abs(ref_change) < 0.5 * np.ptp(reference):
         return np.nan, np.nan, np.nan
     final = response[-n_final:].mean()
     step = final - response[0]
