@@ -101,6 +101,40 @@ def any_violation(s, i, rows, kinds, x_limit, v_limit):
 
 # -- vector chunks (see engine.py: private (rows, lanes) copies with a compile-time stride) --
 
+# Lanes of one vector chunk. A compile-time constant, so that the chunk's private
+# (rows, LANES) arrays have constant row strides: LLVM then sees every row at a
+# constant offset from one base pointer, proves the rows disjoint and vectorises
+# across the lanes. With the caller's (rows, B) arrays the row stride is known only
+# at run time, LLVM would need an overlap check for every pair of rows, gives up
+# and emits scalar code (bench/simd_report.py counts the packed instructions).
+LANES = 16
+# a remainder of fewer real elements than this runs one element at a time; more,
+# as one vector chunk padded with copies of its last element
+MIN_REAL_LANES = 4
+
+
+@njit(inline="always", cache=True)
+def chunk_plan(batch):
+    """``(n_vector, n_tasks)``: the tasks a batch is cut into.
+
+    Vector chunks of ``LANES`` elements, then the remainder: one vector chunk
+    padded with copies of its last element if it has at least ``MIN_REAL_LANES``
+    elements, else one one-lane task per element (a single run is one such task).
+    """
+    n_full = batch // LANES
+    rest = batch - n_full * LANES
+    n_vector = n_full + (1 if rest >= MIN_REAL_LANES else 0)
+    return n_vector, n_vector + (rest if rest < MIN_REAL_LANES else 0)
+
+
+@njit(inline="always", cache=True)
+def task_columns(task, batch, n_vector):
+    """First column and number of real elements of ``task`` (see :func:`chunk_plan`)."""
+    if task < n_vector:
+        lo = task * LANES
+        return lo, min(LANES, batch - lo)
+    return n_vector * LANES + (task - n_vector), 1
+
 @njit(inline="always", cache=True)
 def chunk_copy(A, lo, width, lanes):
     """Columns ``lo .. lo + width - 1`` of ``A`` as a private ``(rows, lanes)`` array.

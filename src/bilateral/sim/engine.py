@@ -38,17 +38,21 @@ from ..devices import (
     device_sense_estimates,
     uses_functional_observer,
 )
-from ._shared import (
+from ._shared import (  # noqa: F401  (LANES, MIN_REAL_LANES: read by tests and docs)
     FINITE,
+    LANES,
+    MIN_REAL_LANES,
     N_MOTOR,
     POSITION,
     VELOCITY,
     chunk_copy,
     chunk_health,
     chunk_index,
+    chunk_plan,
     chunk_record,
     chunk_write_back,
     hand_master_substep,
+    task_columns,
     wall_slave_substep,
 )
 
@@ -94,17 +98,6 @@ HEALTH_SIGNALS = ("x_m", "x_s", "v_m", "v_s", "d_m_hat", "d_s_hat", "f_m_hat", "
 _HEALTH_ROWS = (X_M, X_S, V_M, V_S, DEV_M_S0 + devices.S_TAU_HAT, DEV_S_S0 + devices.S_TAU_HAT,
                 DEV_M_S0 + devices.S_F_HAT, DEV_S_S0 + devices.S_F_HAT)
 _HEALTH_KINDS = (POSITION, POSITION, VELOCITY, VELOCITY, FINITE, FINITE, FINITE, FINITE)
-
-# Lanes of one vector chunk. A compile-time constant, so that the chunk's private
-# (rows, LANES) arrays have constant row strides: LLVM then sees every row at a
-# constant offset from one base pointer, proves the rows disjoint and vectorises
-# across the lanes. With the caller's (rows, B) arrays the row stride is known only
-# at run time, LLVM would need an overlap check for every pair of rows, gives up
-# and emits scalar code (bench/simd_report.py counts the packed instructions).
-LANES = 16
-# a remainder of fewer real elements than this runs one element at a time; more,
-# as one vector chunk padded with copies of its last element
-MIN_REAL_LANES = 4
 
 
 @njit(cache=True)
@@ -251,21 +244,14 @@ def run_bilateral(P, S, intent_x, intent_v, intent_row, period_s, n_sub, record_
     per-element expressions, so each element's result does not depend on which
     kind ran it: a batch of B is bit-for-bit B single runs.
     """
-    batch = S.shape[1]
-    n_full = batch // LANES
-    rest = batch - n_full * LANES
-    padded = rest >= MIN_REAL_LANES
-    n_vector = n_full + (1 if padded else 0)
-    n_tasks = n_vector + (0 if padded else rest)
+    n_vector, n_tasks = chunk_plan(S.shape[1])
     for task in prange(n_tasks):
+        lo, width = task_columns(task, S.shape[1], n_vector)
         if task < n_vector:
-            lo = task * LANES
-            width = LANES if task < n_full else rest
             _run_chunk(P, S, intent_x, intent_v, intent_row, period_s, n_sub, record_every,
                        x_limit, v_limit, out, fail_code, fail_step, fail_value, done_step,
                        k_start, k_end, lo, width, LANES)
         else:
-            lo = n_full * LANES + (task - n_vector)
             _run_chunk(P, S, intent_x, intent_v, intent_row, period_s, n_sub, record_every,
                        x_limit, v_limit, out, fail_code, fail_step, fail_value, done_step,
                        k_start, k_end, lo, 1, 1)

@@ -41,17 +41,19 @@ from ..devices import device_actuate, device_sense
 from ..plants.grasped_object import object_force
 from ._shared import (
     FINITE,
+    LANES,
     N_MOTOR,
     POSITION,
     VELOCITY,
     chunk_copy,
     chunk_health,
     chunk_index,
+    chunk_plan,
     chunk_record,
     chunk_write_back,
     motor_substep_rows,
+    task_columns,
 )
-from .engine import LANES, MIN_REAL_LANES
 
 OBJ_STIFFNESS, OBJ_DAMPING = range(2)
 
@@ -217,20 +219,13 @@ def run_grasp(P, S, refs, ref_row, period_s, n_sub, record_every, x_limit, v_lim
     element at a time. Both run the same inlined code on the same per-element
     expressions, so a batch of B is bit-for-bit B single runs.
     """
-    batch = S.shape[1]
     dt = period_s / n_sub
-    n_full = batch // LANES
-    rest = batch - n_full * LANES
-    padded = rest >= MIN_REAL_LANES
-    n_vector = n_full + (1 if padded else 0)
-    n_tasks = n_vector + (0 if padded else rest)
+    n_vector, n_tasks = chunk_plan(S.shape[1])
     for task in prange(n_tasks):
+        lo, width = task_columns(task, S.shape[1], n_vector)
         if task < n_vector:
-            lo = task * LANES
-            width = LANES if task < n_full else rest
             _run_chunk(P, S, refs, ref_row, n_sub, record_every, x_limit, v_limit, dt, out,
                        fail_code, fail_step, fail_value, done_step, k_start, k_end, lo, width, LANES)
         else:
-            lo = n_full * LANES + (task - n_vector)
             _run_chunk(P, S, refs, ref_row, n_sub, record_every, x_limit, v_limit, dt, out,
                        fail_code, fail_step, fail_value, done_step, k_start, k_end, lo, 1, 1)
