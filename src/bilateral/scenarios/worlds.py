@@ -40,7 +40,7 @@ from ..plants.grasped_object import ObjectParams
 from ..plants.motor import EncoderParams, MotorParams
 from ..plants.operator import OperatorParams
 from ..sim.network_params import NETWORK_SECTIONS
-from ..sim.params import SimParams
+from ..sim.params import TWO_DEVICE_SECTIONS, SimParams
 from .checks_fobs import check_fobs
 
 
@@ -84,11 +84,7 @@ WORLDS: dict[str, World] = {
         name="bilateral",
         doc="master and slave linear motors with DOB/RFOB, bilateral control (thesis §2.2)",
         sections={
-            "sim": SimParams,
-            "master": MotorParams,
-            "slave": MotorParams,
-            "encoder": EncoderParams,
-            "estimators": EstimatorParams,
+            **TWO_DEVICE_SECTIONS,
             "controller": BilateralParams,
             "operator": OperatorParams,
             "environment": WallParams,
@@ -102,11 +98,7 @@ WORLDS: dict[str, World] = {
         name="grasp",
         doc="two linear motors facing each other squeeze an object: grasping force control (thesis §2.3)",
         sections={
-            "sim": SimParams,
-            "master": MotorParams,
-            "slave": MotorParams,
-            "encoder": EncoderParams,
-            "estimators": EstimatorParams,
+            **TWO_DEVICE_SECTIONS,
             "object": ObjectParams,
             "controller": GraspParams,
             "reference": GraspReferenceParams,

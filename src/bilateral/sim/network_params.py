@@ -9,12 +9,10 @@ from ..controllers.force_delay import FORCE_FEEDBACK_KINDS, ForceFeedbackParams,
 from ..controllers.master_drive import MasterDriveParams
 from ..controllers.network_position import NetworkPositionParams
 from ..controllers.smc import ModelFollowingParams
-from ..devices import EstimatorParams
 from ..network.delay import DelayParams
 from ..plants.environment import WallParams
-from ..plants.motor import EncoderParams, MotorParams
 from ..plants.operator import OperatorParams
-from .params import SimParams
+from .params import TWO_DEVICE_SECTIONS
 
 
 @dataclass(frozen=True)
@@ -26,11 +24,7 @@ class SlaveWallParams(WallParams):
 
 
 NETWORK_SECTIONS: dict[str, type] = {
-    "sim": SimParams,
-    "master": MotorParams,
-    "slave": MotorParams,
-    "encoder": EncoderParams,
-    "estimators": EstimatorParams,
+    **TWO_DEVICE_SECTIONS,
     "controller": NetworkPositionParams,
     "master_drive": MasterDriveParams,
     "control_channel": DelayParams,

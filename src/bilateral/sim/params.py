@@ -5,6 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from .._params import Params, param
+from ..devices import EstimatorParams
+from ..plants.motor import EncoderParams, MotorParams
 
 # fields that shape the sample loop and so must agree across a batch
 STRUCTURAL = ("sim.duration_s", "sim.period_s", "sim.substeps", "sim.record_every")
@@ -29,3 +31,10 @@ class SimParams(Params):
     runaway_velocity_m_s: float = param(20.0, lo=0.0, lo_open=True, hi=1e6, unit="m/s",
                                         doc="a true velocity beyond ±this stops the run as unstable",
                                         source="assumption: far beyond 12 N on 0.5 kg for a stroke")
+
+
+# the sections every world with a master and a slave device starts with, in TOML order
+TWO_DEVICE_SECTIONS: dict[str, type] = {
+    "sim": SimParams, "master": MotorParams, "slave": MotorParams,
+    "encoder": EncoderParams, "estimators": EstimatorParams,
+}
