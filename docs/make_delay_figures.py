@@ -17,6 +17,7 @@ import numpy as np
 import bilateral as bl
 from bilateral.analysis import discrete_loop, stability
 from bilateral.analysis.network_metrics import effective_control_delay_s, network_metrics
+from bilateral.analysis.stability_map import stability_map
 from bilateral.plot.figures import _pyplot
 from bilateral.plot.network_figures import save_network_figures
 from bilateral.plot.stability_figures import save_stability_map
@@ -38,11 +39,11 @@ def runs() -> None:
 
 def maps() -> None:
     sc = bl.load_scenario("delay-step")
-    res = stability.stability_map(sc, "controller.network_observer_cutoff_rad_s", (50.0, 5000.0),
+    res = stability_map(sc, "controller.network_observer_cutoff_rad_s", (50.0, 5000.0),
                                   "controller.position_gain_a_per_m", (100.0, 5000.0), n=61)
     point = (sc.controller.network_observer_cutoff_rad_s, sc.controller.position_gain_a_per_m)
     print(save_stability_map(res, HERE / "stability_map_built_loop.png", point))
-    res = stability.stability_map(sc, "control_channel.constant_s", (0.0, 0.6),
+    res = stability_map(sc, "control_channel.constant_s", (0.0, 0.6),
                                   "controller.position_gain_a_per_m", (1.0, 2000.0), n=61,
                                   model="thesis_exact")
     print(save_stability_map(res, HERE / "stability_map_eq66.png",

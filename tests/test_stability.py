@@ -17,7 +17,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import bilateral as bl
+from bilateral.analysis import delay_margin as dm
 from bilateral.analysis import stability as stab
+from bilateral.analysis import stability_map as smap
 from bilateral.cli import main
 
 FAST = settings(max_examples=25, deadline=None, derandomize=True, database=None)
@@ -29,7 +31,7 @@ THESIS = dict(kpc=980.0, kdc=2.1, kp=25.0, kd=8.0, b=20.0)
 def test_first_order_margin_matches_the_closed_form(a, k):
     # s + a + k e^{-s tau}: delay-independent iff k < a, else tau* = acos(-a/k) / sqrt(k^2 - a^2)
     p0, p1 = np.array([1.0, a]), np.array([k])
-    margin = stab.delay_margin(p0, p1)
+    margin = dm.delay_margin(p0, p1)
     if k < a * (1 - 1e-9):
         assert math.isinf(margin)
     elif k > a * (1 + 1e-6):
@@ -49,14 +51,14 @@ def test_state_space_matches_the_quasi_polynomial_and_margin_is_a_crossing(kpc, 
         e = np.exp(-s * 0.01)
         det = np.linalg.det(s * np.eye(5) - a1 - a2 * e)
         assert det == pytest.approx(np.polyval(p0, s) + np.polyval(p1, s) * e, rel=1e-8)
-    margin = stab.delay_margin(p0, p1)
+    margin = dm.delay_margin(p0, p1)
     if 0 < margin < math.inf:
         # at the margin a root sits on the imaginary axis at one crossing frequency
-        w = stab.crossing_frequencies(p0, p1)
+        w = dm.crossing_frequencies(p0, p1)
         residual = np.abs(np.polyval(p0, 1j * w) + np.polyval(p1, 1j * w) * np.exp(-1j * w * margin))
         assert residual.min() <= 1e-6 * np.abs(np.polyval(p0, 1j * w)).max()
     # the batched map code agrees with the scalar one
-    res = stab.batched_delay_margins(p0[None], p1[None])
+    res = dm.batched_delay_margins(p0[None], p1[None])
     assert res["margin_s"][0] == pytest.approx(margin, rel=1e-9) or (
         math.isinf(margin) and math.isinf(res["margin_s"][0]))
 
@@ -64,22 +66,22 @@ def test_state_space_matches_the_quasi_polynomial_and_margin_is_a_crossing(kpc, 
 def test_magnitude_polynomial_is_the_difference_of_squared_magnitudes():
     p0, p1 = stab.real_loop_quasipolynomial(**THESIS, g=300.0)
     w = np.array([0.0, 1.0, 37.0, 210.0, 5000.0])
-    poly = stab._magnitude_difference(p0, p1)
+    poly = dm._magnitude_difference(p0, p1)
     direct = np.abs(np.polyval(p0, 1j * w)) ** 2 - np.abs(np.polyval(p1, 1j * w)) ** 2
     np.testing.assert_allclose(np.polyval(poly, w), direct, rtol=1e-9)
-    batched = stab._magnitude_difference_in_w2(p0[None], np.pad(p1, (1, 0))[None])[0]
+    batched = dm._magnitude_difference_in_w2(p0[None], np.pad(p1, (1, 0))[None])[0]
     np.testing.assert_allclose(np.polyval(batched, w**2), direct, rtol=1e-9)
 
 
 def test_thesis_model_needs_b_and_cannot_explain_half_a_second():
     # eq 66 with b (E15): the margin is milliseconds, far below the 500 ms of §3.1.3
     p0, p1 = stab.thesis_quasipolynomial(**THESIS)
-    with_b = stab.delay_margin(p0, p1)
-    printed = stab.delay_margin(*stab.thesis_quasipolynomial(**{**THESIS, "b": 1.0}))
+    with_b = dm.delay_margin(p0, p1)
+    printed = dm.delay_margin(*stab.thesis_quasipolynomial(**{**THESIS, "b": 1.0}))
     assert 0 < with_b < 0.05 and 0 < printed < 0.05
     assert with_b != pytest.approx(printed, rel=0.01)       # A1, A2 depend on b (E16)
     a1, a2 = stab.thesis_matrices(**THESIS)
-    assert stab.is_hurwitz(a1)[0] and stab.is_hurwitz(a1 + a2)[0]
+    assert dm.is_hurwitz(a1)[0] and dm.is_hurwitz(a1 + a2)[0]
     # both Hurwitz conditions hold, yet the LMI (a delay-independent test) must fail,
     # because |p1(0)| > |p0(0)|: no delay-independent certificate can exist
     assert abs(np.polyval(p1, 0)) > abs(np.polyval(p0, 0))
@@ -93,7 +95,7 @@ def test_lmi_feasible_implies_delay_independent(kpc, kdc):
     feasible = stab.lmi_delay_independent(a1, a2)["feasible"]
     p0, p1 = stab.thesis_quasipolynomial(kpc, kdc, 25.0, 8.0, 20.0)
     if feasible:
-        assert math.isinf(stab.delay_margin(p0, p1))
+        assert math.isinf(dm.delay_margin(p0, p1))
     if kpc == 2.0:
         assert feasible is True   # A2 tiny against A1: a certificate exists
 
@@ -145,7 +147,7 @@ def test_simulation_is_stable_below_and_unstable_above_the_computed_margin():
 
 def test_stability_map_is_vectorised_and_matches_single_points():
     sc = bl.load_scenario("delay-step")
-    res = stab.stability_map(sc, "controller.network_observer_cutoff_rad_s", (60.0, 2000.0),
+    res = smap.stability_map(sc, "controller.network_observer_cutoff_rad_s", (60.0, 2000.0),
                              "controller.position_gain_a_per_m", (200.0, 2000.0), n=7)
     assert res["margin_s"].shape == (7, 7)
     for iy, ix in ((0, 0), (3, 2), (6, 6), (6, 0)):
@@ -156,7 +158,7 @@ def test_stability_map_is_vectorised_and_matches_single_points():
             math.isinf(single) and math.isinf(res["margin_s"][iy, ix]))
     # the thesis's model over delay x gain: stable exactly while D_c is below the margin,
     # so along the delay axis a row is stable up to some delay and unstable beyond
-    res = stab.stability_map(sc, "control_channel.constant_s", (0.0, 0.05),
+    res = smap.stability_map(sc, "control_channel.constant_s", (0.0, 0.05),
                              "controller.position_gain_a_per_m", (100.0, 1000.0), n=6, model="thesis_exact")
     np.testing.assert_array_equal(res["stable"], res["margin_s"] > res["delay_s"])
     assert np.all(np.diff(res["stable"].astype(int), axis=1) <= 0)

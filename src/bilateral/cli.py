@@ -209,7 +209,8 @@ def _parse_map(items: list[str]) -> list[tuple[str, tuple[float, float]]]:
 
 
 def _cmd_stability(args) -> int:
-    from .analysis.stability import gains_of, stability_map, stability_report
+    from .analysis.stability import gains_of, stability_report
+    from .analysis.stability_map import stability_map
     from .scenarios import load_scenario
 
     sc = load_scenario(args.name).with_changes(_parse_set(args.set))

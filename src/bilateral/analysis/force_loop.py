@@ -123,14 +123,14 @@ def force_loop(nominal_mass_kg: float, force_gain: float, hand_mass_kg: float,
 
 def crossing_frequencies(qp: QuasiPolynomial) -> np.ndarray:
     """Frequencies ω > 0 (rad/s) where ``|p0(jω)| = |p1(jω)|``: the only places a root can cross."""
-    from .stability import crossing_frequencies as crossings
+    from .delay_margin import crossing_frequencies as crossings
 
     return crossings(np.asarray(qp.p0, float), np.asarray(qp.p1, float))
 
 
 def is_hurwitz(p: np.ndarray) -> bool:
     """All roots of the polynomial ``p`` (highest power first) in the open left half plane."""
-    from .stability import is_hurwitz_poly
+    from .delay_margin import is_hurwitz_poly
 
     p = np.trim_zeros(np.asarray(p, dtype=float), "f")
     return True if len(p) <= 1 else bool(is_hurwitz_poly(p)[0])
@@ -140,10 +140,10 @@ def delay_margin(qp: QuasiPolynomial) -> float:
     """Smallest delay (s) at which a root of ``p0 + p1 exp(-sτ)`` reaches the imaginary axis.
 
     ``inf`` when the loop is stable for every delay, ``0`` when it is unstable
-    already without delay (:func:`bilateral.analysis.stability.delay_margin`;
+    already without delay (:func:`bilateral.analysis.delay_margin.delay_margin`;
     retarded case only, ``deg p1 < deg p0``).
     """
-    from .stability import delay_margin as margin
+    from .delay_margin import delay_margin as margin
 
     p0 = np.trim_zeros(np.asarray(qp.p0, float), "f")
     p1 = np.trim_zeros(np.asarray(qp.p1, float), "f") if np.any(qp.p1) else np.zeros(1)

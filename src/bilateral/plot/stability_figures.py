@@ -13,7 +13,7 @@ MARGIN_LEVELS_S = (0.002, 0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0)
 
 def save_stability_map(result: dict, path: str | Path, point: tuple[float, float] | None = None,
                        title: str = "") -> Path:
-    """Write the map of :func:`bilateral.analysis.stability.stability_map` as a PNG.
+    """Write the map of :func:`bilateral.analysis.stability_map.stability_map` as a PNG.
 
     Colour: log10 of the finite delay margin; grey: stable for every delay
     (delay-independent); black: unstable even without delay. Thin contours: the

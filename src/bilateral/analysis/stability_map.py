@@ -1,0 +1,75 @@
+"""The stability map: delay margins over a grid of two scenario parameters, vectorised."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import ConfigError
+from .delay_margin import batched_delay_margins
+from .stability import gains_of, real_loop_quasipolynomial, thesis_quasipolynomial
+
+MAP_MODELS = ("real_loop", "thesis_exact")
+
+
+def stability_map(scenario, param_x: str, range_x: tuple[float, float], param_y: str,
+                  range_y: tuple[float, float], n: int = 41, model: str = "real_loop",
+                  progress: bool = False) -> dict:
+    """Delay margin over a grid of two scenario parameters.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        A network-world scenario; every grid point is ``scenario.with_changes`` of it
+        (so the parameters are validated and any field may be mapped, delays included).
+    param_x, param_y : str
+        Dotted keys, e.g. ``"controller.network_observer_cutoff_rad_s"``.
+    range_x, range_y : (float, float)
+        Closed ranges; ``n`` points each (log-spaced if both ends are positive and
+        their ratio exceeds 20, else linear).
+    model : {"real_loop", "thesis_exact"}
+    progress : bool
+        A tqdm bar over the grid points (building the scenarios dominates).
+
+    Returns
+    -------
+    dict
+        ``x``, ``y`` (n,), ``margin_s`` (n, n) indexed ``[iy, ix]``, ``delay_s`` (n, n)
+        (the delay the model runs at: ``T_rt`` or ``D_c``), ``delay_independent``
+        (n, n) bool, ``stable`` (n, n) bool, and the inputs.
+    """
+    if model not in MAP_MODELS:
+        raise ConfigError("model", f"{model!r} is not known", ", ".join(MAP_MODELS))
+
+    def axis(lo, hi):
+        if lo > 0 and hi > 0 and max(hi / lo, lo / hi) > 20:
+            return np.geomspace(lo, hi, n)
+        return np.linspace(lo, hi, n)
+
+    xs, ys = axis(*range_x), axis(*range_y)
+    points = [(x, y) for y in ys for x in xs]
+    it = points
+    if progress:
+        from tqdm import tqdm
+
+        it = tqdm(points, desc="stability map", unit="point", leave=False)
+    rows = []
+    for x, y in it:
+        sc = scenario.with_changes({param_x: float(x), param_y: float(y)})
+        rows.append(gains_of(sc))
+    # the models are the verdicts' own (stability.py); only the margins are batched
+    if model == "real_loop":
+        polys = [real_loop_quasipolynomial(r["kpc"], r["kdc"], r["kp"], r["kd"], r["b"], r["g"])
+                 for r in rows]
+        delay = np.array([r["control_delay_s"] + r["measurement_delay_s"] for r in rows])
+    else:
+        polys = [thesis_quasipolynomial(r["kpc"], r["kdc"], r["kp"], r["kd"], r["b"]) for r in rows]
+        delay = np.array([r["control_delay_s"] for r in rows])
+    p0 = np.stack([p for p, _ in polys])
+    p1 = np.stack([q for _, q in polys])
+    res = batched_delay_margins(p0, p1)
+    shape = (len(ys), len(xs))
+    margin = res["margin_s"].reshape(shape)
+    return {"x": xs, "y": ys, "param_x": param_x, "param_y": param_y, "model": model,
+            "margin_s": margin, "delay_s": delay.reshape(shape),
+            "delay_independent": res["delay_independent"].reshape(shape),
+            "stable": margin > delay.reshape(shape)}
