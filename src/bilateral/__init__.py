@@ -9,6 +9,8 @@ Quick use::
     traj["x_s"].shape        # (4, T)
 """
 
+# first: the compile cache must be keyed before any compiled kernel module is imported
+from . import _compile_cache  # noqa: F401, I001
 from .errors import ConfigError, SimulationUnstable
 from .scenarios import Scenario, list_scenarios, load_scenario
 from .sim import Trajectory, simulate
