@@ -60,6 +60,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from .._kernels import clip, smaller
 from .._params import Params, param
 from ..errors import ConfigError
 from ..filters import lowpass_pole
@@ -224,11 +225,11 @@ def stiffness_update(P, p0, S, s0, b, x_s_pair, f_s_pair, is_new):
     x2 = x_e * x_e
     # normalised law: gamma / (1 + gamma_n x_e^2); gradient: gamma, step T gamma x_e^2 <= 1
     g_norm = gain / (1.0 + P[p0 + P_NORMALISATION, b] * x2)
-    g_grad = min(gain, 1.0 / (period * x2)) if x2 > 0.0 else gain
+    g_grad = smaller(gain, 1.0 / (period * x2)) if x2 > 0.0 else gain
     g_eff = g_norm if law == LAW_NORMALISED else g_grad
     g_eff = 0.0 if (law == LAW_FROZEN) | (not is_new) else g_eff
     k_new = k_hat + period * g_eff * x_e * (f_s_pair - k_hat * x_e)
-    k_new = min(max(k_new, 0.0), P[p0 + P_MAX_STIFFNESS, b])
+    k_new = clip(k_new, 0.0, P[p0 + P_MAX_STIFFNESS, b])
     S[s0 + S_STIFFNESS, b] = k_new
     return k_new
 

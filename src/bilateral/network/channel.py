@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .delay import DelayParams, PacketSchedule, arrival_ticks, newest_by_tick, packet_schedule
+from .delay import TICK_TOLERANCE, DelayParams, PacketSchedule, arrival_ticks, raw_delays
 
 
 def ring_length(*schedules: PacketSchedule) -> int:
@@ -55,13 +55,61 @@ def delivery_plan(params_list: list[DelayParams], n_ticks: int, period_s: float,
         ``-1`` until the first packet arrives.
     length : int
         Ring length needed by these schedules.
+
+    Notes
+    -----
+    Equal to :func:`~bilateral.network.delay.newest_by_tick` and
+    :func:`ring_length` of each element's :func:`packet_schedule` (tested), in one
+    compiled pass over the schedule instead of a dozen array passes: the delivery
+    plans dominated a batched network run otherwise. Elements with the same
+    channel and seed (a sweep over gains) share one schedule.
     """
     plans, length = [], 1
+    done: dict[tuple, tuple[np.ndarray, int]] = {}
     for params, seed in zip(params_list, seeds, strict=True):
-        sched = packet_schedule(params, n_ticks, period_s, seed)
-        plans.append(newest_by_tick(sched, n_ticks))
-        length = max(length, ring_length(sched))
+        key = (params, tuple(np.atleast_1d(seed).tolist()))
+        if key not in done:
+            delay, dup = raw_delays(params, n_ticks, period_s, seed)
+            done[key] = _newest_and_longest(delay, dup, params.delivery == "order_preserving",
+                                            n_ticks, float(period_s), TICK_TOLERANCE)
+        plan, longest = done[key]
+        plans.append(plan)
+        length = max(length, longest + 1)
     return np.ascontiguousarray(np.stack(plans)), length
+
+
+@njit(cache=True)
+def _newest_and_longest(delay_s, duplicate_delay_s, fifo, n_ticks, period_s, tolerance):
+    """Newest sequence number held per tick and the longest delay in ticks of one schedule.
+
+    With ``fifo`` the copies first wait behind every earlier-sent copy (the
+    order-preserving rule of :func:`~bilateral.network.delay.packet_schedule`,
+    same arithmetic). The arrival tick of a copy sent at tick ``k`` with delay
+    ``d`` is ``k + max(ceil(d / T - tolerance), 0)`` (as :func:`arrival_ticks`);
+    lost copies (``inf``) never arrive.
+    """
+    newest = np.full(n_ticks, -1, dtype=np.int64)
+    longest = 0
+    latest = -np.inf
+    for k in range(delay_s.shape[0]):
+        send = k * period_s
+        for copy in range(2):
+            d = delay_s[k] if copy == 0 else duplicate_delay_s[k]
+            if np.isfinite(d):
+                if fifo:
+                    arrival = send + d
+                    latest = arrival if arrival > latest else latest
+                    d = latest - send
+                lag = np.ceil(d / period_s - tolerance)
+                ticks = int(lag) if lag > 0.0 else 0
+                longest = max(longest, ticks)
+                tick = k + ticks
+                if tick < n_ticks and k > newest[tick]:
+                    newest[tick] = k
+    for j in range(1, n_ticks):
+        if newest[j - 1] > newest[j]:
+            newest[j] = newest[j - 1]
+    return newest, longest
 
 
 @njit(inline="always", cache=True)

@@ -51,7 +51,7 @@ LOSS_MODELS = ("none", "independent", "gilbert_elliott")
 NEVER = np.iinfo(np.int64).max  # arrival tick of a copy that never arrives
 # a delay within this fraction of a sample of a whole number of samples counts as that
 # number (0.5 s / 1 ms is 500.00000000000006 in floating point)
-_TICK_TOLERANCE = 1e-6
+TICK_TOLERANCE = 1e-6
 
 
 @dataclass(frozen=True)
@@ -220,6 +220,27 @@ def _fifo(send_s: np.ndarray, delay_s: np.ndarray, dup_s: np.ndarray) -> tuple[n
     return arrival[0::2] - send_s, arrival[1::2] - send_s
 
 
+def raw_delays(params: DelayParams, n: int, period_s: float,
+               seed: int | Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
+    """The drawn delays of the originals and duplicates, before the FIFO rule (``inf``: none).
+
+    The delay, loss and duplication streams are independent children of ``seed``;
+    without duplication the duplication stream is not drawn (its draws could only
+    have produced ``inf``), which saves two draws per packet.
+    """
+    delay_rng, loss_rng, dup_rng = (np.random.default_rng(s)
+                                    for s in np.random.SeedSequence(seed).spawn(3))
+    delay = params.constant_s + _variable_part(params, n, period_s, delay_rng)
+    lost = _loss_mask(params, n, loss_rng)
+    if params.loss != "none":
+        delay = np.where(lost, np.inf, delay)
+    if params.duplicate_probability <= 0.0:
+        return delay, np.full(n, np.inf)
+    dup_draw = dup_rng.uniform(size=n) < params.duplicate_probability
+    lag = dup_rng.uniform(0.0, params.duplicate_lag_s, n)
+    return delay, np.where(dup_draw & ~lost, delay + lag, np.inf)
+
+
 def packet_schedule(params: DelayParams, n_packets: int, period_s: float,
                     seed: int | Sequence[int]) -> PacketSchedule:
     """Draw the delays of ``n_packets`` packets sent every ``period_s``.
@@ -258,17 +279,9 @@ def packet_schedule(params: DelayParams, n_packets: int, period_s: float,
         raise ConfigError("n_packets", f"{n_packets!r} is not a non-negative integer", "0, 1, 2, ...")
     if not (np.isfinite(period_s) and period_s > 0):
         raise ConfigError("period_s", f"{period_s!r} is not a positive period", "(0, inf) s")
-    n = int(n_packets)
-    delay_rng, loss_rng, dup_rng = (np.random.default_rng(s)
-                                    for s in np.random.SeedSequence(seed).spawn(3))
-    delay = params.constant_s + _variable_part(params, n, period_s, delay_rng)
-    lost = _loss_mask(params, n, loss_rng)
-    delay = np.where(lost, np.inf, delay)
-    dup_draw = dup_rng.uniform(size=n) < params.duplicate_probability
-    lag = dup_rng.uniform(0.0, params.duplicate_lag_s, n)
-    dup = np.where(dup_draw & ~lost, delay + lag, np.inf)
+    delay, dup = raw_delays(params, int(n_packets), period_s, seed)
     if params.delivery == "order_preserving":
-        delay, dup = _fifo(np.arange(n) * period_s, delay, dup)
+        delay, dup = _fifo(np.arange(int(n_packets)) * period_s, delay, dup)
     return PacketSchedule(delay_s=delay, duplicate_delay_s=dup, period_s=float(period_s))
 
 
@@ -288,7 +301,7 @@ def arrival_ticks(schedule: PacketSchedule) -> tuple[np.ndarray, np.ndarray]:
     out = []
     for d in (schedule.delay_s, schedule.duplicate_delay_s):
         finite = np.isfinite(d)
-        lag = np.ceil(np.where(finite, d, 0.0) / schedule.period_s - _TICK_TOLERANCE)
+        lag = np.ceil(np.where(finite, d, 0.0) / schedule.period_s - TICK_TOLERANCE)
         out.append(np.where(finite, k + np.maximum(lag, 0).astype(np.int64), NEVER))
     return out[0], out[1]
 

@@ -114,28 +114,6 @@ MIN_REAL_LANES = 4
 
 
 @njit(inline="always", cache=True)
-def chunk_plan(batch):
-    """``(n_vector, n_tasks)``: the tasks a batch is cut into.
-
-    Vector chunks of ``LANES`` elements, then the remainder: one vector chunk
-    padded with copies of its last element if it has at least ``MIN_REAL_LANES``
-    elements, else one one-lane task per element (a single run is one such task).
-    """
-    n_full = batch // LANES
-    rest = batch - n_full * LANES
-    n_vector = n_full + (1 if rest >= MIN_REAL_LANES else 0)
-    return n_vector, n_vector + (rest if rest < MIN_REAL_LANES else 0)
-
-
-@njit(inline="always", cache=True)
-def task_columns(task, batch, n_vector):
-    """First column and number of real elements of ``task`` (see :func:`chunk_plan`)."""
-    if task < n_vector:
-        lo = task * LANES
-        return lo, min(LANES, batch - lo)
-    return n_vector * LANES + (task - n_vector), 1
-
-@njit(inline="always", cache=True)
 def chunk_copy(A, lo, width, lanes):
     """Columns ``lo .. lo + width - 1`` of ``A`` as a private ``(rows, lanes)`` array.
 
@@ -197,3 +175,32 @@ def chunk_write_back(S, s, lo, width, done_step, k_done):
             S[r, lo + i] = s[r, i]
     for i in range(width):
         done_step[lo + i] = k_done
+
+
+@njit(inline="always", cache=True)
+def chunk_columns(lo, width, lanes):
+    """Column of ``A`` that each lane of a chunk mirrors (padded as :func:`chunk_copy`)."""
+    out = np.empty(lanes, dtype=np.int64)
+    for i in range(lanes):
+        out[i] = lo + (i if i < width else width - 1)
+    return out
+
+
+@njit(inline="always", cache=True)
+def chunk_copy_3d(A, lo, width, lanes):
+    """:func:`chunk_copy` of an ``(rows, slots, B)`` array (a ring buffer of payloads)."""
+    a = np.empty((A.shape[0], A.shape[1], lanes))
+    for r in range(A.shape[0]):
+        for j in range(A.shape[1]):
+            for i in range(lanes):
+                a[r, j, i] = A[r, j, lo + (i if i < width else width - 1)]
+    return a
+
+
+@njit(inline="always", cache=True)
+def chunk_write_back_3d(A, a, lo, width):
+    """Store the chunk's ``(rows, slots, lanes)`` copy in its columns of ``A``."""
+    for r in range(A.shape[0]):
+        for j in range(A.shape[1]):
+            for i in range(width):
+                A[r, j, lo + i] = a[r, j, i]

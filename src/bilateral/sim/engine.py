@@ -48,13 +48,12 @@ from ._shared import (  # noqa: F401  (LANES, MIN_REAL_LANES: read by tests and 
     chunk_copy,
     chunk_health,
     chunk_index,
-    chunk_plan,
     chunk_record,
     chunk_write_back,
     hand_master_substep,
-    task_columns,
     wall_slave_substep,
 )
+from .loop import LoopSpec, run_tasks
 
 # parameter layout
 MOTOR_M_P0 = 0
@@ -100,33 +99,21 @@ _HEALTH_ROWS = (X_M, X_S, V_M, V_S, DEV_M_S0 + devices.S_TAU_HAT, DEV_S_S0 + dev
 _HEALTH_KINDS = (POSITION, POSITION, VELOCITY, VELOCITY, FINITE, FINITE, FINITE, FINITE)
 
 
-@njit(cache=True)
-def allocate_record(n_signals, n_records, batch):
-    """An uninitialised ``(n_signals, n_records, batch)`` float64 array for ``out``.
-
-    Allocated by numba's allocator rather than NumPy's. Why: NumPy asks the
-    kernel for transparent huge pages on large arrays (``madvise``), and where
-    THP defragmentation is ``madvise`` (a common Linux default) the first touch
-    then waits for memory compaction. Measured on the 2-core benchmark machine
-    for a 152 MB record (B = 1000, 10 s, every 10th sample): 0.33 s to touch
-    with NumPy's allocation against 0.045 s with this one, i.e. longer than the
-    simulation itself.
-    """
-    return np.empty((n_signals, n_records, batch))
-
-
 @njit(inline="always", cache=True)
-def _run_chunk(P, S, intent_x, intent_v, intent_row, period_s, n_sub, record_every,
-               x_limit, v_limit, out, fail_code, fail_step, fail_value, done_step, k_start, k_end,
-               lo, width, lanes):
+def _run_chunk(P, S, inputs, cfg, status, lo, width, lanes):
     """Samples ``k_start <= k < k_end`` of elements ``lo .. lo + width - 1``.
 
-    ``lanes`` is a literal at each call site (``LANES`` or 1), so after inlining it
-    is a compile-time constant. The chunk works on private copies ``p``, ``s`` of
-    its columns of ``P``, ``S`` (lanes beyond ``width`` are copies of the last
-    element, computed and discarded) and writes ``s`` back at the end, with the
-    last sample it completed in ``done_step``.
+    ``inputs = (intent_x, intent_v, intent_row)``; ``cfg`` and ``status`` as in
+    :mod:`bilateral.sim.loop`. ``lanes`` is a literal at each call site
+    (``LANES`` or 1), so after inlining it is a compile-time constant. The chunk
+    works on private copies ``p``, ``s`` of its columns of ``P``, ``S`` (lanes
+    beyond ``width`` are copies of the last element, computed and discarded) and
+    writes ``s`` back at the end, with the last sample it completed in
+    ``done_step``.
     """
+    intent_x, intent_v, intent_row = inputs
+    period_s, n_sub, record_every, x_limit, v_limit, k_start, k_end = cfg
+    out, fail_code, fail_step, fail_value, done_step = status
     dt = period_s / n_sub
     p = chunk_copy(P, lo, width, lanes)
     s = chunk_copy(S, lo, width, lanes)
@@ -197,11 +184,34 @@ def _run_chunk(P, S, intent_x, intent_v, intent_row, period_s, n_sub, record_eve
     chunk_write_back(S, s, lo, width, done_step, k_done)
 
 
+@njit(cache=True, error_model="numpy")
+def _vector_chunk(P, S, inputs, cfg, status, lo, width):
+    _run_chunk(P, S, inputs, cfg, status, lo, width, LANES)
+
+
+@njit(cache=True, error_model="numpy")
+def _one_lane(P, S, inputs, cfg, status, b):
+    _run_chunk(P, S, inputs, cfg, status, b, 1, 1)
+
+
 @njit(parallel=True, cache=True)
-def run_bilateral(P, S, intent_x, intent_v, intent_row, period_s, n_sub, record_every,
-                  x_limit, v_limit, out, fail_code, fail_step, fail_value, done_step,
-                  k_start, k_end):
-    """Run samples ``k_start <= k < k_end`` of the delay-free bilateral loop.
+def _vector_tasks(P, S, inputs, cfg, status, n_vector):
+    for task in prange(n_vector):
+        lo = task * LANES
+        _vector_chunk(P, S, inputs, cfg, status, lo, min(LANES, S.shape[1] - lo))
+
+
+@njit(parallel=True, cache=True)
+def _one_lane_tasks(P, S, inputs, cfg, status, first):
+    for b in prange(first, S.shape[1]):
+        _one_lane(P, S, inputs, cfg, status, b)
+
+
+LOOP = LoopSpec(SIGNALS, HEALTH_SIGNALS, _HEALTH_KINDS, _vector_tasks, _one_lane_tasks)
+
+
+def run_bilateral(P, S, intent_x, intent_v, intent_row, cfg, status):
+    """Run samples ``k_start <= k < k_end`` of the delay-free bilateral loop (one segment).
 
     Parameters
     ----------
@@ -213,45 +223,23 @@ def run_bilateral(P, S, intent_x, intent_v, intent_row, period_s, n_sub, record_
     intent_x, intent_v : ndarray, shape (R, T)
         Distinct intended motions; element ``b`` uses row ``intent_row[b]``.
     intent_row : ndarray of int64, shape (B,)
-    period_s : float
-        Control period, s.
-    n_sub : int
-        Physics sub-steps per sample.
-    record_every : int
-        Record every this many samples.
-    x_limit, v_limit : float
-        Runaway limits on true positions (m) and velocities (m/s).
-    out : ndarray, shape (len(SIGNALS), T_rec, B)
-        Recorded signals, written in place; time before batch so that a
-        sample's stores are contiguous across the batch.
-    fail_code, fail_step : ndarray of int64, shape (B,)
-        Health code and sample of the first violation per element (0 / -1 if none).
-    fail_value : ndarray, shape (B,)
-        The offending value.
-    done_step : ndarray of int64, shape (B,)
-        Written: the last sample each element completed (``k_end - 1``, or the
-        sample at which its chunk stopped on a violation). Recorded samples
-        after it are left unwritten.
-    k_start, k_end : int
-        Sample range to run.
+    cfg : tuple
+        ``(period_s, n_sub, record_every, x_limit, v_limit, k_start, k_end)``:
+        control period (s), physics sub-steps per sample, recording decimation,
+        runaway limits on true positions (m) and velocities (m/s), sample range.
+    status : tuple
+        ``(out, fail_code, fail_step, fail_value, done_step)``: the record
+        ``(len(SIGNALS), T_rec, B)`` (time before batch, so that a sample's
+        stores are contiguous across the batch), the health code and sample of
+        each element's first violation (0 / -1 if none), the offending value,
+        and the last sample each element completed.
 
     Notes
     -----
-    The batch is cut into tasks, run in parallel: vector chunks of ``LANES``
-    elements, then the remainder either as one padded vector chunk or one
-    element at a time (fewer than ``MIN_REAL_LANES`` left; a single run is one
-    such task). Both task kinds run the same inlined code on the same
-    per-element expressions, so each element's result does not depend on which
-    kind ran it: a batch of B is bit-for-bit B single runs.
+    The batch is cut into tasks (:func:`bilateral.sim.loop.chunk_plan`) run in
+    parallel: vector chunks of ``LANES`` elements, then the remainder either as
+    one padded vector chunk or one element at a time. Both task kinds run the
+    same inlined code on the same per-element expressions, so a batch of B is
+    bit-for-bit B single runs.
     """
-    n_vector, n_tasks = chunk_plan(S.shape[1])
-    for task in prange(n_tasks):
-        lo, width = task_columns(task, S.shape[1], n_vector)
-        if task < n_vector:
-            _run_chunk(P, S, intent_x, intent_v, intent_row, period_s, n_sub, record_every,
-                       x_limit, v_limit, out, fail_code, fail_step, fail_value, done_step,
-                       k_start, k_end, lo, width, LANES)
-        else:
-            _run_chunk(P, S, intent_x, intent_v, intent_row, period_s, n_sub, record_every,
-                       x_limit, v_limit, out, fail_code, fail_step, fail_value, done_step,
-                       k_start, k_end, lo, 1, 1)
+    run_tasks(LOOP, P, S, (intent_x, intent_v, intent_row), cfg, status)

@@ -39,12 +39,24 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+from .._kernels import clip
 from ..controllers.velocity import velocity_loop_current
 from ..filters import pseudo_derivative_step
 from ..observers import functional as fo
 from ..observers.dob import dob_update
 from ..plants.motor import motor_substep, quantise
-from ._shared import FINITE, POSITION, VELOCITY, first_violation
+from ._shared import (
+    FINITE,
+    LANES,
+    POSITION,
+    VELOCITY,
+    chunk_copy,
+    chunk_health,
+    chunk_index,
+    chunk_record,
+    chunk_write_back,
+)
+from .loop import LoopSpec
 
 # parameter rows: true motor (M_INV_MASS: 1 / moving mass)
 M_INV_MASS, M_K, M_VISCOUS, M_COULOMB, M_STATIC, M_STICK_V, M_GRAVITY = range(7)
@@ -80,9 +92,6 @@ HEALTH_SIGNALS = ("x_true", "v_true", "v_fobs", "v_pd", "a_fobs", "a_dd", "d_fob
 _HEALTH_ROWS = (X, V, V_FOBS, V_PD, A_FOBS, A_DD, D_FOBS, TAU_DOB)
 _HEALTH_KINDS = (POSITION, VELOCITY, FINITE, FINITE, FINITE, FINITE, FINITE, FINITE)
 
-CHUNK = 128
-
-
 @njit(inline="always", cache=True)
 def _fobs(P, p0, S, y1_row, y2_row, b, x, x_prev, i_prev):
     z, y1, y2 = fo.functional_observer_update(
@@ -94,113 +103,112 @@ def _fobs(P, p0, S, y1_row, y2_row, b, x, x_prev, i_prev):
     return z
 
 
-@njit(parallel=True, cache=True)
-def run_fobs(P, S, inputs, input_row, period_s, n_sub, record_every, x_limit, v_limit,
-             out, fail_code, fail_step, fail_value, k_start, k_end):
-    """Run samples ``k_start <= k < k_end`` of the functional-observer world.
+@njit(inline="always", cache=True)
+def _run_chunk(P, S, inputs, cfg, status, lo, width, lanes):
+    """Samples ``k_start <= k < k_end`` of elements ``lo .. lo + width - 1``.
 
-    Parameters
-    ----------
-    P : ndarray, shape (N_P, B)
-        Parameters (rows: the constants of this module).
-    S : ndarray, shape (N_S, B)
-        State, updated in place (segments continue exactly).
-    inputs : ndarray, shape (R, N_IN, T)
-        Distinct input profiles (``IN_*`` rows); element ``b`` uses ``input_row[b]``.
-    input_row : ndarray of int64, shape (B,)
-    period_s : float
-        Control period, s.
-    n_sub : int
-        Physics sub-steps per sample.
-    record_every : int
-        Record every this many samples.
-    x_limit, v_limit : float
-        Runaway limits on the true position (m) and velocity (m/s).
-    out : ndarray, shape (len(SIGNALS), T_rec, B)
-        Recorded signals, written in place.
-    fail_code, fail_step : ndarray of int64, shape (B,)
-        Health code and sample of the first violation (0 / -1 if none).
-    fail_value : ndarray, shape (B,)
-    k_start, k_end : int
+    ``inputs = (profiles, profile_row)``: the distinct input profiles ``(R, N_IN, T)``
+    (``IN_*`` rows) and each element's row; ``cfg``, ``status`` and the lanes as in
+    :mod:`bilateral.sim.loop`.
     """
-    batch = S.shape[1]
+    profiles, profile_row = inputs
+    period_s, n_sub, record_every, x_limit, v_limit, k_start, k_end = cfg
+    out, fail_code, fail_step, fail_value, done_step = status
     dt = period_s / n_sub
-    n_chunks = (batch + CHUNK - 1) // CHUNK
-    for c in prange(n_chunks):
-        lo = c * CHUNK
-        hi = min(batch, lo + CHUNK)
-        for k in range(k_start, k_end):
-            for b in range(lo, hi):
-                # 1: inputs
-                row = input_row[b]
-                i_cmd = inputs[row, IN_CURRENT, k]
-                v_ref = inputs[row, IN_V_REF, k]
-                a_ff = inputs[row, IN_A_FF, k]
-                S[V_REF, b] = v_ref
-                S[F_EXT, b] = inputs[row, IN_F_EXT, k]
-                # 2: sense and truth
-                kn = P[P_KN, b]
-                mn = P[P_MN, b]
-                i_prev = S[I_PREV, b]
-                x_enc = quantise(S[X, b], P[P_RESOLUTION, b])
-                x_prev = S[X_ENC_PREV, b]
-                v_true = S[V, b]
-                a_true = (v_true - S[V_TRUE_PREV, b]) / period_s
-                S[A_TRUE, b] = a_true
-                S[D_TRUE, b] = kn * i_prev - mn * a_true
-                S[V_TRUE_PREV, b] = v_true
-                S[X_ENC, b] = x_enc
-                # 3: estimators (each reads the old state before it is overwritten)
-                v_pd = pseudo_derivative_step(P[P_PD_POLE, b], P[P_PD_GAIN, b], S[V_PD, b],
-                                              x_enc, x_prev)
-                dd1 = pseudo_derivative_step(P[P_DD_POLE, b], P[P_DD_GAIN, b], S[DD1, b],
-                                             x_enc, x_prev)
-                S[A_DD, b] = pseudo_derivative_step(P[P_DD_POLE, b], P[P_DD_GAIN, b], S[A_DD, b],
-                                                    dd1, S[DD1, b])
-                S[DD1, b] = dd1
-                tau_dob = dob_update(P[P_DOB_POLE, b], kn, mn, period_s, S[TAU_DOB, b], i_prev,
-                                     v_pd, S[V_PD, b])
-                S[TAU_DOB, b] = tau_dob
-                S[V_PD, b] = v_pd
-                v_fobs = _fobs(P, FO_V_P0, S, FO_V_Y1, FO_V_Y2, b, x_enc, x_prev, i_prev)
-                S[V_FOBS, b] = v_fobs
-                S[A_FOBS, b] = _fobs(P, FO_A_P0, S, FO_A_Y1, FO_A_Y2, b, x_enc, x_prev, i_prev)
-                S[D_FOBS, b] = _fobs(P, FO_D_P0, S, FO_D_Y1, FO_D_Y2, b, x_enc, x_prev, i_prev)
-                S[X_ENC_PREV, b] = x_enc
-                # 4: drive
-                max_current = P[P_MAX_CURRENT, b]
-                feedback = P[P_FEEDBACK, b]
-                v_fb = v_pd if feedback < 0.5 else (v_fobs if feedback < 1.5 else v_true)
-                i_loop = velocity_loop_current(v_ref, a_ff, v_fb, P[P_VEL_GAIN, b],
-                                               P[P_DOB_COMP, b] * tau_dob, mn, kn, max_current)
-                i_open = min(max(i_cmd, -max_current), max_current)
-                S[I_PREV, b] = i_loop if P[P_MODE, b] > 0.5 else i_open
-            # 5: record
-            if k % record_every == 0:
-                k_rec = k // record_every
-                for r in range(len(SIGNALS)):
-                    src = RECORD_ROWS[r]
-                    for b in range(lo, hi):
-                        out[r, k_rec, b] = S[src, b]
-            # 6: physics, current and external force held over the sample
-            for _ in range(n_sub):
-                for b in range(lo, hi):
-                    x = S[X, b]
-                    v = S[V, b]
-                    _, v_new, _ = motor_substep(
-                        P[M_INV_MASS, b], P[M_K, b], P[M_VISCOUS, b], P[M_COULOMB, b],
-                        P[M_STATIC, b], P[M_STICK_V, b], P[M_GRAVITY, b], S[I_PREV, b],
-                        S[F_EXT, b], x, v, dt)
-                    S[X, b] = x + 0.5 * (v + v_new) * dt
-                    S[V, b] = v_new
-            # 7: health
-            failed = False
-            for b in range(lo, hi):
-                code, value = first_violation(S, b, _HEALTH_ROWS, _HEALTH_KINDS, x_limit, v_limit)
-                if code != 0 and fail_code[b] == 0:
-                    fail_code[b] = code
-                    fail_step[b] = k
-                    fail_value[b] = value
-                    failed = True
-            if failed:
-                break
+    p = chunk_copy(P, lo, width, lanes)
+    s = chunk_copy(S, lo, width, lanes)
+    src = chunk_index(profile_row, lo, width, lanes)
+    k_done = k_end - 1
+    for k in range(k_start, k_end):
+        for i in range(lanes):
+            # 1: inputs
+            row = src[i]
+            i_cmd = profiles[row, IN_CURRENT, k]
+            v_ref = profiles[row, IN_V_REF, k]
+            a_ff = profiles[row, IN_A_FF, k]
+            s[V_REF, i] = v_ref
+            s[F_EXT, i] = profiles[row, IN_F_EXT, k]
+            # 2: sense and truth
+            kn = p[P_KN, i]
+            mn = p[P_MN, i]
+            i_prev = s[I_PREV, i]
+            x_enc = quantise(s[X, i], p[P_RESOLUTION, i])
+            x_prev = s[X_ENC_PREV, i]
+            v_true = s[V, i]
+            a_true = (v_true - s[V_TRUE_PREV, i]) / period_s
+            s[A_TRUE, i] = a_true
+            s[D_TRUE, i] = kn * i_prev - mn * a_true
+            s[V_TRUE_PREV, i] = v_true
+            s[X_ENC, i] = x_enc
+            # 3: estimators (each reads the old state before it is overwritten)
+            v_pd = pseudo_derivative_step(p[P_PD_POLE, i], p[P_PD_GAIN, i], s[V_PD, i],
+                                          x_enc, x_prev)
+            dd1 = pseudo_derivative_step(p[P_DD_POLE, i], p[P_DD_GAIN, i], s[DD1, i],
+                                         x_enc, x_prev)
+            s[A_DD, i] = pseudo_derivative_step(p[P_DD_POLE, i], p[P_DD_GAIN, i], s[A_DD, i],
+                                                dd1, s[DD1, i])
+            s[DD1, i] = dd1
+            tau_dob = dob_update(p[P_DOB_POLE, i], kn, mn, period_s, s[TAU_DOB, i], i_prev,
+                                 v_pd, s[V_PD, i])
+            s[TAU_DOB, i] = tau_dob
+            s[V_PD, i] = v_pd
+            v_fobs = _fobs(p, FO_V_P0, s, FO_V_Y1, FO_V_Y2, i, x_enc, x_prev, i_prev)
+            s[V_FOBS, i] = v_fobs
+            s[A_FOBS, i] = _fobs(p, FO_A_P0, s, FO_A_Y1, FO_A_Y2, i, x_enc, x_prev, i_prev)
+            s[D_FOBS, i] = _fobs(p, FO_D_P0, s, FO_D_Y1, FO_D_Y2, i, x_enc, x_prev, i_prev)
+            s[X_ENC_PREV, i] = x_enc
+            # 4: drive
+            max_current = p[P_MAX_CURRENT, i]
+            feedback = p[P_FEEDBACK, i]
+            v_fb = v_pd if feedback < 0.5 else (v_fobs if feedback < 1.5 else v_true)
+            i_loop = velocity_loop_current(v_ref, a_ff, v_fb, p[P_VEL_GAIN, i],
+                                           p[P_DOB_COMP, i] * tau_dob, mn, kn, max_current)
+            i_open = clip(i_cmd, -max_current, max_current)
+            s[I_PREV, i] = i_loop if p[P_MODE, i] > 0.5 else i_open
+        # 5: record
+        if k % record_every == 0:
+            chunk_record(out, s, RECORD_ROWS, len(SIGNALS), k // record_every, lo, width)
+        # 6: physics, current and external force held over the sample
+        for _ in range(n_sub):
+            for i in range(lanes):
+                x = s[X, i]
+                v = s[V, i]
+                _, v_new, _ = motor_substep(
+                    p[M_INV_MASS, i], p[M_K, i], p[M_VISCOUS, i], p[M_COULOMB, i],
+                    p[M_STATIC, i], p[M_STICK_V, i], p[M_GRAVITY, i], s[I_PREV, i],
+                    s[F_EXT, i], x, v, dt)
+                s[X, i] = x + 0.5 * (v + v_new) * dt
+                s[V, i] = v_new
+        # 7: health
+        if chunk_health(s, _HEALTH_ROWS, _HEALTH_KINDS, x_limit, v_limit, lanes, width, lo, k,
+                        fail_code, fail_step, fail_value):
+            k_done = k
+            break
+    chunk_write_back(S, s, lo, width, done_step, k_done)
+
+
+@njit(cache=True, error_model="numpy")
+def _vector_chunk(P, S, inputs, cfg, status, lo, width):
+    _run_chunk(P, S, inputs, cfg, status, lo, width, LANES)
+
+
+@njit(cache=True, error_model="numpy")
+def _one_lane(P, S, inputs, cfg, status, b):
+    _run_chunk(P, S, inputs, cfg, status, b, 1, 1)
+
+
+@njit(parallel=True, cache=True)
+def _vector_tasks(P, S, inputs, cfg, status, n_vector):
+    for task in prange(n_vector):
+        lo = task * LANES
+        _vector_chunk(P, S, inputs, cfg, status, lo, min(LANES, S.shape[1] - lo))
+
+
+@njit(parallel=True, cache=True)
+def _one_lane_tasks(P, S, inputs, cfg, status, first):
+    for b in prange(first, S.shape[1]):
+        _one_lane(P, S, inputs, cfg, status, b)
+
+
+# the functional-observer world's loop (tasks and record as in bilateral.sim.loop)
+LOOP = LoopSpec(SIGNALS, HEALTH_SIGNALS, _HEALTH_KINDS, _vector_tasks, _one_lane_tasks)

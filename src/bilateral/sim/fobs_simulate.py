@@ -10,8 +10,8 @@ from ..observers import functional as fo
 from ..observers.comparison import offline_second_derivative
 from ..profiles import sample_profile
 from . import fobs_engine as fe
+from .loop import run_loop
 from .params import STRUCTURAL
-from .segments import run_in_segments, unstable_error
 from .trajectory import Trajectory
 
 _MODES = {"current": fe.MODE_CURRENT, "velocity": fe.MODE_VELOCITY}
@@ -109,29 +109,10 @@ def simulate_fobs(scenarios: list, progress: bool = False) -> Trajectory:
         row_of[b] = keys[key]
     inputs = np.ascontiguousarray(np.stack(rows))
 
-    n_rec = (n_samples + every - 1) // every
-    batch = len(scenarios)
-    out = np.full((len(fe.SIGNALS), n_rec, batch), np.nan)
-    fail_code = np.zeros(batch, dtype=np.int64)
-    fail_step = np.full(batch, -1, dtype=np.int64)
-    fail_value = np.zeros(batch)
+    def add_offline(signals: dict[str, np.ndarray]) -> None:
+        # offline: the whole encoder record is known after the run (record_every = 1 needed
+        # for a 5-sample window in samples; with decimation it spans 5 recorded samples)
+        signals["a_offline"] = offline_second_derivative(signals["x_enc"], period * every,
+                                                         first.comparison.offline_window_samples)
 
-    def run_segment(k0: int, k1: int) -> None:
-        fe.run_fobs(P, S, inputs, row_of, period, first.sim.substeps, every,
-                    first.sim.runaway_position_m, first.sim.runaway_velocity_m_s,
-                    out, fail_code, fail_step, fail_value, k0, k1)
-
-    run_in_segments(run_segment, n_samples, every, period, fail_code, progress, first.name)
-
-    signals = {name: out[i].T for i, name in enumerate(fe.SIGNALS)}
-    # offline: the whole encoder record is known after the run (record_every = 1 needed for
-    # a 5-sample window in samples; with decimation it spans 5 recorded samples)
-    signals["a_offline"] = offline_second_derivative(signals["x_enc"], period * every,
-                                                     first.comparison.offline_window_samples)
-    traj = Trajectory(t[::every], signals, lambda: [sc.to_toml(comments=False) for sc in scenarios])
-    err = unstable_error(t, fail_code, fail_step, fail_value, fe.HEALTH_SIGNALS,
-                         fe._HEALTH_KINDS, first.sim)
-    if err is not None:
-        err.trajectory = traj
-        raise err
-    return traj
+    return run_loop(fe.LOOP, P, S, (inputs, row_of), t, scenarios, progress, finish=add_offline)

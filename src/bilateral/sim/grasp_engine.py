@@ -48,12 +48,11 @@ from ._shared import (
     chunk_copy,
     chunk_health,
     chunk_index,
-    chunk_plan,
     chunk_record,
     chunk_write_back,
     motor_substep_rows,
-    task_columns,
 )
+from .loop import LoopSpec
 
 OBJ_STIFFNESS, OBJ_DAMPING = range(2)
 
@@ -104,9 +103,12 @@ _HEALTH_KINDS = (POSITION, POSITION, VELOCITY, VELOCITY, FINITE, FINITE, FINITE,
 
 
 @njit(inline="always", cache=True)
-def _run_chunk(P, S, refs, ref_row, n_sub, record_every, x_limit, v_limit, dt,
-               out, fail_code, fail_step, fail_value, done_step, k_start, k_end, lo, width, lanes):
+def _run_chunk(P, S, inputs, cfg, status, lo, width, lanes):
     """Samples ``k_start <= k < k_end`` of elements ``lo .. lo + width - 1``.
+
+    ``inputs = (refs, ref_row)``: the distinct references ``(R, 5, T)`` (rows as
+    ``grasping.REFERENCE_SIGNALS``) and each element's row; ``cfg`` and
+    ``status`` as in :mod:`bilateral.sim.loop`.
 
     ``lanes`` is a literal at each call site (``LANES`` or 1), so after inlining it
     is a compile-time constant. The chunk works on private copies ``p``, ``s`` of
@@ -114,6 +116,10 @@ def _run_chunk(P, S, refs, ref_row, n_sub, record_every, x_limit, v_limit, dt,
     and discarded) and writes ``s`` back at the end, with the last sample it
     completed in ``done_step``.
     """
+    refs, ref_row = inputs
+    period_s, n_sub, record_every, x_limit, v_limit, k_start, k_end = cfg
+    out, fail_code, fail_step, fail_value, done_step = status
+    dt = period_s / n_sub
     p = chunk_copy(P, lo, width, lanes)
     s = chunk_copy(S, lo, width, lanes)
     src = chunk_index(ref_row, lo, width, lanes)
@@ -176,56 +182,28 @@ def _run_chunk(P, S, refs, ref_row, n_sub, record_every, x_limit, v_limit, dt,
     chunk_write_back(S, s, lo, width, done_step, k_done)
 
 
+@njit(cache=True, error_model="numpy")
+def _vector_chunk(P, S, inputs, cfg, status, lo, width):
+    _run_chunk(P, S, inputs, cfg, status, lo, width, LANES)
+
+
+@njit(cache=True, error_model="numpy")
+def _one_lane(P, S, inputs, cfg, status, b):
+    _run_chunk(P, S, inputs, cfg, status, b, 1, 1)
+
+
 @njit(parallel=True, cache=True)
-def run_grasp(P, S, refs, ref_row, period_s, n_sub, record_every, x_limit, v_limit,
-              out, fail_code, fail_step, fail_value, done_step, k_start, k_end):
-    """Run samples ``k_start <= k < k_end`` of the grasping loop.
+def _vector_tasks(P, S, inputs, cfg, status, n_vector):
+    for task in prange(n_vector):
+        lo = task * LANES
+        _vector_chunk(P, S, inputs, cfg, status, lo, min(LANES, S.shape[1] - lo))
 
-    Parameters
-    ----------
-    P : ndarray, shape (N_P, B)
-        All parameters (layout: the ``*_P0`` constants of this module).
-    S : ndarray, shape (N_S, B)
-        All state, updated in place; the horizon can be run in segments that
-        continue exactly.
-    refs : ndarray, shape (R, 5, T)
-        Distinct references (rows as ``grasping.REFERENCE_SIGNALS``); element ``b``
-        uses ``refs[ref_row[b]]``.
-    ref_row : ndarray of int64, shape (B,)
-    period_s : float
-        Control period, s.
-    n_sub : int
-        Physics sub-steps per sample.
-    record_every : int
-        Record every this many samples.
-    x_limit, v_limit : float
-        Runaway limits on true positions (m) and velocities (m/s).
-    out : ndarray, shape (len(SIGNALS), T_rec, B)
-        Recorded signals, written in place (time before batch).
-    fail_code, fail_step : ndarray of int64, shape (B,)
-        Health code and sample of the first violation per element (0 / -1 if none).
-    fail_value : ndarray, shape (B,)
-        The offending value.
-    done_step : ndarray of int64, shape (B,)
-        Written: the last sample each element completed. Recorded samples after
-        it are left unwritten.
-    k_start, k_end : int
-        Sample range to run.
 
-    Notes
-    -----
-    Tasks as in :func:`bilateral.sim.engine.run_bilateral`: vector chunks of
-    ``LANES`` elements, then the remainder as one padded vector chunk or one
-    element at a time. Both run the same inlined code on the same per-element
-    expressions, so a batch of B is bit-for-bit B single runs.
-    """
-    dt = period_s / n_sub
-    n_vector, n_tasks = chunk_plan(S.shape[1])
-    for task in prange(n_tasks):
-        lo, width = task_columns(task, S.shape[1], n_vector)
-        if task < n_vector:
-            _run_chunk(P, S, refs, ref_row, n_sub, record_every, x_limit, v_limit, dt, out,
-                       fail_code, fail_step, fail_value, done_step, k_start, k_end, lo, width, LANES)
-        else:
-            _run_chunk(P, S, refs, ref_row, n_sub, record_every, x_limit, v_limit, dt, out,
-                       fail_code, fail_step, fail_value, done_step, k_start, k_end, lo, 1, 1)
+@njit(parallel=True, cache=True)
+def _one_lane_tasks(P, S, inputs, cfg, status, first):
+    for b in prange(first, S.shape[1]):
+        _one_lane(P, S, inputs, cfg, status, b)
+
+
+# the grasping loop (tasks and record as in bilateral.sim.loop)
+LOOP = LoopSpec(SIGNALS, HEALTH_SIGNALS, _HEALTH_KINDS, _vector_tasks, _one_lane_tasks)

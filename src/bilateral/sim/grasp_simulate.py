@@ -1,4 +1,4 @@
-"""Assemble a batch of ``grasp``-world scenarios, run :func:`grasp_engine.run_grasp`, return a Trajectory."""
+"""Assemble a batch of ``grasp``-world scenarios, run its loop, return a Trajectory."""
 
 from __future__ import annotations
 
@@ -10,8 +10,7 @@ from .. import devices
 from ..controllers import grasping
 from . import grasp_engine as eng
 from ._shared import motor_rows as _motor_row
-from .engine import allocate_record
-from .segments import blank_unrun, run_in_segments, unstable_error
+from .loop import run_loop
 from .simulate import _check_structural
 from .trajectory import Trajectory
 
@@ -65,38 +64,9 @@ def run_assembled_grasp(a: dict[str, Any], scenarios: list, progress: bool = Fal
     SimulationUnstable
         A state became non-finite or ran away; ``err.trajectory`` holds the run so far.
     """
-    first = scenarios[0]
-    every = first.sim.record_every
-    n_samples = a["t"].shape[0]
-    n_rec = (n_samples + every - 1) // every
-    batch_size = len(scenarios)
-    # every recorded sample is written unless a run stops early; then the rest is set to NaN
-    out = allocate_record(len(eng.SIGNALS), n_rec, batch_size)
-    done_step = np.full(batch_size, -1, dtype=np.int64)
-    fail_code = np.zeros(batch_size, dtype=np.int64)
-    fail_step = np.full(batch_size, -1, dtype=np.int64)
-    fail_value = np.zeros(batch_size)
-
-    def run_segment(k0: int, k1: int) -> None:
-        eng.run_grasp(a["P"], a["S"], a["refs"], a["ref_row"], first.sim.period_s,
-                      first.sim.substeps, every, first.sim.runaway_position_m,
-                      first.sim.runaway_velocity_m_s, out, fail_code, fail_step, fail_value,
-                      done_step, k0, k1)
-
-    run_in_segments(run_segment, n_samples, every, first.sim.period_s, fail_code, progress,
-                    first.name)
-    if fail_code.any():
-        blank_unrun(out, done_step, every)
-    traj = Trajectory(a["t"][::every], {name: out[i].T for i, name in enumerate(eng.SIGNALS)},
-                      lambda: [sc.to_toml(comments=False) for sc in scenarios])
-    err = unstable_error(a["t"], fail_code, fail_step, fail_value, eng.HEALTH_SIGNALS,
-                         eng._HEALTH_KINDS, first.sim)
-    if err is not None:
-        err.trajectory = traj
-        raise err
-    return traj
+    return run_loop(eng.LOOP, a["P"], a["S"], (a["refs"], a["ref_row"]), a["t"], scenarios, progress)
 
 
 def simulate_grasp(scenarios: list, progress: bool = False) -> Trajectory:
-    """The ``grasp`` world's ``simulate`` entry: run a batch through :func:`grasp_engine.run_grasp`."""
+    """The ``grasp`` world's ``simulate`` entry: run a batch through its loop."""
     return run_assembled_grasp(assemble_grasp(scenarios), scenarios, progress)

@@ -47,10 +47,16 @@ from ..controllers.force_delay import master_force_acceleration, stiffness_updat
 from ..controllers.master_drive import master_reference_acceleration
 from ..controllers.network_position import network_master_step, slave_acceleration
 from ..controllers.smc import model_following_commit, model_following_update
-from ..devices import device_actuate, device_sense
+from ..devices import (
+    device_actuate,
+    device_functional_observer,
+    device_sense_estimates,
+    uses_functional_observer,
+)
 from ..network.channel import channel_receive, channel_send
 from ._shared import (  # noqa: F401  (M_* re-exported: the discrete-loop analysis reads them)
     FINITE,
+    LANES,
     M_COULOMB,
     M_GRAVITY,
     M_INV_MASS,
@@ -61,10 +67,18 @@ from ._shared import (  # noqa: F401  (M_* re-exported: the discrete-loop analys
     N_MOTOR,
     POSITION,
     VELOCITY,
-    first_violation,
+    chunk_columns,
+    chunk_copy,
+    chunk_copy_3d,
+    chunk_health,
+    chunk_index,
+    chunk_record,
+    chunk_write_back,
+    chunk_write_back_3d,
     hand_master_substep,
     wall_slave_substep,
 )
+from .loop import LoopSpec
 
 # the motor band's row names (M_*) are those of ._shared, imported above
 
@@ -134,147 +148,177 @@ _HEALTH_ROWS = (X_M, X_S, V_M, V_S, CTRL_S0 + network_position.S_X_HAT,
                 DEV_S_S0 + devices.S_TAU_HAT, CTRL_S0 + network_position.S_TAU_NW)
 _HEALTH_KINDS = (POSITION, POSITION, VELOCITY, VELOCITY, POSITION, VELOCITY, FINITE, FINITE, FINITE)
 
-CHUNK = 128
+@njit(inline="always", cache=True)
+def _run_chunk(P, S, inputs, cfg, status, lo, width, lanes):
+    """Samples ``k_start <= k < k_end`` of elements ``lo .. lo + width - 1``.
+
+    ``inputs = (ring, plan_meas, plan_ctrl, intent_x, intent_v, intent_row)``:
+
+    * ``ring`` (N_RING, L, B): payloads in flight, slot ``k % L`` for packet
+      ``k``; the chunk works on its own copy and writes it back;
+    * ``plan_meas``, ``plan_ctrl`` (B, T), int64: the newest sequence number
+      arrived by each tick at the master (measurement) and at the slave
+      (control); -1 before the first arrival;
+    * ``intent_x``, ``intent_v`` (R, T) and ``intent_row`` (B,): the distinct
+      intended motions (the master reference or the hand's intent).
+
+    ``cfg``, ``status`` and the lanes as in :mod:`bilateral.sim.loop`.
+    """
+    ring, plan_meas, plan_ctrl, intent_x, intent_v, intent_row = inputs
+    period_s, n_sub, record_every, x_limit, v_limit, k_start, k_end = cfg
+    out, fail_code, fail_step, fail_value, done_step = status
+    dt = period_s / n_sub
+    p = chunk_copy(P, lo, width, lanes)
+    s = chunk_copy(S, lo, width, lanes)
+    r = chunk_copy_3d(ring, lo, width, lanes)
+    src = chunk_index(intent_row, lo, width, lanes)
+    col = chunk_columns(lo, width, lanes)
+    with_fobs = False
+    for i in range(lanes):
+        with_fobs |= uses_functional_observer(p, DEV_M_P0, i) | uses_functional_observer(p, DEV_S_P0, i)
+    k_done = k_end - 1
+    for k in range(k_start, k_end):
+        # 1: operator intent / master reference at t_k
+        for i in range(lanes):
+            s[X_INT, i] = intent_x[src[i], k]
+            s[V_INT, i] = intent_v[src[i], k]
+        # 2-5: sensing on both devices (the functional observer only in chunks that use it),
+        # in one loop per device (smaller loop bodies vectorise, as in the bilateral world)
+        if with_fobs:
+            for i in range(lanes):
+                device_functional_observer(p, DEV_S_P0, s, DEV_S_S0, i, s[X_S, i])
+                device_functional_observer(p, DEV_M_P0, s, DEV_M_S0, i, s[X_M, i])
+        for i in range(lanes):
+            device_sense_estimates(p, DEV_S_P0, s, DEV_S_S0, i, s[X_S, i], s[V_S, i])
+        for i in range(lanes):
+            device_sense_estimates(p, DEV_M_P0, s, DEV_M_S0, i, s[X_M, i], s[V_M, i])
+        for i in range(lanes):
+            # 3: the slave sends its measurement (x_s_enc and f_s_hat: one slave instant)
+            channel_send(r, RING_X_S, i, k, s[DEV_S_S0 + devices.S_X_PREV, i])
+            channel_send(r, RING_V_S, i, k, s[DEV_S_S0 + devices.S_V_PREV, i])
+            channel_send(r, RING_F_S, i, k, s[DEV_S_S0 + devices.S_F_HAT, i])
+        for i in range(lanes):
+            # 5: the master receives the newest measurement
+            seq = plan_meas[col[i], k]
+            held = s[MEAS_SEQ, i]
+            _, x_d = channel_receive(r, RING_X_S, i, seq, held, s[X_D, i])
+            seq_m, v_d = channel_receive(r, RING_V_S, i, seq, held, s[V_D, i])
+            _, f_d = channel_receive(r, RING_F_S, i, seq, held, s[F_D, i])
+            s[F_D, i] = f_d
+            # 5b: stiffness estimate from the pair (x_d, f_d) of one slave instant, once per packet
+            stiffness_update(p, ADAPT_P0, s, ADAPT_S0, i, x_d, f_d, seq_m > held)
+            s[MEAS_SEQ, i] = seq_m
+            s[X_D, i] = x_d
+            s[V_D, i] = v_d
+            s[AGE_MEAS, i] = (k - seq_m) * period_s if seq_m >= 0.0 else np.nan
+        for i in range(lanes):
+            # 6-7: network DOB and PD; send the control current
+            i_c, _x_hat, _v_hat = network_master_step(
+                p, CTRL_P0, s, CTRL_S0, i, s[DEV_M_S0 + devices.S_X_PREV, i],
+                s[DEV_M_S0 + devices.S_V_PREV, i], s[X_D, i], s[V_D, i])
+            channel_send(r, RING_I_C, i, k, i_c)
+        for i in range(lanes):
+            # 8: slave receives the newest control packet (no current before the first)
+            seq_c, i_rx = channel_receive(r, RING_I_C, i, plan_ctrl[col[i], k], s[CTRL_SEQ, i],
+                                          s[I_RX, i])
+            s[CTRL_SEQ, i] = seq_c
+            s[I_RX, i] = i_rx
+            s[AGE_CTRL, i] = (k - seq_c) * period_s if seq_c >= 0.0 else np.nan
+        for i in range(lanes):
+            # 9: slave actuation
+            x_s_enc = s[DEV_S_S0 + devices.S_X_PREV, i]
+            v_s_hat = s[DEV_S_S0 + devices.S_V_PREV, i]
+            i_rx = s[I_RX, i]
+            a_s = slave_acceleration(p, CTRL_P0, i, i_rx, x_s_enc, v_s_hat)
+            # 9b: model-following compensation u (0 when disabled); the DOB sees the total
+            u_s, _sigma, _dx = model_following_update(p, SMC_P0, s, SMC_S0, i, x_s_enc, v_s_hat)
+            i_s = device_actuate(p, DEV_S_P0, s, DEV_S_S0, i, a_s + p[SMC_P0 + smc.P_B, i] * u_s)
+            u_applied = i_s - (p[DEV_S_P0 + devices.P_MN, i] * a_s
+                               + s[DEV_S_S0 + devices.S_TAU_HAT, i]) / p[DEV_S_P0 + devices.P_KN, i]
+            u_applied = u_applied if p[SMC_P0 + smc.P_ENABLED, i] > 0.5 else 0.0
+            # the virtual slave runs the slave's own law on its own state, same input i_rx
+            a_v = slave_acceleration(p, CTRL_P0, i, i_rx, s[SMC_S0 + smc.S_X_V, i],
+                                     s[SMC_S0 + smc.S_V_V, i])
+            model_following_commit(s, SMC_S0, i, a_v, u_applied)
+            s[U_SMC, i] = u_applied
+            s[A_S_REF, i] = a_s
+        for i in range(lanes):
+            # 9c: master actuation: its reference tracking, or the handle's local force loop
+            # (eqs 77-79) when a force is fed back
+            x_m_enc = s[DEV_M_S0 + devices.S_X_PREV, i]
+            v_m_hat = s[DEV_M_S0 + devices.S_V_PREV, i]
+            hand_mode = p[DRIVE_P0 + master_drive.P_MODE_HAND, i] > 0.5
+            a_m = master_reference_acceleration(p, DRIVE_P0, i, s[X_INT, i], s[V_INT, i],
+                                                x_m_enc, v_m_hat)
+            a_f, f_used = master_force_acceleration(
+                p, FORCE_P0, s, FORCE_S0, i, s[DEV_M_S0 + devices.S_F_HAT, i], s[F_D, i],
+                s[CTRL_S0 + network_position.S_X_HAT, i], s[ADAPT_S0 + force_delay.S_STIFFNESS, i])
+            force_on = p[FORCE_P0 + force_delay.P_MODE, i] > 0.5
+            s[F_USED, i] = f_used
+            a_m = (a_f if force_on else 0.0) if hand_mode else a_m
+            device_actuate(p, DEV_M_P0, s, DEV_M_S0, i, a_m)
+            if hand_mode and not force_on:
+                # an unpowered handle: no current, and its DOB sees none
+                s[DEV_M_S0 + devices.S_I_PREV, i] = 0.0
+            s[A_M_REF, i] = a_m
+            s[F_OP_SUM, i] = 0.0
+            s[F_ENV_SUM, i] = 0.0
+        # 10: record the signals at t_k
+        rec = k % record_every == 0
+        k_rec = k // record_every
+        if rec:
+            chunk_record(out, s, RECORD_ROWS, N_AT_SAMPLE_START, k_rec, lo, width)
+        # 11: physics, currents held over the sample
+        for j in range(n_sub):
+            for i in range(lanes):
+                v_int = s[V_INT, i]
+                x_m, v_m, f_op = hand_master_substep(
+                    p, MOTOR_M_P0, OPER_P0, i, s[DEV_M_S0 + devices.S_I_PREV, i],
+                    s[X_INT, i] + v_int * (j * dt), v_int, s[X_M, i], s[V_M, i], dt)
+                s[F_OP_SUM, i] += f_op
+                s[X_M, i] = x_m
+                s[V_M, i] = v_m
+                x_s, v_s, f_env = wall_slave_substep(
+                    p, MOTOR_S_P0, WALL_P0, i, s[DEV_S_S0 + devices.S_I_PREV, i],
+                    s[X_S, i], s[V_S, i], dt)
+                s[F_ENV_SUM, i] += f_env
+                s[X_S, i] = x_s
+                s[V_S, i] = v_s
+        # 12: sample means of the true forces, and health
+        if rec:
+            for i in range(width):
+                out[R_FOP, k_rec, lo + i] = s[F_OP_SUM, i] / n_sub
+                out[R_FENV, k_rec, lo + i] = s[F_ENV_SUM, i] / n_sub
+        if chunk_health(s, _HEALTH_ROWS, _HEALTH_KINDS, x_limit, v_limit, lanes, width, lo, k,
+                        fail_code, fail_step, fail_value):
+            k_done = k
+            break
+    chunk_write_back(S, s, lo, width, done_step, k_done)
+    chunk_write_back_3d(ring, r, lo, width)
+
+
+@njit(cache=True, error_model="numpy")
+def _vector_chunk(P, S, inputs, cfg, status, lo, width):
+    _run_chunk(P, S, inputs, cfg, status, lo, width, LANES)
+
+
+@njit(cache=True, error_model="numpy")
+def _one_lane(P, S, inputs, cfg, status, b):
+    _run_chunk(P, S, inputs, cfg, status, b, 1, 1)
 
 
 @njit(parallel=True, cache=True)
-def run_network(P, S, ring, plan_meas, plan_ctrl, intent_x, intent_v, intent_row, period_s, n_sub,
-                record_every, x_limit, v_limit, out, fail_code, fail_step, fail_value, k_start, k_end):
-    """Run samples ``k_start <= k < k_end`` of the network loop.
+def _vector_tasks(P, S, inputs, cfg, status, n_vector):
+    for task in prange(n_vector):
+        lo = task * LANES
+        _vector_chunk(P, S, inputs, cfg, status, lo, min(LANES, S.shape[1] - lo))
 
-    Parameters
-    ----------
-    P : ndarray, shape (N_P, B)
-        All parameters (layout: the ``*_P0`` constants of this module).
-    S : ndarray, shape (N_S, B)
-        All state, updated in place (segments continue exactly).
-    ring : ndarray, shape (N_RING, L, B)
-        Payloads in flight, slot ``k % L`` for packet ``k``; updated in place.
-    plan_meas, plan_ctrl : ndarray of int64, shape (T, B)
-        Newest sequence number arrived by each tick at the master (measurement)
-        and at the slave (control); -1 before the first arrival.
-    intent_x, intent_v : ndarray, shape (R, T)
-        Distinct intended motions (the master reference or the hand's intent).
-    intent_row : ndarray of int64, shape (B,)
-    period_s : float
-    n_sub : int
-    record_every : int
-    x_limit, v_limit : float
-        Runaway limits on positions (m) and velocities (m/s), true and estimated.
-    out : ndarray, shape (len(SIGNALS), T_rec, B)
-    fail_code, fail_step : ndarray of int64, shape (B,)
-    fail_value : ndarray, shape (B,)
-    k_start, k_end : int
-    """
-    batch = S.shape[1]
-    dt = period_s / n_sub
-    n_chunks = (batch + CHUNK - 1) // CHUNK
-    for c in prange(n_chunks):
-        lo = c * CHUNK
-        hi = min(batch, lo + CHUNK)
-        for k in range(k_start, k_end):
-            # 1: operator intent / master reference at t_k
-            for b in range(lo, hi):
-                S[X_INT, b] = intent_x[intent_row[b], k]
-                S[V_INT, b] = intent_v[intent_row[b], k]
-            for b in range(lo, hi):
-                # 2-3: slave senses and sends its measurement
-                x_s_enc, v_s_hat, _d_s, f_s_hat = device_sense(P, DEV_S_P0, S, DEV_S_S0, b,
-                                                               S[X_S, b], S[V_S, b])
-                channel_send(ring, RING_X_S, b, k, x_s_enc)
-                channel_send(ring, RING_V_S, b, k, v_s_hat)
-                channel_send(ring, RING_F_S, b, k, f_s_hat)   # with x_s_enc: one slave instant
-                # 4-5: master senses and receives the newest measurement
-                x_m_enc, v_m_hat, _d_m, f_m_hat = device_sense(P, DEV_M_P0, S, DEV_M_S0, b,
-                                                               S[X_M, b], S[V_M, b])
-                seq = plan_meas[k, b]
-                held = S[MEAS_SEQ, b]
-                _, x_d = channel_receive(ring, RING_X_S, b, seq, held, S[X_D, b])
-                seq_m, v_d = channel_receive(ring, RING_V_S, b, seq, held, S[V_D, b])
-                _, f_d = channel_receive(ring, RING_F_S, b, seq, held, S[F_D, b])
-                S[F_D, b] = f_d
-                # 5b: stiffness estimate from the pair (x_d, f_d) of one slave instant, once per packet
-                k_hat = stiffness_update(P, ADAPT_P0, S, ADAPT_S0, b, x_d, f_d, seq_m > held)
-                S[MEAS_SEQ, b] = seq_m
-                S[X_D, b] = x_d
-                S[V_D, b] = v_d
-                S[AGE_MEAS, b] = (k - seq_m) * period_s if seq_m >= 0.0 else np.nan
-                # 6-7: network DOB and PD; send the control current
-                i_c, x_hat, _v_hat = network_master_step(P, CTRL_P0, S, CTRL_S0, b, x_m_enc, v_m_hat,
-                                                         x_d, v_d)
-                channel_send(ring, RING_I_C, b, k, i_c)
-                # 8: slave receives the newest control packet (no current before the first)
-                seq_c, i_rx = channel_receive(ring, RING_I_C, b, plan_ctrl[k, b], S[CTRL_SEQ, b],
-                                              S[I_RX, b])
-                S[CTRL_SEQ, b] = seq_c
-                S[I_RX, b] = i_rx
-                S[AGE_CTRL, b] = (k - seq_c) * period_s if seq_c >= 0.0 else np.nan
-                # 9: actuation
-                a_s = slave_acceleration(P, CTRL_P0, b, i_rx, x_s_enc, v_s_hat)
-                # 9b: model-following compensation u (0 when disabled); the DOB sees the total
-                u_s, _sigma, _dx = model_following_update(P, SMC_P0, S, SMC_S0, b, x_s_enc, v_s_hat)
-                i_s = device_actuate(P, DEV_S_P0, S, DEV_S_S0, b, a_s + P[SMC_P0 + smc.P_B, b] * u_s)
-                u_applied = i_s - (P[DEV_S_P0 + devices.P_MN, b] * a_s
-                                   + S[DEV_S_S0 + devices.S_TAU_HAT, b]) / P[DEV_S_P0 + devices.P_KN, b]
-                u_applied = u_applied if P[SMC_P0 + smc.P_ENABLED, b] > 0.5 else 0.0
-                # the virtual slave runs the slave's own law on its own state, same input i_rx
-                a_v = slave_acceleration(P, CTRL_P0, b, i_rx, S[SMC_S0 + smc.S_X_V, b],
-                                         S[SMC_S0 + smc.S_V_V, b])
-                model_following_commit(S, SMC_S0, b, a_v, u_applied)
-                S[U_SMC, b] = u_applied
-                hand_mode = P[DRIVE_P0 + master_drive.P_MODE_HAND, b] > 0.5
-                a_m = master_reference_acceleration(P, DRIVE_P0, b, S[X_INT, b], S[V_INT, b],
-                                                    x_m_enc, v_m_hat)
-                # 9c: the handle's local force loop (eqs 77-79), when a force is fed back
-                a_f, f_used = master_force_acceleration(P, FORCE_P0, S, FORCE_S0, b, f_m_hat, f_d,
-                                                   x_hat, k_hat)
-                force_on = P[FORCE_P0 + force_delay.P_MODE, b] > 0.5
-                S[F_USED, b] = f_used
-                a_m = (a_f if force_on else 0.0) if hand_mode else a_m
-                device_actuate(P, DEV_M_P0, S, DEV_M_S0, b, a_m)
-                if hand_mode and not force_on:
-                    # an unpowered handle: no current, and its DOB sees none
-                    S[DEV_M_S0 + devices.S_I_PREV, b] = 0.0
-                S[A_M_REF, b] = a_m
-                S[A_S_REF, b] = a_s
-                S[F_OP_SUM, b] = 0.0
-                S[F_ENV_SUM, b] = 0.0
-            # 10: record the signals at t_k
-            rec = k % record_every == 0
-            k_rec = k // record_every
-            if rec:
-                for r in range(N_AT_SAMPLE_START):
-                    row = RECORD_ROWS[r]
-                    for b in range(lo, hi):
-                        out[r, k_rec, b] = S[row, b]
-            # 11: physics, currents held over the sample
-            for j in range(n_sub):
-                for b in range(lo, hi):
-                    v_int = S[V_INT, b]
-                    x_m, v_m, f_op = hand_master_substep(
-                        P, MOTOR_M_P0, OPER_P0, b, S[DEV_M_S0 + devices.S_I_PREV, b],
-                        S[X_INT, b] + v_int * (j * dt), v_int, S[X_M, b], S[V_M, b], dt)
-                    S[F_OP_SUM, b] += f_op
-                    S[X_M, b] = x_m
-                    S[V_M, b] = v_m
-                    x_s, v_s, f_env = wall_slave_substep(
-                        P, MOTOR_S_P0, WALL_P0, b, S[DEV_S_S0 + devices.S_I_PREV, b],
-                        S[X_S, b], S[V_S, b], dt)
-                    S[F_ENV_SUM, b] += f_env
-                    S[X_S, b] = x_s
-                    S[V_S, b] = v_s
-            # 12: sample means of the true forces, and health
-            if rec:
-                for b in range(lo, hi):
-                    out[R_FOP, k_rec, b] = S[F_OP_SUM, b] / n_sub
-                    out[R_FENV, k_rec, b] = S[F_ENV_SUM, b] / n_sub
-            failed = False
-            for b in range(lo, hi):
-                code, value = first_violation(S, b, _HEALTH_ROWS, _HEALTH_KINDS, x_limit, v_limit)
-                if code != 0 and fail_code[b] == 0:
-                    fail_code[b] = code
-                    fail_step[b] = k
-                    fail_value[b] = value
-                    failed = True
-            if failed:
-                break
+
+@njit(parallel=True, cache=True)
+def _one_lane_tasks(P, S, inputs, cfg, status, first):
+    for b in prange(first, S.shape[1]):
+        _one_lane(P, S, inputs, cfg, status, b)
+
+
+# the network loop (tasks and record as in bilateral.sim.loop)
+LOOP = LoopSpec(SIGNALS, HEALTH_SIGNALS, _HEALTH_KINDS, _vector_tasks, _one_lane_tasks)

@@ -1,4 +1,4 @@
-"""Assemble and run a batch of ``network``-world scenarios (:func:`network_engine.run_network`)."""
+"""Assemble and run a batch of ``network``-world scenarios (the loop of :mod:`.network_engine`)."""
 
 from __future__ import annotations
 
@@ -17,7 +17,7 @@ from ..network.channel import delivery_plan
 from ..plants.operator import intended_motion
 from . import network_engine as eng
 from ._shared import motor_rows as _motor_row
-from .segments import run_in_segments, unstable_error
+from .loop import run_loop
 from .trajectory import Trajectory
 
 # seeds of the two channels' schedules are children of sim.seed, distinct per channel
@@ -109,7 +109,7 @@ def assemble_network(scenarios: list) -> dict[str, Any]:
             rows_v.append(vi)
         row_of[b] = keys[key]
     return {"P": P, "S": S, "ring": ring,
-            "plan_meas": np.ascontiguousarray(plan_m.T), "plan_ctrl": np.ascontiguousarray(plan_c.T),
+            "plan_meas": plan_m, "plan_ctrl": plan_c,
             "intent_x": np.ascontiguousarray(np.stack(rows_x)),
             "intent_v": np.ascontiguousarray(np.stack(rows_v)), "intent_row": row_of, "t": t}
 
@@ -117,31 +117,6 @@ def assemble_network(scenarios: list) -> dict[str, Any]:
 def simulate_network(scenarios: list, progress: bool = False) -> Trajectory:
     """Run a batch of ``network``-world scenarios; see :func:`bilateral.sim.simulate.simulate`."""
     a = assemble_network(scenarios)
-    first = scenarios[0]
-    every = first.sim.record_every
-    n_samples = a["t"].shape[0]
-    n_rec = (n_samples + every - 1) // every
-    batch = len(scenarios)
-    out = np.full((len(eng.SIGNALS), n_rec, batch), np.nan)
-    fail_code = np.zeros(batch, dtype=np.int64)
-    fail_step = np.full(batch, -1, dtype=np.int64)
-    fail_value = np.zeros(batch)
-
-    def run_segment(k0: int, k1: int) -> None:
-        eng.run_network(a["P"], a["S"], a["ring"], a["plan_meas"], a["plan_ctrl"],
-                        a["intent_x"], a["intent_v"], a["intent_row"], first.sim.period_s,
-                        first.sim.substeps, every, first.sim.runaway_position_m,
-                        first.sim.runaway_velocity_m_s, out, fail_code, fail_step, fail_value,
-                        k0, k1)
-
-    run_in_segments(run_segment, n_samples, every, first.sim.period_s, fail_code, progress,
-                    first.name)
-    traj = Trajectory(a["t"][::every], {name: out[i].T for i, name in enumerate(eng.SIGNALS)},
-                      lambda: [sc.to_toml(comments=False) for sc in scenarios])
-    err = unstable_error(a["t"], fail_code, fail_step, fail_value, eng.HEALTH_SIGNALS,
-                         eng._HEALTH_KINDS, first.sim)
-    if err is not None:
-        err.trajectory = traj
-        raise err
-    return traj
+    inputs = (a["ring"], a["plan_meas"], a["plan_ctrl"], a["intent_x"], a["intent_v"], a["intent_row"])
+    return run_loop(eng.LOOP, a["P"], a["S"], inputs, a["t"], scenarios, progress)
 

@@ -14,8 +14,8 @@ from ..errors import ConfigError
 from ..plants.operator import intended_motion
 from . import engine
 from ._shared import motor_rows as _motor_row
+from .loop import run_loop
 from .params import STRUCTURAL
-from .segments import blank_unrun, run_in_segments, unstable_error
 from .trajectory import Trajectory
 
 
@@ -173,34 +173,5 @@ def simulate(scenario, batch: int | None = None, sweep: Mapping[str, Sequence[An
 def simulate_bilateral(scenarios: list, progress: bool = False) -> Trajectory:
     """Run a batch of ``bilateral``-world scenarios through :func:`engine.run_bilateral`."""
     a = assemble(scenarios)
-    first = scenarios[0]
-    every = first.sim.record_every
-    n_samples = a["t"].shape[0]
-    n_rec = (n_samples + every - 1) // every
-    batch_size = len(scenarios)
-    # every recorded sample is written unless a run stops early; then the rest is set to NaN
-    out = engine.allocate_record(len(engine.SIGNALS), n_rec, batch_size)
-    done_step = np.full(batch_size, -1, dtype=np.int64)
-    fail_code = np.zeros(batch_size, dtype=np.int64)
-    fail_step = np.full(batch_size, -1, dtype=np.int64)
-    fail_value = np.zeros(batch_size)
-
-    def run_segment(k0: int, k1: int) -> None:
-        engine.run_bilateral(
-            a["P"], a["S"], a["intent_x"], a["intent_v"], a["intent_row"],
-            first.sim.period_s, first.sim.substeps, every,
-            first.sim.runaway_position_m, first.sim.runaway_velocity_m_s,
-            out, fail_code, fail_step, fail_value, done_step, k0, k1)
-
-    run_in_segments(run_segment, n_samples, every, first.sim.period_s, fail_code, progress,
-                    first.name)
-    if fail_code.any():
-        blank_unrun(out, done_step, every)
-    traj = Trajectory(a["t"][::every], {name: out[i].T for i, name in enumerate(engine.SIGNALS)},
-                      lambda: [sc.to_toml(comments=False) for sc in scenarios])
-    err = unstable_error(a["t"], fail_code, fail_step, fail_value, engine.HEALTH_SIGNALS,
-                         engine._HEALTH_KINDS, first.sim)
-    if err is not None:
-        err.trajectory = traj
-        raise err
-    return traj
+    inputs = (a["intent_x"], a["intent_v"], a["intent_row"])
+    return run_loop(engine.LOOP, a["P"], a["S"], inputs, a["t"], scenarios, progress)

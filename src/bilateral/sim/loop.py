@@ -1,0 +1,175 @@
+"""The loop driver every world runs through: tasks, record, segments, Trajectory, errors.
+
+A world's compiled part is one inlined chunk function with the uniform signature
+``_run_chunk(P, S, inputs, cfg, status, lo, width, lanes)`` (its sample in the
+numbered order, on private ``(rows, lanes)`` copies of its columns) and four
+small compiled entries that this module calls (written out in each world's
+engine file, see :data:`LoopSpec`):
+
+* ``vector_chunk`` / ``one_lane`` — plain ``@njit(error_model="numpy")``
+  functions that inline ``_run_chunk`` with ``lanes = LANES`` or ``1`` (a
+  literal, so the lane loops have a compile-time trip count and vectorise);
+* ``vector_tasks`` / ``one_lane_tasks`` — ``@njit(parallel=True)`` entries with
+  a ``prange`` over the vector chunks or the one-lane elements.
+
+Why this shape (measured on the 2-core machine with numba 0.68, bilateral world):
+
+* inlining the chunk body twice *into* the ``parallel=True`` function, as the
+  loops once did, made numba's parfor passes work on the whole inlined body:
+  47 s cold compile; as separate functions called from a small parallel entry,
+  15 s, with the same machine code (459 packed instructions) and speed;
+* the chunk functions need ``error_model="numpy"``: under the default
+  ``"python"`` model every division carries a zero check that raises, and the
+  loop vectoriser gives up (143 packed instructions instead of 459). The
+  arithmetic is the same; a zero divisor gives inf/NaN, which the health check
+  reports, instead of ``ZeroDivisionError``;
+* separate entries compile lazily: a single run compiles only the one-lane
+  path, a batch of 16 only the vector path;
+* numba does not inline a kernel passed as an argument (nor a closure's free
+  variable; closures are not cached either), so the world's chunk body cannot
+  be a parameter of one shared compiled driver: the shared parts are the
+  inlined pieces of :mod:`._shared` (copy, record, health, write-back) and this
+  module's Python driver.
+
+``cfg`` is ``(period_s, n_sub, record_every, x_limit, v_limit, k_start, k_end)``
+and ``status`` is ``(out, fail_code, fail_step, fail_value, done_step)``;
+``inputs`` is the world's own tuple of read-only arrays (intents, references,
+delivery plans, ...) and of arrays it updates in place (a ring buffer).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from ._shared import LANES, MIN_REAL_LANES
+from .segments import blank_unrun, run_in_segments, unstable_error
+from .trajectory import Trajectory
+
+
+@dataclass(frozen=True)
+class LoopSpec:
+    """What the driver needs of a world's compiled loop.
+
+    Attributes
+    ----------
+    signals : tuple of str
+        Recorded signals, in the order of the rows of ``out``.
+    health_signals : tuple of str
+        Names of the checked states (health code ``c`` is ``health_signals[c - 1]``).
+    health_kinds : tuple of int
+        Their kinds (``_shared.POSITION``, ``VELOCITY``, ``FINITE``).
+    vector_tasks, one_lane_tasks : numba dispatchers
+        ``vector_tasks(P, S, inputs, cfg, status, n_vector)`` runs the first
+        ``n_vector`` chunks of ``LANES`` elements; ``one_lane_tasks(P, S,
+        inputs, cfg, status, first)`` runs elements ``first ..`` one at a time.
+    """
+
+    signals: tuple[str, ...]
+    health_signals: tuple[str, ...]
+    health_kinds: tuple[int, ...]
+    vector_tasks: Callable
+    one_lane_tasks: Callable
+
+
+def chunk_plan(batch: int) -> tuple[int, int]:
+    """``(n_vector, first_one_lane)``: vector chunks, and the first element run one lane at a time.
+
+    Vector chunks of ``LANES`` elements, then the remainder: one vector chunk padded
+    with copies of its last element if it has at least ``MIN_REAL_LANES`` elements,
+    else one one-lane task per element (a single run is one such task). Both kinds
+    run the same inlined code on the same per-element expressions, so each
+    element's result does not depend on which kind ran it: a batch of B is
+    bit-for-bit B single runs.
+    """
+    n_full, rest = divmod(batch, LANES)
+    n_vector = n_full + (1 if rest >= MIN_REAL_LANES else 0)
+    return n_vector, min(batch, n_vector * LANES)
+
+
+def run_tasks(spec: LoopSpec, P: np.ndarray, S: np.ndarray, inputs: tuple, cfg: tuple,
+              status: tuple) -> None:
+    """Run samples ``cfg[5] <= k < cfg[6]`` of every element (one segment)."""
+    batch = S.shape[1]
+    n_vector, first_one_lane = chunk_plan(batch)
+    if n_vector:
+        spec.vector_tasks(P, S, inputs, cfg, status, n_vector)
+    if first_one_lane < batch:
+        spec.one_lane_tasks(P, S, inputs, cfg, status, first_one_lane)
+
+
+@njit(cache=True)
+def allocate_record(n_signals, n_records, batch):
+    """An uninitialised ``(n_signals, n_records, batch)`` float64 array for ``out``.
+
+    Allocated by numba's allocator rather than NumPy's. Why: NumPy asks the
+    kernel for transparent huge pages on large arrays (``madvise``), and where
+    THP defragmentation is ``madvise`` (a common Linux default) the first touch
+    then waits for memory compaction. Measured on the 2-core benchmark machine
+    for a 152 MB record (B = 1000, 10 s, every 10th sample): 0.33 s to touch
+    with NumPy's allocation against 0.045 s with this one, i.e. longer than the
+    simulation itself.
+    """
+    return np.empty((n_signals, n_records, batch))
+
+
+def run_loop(spec: LoopSpec, P: np.ndarray, S: np.ndarray, inputs: tuple, t: np.ndarray,
+             scenarios: Sequence, progress: bool = False,
+             finish: Callable[[dict[str, np.ndarray]], None] | None = None) -> Trajectory:
+    """Run a world's loop over the whole horizon and return its :class:`Trajectory`.
+
+    Parameters
+    ----------
+    spec : LoopSpec
+    P, S : ndarray, shape (N_P, B), (N_S, B)
+        Parameters and initial state (``S`` is updated in place).
+    inputs : tuple of ndarray
+        The world's own inputs of ``_run_chunk``.
+    t : ndarray, shape (T,)
+        Sample times, s.
+    scenarios : sequence of Scenario, length B
+    progress : bool
+        Show a progress bar over the segments.
+    finish : callable, optional
+        Called with the signal dict before the trajectory is built, to add
+        signals computed from the record (offline estimators).
+
+    Raises
+    ------
+    SimulationUnstable
+        An element's state became non-finite or ran away; ``err.trajectory``
+        holds the run up to that point (later samples NaN).
+    """
+    first = scenarios[0]
+    sim = first.sim
+    every = sim.record_every
+    n_samples = t.shape[0]
+    batch = len(scenarios)
+    out = allocate_record(len(spec.signals), (n_samples + every - 1) // every, batch)
+    done_step = np.full(batch, -1, dtype=np.int64)
+    fail_code = np.zeros(batch, dtype=np.int64)
+    fail_step = np.full(batch, -1, dtype=np.int64)
+    fail_value = np.zeros(batch)
+    status = (out, fail_code, fail_step, fail_value, done_step)
+
+    def run_segment(k0: int, k1: int) -> None:
+        cfg = (sim.period_s, sim.substeps, every, sim.runaway_position_m, sim.runaway_velocity_m_s,
+               k0, k1)
+        run_tasks(spec, P, S, inputs, cfg, status)
+
+    run_in_segments(run_segment, n_samples, every, sim.period_s, fail_code, progress, first.name)
+    if fail_code.any():
+        blank_unrun(out, done_step, every)
+    signals = {name: out[i].T for i, name in enumerate(spec.signals)}
+    if finish is not None:
+        finish(signals)
+    traj = Trajectory(t[::every], signals, lambda: [sc.to_toml(comments=False) for sc in scenarios])
+    err = unstable_error(t, fail_code, fail_step, fail_value, spec.health_signals,
+                         spec.health_kinds, sim)
+    if err is not None:
+        err.trajectory = traj
+        raise err
+    return traj
