@@ -57,6 +57,10 @@ TARGET_SINGLE_X_RT = 2000.0
 TARGET_FUSED_RATIO = 2.0
 TARGET_BATCH = 5e7
 TARGET_CLI_S = 2.0
+TARGET_NETWORK_BATCH = 2e7
+# one preset per world for the per-world batched rows
+WORLD_PRESETS = {"bilateral": "bilateral-free-contact", "grasp": "grasp-step-force",
+                 "fobs": "fobs-disturbance", "network": "delay-step", "network (teleop)": "teleop-delay"}
 
 
 @dataclass
@@ -189,10 +193,10 @@ class Bench:
         def kernel() -> np.ndarray:
             S = state0.copy()  # fresh state: the kernel updates it in place
             fail_code[:] = 0
-            engine.run_bilateral(a["P"], S, a["intent_x"], a["intent_v"], a["intent_row"],
-                                 sim.period_s, sim.substeps, every, sim.runaway_position_m,
-                                 sim.runaway_velocity_m_s, out, fail_code, fail_step, fail_value,
-                                 done_step, 0, n)
+            cfg = (sim.period_s, sim.substeps, every, sim.runaway_position_m,
+                   sim.runaway_velocity_m_s, 0, n)
+            engine.run_bilateral(a["P"], S, a["intent_x"], a["intent_v"], a["intent_row"], cfg,
+                                 (out, fail_code, fail_step, fail_value, done_step))
             if fail_code.any():
                 raise RuntimeError("engine kernel reported an unstable element")
             return out
@@ -240,6 +244,20 @@ class Bench:
                           "assemble_s": t_assemble})
         self.check(krow, out[sig.index("x_s")], out[sig.index("f_s_hat")], self.n, every=every)
         self.add(krow)
+
+    # -- 2b: every world, batched ---------------------------------------------------------------
+    def worlds_batched(self) -> None:
+        """Each world's batched ``simulate`` end to end (its own preset; no agreement check)."""
+        B, every = self.batch, self.record_every
+        for world, preset in WORLD_PRESETS.items():
+            sc = bilateral.load_scenario(preset).with_changes({"sim.record_every": every})
+            n = int(round(sc.sim.duration_s / sc.sim.period_s)) + 1
+            bilateral.simulate(sc, batch=B)  # warm-up
+            seconds, _ = best_time(lambda sc=sc: bilateral.simulate(sc, batch=B), self.repeats_fast)
+            self.add(Row(f"world {world} batched ({preset})", B * n / seconds,
+                         (n - 1) * sc.sim.period_s, batch=B, seconds=seconds,
+                         repeats=self.repeats_fast,
+                         note=f"simulate(batch=B) end to end, sim.record_every = {every}"))
 
     # -- 3: pure Python --------------------------------------------------------------------------
     def pure_python(self) -> None:
@@ -465,6 +483,11 @@ def evaluate_targets(bench: Bench, cli: dict) -> list[dict]:
         target(f"engine batched >= {TARGET_BATCH:.0e} system-steps/s (B={batch.batch})",
                batch.steps_per_s, batch.steps_per_s >= TARGET_BATCH,
                f"{batch.steps_per_s:.3g} system-steps/s", "; ".join(info))
+    network = find("world network batched")
+    if network:
+        target(f"network world batched >= {TARGET_NETWORK_BATCH:.0e} system-steps/s (B={network.batch})",
+               network.steps_per_s, network.steps_per_s >= TARGET_NETWORK_BATCH,
+               f"{network.steps_per_s:.3g} system-steps/s")
     if cli["available"]:
         target(f"second `bilateral run` < {TARGET_CLI_S:g} s wall", cli["second_s"],
                cli["second_s"] < TARGET_CLI_S, f"{cli['second_s']:.2f} s",
@@ -526,6 +549,7 @@ def main(argv: list[str] | None = None) -> int:
     bench.engine_single()  # the reference: everything else is checked against it
     bench.guarded("engine single, kernel only", bench.engine_single_kernel)
     bench.guarded("engine batched", bench.engine_batch)
+    bench.guarded("worlds batched", bench.worlds_batched)
     bench.guarded("hand-fused numba", bench.fused)
     bench.guarded("pure Python", bench.pure_python)
     bench.python_control()

@@ -2,8 +2,9 @@
 
     python bench/simd_report.py
 
-Compiles fresh (uncached) copies of the engine's ``run_bilateral`` and of the
-hand-fused batch kernels and counts, in their machine code, the double
+Compiles every world's vector-chunk function (in a fresh, empty numba cache, so
+that the functions are compiled in this process and can be inspected) and fresh
+copies of the hand-fused batch kernels, and counts, in their machine code, the double
 precision arithmetic instructions that work on whole vectors (``vmulpd``,
 ``vaddpd``, ... : SIMD across batch elements) and on single values (``vmulsd``,
 ...). A kernel whose arithmetic is all ``*sd`` runs one batch element at a time
@@ -13,14 +14,19 @@ whatever its loop order. Diagnostic only: it prints, it does not judge.
 from __future__ import annotations
 
 import importlib
+import os
 import re
 import sys
+import tempfile
 from pathlib import Path
 
-import numpy as np
-from numba import njit
+# an empty cache: the world loops must compile in this process to be inspected
+os.environ["NUMBA_CACHE_DIR"] = tempfile.mkdtemp(prefix="simd-report-")
 
-import bilateral
+import numpy as np  # noqa: E402
+from numba import njit  # noqa: E402
+
+import bilateral  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
@@ -39,16 +45,21 @@ def count(asm: str) -> tuple[int, int]:
     return packed, scalar
 
 
-def engine_asm(sc) -> str:
-    simulate_mod = importlib.import_module("bilateral.sim.simulate")
-    engine = importlib.import_module("bilateral.sim.engine")
-    a = simulate_mod.assemble(simulate_mod.expand_batch(sc, 4))
-    fn = njit(parallel=True)(engine.run_bilateral.py_func)  # uncached: inspectable
-    out = np.zeros((len(engine.SIGNALS), a["t"].shape[0], 4))
-    z = np.zeros(4, dtype=np.int64)
-    fn(a["P"], a["S"], a["intent_x"], a["intent_v"], a["intent_row"], sc.sim.period_s,
-       sc.sim.substeps, 1, 1.0, 20.0, out, z.copy(), z.copy(), np.zeros(4), z.copy(), 0, 2)
-    return "\n".join(fn.inspect_asm().values())
+WORLD_PRESETS = {"bilateral": "bilateral-free-contact", "grasp": "grasp-step-force",
+                 "fobs": "fobs-disturbance", "network": "teleop-delay"}
+ENGINES = {"bilateral": "engine", "grasp": "grasp_engine", "fobs": "fobs_engine",
+           "network": "network_engine"}
+
+
+def world_asm(world: str) -> str:
+    """Machine code of ``world``'s vector-chunk function, after a batch of ``LANES`` ran."""
+    engine = importlib.import_module(f"bilateral.sim.{ENGINES[world]}")
+    sc = bilateral.load_scenario(WORLD_PRESETS[world]).with_changes({"sim.duration_s": 0.01})
+    bilateral.simulate(sc, batch=engine.LANES)
+    sigs = engine._vector_chunk.signatures
+    if not sigs:
+        raise RuntimeError("the vector chunk was loaded from a cache, not compiled here")
+    return "\n".join(engine._vector_chunk.inspect_asm(sig) for sig in sigs)
 
 
 def fused_asm(sc, kernel) -> str:
@@ -65,7 +76,8 @@ def fused_asm(sc, kernel) -> str:
 def main() -> int:
     sc = bilateral.load_scenario("bilateral-free-contact")
     print(f"{'kernel':<48} {'packed (SIMD)':>14} {'scalar':>8}")
-    for name, get in (("engine run_bilateral", lambda: engine_asm(sc)),
+    worlds = [(f"world {w}: _vector_chunk", lambda w=w: world_asm(w)) for w in WORLD_PRESETS]
+    for name, get in (*worlds,
                       ("hand-fused run_batch_elements", lambda: fused_asm(sc,
                                                                           fz.run_batch_elements)),
                       ("hand-fused run_batch_inner", lambda: fused_asm(sc, fz.run_batch_inner))):

@@ -182,6 +182,10 @@ def _run_chunk(P, S, inputs, cfg, status, lo, width, lanes):
     chunk_write_back(S, s, lo, width, done_step, k_done)
 
 
+# cold compile of one path (single-run or batched), s, measured by bench/compile_times.py
+COMPILE_S = 9
+
+
 @njit(cache=True, error_model="numpy")
 def _vector_chunk(P, S, inputs, cfg, status, lo, width):
     _run_chunk(P, S, inputs, cfg, status, lo, width, LANES)
@@ -206,4 +210,5 @@ def _one_lane_tasks(P, S, inputs, cfg, status, first):
 
 
 # the grasping loop (tasks and record as in bilateral.sim.loop)
-LOOP = LoopSpec(SIGNALS, HEALTH_SIGNALS, _HEALTH_KINDS, _vector_tasks, _one_lane_tasks)
+LOOP = LoopSpec(SIGNALS, HEALTH_SIGNALS, _HEALTH_KINDS, _vector_tasks, _one_lane_tasks,
+                world="grasp", compile_s=COMPILE_S)

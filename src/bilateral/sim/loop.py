@@ -39,12 +39,16 @@ delivery plans, ...) and of arrays it updates in place (a ring buffer).
 
 from __future__ import annotations
 
+import sys
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 from numba import njit
 
+from .. import _compile_cache
 from ._shared import LANES, MIN_REAL_LANES
 from .segments import blank_unrun, run_in_segments, unstable_error
 from .trajectory import Trajectory
@@ -66,6 +70,11 @@ class LoopSpec:
         ``vector_tasks(P, S, inputs, cfg, status, n_vector)`` runs the first
         ``n_vector`` chunks of ``LANES`` elements; ``one_lane_tasks(P, S,
         inputs, cfg, status, first)`` runs elements ``first ..`` one at a time.
+    world : str
+        The world's name, for the compile notice.
+    compile_s : float
+        Typical cold compile of one of the two paths on the 2-core reference
+        machine, s (measured: ``bench/compile_times.py``), for the compile notice.
     """
 
     signals: tuple[str, ...]
@@ -73,6 +82,8 @@ class LoopSpec:
     health_kinds: tuple[int, ...]
     vector_tasks: Callable
     one_lane_tasks: Callable
+    world: str = ""
+    compile_s: float = 10.0
 
 
 def chunk_plan(batch: int) -> tuple[int, int]:
@@ -96,9 +107,33 @@ def run_tasks(spec: LoopSpec, P: np.ndarray, S: np.ndarray, inputs: tuple, cfg: 
     batch = S.shape[1]
     n_vector, first_one_lane = chunk_plan(batch)
     if n_vector:
-        spec.vector_tasks(P, S, inputs, cfg, status, n_vector)
+        _call(spec, "batched", spec.vector_tasks, P, S, inputs, cfg, status, n_vector)
     if first_one_lane < batch:
-        spec.one_lane_tasks(P, S, inputs, cfg, status, first_one_lane)
+        _call(spec, "single-run", spec.one_lane_tasks, P, S, inputs, cfg, status, first_one_lane)
+
+
+def _call(spec: LoopSpec, path: str, entry: Callable, *args) -> None:
+    """Call a compiled entry; before its first compile in this cache, say so in one line.
+
+    A marker file in the keyed cache directory (:mod:`bilateral._compile_cache`)
+    records that the path was compiled there, so the notice appears once per
+    install or upgrade, not on every run that loads the cached code.
+    """
+    if entry.signatures:  # compiled or loaded in this process already
+        entry(*args)
+        return
+    marker = Path(_compile_cache.CACHE_DIR) / f"compiled-{spec.world}-{path}"
+    if marker.exists():
+        entry(*args)
+        return
+    print(f"bilateral: compiling the {spec.world} world's {path} loop, once per install or upgrade "
+          f"(about {spec.compile_s:.0f} s on 2 cores) ...", file=sys.stderr, flush=True)
+    start = time.perf_counter()
+    entry(*args)
+    try:
+        marker.write_text(f"{time.perf_counter() - start:.1f} s\n")
+    except OSError:
+        pass  # an unwritable cache: the notice simply shows again next time
 
 
 @njit(cache=True)

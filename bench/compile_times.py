@@ -1,0 +1,56 @@
+"""Cold compile time of every world's loop, each path in a fresh process and a fresh cache.
+
+    python bench/compile_times.py
+
+For each world it runs one preset twice in new processes with an empty
+``NUMBA_CACHE_DIR``: a single run (compiles the one-lane path) and a batch of
+``LANES`` (compiles the vector path), and a third time with the cache filled
+(loads it). Prints the wall time of the first ``simulate`` call of each.
+The engines' ``COMPILE_S`` constants (the compile notice's estimate) come from
+this table.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+
+PRESETS = {"bilateral": "bilateral-free-contact", "grasp": "grasp-step-force",
+           "network": "delay-step", "fobs": "fobs-disturbance"}
+
+SCRIPT = """
+import json, sys, time
+import bilateral as bl
+from bilateral.sim._shared import LANES
+sc = bl.load_scenario(sys.argv[1]).with_changes({"sim.duration_s": 0.05})
+batch = None if sys.argv[2] == "single" else LANES
+start = time.perf_counter()
+bl.simulate(sc, batch=batch)
+print(json.dumps({"seconds": time.perf_counter() - start}))
+"""
+
+
+def first_call_s(preset: str, path: str, cache: str) -> float:
+    env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+    env.pop("BILATERAL_CACHE_DIR", None)
+    done = subprocess.run([sys.executable, "-c", SCRIPT, preset, path], env=env, check=True,
+                          capture_output=True, text=True)
+    return json.loads(done.stdout.strip().splitlines()[-1])["seconds"]
+
+
+def main() -> int:
+    print(f"{'world':<10} {'preset':<24} {'single-run s':>13} {'batched s':>10} {'cached s':>9}")
+    for world, preset in PRESETS.items():
+        with tempfile.TemporaryDirectory() as c1, tempfile.TemporaryDirectory() as c2:
+            single = first_call_s(preset, "single", c1)
+            batched = first_call_s(preset, "batch", c2)
+            cached = first_call_s(preset, "single", c1)
+        print(f"{world:<10} {preset:<24} {single:>13.1f} {batched:>10.1f} {cached:>9.2f}", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
