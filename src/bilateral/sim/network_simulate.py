@@ -14,9 +14,9 @@ from ..controllers.network_position import pack_network_position
 from ..controllers.smc import initial_model_following_state, pack_model_following
 from ..errors import ConfigError
 from ..network.channel import delivery_plan
-from ..plants.operator import intended_motion
 from . import network_engine as eng
 from ._shared import motor_rows as _motor_row
+from .assembly import distinct_intents, shared_columns
 from .loop import run_loop
 from .trajectory import Trajectory
 
@@ -73,7 +73,7 @@ def assemble_network(scenarios: list) -> dict[str, Any]:
     n_samples = int(round(first.sim.duration_s / period)) + 1
     t = np.arange(n_samples) * period
     batch = len(scenarios)
-    P = np.ascontiguousarray(np.stack([_param_column(sc) for sc in scenarios], axis=1))
+    P = shared_columns(scenarios, _param_column)
     S = np.zeros((eng.N_S, batch))
     S[eng.X_M] = [sc.master.initial_position_m for sc in scenarios]
     S[eng.X_S] = [sc.slave.initial_position_m for sc in scenarios]
@@ -97,21 +97,8 @@ def assemble_network(scenarios: list) -> dict[str, Any]:
                                   [(s, MEASUREMENT_STREAM) for s in seeds])
     ring = np.zeros((eng.N_RING, max(len_c, len_m), batch))
 
-    keys: dict[tuple, int] = {}
-    rows_x, rows_v, row_of = [], [], np.zeros(batch, dtype=np.int64)
-    for b, sc in enumerate(scenarios):
-        op = sc.operator
-        key = (op, sc.sim.seed if op.intent == "random" else None)
-        if key not in keys:
-            keys[key] = len(rows_x)
-            xi, vi = intended_motion(op, t, sc.sim.seed)
-            rows_x.append(xi)
-            rows_v.append(vi)
-        row_of[b] = keys[key]
-    return {"P": P, "S": S, "ring": ring,
-            "plan_meas": plan_m, "plan_ctrl": plan_c,
-            "intent_x": np.ascontiguousarray(np.stack(rows_x)),
-            "intent_v": np.ascontiguousarray(np.stack(rows_v)), "intent_row": row_of, "t": t}
+    return {"P": P, "S": S, "ring": ring, "plan_meas": plan_m, "plan_ctrl": plan_c,
+            **distinct_intents(scenarios, t), "t": t}
 
 
 def simulate_network(scenarios: list, progress: bool = False) -> Trajectory:

@@ -11,9 +11,9 @@ from .. import devices
 from ..controllers import bilateral
 from ..controllers.bilateral import pack_bilateral
 from ..errors import ConfigError
-from ..plants.operator import intended_motion
 from . import engine
 from ._shared import motor_rows as _motor_row
+from .assembly import distinct_intents, shared_columns
 from .loop import run_loop
 from .params import STRUCTURAL
 from .trajectory import Trajectory
@@ -99,16 +99,7 @@ def assemble(scenarios: list) -> dict[str, Any]:
     period = first.sim.period_s
     n_samples = int(round(first.sim.duration_s / period)) + 1
     t = np.arange(n_samples) * period
-    # elements that share their (frozen) sections, as the copies of a batch do, share one
-    # column: keyed by identity, which is cheap; equal but distinct objects get their own
-    columns: dict[tuple, np.ndarray] = {}
-    picked = []
-    for sc in scenarios:
-        key = tuple(id(v) for k, v in sc.sections.items() if k != "sim") + (sc.sim.period_s,)
-        if key not in columns:
-            columns[key] = _param_column(sc)
-        picked.append(columns[key])
-    P = np.ascontiguousarray(np.stack(picked, axis=1))
+    P = shared_columns(scenarios, _param_column)
     S = np.zeros((engine.N_S, len(scenarios)))
     S[engine.X_M] = [sc.master.initial_position_m for sc in scenarios]
     S[engine.X_S] = [sc.slave.initial_position_m for sc in scenarios]
@@ -118,20 +109,7 @@ def assemble(scenarios: list) -> dict[str, Any]:
             P[p0:p0 + devices.N_PARAMS], S[row])
 
     # distinct intended motions only (a sweep of gains shares one)
-    keys: dict[tuple, int] = {}
-    rows_x, rows_v, row_of = [], [], np.zeros(len(scenarios), dtype=np.int64)
-    for b, sc in enumerate(scenarios):
-        op = sc.operator
-        # by identity (cheap; the copies of a batch share one object), then by seed if random
-        key = (id(op), sc.sim.seed if op.intent == "random" else None)
-        if key not in keys:
-            keys[key] = len(rows_x)
-            xi, vi = intended_motion(op, t, sc.sim.seed)
-            rows_x.append(xi)
-            rows_v.append(vi)
-        row_of[b] = keys[key]
-    return {"P": P, "S": S, "intent_x": np.ascontiguousarray(np.stack(rows_x)),
-            "intent_v": np.ascontiguousarray(np.stack(rows_v)), "intent_row": row_of, "t": t}
+    return {"P": P, "S": S, **distinct_intents(scenarios, t), "t": t}
 
 
 def simulate(scenario, batch: int | None = None, sweep: Mapping[str, Sequence[Any]] | None = None,
