@@ -61,8 +61,8 @@ def pair(cfg: RealtimeConfig, schedule_to_slave=None, schedule_to_master=None, k
     clock = FakeClock(start_s)
     wire_m, wire_s = mock_pair()
     rt, period = cfg.realtime, cfg.period_s
-    link_m = Link(wire_m, Codec(key_m), SESSION, 0.0, start_s, period, rt, schedule_to_master)
-    link_s = Link(wire_s, Codec(key_s), SESSION, 0.0, start_s, period, rt, schedule_to_slave)
+    link_m = Link(wire_m, Codec(key_m, "master"), SESSION, 0.0, start_s, period, rt, schedule_to_master)
+    link_s = Link(wire_s, Codec(key_s, "slave"), SESSION, 0.0, start_s, period, rt, schedule_to_slave)
     master = Side("master", cfg, SimulatedDevice(cfg, "master"), make_side_controller(cfg, "master"),
                   link_m, clock, start_s, log_m)
     slave = Side("slave", cfg, SimulatedDevice(cfg, "slave"), make_side_controller(cfg, "slave"),

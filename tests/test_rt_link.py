@@ -22,14 +22,14 @@ START = 50.0
 def _link(schedule=None, **rt):
     wire = MockTransport()
     cfg = config(rt={f"realtime.{k}": v for k, v in rt.items()})
-    return Link(wire, pk.Codec(KEY), SESSION, 0.0, START, PERIOD, cfg.realtime, schedule), wire
+    return Link(wire, pk.Codec(KEY, "slave"), SESSION, 0.0, START, PERIOD, cfg.realtime, schedule), wire
 
 
 def _data(seq, t_send=None, values=(1.0, 2.0, 3.0, 0.0, 0.0, 0.0), key=KEY, session=SESSION,
           flags=0) -> bytes:
     buf = bytearray(pk.PACKET_SIZE)
     t = START + seq * PERIOD if t_send is None else t_send
-    pk.Codec(key).encode_values(buf, pk.DATA, flags, session, seq, t, 0.0, values)
+    pk.Codec(key, "master").encode_values(buf, pk.DATA, flags, session, seq, t, 0.0, values)
     return bytes(buf)
 
 
@@ -91,7 +91,7 @@ def test_bad_datagrams_are_each_counted_and_never_used():
     wire.inject(good[:50])                                   # truncated
     wire.inject(b"\x00" * pk.PACKET_SIZE)                    # garbage
     wrong_version = bytearray(good)
-    wrong_version[4] = 2
+    wrong_version[4] = pk.VERSION + 1
     wire.inject(bytes(wrong_version))
     wire.inject(_data(8, key=bytes(32)))                     # wrong key
     wire.inject(_data(9, session=SESSION + 1))               # another session
@@ -116,7 +116,7 @@ def test_a_flood_is_bounded_per_tick():
 def test_control_packets_need_increasing_sequence():
     link, wire = _link()
     buf = bytearray(pk.PACKET_SIZE)
-    pk.Codec(KEY).encode_values(buf, pk.ESTOP, 0, SESSION, 1, START, 0.0, (0.0,) * 6)
+    pk.Codec(KEY, "master").encode_values(buf, pk.ESTOP, 0, SESSION, 1, START, 0.0, (0.0,) * 6)
     wire.inject(bytes(buf))
     wire.inject(bytes(buf))  # replayed e-stop: counted, harmless
     link.poll(_now(1))
@@ -181,7 +181,7 @@ def test_emulator_overflow_is_counted_not_fatal(capacity):
     wire = MockTransport()
     cfg = config()
     rt = cfg.realtime.replace(emulator_capacity=capacity)
-    link = Link(wire, pk.Codec(KEY), SESSION, 0.0, START, PERIOD, rt, sched)
+    link = Link(wire, pk.Codec(KEY, "slave"), SESSION, 0.0, START, PERIOD, rt, sched)
     for k in range(50):
         wire.inject(_data(k))
         link.poll(_now(k))

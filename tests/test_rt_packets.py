@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import struct
 
 import pytest
@@ -15,7 +16,7 @@ KEY = bytes(range(32))
 
 
 def _packet(codec=None, **kw) -> bytearray:
-    codec = codec or pk.Codec(KEY)
+    codec = codec or pk.Codec(KEY, "master")
     buf = bytearray(pk.PACKET_SIZE)
     args = dict(kind=pk.DATA, flags=3, session=0xABCD, seq=12345, t_send=1.25, t_echo=0.5,
                 values=(1.0, -2.0, 3.5, 0.0, 1e-9, -7.0))
@@ -27,31 +28,48 @@ def _packet(codec=None, **kw) -> bytearray:
 
 def test_packet_round_trip_and_size():
     buf = _packet()
-    assert len(buf) == pk.PACKET_SIZE == 100
-    assert pk.Codec(KEY).check(buf, len(buf)) == pk.OK
+    assert len(buf) == pk.PACKET_SIZE == 110
+    assert pk.Codec(KEY, "slave").check(buf, len(buf)) == pk.OK
     assert pk.header(buf) == (pk.DATA, 3, 0xABCD, 12345, 1.25, 0.5)
     assert pk.values(buf) == (1.0, -2.0, 3.5, 0.0, 1e-9, -7.0)
 
 
 def test_hello_and_start_payloads_round_trip():
-    codec = pk.Codec(KEY)
+    codec, other = pk.Codec(KEY, "master"), pk.Codec(KEY, "slave")
     buf = bytearray(pk.PACKET_SIZE)
     digest = bytes(range(100, 132))
-    codec.encode_hello(buf, pk.HELLO, 7, 1, 2.0, 0.0, digest, 0.001)
-    assert codec.check(buf, len(buf)) == pk.OK
-    assert pk.hello_payload(buf) == (digest, 0.001)
-    codec.encode_start(buf, pk.START, 7, 2, 3.0, 0.0, 10.5, -0.25)
-    assert codec.check(buf, len(buf)) == pk.OK
-    assert pk.start_payload(buf) == (10.5, -0.25)
+    codec.encode_hello(buf, pk.HELLO, 7, 1, 2.0, 0.0, digest, 0.001, 2**63 + 5)
+    assert other.check(buf, len(buf)) == pk.OK
+    assert pk.hello_payload(buf) == (digest, 0.001, 2**63 + 5)
+    codec.encode_start(buf, pk.START, 7, 2, 3.0, 0.0, 10.5, -0.25, 99, 1e-4)
+    assert other.check(buf, len(buf)) == pk.OK
+    assert pk.start_payload(buf) == (10.5, -0.25, 99, 1e-4)
+
+
+def test_the_role_is_authenticated_and_a_reflected_packet_is_refused():
+    master, slave = pk.Codec(KEY, "master"), pk.Codec(KEY, "slave")
+    from_master = _packet(master)
+    assert slave.check(from_master, pk.PACKET_SIZE) == pk.OK
+    # bounced back to the master: authentic, but its own role
+    assert master.check(from_master, pk.PACKET_SIZE) == pk.REFLECTED
+    # rewriting the role byte breaks the MAC
+    forged = bytearray(from_master)
+    forged[6] = pk.ROLE_SLAVE
+    assert master.check(forged, pk.PACKET_SIZE) == pk.BAD_MAC
+    # an authentic packet with a role that is neither
+    odd = bytearray(from_master)
+    odd[6] = 7
+    master.seal(odd)
+    assert slave.check(odd, pk.PACKET_SIZE) == pk.BAD_ROLE
 
 
 def test_wrong_key_is_a_bad_mac():
-    buf = _packet(pk.Codec(bytes(32)))
-    assert pk.Codec(KEY).check(buf, len(buf)) == pk.BAD_MAC
+    buf = _packet(pk.Codec(bytes(32), "master"))
+    assert pk.Codec(KEY, "slave").check(buf, len(buf)) == pk.BAD_MAC
 
 
 def test_every_single_bit_flip_is_rejected():
-    codec = pk.Codec(KEY)
+    codec = pk.Codec(KEY, "slave")
     good = _packet()
     for byte in range(pk.PACKET_SIZE):
         for bit in range(8):
@@ -61,7 +79,7 @@ def test_every_single_bit_flip_is_rejected():
 
 
 def test_classification_of_malformed_packets():
-    codec = pk.Codec(KEY)
+    codec = pk.Codec(KEY, "slave")
     good = _packet()
     assert codec.check(good, 3) == pk.TRUNCATED
     assert codec.check(good, pk.PACKET_SIZE - 1) == pk.TRUNCATED
@@ -74,22 +92,33 @@ def test_classification_of_malformed_packets():
     assert codec.check(other_version, len(other_version)) == pk.BAD_VERSION
     # an authentic packet of an unknown kind (a newer peer) is dropped, not interpreted
     unknown = bytearray(pk.PACKET_SIZE)
-    struct.pack_into("<4sBBHIQdd", unknown, 0, pk.MAGIC, pk.VERSION, 99, 0, 1, 1, 0.0, 0.0)
+    struct.pack_into("<4sBBBxHIQddd", unknown, 0, pk.MAGIC, pk.VERSION, 99, pk.ROLE_MASTER, 0, 1, 1,
+                     0.0, 0.0, 0.0)
     codec.seal(unknown)
     assert codec.check(unknown, len(unknown)) == pk.BAD_KIND
 
 
+def _key_file(path, text, mode=0o600):
+    path.write_text(text)
+    os.chmod(path, mode)
+    return path
+
+
 def test_key_file_rules(tmp_path):
-    hex_key = tmp_path / "k.hex"
-    hex_key.write_text("ab" * 32 + "\n")
-    assert pk.load_key(hex_key) == bytes([0xAB]) * 32
-    raw = tmp_path / "k.raw"
-    raw.write_bytes(b"a raw shared secret of 33 bytes!!")
-    assert pk.load_key(raw) == b"a raw shared secret of 33 bytes!!"
-    short = tmp_path / "short"
-    short.write_text("abcd")
-    with pytest.raises(ConfigError, match="16 to 64 bytes"):
-        pk.load_key(short)
+    assert pk.load_key(_key_file(tmp_path / "k.hex", "ab" * 32 + "\n")) == bytes([0xAB]) * 32
+    # hex only: a pass phrase or raw bytes are not a key
+    for text in ("password12345678", "a raw shared secret of 33 bytes!!" * 2):
+        with pytest.raises(ConfigError, match="not hex text"):
+            pk.load_key(_key_file(tmp_path / "text", text))
+    # at least 32 bytes: 63 hex digits is not hex at all, 62 digits is 31 bytes
+    with pytest.raises(ConfigError, match="not hex text"):
+        pk.load_key(_key_file(tmp_path / "odd", "a" * 63))
+    with pytest.raises(ConfigError, match="31 bytes.*32 to 64 bytes"):
+        pk.load_key(_key_file(tmp_path / "short", "ab" * 31))
+    # readable by group or others: refused, as ssh does
+    for mode in (0o644, 0o640, 0o604, 0o666):
+        with pytest.raises(ConfigError, match="chmod 600"):
+            pk.load_key(_key_file(tmp_path / "open", "ab" * 32, mode))
     with pytest.raises(ConfigError, match="cannot read"):
         pk.load_key(tmp_path / "missing")
 
@@ -97,7 +126,7 @@ def test_key_file_rules(tmp_path):
 @settings(max_examples=400, deadline=None)
 @given(st.binary(min_size=0, max_size=300))
 def test_fuzz_random_datagrams_never_raise_and_never_pass(data):
-    codec = pk.Codec(KEY)
+    codec = pk.Codec(KEY, "slave")
     buf = bytearray(2048)
     buf[: len(data)] = data
     verdict = codec.check(buf, len(data))
@@ -111,7 +140,7 @@ def test_fuzz_random_datagrams_never_raise_and_never_pass(data):
                 max_size=8),
        st.integers(-pk.PACKET_SIZE, 50))
 def test_fuzz_mutated_packets_are_rejected_unless_unchanged(edits, resize):
-    codec = pk.Codec(KEY)
+    codec = pk.Codec(KEY, "slave")
     good = _packet()
     bad = bytearray(good)
     for pos, xor in edits:

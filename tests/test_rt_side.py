@@ -27,12 +27,17 @@ DELAYED = {f"{ch}.{k}": v for ch in ("control_channel", "measurement_channel")
                         ("delivery", "reorder"))}
 
 
+# the watchdog alone: data may grow old for a second before stale_data would name it
+# (staleness has its own tests, test_rt_protocol.py)
+WATCHDOG_ONLY = {"realtime.stale_margin_s": 1.0}
+
+
 def _delayed_pair(cfg):
     return h.pair(cfg, incoming_schedule(cfg, "slave"), incoming_schedule(cfg, "master"))
 
 
 def test_watchdog_expires_after_its_timeout_of_silence_not_before():
-    cfg = h.config(FREE)
+    cfg = h.config(FREE, WATCHDOG_ONLY)
     p = h.pair(cfg)
     p.run_until(1.0)
     assert p.slave.mode == sd.RUN
@@ -99,7 +104,7 @@ def test_slave_safe_state_holds_position_damped_then_ramps_to_zero_and_disables(
 
 
 def test_master_stops_driving_force_back_when_the_slave_goes_silent():
-    cfg = h.config(FREE)
+    cfg = h.config(FREE, WATCHDOG_ONLY)
     p = h.pair(cfg)
     p.run_until(1.0)
     while p.master.mode == sd.RUN:
@@ -129,7 +134,7 @@ def test_a_forged_estop_without_the_key_is_ignored():
     p = h.pair(cfg)
     p.run_until(0.5)
     buf = bytearray(packets.PACKET_SIZE)
-    packets.Codec(b"not the key, but 32 bytes long!!").encode_values(
+    packets.Codec(b"not the key, but 32 bytes long!!", "master").encode_values(
         buf, packets.ESTOP, 0, h.SESSION, 99, p.clock.t, 0.0, (0.0,) * 6)
     p.wire_s.inject(bytes(buf))
     p.run_until(1.0)
@@ -216,13 +221,13 @@ def test_the_loop_does_not_grow_memory():
 
 def _handshake_pair(cfg_m, cfg_s):
     wire_m, wire_s = mock_pair()
-    codec = packets.Codec(h.KEY)
+    codec_m, codec_s = packets.Codec(h.KEY, "master"), packets.Codec(h.KEY, "slave")
     clock = MonotonicClock()
     out = {}
 
     def slave():
         try:
-            out["slave"] = handshake.slave_handshake(wire_s, codec, clock, cfg_s.digest(),
+            out["slave"] = handshake.slave_handshake(wire_s, codec_s, clock, cfg_s.digest(),
                                                      cfg_s.period_s, cfg_s.realtime)
         except Exception as err:  # noqa: BLE001 - reported to the test
             out["slave"] = err
@@ -230,7 +235,7 @@ def _handshake_pair(cfg_m, cfg_s):
     thread = threading.Thread(target=slave)
     thread.start()
     try:
-        out["master"] = handshake.master_handshake(wire_m, codec, clock, cfg_m.digest(),
+        out["master"] = handshake.master_handshake(wire_m, codec_m, clock, cfg_m.digest(),
                                                    cfg_m.period_s, cfg_m.realtime)
     except Exception as err:  # noqa: BLE001
         out["master"] = err
@@ -297,7 +302,7 @@ def test_network_world_pair_reproduces_the_network_simulator_bit_for_bit(preset)
 
 @pytest.mark.parametrize("burst_s, trips", [(0.08, False), (0.15, True)])
 def test_a_loss_burst_trips_the_watchdog_only_if_longer_than_its_timeout(burst_s, trips):
-    cfg = h.config(FREE)  # watchdog 0.1 s
+    cfg = h.config(FREE, WATCHDOG_ONLY)  # watchdog 0.1 s
     p = h.pair(cfg)
     p.run_until(1.0)
     t0 = p.clock.t
@@ -360,12 +365,12 @@ def test_handshake_survives_a_lost_start_acknowledgement():
         return [data]
 
     wire_s.outbox_hook = drop_first_start_ack
-    codec = packets.Codec(h.KEY)
     clock = MonotonicClock()
     out = {}
     thread = threading.Thread(target=lambda: out.setdefault("slave", handshake.slave_handshake(
-        wire_s, codec, clock, cfg.digest(), cfg.period_s, cfg.realtime)))
+        wire_s, packets.Codec(h.KEY, "slave"), clock, cfg.digest(), cfg.period_s, cfg.realtime)))
     thread.start()
-    m = handshake.master_handshake(wire_m, codec, clock, cfg.digest(), cfg.period_s, cfg.realtime)
+    m = handshake.master_handshake(wire_m, packets.Codec(h.KEY, "master"), clock, cfg.digest(),
+                                   cfg.period_s, cfg.realtime)
     thread.join(5)
     assert dropped and out["slave"].session == m.session

@@ -168,7 +168,7 @@ def _cmd_rt(args) -> int:
     from .realtime import command
 
     if args.role == "keygen":
-        return command.keygen(args.key_file)
+        return command.keygen(args.key_file, args.force)
     if args.role == "show":
         return command.show(args.name, _parse_set(args.set), args.rt_config)
     return command.run_rt(args.role, args.name, _parse_set(args.set), args.rt_config, args.key,
@@ -332,6 +332,7 @@ def build_parser() -> argparse.ArgumentParser:
     rt_show.set_defaults(func=_cmd_rt)
     keygen = rt_sub.add_parser("keygen", help="write a new shared key file")
     keygen.add_argument("key_file", type=Path)
+    keygen.add_argument("--force", action="store_true", help="replace an existing key file")
     keygen.set_defaults(func=_cmd_rt)
     plot = sub.add_parser("plot", help="turn a real-time run's logs into a trajectory, "
                                        "metrics and figures")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import secrets
 import sys
 from pathlib import Path
@@ -10,6 +11,8 @@ from pathlib import Path
 from ..errors import ConfigError
 
 RT_SECTIONS = ("realtime", "control_channel", "measurement_channel")
+# worlds with a two-process form (controllers.make_side_controller)
+RT_WORLDS = ("bilateral", "network")
 
 
 def split_changes(scenario_sections, changes: dict) -> tuple[dict, dict]:
@@ -30,6 +33,10 @@ def build_config(name: str, changes: dict, rt_file: Path | None):
     from .config import load_realtime_config
 
     base = load_scenario(name)
+    if base.world not in RT_WORLDS:
+        # before any compile: the grasp and fobs worlds have no master/slave split
+        raise ConfigError("NAME", f"{base.name!r} is of world {base.world!r}, which has no "
+                          "two-process form", "a scenario of world " + " or ".join(RT_WORLDS))
     sc_changes, rt_changes = split_changes(base.sections, changes)
     scenario: Scenario = base.with_changes(sc_changes) if sc_changes else base
     return load_realtime_config(scenario, rt_file, rt_changes)
@@ -43,13 +50,31 @@ def show(name: str, changes: dict, rt_file: Path | None) -> int:
     return 0
 
 
-def keygen(path: Path) -> int:
-    """Write a new 32-byte key as hex, readable by the owner only."""
+def keygen(path: Path, force: bool = False) -> int:
+    """Write a new 32-byte key as hex, created readable by the owner only (0600), atomically.
+
+    The key is written to a temporary file created with mode 0600 in the same
+    folder, fsynced, and renamed over ``path``: the key is never readable by
+    others, not even for an instant, and a reader never sees half a key. An
+    existing file is kept unless ``force``.
+    """
     path = Path(path)
-    if path.exists():
-        raise ConfigError("key", f"{str(path)!r} exists; not overwriting", "a new file name")
-    path.write_text(secrets.token_hex(32) + "\n", encoding="ascii")
-    path.chmod(0o600)
+    if path.exists() and not force:
+        raise ConfigError("key_file", f"{str(path)!r} exists; not overwriting",
+                          "a new file name, or --force to replace it")
+    tmp = path.with_name(f".{path.name}.{secrets.token_hex(4)}.tmp")
+    try:
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+        try:
+            os.write(fd, (secrets.token_hex(32) + "\n").encode("ascii"))
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+        os.replace(tmp, path)
+    except OSError as err:
+        tmp.unlink(missing_ok=True)
+        raise ConfigError("key_file", f"cannot write {str(path)!r}: {err.strerror or err}",
+                          "a writable folder") from None
     print(f"wrote a 32-byte key to {path}; copy it to the other machine over a secure channel")
     return 0
 
@@ -58,20 +83,20 @@ def run_rt(role: str, name: str, changes: dict, rt_file: Path | None, key_file: 
            listen: str | None, peer: str | None, out: Path | None, device: str) -> int:
     from .packets import load_key
     from .run import run_side
-    from .transport import parse_address
+    from .transport import parse_address, resolve
 
     config = build_config(name, changes, rt_file)
     key = load_key(key_file)
     if role == "slave":
         if listen is None:
             raise ConfigError("--listen", "the slave needs an address to listen on", "HOST:PORT")
-        local = parse_address(listen, "--listen")
+        local = resolve(parse_address(listen, "--listen"), "--listen", passive=True)
         remote = None
     else:
         if peer is None:
             raise ConfigError("--peer", "the master needs the slave's address", "HOST:PORT")
-        remote = parse_address(peer, "--peer")
-        local = parse_address(listen, "--listen") if listen else (
+        remote = resolve(parse_address(peer, "--peer"), "--peer")
+        local = resolve(parse_address(listen, "--listen"), "--listen", passive=True) if listen else (
             "::" if ":" in remote[0] else "0.0.0.0", 0)
     folder = Path(out) if out is not None else Path("bilateral-out") / f"rt-{config.scenario.name}"
     result = run_side(role, config, key, local, remote, folder, device)

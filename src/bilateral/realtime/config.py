@@ -56,10 +56,16 @@ class RealtimeParams(Params):
                                source="field notes: EtherCAT outputs to zero/ramp/hold")
     hold_bandwidth_rad_s: float = param(
         20.0, lo=0.0, hi=1e4, unit="rad/s",
-        doc="slave safe hold: a_ref = -w^2 (x - x_hold) - 2 zeta w v",
+        doc="slave safe hold: a_ref = -w^2 (x - x_hold) - 2 zeta w v (checked against "
+            "max_hold_bandwidth_rad_s: the sampled hold must be stable and not ring)",
         source="assumption: half the differential-mode poles (40 rad/s), no overshoot")
     hold_damping_ratio: float = param(1.0, lo=0.0, hi=10.0, unit="1",
                                       doc="zeta of the safe hold", source="assumption: critical")
+    stale_margin_s: float = param(
+        0.01, lo=0.0, hi=60.0, unit="s",
+        doc="stale_data when the newest peer data is older than the incoming channel's "
+            "worst-case delay + one period + this margin (+ the watchdog time on a lossy channel)",
+        source="assumption: ten periods of scheduling slack at 1 kHz")
     max_packet_age_s: float = param(
         1.5, lo=1e-3, hi=600.0, unit="s",
         doc="older packets are dropped (replay window in time; must exceed the emulated delay)",
@@ -104,6 +110,53 @@ class RealtimeParams(Params):
     estop_at_s: float = param(math.inf, lo=0.0, unit="s",
                               doc="the master raises an e-stop at this time (scripted tests; "
                                   "inf = never)")
+
+
+def max_hold_bandwidth_rad_s(estimators, period_s: float, damping_ratio: float) -> float:
+    """The largest safe-hold bandwidth whose sampled loop is stable and does not ring.
+
+    The hold ``a = -w^2 (x - x_hold) - 2 zeta w v_hat`` acts through the DOB on the
+    nominal double integrator, sampled at ``period_s`` with a zero-order hold; ``v_hat``
+    is the scenario's pseudo-derivative ``v[k] = p v[k-1] + c (x[k] - x[k-1])`` (or the
+    exact velocity). State ``(x, v, v_hat[k-1], x[k-1])``; the bound is the largest ``w``
+    for which every closed-loop pole lies inside the unit circle with a damping ratio
+    (of ``s = ln z / T``) of at least ``min(0.5, zeta)``. The velocity filter's lag, not
+    the sample rate alone, sets it: 60 rad/s for g = 200 rad/s at 1 kHz, zeta = 1; beyond
+    about 400 rad/s the hold is unstable and chatters at the current limit.
+    """
+    import numpy as np
+
+    from ..filters import pseudo_derivative_coefficients
+
+    T = float(period_s)
+    if estimators.velocity_source == "exact":
+        p, c, exact = 0.0, 0.0, True
+    else:
+        p, c = pseudo_derivative_coefficients(estimators.velocity_cutoff_rad_s, T,
+                                              estimators.velocity_discretisation)
+        exact = False
+    need = min(0.5, damping_ratio)
+
+    def ok(w: float) -> bool:
+        kp, kd = w * w, 2.0 * damping_ratio * w
+        vel = np.array([0.0, 1.0, 0.0, 0.0]) if exact else np.array([c, 0.0, p, -c])
+        acc = -kp * np.array([1.0, 0.0, 0.0, 0.0]) - kd * vel
+        A = np.array([np.array([1.0, T, 0.0, 0.0]) + 0.5 * T * T * acc,
+                      np.array([0.0, 1.0, 0.0, 0.0]) + T * acc, vel, [1.0, 0.0, 0.0, 0.0]])
+        z = np.linalg.eigvals(A)
+        z = z[np.abs(z) > 1e-9]  # the structural pole at 0
+        if np.any(np.abs(z) >= 1.0):
+            return False
+        s = np.log(z.astype(complex)) / T
+        return bool(np.all(-s.real >= need * np.abs(s) - 1e-12))
+
+    lo, hi = 0.0, 1.0
+    while ok(hi) and hi < 1e6:
+        lo, hi = hi, 2.0 * hi
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if ok(mid) else (lo, mid)
+    return lo
 
 
 def _default_channel() -> DelayParams:
@@ -219,6 +272,37 @@ class RealtimeConfig:
     def period_s(self) -> float:
         return self.scenario.sim.period_s
 
+    def incoming(self, role: str) -> DelayParams:
+        """The emulated channel ``role`` receives on."""
+        return self.measurement_channel if role == "master" else self.control_channel
+
+    def stale_after_s(self, role: str) -> float:
+        """Newest peer data older than this is a fault (``stale_data``), s.
+
+        Without loss the newest packet at tick ``k`` was sent no earlier than
+        ``k - ceil(max_delay / T)``: its age is at most the worst-case delay plus
+        one period, plus scheduling lateness, which ``stale_margin_s`` covers. A
+        lossy channel (loss model or duplication does not matter, loss does) may
+        lose a run of packets: there, the watchdog time is added.
+        """
+        ch = self.incoming(role)
+        rt = self.realtime
+        lossy = ch.loss != "none"
+        return (ch.max_delay_s + self.period_s + rt.stale_margin_s
+                + (rt.watchdog_timeout_s if lossy else 0.0))
+
+    def outage_gap_s(self, role: str) -> float:
+        """A gap in new peer data longer than this is an outage (recorded), s.
+
+        The newest packet advances at least every ``jitter + T`` on a lossless
+        channel (the gaps of a jittery channel reach its jitter width); five more
+        periods of slack keep ordinary scheduling noise out.
+        """
+        ch = self.incoming(role)
+        spread = max(ch.max_delay_s - ch.constant_s,
+                     ch.duplicate_lag_s if ch.duplicate_probability > 0 else 0.0)
+        return spread + 6 * self.period_s
+
     def check(self) -> None:
         """Constraints between sections: watchdog vs jitter, packet age vs delay, store size."""
         rt = self.realtime
@@ -245,6 +329,12 @@ class RealtimeConfig:
                 raise ConfigError("realtime.emulator_capacity",
                                   f"{rt.emulator_capacity} cannot hold the {name}'s packets in flight",
                                   f">= {math.ceil(in_flight)}")
+        w_max = max_hold_bandwidth_rad_s(self.scenario.estimators, period, rt.hold_damping_ratio)
+        if rt.hold_bandwidth_rad_s > w_max:
+            raise ConfigError("realtime.hold_bandwidth_rad_s",
+                              f"{rt.hold_bandwidth_rad_s:g} rad/s: the sampled safe hold rings or "
+                              f"is unstable at period {period:g} s with this velocity filter",
+                              f"0 to {w_max:.4g} rad/s")
         if rt.operator_source == "file" and not rt.operator_file:
             raise ConfigError("realtime.operator_file", "empty", "a path, for operator_source = 'file'")
 

@@ -2,26 +2,42 @@
 
 ::
 
-    master                                       slave
-    HELLO(session, hash, period)        ──▶      same hash and period?
-                                        ◀──      HELLO_ACK(hash, period, echo)   (or REFUSE)
+    master                                          slave (nonce s, fresh per process)
+    HELLO(m, hash, period, echo)            ──▶     same hash and period?
+                                            ◀──     HELLO_ACK(m, hash, period, s, echo)  (or REFUSE)
     ... repeated 8 times: round trip and clock offset (NTP-style, the sample with
-        the shortest round trip is kept)
-    START(start time, offset)           ──▶      start = start_master + offset
-                                        ◀──      START_ACK (repeated for every START)
+        the shortest round trip is kept); each HELLO echoes the slave's last send time
+    START(m, start time, offset, s, rtt)    ──▶     s is ours, start time within
+                                            ◀──     START_ACK                  now + start delay?
     both loops start at the same instant, tick k at start + k T on both sides
 
-Every packet is authenticated (:class:`~bilateral.realtime.packets.Codec`); the
-session id is the master's random nonce and is carried by every later packet,
-so packets replayed from an earlier run are dropped. A mismatch raises
-:class:`~bilateral.errors.ConfigError` on both sides (the slave tells the master
-with REFUSE before it stops).
+Every packet is authenticated (:class:`~bilateral.realtime.packets.Codec`) and
+carries the sender's role. The session of the run is derived from both nonces:
+the master's ``m`` and the slave's ``s``, which START must echo, so neither side
+can be made to start by packets recorded in an earlier run:
+
+* a replayed START carries another slave nonce and is refused (counted);
+* a START whose start time is not within ``now .. now + start_delay_s +
+  clock_tolerance_s`` is refused (counted);
+* a waiting slave ignores, and counts, a HELLO that is stale (it echoes a send
+  time from before this slave started: recorded from an earlier run), replayed
+  (a sequence number of its session already seen) or for another configuration
+  (answered with REFUSE, so a real master with another configuration stops with
+  one line, while the slave keeps waiting for the right master; at its timeout
+  it stops with the mismatch line).
+
+Packets with the protocol's form but a wrong MAC are counted per sender; the
+slave answers them (at most one per resend interval) with a packet sealed with
+its own key, so that a master with another key learns it too, and both name
+the problem: "N packets from ADDR failed authentication: do both sides use the
+same key?". The master stops on it after :data:`N_SAMPLES` such answers; the
+slave only at its timeout (anyone can send it garbage; it must keep waiting).
 """
 
 from __future__ import annotations
 
 import secrets
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from ..errors import ConfigError
 from . import packets
@@ -41,7 +57,40 @@ class Session:
     session: int
     peer_offset_s: float  # peer clock minus local clock
     start_local_s: float  # tick 0 in the local clock
-    rtt_s: float          # shortest handshake round trip (nan on the slave)
+    rtt_s: float          # shortest handshake round trip (the offset's error is below half)
+    ids: tuple[int, int] = (0, 0)  # (master nonce, slave nonce)
+    counts: dict = field(default_factory=dict)  # what was refused while waiting
+
+
+def run_session(master_nonce: int, slave_nonce: int) -> int:
+    """The session id of the run's packets, from both nonces (32 bits, never 0)."""
+    return ((master_nonce ^ slave_nonce ^ (slave_nonce >> 32)) & 0xFFFFFFFF) or 1
+
+
+def _address(sender) -> str:
+    if sender is None:
+        return "the peer"
+    host, port = sender[0], sender[1]
+    return f"[{host}]:{port}" if ":" in str(host) else f"{host}:{port}"
+
+
+class _AuthFailures:
+    """Datagrams of the protocol's form with a wrong MAC, per sender."""
+
+    def __init__(self) -> None:
+        self.by_sender: dict = {}
+
+    def add(self, sender) -> int:
+        if len(self.by_sender) < 64 or sender in self.by_sender:
+            self.by_sender[sender] = self.by_sender.get(sender, 0) + 1
+        return self.by_sender.get(sender, 0)
+
+    def error(self) -> ConfigError | None:
+        if not self.by_sender:
+            return None
+        sender, n = max(self.by_sender.items(), key=lambda item: item[1])
+        return ConfigError("--key", f"{n} packets from {_address(sender)} failed authentication: "
+                           "do both sides use the same key?", "the same key file on both sides")
 
 
 def _mismatch(own_hash: bytes, own_period: float, peer_hash: bytes, peer_period: float) -> ConfigError:
@@ -55,23 +104,32 @@ def _mismatch(own_hash: bytes, own_period: float, peer_hash: bytes, peer_period:
                        "the same scenario, --set changes and real-time file on both sides")
 
 
+def _sender(transport):
+    return getattr(transport, "last_sender", None)
+
+
 def master_handshake(transport, codec: packets.Codec, clock, config_hash: bytes, period_s: float,
                      params) -> Session:
     """Run the master's side of the handshake; returns the agreed :class:`Session`."""
-    session = secrets.randbits(32) or 1
+    nonce_m = secrets.randbits(32) or 1
     tx = bytearray(packets.PACKET_SIZE)
     rx = bytearray(2048)
     deadline = clock.now() + params.handshake_timeout_s
     samples: list[tuple[float, float]] = []
+    failures = _AuthFailures()
+    peer = getattr(transport, "peer", None)
+    nonce_s = None
+    echo = 0.0
     seq = 0
     next_send = clock.now()
     while len(samples) < N_SAMPLES:
         now = clock.now()
         if now > deadline:
-            raise HandshakeTimeout(f"no answer from the slave within {params.handshake_timeout_s:g} s")
+            raise failures.error() or HandshakeTimeout(
+                f"no answer from the slave within {params.handshake_timeout_s:g} s")
         if now >= next_send:
             seq += 1
-            codec.encode_hello(tx, packets.HELLO, session, seq, now, 0.0, config_hash, period_s)
+            codec.encode_hello(tx, packets.HELLO, nonce_m, seq, now, echo, config_hash, period_s)
             try:
                 transport.send(tx)
             except OSError:
@@ -81,17 +139,28 @@ def master_handshake(transport, codec: packets.Codec, clock, config_hash: bytes,
             n = transport.recv_into(rx)
             if n <= 0:
                 break
-            if codec.check(rx, n) != packets.OK:
+            verdict = codec.check(rx, n)
+            if verdict != packets.OK:
+                if verdict == packets.BAD_MAC and codec.looks_like(rx, n):
+                    got = failures.add(_sender(transport))
+                    if got >= N_SAMPLES and not samples and _sender(transport) in (peer, None):
+                        raise failures.error()
                 continue
             kind, _flags, sess, _seq, t_send, t_echo = packets.header(rx)
-            if sess != session:
+            if sess != nonce_m:
                 continue
             if kind == packets.REFUSE:
-                peer_hash, peer_period = packets.hello_payload(rx)
+                peer_hash, peer_period, _ = packets.hello_payload(rx)
                 raise _mismatch(config_hash, period_s, peer_hash, peer_period)
             if kind == packets.HELLO_ACK:
                 t3 = clock.now()
+                _, _, nonce = packets.hello_payload(rx)
+                if nonce != nonce_s:
+                    # the first answer, or a slave that restarted: its samples only
+                    nonce_s = nonce
+                    samples.clear()
                 rtt = t3 - t_echo
+                echo = t_send
                 if 0.0 <= rtt < params.handshake_timeout_s:
                     samples.append((rtt, t_send - 0.5 * (t_echo + t3)))
                     next_send = t3  # next probe at once
@@ -106,7 +175,7 @@ def master_handshake(transport, codec: packets.Codec, clock, config_hash: bytes,
             raise HandshakeTimeout("the slave did not acknowledge the start time")
         if now >= next_send:
             seq += 1
-            codec.encode_start(tx, packets.START, session, seq, now, 0.0, start, offset)
+            codec.encode_start(tx, packets.START, nonce_m, seq, now, 0.0, start, offset, nonce_s, rtt)
             try:
                 transport.send(tx)
             except OSError:
@@ -115,25 +184,38 @@ def master_handshake(transport, codec: packets.Codec, clock, config_hash: bytes,
         n = transport.recv_into(rx)
         if n > 0 and codec.check(rx, n) == packets.OK:
             kind, _flags, sess, _seq, _t_send, _t_echo = packets.header(rx)
-            if sess == session and kind == packets.START_ACK:
-                return Session(session, offset, start, rtt)
-        else:
+            if (sess == nonce_m and kind == packets.START_ACK
+                    and packets.start_payload(rx)[2] == nonce_s):
+                return Session(run_session(nonce_m, nonce_s), offset, start, rtt, (nonce_m, nonce_s))
+        elif n <= 0:
             transport.wait(max(0.0, next_send - clock.now()))
+
+
+HANDSHAKE_COUNTS = ("hello_stale", "hello_replayed", "hello_other_config", "start_rejected",
+                    "bad_mac")
 
 
 def slave_handshake(transport, codec: packets.Codec, clock, config_hash: bytes, period_s: float,
                     params) -> Session:
-    """Run the slave's side: answer HELLOs, refuse a mismatch, acknowledge the start time.
+    """Run the slave's side: answer HELLOs, refuse a mismatch, acknowledge a valid start.
 
     Returns shortly (three resend intervals) after the start time is agreed,
     acknowledging every repeated START meanwhile in case an acknowledgement was
     lost; later repeats are acknowledged by the loop's
-    :class:`~bilateral.realtime.link.Link`.
+    :class:`~bilateral.realtime.link.Link`. What it ignored while waiting is in
+    the session's ``counts`` (:data:`HANDSHAKE_COUNTS`).
     """
     tx = bytearray(packets.PACKET_SIZE)
     rx = bytearray(2048)
-    deadline = clock.now() + params.handshake_timeout_s
-    session = None
+    t_listen = clock.now()
+    deadline = t_listen + params.handshake_timeout_s
+    nonce_s = secrets.randbits(64) or 1
+    counts = dict.fromkeys(HANDSHAKE_COUNTS, 0)
+    failures = _AuthFailures()
+    last_notice = -1.0
+    mismatch: ConfigError | None = None
+    last_seq: dict[int, int] = {}
+    acked: set[int] = set()
     agreed: Session | None = None
     agreed_at = 0.0
     seq = 0
@@ -142,35 +224,75 @@ def slave_handshake(transport, codec: packets.Codec, clock, config_hash: bytes, 
         if agreed is not None and now >= agreed_at + 3 * RESEND_S:
             return agreed
         if agreed is None and now > deadline:
-            raise HandshakeTimeout(f"no master within {params.handshake_timeout_s:g} s")
+            raise mismatch or failures.error() or HandshakeTimeout(
+                f"no master within {params.handshake_timeout_s:g} s")
         n = transport.recv_into(rx)
         if n <= 0:
             transport.wait(RESEND_S if agreed is None else max(0.0, agreed_at + 3 * RESEND_S - now))
             continue
-        if codec.check(rx, n) != packets.OK:
+        verdict = codec.check(rx, n)
+        if verdict != packets.OK:
+            if verdict == packets.BAD_MAC and codec.looks_like(rx, n):
+                counts["bad_mac"] += 1
+                failures.add(_sender(transport))
+                if now - last_notice >= RESEND_S:
+                    # tell a master with another key: it cannot read this, and says so
+                    last_notice = now
+                    codec.encode_hello(tx, packets.REFUSE, 0, 0, now, 0.0, bytes(32), 0.0)
+                    _reply(transport, tx)
             continue
-        kind, _flags, sess, _seq, t_send, _t_echo = packets.header(rx)
+        kind, _flags, sess, pseq, t_send, t_echo = packets.header(rx)
         if kind == packets.HELLO and agreed is None:
-            peer_hash, peer_period = packets.hello_payload(rx)
-            sender = getattr(transport, "last_sender", None)
-            if sender is not None:
-                transport.set_peer(sender)
+            if t_echo != 0.0 and not t_listen <= t_echo <= now:
+                counts["hello_stale"] += 1  # it echoes a time this slave never sent
+                continue
+            if pseq <= last_seq.get(sess, 0):
+                counts["hello_replayed"] += 1
+                continue
+            if len(last_seq) > 256:
+                last_seq.clear()
+            last_seq[sess] = pseq
+            peer_hash, peer_period, _ = packets.hello_payload(rx)
             seq += 1
             if peer_hash != config_hash or peer_period != period_s:
+                counts["hello_other_config"] += 1
+                mismatch = _mismatch(config_hash, period_s, peer_hash, peer_period)
                 codec.encode_hello(tx, packets.REFUSE, sess, seq, clock.now(), t_send, config_hash,
                                    period_s)
-                transport.send(tx)
-                raise _mismatch(config_hash, period_s, peer_hash, peer_period)
-            session = sess
-            codec.encode_hello(tx, packets.HELLO_ACK, session, seq, clock.now(), t_send, config_hash,
-                               period_s)
-            transport.send(tx)
-        elif kind == packets.START and session is not None and sess == session:
-            start_master, offset = packets.start_payload(rx)
+                _reply(transport, tx)
+                continue
+            acked.add(sess)
+            codec.encode_hello(tx, packets.HELLO_ACK, sess, seq, clock.now(), t_send, config_hash,
+                               period_s, nonce_s)
+            _reply(transport, tx)
+        elif kind == packets.START:
+            start_master, offset, nonce, rtt = packets.start_payload(rx)
+            start_local = start_master + offset
             if agreed is None:
-                agreed = Session(session, -offset, start_master + offset, float("nan"))
+                if (nonce != nonce_s or sess not in acked
+                        or not now < start_local <= now + params.start_delay_s
+                        + params.clock_tolerance_s):
+                    counts["start_rejected"] += 1
+                    continue
+                agreed = Session(run_session(sess, nonce_s), -offset, start_local, rtt,
+                                 (sess, nonce_s), counts)
                 agreed_at = now
+                sender = _sender(transport)
+                if sender is not None:
+                    transport.set_peer(sender)
+            elif (sess, nonce) != agreed.ids:
+                counts["start_rejected"] += 1
+                continue
             seq += 1
-            codec.encode_start(tx, packets.START_ACK, session, seq, clock.now(), t_send,
-                               agreed.start_local_s, offset)
+            codec.encode_start(tx, packets.START_ACK, sess, seq, clock.now(), t_send,
+                               start_master, offset, nonce, rtt)
             transport.send(tx)
+
+
+def _reply(transport, data) -> None:
+    """Answer the sender of the last datagram (the slave commits to a peer only at START)."""
+    try:
+        reply = getattr(transport, "reply", None)
+        (reply or transport.send)(data)
+    except OSError:
+        pass

@@ -3,13 +3,18 @@
 Every tick :meth:`Link.poll` reads every datagram waiting on the (non-blocking)
 transport, at most ``max_datagrams_per_tick`` of them, and for each:
 
-1. checks it (:meth:`Codec.check`: length, magic, version, MAC), then the session
-   id and that its values are finite; whatever fails is dropped and counted;
-2. hands a DATA packet to the **emulated network**: it is released at
-   ``max(arrival, start + seq T + delay_s[seq])`` (the schedule of
+1. checks it (:meth:`Codec.check`: length, magic, version, MAC, the sender's role —
+   a packet of this side's own role was reflected back and raises the
+   ``reflected`` flag), then the session id and that its values are finite;
+   whatever fails is dropped and counted; an authentic DATA packet is also a
+   clock sample (:class:`~bilateral.realtime.clock.ClockTracker`: offset and drift);
+2. hands a DATA packet to the **emulated network**: it is released at the tick
+   ``seq + lag[seq]`` (``lag`` = the simulator's ``arrival_ticks`` of the schedule of
    :func:`bilateral.network.delay.packet_schedule`, indexed by the sender's tick;
-   a lost packet is dropped, a duplicated one released twice), so a 500 ms +
-   jitter channel runs on loopback, reproducibly, exactly as in the simulator;
+   a lost packet is dropped, a duplicated one released twice), or at the first tick
+   after it arrived if it arrived later. Release is decided on the tick grid, not
+   against the wake-up time, so a late wake-up never releases a packet a tick
+   early: a 500 ms + jitter channel runs on loopback exactly as in the simulator;
 3. hands a control packet (ESTOP, BYE) straight to the side: control packets
    bypass the emulated delay and loss (an e-stop should not be lost to an
    emulation), but need their own strictly increasing sequence number and a
@@ -35,7 +40,9 @@ import math
 import numpy as np
 from numba import njit
 
+from ..network.delay import arrival_ticks
 from . import packets
+from .clock import ClockTracker
 
 COUNTERS = (
     "rx_datagrams",       # datagrams read from the socket
@@ -58,11 +65,15 @@ COUNTERS = (
     "tx_packets",
     "tx_errors",
     "rx_flood_ticks",     # ticks on which the drain stopped at max_datagrams_per_tick
+    "rx_reflected",       # authentic, but carrying this side's own role: reflected back
+    "rx_bad_role",        # authentic, with a role that is neither side's
+    "rx_missing",         # sequence numbers below the newest never received (so far)
 )
 C = {name: j for j, name in enumerate(COUNTERS)}
 _CHECK_COUNTER = {packets.TRUNCATED: C["rx_truncated"], packets.GARBAGE: C["rx_garbage"],
                   packets.BAD_VERSION: C["rx_bad_version"], packets.BAD_MAC: C["rx_bad_mac"],
-                  packets.BAD_KIND: C["rx_bad_kind"]}
+                  packets.BAD_KIND: C["rx_bad_kind"], packets.REFLECTED: C["rx_reflected"],
+                  packets.BAD_ROLE: C["rx_bad_role"]}
 _MAX_SEQ = 2**62
 
 # rows of the newest-packet state (float64 array)
@@ -87,15 +98,17 @@ def emulator_push(release_at, seq, t_send, t_echo, flags, values, count, r, s, t
 
 
 @njit(cache=True)
-def release_due(now, peer_offset, max_age, tolerance, window, release_at, seq, t_send, t_echo,
-                flags, values, count, seen, newest, current, counters, c_outside, c_repeated, c_late,
-                c_superseded, c_newest):
-    """Release the pending packets due at ``now`` through the replay window.
+def release_due(tick, now, peer_offset, max_age, tolerance, window, release_at, seq, t_send,
+                t_echo, flags, values, count, seen, newest, current, counters, c_outside, c_repeated,
+                c_late, c_superseded, c_newest):
+    """Release the pending packets due at tick ``tick`` through the replay window.
 
     Parameters
     ----------
+    tick : float
+        The tick being run: entries with ``release_at <= tick`` are released.
     now : float
-        Local clock, s.
+        Local clock, s (the age window).
     peer_offset : float
         Peer clock minus local clock, s (from the handshake).
     max_age, tolerance : float
@@ -134,7 +147,7 @@ def release_due(now, peer_offset, max_age, tolerance, window, release_at, seq, t
     fresh = 0
     w = 0
     for i in range(count[0]):
-        if release_at[i] > now:
+        if release_at[i] > tick:
             if w != i:
                 release_at[w] = release_at[i]
                 seq[w] = seq[i]
@@ -209,7 +222,8 @@ class Link:
     """
 
     def __init__(self, transport, codec: packets.Codec, session: int, peer_offset_s: float,
-                 start_local_s: float, period_s: float, params, schedule=None) -> None:
+                 start_local_s: float, period_s: float, params, schedule=None,
+                 rtt_s: float = 0.0) -> None:
         self.transport = transport
         self.codec = codec
         self.session = int(session)
@@ -229,6 +243,15 @@ class Link:
         self._values = np.zeros((cap, packets.N_VALUES))
         self._count = np.zeros(1, dtype=np.int64)
         self._seen = np.full(self.window, -1, dtype=np.int64)
+        self.clock = ClockTracker(peer_offset_s, start_local_s, 0.5 * float(rtt_s))
+        self.offset0_s = self.peer_offset_s
+        self.reflected = False
+        # (master nonce, slave nonce) of the handshake: the slave acknowledges repeated STARTs
+        self.start_ids: tuple[int, int] | None = None
+        # the newest peer packet that arrived (before the emulation): what send_data echoes
+        self._arr_seq = -1
+        self._arr_t_send = 0.0
+        self._arr_time = 0.0
         self.newest = np.array([-1.0, math.nan, 0.0, -math.inf, 0.0])
         self.current = np.zeros(packets.N_VALUES)
         self.counters = np.zeros(len(COUNTERS), dtype=np.int64)
@@ -240,17 +263,27 @@ class Link:
         self.bye = False
         self.bye_flags = 0
         if schedule is not None:
-            self._delay = np.ascontiguousarray(schedule.delay_s, dtype=float)
-            self._dup = np.ascontiguousarray(schedule.duplicate_delay_s, dtype=float)
+            # the release lag in ticks, exactly as the simulator's receiver (-1: lost / none)
+            k = np.arange(schedule.n_packets)
+            orig, dup = arrival_ticks(schedule)
+            self._lag = np.where(np.isfinite(schedule.delay_s), orig - k, -1).astype(np.int64)
+            self._dup_lag = np.where(np.isfinite(schedule.duplicate_delay_s), dup - k,
+                                     -1).astype(np.int64)
         else:
-            self._delay = None
-            self._dup = None
+            self._lag = None
+            self._dup_lag = None
         self._c = (C["rx_outside_window"], C["rx_repeated"], C["rx_late"], C["rx_superseded"],
                    C["rx_newest"])
 
     # -- receive ---------------------------------------------------------------------------
-    def poll(self, now: float) -> int:
-        """Drain the transport, release due packets; returns how many became the newest."""
+    def poll(self, now: float, tick: int | None = None) -> int:
+        """Drain the transport, release the packets due at ``tick``; returns 1 if one became the newest.
+
+        ``tick`` defaults to the tick whose deadline ``now`` is in.
+        """
+        if tick is None:
+            tick = math.floor((now - self.start_local_s) / self.period_s + 1e-6)
+        self.peer_offset_s = self.clock.offset(now)
         counters = self.counters
         got = 0
         while got < self.max_datagrams:
@@ -263,19 +296,35 @@ class Link:
         if got >= self.max_datagrams:
             counters[C["rx_flood_ticks"]] += 1
         c = self._c
-        return release_due(now, self.peer_offset_s, self.max_age_s, self.tolerance_s, self.window,
-                           self._release_at, self._seq, self._t_send, self._t_echo, self._flags,
-                           self._values,
-                           self._count, self._seen, self.newest, self.current, counters,
-                           c[0], c[1], c[2], c[3], c[4])
+        fresh = release_due(float(tick), now, self.peer_offset_s, self.max_age_s, self.tolerance_s,
+                            self.window, self._release_at, self._seq, self._t_send, self._t_echo,
+                            self._flags, self._values, self._count, self._seen, self.newest,
+                            self.current, counters, c[0], c[1], c[2], c[3], c[4])
+        # every packet seen once is exactly one of newest, late or superseded
+        seen = counters[c[4]] + counters[c[2]] + counters[c[3]]
+        counters[C["rx_missing"]] = int(self.newest[R_SEQ]) + 1 - seen
+        return fresh
 
     def _accept(self, buf: bytearray, n: int, now: float) -> None:
         counters = self.counters
         verdict = self.codec.check(buf, n)
         if verdict != packets.OK:
             counters[_CHECK_COUNTER[verdict]] += 1
+            if verdict == packets.REFLECTED and packets.header(buf)[2] == self.session:
+                self.reflected = True  # our own authentic packet came back: someone on the path
             return
         kind, flags, session, seq, t_send, t_echo = packets.header(buf)
+        if kind == packets.START and self.start_ids is not None:
+            # the master repeats START until acknowledged: our first acknowledgement was lost
+            start, offset, nonce, rtt = packets.start_payload(buf)
+            if (session, nonce) == self.start_ids:
+                self.codec.encode_start(self._tx, packets.START_ACK, session, seq, now, t_send,
+                                        start, offset, nonce, rtt)
+                self._send()
+                counters[C["rx_control"]] += 1
+            else:
+                counters[C["rx_wrong_session"]] += 1
+            return
         if session != self.session:
             counters[C["rx_wrong_session"]] += 1
             return
@@ -284,9 +333,16 @@ class Link:
             return
         if kind == packets.DATA:
             vals = packets.values(buf)
-            if not all(map(math.isfinite, vals)):
+            hold = packets.hold(buf)
+            if not (all(map(math.isfinite, vals)) and math.isfinite(hold)):
                 counters[C["rx_bad_value"]] += 1
                 return
+            if seq > self._arr_seq:
+                self._arr_seq = seq
+                self._arr_t_send = t_send
+                self._arr_time = now
+                if t_echo > 0.0:
+                    self.clock.sample(t_echo, t_send, hold, now)
             self._emulate(now, seq, t_send, t_echo, flags, vals)
         elif kind in (packets.ESTOP, packets.BYE):
             age = now - (t_send - self.peer_offset_s)
@@ -302,33 +358,29 @@ class Link:
                 else:
                     self.bye = True
                     self.bye_flags = flags
-        elif kind == packets.START:
-            # the master repeats START until acknowledged: our first acknowledgement was lost
-            self.codec.encode_start(self._tx, packets.START_ACK, self.session, seq, now, t_send,
-                                    self.start_local_s, -self.peer_offset_s)
-            self._send()
-        # a late HELLO is authentic but no longer needed
+        # a late HELLO or START of this session is authentic but no longer needed
 
     def _emulate(self, now: float, seq: int, t_send: float, t_echo: float, flags: int, vals) -> None:
         c = self.counters
         store = (self._release_at, self._seq, self._t_send, self._t_echo, self._flags, self._values,
                  self._count)
-        if self._delay is None:
-            if not emulator_push(*store, now, seq, t_send, t_echo, flags, vals):
+        if self._lag is None:
+            # no emulation: usable at the tick that drains it
+            if not emulator_push(*store, -1.0, seq, t_send, t_echo, flags, vals):
                 c[C["emu_overflow"]] += 1
             return
-        j = seq % self._delay.shape[0]
-        delay = self._delay[j]
-        if not math.isfinite(delay):
+        j = seq % self._lag.shape[0]
+        lag = self._lag[j]
+        if lag < 0:
             c[C["emu_lost"]] += 1
             return
-        due = self.start_local_s + seq * self.period_s
-        if not emulator_push(*store, max(now, due + delay), seq, t_send, t_echo, flags, vals):
+        # released at tick seq + lag; it is here already, so a late arrival goes at once
+        if not emulator_push(*store, float(seq + lag), seq, t_send, t_echo, flags, vals):
             c[C["emu_overflow"]] += 1
-        dup = self._dup[j]
-        if math.isfinite(dup):
+        dup = self._dup_lag[j]
+        if dup >= 0:
             c[C["emu_duplicated"]] += 1
-            if not emulator_push(*store, max(now, due + dup), seq, t_send, t_echo, flags, vals):
+            if not emulator_push(*store, float(seq + dup), seq, t_send, t_echo, flags, vals):
                 c[C["emu_overflow"]] += 1
 
     # -- state of the newest data ----------------------------------------------------------
@@ -342,9 +394,16 @@ class Link:
 
     @property
     def rtt_s(self) -> float:
-        """Round trip seen by the newest packet: its release minus the echoed own send time, s."""
-        echo = self.newest[R_T_ECHO]
-        return self.newest[R_RELEASED_AT] - echo if echo > 0.0 else math.nan
+        """Round trip on the wire of the latest clock sample (emulated delay excluded), s."""
+        return self.clock.last_delta_s
+
+    def grid_shift_s(self, now: float) -> float:
+        """How far the peer's clock drifted since the handshake (tracked offset - initial), s.
+
+        The slave subtracts it from its deadlines, so its tick ``k`` stays at the
+        master's tick ``k`` however the two clocks drift.
+        """
+        return self.clock.offset(now) - self.offset0_s
 
     @property
     def pending(self) -> int:
@@ -353,10 +412,17 @@ class Link:
 
     # -- send ------------------------------------------------------------------------------
     def send_data(self, seq: int, flags: int, t_send: float, values) -> None:
-        """Send one DATA packet carrying ``values`` (6 floats); echoes the newest peer timestamp."""
-        t_echo = self.newest[R_T_SEND]
-        self.codec.encode_values(self._tx, packets.DATA, flags, self.session, seq, t_send,
-                                 t_echo if t_echo == t_echo else 0.0, values)
+        """Send one DATA packet carrying ``values`` (6 floats).
+
+        It echoes the send time of the newest peer packet that arrived, and how
+        long ago it arrived: the peer's clock sample.
+        """
+        if self._arr_seq >= 0:
+            echo, hold = self._arr_t_send, t_send - self._arr_time
+        else:
+            echo, hold = 0.0, 0.0
+        self.codec.encode_values(self._tx, packets.DATA, flags, self.session, seq, t_send, echo,
+                                 values, hold)
         self._send()
 
     def send_control(self, kind: int, flags: int, t_send: float) -> None:

@@ -35,6 +35,7 @@ FIELDS = (
     "x_enc", "v_hat", "d_hat", "f_hat", "a_ref", "i_cmd", "ramp",
     "remote_seq", "remote_age_s", "rtt_s", "r0", "r1", "r2", "r3", "r4", "r5",
     "aux0", "aux1", "aux2", "aux3", "aux4", "aux5",
+    "gap_s", "outages",  # time since the last new peer data; outages recorded so far
     *COUNTERS,
 )
 F = {name: j for j, name in enumerate(FIELDS)}

@@ -30,7 +30,7 @@ from .link import COUNTERS, Link
 from .log import LogWriter
 from .side import MODE_NAMES, SAFE, Side, cause_names
 from .timing import MonotonicClock, Waiter, enter_realtime, leave_realtime, percentiles_us
-from .transport import MockTransport, UdpTransport
+from .transport import MockTransport, open_udp
 
 EXIT_OK, EXIT_SAFE_STOP, EXIT_HANDSHAKE = 0, 4, 5
 # seed streams of the two channels, as in the network simulation (sim/network_simulate.py)
@@ -79,14 +79,15 @@ def warm_up(config: RealtimeConfig, role: str, ticks: int = 50) -> None:
 
     clock = FakeClock()
     end = MockTransport()
-    codec = packets.Codec(b"w" * 32)
+    codec = packets.Codec(b"w" * 32, role)
+    peer = packets.Codec(b"w" * 32, "slave" if role == "master" else "master")
     link = Link(end, codec, 1, 0.0, 0.0, config.period_s, config.realtime,
                 incoming_schedule(config, role))
     device = make_device("sim", config, role)
     side = Side(role, config, device, make_side_controller(config, role), link, clock, 0.0)
     buf = bytearray(packets.PACKET_SIZE)
     for k in range(ticks):
-        codec.encode_values(buf, packets.DATA, 0, 1, k, clock.now(), 0.0, (0.0,) * packets.N_VALUES)
+        peer.encode_values(buf, packets.DATA, 0, 1, k, clock.now(), 0.0, (0.0,) * packets.N_VALUES)
         end.inject(buf)
         side.tick(k, clock.now())
         clock.advance(config.period_s)
@@ -101,6 +102,8 @@ def warm_up(config: RealtimeConfig, role: str, ticks: int = 50) -> None:
 def _summary(side: Side, status, lateness, compute, work, n_ticks: int, session, log_path) -> dict:
     counters = {name: int(side.link.counters[j]) for j, name in enumerate(COUNTERS)}
     n = min(n_ticks, lateness.shape[0])
+    clock = side.link.clock
+    now = side.clock.now()
     return {
         "role": side.role,
         "scheduling": status.message,
@@ -116,7 +119,14 @@ def _summary(side: Side, status, lateness, compute, work, n_ticks: int, session,
         "causes": cause_names(side.causes),
         "packets": counters,
         "handshake_rtt_s": session.rtt_s,
+        "handshake_ignored": dict(session.counts),
         "peer_offset_s": session.peer_offset_s,
+        "clock": {"offset_end_s": clock.offset(now), "drift_ppm": clock.slope * 1e6,
+                  "offset_error_bound_s": clock.error_bound(now), "blocks": clock.n},
+        "stale_after_s": side.stale_after_s,
+        "outage_gap_s": side.outage_gap_s,
+        "outages": side.outage_list(),
+        "outages_total": int(side.n_outages),
         "log": str(log_path) if log_path is not None else None,
         "log_records": int(side.log.records) if side.log is not None else 0,
         "log_dropped": int(side.log.dropped) if side.log is not None else 0,
@@ -128,6 +138,12 @@ def format_summary(s: dict) -> str:
     lat, comp = s["lateness"], s["compute"]
     p = s["packets"]
     drops = {k: v for k, v in p.items() if v and k not in ("rx_datagrams", "rx_newest", "tx_packets")}
+    outages = s.get("outages", [])
+    shown = "; ".join(
+        f"at {o['start_s']:.3f} s for {o['length_s'] * 1e3:.0f} ms, "
+        + (f"{o['missed']} missed" if o["missed"] is not None else "not recovered")
+        for o in outages[:5]) + ("; …" if len(outages) > 5 else "")
+    ignored = {k: v for k, v in s.get("handshake_ignored", {}).items() if v}
     return "\n".join([
         f"{s['role']}: {s['ticks']} ticks, {s['overruns']} overruns; {s['scheduling']}",
         f"  lateness p50 {lat['p50_us']:.1f} µs, p99 {lat['p99_us']:.1f} µs, "
@@ -135,6 +151,10 @@ def format_summary(s: dict) -> str:
         f"  controller+observer compute p50 {comp['p50_us']:.1f} µs, p99 {comp['p99_us']:.1f} µs",
         f"  packets: sent {p['tx_packets']}, received {p['rx_datagrams']}, used {p['rx_newest']}; "
         + (", ".join(f"{k} {v}" for k, v in drops.items()) or "nothing dropped"),
+        f"  outages (no new data for > {s.get('outage_gap_s', 0) * 1e3:.0f} ms): "
+        + (f"{s.get('outages_total', 0)}: {shown}" if outages else "none"),
+        *(["  ignored while waiting for the peer: "
+           + ", ".join(f"{k} {v}" for k, v in ignored.items())] if ignored else []),
         f"  ended {s['mode']}: " + (", ".join(s["entry_causes"]) or "-")
         + (f"; log {s['log']} ({s['log_records']} records)" if s["log"] else ""),
     ])
@@ -158,15 +178,22 @@ def run_side(role: str, config: RealtimeConfig, key: bytes, listen: tuple[str, i
 
     rt = config.realtime
     period = config.period_s
-    codec = packets.Codec(key)
+    codec = packets.Codec(key, role)
     digest = config.digest()
-    say(f"{role}: configuration {digest.hex()[:16]}…, period {period * 1e3:g} ms, "
-        f"duration {config.scenario.sim.duration_s:g} s; compiling…")
-    warm_up(config, role)
-    device = make_device(device_spec, config, role)
+    # what an operator can get wrong is refused before the compile and the handshake
+    if out_dir is not None:
+        out_dir = prepare_out_dir(Path(out_dir), config)
+    transport = open_udp(listen, peer)
+    try:
+        say(f"{role}: configuration {digest.hex()[:16]}…, period {period * 1e3:g} ms, "
+            f"duration {config.scenario.sim.duration_s:g} s; compiling…")
+        warm_up(config, role)
+        device = make_device(device_spec, config, role)
+    except BaseException:
+        transport.close()
+        raise
     controller = make_side_controller(config, role)
     schedule = incoming_schedule(config, role)
-    transport = UdpTransport(listen, peer)
     clock = MonotonicClock()
     status = enter_realtime(rt.scheduling, rt.fifo_priority)
     say(f"{role}: {status.message}")
@@ -201,15 +228,14 @@ def run_side(role: str, config: RealtimeConfig, key: bytes, listen: tuple[str, i
             f"{session.peer_offset_s * 1e6:.1f} µs; running")
         log_path = None
         if out_dir is not None:
-            out_dir = Path(out_dir)
-            out_dir.mkdir(parents=True, exist_ok=True)
-            (out_dir / "config.toml").write_text(config.to_toml(), encoding="utf-8")
             log_path = out_dir / f"{role}.log"
             block = max(1, int(round(rt.log_flush_s / period)))
             log = LogWriter(log_path, log_header(role, config, controller, session.session,
                                                  status.message), block, fsync=rt.log_fsync)
         link = Link(transport, codec, session.session, session.peer_offset_s, session.start_local_s,
-                    period, rt, schedule)
+                    period, rt, schedule, session.rtt_s)
+        if role == "slave":
+            link.start_ids = session.ids
         side = Side(role, config, device, controller, link, clock, session.start_local_s, log)
         n_max = int(math.ceil((config.scenario.sim.duration_s + rt.safe_ramp_s
                                + rt.startup_timeout_s + 1.0) / period))
@@ -218,7 +244,7 @@ def run_side(role: str, config: RealtimeConfig, key: bytes, listen: tuple[str, i
         work = np.full(n_max, np.nan)
         waiter = Waiter(0.0 if status.fifo else rt.spin_margin_s)
         n_ticks = _loop(side, waiter, clock, session.start_local_s, period, stop, lateness, compute,
-                        work)
+                        work, follow=role == "slave")
         side.say_goodbye(clock.now())
         summary = _summary(side, status, lateness, compute, work, n_ticks, session, log_path)
     except BaseException:
@@ -243,20 +269,42 @@ def run_side(role: str, config: RealtimeConfig, key: bytes, listen: tuple[str, i
     return RunResult(role, code, summary)
 
 
+def prepare_out_dir(out_dir: Path, config: RealtimeConfig) -> Path:
+    """Create the run folder and write ``config.toml``; one line (``--out``) if it cannot be written."""
+    from ..errors import ConfigError
+
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        (out_dir / "config.toml").write_text(config.to_toml(), encoding="utf-8")
+    except OSError as err:
+        raise ConfigError("--out", f"cannot write the run folder {str(out_dir)!r}: "
+                          f"{err.strerror or err}", "a folder this user can create and write") from None
+    return out_dir
+
+
 def _loop(side: Side, waiter: Waiter, clock, start_s: float, period_s: float, stop: dict,
-          lateness: np.ndarray, compute: np.ndarray, work: np.ndarray) -> int:
-    """The periodic loop; returns the number of ticks run. Nothing here allocates arrays or prints."""
+          lateness: np.ndarray, compute: np.ndarray, work: np.ndarray, follow: bool = False) -> int:
+    """The periodic loop; returns the number of ticks run. Nothing here allocates arrays or prints.
+
+    ``follow`` (the slave): tick ``k``'s deadline follows the master's clock as
+    tracked by the link (:meth:`Link.grid_shift_s`), so the two grids stay
+    together however the clocks drift.
+    """
     n_max = lateness.shape[0]
     k = 0
     ticks = 0
+    shift = 0.0
+    link = side.link
     gc.collect()
     gc.freeze()
     gc.disable()
     try:
         while side.mode != SAFE:
-            deadline = start_s + k * period_s
+            deadline = start_s + k * period_s - shift
             waiter.wait(deadline)
             now = clock.now()
+            if follow:
+                shift = link.grid_shift_s(now)
             late = now - deadline
             if late >= period_s:
                 # overrun: skip to the current period, never a burst of catch-up ticks

@@ -3,8 +3,10 @@
 For tick ``k`` (deadline ``start + k T``), :meth:`Side.tick` does, in this order::
 
     1. link       drain the socket, emulated network, replay window -> newest peer data
-    2. safety     watchdog (time since the last new peer data), e-stop, peer's safe flag,
-                  peer's goodbye, end of run, faults -> causes; any cause latches the safe state
+    2. safety     watchdog (time since the last new peer data), stale data (the newest
+                  peer data older than the channel allows), reflected packets, e-stop,
+                  peer's safe flag, peer's goodbye, end of run, faults -> causes; any
+                  cause latches the safe state; gaps in the new data are recorded as outages
     3. device     read encoder and current; the estimators (velocity, DOB, RFOB: the
                   simulator's kernels, bilateral.devices.Device)
     4. control    RUN: controller(tick, own state, peer's newest data), soft-start ramp
@@ -43,10 +45,16 @@ CAUSE_SHUTDOWN = 1 << 5
 CAUSE_FAULT = 1 << 6
 CAUSE_START_TIMEOUT = 1 << 7
 CAUSE_PEER_SHUTDOWN = 1 << 8
+CAUSE_STALE_DATA = 1 << 9
+CAUSE_REFLECTED = 1 << 10
 CAUSE_NAMES = {CAUSE_WATCHDOG: "watchdog", CAUSE_ESTOP_LOCAL: "estop_local",
                CAUSE_ESTOP_REMOTE: "estop_remote", CAUSE_PEER_SAFE: "peer_safe",
                CAUSE_PEER_BYE: "peer_bye", CAUSE_SHUTDOWN: "shutdown", CAUSE_FAULT: "fault",
-               CAUSE_START_TIMEOUT: "start_timeout", CAUSE_PEER_SHUTDOWN: "peer_shutdown"}
+               CAUSE_START_TIMEOUT: "start_timeout", CAUSE_PEER_SHUTDOWN: "peer_shutdown",
+               CAUSE_STALE_DATA: "stale_data", CAUSE_REFLECTED: "reflected"}
+# outages kept for the summary (later ones are counted only)
+MAX_OUTAGES = 64
+OUTAGE_FIELDS = ("start_s", "length_s", "missed", "recovered")
 # the end of a run or a requested stop, on either side: not a fault
 NORMAL_END = CAUSE_SHUTDOWN | CAUSE_PEER_SHUTDOWN
 
@@ -122,6 +130,12 @@ class Side:
         incoming = config.measurement_channel if self.is_master else config.control_channel
         self.watchdog = Watchdog(rt.watchdog_timeout_s, rt.startup_timeout_s + incoming.max_delay_s,
                                  self.start_s)
+        self.stale_after_s = config.stale_after_s(self.role)
+        self.outage_gap_s = config.outage_gap_s(self.role)
+        self.outages = np.full((MAX_OUTAGES, len(OUTAGE_FIELDS)), np.nan)
+        self.n_outages = 0
+        self.t_last_new = math.nan
+        self._seq_last_new = -1
         w = rt.hold_bandwidth_rad_s
         self.hold_kp = w * w
         self.hold_kd = 2.0 * rt.hold_damping_ratio * w
@@ -163,10 +177,17 @@ class Side:
     def tick(self, k: int, now: float, lateness_s: float = 0.0) -> None:
         """Run tick ``k`` woken at ``now`` (local clock, s), ``lateness_s`` after its deadline."""
         link = self.link
-        fresh = link.poll(now) > 0
+        fresh = link.poll(now, k) > 0
         if fresh:
             self.watchdog.feed(now)
+            gap = now - self.t_last_new
+            if gap > self.outage_gap_s and self.mode < SAFE_RAMP:  # NaN before the first data
+                self._record_outage(gap, int(link.newest[R_SEQ]) - self._seq_last_new - 1, 1.0)
+            self.t_last_new = now
+            self._seq_last_new = int(link.newest[R_SEQ])
         causes = self._causes(now)
+        if link.has_data and link.age_s(now) > self.stale_after_s:
+            causes |= CAUSE_STALE_DATA
 
         x_enc, _i_measured = self.device.read(k)
         x_true, v_true, f_ext, x_int = self.device.truth()
@@ -178,6 +199,9 @@ class Side:
         self.causes |= causes
         if causes and self.mode < SAFE_RAMP:
             self._enter_safe(now, x)
+            if now - self.t_last_new > self.outage_gap_s:
+                # an outage that did not recover (its missed packets are not known yet)
+                self._record_outage(now - self.t_last_new, -1, 0.0)
         controller = self.controller
         has_remote = link.has_data
         if self.mode == WAIT and (has_remote or not controller.needs_peer):
@@ -243,15 +267,38 @@ class Side:
                 row[F["remote_age_s"]] = link.age_s(now)
                 row[F["rtt_s"]] = link.rtt_s
                 row[F["r0"]:F["aux0"]] = self.remote
-                row[F["aux0"]:COUNTER0] = self.controller.aux
+                row[F["aux0"]:F["gap_s"]] = self.controller.aux
+                row[F["gap_s"]] = now - self.t_last_new
+                row[F["outages"]] = self.n_outages
                 row[COUNTER0:] = link.counters
                 # the tick's work so far: everything but this record's commit
                 row[F["work_s"]] = self.clock.now() - now
                 log.commit()
 
+    def _record_outage(self, length_s: float, missed: int, recovered: float) -> None:
+        j = self.n_outages
+        if j < MAX_OUTAGES:
+            row = self.outages[j]
+            row[0] = self.t_last_new - self.start_s
+            row[1] = length_s
+            row[2] = missed
+            row[3] = recovered
+        self.n_outages = j + 1
+
+    def outage_list(self) -> list[dict]:
+        """The recorded outages: start (run time, s), length (s), packets missed, recovered."""
+        out = []
+        for row in self.outages[:min(self.n_outages, MAX_OUTAGES)]:
+            out.append({"start_s": float(row[0]), "length_s": float(row[1]),
+                        "missed": int(row[2]) if row[2] >= 0 else None,
+                        "recovered": bool(row[3])})
+        return out
+
     def _causes(self, now: float) -> int:
         link = self.link
         causes = 0
+        if link.reflected:
+            causes |= CAUSE_REFLECTED
         if self.watchdog.expired(now):
             causes |= CAUSE_WATCHDOG if self.watchdog.fed else CAUSE_START_TIMEOUT
         if link.estop:

@@ -59,6 +59,23 @@ def find_logs(path: str | Path) -> dict[str, Path]:
     return found
 
 
+def check_same_run(headers: dict, paths: dict) -> None:
+    """Refuse (ValueError, one line) to join a master and a slave log of different runs.
+
+    Both logs name their session (derived from both sides' nonces) and the hash of
+    the configuration; logs left in one folder by two runs differ in the session.
+    """
+    if len(headers) < 2:
+        return
+    m, s = headers["master"], headers["slave"]
+    if m.get("config_hash") != s.get("config_hash"):
+        raise ValueError(f"{paths['master']} and {paths['slave']} are of different configurations "
+                         f"({str(m.get('config_hash'))[:16]}… and {str(s.get('config_hash'))[:16]}…)")
+    if m.get("session") != s.get("session"):
+        raise ValueError(f"{paths['master']} and {paths['slave']} are of different runs (session "
+                         f"{m.get('session')} and {s.get('session')})")
+
+
 def _side_fields(header: dict) -> dict[str, str]:
     """Extra trajectory signal -> log field of one side, from the names its controller gave."""
     out = {name: f"aux{j}" for j, name in enumerate(header.get("aux_names", []))}
@@ -78,6 +95,7 @@ def logs_to_trajectory(path: str | Path, n_ticks: int | None = None) -> tuple[Tr
     """
     logs = find_logs(path)
     data = {role: read_log(p) for role, p in logs.items()}
+    check_same_run({role: header for role, (header, _) in data.items()}, logs)
     lo, hi = -np.inf, np.inf
     for header, records in data.values():
         if records.shape[0] == 0:

@@ -9,6 +9,7 @@ learns its peer from the handshake (:meth:`UdpTransport.set_peer`).
 from __future__ import annotations
 
 import collections
+import errno
 import select
 import socket
 import time
@@ -24,6 +25,38 @@ def parse_address(text: str, key: str) -> tuple[str, int]:
     if not sep or not host or not port.isdigit() or not 0 <= int(port) <= 65535:
         raise ConfigError(key, f"{text!r} is not HOST:PORT", "e.g. 127.0.0.1:9000, 0.0.0.0:9000")
     return host.strip("[]"), int(port)
+
+
+def resolve(address: tuple[str, int], key: str, passive: bool = False) -> tuple[str, int]:
+    """The numeric ``(ip, port)`` of ``address``; :class:`ConfigError` naming ``key`` if none.
+
+    Resolving before the compile and the handshake turns an unknown host into one
+    line instead of a silent "no answer".
+    """
+    host, port = address
+    try:
+        infos = socket.getaddrinfo(host, port, type=socket.SOCK_DGRAM,
+                                   flags=socket.AI_PASSIVE if passive else 0)
+    except (socket.gaierror, UnicodeError, OSError) as err:
+        why = getattr(err, "strerror", None) or str(err)
+        raise ConfigError(key, f"cannot resolve host {host!r}: {why}",
+                          "an IP address or a host name this machine can resolve") from None
+    family, _, _, _, sockaddr = infos[0]
+    return sockaddr[0], int(sockaddr[1])
+
+
+def open_udp(listen: tuple[str, int], peer: tuple[str, int] | None, key: str = "--listen"):
+    """A :class:`UdpTransport`, or one :class:`ConfigError` line for a bad or busy address."""
+    try:
+        return UdpTransport(listen, peer)
+    except OSError as err:
+        host, port = listen
+        why = err.strerror or str(err)
+        hint = {errno.EADDRINUSE: "a free port (another process listens on this one)",
+                errno.EADDRNOTAVAIL: "an address of this machine, e.g. 127.0.0.1 or 0.0.0.0",
+                errno.EACCES: "a port above 1023, or the right to bind this one"}.get(
+                    err.errno, "an address of this machine and a free port")
+        raise ConfigError(key, f"cannot listen on {host}:{port}: {why}", hint) from None
 
 
 class UdpTransport:
@@ -59,6 +92,11 @@ class UdpTransport:
     def send(self, data) -> None:
         if self.peer is not None:
             self.sock.sendto(data, self.peer)
+
+    def reply(self, data) -> None:
+        """Send to whoever sent the last datagram (handshake answers before a peer is chosen)."""
+        if self.last_sender is not None:
+            self.sock.sendto(data, self.last_sender)
 
     def recv_into(self, buf) -> int:
         try:
