@@ -59,6 +59,7 @@ def _free_port() -> int:
 def run_pair(mode: str, seconds: float, folder: Path) -> dict:
     key = folder / "key"
     key.write_text("42" * 32)
+    key.chmod(0o600)  # a key readable by others is refused
     port = _free_port()
     env = dict(os.environ)
     env["PYTHONPATH"] = str(SRC) + os.pathsep + env.get("PYTHONPATH", "")

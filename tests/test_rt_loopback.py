@@ -28,8 +28,13 @@ from bilateral.realtime.trajectory import logs_to_trajectory
 
 KEY_HEX = "5a" * 32
 SRC = str(Path(bilateral.__file__).resolve().parents[1])
-COMMON = ["--set", "environment.enabled=false", "--set", "realtime.scheduling=normal",
-          "--set", "realtime.log_fsync=false"]
+# SCHED_FIFO where permitted (as root), else normal scheduling (CI): other load on the
+# machine is not to decide a test. A loaded 2-core machine under normal scheduling still
+# stalls a process for tens of milliseconds now and then: the stale-data margin (10 ms by
+# default) is widened so that only injected faults stop a run; test_rt_faults.py tests
+# staleness itself
+COMMON = ["--set", "environment.enabled=false", "--set", "realtime.scheduling=auto",
+          "--set", "realtime.log_fsync=false", "--set", "realtime.stale_margin_s=0.1"]
 
 
 def _free_port() -> int:
@@ -58,6 +63,7 @@ def _run_pair(tmp_path, changes, slave_addr=None, master_peer=None, kill_master_
               scenario="bilateral-free-contact"):
     key = tmp_path / "key"
     key.write_text(KEY_HEX)
+    key.chmod(0o600)
     port = _free_port()
     slave_addr = slave_addr or f"127.0.0.1:{port}"
     out = tmp_path / "run"
@@ -222,13 +228,13 @@ class FaultProxy(threading.Thread):
         send(bytes(f))
         self.injected["bad_mac"] += 1
         wrong = bytearray(pk.PACKET_SIZE)
-        pk.Codec(b"W" * 32).encode_values(wrong, pk.DATA, 0, 1, 10**6, 0.0, 0.0, (0.0,) * 6)
+        pk.Codec(b"W" * 32, "master").encode_values(wrong, pk.DATA, 0, 1, 10**6, 0.0, 0.0, (0.0,) * 6)
         send(bytes(wrong))
         self.injected["bad_mac"] += 1
         # a correctly signed packet of another session (an earlier run)
         other = bytearray(pk.PACKET_SIZE)
         kind, flags, session, seq, t_send, t_echo = pk.header(data)
-        pk.Codec(self.key).encode_values(other, pk.DATA, 0, session ^ 1, seq + 1, t_send, t_echo,
+        pk.Codec(self.key, "master").encode_values(other, pk.DATA, 0, session ^ 1, seq + 1, t_send, t_echo,
                                          (1.0,) * 6)
         send(bytes(other))
         self.injected["wrong_session"] += 1
@@ -239,8 +245,10 @@ def test_loopback_fault_injection_drops_and_counts_everything(tmp_path):
     slave_addr = ("127.0.0.1", port)
     proxy = FaultProxy(slave_addr, bytes.fromhex(KEY_HEX))
     proxy.start()
+    # the 60 ms loss burst is not to stop the run: data may grow 0.2 s old
     changes = {"sim.duration_s": 2.0, "realtime.operator_source": "script",
-               "controller.force_gain": 0.0, "realtime.watchdog_timeout_s": 0.25}
+               "controller.force_gain": 0.0, "realtime.watchdog_timeout_s": 0.25,
+               "realtime.stale_margin_s": 0.2}
     try:
         rc_m, rc_s, out, m_err, s_err = _run_pair(tmp_path, changes, slave_addr=f"127.0.0.1:{port}",
                                                   master_peer=proxy.address)
@@ -275,8 +283,9 @@ def test_loopback_fault_injection_drops_and_counts_everything(tmp_path):
 
 def test_master_killed_slave_goes_safe_within_the_watchdog_time(tmp_path):
     timeout = 0.2
+    # the watchdog's test: stale_data (one period + margin) must not name it first
     changes = {"sim.duration_s": 6.0, "realtime.watchdog_timeout_s": timeout,
-               "realtime.operator_source": "script"}
+               "realtime.operator_source": "script", "realtime.stale_margin_s": 0.5}
     rc_m, rc_s, out, _m_err, s_err = _run_pair(tmp_path, changes, kill_master_after_s=1.0)
     assert rc_m == -signal.SIGKILL
     assert rc_s == 4, s_err  # stopped in the safe state, not a normal end
@@ -308,6 +317,7 @@ def test_master_killed_slave_goes_safe_within_the_watchdog_time(tmp_path):
 def _start_pair(tmp_path, changes_m, changes_s=None):
     key = tmp_path / "key"
     key.write_text(KEY_HEX)
+    key.chmod(0o600)
     addr = f"127.0.0.1:{_free_port()}"
     out = tmp_path / "run"
     slave = _launch("slave", addr, out, key, changes_s if changes_s is not None else changes_m)
@@ -349,8 +359,9 @@ def test_sigterm_shuts_down_cleanly_and_sigusr1_is_an_estop(tmp_path, sig, targe
 
 
 def test_processes_refuse_a_different_configuration(tmp_path):
-    master, slave, out = _start_pair(tmp_path, {"sim.duration_s": 2.0},
-                                     {"sim.duration_s": 2.0, "controller.force_gain": 0.5})
+    # the slave refuses the master, and goes on waiting for the right one until its timeout
+    hs = {"sim.duration_s": 2.0, "realtime.handshake_timeout_s": 2.0}
+    master, slave, out = _start_pair(tmp_path, hs, {**hs, "controller.force_gain": 0.5})
     _, m_err = master.communicate(timeout=30)
     _, s_err = slave.communicate(timeout=30)
     assert (master.returncode, slave.returncode) == (2, 2)
