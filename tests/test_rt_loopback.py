@@ -332,7 +332,8 @@ def _wait_running(proc):
         assert line, "ended before running"
 
 
-@pytest.mark.parametrize("sig, target", [(signal.SIGTERM, "master"), (signal.SIGUSR1, "slave")])
+@pytest.mark.parametrize("sig, target", [(signal.SIGTERM, "master"), (signal.SIGINT, "slave"),
+                                         (signal.SIGUSR1, "slave")])
 def test_sigterm_shuts_down_cleanly_and_sigusr1_is_an_estop(tmp_path, sig, target):
     master, slave, out = _start_pair(tmp_path, {"sim.duration_s": 8.0})
     proc = master if target == "master" else slave
@@ -348,10 +349,12 @@ def test_sigterm_shuts_down_cleanly_and_sigusr1_is_an_estop(tmp_path, sig, targe
         assert column(header, rec, "mode")[-1] == SAFE
         assert column(header, rec, "i_cmd")[-1] == 0.0
         assert column(header, rec, "t")[-1] < 4.0
-    if sig == signal.SIGTERM:
+    if sig in (signal.SIGTERM, signal.SIGINT):
+        # a requested stop: the side asked ramps down and says goodbye, the other follows
         assert (master.returncode, slave.returncode) == (0, 0)
-        assert sm["entry_causes"] == ["shutdown"]
-        assert ss["entry_causes"] == ["peer_shutdown"]
+        asked, other = (sm, ss) if target == "master" else (ss, sm)
+        assert asked["entry_causes"] == ["shutdown"]
+        assert other["entry_causes"] == ["peer_shutdown"]
     else:
         assert (master.returncode, slave.returncode) == (4, 4)
         assert ss["entry_causes"] == ["estop_local"]

@@ -1,0 +1,281 @@
+"""The fault suite: both processes on loopback behind a relay that attacks them.
+
+Reflection, an 80 ms outage that recovers, a delay ramp, a 200 ms outage, a replayed
+handshake and kill -9 of the slave; each asserts the cause named, the exit codes and a
+complete, readable log. (Garbage, duplicates, reorders and replayed DATA, kill -9 of
+the master, SIGTERM, SIGINT and SIGUSR1 are in ``test_rt_loopback.py``.) Times are
+judged from the logs, on the clock the processes read, not from the test's wall clock.
+"""
+
+from __future__ import annotations
+
+import heapq
+import os
+import signal
+import socket
+import threading
+import time
+
+import numpy as np
+from test_rt_loopback import (
+    COMMON,
+    KEY_HEX,
+    _check_log_complete,
+    _free_port,
+    _launch,
+    _summary,
+    _wait_running,
+)
+
+from bilateral.realtime import packets as pk
+from bilateral.realtime.log import column
+from bilateral.realtime.side import SAFE_RAMP
+
+# the watchdog (150 ms) lies between the two outages; stale data (one period + 0.3 s
+# here: the loaded test machine) does not name them first
+SUITE = {"realtime.operator_source": "script", "realtime.watchdog_timeout_s": 0.15,
+         "realtime.stale_margin_s": 0.3}
+
+
+class Relay(threading.Thread):
+    """A UDP relay between master and slave: ``policy(t, from_master) -> [(delay_s, 'on'|'back')]``.
+
+    ``t`` is the time since the master's first DATA packet; the policy decides for
+    DATA packets only (the handshake and control packets pass). ``'back'`` returns
+    a packet to its sender (reflection).
+    """
+
+    def __init__(self, slave_addr, policy) -> None:
+        super().__init__(daemon=True)
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.slave = slave_addr
+        self.master = None
+        self.policy = policy
+        self.t0 = None
+        self.stop = False
+        self._heap: list = []
+        self._n = 0
+
+    @property
+    def address(self) -> str:
+        return f"127.0.0.1:{self.sock.getsockname()[1]}"
+
+    def run(self) -> None:
+        try:  # the relay must not be the slowest thing on a loaded machine
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(70))
+        except (OSError, AttributeError):
+            pass
+        while not self.stop:
+            self.sock.settimeout(0.0005 if self._heap else 0.02)
+            try:
+                data, sender = self.sock.recvfrom(2048)
+            except TimeoutError:
+                data = None
+            now = time.monotonic()
+            if data is not None:
+                self._route(data, sender, now)
+            while self._heap and self._heap[0][0] <= now:
+                _, _, payload, dest = heapq.heappop(self._heap)
+                self.sock.sendto(payload, dest)
+
+    def _route(self, data, sender, now) -> None:
+        from_master = sender != self.slave
+        if from_master:
+            self.master = sender
+        forward = self.slave if from_master else self.master
+        is_data = len(data) == pk.PACKET_SIZE and data[5] == pk.DATA
+        if is_data and from_master and self.t0 is None:
+            self.t0 = now
+        routes = [(0.0, "on")]
+        if is_data and self.t0 is not None:
+            routes = self.policy(now - self.t0, from_master)
+        for delay, where in routes:
+            dest = forward if where == "on" else sender
+            if dest is None:
+                continue
+            if delay <= 0.0:
+                self.sock.sendto(data, dest)
+            else:
+                self._n += 1
+                heapq.heappush(self._heap, (now + delay, self._n, data, dest))
+
+
+def _run_relayed(tmp_path, policy, changes, kill=None):
+    key = tmp_path / "key"
+    key.write_text(KEY_HEX)
+    key.chmod(0o600)
+    port = _free_port()
+    relay = Relay(("127.0.0.1", port), policy)
+    relay.start()
+    out = tmp_path / "run"
+    try:
+        slave = _launch("slave", f"127.0.0.1:{port}", out, key, changes)
+        master = _launch("master", relay.address, out, key, changes)
+        if kill is not None:
+            victim = master if kill == "master" else slave
+            _wait_running(victim)
+            time.sleep(1.0)
+            victim.send_signal(signal.SIGKILL)
+        _, m_err = master.communicate(timeout=60)
+        _, s_err = slave.communicate(timeout=60)
+    finally:
+        relay.stop = True
+        relay.join(2)
+    return master.returncode, slave.returncode, out, m_err + s_err
+
+
+def _safe_entry(header, rec):
+    """Index of the record where the safe state was entered."""
+    mode = column(header, rec, "mode")
+    assert np.any(mode >= SAFE_RAMP)
+    return int(np.argmax(mode >= SAFE_RAMP))
+
+
+def test_reflection_makes_both_sides_go_safe_naming_the_cause(tmp_path):
+    # from 1 s on, every DATA packet goes back to the side that sent it
+    policy = lambda t, _m: [(0.0, "back" if t >= 1.0 else "on")]  # noqa: E731
+    rc_m, rc_s, out, err = _run_relayed(tmp_path, policy, {**SUITE, "sim.duration_s": 3.0})
+    assert (rc_m, rc_s) == (4, 4), err
+    watchdog = SUITE["realtime.watchdog_timeout_s"]
+    for role in ("master", "slave"):
+        s = _summary(out, role)
+        assert s["entry_causes"] == ["reflected"], (role, s["entry_causes"])
+        header, rec = _check_log_complete(out, role, s)
+        j = _safe_entry(header, rec)
+        reflected = column(header, rec, "rx_reflected")
+        # named on the tick the first reflected packet was drained, within the watchdog time
+        assert reflected[j] > 0 and reflected[j - 1] == 0
+        assert column(header, rec, "gap_s")[j] <= watchdog
+        assert s["packets"]["rx_reflected"] > 0
+
+
+def test_an_80_ms_outage_is_recorded_and_a_delay_ramp_is_stale_data(tmp_path):
+    # master -> slave: nothing for 80 ms at 1 s (recovers: below the 150 ms watchdog),
+    # then from 2 s on a delay growing by 1 s per second (every packet still new)
+    def policy(t, from_master):
+        if not from_master:
+            return [(0.0, "on")]
+        if 1.0 <= t < 1.08:
+            return []
+        return [(max(0.0, t - 2.0), "on")]
+
+    rc_m, rc_s, out, err = _run_relayed(tmp_path, policy, {**SUITE, "sim.duration_s": 4.0})
+    assert (rc_m, rc_s) == (4, 4), err
+    s = _summary(out, "slave")
+    assert s["entry_causes"] == ["stale_data"], s["entry_causes"]
+    assert _summary(out, "master")["entry_causes"] == ["peer_safe"]
+    header, rec = _check_log_complete(out, "slave", s)
+    _check_log_complete(out, "master", _summary(out, "master"))
+    # the outage: recovered, in the summary and in the log
+    long = [o for o in s["outages"] if o["length_s"] >= 0.08]
+    assert len(long) == 1 and long[0]["recovered"], s["outages"]
+    assert long[0]["length_s"] < 0.08 + 0.05 and long[0]["missed"] >= 70
+    # the log's gap (time since the last new data, at each tick) grew to the outage, less
+    # the tick on which the next data came
+    gap = column(header, rec, "gap_s")
+    assert 0.08 - 0.002 <= np.nanmax(gap[column(header, rec, "t") < 2.0]) < 0.15
+    assert column(header, rec, "outages")[-1] == s["outages_total"]
+    # stale data: named on the first tick its age exceeded the derived threshold
+    j = _safe_entry(header, rec)
+    age = column(header, rec, "remote_age_s")
+    assert age[j] > s["stale_after_s"] >= age[j - 1]
+    assert s["stale_after_s"] == 0.001 + SUITE["realtime.stale_margin_s"]
+
+
+def test_a_200_ms_outage_trips_the_watchdog_and_is_recorded_unrecovered(tmp_path):
+    policy = lambda t, m: [] if m and 1.0 <= t < 1.2 else [(0.0, "on")]  # noqa: E731
+    rc_m, rc_s, out, err = _run_relayed(tmp_path, policy, {**SUITE, "sim.duration_s": 3.0})
+    assert (rc_m, rc_s) == (4, 4), err
+    s = _summary(out, "slave")
+    assert s["entry_causes"] == ["watchdog"], s["entry_causes"]
+    assert _summary(out, "master")["entry_causes"] == ["peer_safe"]
+    header, rec = _check_log_complete(out, "slave", s)
+    _check_log_complete(out, "master", _summary(out, "master"))
+    j = _safe_entry(header, rec)
+    gap = column(header, rec, "gap_s")
+    timeout = SUITE["realtime.watchdog_timeout_s"]
+    assert gap[j] > timeout >= gap[j - 1]
+    last = s["outages"][-1]
+    assert not last["recovered"] and last["length_s"] > timeout
+
+
+def _record_a_handshake(changes) -> list[bytes]:
+    """An authentic handshake of the same configuration (an earlier run), as sent by its master."""
+    from bilateral.cli import _parse_set
+    from bilateral.realtime import handshake
+    from bilateral.realtime.command import build_config
+    from bilateral.realtime.timing import MonotonicClock
+    from bilateral.realtime.transport import UdpTransport
+
+    sets = [v for k, v in zip(COMMON[::2], COMMON[1::2], strict=True)] + [
+        f"{k}={v}" for k, v in changes.items()]
+    cfg = build_config("bilateral-free-contact", _parse_set(sets), None)
+    key = bytes.fromhex(KEY_HEX)
+    s_end = UdpTransport(("127.0.0.1", 0))
+    m_end = UdpTransport(("127.0.0.1", 0), s_end.address)
+    sent = []
+    send = m_end.send
+    m_end.send = lambda data: (sent.append(bytes(data)), send(data))
+    args = (MonotonicClock(), cfg.digest(), cfg.period_s, cfg.realtime)
+    thread = threading.Thread(target=handshake.slave_handshake,
+                              args=(s_end, pk.Codec(key, "slave"), *args))
+    thread.start()
+    handshake.master_handshake(m_end, pk.Codec(key, "master"), *args)
+    thread.join(5)
+    s_end.close()
+    m_end.close()
+    return sent
+
+
+def test_a_replayed_handshake_is_ignored_by_the_waiting_slave(tmp_path):
+    changes = {**SUITE, "sim.duration_s": 1.0}
+    recorded = _record_a_handshake(changes)
+    key = tmp_path / "key"
+    key.write_text(KEY_HEX)
+    key.chmod(0o600)
+    port = _free_port()
+    out = tmp_path / "run"
+    slave = _launch("slave", f"127.0.0.1:{port}", out, key, changes)
+    line = ""
+    while "handshake" not in line:
+        line = slave.stderr.readline()
+        assert line, "slave ended before its handshake"
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as attacker:
+        for data in recorded:
+            attacker.sendto(data, ("127.0.0.1", port))
+    time.sleep(0.2)
+    master = _launch("master", f"127.0.0.1:{port}", out, key, changes)
+    _, m_err = master.communicate(timeout=60)
+    _, s_err = slave.communicate(timeout=60)
+    assert (master.returncode, slave.returncode) == (0, 0), m_err + s_err
+    s = _summary(out, "slave")
+    assert s["entry_causes"] in (["shutdown"], ["shutdown", "peer_shutdown"])
+    ignored = s["handshake_ignored"]
+    assert ignored["hello_stale"] >= 7 and ignored["start_rejected"] >= 1, ignored
+    assert "ignored while waiting for the peer" in s_err
+    for role in ("master", "slave"):
+        _check_log_complete(out, role, _summary(out, role))
+
+
+def test_slave_killed_master_names_stale_data_within_milliseconds(tmp_path):
+    # the watchdog (0.5 s) would take long; the data's age names it one margin after
+    changes = {"realtime.operator_source": "script", "realtime.watchdog_timeout_s": 0.5,
+               "realtime.stale_margin_s": 0.1, "sim.duration_s": 6.0}
+    rc_m, rc_s, out, err = _run_relayed(tmp_path, lambda t, m: [(0.0, "on")], changes,
+                                        kill="slave")
+    assert rc_s == -signal.SIGKILL
+    assert rc_m == 4, err
+    s = _summary(out, "master")
+    assert s["entry_causes"] == ["stale_data"], s["entry_causes"]
+    header, rec = _check_log_complete(out, "master", s)
+    j = _safe_entry(header, rec)
+    age = column(header, rec, "remote_age_s")
+    assert age[j] > s["stale_after_s"] >= age[j - 1]
+    assert column(header, rec, "i_cmd")[-1] == 0.0
+    # the killed slave's log is readable up to its last fraction of a second
+    from bilateral.realtime.log import read_log
+
+    sh, srec = read_log(out / "slave.log")
+    sk = column(sh, srec, "k")
+    assert np.all(np.diff(sk) >= 1) and sk[-1] >= column(header, rec, "remote_seq").max() - 250
