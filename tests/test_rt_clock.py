@@ -47,6 +47,8 @@ def test_tracked_offset_stays_within_its_derived_bound_over_two_hours_of_drift(d
             err[i // 100] = tracker.offset(t4[i]) - truth(t4[i])
             bound[i // 100] = tracker.error_bound(t4[i])
     assert np.all(np.abs(err) <= bound)
+    print(f"drift {drift_ppm:+g} ppm: largest error {np.max(np.abs(err)) * 1e6:.2f} µs, "
+          f"bound at the end {bound[-1] * 1e6:.1f} µs, slope {tracker.slope * 1e6:+.4f} ppm")
     # the bound does not grow with the run (module docstring: e0 + sqrt(12) max(delta) / 2)
     max_delta = 2 * 500e-6 + 1e-3
     assert bound[-1] <= e0 + math.sqrt(12) * max_delta / 2 * 1.01

@@ -125,6 +125,14 @@ def _run_relayed(tmp_path, policy, changes, kill=None):
     return master.returncode, slave.returncode, out, m_err + s_err
 
 
+def _report(what, header, rec, j):
+    """Print the detection as the log has it (``pytest -s``: docs/realtime.md's fault table)."""
+    t = column(header, rec, "t")
+    print(f"DETECT {what}: safe at t = {t[j]:.4f} s, {column(header, rec, 'gap_s')[j] * 1e3:.1f} ms "
+          f"after the last new data, data age {column(header, rec, 'remote_age_s')[j] * 1e3:.1f} ms, "
+          f"causes {int(column(header, rec, 'causes')[j])}")
+
+
 def _safe_entry(header, rec):
     """Index of the record where the safe state was entered."""
     mode = column(header, rec, "mode")
@@ -148,6 +156,7 @@ def test_reflection_makes_both_sides_go_safe_naming_the_cause(tmp_path):
         assert reflected[j] > 0 and reflected[j - 1] == 0
         assert column(header, rec, "gap_s")[j] <= watchdog
         assert s["packets"]["rx_reflected"] > 0
+        _report(f"reflection, {role}", header, rec, j)
 
 
 def test_an_80_ms_outage_is_recorded_and_a_delay_ramp_is_stale_data(tmp_path):
@@ -181,6 +190,9 @@ def test_an_80_ms_outage_is_recorded_and_a_delay_ramp_is_stale_data(tmp_path):
     age = column(header, rec, "remote_age_s")
     assert age[j] > s["stale_after_s"] >= age[j - 1]
     assert s["stale_after_s"] == 0.001 + SUITE["realtime.stale_margin_s"]
+    _report("delay ramp, slave", header, rec, j)
+    print(f"DETECT 80 ms outage, slave: recorded {long[0]['length_s'] * 1e3:.1f} ms, "
+          f"{long[0]['missed']} missed, recovered")
 
 
 def test_a_200_ms_outage_trips_the_watchdog_and_is_recorded_unrecovered(tmp_path):
@@ -198,6 +210,7 @@ def test_a_200_ms_outage_trips_the_watchdog_and_is_recorded_unrecovered(tmp_path
     assert gap[j] > timeout >= gap[j - 1]
     last = s["outages"][-1]
     assert not last["recovered"] and last["length_s"] > timeout
+    _report("200 ms outage, slave", header, rec, j)
 
 
 def _record_a_handshake(changes) -> list[bytes]:
@@ -273,6 +286,7 @@ def test_slave_killed_master_names_stale_data_within_milliseconds(tmp_path):
     age = column(header, rec, "remote_age_s")
     assert age[j] > s["stale_after_s"] >= age[j - 1]
     assert column(header, rec, "i_cmd")[-1] == 0.0
+    _report("slave killed, master", header, rec, j)
     # the killed slave's log is readable up to its last fraction of a second
     from bilateral.realtime.log import read_log
 

@@ -301,6 +301,8 @@ def test_master_killed_slave_goes_safe_within_the_watchdog_time(tmp_path):
     # the watchdog fired on the first tick run after `timeout` of silence (t is each tick's
     # wake-up time, the clock the watchdog reads): not one tick earlier, not one tick later
     assert t[j_safe - 1] - t[j_last_new] <= timeout + 1e-9 < t[j_safe] - t[j_last_new]
+    print(f"DETECT master killed, slave: safe {(t[j_safe] - t[j_last_new]) * 1e3:.1f} ms after "
+          "the last new data (watchdog)")
     # and the tick after the previous one, unless the loop skipped ticks in between
     assert t[j_safe] - t[j_safe - 1] <= 1e-3 + lateness[j_safe] + 1e-9 or int(
         column(header, rec, "k")[j_safe] - column(header, rec, "k")[j_safe - 1]) > 1
