@@ -257,8 +257,9 @@ def test_handshake_agrees_on_session_start_and_offset():
 
 @pytest.mark.parametrize("change", [{"controller.force_gain": 0.5}, {"sim.period_s": 0.002}])
 def test_handshake_refuses_a_different_configuration(change):
-    cfg = h.config(FREE, {"realtime.handshake_timeout_s": 2.0})
-    other = h.config({**FREE, **change}, {"realtime.handshake_timeout_s": 2.0})
+    # (the slave waits for the right master until its timeout, then says why)
+    cfg = h.config(FREE, {"realtime.handshake_timeout_s": 0.5})
+    other = h.config({**FREE, **change}, {"realtime.handshake_timeout_s": 0.5})
     out = _handshake_pair(cfg, other)
     for role in ("master", "slave"):
         assert isinstance(out[role], ConfigError), out[role]
