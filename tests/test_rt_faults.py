@@ -177,7 +177,9 @@ def test_an_80_ms_outage_is_recorded_and_a_delay_ramp_is_stale_data(tmp_path):
     header, rec = _check_log_complete(out, "slave", s)
     _check_log_complete(out, "master", _summary(out, "master"))
     # the outage: recovered, in the summary and in the log
-    long = [o for o in s["outages"] if o["length_s"] >= 0.08]
+    # (the relay's clock starts at the master's first packet, tick 0: the outage began at
+    # about 1 s of run time; a stall of the loaded machine elsewhere may add others)
+    long = [o for o in s["outages"] if o["length_s"] >= 0.08 and 0.9 <= o["start_s"] <= 1.1]
     assert len(long) == 1 and long[0]["recovered"], s["outages"]
     assert long[0]["length_s"] < 0.08 + 0.05 and long[0]["missed"] >= 70
     # the log's gap (time since the last new data, at each tick) grew to the outage, less

@@ -8,6 +8,8 @@ the wire up:
 ``packets``      the versioned, MAC-authenticated packet format
 ``transport``    non-blocking UDP, and an in-memory pair for tests
 ``link``         drain, check, emulated network delay/loss, replay window, newest packet
+``window``       the emulator's store and the replay window (compiled kernels)
+``clock``        the peer's clock offset and drift, tracked from echoed timestamps
 ``handshake``    same configuration and period, clock offset, common start time
 ``devices``      the device interface and the simulated backend (the plant models)
 ``controllers``  per-side step objects wrapping the controller kernels
