@@ -120,10 +120,13 @@ def master_handshake(transport, codec: packets.Codec, clock, config_hash: bytes,
     peer = getattr(transport, "peer", None)
     nonce_s = None
     echo = 0.0
+    last_ack = clock.now()
     seq = 0
     next_send = clock.now()
     while len(samples) < N_SAMPLES:
         now = clock.now()
+        if now - last_ack > 3 * RESEND_S:
+            echo = 0.0  # a slave that restarted would take our echo of its predecessor as stale
         if now > deadline:
             raise failures.error() or HandshakeTimeout(
                 f"no answer from the slave within {params.handshake_timeout_s:g} s")
@@ -161,6 +164,7 @@ def master_handshake(transport, codec: packets.Codec, clock, config_hash: bytes,
                     samples.clear()
                 rtt = t3 - t_echo
                 echo = t_send
+                last_ack = t3
                 if 0.0 <= rtt < params.handshake_timeout_s:
                     samples.append((rtt, t_send - 0.5 * (t_echo + t3)))
                     next_send = t3  # next probe at once
