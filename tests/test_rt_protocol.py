@@ -15,6 +15,7 @@ from bilateral.errors import ConfigError
 from bilateral.realtime import handshake, packets
 from bilateral.realtime import side as sd
 from bilateral.realtime.link import C
+from bilateral.realtime.run import incoming_schedule
 from bilateral.realtime.timing import MonotonicClock
 from bilateral.realtime.transport import mock_pair
 
@@ -105,14 +106,29 @@ def test_an_outage_that_recovers_is_recorded_and_one_that_does_not_too():
     assert o["start_s"] == pytest.approx(t0 - p.start_s, abs=1e-6)
     assert o["length_s"] == pytest.approx(0.05 + p.period, abs=1e-6)
     assert o["missed"] == 50 and o["recovered"]
-    # a jittery 500 ms channel's normal gaps are not outages (the threshold is derived from it)
-    assert p.master.n_outages == 0
+    assert p.master.n_outages == 0  # the other direction was untouched
     p.wire_m.outbox_hook = lambda d: []
     p.run_until(2.0)
     assert p.slave.entry_causes == sd.CAUSE_WATCHDOG and p.slave.n_outages == 2
     last = p.slave.outage_list()[-1]
     assert not last["recovered"] and last["missed"] is None
     assert last["length_s"] > cfg.realtime.watchdog_timeout_s
+
+
+def test_the_gaps_of_a_jittery_500_ms_channel_are_neither_outages_nor_stale():
+    # 500 ms + U(0, 20 ms) with reordering: the newest packet advances in bursts, with gaps
+    # up to the jitter width; the thresholds are derived from the channel
+    delayed = {f"{ch}.{k}": v for ch in ("control_channel", "measurement_channel")
+               for k, v in (("constant_s", 0.5), ("variable", "uniform"), ("variable_s", 0.02),
+                            ("delivery", "reorder"))}
+    cfg = h.config({**FREE, "sim.duration_s": 2.5}, delayed)
+    assert cfg.outage_gap_s("slave") == pytest.approx(0.02 + 6 * cfg.period_s)
+    p = h.pair(cfg, incoming_schedule(cfg, "slave"), incoming_schedule(cfg, "master"))
+    p.run_until(2.4)
+    for side in (p.master, p.slave):
+        assert side.mode == sd.RUN and side.causes == 0
+        assert side.n_outages == 0
+        assert side.link.counters[C["rx_superseded"]] + side.link.counters[C["rx_late"]] > 100
 
 
 # -- handshake -------------------------------------------------------------------------------
