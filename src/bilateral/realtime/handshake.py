@@ -265,6 +265,8 @@ def slave_handshake(transport, codec: packets.Codec, clock, config_hash: bytes, 
                                    period_s)
                 _reply(transport, tx)
                 continue
+            if len(acked) > 256:
+                acked.clear()  # bounded: only replays of many recorded runs could fill it
             acked.add(sess)
             codec.encode_hello(tx, packets.HELLO_ACK, sess, seq, clock.now(), t_send, config_hash,
                                period_s, nonce_s)
