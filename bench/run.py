@@ -191,8 +191,8 @@ class Bench:
             fail_code[:] = 0
             engine.run_bilateral(a["P"], S, a["intent_x"], a["intent_v"], a["intent_row"],
                                  sim.period_s, sim.substeps, every, sim.runaway_position_m,
-                                 sim.runaway_velocity_m_s, out, fail_code, fail_step, fail_value,
-                                 done_step, 0, n)
+                                 sim.runaway_velocity_m_s, engine.RECORD_ROWS, out, fail_code,
+                                 fail_step, fail_value, done_step, 0, n)
             if fail_code.any():
                 raise RuntimeError("engine kernel reported an unstable element")
             return out

@@ -47,7 +47,8 @@ def engine_asm(sc) -> str:
     out = np.zeros((len(engine.SIGNALS), a["t"].shape[0], 4))
     z = np.zeros(4, dtype=np.int64)
     fn(a["P"], a["S"], a["intent_x"], a["intent_v"], a["intent_row"], sc.sim.period_s,
-       sc.sim.substeps, 1, 1.0, 20.0, out, z.copy(), z.copy(), np.zeros(4), z.copy(), 0, 2)
+       sc.sim.substeps, 1, 1.0, 20.0, engine.RECORD_ROWS, out, z.copy(), z.copy(), np.zeros(4),
+       z.copy(), 0, 2)
     return "\n".join(fn.inspect_asm().values())
 
 

@@ -168,6 +168,28 @@ def chunk_record(out, s, record_rows, n_rows, k_rec, lo, width):
 
 
 @njit(inline="always", cache=True)
+def rows_at_sample_start(record_rows, sum_row_a, sum_row_b):
+    """How many leading ``record_rows`` are recorded at the sample start.
+
+    The rest (the world's sub-step sums ``sum_row_a``/``sum_row_b``, always last)
+    are recorded after the physics by :func:`chunk_record_means`.
+    """
+    n = len(record_rows)
+    while n > 0 and (record_rows[n - 1] == sum_row_a or record_rows[n - 1] == sum_row_b):
+        n -= 1
+    return n
+
+
+@njit(inline="always", cache=True)
+def chunk_record_means(out, s, record_rows, n_start, n_sub, k_rec, lo, width):
+    """Store the sub-step sums ``record_rows[n_start:]`` divided by ``n_sub`` as sample ``k_rec``."""
+    for r in range(n_start, len(record_rows)):
+        row = record_rows[r]
+        for i in range(width):
+            out[r, k_rec, lo + i] = s[row, i] / n_sub
+
+
+@njit(inline="always", cache=True)
 def chunk_health(s, rows, kinds, x_limit, v_limit, lanes, width, lo, k,
                  fail_code, fail_step, fail_value):
     """Check every lane (vectorised); on a violation note each failing element's first one.

@@ -50,8 +50,10 @@ from ._shared import (  # noqa: F401  (LANES, MIN_REAL_LANES: read by tests and 
     chunk_index,
     chunk_plan,
     chunk_record,
+    chunk_record_means,
     chunk_write_back,
     hand_master_substep,
+    rows_at_sample_start,
     task_columns,
     wall_slave_substep,
 )
@@ -81,7 +83,8 @@ SIGNALS = (
     "i_m", "i_s", "a_m_ref", "a_s_ref", "x_int",
     "f_op", "f_env",
 )
-# the state row each recorded signal is copied from (f_op, f_env: sums over sub-steps)
+# the state row each recorded signal is copied from (f_op, f_env: sums over sub-steps);
+# run_bilateral takes these rows (all, or a subset in this order) as its record_rows
 RECORD_ROWS = np.array([
     X_M, X_S, V_M, V_S,
     DEV_M_S0 + devices.S_X_PREV, DEV_S_S0 + devices.S_X_PREV,
@@ -91,8 +94,7 @@ RECORD_ROWS = np.array([
     DEV_M_S0 + devices.S_I_PREV, DEV_S_S0 + devices.S_I_PREV,
     A_M_REF, A_S_REF, X_INT, F_OP_SUM, F_ENV_SUM,
 ], dtype=np.int64)
-N_AT_SAMPLE_START = len(SIGNALS) - 2  # f_op and f_env (the last two) are recorded after the physics
-R_FOP, R_FENV = SIGNALS.index("f_op"), SIGNALS.index("f_env")
+# f_op and f_env (the last two) are recorded after the physics: rows_at_sample_start
 
 HEALTH_SIGNALS = ("x_m", "x_s", "v_m", "v_s", "d_m_hat", "d_s_hat", "f_m_hat", "f_s_hat")
 _HEALTH_ROWS = (X_M, X_S, V_M, V_S, DEV_M_S0 + devices.S_TAU_HAT, DEV_S_S0 + devices.S_TAU_HAT,
@@ -117,8 +119,8 @@ def allocate_record(n_signals, n_records, batch):
 
 @njit(inline="always", cache=True)
 def _run_chunk(P, S, intent_x, intent_v, intent_row, period_s, n_sub, record_every,
-               x_limit, v_limit, out, fail_code, fail_step, fail_value, done_step, k_start, k_end,
-               lo, width, lanes):
+               x_limit, v_limit, record_rows, out, fail_code, fail_step, fail_value, done_step,
+               k_start, k_end, lo, width, lanes):
     """Samples ``k_start <= k < k_end`` of elements ``lo .. lo + width - 1``.
 
     ``lanes`` is a literal at each call site (``LANES`` or 1), so after inlining it
@@ -136,6 +138,7 @@ def _run_chunk(P, S, intent_x, intent_v, intent_row, period_s, n_sub, record_eve
     with_fobs = False
     for i in range(lanes):
         with_fobs |= uses_functional_observer(p, DEV_M_P0, i) | uses_functional_observer(p, DEV_S_P0, i)
+    n_start = rows_at_sample_start(record_rows, F_OP_SUM, F_ENV_SUM)
     k_done = k_end - 1
     for k in range(k_start, k_end):
         # 1: operator intent at t_k
@@ -168,7 +171,7 @@ def _run_chunk(P, S, intent_x, intent_v, intent_row, period_s, n_sub, record_eve
         rec = k % record_every == 0
         k_rec = k // record_every
         if rec:
-            chunk_record(out, s, RECORD_ROWS, N_AT_SAMPLE_START, k_rec, lo, width)
+            chunk_record(out, s, record_rows, n_start, k_rec, lo, width)
         # 7: physics, currents held over the sample
         for j in range(n_sub):
             for i in range(lanes):
@@ -187,9 +190,7 @@ def _run_chunk(P, S, intent_x, intent_v, intent_row, period_s, n_sub, record_eve
                 s[V_S, i] = v_s
         # 8: sample means of the true forces, and health
         if rec:
-            for i in range(width):
-                out[R_FOP, k_rec, lo + i] = s[F_OP_SUM, i] / n_sub
-                out[R_FENV, k_rec, lo + i] = s[F_ENV_SUM, i] / n_sub
+            chunk_record_means(out, s, record_rows, n_start, n_sub, k_rec, lo, width)
         if chunk_health(s, _HEALTH_ROWS, _HEALTH_KINDS, x_limit, v_limit, lanes, width, lo, k,
                         fail_code, fail_step, fail_value):
             k_done = k
@@ -199,7 +200,7 @@ def _run_chunk(P, S, intent_x, intent_v, intent_row, period_s, n_sub, record_eve
 
 @njit(parallel=True, cache=True)
 def run_bilateral(P, S, intent_x, intent_v, intent_row, period_s, n_sub, record_every,
-                  x_limit, v_limit, out, fail_code, fail_step, fail_value, done_step,
+                  x_limit, v_limit, record_rows, out, fail_code, fail_step, fail_value, done_step,
                   k_start, k_end):
     """Run samples ``k_start <= k < k_end`` of the delay-free bilateral loop.
 
@@ -221,7 +222,10 @@ def run_bilateral(P, S, intent_x, intent_v, intent_row, period_s, n_sub, record_
         Record every this many samples.
     x_limit, v_limit : float
         Runaway limits on true positions (m) and velocities (m/s).
-    out : ndarray, shape (len(SIGNALS), T_rec, B)
+    record_rows : ndarray of int64, shape (R,)
+        State rows to record: ``RECORD_ROWS`` (every signal) or a subset of it
+        in its order (the sub-step sums last).
+    out : ndarray, shape (R, T_rec, B)
         Recorded signals, written in place; time before batch so that a
         sample's stores are contiguous across the batch.
     fail_code, fail_step : ndarray of int64, shape (B,)
@@ -249,9 +253,9 @@ def run_bilateral(P, S, intent_x, intent_v, intent_row, period_s, n_sub, record_
         lo, width = task_columns(task, S.shape[1], n_vector)
         if task < n_vector:
             _run_chunk(P, S, intent_x, intent_v, intent_row, period_s, n_sub, record_every,
-                       x_limit, v_limit, out, fail_code, fail_step, fail_value, done_step,
-                       k_start, k_end, lo, width, LANES)
+                       x_limit, v_limit, record_rows, out, fail_code, fail_step, fail_value,
+                       done_step, k_start, k_end, lo, width, LANES)
         else:
             _run_chunk(P, S, intent_x, intent_v, intent_row, period_s, n_sub, record_every,
-                       x_limit, v_limit, out, fail_code, fail_step, fail_value, done_step,
-                       k_start, k_end, lo, 1, 1)
+                       x_limit, v_limit, record_rows, out, fail_code, fail_step, fail_value,
+                       done_step, k_start, k_end, lo, 1, 1)

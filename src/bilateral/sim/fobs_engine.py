@@ -96,7 +96,7 @@ def _fobs(P, p0, S, y1_row, y2_row, b, x, x_prev, i_prev):
 
 @njit(parallel=True, cache=True)
 def run_fobs(P, S, inputs, input_row, period_s, n_sub, record_every, x_limit, v_limit,
-             out, fail_code, fail_step, fail_value, k_start, k_end):
+             record_rows, out, fail_code, fail_step, fail_value, k_start, k_end):
     """Run samples ``k_start <= k < k_end`` of the functional-observer world.
 
     Parameters
@@ -116,7 +116,9 @@ def run_fobs(P, S, inputs, input_row, period_s, n_sub, record_every, x_limit, v_
         Record every this many samples.
     x_limit, v_limit : float
         Runaway limits on the true position (m) and velocity (m/s).
-    out : ndarray, shape (len(SIGNALS), T_rec, B)
+    record_rows : ndarray of int64, shape (R,)
+        State rows to record: ``RECORD_ROWS`` or a subset of it.
+    out : ndarray, shape (R, T_rec, B)
         Recorded signals, written in place.
     fail_code, fail_step : ndarray of int64, shape (B,)
         Health code and sample of the first violation (0 / -1 if none).
@@ -178,8 +180,8 @@ def run_fobs(P, S, inputs, input_row, period_s, n_sub, record_every, x_limit, v_
             # 5: record
             if k % record_every == 0:
                 k_rec = k // record_every
-                for r in range(len(SIGNALS)):
-                    src = RECORD_ROWS[r]
+                for r in range(len(record_rows)):
+                    src = record_rows[r]
                     for b in range(lo, hi):
                         out[r, k_rec, b] = S[src, b]
             # 6: physics, current and external force held over the sample

@@ -50,8 +50,10 @@ from ._shared import (
     chunk_index,
     chunk_plan,
     chunk_record,
+    chunk_record_means,
     chunk_write_back,
     motor_substep_rows,
+    rows_at_sample_start,
     task_columns,
 )
 
@@ -93,8 +95,8 @@ RECORD_ROWS = np.array([
     DEV_M_S0 + devices.S_I_PREV, DEV_S_S0 + devices.S_I_PREV,
     A_M_REF, A_S_REF, X_O, X_O_REF, V_O_REF, F_G_REF, F_G_HAT, F_OBJ_SUM,
 ], dtype=np.int64)
-N_AT_SAMPLE_START = len(SIGNALS) - 1  # f_obj (the last) is a sub-step mean, recorded after the physics
-R_FOBJ = SIGNALS.index("f_obj")
+# f_obj (the last) is a sub-step mean, recorded after the physics (rows_at_sample_start);
+# run_grasp takes these rows (all, or a subset in this order) as its record_rows
 
 HEALTH_SIGNALS = ("x_m", "x_s", "v_m", "v_s", "d_m_hat", "d_s_hat", "f_m_hat", "f_s_hat")
 _HEALTH_ROWS = (X_M, X_S, V_M, V_S, DEV_M_S0 + devices.S_TAU_HAT, DEV_S_S0 + devices.S_TAU_HAT,
@@ -105,7 +107,8 @@ _HEALTH_KINDS = (POSITION, POSITION, VELOCITY, VELOCITY, FINITE, FINITE, FINITE,
 
 @njit(inline="always", cache=True)
 def _run_chunk(P, S, refs, ref_row, n_sub, record_every, x_limit, v_limit, dt,
-               out, fail_code, fail_step, fail_value, done_step, k_start, k_end, lo, width, lanes):
+               record_rows, out, fail_code, fail_step, fail_value, done_step, k_start, k_end, lo, width,
+               lanes):
     """Samples ``k_start <= k < k_end`` of elements ``lo .. lo + width - 1``.
 
     ``lanes`` is a literal at each call site (``LANES`` or 1), so after inlining it
@@ -117,6 +120,7 @@ def _run_chunk(P, S, refs, ref_row, n_sub, record_every, x_limit, v_limit, dt,
     p = chunk_copy(P, lo, width, lanes)
     s = chunk_copy(S, lo, width, lanes)
     src = chunk_index(ref_row, lo, width, lanes)
+    n_start = rows_at_sample_start(record_rows, F_OBJ_SUM, F_OBJ_SUM)
     k_done = k_end - 1
     for k in range(k_start, k_end):
         # 1: references at t_k (generated beforehand, derivatives analytic)
@@ -146,7 +150,7 @@ def _run_chunk(P, S, refs, ref_row, n_sub, record_every, x_limit, v_limit, dt,
         rec = k % record_every == 0
         k_rec = k // record_every
         if rec:
-            chunk_record(out, s, RECORD_ROWS, N_AT_SAMPLE_START, k_rec, lo, width)
+            chunk_record(out, s, record_rows, n_start, k_rec, lo, width)
         # 7: physics; both motors see the same object force, computed before either moves
         for _j in range(n_sub):
             for i in range(lanes):
@@ -167,8 +171,7 @@ def _run_chunk(P, S, refs, ref_row, n_sub, record_every, x_limit, v_limit, dt,
                 s[V_S, i] = v_s
         # 8: sample mean of the true object force, and health
         if rec:
-            for i in range(width):
-                out[R_FOBJ, k_rec, lo + i] = s[F_OBJ_SUM, i] / n_sub
+            chunk_record_means(out, s, record_rows, n_start, n_sub, k_rec, lo, width)
         if chunk_health(s, _HEALTH_ROWS, _HEALTH_KINDS, x_limit, v_limit, lanes, width, lo, k,
                         fail_code, fail_step, fail_value):
             k_done = k
@@ -178,7 +181,7 @@ def _run_chunk(P, S, refs, ref_row, n_sub, record_every, x_limit, v_limit, dt,
 
 @njit(parallel=True, cache=True)
 def run_grasp(P, S, refs, ref_row, period_s, n_sub, record_every, x_limit, v_limit,
-              out, fail_code, fail_step, fail_value, done_step, k_start, k_end):
+              record_rows, out, fail_code, fail_step, fail_value, done_step, k_start, k_end):
     """Run samples ``k_start <= k < k_end`` of the grasping loop.
 
     Parameters
@@ -200,7 +203,9 @@ def run_grasp(P, S, refs, ref_row, period_s, n_sub, record_every, x_limit, v_lim
         Record every this many samples.
     x_limit, v_limit : float
         Runaway limits on true positions (m) and velocities (m/s).
-    out : ndarray, shape (len(SIGNALS), T_rec, B)
+    record_rows : ndarray of int64, shape (R,)
+        State rows to record: ``RECORD_ROWS`` or a subset of it in its order.
+    out : ndarray, shape (R, T_rec, B)
         Recorded signals, written in place (time before batch).
     fail_code, fail_step : ndarray of int64, shape (B,)
         Health code and sample of the first violation per element (0 / -1 if none).
@@ -224,8 +229,9 @@ def run_grasp(P, S, refs, ref_row, period_s, n_sub, record_every, x_limit, v_lim
     for task in prange(n_tasks):
         lo, width = task_columns(task, S.shape[1], n_vector)
         if task < n_vector:
-            _run_chunk(P, S, refs, ref_row, n_sub, record_every, x_limit, v_limit, dt, out,
-                       fail_code, fail_step, fail_value, done_step, k_start, k_end, lo, width, LANES)
+            _run_chunk(P, S, refs, ref_row, n_sub, record_every, x_limit, v_limit, dt, record_rows,
+                       out, fail_code, fail_step, fail_value, done_step, k_start, k_end, lo, width,
+                       LANES)
         else:
-            _run_chunk(P, S, refs, ref_row, n_sub, record_every, x_limit, v_limit, dt, out,
-                       fail_code, fail_step, fail_value, done_step, k_start, k_end, lo, 1, 1)
+            _run_chunk(P, S, refs, ref_row, n_sub, record_every, x_limit, v_limit, dt, record_rows,
+                       out, fail_code, fail_step, fail_value, done_step, k_start, k_end, lo, 1, 1)

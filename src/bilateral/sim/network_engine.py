@@ -63,6 +63,7 @@ from ._shared import (  # noqa: F401  (M_* re-exported: the discrete-loop analys
     VELOCITY,
     first_violation,
     hand_master_substep,
+    rows_at_sample_start,
     wall_slave_substep,
 )
 
@@ -125,8 +126,8 @@ RECORD_ROWS = np.array([
     ADAPT_S0 + force_delay.S_STIFFNESS, SMC_S0 + smc.S_X_V, SMC_S0 + smc.S_SIGMA, U_SMC,
     F_OP_SUM, F_ENV_SUM,
 ], dtype=np.int64)
-N_AT_SAMPLE_START = len(SIGNALS) - 2  # f_op, f_env are sub-step means, recorded after the physics
-R_FOP, R_FENV = SIGNALS.index("f_op"), SIGNALS.index("f_env")
+# f_op, f_env (the last two) are sub-step means, recorded after the physics
+# (rows_at_sample_start); run_network takes these rows, or a subset in this order, as record_rows
 
 HEALTH_SIGNALS = ("x_m", "x_s", "v_m", "v_s", "x_hat", "v_hat", "d_m_hat", "d_s_hat", "tau_nw_hat")
 _HEALTH_ROWS = (X_M, X_S, V_M, V_S, CTRL_S0 + network_position.S_X_HAT,
@@ -139,7 +140,8 @@ CHUNK = 128
 
 @njit(parallel=True, cache=True)
 def run_network(P, S, ring, plan_meas, plan_ctrl, intent_x, intent_v, intent_row, period_s, n_sub,
-                record_every, x_limit, v_limit, out, fail_code, fail_step, fail_value, k_start, k_end):
+                record_every, x_limit, v_limit, record_rows, out, fail_code, fail_step, fail_value,
+                k_start, k_end):
     """Run samples ``k_start <= k < k_end`` of the network loop.
 
     Parameters
@@ -161,7 +163,9 @@ def run_network(P, S, ring, plan_meas, plan_ctrl, intent_x, intent_v, intent_row
     record_every : int
     x_limit, v_limit : float
         Runaway limits on positions (m) and velocities (m/s), true and estimated.
-    out : ndarray, shape (len(SIGNALS), T_rec, B)
+    record_rows : ndarray of int64, shape (R,)
+        State rows to record: ``RECORD_ROWS`` or a subset of it in its order (sums last).
+    out : ndarray, shape (R, T_rec, B)
     fail_code, fail_step : ndarray of int64, shape (B,)
     fail_value : ndarray, shape (B,)
     k_start, k_end : int
@@ -169,6 +173,7 @@ def run_network(P, S, ring, plan_meas, plan_ctrl, intent_x, intent_v, intent_row
     batch = S.shape[1]
     dt = period_s / n_sub
     n_chunks = (batch + CHUNK - 1) // CHUNK
+    n_start = rows_at_sample_start(record_rows, F_OP_SUM, F_ENV_SUM)
     for c in prange(n_chunks):
         lo = c * CHUNK
         hi = min(batch, lo + CHUNK)
@@ -243,8 +248,8 @@ def run_network(P, S, ring, plan_meas, plan_ctrl, intent_x, intent_v, intent_row
             rec = k % record_every == 0
             k_rec = k // record_every
             if rec:
-                for r in range(N_AT_SAMPLE_START):
-                    row = RECORD_ROWS[r]
+                for r in range(n_start):
+                    row = record_rows[r]
                     for b in range(lo, hi):
                         out[r, k_rec, b] = S[row, b]
             # 11: physics, currents held over the sample
@@ -265,9 +270,10 @@ def run_network(P, S, ring, plan_meas, plan_ctrl, intent_x, intent_v, intent_row
                     S[V_S, b] = v_s
             # 12: sample means of the true forces, and health
             if rec:
-                for b in range(lo, hi):
-                    out[R_FOP, k_rec, b] = S[F_OP_SUM, b] / n_sub
-                    out[R_FENV, k_rec, b] = S[F_ENV_SUM, b] / n_sub
+                for r in range(n_start, len(record_rows)):
+                    row = record_rows[r]
+                    for b in range(lo, hi):
+                        out[r, k_rec, b] = S[row, b] / n_sub
             failed = False
             for b in range(lo, hi):
                 code, value = first_violation(S, b, _HEALTH_ROWS, _HEALTH_KINDS, x_limit, v_limit)
