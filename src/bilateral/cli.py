@@ -21,6 +21,21 @@ from .errors import ConfigError, SimulationUnstable
 
 DEMO_SCENARIO = "teleop-delay"
 DEFAULT_OUT = Path("bilateral-out")
+FORMATS = ("npz", "csv", "mat")
+# a batch writes npz only unless asked: its CSV is ~300x the npz and writing it dominated the run
+BATCH_FORMATS = ("npz",)
+
+
+def parse_formats(text: str | None) -> tuple[str, ...] | None:
+    """``"npz,csv"`` as a tuple of trajectory formats (None: the default for the run)."""
+    if text is None:
+        return None
+    items = [t.strip().lower() for t in text.split(",") if t.strip()]
+    bad = [t for t in items if t not in FORMATS]
+    if bad or not items:
+        raise ConfigError("--formats", f"{text!r} names no format or an unknown one "
+                          f"({', '.join(bad) or 'empty'})", "comma-separated npz, csv, mat")
+    return tuple(f for f in FORMATS if f in items)
 
 
 def _parse_set(items: list[str]) -> dict:
@@ -78,19 +93,29 @@ def _format_table(metrics: dict, units: dict, descriptions: dict) -> str:
 
 
 def run_scenario(name: str, changes: dict, out: Path | None, batch: int | None = None,
-                 figures: bool = True, quiet: bool = False) -> Path:
-    """Run a scenario and write its results folder; returns the folder."""
+                 figures: bool = True, quiet: bool = False, signals: str | None = None,
+                 formats: tuple[str, ...] | None = None, progress: bool | None = None) -> Path:
+    """Run a scenario and write its results folder; returns the folder.
+
+    ``signals``: record only these (comma-separated); ``formats``: trajectory files
+    to write (default all for a single run, npz only for a batch); ``progress``:
+    the bar (default: unless ``quiet``; shown on a terminal for work over ~2 s).
+    """
+    from .analysis.metric_needs import partial_metrics
     from .plot.figures import finite_or_none
     from .scenarios import load_scenario
+    from .sim.recording import parse_signal_list
     from .sim.simulate import expand_batch, simulate
 
     sc = load_scenario(name).with_changes(changes)
     folder = Path(out) if out is not None else DEFAULT_OUT / sc.name
     scenarios = expand_batch(sc, batch)
+    wanted = parse_signal_list(signals)
+    chosen = formats if formats is not None else (FORMATS if len(scenarios) == 1 else BATCH_FORMATS)
     started = time.perf_counter()
-    samples = int(round(sc.sim.duration_s / sc.sim.period_s)) * len(scenarios)
     try:
-        traj = simulate(scenarios, progress=not quiet and samples >= 200_000)
+        traj = simulate(scenarios, progress=(not quiet) if progress is None else progress,
+                        signals=wanted)
     except SimulationUnstable as err:
         folder.mkdir(parents=True, exist_ok=True)
         err.trajectory.save(folder, formats=("npz",))
@@ -98,9 +123,9 @@ def run_scenario(name: str, changes: dict, out: Path | None, batch: int | None =
         raise
     elapsed = time.perf_counter() - started
     folder.mkdir(parents=True, exist_ok=True)
-    written = traj.save(folder)
+    written = traj.save(folder, formats=chosen)
     (folder / "scenario.toml").write_text(sc.to_toml(), encoding="utf-8")
-    metrics = sc.spec.entry("metrics")(traj, scenarios)
+    metrics, lacking = partial_metrics(sc.spec.entry("metrics"), sc.world, traj, scenarios)
     units, descriptions = sc.spec.metric_docs()
     payload = {
         "scenario": sc.name,
@@ -112,20 +137,49 @@ def run_scenario(name: str, changes: dict, out: Path | None, batch: int | None =
         "metrics": {k: (finite_or_none(v)[0] if len(scenarios) == 1 else finite_or_none(v))
                     for k, v in metrics.items()},
     }
+    if lacking:
+        payload["not_computed"] = {k: list(v) for k, v in lacking.items()}
     (folder / "metrics.json").write_text(json.dumps(payload, indent=2) + "\n", encoding="utf-8")
+    figure_note = ""
     if figures:
-        written += sc.spec.entry("figures")(traj, folder, sc)
+        try:
+            written += sc.spec.entry("figures")(traj, folder, sc)
+        except KeyError as err:  # a figure needs a signal that --signals left out
+            figure_note = f"figures not drawn: {err.args[0]}"
     if not quiet:
         print(f"{sc.name}: {sc.sim.duration_s:g} s simulated x {len(scenarios)} in "
               f"{elapsed:.3f} s wall")
         print(_format_table(metrics, units, descriptions))
+        for line in _lacking_lines(lacking):
+            print(line)
+        if figure_note:
+            print(figure_note)
         print(f"results in {folder}/: " + ", ".join(p.name for p in written)
-              + ", metrics.json, scenario.toml")
+              + ", metrics.json, scenario.toml" + _skipped_note(chosen, formats, len(scenarios)))
     return folder
 
 
+def _lacking_lines(lacking: dict[str, tuple[str, ...]]) -> list[str]:
+    """One line per set of missing signals: which metrics it left out."""
+    by_signals: dict[tuple[str, ...], list[str]] = {}
+    for metric, missing in lacking.items():
+        by_signals.setdefault(missing, []).append(metric)
+    return [f"not computed (needs {', '.join(sig)}, not recorded; add to --signals): "
+            + ", ".join(names) for sig, names in by_signals.items()]
+
+
+def _skipped_note(chosen: tuple[str, ...], asked: tuple[str, ...] | None, batch: int) -> str:
+    skipped = [f for f in FORMATS if f not in chosen]
+    if not skipped:
+        return ""
+    why = "a batch writes npz only by default" if asked is None else "not in --formats"
+    return (f"; not written: {', '.join('trajectory.' + f for f in skipped)} ({why}; "
+            f"ask with --formats {','.join(FORMATS)})")
+
+
 def _cmd_run(args) -> int:
-    run_scenario(args.name, _parse_set(args.set), args.out, args.batch, not args.no_figures)
+    run_scenario(args.name, _parse_set(args.set), args.out, args.batch, not args.no_figures,
+                 quiet=args.quiet, signals=args.signals, formats=parse_formats(args.formats))
     return 0
 
 
@@ -134,7 +188,7 @@ def _cmd_demo(args) -> int:
 
     sc = load_scenario(DEMO_SCENARIO)
     print(f"demo: {DEMO_SCENARIO} — {sc.summary}")
-    folder = run_scenario(DEMO_SCENARIO, {}, args.out, quiet=True)
+    folder = run_scenario(DEMO_SCENARIO, {}, args.out, quiet=True, progress=True)
     m = json.loads((folder / "metrics.json").read_text(encoding="utf-8"))["metrics"]
 
     def q(key, scale=1.0, fmt=".3g"):
@@ -185,7 +239,7 @@ def _cmd_report(args) -> int:
     from .report import write_report
 
     path = write_report(args.out, args.only or None, embed_figures=not args.link_figures,
-                        changes=_parse_set(args.set))
+                        progress=not args.quiet, changes=_parse_set(args.set))
     print(f"report: {path}")
     return 0
 
@@ -276,6 +330,13 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--batch", type=int, default=None,
                      help="run B copies with seeds seed..seed+B-1")
     run.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    run.add_argument("--signals", default=None, metavar="NAME,...",
+                     help="record only these signals (t is always there); default all")
+    run.add_argument("--formats", default=None, metavar="FMT,...",
+                     help="trajectory files among npz,csv,mat (default: all three for a single "
+                          "run, npz for a batch)")
+    run.add_argument("--quiet", action="store_true",
+                     help="print nothing but errors (no table, no progress bar)")
     run.set_defaults(func=_cmd_run)
     stab = sub.add_parser(
         "stability", help="delay stability of a network scenario: the thesis's test and the exact one",
@@ -346,6 +407,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="change a field in every scenario, e.g. --set sim.duration_s=1")
     report.add_argument("--link-figures", action="store_true",
                         help="link the PNG files instead of embedding them in report.md")
+    report.add_argument("--quiet", action="store_true", help="no progress bar")
     report.set_defaults(func=_cmd_report)
     return parser
 

@@ -134,7 +134,8 @@ def write_report(out: str | Path, names: list[str] | None = None, embed_figures:
     embed_figures : bool
         Embed the PNGs as data URIs (one self-contained file) or link them.
     progress : bool
-        Print one line per scenario.
+        Show a progress bar over the scenarios (on a terminal only, see
+        :mod:`bilateral.progress`).
     changes : dict, optional
         Dotted-key changes applied to every scenario (e.g. ``{"sim.duration_s": 1.0}``
         for a quick look); stated at the top of the report.
@@ -158,10 +159,20 @@ def write_report(out: str | Path, names: list[str] | None = None, embed_figures:
     lines += ["| scenario | world | thesis figure | summary |", "|---|---|---|---|"]
     lines += [f"| [{sc.name}](#{sc.name}) | {sc.world} | {_cell(sc.figure)} | {_cell(sc.summary)} |"
               for sc in scenarios]
-    for sc in scenarios:
-        if progress:
-            print(f"report: {sc.name} ...", flush=True)
+    from .progress import Progress
+
+    durations = [float(getattr(getattr(sc, "sim", None), "duration_s", 0.0)) for sc in scenarios]
+    current = {"i": 0, "name": ""}
+
+    def describe(done: float, elapsed_s: float) -> str:
+        return (f"{current['i']}/{len(scenarios)} scenarios (last {current['name']}), "
+                f"{done:.4g}/{sum(durations):.4g} s simulated, {done / max(elapsed_s, 1e-9):.3g} s/s")
+
+    bar = Progress(sum(durations) or 1.0, describe, "report", enabled=progress)
+    for i, sc in enumerate(scenarios):
         result = run_one(sc, out / sc.name)
+        current.update(i=i + 1, name=sc.name)
+        bar.update(sum(durations[:i + 1]))
         try:
             simulated = f"{sc.sim.duration_s:g} s simulated"
         except AttributeError:
@@ -186,6 +197,7 @@ def write_report(out: str | Path, names: list[str] | None = None, embed_figures:
             lines += ["**Errata that apply:**", ""]
             lines += [f"- **{e}** — {ERRATA[e]}" for e in errata]
             lines.append("")
+    bar.close()
     path = out / "report.md"
     path.write_text("\n".join(lines) + "\n", encoding="utf-8")
     return path

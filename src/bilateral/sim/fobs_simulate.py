@@ -11,6 +11,7 @@ from ..observers.comparison import offline_second_derivative
 from ..profiles import sample_profile
 from . import fobs_engine as fe
 from .params import STRUCTURAL
+from .recording import RunEstimate, check_memory, record_counts, select_signals
 from .segments import run_in_segments, unstable_error
 from .trajectory import Trajectory
 
@@ -89,10 +90,20 @@ def _check_structural(scenarios: list) -> None:
                                   f"element 0: {first.get(key)!r})", "the same value for every element")
 
 
-def simulate_fobs(scenarios: list, progress: bool = False) -> Trajectory:
-    """Run a batch of ``fobs``-world scenarios; adds the offline differentiator ``a_offline``."""
+def simulate_fobs(scenarios: list, progress: bool = False, signals=None) -> Trajectory:
+    """Run a batch of ``fobs``-world scenarios; adds the offline differentiator ``a_offline``.
+
+    ``a_offline`` is computed from ``x_enc`` after the run: asking for it records ``x_enc``.
+    """
     _check_structural(scenarios)
     first = scenarios[0]
+    offline = not signals or "a_offline" in signals
+    wanted = list(signals) + ["x_enc"] if signals and offline else signals
+    names, rec_rows = select_signals(fe.SIGNALS, fe.RECORD_ROWS, wanted, derived=("a_offline",))
+    n_samples, n_rec = record_counts(first.sim)
+    n_inputs = len({(sc.drive, sc.disturbance) for sc in scenarios})
+    check_memory(RunEstimate(len(rec_rows) + offline, n_rec, len(scenarios), 8 * (
+        (fe.N_P + fe.N_S + 8) * len(scenarios) + (fe.N_IN * n_inputs + 1) * n_samples)))
     period = first.sim.period_s
     every = first.sim.record_every
     n_samples = int(round(first.sim.duration_s / period)) + 1
@@ -111,7 +122,7 @@ def simulate_fobs(scenarios: list, progress: bool = False) -> Trajectory:
 
     n_rec = (n_samples + every - 1) // every
     batch = len(scenarios)
-    out = np.full((len(fe.SIGNALS), n_rec, batch), np.nan)
+    out = np.full((len(rec_rows), n_rec, batch), np.nan)
     fail_code = np.zeros(batch, dtype=np.int64)
     fail_step = np.full(batch, -1, dtype=np.int64)
     fail_value = np.zeros(batch)
@@ -119,16 +130,17 @@ def simulate_fobs(scenarios: list, progress: bool = False) -> Trajectory:
     def run_segment(k0: int, k1: int) -> None:
         fe.run_fobs(P, S, inputs, row_of, period, first.sim.substeps, every,
                     first.sim.runaway_position_m, first.sim.runaway_velocity_m_s,
-                    out, fail_code, fail_step, fail_value, k0, k1)
+                    rec_rows, out, fail_code, fail_step, fail_value, k0, k1)
 
     run_in_segments(run_segment, n_samples, every, period, fail_code, progress, first.name)
 
-    signals = {name: out[i].T for i, name in enumerate(fe.SIGNALS)}
+    recorded = {name: out[i].T for i, name in enumerate(names)}
     # offline: the whole encoder record is known after the run (record_every = 1 needed for
     # a 5-sample window in samples; with decimation it spans 5 recorded samples)
-    signals["a_offline"] = offline_second_derivative(signals["x_enc"], period * every,
-                                                     first.comparison.offline_window_samples)
-    traj = Trajectory(t[::every], signals, lambda: [sc.to_toml(comments=False) for sc in scenarios])
+    if offline:
+        recorded["a_offline"] = offline_second_derivative(recorded["x_enc"], period * every,
+                                                          first.comparison.offline_window_samples)
+    traj = Trajectory(t[::every], recorded, lambda: [sc.to_toml(comments=False) for sc in scenarios])
     err = unstable_error(t, fail_code, fail_step, fail_value, fe.HEALTH_SIGNALS,
                          fe._HEALTH_KINDS, first.sim)
     if err is not None:

@@ -11,6 +11,7 @@ from ..controllers import grasping
 from . import grasp_engine as eng
 from ._shared import motor_rows as _motor_row
 from .engine import allocate_record
+from .recording import RunEstimate, check_memory, record_counts, select_signals
 from .segments import blank_unrun, run_in_segments, unstable_error
 from .simulate import _check_structural
 from .trajectory import Trajectory
@@ -57,7 +58,8 @@ def assemble_grasp(scenarios: list) -> dict[str, Any]:
     return {"P": P, "S": S, "refs": np.ascontiguousarray(np.stack(refs)), "ref_row": ref_row, "t": t}
 
 
-def run_assembled_grasp(a: dict[str, Any], scenarios: list, progress: bool = False) -> Trajectory:
+def run_assembled_grasp(a: dict[str, Any], scenarios: list, progress: bool = False,
+                        signals=None) -> Trajectory:
     """Run arrays from :func:`assemble_grasp` (in segments of about one simulated second).
 
     Raises
@@ -70,8 +72,9 @@ def run_assembled_grasp(a: dict[str, Any], scenarios: list, progress: bool = Fal
     n_samples = a["t"].shape[0]
     n_rec = (n_samples + every - 1) // every
     batch_size = len(scenarios)
+    names, rows = select_signals(eng.SIGNALS, eng.RECORD_ROWS, signals)
     # every recorded sample is written unless a run stops early; then the rest is set to NaN
-    out = allocate_record(len(eng.SIGNALS), n_rec, batch_size)
+    out = allocate_record(len(rows), n_rec, batch_size)
     done_step = np.full(batch_size, -1, dtype=np.int64)
     fail_code = np.zeros(batch_size, dtype=np.int64)
     fail_step = np.full(batch_size, -1, dtype=np.int64)
@@ -80,14 +83,14 @@ def run_assembled_grasp(a: dict[str, Any], scenarios: list, progress: bool = Fal
     def run_segment(k0: int, k1: int) -> None:
         eng.run_grasp(a["P"], a["S"], a["refs"], a["ref_row"], first.sim.period_s,
                       first.sim.substeps, every, first.sim.runaway_position_m,
-                      first.sim.runaway_velocity_m_s, out, fail_code, fail_step, fail_value,
+                      first.sim.runaway_velocity_m_s, rows, out, fail_code, fail_step, fail_value,
                       done_step, k0, k1)
 
     run_in_segments(run_segment, n_samples, every, first.sim.period_s, fail_code, progress,
                     first.name)
     if fail_code.any():
         blank_unrun(out, done_step, every)
-    traj = Trajectory(a["t"][::every], {name: out[i].T for i, name in enumerate(eng.SIGNALS)},
+    traj = Trajectory(a["t"][::every], {name: out[i].T for i, name in enumerate(names)},
                       lambda: [sc.to_toml(comments=False) for sc in scenarios])
     err = unstable_error(a["t"], fail_code, fail_step, fail_value, eng.HEALTH_SIGNALS,
                          eng._HEALTH_KINDS, first.sim)
@@ -97,6 +100,11 @@ def run_assembled_grasp(a: dict[str, Any], scenarios: list, progress: bool = Fal
     return traj
 
 
-def simulate_grasp(scenarios: list, progress: bool = False) -> Trajectory:
+def simulate_grasp(scenarios: list, progress: bool = False, signals=None) -> Trajectory:
     """The ``grasp`` world's ``simulate`` entry: run a batch through :func:`grasp_engine.run_grasp`."""
-    return run_assembled_grasp(assemble_grasp(scenarios), scenarios, progress)
+    names, rows = select_signals(eng.SIGNALS, eng.RECORD_ROWS, signals)
+    n_samples, n_rec = record_counts(scenarios[0].sim)
+    n_refs = len({sc.reference for sc in scenarios})
+    check_memory(RunEstimate(len(rows), n_rec, len(scenarios), 8 * (
+        (eng.N_P + eng.N_S + 8) * len(scenarios) + (5 * n_refs + 1) * n_samples)))
+    return run_assembled_grasp(assemble_grasp(scenarios), scenarios, progress, names)

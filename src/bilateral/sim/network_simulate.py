@@ -17,6 +17,7 @@ from ..network.channel import delivery_plan
 from ..plants.operator import intended_motion
 from . import network_engine as eng
 from ._shared import motor_rows as _motor_row
+from .recording import RunEstimate, check_memory, record_counts, ring_length_bound, select_signals
 from .segments import run_in_segments, unstable_error
 from .trajectory import Trajectory
 
@@ -114,15 +115,23 @@ def assemble_network(scenarios: list) -> dict[str, Any]:
             "intent_v": np.ascontiguousarray(np.stack(rows_v)), "intent_row": row_of, "t": t}
 
 
-def simulate_network(scenarios: list, progress: bool = False) -> Trajectory:
+def simulate_network(scenarios: list, progress: bool = False, signals=None) -> Trajectory:
     """Run a batch of ``network``-world scenarios; see :func:`bilateral.sim.simulate.simulate`."""
-    a = assemble_network(scenarios)
     first = scenarios[0]
-    every = first.sim.record_every
-    n_samples = a["t"].shape[0]
-    n_rec = (n_samples + every - 1) // every
+    names, rows = select_signals(eng.SIGNALS, eng.RECORD_ROWS, signals)
+    n_samples, n_rec = record_counts(first.sim)
     batch = len(scenarios)
-    out = np.full((len(eng.SIGNALS), n_rec, batch), np.nan)
+    ring = ring_length_bound([c for sc in scenarios for c in (sc.control_channel, sc.measurement_channel)],
+                             first.sim.period_s, n_samples)
+    n_intents = len({(sc.operator, sc.sim.seed if sc.operator.intent == "random" else None)
+                     for sc in scenarios})
+    # delivery plans: int64 (T, B) per channel, stacked and then transposed (two copies at once)
+    check_memory(RunEstimate(len(rows), n_rec, batch, 8 * (
+        (eng.N_P + eng.N_S + eng.N_RING * ring + 8) * batch + 4 * n_samples * batch
+        + (2 * n_intents + 1) * n_samples)))
+    a = assemble_network(scenarios)
+    every = first.sim.record_every
+    out = np.full((len(rows), n_rec, batch), np.nan)
     fail_code = np.zeros(batch, dtype=np.int64)
     fail_step = np.full(batch, -1, dtype=np.int64)
     fail_value = np.zeros(batch)
@@ -131,12 +140,12 @@ def simulate_network(scenarios: list, progress: bool = False) -> Trajectory:
         eng.run_network(a["P"], a["S"], a["ring"], a["plan_meas"], a["plan_ctrl"],
                         a["intent_x"], a["intent_v"], a["intent_row"], first.sim.period_s,
                         first.sim.substeps, every, first.sim.runaway_position_m,
-                        first.sim.runaway_velocity_m_s, out, fail_code, fail_step, fail_value,
+                        first.sim.runaway_velocity_m_s, rows, out, fail_code, fail_step, fail_value,
                         k0, k1)
 
     run_in_segments(run_segment, n_samples, every, first.sim.period_s, fail_code, progress,
                     first.name)
-    traj = Trajectory(a["t"][::every], {name: out[i].T for i, name in enumerate(eng.SIGNALS)},
+    traj = Trajectory(a["t"][::every], {name: out[i].T for i, name in enumerate(names)},
                       lambda: [sc.to_toml(comments=False) for sc in scenarios])
     err = unstable_error(a["t"], fail_code, fail_step, fail_value, eng.HEALTH_SIGNALS,
                          eng._HEALTH_KINDS, first.sim)

@@ -14,6 +14,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from ..errors import SimulationUnstable
+from ..progress import Progress
 from ._shared import POSITION, VELOCITY
 
 
@@ -25,22 +26,22 @@ def run_in_segments(run_segment: Callable[[int, int], None], n_samples: int, rec
     Segments are whole recording intervals of about one simulated second.
     """
     seg = max(record_every, (int(round(1.0 / period_s)) // record_every) * record_every)
-    bar = None
-    if progress:
-        from tqdm import tqdm
+    elements = fail_code.shape[0]
 
-        bar = tqdm(total=n_samples, unit="sample", desc=name, leave=False)
-    try:
+    def describe(done: float, elapsed_s: float) -> str:
+        done_s = done * period_s
+        return (f"{done_s:.4g}/{n_samples * period_s:.4g} s simulated × {elements} element"
+                f"{'s' if elements > 1 else ''}, {done_s * elements / max(elapsed_s, 1e-9):.3g} "
+                "element-seconds/s")
+
+    # on a terminal only, and only for work expected to last more than ~2 s (bilateral.progress)
+    with Progress(n_samples, describe, name, enabled=progress) as bar:
         for k0 in range(0, n_samples, seg):
             k1 = min(n_samples, k0 + seg)
             run_segment(k0, k1)
-            if bar is not None:
-                bar.update(k1 - k0)
+            bar.update(k1)
             if fail_code.any():
                 break
-    finally:
-        if bar is not None:
-            bar.close()
 
 
 def blank_unrun(out: np.ndarray, done_step: np.ndarray, record_every: int) -> None:

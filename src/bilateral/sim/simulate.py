@@ -15,6 +15,7 @@ from ..plants.operator import intended_motion
 from . import engine
 from ._shared import motor_rows as _motor_row
 from .params import STRUCTURAL
+from .recording import RunEstimate, check_memory, parse_signal_list, record_counts, select_signals
 from .segments import blank_unrun, run_in_segments, unstable_error
 from .trajectory import Trajectory
 
@@ -135,7 +136,7 @@ def assemble(scenarios: list) -> dict[str, Any]:
 
 
 def simulate(scenario, batch: int | None = None, sweep: Mapping[str, Sequence[Any]] | None = None,
-             *, progress: bool = False) -> Trajectory:
+             *, progress: bool = False, signals: str | Sequence[str] | None = None) -> Trajectory:
     """Simulate a scenario (or a batch of them) and return its :class:`Trajectory`.
 
     Parameters
@@ -147,8 +148,13 @@ def simulate(scenario, batch: int | None = None, sweep: Mapping[str, Sequence[An
     sweep : mapping of dotted key to sequence, optional
         Per-element values, e.g. ``{"controller.force_gain": [0.5, 1, 2]}``.
     progress : bool
-        Show a progress bar (the horizon is run in segments; state is explicit,
-        so segments continue exactly).
+        Show a progress bar on a terminal when the run is expected to take more
+        than about 2 s (the horizon is run in segments; state is explicit, so
+        segments continue exactly).
+    signals : str or sequence of str, optional
+        Record only these signals (``"x_m,x_s"`` or ``["x_m", "x_s"]``; ``t`` is
+        always there); default all. The values are those of a full run; memory
+        and time fall with the number of signals.
 
     Returns
     -------
@@ -158,7 +164,9 @@ def simulate(scenario, batch: int | None = None, sweep: Mapping[str, Sequence[An
     Raises
     ------
     ConfigError
-        A bad or inconsistent parameter.
+        A bad or inconsistent parameter, an unknown signal, or a run whose
+        memory estimate exceeds the limit (:mod:`bilateral.sim.recording`;
+        nothing is allocated then).
     SimulationUnstable
         A state became non-finite or ran away; ``err.trajectory`` holds the run
         up to that point.
@@ -167,19 +175,28 @@ def simulate(scenario, batch: int | None = None, sweep: Mapping[str, Sequence[An
     worlds = {sc.world for sc in scenarios}
     if len(worlds) != 1:
         raise ConfigError("world", f"a batch mixes worlds {sorted(worlds)}", "one world per batch")
-    return scenarios[0].spec.entry("simulate")(scenarios, progress)
+    return scenarios[0].spec.entry("simulate")(scenarios, progress, parse_signal_list(signals))
 
 
-def simulate_bilateral(scenarios: list, progress: bool = False) -> Trajectory:
+def intent_rows(scenarios: list) -> int:
+    """How many distinct intended motions :func:`assemble` will generate (as it keys them)."""
+    return len({(id(sc.operator), sc.sim.seed if sc.operator.intent == "random" else None)
+                for sc in scenarios})
+
+
+def simulate_bilateral(scenarios: list, progress: bool = False,
+                       signals: Sequence[str] | None = None) -> Trajectory:
     """Run a batch of ``bilateral``-world scenarios through :func:`engine.run_bilateral`."""
-    a = assemble(scenarios)
     first = scenarios[0]
-    every = first.sim.record_every
-    n_samples = a["t"].shape[0]
-    n_rec = (n_samples + every - 1) // every
+    names, rows = select_signals(engine.SIGNALS, engine.RECORD_ROWS, signals)
+    n_samples, n_rec = record_counts(first.sim)
     batch_size = len(scenarios)
+    check_memory(RunEstimate(len(rows), n_rec, batch_size, 8 * (
+        (engine.N_P + engine.N_S + 8) * batch_size + (2 * intent_rows(scenarios) + 1) * n_samples)))
+    a = assemble(scenarios)
+    every = first.sim.record_every
     # every recorded sample is written unless a run stops early; then the rest is set to NaN
-    out = engine.allocate_record(len(engine.SIGNALS), n_rec, batch_size)
+    out = engine.allocate_record(len(rows), n_rec, batch_size)
     done_step = np.full(batch_size, -1, dtype=np.int64)
     fail_code = np.zeros(batch_size, dtype=np.int64)
     fail_step = np.full(batch_size, -1, dtype=np.int64)
@@ -190,13 +207,13 @@ def simulate_bilateral(scenarios: list, progress: bool = False) -> Trajectory:
             a["P"], a["S"], a["intent_x"], a["intent_v"], a["intent_row"],
             first.sim.period_s, first.sim.substeps, every,
             first.sim.runaway_position_m, first.sim.runaway_velocity_m_s,
-            out, fail_code, fail_step, fail_value, done_step, k0, k1)
+            rows, out, fail_code, fail_step, fail_value, done_step, k0, k1)
 
     run_in_segments(run_segment, n_samples, every, first.sim.period_s, fail_code, progress,
                     first.name)
     if fail_code.any():
         blank_unrun(out, done_step, every)
-    traj = Trajectory(a["t"][::every], {name: out[i].T for i, name in enumerate(engine.SIGNALS)},
+    traj = Trajectory(a["t"][::every], {name: out[i].T for i, name in enumerate(names)},
                       lambda: [sc.to_toml(comments=False) for sc in scenarios])
     err = unstable_error(a["t"], fail_code, fail_step, fail_value, engine.HEALTH_SIGNALS,
                          engine._HEALTH_KINDS, first.sim)
