@@ -14,6 +14,7 @@ derives it again and checks that the table covers it. A metric not in the table
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable
 
 import numpy as np
@@ -152,7 +153,8 @@ def partial_metrics(metrics_fn: Callable, world: str, traj: Trajectory, scenario
     missing = tuple(n for n in every if n not in traj)
     if not missing:
         return metrics_fn(traj, scenarios), {}
-    with np.errstate(all="ignore"):
+    with np.errstate(all="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # empty or all-NaN slices of stand-ins
         metrics = metrics_fn(_stand_in(traj, every), scenarios)
     table = NEEDS.get(world, {})
     lacking = {}
@@ -173,19 +175,30 @@ def _same(a, b) -> bool:
 def derive_needs(metrics_fn: Callable, traj: Trajectory, scenarios: list) -> dict[str, set[str]]:
     """Metric -> the signals whose values it reads, found by poisoning one signal at a time.
 
-    A signal is replaced by NaN, then by large values of alternating sign (so a
-    metric that treats NaN as absent, e.g. through ``nan_to_num``, still moves);
-    a metric that changes under either depends on it.
+    Each signal the metric function looks up is replaced by NaN, then by large
+    values of alternating sign (so a metric that treats NaN as absent, e.g.
+    through ``nan_to_num``, still moves); a metric that changes under either
+    depends on it.
     """
-    reference = metrics_fn(traj, scenarios)
+    read: set[str] = set()
+
+    class _Reading(dict):  # notes the signals the metric function looks up
+        def __getitem__(self, key):
+            read.add(key)
+            return dict.__getitem__(self, key)
+
+    tracked = Trajectory(traj.t, traj.signals, traj._scenario_toml)
+    tracked.signals = _Reading(tracked.signals)
+    reference = metrics_fn(tracked, scenarios)
     needs: dict[str, set[str]] = {k: set() for k in reference}
     shape = (traj.batch_size, traj.t.shape[0])
     garbage = np.where(np.arange(shape[1]) % 2 == 0, 1e6, -1e6) * np.ones(shape)
-    for name in traj.names:
+    for name in sorted(read & set(traj.names)):  # a signal never read moves no metric
         for fill in (np.full(shape, np.nan), garbage):
             signals = dict(traj.signals)
             signals[name] = fill
-            with np.errstate(all="ignore"):
+            with np.errstate(all="ignore"), warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)
                 try:
                     poisoned = metrics_fn(Trajectory(traj.t, signals, traj._scenario_toml),
                                           scenarios)
