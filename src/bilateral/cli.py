@@ -17,27 +17,11 @@ from pathlib import Path
 
 import numpy as np
 
+from .cli_outputs import BATCH_FORMATS, FORMATS, lacking_lines, parse_formats, skipped_note
 from .errors import ConfigError, SimulationUnstable
 
 DEMO_SCENARIO = "teleop-delay"
 DEFAULT_OUT = Path("bilateral-out")
-FORMATS = ("npz", "csv", "mat")
-# a batch writes npz only unless asked: its CSV is ~300x the npz and writing it dominated the run
-BATCH_FORMATS = ("npz",)
-
-
-def parse_formats(text: str | None) -> tuple[str, ...] | None:
-    """``"npz,csv"`` as a tuple of trajectory formats (None: the default for the run)."""
-    if text is None:
-        return None
-    items = [t.strip().lower() for t in text.split(",") if t.strip()]
-    bad = [t for t in items if t not in FORMATS]
-    if bad or not items:
-        raise ConfigError("--formats", f"{text!r} names no format or an unknown one "
-                          f"({', '.join(bad) or 'empty'})", "comma-separated npz, csv, mat")
-    return tuple(f for f in FORMATS if f in items)
-
-
 def _parse_set(items: list[str]) -> dict:
     changes = {}
     for item in items:
@@ -150,31 +134,13 @@ def run_scenario(name: str, changes: dict, out: Path | None, batch: int | None =
         print(f"{sc.name}: {sc.sim.duration_s:g} s simulated x {len(scenarios)} in "
               f"{elapsed:.3f} s wall")
         print(_format_table(metrics, units, descriptions))
-        for line in _lacking_lines(lacking):
+        for line in lacking_lines(lacking):
             print(line)
         if figure_note:
             print(figure_note)
         print(f"results in {folder}/: " + ", ".join(p.name for p in written)
-              + ", metrics.json, scenario.toml" + _skipped_note(chosen, formats, len(scenarios)))
+              + ", metrics.json, scenario.toml" + skipped_note(chosen, formats))
     return folder
-
-
-def _lacking_lines(lacking: dict[str, tuple[str, ...]]) -> list[str]:
-    """One line per set of missing signals: which metrics it left out."""
-    by_signals: dict[tuple[str, ...], list[str]] = {}
-    for metric, missing in lacking.items():
-        by_signals.setdefault(missing, []).append(metric)
-    return [f"not computed (needs {', '.join(sig)}, not recorded; add to --signals): "
-            + ", ".join(names) for sig, names in by_signals.items()]
-
-
-def _skipped_note(chosen: tuple[str, ...], asked: tuple[str, ...] | None, batch: int) -> str:
-    skipped = [f for f in FORMATS if f not in chosen]
-    if not skipped:
-        return ""
-    why = "a batch writes npz only by default" if asked is None else "not in --formats"
-    return (f"; not written: {', '.join('trajectory.' + f for f in skipped)} ({why}; "
-            f"ask with --formats {','.join(FORMATS)})")
 
 
 def _cmd_run(args) -> int:
