@@ -260,3 +260,31 @@ def test_report_shows_its_bar_on_a_terminal_only(tmp_path, monkeypatch):
             "--set", "sim.duration_s=0.5", "--link-figures", "--out"]
     assert "1/2 scenarios" in _captured(monkeypatch, "pty", argv + [str(tmp_path / "a")])
     assert _captured(monkeypatch, "pipe", argv + [str(tmp_path / "b")]) == ""
+
+
+# -- 5: README ---------------------------------------------------------------------------------
+
+def _readme_commands():
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    text = (root / "README.md").read_text(encoding="utf-8")
+    quick = text.split("## Quickstart", 1)[1].split("\n## ", 1)[0]
+    blocks = [b.split("\n", 1)[1] for b in quick.split("```")[1::2]]
+    return root, [b.strip() for b in blocks]
+
+
+def test_quickstart_is_two_one_line_commands_in_a_virtual_environment():
+    _root, blocks = _readme_commands()
+    assert len(blocks) == 2
+    for command in blocks:
+        assert "\n" not in command
+        assert command.startswith("python3 -m venv .venv && .venv/bin/python -m pip install ")
+    assert blocks[0].endswith(".venv/bin/python -m bilateral demo")
+    assert blocks[1].endswith(".venv/bin/python -m pytest")
+
+
+def test_ci_runs_the_readmes_test_line():
+    root, blocks = _readme_commands()
+    lines = (root / ".ci" / "run").read_text(encoding="utf-8").splitlines()
+    assert blocks[1] in lines
