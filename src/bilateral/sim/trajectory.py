@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import zipfile
 from collections.abc import Callable
 from pathlib import Path
 
@@ -101,6 +102,21 @@ DESCRIPTIONS.update({
 })
 
 
+# zlib level of trajectory.npz. Why 1, not np.savez_compressed's 6: for
+# `bilateral run bilateral-free-contact --batch 200` (304 MB of float64) level 1 took
+# 0.9-1.2 s against 1.8-2.3 s, for a file of 2.5 MB instead of 1.2 MB (measured on the
+# 2-core machine under load); the write was the largest part of the run.
+NPZ_LEVEL = 1
+
+
+def _write_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
+    """What ``np.savez_compressed`` writes (``np.load`` reads it), at zlib level ``NPZ_LEVEL``."""
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED, compresslevel=NPZ_LEVEL) as archive:
+        for name, value in arrays.items():
+            with archive.open(name + ".npy", "w", force_zip64=True) as member:
+                np.lib.format.write_array(member, np.asanyarray(value), allow_pickle=False)
+
+
 class Trajectory:
     """Time series of a run: ``t`` of shape ``(T,)`` and signals of shape ``(B, T)``.
 
@@ -164,8 +180,8 @@ class Trajectory:
         written = []
         if "npz" in formats:
             path = folder / "trajectory.npz"
-            np.savez_compressed(path, t=self.t, **self.signals,
-                                _units=json.dumps(UNITS), _scenario=json.dumps(self.scenario_toml))
+            _write_npz(path, {"t": self.t, **self.signals, "_units": np.asarray(json.dumps(UNITS)),
+                              "_scenario": np.asarray(json.dumps(self.scenario_toml))})
             written.append(path)
         if "csv" in formats:
             path = folder / "trajectory.csv"
