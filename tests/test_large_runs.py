@@ -131,6 +131,8 @@ def test_bad_signal_name_gives_one_line_naming_the_allowed_ones(capsys):
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1
     assert "x_q" in err and "allowed: t, x_m, x_s" in err and "f_env" in err
+    with pytest.raises(ConfigError, match="signals"):
+        bl.simulate(bl.load_scenario("bilateral-free-contact"), signals="t")
 
 
 def test_partial_metrics_equal_the_full_runs_or_say_what_they_lack():

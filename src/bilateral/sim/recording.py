@@ -197,6 +197,9 @@ def select_signals(all_signals: Sequence[str], record_rows: np.ndarray,
         raise ConfigError("signals", f"unknown signal{'s' if len(unknown) > 1 else ''} "
                           f"{', '.join(unknown)}", "t, " + ", ".join(allowed))
     keep = [i for i, n in enumerate(all_signals) if n in set(wanted)]
+    if not keep:
+        raise ConfigError("signals", "names no recorded signal (t is always there)",
+                          ", ".join(allowed))
     return (tuple(all_signals[i] for i in keep),
             np.ascontiguousarray(np.asarray(record_rows, dtype=np.int64)[keep]))
 
