@@ -196,7 +196,8 @@ class Bench:
             cfg = (sim.period_s, sim.substeps, every, sim.runaway_position_m,
                    sim.runaway_velocity_m_s, 0, n)
             engine.run_bilateral(a["P"], S, a["intent_x"], a["intent_v"], a["intent_row"], cfg,
-                                 (out, fail_code, fail_step, fail_value, done_step))
+                                 (out, engine.RECORD_ROWS, fail_code, fail_step, fail_value,
+                                  done_step))
             if fail_code.any():
                 raise RuntimeError("engine kernel reported an unstable element")
             return out

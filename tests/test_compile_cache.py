@@ -37,7 +37,9 @@ def _run(pkg_root: Path, cache: Path) -> dict:
     env.pop("BILATERAL_CACHE_DIR", None)
     done = subprocess.run([sys.executable, "-c", SCRIPT], env=env, capture_output=True, text=True,
                           timeout=300, check=True)
-    return json.loads(done.stdout.strip().splitlines()[-1])
+    result = json.loads(done.stdout.strip().splitlines()[-1])
+    result["notices"] = [line for line in done.stderr.splitlines() if "compiling" in line]
+    return result
 
 
 def test_kernel_edit_recompiles_without_clearing_the_cache(tmp_path):
@@ -47,7 +49,11 @@ def test_kernel_edit_recompiles_without_clearing_the_cache(tmp_path):
     cache = tmp_path / "cache"
     first = _run(pkg, cache)
     assert Path(first["file"]).is_relative_to(pkg), "the copy, not the installed package, ran"
+    # the first compile says so, in one line, with an estimate
+    assert len(first["notices"]) == 1
+    assert "fobs world's single-run loop" in first["notices"][0] and " s on 2 cores" in first["notices"][0]
     again = _run(pkg, cache)
+    assert again["notices"] == [], "a cached loop is loaded silently"
     assert again["d_dob"] == first["d_dob"]
     assert again["hits"] >= 1, "an unchanged package must reuse its compiled loop"
     assert again["cache"] == first["cache"]
@@ -59,6 +65,7 @@ def test_kernel_edit_recompiles_without_clearing_the_cache(tmp_path):
     edited = _run(pkg, cache)
     assert edited["cache"] != first["cache"], "the edit must select a new cache directory"
     assert edited["hits"] == 0
+    assert len(edited["notices"]) == 1, "a new cache compiles again, and says so"
     # the disturbance is estimated twice as large: the new kernel ran, not the cached one
     assert edited["d_dob"] != first["d_dob"]
     assert abs(edited["d_dob"] - 2.0 * first["d_dob"]) < 1e-6 * abs(first["d_dob"]) + 1e-9

@@ -49,8 +49,10 @@ from ._shared import (  # noqa: F401  (LANES, MIN_REAL_LANES: read by tests and 
     chunk_health,
     chunk_index,
     chunk_record,
+    chunk_record_means,
     chunk_write_back,
     hand_master_substep,
+    rows_at_sample_start,
     wall_slave_substep,
 )
 from .loop import LoopSpec, run_tasks
@@ -90,8 +92,6 @@ RECORD_ROWS = np.array([
     DEV_M_S0 + devices.S_I_PREV, DEV_S_S0 + devices.S_I_PREV,
     A_M_REF, A_S_REF, X_INT, F_OP_SUM, F_ENV_SUM,
 ], dtype=np.int64)
-N_AT_SAMPLE_START = len(SIGNALS) - 2  # f_op and f_env (the last two) are recorded after the physics
-R_FOP, R_FENV = SIGNALS.index("f_op"), SIGNALS.index("f_env")
 
 HEALTH_SIGNALS = ("x_m", "x_s", "v_m", "v_s", "d_m_hat", "d_s_hat", "f_m_hat", "f_s_hat")
 _HEALTH_ROWS = (X_M, X_S, V_M, V_S, DEV_M_S0 + devices.S_TAU_HAT, DEV_S_S0 + devices.S_TAU_HAT,
@@ -113,8 +113,10 @@ def _run_chunk(P, S, inputs, cfg, status, lo, width, lanes):
     """
     intent_x, intent_v, intent_row = inputs
     period_s, n_sub, record_every, x_limit, v_limit, k_start, k_end = cfg
-    out, fail_code, fail_step, fail_value, done_step = status
+    out, record_rows, fail_code, fail_step, fail_value, done_step = status
     dt = period_s / n_sub
+    # the sub-step means (f_op, f_env) come last in the record, stored after the physics
+    n_start = rows_at_sample_start(record_rows, F_OP_SUM, F_ENV_SUM)
     p = chunk_copy(P, lo, width, lanes)
     s = chunk_copy(S, lo, width, lanes)
     src = chunk_index(intent_row, lo, width, lanes)
@@ -155,7 +157,7 @@ def _run_chunk(P, S, inputs, cfg, status, lo, width, lanes):
         rec = k % record_every == 0
         k_rec = k // record_every
         if rec:
-            chunk_record(out, s, RECORD_ROWS, N_AT_SAMPLE_START, k_rec, lo, width)
+            chunk_record(out, s, record_rows, n_start, k_rec, lo, width)
         # 7: physics, currents held over the sample
         for j in range(n_sub):
             for i in range(lanes):
@@ -174,9 +176,7 @@ def _run_chunk(P, S, inputs, cfg, status, lo, width, lanes):
                 s[V_S, i] = v_s
         # 8: sample means of the true forces, and health
         if rec:
-            for i in range(width):
-                out[R_FOP, k_rec, lo + i] = s[F_OP_SUM, i] / n_sub
-                out[R_FENV, k_rec, lo + i] = s[F_ENV_SUM, i] / n_sub
+            chunk_record_means(out, s, record_rows, n_start, n_sub, k_rec, lo, width)
         if chunk_health(s, _HEALTH_ROWS, _HEALTH_KINDS, x_limit, v_limit, lanes, width, lo, k,
                         fail_code, fail_step, fail_value):
             k_done = k
@@ -211,7 +211,7 @@ def _one_lane_tasks(P, S, inputs, cfg, status, first):
         _one_lane(P, S, inputs, cfg, status, b)
 
 
-LOOP = LoopSpec(SIGNALS, HEALTH_SIGNALS, _HEALTH_KINDS, _vector_tasks, _one_lane_tasks,
+LOOP = LoopSpec(SIGNALS, RECORD_ROWS, HEALTH_SIGNALS, _HEALTH_KINDS, _vector_tasks, _one_lane_tasks,
                 world="bilateral", compile_s=COMPILE_S)
 
 
@@ -233,9 +233,10 @@ def run_bilateral(P, S, intent_x, intent_v, intent_row, cfg, status):
         control period (s), physics sub-steps per sample, recording decimation,
         runaway limits on true positions (m) and velocities (m/s), sample range.
     status : tuple
-        ``(out, fail_code, fail_step, fail_value, done_step)``: the record
-        ``(len(SIGNALS), T_rec, B)`` (time before batch, so that a sample's
-        stores are contiguous across the batch), the health code and sample of
+        ``(out, record_rows, fail_code, fail_step, fail_value, done_step)``: the
+        record ``(len(record_rows), T_rec, B)`` (time before batch, so that a
+        sample's stores are contiguous across the batch), the state rows it is
+        recorded from (a subset of ``RECORD_ROWS``, in its order), the health code and sample of
         each element's first violation (0 / -1 if none), the offending value,
         and the last sample each element completed.
 

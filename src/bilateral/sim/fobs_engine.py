@@ -113,7 +113,7 @@ def _run_chunk(P, S, inputs, cfg, status, lo, width, lanes):
     """
     profiles, profile_row = inputs
     period_s, n_sub, record_every, x_limit, v_limit, k_start, k_end = cfg
-    out, fail_code, fail_step, fail_value, done_step = status
+    out, record_rows, fail_code, fail_step, fail_value, done_step = status
     dt = period_s / n_sub
     p = chunk_copy(P, lo, width, lanes)
     s = chunk_copy(S, lo, width, lanes)
@@ -167,7 +167,7 @@ def _run_chunk(P, S, inputs, cfg, status, lo, width, lanes):
             s[I_PREV, i] = i_loop if p[P_MODE, i] > 0.5 else i_open
         # 5: record
         if k % record_every == 0:
-            chunk_record(out, s, RECORD_ROWS, len(SIGNALS), k // record_every, lo, width)
+            chunk_record(out, s, record_rows, len(record_rows), k // record_every, lo, width)
         # 6: physics, current and external force held over the sample
         for _ in range(n_sub):
             for i in range(lanes):
@@ -215,5 +215,5 @@ def _one_lane_tasks(P, S, inputs, cfg, status, first):
 
 
 # the functional-observer world's loop (tasks and record as in bilateral.sim.loop)
-LOOP = LoopSpec(SIGNALS, HEALTH_SIGNALS, _HEALTH_KINDS, _vector_tasks, _one_lane_tasks,
+LOOP = LoopSpec(SIGNALS, RECORD_ROWS, HEALTH_SIGNALS, _HEALTH_KINDS, _vector_tasks, _one_lane_tasks,
                 world="fobs", compile_s=COMPILE_S)

@@ -1,4 +1,4 @@
-"""Assemble ``fobs``-world scenarios into arrays, run :func:`fobs_engine.run_fobs`, return a Trajectory."""
+"""Assemble ``fobs``-world scenarios into arrays, run its loop, return a Trajectory."""
 
 from __future__ import annotations
 
@@ -12,6 +12,7 @@ from ..profiles import sample_profile
 from . import fobs_engine as fe
 from .loop import run_loop
 from .params import STRUCTURAL
+from .recording import RunEstimate, check_memory, record_counts, select_signals
 from .trajectory import Trajectory
 
 _MODES = {"current": fe.MODE_CURRENT, "velocity": fe.MODE_VELOCITY}
@@ -89,13 +90,23 @@ def _check_structural(scenarios: list) -> None:
                                   f"element 0: {first.get(key)!r})", "the same value for every element")
 
 
-def simulate_fobs(scenarios: list, progress: bool = False) -> Trajectory:
-    """Run a batch of ``fobs``-world scenarios; adds the offline differentiator ``a_offline``."""
+def simulate_fobs(scenarios: list, progress: bool = False, signals=None) -> Trajectory:
+    """Run a batch of ``fobs``-world scenarios; adds the offline differentiator ``a_offline``.
+
+    ``a_offline`` is computed from ``x_enc`` after the run: asking for it records ``x_enc``.
+    """
     _check_structural(scenarios)
     first = scenarios[0]
+    offline = not signals or "a_offline" in signals
+    wanted = list(signals) + ["x_enc"] if signals and offline else signals
+    names, rec_rows = select_signals(fe.SIGNALS, fe.RECORD_ROWS, wanted, derived=("a_offline",))
+    n_samples, n_rec = record_counts(first.sim)
+    n_inputs = len({(sc.drive, sc.disturbance) for sc in scenarios})
+    # before anything is allocated
+    check_memory(RunEstimate(len(rec_rows) + offline, n_rec, len(scenarios), 8 * (
+        (fe.N_P + fe.N_S + 8) * len(scenarios) + (fe.N_IN * n_inputs + 1) * n_samples)))
     period = first.sim.period_s
     every = first.sim.record_every
-    n_samples = int(round(first.sim.duration_s / period)) + 1
     t = np.arange(n_samples) * period
     P = np.ascontiguousarray(np.stack([_param_column(sc) for sc in scenarios], axis=1))
     S = _initial_state(P, scenarios)
@@ -115,4 +126,5 @@ def simulate_fobs(scenarios: list, progress: bool = False) -> Trajectory:
         signals["a_offline"] = offline_second_derivative(signals["x_enc"], period * every,
                                                          first.comparison.offline_window_samples)
 
-    return run_loop(fe.LOOP, P, S, (inputs, row_of), t, scenarios, progress, finish=add_offline)
+    return run_loop(fe.LOOP, P, S, (inputs, row_of), t, scenarios, progress,
+                    finish=add_offline if offline else None, record=(names, rec_rows))

@@ -49,8 +49,10 @@ from ._shared import (
     chunk_health,
     chunk_index,
     chunk_record,
+    chunk_record_means,
     chunk_write_back,
     motor_substep_rows,
+    rows_at_sample_start,
 )
 from .loop import LoopSpec
 
@@ -92,8 +94,6 @@ RECORD_ROWS = np.array([
     DEV_M_S0 + devices.S_I_PREV, DEV_S_S0 + devices.S_I_PREV,
     A_M_REF, A_S_REF, X_O, X_O_REF, V_O_REF, F_G_REF, F_G_HAT, F_OBJ_SUM,
 ], dtype=np.int64)
-N_AT_SAMPLE_START = len(SIGNALS) - 1  # f_obj (the last) is a sub-step mean, recorded after the physics
-R_FOBJ = SIGNALS.index("f_obj")
 
 HEALTH_SIGNALS = ("x_m", "x_s", "v_m", "v_s", "d_m_hat", "d_s_hat", "f_m_hat", "f_s_hat")
 _HEALTH_ROWS = (X_M, X_S, V_M, V_S, DEV_M_S0 + devices.S_TAU_HAT, DEV_S_S0 + devices.S_TAU_HAT,
@@ -118,8 +118,10 @@ def _run_chunk(P, S, inputs, cfg, status, lo, width, lanes):
     """
     refs, ref_row = inputs
     period_s, n_sub, record_every, x_limit, v_limit, k_start, k_end = cfg
-    out, fail_code, fail_step, fail_value, done_step = status
+    out, record_rows, fail_code, fail_step, fail_value, done_step = status
     dt = period_s / n_sub
+    # the sub-step mean f_obj comes last in the record, stored after the physics
+    n_start = rows_at_sample_start(record_rows, F_OBJ_SUM, F_OBJ_SUM)
     p = chunk_copy(P, lo, width, lanes)
     s = chunk_copy(S, lo, width, lanes)
     src = chunk_index(ref_row, lo, width, lanes)
@@ -152,7 +154,7 @@ def _run_chunk(P, S, inputs, cfg, status, lo, width, lanes):
         rec = k % record_every == 0
         k_rec = k // record_every
         if rec:
-            chunk_record(out, s, RECORD_ROWS, N_AT_SAMPLE_START, k_rec, lo, width)
+            chunk_record(out, s, record_rows, n_start, k_rec, lo, width)
         # 7: physics; both motors see the same object force, computed before either moves
         for _j in range(n_sub):
             for i in range(lanes):
@@ -173,8 +175,7 @@ def _run_chunk(P, S, inputs, cfg, status, lo, width, lanes):
                 s[V_S, i] = v_s
         # 8: sample mean of the true object force, and health
         if rec:
-            for i in range(width):
-                out[R_FOBJ, k_rec, lo + i] = s[F_OBJ_SUM, i] / n_sub
+            chunk_record_means(out, s, record_rows, n_start, n_sub, k_rec, lo, width)
         if chunk_health(s, _HEALTH_ROWS, _HEALTH_KINDS, x_limit, v_limit, lanes, width, lo, k,
                         fail_code, fail_step, fail_value):
             k_done = k
@@ -210,5 +211,5 @@ def _one_lane_tasks(P, S, inputs, cfg, status, first):
 
 
 # the grasping loop (tasks and record as in bilateral.sim.loop)
-LOOP = LoopSpec(SIGNALS, HEALTH_SIGNALS, _HEALTH_KINDS, _vector_tasks, _one_lane_tasks,
+LOOP = LoopSpec(SIGNALS, RECORD_ROWS, HEALTH_SIGNALS, _HEALTH_KINDS, _vector_tasks, _one_lane_tasks,
                 world="grasp", compile_s=COMPILE_S)

@@ -11,6 +11,7 @@ from ..controllers import grasping
 from . import grasp_engine as eng
 from ._shared import motor_rows as _motor_row
 from .loop import run_loop
+from .recording import RunEstimate, check_memory, record_counts, select_signals
 from .simulate import _check_structural
 from .trajectory import Trajectory
 
@@ -56,7 +57,8 @@ def assemble_grasp(scenarios: list) -> dict[str, Any]:
     return {"P": P, "S": S, "refs": np.ascontiguousarray(np.stack(refs)), "ref_row": ref_row, "t": t}
 
 
-def run_assembled_grasp(a: dict[str, Any], scenarios: list, progress: bool = False) -> Trajectory:
+def run_assembled_grasp(a: dict[str, Any], scenarios: list, progress: bool = False,
+                        signals=None) -> Trajectory:
     """Run arrays from :func:`assemble_grasp` (in segments of about one simulated second).
 
     Raises
@@ -64,9 +66,16 @@ def run_assembled_grasp(a: dict[str, Any], scenarios: list, progress: bool = Fal
     SimulationUnstable
         A state became non-finite or ran away; ``err.trajectory`` holds the run so far.
     """
-    return run_loop(eng.LOOP, a["P"], a["S"], (a["refs"], a["ref_row"]), a["t"], scenarios, progress)
+    record = select_signals(eng.SIGNALS, eng.RECORD_ROWS, signals)
+    return run_loop(eng.LOOP, a["P"], a["S"], (a["refs"], a["ref_row"]), a["t"], scenarios, progress,
+                    record=record)
 
 
-def simulate_grasp(scenarios: list, progress: bool = False) -> Trajectory:
+def simulate_grasp(scenarios: list, progress: bool = False, signals=None) -> Trajectory:
     """The ``grasp`` world's ``simulate`` entry: run a batch through its loop."""
-    return run_assembled_grasp(assemble_grasp(scenarios), scenarios, progress)
+    names, rows = select_signals(eng.SIGNALS, eng.RECORD_ROWS, signals)
+    n_samples, n_rec = record_counts(scenarios[0].sim)
+    n_refs = len({sc.reference for sc in scenarios})
+    check_memory(RunEstimate(len(rows), n_rec, len(scenarios), 8 * (
+        (eng.N_P + eng.N_S + 8) * len(scenarios) + (5 * n_refs + 1) * n_samples)))
+    return run_assembled_grasp(assemble_grasp(scenarios), scenarios, progress, names)

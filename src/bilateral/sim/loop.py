@@ -32,7 +32,9 @@ Why this shape (measured on the 2-core machine with numba 0.68, bilateral world)
   module's Python driver.
 
 ``cfg`` is ``(period_s, n_sub, record_every, x_limit, v_limit, k_start, k_end)``
-and ``status`` is ``(out, fail_code, fail_step, fail_value, done_step)``;
+and ``status`` is ``(out, record_rows, fail_code, fail_step, fail_value,
+done_step)`` (``record_rows``: the state rows recorded, a subset of the world's
+``RECORD_ROWS`` in its order, see :mod:`bilateral.sim.recording`);
 ``inputs`` is the world's own tuple of read-only arrays (intents, references,
 delivery plans, ...) and of arrays it updates in place (a ring buffer).
 """
@@ -61,7 +63,10 @@ class LoopSpec:
     Attributes
     ----------
     signals : tuple of str
-        Recorded signals, in the order of the rows of ``out``.
+        The world's signals, in the order of the rows of a full record.
+    record_rows : ndarray of int64
+        The state row each signal is recorded from (the world's ``RECORD_ROWS``;
+        sub-step means last).
     health_signals : tuple of str
         Names of the checked states (health code ``c`` is ``health_signals[c - 1]``).
     health_kinds : tuple of int
@@ -78,6 +83,7 @@ class LoopSpec:
     """
 
     signals: tuple[str, ...]
+    record_rows: np.ndarray
     health_signals: tuple[str, ...]
     health_kinds: tuple[int, ...]
     vector_tasks: Callable
@@ -153,7 +159,8 @@ def allocate_record(n_signals, n_records, batch):
 
 def run_loop(spec: LoopSpec, P: np.ndarray, S: np.ndarray, inputs: tuple, t: np.ndarray,
              scenarios: Sequence, progress: bool = False,
-             finish: Callable[[dict[str, np.ndarray]], None] | None = None) -> Trajectory:
+             finish: Callable[[dict[str, np.ndarray]], None] | None = None,
+             record: tuple[Sequence[str], np.ndarray] | None = None) -> Trajectory:
     """Run a world's loop over the whole horizon and return its :class:`Trajectory`.
 
     Parameters
@@ -171,6 +178,9 @@ def run_loop(spec: LoopSpec, P: np.ndarray, S: np.ndarray, inputs: tuple, t: np.
     finish : callable, optional
         Called with the signal dict before the trajectory is built, to add
         signals computed from the record (offline estimators).
+    record : (names, rows), optional
+        The signals to record and their state rows
+        (:func:`bilateral.sim.recording.select_signals`); default all.
 
     Raises
     ------
@@ -183,12 +193,13 @@ def run_loop(spec: LoopSpec, P: np.ndarray, S: np.ndarray, inputs: tuple, t: np.
     every = sim.record_every
     n_samples = t.shape[0]
     batch = len(scenarios)
-    out = allocate_record(len(spec.signals), (n_samples + every - 1) // every, batch)
+    names, rows = record if record is not None else (spec.signals, spec.record_rows)
+    out = allocate_record(len(rows), (n_samples + every - 1) // every, batch)
     done_step = np.full(batch, -1, dtype=np.int64)
     fail_code = np.zeros(batch, dtype=np.int64)
     fail_step = np.full(batch, -1, dtype=np.int64)
     fail_value = np.zeros(batch)
-    status = (out, fail_code, fail_step, fail_value, done_step)
+    status = (out, rows, fail_code, fail_step, fail_value, done_step)
 
     def run_segment(k0: int, k1: int) -> None:
         cfg = (sim.period_s, sim.substeps, every, sim.runaway_position_m, sim.runaway_velocity_m_s,
@@ -198,7 +209,7 @@ def run_loop(spec: LoopSpec, P: np.ndarray, S: np.ndarray, inputs: tuple, t: np.
     run_in_segments(run_segment, n_samples, every, sim.period_s, fail_code, progress, first.name)
     if fail_code.any():
         blank_unrun(out, done_step, every)
-    signals = {name: out[i].T for i, name in enumerate(spec.signals)}
+    signals = {name: out[i].T for i, name in enumerate(names)}
     if finish is not None:
         finish(signals)
     traj = Trajectory(t[::every], signals, lambda: [sc.to_toml(comments=False) for sc in scenarios])

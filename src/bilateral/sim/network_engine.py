@@ -73,9 +73,11 @@ from ._shared import (  # noqa: F401  (M_* re-exported: the discrete-loop analys
     chunk_health,
     chunk_index,
     chunk_record,
+    chunk_record_means,
     chunk_write_back,
     chunk_write_back_3d,
     hand_master_substep,
+    rows_at_sample_start,
     wall_slave_substep,
 )
 from .loop import LoopSpec
@@ -139,8 +141,6 @@ RECORD_ROWS = np.array([
     ADAPT_S0 + force_delay.S_STIFFNESS, SMC_S0 + smc.S_X_V, SMC_S0 + smc.S_SIGMA, U_SMC,
     F_OP_SUM, F_ENV_SUM,
 ], dtype=np.int64)
-N_AT_SAMPLE_START = len(SIGNALS) - 2  # f_op, f_env are sub-step means, recorded after the physics
-R_FOP, R_FENV = SIGNALS.index("f_op"), SIGNALS.index("f_env")
 
 HEALTH_SIGNALS = ("x_m", "x_s", "v_m", "v_s", "x_hat", "v_hat", "d_m_hat", "d_s_hat", "tau_nw_hat")
 _HEALTH_ROWS = (X_M, X_S, V_M, V_S, CTRL_S0 + network_position.S_X_HAT,
@@ -166,8 +166,10 @@ def _run_chunk(P, S, inputs, cfg, status, lo, width, lanes):
     """
     ring, plan_meas, plan_ctrl, intent_x, intent_v, intent_row = inputs
     period_s, n_sub, record_every, x_limit, v_limit, k_start, k_end = cfg
-    out, fail_code, fail_step, fail_value, done_step = status
+    out, record_rows, fail_code, fail_step, fail_value, done_step = status
     dt = period_s / n_sub
+    # the sub-step means (f_op, f_env) come last in the record, stored after the physics
+    n_start = rows_at_sample_start(record_rows, F_OP_SUM, F_ENV_SUM)
     p = chunk_copy(P, lo, width, lanes)
     s = chunk_copy(S, lo, width, lanes)
     r = chunk_copy_3d(ring, lo, width, lanes)
@@ -267,7 +269,7 @@ def _run_chunk(P, S, inputs, cfg, status, lo, width, lanes):
         rec = k % record_every == 0
         k_rec = k // record_every
         if rec:
-            chunk_record(out, s, RECORD_ROWS, N_AT_SAMPLE_START, k_rec, lo, width)
+            chunk_record(out, s, record_rows, n_start, k_rec, lo, width)
         # 11: physics, currents held over the sample
         for j in range(n_sub):
             for i in range(lanes):
@@ -286,9 +288,7 @@ def _run_chunk(P, S, inputs, cfg, status, lo, width, lanes):
                 s[V_S, i] = v_s
         # 12: sample means of the true forces, and health
         if rec:
-            for i in range(width):
-                out[R_FOP, k_rec, lo + i] = s[F_OP_SUM, i] / n_sub
-                out[R_FENV, k_rec, lo + i] = s[F_ENV_SUM, i] / n_sub
+            chunk_record_means(out, s, record_rows, n_start, n_sub, k_rec, lo, width)
         if chunk_health(s, _HEALTH_ROWS, _HEALTH_KINDS, x_limit, v_limit, lanes, width, lo, k,
                         fail_code, fail_step, fail_value):
             k_done = k
@@ -325,5 +325,5 @@ def _one_lane_tasks(P, S, inputs, cfg, status, first):
 
 
 # the network loop (tasks and record as in bilateral.sim.loop)
-LOOP = LoopSpec(SIGNALS, HEALTH_SIGNALS, _HEALTH_KINDS, _vector_tasks, _one_lane_tasks,
+LOOP = LoopSpec(SIGNALS, RECORD_ROWS, HEALTH_SIGNALS, _HEALTH_KINDS, _vector_tasks, _one_lane_tasks,
                 world="network", compile_s=COMPILE_S)

@@ -18,6 +18,7 @@ from . import network_engine as eng
 from ._shared import motor_rows as _motor_row
 from .assembly import distinct_intents, shared_columns
 from .loop import run_loop
+from .recording import RunEstimate, check_memory, record_counts, ring_length_bound, select_signals
 from .trajectory import Trajectory
 
 # seeds of the two channels' schedules are children of sim.seed, distinct per channel
@@ -101,9 +102,21 @@ def assemble_network(scenarios: list) -> dict[str, Any]:
             **distinct_intents(scenarios, t), "t": t}
 
 
-def simulate_network(scenarios: list, progress: bool = False) -> Trajectory:
+def simulate_network(scenarios: list, progress: bool = False, signals=None) -> Trajectory:
     """Run a batch of ``network``-world scenarios; see :func:`bilateral.sim.simulate.simulate`."""
+    first = scenarios[0]
+    names, rows = select_signals(eng.SIGNALS, eng.RECORD_ROWS, signals)
+    n_samples, n_rec = record_counts(first.sim)
+    batch = len(scenarios)
+    ring = ring_length_bound([c for sc in scenarios for c in (sc.control_channel, sc.measurement_channel)],
+                             first.sim.period_s, n_samples)
+    n_intents = len({(sc.operator, sc.sim.seed if sc.operator.intent == "random" else None)
+                     for sc in scenarios})
+    # delivery plans: int64 (B, T) per channel, and one stacked copy while they are built
+    check_memory(RunEstimate(len(rows), n_rec, batch, 8 * (
+        (eng.N_P + eng.N_S + eng.N_RING * ring + 8) * batch + 4 * n_samples * batch
+        + (2 * n_intents + 1) * n_samples)))
     a = assemble_network(scenarios)
     inputs = (a["ring"], a["plan_meas"], a["plan_ctrl"], a["intent_x"], a["intent_v"], a["intent_row"])
-    return run_loop(eng.LOOP, a["P"], a["S"], inputs, a["t"], scenarios, progress)
-
+    return run_loop(eng.LOOP, a["P"], a["S"], inputs, a["t"], scenarios, progress,
+                    record=(names, rows))

@@ -16,6 +16,7 @@ from ._shared import motor_rows as _motor_row
 from .assembly import distinct_intents, shared_columns
 from .loop import run_loop
 from .params import STRUCTURAL
+from .recording import RunEstimate, check_memory, parse_signal_list, record_counts, select_signals
 from .trajectory import Trajectory
 
 
@@ -113,7 +114,7 @@ def assemble(scenarios: list) -> dict[str, Any]:
 
 
 def simulate(scenario, batch: int | None = None, sweep: Mapping[str, Sequence[Any]] | None = None,
-             *, progress: bool = False) -> Trajectory:
+             *, progress: bool = False, signals: str | Sequence[str] | None = None) -> Trajectory:
     """Simulate a scenario (or a batch of them) and return its :class:`Trajectory`.
 
     Parameters
@@ -125,8 +126,13 @@ def simulate(scenario, batch: int | None = None, sweep: Mapping[str, Sequence[An
     sweep : mapping of dotted key to sequence, optional
         Per-element values, e.g. ``{"controller.force_gain": [0.5, 1, 2]}``.
     progress : bool
-        Show a progress bar (the horizon is run in segments; state is explicit,
-        so segments continue exactly).
+        Show a progress bar on a terminal when the run is expected to take more
+        than about 2 s (the horizon is run in segments; state is explicit, so
+        segments continue exactly).
+    signals : str or sequence of str, optional
+        Record only these signals (``"x_m,x_s"`` or ``["x_m", "x_s"]``; ``t`` is
+        always there); default all. The values are those of a full run; memory
+        and time fall with the number of signals.
 
     Returns
     -------
@@ -136,7 +142,9 @@ def simulate(scenario, batch: int | None = None, sweep: Mapping[str, Sequence[An
     Raises
     ------
     ConfigError
-        A bad or inconsistent parameter.
+        A bad or inconsistent parameter, an unknown signal, or a run whose
+        memory estimate exceeds the limit (:mod:`bilateral.sim.recording`;
+        nothing is allocated then).
     SimulationUnstable
         A state became non-finite or ran away; ``err.trajectory`` holds the run
         up to that point.
@@ -145,11 +153,24 @@ def simulate(scenario, batch: int | None = None, sweep: Mapping[str, Sequence[An
     worlds = {sc.world for sc in scenarios}
     if len(worlds) != 1:
         raise ConfigError("world", f"a batch mixes worlds {sorted(worlds)}", "one world per batch")
-    return scenarios[0].spec.entry("simulate")(scenarios, progress)
+    return scenarios[0].spec.entry("simulate")(scenarios, progress, parse_signal_list(signals))
 
 
-def simulate_bilateral(scenarios: list, progress: bool = False) -> Trajectory:
-    """Run a batch of ``bilateral``-world scenarios through :func:`engine.run_bilateral`."""
+def intent_rows(scenarios: list) -> int:
+    """At most how many distinct intended motions :func:`assemble` generates (for the estimate)."""
+    return len({(id(sc.operator), sc.sim.seed if sc.operator.intent == "random" else None)
+                for sc in scenarios})
+
+
+def simulate_bilateral(scenarios: list, progress: bool = False,
+                       signals: Sequence[str] | None = None) -> Trajectory:
+    """Run a batch of ``bilateral``-world scenarios through the loop of :mod:`.engine`."""
+    names, rows = select_signals(engine.SIGNALS, engine.RECORD_ROWS, signals)
+    n_samples, n_rec = record_counts(scenarios[0].sim)
+    batch = len(scenarios)
+    check_memory(RunEstimate(len(rows), n_rec, batch, 8 * (
+        (engine.N_P + engine.N_S + 8) * batch + (2 * intent_rows(scenarios) + 1) * n_samples)))
     a = assemble(scenarios)
     inputs = (a["intent_x"], a["intent_v"], a["intent_row"])
-    return run_loop(engine.LOOP, a["P"], a["S"], inputs, a["t"], scenarios, progress)
+    return run_loop(engine.LOOP, a["P"], a["S"], inputs, a["t"], scenarios, progress,
+                    record=(names, rows))
