@@ -7,6 +7,7 @@ import pytest
 
 import bilateral as bl
 from bilateral.sim import engine
+from bilateral.sim._shared import LANES, MIN_REAL_LANES
 
 
 def test_batch_of_b_equals_b_single_runs_bit_for_bit(base):
@@ -21,13 +22,13 @@ def test_batch_of_b_equals_b_single_runs_bit_for_bit(base):
             np.testing.assert_array_equal(batch[name][b], single[name][0], err_msg=name)
 
 
-@pytest.mark.parametrize("batch", [engine.LANES + 1, 2 * engine.LANES + engine.MIN_REAL_LANES])
+@pytest.mark.parametrize("batch", [LANES + 1, 2 * LANES + MIN_REAL_LANES])
 def test_vector_chunks_and_remainders_equal_single_runs(base, batch):
     # LANES + 1: a vector chunk, then one element on its own; 2 LANES + MIN_REAL_LANES:
     # two full chunks and a padded one. Each element must not notice which kind ran it.
     sc = base.with_changes({"sim.duration_s": 0.3, "operator.intent": "random"})
     out = bl.simulate(sc, batch=batch)
-    for b in sorted({0, engine.LANES - 1, engine.LANES, batch - 1}):
+    for b in sorted({0, LANES - 1, LANES, batch - 1}):
         single = bl.simulate(sc.with_changes({"sim.seed": b}))
         for name in single.names:
             np.testing.assert_array_equal(out[name][b], single[name][0], err_msg=f"{name}[{b}]")
@@ -111,11 +112,11 @@ def test_chunks_mixing_functional_observer_and_pseudo_derivative_equal_single_ru
     # the engine runs the functional observer only in chunks where some element selects it;
     # an element that does not must not notice whether its chunk ran it
     sc = base.with_changes({"sim.duration_s": 1.3})  # the master breaks away at about 1.02 s
-    n = engine.LANES + 2
-    sources = ["functional_observer" if b in (1, engine.LANES) else "pseudo_derivative"
+    n = LANES + 2
+    sources = ["functional_observer" if b in (1, LANES) else "pseudo_derivative"
                for b in range(n)]
     out = bl.simulate(sc, sweep={"estimators.velocity_source": sources})
-    for b in (0, 1, engine.LANES, n - 1):
+    for b in (0, 1, LANES, n - 1):
         single = bl.simulate(sc.with_changes({"estimators.velocity_source": sources[b],
                                               "sim.seed": sc.sim.seed + b}))
         for name in single.names:

@@ -19,6 +19,7 @@ import numpy as np
 
 from .cli_outputs import BATCH_FORMATS, FORMATS, lacking_lines, parse_formats, skipped_note
 from .errors import ConfigError, SimulationUnstable
+from .tables import format_metrics_table
 
 DEMO_SCENARIO = "teleop-delay"
 DEFAULT_OUT = Path("bilateral-out")
@@ -54,26 +55,6 @@ def _cmd_show(args) -> int:
     sc = load_scenario(args.name).with_changes(_parse_set(args.set))
     sys.stdout.write(sc.to_toml())
     return 0
-
-
-def _format_table(metrics: dict, units: dict, descriptions: dict) -> str:
-    rows = []
-    batch = len(next(iter(metrics.values())))
-    for name, values in metrics.items():
-        finite = values[np.isfinite(values)]
-        if finite.size == 0:
-            text = "n/a"
-        elif batch == 1:
-            text = f"{finite[0]:.4g}"
-        else:
-            text = f"{finite.mean():.4g} (min {finite.min():.4g}, max {finite.max():.4g})"
-        rows.append((name, text, units.get(name, ""), descriptions.get(name, "")))
-    w0 = max(len(r[0]) for r in rows)
-    w1 = max(len(r[1]) for r in rows)
-    w2 = max(len(r[2]) for r in rows)
-    lines = [f"{'metric':<{w0}}  {'value':>{w1}}  {'unit':<{w2}}  meaning"]
-    lines += [f"{a:<{w0}}  {b:>{w1}}  {c:<{w2}}  {d}" for a, b, c, d in rows]
-    return "\n".join(lines)
 
 
 def run_scenario(name: str, changes: dict, out: Path | None, batch: int | None = None,
@@ -133,7 +114,7 @@ def run_scenario(name: str, changes: dict, out: Path | None, batch: int | None =
     if not quiet:
         print(f"{sc.name}: {sc.sim.duration_s:g} s simulated x {len(scenarios)} in "
               f"{elapsed:.3f} s wall")
-        print(_format_table(metrics, units, descriptions))
+        print(format_metrics_table(metrics, units, descriptions))
         for line in lacking_lines(lacking):
             print(line)
         if figure_note:

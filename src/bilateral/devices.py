@@ -57,9 +57,6 @@ S_FO_V_Y1, S_FO_V_Y2, S_FO_D_Y1, S_FO_D_Y2, S_TAU_DOB = 6, 7, 8, 9, 10
 # the functional observer's outputs of this sample, read by the selection in device_sense_estimates
 S_FO_V, S_FO_D = 11, 12
 N_STATE = 13
-STATE_FIELDS = ("x_enc_prev", "v_pseudo_derivative", "v_prev", "tau_hat", "f_hat", "i_prev",
-                "fobs_velocity_y1", "fobs_velocity_y2", "fobs_disturbance_y1", "fobs_disturbance_y2",
-                "tau_dob", "fobs_velocity", "fobs_disturbance")
 
 
 @dataclass(frozen=True)

@@ -40,6 +40,7 @@ from ..controllers import network_position as npos
 from ..controllers.network_position import network_master_step, slave_acceleration
 from ..devices import device_actuate, device_sense
 from ..plants.motor import motor_substep
+from ..sim._shared import M_INV_MASS, M_K, M_STICK_V, M_VISCOUS
 
 N_SLAVE = 2 + devices.N_STATE        # true x, v and the device rows
 N_MASTER = npos.N_STATE             # the network DOB and controller rows
@@ -73,8 +74,8 @@ def _slave_step(P, state, i_rx, period, n_sub):
     m0 = eng.MOTOR_S_P0
     dt = period / n_sub
     for _ in range(n_sub):
-        x, v, _acc = motor_substep(P[m0 + eng.M_INV_MASS, 0], P[m0 + eng.M_K, 0], P[m0 + eng.M_VISCOUS, 0],
-                                   0.0, 0.0, P[m0 + eng.M_STICK_V, 0], 0.0, current, 0.0, x, v, dt)
+        x, v, _acc = motor_substep(P[m0 + M_INV_MASS, 0], P[m0 + M_K, 0], P[m0 + M_VISCOUS, 0],
+                                   0.0, 0.0, P[m0 + M_STICK_V, 0], 0.0, current, 0.0, x, v, dt)
     new = np.concatenate([[x, v], S[eng.DEV_S_S0:eng.DEV_S_S0 + devices.N_STATE, 0]])
     return new, np.array([x_enc, v_hat])
 

@@ -60,7 +60,6 @@ N_PARAMS = 11
 # estimate, sliding variable, applied compensation, and the reference of the last sample
 S_X_V, S_V_V, S_DX, S_DV_HAT, S_SIGMA, S_U, S_A_REF = range(7)
 N_STATE = 7
-STATE_FIELDS = ("x_virtual", "v_virtual", "dx", "dv_hat", "sigma", "u_applied", "a_ref_prev")
 ERROR_VELOCITY_SOURCES = ("difference", "pseudo_derivative", "exact")
 
 

@@ -127,13 +127,13 @@ def plot(path: Path, quiet: bool = False) -> int:
         written += scenario.spec.entry("figures")(run, folder, scenario)
     written += realtime_figures(traj, folder)
     if not quiet:
-        from ..cli import _format_table
+        from ..tables import format_metrics_table
 
         for role, header in headers.items():
             print(f"{role}: {header.get('scheduling', '')}")
         if metrics:
             units, descriptions = scenario.spec.metric_docs()
-            print(_format_table(metrics, units, descriptions))
+            print(format_metrics_table(metrics, units, descriptions))
         print(f"{traj.t.size} common ticks; written: " + ", ".join(p.name for p in written))
         summaries = [folder / f"{role}.summary.json" for role in headers]
         for s in summaries:

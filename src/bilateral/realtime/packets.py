@@ -43,8 +43,6 @@ MAGIC = b"BLRT"
 VERSION = 2
 
 DATA, HELLO, HELLO_ACK, START, START_ACK, REFUSE, ESTOP, BYE = range(1, 9)
-KIND_NAMES = {DATA: "data", HELLO: "hello", HELLO_ACK: "hello_ack", START: "start",
-              START_ACK: "start_ack", REFUSE: "refuse", ESTOP: "estop", BYE: "bye"}
 
 ROLE_MASTER, ROLE_SLAVE = 1, 2
 ROLES = {"master": ROLE_MASTER, "slave": ROLE_SLAVE}

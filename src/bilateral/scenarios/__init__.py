@@ -7,9 +7,9 @@ from pathlib import Path
 
 from ..errors import ConfigError
 from ..sim.params import STRUCTURAL
-from .schema import SECTIONS, Scenario
+from .schema import Scenario
 
-__all__ = ["SECTIONS", "STRUCTURAL", "Scenario", "list_scenarios", "load_scenario"]
+__all__ = ["STRUCTURAL", "Scenario", "list_scenarios", "load_scenario"]
 
 
 def _preset_files() -> dict[str, object]:

@@ -27,8 +27,6 @@ from ..errors import ConfigError
 from .worlds import WORLDS, World
 
 DESCRIPTIVE = ("name", "summary", "figure", "rationale")
-# the sections of the default world, kept for callers that predate worlds
-SECTIONS: dict[str, type] = dict(WORLDS["bilateral"].sections)
 
 
 def _world_of(name: Any) -> World:

@@ -38,10 +38,9 @@ from ..devices import (
     device_sense_estimates,
     uses_functional_observer,
 )
-from ._shared import (  # noqa: F401  (LANES, MIN_REAL_LANES: read by tests and docs)
+from ._shared import (
     FINITE,
     LANES,
-    MIN_REAL_LANES,
     N_MOTOR,
     POSITION,
     VELOCITY,

@@ -54,16 +54,9 @@ from ..devices import (
     uses_functional_observer,
 )
 from ..network.channel import channel_receive, channel_send
-from ._shared import (  # noqa: F401  (M_* re-exported: the discrete-loop analysis reads them)
+from ._shared import (
     FINITE,
     LANES,
-    M_COULOMB,
-    M_GRAVITY,
-    M_INV_MASS,
-    M_K,
-    M_STATIC,
-    M_STICK_V,
-    M_VISCOUS,
     N_MOTOR,
     POSITION,
     VELOCITY,
