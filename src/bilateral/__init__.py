@@ -12,6 +12,7 @@ Quick use::
 from .errors import ConfigError, SimulationUnstable
 from .scenarios import Scenario, list_scenarios, load_scenario
 from .sim import Trajectory, simulate
+from .sweeps import sweep
 
 __version__ = "0.1.0"
 
@@ -23,4 +24,5 @@ __all__ = [
     "list_scenarios",
     "load_scenario",
     "simulate",
+    "sweep",
 ]

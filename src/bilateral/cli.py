@@ -1,4 +1,4 @@
-"""Command line: ``bilateral list | show | run | demo | rt | plot``.
+"""Command line: ``bilateral list | show | run | demo | stability | report | rt | plot | sweep``.
 
 A thin layer over the API: every command maps to ``load_scenario``,
 ``Scenario.with_changes``, ``simulate`` and the metrics and figures. Errors in
@@ -347,6 +347,9 @@ def build_parser() -> argparse.ArgumentParser:
     report.add_argument("--link-figures", action="store_true",
                         help="link the PNG files instead of embedding them in report.md")
     report.set_defaults(func=_cmd_report)
+    from .sweeps.command import add_parser as add_sweep_parser
+
+    add_sweep_parser(sub)
     return parser
 
 

@@ -52,10 +52,33 @@ def stability_map(scenario, param_x: str, range_x: tuple[float, float], param_y:
         from tqdm import tqdm
 
         it = tqdm(points, desc="stability map", unit="point", leave=False)
-    rows = []
-    for x, y in it:
-        sc = scenario.with_changes({param_x: float(x), param_y: float(y)})
-        rows.append(gains_of(sc))
+    r = point_stability([scenario.with_changes({param_x: float(x), param_y: float(y)})
+                         for x, y in it], model)
+    shape = (len(ys), len(xs))
+    return {"x": xs, "y": ys, "param_x": param_x, "param_y": param_y, "model": model,
+            "margin_s": r["margin_s"].reshape(shape), "delay_s": r["delay_s"].reshape(shape),
+            "delay_independent": r["delay_independent"].reshape(shape),
+            "stable": r["stable"].reshape(shape)}
+
+
+def point_stability(scenarios: list, model: str = "real_loop") -> dict[str, np.ndarray]:
+    """Exact delay margin of each scenario's loop, batched (the map and ``bilateral sweep``).
+
+    Parameters
+    ----------
+    scenarios : list of Scenario
+        Network-world scenarios.
+    model : {"real_loop", "thesis_exact"}
+        The built loop at ``T_rt = D_c + D_m``, or eq 66 at ``D_c`` (worst-case delays).
+
+    Returns
+    -------
+    dict
+        ``margin_s``, ``delay_s``, ``delay_independent``, ``stable`` (margin > delay), each (N,).
+    """
+    if model not in MAP_MODELS:
+        raise ConfigError("model", f"{model!r} is not known", ", ".join(MAP_MODELS))
+    rows = [gains_of(sc) for sc in scenarios]
     # the models are the verdicts' own (stability.py); only the margins are batched
     if model == "real_loop":
         polys = [real_loop_quasipolynomial(r["kpc"], r["kdc"], r["kp"], r["kd"], r["b"], r["g"])
@@ -64,12 +87,6 @@ def stability_map(scenario, param_x: str, range_x: tuple[float, float], param_y:
     else:
         polys = [thesis_quasipolynomial(r["kpc"], r["kdc"], r["kp"], r["kd"], r["b"]) for r in rows]
         delay = np.array([r["control_delay_s"] for r in rows])
-    p0 = np.stack([p for p, _ in polys])
-    p1 = np.stack([q for _, q in polys])
-    res = batched_delay_margins(p0, p1)
-    shape = (len(ys), len(xs))
-    margin = res["margin_s"].reshape(shape)
-    return {"x": xs, "y": ys, "param_x": param_x, "param_y": param_y, "model": model,
-            "margin_s": margin, "delay_s": delay.reshape(shape),
-            "delay_independent": res["delay_independent"].reshape(shape),
-            "stable": margin > delay.reshape(shape)}
+    res = batched_delay_margins(np.stack([p for p, _ in polys]), np.stack([q for _, q in polys]))
+    return {"margin_s": res["margin_s"], "delay_s": delay,
+            "delay_independent": res["delay_independent"], "stable": res["margin_s"] > delay}

@@ -65,5 +65,10 @@ def unstable_error(t: np.ndarray, fail_code: np.ndarray, fail_step: np.ndarray,
     kind = health_kinds[code - 1]
     limit = (sim.runaway_position_m if kind == POSITION else
              sim.runaway_velocity_m_s if kind == VELOCITY else float("inf"))
-    return SimulationUnstable(health_signals[code - 1], float(t[fail_step[b]]), int(b),
-                              float(fail_value[b]), limit)
+    err = SimulationUnstable(health_signals[code - 1], float(t[fail_step[b]]), int(b),
+                             float(fail_value[b]), limit)
+    # every element flagged by now, not only the first: a sweep records each one and reruns
+    # the others (each failure is a property of its element alone, so it is final)
+    err.failures = {int(e): (health_signals[int(fail_code[e]) - 1], float(t[fail_step[e]]))
+                    for e in failed}
+    return err
