@@ -132,9 +132,10 @@ def heatmap_figure(ds, name: str, path: Path) -> Path:
         ax.plot([], [], "--", color="k", label="exact stability boundary")
     if ax.get_legend_handles_labels()[0]:
         ax.legend(fontsize=7, loc="upper right")
-    for setter, log, ticks, pos in ((ax.set_xscale, xlog, xt, x), (ax.set_yscale, ylog, yt, y)):
-        if log:
-            setter("log")
+    if xlog:
+        ax.set_xscale("log")
+    if ylog:
+        ax.set_yscale("log")
     if xt:
         ax.set_xticks(x, xt)
     if yt:

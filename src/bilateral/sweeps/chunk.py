@@ -34,6 +34,20 @@ def _point_changes(changes: dict[str, np.ndarray], i: int) -> dict[str, Any]:
     return {k: (v[i].item() if hasattr(v[i], "item") else v[i]) for k, v in changes.items()}
 
 
+def _element_metrics(metrics_fn, traj, j: int, scenario) -> dict[str, float]:
+    """The metrics of batch element ``j`` alone.
+
+    One element at a time because a world's metrics may decide *which* metrics
+    apply from the whole batch (the contact group when any element has a wall):
+    computed alone, a point's metrics cannot depend on its neighbours in a chunk.
+    """
+    from ..sim import Trajectory
+
+    one = Trajectory(traj.t, {k: v[j:j + 1] for k, v in traj.signals.items()})
+    return {k: float(np.asarray(v, dtype=float).reshape(-1)[0])
+            for k, v in metrics_fn(one, [scenario]).items()}
+
+
 def _simulate_isolating(scenarios: list, metrics_fn) -> tuple[dict, dict]:
     """Metrics of every stable element, and ``{index: (signal, time)}`` of the unstable ones."""
     from ..sim import simulate
@@ -51,8 +65,8 @@ def _simulate_isolating(scenarios: list, metrics_fn) -> tuple[dict, dict]:
             gone = {pending[j] for j in found}
             pending = [i for i in pending if i not in gone]
             continue
-        values = metrics_fn(traj, batch)
-        return {pending[j]: {k: v[j] for k, v in values.items()} for j in range(len(pending))}, failed
+        return {i: _element_metrics(metrics_fn, traj, j, scenarios[i])
+                for j, i in enumerate(pending)}, failed
     return {}, failed
 
 
@@ -69,8 +83,10 @@ def _run_group(scenarios: list, metrics_fn) -> tuple[dict, dict, dict]:
         except ConfigError as err:   # e.g. a combination the world's assembly refuses
             invalid[j] = str(err)
             continue
-        values.update({j: row for row in v.values()})
-        failed.update({j: info for info in f.values()})
+        if v:
+            values[j] = v[0]
+        if f:
+            failed[j] = f[0]
     return values, failed, invalid
 
 
@@ -125,8 +141,8 @@ def run_chunk(scenario_toml: str, changes: dict[str, np.ndarray], metrics: tuple
                 i = members[j]
                 status[i], signal[i], t_fail[i] = UNSTABLE, info[0], info[1]
             for j, row in values.items():
-                for m in metrics:
-                    out[m][members[j]] = float(np.asarray(row[m], dtype=float))
+                for m in metrics:   # a metric that does not apply to this point stays NaN
+                    out[m][members[j]] = row.get(m, np.nan)
     result = {"status": status, "unstable_signal": signal, "unstable_time_s": t_fail,
               "invalid_reason": reason, **out}
     if stability:

@@ -58,7 +58,8 @@ def plan_from_toml(text: str, chunk: int | None = None) -> Plan:
         data = tomllib.loads(text)
         sw, scd = data["sweep"], data["scenario"]
     except (tomllib.TOMLDecodeError, KeyError, TypeError):
-        raise ConfigError("sweep.toml", "not a sweep file", "a sweep.toml written by bilateral sweep") from None
+        raise ConfigError("sweep.toml", "not a sweep file",
+                          "a sweep.toml written by bilateral sweep") from None
     sc = Scenario.from_dict(scd)
     grid = {a["key"]: (a["text"] if a["spacing"] in ("linear", "log") else a["values"])
             for a in sw.get("axis", [])}
