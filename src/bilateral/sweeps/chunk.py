@@ -166,7 +166,7 @@ def _stability(scenarios: dict[int, Any], n: int) -> dict[str, np.ndarray]:
 
 
 def warm(scenario_toml: str) -> float:
-    """Load (or compile) the world's kernels in this process: one point, a few samples."""
+    """Load (or compile) the world's kernels and metrics in this process: one point, a few samples."""
     import time
 
     from ..sim import simulate
@@ -174,8 +174,8 @@ def warm(scenario_toml: str) -> float:
     base = _scenario(scenario_toml)
     started = time.perf_counter()
     short = base.with_changes({"sim.duration_s": 10 * base.sim.period_s})
-    try:
-        simulate(short)
+    try:   # the metrics too: their first call imports the analysis modules
+        base.spec.entry("metrics")(simulate(short), [short])
     except SimulationUnstable:
         pass
     return time.perf_counter() - started

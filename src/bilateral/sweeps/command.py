@@ -56,7 +56,7 @@ def add_parser(sub) -> None:
     p.add_argument("--connect-timeout", type=float, default=10.0, metavar="S",
                    help="seconds to try to reach --scheduler (default 10)")
     p.add_argument("--chunk", type=int, default=None, metavar="B",
-                   help="points per batched simulation (default 256)")
+                   help="points per batched simulation (default 256, fewer for long runs)")
     p.add_argument("--out", type=Path, default=None, help="results folder (default bilateral-out/NAME-sweep)")
     p.add_argument("--resume", action="store_true", help="continue the sweep in --out")
     p.add_argument("--yes", action="store_true", help=f"run more than {CONFIRM_POINTS} points")
@@ -77,7 +77,7 @@ def _pairs(items, option: str, example: str) -> list[tuple[str, str]]:
 def _plan(args):
     from ..cli import _parse_set
     from ..scenarios import load_scenario
-    from .plan import DEFAULT_CHUNK, _split_values, make_plan
+    from .plan import _split_values, make_plan
     from .spec_toml import is_sweep_file, plan_from_toml
 
     path = Path(args.name)
@@ -99,7 +99,7 @@ def _plan(args):
         metrics = () if args.metrics.strip() == "none" else tuple(
             m.strip() for m in args.metrics.split(",") if m.strip())
     return make_plan(sc, grid=grid, random=random or None, samples=args.samples, seed=args.seed,
-                     metrics=metrics, stability=args.stability, chunk=args.chunk or DEFAULT_CHUNK)
+                     metrics=metrics, stability=args.stability, chunk=args.chunk)
 
 
 def run_command(args) -> int:

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from .chunk import run_chunk, warm
-from .plan import DEFAULT_CHUNK, Plan, make_plan
+from .plan import Plan, make_plan
 from .store import SweepStore, to_dataset, variables
 
 CALIBRATION_MIN_S = 0.5    # simulated seconds of the calibration run (or the whole run if shorter)
@@ -151,7 +151,7 @@ def run_plan(plan: Plan, *, client=None, workers: int | None = None, scheduler: 
 def sweep(scenario, grid: Mapping[str, Any] | None = None, values: Mapping[str, Any] | None = None,
           random: Mapping[str, str] | None = None, samples: int | None = None, seed: int = 0,
           metrics: Sequence[str] | None = None, stability: bool = False, client=None,
-          workers: int | None = None, scheduler: str | None = None, chunk: int = DEFAULT_CHUNK,
+          workers: int | None = None, scheduler: str | None = None, chunk: int | None = None,
           out: str | Path | None = None, resume: bool = False, progress: bool = False,
           announce: Callable[[str], None] | None = None, connect_timeout_s: float = 10.0):
     """Run a scenario over a grid of keys and/or random draws; return one labelled Dataset.
@@ -183,8 +183,9 @@ def sweep(scenario, grid: Mapping[str, Any] | None = None, values: Mapping[str, 
         Start a local Dask cluster of this many processes for the sweep.
     scheduler : str, optional
         Address of a running Dask scheduler, ``tcp://HOST:PORT``.
-    chunk : int
-        Points per batched ``simulate`` call (the unit of work and of writing).
+    chunk : int, optional
+        Points per batched ``simulate`` call (the unit of work and of writing); default 256,
+        fewer for long runs (:func:`bilateral.sweeps.plan.default_chunk`).
     out : path, optional
         Folder: ``sweep.toml``, per-chunk writes, and ``sweep.zarr`` at the end.
     resume : bool

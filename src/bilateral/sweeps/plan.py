@@ -32,6 +32,16 @@ from ..errors import ConfigError
 
 DISTRIBUTIONS = ("uniform:LO:HI", "normal:SD", "normal:P%", "lognormal:S", "±P% (or +-P%)")
 DEFAULT_CHUNK = 256   # two of the network loop's 128-element parallel tasks per chunk
+# ... unless the chunk's record would pass 2^20 recorded samples per signal: the record
+# (about 34 signals x 8 B in the network world) is a chunk's memory, ~270 MiB at this bound
+MAX_RECORDED_PER_CHUNK = 2 ** 20
+
+
+def default_chunk(scenario) -> int:
+    """Points per chunk: :data:`DEFAULT_CHUNK`, fewer for long runs (memory bound above)."""
+    sim = scenario.sim
+    recorded = int(round(sim.duration_s / sim.period_s)) // sim.record_every + 1
+    return max(1, min(DEFAULT_CHUNK, MAX_RECORDED_PER_CHUNK // recorded))
 
 
 @dataclass(frozen=True)
@@ -279,7 +289,7 @@ class Plan:
 def make_plan(scenario, grid: Mapping[str, Any] | None = None, values: Mapping[str, Any] | None = None,
               random: Mapping[str, str] | None = None, samples: int | None = None, seed: int = 0,
               metrics: Sequence[str] | None = None, stability: bool = False,
-              chunk: int = DEFAULT_CHUNK) -> Plan:
+              chunk: int | None = None) -> Plan:
     """Validate a sweep's description and return its :class:`Plan`.
 
     Parameters
@@ -296,8 +306,10 @@ def make_plan(scenario, grid: Mapping[str, Any] | None = None, values: Mapping[s
         Metrics to keep (default all of the world's); ``()`` keeps none and runs no
         simulation (only with ``stability``).
     stability : bool
-    chunk : int
+    chunk : int, optional
+        Points per chunk (default :func:`default_chunk`).
     """
+    chunk = default_chunk(scenario) if chunk is None else chunk
     axes, draws = [], []
     for key, spec in (grid or {}).items():
         axes.append(parse_grid(scenario, key, spec) if isinstance(spec, str)

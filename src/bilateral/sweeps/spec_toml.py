@@ -67,7 +67,7 @@ def plan_from_toml(text: str, chunk: int | None = None) -> Plan:
     plan = make_plan(sc, grid=grid, random=random or None, samples=sw.get("samples") or None,
                      seed=sw.get("seed", 0), metrics=sw.get("metrics"),
                      stability=sw.get("stability", False),
-                     chunk=chunk if chunk is not None else sw.get("chunk", 256))
+                     chunk=chunk if chunk is not None else sw.get("chunk"))
     stored = {k: sw[k] for k in plan_record(plan) if k in sw}
     if stored != plan_record(plan):
         raise ConfigError("sweep.toml", "the stored values differ from the ones its axes give now",
