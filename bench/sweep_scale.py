@@ -27,7 +27,15 @@ DELAY = "control_channel.constant_s"
 
 
 def _peak_rss_mb() -> float:
-    """Peak resident memory of this process (Linux reports ru_maxrss in KiB)."""
+    """Peak resident memory of this process: VmHWM on Linux (ru_maxrss would carry over the
+    parent's peak into a worker started by fork + exec), else ru_maxrss (KiB on Linux)."""
+    try:
+        with open("/proc/self/status", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024
+    except OSError:
+        pass
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 

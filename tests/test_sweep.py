@@ -172,7 +172,7 @@ def test_resume_after_interruption_equals_uninterrupted(base, reference, tmp_pat
     # a chunk whose data reached the disk without its marker is recomputed: spoil chunk 2
     import zarr
 
-    zarr.open_group(str(tmp_path / "points.zarr"), mode="r+")["tracking_error_rms_m"][10:15] = 7.0
+    zarr.open_group(str(tmp_path / "points.zarr"), mode="r+")["numbers"][10:15] = 7.0
     with pytest.raises(ConfigError, match="already holds a sweep"):
         run_plan(plan, out=tmp_path)
     ds = run_plan(plan, out=tmp_path, resume=True)

@@ -18,7 +18,7 @@ from .chunk import run_chunk, warm
 from .plan import Plan, make_plan
 from .store import SweepStore, to_dataset, variables
 
-CALIBRATION_MIN_S = 0.5    # simulated seconds of the calibration run (or the whole run if shorter)
+CALIBRATION_MIN_S = 0.5     # simulated seconds of the first calibration run ...
 CALIBRATION_FRACTION = 0.1  # ... or this fraction of the horizon, whichever is longer
 
 
@@ -46,16 +46,23 @@ class InProcess:
             yield c, run_chunk(toml, plan.changes(lo, hi), plan.metrics, plan.stability)
 
 
-def calibration_plan(plan: Plan) -> tuple[Plan, float]:
-    """The first chunk's points on a shorter horizon, and the factor that scales its time."""
-    import dataclasses
+def calibration_durations(duration_s: float) -> tuple[float, ...]:
+    """Horizons of the calibration runs: two short ones (a chunk costs a fixed part, such as
+    building its scenarios and the per-point metrics, plus a part per simulated second), or
+    the run itself when it is short."""
+    short = max(CALIBRATION_MIN_S, CALIBRATION_FRACTION * duration_s)
+    if 2 * short >= duration_s:
+        return (duration_s,)
+    return (short, 2 * short)
 
-    duration = plan.scenario.sim.duration_s
-    short = min(duration, max(CALIBRATION_MIN_S, CALIBRATION_FRACTION * duration))
-    if short < duration:
-        sc = plan.scenario.with_changes({"sim.duration_s": short})
-        return dataclasses.replace(plan, scenario=sc), duration / short
-    return plan, 1.0
+
+def extrapolate_s(durations: tuple[float, ...], seconds: list[float], duration_s: float) -> float:
+    """Time of a chunk at ``duration_s`` from the calibration runs: a line through the two
+    (its slope at least 0, against noise), or the one run itself."""
+    if len(durations) == 1:
+        return seconds[0]
+    slope = max(0.0, (seconds[1] - seconds[0]) / (durations[1] - durations[0]))
+    return seconds[0] + slope * (duration_s - durations[0])
 
 
 def estimate_s(seconds_per_chunk: float, chunks: int, parallel: int) -> float:
@@ -100,12 +107,17 @@ def run_plan(plan: Plan, *, client=None, workers: int | None = None, scheduler: 
     with _executor(client, workers, scheduler, connect_timeout_s) as ex:
         ex.warm(toml)
         if calibrate and todo and plan.metrics:
-            cal, scale = calibration_plan(plan)
             lo, hi = plan.point_range(todo[0])
-            started = time.perf_counter()
-            ex.run_one(cal.scenario.to_toml(comments=False), plan.changes(lo, hi), plan.metrics,
-                       plan.stability)
-            per_chunk = (time.perf_counter() - started) * scale
+            duration = plan.scenario.sim.duration_s
+            durations = calibration_durations(duration)
+            seconds = []
+            for d in durations:
+                sc = plan.scenario.with_changes({"sim.duration_s": d})
+                started = time.perf_counter()
+                ex.run_one(sc.to_toml(comments=False), plan.changes(lo, hi), plan.metrics,
+                           plan.stability)
+                seconds.append(time.perf_counter() - started)
+            per_chunk = extrapolate_s(durations, seconds, duration)
             left = estimate_s(per_chunk, len(todo), ex.parallel)
             say(f"{plan.n_points} points in {plan.n_chunks} chunks of {plan.chunk}"
                 + (f" ({len(done)} done)" if done else "")

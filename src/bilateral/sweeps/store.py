@@ -77,10 +77,13 @@ class SweepStore:
             return
         group = zarr.open_group(str(self.folder / "points.zarr"), mode="w", zarr_format=3)
         n, c = self.plan.n_points, self.plan.chunk
-        for name, dtype in variables(self.plan).items():
-            fill = {"i1": -1, "f8": np.nan, "str": "", "bool": False}[dtype]
-            group.create_array(name, shape=(n,), chunks=(min(c, n),), dtype=str if dtype == "str" else dtype,
-                               fill_value=fill)
+        numbers, words = _split(self.plan)
+        # two arrays, not one per variable: each is one write per chunk (zarr's per-call cost
+        # dominates otherwise); status and booleans are exact in float64
+        group.create_array("numbers", shape=(n, len(numbers)), chunks=(min(c, n), len(numbers)),
+                           dtype="f8", fill_value=np.nan, attributes={"names": numbers})
+        group.create_array("words", shape=(n, len(words)), chunks=(min(c, n), len(words)),
+                           dtype=str, fill_value="", attributes={"names": words})
         (self.folder / "done").mkdir(exist_ok=True)
         (self.folder / "scenario.toml").write_text(self.plan.scenario.to_toml(), encoding="utf-8")
         # last: its existence says the store above is complete
@@ -94,21 +97,36 @@ class SweepStore:
         return {int(p.name) for p in d.iterdir() if p.name.isdigit()} if d.exists() else set()
 
     # -- writing --------------------------------------------------------------------
-    def write_chunk(self, c: int, result: dict[str, np.ndarray]) -> None:
-        import zarr
+    def _arrays(self):
+        if getattr(self, "_open", None) is None:
+            import zarr
 
+            group = zarr.open_group(str(self.folder / "points.zarr"), mode="r+")
+            self._open = (group["numbers"], group["words"])
+        return self._open
+
+    def write_chunk(self, c: int, result: dict[str, np.ndarray]) -> None:
+        """Write one chunk's variables, then its marker (the chunk counts as done only then)."""
         lo, hi = self.plan.point_range(c)
-        group = zarr.open_group(str(self.folder / "points.zarr"), mode="r+")
-        for name, dtype in variables(self.plan).items():
-            values = result[name]
-            group[name][lo:hi] = values.astype(str) if dtype == "str" else values
+        numbers, words = _split(self.plan)
+        a_num, a_words = self._arrays()
+        a_num[lo:hi] = np.stack([np.asarray(result[k], dtype=float) for k in numbers], axis=1)
+        a_words[lo:hi] = np.stack([np.asarray(result[k]).astype(str) for k in words], axis=1)
         _atomic_write(self.folder / "done" / f"{c:08d}", "")
 
     def flat(self) -> dict[str, np.ndarray]:
-        import zarr
-
-        group = zarr.open_group(str(self.folder / "points.zarr"), mode="r")
-        return {name: group[name][:] for name in variables(self.plan)}
+        a_num, a_words = self._arrays()
+        numbers, words = _split(self.plan)
+        out = {}
+        kinds = variables(self.plan)
+        values = a_num[:]
+        for j, name in enumerate(numbers):
+            dtype = {"i1": np.int8, "bool": bool}.get(kinds[name], np.float64)
+            out[name] = values[:, j].astype(dtype)
+        text = a_words[:]
+        for j, name in enumerate(words):
+            out[name] = np.asarray(text[:, j], dtype=object)
+        return {name: out[name] for name in kinds}
 
     def finish(self) -> None:
         """Write ``sweep.zarr`` from the working store, then remove the working store."""
@@ -124,6 +142,12 @@ class SweepStore:
         import xarray as xr
 
         return xr.open_zarr(str(self.folder / "sweep.zarr"), consolidated=False).load()
+
+
+def _split(plan: Plan) -> tuple[list[str], list[str]]:
+    """The plan's variables stored as numbers, and as words."""
+    kinds = variables(plan)
+    return [k for k, v in kinds.items() if v != "str"], [k for k, v in kinds.items() if v == "str"]
 
 
 def _atomic_write(path: Path, text: str) -> None:
