@@ -15,6 +15,7 @@ from .figures import _pyplot
 
 MAX_LINE_PANELS = 12
 UNSTABLE_COLOUR = "#d62728"
+BOUNDARY_COLOUR = "#ff7f0e"
 
 
 def _grid_dims(ds) -> list[str]:
@@ -115,21 +116,28 @@ def heatmap_figure(ds, name: str, path: Path) -> Path:
     mean, _, _, unstable = _reduce(ds, name)
     fig, ax = plt.subplots(figsize=(6.4, 4.8))
     xe, ye = _edges(x, xlog), _edges(y, ylog)
+    mean = np.where(np.isinf(mean), np.nan, mean)   # an infinite margin: left blank
     finite = mean[np.isfinite(mean)]
-    mesh = ax.pcolormesh(xe, ye, mean, cmap="viridis", shading="flat",
-                         vmin=finite.min() if finite.size else None,
-                         vmax=finite.max() if finite.size else None)
+    norm = None
+    if finite.size and finite.min() > 0 and finite.max() / finite.min() > 20:
+        from matplotlib.colors import LogNorm
+
+        norm = LogNorm(finite.min(), finite.max())   # a few large values would flatten the rest
+    mesh = ax.pcolormesh(xe, ye, mean, cmap="viridis", shading="flat", norm=norm)
     fig.colorbar(mesh, ax=ax).set_label(_label(ds, name), fontsize=8)
     if unstable.any():
-        ax.pcolor(xe, ye, np.ma.masked_where(~unstable, np.ones_like(mean)), hatch="xx",
-                  facecolor=UNSTABLE_COLOUR, edgecolor="w", alpha=0.75, shading="flat")
+        from matplotlib.colors import ListedColormap
+
+        ax.pcolormesh(xe, ye, np.ma.masked_where(~unstable, np.ones_like(mean)), shading="flat",
+                      cmap=ListedColormap([UNSTABLE_COLOUR]), hatch="xx", edgecolor="w",
+                      linewidth=0.0)
         ax.plot([], [], "s", color=UNSTABLE_COLOUR, label="unstable (simulation)")
     if "stable_predicted" in ds and 0 < ds["stable_predicted"].values.mean() < 1:
         pred = ds["stable_predicted"].values
         if "sample" in ds["stable_predicted"].dims:
             pred = pred.all(axis=ds["stable_predicted"].dims.index("sample"))
-        ax.contour(x, y, pred.astype(float), levels=[0.5], colors="w", linestyles="--")
-        ax.plot([], [], "--", color="k", label="exact stability boundary")
+        ax.contour(x, y, pred.astype(float), levels=[0.5], colors=BOUNDARY_COLOUR, linestyles="--")
+        ax.plot([], [], "--", color=BOUNDARY_COLOUR, label="exact stability boundary (linear model)")
     if ax.get_legend_handles_labels()[0]:
         ax.legend(fontsize=7, loc="upper right")
     if xlog:
