@@ -62,6 +62,7 @@ def _instrument() -> None:
 
         def wrapped(self, *args, _original=original):
             LOOP["compute_s"] = 0.0   # not the calibration before the loop
+            LOOP["epoch_start"] = time.time()
             t0 = time.perf_counter()
             yield from _original(self, *args)
             LOOP["wall_s"] = time.perf_counter() - t0
@@ -90,6 +91,7 @@ def main() -> None:
     ap.add_argument("--points-per-axis", type=int, default=100)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--json", default=None)
+    ap.add_argument("--cluster-only", action="store_true", help="skip the in-process runs")
     args = ap.parse_args()
     n = args.points_per_axis
     sc = bl.load_scenario("delay-step")
@@ -97,13 +99,25 @@ def main() -> None:
     plan = make_plan(sc, grid=grid)
     report: dict = {"points": plan.n_points, "simulated_s_per_point": sc.sim.duration_s,
                     "chunk": plan.chunk, "machine": f"{platform.machine()}, {os.cpu_count()} cores",
-                    "metrics_per_point": len(plan.metrics)}
+                    "metrics_per_point": len(plan.metrics),
+                    "load_average_at_start": os.getloadavg()}
 
-    # in-process (the calibration also loads the kernels; time it separately)
+    _instrument()
+    if not args.cluster_only:
+        in_process(sc, plan, report)
+    cluster(plan, args.workers, report)
+    report["load_average_at_end"] = os.getloadavg()
+    print(json.dumps(report, indent=2))
+    if args.json:
+        with open(args.json, "w", encoding="utf-8") as fh:
+            json.dump(report, fh, indent=2)
+
+
+def in_process(sc, plan, report: dict) -> None:
+    # in-process (a first small sweep loads the kernels; timed separately)
     t0 = time.perf_counter()
     run_plan(make_plan(sc, grid={GAIN: "100:200:2"}), calibrate=False)
     report["in_process_warm_s"] = time.perf_counter() - t0
-    _instrument()
     wall, lines = timed(plan)
     report["in_process"] = {
         "wall_s": wall, "points_per_s": plan.n_points / wall, "estimate": estimate_of(lines),
@@ -123,12 +137,15 @@ def main() -> None:
         print(rows[-1], flush=True)
     report["chunk_sizes_in_process"] = rows
 
-    # a local cluster, built as --workers N builds it, so that its memory can be read
+
+
+def cluster(plan, workers: int, report: dict) -> None:
+    """A local cluster, built as --workers N builds it, so that its memory can be read."""
     from distributed import Client, LocalCluster
 
     t0 = time.perf_counter()
-    threads = max(1, (os.cpu_count() or 1) // args.workers)
-    with LocalCluster(n_workers=args.workers, threads_per_worker=1, processes=True,
+    threads = max(1, (os.cpu_count() or 1) // workers)
+    with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                       dashboard_address=None, env={"NUMBA_NUM_THREADS": str(threads)}) as cluster, \
             Client(cluster) as client:
         report["cluster_start_s"] = time.perf_counter() - t0
@@ -137,22 +154,20 @@ def main() -> None:
         with get_task_stream(client) as stream:
             wall, lines = timed(plan, client=client)
         peak = client.run(_peak_rss_mb)
-        compute = sum(ss["stop"] - ss["start"] for task in stream.data
-                      if "run_chunk" in str(task["key"])
-                      for ss in task["startstops"] if ss["action"] == "compute")
-        n_tasks = sum(1 for task in stream.data if "run_chunk" in str(task["key"]))
+        # the chunks of the loop, not the calibration runs before it
+        spans = [(ss["start"], ss["stop"]) for task in stream.data if "run_chunk" in str(task["key"])
+                 for ss in task["startstops"] if ss["action"] == "compute"
+                 and ss["start"] >= LOOP["epoch_start"]]
+        compute = sum(b - a for a, b in spans)
+        n_tasks = len(spans)
         report["cluster"] = {
-            "workers": args.workers, "wall_s": wall, "points_per_s": plan.n_points / wall,
+            "workers": workers, "wall_s": wall, "points_per_s": plan.n_points / wall,
             "estimate": estimate_of(lines), "loop_wall_s": LOOP["wall_s"],
             "loop_points_per_s": plan.n_points / LOOP["wall_s"], "tasks": n_tasks,
             # worker time in the loop not spent computing a chunk, per chunk
-            "overhead_per_chunk_s": (LOOP["wall_s"] * args.workers - compute) / plan.n_chunks,
+            "overhead_per_chunk_s": (LOOP["wall_s"] * workers - compute) / plan.n_chunks,
             "peak_rss_mb_per_worker": sorted(peak.values())}
     print("cluster:", report["cluster"], flush=True)
-    print(json.dumps(report, indent=2))
-    if args.json:
-        with open(args.json, "w", encoding="utf-8") as fh:
-            json.dump(report, fh, indent=2)
 
 
 if __name__ == "__main__":

@@ -239,6 +239,28 @@ def test_figures_follow_the_number_of_keys(base, tmp_path):
     assert "| delay_margin_s |" in (tmp_path / "3" / "summary.md").read_text()
 
 
+def test_calibration_is_a_line_through_two_short_runs():
+    from bilateral.sweeps.execute import calibration_durations, extrapolate_s
+
+    assert calibration_durations(4.0) == (0.5, 1.0)
+    assert calibration_durations(60.0) == (6.0, 12.0)
+    assert calibration_durations(0.8) == (0.8,)      # short runs calibrate on themselves
+    # a chunk costing 0.3 s + 0.6 s per simulated second: the line gives t(4 s) = 2.7 s
+    assert extrapolate_s((0.5, 1.0), [0.6, 0.9], 4.0) == pytest.approx(2.7)
+    assert extrapolate_s((0.5, 1.0), [0.9, 0.8], 4.0) == 0.9    # noise never makes it shrink
+    assert extrapolate_s((0.8,), [1.2], 0.8) == 1.2
+
+
+def test_progress_bar_and_announcements(base, capsys):
+    lines = []
+    bl.sweep(base, grid={G: "log:100:1000:4"}, metrics=("tracking_error_rms_m",), chunk=2,
+             progress=True, announce=lines.append)
+    assert lines[0].startswith("4 points in 2 chunks of 2 on in-process: estimated ")
+    assert lines[-1].startswith("4 points in ") and lines[-1].endswith("points/s)")
+    err = capsys.readouterr().err
+    assert "4/4" in err and "point/s" in err
+
+
 def test_estimate_counts_rounds_of_parallel_chunks():
     assert estimate_s(2.0, 10, 1) == 20.0
     assert estimate_s(2.0, 10, 4) == 6.0     # 3 rounds: 4 + 4 + 2 chunks
