@@ -151,6 +151,17 @@ def test_dataset_does_not_depend_on_chunk(base, reference, chunk):
     assert bitwise_equal(ds, reference)
 
 
+def test_large_chunks_run_as_bounded_batches(base, reference, monkeypatch):
+    """A chunk above the memory bound is split into batches; the dataset stays the same."""
+    from bilateral.sweeps import plan as plan_module
+
+    monkeypatch.setattr(plan_module, "MAX_RECORDED_PER_CHUNK", 4 * 601)   # batches of 4 points
+    assert plan_module.default_chunk(base) == 4
+    ds = bl.sweep(base, grid=GRID, random={M: "±20%"}, samples=2, metrics=METRICS, stability=True,
+                  chunk=1000)
+    assert bitwise_equal(ds, reference)
+
+
 def test_resume_after_interruption_equals_uninterrupted(base, reference, tmp_path):
     from bilateral.sweeps.execute import run_plan
     from bilateral.sweeps.store import SweepStore

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ConfigError, SimulationUnstable
+from .plan import default_chunk
 
 OK, UNSTABLE, INVALID = 0, 1, 2
 STATUS_MEANINGS = "ok unstable invalid"
@@ -133,7 +134,11 @@ def run_chunk(scenario_toml: str, changes: dict[str, np.ndarray], metrics: tuple
         groups: dict[tuple, list[int]] = {}
         for i, sc in scenarios.items():   # a batch shares its structural keys
             groups.setdefault(tuple(sc.get(k) for k in STRUCTURAL), []).append(i)
-        for members in groups.values():
+        # a chunk larger than the record's memory bound runs as several batches
+        batch = default_chunk(base)
+        parts = [members[k:k + batch] for members in groups.values()
+                 for k in range(0, len(members), batch)]
+        for members in parts:
             values, failed, invalid = _run_group([scenarios[i] for i in members], metrics_fn)
             for j, text in invalid.items():
                 status[members[j]], reason[members[j]] = INVALID, text

@@ -38,7 +38,12 @@ MAX_RECORDED_PER_CHUNK = 2 ** 20
 
 
 def default_chunk(scenario) -> int:
-    """Points per chunk: :data:`DEFAULT_CHUNK`, fewer for long runs (memory bound above)."""
+    """Points per chunk: :data:`DEFAULT_CHUNK`, fewer for long runs (memory bound above).
+
+    It is also the largest batch one ``simulate`` call gets: a larger ``--chunk`` (fewer
+    tasks and writes, for big clusters) runs as several batches of at most this size,
+    so a worker's memory does not grow with the chunk.
+    """
     sim = scenario.sim
     recorded = int(round(sim.duration_s / sim.period_s)) // sim.record_every + 1
     return max(1, min(DEFAULT_CHUNK, MAX_RECORDED_PER_CHUNK // recorded))
