@@ -109,17 +109,19 @@ def run_command(args) -> int:
     if plan.n_points > CONFIRM_POINTS and not args.yes and not args.resume:
         raise ConfigError("--yes", f"{plan.n_points} points (more than {CONFIRM_POINTS})",
                           "add --yes to run them")
-    try:
-        import xarray  # noqa: F401
-        import zarr  # noqa: F401
-    except ImportError:
-        raise ConfigError("sweep", "needs xarray and zarr", 'pip install "bilateral[sweep]"') from None
     from .execute import run_plan
 
     out = args.out if args.out is not None else DEFAULT_OUT / f"{plan.scenario.name}-sweep"
     started = time.perf_counter()
-    ds = run_plan(plan, workers=args.workers, scheduler=args.scheduler, out=out, resume=args.resume,
-                  progress=sys.stderr.isatty(), announce=print, connect_timeout_s=args.connect_timeout)
+    try:
+        ds = run_plan(plan, workers=args.workers, scheduler=args.scheduler, out=out,
+                      resume=args.resume, progress=sys.stderr.isatty(), announce=print,
+                      connect_timeout_s=args.connect_timeout)
+    except KeyboardInterrupt:
+        done = len(list((out / "done").glob("[0-9]*"))) if (out / "done").exists() else 0
+        print(f"bilateral: interrupted; {done} of {plan.n_chunks} chunks are in {out} "
+              "(the same command with --resume continues)", file=sys.stderr)
+        return 130
     status = ds["status"].values
     print(f"{status.size} points: {int((status == 0).sum())} ok, {int((status == 1).sum())} unstable, "
           f"{int((status == 2).sum())} invalid ({time.perf_counter() - started:.3g} s in all)")

@@ -90,7 +90,11 @@ class DaskExecutor:
         client.gather(futures)
 
     def run_one(self, toml: str, changes, metrics, stability):
-        return self._client.submit(run_chunk, toml, changes, metrics, stability, pure=False).result()
+        """One chunk, always on the same worker (the calibration runs compare their times)."""
+        client = self._client
+        first = sorted(client.nthreads())[0]
+        return client.submit(run_chunk, toml, changes, metrics, stability, pure=False,
+                             workers=[first], allow_other_workers=False).result()
 
     def map_chunks(self, plan: Plan, toml: str, chunks: Sequence[int]) -> Iterator[tuple[int, dict]]:
         from distributed import as_completed

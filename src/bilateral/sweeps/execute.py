@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from ..errors import ConfigError
 from .chunk import run_chunk, warm
 from .plan import Plan, make_plan
 from .store import SweepStore, to_dataset, variables
@@ -93,6 +94,11 @@ def run_plan(plan: Plan, *, client=None, workers: int | None = None, scheduler: 
              calibrate: bool = True, on_chunk: Callable[[int], None] | None = None):
     """Run a :class:`Plan` and return its Dataset; see :func:`sweep` for the parameters."""
     say = announce or (lambda _text: None)
+    try:
+        import xarray  # noqa: F401
+        import zarr  # noqa: F401
+    except ImportError:
+        raise ConfigError("sweep", "needs xarray and zarr", 'pip install "bilateral[sweep]"') from None
     store = None
     if out is not None:
         plan = SweepStore.check(Path(out), plan, resume)
@@ -110,14 +116,16 @@ def run_plan(plan: Plan, *, client=None, workers: int | None = None, scheduler: 
             lo, hi = plan.point_range(todo[0])
             duration = plan.scenario.sim.duration_s
             durations = calibration_durations(duration)
-            seconds = []
-            for d in durations:
+            seconds: dict[float, float] = {}
+            # the short run twice, its best time kept: a one-off delay in the first run
+            # would otherwise flatten the line and shrink the estimate
+            for d in durations + durations[:1] * (len(durations) > 1):
                 sc = plan.scenario.with_changes({"sim.duration_s": d})
                 started = time.perf_counter()
                 ex.run_one(sc.to_toml(comments=False), plan.changes(lo, hi), plan.metrics,
                            plan.stability)
-                seconds.append(time.perf_counter() - started)
-            per_chunk = extrapolate_s(durations, seconds, duration)
+                seconds[d] = min(seconds.get(d, np.inf), time.perf_counter() - started)
+            per_chunk = extrapolate_s(durations, [seconds[d] for d in durations], duration)
             left = estimate_s(per_chunk, len(todo), ex.parallel)
             say(f"{plan.n_points} points in {plan.n_chunks} chunks of {plan.chunk}"
                 + (f" ({len(done)} done)" if done else "")
