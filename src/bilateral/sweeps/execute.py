@@ -101,7 +101,10 @@ def run_plan(plan: Plan, *, client=None, workers: int | None = None, scheduler: 
         raise ConfigError("sweep", "needs xarray and zarr", 'pip install "bilateral[sweep]"') from None
     store = None
     if out is not None:
+        asked = plan.chunk
         plan = SweepStore.check(Path(out), plan, resume)
+        if plan.chunk != asked:
+            say(f"resuming with the stored chunk size {plan.chunk} (results do not depend on it)")
         store = SweepStore(Path(out), plan)
         if store.finished():
             say(f"{out}: the sweep is complete; loading it")
