@@ -41,6 +41,10 @@ class SimulationUnstable(RuntimeError):
         Batch element in which it happened first.
     value : float
         The offending value.
+    failures : dict of int to (str, float)
+        Set by the simulators: every batch element flagged unstable by the time the run
+        stopped, with its signal and time (each is final: a failure depends on its element
+        alone). ``bilateral sweep`` records them all and reruns the others.
     """
 
     def __init__(self, signal: str, time_s: float, batch_index: int, value: float, limit: float):
