@@ -307,3 +307,21 @@ def test_cli_resume_of_another_sweep_is_refused(tmp_path, capsys):
                  "--stability", "--out", str(out), "--resume"]) == 2
     assert "different sweep" in capsys.readouterr().err
     assert sorted(p.name for p in out.rglob("*")) == before
+
+
+def test_cli_word_values_make_a_heat_map_and_portable_zarr(tmp_path):
+    """Words as an axis: stored as variable-length strings (no zarr warning), plotted as ticks."""
+    import warnings
+
+    out = tmp_path / "w"
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert main(["sweep", "delay-step", "--grid", f"{G}=100:1000:2",
+                     "--values", "control_channel.variable=none,uniform", "--metrics", "none",
+                     "--stability", "--out", str(out)]) == 0
+    assert not [w for w in caught if "Zarr V3 specification" in str(w.message)]
+    assert (out / "heatmap_delay_margin_s.png").stat().st_size > 1000
+    import xarray as xr
+
+    ds = xr.open_zarr(out / "sweep.zarr", consolidated=False).load()
+    assert [str(v) for v in ds["control_channel.variable"].values] == ["none", "uniform"]

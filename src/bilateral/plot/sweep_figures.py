@@ -53,7 +53,7 @@ class _quiet:
 def _positions(ds, dim: str):
     """Plot positions of an axis, whether it is logarithmic, and tick labels for words."""
     values = ds[dim].values
-    if values.dtype.kind in "OUSb":
+    if values.dtype.kind in "OUSTb":   # words (T: numpy's variable-length strings) or booleans
         return np.arange(values.size, dtype=float), False, [str(v) for v in values]
     return values.astype(float), ds[dim].attrs.get("spacing") == "log", None
 

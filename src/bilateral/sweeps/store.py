@@ -168,6 +168,8 @@ def to_dataset(plan: Plan, flat: dict[str, np.ndarray]):
     coords = {}
     for a in plan.axes:
         values = np.asarray(a.values)
+        if values.dtype.kind == "U":   # words: variable-length strings in zarr
+            values = values.astype(object)
         coords[a.key] = xr.Variable(a.key, values, {"spacing": a.spacing, "sweep": a.text})
     if plan.draws:
         coords["sample"] = np.arange(plan.samples)
