@@ -217,7 +217,7 @@ def test_a_200_ms_outage_trips_the_watchdog_and_is_recorded_unrecovered(tmp_path
 
 def _record_a_handshake(changes) -> list[bytes]:
     """An authentic handshake of the same configuration (an earlier run), as sent by its master."""
-    from bilateral.cli import _parse_set
+    from bilateral.cli_args import parse_set
     from bilateral.realtime import handshake
     from bilateral.realtime.command import build_config
     from bilateral.realtime.timing import MonotonicClock
@@ -225,7 +225,7 @@ def _record_a_handshake(changes) -> list[bytes]:
 
     sets = [v for k, v in zip(COMMON[::2], COMMON[1::2], strict=True)] + [
         f"{k}={v}" for k, v in changes.items()]
-    cfg = build_config("bilateral-free-contact", _parse_set(sets), None)
+    cfg = build_config("bilateral-free-contact", parse_set(sets), None)
     key = bytes.fromhex(KEY_HEX)
     s_end = UdpTransport(("127.0.0.1", 0))
     m_end = UdpTransport(("127.0.0.1", 0), s_end.address)

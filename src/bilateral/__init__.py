@@ -14,6 +14,7 @@ from . import _compile_cache  # noqa: F401, I001
 from .errors import ConfigError, SimulationUnstable
 from .scenarios import Scenario, list_scenarios, load_scenario
 from .sim import Trajectory, simulate
+from .sweeps import sweep
 
 __version__ = "0.1.0"
 
@@ -25,4 +26,5 @@ __all__ = [
     "list_scenarios",
     "load_scenario",
     "simulate",
+    "sweep",
 ]

@@ -1,4 +1,4 @@
-"""Command line: ``bilateral list | show | run | demo | rt | plot``.
+"""Command line: ``bilateral list | show | run | demo | stability | report | rt | plot | sweep``.
 
 A thin layer over the API: every command maps to ``load_scenario``,
 ``Scenario.with_changes``, ``simulate`` and the metrics and figures. Errors in
@@ -12,31 +12,16 @@ import argparse
 import json
 import sys
 import time
-import tomllib
 from pathlib import Path
 
 import numpy as np
 
+from .cli_args import DEFAULT_OUT, parse_set
 from .cli_outputs import BATCH_FORMATS, FORMATS, lacking_lines, parse_formats, skipped_note
 from .errors import ConfigError, SimulationUnstable
 from .tables import format_metrics_table
 
 DEMO_SCENARIO = "teleop-delay"
-DEFAULT_OUT = Path("bilateral-out")
-def _parse_set(items: list[str]) -> dict:
-    changes = {}
-    for item in items:
-        key, sep, text = item.partition("=")
-        if not sep or not key:
-            raise ConfigError(item, "expected key=value", "e.g. controller.force_gain=2.0")
-        try:
-            value = tomllib.loads(f"v = {text}")["v"]
-        except tomllib.TOMLDecodeError:
-            value = text  # a bare word such as operator.intent=random
-        changes[key.strip()] = value
-    return changes
-
-
 def _cmd_list(_args) -> int:
     from .scenarios import list_scenarios
 
@@ -52,7 +37,7 @@ def _cmd_list(_args) -> int:
 def _cmd_show(args) -> int:
     from .scenarios import load_scenario
 
-    sc = load_scenario(args.name).with_changes(_parse_set(args.set))
+    sc = load_scenario(args.name).with_changes(parse_set(args.set))
     sys.stdout.write(sc.to_toml())
     return 0
 
@@ -125,7 +110,7 @@ def run_scenario(name: str, changes: dict, out: Path | None, batch: int | None =
 
 
 def _cmd_run(args) -> int:
-    run_scenario(args.name, _parse_set(args.set), args.out, args.batch, not args.no_figures,
+    run_scenario(args.name, parse_set(args.set), args.out, args.batch, not args.no_figures,
                  quiet=args.quiet, signals=args.signals, formats=parse_formats(args.formats))
     return 0
 
@@ -171,8 +156,8 @@ def _cmd_rt(args) -> int:
     if args.role == "keygen":
         return command.keygen(args.key_file, args.force)
     if args.role == "show":
-        return command.show(args.name, _parse_set(args.set), args.rt_config)
-    return command.run_rt(args.role, args.name, _parse_set(args.set), args.rt_config, args.key,
+        return command.show(args.name, parse_set(args.set), args.rt_config)
+    return command.run_rt(args.role, args.name, parse_set(args.set), args.rt_config, args.key,
                           args.listen, args.peer, args.out, args.device)
 
 
@@ -186,7 +171,7 @@ def _cmd_report(args) -> int:
     from .report import write_report
 
     path = write_report(args.out, args.only or None, embed_figures=not args.link_figures,
-                        progress=not args.quiet, changes=_parse_set(args.set))
+                        progress=not args.quiet, changes=parse_set(args.set))
     print(f"report: {path}")
     return 0
 
@@ -214,7 +199,7 @@ def _cmd_stability(args) -> int:
     from .analysis.stability_map import stability_map
     from .scenarios import load_scenario
 
-    sc = load_scenario(args.name).with_changes(_parse_set(args.set))
+    sc = load_scenario(args.name).with_changes(parse_set(args.set))
     if sc.world != "network":
         raise ConfigError("scenario", f"world {sc.world!r} has no delay-stability analysis",
                           "a scenario of world 'network'")
@@ -357,6 +342,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help="link the PNG files instead of embedding them in report.md")
     report.add_argument("--quiet", action="store_true", help="no progress bar")
     report.set_defaults(func=_cmd_report)
+    from .sweeps.command import add_parser as add_sweep_parser
+
+    add_sweep_parser(sub)
     return parser
 
 
