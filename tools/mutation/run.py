@@ -1,0 +1,157 @@
+"""Mutation harness: apply one physically meaningful change at a time and run the tests that should catch it.
+
+Each mutant (``mutants.py``) is applied to a fresh copy of ``src/`` in a temporary
+directory (the working tree is never touched), then the mutant's test files run
+against that copy (``PYTHONPATH`` points at it) with a fresh ``NUMBA_CACHE_DIR``:
+numba's cache is keyed on the file that holds a compiled loop, not on the files it
+inlines, so a cache shared between mutants would test old compiled code.
+
+A mutant is *killed* when pytest fails, *survived* when it passes. An edit whose
+original text is not found exactly once stops the harness with an error (a
+mutant that silently did not apply would read as "survived" or, worse, as
+"killed" for an unrelated reason).
+
+Usage (from the repository root)::
+
+    python tools/mutation/run.py                  # every mutant, sequentially
+    python tools/mutation/run.py dob-sign rfob-friction
+    python tools/mutation/run.py --list
+    python tools/mutation/run.py --check          # only verify that every edit applies
+    python tools/mutation/run.py --table docs/mutation-table.md
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from mutants import MUTANTS, Mutant  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+class MutantDoesNotApply(RuntimeError):
+    """An edit's original text is not in its file exactly once."""
+
+
+def apply(mutant: Mutant, src: Path) -> None:
+    """Apply every edit of ``mutant`` to the copy of the package under ``src``."""
+    for edit in mutant.edits:
+        path = src / edit.file
+        text = path.read_text()
+        count = text.count(edit.original)
+        if count != 1:
+            raise MutantDoesNotApply(
+                f"mutant {mutant.name!r}: the original text occurs {count} times in {edit.file} "
+                f"(must be exactly once): {edit.original!r}")
+        path.write_text(text.replace(edit.original, edit.replacement))
+
+
+def copy_package(tmp: Path) -> Path:
+    """A copy of ``src/`` under ``tmp`` without compiled caches."""
+    dest = tmp / "src"
+    shutil.copytree(ROOT / "src", dest, ignore=shutil.ignore_patterns("__pycache__", "*.egg-info"))
+    return dest
+
+
+def run_one(mutant: Mutant, python: str, timeout_s: float) -> dict:
+    """Apply ``mutant`` to a temporary copy and run its tests; the outcome and wall time."""
+    with tempfile.TemporaryDirectory(prefix="bilateral-mutant-") as tmp_name:
+        tmp = Path(tmp_name)
+        src = copy_package(tmp)
+        apply(mutant, src)
+        env = dict(os.environ)
+        env["PYTHONPATH"] = str(src)
+        env["NUMBA_CACHE_DIR"] = str(tmp / "numba-cache")
+        env["MPLBACKEND"] = "Agg"
+        cmd = [python, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", "--no-header", "-rf", *mutant.tests]
+        start = time.monotonic()
+        try:
+            proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True,
+                                  timeout=timeout_s)
+            out = proc.stdout + proc.stderr
+            code = proc.returncode
+        except subprocess.TimeoutExpired as exc:
+            out = (exc.stdout or "") if isinstance(exc.stdout, str) else ""
+            code = -1
+        wall = time.monotonic() - start
+    failed = re.findall(r"^FAILED (\S+)", out, flags=re.M)
+    if code == 0:
+        outcome = "survived"
+    elif code == 1:
+        outcome = "killed"
+    elif code == -1:
+        outcome = "timeout"
+    else:  # collection errors, usage errors: the mutant broke the import, not a test
+        outcome = f"error (pytest exit {code})"
+    return {"name": mutant.name, "outcome": outcome, "wall_s": wall,
+            "killed_by": failed[0] if failed else "", "tail": out[-2000:]}
+
+
+def table(results: list[dict]) -> str:
+    rows = ["| mutant | file | change | why it is wrong | result | killed by | wall s |",
+            "|---|---|---|---|---|---|---|"]
+    by_name = {m.name: m for m in MUTANTS}
+    for r in results:
+        m = by_name[r["name"]]
+        files = ", ".join(sorted({e.file for e in m.edits}))
+        killer = r["killed_by"].replace("|", "\\|") or m.equivalent or ""
+        rows.append(f"| `{m.name}` | {files} | {m.change} | {m.why} | {r['outcome']} | {killer} "
+                    f"| {r['wall_s']:.0f} |")
+    return "\n".join(rows) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("names", nargs="*", help="mutants to run (default: all)")
+    parser.add_argument("--list", action="store_true", help="list the mutants and exit")
+    parser.add_argument("--check", action="store_true",
+                        help="only check that every edit applies exactly once")
+    parser.add_argument("--table", type=Path, help="also write the result table (Markdown) here")
+    parser.add_argument("--timeout-s", type=float, default=900.0, help="per mutant")
+    args = parser.parse_args(argv)
+    known = {m.name for m in MUTANTS}
+    unknown = [n for n in args.names if n not in known]
+    if unknown:
+        print(f"unknown mutant(s): {', '.join(unknown)}; --list shows them", file=sys.stderr)
+        return 2
+    chosen = [m for m in MUTANTS if not args.names or m.name in args.names]
+    if args.list:
+        for m in chosen:
+            print(f"{m.name:28s} {m.change}")
+        return 0
+    with tempfile.TemporaryDirectory(prefix="bilateral-mutant-check-") as tmp:
+        for m in chosen:                        # fail loudly before spending any time
+            apply(m, copy_package(Path(tmp) / m.name))
+    if args.check:
+        print(f"all {len(chosen)} mutants apply")
+        return 0
+    results = []
+    total = time.monotonic()
+    for m in chosen:
+        r = run_one(m, sys.executable, args.timeout_s)
+        results.append(r)
+        print(f"{r['outcome']:9s} {r['wall_s']:6.0f} s  {m.name:28s} {r['killed_by']}", flush=True)
+        if r["outcome"].startswith(("error", "timeout")):
+            print(r["tail"], flush=True)
+    survivors = [r["name"] for r in results if r["outcome"] == "survived"]
+    unexplained = [n for n in survivors if not next(m for m in MUTANTS if m.name == n).equivalent]
+    print(f"{len(results)} mutants, {sum(r['outcome'] == 'killed' for r in results)} killed, "
+          f"{len(survivors)} survived ({len(unexplained)} unexplained), "
+          f"{time.monotonic() - total:.0f} s")
+    if args.table:
+        args.table.write_text(table(results))
+    return 1 if unexplained or any(r["outcome"].startswith(("error", "timeout")) for r in results) else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
