@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import linear_models as lm
 from conftest import FREE_OFFSET, FRICTIONLESS
 
 import bilateral as bl
@@ -34,14 +35,29 @@ def test_pseudo_derivative_velocity_slows_the_decay(base):
     """With the 200 rad/s pseudo-derivative the envelope of eps decays at about 0.75 K_x.
 
     Reported in the docs; the lag of the velocity filter costs decay rate and
-    adds an oscillation, it does not destabilise.
+    adds an oscillation, it does not destabilise. The rate expected is that of the
+    linear replica of the loop (``tests/linear_models.py``: Tustin velocity, DOB with
+    its one-sample current, true masses, sub-stepped physics), measured over the
+    same band: 30.1 rad/s. 5 %: the encoder's 1 µm count is 1/50 of the band's
+    lower end (C2 * 1 µm against 2e-3), which the replica leaves out.
     """
     sc = base.with_changes({**FREE_OFFSET, "estimators.velocity_source": "pseudo_derivative"})
     traj = bl.simulate(sc)
     rate = decay_rate(traj.t, _eps(traj, sc), 2e-3, 0.03, window_s=0.02)
     exact = bl.simulate(sc.with_changes({"estimators.velocity_source": "exact"}))
     rate_exact = decay_rate(exact.t, _eps(exact, sc), 2e-3, 0.03, window_s=0.02)
-    assert 0.5 * 40.0 < rate < rate_exact
+    A = lm.bilateral_sample_map(sc)
+    z = np.zeros(A.shape[0])
+    z[lm.N_DEV + lm.X] = z[lm.N_DEV + lm.XP] = sc.slave.initial_position_m   # at rest, encoder read
+    eps = np.empty(len(traj.t))
+    c = sc.controller
+    for k in range(len(eps)):
+        eps[k] = (c.velocity_weight_s * (z[lm.V] - z[lm.N_DEV + lm.V])
+                  + c.position_weight * (z[lm.X] - z[lm.N_DEV + lm.X]))
+        z = A @ z
+    predicted = decay_rate(traj.t, eps, 2e-3, 0.03, window_s=0.02)
+    assert rate == pytest.approx(predicted, rel=0.05)
+    assert rate < rate_exact
 
 
 def test_table_2_1_gains():
@@ -106,14 +122,20 @@ def test_position_scaling_alpha_scales_the_slave_motion(base):
     assert traj["x_m"][0, settled] == pytest.approx(2.0 * traj["x_s"][0, settled], abs=5e-6)
 
 
-def test_common_mode_follows_e4_not_printed_eq_19(base):
+@pytest.mark.parametrize("force_gain", [0.5, 2.0])
+def test_common_mode_follows_e4_not_printed_eq_19(base, force_gain):
     """E4: with a DOB, F_m + F_s = -(M_n/K_f) x_com''.
 
-    The printed F = M_n x'' (eqs 19-20) has the wrong sign.
+    The printed F = M_n x'' (eqs 19-20) has the wrong sign. The slope of the
+    force sum against x_com'' is checked, with K_f != 1 so that a missing or
+    doubled 1/K_f shows (a factor 2 or 4 here). 2 %: the RFOB's lag at 2 Hz
+    (ω/g = 0.013 rad) and the central-difference acceleration change the slope by
+    well under 0.1 %; the start of the sine adds the rest (0.6 % measured).
     """
     sc = base.with_changes({**FRICTIONLESS, "environment.enabled": False, "sim.duration_s": 3.0,
                             "estimators.velocity_source": "exact", "operator.intent": "sine",
-                            "operator.amplitude_m": 0.005, "operator.frequency_hz": 2.0})
+                            "operator.amplitude_m": 0.005, "operator.frequency_hz": 2.0,
+                            "controller.force_gain": force_gain})
     traj = bl.simulate(sc)
     v_com = traj["v_m"][0] + traj["v_s"][0]
     a_com = np.gradient(v_com, traj.t)
@@ -122,17 +144,27 @@ def test_common_mode_follows_e4_not_printed_eq_19(base):
     predicted = -(mn / kf) * a_com
     moving = np.abs(predicted) > 0.05
     assert moving.sum() > 200
-    corr = np.corrcoef(force_sum[moving], predicted[moving])[0, 1]
-    assert corr > 0.95
+    slope = np.polyfit(a_com[moving], force_sum[moving], 1)[0]
+    assert slope == pytest.approx(-mn / kf, rel=0.02)
     # the printed form (F = +M_n x'') would be anti-correlated
     assert np.corrcoef(force_sum[moving], mn * a_com[moving])[0, 1] < -0.9
 
 
-def test_force_gain_margin_matches_the_preset_rationale(base):
+def test_force_gain_margin_is_the_linear_loops(base):
+    """The preset rationale's force-gain margin, from the linear replica of the loop.
+
+    ``linear_models.critical_force_gain``: the K_f at which the one-sample map of the
+    loop (hand, both devices, velocity filters, DOBs, RFOBs) leaves the unit circle,
+    3.18 for the preset. The simulator, with its drive limits lifted, must be stable 5 %
+    below it and diverge 10 % above it (friction and quantisation shift the boundary
+    a little), and the preset's K_f = 1 must keep the gain margin of 3 it claims.
+    """
+    critical = lm.critical_force_gain(base)
+    assert critical > 3.0 * base.controller.force_gain
     lifted = {"master.max_force_n": 1e6, "slave.max_force_n": 1e6}
-    bl.simulate(base.with_changes({**lifted, "controller.force_gain": 3.0}))
+    bl.simulate(base.with_changes({**lifted, "controller.force_gain": 0.95 * critical}))
     with pytest.raises(bl.SimulationUnstable):
-        bl.simulate(base.with_changes({**lifted, "controller.force_gain": 3.5}))
+        bl.simulate(base.with_changes({**lifted, "controller.force_gain": 1.10 * critical}))
 
 
 def test_default_scenario_tracks_and_reflects(base):

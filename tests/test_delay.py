@@ -91,10 +91,15 @@ def test_fifo_only_lengthens_delays_and_is_the_running_maximum(params, seed):
     assert np.array_equal(np.isfinite(fifo.delay_s), np.isfinite(reorder.delay_s))
     ok = np.isfinite(reorder.delay_s)
     assert np.all(fifo.delay_s[ok] >= reorder.delay_s[ok] - 1e-12)
-    # without duplicates FIFO arrival = running max of the reorder arrivals
-    if not np.isfinite(reorder.duplicate_delay_s).any():
-        a = reorder.arrival_s()[ok]
-        assert np.allclose(fifo.arrival_s()[ok], np.maximum.accumulate(a), rtol=0, atol=1e-12)
+    # without duplicates FIFO arrival = running max of the reorder arrivals; checked on
+    # every example, with the duplicates switched off (the draw above may have none)
+    single = params.replace(duplicate_probability=0.0)
+    reorder = packet_schedule(single.replace(delivery="reorder"), 1500, 1e-3, seed)
+    fifo = packet_schedule(single.replace(delivery="order_preserving"), 1500, 1e-3, seed)
+    assert not np.isfinite(reorder.duplicate_delay_s).any()
+    ok = np.isfinite(reorder.delay_s)
+    a = reorder.arrival_s()[ok]
+    assert np.allclose(fifo.arrival_s()[ok], np.maximum.accumulate(a), rtol=0, atol=1e-12)
 
 
 @FAST

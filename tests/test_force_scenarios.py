@@ -13,8 +13,17 @@ import numpy as np
 import pytest
 
 import bilateral as bl
+from bilateral.analysis.contact import contact_residual_estimate
 from bilateral.analysis.network_metrics import network_metrics
 from bilateral.cli import main
+
+
+def intended_presses(sc) -> int:
+    """How many times the hand's intended (waypoint) motion goes past the wall."""
+    t = np.arange(0.0, sc.sim.duration_s, sc.sim.period_s)
+    x = np.interp(t, sc.operator.waypoint_times_s, sc.operator.waypoint_positions_m)
+    past = x > sc.environment.position_m
+    return int(past[0]) + int(np.sum(past[1:] & ~past[:-1]))
 
 
 def run(name: str, changes: dict | None = None):
@@ -32,7 +41,9 @@ def contact_runs():
 def test_compensation_keeps_the_slave_an_order_of_magnitude_closer_to_its_ideal_path(contact_runs):
     # Figs 3.8-3.9: deviation from the virtual (environment-free) slave while in contact
     off, on = contact_runs
-    assert off["contact_count"] == on["contact_count"] == 3
+    presses = intended_presses(bl.load_scenario("delay-contact"))
+    assert presses == 3                                           # the preset's three presses
+    assert off["contact_count"] == on["contact_count"] == presses
     assert off["contact_deviation_rms_m"] > 10e-6                 # tens of microns without it
     assert on["contact_deviation_rms_m"] <= 0.1 * off["contact_deviation_rms_m"]
     for j in (1, 2, 3):                                           # every press improves
@@ -46,7 +57,14 @@ def test_uncompensated_contact_deviation_grows_with_the_speed_of_the_press(conta
     devs = [off[f"contact_deviation_rms_{j}_m"] for j in (1, 2, 3)]
     assert speeds[0] < speeds[1] < speeds[2]
     assert devs[0] < devs[1] < devs[2]
-    assert off["dob_residual_rms_n"] > 0
+    # eq 69: against a spring the residual tends to K_e v / g (times g T / (1 - a) for the
+    # discrete DOB) for a press at speed v; over the contacts, holding phases included, its
+    # RMS lies below that of the fastest press and above the slowest press's share of it
+    sc = bl.load_scenario("delay-contact")
+    g, period = sc.estimators.dob_cutoff_rad_s, sc.sim.period_s
+    discrete = g * period / (1 - np.exp(-g * period))
+    steady = contact_residual_estimate(sc.environment.stiffness_n_per_m, np.array(speeds), g) * discrete
+    assert steady[0] / len(speeds) < off["dob_residual_rms_n"] < steady[-1]
 
 
 def test_compensation_with_the_thesis_gains_helps_less_at_the_same_lag(contact_runs):

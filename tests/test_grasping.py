@@ -16,6 +16,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+import linear_models as lm
+
 import bilateral as bl
 from bilateral.analysis import decay_rate
 from bilateral.analysis.grasp_metrics import grasp_scenario_metrics
@@ -228,16 +230,25 @@ def test_pseudo_derivative_velocity_slows_both_decays(step):
         assert 0.5 * 40.0 < rate < exact_rate
 
 
-def test_gain_margins_match_the_preset_rationale(sine):
-    sc = sine.with_changes({**LIFTED, "sim.duration_s": 2.0})
-    bl.simulate(sc.with_changes({"controller.force_decay_rate_rad_s": 150.0}))
+FORCE_GAIN = ("controller.force_decay_rate_rad_s",)
+POSITION_GAINS = ("controller.position_decay_rate_rad_s", "controller.position_weight_rad_s")
+
+
+@pytest.mark.parametrize("keys", [FORCE_GAIN, POSITION_GAINS], ids=["force", "position"])
+def test_gain_margins_match_the_preset_rationale(sine, keys):
+    # the margins the preset's rationale quotes (about 4 on K_f, 1.5-2 on K_x = C), from the
+    # linear replica of the loop in contact (tests/linear_models.py: Table 2.2 from its
+    # equations, velocity filters, DOBs, sub-stepped physics; 169 and 65.7 rad/s). The
+    # simulator of the same linear plant (no friction, ideal encoder, no drive limit) must
+    # be stable 10 % below the critical gain and diverge within 2 s 10 % above it (closer
+    # to the boundary the growth is too slow to reach the runaway limit in 2 s). Friction
+    # damps: with it the preset measured 150 / 200 and 60 / 80.
+    critical = lm.critical_gain(lm.grasp_sample_map, sine, keys, 10.0, 2000.0)
+    assert critical > 1.5 * getattr(sine.controller, keys[0].split(".")[1])
+    sc = sine.with_changes({**LIFTED, **FRICTIONLESS, "encoder.resolution_m": 0.0, "sim.duration_s": 2.0})
+    bl.simulate(sc.with_changes({key: 0.9 * critical for key in keys}))
     with pytest.raises(bl.SimulationUnstable):
-        bl.simulate(sc.with_changes({"controller.force_decay_rate_rad_s": 200.0}))
-    bl.simulate(sc.with_changes({"controller.position_decay_rate_rad_s": 60.0,
-                                 "controller.position_weight_rad_s": 60.0}))
-    with pytest.raises(bl.SimulationUnstable):
-        bl.simulate(sc.with_changes({"controller.position_decay_rate_rad_s": 80.0,
-                                     "controller.position_weight_rad_s": 80.0}))
+        bl.simulate(sc.with_changes({key: 1.1 * critical for key in keys}))
 
 
 # ----------------------------------------------------------------- presets
@@ -362,9 +373,28 @@ def test_sections_of_the_bilateral_world_are_refused(step):
     assert info.value.key == "environment" and "object" in info.value.allowed
 
 
-def test_stiff_object_is_accepted_with_more_substeps(step):
-    sc = step.with_changes({"object.stiffness_n_per_m": 5e6, "sim.substeps": 100})
-    assert sc.object.stiffness_n_per_m == 5e6
+def test_stiff_object_needs_the_substeps_its_frequency_asks_for_and_then_squeezes(step):
+    # symplectic Euler on the relative motion (reduced mass m_red) needs dt sqrt(K_o/m_red)
+    # <= 0.2: for 5 MN/m that is n >= T / (0.2 sqrt(m_red / K_o)) sub-steps per sample
+    k_o = 5e6
+    m_red = step.master.mass_kg * step.slave.mass_kg / (step.master.mass_kg + step.slave.mass_kg)
+    n_min = math.ceil(step.sim.period_s / (0.2 * math.sqrt(m_red / k_o)))
+    with pytest.raises(bl.ConfigError) as info:
+        step.with_changes({"object.stiffness_n_per_m": k_o, "sim.substeps": n_min - 1})
+    assert info.value.key == "object.stiffness_n_per_m" and "sim.substeps" in str(info.value)
+    sc = step.with_changes({"object.stiffness_n_per_m": k_o, "sim.substeps": n_min,
+                            "sim.duration_s": 0.6})
+    traj = bl.simulate(sc)
+    # and the run integrates it. The force loop does not track against so stiff an object:
+    # both drives end at their current limit, and the object then carries exactly what a
+    # saturated drive makes, K i_max, less at most the static friction (a bounded balance
+    # that a blown-up integration would not reach)
+    late = traj.t > 0.5
+    i_max = sc.master.max_force_n / sc.estimators.nominal_force_constant_n_per_a
+    assert np.all(np.abs(traj["i_m"][0, late]) == pytest.approx(i_max))
+    drive = sc.master.force_constant_n_per_a * i_max
+    f_obj = traj["f_obj"][0, late]
+    assert np.all((f_obj <= drive) & (f_obj >= drive - sc.master.static_n))
 
 
 def test_batch_of_b_equals_b_single_runs_bit_for_bit(sine):

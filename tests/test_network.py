@@ -249,7 +249,9 @@ def test_hand_mode_master_is_unpowered_and_moved_by_the_hand():
     tr = bl.simulate(sc)
     assert np.all(tr["i_m"][0] == 0.0)
     assert np.abs(tr["x_m"][0]).max() > 0.5e-3
-    assert np.abs(tr["f_op"][0]).max() > 0.0
+    # with no current the master can only leave rest if the hand's push exceeds its
+    # stiction (Karnopp): the true hand force must have reached the static level
+    assert np.abs(tr["f_op"][0]).max() > sc.master.static_n
 
 
 def test_batch_equals_single_runs_bit_for_bit():

@@ -109,8 +109,9 @@ def test_loopback_500_ms_delay_slave_tracks_and_log_is_complete(tmp_path):
     # the slave's data is 500-520 ms old (plus scheduling lateness on a loaded machine)
     assert 0.5 - 1e-3 <= np.median(age[used]) <= 0.52 + 5e-3
     # the slave tracks: it settles where the structure says, x_s / x_m = K_Pc / (K_Pc + K_P)
-    # = 0.975, up to the slow mismatch mode (3.2 rad/s) that is still decaying 1 s after the
-    # step reached the slave (e^-3.2 = 4 % of the transient left)
+    # = 0.975. The band must exclude 1, the ratio of a loop without the convergence term
+    # K_P: half the distance to it. (The simulation of the same run settles within 1e-4 of
+    # 0.975; a static equilibrium does not depend on which ticks ran late.)
     sc = bilateral.load_scenario("delay-step").with_changes({"sim.duration_s": 2.0})
     # the run proper: the shutdown ramp after 2 s (master unpowered, slave holding) is not
     # part of the scenario
@@ -118,7 +119,8 @@ def test_loopback_500_ms_delay_slave_tracks_and_log_is_complete(tmp_path):
     traj = bilateral.Trajectory(traj.t[run], {k: v[:, run] for k, v in traj.signals.items()},
                                 traj.scenario_toml)
     got = sc.spec.entry("metrics")(traj, [sc])
-    assert abs(got["static_position_ratio"][0] - sc.controller.static_position_ratio()) < 0.04
+    design = sc.controller.static_position_ratio()
+    assert abs(got["static_position_ratio"][0] - design) < 0.5 * (1.0 - design)
     # and, where neither process skipped a tick, the processes reproduce the simulation of
     # the same scenario (same kernels, same delay schedule) up to packets used a tick late by
     # a late wake-up: each tick of difference shifts the slave by at most v_max T. (A skipped

@@ -214,3 +214,20 @@ def test_disabled_compensation_applies_nothing_but_tracks_sigma():
 def test_bad_parameters_name_the_field(field, value):
     with pytest.raises(ConfigError, match=field):
         ModelFollowingParams(**{field: value})
+
+
+@pytest.mark.parametrize("acceleration", [3.0, -0.7])
+def test_virtual_plant_is_the_exact_zoh_nominal_plant_under_acceleration(acceleration):
+    # issue 15 item 4: driven with a constant a from rest, the ZOH double integrator gives
+    # x_v[k] = a (kT)^2 / 2 and v_v[k] = a k T exactly (dropping the T^2/2 a term of the
+    # update would give a T^2 k (k - 1) / 2, off by 1/k)
+    mf = ModelFollowing(ModelFollowingParams(error_velocity="exact"), EstimatorParams(), T, 0.0)
+    n = 40
+    x_v, v_v = np.zeros(n), np.zeros(n)
+    for k in range(n):
+        mf.update(0.0, 0.0)
+        x_v[k], v_v[k] = mf.virtual_state
+        mf.commit(acceleration, 0.0)
+    k = np.arange(n)
+    np.testing.assert_allclose(x_v, acceleration * (k * T) ** 2 / 2, rtol=1e-12, atol=1e-18)
+    np.testing.assert_allclose(v_v, acceleration * k * T, rtol=1e-12, atol=1e-18)

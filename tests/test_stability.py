@@ -88,16 +88,18 @@ def test_thesis_model_needs_b_and_cannot_explain_half_a_second():
     assert stab.lmi_delay_independent(a1, a2)["feasible"] is False
 
 
-@pytest.mark.parametrize("kpc,kdc", [(2.0, 0.1), (10.0, 0.5), (980.0, 2.1), (300.0, 20.0)])
-def test_lmi_feasible_implies_delay_independent(kpc, kdc):
-    # E16: eq 68 is a delay-independent Lyapunov-Krasovskii test, sufficient only
+@pytest.mark.parametrize("kpc,kdc,certified", [(2.0, 0.1, True), (10.0, 0.5, True), (980.0, 2.1, False),
+                                               (300.0, 20.0, False)])
+def test_lmi_feasible_implies_delay_independent(kpc, kdc, certified):
+    # E16: eq 68 is a delay-independent Lyapunov-Krasovskii test, sufficient only. Each
+    # case asserts both sides: small K_Pc (A2 small against A1) has a certificate and an
+    # infinite margin; the large gains have a finite exact margin, so no certificate may exist
     a1, a2 = stab.thesis_matrices(kpc, kdc, 25.0, 8.0, 20.0)
     feasible = stab.lmi_delay_independent(a1, a2)["feasible"]
     p0, p1 = stab.thesis_quasipolynomial(kpc, kdc, 25.0, 8.0, 20.0)
-    if feasible:
-        assert math.isinf(dm.delay_margin(p0, p1))
-    if kpc == 2.0:
-        assert feasible is True   # A2 tiny against A1: a certificate exists
+    margin = dm.delay_margin(p0, p1)
+    assert feasible is certified
+    assert math.isinf(margin) is certified
 
 
 def test_built_loop_with_thesis_gains_is_delay_independent():
