@@ -62,7 +62,8 @@ def bilateral_sample_map(sc) -> np.ndarray:
         a_dif = k1 * (z[M + X] - z[S + X]) + k2 * (vm - vs)
         a_com = k3 * (fm + fs)
         currents = []
-        for o, acc, vh, tau, f in ((M, (a_com + a_dif) / 2, vm, taum, fm), (S, (a_com - a_dif) / 2, vs, taus, fs)):
+        sides = ((M, (a_com + a_dif) / 2, vm, taum, fm), (S, (a_com - a_dif) / 2, vs, taus, fs))
+        for o, acc, vh, tau, f in sides:
             i = (mn * acc + tau) / kn
             z[o + XP], z[o + VH], z[o + TAU], z[o + F], z[o + IP] = z[o + X], vh, tau, f, i
             currents.append(i)
@@ -110,14 +111,16 @@ def grasp_sample_map(sc) -> np.ndarray:
         a_com = -k1 * (vm + vs) - k2 * (z[M + X] + z[S + X])
         a_dif = -k5 * (vm - vs) - k6 * (z[M + X] - z[S + X])
         currents = []
-        for o, acc, vh, tau, f in ((M, (a_com + a_dif) / 2, vm, taum, fm), (S, (a_com - a_dif) / 2, vs, taus, fs)):
+        sides = ((M, (a_com + a_dif) / 2, vm, taum, fm), (S, (a_com - a_dif) / 2, vs, taus, fs))
+        for o, acc, vh, tau, f in sides:
             i = (mn * acc + tau) / kn
             z[o + XP], z[o + VH], z[o + TAU], z[o + F], z[o + IP] = z[o + X], vh, tau, f, i
             currents.append(i)
         for _ in range(n_sub):
             f_obj = (obj.stiffness_n_per_m * (z[M + X] - z[S + X])
                      + obj.damping_n_s_per_m * (z[M + V] - z[S + V]))
-            for o, motor, i, push in ((M, sc.master, currents[0], -f_obj), (S, sc.slave, currents[1], f_obj)):
+            for o, motor, i, push in ((M, sc.master, currents[0], -f_obj),
+                                      (S, sc.slave, currents[1], f_obj)):
                 v = z[o + V]
                 drive = motor.force_constant_n_per_a * i - motor.viscous_n_s_per_m * v + push
                 v = v + drive / motor.mass_kg * dt
@@ -129,7 +132,7 @@ def grasp_sample_map(sc) -> np.ndarray:
 
 
 def critical_gain(sample_map, sc, keys, lo: float, hi: float, rel: float = 1e-3) -> float:
-    """The smallest value of the parameters ``keys`` (set together) at which ``sample_map`` leaves the unit circle.
+    """The smallest value of ``keys`` (set together) at which ``sample_map`` leaves the unit circle.
 
     Bisection between ``lo`` (must be stable) and ``hi`` (must not be).
     """

@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
+import linear_models as lm
 import numpy as np
 import pytest
-import linear_models as lm
 from conftest import FREE_OFFSET, FRICTIONLESS
 
 import bilateral as bl

@@ -140,9 +140,19 @@ def test_a_batch_with_every_block_on_is_bit_for_bit_the_single_runs():
 def test_the_e17_recursion_at_full_speed_limit_cycles_through_the_slave_dob(contact_runs):
     # T_c = T: a 1/T velocity loop through the DOB-compensated slave (velocity filter below the
     # DOB cut-off): the slave rattles at its current limit and ends far from its ideal path
+    # DOB-compensated slave (smc.py: a resonance near sqrt(g g_v) that the 1/T loop
+    # destabilises). Linearly unstable, it cannot settle: once the current first reaches its
+    # limit, it returns there within every 50 ms (a sustained limit cycle, not a transient),
+    # to the end of the run; with T_c = 5 ms the current never reaches it
     off, on = contact_runs
-    _, _, fast = run("delay-contact-smc", {"compensation.equivalent_control_time_s": 0.001})
-    assert fast["saturation_fraction_slave"] > 0.1 > on["saturation_fraction_slave"]
+    sc, traj, fast = run("delay-contact-smc", {"compensation.equivalent_control_time_s": 0.001})
+    i_max = sc.slave.max_force_n / sc.estimators.nominal_force_constant_n_per_a
+    at_limit = np.abs(traj["i_s"][0]) >= i_max * (1 - 1e-12)
+    assert at_limit.any() and on["saturation_fraction_slave"] == 0.0
+    window = int(round(0.05 / sc.sim.period_s))
+    onset = int(np.argmax(at_limit))
+    assert all(at_limit[k:k + window].any() for k in range(onset, len(at_limit) - window, window))
+    assert fast["saturation_fraction_slave"] == pytest.approx(at_limit.mean())
     assert fast["contact_deviation_rms_m"] > off["contact_deviation_rms_m"]
 
 

@@ -11,12 +11,11 @@ from __future__ import annotations
 import json
 import math
 
+import linear_models as lm
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-import linear_models as lm
 
 import bilateral as bl
 from bilateral.analysis import decay_rate

@@ -194,7 +194,19 @@ def test_compensation_reduces_the_contact_deviation_and_more_with_a_stiffer_erro
     stiff = ModelFollowingParams(position_weight_1_per_s=10.0, decay_rate_1_per_s=50.0,
                                  equivalent_control_time_s=0.005)      # the presets' gains
     uncompensated = contact_deviation(thesis, False)
-    assert uncompensated > 5e-6                                      # microns at 6 mm/s
+    # eq 69 without compensation: the DOB leaves δτ ≈ K_e v / g while pressing at speed v,
+    # an acceleration δτ/M_n that the slave's PD loop turns into Δx = H(jω) δτ/M_n,
+    # H = 1/(b K_P - ω² + j ω b K_D), at the 1 Hz of the press: 32 µm RMS over the contact.
+    # Within a factor 2: the contact is a half-wave, not one sine, and the mass mismatch adds
+    t, x, _ = run_contact(False, 1.0, params=thesis)
+    w = 2 * math.pi * 1.0
+    v = 0.004 * w * np.sin(w * t) / 2
+    h = 1 / abs(500.0 - w * w + 160.0j * w)
+    est = EstimatorParams()
+    residual = 2000.0 * v / est.dob_cutoff_rad_s / est.nominal_mass_kg * h
+    contact = (x > 0.0) & (t > 0.5)
+    predicted = np.sqrt(np.mean(residual[contact] ** 2))
+    assert 0.5 * predicted < uncompensated < 2.0 * predicted
     ratio_thesis = uncompensated / contact_deviation(thesis, True)
     ratio_stiff = uncompensated / contact_deviation(stiff, True)
     assert ratio_thesis > 1.5

@@ -37,8 +37,8 @@ def _d_raw(traj, sc, side):
 
 def _known_friction(sc, v):
     est = sc.estimators
-    return (est.known_viscous_n_s_per_m * v + est.known_coulomb_n * np.clip(v / est.coulomb_velocity_m_s, -1, 1)
-            + est.known_gravity_n)
+    coulomb = est.known_coulomb_n * np.clip(v / est.coulomb_velocity_m_s, -1, 1)
+    return est.known_viscous_n_s_per_m * v + coulomb + est.known_gravity_n
 
 
 def _replay(pole, first, u):

@@ -73,7 +73,8 @@ def run_one(mutant: Mutant, python: str, timeout_s: float) -> dict:
         env["PYTHONPATH"] = str(src)
         env["NUMBA_CACHE_DIR"] = str(tmp / "numba-cache")
         env["MPLBACKEND"] = "Agg"
-        cmd = [python, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", "--no-header", "-rf", *mutant.tests]
+        cmd = [python, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", "--no-header", "-rf",
+               *mutant.tests]
         start = time.monotonic()
         try:
             proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True,
