@@ -129,7 +129,7 @@ def test_free_contact_observers_replay_with_friction(free_contact):
     _check_observers(traj, sc, "s")
 
 
-def test_operator_feels_only_the_nominal_inertia_in_free_motion_not_the_friction(free_contact):
+def test_operator_feels_only_the_nominal_inertia_in_free_motion(free_contact):
     """Item 2: transparency judged on the true hand force ``f_op``.
 
     With the DOBs and the common-mode law, ``F_m + F_s = -(M_n/K_f) (x_m'' + x_s'')`` (E4);

@@ -37,6 +37,9 @@ def _m(name, edits, change, why, tests, equivalent=""):
 
 T = "tests/"
 WORLD = (T + "test_transparency.py", T + "test_engine.py", T + "test_bilateral.py")
+# transparency judged on the true forces f_op, f_env (issue 15, item 2)
+FELT = (T + "test_transparency.py::test_operator_feels_only_the_nominal_inertia_in_free_motion",
+        T + "test_transparency.py::test_operator_feels_the_wall_in_contact")
 
 MUTANTS: tuple[Mutant, ...] = (
     # -- the sixteen of the first run (issue 15) ---------------------------------------------
@@ -65,7 +68,7 @@ MUTANTS: tuple[Mutant, ...] = (
        Edit("bilateral/devices.py", "known + P[p0 + P_KNOWN_GRAVITY, b])", "P[p0 + P_KNOWN_GRAVITY, b])"),
        "RFOB without the known-friction term",
        "eq 15 removes B v + F_c sgn v; without it friction is reflected to the operator",
-       (T + "test_transparency.py", T + "test_bilateral.py")),
+       (*FELT, T + "test_transparency.py", T + "test_bilateral.py")),
     _m("filter-pole",
        Edit("bilateral/filters.py", "return math.exp(-cutoff_rad_s * period_s)",
             "return math.exp(-0.5 * cutoff_rad_s * period_s)"),
@@ -161,7 +164,7 @@ MUTANTS: tuple[Mutant, ...] = (
             "return x, v, f_spring + p[oper_p0 + O_MASS, b] * acc"),
        "true hand force `f_op` with the hand's inertia of the wrong sign",
        "the recorded true operator force is wrong whenever the hand accelerates",
-       (T + "test_transparency.py", T + "test_bilateral.py")),
+       (*FELT, T + "test_transparency.py", T + "test_bilateral.py")),
     _m("force-gain-ignored",
        Edit("bilateral/controllers/bilateral.py", "-self.force_gain / nominal_mass_kg",
             "-1.0 / nominal_mass_kg"),
@@ -173,7 +176,7 @@ MUTANTS: tuple[Mutant, ...] = (
             "return -viscous * velocity + coulomb"),
        "known viscous friction added instead of removed",
        "the RFOB reflects twice the viscous friction",
-       (T + "test_transparency.py", T + "test_observers.py")),
+       (*FELT, T + "test_transparency.py", T + "test_observers.py")),
     _m("tustin-gain",
        Edit("bilateral/filters.py", "2.0 * cutoff_rad_s / (2.0 + gT)",
             "2.0 * cutoff_rad_s / (2.0 + 2.0 * gT)"),
