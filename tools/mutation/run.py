@@ -1,7 +1,8 @@
 """Mutation harness: apply one physically meaningful change at a time and run the tests that should catch it.
 
 Each mutant (``mutants.py``) is applied to a fresh copy of ``src/`` in a temporary
-directory (the working tree is never touched), then the mutant's test files run
+directory (the working tree is never touched), then the mutant's test files (from a snapshot
+of tests/ taken when the run starts) run
 against that copy (``PYTHONPATH`` points at it) with a fresh ``NUMBA_CACHE_DIR``:
 numba's cache is keyed on the file that holds a compiled loop, not on the files it
 inlines, so a cache shared between mutants would test old compiled code.
@@ -56,6 +57,11 @@ def apply(mutant: Mutant, src: Path) -> None:
         path.write_text(text.replace(edit.original, edit.replacement))
 
 
+# what a test run needs besides the package: a snapshot, so that editing the working tree
+# while a long run is under way cannot change what the later mutants are run against
+SNAPSHOT = ("tests", "examples", "pyproject.toml")
+
+
 def copy_package(tmp: Path) -> Path:
     """A copy of ``src/`` under ``tmp`` without compiled caches."""
     dest = tmp / "src"
@@ -63,7 +69,18 @@ def copy_package(tmp: Path) -> Path:
     return dest
 
 
-def run_one(mutant: Mutant, python: str, timeout_s: float) -> dict:
+def snapshot_tests(dest: Path) -> Path:
+    """Copy the tests, examples and pytest configuration to ``dest`` (the root the mutants run in)."""
+    for name in SNAPSHOT:
+        src = ROOT / name
+        if src.is_dir():
+            shutil.copytree(src, dest / name, ignore=shutil.ignore_patterns("__pycache__"))
+        else:
+            shutil.copy2(src, dest / name)
+    return dest
+
+
+def run_one(mutant: Mutant, python: str, timeout_s: float, tests_root: Path) -> dict:
     """Apply ``mutant`` to a temporary copy and run its tests; the outcome and wall time."""
     with tempfile.TemporaryDirectory(prefix="bilateral-mutant-") as tmp_name:
         tmp = Path(tmp_name)
@@ -77,7 +94,7 @@ def run_one(mutant: Mutant, python: str, timeout_s: float) -> dict:
                *mutant.tests]
         start = time.monotonic()
         try:
-            proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True,
+            proc = subprocess.run(cmd, cwd=tests_root, env=env, capture_output=True, text=True,
                                   timeout=timeout_s)
             out = proc.stdout + proc.stderr
             code = proc.returncode
@@ -138,12 +155,15 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     results = []
     total = time.monotonic()
+    tests_dir = tempfile.TemporaryDirectory(prefix="bilateral-mutant-tests-")
+    tests_root = snapshot_tests(Path(tests_dir.name))
     for m in chosen:
-        r = run_one(m, sys.executable, args.timeout_s)
+        r = run_one(m, sys.executable, args.timeout_s, tests_root)
         results.append(r)
         print(f"{r['outcome']:9s} {r['wall_s']:6.0f} s  {m.name:28s} {r['killed_by']}", flush=True)
         if r["outcome"].startswith(("error", "timeout")):
             print(r["tail"], flush=True)
+    tests_dir.cleanup()
     survivors = [r["name"] for r in results if r["outcome"] == "survived"]
     unexplained = [n for n in survivors if not next(m for m in MUTANTS if m.name == n).equivalent]
     print(f"{len(results)} mutants, {sum(r['outcome'] == 'killed' for r in results)} killed, "
