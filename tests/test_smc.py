@@ -209,7 +209,20 @@ def test_compensation_reduces_the_contact_deviation_and_more_with_a_stiffer_erro
     assert 0.5 * predicted < uncompensated < 2.0 * predicted
     ratio_thesis = uncompensated / contact_deviation(thesis, True)
     ratio_stiff = uncompensated / contact_deviation(stiff, True)
-    assert ratio_thesis > 1.5
+    # with the compensation the error Δ = x_v - x obeys Δ'' = -b K_D Δ' - b K_P Δ + d - b u and
+    # b u = (σ + λ ∫σ)/(β T_c), so Δ/d = β T_c s / [β T_c s (s² + b K_D s + b K_P) + (s + λ)(α + β s)]
+    # against H without: the rejection ratio at the press's 1 Hz is 1.9 with the thesis gains,
+    # 17 with the presets'. The stiff one is measured lower (10): its 4 µm RMS deviation is a
+    # few encoder counts, which the continuous model knows nothing of: at least half of it
+    def rejection(p):
+        s = 1j * w
+        beta, t_c = p.velocity_weight, p.equivalent_control_time_s
+        with_smc = beta * t_c * s / (beta * t_c * s * (s * s + 160.0 * s + 500.0)
+                                     + (s + p.decay_rate_1_per_s) * (p.position_weight_1_per_s + beta * s))
+        return h / abs(with_smc)
+
+    assert ratio_thesis == pytest.approx(rejection(thesis), rel=0.15)
+    assert 0.5 * rejection(stiff) < ratio_stiff
     assert ratio_stiff > 2.0 * ratio_thesis
 
 
