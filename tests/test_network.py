@@ -249,9 +249,17 @@ def test_hand_mode_master_is_unpowered_and_moved_by_the_hand():
     tr = bl.simulate(sc)
     assert np.all(tr["i_m"][0] == 0.0)
     assert np.abs(tr["x_m"][0]).max() > 0.5e-3
-    # with no current the master can only leave rest if the hand's push exceeds its
-    # stiction (Karnopp): the true hand force must have reached the static level
-    assert np.abs(tr["f_op"][0]).max() > sc.master.static_n
+    # with no current the true hand force is all that moves the master: while it slides,
+    # M x'' = f_op - B v - F_c sgn v (the motor's own mass: f_op already has the hand's
+    # inertia taken out). 1 % of F_c: the central-difference acceleration of the record and
+    # the sample means of f_op leave about 0.7 mN RMS; a wrong f_op leaves tenths of a newton
+    m = sc.master
+    v = tr["v_m"][0]
+    sliding = np.abs(v) > 10 * m.stick_velocity_m_s
+    assert sliding.sum() > 300
+    newton = (tr["f_op"][0] - m.mass_kg * np.gradient(v, tr.t) - m.viscous_n_s_per_m * v
+              - m.coulomb_n * np.sign(v))
+    assert np.sqrt(np.mean(newton[sliding] ** 2)) < 0.01 * m.coulomb_n
 
 
 def test_batch_equals_single_runs_bit_for_bit():
