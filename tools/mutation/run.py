@@ -161,6 +161,8 @@ def main(argv: list[str] | None = None) -> int:
         r = run_one(m, sys.executable, args.timeout_s, tests_root)
         results.append(r)
         print(f"{r['outcome']:9s} {r['wall_s']:6.0f} s  {m.name:28s} {r['killed_by']}", flush=True)
+        if args.table:                          # after every mutant: a long run cut short keeps its rows
+            args.table.write_text(table(results))
         if r["outcome"].startswith(("error", "timeout")):
             print(r["tail"], flush=True)
     tests_dir.cleanup()
