@@ -19,11 +19,13 @@ Usage (from the repository root)::
     python tools/mutation/run.py --list
     python tools/mutation/run.py --check          # only verify that every edit applies
     python tools/mutation/run.py --table docs/mutation-table.md
+    python tools/mutation/run.py rfob-friction --tests tests/test_transparency.py::test_x
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import re
 import shutil
@@ -136,6 +138,9 @@ def main(argv: list[str] | None = None) -> int:
                         help="only check that every edit applies exactly once")
     parser.add_argument("--table", type=Path, help="also write the result table (Markdown) here")
     parser.add_argument("--timeout-s", type=float, default=900.0, help="per mutant")
+    parser.add_argument("--tests", nargs="+", metavar="NODE",
+                        help="run these tests instead of each mutant's own (e.g. to see whether "
+                             "one particular test kills it)")
     args = parser.parse_args(argv)
     known = {m.name for m in MUTANTS}
     unknown = [n for n in args.names if n not in known]
@@ -143,6 +148,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"unknown mutant(s): {', '.join(unknown)}; --list shows them", file=sys.stderr)
         return 2
     chosen = [m for m in MUTANTS if not args.names or m.name in args.names]
+    if args.tests:
+        chosen = [dataclasses.replace(m, tests=tuple(args.tests)) for m in chosen]
     if args.list:
         for m in chosen:
             print(f"{m.name:28s} {m.change}")
