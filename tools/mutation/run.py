@@ -91,6 +91,7 @@ def run_one(mutant: Mutant, python: str, timeout_s: float, tests_root: Path) -> 
         env = dict(os.environ)
         env["PYTHONPATH"] = str(src)
         env["NUMBA_CACHE_DIR"] = str(tmp / "numba-cache")
+        env["BILATERAL_CACHE_DIR"] = str(tmp / "numba-cache")   # the package's own cache root, if it has one
         env["MPLBACKEND"] = "Agg"
         cmd = [python, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", "--no-header", "-rf",
                *mutant.tests]
