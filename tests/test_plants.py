@@ -28,6 +28,7 @@ from hypothesis import strategies as st
 
 from bilateral.errors import ConfigError
 from bilateral.plants import OperatorParams, intended_motion, motor_substep, wall_force
+from bilateral.plants.motor import quantise
 
 FAST = settings(max_examples=25, deadline=None, derandomize=True, database=None)
 DT = 1e-4  # default sub-step: T = 1 ms, 10 sub-steps
@@ -327,3 +328,19 @@ def test_drive_never_moves_a_resting_motor_against_itself():
     for _ in range(2000):
         x, v, _ = step(0.25 / K, 0.0, x, v, coulomb=0.3, static=0.2)
         assert v >= 0.0 and x >= 0.0
+
+
+# --------------------------------------------------------------------------- encoder
+
+
+@FAST
+@given(x=st.floats(-0.05, 0.05), resolution=st.sampled_from([1e-6, 5e-7, 1e-5]))
+def test_encoder_reads_the_nearest_count(x, resolution):
+    # an incremental encoder with interpolation reports the nearest count: the error is at
+    # most half a count either way, and the reading is a whole number of counts (a
+    # truncating reader would be biased by half a count, with errors up to a whole one)
+    reading = quantise(x, resolution)
+    counts = reading / resolution
+    assert abs(counts - round(counts)) < 1e-6
+    assert abs(reading - x) <= 0.5 * resolution * (1 + 1e-9)
+    assert quantise(x, 0.0) == x

@@ -168,3 +168,26 @@ def test_operator_feels_the_wall_in_contact(free_contact):
     mismatch = abs(1 - sc.slave.force_constant_n_per_a / est.nominal_force_constant_n_per_a)
     bound = 2 * (sc.slave.static_n - sc.slave.coulomb_n) + mismatch * np.sqrt(np.mean(f_env[contact] ** 2))
     assert np.sqrt(np.mean((felt - f_env)[contact] ** 2)) < bound
+
+
+def test_true_hand_force_is_what_moves_the_master_with_its_drive(free_contact):
+    """Newton's law on the recorded true signals: ``M (v[k+1] - v[k])/T = K i[k] + f_op[k] - B v̄ - F_c sgn v``.
+
+    ``f_op`` is the sample mean of the hand's force on the master (its inertia taken
+    out, so ``M`` is the motor's own mass) and ``i[k]`` the current held over the
+    sample; while the master slides the only approximation is the viscous term on
+    the end-point mean ``v̄`` of the sub-step velocities, ``B |Δv|/2`` at most. A hand
+    force with its inertia of the wrong sign leaves ``2 m_h x''`` (0.13 N RMS here).
+    """
+    sc, traj = free_contact
+    m, period = sc.master, sc.sim.period_s
+    v = traj["v_m"][0]
+    v_mean = 0.5 * (v[1:] + v[:-1])
+    sliding = ((np.abs(v[1:]) > 10 * m.stick_velocity_m_s) & (np.abs(v[:-1]) > 10 * m.stick_velocity_m_s)
+               & (np.sign(v[1:]) == np.sign(v[:-1])))
+    assert sliding.sum() > 1000
+    newton = (m.mass_kg * np.diff(v) / period
+              - (m.force_constant_n_per_a * traj["i_m"][0, :-1] + traj["f_op"][0, :-1]
+                 - m.viscous_n_s_per_m * v_mean - m.coulomb_n * np.sign(v_mean)))
+    bound = 0.5 * m.viscous_n_s_per_m * np.abs(np.diff(v)[sliding]).max()
+    assert np.sqrt(np.mean(newton[sliding] ** 2)) < bound
