@@ -171,7 +171,7 @@ def test_operator_feels_the_wall_in_contact(free_contact):
 
 
 def test_true_hand_force_is_what_moves_the_master_with_its_drive(free_contact):
-    """Newton's law on the recorded true signals: ``M (v[k+1] - v[k])/T = K i[k] + f_op[k] - B v̄ - F_c sgn v``.
+    """Newton's law on the recorded signals: ``M (v[k+1] - v[k])/T = K i[k] + f_op[k] - B v̄ - F_c sgn v``.
 
     ``f_op`` is the sample mean of the hand's force on the master (its inertia taken
     out, so ``M`` is the motor's own mass) and ``i[k]`` the current held over the
