@@ -2,9 +2,11 @@
 
 ``file`` is relative to ``src/``. ``original`` must occur exactly once in its file
 (the harness refuses to run otherwise). ``tests`` are pytest node ids or files,
-relative to the repository root, the likeliest killer first (the harness stops
-at the first failure). ``equivalent`` is the argument for a mutant that no test
-can kill because it does not change the physics of anything shipped.
+relative to the repository root; pytest stops at the first failure (it runs the
+tests of one file in file order, whatever order they are named in: to see whether
+one particular test kills a mutant, use ``run.py NAME --tests NODE``).
+``equivalent`` is the argument for a mutant that no test can kill because it does
+not change the physics of anything shipped.
 """
 
 from __future__ import annotations
