@@ -13,8 +13,17 @@ import numpy as np
 import pytest
 
 import bilateral as bl
+from bilateral.analysis.contact import contact_residual_estimate
 from bilateral.analysis.network_metrics import network_metrics
 from bilateral.cli import main
+
+
+def intended_presses(sc) -> int:
+    """How many times the hand's intended (waypoint) motion goes past the wall."""
+    t = np.arange(0.0, sc.sim.duration_s, sc.sim.period_s)
+    x = np.interp(t, sc.operator.waypoint_times_s, sc.operator.waypoint_positions_m)
+    past = x > sc.environment.position_m
+    return int(past[0]) + int(np.sum(past[1:] & ~past[:-1]))
 
 
 def run(name: str, changes: dict | None = None):
@@ -32,7 +41,9 @@ def contact_runs():
 def test_compensation_keeps_the_slave_an_order_of_magnitude_closer_to_its_ideal_path(contact_runs):
     # Figs 3.8-3.9: deviation from the virtual (environment-free) slave while in contact
     off, on = contact_runs
-    assert off["contact_count"] == on["contact_count"] == 3
+    presses = intended_presses(bl.load_scenario("delay-contact"))
+    assert presses == 3                                           # the preset's three presses
+    assert off["contact_count"] == on["contact_count"] == presses
     assert off["contact_deviation_rms_m"] > 10e-6                 # tens of microns without it
     assert on["contact_deviation_rms_m"] <= 0.1 * off["contact_deviation_rms_m"]
     for j in (1, 2, 3):                                           # every press improves
@@ -46,7 +57,14 @@ def test_uncompensated_contact_deviation_grows_with_the_speed_of_the_press(conta
     devs = [off[f"contact_deviation_rms_{j}_m"] for j in (1, 2, 3)]
     assert speeds[0] < speeds[1] < speeds[2]
     assert devs[0] < devs[1] < devs[2]
-    assert off["dob_residual_rms_n"] > 0
+    # eq 69: against a spring the residual tends to K_e v / g (times g T / (1 - a) for the
+    # discrete DOB) for a press at speed v; over the contacts, holding phases included, its
+    # RMS lies below that of the fastest press and above the slowest press's share of it
+    sc = bl.load_scenario("delay-contact")
+    g, period = sc.estimators.dob_cutoff_rad_s, sc.sim.period_s
+    discrete = g * period / (1 - np.exp(-g * period))
+    steady = contact_residual_estimate(sc.environment.stiffness_n_per_m, np.array(speeds), g) * discrete
+    assert steady[0] / len(speeds) < off["dob_residual_rms_n"] < steady[-1]
 
 
 def test_compensation_with_the_thesis_gains_helps_less_at_the_same_lag(contact_runs):
@@ -122,9 +140,19 @@ def test_a_batch_with_every_block_on_is_bit_for_bit_the_single_runs():
 def test_the_e17_recursion_at_full_speed_limit_cycles_through_the_slave_dob(contact_runs):
     # T_c = T: a 1/T velocity loop through the DOB-compensated slave (velocity filter below the
     # DOB cut-off): the slave rattles at its current limit and ends far from its ideal path
+    # DOB-compensated slave (smc.py: a resonance near sqrt(g g_v) that the 1/T loop
+    # destabilises). Linearly unstable, it cannot settle: once the current first reaches its
+    # limit, it returns there within every 50 ms (a sustained limit cycle, not a transient),
+    # to the end of the run; with T_c = 5 ms the current never reaches it
     off, on = contact_runs
-    _, _, fast = run("delay-contact-smc", {"compensation.equivalent_control_time_s": 0.001})
-    assert fast["saturation_fraction_slave"] > 0.1 > on["saturation_fraction_slave"]
+    sc, traj, fast = run("delay-contact-smc", {"compensation.equivalent_control_time_s": 0.001})
+    i_max = sc.slave.max_force_n / sc.estimators.nominal_force_constant_n_per_a
+    at_limit = np.abs(traj["i_s"][0]) >= i_max * (1 - 1e-12)
+    assert at_limit.any() and on["saturation_fraction_slave"] == 0.0
+    window = int(round(0.05 / sc.sim.period_s))
+    onset = int(np.argmax(at_limit))
+    assert all(at_limit[k:k + window].any() for k in range(onset, len(at_limit) - window, window))
+    assert fast["saturation_fraction_slave"] == pytest.approx(at_limit.mean())
     assert fast["contact_deviation_rms_m"] > off["contact_deviation_rms_m"]
 
 

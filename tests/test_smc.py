@@ -194,10 +194,35 @@ def test_compensation_reduces_the_contact_deviation_and_more_with_a_stiffer_erro
     stiff = ModelFollowingParams(position_weight_1_per_s=10.0, decay_rate_1_per_s=50.0,
                                  equivalent_control_time_s=0.005)      # the presets' gains
     uncompensated = contact_deviation(thesis, False)
-    assert uncompensated > 5e-6                                      # microns at 6 mm/s
+    # eq 69 without compensation: the DOB leaves δτ ≈ K_e v / g while pressing at speed v,
+    # an acceleration δτ/M_n that the slave's PD loop turns into Δx = H(jω) δτ/M_n,
+    # H = 1/(b K_P - ω² + j ω b K_D), at the 1 Hz of the press: 32 µm RMS over the contact.
+    # Within a factor 2: the contact is a half-wave, not one sine, and the mass mismatch adds
+    t, x, _ = run_contact(False, 1.0, params=thesis)
+    w = 2 * math.pi * 1.0
+    v = 0.004 * w * np.sin(w * t) / 2
+    h = 1 / abs(500.0 - w * w + 160.0j * w)
+    est = EstimatorParams()
+    residual = 2000.0 * v / est.dob_cutoff_rad_s / est.nominal_mass_kg * h
+    contact = (x > 0.0) & (t > 0.5)
+    predicted = np.sqrt(np.mean(residual[contact] ** 2))
+    assert 0.5 * predicted < uncompensated < 2.0 * predicted
     ratio_thesis = uncompensated / contact_deviation(thesis, True)
     ratio_stiff = uncompensated / contact_deviation(stiff, True)
-    assert ratio_thesis > 1.5
+    # with the compensation the error Δ = x_v - x obeys Δ'' = -b K_D Δ' - b K_P Δ + d - b u and
+    # b u = (σ + λ ∫σ)/(β T_c), so Δ/d = β T_c s / [β T_c s (s² + b K_D s + b K_P) + (s + λ)(α + β s)]
+    # against H without: the rejection ratio at the press's 1 Hz is 1.9 with the thesis gains,
+    # 17 with the presets'. The stiff one is measured lower (10): its 4 µm RMS deviation is a
+    # few encoder counts, which the continuous model knows nothing of: at least half of it
+    def rejection(p):
+        s = 1j * w
+        beta, t_c = p.velocity_weight, p.equivalent_control_time_s
+        with_smc = beta * t_c * s / (beta * t_c * s * (s * s + 160.0 * s + 500.0)
+                                     + (s + p.decay_rate_1_per_s) * (p.position_weight_1_per_s + beta * s))
+        return h / abs(with_smc)
+
+    assert ratio_thesis == pytest.approx(rejection(thesis), rel=0.15)
+    assert 0.5 * rejection(stiff) < ratio_stiff
     assert ratio_stiff > 2.0 * ratio_thesis
 
 
@@ -214,3 +239,20 @@ def test_disabled_compensation_applies_nothing_but_tracks_sigma():
 def test_bad_parameters_name_the_field(field, value):
     with pytest.raises(ConfigError, match=field):
         ModelFollowingParams(**{field: value})
+
+
+@pytest.mark.parametrize("acceleration", [3.0, -0.7])
+def test_virtual_plant_is_the_exact_zoh_nominal_plant_under_acceleration(acceleration):
+    # issue 15 item 4: driven with a constant a from rest, the ZOH double integrator gives
+    # x_v[k] = a (kT)^2 / 2 and v_v[k] = a k T exactly (dropping the T^2/2 a term of the
+    # update would give a T^2 k (k - 1) / 2, off by 1/k)
+    mf = ModelFollowing(ModelFollowingParams(error_velocity="exact"), EstimatorParams(), T, 0.0)
+    n = 40
+    x_v, v_v = np.zeros(n), np.zeros(n)
+    for k in range(n):
+        mf.update(0.0, 0.0)
+        x_v[k], v_v[k] = mf.virtual_state
+        mf.commit(acceleration, 0.0)
+    k = np.arange(n)
+    np.testing.assert_allclose(x_v, acceleration * (k * T) ** 2 / 2, rtol=1e-12, atol=1e-18)
+    np.testing.assert_allclose(v_v, acceleration * k * T, rtol=1e-12, atol=1e-18)
