@@ -97,7 +97,10 @@ MUTANTS: tuple[Mutant, ...] = (
        "E19: K̃' = +γ x_e² K̃ diverges",
        (T + "test_force_delay.py",)),
     _m("early-channel",
-       Edit("bilateral/network/delay.py", "np.maximum(lag, 0)", "np.maximum(lag - 1, 0)"),
+       # both the schedule's arrival ticks and the simulator's compiled delivery plan
+       (Edit("bilateral/network/delay.py", "np.maximum(lag, 0)", "np.maximum(lag - 1, 0)"),
+        Edit("bilateral/network/channel.py", "ticks = int(lag) if lag > 0.0 else 0",
+             "ticks = int(lag) - 1 if lag > 1.0 else 0")),
        "every packet used one sample before it arrives",
        "the delay channel delivers from the future",
        (T + "test_delay.py", T + "test_network.py")),
@@ -154,8 +157,8 @@ MUTANTS: tuple[Mutant, ...] = (
        (T + "test_transparency.py", T + "test_force_scenarios.py", T + "test_force_delay.py")),
     _m("stiffness-pair-from-xhat",
        Edit("bilateral/sim/network_engine.py",
-            "stiffness_update(P, ADAPT_P0, S, ADAPT_S0, b, x_d, f_d, seq_m > held)",
-            "stiffness_update(P, ADAPT_P0, S, ADAPT_S0, b, S[CTRL_S0 + network_position.S_X_HAT, b], "
+            "stiffness_update(p, ADAPT_P0, s, ADAPT_S0, i, x_d, f_d, seq_m > held)",
+            "stiffness_update(p, ADAPT_P0, s, ADAPT_S0, i, s[CTRL_S0 + network_position.S_X_HAT, i], "
             "f_d, seq_m > held)"),
        "K̂ adapted from (x̂_s, F_s(t - D_m)) instead of the delayed pair",
        "E21: position and force of different instants bias K̂",

@@ -144,8 +144,16 @@ class RunEstimate:
                 f"{format_bytes(self.state_bytes + self.work_bytes)} of state and working arrays")
 
 
+# below this, a run is not checked against the *available* memory (an explicit
+# BILATERAL_MEMORY_LIMIT always applies): reading /proc/meminfo costs about 0.1 ms, 4 % of a
+# 10 s single run, for a run that any machine able to import numba can hold
+SMALL_RUN_BYTES = 64 * 2**20
+
+
 def check_memory(estimate: RunEstimate) -> None:
     """Refuse (:class:`MemoryLimitExceeded`) a run whose estimate exceeds :func:`memory_limit`."""
+    if estimate.total_bytes <= SMALL_RUN_BYTES and not os.environ.get(LIMIT_ENV, "").strip():
+        return
     limit, source = memory_limit()
     if limit is None or estimate.total_bytes <= limit:
         return

@@ -23,9 +23,15 @@ def run_in_segments(run_segment: Callable[[int, int], None], n_samples: int, rec
                     name: str = "") -> None:
     """Call ``run_segment(k0, k1)`` over ``0 <= k < n_samples`` until an element fails.
 
-    Segments are whole recording intervals of about one simulated second.
+    Segments are whole recording intervals of about one simulated second when a
+    progress bar may be shown; without one, the horizon is one segment: every call
+    of a compiled loop costs a dispatch (its arguments' types are checked again,
+    about 25 µs a call with the loops' tuple arguments, measured: a tenth of a
+    10 s single run's overhead), and the cut does not change the result.
     """
     seg = max(record_every, (int(round(1.0 / period_s)) // record_every) * record_every)
+    if not progress:
+        seg = max(seg, n_samples)
     elements = fail_code.shape[0]
 
     def describe(done: float, elapsed_s: float) -> str:
