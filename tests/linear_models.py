@@ -44,6 +44,15 @@ def bilateral_sample_map(sc) -> np.ndarray:
     Hand: a spring-damper to a fixed intent (``k_h``, ``d_h``) and its mass moving
     with the master; slave free (no wall).
     """
+    return bilateral_sample_maps(sc)[0]
+
+
+def bilateral_sample_maps(sc) -> tuple[np.ndarray, np.ndarray]:
+    """``(A, B)`` of ``z[k+1] = A z[k] + B u[k]``, ``u = (force on the master, force on the slave)``.
+
+    The forces (N, +x) are held over the sample, like the simulator's hand and wall
+    forces; otherwise as :func:`bilateral_sample_map`.
+    """
     est, ctrl, op, period = sc.estimators, sc.controller, sc.operator, sc.sim.period_s
     p, c = tustin(est.velocity_cutoff_rad_s, period)
     a_dob = math.exp(-est.dob_cutoff_rad_s * period)
@@ -55,7 +64,7 @@ def bilateral_sample_map(sc) -> np.ndarray:
     dt = period / n_sub
     M, S = 0, N_DEV
 
-    def step(z):
+    def step(z, forces=(0.0, 0.0)):
         z = z.copy()
         vm, taum, fm = _observe(sc, z, M, p, c, a_dob, a_rfob)
         vs, taus, fs = _observe(sc, z, S, p, c, a_dob, a_rfob)
@@ -68,9 +77,10 @@ def bilateral_sample_map(sc) -> np.ndarray:
             z[o + XP], z[o + VH], z[o + TAU], z[o + F], z[o + IP] = z[o + X], vh, tau, f, i
             currents.append(i)
         for _ in range(n_sub):
-            for o, motor, i, hand in ((M, sc.master, currents[0], True), (S, sc.slave, currents[1], False)):
+            for o, motor, i, hand, force in ((M, sc.master, currents[0], True, forces[0]),
+                                             (S, sc.slave, currents[1], False, forces[1])):
                 x, v = z[o + X], z[o + V]
-                drive = motor.force_constant_n_per_a * i - motor.viscous_n_s_per_m * v
+                drive = motor.force_constant_n_per_a * i - motor.viscous_n_s_per_m * v + force
                 mass = motor.mass_kg
                 if hand:
                     drive += -op.hand_stiffness_n_per_m * x - op.hand_damping_n_s_per_m * v
@@ -80,7 +90,10 @@ def bilateral_sample_map(sc) -> np.ndarray:
         return z
 
     n = 2 * N_DEV
-    return np.column_stack([step(np.eye(n)[j]) for j in range(n)])
+    zero = np.zeros(n)
+    A = np.column_stack([step(np.eye(n)[j]) for j in range(n)])
+    B = np.column_stack([step(zero, (1.0, 0.0)), step(zero, (0.0, 1.0))])
+    return A, B
 
 
 def grasp_sample_map(sc) -> np.ndarray:
@@ -104,7 +117,7 @@ def grasp_sample_map(sc) -> np.ndarray:
     dt = period / n_sub
     M, S = 0, N_DEV
 
-    def step(z):
+    def step(z, forces=(0.0, 0.0)):
         z = z.copy()
         vm, taum, fm = _observe(sc, z, M, p, c, a_dob, a_rfob)
         vs, taus, fs = _observe(sc, z, S, p, c, a_dob, a_rfob)

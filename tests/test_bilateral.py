@@ -168,9 +168,47 @@ def test_force_gain_margin_is_the_linear_loops(base):
 
 
 def test_default_scenario_tracks_and_reflects(base):
+    """Position tracking and contact of the preset, against what the physics predicts.
+
+    Tracking: the linear replica of the loop (``linear_models.bilateral_sample_maps``:
+    devices, filters, DOBs, RFOBs, Table 2.1, hand detached), driven by the *true*
+    forces the run recorded (``f_op`` on the master, ``-f_env`` on the slave), predicts
+    ``e_x = x_m - x_s`` sample by sample. What the replica leaves out is friction and
+    the encoder. The DOB rejects a constant force completely (the replica's step
+    response returns to 0), so a friction force matters only where it jumps: at most
+    ``F_s + F_c`` at a breakaway or reversal, on both devices at once, each moving
+    ``e_x`` by at most the peak ``s_max`` of the step response of ``e_x`` to a force
+    (the same for either device: the loop is symmetric); plus a count of the encoder
+    per device. Hence ``max |e_x - e_lin| <= sum over devices (F_s + F_c) s_max + 2 q``
+    (70 µm for the preset; measured 24 µm, with max |e_x| 65 µm).
+
+    Contact (wall force > 0.5 N): the hand is a spring ``k_h`` to the intent, so there
+    is contact wherever the intent is beyond the wall by more than (0.5 N + both
+    devices' static friction) / k_h, and none where the intent is outside the wall.
+    """
     traj = bl.simulate(base)
     e_x = traj["x_m"][0] - traj["x_s"][0]
-    assert np.abs(e_x).max() < 1e-4  # well under 0.1 mm everywhere
+    detached = base.with_changes({"operator.hand_mass_kg": 0.0, "operator.hand_stiffness_n_per_m": 0.0,
+                                  "operator.hand_damping_n_s_per_m": 0.0})
+    A, B = lm.bilateral_sample_maps(detached)
+    z = np.zeros(A.shape[0])
+    forces = np.stack([traj["f_op"][0], -traj["f_env"][0]], axis=1)
+    e_lin = np.empty(len(forces))
+    for k, u in enumerate(forces):
+        e_lin[k] = z[lm.X] - z[lm.N_DEV + lm.X]
+        z = A @ z + B @ u
+    # the step response of e_x to a unit force on the slave, to its peak and back to 0
+    z, step = np.zeros(A.shape[0]), []
+    for _ in range(3000):
+        z = A @ z + B[:, 1]
+        step.append(z[lm.X] - z[lm.N_DEV + lm.X])
+    assert abs(step[-1]) < 1e-3 * np.abs(step).max()
+    jumps_n = sum(motor.static_n + motor.coulomb_n for motor in (base.master, base.slave))
+    allowed = jumps_n * np.abs(step).max() + 2 * base.encoder.resolution_m
+    assert np.abs(e_x - e_lin).max() <= allowed
+    assert np.abs(e_lin).max() > 0.5 * np.abs(e_x).max()  # the forces, not friction, set the error
     contact = traj["f_env"][0] > 0.5
-    assert contact.mean() > 0.2
+    x_int, wall = traj["x_int"][0], base.environment.position_m
+    pushing = (0.5 + base.master.static_n + base.slave.static_n) / base.operator.hand_stiffness_n_per_m
+    assert np.mean(x_int > wall + pushing) <= contact.mean() <= np.mean(x_int > wall)
     assert np.sqrt(np.mean((traj["f_m_hat"][0] + traj["f_s_hat"][0])[contact] ** 2)) < 0.2
