@@ -228,14 +228,18 @@ def raw_delays(params: DelayParams, n: int, period_s: float,
     without duplication the duplication stream is not drawn (its draws could only
     have produced ``inf``), which saves two draws per packet.
     """
-    delay_rng, loss_rng, dup_rng = (np.random.default_rng(s)
-                                    for s in np.random.SeedSequence(seed).spawn(3))
-    delay = params.constant_s + _variable_part(params, n, period_s, delay_rng)
-    lost = _loss_mask(params, n, loss_rng)
-    if params.loss != "none":
+    # the three streams are the children 0, 1, 2 of the seed; a generator is built only for
+    # a stream that is drawn from (building one costs about 15 µs, a batch builds thousands)
+    children = np.random.SeedSequence(seed).spawn(3)
+    delay = params.constant_s + _variable_part(params, n, period_s, np.random.default_rng(children[0]))
+    if params.loss == "none":
+        lost = np.zeros(n, dtype=bool)
+    else:
+        lost = _loss_mask(params, n, np.random.default_rng(children[1]))
         delay = np.where(lost, np.inf, delay)
     if params.duplicate_probability <= 0.0:
         return delay, np.full(n, np.inf)
+    dup_rng = np.random.default_rng(children[2])
     dup_draw = dup_rng.uniform(size=n) < params.duplicate_probability
     lag = dup_rng.uniform(0.0, params.duplicate_lag_s, n)
     return delay, np.where(dup_draw & ~lost, delay + lag, np.inf)
