@@ -259,6 +259,35 @@ class Bench:
                          (n - 1) * sc.sim.period_s, batch=B, seconds=seconds,
                          repeats=self.repeats_fast,
                          note=f"simulate(batch=B) end to end, sim.record_every = {every}"))
+        self.network_kernel(B, every)
+
+    def network_kernel(self, B: int, every: int) -> None:
+        """The network world's loop alone on assembled arrays (its delay schedules excluded)."""
+        simulate_mod = importlib.import_module("bilateral.sim.simulate")
+        ns = importlib.import_module("bilateral.sim.network_simulate")
+        eng = importlib.import_module("bilateral.sim.network_engine")
+        loop = importlib.import_module("bilateral.sim.loop")
+        sc = bilateral.load_scenario(WORLD_PRESETS["network"]).with_changes({"sim.record_every": every})
+        scenarios = simulate_mod.expand_batch(sc, B)
+        t_assemble, a = best_time(lambda: ns.assemble_network(scenarios), 1)
+        n, sim = a["t"].shape[0], sc.sim
+        out = loop.allocate_record(len(eng.SIGNALS), (n + every - 1) // every, B)
+
+        def kernel() -> None:
+            S, ring = a["S"].copy(), a["ring"].copy()
+            status = (out, eng.RECORD_ROWS, np.zeros(B, dtype=np.int64), np.full(B, -1, dtype=np.int64),
+                      np.zeros(B), np.full(B, -1, dtype=np.int64))
+            inputs = (ring, a["plan_meas"], a["plan_ctrl"], a["intent_x"], a["intent_v"], a["intent_row"])
+            cfg = (sim.period_s, sim.substeps, every, sim.runaway_position_m, sim.runaway_velocity_m_s,
+                   0, n)
+            loop.run_tasks(eng.LOOP, a["P"], S, inputs, cfg, status)
+
+        kernel()
+        seconds, _ = best_time(kernel, self.repeats_fast)
+        self.add(Row("world network, kernel only (delay-step)", B * n / seconds, (n - 1) * sim.period_s,
+                     batch=B, seconds=seconds, repeats=self.repeats_fast,
+                     note=f"the loop on assembled arrays; assembly (delay schedules of {2 * B} "
+                          f"channels) not included: {t_assemble:.3f} s"))
 
     # -- 3: pure Python --------------------------------------------------------------------------
     def pure_python(self) -> None:
@@ -381,7 +410,9 @@ class Bench:
             cmd = [shutil.which("bilateral")]
         else:
             cmd = [sys.executable, "-m", "bilateral"]
-        result = {"command": " ".join(cmd + ["run", SCENARIO, "--out", "<tmpdir>"]),
+        # the command as shown: program names without this machine's folders
+        shown = [Path(cmd[0]).name, *cmd[1:]]
+        result = {"command": " ".join(shown + ["run", SCENARIO, "--out", "<tmpdir>"]),
                   "available": False, "first_s": None, "second_s": None,
                   "no_figures_s": None, "detail": ""}
         # as on a user's machine: bytecode caching on (some shells and tools set
@@ -485,10 +516,12 @@ def evaluate_targets(bench: Bench, cli: dict) -> list[dict]:
                batch.steps_per_s, batch.steps_per_s >= TARGET_BATCH,
                f"{batch.steps_per_s:.3g} system-steps/s", "; ".join(info))
     network = find("world network batched")
+    network_kernel = find("world network, kernel only")
     if network:
         target(f"network world batched >= {TARGET_NETWORK_BATCH:.0e} system-steps/s (B={network.batch})",
                network.steps_per_s, network.steps_per_s >= TARGET_NETWORK_BATCH,
-               f"{network.steps_per_s:.3g} system-steps/s")
+               f"{network.steps_per_s:.3g} system-steps/s",
+               f"kernel only: {network_kernel.steps_per_s:.3g}" if network_kernel else "")
     if cli["available"]:
         target(f"second `bilateral run` < {TARGET_CLI_S:g} s wall", cli["second_s"],
                cli["second_s"] < TARGET_CLI_S, f"{cli['second_s']:.2f} s",
