@@ -26,7 +26,6 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from ._params import Params, param
 from .filters import (
     PSEUDO_DERIVATIVE_METHODS,
     lowpass_pole,
@@ -36,6 +35,7 @@ from .filters import (
 from .observers import functional as fo
 from .observers.dob import acceleration_to_current, dob_update
 from .observers.rfob import known_friction, rfob_update
+from .parameters import Params, param
 from .plants.motor import quantise
 
 VELOCITY_SOURCES = ("pseudo_derivative", "exact", "functional_observer")

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from .._params import Params, param
+from ..parameters import Params, param
 
 P_K1, P_K2, P_K3, P_ALPHA, P_BETA = 0, 1, 2, 3, 4
 N_PARAMS = 5

@@ -61,9 +61,9 @@ import numpy as np
 from numba import njit
 
 from .._kernels import clip, smaller
-from .._params import Params, param
 from ..errors import ConfigError
 from ..filters import lowpass_pole
+from ..parameters import Params, param
 
 FORCE_FEEDBACK_KINDS = ("none", "delayed", "estimated")
 ADAPTATION_LAWS = ("normalised", "gradient", "frozen")

@@ -40,7 +40,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from .._params import Params, param
+from ..parameters import Params, param
 
 P_K1, P_K2, P_K3, P_K4, P_K5, P_K6, P_KO, P_DO = range(8)
 N_PARAMS = 8

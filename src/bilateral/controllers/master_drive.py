@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 from numba import njit
 
-from .._params import Params, param
+from ..parameters import Params, param
 
 MASTER_MODES = ("reference", "hand")
 P_MODE_HAND, P_KP, P_KD = 0, 1, 2

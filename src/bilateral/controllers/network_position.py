@@ -32,10 +32,10 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from .._params import Params, param
 from ..errors import ConfigError
 from ..filters import lowpass_pole
 from ..observers.network_dob import network_dob_update
+from ..parameters import Params, param
 
 # parameter rows
 P_KPC, P_KDC, P_KP, P_KD, P_B, P_NW_POLE, P_KN, P_MN, P_PERIOD = range(9)

@@ -47,9 +47,9 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from .._params import Params, param
 from ..devices import EstimatorParams
 from ..filters import pseudo_derivative_coefficients, pseudo_derivative_step
+from ..parameters import Params, param
 
 # parameter rows
 (P_PERIOD, P_B, P_ALPHA, P_BETA, P_LAMBDA, P_MU, P_VEL_POLE, P_VEL_GAIN, P_EXACT_VEL, P_ENABLED,

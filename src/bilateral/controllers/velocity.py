@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 from numba import njit
 
-from .._params import Params, param
+from ..parameters import Params, param
 from ..profiles import INTERPOLATIONS, check_profile
 
 DRIVE_MODES = ("current", "velocity")

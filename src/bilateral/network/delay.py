@@ -41,8 +41,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._params import Params, param
 from ..errors import ConfigError
+from ..parameters import Params, param
 
 VARIABLE_MODELS = ("none", "uniform", "random_walk", "sine")
 DELIVERY_MODES = ("order_preserving", "reorder")

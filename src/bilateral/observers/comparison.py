@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._params import Params, param
+from ..parameters import Params, param
 
 
 @dataclass(frozen=True)

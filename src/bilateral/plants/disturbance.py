@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .._params import Params, param
+from ..parameters import Params, param
 from ..profiles import INTERPOLATIONS, check_profile
 
 

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 from numba import njit
 
-from .._params import Params, param
+from ..parameters import Params, param
 
 
 @dataclass(frozen=True)

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from numba import njit
 
 from .._kernels import smaller
-from .._params import Params, param
+from ..parameters import Params, param
 
 
 @dataclass(frozen=True)

@@ -20,8 +20,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from .._params import Params, param
 from ..errors import ConfigError
+from ..parameters import Params, param
 
 INTENT_KINDS = ("waypoints", "sine", "random", "hold")
 

@@ -24,9 +24,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .._params import Params, allowed_text, param
 from ..errors import ConfigError
 from ..network.delay import DelayParams
+from ..parameters import Params, allowed_text, param
 
 SCHEDULING = ("auto", "fifo", "normal")
 OPERATOR_SOURCES = ("hand", "script", "file")

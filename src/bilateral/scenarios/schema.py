@@ -22,8 +22,8 @@ import tomllib
 from dataclasses import dataclass, field
 from typing import Any
 
-from .._params import allowed_text, check_value
 from ..errors import ConfigError
+from ..parameters import allowed_text, check_value
 from .worlds import WORLDS, World
 
 DESCRIPTIVE = ("name", "summary", "figure", "rationale")

@@ -5,7 +5,7 @@ sample loop: ``bilateral`` (master and slave, Table 2.1, thesis §2.2) is the
 first. Each world names
 
 - its parameter **sections** (``[section]`` tables of the scenario TOML, each a
-  frozen :class:`~bilateral._params.Params` dataclass),
+  frozen :class:`~bilateral.parameters.Params` dataclass),
 - a **check** of constraints that span sections (integrator stiffness, ...),
 - the dotted paths (``"module:function"``) of its **simulate** runner,
   **metrics** function and **figures** writer. They are imported lazily so this

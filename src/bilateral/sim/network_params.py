@@ -4,12 +4,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .._params import param
 from ..controllers.force_delay import FORCE_FEEDBACK_KINDS, ForceFeedbackParams, StiffnessAdaptationParams
 from ..controllers.master_drive import MasterDriveParams
 from ..controllers.network_position import NetworkPositionParams
 from ..controllers.smc import ModelFollowingParams
 from ..network.delay import DelayParams
+from ..parameters import param
 from ..plants.environment import WallParams
 from ..plants.operator import OperatorParams
 from .params import TWO_DEVICE_SECTIONS

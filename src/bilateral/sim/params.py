@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .._params import Params, param
 from ..devices import EstimatorParams
+from ..parameters import Params, param
 from ..plants.motor import EncoderParams, MotorParams
 
 # fields that shape the sample loop and so must agree across a batch

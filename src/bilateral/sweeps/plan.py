@@ -27,8 +27,8 @@ from typing import Any
 import numpy as np
 from scipy.special import ndtri
 
-from .._params import allowed_text, check_value
 from ..errors import ConfigError
+from ..parameters import allowed_text, check_value
 
 DISTRIBUTIONS = ("uniform:LO:HI", "normal:SD", "normal:P%", "lognormal:S", "±P% (or +-P%)")
 DEFAULT_CHUNK = 256   # two of the network loop's 128-element parallel tasks per chunk
