@@ -66,6 +66,33 @@ def wall_slave_substep(p, motor_p0, wall_p0, b, current, x, v, dt):
     return x, v, f_env
 
 
+@njit(inline="always", cache=True)
+def hand_and_wall_physics(p, s, lanes, n_sub, dt, rows):
+    """``n_sub`` sub-steps of the master held by the hand and of the slave against the wall.
+
+    The physics phase of the two-device worlds (``bilateral``, ``network``), on a
+    chunk's private ``(rows, lanes)`` arrays, currents held over the sample. ``rows``
+    is the world's constant tuple ``(motor_m_p0, oper_p0, motor_s_p0, wall_p0, x_m,
+    v_m, x_s, v_s, i_m, i_s, x_int, v_int, f_op_sum, f_env_sum)``: parameter bands,
+    then state rows (true motion, held currents, the intent at the sample's start
+    and its velocity, the sums of the true forces over the sub-steps). The intent
+    moves on at its velocity within the sample.
+    """
+    motor_m, oper, motor_s, wall, x_m, v_m, x_s, v_s, i_m, i_s, x_int, v_int, f_op, f_env = rows
+    for j in range(n_sub):
+        for i in range(lanes):
+            vi = s[v_int, i]
+            xm, vm, fo = hand_master_substep(p, motor_m, oper, i, s[i_m, i], s[x_int, i] + vi * (j * dt),
+                                             vi, s[x_m, i], s[v_m, i], dt)
+            s[f_op, i] += fo
+            s[x_m, i] = xm
+            s[v_m, i] = vm
+            xs, vs, fe = wall_slave_substep(p, motor_s, wall, i, s[i_s, i], s[x_s, i], s[v_s, i], dt)
+            s[f_env, i] += fe
+            s[x_s, i] = xs
+            s[v_s, i] = vs
+
+
 # kinds of health check (per checked row): a true position, a true velocity, an estimate
 POSITION, VELOCITY, FINITE = 0, 1, 2
 

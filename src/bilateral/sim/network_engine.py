@@ -69,9 +69,8 @@ from ._shared import (
     chunk_record_means,
     chunk_write_back,
     chunk_write_back_3d,
-    hand_master_substep,
+    hand_and_wall_physics,
     rows_at_sample_start,
-    wall_slave_substep,
 )
 from .loop import LoopSpec
 
@@ -107,6 +106,11 @@ ADAPT_S0 = SMC_S0 + smc.N_STATE
 FORCE_S0 = ADAPT_S0 + force_delay.N_ADAPT_STATE
 F_D, F_USED, U_SMC = range(FORCE_S0 + force_delay.N_FORCE_STATE, FORCE_S0 + force_delay.N_FORCE_STATE + 3)
 N_S = U_SMC + 1
+
+# the rows the shared physics phase works on (_shared.hand_and_wall_physics)
+PHYSICS_ROWS = (MOTOR_M_P0, OPER_P0, MOTOR_S_P0, WALL_P0, X_M, V_M, X_S, V_S,
+                DEV_M_S0 + devices.S_I_PREV, DEV_S_S0 + devices.S_I_PREV, X_INT, V_INT,
+                F_OP_SUM, F_ENV_SUM)
 
 # rows of the ring buffer shared by both channels
 RING_I_C, RING_X_S, RING_V_S, RING_F_S = 0, 1, 2, 3
@@ -264,21 +268,7 @@ def _run_chunk(P, S, inputs, cfg, status, lo, width, lanes):
         if rec:
             chunk_record(out, s, record_rows, n_start, k_rec, lo, width)
         # 11: physics, currents held over the sample
-        for j in range(n_sub):
-            for i in range(lanes):
-                v_int = s[V_INT, i]
-                x_m, v_m, f_op = hand_master_substep(
-                    p, MOTOR_M_P0, OPER_P0, i, s[DEV_M_S0 + devices.S_I_PREV, i],
-                    s[X_INT, i] + v_int * (j * dt), v_int, s[X_M, i], s[V_M, i], dt)
-                s[F_OP_SUM, i] += f_op
-                s[X_M, i] = x_m
-                s[V_M, i] = v_m
-                x_s, v_s, f_env = wall_slave_substep(
-                    p, MOTOR_S_P0, WALL_P0, i, s[DEV_S_S0 + devices.S_I_PREV, i],
-                    s[X_S, i], s[V_S, i], dt)
-                s[F_ENV_SUM, i] += f_env
-                s[X_S, i] = x_s
-                s[V_S, i] = v_s
+        hand_and_wall_physics(p, s, lanes, n_sub, dt, PHYSICS_ROWS)
         # 12: sample means of the true forces, and health
         if rec:
             chunk_record_means(out, s, record_rows, n_start, n_sub, k_rec, lo, width)
