@@ -7,9 +7,10 @@ first. Each world names
 - its parameter **sections** (``[section]`` tables of the scenario TOML, each a
   frozen :class:`~bilateral.parameters.Params` dataclass),
 - a **check** of constraints that span sections (integrator stiffness, ...),
-- the dotted paths (``"module:function"``) of its **simulate** runner,
-  **metrics** function and **figures** writer. They are imported lazily so this
-  module stays low in the layering (scenarios never import ``plot``).
+- its **simulate** runner and **metrics** function (imported here, so the
+  dependency is visible), and its **figures** writer: a small function of this
+  module that imports ``plot`` when called (the scenario layer never imports
+  ``plot`` at import time, and matplotlib is loaded only when a figure is drawn).
 
 Conventions for the three entry points (see ``docs/design.md``):
 
@@ -23,11 +24,11 @@ Conventions for the three entry points (see ``docs/design.md``):
 
 from __future__ import annotations
 
-import importlib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
+from ..analysis import fobs_metrics, grasp_metrics, metrics, network_metrics
 from ..controllers.bilateral import BilateralParams
 from ..controllers.grasping import GraspParams, GraspReferenceParams
 from ..controllers.velocity import DriveParams
@@ -39,8 +40,12 @@ from ..plants.environment import WallParams
 from ..plants.grasped_object import ObjectParams
 from ..plants.motor import EncoderParams, MotorParams
 from ..plants.operator import OperatorParams
+from ..sim.fobs_simulate import simulate_fobs
+from ..sim.grasp_simulate import simulate_grasp
 from ..sim.network_params import NETWORK_SECTIONS
+from ..sim.network_simulate import simulate_network
 from ..sim.params import TWO_DEVICE_SECTIONS, SimParams
+from ..sim.simulate import simulate_bilateral
 from .checks_fobs import check_fobs
 
 
@@ -51,20 +56,43 @@ class World:
     name: str
     doc: str
     sections: Mapping[str, type]
-    simulate: str
-    metrics: str
-    figures: str
+    simulate: Callable
+    metrics: Callable
+    metrics_module: Any  # defines UNITS and DESCRIPTIONS of the metrics
+    figures: Callable
     check: Callable[[Any], None] | None = None
 
     def entry(self, which: str) -> Callable:
-        """Import and return the ``simulate``, ``metrics`` or ``figures`` function."""
-        module, _, name = getattr(self, which).partition(":")
-        return getattr(importlib.import_module(module), name)
+        """The ``simulate``, ``metrics`` or ``figures`` function."""
+        return getattr(self, which)
 
     def metric_docs(self) -> tuple[dict[str, str], dict[str, str]]:
         """``(UNITS, DESCRIPTIONS)`` of this world's metrics."""
-        module = importlib.import_module(self.metrics.partition(":")[0])
-        return module.UNITS, module.DESCRIPTIONS
+        return self.metrics_module.UNITS, self.metrics_module.DESCRIPTIONS
+
+
+def _bilateral_figures(traj, folder, scenario) -> list:
+    from ..plot.figures import bilateral_scenario_figures
+
+    return bilateral_scenario_figures(traj, folder, scenario)
+
+
+def _grasp_figures(traj, folder, scenario) -> list:
+    from ..plot.grasp_figures import grasp_scenario_figures
+
+    return grasp_scenario_figures(traj, folder, scenario)
+
+
+def _fobs_figures(traj, folder, scenario) -> list:
+    from ..plot.fobs_figures import fobs_scenario_figures
+
+    return fobs_scenario_figures(traj, folder, scenario)
+
+
+def _network_figures(traj, folder, scenario) -> list:
+    from ..plot.network_figures import network_scenario_figures
+
+    return network_scenario_figures(traj, folder, scenario)
 
 
 def _check_bilateral(sc) -> None:
@@ -89,9 +117,10 @@ WORLDS: dict[str, World] = {
             "operator": OperatorParams,
             "environment": WallParams,
         },
-        simulate="bilateral.sim.simulate:simulate_bilateral",
-        metrics="bilateral.analysis.metrics:scenario_metrics",
-        figures="bilateral.plot.figures:bilateral_scenario_figures",
+        simulate=simulate_bilateral,
+        metrics=metrics.scenario_metrics,
+        metrics_module=metrics,
+        figures=_bilateral_figures,
         check=_check_bilateral,
     ),
     "grasp": World(
@@ -103,9 +132,10 @@ WORLDS: dict[str, World] = {
             "controller": GraspParams,
             "reference": GraspReferenceParams,
         },
-        simulate="bilateral.sim.grasp_simulate:simulate_grasp",
-        metrics="bilateral.analysis.grasp_metrics:grasp_scenario_metrics",
-        figures="bilateral.plot.grasp_figures:grasp_scenario_figures",
+        simulate=simulate_grasp,
+        metrics=grasp_metrics.grasp_scenario_metrics,
+        metrics_module=grasp_metrics,
+        figures=_grasp_figures,
         check=_check_grasp,
     ),
     "fobs": World(
@@ -121,18 +151,20 @@ WORLDS: dict[str, World] = {
             "drive": DriveParams,
             "disturbance": DisturbanceParams,
         },
-        simulate="bilateral.sim.fobs_simulate:simulate_fobs",
-        metrics="bilateral.analysis.fobs_metrics:fobs_metrics",
-        figures="bilateral.plot.fobs_figures:fobs_scenario_figures",
+        simulate=simulate_fobs,
+        metrics=fobs_metrics.fobs_metrics,
+        metrics_module=fobs_metrics,
+        figures=_fobs_figures,
         check=check_fobs,
     ),
     "network": World(
         name="network",
         doc="master and slave over delayed control/measurement channels, network DOB (thesis §3.1)",
         sections=NETWORK_SECTIONS,
-        simulate="bilateral.sim.network_simulate:simulate_network",
-        metrics="bilateral.analysis.network_metrics:network_metrics",
-        figures="bilateral.plot.network_figures:network_scenario_figures",
+        simulate=simulate_network,
+        metrics=network_metrics.network_metrics,
+        metrics_module=network_metrics,
+        figures=_network_figures,
         check=_check_bilateral,
     ),
 }
