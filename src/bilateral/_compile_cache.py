@@ -19,7 +19,8 @@ sides, sweep workers) share it.
 
 Where: ``$BILATERAL_CACHE_DIR`` if set, else ``$NUMBA_CACHE_DIR`` if set (a
 user's or a test's fresh cache stays fresh), else the user cache folder
-(``$XDG_CACHE_HOME`` or ``~/.cache``) ``/bilateral``; inside it, one
+(``$XDG_CACHE_HOME`` or ``~/.cache``) ``/bilateral``, or the temporary folder's
+``bilateral`` where that cannot be written; inside it, one
 sub-directory ``numba-<key>`` per source state. Directories of other keys are
 removed when more than :data:`KEEP` exist (oldest first), so upgrades do not
 pile up compiled code.
@@ -31,6 +32,7 @@ import hashlib
 import os
 import shutil
 import sys
+import tempfile
 from pathlib import Path
 
 PACKAGE_DIR = Path(__file__).resolve().parent
@@ -67,7 +69,12 @@ def cache_root() -> Path:
             root = Path(value)
             # a child process inherits the keyed directory as NUMBA_CACHE_DIR: use its parent
             return root.parent if var == "NUMBA_CACHE_DIR" and root.name.startswith(PREFIX) else root
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    base = os.environ.get("XDG_CACHE_HOME")
+    if not base:
+        try:
+            base = str(Path.home() / ".cache")
+        except RuntimeError:  # no home directory (a service account): the temporary folder
+            base = tempfile.gettempdir()
     return Path(base) / "bilateral"
 
 
@@ -90,13 +97,15 @@ def configure() -> Path:
     """
     import numba.core.config as numba_config
 
-    root = cache_root()
     name = PREFIX + source_key()
-    target = root / name
-    try:
-        target.mkdir(parents=True, exist_ok=True)
-    except OSError:
-        # an unwritable location: numba then falls back to its own locators
+    for root in (cache_root(), Path(tempfile.gettempdir()) / "bilateral"):
+        target = root / name
+        try:
+            target.mkdir(parents=True, exist_ok=True)
+            break
+        except OSError:
+            continue  # an unwritable location: the temporary folder, then numba's own locators
+    else:
         return target
     if os.environ.get("NUMBA_CACHE_DIR") != str(target):
         _prune(root, name)
