@@ -325,3 +325,29 @@ def test_cli_word_values_make_a_heat_map_and_portable_zarr(tmp_path):
 
     ds = xr.open_zarr(out / "sweep.zarr", consolidated=False).load()
     assert [str(v) for v in ds["control_channel.variable"].values] == ["none", "uniform"]
+
+
+def test_a_chunk_records_only_what_its_metrics_read_and_keeps_their_values(monkeypatch):
+    """The chunk asks ``simulate`` for the kept metrics' signals only; the values do not change."""
+    from bilateral.sweeps import chunk
+
+    sc = bl.load_scenario("delay-step").with_changes({"sim.duration_s": 0.6})
+    kept = ("tracking_error_rms_m", "prediction_error_rms_m")
+    _, signals = chunk._measurement(sc, kept)
+    assert set(signals) == {"age_ctrl", "x_m", "x_s", "x_hat"}
+    changes = {"controller.position_gain_a_per_m": np.array([20.0, 25.0, 30.0])}
+    asked = []
+    real = bl.sim.simulate
+
+    def spy(batch, signals=None, **kw):
+        asked.append(signals)
+        return real(batch, signals=signals, **kw)
+
+    monkeypatch.setattr(bl.sim, "simulate", spy)
+    got = chunk.run_chunk(sc.to_toml(), changes, kept, False)
+    assert asked and all(sorted(a) == sorted(signals) for a in asked)
+    for i, gain in enumerate(changes["controller.position_gain_a_per_m"]):
+        point = sc.with_changes({"controller.position_gain_a_per_m": float(gain)})
+        full = point.spec.entry("metrics")(real(point), [point])
+        for m in kept:
+            assert got[m][i] == float(np.asarray(full[m]).reshape(-1)[0])

@@ -49,8 +49,11 @@ def _element_metrics(metrics_fn, traj, j: int, scenario) -> dict[str, float]:
             for k, v in metrics_fn(one, [scenario]).items()}
 
 
-def _simulate_isolating(scenarios: list, metrics_fn) -> tuple[dict, dict]:
-    """Metrics of every stable element, and ``{index: (signal, time)}`` of the unstable ones."""
+def _simulate_isolating(scenarios: list, metrics_fn, signals=None) -> tuple[dict, dict]:
+    """Metrics of every stable element, and ``{index: (signal, time)}`` of the unstable ones.
+
+    ``signals``: the signals to record (those the kept metrics read), None for all.
+    """
     from ..sim import simulate
 
     pending = list(range(len(scenarios)))
@@ -58,7 +61,7 @@ def _simulate_isolating(scenarios: list, metrics_fn) -> tuple[dict, dict]:
     while pending:
         batch = [scenarios[i] for i in pending]
         try:
-            traj = simulate(batch)
+            traj = simulate(batch, signals=signals)
         except SimulationUnstable as err:
             found = getattr(err, "failures", None) or {err.batch_index: (err.signal, err.time_s)}
             for j, info in found.items():
@@ -71,16 +74,16 @@ def _simulate_isolating(scenarios: list, metrics_fn) -> tuple[dict, dict]:
     return {}, failed
 
 
-def _run_group(scenarios: list, metrics_fn) -> tuple[dict, dict, dict]:
+def _run_group(scenarios: list, metrics_fn, signals=None) -> tuple[dict, dict, dict]:
     """As :func:`_simulate_isolating`; a batch refused as a whole is retried point by point."""
     try:
-        return (*_simulate_isolating(scenarios, metrics_fn), {})
+        return (*_simulate_isolating(scenarios, metrics_fn, signals), {})
     except ConfigError:
         pass
     values, failed, invalid = {}, {}, {}
     for j, sc in enumerate(scenarios):
         try:
-            v, f = _simulate_isolating([sc], metrics_fn)
+            v, f = _simulate_isolating([sc], metrics_fn, signals)
         except ConfigError as err:   # e.g. a combination the world's assembly refuses
             invalid[j] = str(err)
             continue
@@ -130,7 +133,7 @@ def run_chunk(scenario_toml: str, changes: dict[str, np.ndarray], metrics: tuple
     if metrics and scenarios:
         from ..sim.params import STRUCTURAL
 
-        metrics_fn = base.spec.entry("metrics")
+        metrics_fn, signals = _measurement(base, metrics)
         groups: dict[tuple, list[int]] = {}
         for i, sc in scenarios.items():   # a batch shares its structural keys
             groups.setdefault(tuple(sc.get(k) for k in STRUCTURAL), []).append(i)
@@ -139,7 +142,7 @@ def run_chunk(scenario_toml: str, changes: dict[str, np.ndarray], metrics: tuple
         parts = [members[k:k + batch] for members in groups.values()
                  for k in range(0, len(members), batch)]
         for members in parts:
-            values, failed, invalid = _run_group([scenarios[i] for i in members], metrics_fn)
+            values, failed, invalid = _run_group([scenarios[i] for i in members], metrics_fn, signals)
             for j, text in invalid.items():
                 status[members[j]], reason[members[j]] = INVALID, text
             for j, info in failed.items():
@@ -153,6 +156,27 @@ def run_chunk(scenario_toml: str, changes: dict[str, np.ndarray], metrics: tuple
     if stability:
         result.update(_stability(scenarios, n))
     return result
+
+
+def _measurement(base, metrics: tuple[str, ...]):
+    """``(metrics function, signals to record)`` for keeping ``metrics`` of ``base``'s world.
+
+    Only the signals the kept metrics read are recorded (``analysis.metric_needs``):
+    the record of a chunk, and its time, fall with them; the kept metrics' values
+    are those of a full run. A metric without an entry in the table needs everything.
+    """
+    from ..analysis.metric_needs import NEEDS, partial_metrics, world_signals
+
+    world_metrics = base.spec.entry("metrics")
+    every = world_signals(base.world)
+    table = NEEDS.get(base.world, {})
+    needed = {name for m in metrics for name in table.get(m, every)}
+    signals = [name for name in every if name in needed] if needed < set(every) else None
+
+    def measure(traj, scenarios):
+        return partial_metrics(world_metrics, base.world, traj, scenarios)[0]
+
+    return measure, signals
 
 
 def _stability(scenarios: dict[int, Any], n: int) -> dict[str, np.ndarray]:
