@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from ..devices import device_functional_observer, device_sense_estimates, uses_functional_observer
 from ..plants.environment import wall_force
 from ..plants.motor import motor_substep
 from ..plants.operator import hand_force
@@ -64,6 +65,42 @@ def wall_slave_substep(p, motor_p0, wall_p0, b, current, x, v, dt):
                        p[wall_p0 + W_DAMPING, b], x, v)
     x, v, _acc = motor_substep_rows(p, motor_p0, b, current, -f_env, x, v, dt)
     return x, v, f_env
+
+
+@njit(inline="always", cache=True)
+def chunk_uses_functional_observer(p, lanes, rows):
+    """Whether some lane of a two-device chunk selects the functional observer on either device.
+
+    ``rows`` as :func:`sense_two_devices`. The observer then runs for the whole chunk;
+    its outputs are unused otherwise, and it costs about 7 % of the loop.
+    """
+    dev_m_p0, dev_s_p0 = rows[0], rows[4]
+    used = False
+    for i in range(lanes):
+        used |= uses_functional_observer(p, dev_m_p0, i) | uses_functional_observer(p, dev_s_p0, i)
+    return used
+
+
+@njit(inline="always", cache=True)
+def sense_two_devices(p, s, lanes, with_fobs, rows):
+    """Sensing and estimation on master and slave: the sensing phase of the two-device worlds.
+
+    ``rows`` is the world's constant tuple ``(dev_m_p0, dev_m_s0, x_m, v_m, dev_s_p0,
+    dev_s_s0, x_s, v_s)``: each device's parameter and state bands and its true
+    position and velocity rows. The functional observer first (when ``with_fobs``),
+    then one lane loop per device (smaller loop bodies vectorise better: measured 3 %
+    faster batched than one fused body). Each device reads only its own rows, so the
+    devices' order does not change any result.
+    """
+    dev_m_p0, dev_m_s0, x_m, v_m, dev_s_p0, dev_s_s0, x_s, v_s = rows
+    if with_fobs:
+        for i in range(lanes):
+            device_functional_observer(p, dev_m_p0, s, dev_m_s0, i, s[x_m, i])
+            device_functional_observer(p, dev_s_p0, s, dev_s_s0, i, s[x_s, i])
+    for i in range(lanes):
+        device_sense_estimates(p, dev_m_p0, s, dev_m_s0, i, s[x_m, i], s[v_m, i])
+    for i in range(lanes):
+        device_sense_estimates(p, dev_s_p0, s, dev_s_s0, i, s[x_s, i], s[v_s, i])
 
 
 @njit(inline="always", cache=True)

@@ -32,12 +32,7 @@ from numba import njit, prange
 from .. import devices
 from ..controllers import bilateral
 from ..controllers.bilateral import bilateral_accelerations
-from ..devices import (
-    device_actuate,
-    device_functional_observer,
-    device_sense_estimates,
-    uses_functional_observer,
-)
+from ..devices import device_actuate
 from ._shared import (
     FINITE,
     LANES,
@@ -49,9 +44,11 @@ from ._shared import (
     chunk_index,
     chunk_record,
     chunk_record_means,
+    chunk_uses_functional_observer,
     chunk_write_back,
     hand_and_wall_physics,
     rows_at_sample_start,
+    sense_two_devices,
 )
 from .loop import LoopSpec, run_tasks
 
@@ -73,6 +70,8 @@ A_M_REF = DEV_S_S0 + devices.N_STATE
 A_S_REF, F_OP_SUM, F_ENV_SUM, X_INT, V_INT = range(A_M_REF + 1, A_M_REF + 6)
 N_S = V_INT + 1
 
+# the rows the shared sensing phase works on (_shared.sense_two_devices)
+SENSE_ROWS = (DEV_M_P0, DEV_M_S0, X_M, V_M, DEV_S_P0, DEV_S_S0, X_S, V_S)
 # the rows the shared physics phase works on (_shared.hand_and_wall_physics)
 PHYSICS_ROWS = (MOTOR_M_P0, OPER_P0, MOTOR_S_P0, WALL_P0, X_M, V_M, X_S, V_S,
                 DEV_M_S0 + devices.S_I_PREV, DEV_S_S0 + devices.S_I_PREV, X_INT, V_INT,
@@ -123,28 +122,15 @@ def _run_chunk(P, S, inputs, cfg, status, lo, width, lanes):
     p = chunk_copy(P, lo, width, lanes)
     s = chunk_copy(S, lo, width, lanes)
     src = chunk_index(intent_row, lo, width, lanes)
-    # the functional observer runs only in chunks where some element selects it: its
-    # outputs are unused otherwise, and it costs about 7 % of the loop
-    with_fobs = False
-    for i in range(lanes):
-        with_fobs |= uses_functional_observer(p, DEV_M_P0, i) | uses_functional_observer(p, DEV_S_P0, i)
+    with_fobs = chunk_uses_functional_observer(p, lanes, SENSE_ROWS)
     k_done = k_end - 1
     for k in range(k_start, k_end):
         # 1: operator intent at t_k
         for i in range(lanes):
             s[X_INT, i] = intent_x[src[i], k]
             s[V_INT, i] = intent_v[src[i], k]
-        # 2-5: sensing, control, actuation
-        if with_fobs:
-            for i in range(lanes):
-                device_functional_observer(p, DEV_M_P0, s, DEV_M_S0, i, s[X_M, i])
-                device_functional_observer(p, DEV_S_P0, s, DEV_S_S0, i, s[X_S, i])
-        # one loop per device, then the controller on the estimates the devices stored
-        # (smaller loop bodies: measured 3 % faster batched than one fused body)
-        for i in range(lanes):
-            device_sense_estimates(p, DEV_M_P0, s, DEV_M_S0, i, s[X_M, i], s[V_M, i])
-        for i in range(lanes):
-            device_sense_estimates(p, DEV_S_P0, s, DEV_S_S0, i, s[X_S, i], s[V_S, i])
+        # 2-3: sensing on both devices; 4-5: the controller on the estimates they stored
+        sense_two_devices(p, s, lanes, with_fobs, SENSE_ROWS)
         for i in range(lanes):
             a_m, a_s = bilateral_accelerations(
                 p, CTRL_P0, i, s[DEV_M_S0 + devices.S_X_PREV, i], s[DEV_M_S0 + devices.S_V_PREV, i],

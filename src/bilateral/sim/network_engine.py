@@ -47,12 +47,7 @@ from ..controllers.force_delay import master_force_acceleration, stiffness_updat
 from ..controllers.master_drive import master_reference_acceleration
 from ..controllers.network_position import network_master_step, slave_acceleration
 from ..controllers.smc import model_following_commit, model_following_update
-from ..devices import (
-    device_actuate,
-    device_functional_observer,
-    device_sense_estimates,
-    uses_functional_observer,
-)
+from ..devices import device_actuate
 from ..network.channel import channel_receive, channel_send
 from ._shared import (
     FINITE,
@@ -67,10 +62,12 @@ from ._shared import (
     chunk_index,
     chunk_record,
     chunk_record_means,
+    chunk_uses_functional_observer,
     chunk_write_back,
     chunk_write_back_3d,
     hand_and_wall_physics,
     rows_at_sample_start,
+    sense_two_devices,
 )
 from .loop import LoopSpec
 
@@ -107,6 +104,8 @@ FORCE_S0 = ADAPT_S0 + force_delay.N_ADAPT_STATE
 F_D, F_USED, U_SMC = range(FORCE_S0 + force_delay.N_FORCE_STATE, FORCE_S0 + force_delay.N_FORCE_STATE + 3)
 N_S = U_SMC + 1
 
+# the rows the shared sensing phase works on (_shared.sense_two_devices)
+SENSE_ROWS = (DEV_M_P0, DEV_M_S0, X_M, V_M, DEV_S_P0, DEV_S_S0, X_S, V_S)
 # the rows the shared physics phase works on (_shared.hand_and_wall_physics)
 PHYSICS_ROWS = (MOTOR_M_P0, OPER_P0, MOTOR_S_P0, WALL_P0, X_M, V_M, X_S, V_S,
                 DEV_M_S0 + devices.S_I_PREV, DEV_S_S0 + devices.S_I_PREV, X_INT, V_INT,
@@ -172,25 +171,15 @@ def _run_chunk(P, S, inputs, cfg, status, lo, width, lanes):
     r = chunk_copy_3d(ring, lo, width, lanes)
     src = chunk_index(intent_row, lo, width, lanes)
     col = chunk_columns(lo, width, lanes)
-    with_fobs = False
-    for i in range(lanes):
-        with_fobs |= uses_functional_observer(p, DEV_M_P0, i) | uses_functional_observer(p, DEV_S_P0, i)
+    with_fobs = chunk_uses_functional_observer(p, lanes, SENSE_ROWS)
     k_done = k_end - 1
     for k in range(k_start, k_end):
         # 1: operator intent / master reference at t_k
         for i in range(lanes):
             s[X_INT, i] = intent_x[src[i], k]
             s[V_INT, i] = intent_v[src[i], k]
-        # 2-5: sensing on both devices (the functional observer only in chunks that use it),
-        # in one loop per device (smaller loop bodies vectorise, as in the bilateral world)
-        if with_fobs:
-            for i in range(lanes):
-                device_functional_observer(p, DEV_S_P0, s, DEV_S_S0, i, s[X_S, i])
-                device_functional_observer(p, DEV_M_P0, s, DEV_M_S0, i, s[X_M, i])
-        for i in range(lanes):
-            device_sense_estimates(p, DEV_S_P0, s, DEV_S_S0, i, s[X_S, i], s[V_S, i])
-        for i in range(lanes):
-            device_sense_estimates(p, DEV_M_P0, s, DEV_M_S0, i, s[X_M, i], s[V_M, i])
+        # 2, 4: sensing on both devices (the functional observer only in chunks that use it)
+        sense_two_devices(p, s, lanes, with_fobs, SENSE_ROWS)
         for i in range(lanes):
             # 3: the slave sends its measurement (x_s_enc and f_s_hat: one slave instant)
             channel_send(r, RING_X_S, i, k, s[DEV_S_S0 + devices.S_X_PREV, i])
