@@ -84,6 +84,13 @@ def check_value(key: str, value: Any, default: Any, meta: dict) -> Any:
         for j, item in enumerate(value):
             out.append(check_value(f"{key}[{j}]", item, 0.0, meta))
         return tuple(out)
+    if isinstance(value, list | tuple) and isinstance(default, int | float) and not isinstance(
+            default, bool):
+        # one value per axis of a device with n axes (sim.axes); the scenario checks the length
+        if not value:
+            raise ConfigError(key, "an empty list", allowed_text(meta) + ", or a list of them "
+                              "(one per axis)")
+        return tuple(check_value(f"{key}[{a}]", item, default, meta) for a, item in enumerate(value))
     if isinstance(default, int):
         if isinstance(value, bool) or not isinstance(value, int):
             if isinstance(value, float) and value.is_integer():

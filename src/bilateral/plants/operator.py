@@ -66,7 +66,19 @@ def _minimum_jerk(times: np.ndarray, points: np.ndarray, t: np.ndarray):
     return x, v
 
 
-def intended_motion(params: OperatorParams, t: np.ndarray, seed: int) -> tuple[np.ndarray, np.ndarray]:
+def intent_seed(sim) -> int | tuple[int, int]:
+    """Seed of the random intent of axis ``sim.axis`` of a run with seed ``sim.seed``.
+
+    Axis 0 keeps the run's seed (a one-axis run is unchanged); axis ``a > 0``
+    uses the pair ``(seed, a)`` as NumPy seed-sequence entropy. A pair, not
+    ``seed + a``: batch element ``b`` already runs with ``seed + b``, so sums
+    would give two axes of different elements the same motion.
+    """
+    return sim.seed if sim.axis == 0 else (sim.seed, sim.axis)
+
+
+def intended_motion(params: OperatorParams, t: np.ndarray,
+                    seed: int | tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
     """Intended position and velocity of the hand at the times ``t``.
 
     Parameters
@@ -74,11 +86,12 @@ def intended_motion(params: OperatorParams, t: np.ndarray, seed: int) -> tuple[n
     params : OperatorParams
     t : ndarray, shape (T,)
         Sample times, s.
-    seed : int
-        Seed of the ``'random'`` intent (a sum of 16 sinusoids with seeded
-        phases, spread up to ``bandwidth_hz`` with a 1/f amplitude law, scaled
-        to the RMS ``amplitude_m`` about ``offset_m``, faded in over about a
-        second from rest at the offset); unused otherwise.
+    seed : int or (int, int)
+        Seed of the ``'random'`` intent (:func:`intent_seed` of the run's
+        ``sim``): a sum of 16 sinusoids with seeded phases, spread up to
+        ``bandwidth_hz`` with a 1/f amplitude law, scaled to the RMS
+        ``amplitude_m`` about ``offset_m``, faded in over about a second from
+        rest at the offset; unused otherwise.
 
     Returns
     -------

@@ -127,7 +127,7 @@ class NetworkPositionMaster:
         from ..controllers import force_delay
         from ..controllers import network_position as npc
         from ..controllers.master_drive import pack_master_drive
-        from ..plants.operator import intended_motion
+        from ..plants.operator import intended_motion, intent_seed
         from .devices import load_recorded_intent
 
         period = scenario.sim.period_s
@@ -158,7 +158,7 @@ class NetworkPositionMaster:
         # the reference a position-controlled master follows: the scenario's intended motion,
         # or the recorded one (realtime.operator_source = 'file')
         x_ref, v_ref = (load_recorded_intent(operator_file, t) if operator_file
-                        else intended_motion(scenario.operator, t, scenario.sim.seed))
+                        else intended_motion(scenario.operator, t, intent_seed(scenario.sim)))
         self.x_ref = np.ascontiguousarray(x_ref)
         self.v_ref = np.ascontiguousarray(v_ref)
         self.i_c = 0.0

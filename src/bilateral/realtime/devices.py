@@ -25,7 +25,7 @@ from numba import njit
 from ..errors import ConfigError
 from ..plants.environment import wall_force
 from ..plants.motor import motor_substep, quantise
-from ..plants.operator import hand_force, intended_motion
+from ..plants.operator import hand_force, intended_motion, intent_seed
 
 
 class DeviceInterface(ABC):
@@ -181,7 +181,7 @@ class SimulatedDevice(DeviceInterface):
             if rt.operator_source == "file":
                 x_int, v_int = load_recorded_intent(rt.operator_file, t)
             else:
-                x_int, v_int = intended_motion(op, t, sc.sim.seed)
+                x_int, v_int = intended_motion(op, t, intent_seed(sc.sim))
             q[Q_KINEMATIC] = 1.0 if rt.operator_source == "script" else 0.0
         else:
             env = sc.environment

@@ -24,6 +24,7 @@ from typing import Any
 
 from ..errors import ConfigError
 from ..parameters import allowed_text, check_value
+from .axes import axis_scenarios, check_axes
 from .worlds import WORLDS, World
 
 DESCRIPTIVE = ("name", "summary", "figure", "rationale")
@@ -87,8 +88,10 @@ class Scenario:
         for key, value in (("name", name), ("summary", summary), ("figure", figure),
                            ("rationale", rationale), ("world", world), ("sections", resolved)):
             object.__setattr__(self, key, value)
+        check_axes(self)
         if spec.check is not None:
-            spec.check(self)
+            for one_axis in axis_scenarios(self):
+                spec.check(one_axis)
 
     def __getattr__(self, name: str) -> Any:
         # called only when normal lookup fails: sections read as attributes
@@ -154,8 +157,8 @@ class Scenario:
             raise ConfigError(key, "unknown key",
                               "section.field with section one of " + ", ".join(self.sections))
         obj = self.sections[section]
-        if not hasattr(obj, name):
-            names = sorted(f.name for f in dataclasses.fields(obj))
+        names = sorted(f.name for f in dataclasses.fields(obj))
+        if name not in names:  # not hasattr: a method or property is not a key
             raise ConfigError(key, "unknown key", "one of " + ", ".join(names))
         return getattr(obj, name)
 
@@ -196,6 +199,10 @@ class Scenario:
             except ConfigError as err:
                 raise ConfigError(f"{section}.{err.key}", err.message, err.allowed) from None
         return Scenario(world=world, sections=sections, **kwargs)
+
+    def axis_scenarios(self) -> list[Scenario]:
+        """The one-axis scenarios of this scenario's ``sim.axes`` axes (:mod:`.axes`)."""
+        return axis_scenarios(self)
 
     def with_seed(self, seed: int) -> Scenario:
         """A copy with ``sim.seed`` changed: ``with_changes({"sim.seed": seed})``, made cheap.

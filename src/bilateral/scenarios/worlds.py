@@ -61,6 +61,8 @@ class World:
     metrics_module: Any  # defines UNITS and DESCRIPTIONS of the metrics
     figures: Callable
     check: Callable[[Any], None] | None = None
+    #: sections shared by all axes of a device with sim.axes > 1 (one number per key)
+    shared_sections: tuple[str, ...] = ("sim",)
 
     def entry(self, which: str) -> Callable:
         """The ``simulate``, ``metrics`` or ``figures`` function."""
@@ -166,5 +168,6 @@ WORLDS: dict[str, World] = {
         metrics_module=network_metrics,
         figures=_network_figures,
         check=_check_bilateral,
+        shared_sections=("sim", "control_channel", "measurement_channel"),
     ),
 }

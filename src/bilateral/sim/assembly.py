@@ -12,7 +12,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from ..plants.operator import intended_motion
+from ..plants.operator import intended_motion, intent_seed
 
 
 def shared_columns(scenarios: Sequence, pack: Callable[[object], np.ndarray]) -> np.ndarray:
@@ -45,14 +45,14 @@ def distinct_intents(scenarios: Sequence, t: np.ndarray) -> dict[str, np.ndarray
     row_of = np.zeros(len(scenarios), dtype=np.int64)
     for b, sc in enumerate(scenarios):
         op = sc.operator
-        seed = sc.sim.seed if op.intent == "random" else None
+        seed = intent_seed(sc.sim) if op.intent == "random" else None
         ident = (id(op), seed)
         row = by_identity.get(ident)
         if row is None:
             row = by_value.get((op, seed))
             if row is None:
                 row = len(rows_x)
-                xi, vi = intended_motion(op, t, sc.sim.seed)
+                xi, vi = intended_motion(op, t, intent_seed(sc.sim))
                 rows_x.append(xi)
                 rows_v.append(vi)
                 by_value[(op, seed)] = row

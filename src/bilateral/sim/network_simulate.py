@@ -14,6 +14,7 @@ from ..controllers.network_position import pack_network_position
 from ..controllers.smc import initial_model_following_state, pack_model_following
 from ..errors import ConfigError
 from ..network.channel import delivery_plan
+from ..plants.operator import intent_seed
 from . import network_engine as eng
 from ._shared import motor_rows as _motor_row
 from .assembly import distinct_intents, shared_columns
@@ -110,7 +111,7 @@ def simulate_network(scenarios: list, progress: bool = False, signals=None) -> T
     batch = len(scenarios)
     ring = ring_length_bound([c for sc in scenarios for c in (sc.control_channel, sc.measurement_channel)],
                              first.sim.period_s, n_samples)
-    n_intents = len({(sc.operator, sc.sim.seed if sc.operator.intent == "random" else None)
+    n_intents = len({(sc.operator, intent_seed(sc.sim) if sc.operator.intent == "random" else None)
                      for sc in scenarios})
     # delivery plans: int64 (B, T) per channel, and one stacked copy while they are built
     check_memory(RunEstimate(len(rows), n_rec, batch, 8 * (

@@ -25,6 +25,10 @@ class SimParams(Params):
                           source="issue: >= 10")
     seed: int = param(0, lo=0, hi=2**63 - 1, doc="seed of every random element of the run")
     record_every: int = param(1, lo=1, hi=10**6, doc="record every n-th sample")
+    axes: int = param(1, lo=1, hi=16, doc="independent axes of every device (a Cartesian set-up: "
+                      "one linear motor per axis); per-axis keys take a number or a list of n")
+    axis: int = param(0, lo=0, hi=15, doc="which axis of a Cartesian set-up a one-axis scenario "
+                      "is (seeds its random intent); 0 when sim.axes > 1")
     runaway_position_m: float = param(1.0, lo=0.0, lo_open=True, hi=1e6, unit="m",
                                       doc="a true position beyond ±this stops the run as unstable",
                                       source="assumption: far beyond any linear-motor stroke")

@@ -11,6 +11,7 @@ from .. import devices
 from ..controllers import bilateral
 from ..controllers.bilateral import pack_bilateral
 from ..errors import ConfigError
+from ..plants.operator import intent_seed
 from . import engine
 from ._shared import motor_rows as _motor_row
 from .assembly import distinct_intents, shared_columns
@@ -158,7 +159,7 @@ def simulate(scenario, batch: int | None = None, sweep: Mapping[str, Sequence[An
 
 def intent_rows(scenarios: list) -> int:
     """At most how many distinct intended motions :func:`assemble` generates (for the estimate)."""
-    return len({(id(sc.operator), sc.sim.seed if sc.operator.intent == "random" else None)
+    return len({(id(sc.operator), intent_seed(sc.sim) if sc.operator.intent == "random" else None)
                 for sc in scenarios})
 
 
