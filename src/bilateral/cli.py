@@ -51,7 +51,6 @@ def run_scenario(name: str, changes: dict, out: Path | None, batch: int | None =
     to write (default all for a single run, npz only for a batch); ``progress``:
     the bar (default: unless ``quiet``; shown on a terminal for work over ~2 s).
     """
-    from .analysis.metric_needs import partial_metrics
     from .plot.figures import finite_or_none
     from .scenarios import load_scenario
     from .sim.recording import parse_signal_list
@@ -75,8 +74,7 @@ def run_scenario(name: str, changes: dict, out: Path | None, batch: int | None =
     folder.mkdir(parents=True, exist_ok=True)
     written = traj.save(folder, formats=chosen)
     (folder / "scenario.toml").write_text(sc.to_toml(), encoding="utf-8")
-    metrics, lacking = partial_metrics(sc.spec.entry("metrics"), sc.world, traj, scenarios)
-    units, descriptions = sc.spec.metric_docs()
+    metrics, lacking, units, descriptions = _metrics_per_axis(sc, traj, scenarios)
     payload = {
         "scenario": sc.name,
         "batch": len(scenarios),
@@ -93,7 +91,13 @@ def run_scenario(name: str, changes: dict, out: Path | None, batch: int | None =
     figure_note = ""
     if figures:
         try:
-            written += sc.spec.entry("figures")(traj, folder, sc)
+            if sc.sim.axes == 1:
+                written += sc.spec.figures(traj, folder, sc)
+            else:  # one folder of figures per axis: axis0/, axis1/, ...
+                for a, one in enumerate(sc.axis_scenarios()):
+                    (folder / f"axis{a}").mkdir(exist_ok=True)
+                    written += [p.relative_to(folder) for p in
+                                sc.spec.figures(traj.axis(a), folder / f"axis{a}", one)]
         except KeyError as err:  # a figure needs a signal that --signals left out
             figure_note = f"figures not drawn: {err.args[0]}"
     if not quiet:
@@ -104,9 +108,30 @@ def run_scenario(name: str, changes: dict, out: Path | None, batch: int | None =
             print(line)
         if figure_note:
             print(figure_note)
-        print(f"results in {folder}/: " + ", ".join(p.name for p in written)
+        print(f"results in {folder}/: " + ", ".join(
+            p.name if isinstance(p, Path) and p.is_absolute() else str(p) for p in written)
               + ", metrics.json, scenario.toml" + skipped_note(chosen, formats))
     return folder
+
+
+def _metrics_per_axis(sc, traj, scenarios) -> tuple[dict, dict, dict, dict]:
+    """The world's metrics; with ``sim.axes = n > 1`` one entry ``name[a]`` per axis.
+
+    Returns ``(metrics, lacking, units, descriptions)``.
+    """
+    from .analysis.metric_needs import partial_metrics
+    from .sim.axes import axis_metrics, flat_axes, unflatten_axes
+
+    n_axes = sc.sim.axes
+    flat = (traj, scenarios) if n_axes == 1 else (unflatten_axes(traj, n_axes), flat_axes(scenarios))
+    metrics, lacking = partial_metrics(sc.spec.metrics, sc.world, *flat)
+    units, descriptions = sc.spec.metric_docs()
+    if n_axes > 1:
+        metrics = axis_metrics(metrics, len(scenarios), n_axes)
+        base = {name: name.rpartition("[")[0] for name in metrics}
+        units = {name: units.get(b, "") for name, b in base.items()}
+        descriptions = {name: descriptions.get(b, "") for name, b in base.items()}
+    return metrics, lacking, units, descriptions
 
 
 def _cmd_run(args) -> int:
@@ -194,6 +219,28 @@ def _parse_map(items: list[str]) -> list[tuple[str, tuple[float, float]]]:
     return out
 
 
+def _stability_per_axis(sc, args) -> int:
+    """``bilateral stability`` of a device with n independent axes: each axis on its own."""
+    from .analysis.stability import stability_report
+
+    if args.map:
+        raise ConfigError("--map", f"maps one axis, the scenario has sim.axes = {sc.sim.axes}",
+                          "sim.axes = 1 (give that axis's values)")
+    per_axis = [stability_report(one) for one in sc.axis_scenarios()]
+    if args.json:
+        print(json.dumps({"scenario": sc.name, "world": sc.world, "axes": [
+            {"axis": a, "tests": [v.to_json() for v in verdicts]}
+            for a, verdicts in enumerate(per_axis)]}, indent=2))
+        return 0
+    print(f"{sc.name}: {sc.sim.axes} independent axes, each analysed on its own")
+    for a, verdicts in enumerate(per_axis):
+        print(f"axis {a}:")
+        for v in verdicts:
+            print(f"  {v.test:<21} {v.model}")
+            print(f"  {'':<21} {v.summary()}")
+    return 0
+
+
 def _cmd_stability(args) -> int:
     from .analysis.stability import gains_of, stability_report
     from .analysis.stability_map import stability_map
@@ -206,6 +253,8 @@ def _cmd_stability(args) -> int:
     spec = _parse_map(args.map) if args.map else None
     for key, _range in spec or ():
         sc.get(key)  # unknown keys fail before the analysis runs
+    if sc.sim.axes > 1:
+        return _stability_per_axis(sc, args)
     verdicts = stability_report(sc)
     payload = {"scenario": sc.name, "world": sc.world,
                "tests": [v.to_json() for v in verdicts]}

@@ -41,22 +41,28 @@ class SimulationUnstable(RuntimeError):
         Batch element in which it happened first.
     value : float
         The offending value.
+    axis : int or None
+        Axis in which it happened, for devices with ``sim.axes > 1``.
     failures : dict of int to (str, float)
         Set by the simulators: every batch element flagged unstable by the time the run
         stopped, with its signal and time (each is final: a failure depends on its element
         alone). ``bilateral sweep`` records them all and reruns the others.
     """
 
-    def __init__(self, signal: str, time_s: float, batch_index: int, value: float, limit: float):
+    def __init__(self, signal: str, time_s: float, batch_index: int, value: float, limit: float,
+                 axis: int | None = None):
         self.signal = signal
         self.time_s = time_s
         self.batch_index = batch_index
         self.value = value
         self.limit = limit
+        #: the axis of a device with ``sim.axes > 1`` (None for one axis)
+        self.axis = axis
         kind = "became non-finite" if value != value or abs(value) == float("inf") else (
             f"ran away to {value:.4g} (limit ±{limit:.4g})"
         )
+        where = f"batch element {batch_index}" + ("" if axis is None else f", axis {axis}")
         super().__init__(
             f"simulation unstable: {signal} {kind} at t = {time_s:.4f} s "
-            f"(batch element {batch_index}); the run was stopped there"
+            f"({where}); the run was stopped there"
         )

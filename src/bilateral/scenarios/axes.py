@@ -37,8 +37,12 @@ def _per_axis_fields(sc) -> list[tuple[str, str, tuple]]:
     return out
 
 
-def check_axes(sc) -> None:
-    """Refuse per-axis lists of the wrong length, or in a section shared by all axes."""
+def check_axes(sc) -> tuple[tuple[str, str, tuple], ...]:
+    """Refuse per-axis lists of the wrong length, or in a section shared by all axes.
+
+    Returns the per-axis lists (kept by the scenario, so that a batch of a
+    thousand one-axis copies does not look for them again).
+    """
     n = sc.sim.axes
     if n > 1 and sc.sim.axis != 0:
         raise ConfigError("sim.axis", f"{sc.sim.axis} with sim.axes = {n} (the axes are 0..{n - 1})",
@@ -50,6 +54,7 @@ def check_axes(sc) -> None:
         if len(values) != n:
             raise ConfigError(key, f"{len(values)} values for sim.axes = {n}",
                               f"one number or a list of {n}")
+    return tuple(_per_axis_fields(sc))
 
 
 def axis_scenarios(sc) -> list:
@@ -60,7 +65,9 @@ def axis_scenarios(sc) -> list:
     :func:`bilateral.plants.operator.intent_seed`). Running these as a batch of
     one-axis runs is what a run with n axes is.
     """
-    lists = _per_axis_fields(sc)
+    lists = sc.__dict__.get("_axis_lists")
+    if lists is None:
+        lists = _per_axis_fields(sc)
     n = sc.sim.axes
     if n == 1 and not lists:
         return [sc]

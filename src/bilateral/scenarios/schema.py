@@ -88,7 +88,7 @@ class Scenario:
         for key, value in (("name", name), ("summary", summary), ("figure", figure),
                            ("rationale", rationale), ("world", world), ("sections", resolved)):
             object.__setattr__(self, key, value)
-        check_axes(self)
+        object.__setattr__(self, "_axis_lists", check_axes(self))
         if spec.check is not None:
             for one_axis in axis_scenarios(self):
                 spec.check(one_axis)
@@ -220,6 +220,7 @@ class Scenario:
         for key in (*DESCRIPTIVE, "world"):
             object.__setattr__(new, key, getattr(self, key))
         object.__setattr__(new, "sections", {**self.sections, "sim": sim})
+        object.__setattr__(new, "_axis_lists", self.__dict__.get("_axis_lists"))
         return new
 
     # -- output ----------------------------------------------------------------------

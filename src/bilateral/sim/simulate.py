@@ -15,6 +15,7 @@ from ..plants.operator import intent_seed
 from . import engine
 from ._shared import motor_rows as _motor_row
 from .assembly import distinct_intents, shared_columns
+from .axes import flat_axes, run_axes
 from .loop import run_loop
 from .params import STRUCTURAL
 from .recording import RunEstimate, check_memory, parse_signal_list, record_counts, select_signals
@@ -138,7 +139,9 @@ def simulate(scenario, batch: int | None = None, sweep: Mapping[str, Sequence[An
     Returns
     -------
     Trajectory
-        Signals of shape ``(B, T)``, ``T = duration / (period * record_every) + 1``.
+        Signals of shape ``(B, T)``, ``T = duration / (period * record_every) + 1``;
+        ``(B, T, n)`` for devices with ``sim.axes = n > 1`` (:mod:`.axes`: axis ``a``
+        of element ``b`` runs as column ``b n + a`` of the one-axis loop).
 
     Raises
     ------
@@ -154,7 +157,15 @@ def simulate(scenario, batch: int | None = None, sweep: Mapping[str, Sequence[An
     worlds = {sc.world for sc in scenarios}
     if len(worlds) != 1:
         raise ConfigError("world", f"a batch mixes worlds {sorted(worlds)}", "one world per batch")
-    return scenarios[0].spec.entry("simulate")(scenarios, progress, parse_signal_list(signals))
+    run_world = scenarios[0].spec.simulate
+    wanted = parse_signal_list(signals)
+    axes = {sc.sim.axes for sc in scenarios}
+    if len(axes) != 1:
+        raise ConfigError("sim.axes", f"differs across the batch ({sorted(axes)})",
+                          "the same value for every element")
+    if axes == {1}:
+        return run_world(flat_axes(scenarios), progress, wanted)
+    return run_axes(lambda flat: run_world(flat, progress, wanted), scenarios)
 
 
 def intent_rows(scenarios: list) -> int:

@@ -120,11 +120,14 @@ def _write_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
 class Trajectory:
     """Time series of a run: ``t`` of shape ``(T,)`` and signals of shape ``(B, T)``.
 
+    A run of devices with ``sim.axes = n > 1`` has signals of shape ``(B, T, n)``
+    (axis last); :meth:`axis` gives one axis as a ``(B, T)`` trajectory.
+
     Parameters
     ----------
     t : ndarray, shape (T,)
         Sample times, s.
-    signals : dict of str to ndarray, shape (B, T)
+    signals : dict of str to ndarray, shape (B, T) or (B, T, n)
         Named signals (see ``DESCRIPTIONS`` and ``UNITS``).
     scenario_toml : list of str, or a callable returning it
         The resolved scenario of each batch element (enough to rerun it). A
@@ -167,6 +170,21 @@ class Trajectory:
     def batch_size(self) -> int:
         return next(iter(self.signals.values())).shape[0]
 
+    @property
+    def axes(self) -> int:
+        """Axes per device: 1 for signals ``(B, T)``, n for ``(B, T, n)``."""
+        first = next(iter(self.signals.values()), None)
+        return 1 if first is None or first.ndim == 2 else first.shape[2]
+
+    def axis(self, a: int) -> Trajectory:
+        """Axis ``a`` of every signal, as a ``(B, T)`` trajectory (itself if one axis)."""
+        if self.axes == 1:
+            if a != 0:
+                raise IndexError(f"axis {a} of a one-axis trajectory")
+            return self
+        return Trajectory(self.t, {k: v[:, :, a] for k, v in self.signals.items()},
+                          self._scenario_toml)
+
     def select(self, b: int) -> Trajectory:
         """Batch element ``b`` as a single-run trajectory."""
         toml = self.scenario_toml[b : b + 1] if self.scenario_toml else []
@@ -198,12 +216,18 @@ class Trajectory:
     def _write_csv(self, path: Path) -> None:
         names = self.names
         batch = self.batch_size
+        n_axes = self.axes
+        # one column per signal, or per signal and axis: x_m[0], x_m[1], ...
+        columns = [(n, None) for n in names] if n_axes == 1 else [
+            (n, a) for n in names for a in range(n_axes)]
         with path.open("w", newline="") as handle:
             writer = csv.writer(handle)
-            head = ["t"] + [f"{n} [{UNITS.get(n, '')}]" for n in names]
+            head = ["t"] + [f"{n}{'' if a is None else f'[{a}]'} [{UNITS.get(n, '')}]"
+                            for n, a in columns]
             writer.writerow((["batch"] if batch > 1 else []) + head)
             for b in range(batch):
-                block = np.column_stack([self.t] + [self.signals[n][b] for n in names])
+                block = np.column_stack([self.t] + [
+                    self.signals[n][b] if a is None else self.signals[n][b, :, a] for n, a in columns])
                 for row in block:
                     writer.writerow(([b] if batch > 1 else []) + [f"{v:.9g}" for v in row])
 

@@ -314,6 +314,9 @@ def make_plan(scenario, grid: Mapping[str, Any] | None = None, values: Mapping[s
     chunk : int, optional
         Points per chunk (default :func:`default_chunk`).
     """
+    if scenario.sim.axes > 1:
+        raise ConfigError("sim.axes", f"a sweep point is one axis, the scenario has "
+                          f"{scenario.sim.axes}", "1 (sweep the axis's own values)")
     chunk = default_chunk(scenario) if chunk is None else chunk
     axes, draws = [], []
     for key, spec in (grid or {}).items():
