@@ -19,7 +19,7 @@ sequence number and payload in the caller's state array.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from .delay import TICK_TOLERANCE, DelayParams, PacketSchedule, arrival_ticks, raw_delays
 
@@ -64,36 +64,80 @@ def delivery_plan(params_list: list[DelayParams], n_ticks: int, period_s: float,
     plans dominated a batched network run otherwise. Elements with the same
     channel and seed (a sweep over gains) share one schedule.
     """
-    plans, length = [], 1
-    done: dict[tuple, tuple[np.ndarray, int]] = {}
-    for params, seed in zip(params_list, seeds, strict=True):
+    batch = len(params_list)
+    # one row of draws per distinct (channel, seed): a sweep over gains shares one schedule
+    rows: dict[tuple, int] = {}
+    row_of = np.empty(batch, dtype=np.int64)
+    draws: list[tuple[np.ndarray, np.ndarray | None, bool]] = []
+    for b, (params, seed) in enumerate(zip(params_list, seeds, strict=True)):
         key = (params, tuple(np.atleast_1d(seed).tolist()))
-        if key not in done:
+        if key not in rows:
+            rows[key] = len(draws)
             delay, dup = raw_delays(params, n_ticks, period_s, seed)
-            done[key] = _newest_and_longest(delay, dup, params.delivery == "order_preserving",
-                                            n_ticks, float(period_s), TICK_TOLERANCE)
-        plan, longest = done[key]
-        plans.append(plan)
-        length = max(length, longest + 1)
-    return np.ascontiguousarray(np.stack(plans)), length
+            # a run without duplicates has no second copy to walk through
+            draws.append((delay, dup if params.duplicate_probability > 0.0 else None,
+                          params.delivery == "order_preserving"))
+        row_of[b] = rows[key]
+    n_rows = len(draws)
+    delays = np.empty((n_rows, n_ticks))
+    dups = np.empty((n_rows, n_ticks))
+    copies = np.empty(n_rows, dtype=np.int64)
+    fifo = np.empty(n_rows, dtype=np.bool_)
+    for r, (delay, dup, order) in enumerate(draws):
+        delays[r] = delay
+        copies[r] = 1 if dup is None else 2
+        if dup is not None:
+            dups[r] = dup
+        fifo[r] = order
+    del draws
+    longest = np.zeros(n_rows, dtype=np.int64)
+    plan = _plans(delays, dups, copies, fifo, row_of, float(period_s), TICK_TOLERANCE, longest)
+    return plan, int(longest.max(initial=0)) + 1
+
+
+@njit(parallel=True, cache=True)
+def _plans(delays, dups, copies, fifo, row_of, period_s, tolerance, longest):
+    """:func:`_newest_and_longest` of every distinct schedule, in parallel: the ``(B, T)`` plan.
+
+    Distinct schedules are computed once (into the first element that uses them)
+    and copied to the other elements that share them. The plan is allocated
+    here, by numba, for the reason given in :func:`bilateral.sim.loop.allocate_record`
+    (no transparent-huge-page compaction stall on first touch).
+    """
+    plan = np.empty((row_of.shape[0], delays.shape[1]), dtype=np.int64)
+    n_rows = delays.shape[0]
+    first = np.full(n_rows, -1, dtype=np.int64)
+    for b in range(row_of.shape[0]):
+        if first[row_of[b]] < 0:
+            first[row_of[b]] = b
+    for r in prange(n_rows):
+        longest[r] = _newest_and_longest(delays[r], dups[r], copies[r], fifo[r], period_s,
+                                         tolerance, plan[first[r]])
+    for b in prange(row_of.shape[0]):
+        src = first[row_of[b]]
+        if src != b:
+            plan[b] = plan[src]
+    return plan
 
 
 @njit(cache=True)
-def _newest_and_longest(delay_s, duplicate_delay_s, fifo, n_ticks, period_s, tolerance):
-    """Newest sequence number held per tick and the longest delay in ticks of one schedule.
+def _newest_and_longest(delay_s, duplicate_delay_s, n_copies, fifo, period_s, tolerance, newest):
+    """Newest sequence number held per tick (into ``newest``) and the longest delay in ticks.
 
     With ``fifo`` the copies first wait behind every earlier-sent copy (the
     order-preserving rule of :func:`~bilateral.network.delay.packet_schedule`,
     same arithmetic). The arrival tick of a copy sent at tick ``k`` with delay
     ``d`` is ``k + max(ceil(d / T - tolerance), 0)`` (as :func:`arrival_ticks`);
-    lost copies (``inf``) never arrive.
+    lost copies (``inf``) never arrive. ``n_copies = 1``: no duplicates were
+    drawn (``duplicate_delay_s`` is not read).
     """
-    newest = np.full(n_ticks, -1, dtype=np.int64)
+    n_ticks = newest.shape[0]
+    newest[:] = -1
     longest = 0
     latest = -np.inf
     for k in range(delay_s.shape[0]):
         send = k * period_s
-        for copy in range(2):
+        for copy in range(n_copies):
             d = delay_s[k] if copy == 0 else duplicate_delay_s[k]
             if np.isfinite(d):
                 if fifo:
@@ -109,7 +153,7 @@ def _newest_and_longest(delay_s, duplicate_delay_s, fifo, n_ticks, period_s, tol
     for j in range(1, n_ticks):
         if newest[j - 1] > newest[j]:
             newest[j] = newest[j - 1]
-    return newest, longest
+    return longest
 
 
 @njit(inline="always", cache=True)
