@@ -53,14 +53,23 @@ class OperatorParams(Params):
 def _minimum_jerk(times: np.ndarray, points: np.ndarray, t: np.ndarray):
     x = np.full_like(t, points[0])
     v = np.zeros_like(t)
-    x[t >= times[-1]] = points[-1]
+    if t.ndim == 1 and bool(np.all(t[1:] >= t[:-1])):
+        # sorted times (every simulation's grid): each segment is a slice found by bisection
+        # instead of a mask; the same arithmetic element by element, a few times faster
+        def segment(lo, hi=None):
+            first = int(np.searchsorted(t, lo, "left"))
+            return slice(first, None if hi is None else int(np.searchsorted(t, hi, "left")))
+    else:
+        def segment(lo, hi=None):
+            return (t >= lo) if hi is None else (t >= lo) & (t < hi)
+    x[segment(times[-1])] = points[-1]
     for j in range(len(times) - 1):
         t0, t1 = times[j], times[j + 1]
-        inside = (t >= t0) & (t < t1)
-        if not inside.any():
-            continue
+        inside = segment(t0, t1)
         span = t1 - t0
         s = (t[inside] - t0) / span
+        if s.size == 0:
+            continue
         x[inside] = points[j] + (points[j + 1] - points[j]) * (10 * s**3 - 15 * s**4 + 6 * s**5)
         v[inside] = (points[j + 1] - points[j]) * (30 * s**2 - 60 * s**3 + 30 * s**4) / span
     return x, v

@@ -17,6 +17,7 @@ folder is it).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import tomllib
 from dataclasses import dataclass, field
@@ -88,6 +89,10 @@ class Scenario:
         for key, value in (("name", name), ("summary", summary), ("figure", figure),
                            ("rationale", rationale), ("world", world), ("sections", resolved)):
             object.__setattr__(self, key, value)
+        # sections as plain attributes (a batch reads them thousands of times; __getattr__ is
+        # slower), and a token that with_seed copies share: they share every section but sim
+        self.__dict__.update(resolved)
+        self.__dict__["_sections_token"] = object()
         object.__setattr__(self, "_axis_lists", check_axes(self))
         if spec.check is not None:
             for one_axis in axis_scenarios(self):
@@ -157,9 +162,8 @@ class Scenario:
             raise ConfigError(key, "unknown key",
                               "section.field with section one of " + ", ".join(self.sections))
         obj = self.sections[section]
-        names = sorted(f.name for f in dataclasses.fields(obj))
-        if name not in names:  # not hasattr: a method or property is not a key
-            raise ConfigError(key, "unknown key", "one of " + ", ".join(names))
+        if name not in _field_names(type(obj)):  # not hasattr: a method or property is not a key
+            raise ConfigError(key, "unknown key", "one of " + ", ".join(sorted(_field_names(type(obj)))))
         return getattr(obj, name)
 
     def with_changes(self, changes: dict[str, Any]) -> Scenario:
@@ -212,15 +216,17 @@ class Scenario:
         thousand of these).
         """
         old = self.sections["sim"]
-        meta = next(f for f in dataclasses.fields(old) if f.name == "seed")
+        meta = _field(type(old), "seed")
         sim = object.__new__(type(old))
         sim.__dict__.update(old.__dict__)
-        object.__setattr__(sim, "seed", check_value("sim.seed", seed, meta.default, meta.metadata))
+        sim.__dict__["seed"] = check_value("sim.seed", seed, meta.default, meta.metadata)
         new = object.__new__(Scenario)
         for key in (*DESCRIPTIVE, "world"):
             object.__setattr__(new, key, getattr(self, key))
         object.__setattr__(new, "sections", {**self.sections, "sim": sim})
-        object.__setattr__(new, "_axis_lists", self.__dict__.get("_axis_lists"))
+        new.__dict__.update(new.sections)
+        for key in ("_axis_lists", "_sections_token"):
+            new.__dict__[key] = self.__dict__.get(key)
         return new
 
     # -- output ----------------------------------------------------------------------
@@ -243,6 +249,16 @@ class Scenario:
                     text = f"{text:<44} # {note}"
                 lines.append(text)
         return "\n".join(lines) + "\n"
+
+
+@functools.cache
+def _field_names(cls: type) -> frozenset[str]:
+    return frozenset(f.name for f in dataclasses.fields(cls))
+
+
+@functools.cache
+def _field(cls: type, name: str) -> dataclasses.Field:
+    return next(f for f in dataclasses.fields(cls) if f.name == name)
 
 
 def _toml_value(value: Any) -> str:

@@ -12,20 +12,41 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
+from ..errors import ConfigError
 from ..plants.operator import intended_motion, intent_seed
+from .params import STRUCTURAL
+
+
+def check_structural(scenarios: Sequence, keys: Sequence[str] = STRUCTURAL) -> None:
+    """Refuse a batch whose elements differ in a key that shapes the loop (one line, the key).
+
+    ``keys`` are dotted keys (``STRUCTURAL``: the time base and recording, plus a
+    world's own, e.g. the fobs world's offline window). Read as attributes of the
+    sections, since a batch has thousands of elements.
+    """
+    split = [key.partition(".") for key in keys]
+    ref = [getattr(scenarios[0].sections[section], name) for section, _, name in split]
+    for b, sc in enumerate(scenarios[1:], start=1):
+        for key, (section, _, name), value in zip(keys, split, ref, strict=True):
+            mine = getattr(sc.sections[section], name)
+            if mine != value:
+                raise ConfigError(key, f"differs across the batch (element {b}: {mine!r}, "
+                                  f"element 0: {value!r})", "the same value for every element")
 
 
 def shared_columns(scenarios: Sequence, pack: Callable[[object], np.ndarray]) -> np.ndarray:
     """``P`` of shape ``(rows, B)``: ``pack(sc)`` per element, once per distinct set of sections.
 
     Keyed by the identity of the sections other than ``sim`` (cheap; the copies of a
-    batch share their section objects) and the period; equal but distinct objects get
-    their own, equal, column.
+    batch share their section objects, and a token that says so) and the period;
+    equal but distinct objects get their own, equal, column.
     """
     columns: dict[tuple, np.ndarray] = {}
     picked = []
     for sc in scenarios:
-        key = tuple(id(v) for k, v in sc.sections.items() if k != "sim") + (sc.sim.period_s,)
+        token = sc.__dict__.get("_sections_token")  # shared by with_seed copies
+        key = ((id(token),) if token is not None else
+               tuple(id(v) for k, v in sc.sections.items() if k != "sim")) + (sc.sim.period_s,)
         if key not in columns:
             columns[key] = pack(sc)
         picked.append(columns[key])

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import ConfigError
 from ..filters import lowpass_pole, pseudo_derivative_coefficients
 from ..observers import functional as fo
 from ..observers.comparison import offline_second_derivative
 from ..profiles import sample_profile
 from . import fobs_engine as fe
+from .assembly import check_structural
 from .loop import run_loop
 from .params import STRUCTURAL
 from .recording import RunEstimate, check_memory, record_counts, select_signals
@@ -80,22 +80,12 @@ def input_profiles(sc, t: np.ndarray) -> np.ndarray:
     return rows
 
 
-def _check_structural(scenarios: list) -> None:
-    first = scenarios[0]
-    keys = (*STRUCTURAL, "comparison.offline_window_samples")
-    for key in keys:
-        for b, sc in enumerate(scenarios[1:], start=1):
-            if sc.get(key) != first.get(key):
-                raise ConfigError(key, f"differs across the batch (element {b}: {sc.get(key)!r}, "
-                                  f"element 0: {first.get(key)!r})", "the same value for every element")
-
-
 def simulate_fobs(scenarios: list, progress: bool = False, signals=None) -> Trajectory:
     """Run a batch of ``fobs``-world scenarios; adds the offline differentiator ``a_offline``.
 
     ``a_offline`` is computed from ``x_enc`` after the run: asking for it records ``x_enc``.
     """
-    _check_structural(scenarios)
+    check_structural(scenarios, (*STRUCTURAL, "comparison.offline_window_samples"))
     first = scenarios[0]
     offline = not signals or "a_offline" in signals
     wanted = list(signals) + ["x_enc"] if signals and offline else signals

@@ -10,9 +10,9 @@ from .. import devices
 from ..controllers import grasping
 from . import grasp_engine as eng
 from ._shared import motor_rows as _motor_row
+from .assembly import check_structural
 from .loop import run_loop
 from .recording import RunEstimate, check_memory, record_counts, select_signals
-from .simulate import _check_structural
 from .trajectory import Trajectory
 
 
@@ -36,7 +36,7 @@ def assemble_grasp(scenarios: list) -> dict[str, Any]:
     Returns ``{"P", "S", "refs", "ref_row", "t"}``; :func:`run_assembled_grasp` runs them.
     Distinct references are generated once (a sweep of gains shares one).
     """
-    _check_structural(scenarios)
+    check_structural(scenarios)
     first = scenarios[0]
     period = first.sim.period_s
     n_samples = int(round(first.sim.duration_s / period)) + 1

@@ -17,19 +17,13 @@ from ..network.channel import delivery_plan
 from ..plants.operator import intent_seed
 from . import network_engine as eng
 from ._shared import motor_rows as _motor_row
-from .assembly import distinct_intents, shared_columns
+from .assembly import check_structural, distinct_intents, shared_columns
 from .loop import run_loop
 from .recording import RunEstimate, check_memory, record_counts, ring_length_bound, select_signals
 from .trajectory import Trajectory
 
 # seeds of the two channels' schedules are children of sim.seed, distinct per channel
 CONTROL_STREAM, MEASUREMENT_STREAM = 1, 2
-
-
-def _check_structural(scenarios: list) -> None:
-    from .simulate import _check_structural as check
-
-    check(scenarios)
 
 
 def _param_column(sc) -> np.ndarray:
@@ -69,7 +63,7 @@ def _param_column(sc) -> np.ndarray:
 
 def assemble_network(scenarios: list) -> dict[str, Any]:
     """Parameters, initial state, delivery plans, ring buffer and intents of a batch."""
-    _check_structural(scenarios)
+    check_structural(scenarios)
     first = scenarios[0]
     period = first.sim.period_s
     n_samples = int(round(first.sim.duration_s / period)) + 1

@@ -14,10 +14,9 @@ from ..errors import ConfigError
 from ..plants.operator import intent_seed
 from . import engine
 from ._shared import motor_rows as _motor_row
-from .assembly import distinct_intents, shared_columns
+from .assembly import check_structural, distinct_intents, shared_columns
 from .axes import flat_axes, run_axes
 from .loop import run_loop
-from .params import STRUCTURAL
 from .recording import RunEstimate, check_memory, parse_signal_list, record_counts, select_signals
 from .trajectory import Trajectory
 
@@ -63,16 +62,6 @@ def expand_batch(scenario, batch: int | None = None,
     return out
 
 
-def _check_structural(scenarios: list) -> None:
-    first = scenarios[0]
-    for key in STRUCTURAL:
-        ref = first.get(key)
-        for b, sc in enumerate(scenarios[1:], start=1):
-            if sc.get(key) != ref:
-                raise ConfigError(key, f"differs across the batch (element {b}: {sc.get(key)!r}, "
-                                  f"element 0: {ref!r})", "the same value for every element")
-
-
 def _param_column(sc) -> np.ndarray:
     """All kernel parameters of one scenario, in the engine's row layout."""
     period = sc.sim.period_s
@@ -97,7 +86,7 @@ def _param_column(sc) -> np.ndarray:
 
 def assemble(scenarios: list) -> dict[str, Any]:
     """Pack per-element parameters and initial states into the kernel's ``(rows, B)`` arrays."""
-    _check_structural(scenarios)
+    check_structural(scenarios)
     first = scenarios[0]
     period = first.sim.period_s
     n_samples = int(round(first.sim.duration_s / period)) + 1
