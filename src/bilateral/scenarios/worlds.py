@@ -28,7 +28,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from ..analysis import fobs_metrics, grasp_metrics, metrics, network_metrics
+from ..analysis import fobs_metrics, grasp_metrics, metrics, network_metrics, teleop_metrics
 from ..controllers.bilateral import BilateralParams
 from ..controllers.grasping import GraspParams, GraspReferenceParams
 from ..controllers.velocity import DriveParams
@@ -46,6 +46,7 @@ from ..sim.network_params import NETWORK_SECTIONS
 from ..sim.network_simulate import simulate_network
 from ..sim.params import TWO_DEVICE_SECTIONS, SimParams
 from ..sim.simulate import simulate_bilateral
+from ..sim.teleop_simulate import TELEOP_SECTIONS, check_teleop, simulate_teleop
 from .checks_fobs import check_fobs
 
 
@@ -93,6 +94,12 @@ def _network_figures(traj, folder, scenario) -> list:
     from ..plot.network_figures import network_scenario_figures
 
     return network_scenario_figures(traj, folder, scenario)
+
+
+def _teleop_figures(traj, folder, scenario) -> list:
+    from ..plot.teleop_figures import teleop_scenario_figures
+
+    return teleop_scenario_figures(traj, folder, scenario)
 
 
 def _check_bilateral(sc) -> None:
@@ -166,5 +173,15 @@ WORLDS: dict[str, World] = {
         metrics_module=network_metrics,
         figures=_network_figures,
         check=_check_bilateral,
+    ),
+    "teleop": World(
+        name="teleop",
+        doc="the field's schemes (pp, pf, 4ch, wave, tdpa) over the network world's channels (issue 11)",
+        sections=TELEOP_SECTIONS,
+        simulate=simulate_teleop,
+        metrics=teleop_metrics.comparison_metrics,
+        metrics_module=teleop_metrics,
+        figures=_teleop_figures,
+        check=check_teleop,
     ),
 }

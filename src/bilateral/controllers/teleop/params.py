@@ -1,0 +1,168 @@
+"""Parameters of the field's teleoperation schemes (the ``teleop`` world's ``[controller]``).
+
+One frozen section serves the five schemes; :data:`APPLIES` says which fields
+belong to which scheme, and :func:`check_scheme_fields` rejects a field of
+another scheme set away from its default (one line naming the key and the
+schemes it applies to). The gains' defaults are derived for the default devices
+(0.55 kg motors, 12 N drive limit, a 0.3 kg hand) in ``docs/schemes.md``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ...errors import ConfigError
+from ...parameters import Params, param
+
+SCHEMES = ("pp", "pf", "4ch", "wave", "tdpa")
+SCHEME_CODE = {name: float(code) for code, name in enumerate(SCHEMES)}
+PP, PF, FOURCH, WAVE, TDPA = range(5)
+FORCE_SOURCES = ("rfob", "ideal")
+TDPA_BASES = ("pp", "pf")
+
+# parameter rows of the controller band
+(P_SCHEME, P_KP, P_KD, P_DAMP_M, P_DAMP_S, P_KF, P_IDEAL_FORCE, P_DOB, P_C2, P_C3, P_C5, P_C6,
+ P_MASS_FF, P_B_WAVE, P_WAVE_POLE, P_DRIFT, P_TDPA_PF, P_TDPA_ON, P_TDPA_MAX_DAMP,
+ P_TDPA_V_FLOOR, P_PERIOD) = range(21)
+N_PARAMS = 21
+
+
+@dataclass(frozen=True)
+class TeleopParams(Params):
+    """Which scheme couples master and slave, and its gains (forces in N, SI units)."""
+
+    scheme: str = param("pp", choices=SCHEMES,
+                        doc="'pp' position-position, 'pf' position-force, '4ch' Lawrence 4-channel, "
+                            "'wave' wave variables, 'tdpa' time-domain passivity on pp or pf",
+                        source="issue 11; docs/schemes.md")
+    position_gain_n_per_m: float = param(
+        800.0, lo=0.0, hi=1e7, unit="N/m",
+        doc="K_p of the position coupling (pp, tdpa) and of the slave's tracking (pf, 4ch, wave)",
+        source="derived: sqrt(K_p / M_s) = 38 rad/s on the 0.55 kg slave, 5x below the velocity "
+               "filter; 12 N at 15 mm of error")
+    velocity_gain_n_s_per_m: float = param(
+        20.0, lo=0.0, hi=1e5, unit="N s/m",
+        doc="K_d of the coupling / slave tracking",
+        source="derived: damping ratio (K_d + B) / (2 sqrt(K_p M_s)) = 0.5 on the slave")
+    master_damping_n_s_per_m: float = param(
+        5.0, lo=0.0, hi=1e5, unit="N s/m", doc="local damping on the master, -B_m v_m (pp, pf, tdpa)",
+        source="assumption: small against the 8 N s/m hand; see docs/schemes.md (Nuño et al. 2011)")
+    slave_damping_n_s_per_m: float = param(
+        5.0, lo=0.0, hi=1e5, unit="N s/m", doc="local damping on the slave, -B_s v_s (pp, tdpa)",
+        source="assumption: as the master's")
+    force_reflection_gain: float = param(
+        1.0, lo=0.0, hi=100.0, unit="", doc="K_f: the master applies -K_f f_e (pf, tdpa on pf)",
+        source="force reflection, unit gain for transparency")
+    force_source: str = param("rfob", choices=FORCE_SOURCES,
+                              doc="force measurement of pf/4ch/tdpa: the device's RFOB, or an ideal "
+                                  "sensor (the true force, mean over the previous sample)",
+                              source="issue 11")
+    dob_enabled: bool = param(False, doc="run each device's DOB inner loop (friction and mass "
+                                         "compensation, external force re-injected by its RFOB)",
+                              source="the field's schemes are written for plain force-controlled "
+                                     "devices: off")
+    fourch_c2: float = param(1.0, lo=-100.0, hi=100.0, unit="",
+                             doc="C2: environment force fed forward to the master (4ch)",
+                             source="Lawrence 1993: transparency needs C2 = 1 + C6")
+    fourch_c3: float = param(1.0, lo=-100.0, hi=100.0, unit="",
+                             doc="C3: operator force fed forward to the slave (4ch)",
+                             source="Lawrence 1993: transparency needs C3 = 1 + C5")
+    fourch_c5: float = param(0.0, lo=-100.0, hi=100.0, unit="",
+                             doc="C5: local force feedback on the slave (4ch)",
+                             source="Lawrence 1993; Hashtrudi-Zaad & Salcudean 2002")
+    fourch_c6: float = param(0.0, lo=-100.0, hi=100.0, unit="",
+                             doc="C6: local force feedback on the master (4ch)",
+                             source="Lawrence 1993; Hashtrudi-Zaad & Salcudean 2002")
+    fourch_mass_feedforward: float = param(
+        1.0, lo=0.0, hi=1.0, unit="",
+        doc="fraction of the nominal mass in C1 = Z_s + C_s and C4 = -(Z_m + C_m) (4ch; 1 = "
+            "transparency-optimal, needs the other side's acceleration)",
+        source="Lawrence 1993: Z_m = Z_s = M_n s + B_n")
+    wave_impedance_n_s_per_m: float = param(
+        20.0, lo=0.0, lo_open=True, hi=1e5, unit="N s/m",
+        doc="wave impedance b (wave)",
+        source="derived: matched to the slave's K_d (Niemeyer & Slotine 2004: impedance matching)")
+    wave_filter_cutoff_rad_s: float = param(
+        100.0, lo=0.0, hi=1e6, unit="rad/s",
+        doc="first-order low-pass on each received wave variable (0 = off) (wave)",
+        source="Niemeyer & Slotine 2004: filtering waves keeps them passive; 100 rad/s")
+    wave_drift_gain_per_s: float = param(
+        0.0, lo=0.0, hi=1e3, unit="1/s",
+        doc="position-drift correction of the slave reference toward the delayed master "
+            "position (wave; 0 = off)",
+        source="Chopra, Spong & Lozano 2008; off by default (it adds a non-wave path)")
+    tdpa_base: str = param("pp", choices=TDPA_BASES, doc="scheme under the passivity controllers (tdpa)",
+                           source="Artigas et al. 2011 (pp), Ryu et al. 2010 (pf)")
+    tdpa_controller: bool = param(True, doc="apply the passivity controllers (off: observers only) (tdpa)",
+                                  source="issue 11")
+    tdpa_max_damping_n_s_per_m: float = param(
+        1000.0, lo=0.0, hi=1e7, unit="N s/m", doc="limit of the passivity controllers' damping (tdpa)",
+        source="assumption: the drive limit binds first")
+    tdpa_velocity_floor_m_s: float = param(
+        1e-4, lo=0.0, lo_open=True, hi=1.0, unit="m/s",
+        doc="below this speed the passivity controller does not divide by v² (tdpa)",
+        source="field notes: divisions by velocity with no guard; 100 encoder counts/s")
+
+
+_ALL = set(SCHEMES)
+# which schemes each field belongs to (unlisted fields apply to every scheme)
+APPLIES: dict[str, set[str]] = {
+    "master_damping_n_s_per_m": {"pp", "pf", "tdpa"},
+    "slave_damping_n_s_per_m": {"pp", "tdpa"},
+    "force_reflection_gain": {"pf", "tdpa"},
+    **{f"fourch_{c}": {"4ch"} for c in ("c2", "c3", "c5", "c6", "mass_feedforward")},
+    **{f"wave_{n}": {"wave"} for n in ("impedance_n_s_per_m", "filter_cutoff_rad_s", "drift_gain_per_s")},
+    **{f"tdpa_{n}": {"tdpa"} for n in ("base", "controller", "max_damping_n_s_per_m",
+                                        "velocity_floor_m_s")},
+}
+
+
+def applies(field: str, scheme: str) -> bool:
+    """Whether ``controller.<field>`` belongs to ``scheme``."""
+    return scheme in APPLIES.get(field, _ALL)
+
+
+def check_scheme_fields(params: TeleopParams) -> None:
+    """A field of another scheme set away from its default is an error (one line)."""
+    for f in dataclasses.fields(params):
+        if applies(f.name, params.scheme) or getattr(params, f.name) == f.default:
+            continue
+        owners = [s for s in SCHEMES if s in APPLIES[f.name]]
+        raise ConfigError(f"controller.{f.name}", f"does not apply to scheme {params.scheme!r}",
+                          "set it only with controller.scheme = " + " or ".join(repr(s) for s in owners))
+
+
+def for_scheme(params: TeleopParams, scheme: str) -> TeleopParams:
+    """The section with ``scheme`` chosen and the fields of other schemes at their defaults."""
+    reset = {f.name: f.default for f in dataclasses.fields(params) if not applies(f.name, scheme)}
+    return dataclasses.replace(params, scheme=scheme, **reset)
+
+
+def pack_teleop(params: TeleopParams, nominal_mass_kg: float, period_s: float) -> np.ndarray:
+    """Kernel coefficients of the controller band, shape ``(N_PARAMS,)``."""
+    p = np.zeros(N_PARAMS)
+    p[P_SCHEME] = SCHEME_CODE[params.scheme]
+    p[P_KP] = params.position_gain_n_per_m
+    p[P_KD] = params.velocity_gain_n_s_per_m
+    p[P_DAMP_M] = params.master_damping_n_s_per_m
+    p[P_DAMP_S] = params.slave_damping_n_s_per_m
+    p[P_KF] = params.force_reflection_gain
+    p[P_IDEAL_FORCE] = 1.0 if params.force_source == "ideal" else 0.0
+    p[P_DOB] = 1.0 if params.dob_enabled else 0.0
+    p[P_C2], p[P_C3] = params.fourch_c2, params.fourch_c3
+    p[P_C5], p[P_C6] = params.fourch_c5, params.fourch_c6
+    p[P_MASS_FF] = params.fourch_mass_feedforward * nominal_mass_kg
+    p[P_B_WAVE] = params.wave_impedance_n_s_per_m
+    cutoff = params.wave_filter_cutoff_rad_s
+    p[P_WAVE_POLE] = math.exp(-cutoff * period_s) if cutoff > 0 else 0.0
+    p[P_DRIFT] = params.wave_drift_gain_per_s
+    p[P_TDPA_PF] = 1.0 if params.tdpa_base == "pf" else 0.0
+    p[P_TDPA_ON] = 1.0 if params.tdpa_controller else 0.0
+    p[P_TDPA_MAX_DAMP] = params.tdpa_max_damping_n_s_per_m
+    p[P_TDPA_V_FLOOR] = params.tdpa_velocity_floor_m_s
+    p[P_PERIOD] = period_s
+    return p

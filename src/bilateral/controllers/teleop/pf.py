@@ -1,0 +1,35 @@
+"""Position–force (force reflection): the slave tracks the master, the master feels the slave's force.
+
+::
+
+    f_s = K_p (x_m,d - x_s) + K_d (v_m,d - v_s)
+    f_m = -K_f f_e,d - B_m v_m
+
+with ``f_e`` the force the slave exerts on the environment, measured by the
+slave's RFOB or by an ideal sensor (``controller.force_source``). Transparent in
+force for ``K_f = 1`` without delay; with a round trip ``T_r`` the force loop
+``slave PD -> environment -> master`` has the loop gain ``K_f k_e / (k_h + ...)``
+delayed by ``T_r`` and goes unstable against stiff walls (Lawrence 1993, §IV).
+
+References
+----------
+Hannaford, "A design framework for teleoperators with kinesthetic feedback", IEEE TRA 5(4),
+1989; Lawrence, "Stability and transparency in bilateral teleoperation", IEEE TRA 9(5), 1993;
+Hokayem & Spong, Automatica 42(12), 2006 (survey).
+"""
+
+from __future__ import annotations
+
+from numba import njit
+
+
+@njit(inline="always", cache=True)
+def pf_master_force(kf, b_m, v_m, f_ed):
+    """``-K_f f_e,d - B_m v_m``, N."""
+    return -kf * f_ed - b_m * v_m
+
+
+@njit(inline="always", cache=True)
+def pf_slave_force(kp, kd, x_s, v_s, x_md, v_md):
+    """``K_p (x_m,d - x_s) + K_d (v_m,d - v_s)``, N."""
+    return kp * (x_md - x_s) + kd * (v_md - v_s)

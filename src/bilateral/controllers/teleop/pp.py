@@ -1,0 +1,37 @@
+"""Position–position coupling: symmetric PD on the position error, local damping on each side.
+
+The master and the slave are tied by a virtual spring-damper between the local
+position and the other side's position as received::
+
+    f_m = K_p (x_s,d - x_m) + K_d (v_s,d - v_m) - B_m v_m
+    f_s = K_p (x_m,d - x_s) + K_d (v_m,d - v_s) - B_s v_s
+
+The operator feels the spring stretched by the slave's contact, delayed by the
+round trip. Under a constant delay the P-plus-damping form is stable if
+``4 B_m B_s > (T_1 + T_2)^2 K_p^2`` (Nuño, Ortega, Basañez, Hill 2011, Prop. 2);
+the velocity coupling ``K_d`` acts on delayed velocities and is not covered by it.
+
+References
+----------
+Anderson & Spong, "Bilateral control of teleoperators with time delay", IEEE TAC 34(5), 1989
+(the position-error architecture); Lee & Spong, "Passive bilateral teleoperation with constant
+time delay", IEEE TRO 22(2), 2006 (PD + damping); Nuño et al., "A tutorial on passivity-based
+control of networked teleoperators", Mechatronics 21(8), 2011; Hokayem & Spong, Automatica
+42(12), 2006 (survey).
+"""
+
+from __future__ import annotations
+
+from numba import njit
+
+
+@njit(inline="always", cache=True)
+def pp_master_force(kp, kd, b_m, x_m, v_m, x_sd, v_sd):
+    """``K_p (x_s,d - x_m) + K_d (v_s,d - v_m) - B_m v_m``, N."""
+    return kp * (x_sd - x_m) + kd * (v_sd - v_m) - b_m * v_m
+
+
+@njit(inline="always", cache=True)
+def pp_slave_force(kp, kd, b_s, x_s, v_s, x_md, v_md):
+    """``K_p (x_m,d - x_s) + K_d (v_m,d - v_s) - B_s v_s``, N."""
+    return kp * (x_md - x_s) + kd * (v_md - v_s) - b_s * v_s

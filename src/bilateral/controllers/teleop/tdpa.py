@@ -1,0 +1,73 @@
+"""Time-domain passivity: passivity observers on both sides of the delayed channel, and controllers.
+
+Each side counts the energy its controller force ``f`` exchanges with its device
+over the samples, split by direction (Ryu, Kwon & Hannaford 2004; Ryu & Preusche
+2007; Artigas et al. 2010, 2011)::
+
+    E_in[k]  = E_in[k-1]  + T max(0, -f v)    energy the device puts into the network
+    E_out[k] = E_out[k-1] + T max(0,  f v)    energy the network gives the device
+
+and sends its ``E_in`` with every packet. The observer on the other side compares
+what it has given out with what has arrived from across the channel::
+
+    W[k] = E_in,remote(as received) - E_out[k]
+
+which must stay >= 0 for the network (channel and both controllers) to be passive.
+Where it would go negative the passivity controller adds a damper, ``f' = f - alpha v``
+with ``alpha = -W / (T v^2)`` (limited to ``alpha_max``, and not where ``|v|`` is below a
+velocity floor), which makes ``W[k] = 0`` exactly. The observers run on every scheme
+of the ``teleop`` world (``po_min_*`` metrics); the controller acts only under ``tdpa``.
+
+References
+----------
+Hannaford & Ryu, "Time-domain passivity control of haptic interfaces", IEEE TRA 18(1), 2002;
+Ryu, Kwon & Hannaford, "Stable teleoperation with time-domain passivity control", IEEE TRA
+20(2), 2004; Ryu & Preusche, "Stable bilateral control of teleoperators under time-varying
+communication delay: time domain passivity approach", ICRA 2007; Artigas, Ryu, Preusche &
+Hirzinger, "Network representation and passivity of delayed teleoperation systems", IROS
+2011; Artigas et al., "Time domain passivity control for position-position teleoperation
+architectures", Presence 19(5), 2010.
+"""
+
+from __future__ import annotations
+
+from numba import njit
+
+
+@njit(inline="always", cache=True)
+def passivity_step(on, alpha_max, v_floor, period, e_in_prev, e_out_prev, e_in_remote, f, v):
+    """Observer and controller of one side at one sample.
+
+    Parameters
+    ----------
+    on : float
+        1.0: apply the controller; 0.0: observe only.
+    alpha_max, v_floor : float
+        Damping limit (N s/m) and the speed below which no damping is computed (m/s).
+    period : float
+        ``T``, s.
+    e_in_prev, e_out_prev : float
+        This side's energies after the previous sample, J.
+    e_in_remote : float
+        The other side's ``E_in`` as last received, J.
+    f, v : float
+        The controller's force (N) and the device velocity (m/s).
+
+    Returns
+    -------
+    f_new, e_in, e_out, w, alpha : float
+        Force to apply, the updated energies, the observed energy ``W`` after the
+        controller, and the damping added.
+    """
+    p = f * v
+    w_free = e_in_remote - (e_out_prev + period * (p if p > 0.0 else 0.0))
+    fast = (v > v_floor) | (v < -v_floor)
+    need = (on > 0.5) & (w_free < 0.0) & fast
+    v_safe = v if fast else v_floor
+    alpha = -w_free / (period * v_safe * v_safe) if need else 0.0
+    alpha = alpha if alpha < alpha_max else alpha_max
+    f_new = f - alpha * v
+    p_new = f_new * v
+    e_out = e_out_prev + period * (p_new if p_new > 0.0 else 0.0)
+    e_in = e_in_prev + period * (-p_new if p_new < 0.0 else 0.0)
+    return f_new, e_in, e_out, e_in_remote - e_out, alpha

@@ -1,0 +1,333 @@
+"""The sample loop of the teleop world: the field's schemes between master and slave over a network.
+
+Sample ``k`` (time ``t_k = k T``), in this fixed order::
+
+     1. operator    the intended motion x_int[k], v_int[k] (generated beforehand)
+     2. sensing     encoder, velocity, DOB, RFOB on both devices (_shared.sense_two_devices);
+                    the accelerations a = (v[k] - v[k-1]) / T and the measured forces
+                    f_h (operator on master), f_e (slave on environment): the RFOBs, or
+                    the true forces' means over the previous sample (ideal sensors)
+     3. send back   slave packet k: x_s, v_s, a_s, f_e, its wave v_s and E_in,s
+                    (the last two computed at k - 1: the slave's wave output needs its input)
+     4. recv back   the master holds the newest slave packet arrived by t_k
+     5. master      the scheme's master law, wave u_m, passivity observer/controller
+                    (master_step)
+     6. send fwd    master packet k: x_m, v_m, a_m, f_h, u_m, E_in,m
+     7. recv fwd    the slave holds the newest master packet arrived by t_k
+     8. slave       the scheme's slave law, wave v_s, passivity observer/controller
+                    (slave_step)
+     9. actuation   force -> current on both devices (actuate): f / K_n, plus with the DOB
+                    on (tau_hat - f_react) / K_n (the disturbance compensated with the
+                    external force, as measured, re-injected), clipped at the drive limit
+    10. record      the signals at t_k
+    11. physics     n_sub sub-steps of hand + master and slave + wall (currents held)
+    12. health      stop if a state or a command is non-finite or runs away
+
+With both delays zero the loop is the delay-free loop of the same scheme (the
+slave's wave and energy rows then lag one sample). Every scheme's law is computed
+and the element's ``controller.scheme`` selects one (selects vectorise; a
+compare of all schemes is one batch). Layout as in :mod:`.network_engine`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+from .. import devices
+from .._kernels import clip
+from ..controllers.teleop import params as tp
+from ..controllers.teleop.fourch import fourch_master_force, fourch_slave_force
+from ..controllers.teleop.pf import pf_master_force, pf_slave_force
+from ..controllers.teleop.pp import pp_master_force, pp_slave_force
+from ..controllers.teleop.tdpa import passivity_step
+from ..controllers.teleop.wave import wave_filter, wave_master, wave_slave
+from ..network.channel import channel_receive, channel_send
+from ..observers.rfob import known_friction
+from ._shared import (
+    FINITE,
+    LANES,
+    N_MOTOR,
+    POSITION,
+    VELOCITY,
+    chunk_columns,
+    chunk_copy,
+    chunk_copy_3d,
+    chunk_health,
+    chunk_index,
+    chunk_record,
+    chunk_record_means,
+    chunk_uses_functional_observer,
+    chunk_write_back,
+    chunk_write_back_3d,
+    hand_and_wall_physics,
+    rows_at_sample_start,
+    sense_two_devices,
+)
+from .loop import LoopSpec
+
+# parameter layout
+MOTOR_M_P0 = 0
+MOTOR_S_P0 = MOTOR_M_P0 + N_MOTOR
+DEV_M_P0 = MOTOR_S_P0 + N_MOTOR
+DEV_S_P0 = DEV_M_P0 + devices.N_PARAMS
+CTRL_P0 = DEV_S_P0 + devices.N_PARAMS
+OPER_P0 = CTRL_P0 + tp.N_PARAMS
+WALL_P0 = OPER_P0 + 3
+N_P = WALL_P0 + 3
+
+# state layout: true motion, devices
+X_M, V_M, X_S, V_S = range(4)
+DEV_M_S0 = 4
+DEV_S_S0 = DEV_M_S0 + devices.N_STATE
+# receivers: held sequence number, payload (x, v, a, f, wave, E_in), age; B: at the master
+SEQ_B = DEV_S_S0 + devices.N_STATE
+XB, VB, AB, FB, WB, EB, AGE_B = range(SEQ_B + 1, SEQ_B + 8)
+SEQ_F = AGE_B + 1
+XF, VF, AF, FF, WF, EF, AGE_F = range(SEQ_F + 1, SEQ_F + 8)
+# wave filters and the slave's wave reference, the waves sent
+WB_FILT, WF_FILT, X_SD, V_SD, WAVE_S_OUT, WAVE_M_OUT = range(AGE_F + 1, AGE_F + 7)
+# passivity observers/controllers of both sides
+EI_M, EO_M, W_M, ALPHA_M, EI_S, EO_S, W_S, ALPHA_S = range(WAVE_M_OUT + 1, WAVE_M_OUT + 9)
+# measured forces and accelerations, previous velocities, the commands
+F_H, F_E, A_M, A_S, V_M_OLD, V_S_OLD, F_M_CMD, F_S_CMD = range(ALPHA_S + 1, ALPHA_S + 9)
+F_OP_PREV, F_ENV_PREV, X_INT, V_INT, F_OP_SUM, F_ENV_SUM = range(F_S_CMD + 1, F_S_CMD + 7)
+N_S = F_ENV_SUM + 1
+
+SENSE_ROWS = (DEV_M_P0, DEV_M_S0, X_M, V_M, DEV_S_P0, DEV_S_S0, X_S, V_S)
+PHYSICS_ROWS = (MOTOR_M_P0, OPER_P0, MOTOR_S_P0, WALL_P0, X_M, V_M, X_S, V_S,
+                DEV_M_S0 + devices.S_I_PREV, DEV_S_S0 + devices.S_I_PREV, X_INT, V_INT,
+                F_OP_SUM, F_ENV_SUM)
+
+# ring rows: forward (master -> slave) then backward, each x, v, a, f, wave, E_in
+RF0, RB0 = 0, 6
+N_RING = 12
+
+SIGNALS = (
+    "x_m", "x_s", "v_m", "v_s", "x_m_enc", "x_s_enc", "v_m_hat", "v_s_hat", "i_m", "i_s", "x_int",
+    "f_h_meas", "f_e_meas", "f_m_cmd", "f_s_cmd", "x_s_rx", "x_m_rx", "age_meas", "age_ctrl",
+    "x_sd", "wave_u_m", "wave_v_s", "po_master_j", "po_slave_j", "pc_damping_m", "pc_damping_s",
+    "f_op", "f_env",
+)
+RECORD_ROWS = np.array([
+    X_M, X_S, V_M, V_S, DEV_M_S0 + devices.S_X_PREV, DEV_S_S0 + devices.S_X_PREV,
+    DEV_M_S0 + devices.S_V_PREV, DEV_S_S0 + devices.S_V_PREV,
+    DEV_M_S0 + devices.S_I_PREV, DEV_S_S0 + devices.S_I_PREV, X_INT,
+    F_H, F_E, F_M_CMD, F_S_CMD, XB, XF, AGE_B, AGE_F,
+    X_SD, WAVE_M_OUT, WAVE_S_OUT, W_M, W_S, ALPHA_M, ALPHA_S,
+    F_OP_SUM, F_ENV_SUM,
+], dtype=np.int64)
+HEALTH_SIGNALS = ("x_m", "x_s", "v_m", "v_s", "f_m_cmd", "f_s_cmd", "po_master_j", "po_slave_j")
+_HEALTH_ROWS = (X_M, X_S, V_M, V_S, F_M_CMD, F_S_CMD, W_M, W_S)
+_HEALTH_KINDS = (POSITION, POSITION, VELOCITY, VELOCITY, FINITE, FINITE, FINITE, FINITE)
+
+
+@njit(inline="always", cache=True)
+def _friction_model(p, dev_p0, i, v):
+    """The devices' identified friction ``B v + F_c sat(v/v_c)`` (the 4ch's ``B_n``)."""
+    return known_friction(p[dev_p0 + devices.P_KNOWN_VISCOUS, i], p[dev_p0 + devices.P_KNOWN_COULOMB, i],
+                          p[dev_p0 + devices.P_COULOMB_VEL, i], v)
+
+
+@njit(inline="always", cache=True)
+def measure(p, s, i):
+    """Step 2b: accelerations and the measured forces ``f_h``, ``f_e`` of element ``i``."""
+    c = CTRL_P0
+    period = p[c + tp.P_PERIOD, i]
+    v_m = s[DEV_M_S0 + devices.S_V_PREV, i]
+    v_s = s[DEV_S_S0 + devices.S_V_PREV, i]
+    s[A_M, i] = (v_m - s[V_M_OLD, i]) / period
+    s[A_S, i] = (v_s - s[V_S_OLD, i]) / period
+    s[V_M_OLD, i] = v_m
+    s[V_S_OLD, i] = v_s
+    ideal = p[c + tp.P_IDEAL_FORCE, i] > 0.5
+    # the master's RFOB sees the hand's push as a reaction -f_h
+    s[F_H, i] = s[F_OP_PREV, i] if ideal else -s[DEV_M_S0 + devices.S_F_HAT, i]
+    s[F_E, i] = s[F_ENV_PREV, i] if ideal else s[DEV_S_S0 + devices.S_F_HAT, i]
+
+
+@njit(inline="always", cache=True)
+def master_step(p, s, i):
+    """Step 5: the master law of the element's scheme, its wave and its passivity controller."""
+    c = CTRL_P0
+    scheme = p[c + tp.P_SCHEME, i]
+    kp, kd, b_m = p[c + tp.P_KP, i], p[c + tp.P_KD, i], p[c + tp.P_DAMP_M, i]
+    x_m = s[DEV_M_S0 + devices.S_X_PREV, i]
+    v_m = s[DEV_M_S0 + devices.S_V_PREV, i]
+    w_rx = wave_filter(p[c + tp.P_WAVE_POLE, i], s[WB_FILT, i], s[WB, i])
+    s[WB_FILT, i] = w_rx
+    f_pp = pp_master_force(kp, kd, b_m, x_m, v_m, s[XB, i], s[VB, i])
+    f_pf = pf_master_force(p[c + tp.P_KF, i], b_m, v_m, s[FB, i])
+    friction = (1.0 - p[c + tp.P_DOB, i]) * _friction_model(p, DEV_M_P0, i, s[VB, i])
+    f_4 = fourch_master_force(kp, kd, p[c + tp.P_MASS_FF, i], p[c + tp.P_C2, i], p[c + tp.P_C6, i],
+                              x_m, v_m, s[F_H, i], s[XB, i], s[VB, i], s[AB, i], friction, s[FB, i])
+    f_w, u_m = wave_master(p[c + tp.P_B_WAVE, i], v_m, w_rx)
+    f_t = f_pf if p[c + tp.P_TDPA_PF, i] > 0.5 else f_pp
+    f = (f_pp if scheme == tp.PP else f_pf if scheme == tp.PF else f_4 if scheme == tp.FOURCH
+         else f_w if scheme == tp.WAVE else f_t)
+    on = p[c + tp.P_TDPA_ON, i] if scheme == tp.TDPA else 0.0
+    f, e_in, e_out, w, alpha = passivity_step(on, p[c + tp.P_TDPA_MAX_DAMP, i], p[c + tp.P_TDPA_V_FLOOR, i],
+                                              p[c + tp.P_PERIOD, i], s[EI_M, i], s[EO_M, i], s[EB, i],
+                                              f, v_m)
+    s[EI_M, i], s[EO_M, i], s[W_M, i], s[ALPHA_M, i] = e_in, e_out, w, alpha
+    s[F_M_CMD, i] = f
+    s[WAVE_M_OUT, i] = u_m if scheme == tp.WAVE else 0.0
+
+
+@njit(inline="always", cache=True)
+def slave_step(p, s, i):
+    """Step 8: the slave law of the element's scheme, its wave and its passivity controller."""
+    c = CTRL_P0
+    scheme = p[c + tp.P_SCHEME, i]
+    kp, kd = p[c + tp.P_KP, i], p[c + tp.P_KD, i]
+    period = p[c + tp.P_PERIOD, i]
+    x_s = s[DEV_S_S0 + devices.S_X_PREV, i]
+    v_s = s[DEV_S_S0 + devices.S_V_PREV, i]
+    u_rx = wave_filter(p[c + tp.P_WAVE_POLE, i], s[WF_FILT, i], s[WF, i])
+    s[WF_FILT, i] = u_rx
+    f_pp = pp_slave_force(kp, kd, p[c + tp.P_DAMP_S, i], x_s, v_s, s[XF, i], s[VF, i])
+    f_pf = pf_slave_force(kp, kd, x_s, v_s, s[XF, i], s[VF, i])
+    friction = (1.0 - p[c + tp.P_DOB, i]) * _friction_model(p, DEV_S_P0, i, s[VF, i])
+    f_4 = fourch_slave_force(kp, kd, p[c + tp.P_MASS_FF, i], p[c + tp.P_C3, i], p[c + tp.P_C5, i],
+                             x_s, v_s, s[F_E, i], s[XF, i], s[VF, i], s[AF, i], friction, s[FF, i])
+    f_w, v_wave, x_sd, v_sd = wave_slave(p[c + tp.P_B_WAVE, i], kp, kd, period, u_rx, x_s, v_s,
+                                         s[X_SD, i])
+    s[X_SD, i] = x_sd + period * p[c + tp.P_DRIFT, i] * (s[XF, i] - x_sd)
+    s[V_SD, i] = v_sd
+    f = (f_pp if scheme == tp.PP else f_pf if scheme == tp.PF else f_4 if scheme == tp.FOURCH
+         else f_w if scheme == tp.WAVE else f_pp)
+    on = p[c + tp.P_TDPA_ON, i] if scheme == tp.TDPA else 0.0
+    f, e_in, e_out, w, alpha = passivity_step(on, p[c + tp.P_TDPA_MAX_DAMP, i], p[c + tp.P_TDPA_V_FLOOR, i],
+                                              period, s[EI_S, i], s[EO_S, i], s[EF, i], f, v_s)
+    s[EI_S, i], s[EO_S, i], s[W_S, i], s[ALPHA_S, i] = e_in, e_out, w, alpha
+    s[F_S_CMD, i] = f
+    s[WAVE_S_OUT, i] = v_wave if scheme == tp.WAVE else 0.0
+
+
+@njit(inline="always", cache=True)
+def _current(p, dev_p0, s, dev_s0, i, dob, f_cmd, f_react):
+    """``sat((f + dob (tau_hat - f_react)) / K_n)``, stored as ``i[k]`` for the observers."""
+    i_max = p[dev_p0 + devices.P_MAX_CURRENT, i]
+    comp = dob * (s[dev_s0 + devices.S_TAU_HAT, i] - f_react)
+    s[dev_s0 + devices.S_I_PREV, i] = clip((f_cmd + comp) / p[dev_p0 + devices.P_KN, i], -i_max, i_max)
+
+
+@njit(inline="always", cache=True)
+def actuate(p, s, i):
+    """Step 9: force commands -> currents on both devices."""
+    dob = p[CTRL_P0 + tp.P_DOB, i]
+    # the master's external force as a reaction is -f_h; the slave's is f_e
+    _current(p, DEV_M_P0, s, DEV_M_S0, i, dob, s[F_M_CMD, i], -s[F_H, i])
+    _current(p, DEV_S_P0, s, DEV_S_S0, i, dob, s[F_S_CMD, i], s[F_E, i])
+
+
+@njit(inline="always", cache=True)
+def _send(r, row0, i, k, s, x, v, a, f, wave, e_in):
+    channel_send(r, row0, i, k, s[x, i])
+    channel_send(r, row0 + 1, i, k, s[v, i])
+    channel_send(r, row0 + 2, i, k, s[a, i])
+    channel_send(r, row0 + 3, i, k, s[f, i])
+    channel_send(r, row0 + 4, i, k, s[wave, i])
+    channel_send(r, row0 + 5, i, k, s[e_in, i])
+
+
+@njit(inline="always", cache=True)
+def _receive(r, row0, i, k, seq, s, seq_row, first_row, age_row, period):
+    """Hold the newest packet: rows ``first_row ..`` (x, v, a, f, wave, E_in), its age."""
+    held = s[seq_row, i]
+    new = held
+    for j in range(6):
+        new, value = channel_receive(r, row0 + j, i, seq, held, s[first_row + j, i])
+        s[first_row + j, i] = value
+    s[seq_row, i] = new
+    s[age_row, i] = (k - new) * period if new >= 0.0 else np.nan
+
+
+@njit(inline="always", cache=True)
+def _run_chunk(P, S, inputs, cfg, status, lo, width, lanes):
+    """Samples ``k_start <= k < k_end`` of elements ``lo .. lo + width - 1``.
+
+    ``inputs = (ring, plan_meas, plan_ctrl, intent_x, intent_v, intent_row)`` as in
+    :mod:`.network_engine` (``plan_meas``: slave -> master, ``plan_ctrl``: master -> slave).
+    """
+    ring, plan_meas, plan_ctrl, intent_x, intent_v, intent_row = inputs
+    period_s, n_sub, record_every, x_limit, v_limit, k_start, k_end = cfg
+    out, record_rows, fail_code, fail_step, fail_value, done_step = status
+    dt = period_s / n_sub
+    n_start = rows_at_sample_start(record_rows, F_OP_SUM, F_ENV_SUM)
+    p = chunk_copy(P, lo, width, lanes)
+    s = chunk_copy(S, lo, width, lanes)
+    r = chunk_copy_3d(ring, lo, width, lanes)
+    src = chunk_index(intent_row, lo, width, lanes)
+    col = chunk_columns(lo, width, lanes)
+    with_fobs = chunk_uses_functional_observer(p, lanes, SENSE_ROWS)
+    k_done = k_end - 1
+    for k in range(k_start, k_end):
+        for i in range(lanes):
+            s[X_INT, i] = intent_x[src[i], k]
+            s[V_INT, i] = intent_v[src[i], k]
+        sense_two_devices(p, s, lanes, with_fobs, SENSE_ROWS)
+        for i in range(lanes):
+            measure(p, s, i)
+            _send(r, RB0, i, k, s, DEV_S_S0 + devices.S_X_PREV, DEV_S_S0 + devices.S_V_PREV, A_S, F_E,
+                  WAVE_S_OUT, EI_S)
+        for i in range(lanes):
+            _receive(r, RB0, i, k, plan_meas[col[i], k], s, SEQ_B, XB, AGE_B, period_s)
+        for i in range(lanes):
+            master_step(p, s, i)
+            _send(r, RF0, i, k, s, DEV_M_S0 + devices.S_X_PREV, DEV_M_S0 + devices.S_V_PREV, A_M, F_H,
+                  WAVE_M_OUT, EI_M)
+        for i in range(lanes):
+            _receive(r, RF0, i, k, plan_ctrl[col[i], k], s, SEQ_F, XF, AGE_F, period_s)
+        for i in range(lanes):
+            slave_step(p, s, i)
+            actuate(p, s, i)
+            s[F_OP_SUM, i] = 0.0
+            s[F_ENV_SUM, i] = 0.0
+        rec = k % record_every == 0
+        k_rec = k // record_every
+        if rec:
+            chunk_record(out, s, record_rows, n_start, k_rec, lo, width)
+        hand_and_wall_physics(p, s, lanes, n_sub, dt, PHYSICS_ROWS)
+        for i in range(lanes):
+            s[F_OP_PREV, i] = s[F_OP_SUM, i] / n_sub
+            s[F_ENV_PREV, i] = s[F_ENV_SUM, i] / n_sub
+        if rec:
+            chunk_record_means(out, s, record_rows, n_start, n_sub, k_rec, lo, width)
+        if chunk_health(s, _HEALTH_ROWS, _HEALTH_KINDS, x_limit, v_limit, lanes, width, lo, k,
+                        fail_code, fail_step, fail_value):
+            k_done = k
+            break
+    chunk_write_back(S, s, lo, width, done_step, k_done)
+    chunk_write_back_3d(ring, r, lo, width)
+
+
+# cold compile of one path (single-run or batched), s (measured on the 2-core machine)
+COMPILE_S = 20
+
+
+@njit(cache=True, error_model="numpy")
+def _vector_chunk(P, S, inputs, cfg, status, lo, width):
+    _run_chunk(P, S, inputs, cfg, status, lo, width, LANES)
+
+
+@njit(cache=True, error_model="numpy")
+def _one_lane(P, S, inputs, cfg, status, b):
+    _run_chunk(P, S, inputs, cfg, status, b, 1, 1)
+
+
+@njit(parallel=True, cache=True)
+def _vector_tasks(P, S, inputs, cfg, status, n_vector):
+    for task in prange(n_vector):
+        lo = task * LANES
+        _vector_chunk(P, S, inputs, cfg, status, lo, min(LANES, S.shape[1] - lo))
+
+
+@njit(parallel=True, cache=True)
+def _one_lane_tasks(P, S, inputs, cfg, status, first):
+    for b in prange(first, S.shape[1]):
+        _one_lane(P, S, inputs, cfg, status, b)
+
+
+LOOP = LoopSpec(SIGNALS, RECORD_ROWS, HEALTH_SIGNALS, _HEALTH_KINDS, _vector_tasks, _one_lane_tasks,
+                world="teleop", compile_s=COMPILE_S)

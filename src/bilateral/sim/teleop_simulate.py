@@ -1,0 +1,123 @@
+"""Assemble and run a batch of ``teleop``-world scenarios (the loop of :mod:`.teleop_engine`).
+
+The world's sections are those of the ``network`` world's devices, operator,
+environment and channels, with the field's schemes as ``[controller]``
+(:class:`~bilateral.controllers.teleop.params.TeleopParams`); the master is always
+the handle held by the operator's hand.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from .. import devices
+from ..controllers.teleop.params import TeleopParams, check_scheme_fields, pack_teleop
+from ..network.channel import delivery_plan
+from ..network.delay import DelayParams
+from ..plants.operator import OperatorParams
+from . import teleop_engine as eng
+from ._shared import motor_rows
+from .assembly import distinct_intents, shared_columns
+from .loop import run_loop
+from .network_params import SlaveWallParams
+from .network_simulate import CONTROL_STREAM, MEASUREMENT_STREAM
+from .params import TWO_DEVICE_SECTIONS
+from .recording import RunEstimate, check_memory, record_counts, ring_length_bound, select_signals
+from .trajectory import Trajectory
+
+TELEOP_SECTIONS: dict[str, type] = {
+    **TWO_DEVICE_SECTIONS,
+    "controller": TeleopParams,
+    "control_channel": DelayParams,       # master -> slave
+    "measurement_channel": DelayParams,   # slave -> master
+    "operator": OperatorParams,
+    "environment": SlaveWallParams,
+}
+
+
+def check_teleop(sc) -> None:
+    """The integrator limits of the two-device worlds, and no field of another scheme."""
+    from ..scenarios.checks import check_bilateral_integrator
+
+    check_bilateral_integrator(sc)
+    check_scheme_fields(sc.controller)
+
+
+def _param_column(sc) -> np.ndarray:
+    """All kernel parameters of one scenario, in the teleop engine's row layout."""
+    period = sc.sim.period_s
+    op = sc.operator
+    col = np.zeros(eng.N_P)
+    col[eng.MOTOR_M_P0:eng.MOTOR_M_P0 + eng.N_MOTOR] = motor_rows(sc.master, op.hand_mass_kg)
+    col[eng.MOTOR_S_P0:eng.MOTOR_S_P0 + eng.N_MOTOR] = motor_rows(sc.slave)
+    for p0, motor in ((eng.DEV_M_P0, sc.master), (eng.DEV_S_P0, sc.slave)):
+        col[p0:p0 + devices.N_PARAMS] = devices.pack_device(
+            sc.estimators, motor.max_force_n, sc.encoder.resolution_m, period)
+    col[eng.CTRL_P0:eng.OPER_P0] = pack_teleop(
+        sc.controller, sc.estimators.nominal_mass_kg, period)
+    col[eng.OPER_P0:eng.OPER_P0 + 3] = (op.hand_mass_kg, op.hand_stiffness_n_per_m,
+                                        op.hand_damping_n_s_per_m)
+    env = sc.environment
+    col[eng.WALL_P0:eng.WALL_P0 + 3] = (env.position_m, env.stiffness_n_per_m if env.enabled else 0.0,
+                                        env.damping_n_s_per_m if env.enabled else 0.0)
+    return col
+
+
+def initial_state(P: np.ndarray, scenarios: Sequence) -> np.ndarray:
+    """``S (N_S, B)`` at rest: devices at their initial positions, receivers empty."""
+    S = np.zeros((eng.N_S, len(scenarios)))
+    S[eng.X_M] = [sc.master.initial_position_m for sc in scenarios]
+    S[eng.X_S] = [sc.slave.initial_position_m for sc in scenarios]
+    for p0, s0, row in ((eng.DEV_M_P0, eng.DEV_M_S0, eng.X_M), (eng.DEV_S_P0, eng.DEV_S_S0, eng.X_S)):
+        S[s0:s0 + devices.N_STATE] = devices.initial_device_state(P[p0:p0 + devices.N_PARAMS], S[row])
+    # until the first packet arrives each side holds the other at its own start, at rest
+    S[eng.XB] = S[eng.X_S]
+    S[eng.XF] = S[eng.X_M]
+    S[eng.X_SD] = S[eng.X_S]
+    S[eng.SEQ_B] = -1.0
+    S[eng.SEQ_F] = -1.0
+    S[eng.AGE_B] = np.nan
+    S[eng.AGE_F] = np.nan
+    return S
+
+
+def assemble_teleop(scenarios: list) -> dict:
+    """Parameters, initial state, delivery plans, ring buffer and intents of a batch."""
+    from .simulate import _check_structural
+
+    _check_structural(scenarios)
+    first = scenarios[0]
+    period = first.sim.period_s
+    n_samples = int(round(first.sim.duration_s / period)) + 1
+    t = np.arange(n_samples) * period
+    P = shared_columns(scenarios, _param_column)
+    S = initial_state(P, scenarios)
+    seeds = [sc.sim.seed for sc in scenarios]
+    plan_c, len_c = delivery_plan([sc.control_channel for sc in scenarios], n_samples, period,
+                                  [(s, CONTROL_STREAM) for s in seeds])
+    plan_m, len_m = delivery_plan([sc.measurement_channel for sc in scenarios], n_samples, period,
+                                  [(s, MEASUREMENT_STREAM) for s in seeds])
+    ring = np.zeros((eng.N_RING, max(len_c, len_m), len(scenarios)))
+    return {"P": P, "S": S, "ring": ring, "plan_meas": plan_m, "plan_ctrl": plan_c,
+            **distinct_intents(scenarios, t), "t": t}
+
+
+def simulate_teleop(scenarios: list, progress: bool = False, signals=None) -> Trajectory:
+    """Run a batch of ``teleop``-world scenarios; see :func:`bilateral.sim.simulate.simulate`."""
+    first = scenarios[0]
+    names, rows = select_signals(eng.SIGNALS, eng.RECORD_ROWS, signals)
+    n_samples, n_rec = record_counts(first.sim)
+    batch = len(scenarios)
+    ring = ring_length_bound([c for sc in scenarios for c in (sc.control_channel, sc.measurement_channel)],
+                             first.sim.period_s, n_samples)
+    n_intents = len({(sc.operator, sc.sim.seed if sc.operator.intent == "random" else None)
+                     for sc in scenarios})
+    check_memory(RunEstimate(len(rows), n_rec, batch, 8 * (
+        (eng.N_P + eng.N_S + eng.N_RING * ring + 8) * batch + 4 * n_samples * batch
+        + (2 * n_intents + 1) * n_samples)))
+    a = assemble_teleop(scenarios)
+    inputs = (a["ring"], a["plan_meas"], a["plan_ctrl"], a["intent_x"], a["intent_v"], a["intent_row"])
+    return run_loop(eng.LOOP, a["P"], a["S"], inputs, a["t"], scenarios, progress,
+                    record=(names, rows))
