@@ -345,6 +345,9 @@ def build_parser() -> argparse.ArgumentParser:
     from .sweeps.command import add_parser as add_sweep_parser
 
     add_sweep_parser(sub)
+    from .compare import add_parser as add_compare_parser
+
+    add_compare_parser(sub)
     return parser
 
 

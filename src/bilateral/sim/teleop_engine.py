@@ -166,8 +166,7 @@ def master_step(p, s, i):
     f = (f_pp if scheme == tp.PP else f_pf if scheme == tp.PF else f_4 if scheme == tp.FOURCH
          else f_w if scheme == tp.WAVE else f_t)
     on = p[c + tp.P_TDPA_ON, i] if scheme == tp.TDPA else 0.0
-    f, e_in, e_out, w, alpha = passivity_step(on, p[c + tp.P_TDPA_MAX_DAMP, i], p[c + tp.P_TDPA_V_FLOOR, i],
-                                              p[c + tp.P_PERIOD, i], s[EI_M, i], s[EO_M, i], s[EB, i],
+    f, e_in, e_out, w, alpha = passivity_step(on, p[c + tp.P_PERIOD, i], s[EI_M, i], s[EO_M, i], s[EB, i],
                                               f, v_m)
     s[EI_M, i], s[EO_M, i], s[W_M, i], s[ALPHA_M, i] = e_in, e_out, w, alpha
     s[F_M_CMD, i] = f
@@ -194,11 +193,11 @@ def slave_step(p, s, i):
                                          s[X_SD, i])
     s[X_SD, i] = x_sd + period * p[c + tp.P_DRIFT, i] * (s[XF, i] - x_sd)
     s[V_SD, i] = v_sd
+    f_t = f_pf if p[c + tp.P_TDPA_PF, i] > 0.5 else f_pp
     f = (f_pp if scheme == tp.PP else f_pf if scheme == tp.PF else f_4 if scheme == tp.FOURCH
-         else f_w if scheme == tp.WAVE else f_pp)
+         else f_w if scheme == tp.WAVE else f_t)
     on = p[c + tp.P_TDPA_ON, i] if scheme == tp.TDPA else 0.0
-    f, e_in, e_out, w, alpha = passivity_step(on, p[c + tp.P_TDPA_MAX_DAMP, i], p[c + tp.P_TDPA_V_FLOOR, i],
-                                              period, s[EI_S, i], s[EO_S, i], s[EF, i], f, v_s)
+    f, e_in, e_out, w, alpha = passivity_step(on, period, s[EI_S, i], s[EO_S, i], s[EF, i], f, v_s)
     s[EI_S, i], s[EO_S, i], s[W_S, i], s[ALPHA_S, i] = e_in, e_out, w, alpha
     s[F_S_CMD, i] = f
     s[WAVE_S_OUT, i] = v_wave if scheme == tp.WAVE else 0.0

@@ -25,7 +25,13 @@ from .network_params import SlaveWallParams
 from .network_simulate import CONTROL_STREAM, MEASUREMENT_STREAM
 from .params import TWO_DEVICE_SECTIONS
 from .recording import RunEstimate, check_memory, record_counts, ring_length_bound, select_signals
-from .trajectory import Trajectory
+from .trajectory import UNITS, Trajectory
+
+# units of the signals this world adds (csv headers, mat files)
+UNITS.update({name: UNITS.get(name, unit) for name, unit in (
+    ("f_h_meas", "N"), ("f_e_meas", "N"), ("f_m_cmd", "N"), ("f_s_cmd", "N"), ("x_s_rx", "m"),
+    ("x_m_rx", "m"), ("x_sd", "m"), ("wave_u_m", "sqrt(W)"), ("wave_v_s", "sqrt(W)"),
+    ("po_master_j", "J"), ("po_slave_j", "J"), ("pc_damping_m", "N s/m"), ("pc_damping_s", "N s/m"))})
 
 TELEOP_SECTIONS: dict[str, type] = {
     **TWO_DEVICE_SECTIONS,

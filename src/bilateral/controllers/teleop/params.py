@@ -26,9 +26,8 @@ TDPA_BASES = ("pp", "pf")
 
 # parameter rows of the controller band
 (P_SCHEME, P_KP, P_KD, P_DAMP_M, P_DAMP_S, P_KF, P_IDEAL_FORCE, P_DOB, P_C2, P_C3, P_C5, P_C6,
- P_MASS_FF, P_B_WAVE, P_WAVE_POLE, P_DRIFT, P_TDPA_PF, P_TDPA_ON, P_TDPA_MAX_DAMP,
- P_TDPA_V_FLOOR, P_PERIOD) = range(21)
-N_PARAMS = 21
+ P_MASS_FF, P_B_WAVE, P_WAVE_POLE, P_DRIFT, P_TDPA_PF, P_TDPA_ON, P_PERIOD) = range(19)
+N_PARAMS = 19
 
 
 @dataclass(frozen=True)
@@ -58,8 +57,9 @@ class TeleopParams(Params):
         1.0, lo=0.0, hi=100.0, unit="", doc="K_f: the master applies -K_f f_e (pf, tdpa on pf)",
         source="force reflection, unit gain for transparency")
     force_source: str = param("rfob", choices=FORCE_SOURCES,
-                              doc="force measurement of pf/4ch/tdpa: the device's RFOB, or an ideal "
-                                  "sensor (the true force, mean over the previous sample)",
+                              doc="force measurement (pf, 4ch, and the DOB's re-injection): the "
+                                  "device's RFOB, or an ideal sensor (the true force, mean over "
+                                  "the previous sample)",
                               source="issue 11")
     dob_enabled: bool = param(False, doc="run each device's DOB inner loop (friction and mass "
                                          "compensation, external force re-injected by its RFOB)",
@@ -99,13 +99,6 @@ class TeleopParams(Params):
                            source="Artigas et al. 2011 (pp), Ryu et al. 2010 (pf)")
     tdpa_controller: bool = param(True, doc="apply the passivity controllers (off: observers only) (tdpa)",
                                   source="issue 11")
-    tdpa_max_damping_n_s_per_m: float = param(
-        1000.0, lo=0.0, hi=1e7, unit="N s/m", doc="limit of the passivity controllers' damping (tdpa)",
-        source="assumption: the drive limit binds first")
-    tdpa_velocity_floor_m_s: float = param(
-        1e-4, lo=0.0, lo_open=True, hi=1.0, unit="m/s",
-        doc="below this speed the passivity controller does not divide by v² (tdpa)",
-        source="field notes: divisions by velocity with no guard; 100 encoder counts/s")
 
 
 _ALL = set(SCHEMES)
@@ -116,8 +109,7 @@ APPLIES: dict[str, set[str]] = {
     "force_reflection_gain": {"pf", "tdpa"},
     **{f"fourch_{c}": {"4ch"} for c in ("c2", "c3", "c5", "c6", "mass_feedforward")},
     **{f"wave_{n}": {"wave"} for n in ("impedance_n_s_per_m", "filter_cutoff_rad_s", "drift_gain_per_s")},
-    **{f"tdpa_{n}": {"tdpa"} for n in ("base", "controller", "max_damping_n_s_per_m",
-                                        "velocity_floor_m_s")},
+    **{f"tdpa_{n}": {"tdpa"} for n in ("base", "controller")},
 }
 
 
@@ -162,7 +154,5 @@ def pack_teleop(params: TeleopParams, nominal_mass_kg: float, period_s: float) -
     p[P_DRIFT] = params.wave_drift_gain_per_s
     p[P_TDPA_PF] = 1.0 if params.tdpa_base == "pf" else 0.0
     p[P_TDPA_ON] = 1.0 if params.tdpa_controller else 0.0
-    p[P_TDPA_MAX_DAMP] = params.tdpa_max_damping_n_s_per_m
-    p[P_TDPA_V_FLOOR] = params.tdpa_velocity_floor_m_s
     p[P_PERIOD] = period_s
     return p

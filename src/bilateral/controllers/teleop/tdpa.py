@@ -13,10 +13,17 @@ what it has given out with what has arrived from across the channel::
     W[k] = E_in,remote(as received) - E_out[k]
 
 which must stay >= 0 for the network (channel and both controllers) to be passive.
-Where it would go negative the passivity controller adds a damper, ``f' = f - alpha v``
-with ``alpha = -W / (T v^2)`` (limited to ``alpha_max``, and not where ``|v|`` is below a
-velocity floor), which makes ``W[k] = 0`` exactly. The observers run on every scheme
-of the ``teleop`` world (``po_min_*`` metrics); the controller acts only under ``tdpa``.
+Where it would go negative the passivity controller adds a series damper,
+``f' = f - alpha v`` with ``alpha = -W / (T v^2)`` (Ryu et al. 2004, eq 14), which
+makes ``W[k] = 0`` exactly. Written as ``f' = f + W / (T v)``, it divides by ``v``
+only where ``W`` would go negative, i.e. where ``T f v > E_in,remote - E_out[k-1] >= 0``:
+there ``f v > 0``, so ``v != 0``, and ``f'`` lies between 0 and ``f`` (the controller
+never reverses nor amplifies the force). So no velocity floor is needed (the field's
+bug of an unguarded division by ``v``): the guard is this condition, and
+``tests/test_teleop.py`` checks ``0 <= f' / f <= 1``. Should ``W`` already be negative
+(never, with the controller on from the start) the force is at most removed.
+The observers run on every scheme of the ``teleop`` world (``po_min_*`` metrics);
+the controller acts only under ``tdpa``.
 
 References
 ----------
@@ -35,15 +42,13 @@ from numba import njit
 
 
 @njit(inline="always", cache=True)
-def passivity_step(on, alpha_max, v_floor, period, e_in_prev, e_out_prev, e_in_remote, f, v):
+def passivity_step(on, period, e_in_prev, e_out_prev, e_in_remote, f, v):
     """Observer and controller of one side at one sample.
 
     Parameters
     ----------
     on : float
         1.0: apply the controller; 0.0: observe only.
-    alpha_max, v_floor : float
-        Damping limit (N s/m) and the speed below which no damping is computed (m/s).
     period : float
         ``T``, s.
     e_in_prev, e_out_prev : float
@@ -57,16 +62,16 @@ def passivity_step(on, alpha_max, v_floor, period, e_in_prev, e_out_prev, e_in_r
     -------
     f_new, e_in, e_out, w, alpha : float
         Force to apply, the updated energies, the observed energy ``W`` after the
-        controller, and the damping added.
+        controller, and the equivalent damping ``(f - f_new) / v`` added (N s/m).
     """
     p = f * v
     w_free = e_in_remote - (e_out_prev + period * (p if p > 0.0 else 0.0))
-    fast = (v > v_floor) | (v < -v_floor)
-    need = (on > 0.5) & (w_free < 0.0) & fast
-    v_safe = v if fast else v_floor
-    alpha = -w_free / (period * v_safe * v_safe) if need else 0.0
-    alpha = alpha if alpha < alpha_max else alpha_max
-    f_new = f - alpha * v
+    need = (on > 0.5) & (w_free < 0.0) & (p > 0.0)
+    v_safe = v if need else 1.0
+    f_pc = f + w_free / (period * v_safe)
+    f_pc = f_pc if f_pc * f >= 0.0 else 0.0
+    f_new = f_pc if need else f
+    alpha = (f - f_new) / v_safe if need else 0.0
     p_new = f_new * v
     e_out = e_out_prev + period * (p_new if p_new > 0.0 else 0.0)
     e_in = e_in_prev + period * (-p_new if p_new < 0.0 else 0.0)

@@ -1,0 +1,229 @@
+"""``bilateral compare``: the field's schemes and the thesis's on one operator, plant and network.
+
+The scenario (world ``teleop``) gives the operator, devices, environment and channels.
+Every teleop scheme is one element of ONE batch (``controller.scheme`` is a per-element
+value); ``dob-network``, the thesis's network scheme, runs through the ``network``
+world with the same sections mapped across (:func:`network_scenario`). A scheme that
+goes unstable is reported with the signal and time; the others are run again without
+it and finish.
+
+Mapping to the network world (``dob-network``): ``sim``, ``master``, ``slave``,
+``encoder``, ``estimators``, ``operator``, ``environment``, ``control_channel`` (master
+-> slave) and ``measurement_channel`` (slave -> master) are copied as they are; the
+thesis scheme's own sections (``controller``, ``master_drive``, ``force``,
+``adaptation``, ``compensation``) are those of the shipped preset
+:data:`THESIS_PRESET` (the handle moved by the hand, the estimated force of eq 79 with
+the stiffness adaptation of §3.2.3); a ``--set`` of one of those sections changes
+them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+
+from .controllers.teleop.params import SCHEMES, applies, for_scheme
+from .errors import ConfigError, SimulationUnstable
+
+THESIS = "dob-network"
+ALL_SCHEMES = (*SCHEMES, THESIS)
+THESIS_PRESET = "delay-force-adaptive"
+MAPPED = ("sim", "master", "slave", "encoder", "estimators", "operator", "environment",
+          "control_channel", "measurement_channel")
+THESIS_SECTIONS = ("controller", "master_drive", "force", "adaptation", "compensation")
+
+
+def parse_schemes(text: str) -> list[str]:
+    names = [s.strip() for s in text.split(",") if s.strip()]
+    bad = [s for s in names if s not in ALL_SCHEMES]
+    if bad or not names or len(set(names)) != len(names):
+        raise ConfigError("--schemes", f"{text!r} is not a comma-separated list of distinct schemes",
+                          ", ".join(ALL_SCHEMES))
+    return names
+
+
+def _split_changes(changes: dict, schemes: list[str]) -> tuple[dict, dict, dict]:
+    """``(shared, controller, thesis)``: keys for every scheme, teleop controller keys, thesis keys."""
+    shared, ctrl, thesis = {}, {}, {}
+    for key, value in changes.items():
+        section, _, field = key.partition(".")
+        if section in THESIS_SECTIONS and section != "controller":
+            thesis[key] = value
+        elif section == "controller":
+            if field == "scheme":
+                raise ConfigError(key, "is chosen by --schemes in a comparison", "--schemes A,B,...")
+            teleop = [s for s in schemes if s in SCHEMES]
+            if not any(applies(field, s) for s in teleop):
+                raise ConfigError(key, "applies to none of the compared teleop schemes",
+                                  "a controller field of " + ", ".join(teleop or ["(none)"]))
+            ctrl[field] = value
+        else:
+            shared[key] = value
+    return shared, ctrl, thesis
+
+
+def teleop_scenario(base, scheme: str, ctrl: dict):
+    """``base`` (teleop world) with ``scheme`` and the controller fields that apply to it."""
+    section = for_scheme(base.controller, scheme)
+    changes = {f"controller.{f.name}": getattr(section, f.name) for f in dataclasses.fields(section)}
+    changes.update({f"controller.{k}": v for k, v in ctrl.items() if applies(k, scheme)})
+    return base.with_changes(changes)
+
+
+def network_scenario(base, thesis_changes: dict):
+    """The thesis's network scheme on ``base``'s operator, devices, environment and channels."""
+    from .scenarios import load_scenario
+    from .scenarios.schema import Scenario
+
+    thesis = load_scenario(THESIS_PRESET).to_dict()
+    mine = base.to_dict()
+    data = {"name": f"{base.name}/{THESIS}", "summary": base.summary, "world": "network",
+            **{k: mine[k] for k in MAPPED if k in mine},
+            **{k: thesis[k] for k in THESIS_SECTIONS if k in thesis}}
+    return Scenario.from_dict(data).with_changes(thesis_changes)
+
+
+def _run_batch(scenarios: list) -> tuple[list, dict]:
+    """Element trajectories of a batch, rerunning without the unstable ones; and the failures."""
+    from .sim.simulate import simulate
+
+    todo = list(range(len(scenarios)))
+    runs: dict[int, object] = {}
+    failures: dict[int, tuple[str, float]] = {}
+    while todo:
+        try:
+            traj = simulate([scenarios[b] for b in todo])
+        except SimulationUnstable as err:
+            for j, what in err.failures.items():
+                failures[todo[j]] = what
+                runs[todo[j]] = err.trajectory.select(j)
+            todo = [b for j, b in enumerate(todo) if j not in err.failures]
+            continue
+        for j, b in enumerate(todo):
+            runs[b] = traj.select(j)
+        todo = []
+    return [runs[b] for b in range(len(scenarios))], failures
+
+
+def run_compare(name: str, schemes: list[str], changes: dict) -> tuple[dict, dict, dict]:
+    """Run the comparison: ``(scenarios, trajectories, metrics)``, each keyed by scheme.
+
+    ``metrics[scheme]`` holds the :mod:`~bilateral.analysis.teleop_metrics` values plus
+    ``stable`` (bool) and, for an unstable scheme, ``unstable_signal`` and
+    ``unstable_time_s``.
+    """
+    from .analysis.teleop_metrics import comparison_metrics
+    from .scenarios import load_scenario
+
+    shared, ctrl, thesis = _split_changes(changes, schemes)
+    base = load_scenario(name)
+    if base.world != "teleop":
+        raise ConfigError("scenario", f"world {base.world!r} cannot be compared", "a teleop-world scenario")
+    # the preset's own scheme fields stay with their scheme (for_scheme resets the others)
+    base = base.with_changes(shared) if shared else base
+    scen = {s: teleop_scenario(base, s, ctrl) for s in schemes if s in SCHEMES}
+    if THESIS in schemes:
+        scen[THESIS] = network_scenario(base, {**thesis, **{k: v for k, v in shared.items()
+                                                            if k.partition(".")[0] in MAPPED}})
+    trajs, failures = {}, {}
+    teleop = [s for s in schemes if s in SCHEMES]
+    if teleop:
+        runs, failed = _run_batch([scen[s] for s in teleop])
+        trajs.update(zip(teleop, runs, strict=True))
+        failures.update({teleop[b]: f for b, f in failed.items()})
+    if THESIS in schemes:
+        runs, failed = _run_batch([scen[THESIS]])
+        trajs[THESIS] = runs[0]
+        if failed:
+            failures[THESIS] = failed[0]
+    metrics = {}
+    for s in schemes:
+        values = {k: float(v[0]) for k, v in comparison_metrics(trajs[s], [scen[s]]).items()}
+        values["stable"] = s not in failures
+        if s in failures:
+            values["unstable_signal"], values["unstable_time_s"] = failures[s]
+        metrics[s] = values
+    return {s: scen[s] for s in schemes}, {s: trajs[s] for s in schemes}, metrics
+
+
+def format_table(metrics: dict) -> str:
+    """Metrics as rows, schemes as columns."""
+    from .analysis.teleop_metrics import UNITS
+
+    schemes = list(metrics)
+    width = max(11, *(len(s) for s in schemes))
+    rows = [f"{'metric':<30}{'unit':>6}  " + "".join(f"{s:>{width + 1}}" for s in schemes)]
+    for key, unit in UNITS.items():
+        cells = "".join(f"{metrics[s][key]:>{width + 1}.4g}" for s in schemes)
+        rows.append(f"{key:<30}{unit:>6}  {cells}")
+    cells = "".join(f"{('yes' if metrics[s]['stable'] else 'NO'):>{width + 1}}" for s in schemes)
+    rows.append(f"{'stable':<30}{'':>6}  {cells}")
+    for s in schemes:
+        if not metrics[s]["stable"]:
+            rows.append(f"{s}: unstable, {metrics[s]['unstable_signal']} ran away at "
+                        f"t = {metrics[s]['unstable_time_s']:.3f} s (metrics up to then)")
+    return "\n".join(rows)
+
+
+def _json_value(v):
+    return None if isinstance(v, float) and not np.isfinite(v) else v
+
+
+def command(args) -> int:
+    """``bilateral compare`` (see :func:`add_parser`)."""
+    from .cli_args import parse_set
+
+    schemes = parse_schemes(args.schemes)
+    scen, trajs, metrics = run_compare(args.name, schemes, parse_set(args.set))
+    if args.out is not None:
+        write_outputs(Path(args.out), scen, trajs, metrics)
+    if args.json:
+        print(json.dumps({s: {k: _json_value(v) for k, v in m.items()} for s, m in metrics.items()},
+                         indent=2))
+    else:
+        first = next(iter(scen.values()))
+        print(f"{args.name}: {first.sim.duration_s:g} s, schemes {', '.join(schemes)}")
+        print(format_table(metrics))
+        if args.out is not None:
+            print(f"results in {args.out}/: one folder per scheme, compare_*.png, metrics.json")
+    return 0
+
+
+def write_outputs(folder: Path, scen: dict, trajs: dict, metrics: dict) -> list[Path]:
+    """Each scheme's trajectory folder (as ``bilateral run``), the overlays and metrics.json."""
+    from .plot.teleop_figures import compare_figures
+
+    folder.mkdir(parents=True, exist_ok=True)
+    for s, traj in trajs.items():
+        sub = folder / s
+        sub.mkdir(exist_ok=True)
+        traj.save(sub)
+        (sub / "scenario.toml").write_text(scen[s].to_toml(), encoding="utf-8")
+    (folder / "metrics.json").write_text(json.dumps(
+        {s: {k: _json_value(v) for k, v in m.items()} for s, m in metrics.items()}, indent=2) + "\n",
+        encoding="utf-8")
+    env = next(iter(scen.values())).environment
+    return compare_figures(trajs, folder, env.position_m if env.enabled else None,
+                           title=next(iter(scen.values())).name.split("/")[0])
+
+
+def add_parser(sub) -> None:
+    """Register ``bilateral compare`` on the CLI's sub-parsers."""
+    p = sub.add_parser(
+        "compare", help="run the field's teleoperation schemes and the thesis's side by side",
+        description="Runs a teleop-world scenario once per scheme (the teleop schemes as one batch, "
+                    "dob-network through the network world with the same operator, devices, "
+                    "environment and channels) and prints one table. --json prints "
+                    "{scheme: {metric: value}}. See docs/schemes.md.")
+    p.add_argument("name", help="preset name or path to a .toml file (world 'teleop')")
+    p.add_argument("--schemes", default=",".join(ALL_SCHEMES), metavar="A,B,...",
+                   help=f"schemes to compare (default all: {','.join(ALL_SCHEMES)})")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="change a field; a controller field goes to the schemes it applies to")
+    p.add_argument("--out", type=Path, default=None,
+                   help="folder for each scheme's trajectory and the overlay figures")
+    p.add_argument("--json", action="store_true", help="print the metrics as JSON")
+    p.set_defaults(func=command)
