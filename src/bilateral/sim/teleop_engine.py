@@ -105,7 +105,7 @@ N_RING = 12
 
 SIGNALS = (
     "x_m", "x_s", "v_m", "v_s", "x_m_enc", "x_s_enc", "v_m_hat", "v_s_hat", "i_m", "i_s", "x_int",
-    "f_h_meas", "f_e_meas", "f_m_cmd", "f_s_cmd", "x_s_rx", "x_m_rx", "age_meas", "age_ctrl",
+    "f_h_meas", "f_e_meas", "a_m_hat", "a_s_hat", "f_m_cmd", "f_s_cmd", "x_s_rx", "x_m_rx", "age_meas", "age_ctrl",
     "x_sd", "wave_u_m", "wave_v_s", "po_master_j", "po_slave_j", "pc_damping_m", "pc_damping_s",
     "f_op", "f_env",
 )
@@ -113,7 +113,7 @@ RECORD_ROWS = np.array([
     X_M, X_S, V_M, V_S, DEV_M_S0 + devices.S_X_PREV, DEV_S_S0 + devices.S_X_PREV,
     DEV_M_S0 + devices.S_V_PREV, DEV_S_S0 + devices.S_V_PREV,
     DEV_M_S0 + devices.S_I_PREV, DEV_S_S0 + devices.S_I_PREV, X_INT,
-    F_H, F_E, F_M_CMD, F_S_CMD, XB, XF, AGE_B, AGE_F,
+    F_H, F_E, A_M, A_S, F_M_CMD, F_S_CMD, XB, XF, AGE_B, AGE_F,
     X_SD, WAVE_M_OUT, WAVE_S_OUT, W_M, W_S, ALPHA_M, ALPHA_S,
     F_OP_SUM, F_ENV_SUM,
 ], dtype=np.int64)

@@ -78,10 +78,12 @@ class TeleopParams(Params):
                              doc="C6: local force feedback on the master (4ch)",
                              source="Lawrence 1993; Hashtrudi-Zaad & Salcudean 2002")
     fourch_mass_feedforward: float = param(
-        1.0, lo=0.0, hi=1.0, unit="",
-        doc="fraction of the nominal mass in C1 = Z_s + C_s and C4 = -(Z_m + C_m) (4ch; 1 = "
-            "transparency-optimal, needs the other side's acceleration)",
-        source="Lawrence 1993: Z_m = Z_s = M_n s + B_n")
+        0.5, lo=0.0, hi=1.0, unit="",
+        doc="fraction of the nominal mass in Z of C1 = Z_s + C_s and C4 = -(Z_m + C_m) (4ch; 1 "
+            "is Lawrence's full Z, fed the other side's differentiated velocity)",
+        source="derived: at 1 the cross-fed accelerations close a loop of gain 1 at low "
+               "frequency and the delay-free run saturates (measured); 0.5 halves that loop "
+               "and leaves M_n (a_m + a_s) / 4 of force error (docs/schemes.md)")
     wave_impedance_n_s_per_m: float = param(
         20.0, lo=0.0, lo_open=True, hi=1e5, unit="N s/m",
         doc="wave impedance b (wave)",

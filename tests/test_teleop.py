@@ -1,0 +1,242 @@
+"""The teleop world: each scheme's law against its equations, and the comparison's claims.
+
+Block laws are checked on a scripted input to 1e-12 (relative); the loop-level tests run
+short horizons (<= 3 s) in small batches, on the one-lane path that the golden test
+compiles anyway.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import bilateral as bl
+from bilateral.cli import main
+from bilateral.compare import _run_batch, parse_schemes, teleop_scenario
+from bilateral.controllers.teleop.fourch import fourch_master_force, fourch_slave_force
+from bilateral.controllers.teleop.params import APPLIES, TeleopParams, check_scheme_fields
+from bilateral.controllers.teleop.pf import pf_master_force, pf_slave_force
+from bilateral.controllers.teleop.pp import pp_master_force, pp_slave_force
+from bilateral.controllers.teleop.tdpa import passivity_step
+from bilateral.controllers.teleop.wave import wave_filter, wave_master, wave_slave
+from bilateral.errors import ConfigError
+
+RNG = np.random.default_rng(11)
+N = 200
+# a scripted input: positions in mm, velocities in cm/s, forces in N, accelerations in m/s²
+X = RNG.uniform(-0.01, 0.01, (4, N))
+V = RNG.uniform(-0.1, 0.1, (4, N))
+F = RNG.uniform(-5.0, 5.0, (3, N))
+A = RNG.uniform(-2.0, 2.0, (2, N))
+
+
+def close(got, want):
+    assert abs(got - want) <= 1e-12 * max(1.0, abs(want)), (got, want)
+
+
+def test_pp_and_pf_laws_are_their_equations():
+    kp, kd, bm, bs, kf = 800.0, 20.0, 5.0, 3.0, 0.7
+    for j in range(N):
+        x_m, x_s, x_md, x_sd = X[:, j]
+        v_m, v_s, v_md, v_sd = V[:, j]
+        close(pp_master_force(kp, kd, bm, x_m, v_m, x_sd, v_sd),
+              kp * (x_sd - x_m) + kd * (v_sd - v_m) - bm * v_m)
+        close(pp_slave_force(kp, kd, bs, x_s, v_s, x_md, v_md),
+              kp * (x_md - x_s) + kd * (v_md - v_s) - bs * v_s)
+        close(pf_master_force(kf, bm, v_m, F[0, j]), -kf * F[0, j] - bm * v_m)
+        close(pf_slave_force(kp, kd, x_s, v_s, x_md, v_md), kp * (x_md - x_s) + kd * (v_md - v_s))
+
+
+def test_fourch_law_is_lawrence_with_its_transparency_conditions():
+    """f_m = -C_m v_m - C4 v_s,d + C6 f_h - C2 f_e,d with C4 = -(Z_m + C_m), on positions."""
+    kp, kd, m_ff, c5, c6 = 800.0, 20.0, 0.25, -0.3, 0.4
+    c2, c3 = 1.0 + c6, 1.0 + c5
+    for j in range(N):
+        x_m, x_s, x_md, x_sd = X[:, j]
+        v_m, v_s, v_md, v_sd = V[:, j]
+        f_h, f_e, fric = F[:, j]
+        # C_m v_m = K_d v_m + K_p x_m; -C4 v_s = (Z_m + C_m) v_s = m_ff a_s + B_n + K_d v_s + K_p x_s
+        want_m = -(kd * v_m + kp * x_m) + (m_ff * A[1, j] + fric + kd * v_sd + kp * x_sd) + c6 * f_h - c2 * f_e
+        close(fourch_master_force(kp, kd, m_ff, c2, c6, x_m, v_m, f_h, x_sd, v_sd, A[1, j], fric, f_e),
+              want_m)
+        want_s = -(kd * v_s + kp * x_s) + (m_ff * A[0, j] + fric + kd * v_md + kp * x_md) + c3 * f_h - c5 * f_e
+        close(fourch_slave_force(kp, kd, m_ff, c3, c5, x_s, v_s, f_e, x_md, v_md, A[0, j], fric, f_h),
+              want_s)
+
+
+def test_wave_transformation_is_niemeyer_slotine_and_power_preserving():
+    b, kp, kd, period = 20.0, 800.0, 20.0, 1e-3
+    waves = RNG.uniform(-0.5, 0.5, (2, N))
+    for j in range(N):
+        v_m, v_s = V[0, j], V[1, j]
+        f_m, u_m = wave_master(b, v_m, waves[0, j])
+        big_f = -f_m                       # the force F_m the channel exerts against the master
+        close(big_f, b * v_m - math.sqrt(2 * b) * waves[0, j])
+        close(u_m, (b * v_m + big_f) / math.sqrt(2 * b))
+        # power into the channel at the master: F_m v_m = (u_m^2 - v_m^2) / 2
+        close(big_f * v_m, 0.5 * (u_m**2 - waves[0, j] ** 2))
+        f_s, v_out, x_sd, v_sd = wave_slave(b, kp, kd, period, waves[1, j], X[1, j], v_s, X[0, j])
+        close(x_sd, X[0, j] + period * v_sd)
+        close(f_s, kp * (x_sd - X[1, j]) + kd * (v_sd - v_s))
+        close(b * v_sd, math.sqrt(2 * b) * waves[1, j] - f_s)            # the algebraic loop, solved
+        close(v_out, (b * v_sd - f_s) / math.sqrt(2 * b))
+        close(f_s * v_sd, 0.5 * (waves[1, j] ** 2 - v_out**2))           # power out at the slave
+    close(wave_filter(0.9, 2.0, 3.0), 0.9 * 2.0 + 0.1 * 3.0)
+    close(wave_filter(0.0, 2.0, 3.0), 3.0)
+
+
+def test_passivity_controller_zeroes_the_observed_deficit_and_never_reverses_the_force():
+    period = 1e-3
+    acted = 0
+    for j in range(N):
+        f, v = F[0, j], V[0, j]
+        e_in_prev, e_in_remote = 0.01, 0.02
+        e_out_prev = e_in_remote - RNG.uniform(0.0, 2e-4)        # W[k-1] >= 0
+        off = passivity_step(0.0, period, e_in_prev, e_out_prev, e_in_remote, f, v)
+        on = passivity_step(1.0, period, e_in_prev, e_out_prev, e_in_remote, f, v)
+        p = f * v
+        # the observer: energies by direction, W = E_in,remote - E_out
+        close(off[0], f)
+        close(off[2], e_out_prev + period * max(p, 0.0))
+        close(off[1], e_in_prev + period * max(-p, 0.0))
+        close(off[3], e_in_remote - off[2])
+        if off[3] < 0.0:
+            acted += 1
+            close(on[3] + 1.0, 1.0)                                # W after the controller: 0
+            assert 0.0 <= on[0] / f <= 1.0                         # between 0 and f
+            close(on[0], f - on[4] * v)                            # a series damper alpha
+            close(on[4], -off[3] / (period * v * v))               # alpha = -W / (T v^2)
+        else:
+            assert on == off
+    assert acted > 20
+
+
+def _scenario(**sections):
+    data = {"world": "teleop", "sim": {"duration_s": 3.0},
+            "operator": {"intent": "waypoints", "waypoint_times_s": [0.0, 0.3, 1.3, 2.0, 2.6],
+                         "waypoint_positions_m": [0.0, 0.0, 0.009, 0.009, 0.013]},
+            "environment": {"enabled": True, "position_m": 0.003, "stiffness_n_per_m": 10000.0},
+            "control_channel": {"constant_s": 0.0, "variable": "none", "variable_s": 0.0},
+            "measurement_channel": {"constant_s": 0.0, "variable": "none", "variable_s": 0.0}}
+    for key, values in sections.items():
+        data.setdefault(key, {}).update(values)
+    return bl.Scenario.from_dict(data)
+
+
+def test_delay_free_4ch_reproduces_the_environment_force_at_the_master_within_its_bound():
+    """Matched devices (M = M_n, K = K_n, viscous friction only, identified exactly), ideal sensors.
+
+    Adding the two device equations, ``M a_m = f_op + f_m - B v_m`` and ``M a_s = -f_env + f_s -
+    B v_s``, and the two laws without delay (the position and velocity couplings cancel, C2 = C3 = 1,
+    C5 = C6 = 0, the ideal sensors give the previous sample's mean forces) leaves, per sample k,
+
+        e[k] + e[k-1] = M_n (a_m + a_s) - m_ff (â_m + â_s) - B (v̂_m - v̄_m) - B (v̂_s - v̄_s)
+
+    with ``e = f_op - f_env``, ``a`` the true mean accelerations over the sample, ``â`` the
+    estimates the laws used, ``v̄`` the mean true velocities. The right side, evaluated from the
+    recorded signals (``v̄`` as the trapezoid of the sample's end points, off by at most
+    ``B T |a| / 2`` per device; the plant drops its viscous term below the stick velocity, at
+    most ``B v_stick``), bounds what the operator feels apart from the wall's force. Measured
+    at Lawrence's full mass (``fourch_mass_feedforward = 1``) the loop saturates (docs/schemes.md);
+    the default 0.5 and 0 are checked.
+    """
+    ideal = {"mass_kg": 0.5, "force_constant_n_per_a": 10.0, "coulomb_n": 0.0, "static_n": 0.0,
+             "viscous_n_s_per_m": 2.0}
+    sc = _scenario(master=ideal, slave=ideal, controller={"scheme": "4ch", "force_source": "ideal"},
+                   estimators={"known_coulomb_n": 0.0, "known_viscous_n_s_per_m": 2.0})
+    traj = bl.simulate([sc, sc.with_changes({"controller.fourch_mass_feedforward": 0.0})])
+    period, m_n, visc, v_stick = sc.sim.period_s, 0.5, 2.0, sc.slave.stick_velocity_m_s
+    for b, m_ff in enumerate((0.25, 0.0)):
+        g = {n: traj[n][b] for n in ("f_op", "f_env", "v_m", "v_s", "v_m_hat", "v_s_hat",
+                                     "a_m_hat", "a_s_hat")}
+        e = g["f_op"] - g["f_env"]
+        a_m, a_s = np.diff(g["v_m"]) / period, np.diff(g["v_s"]) / period
+        vbar_m, vbar_s = 0.5 * (g["v_m"][1:] + g["v_m"][:-1]), 0.5 * (g["v_s"][1:] + g["v_s"][:-1])
+        k = slice(1, None)   # samples 1 .. T-2 (sample 0 has no previous force)
+        rhs = (m_n * (a_m + a_s) - m_ff * (g["a_m_hat"][:-1] + g["a_s_hat"][:-1])
+               - visc * (g["v_m_hat"][:-1] - vbar_m) - visc * (g["v_s_hat"][:-1] - vbar_s))
+        lhs = e[:-1] + np.concatenate([[0.0], e[:-2]])
+        # the trapezoid's error, and the viscous term the plant drops below its stick velocity
+        slack = visc * period * (np.abs(a_m) + np.abs(a_s)) / 2 + 2 * visc * v_stick + 1e-9
+        assert np.all(np.abs(lhs[k] - rhs[k]) <= slack[k] + 1e-6 * np.abs(rhs[k]))
+        # what the operator feels beyond the wall's force, two-sample mean, within the bound
+        contact = traj["f_env"][b][1:-1] > 0.0
+        felt = np.abs(0.5 * lhs[k])[contact]
+        assert np.all(felt <= 0.5 * (np.abs(rhs[k]) + slack[k])[contact])
+        assert np.sqrt(np.mean(felt**2)) < 0.02 * traj["f_env"][b].max()
+
+
+def test_wave_stays_stable_against_a_stiff_wall_where_pp_goes_unstable():
+    """100 ms each way, a 10 kN/m wall at 3 mm, the linear devices (no Coulomb friction or
+    stiction, which damp small oscillations, and no drive limit, at which an instability
+    limit-cycles instead of running away; a 5 cm stroke as the runaway limit). pp as the undamped
+    P-P coupling of Anderson & Spong's example (K_d = 0, no local damping), whose loop gain
+    K_p^2 / |D_m D_s| is about 22 at the 38 rad/s resonances (docs/schemes.md); wave with its
+    defaults. The hand presses the wall, then lets go: pinned by the wall the slave cannot take
+    part in the oscillation (pp is stable in steady contact), which grows once the hand pulls it
+    off. Both measured in one batch; the compare driver reruns the stable one."""
+    linear = {"max_force_n": 1e6, "coulomb_n": 0.0, "static_n": 0.0}
+    delay = {"constant_s": 0.1, "variable": "none", "variable_s": 0.0}
+    sc = _scenario(master=linear, slave=linear, control_channel=delay, measurement_channel=delay,
+                   sim={"runaway_position_m": 0.05, "duration_s": 6.0},
+                   operator={"waypoint_times_s": [0.0, 0.3, 1.3, 2.0, 2.6],
+                             "waypoint_positions_m": [0.0, 0.0, 0.009, 0.009, 0.0]})
+    pp = sc.with_changes({"controller.scheme": "pp", "controller.velocity_gain_n_s_per_m": 0.0,
+                          "controller.master_damping_n_s_per_m": 0.0,
+                          "controller.slave_damping_n_s_per_m": 0.0})
+    wave = teleop_scenario(sc, "wave", {})
+    runs, failures = _run_batch([pp, wave])
+    assert 0 in failures and 1 not in failures, failures
+    assert failures[0][1] > 2.0                       # after the contact, as the hand lets go
+    assert np.isfinite(runs[1]["x_s"]).all()
+    assert np.abs(runs[1]["x_s"]).max() < 0.015 and runs[1]["f_env"].max() > 1.0
+
+
+def test_tdpa_observer_stays_above_tolerance_with_its_controller_and_goes_negative_without():
+    """tdpa on the force-reflecting base (pf) against the wall through 50 ms each way, one batch:
+    controller on and off. With it on W[k] = 0 wherever it acts (rounding only: the tolerance is
+    64 eps of the largest energy per sample); off, the same observers see the active energy."""
+    delay = {"constant_s": 0.05, "variable": "none", "variable_s": 0.0}
+    sc = _scenario(controller={"scheme": "tdpa", "tdpa_base": "pf"}, control_channel=delay,
+                   measurement_channel=delay)
+    traj = bl.simulate([sc, sc.with_changes({"controller.tdpa_controller": False})])
+    n = traj["t"].size
+    for b, on in enumerate((True, False)):
+        po = np.minimum(traj["po_master_j"][b], traj["po_slave_j"][b])
+        if on:
+            scale = 1.0 + np.abs(traj["po_master_j"][b]).max() + 1.0
+            assert po.min() >= -64 * np.finfo(float).eps * n * scale
+            assert traj["pc_damping_m"][b].max() > 0.0 or traj["pc_damping_s"][b].max() > 0.0
+        else:
+            assert po.min() < -0.01
+
+
+def test_every_scheme_runs_delay_free_and_compare_batches_them():
+    scenarios = [teleop_scenario(_scenario(), s, {}) for s in ("pp", "pf", "4ch", "wave", "tdpa")]
+    traj = bl.simulate(scenarios)    # one batch, the scheme a per-element value
+    assert np.isfinite(traj["x_s"]).all()
+    err = np.abs(traj["x_s"] - traj["x_m"])
+    assert err.max() < 0.005
+
+
+def test_scheme_fields_and_names_are_checked():
+    with pytest.raises(ConfigError, match="controller.wave_impedance_n_s_per_m"):
+        check_scheme_fields(TeleopParams(scheme="pp", wave_impedance_n_s_per_m=30.0))
+    for field, owners in APPLIES.items():
+        assert owners and owners <= {"pp", "pf", "4ch", "wave", "tdpa"}, field
+    with pytest.raises(ConfigError, match="--schemes"):
+        parse_schemes("pp,lqr")
+
+
+@pytest.mark.parametrize("argv", [
+    ["show", "teleop-pp", "--set", "controller.scheme=lqr"],
+    ["show", "teleop-pp", "--set", "controller.wave_impedance_n_s_per_m=30"],
+    ["compare", "compare-wall", "--schemes", "pp,lqr"],
+    ["compare", "compare-wall", "--schemes", "pp,pf", "--set", "controller.fourch_c5=1"],
+])
+def test_bad_scheme_or_foreign_parameter_is_one_line_exit_2(argv, capsys):
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "allowed" in err, err
