@@ -57,11 +57,13 @@ def test_fourch_law_is_lawrence_with_its_transparency_conditions():
         x_m, x_s, x_md, x_sd = X[:, j]
         v_m, v_s, v_md, v_sd = V[:, j]
         f_h, f_e, fric = F[:, j]
-        # C_m v_m = K_d v_m + K_p x_m; -C4 v_s = (Z_m + C_m) v_s = m_ff a_s + B_n + K_d v_s + K_p x_s
-        want_m = -(kd * v_m + kp * x_m) + (m_ff * A[1, j] + fric + kd * v_sd + kp * x_sd) + c6 * f_h - c2 * f_e
+        # C_m v = K_d v + K_p x; -C4 v_s = (Z_m + C_m) v_s = m_ff a_s + B_n + K_d v_s + K_p x_s
+        want_m = (-(kd * v_m + kp * x_m) + (m_ff * A[1, j] + fric + kd * v_sd + kp * x_sd)
+                  + c6 * f_h - c2 * f_e)
         close(fourch_master_force(kp, kd, m_ff, c2, c6, x_m, v_m, f_h, x_sd, v_sd, A[1, j], fric, f_e),
               want_m)
-        want_s = -(kd * v_s + kp * x_s) + (m_ff * A[0, j] + fric + kd * v_md + kp * x_md) + c3 * f_h - c5 * f_e
+        want_s = (-(kd * v_s + kp * x_s) + (m_ff * A[0, j] + fric + kd * v_md + kp * x_md)
+                  + c3 * f_h - c5 * f_e)
         close(fourch_slave_force(kp, kd, m_ff, c3, c5, x_s, v_s, f_e, x_md, v_md, A[0, j], fric, f_h),
               want_s)
 

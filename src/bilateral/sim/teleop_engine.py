@@ -105,7 +105,8 @@ N_RING = 12
 
 SIGNALS = (
     "x_m", "x_s", "v_m", "v_s", "x_m_enc", "x_s_enc", "v_m_hat", "v_s_hat", "i_m", "i_s", "x_int",
-    "f_h_meas", "f_e_meas", "a_m_hat", "a_s_hat", "f_m_cmd", "f_s_cmd", "x_s_rx", "x_m_rx", "age_meas", "age_ctrl",
+    "f_h_meas", "f_e_meas", "a_m_hat", "a_s_hat", "f_m_cmd", "f_s_cmd", "x_s_rx", "x_m_rx",
+    "age_meas", "age_ctrl",
     "x_sd", "wave_u_m", "wave_v_s", "po_master_j", "po_slave_j", "pc_damping_m", "pc_damping_s",
     "f_op", "f_env",
 )

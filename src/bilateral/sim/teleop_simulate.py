@@ -29,7 +29,8 @@ from .trajectory import UNITS, Trajectory
 
 # units of the signals this world adds (csv headers, mat files)
 UNITS.update({name: UNITS.get(name, unit) for name, unit in (
-    ("f_h_meas", "N"), ("f_e_meas", "N"), ("a_m_hat", "m/s^2"), ("a_s_hat", "m/s^2"), ("f_m_cmd", "N"), ("f_s_cmd", "N"), ("x_s_rx", "m"),
+    ("f_h_meas", "N"), ("f_e_meas", "N"), ("a_m_hat", "m/s^2"), ("a_s_hat", "m/s^2"),
+    ("f_m_cmd", "N"), ("f_s_cmd", "N"), ("x_s_rx", "m"),
     ("x_m_rx", "m"), ("x_sd", "m"), ("wave_u_m", "sqrt(W)"), ("wave_v_s", "sqrt(W)"),
     ("po_master_j", "J"), ("po_slave_j", "J"), ("pc_damping_m", "N s/m"), ("pc_damping_s", "N s/m"))})
 
