@@ -41,8 +41,8 @@ class TeleopParams(Params):
     position_gain_n_per_m: float = param(
         800.0, lo=0.0, hi=1e7, unit="N/m",
         doc="K_p of the position coupling (pp, tdpa) and of the slave's tracking (pf, 4ch, wave)",
-        source="derived: sqrt(K_p / M_s) = 38 rad/s on the 0.55 kg slave, 5x below the velocity "
-               "filter; 12 N at 15 mm of error")
+        source="derived: sqrt(K_p / M_s) = 38 rad/s on the 0.55 kg slave, 5x below the default "
+               "200 rad/s velocity filter; 12 N at 15 mm of error")
     velocity_gain_n_s_per_m: float = param(
         20.0, lo=0.0, hi=1e5, unit="N s/m",
         doc="K_d of the coupling / slave tracking",
