@@ -242,3 +242,31 @@ def test_bad_scheme_or_foreign_parameter_is_one_line_exit_2(argv, capsys):
     assert main(argv) == 2
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and "allowed" in err, err
+
+
+def test_stability_of_the_built_loop_wave_delay_independent_pf_margin_exact():
+    """From the compiled kernels' Jacobians: wave (defaults) is stable for every constant delay,
+    free and in contact; pf against the wall has a finite margin N*, and the closed loop built
+    with delay lines is stable one sample of round trip below it and unstable one above."""
+    from bilateral.analysis.teleop_loop import closed_loop_matrix, loop_model, teleop_margin
+
+    wave = bl.load_scenario("teleop-wave")
+    for contact in (False, True):
+        r = teleop_margin(wave, contact)
+        assert r["delay_independent"] and r["sup_loop_eigenvalue"] < 1.0
+    pf = bl.load_scenario("teleop-pf")
+    r = teleop_margin(pf, True)
+    assert not r["delay_independent"] and not r["stable_at_delay"]
+    n_star = r["margin_samples"]
+    model = loop_model(pf, True)
+    below, above = int(math.floor(n_star)), int(math.ceil(n_star)) + 1
+
+    def radius(n):
+        return float(np.abs(np.linalg.eigvals(closed_loop_matrix(model, n - n // 2, n // 2))).max())
+
+    assert radius(below) < 1.0 < radius(above)
+
+
+def test_stability_command_for_teleop(capsys):
+    assert main(["stability", "teleop-tdpa"]) == 0
+    assert "nonlinear" in capsys.readouterr().out

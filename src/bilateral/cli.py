@@ -200,9 +200,14 @@ def _cmd_stability(args) -> int:
     from .scenarios import load_scenario
 
     sc = load_scenario(args.name).with_changes(parse_set(args.set))
+    if sc.world == "teleop" and not args.map:
+        from .analysis.teleop_loop import print_teleop_stability
+
+        return print_teleop_stability(sc, args.json)
     if sc.world != "network":
-        raise ConfigError("scenario", f"world {sc.world!r} has no delay-stability analysis",
-                          "a scenario of world 'network'")
+        raise ConfigError("scenario", f"world {sc.world!r} has no delay-stability analysis"
+                          + (" map" if sc.world == "teleop" else ""),
+                          "a scenario of world 'network' (or 'teleop' without --map)")
     spec = _parse_map(args.map) if args.map else None
     for key, _range in spec or ():
         sc.get(key)  # unknown keys fail before the analysis runs
