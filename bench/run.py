@@ -260,6 +260,18 @@ class Bench:
                          repeats=self.repeats_fast,
                          note=f"simulate(batch=B) end to end, sim.record_every = {every}"))
         self.network_kernel(B, every)
+        self.teleop_schemes(B, every)
+
+    def teleop_schemes(self, B: int, every: int) -> None:
+        """Each teleop scheme batched (its preset, end to end): the field's schemes' speed."""
+        for scheme in ("pp", "pf", "4ch", "wave", "tdpa"):
+            sc = bilateral.load_scenario(f"teleop-{scheme}").with_changes({"sim.record_every": every})
+            n = int(round(sc.sim.duration_s / sc.sim.period_s)) + 1
+            bilateral.simulate(sc, batch=B)  # warm-up
+            seconds, _ = best_time(lambda sc=sc: bilateral.simulate(sc, batch=B), self.repeats_fast)
+            self.add(Row(f"world teleop, scheme {scheme}, batched", B * n / seconds,
+                         (n - 1) * sc.sim.period_s, batch=B, seconds=seconds, repeats=self.repeats_fast,
+                         note=f"teleop-{scheme}, simulate(batch=B), sim.record_every = {every}"))
 
     def network_kernel(self, B: int, every: int) -> None:
         """The network world's loop alone on assembled arrays (its delay schedules excluded)."""

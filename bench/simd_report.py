@@ -46,9 +46,9 @@ def count(asm: str) -> tuple[int, int]:
 
 
 WORLD_PRESETS = {"bilateral": "bilateral-free-contact", "grasp": "grasp-step-force",
-                 "fobs": "fobs-disturbance", "network": "teleop-delay"}
+                 "fobs": "fobs-disturbance", "network": "teleop-delay", "teleop": "compare-wall"}
 ENGINES = {"bilateral": "engine", "grasp": "grasp_engine", "fobs": "fobs_engine",
-           "network": "network_engine"}
+           "network": "network_engine", "teleop": "teleop_engine"}
 
 
 def world_asm(world: str) -> str:

@@ -270,3 +270,23 @@ def test_stability_of_the_built_loop_wave_delay_independent_pf_margin_exact():
 def test_stability_command_for_teleop(capsys):
     assert main(["stability", "teleop-tdpa"]) == 0
     assert "nonlinear" in capsys.readouterr().out
+
+
+def test_compare_json_and_out(tmp_path, capsys):
+    """The table as JSON ({scheme: {metric: value}}) and the --out folder: a trajectory folder
+    per scheme (as `bilateral run`) and the overlay figures."""
+    import json
+
+    argv = ["compare", "compare-wall", "--schemes", "wave,dob-network", "--set", "sim.duration_s=1.5",
+            "--set", "controller.wave_impedance_n_s_per_m=30", "--out", str(tmp_path), "--json"]
+    assert main(argv) == 0
+    got = json.loads(capsys.readouterr().out)
+    assert list(got) == ["wave", "dob-network"]
+    assert got["wave"]["stable"] is True and got["wave"]["wall_stiffness_n_per_m"] == 10000.0
+    assert got["dob-network"]["po_min_master_j"] is None          # the network world has none
+    for scheme in got:
+        assert (tmp_path / scheme / "trajectory.npz").is_file()
+        assert (tmp_path / scheme / "scenario.toml").is_file()
+    assert 'wave_impedance_n_s_per_m = 30.0' in (tmp_path / "wave" / "scenario.toml").read_text()
+    for fig in ("compare_positions.png", "compare_forces.png", "compare_perceived_force.png"):
+        assert (tmp_path / fig).stat().st_size > 10_000
