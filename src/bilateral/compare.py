@@ -126,8 +126,7 @@ def run_compare(name: str, schemes: list[str], changes: dict) -> tuple[dict, dic
     base = base.with_changes(shared) if shared else base
     scen = {s: teleop_scenario(base, s, ctrl) for s in schemes if s in SCHEMES}
     if THESIS in schemes:
-        scen[THESIS] = network_scenario(base, {**thesis, **{k: v for k, v in shared.items()
-                                                            if k.partition(".")[0] in MAPPED}})
+        scen[THESIS] = network_scenario(base, thesis)   # base has the shared changes already
     trajs, failures = {}, {}
     teleop = [s for s in schemes if s in SCHEMES]
     if teleop:
