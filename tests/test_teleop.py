@@ -287,6 +287,7 @@ def test_compare_json_and_out(tmp_path, capsys):
     for scheme in got:
         assert (tmp_path / scheme / "trajectory.npz").is_file()
         assert (tmp_path / scheme / "scenario.toml").is_file()
+        assert json.loads((tmp_path / scheme / "metrics.json").read_text())["scheme"] == scheme
     assert 'wave_impedance_n_s_per_m = 30.0' in (tmp_path / "wave" / "scenario.toml").read_text()
     for fig in ("compare_positions.png", "compare_forces.png", "compare_perceived_force.png"):
         assert (tmp_path / fig).stat().st_size > 10_000

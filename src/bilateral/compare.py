@@ -201,6 +201,10 @@ def write_outputs(folder: Path, scen: dict, trajs: dict, metrics: dict) -> list[
         sub.mkdir(exist_ok=True)
         traj.save(sub)
         (sub / "scenario.toml").write_text(scen[s].to_toml(), encoding="utf-8")
+        (sub / "metrics.json").write_text(json.dumps(
+            {"scenario": scen[s].name, "world": scen[s].world, "scheme": s,
+             "metrics": {k: _json_value(v) for k, v in metrics[s].items()}}, indent=2) + "\n",
+            encoding="utf-8")
     (folder / "metrics.json").write_text(json.dumps(
         {s: {k: _json_value(v) for k, v in m.items()} for s, m in metrics.items()}, indent=2) + "\n",
         encoding="utf-8")
