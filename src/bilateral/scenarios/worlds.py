@@ -186,5 +186,6 @@ WORLDS: dict[str, World] = {
         metrics_module=teleop_metrics,
         figures=_teleop_figures,
         check=check_teleop,
+        shared_sections=("sim", "control_channel", "measurement_channel"),
     ),
 }

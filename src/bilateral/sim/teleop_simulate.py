@@ -16,7 +16,7 @@ from .. import devices
 from ..controllers.teleop.params import TeleopParams, check_scheme_fields, pack_teleop
 from ..network.channel import delivery_plan
 from ..network.delay import DelayParams
-from ..plants.operator import OperatorParams
+from ..plants.operator import OperatorParams, intent_seed
 from . import teleop_engine as eng
 from ._shared import motor_rows
 from .assembly import distinct_intents, shared_columns
@@ -119,7 +119,7 @@ def simulate_teleop(scenarios: list, progress: bool = False, signals=None) -> Tr
     batch = len(scenarios)
     ring = ring_length_bound([c for sc in scenarios for c in (sc.control_channel, sc.measurement_channel)],
                              first.sim.period_s, n_samples)
-    n_intents = len({(sc.operator, sc.sim.seed if sc.operator.intent == "random" else None)
+    n_intents = len({(sc.operator, intent_seed(sc.sim) if sc.operator.intent == "random" else None)
                      for sc in scenarios})
     check_memory(RunEstimate(len(rows), n_rec, batch, 8 * (
         (eng.N_P + eng.N_S + eng.N_RING * ring + 8) * batch + 4 * n_samples * batch
