@@ -1,0 +1,349 @@
+"""The teleoperator as a two-port: hybrid matrix, transmitted impedance, Z-width.
+
+Port conventions (used everywhere in ``bilateral``: model, measurement, command, docs)
+-------------------------------------------------------------------------------------
+All quantities point in the common positive direction ``+x`` of master and slave.
+
+``f_h``  force the operator applies on the master handle (N), ``+x``;
+``v_m``  master velocity (m/s);
+``f_e``  force the slave applies on the environment (N), ``+x``; the environment
+         pushes the slave with ``-f_e``. For the wall of the simulation ``f_e`` is the
+         recorded ``f_env`` (a wall ahead of the slave gives ``f_e >= 0``);
+``v_s``  slave velocity (m/s).
+
+The hybrid matrix (Hannaford 1989, Lawrence 1993) maps the *imposed* port variables
+(the master's velocity and the environment's force) to the *responses*::
+
+    [ f_h ]   [ h11  h12 ] [ v_m ]          ideal:  [ 0  1 ]
+    [-v_s ] = [ h21  h22 ] [ f_e ]                  [-1  0 ]
+
+``h11`` is the impedance the operator feels in free motion (``f_e = 0``), ``h12`` the
+force tracking, ``-h21`` the velocity tracking, ``h22`` the admittance of the slave
+with the master clamped (``v_m = 0``). The thesis's eq 3 writes the same matrix for
+``[F_m; V_m]`` against ``[V_s; -F_s]`` with the ideal ``[[0, 1], [1, 0]]``: the rows
+and columns exchanged and the reaction-force sign of its eq 2; both say
+``f_h = f_e`` and ``v_s = v_m``.
+
+An environment of impedance ``Z_e`` (``f_e = Z_e v_s``) is felt at the handle as::
+
+    Z_t = f_h / v_m = h11 - h12 h21 Z_e / (1 + h22 Z_e)       (ideal: Z_t = Z_e)
+
+and the range of impedances the device renders at one frequency (Colgate and
+Brown's Z-width) runs from free space ``Z_t(0) = h11`` to a rigid environment
+``Z_t(inf) = h11 - h12 h21 / h22``.
+
+Discrete time. The loops run at the sample period ``T``: forces are held over a
+sample (the physics sub-steps see one value; the simulation records the sample
+mean of the true force), velocities are the true ones at the sample instants
+``t_k``. All transfer functions are those of these sequences, evaluated at
+``z = exp(j w T)``, ``0 < w < pi / T``.
+
+The model
+---------
+A world provides its linearised loop as :class:`Block` s (linear one-sample maps
+``x[k+1] = A x + B u``, ``y = C x + D u`` with named inputs and outputs) joined by
+:class:`Link` s (an output of one block feeds an input of another ``N`` samples
+later: a network channel; ``N = 0`` within a sample). The inputs no link feeds are
+the two-port's external inputs ``f_h`` and ``f_e``. :data:`WORLDS` maps a world's
+name to the function building its :class:`LoopParts`; adding a world or a scheme is
+one entry there. :func:`hybrid_model` evaluates the blocks' frequency responses and
+closes the links per frequency (delays as ``z^-N``), which stays fast for long
+delays; :func:`state_space` builds the same loop as one state-space system with the
+delays as shift registers (for :func:`bilateral.analysis.linear_system`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import ConfigError
+
+PORT_INPUTS = ("f_h", "f_e")
+PORT_OUTPUTS = ("v_m", "v_s")
+IDEAL_H = np.array([[0.0, 1.0], [-1.0, 0.0]])
+
+
+@dataclass(frozen=True)
+class Block:
+    """A linear one-sample map with named inputs and outputs."""
+
+    name: str
+    a: np.ndarray
+    b: np.ndarray
+    c: np.ndarray
+    d: np.ndarray
+    inputs: tuple[str, ...]
+    outputs: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class Link:
+    """Output ``source`` of one block is input ``target`` of another, ``delay_samples`` later."""
+
+    source: str
+    target: str
+    delay_samples: int
+
+
+@dataclass(frozen=True)
+class LoopParts:
+    """A linearised loop: its blocks, the links between them and its sample period."""
+
+    blocks: tuple[Block, ...]
+    links: tuple[Link, ...]
+    period_s: float
+    notes: tuple[str, ...] = ()
+
+    @property
+    def inputs(self) -> tuple[str, ...]:
+        fed = {ln.target for ln in self.links}
+        return tuple(n for blk in self.blocks for n in blk.inputs if n not in fed)
+
+    @property
+    def outputs(self) -> tuple[str, ...]:
+        return tuple(n for blk in self.blocks for n in blk.outputs)
+
+
+# world name -> function(scenario) -> LoopParts (filled by bilateral.analysis.two_port_worlds)
+WORLDS: dict[str, Callable] = {}
+
+
+def register_world(name: str):
+    """Decorator: ``@register_world("network") def parts(scenario) -> LoopParts``."""
+    def add(build: Callable) -> Callable:
+        WORLDS[name] = build
+        return build
+    return add
+
+
+def loop_parts(scenario) -> LoopParts:
+    """The linearised loop of a scenario, or a :class:`ConfigError` naming the world."""
+    from . import two_port_worlds  # noqa: F401  (registers the shipped worlds)
+
+    build = WORLDS.get(scenario.world)
+    if build is None:
+        raise ConfigError("world", f"{scenario.world!r} has no two-port model",
+                          ", ".join(sorted(WORLDS)))
+    return build(scenario)
+
+
+def check_frequencies(freq_hz, period_s: float) -> np.ndarray:
+    """The grid as a 1-D float array, each value inside ``(0, Nyquist)``."""
+    f = np.atleast_1d(np.asarray(freq_hz, dtype=float))
+    nyquist = 0.5 / period_s
+    if f.ndim != 1 or f.size == 0 or not np.all(np.isfinite(f)) or f.min() <= 0 or f.max() >= nyquist:
+        raise ConfigError("frequencies_hz", f"grid spans [{np.nanmin(f):g}, {np.nanmax(f):g}] Hz",
+                          f"values in (0, {nyquist:g}) Hz, the open interval up to Nyquist")
+    return f
+
+
+def _index(names: tuple[str, ...], name: str, what: str) -> int:
+    try:
+        return names.index(name)
+    except ValueError:
+        raise ConfigError(what, f"{name!r} is not one of {names}", ", ".join(names)) from None
+
+
+def _stacked(parts: LoopParts):
+    """Block-diagonal stacking: offsets of each block's inputs, outputs and states."""
+    u_names = tuple(n for blk in parts.blocks for n in blk.inputs)
+    y_names = parts.outputs
+    return u_names, y_names
+
+
+def _link_matrix(parts: LoopParts, zinv: np.ndarray) -> np.ndarray:
+    """``M(z)`` with ``u_all = M y_all + E w``: ``z^-N`` at (target, source), shape (F, nu, ny)."""
+    u_names, y_names = _stacked(parts)
+    m = np.zeros((zinv.size, len(u_names), len(y_names)), dtype=complex)
+    for ln in parts.links:
+        m[:, _index(u_names, ln.target, "link"), _index(y_names, ln.source, "link")] = zinv ** ln.delay_samples
+    return m
+
+
+def _external_matrix(parts: LoopParts) -> np.ndarray:
+    u_names, _ = _stacked(parts)
+    ext = parts.inputs
+    e = np.zeros((len(u_names), len(ext)))
+    for j, name in enumerate(ext):
+        e[u_names.index(name), j] = 1.0
+    return e
+
+
+def block_response(blk: Block, z: np.ndarray) -> np.ndarray:
+    """``C (zI - A)^-1 B + D`` of one block at each ``z``, shape (F, p, m)."""
+    from .discrete_loop import _frequency_response
+
+    if blk.a.shape[0] == 0:
+        return np.broadcast_to(blk.d.astype(complex), (z.size, *blk.d.shape)).copy()
+    return _frequency_response(blk.a, blk.b, blk.c, blk.d, z)
+
+
+def loop_response(parts: LoopParts, freq_hz) -> np.ndarray:
+    """Frequency response from the external inputs to every output, shape (F, ny, n_ext)."""
+    f = check_frequencies(freq_hz, parts.period_s)
+    z = np.exp(2j * np.pi * f * parts.period_s)
+    g_blocks = [block_response(blk, z) for blk in parts.blocks]
+    ny = sum(g.shape[1] for g in g_blocks)
+    nu = sum(g.shape[2] for g in g_blocks)
+    g = np.zeros((z.size, ny, nu), dtype=complex)
+    r = c = 0
+    for gb in g_blocks:
+        g[:, r:r + gb.shape[1], c:c + gb.shape[2]] = gb
+        r, c = r + gb.shape[1], c + gb.shape[2]
+    m = _link_matrix(parts, 1.0 / z)
+    e = _external_matrix(parts)
+    # y = G (M y + E w)  ->  (I - G M) y = G E w
+    lhs = np.eye(ny) - g @ m
+    return np.linalg.solve(lhs, g @ e)
+
+
+def state_space(parts: LoopParts) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The loop as one discrete state-space system ``(A, B, C, D)``, delays as shift registers.
+
+    State: the blocks' states, then one register of ``N`` samples per link with
+    ``N >= 1`` (newest first). Inputs: :attr:`LoopParts.inputs`; outputs:
+    :attr:`LoopParts.outputs`. Links without delay are closed algebraically
+    (``(I - D M0)`` must be invertible: no algebraic loop through the same sample).
+    """
+    a_blk = [blk.a for blk in parts.blocks]
+    nx = sum(a.shape[0] for a in a_blk)
+    u_names, y_names = _stacked(parts)
+    nu, ny = len(u_names), len(y_names)
+    a = np.zeros((nx, nx))
+    b = np.zeros((nx, nu))
+    c = np.zeros((ny, nx))
+    d = np.zeros((ny, nu))
+    ix = iu = iy = 0
+    for blk in parts.blocks:
+        n, m, p = blk.a.shape[0], blk.b.shape[1], blk.c.shape[0]
+        a[ix:ix + n, ix:ix + n], b[ix:ix + n, iu:iu + m] = blk.a, blk.b
+        c[iy:iy + p, ix:ix + n], d[iy:iy + p, iu:iu + m] = blk.c, blk.d
+        ix, iu, iy = ix + n, iu + m, iy + p
+    delayed = [ln for ln in parts.links if ln.delay_samples > 0]
+    nr = sum(ln.delay_samples for ln in delayed)
+    n_all = nx + nr
+    m0 = np.zeros((nu, ny))
+    for ln in parts.links:
+        if ln.delay_samples == 0:
+            m0[u_names.index(ln.target), y_names.index(ln.source)] = 1.0
+    r_sel = np.zeros((nu, n_all))          # u_target[k] = oldest register entry
+    head = np.zeros((n_all, ny))           # newest register entry <- y_source[k]
+    shift = np.zeros((n_all, n_all))
+    r0 = nx
+    for ln in delayed:
+        n = ln.delay_samples
+        r_sel[u_names.index(ln.target), r0 + n - 1] = 1.0
+        head[r0, y_names.index(ln.source)] = 1.0
+        shift[r0 + 1:r0 + n, r0:r0 + n - 1] = np.eye(n - 1)
+        r0 += n
+    e = _external_matrix(parts)
+    c_full = np.hstack([c, np.zeros((ny, nr))])
+    gi = np.linalg.inv(np.eye(ny) - d @ m0)
+    cy = gi @ (c_full + d @ r_sel)           # y = cy X + dy w
+    dy = gi @ d @ e
+    cu = m0 @ cy + r_sel                     # u = cu X + du w
+    du = m0 @ dy + e
+    a_full = np.zeros((n_all, n_all))
+    a_full[:nx, :nx] = a
+    a_full += shift
+    b_full = np.zeros((n_all, nu))
+    b_full[:nx] = b
+    a_cl = a_full + b_full @ cu + head @ cy
+    b_cl = b_full @ du + head @ dy
+    return a_cl, b_cl, cy, dy
+
+
+def hybrid_from_admittance(y: np.ndarray) -> np.ndarray:
+    """H from the admittance ``[v_m; v_s] = Y [f_h; f_e]`` (the module's conventions), (..., 2, 2)."""
+    y11, y12, y21, y22 = y[..., 0, 0], y[..., 0, 1], y[..., 1, 0], y[..., 1, 1]
+    h = np.empty(y.shape, dtype=complex)
+    h[..., 0, 0] = 1.0 / y11
+    h[..., 0, 1] = -y12 / y11
+    h[..., 1, 0] = -y21 / y11
+    h[..., 1, 1] = y21 * y12 / y11 - y22
+    return h
+
+
+def admittance(parts: LoopParts, freq_hz) -> np.ndarray:
+    """``Y(e^jwT)``: ``[v_m; v_s]`` against ``[f_h; f_e]``, shape (F, 2, 2)."""
+    resp = loop_response(parts, freq_hz)
+    rows = [parts.outputs.index(n) for n in PORT_OUTPUTS]
+    cols = [parts.inputs.index(n) for n in PORT_INPUTS]
+    return resp[:, rows][:, :, cols]
+
+
+def hybrid_model(scenario, freq_hz) -> np.ndarray:
+    """The model hybrid matrix of a scenario on a grid (Hz), shape (F, 2, 2)."""
+    return hybrid_from_admittance(admittance(loop_parts(scenario), freq_hz))
+
+
+# -- derived measures ---------------------------------------------------------------------
+def spring_damper(stiffness_n_per_m: float, damping_n_s_per_m: float = 0.0, mass_kg: float = 0.0):
+    """``Z_e(jw) = k / (jw) + d + jw m`` as a function of w (rad/s)."""
+    return lambda w: stiffness_n_per_m / (1j * w) + damping_n_s_per_m + 1j * w * mass_kg
+
+
+def transmitted_impedance(h: np.ndarray, z_e) -> np.ndarray:
+    """``Z_t = h11 - h12 h21 Z_e / (1 + h22 Z_e)``; ``Z_e = inf`` gives the rigid limit."""
+    h11, h12, h21, h22 = h[..., 0, 0], h[..., 0, 1], h[..., 1, 0], h[..., 1, 1]
+    z_e = np.asarray(z_e, dtype=complex)
+    if np.all(np.isinf(z_e)):
+        return h11 - h12 * h21 / h22
+    return h11 - h12 * h21 * z_e / (1.0 + h22 * z_e)
+
+
+def z_width(h: np.ndarray) -> dict[str, np.ndarray]:
+    """Free-space and rigid-environment impedances and their ratio (the Z-width), per frequency."""
+    z_free = h[..., 0, 0]
+    z_rigid = transmitted_impedance(h, np.inf)
+    return {"z_free": z_free, "z_rigid": z_rigid,
+            "z_width_db": 20.0 * np.log10(np.abs(z_rigid) / np.abs(z_free))}
+
+
+def perceived_parameters(freq_hz: np.ndarray, z_t: np.ndarray) -> dict[str, float]:
+    """Stiffness, damping and mass of ``Z_t(jw) ≈ k/(jw) + d + jw m``, least squares on the grid.
+
+    ``jw Z_t = k + jw d - w^2 m`` is linear in ``(k, d, m)``: real part
+    ``k - w^2 m``, imaginary part ``w d``. Pass a low-frequency grid (well below the
+    loop's bandwidth) for the parameters the operator perceives in slow motion.
+    """
+    w = 2.0 * np.pi * np.asarray(freq_hz, dtype=float)
+    q = 1j * w * np.asarray(z_t)
+    rows = np.concatenate([np.stack([np.ones_like(w), np.zeros_like(w), -w**2], axis=1),
+                           np.stack([np.zeros_like(w), w, np.zeros_like(w)], axis=1)])
+    rhs = np.concatenate([q.real, q.imag])
+    scale = np.abs(rows).max(axis=0)
+    sol, *_ = np.linalg.lstsq(rows / scale, rhs, rcond=None)
+    k, d, m = sol / scale
+    return {"stiffness_n_per_m": float(k), "damping_n_s_per_m": float(d), "mass_kg": float(m)}
+
+
+def ohnishi_terms(h: np.ndarray, freq_hz: np.ndarray, nominal_mass_kg: float,
+                  z_e: np.ndarray) -> dict[str, np.ndarray]:
+    """The DOB school's two figures of merit, per frequency (0 is ideal for both).
+
+    After Iida and Ohnishi (2004), who judge *operationality* by the force it takes
+    to move the master in free motion and *reproducibility* by how closely the
+    operator feels the environment; here in these normalised forms:
+
+    * ``operationality = |h11| / (w M_n)``: the free-motion impedance in nominal
+      masses. The thesis's common mode (errata E4: ``F_m + F_s = -(M_n/K_f) x_com''``
+      with both devices moving together) gives ``2 / K_f`` at low frequency;
+    * ``reproducibility = |Z_t - Z_e| / |Z_e|``: the relative error of the impedance
+      felt against the environment ``Z_e`` (values of ``Z_e`` on the grid);
+    * ``force_reproduction = |h12 - 1|``: the force tracking alone.
+    """
+    w = 2.0 * np.pi * np.asarray(freq_hz, dtype=float)
+    z_e = np.asarray(z_e, dtype=complex)
+    return {"operationality": np.abs(h[..., 0, 0]) / (w * nominal_mass_kg),
+            "reproducibility": np.abs(transmitted_impedance(h, z_e) - z_e) / np.abs(z_e),
+            "force_reproduction": np.abs(h[..., 0, 1] - 1.0)}
+
+
+def default_grid(period_s: float, n: int = 500, lo_hz: float = 0.1) -> np.ndarray:
+    """Log-spaced grid from ``lo_hz`` to 0.9 Nyquist."""
+    return np.logspace(math.log10(lo_hz), math.log10(0.45 / period_s), n)

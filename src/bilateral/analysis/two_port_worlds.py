@@ -1,0 +1,205 @@
+"""The two-port models of the shipped worlds: their sample loops linearised around rest.
+
+Each entry of :data:`bilateral.analysis.two_port.WORLDS` takes a scenario and returns
+its :class:`~bilateral.analysis.two_port.LoopParts`: the blocks are Jacobians (exact:
+every map is linear once the nonlinear parts are removed) of one sample of *the
+world's own kernels*, called in the order of its engine, as
+:mod:`bilateral.analysis.discrete_loop` does for the stability test. What is removed
+(see :func:`linear_scenario`): Coulomb and static friction, gravity, encoder
+quantisation, the drive limit, and the stick band of the motor model (below
+``stick_velocity_m_s`` the motor model drops its viscous term; the linear model keeps
+it at every speed). The hand and the wall are not part of the two-port: the operator
+force ``f_h`` acts on the master's own mass (the hand's mass belongs to the operator)
+and ``-f_e`` on the slave, both held over the sample as the engines hold the currents.
+
+``bilateral`` world (:mod:`bilateral.sim.engine`): one block, the whole delay-free
+loop (sensing, Table 2.1, actuation, physics sub-steps).
+
+``network`` world (:mod:`bilateral.sim.network_engine`): a slave block (sensing, then,
+after the control packet of this sample has arrived, actuation with the
+model-following compensation, physics) and a master block (sensing, network DOB and
+PD, the handle's drive or force loop, physics), joined by the measurement channel
+(``x_s``, ``v_s``, ``F̂_s``, ``N_m`` samples) and the control channel (``i_c``,
+``N_c`` samples). ``N = ceil(mean delay / T)``: the delay of an order-preserving
+channel without jitter; jitter, loss and duplicates are not in the linear model. Two
+further parts are nonlinear and are set to their out-of-contact values: the
+estimated force ``K̂ max(0, x̂_s - x_w)`` of eq 79 is 0 (its wall is taken as out
+of reach, so the adaptation has nothing to do), and the sign term ``μ sgn σ`` of the
+model-following SMC is left out (``μ = 0``: a relay has no linearisation at 0).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .. import devices
+from ..controllers import force_delay, master_drive, network_position, smc
+from ..controllers.bilateral import bilateral_accelerations
+from ..controllers.force_delay import master_force_acceleration
+from ..controllers.master_drive import master_reference_acceleration
+from ..controllers.network_position import network_master_step, slave_acceleration
+from ..controllers.smc import model_following_commit, model_following_update
+from ..devices import (
+    device_actuate,
+    device_functional_observer,
+    device_sense_estimates,
+    uses_functional_observer,
+)
+from ..plants.motor import motor_substep
+from ..sim._shared import M_INV_MASS, M_K, M_VISCOUS
+from .discrete_loop import _jacobian, _linear_scenario
+from .two_port import Block, Link, LoopParts, register_world
+
+
+def linear_scenario(scenario):
+    """The scenario without its nonlinear parts and without the hand's mass (see module doc)."""
+    sc = _linear_scenario(scenario).with_changes({"operator.hand_mass_kg": 0.0})
+    if scenario.world == "network":
+        sc = sc.with_changes({"compensation.switching_gain_m_s2": 0.0})
+    return sc
+
+
+def _sense(P, S, dev_p0, dev_s0, x, v):
+    """The device's sensing as the engines run it (the functional observer only when used)."""
+    if uses_functional_observer(P, dev_p0, 0):
+        device_functional_observer(P, dev_p0, S, dev_s0, 0, x)
+    device_sense_estimates(P, dev_p0, S, dev_s0, 0, x, v)
+
+
+def _physics(P, S, motor_p0, x_row, v_row, current, force, period, n_sub):
+    """``n_sub`` motor sub-steps with the current and the external force held (linear part)."""
+    x, v = S[x_row, 0], S[v_row, 0]
+    dt = period / n_sub
+    for _ in range(n_sub):
+        # stick velocity 0: the viscous term at every speed (the linear part of the plant)
+        x, v, _acc = motor_substep(P[motor_p0 + M_INV_MASS, 0], P[motor_p0 + M_K, 0],
+                                   P[motor_p0 + M_VISCOUS, 0], 0.0, 0.0, 0.0, 0.0,
+                                   current, force, x, v, dt)
+    S[x_row, 0], S[v_row, 0] = x, v
+
+
+def _block(name, step, rows, n_state_rows, inputs, outputs):
+    """Jacobian block of ``step(S, u) -> y`` acting on the state rows ``rows`` of an ``S``."""
+    rows = np.asarray(rows, dtype=np.int64)
+
+    def flat(state, u):
+        S = np.zeros((n_state_rows, 1))
+        S[rows, 0] = state
+        y = step(S, u)
+        return S[rows, 0].copy(), np.asarray(y, dtype=float)
+
+    a, b, c, d = _jacobian(flat, rows.size, len(inputs))
+    return Block(name, a, b, c, d, tuple(inputs), tuple(outputs))
+
+
+@register_world("bilateral")
+def bilateral_parts(scenario) -> LoopParts:
+    """The delay-free loop of :mod:`bilateral.sim.engine` as one block (inputs ``f_h, f_e``)."""
+    from ..sim import engine as eng
+    from ..sim.simulate import _param_column
+
+    lin = linear_scenario(scenario)
+    P = _param_column(lin)[:, None].copy()
+    period, n_sub = lin.sim.period_s, lin.sim.substeps
+    dm, ds = eng.DEV_M_S0, eng.DEV_S_S0
+
+    def step(S, u):
+        f_h, f_e = u
+        _sense(P, S, eng.DEV_M_P0, dm, S[eng.X_M, 0], S[eng.V_M, 0])
+        _sense(P, S, eng.DEV_S_P0, ds, S[eng.X_S, 0], S[eng.V_S, 0])
+        y = [S[eng.X_M, 0], S[eng.V_M, 0], S[eng.X_S, 0], S[eng.V_S, 0],
+             S[dm + devices.S_F_HAT, 0], S[ds + devices.S_F_HAT, 0]]
+        a_m, a_s = bilateral_accelerations(
+            P, eng.CTRL_P0, 0, S[dm + devices.S_X_PREV, 0], S[dm + devices.S_V_PREV, 0],
+            S[dm + devices.S_F_HAT, 0], S[ds + devices.S_X_PREV, 0], S[ds + devices.S_V_PREV, 0],
+            S[ds + devices.S_F_HAT, 0])
+        i_m = device_actuate(P, eng.DEV_M_P0, S, dm, 0, a_m)
+        i_s = device_actuate(P, eng.DEV_S_P0, S, ds, 0, a_s)
+        _physics(P, S, eng.MOTOR_M_P0, eng.X_M, eng.V_M, i_m, f_h, period, n_sub)
+        _physics(P, S, eng.MOTOR_S_P0, eng.X_S, eng.V_S, i_s, -f_e, period, n_sub)
+        return y + [i_m, i_s]
+
+    rows = [eng.X_M, eng.V_M, eng.X_S, eng.V_S, *range(dm, dm + devices.N_STATE),
+            *range(ds, ds + devices.N_STATE)]
+    blk = _block("loop", step, rows, eng.N_S, ("f_h", "f_e"),
+                 ("x_m", "v_m", "x_s", "v_s", "f_m_hat", "f_s_hat", "i_m", "i_s"))
+    return LoopParts((blk,), (), period)
+
+
+def channel_samples(channel, period_s: float) -> int:
+    """Samples of delay of a channel in the linear model: ``ceil(mean delay / T)`` (1e-6 tolerance)."""
+    return max(0, math.ceil(channel.mean_delay_s / period_s - 1e-6))
+
+
+@register_world("network")
+def network_parts(scenario) -> LoopParts:
+    """Slave and master blocks of :mod:`bilateral.sim.network_engine` and their two channels."""
+    from ..sim import network_engine as eng
+    from ..sim.network_simulate import _param_column
+
+    lin = linear_scenario(scenario)
+    P = _param_column(lin)[:, None].copy()
+    # eq 79 out of contact: the master's wall out of reach (module docstring)
+    P[eng.FORCE_P0 + force_delay.P_WALL, 0] = 1e30
+    period, n_sub = lin.sim.period_s, lin.sim.substeps
+    ds, dm = eng.DEV_S_S0, eng.DEV_M_S0
+    k_hat = lin.adaptation.initial_stiffness_n_per_m
+
+    def slave_step(S, u):
+        i_rx, f_e = u
+        _sense(P, S, eng.DEV_S_P0, ds, S[eng.X_S, 0], S[eng.V_S, 0])
+        x_enc, v_hat = S[ds + devices.S_X_PREV, 0], S[ds + devices.S_V_PREV, 0]
+        y = [x_enc, v_hat, S[ds + devices.S_F_HAT, 0], S[eng.X_S, 0], S[eng.V_S, 0]]
+        # step 9 of the engine: actuation with the model-following compensation
+        a_s = slave_acceleration(P, eng.CTRL_P0, 0, i_rx, x_enc, v_hat)
+        u_s, _sigma, _dx = model_following_update(P, eng.SMC_P0, S, eng.SMC_S0, 0, x_enc, v_hat)
+        i_s = device_actuate(P, eng.DEV_S_P0, S, ds, 0, a_s + P[eng.SMC_P0 + smc.P_B, 0] * u_s)
+        u_applied = i_s - (P[eng.DEV_S_P0 + devices.P_MN, 0] * a_s
+                           + S[ds + devices.S_TAU_HAT, 0]) / P[eng.DEV_S_P0 + devices.P_KN, 0]
+        u_applied = u_applied if P[eng.SMC_P0 + smc.P_ENABLED, 0] > 0.5 else 0.0
+        a_v = slave_acceleration(P, eng.CTRL_P0, 0, i_rx, S[eng.SMC_S0 + smc.S_X_V, 0],
+                                 S[eng.SMC_S0 + smc.S_V_V, 0])
+        model_following_commit(S, eng.SMC_S0, 0, a_v, u_applied)
+        _physics(P, S, eng.MOTOR_S_P0, eng.X_S, eng.V_S, S[ds + devices.S_I_PREV, 0], -f_e,
+                 period, n_sub)
+        return y + [i_s]
+
+    def master_step(S, u):
+        x_d, v_d, f_d, f_h = u
+        x_m, v_m = S[eng.X_M, 0], S[eng.V_M, 0]
+        _sense(P, S, eng.DEV_M_P0, dm, x_m, v_m)
+        x_enc, v_hat = S[dm + devices.S_X_PREV, 0], S[dm + devices.S_V_PREV, 0]
+        f_m_hat = S[dm + devices.S_F_HAT, 0]
+        i_c, x_hat, _v_hat = network_master_step(P, eng.CTRL_P0, S, eng.CTRL_S0, 0, x_enc, v_hat,
+                                                 x_d, v_d)
+        # step 9c: the reference tracking (reference 0 in the two-port), or the handle
+        hand = P[eng.DRIVE_P0 + master_drive.P_MODE_HAND, 0] > 0.5
+        a_m = master_reference_acceleration(P, eng.DRIVE_P0, 0, 0.0, 0.0, x_enc, v_hat)
+        a_f, _f_used = master_force_acceleration(P, eng.FORCE_P0, S, eng.FORCE_S0, 0, f_m_hat, f_d,
+                                                 x_hat, k_hat)
+        force_on = P[eng.FORCE_P0 + force_delay.P_MODE, 0] > 0.5
+        a_m = (a_f if force_on else 0.0) if hand else a_m
+        device_actuate(P, eng.DEV_M_P0, S, dm, 0, a_m)
+        if hand and not force_on:
+            S[dm + devices.S_I_PREV, 0] = 0.0  # an unpowered handle, as in the engine
+        i_m = S[dm + devices.S_I_PREV, 0]
+        _physics(P, S, eng.MOTOR_M_P0, eng.X_M, eng.V_M, i_m, f_h, period, n_sub)
+        return [i_c, x_m, v_m, f_m_hat, i_m, x_hat]
+
+    slave_rows = [eng.X_S, eng.V_S, *range(ds, ds + devices.N_STATE),
+                  *range(eng.SMC_S0, eng.SMC_S0 + smc.N_STATE)]
+    master_rows = [eng.X_M, eng.V_M, *range(dm, dm + devices.N_STATE),
+                   *range(eng.CTRL_S0, eng.CTRL_S0 + network_position.N_STATE),
+                   *range(eng.FORCE_S0, eng.FORCE_S0 + force_delay.N_FORCE_STATE)]
+    slave = _block("slave", slave_step, slave_rows, eng.N_S, ("i_rx", "f_e"),
+                   ("x_s_enc", "v_s_hat", "f_s_hat", "x_s", "v_s", "i_s"))
+    master = _block("master", master_step, master_rows, eng.N_S, ("x_d", "v_d", "f_d", "f_h"),
+                    ("i_c", "x_m", "v_m", "f_m_hat", "i_m", "x_hat"))
+    n_m = channel_samples(scenario.measurement_channel, period)
+    n_c = channel_samples(scenario.control_channel, period)
+    links = (Link("x_s_enc", "x_d", n_m), Link("v_s_hat", "v_d", n_m), Link("f_s_hat", "f_d", n_m),
+             Link("i_c", "i_rx", n_c))
+    return LoopParts((slave, master), links, period,
+                     (f"delays: measurement {n_m}, control {n_c} samples (mean delay, no jitter)",))
