@@ -160,7 +160,8 @@ def _link_matrix(parts: LoopParts, zinv: np.ndarray) -> np.ndarray:
     u_names, y_names = _stacked(parts)
     m = np.zeros((zinv.size, len(u_names), len(y_names)), dtype=complex)
     for ln in parts.links:
-        m[:, _index(u_names, ln.target, "link"), _index(y_names, ln.source, "link")] = zinv ** ln.delay_samples
+        row, col = _index(u_names, ln.target, "link"), _index(y_names, ln.source, "link")
+        m[:, row, col] = zinv ** ln.delay_samples
     return m
 
 
@@ -282,9 +283,30 @@ def hybrid_model(scenario, freq_hz) -> np.ndarray:
 
 
 # -- derived measures ---------------------------------------------------------------------
-def spring_damper(stiffness_n_per_m: float, damping_n_s_per_m: float = 0.0, mass_kg: float = 0.0):
-    """``Z_e(jw) = k / (jw) + d + jw m`` as a function of w (rad/s)."""
-    return lambda w: stiffness_n_per_m / (1j * w) + damping_n_s_per_m + 1j * w * mass_kg
+def environment_impedance(freq_hz, period_s: float, stiffness_n_per_m: float = 0.0,
+                          damping_n_s_per_m: float = 0.0, mass_kg: float = 0.0) -> np.ndarray:
+    """``Z_e`` of a spring-damper-mass in the port conventions (sample-mean force over sampled velocity).
+
+    The continuous ``k / (jw) + d + jw m`` times ``(e^{jwT} - 1) / (jwT)``: the mean of
+    ``e^{jwt}`` over the sample ``[t_k, t_k + T)`` against its value at ``t_k``, since
+    the force is a sample mean and the velocity a sample value (exact for a sinusoid).
+    """
+    w = 2.0 * np.pi * np.asarray(freq_hz, dtype=float)
+    cont = stiffness_n_per_m / (1j * w) + damping_n_s_per_m + 1j * w * mass_kg
+    return cont * (np.exp(1j * w * period_s) - 1.0) / (1j * w * period_s)
+
+
+# environments of the Z_t figure and table: name -> (k N/m, d N s/m); "rigid" is Z_e = inf
+ENVIRONMENTS = {"free": (0.0, 0.0), "spring": (1000.0, 0.0), "spring_damper": (1000.0, 20.0),
+                "rigid": (math.inf, 0.0)}
+
+
+def environment_z(name_or_kd, freq_hz, period_s: float) -> np.ndarray:
+    """``Z_e`` on the grid for an entry of :data:`ENVIRONMENTS` or a ``(k, d)`` pair."""
+    k, d = ENVIRONMENTS[name_or_kd] if isinstance(name_or_kd, str) else name_or_kd
+    if math.isinf(k):
+        return np.full(np.shape(freq_hz), np.inf, dtype=complex)
+    return environment_impedance(freq_hz, period_s, k, d)
 
 
 def transmitted_impedance(h: np.ndarray, z_e) -> np.ndarray:

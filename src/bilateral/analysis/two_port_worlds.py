@@ -91,7 +91,13 @@ def _block(name, step, rows, n_state_rows, inputs, outputs):
         return S[rows, 0].copy(), np.asarray(y, dtype=float)
 
     a, b, c, d = _jacobian(flat, rows.size, len(inputs))
-    return Block(name, a, b, c, d, tuple(inputs), tuple(outputs))
+    # rows the loop never touches (the functional observer's when it is not selected):
+    # an identity column and row, no input, no output; they only add poles at z = 1
+    eye = np.eye(rows.size)
+    idle = np.array([np.array_equal(a[:, j], eye[:, j]) and np.array_equal(a[j], eye[j])
+                     and not b[j].any() and not c[:, j].any() for j in range(rows.size)])
+    keep = ~idle
+    return Block(name, a[np.ix_(keep, keep)], b[keep], c[:, keep], d, tuple(inputs), tuple(outputs))
 
 
 @register_world("bilateral")
