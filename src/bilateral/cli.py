@@ -1,4 +1,5 @@
-"""Command line: ``bilateral list | show | run | demo | stability | report | rt | plot | sweep``.
+"""Command line: ``bilateral list | show | run | demo | stability | transparency | report | rt | plot``,
+``bilateral sweep``.
 
 A thin layer over the API: every command maps to ``load_scenario``,
 ``Scenario.with_changes``, ``simulate`` and the metrics and figures. Errors in
@@ -242,6 +243,40 @@ def _cmd_stability(args) -> int:
     return 0
 
 
+def _parse_grid(text: str) -> np.ndarray:
+    """``LO:HI[:N]`` (Hz) as a log-spaced grid of N points (default 500)."""
+    parts = text.split(":")
+    try:
+        lo, hi, n = float(parts[0]), float(parts[1]), int(parts[2]) if len(parts) > 2 else 500
+    except (ValueError, IndexError):
+        raise ConfigError("--freq", f"{text!r} is not LO:HI[:N]", "e.g. 0.1:400:500 (Hz)") from None
+    if len(parts) > 3 or n < 2 or not (0 < lo < hi):
+        raise ConfigError("--freq", f"{text!r}", "0 < LO < HI, N >= 2, e.g. 0.1:400:500 (Hz)")
+    return np.logspace(np.log10(lo), np.log10(hi), n)
+
+
+def _cmd_transparency(args) -> int:
+    from .analysis.transparency import format_report, to_json, transparency_report
+    from .scenarios import load_scenario
+
+    sc = load_scenario(args.name).with_changes(parse_set(args.set))
+    grid = _parse_grid(args.freq) if args.freq else None
+    rep = transparency_report(sc, grid, measure=args.measure)
+    from .plot.transparency_figures import save_transparency_figures
+
+    folder = Path(args.out) if args.out is not None else DEFAULT_OUT / sc.name
+    paths = save_transparency_figures(rep, folder)
+    payload = to_json(rep)
+    payload["figures"] = [str(p) for p in paths]
+    (folder / "transparency.json").write_text(json.dumps(payload) + "\n", encoding="utf-8")
+    if args.json:
+        print(json.dumps(payload))
+        return 0
+    print(format_report(rep))
+    print(f"figures and transparency.json in {folder}/: " + ", ".join(p.name for p in paths))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="bilateral",
@@ -288,6 +323,23 @@ def build_parser() -> argparse.ArgumentParser:
                       help=f"folder of the map figure (default {DEFAULT_OUT}/NAME)")
     stab.add_argument("--json", action="store_true", help="print the verdicts as JSON")
     stab.set_defaults(func=_cmd_stability)
+    tr = sub.add_parser(
+        "transparency", help="hybrid matrix H, transmitted impedance and Z-width of a scenario "
+                             "(model; --measure: also identified from the simulation)",
+        description="Conventions: [f_h; -v_s] = H [v_m; f_e], ideal [[0, 1], [-1, 0]] "
+                    "(docs/transparency.md). Prints a table and writes hybrid_bode.png, "
+                    "transmitted_impedance.png, z_width.png and transparency.json (every number; "
+                    "complex values as {re, im}).")
+    tr.add_argument("name", help="preset name or path to a .toml file (world 'bilateral' or 'network')")
+    tr.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    tr.add_argument("--measure", action="store_true",
+                    help="identify H from the nonlinear simulation too (two batched experiments)")
+    tr.add_argument("--freq", default=None, metavar="LO:HI[:N]",
+                    help="model grid in Hz, log-spaced (default 0.1 Hz to 0.9 Nyquist, 500 points)")
+    tr.add_argument("--json", action="store_true", help="print every number as JSON")
+    tr.add_argument("--out", type=Path, default=None,
+                    help=f"folder of the figures and transparency.json (default {DEFAULT_OUT}/NAME)")
+    tr.set_defaults(func=_cmd_transparency)
     demo = sub.add_parser("demo", help="run the main experiment and say where its results are")
     demo.add_argument("--out", type=Path, default=None)
     demo.set_defaults(func=_cmd_demo)

@@ -249,6 +249,7 @@ def measure_hybrid(scenario, exc: Excitation | None = None) -> dict:
         ``contact_lost_fraction``: the share of kept samples of B with the slave off the
         wall (0 for a valid B), ``saturated_fraction``: the share of kept samples with
         a drive at its current limit (either device, either experiment),
+        ``s_yr``, ``s_ur`` (L, 2, 2): the cross-spectra (columns: experiments A, B),
         ``condition`` (L,): the condition number of the ``S_ur`` matrix inverted per
         line, the excitation, the wall of B and ``segments`` (averaged periods per
         experiment).
@@ -285,6 +286,7 @@ def measure_hybrid(scenario, exc: Excitation | None = None) -> dict:
     saturated = max(float(np.mean(np.abs(_segments(np.asarray(traj[name])[:, :n], exc))
                                   >= (1.0 - 1e-9) * limit / kn)) for name, limit in limits.items())
     return {"freq_hz": bins / (exc.period_samples * period), "h": h, "coherence": coh,
+            "s_yr": s_yr, "s_ur": s_ur,
             "h_spread": spread, "z_t_spring": z_direct, "contact_lost_fraction": contact_lost,
             "saturated_fraction": saturated, "condition": np.linalg.cond(s_ur),
             "excitation": exc, "segments": exc.realisations * exc.measured_periods,

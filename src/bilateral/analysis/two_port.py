@@ -78,6 +78,7 @@ class Block:
     d: np.ndarray
     inputs: tuple[str, ...]
     outputs: tuple[str, ...]
+    state_rows: tuple[int, ...] = ()  # the engine's state rows of the states, if it has any
 
 
 @dataclass(frozen=True)
@@ -284,16 +285,26 @@ def hybrid_model(scenario, freq_hz) -> np.ndarray:
 
 # -- derived measures ---------------------------------------------------------------------
 def environment_impedance(freq_hz, period_s: float, stiffness_n_per_m: float = 0.0,
-                          damping_n_s_per_m: float = 0.0, mass_kg: float = 0.0) -> np.ndarray:
+                          damping_n_s_per_m: float = 0.0, mass_kg: float = 0.0,
+                          substeps: int = 10) -> np.ndarray:
     """``Z_e`` of a spring-damper-mass in the port conventions (sample-mean force over sampled velocity).
 
-    The continuous ``k / (jw) + d + jw m`` times ``(e^{jwT} - 1) / (jwT)``: the mean of
-    ``e^{jwt}`` over the sample ``[t_k, t_k + T)`` against its value at ``t_k``, since
-    the force is a sample mean and the velocity a sample value (exact for a sinusoid).
+    The simulation evaluates the wall's force ``k x + d v`` at the start of each of the
+    ``n`` physics sub-steps (``dt = T / n``) of semi-implicit Euler, whose positions
+    obey ``x_{j+1} = x_j + dt v_{j+1}``, so ``x = v dt / (1 - e^{-jw dt})`` (the
+    continuous ``v / (jw)`` leads by ``w dt / 2``), and records the sample mean, the
+    mean of ``e^{jw t_j}`` against ``t_k`` being ``(e^{jwT} - 1) / (n (e^{jw dt} - 1))``::
+
+        Z_e = (k dt / (1 - e^{-jw dt}) + d + jw m) (e^{jwT} - 1) / (n (e^{jw dt} - 1))
+
+    exact for a sinusoid, and ``k / (jw) + d + jw m`` as ``T -> 0``.
     """
     w = 2.0 * np.pi * np.asarray(freq_hz, dtype=float)
-    cont = stiffness_n_per_m / (1j * w) + damping_n_s_per_m + 1j * w * mass_kg
-    return cont * (np.exp(1j * w * period_s) - 1.0) / (1j * w * period_s)
+    dt = period_s / substeps
+    z_sub = np.exp(1j * w * dt)
+    spring = stiffness_n_per_m * dt / (1.0 - 1.0 / z_sub)
+    mean = (np.exp(1j * w * period_s) - 1.0) / (substeps * (z_sub - 1.0))
+    return (spring + damping_n_s_per_m + 1j * w * mass_kg) * mean
 
 
 # environments of the Z_t figure and table: name -> (k N/m, d N s/m); "rigid" is Z_e = inf
@@ -301,12 +312,12 @@ ENVIRONMENTS = {"free": (0.0, 0.0), "spring": (1000.0, 0.0), "spring_damper": (1
                 "rigid": (math.inf, 0.0)}
 
 
-def environment_z(name_or_kd, freq_hz, period_s: float) -> np.ndarray:
+def environment_z(name_or_kd, freq_hz, period_s: float, substeps: int = 10) -> np.ndarray:
     """``Z_e`` on the grid for an entry of :data:`ENVIRONMENTS` or a ``(k, d)`` pair."""
     k, d = ENVIRONMENTS[name_or_kd] if isinstance(name_or_kd, str) else name_or_kd
     if math.isinf(k):
         return np.full(np.shape(freq_hz), np.inf, dtype=complex)
-    return environment_impedance(freq_hz, period_s, k, d)
+    return environment_impedance(freq_hz, period_s, k, d, substeps=substeps)
 
 
 def transmitted_impedance(h: np.ndarray, z_e) -> np.ndarray:

@@ -97,7 +97,8 @@ def _block(name, step, rows, n_state_rows, inputs, outputs):
     idle = np.array([np.array_equal(a[:, j], eye[:, j]) and np.array_equal(a[j], eye[j])
                      and not b[j].any() and not c[:, j].any() for j in range(rows.size)])
     keep = ~idle
-    return Block(name, a[np.ix_(keep, keep)], b[keep], c[:, keep], d, tuple(inputs), tuple(outputs))
+    return Block(name, a[np.ix_(keep, keep)], b[keep], c[:, keep], d, tuple(inputs), tuple(outputs),
+                 tuple(int(r) for r in rows[keep]))
 
 
 @register_world("bilateral")
