@@ -261,7 +261,8 @@ def _cmd_transparency(args) -> int:
 
     sc = load_scenario(args.name).with_changes(parse_set(args.set))
     grid = _parse_grid(args.freq) if args.freq else None
-    rep = transparency_report(sc, grid, measure=args.measure)
+    rep = transparency_report(sc, grid, measure=args.measure,
+                              operating_point="contact" if args.contact else "rest")
     from .plot.transparency_figures import save_transparency_figures
 
     folder = Path(args.out) if args.out is not None else DEFAULT_OUT / sc.name
@@ -336,6 +337,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="identify H from the nonlinear simulation too (two batched experiments)")
     tr.add_argument("--freq", default=None, metavar="LO:HI[:N]",
                     help="model grid in Hz, log-spaced (default 0.1 Hz to 0.9 Nyquist, 500 points)")
+    tr.add_argument("--contact", action="store_true",
+                    help="linearise the estimated force of eq 79 in contact (K̂ = the wall's K_e); "
+                         "default: at rest, out of contact")
     tr.add_argument("--json", action="store_true", help="print every number as JSON")
     tr.add_argument("--out", type=Path, default=None,
                     help=f"folder of the figures and transparency.json (default {DEFAULT_OUT}/NAME)")

@@ -22,7 +22,7 @@ from ..errors import ConfigError
 from .two_port import loop_parts, state_space
 
 
-def linear_system(scenario, name: str | None = None):
+def linear_system(scenario, name: str | None = None, operating_point: str = "rest"):
     """The scenario's linearised loop as a discrete ``control.StateSpace``.
 
     Parameters
@@ -31,6 +31,8 @@ def linear_system(scenario, name: str | None = None):
         Of a world with a two-port model (``bilateral``, ``network``).
     name : str, optional
         System name (default: the scenario's).
+    operating_point : str
+        ``"rest"`` or ``"contact"`` (:func:`bilateral.analysis.two_port.loop_parts`).
 
     Returns
     -------
@@ -47,7 +49,7 @@ def linear_system(scenario, name: str | None = None):
     except ImportError:
         raise ConfigError("python-control", "the package 'control' is not installed",
                           "pip install 'bilateral[control]'") from None
-    parts = loop_parts(scenario)
+    parts = loop_parts(scenario, operating_point)
     a, b, c, d = state_space(parts)
     return control.ss(a, b, c, d, parts.period_s, inputs=list(parts.inputs),
                       outputs=list(parts.outputs), name=name or scenario.name)

@@ -55,7 +55,8 @@ def entry_deviation(h_meas: np.ndarray, h_model: np.ndarray) -> np.ndarray:
     return np.abs(h_meas - h_model) / np.maximum(np.abs(h_model), _UNIT_SCALE)
 
 
-def transparency_report(scenario, freq_hz=None, measure: bool = False, table_hz=TABLE_HZ) -> dict:
+def transparency_report(scenario, freq_hz=None, measure: bool = False, table_hz=TABLE_HZ,
+                        operating_point: str = "rest") -> dict:
     """Model H on a grid, the derived measures and, with ``measure``, the identified H.
 
     Parameters
@@ -68,9 +69,12 @@ def transparency_report(scenario, freq_hz=None, measure: bool = False, table_hz=
         Also identify H from the nonlinear simulation (:mod:`.hybrid_measure`).
     table_hz : sequence of float
         Frequencies of the printed table (those at or above Nyquist are dropped).
+    operating_point : str
+        ``"rest"`` or ``"contact"`` (:func:`~bilateral.analysis.two_port.loop_parts`); the
+        measurement is always out of contact of eq 79 (``"rest"``).
     """
     period, n_sub = scenario.sim.period_s, scenario.sim.substeps
-    parts = tp.loop_parts(scenario)
+    parts = tp.loop_parts(scenario, operating_point)
     f = tp.check_frequencies(tp.default_grid(period) if freq_hz is None else freq_hz, period)
     h = tp.hybrid_from_admittance(tp.admittance(parts, f))
     k_w, d_w = scenario_wall(scenario)
@@ -87,13 +91,15 @@ def transparency_report(scenario, freq_hz=None, measure: bool = False, table_hz=
     tab = np.array([x for x in table_hz if 0 < x < 0.5 / period], dtype=float)
     out = {
         "scenario": scenario.name, "world": scenario.world, "period_s": period, "substeps": n_sub,
+        "operating_point": operating_point,
         "round_trip_s": round_trip_s(scenario), "model_notes": list(parts.notes),
         "freq_hz": f, "h": h, "z_t": z_t, "z_width": zw, "environments": envs,
         "perceived": perceived, "low_band_hz": [float(low[0]), float(low[-1])],
         "ohnishi": terms, "table": _table(scenario, parts, tab, (k_w, d_w)),
     }
     if measure:
-        out["measured"] = measured_section(scenario, parts)
+        out["measured"] = measured_section(scenario, tp.loop_parts(scenario) if operating_point != "rest"
+                                           else parts)
     return out
 
 

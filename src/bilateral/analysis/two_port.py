@@ -45,8 +45,9 @@ A world provides its linearised loop as :class:`Block` s (linear one-sample maps
 :class:`Link` s (an output of one block feeds an input of another ``N`` samples
 later: a network channel; ``N = 0`` within a sample). The inputs no link feeds are
 the two-port's external inputs ``f_h`` and ``f_e``. :data:`WORLDS` maps a world's
-name to the function building its :class:`LoopParts`; adding a world or a scheme is
-one entry there. :func:`hybrid_model` evaluates the blocks' frequency responses and
+name to the function building its :class:`LoopParts` (``build(scenario, *,
+operating_point)``); adding a world or a scheme is one entry there
+(:func:`register_world`). :func:`hybrid_model` evaluates the blocks' frequency responses and
 closes the links per frequency (delays as ``z^-N``), which stays fast for long
 delays; :func:`state_space` builds the same loop as one state-space system with the
 delays as shift registers (for :func:`bilateral.analysis.linear_system`).
@@ -121,15 +122,25 @@ def register_world(name: str):
     return add
 
 
-def loop_parts(scenario) -> LoopParts:
-    """The linearised loop of a scenario, or a :class:`ConfigError` naming the world."""
+OPERATING_POINTS = ("rest", "contact")
+
+
+def loop_parts(scenario, operating_point: str = "rest") -> LoopParts:
+    """The linearised loop of a scenario, or a :class:`ConfigError` naming the world.
+
+    ``operating_point``: ``"rest"`` (every scheme, the default) or ``"contact"``: where a
+    scheme switches on contact (the estimated force of eq 79), linearise in contact; a
+    world's builder takes it as a keyword and ignores it where nothing switches.
+    """
     from . import two_port_worlds  # noqa: F401  (registers the shipped worlds)
 
     build = WORLDS.get(scenario.world)
     if build is None:
         raise ConfigError("world", f"{scenario.world!r} has no two-port model",
                           ", ".join(sorted(WORLDS)))
-    return build(scenario)
+    if operating_point not in OPERATING_POINTS:
+        raise ConfigError("operating_point", f"{operating_point!r}", ", ".join(OPERATING_POINTS))
+    return build(scenario, operating_point=operating_point)
 
 
 def check_frequencies(freq_hz, period_s: float) -> np.ndarray:
@@ -278,9 +289,9 @@ def admittance(parts: LoopParts, freq_hz) -> np.ndarray:
     return resp[:, rows][:, :, cols]
 
 
-def hybrid_model(scenario, freq_hz) -> np.ndarray:
+def hybrid_model(scenario, freq_hz, operating_point: str = "rest") -> np.ndarray:
     """The model hybrid matrix of a scenario on a grid (Hz), shape (F, 2, 2)."""
-    return hybrid_from_admittance(admittance(loop_parts(scenario), freq_hz))
+    return hybrid_from_admittance(admittance(loop_parts(scenario, operating_point), freq_hz))
 
 
 # -- derived measures ---------------------------------------------------------------------

@@ -22,10 +22,13 @@ PD, the handle's drive or force loop, physics), joined by the measurement channe
 (``x_s``, ``v_s``, ``F̂_s``, ``N_m`` samples) and the control channel (``i_c``,
 ``N_c`` samples). ``N = ceil(mean delay / T)``: the delay of an order-preserving
 channel without jitter; jitter, loss and duplicates are not in the linear model. Two
-further parts are nonlinear and are set to their out-of-contact values: the
-estimated force ``K̂ max(0, x̂_s - x_w)`` of eq 79 is 0 (its wall is taken as out
-of reach, so the adaptation has nothing to do), and the sign term ``μ sgn σ`` of the
-model-following SMC is left out (``μ = 0``: a relay has no linearisation at 0).
+further parts are nonlinear: the estimated force ``K̂ max(0, x̂_s - x_w)`` of eq 79
+is linearised at the operating point ``"rest"`` out of contact (0: its wall out of
+reach, the adaptation idle) or at ``"contact"`` in contact with the converged
+``K̂ = K_e`` of the scenario's wall (the slope ``K̂``); the adaptation itself is held
+(it is a slow parameter estimate, not part of the loop's dynamics). The sign term
+``μ sgn σ`` of the model-following SMC is left out (``μ = 0``: a relay has no
+linearisation at 0).
 """
 
 from __future__ import annotations
@@ -102,7 +105,7 @@ def _block(name, step, rows, n_state_rows, inputs, outputs):
 
 
 @register_world("bilateral")
-def bilateral_parts(scenario) -> LoopParts:
+def bilateral_parts(scenario, operating_point: str = "rest") -> LoopParts:
     """The delay-free loop of :mod:`bilateral.sim.engine` as one block (inputs ``f_h, f_e``)."""
     from ..sim import engine as eng
     from ..sim.simulate import _param_column
@@ -141,18 +144,24 @@ def channel_samples(channel, period_s: float) -> int:
 
 
 @register_world("network")
-def network_parts(scenario) -> LoopParts:
+def network_parts(scenario, operating_point: str = "rest") -> LoopParts:
     """Slave and master blocks of :mod:`bilateral.sim.network_engine` and their two channels."""
     from ..sim import network_engine as eng
     from ..sim.network_simulate import _param_column
 
     lin = linear_scenario(scenario)
     P = _param_column(lin)[:, None].copy()
-    # eq 79 out of contact: the master's wall out of reach (module docstring)
-    P[eng.FORCE_P0 + force_delay.P_WALL, 0] = 1e30
     period, n_sub = lin.sim.period_s, lin.sim.substeps
     ds, dm = eng.DEV_S_S0, eng.DEV_M_S0
-    k_hat = lin.adaptation.initial_stiffness_n_per_m
+    if operating_point == "contact":
+        # eq 79 in contact with the converged estimate K̂ = K_e (E18, E19): the master's
+        # wall far behind, so K̂ max(0, x̂_s - x_w) is affine over every perturbation
+        P[eng.FORCE_P0 + force_delay.P_WALL, 0] = -1e3
+        k_hat = lin.environment.stiffness_n_per_m
+    else:
+        # eq 79 out of contact: the master's wall out of reach (module docstring)
+        P[eng.FORCE_P0 + force_delay.P_WALL, 0] = 1e30
+        k_hat = lin.adaptation.initial_stiffness_n_per_m
 
     def slave_step(S, u):
         i_rx, f_e = u

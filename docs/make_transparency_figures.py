@@ -1,0 +1,89 @@
+"""Regenerate the figures and tables of docs/transparency.md (run from the repository root).
+
+    python docs/make_transparency_figures.py
+
+For each covered preset: the model H (and, where a hand moves the master, the measured
+H), Z_t and the Z-width as figures in docs/figures/transparency_*.png, and the numbers
+of the tables (printed as Markdown). Then the delay study: the same schemes with
+constant one-way delays of 0, 10, 100 and 500 ms.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+import bilateral as bl
+from bilateral.analysis import two_port as tp
+from bilateral.analysis.transparency import transparency_report
+from bilateral.plot.transparency_figures import save_hybrid_bode, save_transmitted_impedance, save_z_width
+
+HERE = Path(__file__).parent / "figures"
+PRESETS = ("bilateral-free-contact", "delay-human", "delay-force-local", "delay-force-adaptive",
+           "teleop-delay", "delay-step")
+DELAYS_S = (0.0, 0.01, 0.1, 0.5)
+WALL = (100.0, 0.0)   # the study's wall: soft enough for the delayed force loop (E20)
+
+
+def _at(rep, f_hz):
+    i = int(np.argmin(np.abs(rep["freq_hz"] - f_hz)))
+    return rep["h"][i], rep["z_width"]["z_width_db"][i]
+
+
+def presets() -> None:
+    print("| preset | world, scheme | measured in | coherent lines | median dev h11 / h12 / h21 / h22 |"
+          " wall k (N/m) | perceived k (N/m) | perceived d (N s/m) | |h12| at 1 Hz | |h21| at 1 Hz |"
+          " Z-width at 1 Hz (dB) |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    for name, point in [(n, "rest") for n in PRESETS] + [("teleop-delay", "contact")]:
+        sc = bl.load_scenario(name)
+        hand = (sc.world == "bilateral" or sc.master_drive.mode == "hand") and point == "rest"
+        started = time.perf_counter()
+        rep = transparency_report(sc, measure=hand, operating_point=point)
+        wall_s = time.perf_counter() - started
+        tag0 = f"{name}_contact" if point == "contact" else name
+        for save, tag in ((save_hybrid_bode, "bode"), (save_transmitted_impedance, "zt"),
+                          (save_z_width, "zwidth")):
+            print(save(rep, HERE / f"transparency_{tag0}_{tag}.png"))
+        scheme = ("Table 2.1, 4-channel DOB" if sc.world == "bilateral" else
+                  f"network DOB, master {sc.master_drive.mode}, force {sc.force.feedback}")
+        h1, zw1 = _at(rep, 1.0)
+        k_w = rep["environments"]["scenario_wall"][0]
+        p = rep["perceived"]["scenario_wall"]
+        meas = rep.get("measured")
+        if meas is not None and meas["median_deviation_coherent"]:
+            med = meas["median_deviation_coherent"]
+            dev = " / ".join(f"{med[e]:.2g}" for e in ("h11", "h12", "h21", "h22"))
+            cells = f"{wall_s:.1f} s | {meas['coherent_lines']} of {len(meas['freq_hz'])} | {dev}"
+        else:
+            cells = f"model only ({wall_s:.1f} s) | - | -"
+        print(f"| {name}{' (in contact)' if point == 'contact' else ''} | {sc.world}, {scheme} | {cells} | {k_w:g} | {p['stiffness_n_per_m']:.4g} | "
+              f"{p['damping_n_s_per_m']:.3g} | {abs(h1[0, 1]):.3g} | {abs(h1[1, 0]):.3g} | {zw1:.1f} |")
+
+
+def delay_study() -> None:
+    print("\n| scheme | one-way delay (ms) | perceived k against 100 N/m (N/m) | perceived d (N s/m) |"
+          " perceived m (kg) | free-space m (kg) | |h21 + 1| at 0.1 Hz | |h12 - 1| at 0.1 Hz |")
+    print("|---|---|---|---|---|---|---|---|")
+    rows = [("bilateral-free-contact", 0.0, "rest")] + [
+        (n, d, op) for n, op in (("delay-human", "rest"), ("delay-force-local", "rest"),
+                                 ("teleop-delay", "rest"), ("teleop-delay", "contact")) for d in DELAYS_S]
+    for name, delay, point in rows:
+        sc = bl.load_scenario(name)
+        if sc.world == "network":
+            sc = sc.with_changes({f"{ch}.{k}": v for ch in ("control_channel", "measurement_channel")
+                                  for k, v in (("constant_s", delay), ("variable", "none"))})
+        sc = sc.with_changes({"environment.enabled": True, "environment.stiffness_n_per_m": WALL[0],
+                              "environment.damping_n_s_per_m": WALL[1]})
+        rep = transparency_report(sc, tp.default_grid(sc.sim.period_s, 200, 0.01), operating_point=point)
+        h, _ = _at(rep, 0.1)
+        p, q = rep["perceived"]["scenario_wall"], rep["perceived"]["free"]
+        print(f"| {name}{' (in contact)' if point == 'contact' else ''} | {delay * 1e3:g} | {p['stiffness_n_per_m']:.4g} | {p['damping_n_s_per_m']:.3g} | "
+              f"{p['mass_kg']:.3g} | {q['mass_kg']:.3g} | {abs(h[1, 0] + 1):.3g} | {abs(h[0, 1] - 1):.3g} |")
+
+
+if __name__ == "__main__":
+    presets()
+    delay_study()
