@@ -25,6 +25,10 @@ PRESETS = ("bilateral-free-contact", "delay-human", "delay-force-local", "delay-
            "teleop-delay", "delay-step")
 DELAYS_S = (0.0, 0.01, 0.1, 0.5)
 WALL = (100.0, 0.0)   # the study's wall: soft enough for the delayed force loop (E20)
+# the figures docs/transparency.md shows
+FIGURES = {("bilateral-free-contact", "bode"), ("bilateral-free-contact", "zt"),
+           ("bilateral-free-contact", "zwidth"), ("delay-force-local", "bode"),
+           ("teleop-delay_contact", "zt")}
 
 
 def _at(rep, f_hz):
@@ -46,7 +50,8 @@ def presets() -> None:
         tag0 = f"{name}_contact" if point == "contact" else name
         for save, tag in ((save_hybrid_bode, "bode"), (save_transmitted_impedance, "zt"),
                           (save_z_width, "zwidth")):
-            print(save(rep, HERE / f"transparency_{tag0}_{tag}.png"))
+            if (tag0, tag) in FIGURES:
+                print(save(rep, HERE / f"transparency_{tag0}_{tag}.png"))
         scheme = ("Table 2.1, 4-channel DOB" if sc.world == "bilateral" else
                   f"network DOB, master {sc.master_drive.mode}, force {sc.force.feedback}")
         h1, zw1 = _at(rep, 1.0)
@@ -59,7 +64,8 @@ def presets() -> None:
             cells = f"{wall_s:.1f} s | {meas['coherent_lines']} of {len(meas['freq_hz'])} | {dev}"
         else:
             cells = f"model only ({wall_s:.1f} s) | - | -"
-        print(f"| {name}{' (in contact)' if point == 'contact' else ''} | {sc.world}, {scheme} | {cells} | {k_w:g} | {p['stiffness_n_per_m']:.4g} | "
+        label = f"{name} (in contact)" if point == "contact" else name
+        print(f"| {label} | {sc.world}, {scheme} | {cells} | {k_w:g} | {p['stiffness_n_per_m']:.4g} | "
               f"{p['damping_n_s_per_m']:.3g} | {abs(h1[0, 1]):.3g} | {abs(h1[1, 0]):.3g} | {zw1:.1f} |")
 
 
@@ -80,7 +86,8 @@ def delay_study() -> None:
         rep = transparency_report(sc, tp.default_grid(sc.sim.period_s, 200, 0.01), operating_point=point)
         h, _ = _at(rep, 0.1)
         p, q = rep["perceived"]["scenario_wall"], rep["perceived"]["free"]
-        print(f"| {name}{' (in contact)' if point == 'contact' else ''} | {delay * 1e3:g} | {p['stiffness_n_per_m']:.4g} | {p['damping_n_s_per_m']:.3g} | "
+        label = f"{name} (in contact)" if point == "contact" else name
+        print(f"| {label} | {delay * 1e3:g} | {p['stiffness_n_per_m']:.4g} | {p['damping_n_s_per_m']:.3g} | "
               f"{p['mass_kg']:.3g} | {q['mass_kg']:.3g} | {abs(h[1, 0] + 1):.3g} | {abs(h[0, 1] - 1):.3g} |")
 
 
