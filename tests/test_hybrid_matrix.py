@@ -79,35 +79,36 @@ def test_linearised_step_is_the_engine(name, changes):
     parts = tp.loop_parts(sc)
     a, _b, c, _d = tp.state_space(parts)
     rng = np.random.default_rng(3)
-    x0 = np.zeros(a.shape[0])
+    batch = 16   # one vector chunk: the compiled path the measurement uses too
+    x0 = np.zeros((a.shape[0], batch))
     if sc.world == "bilateral":
         from bilateral.sim import engine as eng
         from bilateral.sim.simulate import assemble
 
-        asm = assemble([sc])
+        asm = assemble([sc] * batch)
         inputs = (asm["intent_x"], asm["intent_v"], asm["intent_row"])
     else:
         from bilateral.sim import network_engine as eng
         from bilateral.sim.network_simulate import assemble_network
 
-        asm = assemble_network([sc])
+        asm = assemble_network([sc] * batch)
         inputs = (asm["ring"], asm["plan_meas"], asm["plan_ctrl"], asm["intent_x"], asm["intent_v"],
                   asm["intent_row"])
     i = 0
     for blk in parts.blocks:
-        values = 1e-3 * rng.standard_normal(len(blk.state_rows))
-        asm["S"][list(blk.state_rows), 0] = values
+        values = 1e-3 * rng.standard_normal((len(blk.state_rows), batch))
+        asm["S"][list(blk.state_rows)] = values
         x0[i:i + len(values)] = values
         i += len(values)
-    traj = run_loop(eng.LOOP, asm["P"], asm["S"], inputs, asm["t"], [sc])
+    traj = run_loop(eng.LOOP, asm["P"], asm["S"], inputs, asm["t"], [sc] * batch)
     n = traj["x_m"].shape[1]
-    y = np.empty((n, c.shape[0]))
+    y = np.empty((n, c.shape[0], batch))
     x = x0
     for k in range(n):
         y[k] = c @ x
         x = a @ x
     for name_ in ("x_m", "v_m", "x_s", "v_s"):
-        got, want = np.asarray(traj[name_])[0], y[:, parts.outputs.index(name_)]
+        got, want = np.asarray(traj[name_]).T, y[:, parts.outputs.index(name_)]
         assert np.max(np.abs(got - want)) <= 1e-9 * max(np.max(np.abs(want)), 1e-3)
 
 

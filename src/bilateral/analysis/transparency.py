@@ -165,9 +165,11 @@ def format_report(rep: dict) -> str:
                  f"mass {p['mass_kg']:.4g} kg")
     q = rep["perceived"]["free"]
     lines.append(f"perceived in free space: stiffness {q['stiffness_n_per_m']:.3g} N/m, damping "
-                 f"{q['damping_n_s_per_m']:.4g} N s/m, mass {q['mass_kg']:.4g} kg; operationality "
-                 f"|h11|/(w M_n) at {tab['freq_hz'][0]:g} Hz: {tab['operationality'][0]:.3g}"
-                 if tab["freq_hz"].size else "")
+                 f"{q['damping_n_s_per_m']:.4g} N s/m, mass {q['mass_kg']:.4g} kg")
+    if tab["freq_hz"].size:
+        lines.append(f"DOB school at {tab['freq_hz'][0]:g} Hz: operationality |h11|/(w M_n) = "
+                     f"{tab['operationality'][0]:.3g}, reproducibility |Z_t - Z_e|/|Z_e| against the "
+                     f"wall = {abs(tab['z_t_wall_over_z_e'][0] - 1):.3g} (0 is ideal for both)")
     meas = rep.get("measured")
     if meas is not None:
         med = meas["median_deviation_coherent"]
