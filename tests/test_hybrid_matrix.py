@@ -141,6 +141,19 @@ def test_ideal_bilateral_converges_to_the_closed_form():
     assert np.all(errors[-1] < 10 * (2.5e-4 * w + w / 4000.0) + 2e-3)
 
 
+def test_scaled_bilateral_reaches_the_scaled_ideal():
+    """Eq 7 scaling, x_m = alpha x_s and f_m = -beta f_s, makes the ideal [[0, beta], [-1/alpha, 0]]
+    (thesis eq 8 in these conventions); Table 2.1 reaches both in slow motion (the mass term
+    of h11 vanishes with w, the rest are the differential mode's exact x_m = alpha x_s and
+    the common mode's force balance)."""
+    sc = load_scenario("bilateral-free-contact").with_changes(
+        {"controller.position_scale": 2.0, "controller.force_scale": 3.0})
+    h = tp.hybrid_model(sc, [0.05])[0]
+    ideal = tp.ideal_hybrid(sc)
+    assert np.allclose(ideal, [[0, 3.0], [-0.5, 0]])
+    assert abs(h[0, 1] - 3.0) < 1e-3 * 3.0 and abs(h[1, 0] + 0.5) < 1e-3 * 0.5
+
+
 @pytest.fixture(scope="module")
 def bilateral_measured():
     sc = load_scenario("bilateral-free-contact").with_changes(LINEAR)

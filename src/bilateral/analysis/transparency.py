@@ -91,7 +91,7 @@ def transparency_report(scenario, freq_hz=None, measure: bool = False, table_hz=
     tab = np.array([x for x in table_hz if 0 < x < 0.5 / period], dtype=float)
     out = {
         "scenario": scenario.name, "world": scenario.world, "period_s": period, "substeps": n_sub,
-        "operating_point": operating_point,
+        "operating_point": operating_point, "ideal_h": tp.ideal_hybrid(scenario),
         "round_trip_s": round_trip_s(scenario), "model_notes": list(parts.notes),
         "freq_hz": f, "h": h, "z_t": z_t, "z_width": zw, "environments": envs,
         "perceived": perceived, "low_band_hz": [float(low[0]), float(low[-1])],
@@ -148,8 +148,10 @@ def _fmt_c(z: complex) -> str:
 def format_report(rep: dict) -> str:
     """The printed table (one row per table frequency) and the summary lines."""
     tab = rep["table"]
+    ideal = rep["ideal_h"]
     lines = [f"{rep['scenario']} ({rep['world']} world): hybrid matrix [f_h; -v_s] = H [v_m; f_e], "
-             f"ideal [[0, 1], [-1, 0]]; round trip {rep['round_trip_s'] * 1e3:g} ms"]
+             f"ideal [[0, {ideal[0, 1]:g}], [{ideal[1, 0]:g}, 0]]; round trip "
+             f"{rep['round_trip_s'] * 1e3:g} ms"]
     k_w, d_w = rep["environments"]["scenario_wall"]
     head = (f"{'f Hz':>7} {'|h11| N s/m':>11} {'∠':>4} {'|h12|':>9} {'∠':>4} {'|h21|':>9} {'∠':>4} "
             f"{'|h22| m/N s':>11} {'∠':>4} {'Z-width dB':>10} {'|Zt/Ze| wall':>12}")

@@ -143,6 +143,16 @@ def loop_parts(scenario, operating_point: str = "rest") -> LoopParts:
     return build(scenario, operating_point=operating_point)
 
 
+def ideal_hybrid(scenario) -> np.ndarray:
+    """The ideal H of the scenario: ``[[0, beta], [-1/alpha, 0]]`` with the scaling of eq 7
+    (``x_m = alpha x_s``, ``f_h = beta f_e``; thesis eq 8) where the world has it, else
+    :data:`IDEAL_H`."""
+    ctrl = scenario.sections.get("controller")
+    alpha = getattr(ctrl, "position_scale", 1.0)
+    beta = getattr(ctrl, "force_scale", 1.0)
+    return np.array([[0.0, beta], [-1.0 / alpha, 0.0]])
+
+
 def check_frequencies(freq_hz, period_s: float) -> np.ndarray:
     """The grid as a 1-D float array, each value inside ``(0, Nyquist)``."""
     f = np.atleast_1d(np.asarray(freq_hz, dtype=float))

@@ -83,8 +83,14 @@ def _physics(P, S, motor_p0, x_row, v_row, current, force, period, n_sub):
     S[x_row, 0], S[v_row, 0] = x, v
 
 
-def _block(name, step, rows, n_state_rows, inputs, outputs):
-    """Jacobian block of ``step(S, u) -> y`` acting on the state rows ``rows`` of an ``S``."""
+def block_from_step(name, step, rows, n_state_rows, inputs, outputs):
+    """Jacobian block of ``step(S, u) -> y`` acting on the state rows ``rows`` of an ``S``.
+
+    ``step`` runs one sample of a side on a ``(n_state_rows, 1)`` state array (its
+    world's layout) for the inputs ``u`` (named ``inputs``) and returns the outputs (named
+    ``outputs``); how a world's side step functions become a two-port block (a new world
+    or scheme: build its blocks with this, join them with :class:`Link`, register).
+    """
     rows = np.asarray(rows, dtype=np.int64)
 
     def flat(state, u):
@@ -133,7 +139,7 @@ def bilateral_parts(scenario, operating_point: str = "rest") -> LoopParts:
 
     rows = [eng.X_M, eng.V_M, eng.X_S, eng.V_S, *range(dm, dm + devices.N_STATE),
             *range(ds, ds + devices.N_STATE)]
-    blk = _block("loop", step, rows, eng.N_S, ("f_h", "f_e"),
+    blk = block_from_step("loop", step, rows, eng.N_S, ("f_h", "f_e"),
                  ("x_m", "v_m", "x_s", "v_s", "f_m_hat", "f_s_hat", "i_m", "i_s"))
     return LoopParts((blk,), (), period)
 
@@ -209,9 +215,9 @@ def network_parts(scenario, operating_point: str = "rest") -> LoopParts:
     master_rows = [eng.X_M, eng.V_M, *range(dm, dm + devices.N_STATE),
                    *range(eng.CTRL_S0, eng.CTRL_S0 + network_position.N_STATE),
                    *range(eng.FORCE_S0, eng.FORCE_S0 + force_delay.N_FORCE_STATE)]
-    slave = _block("slave", slave_step, slave_rows, eng.N_S, ("i_rx", "f_e"),
+    slave = block_from_step("slave", slave_step, slave_rows, eng.N_S, ("i_rx", "f_e"),
                    ("x_s_enc", "v_s_hat", "f_s_hat", "x_s", "v_s", "i_s"))
-    master = _block("master", master_step, master_rows, eng.N_S, ("x_d", "v_d", "f_d", "f_h"),
+    master = block_from_step("master", master_step, master_rows, eng.N_S, ("x_d", "v_d", "f_d", "f_h"),
                     ("i_c", "x_m", "v_m", "f_m_hat", "i_m", "x_hat"))
     n_m = channel_samples(scenario.measurement_channel, period)
     n_c = channel_samples(scenario.control_channel, period)

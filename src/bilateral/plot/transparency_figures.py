@@ -8,7 +8,7 @@ import numpy as np
 
 from .figures import _pyplot
 
-_LABELS = (("h11", "N s/m", None), ("h12", "1", 1.0), ("h21", "1", -1.0), ("h22", "m/(N s)", None))
+_LABELS = (("h11", "N s/m"), ("h12", "1"), ("h21", "1"), ("h22", "m/(N s)"))
 
 
 def _phase_deg(z):
@@ -22,8 +22,9 @@ def save_hybrid_bode(rep: dict, path: Path) -> Path:
     fig, axes = plt.subplots(2, 4, figsize=(15, 6.5), sharex=True)
     f, h = rep["freq_hz"], rep["h"]
     meas = rep.get("measured")
-    for j, (name, unit, ideal) in enumerate(_LABELS):
+    for j, (name, unit) in enumerate(_LABELS):
         r, c = divmod(j, 2)
+        ideal = rep["ideal_h"][r, c] or None
         z = h[:, r, c]
         ax_m, ax_p = axes[0, j], axes[1, j]
         ax_m.loglog(f, np.abs(z), color="C0", label="model")
