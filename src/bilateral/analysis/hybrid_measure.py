@@ -70,7 +70,8 @@ class Excitation:
         the one its gains were chosen for: a delayed force loop is stable only against
         environments soft enough, E20).
     contact_force_n : float
-        The static force with which the hand presses the slave on that wall in B.
+        The static force with which the hand presses the slave on that wall in B (doubled
+        while the slave still leaves the wall, up to half the weaker drive's limit).
     seed : int
     """
 
@@ -142,8 +143,8 @@ def contact_offset(scenario, stiffness_n_per_m: float, force_n: float) -> float:
     return force_n / force_per_m
 
 
-def _experiments(scenario, exc: Excitation):
-    """Scenarios A (free) and B (pressed on a spring-damper), each ``realisations`` times."""
+def _experiments(scenario, exc: Excitation, press_n: float):
+    """Scenarios A (free) and B (pressed on a spring-damper with ``press_n``), each ``realisations`` times."""
     n = exc.period_samples * (exc.transient_periods + exc.measured_periods)
     base = {"sim.duration_s": n * scenario.sim.period_s, "sim.record_every": 1,
             "operator.intent": "hold", "operator.offset_m": 0.0}
@@ -157,7 +158,7 @@ def _experiments(scenario, exc: Excitation):
     pressed = dict(base)
     if "force.wall_position_error_m" in base:
         pressed["force.wall_position_error_m"] = 0.9
-    pressed["operator.offset_m"] = contact_offset(scenario, k_w, exc.contact_force_n)
+    pressed["operator.offset_m"] = contact_offset(scenario, k_w, press_n)
     spring = scenario.with_changes({
         **pressed, "environment.enabled": True, "environment.position_m": 0.0,
         "environment.stiffness_n_per_m": k_w, "environment.damping_n_s_per_m": d_w})
@@ -234,6 +235,29 @@ def _spectra(r_all, traj, exc: Excitation, bins, n, period, which=None):
     return s_yr, s_ur, coh, z_direct, contact_lost
 
 
+def _excite(scenario, exc: Excitation, press_n: float) -> dict:
+    """One batched run of both experiments; the trajectory, the excitation and B's contact."""
+    scenarios, n, wall = _experiments(scenario, exc, press_n)
+    period = scenario.sim.period_s
+    rng = np.random.default_rng(exc.seed)
+    xs, vs = zip(*(multisine(exc, period, n + 1, rng) for _ in scenarios), strict=True)
+    r_all = np.stack(xs)
+    # the intent about each element's offset (B presses on its wall), faded in over the
+    # first period so that the press starts smoothly (it lies in the discarded transient)
+    t = np.arange(n + 1) * period
+    ramp_t = exc.period_samples * period
+    s_ramp = np.clip(t / ramp_t, 0.0, 1.0)
+    ramp = 10 * s_ramp**3 - 15 * s_ramp**4 + 6 * s_ramp**5
+    ramp_v = np.where(t < ramp_t, (30 * s_ramp**2 - 60 * s_ramp**3 + 30 * s_ramp**4) / ramp_t, 0.0)
+    offsets = np.array([sc.operator.offset_m for sc in scenarios])[:, None]
+    traj = _run(scenarios, np.ascontiguousarray(r_all + offsets * ramp),
+                np.ascontiguousarray(np.stack(vs) + offsets * ramp_v))
+    f_env = _segments(np.asarray(traj["f_env"])[exc.realisations:, :n], exc)
+    # the wall only pushes: a sample without force is a sample out of contact
+    return {"traj": traj, "r": r_all[:, :n], "n": n, "scenarios": scenarios, "wall": wall,
+            "press_n": press_n, "contact_lost": float(np.mean(f_env <= 0.0))}
+
+
 def measure_hybrid(scenario, exc: Excitation | None = None) -> dict:
     """H on the excited lines, from one batched run of the nonlinear simulation.
 
@@ -256,22 +280,18 @@ def measure_hybrid(scenario, exc: Excitation | None = None) -> dict:
     """
     exc = exc or Excitation()
     check_measurable(scenario)
-    scenarios, n, (k_w, d_w) = _experiments(scenario, exc)
+    # the press of B: doubled while the slave still leaves the wall (a slave that follows
+    # the master's free motion needs a deeper press than one held by a reflected force),
+    # up to half the weaker drive's limit
+    limit_n = 0.5 * min(scenario.master.max_force_n, scenario.slave.max_force_n)
+    press_n = min(exc.contact_force_n, limit_n)
+    while True:
+        run = _excite(scenario, exc, press_n)
+        if run["contact_lost"] == 0.0 or press_n >= limit_n:
+            break
+        press_n = min(2.0 * press_n, limit_n)
+    traj, r_all, n, scenarios, (k_w, d_w) = run["traj"], run["r"], run["n"], run["scenarios"], run["wall"]
     period = scenario.sim.period_s
-    rng = np.random.default_rng(exc.seed)
-    xs, vs = zip(*(multisine(exc, period, n + 1, rng) for _ in scenarios), strict=True)
-    r_all = np.stack(xs)
-    # the intent about each element's offset (B presses on its wall), faded in over the
-    # first period so that the press starts smoothly (it lies in the discarded transient)
-    t = np.arange(n + 1) * period
-    ramp_t = exc.period_samples * period
-    s_ramp = np.clip(t / ramp_t, 0.0, 1.0)
-    ramp = 10 * s_ramp**3 - 15 * s_ramp**4 + 6 * s_ramp**5
-    ramp_v = np.where(t < ramp_t, (30 * s_ramp**2 - 60 * s_ramp**3 + 30 * s_ramp**4) / ramp_t, 0.0)
-    offsets = np.array([sc.operator.offset_m for sc in scenarios])[:, None]
-    traj = _run(scenarios, np.ascontiguousarray(r_all + offsets * ramp),
-                np.ascontiguousarray(np.stack(vs) + offsets * ramp_v))
-    r_all = r_all[:, :n]
     bins = exc.bins(period)
     s_yr, s_ur, coh, z_direct, contact_lost = _spectra(r_all, traj, exc, bins, n, period)
     h = s_yr @ np.linalg.inv(s_ur)
@@ -290,5 +310,5 @@ def measure_hybrid(scenario, exc: Excitation | None = None) -> dict:
             "h_spread": spread, "z_t_spring": z_direct, "contact_lost_fraction": contact_lost,
             "saturated_fraction": saturated, "condition": np.linalg.cond(s_ur),
             "excitation": exc, "segments": exc.realisations * exc.measured_periods,
-            "wall": {"stiffness_n_per_m": k_w, "damping_n_s_per_m": d_w,
+            "wall": {"stiffness_n_per_m": k_w, "damping_n_s_per_m": d_w, "press_n": run["press_n"],
                      "hand_offset_m": scenarios[-1].operator.offset_m}}
