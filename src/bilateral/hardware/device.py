@@ -1,0 +1,168 @@
+"""What the hardware backends share: n-axis buffers, latched named faults, bus time, the summary.
+
+A backend follows the n-axis device contract (``axes``, ``max_current_a`` of
+shape ``(axes,)``, ``enable``/``disable``, ``read(tick) -> (position, current)``
+into arrays it owns, ``write_current(current)``, ``truth()``).
+:class:`SingleAxisAdapter` lets today's scalar loop drive a one-axis backend;
+it goes when the loop itself has n axes.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..realtime.devices import DeviceInterface
+from .causes import hw_cause_names
+
+
+class HardwareDevice:
+    """Base of the backends: buffers, fault latch, position-jump check, per-tick bus time.
+
+    Parameters
+    ----------
+    params : AxisParams
+        With ``ids`` (one axis each).
+    count_size : float
+        Scenario units per count (rad or m).
+    max_current_a : float
+        The loop's current limit per axis, A.
+    period_s : float
+    n_log : int
+        Ticks of bus time kept (a ring; the summary covers the kept ones).
+    """
+
+    kind = "hardware"
+
+    def __init__(self, params, count_size: float, max_current_a: float, period_s: float,
+                 n_log: int = 1 << 16) -> None:
+        self.params = params
+        self.ids = tuple(params.ids)
+        self.axes = len(self.ids)
+        self.count_size = float(count_size)
+        self.period_s = float(period_s)
+        self.max_current_a = np.full(self.axes, float(max_current_a))
+        self.position = np.zeros(self.axes)
+        self.current = np.zeros(self.axes)
+        self.velocity = np.zeros(self.axes)
+        self.command = np.zeros(self.axes)
+        self._nan3 = np.full(self.axes, math.nan)
+        self._last_pos = np.full(self.axes, math.nan)
+        self._last_tick = -1
+        self.hw_causes = 0
+        self.fault_text = ""
+        self.fault_tick = -1
+        self.enabled = False
+        self.bus_s = np.full(n_log, math.nan)
+        self.n_bus = 0
+        self.tick = 0
+        self.torque_off_ok = None
+
+    # -- faults ----------------------------------------------------------------------------------
+    @property
+    def faulted(self) -> bool:
+        return self.hw_causes != 0
+
+    def fault(self, cause: int, text: str) -> None:
+        """Latch a named cause (the first one's text is kept): NaN readings, zero current."""
+        if not self.hw_causes:
+            self.fault_text = text
+            self.fault_tick = self.tick
+        self.hw_causes |= cause
+        self.position[:] = math.nan
+        self.current[:] = math.nan
+        self.command[:] = 0.0
+
+    def check_jump(self, tick: int) -> int:
+        """The first axis whose new position moved further than ``max_speed`` allows, or -1."""
+        if self._last_tick >= 0:
+            dt = max(1, tick - self._last_tick) * self.period_s
+            allowed = self.params.max_speed * dt + 2.0 * self.count_size
+            for a in range(self.axes):
+                if abs(self.position[a] - self._last_pos[a]) > allowed:
+                    return a
+        self._last_pos[:] = self.position
+        self._last_tick = tick
+        return -1
+
+    def record_bus(self, seconds: float) -> None:
+        self.bus_s[self.n_bus % self.bus_s.shape[0]] = seconds
+        self.n_bus += 1
+
+    def truth(self):
+        return self._nan3, self._nan3, self._nan3, self._nan3
+
+    # -- end of run ----------------------------------------------------------------------------
+    def cause_names(self) -> list[str]:
+        return hw_cause_names(self.hw_causes)
+
+    def summary(self) -> dict:
+        """Bus time percentiles, the device causes and whether the torque-off was acknowledged."""
+        kept = self.bus_s[:min(self.n_bus, self.bus_s.shape[0])]
+        kept = kept[np.isfinite(kept)]
+        pct = {f"p{q:g}_us": float(np.percentile(kept, q) * 1e6) if kept.size else math.nan
+               for q in (50, 99, 99.9)}
+        pct["max_us"] = float(kept.max() * 1e6) if kept.size else math.nan
+        return {"kind": self.kind, "ids": list(self.ids), "bus_time": pct,
+                "bus_transactions": int(self.n_bus), "causes": self.cause_names(),
+                "fault": self.fault_text, "fault_tick": int(self.fault_tick),
+                "torque_off_acknowledged": self.torque_off_ok}
+
+    def save_log(self, path) -> None:
+        """Per-tick bus time (s) of the kept ticks, as ``.npz`` (``bus_s``, ``first``)."""
+        n = self.bus_s.shape[0]
+        if self.n_bus <= n:
+            bus, first = self.bus_s[:self.n_bus], 0
+        else:
+            j = self.n_bus % n
+            bus, first = np.concatenate([self.bus_s[j:], self.bus_s[:j]]), self.n_bus - n
+        np.savez(path, bus_s=bus, first=first, causes=np.array(self.cause_names()),
+                 fault=np.array(self.fault_text))
+
+
+class SingleAxisAdapter(DeviceInterface):
+    """Drives a one-axis backend from the scalar loop of today (goes when the loop has n axes).
+
+    Parameters
+    ----------
+    device : HardwareDevice
+        With ``axes == 1``.
+    """
+
+    def __init__(self, device) -> None:
+        if device.axes != 1:
+            raise ValueError("SingleAxisAdapter needs a one-axis device")
+        self.device = device
+        self.max_current_a = float(device.max_current_a[0])
+        self._cmd = np.zeros(1)
+
+    def enable(self) -> None:
+        self.device.enable()
+
+    def disable(self) -> None:
+        self.device.disable()
+
+    def read(self, tick: int) -> tuple[float, float]:
+        x, i = self.device.read(tick)
+        return float(x[0]), float(i[0])
+
+    def write_current(self, current_a: float) -> None:
+        self._cmd[0] = current_a
+        self.device.write_current(self._cmd)
+
+    def truth(self) -> tuple[float, float, float, float]:
+        x, v, f, xi = self.device.truth()
+        return float(x[0]), float(v[0]), float(f[0]), float(xi[0])
+
+    # what run.py reports about a hardware device
+    def summary(self) -> dict:
+        return self.device.summary()
+
+    def save_log(self, path) -> None:
+        self.device.save_log(path)
+
+    def close(self) -> None:
+        close = getattr(self.device, "close", None)
+        if close is not None:
+            close()
