@@ -144,6 +144,12 @@ def format_summary(s: dict) -> str:
         + (f"{o['missed']} missed" if o["missed"] is not None else "not recovered")
         for o in outages[:5]) + ("; …" if len(outages) > 5 else "")
     ignored = {k: v for k, v in s.get("handshake_ignored", {}).items() if v}
+    dev = s.get("device")
+    dev_line = [] if not dev else [
+        f"  device {dev['kind']} {dev['ids']}: bus time p50 {dev['bus_time']['p50_us']:.0f} µs, "
+        f"p99 {dev['bus_time']['p99_us']:.0f} µs, max {dev['bus_time']['max_us']:.0f} µs; "
+        + (f"device: {', '.join(dev['causes'])} ({dev['fault']})" if dev["causes"] else "no fault")
+        + ("" if dev["torque_off_acknowledged"] else "; TORQUE OFF NOT ACKNOWLEDGED")]
     return "\n".join([
         f"{s['role']}: {s['ticks']} ticks, {s['overruns']} overruns; {s['scheduling']}",
         f"  lateness p50 {lat['p50_us']:.1f} µs, p99 {lat['p99_us']:.1f} µs, "
@@ -156,7 +162,9 @@ def format_summary(s: dict) -> str:
         *(["  ignored while waiting for the peer: "
            + ", ".join(f"{k} {v}" for k, v in ignored.items())] if ignored else []),
         f"  ended {s['mode']}: " + (", ".join(s["entry_causes"]) or "-")
+        + (f"; device: {', '.join(dev['causes'])}" if dev and dev["causes"] else "")
         + (f"; log {s['log']} ({s['log_records']} records)" if s["log"] else ""),
+        *dev_line,
     ])
 
 
@@ -188,7 +196,9 @@ def run_side(role: str, config: RealtimeConfig, key: bytes, listen: tuple[str, i
         say(f"{role}: configuration {digest.hex()[:16]}…, period {period * 1e3:g} ms, "
             f"duration {config.scenario.sim.duration_s:g} s; compiling…")
         warm_up(config, role)
-        device = make_device(device_spec, config, role)
+        from ..hardware.registry import make_device as make_any_device  # issue 17: hardware
+
+        device = make_any_device(device_spec, config, role)
     except BaseException:
         transport.close()
         raise
@@ -247,12 +257,19 @@ def run_side(role: str, config: RealtimeConfig, key: bytes, listen: tuple[str, i
                         work, follow=role == "slave")
         side.say_goodbye(clock.now())
         summary = _summary(side, status, lateness, compute, work, n_ticks, session, log_path)
+        if hasattr(device, "summary"):  # a hardware device: its causes, bus time (issue 17)
+            device.disable()
+            summary["device"] = device.summary()
+            if out_dir is not None:
+                device.save_log(Path(out_dir) / f"{role}.device.npz")
     except BaseException:
         device.write_current(0.0)
         device.disable()
         raise
     finally:
         device.disable()
+        if hasattr(device, "close"):
+            device.close()
         for s, handler in old.items():
             signal.signal(s, handler)
         if status.fifo or status.locked_memory:

@@ -5,9 +5,9 @@ emulator keeps a control table per servo (model number, return delay,
 operating mode, current limit, torque enable, hardware error status, goal and
 present current, velocity, position), checks each instruction's CRC (a bad
 one is answered with the CRC result code), and answers PING, READ, WRITE,
-SYNC READ and REBOOT, and applies SYNC WRITE. Each SYNC READ is one bus cycle:
-the plants advance (:class:`~.plant.PlantAxis`) with the held goal currents
-and the present values are the quantised state. Faults for tests:
+SYNC READ and REBOOT, and applies SYNC WRITE. A SYNC WRITE of goal current
+starts a control period of the plants (:class:`~.plant.PlantAxis`); a SYNC
+READ answers their quantised state (cycles are counted in SYNC READs). Faults for tests:
 :meth:`at` schedules a change at a cycle (a servo falls silent, a burst of
 corrupt status packets, a hardware error bit, a position jump).
 """
@@ -62,12 +62,17 @@ class Servo:
         self.table[dp.TORQUE_ENABLE] = 0
         self.plant.set_current(0.0)
 
-    def apply_goal(self) -> None:
+    def apply_goal(self, cycle: bool = False) -> None:
         goal = int.from_bytes(self.table[dp.GOAL_CURRENT:dp.GOAL_CURRENT + 2], "little", signed=True)
         limit = int.from_bytes(self.table[dp.CURRENT_LIMIT:dp.CURRENT_LIMIT + 2], "little")
         goal = max(-limit, min(limit, goal))
         on = self.torque and self.table[dp.OPERATING_MODE] == dp.MODE_CURRENT
-        self.plant.set_current(goal * self.current_unit_a if on else 0.0)
+        current = goal * self.current_unit_a if on else 0.0
+        if cycle:
+            self.plant.command_cycle(current)
+        else:
+            self.plant.sync()
+            self.plant.set_current(current)
 
     def refresh(self) -> None:
         """Present current, velocity and position from the plant."""
@@ -79,8 +84,9 @@ class Servo:
         t[dp.PRESENT_VELOCITY:dp.PRESENT_VELOCITY + 4] = vel.to_bytes(4, "little", signed=True)
         t[dp.PRESENT_POSITION:dp.PRESENT_POSITION + 4] = (pos & 0xFFFFFFFF).to_bytes(4, "little")
 
-    def write(self, address: int, data: bytes) -> int:
-        """Write the table; the result code (0, or access/range error)."""
+    def write(self, address: int, data: bytes, cycle: bool = False) -> int:
+        """Write the table; the result code (0, or access/range error). ``cycle``: a SYNC WRITE
+        of the goal current, the start of a control period."""
         if address + len(data) > 256 or address < 0:
             return dp.ERR_DATA_RANGE
         if address < dp.EEPROM_END and self.torque:
@@ -91,7 +97,7 @@ class Servo:
         self.table[address:address + len(data)] = data
         if address <= dp.TORQUE_ENABLE < address + len(data) or \
                 address <= dp.GOAL_CURRENT < address + len(data):
-            self.apply_goal()
+            self.apply_goal(cycle and address == dp.GOAL_CURRENT)
         return 0
 
 
@@ -189,7 +195,7 @@ class DynamixelEmulator:
             for j in range(4, len(params) - length, length + 1):
                 target = self.servos.get(params[j])
                 if target is not None and not target.silent:
-                    target.write(address, params[j + 1:j + 1 + length])
+                    target.write(address, params[j + 1:j + 1 + length], cycle=True)
                     if address == dp.TORQUE_ENABLE:
                         self.log.append((self.cycles, "torque", params[j], params[j + 1]))
             return b""
@@ -222,7 +228,7 @@ class DynamixelEmulator:
         while self._events and self._events[0][0] <= self.cycles:
             self._events.pop(0)[1](self)
         for servo in self.servos.values():
-            servo.plant.cycle()
+            servo.plant.sync()
             servo.refresh()
         self.cycles += 1
         out = bytearray()

@@ -22,10 +22,12 @@ class PlantAxis:
         The master carries the simulated hand and the operator's intent, the
         slave the scenario's wall (exactly :class:`SimulatedDevice`).
     clock : {'tick', 'wall'}
-        ``'tick'``: each bus cycle (:meth:`cycle`) advances the plant by one
-        control period, as the simulated device does per tick (deterministic:
-        lockstep tests). ``'wall'``: the plant is at the control tick given by
-        the monotonic time since the first cycle (real time, for runs).
+        ``'tick'``: each new current command (:meth:`command_cycle`) advances
+        the plant by one control period with that current, as the simulated
+        device does per tick (deterministic: lockstep tests). ``'wall'``: every
+        bus access (:meth:`sync`) first brings the plant to the control tick
+        given by the monotonic time since the first access, with the held
+        current (real time, for runs).
     load_inertia : float
         Added to the moving mass/inertia (a known load for ``identify``), kg or kg·m².
     """
@@ -52,16 +54,22 @@ class PlantAxis:
             self._inv0 = q[Q_INV_MASS]
         q[Q_INV_MASS] = 1.0 / (1.0 / self._inv0 + load_inertia)
 
-    def cycle(self) -> None:
-        """One bus cycle: advance the plant to the cycle's tick with the held current."""
-        if self.clock == "tick":
-            self.tick += 1
-        else:
+    def sync(self) -> None:
+        """A bus access on the wall clock: advance to now with the held current."""
+        if self.clock == "wall":
             now = time.monotonic()
             if math.isnan(self._t0):
                 self._t0 = now
             self.tick = int((now - self._t0) / self.period_s)
-        self.sim.read(self.tick)
+            self.sim.read(self.tick)
+
+    def command_cycle(self, current_a: float) -> None:
+        """A new current command: held from now (tick clock: over one period, then the next)."""
+        self.sync()
+        self.set_current(current_a)
+        if self.clock == "tick":
+            self.tick += 1
+            self.sim.read(self.tick)
 
     def set_current(self, current_a: float) -> None:
         """The drive's current (clipped by the simulated drive to its limit)."""

@@ -1,0 +1,52 @@
+"""``--device`` resolution: the hardware backends, then ``sim`` and ``package.module:Class``."""
+
+from __future__ import annotations
+
+from ..errors import ConfigError
+
+
+def open_backend(spec: str, config, role: str, clock: str = "wall"):
+    """The n-axis backend named by ``spec`` (or None when ``spec`` names no hardware)."""
+    from .spec import parse_device_spec, torque_constant
+
+    parsed = parse_device_spec(spec)
+    if parsed is None:
+        return None
+    kind, params = parsed
+    if config.scenario.estimators.velocity_source == "exact":
+        raise ConfigError("estimators.velocity_source", "'exact' needs the simulator's true "
+                          "velocity, which a real device does not give", "'pseudo_derivative'")
+    if kind == "dynamixel":
+        from .dynamixel import DynamixelDevice
+
+        return DynamixelDevice(params, config, role)
+    from .can_mit import CanMitDevice
+
+    emulator = None
+    if params.emulate:
+        if params.interface != "virtual":
+            raise ConfigError("device.emulate", "the emulator runs on python-can's virtual bus",
+                              "interface=virtual")
+        from .emulators.mit_can import MitEmulator
+        from .emulators.plant import PlantAxis
+
+        plants = {i: PlantAxis(config, role, clock) for i in params.ids}
+        emulator = MitEmulator(plants, params, torque_constant(params, config.scenario),
+                               params.channel, params.interface).start()
+    return CanMitDevice(params, config, role, emulator)
+
+
+def make_device(spec: str, config, role: str):
+    """A device for today's single-axis loop: hardware behind :class:`SingleAxisAdapter`, or
+    :func:`bilateral.realtime.devices.make_device` for ``sim`` and ``module:Class``."""
+    from ..realtime.devices import make_device as make_plain
+    from .device import SingleAxisAdapter
+
+    backend = open_backend(spec, config, role)
+    if backend is None:
+        return make_plain(spec, config, role)
+    if backend.axes != 1:
+        backend.close()
+        raise ConfigError("device.ids", f"{backend.axes} axes: the real-time loop drives one "
+                          "axis per side until it has n axes", "one id")
+    return SingleAxisAdapter(backend)
