@@ -1,0 +1,106 @@
+"""Emulated hardware in the lockstep pair of rt_helpers: both sides on Dynamixel or CAN emulators."""
+
+from __future__ import annotations
+
+import contextlib
+import sys
+
+import numpy as np
+
+from bilateral.hardware.can_mit import CanMitDevice
+from bilateral.hardware.device import SingleAxisAdapter
+from bilateral.hardware.dynamixel import DynamixelDevice
+from bilateral.hardware.emulators.dynamixel_pty import DynamixelEmulator, velocity_lsb
+from bilateral.hardware.emulators.mit_can import MitEmulator
+from bilateral.hardware.emulators.plant import PlantAxis
+from bilateral.hardware.spec import count_size, parse_device_spec, torque_constant
+from bilateral.realtime.controllers import make_side_controller
+from bilateral.realtime.devices import SimulatedDevice
+from bilateral.realtime.link import Link
+from bilateral.realtime.packets import Codec
+from bilateral.realtime.side import Side
+from bilateral.realtime.timing import FakeClock
+from bilateral.realtime.transport import mock_pair
+from rt_helpers import KEY, SESSION, Pair
+
+# lockstep runs: the SDK waits for each status packet; timing is not under test there
+# (a missing packet is waited for 2 x 25 ms), and a loaded CI machine must not make one late
+DXL_Q, CAN_Q = "latency_timer_ms=25", "frame_timeout_ms=50"
+
+
+@contextlib.contextmanager
+def fast_thread_switching():
+    """The SDK busy-waits for the emulator thread in the same process: switch every 0.1 ms."""
+    old = sys.getswitchinterval()
+    sys.setswitchinterval(1e-4)
+    try:
+        yield
+    finally:
+        sys.setswitchinterval(old)
+
+
+def dynamixel(cfg, role: str, query: str = "", ids=(1,), clock: str = "tick", adapt: bool = True):
+    """``(device, emulator)``: servos ``ids`` on a started pty emulator of the side's plant."""
+    q = f"ids={','.join(map(str, ids))}&{DXL_Q}&{query}".strip("&")
+    _, params = parse_device_spec(f"dynamixel:pty?{q}")
+    size = count_size(params, cfg.scenario)
+    emu = DynamixelEmulator({i: PlantAxis(cfg, role, clock) for i in ids}, size,
+                            params.current_unit_a, velocity_lsb(params, size)).start()
+    _, params = parse_device_spec(f"dynamixel:{emu.port}?{q}")
+    dev = DynamixelDevice(params, cfg, role)
+    return (SingleAxisAdapter(dev) if adapt else dev), emu
+
+
+def can_mit(cfg, role: str, query: str = "", ids=(1,), clock: str = "tick", adapt: bool = True,
+            channel: str | None = None):
+    """``(device, emulator)``: motors ``ids`` on a started virtual-bus emulator of the side's plant."""
+    channel = channel or f"hw-test-{role}-{id(cfg)}"
+    q = f"ids={','.join(map(str, ids))}&interface=virtual&{CAN_Q}&{query}".strip("&")
+    _, params = parse_device_spec(f"can:{channel}?{q}")
+    emu = MitEmulator({i: PlantAxis(cfg, role, clock) for i in ids}, params,
+                      torque_constant(params, cfg.scenario), channel).start()
+    dev = CanMitDevice(params, cfg, role)
+    return (SingleAxisAdapter(dev) if adapt else dev), emu
+
+
+def pair_with(cfg, dev_m, dev_s, start_s: float = 100.0, log_m=None, log_s=None) -> Pair:
+    """rt_helpers.pair with the given devices."""
+    clock = FakeClock(start_s)
+    wire_m, wire_s = mock_pair()
+    rt, period = cfg.realtime, cfg.period_s
+    link_m = Link(wire_m, Codec(KEY, "master"), SESSION, 0.0, start_s, period, rt, None)
+    link_s = Link(wire_s, Codec(KEY, "slave"), SESSION, 0.0, start_s, period, rt, None)
+    master = Side("master", cfg, dev_m, make_side_controller(cfg, "master"), link_m, clock, start_s,
+                  log_m)
+    slave = Side("slave", cfg, dev_s, make_side_controller(cfg, "slave"), link_s, clock, start_s,
+                 log_s)
+    return Pair(cfg, clock, master, slave, wire_m, wire_s, start_s)
+
+
+def run_positions(p: Pair, n: int, truth_m, truth_s) -> np.ndarray:
+    """Step ``n`` ticks; ``(n, 2)`` true positions (master, slave) after each."""
+    out = np.full((n, 2), np.nan)
+    for j in range(n):
+        p.step(1)
+        out[j] = truth_m(), truth_s()
+    return out
+
+
+class Perturbed(SimulatedDevice):
+    """A simulated device whose plant gets ``di`` more current, or whose encoder reads ``dx`` more,
+    at tick ``at`` only (impulse responses of the loop's error dynamics)."""
+
+    def __init__(self, cfg, role, at: int, di: float = 0.0, dx: float = 0.0) -> None:
+        super().__init__(cfg, role)
+        self.at, self.di, self.dx = at, di, dx
+        self._k = 0
+
+    def read(self, tick: int):
+        self._k = tick
+        x, i = super().read(tick)
+        return (x + self.dx if tick == self.at else x), i
+
+    def write_current(self, current_a: float) -> None:
+        super().write_current(current_a)
+        if self._k == self.at:
+            self.current_a += self.di

@@ -1,0 +1,106 @@
+"""Both sides on emulated hardware in lockstep: the trajectory of the simulated-device run, within
+the quantisation of the protocols' fields (bound derived from the loop's own impulse responses)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from bilateral.hardware import mit
+from hw_helpers import Perturbed, can_mit, dynamixel, fast_thread_switching, pair_with, run_positions
+from rt_helpers import config, pair
+
+SECONDS = 2.5
+# a linear loop: no wall, no friction discontinuity (Coulomb, stiction), no soft-start ramp;
+# the hand still moves the master along the preset's waypoints
+LINEAR = {"environment.enabled": False, "sim.duration_s": SECONDS + 1.0,
+          "master.coulomb_n": 0.0, "master.static_n": 0.0,
+          "slave.coulomb_n": 0.0, "slave.static_n": 0.0, "estimators.known_coulomb_n": 0.0}
+RT = {"realtime.soft_start_s": 0.0}
+
+
+def _sim_run(cfg, n, dev_m=None, dev_s=None):
+    if dev_m is None and dev_s is None:
+        p = pair(cfg)
+    else:
+        from bilateral.realtime.devices import SimulatedDevice
+
+        p = pair_with(cfg, dev_m or SimulatedDevice(cfg, "master"), dev_s or SimulatedDevice(cfg, "slave"))
+    return run_positions(p, n, lambda: p.master.device.truth()[0], lambda: p.slave.device.truth()[0])
+
+
+def error_gains(n: int) -> dict[str, np.ndarray]:
+    """l1 norms (over ``n`` ticks) of the loop's responses to a unit error at one tick, per output.
+
+    The loop with an ideal encoder is linear here (LINEAR, RT), so the difference of two runs
+    is the sum of its responses to their differences: a current error (the plant gets ``di``
+    more than the loop commanded: the current field's rounding) and a position error (the
+    reading differs by ``dx``: the encoders' rounding). Keys ``di_master`` ... ``dx_slave``;
+    values ``(2,)``: gain to the master's and the slave's position.
+    """
+    cfg = config({**LINEAR, "encoder.resolution_m": 0.0}, RT)
+    at, m = 5, n + 5
+    base = _sim_run(cfg, m)
+    gains = {}
+    for role in ("master", "slave"):
+        for name, kw, eps in (("di", "di", 1e-3), ("dx", "dx", 1e-6)):
+            dev = Perturbed(cfg, role, at, **{kw: eps})
+            run = _sim_run(cfg, m, **({"dev_m": dev} if role == "master" else {"dev_s": dev}))
+            h = (run - base)[at - 1:] / eps
+            gains[f"{name}_{role}"] = np.abs(h).sum(axis=0)
+    return gains
+
+
+@pytest.fixture(scope="module")
+def gains():
+    return error_gains(int(round(SECONDS / 1e-3)))
+
+
+@pytest.mark.parametrize("backend", ["dynamixel", "can"])
+def test_emulated_hardware_run_matches_the_simulated_device_within_the_field_quantisation(
+        backend, gains):
+    cfg = config(LINEAR, RT)
+    sc = cfg.scenario
+    n = int(round(SECONDS / cfg.period_s))
+    r = sc.encoder.resolution_m
+    # position and current errors of one side's readings and currents against the simulated
+    # device's (each rounds to its own grid: the difference is bounded by the two half-codes)
+    if backend == "dynamixel":
+        query = "axis_kind=linear"  # one count = the encoder's 1 µm: the same grid
+        make = dynamixel
+        unit = 2.69e-3
+        di, dx = unit / 2, r
+    else:
+        # the position field's code (±p_max over 16 bits) below the encoder's resolution, the
+        # torque field's (±t_max over 12 bits) below the Dynamixel's current LSB
+        p_max, t_max = 0.03, 5.0
+        query = f"axis_kind=linear&p_max={p_max}&t_max={t_max}"
+        make = can_mit
+        k_t = sc.estimators.nominal_force_constant_n_per_a
+        di = mit.lsb(-t_max, t_max, 12) / 2 / k_t
+        dx = mit.lsb(-p_max, p_max, 16) / 2 + r / 2
+    bound = sum(gains[f"di_{role}"] * di + gains[f"dx_{role}"] * dx for role in ("master", "slave"))
+    reference = _sim_run(cfg, n)
+    with fast_thread_switching():
+        dev_m, emu_m = make(cfg, "master", query)
+        dev_s, emu_s = make(cfg, "slave", query)
+        plant_m = (emu_m.servos if backend == "dynamixel" else emu_m.motors)[1].plant
+        plant_s = (emu_s.servos if backend == "dynamixel" else emu_s.motors)[1].plant
+        try:
+            p = pair_with(cfg, dev_m, dev_s)
+            got = run_positions(p, n, lambda: plant_m.position, lambda: plant_s.position)
+            i_max = max(abs(plant_m.current_a), abs(plant_s.current_a))
+        finally:
+            for dev, emu in ((dev_m, emu_m), (dev_s, emu_s)):
+                dev.close()
+                emu.close()
+    assert not p.master.faulted and not p.slave.faulted
+    assert dev_m.device.hw_causes == 0 and dev_s.device.hw_causes == 0
+    assert i_max < dev_m.max_current_a  # no saturation: the loop stayed linear
+    err = np.max(np.abs(got - reference), axis=0)
+    travel = np.max(np.abs(reference), axis=0)
+    assert travel[0] > 2e-3  # the hand did move the master (and the slave followed)
+    print(f"{backend}: max error {err} m, bound {bound} m, travel {travel} m")
+    assert np.all(err <= bound), f"{backend}: max error {err} m, bound {bound} m"
+    # and the bound is not vacuous: well below the motion
+    assert np.all(bound < 0.1 * travel), (bound, travel)
