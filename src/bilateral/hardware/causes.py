@@ -1,9 +1,10 @@
 """Named safety causes of the hardware backends (the device side of ``realtime.side``'s causes).
 
-A backend that meets one of these latches it, reads NaN from then on (which
-makes the loop's own ``fault`` cause trip on the same tick) and commands zero
-current; the loop's safe state then disables the device, which switches the
-torque off through the protocol. The summary and the one line to the user name
+A backend that meets one of these latches it, holds its last good reading,
+commands zero current from then on and reports ``faulted``: the loop's
+``device`` cause (``realtime.side.CAUSE_DEVICE``) trips on the same tick, and
+its safe state disables the device, which switches the torque off through the
+protocol. The summary and the one line to the user name
 the device cause (``fault; device: servo_silent (id 2, tick 812)``).
 """
 

@@ -65,16 +65,18 @@ class HardwareDevice:
         return self.hw_causes != 0
 
     def fault(self, cause: int, text: str) -> None:
-        """Latch a named cause (the first one's text is kept): NaN readings, zero current."""
+        """Latch a named cause (the first one's text is kept): the last good reading is held,
+        the current is zero from now on, and :attr:`faulted` makes the loop go safe."""
         if not self.hw_causes:
             self.fault_text = text
             self.fault_tick = self.tick
+            self.position[:] = self._last_pos if np.all(np.isfinite(self._last_pos)) else 0.0
         self.hw_causes |= cause
-        self.position[:] = math.nan
-        self.current[:] = math.nan
+        self.current[:] = 0.0
         self.command[:] = 0.0
 
     def check_jump(self, tick: int) -> int:
+        # (the reading is kept as the last good one only when no axis jumped)
         """The first axis whose new position moved further than ``max_speed`` allows, or -1."""
         if self._last_tick >= 0:
             dt = max(1, tick - self._last_tick) * self.period_s
@@ -136,6 +138,10 @@ class SingleAxisAdapter(DeviceInterface):
         self.device = device
         self.max_current_a = float(device.max_current_a[0])
         self._cmd = np.zeros(1)
+
+    @property
+    def faulted(self) -> bool:
+        return self.device.faulted
 
     def enable(self) -> None:
         self.device.enable()

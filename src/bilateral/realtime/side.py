@@ -47,11 +47,13 @@ CAUSE_START_TIMEOUT = 1 << 7
 CAUSE_PEER_SHUTDOWN = 1 << 8
 CAUSE_STALE_DATA = 1 << 9
 CAUSE_REFLECTED = 1 << 10
+CAUSE_DEVICE = 1 << 11  # the device latched a fault of its own (bilateral.hardware.causes names it)
 CAUSE_NAMES = {CAUSE_WATCHDOG: "watchdog", CAUSE_ESTOP_LOCAL: "estop_local",
                CAUSE_ESTOP_REMOTE: "estop_remote", CAUSE_PEER_SAFE: "peer_safe",
                CAUSE_PEER_BYE: "peer_bye", CAUSE_SHUTDOWN: "shutdown", CAUSE_FAULT: "fault",
                CAUSE_START_TIMEOUT: "start_timeout", CAUSE_PEER_SHUTDOWN: "peer_shutdown",
-               CAUSE_STALE_DATA: "stale_data", CAUSE_REFLECTED: "reflected"}
+               CAUSE_STALE_DATA: "stale_data", CAUSE_REFLECTED: "reflected",
+               CAUSE_DEVICE: "device"}
 # outages kept for the summary (later ones are counted only)
 MAX_OUTAGES = 64
 OUTAGE_FIELDS = ("start_s", "length_s", "missed", "recovered")
@@ -190,6 +192,8 @@ class Side:
             causes |= CAUSE_STALE_DATA
 
         x_enc, _i_measured = self.device.read(k)
+        if getattr(self.device, "faulted", False):
+            causes |= CAUSE_DEVICE
         x_true, v_true, f_ext, x_int = self.device.truth()
         t0 = self.clock.now()
         x, v, d_hat, f_hat = self.estimator.sense(x_enc, v_true)
