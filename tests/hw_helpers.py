@@ -6,6 +6,7 @@ import contextlib
 import sys
 
 import numpy as np
+from rt_helpers import KEY, SESSION, Pair
 
 from bilateral.hardware.can_mit import CanMitDevice
 from bilateral.hardware.device import SingleAxisAdapter
@@ -21,7 +22,6 @@ from bilateral.realtime.packets import Codec
 from bilateral.realtime.side import Side
 from bilateral.realtime.timing import FakeClock
 from bilateral.realtime.transport import mock_pair
-from rt_helpers import KEY, SESSION, Pair
 
 # lockstep runs: the SDK waits for each status packet; timing is not under test there
 # (a missing packet is waited for 2 x 25 ms), and a loaded CI machine must not make one late

@@ -5,10 +5,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from bilateral.hardware import mit
 from hw_helpers import Perturbed, can_mit, dynamixel, fast_thread_switching, pair_with, run_positions
 from rt_helpers import config, pair
+
+from bilateral.hardware import mit
 
 SECONDS = 2.5
 # a linear loop: no wall, no friction discontinuity (Coulomb, stiction), no soft-start ramp;

@@ -4,12 +4,12 @@ the protocol, and the peer follows."""
 from __future__ import annotations
 
 import pytest
+from hw_helpers import can_mit, dynamixel, fast_thread_switching, pair_with
+from rt_helpers import config
 
 from bilateral.hardware import dxl_protocol as dp
 from bilateral.hardware import mit
 from bilateral.realtime.side import CAUSE_DEVICE, CAUSE_PEER_SAFE, SAFE, cause_names
-from hw_helpers import can_mit, dynamixel, fast_thread_switching, pair_with
-from rt_helpers import config
 
 AT = 300  # bus cycle of the fault (0.3 s at 1 kHz)
 

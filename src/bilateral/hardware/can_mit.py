@@ -221,8 +221,7 @@ class CanMitDevice(HardwareDevice):
                     return self.position, self.current
         jump = self.check_jump(tick)
         if jump >= 0:
-            self.fault(hc.HW_POSITION_JUMP, f"motor {self.ids[jump]}: position jumped by more "
-                       f"than max_speed allows ({self.params.max_speed:g}/s)")
+            self.fault(hc.HW_POSITION_JUMP, self.jump_text(jump, "motor"))
         return self.position, self.current
 
     _t_write = 0.0

@@ -88,6 +88,11 @@ class HardwareDevice:
         self._last_tick = tick
         return -1
 
+    def jump_text(self, a: int, what: str) -> str:
+        return (f"{what} {self.ids[a]}: position jumped from {self._last_pos[a]:.6g} to "
+                f"{self.position[a]:.6g} in {self.tick - self._last_tick} tick(s) "
+                f"(max_speed {self.params.max_speed:g}/s)")
+
     def record_bus(self, seconds: float) -> None:
         self.bus_s[self.n_bus % self.bus_s.shape[0]] = seconds
         self.n_bus += 1

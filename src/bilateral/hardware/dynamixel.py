@@ -54,6 +54,14 @@ def _port_handler(port_name: str, latency_timer_ms: float):
             self.packet_timeout = (self.tx_time_per_byte * packet_length
                                    + 2.0 * latency_timer_ms + 0.5)
 
+        # the SDK polls a non-blocking port in a busy loop; under SCHED_FIFO that starves
+        # everything else on the core. A read that blocks up to 0.2 ms for the bytes it
+        # wants (select in pyserial) returns as soon as they are there and yields the CPU
+        def setupPort(self, cflag_baud):  # noqa: N802 (SDK name)
+            ok = super().setupPort(cflag_baud)
+            self.ser.timeout = 2e-4
+            return ok
+
     return Port(port_name)
 
 
@@ -183,6 +191,8 @@ class DynamixelDevice(HardwareDevice):
         if result == self._ok:
             for a, dxl_id in enumerate(self.ids):
                 data, result, error = ph.readRx(port, dxl_id, dp.SYNC_READ_LENGTH)
+                if result == self._ok and len(data) != dp.SYNC_READ_LENGTH:
+                    result = -3002  # a status packet of another instruction: out of step
                 if result != self._ok:
                     bad = hc.HW_CORRUPT if result == -3002 else hc.HW_NO_STATUS
                     bad_id = dxl_id
@@ -207,8 +217,7 @@ class DynamixelDevice(HardwareDevice):
         self._bad_ticks = 0
         jump = self.check_jump(tick)
         if jump >= 0:
-            self.fault(hc.HW_POSITION_JUMP, f"servo {self.ids[jump]}: position jumped by more "
-                       f"than max_speed allows ({self.params.max_speed:g}/s)")
+            self.fault(hc.HW_POSITION_JUMP, self.jump_text(jump, "servo"))
         return self.position, self.current
 
     def write_current(self, current) -> None:

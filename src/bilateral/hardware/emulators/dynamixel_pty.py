@@ -95,6 +95,8 @@ class Servo:
                 and self.table[dp.HARDWARE_ERROR]:
             return dp.ERR_ACCESS  # a servo in hardware error needs a reboot
         self.table[address:address + len(data)] = data
+        if self.torque:
+            self.plant.start_clock()
         if address <= dp.TORQUE_ENABLE < address + len(data) or \
                 address <= dp.GOAL_CURRENT < address + len(data):
             self.apply_goal(cycle and address == dp.GOAL_CURRENT)

@@ -105,6 +105,7 @@ class MitEmulator:
             if data in mit.SPECIAL:
                 if data == mit.ENABLE:
                     motor.enabled = True
+                    motor.plant.start_clock()
                 elif data == mit.DISABLE:
                     motor.enabled = False
                     motor.plant.sync()

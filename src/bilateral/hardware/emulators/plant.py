@@ -7,7 +7,7 @@ import time
 
 import numpy as np
 
-from ...realtime.devices import Q_INV_MASS, SimulatedDevice, Z_F_EXT, Z_V, Z_X, Z_X_INT
+from ...realtime.devices import Q_INV_MASS, Z_F_EXT, Z_V, Z_X, Z_X_INT, SimulatedDevice
 
 CLOCKS = ("tick", "wall")
 
@@ -26,8 +26,9 @@ class PlantAxis:
         the plant by one control period with that current, as the simulated
         device does per tick (deterministic: lockstep tests). ``'wall'``: every
         bus access (:meth:`sync`) first brings the plant to the control tick
-        given by the monotonic time since the first access, with the held
-        current (real time, for runs).
+        given by the monotonic time since the drive was first enabled
+        (:meth:`start_clock`), with the held current (real time, for runs;
+        before that the plant and the operator's intent wait).
     load_inertia : float
         Added to the moving mass/inertia (a known load for ``identify``), kg or kg·m².
     """
@@ -54,12 +55,15 @@ class PlantAxis:
             self._inv0 = q[Q_INV_MASS]
         q[Q_INV_MASS] = 1.0 / (1.0 / self._inv0 + load_inertia)
 
+    def start_clock(self) -> None:
+        """The drive is enabled: the wall clock's tick 0 is now (only the first call counts)."""
+        if math.isnan(self._t0):
+            self._t0 = time.monotonic()
+
     def sync(self) -> None:
         """A bus access on the wall clock: advance to now with the held current."""
-        if self.clock == "wall":
+        if self.clock == "wall" and not math.isnan(self._t0):
             now = time.monotonic()
-            if math.isnan(self._t0):
-                self._t0 = now
             self.tick = int((now - self._t0) / self.period_s)
             self.sim.read(self.tick)
 

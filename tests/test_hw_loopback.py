@@ -1,0 +1,132 @@
+"""``bilateral rt`` master and slave as processes on loopback, each on emulated Dynamixel servos.
+
+The emulators run in the test process on pseudo-terminals (wall clock: the plants move in
+real time); the two processes open them with the official SDK exactly as they would open a
+U2D2. Judged by the summaries, logs and the one line each process prints.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+from hw_helpers import fast_thread_switching
+from rt_helpers import config
+from test_rt_loopback import COMMON, KEY_HEX, _free_port
+
+import bilateral
+from bilateral.hardware.emulators.dynamixel_pty import DynamixelEmulator, velocity_lsb
+from bilateral.hardware.emulators.plant import PlantAxis
+from bilateral.hardware.spec import count_size, parse_device_spec
+from bilateral.realtime.log import column, read_log
+from bilateral.realtime.side import RUN
+
+SRC = str(Path(bilateral.__file__).resolve().parents[1])
+SECONDS = 1.5
+CHANGES = {"environment.enabled": False, "sim.duration_s": SECONDS}
+# the emulator answers from a thread of this (loaded) process: a status packet is waited for
+# 2 x 10 ms + its bytes, far beyond the emulator's usual reply (tens of µs) and a scheduler stall
+QUERY = "ids=1&axis_kind=linear&latency_timer_ms=10&max_speed=2"
+
+
+def _emulator(role):
+    cfg = config(CHANGES)
+    _, params = parse_device_spec(f"dynamixel:pty?{QUERY}")
+    size = count_size(params, cfg.scenario)
+    return DynamixelEmulator({1: PlantAxis(cfg, role, "wall")}, size, params.current_unit_a,
+                             velocity_lsb(params, size)).start()
+
+
+def _launch(role, addr, out, key, port):
+    env = dict(os.environ)
+    env["PYTHONPATH"] = SRC + os.pathsep + env.get("PYTHONPATH", "")
+    where = ["--listen", addr] if role == "slave" else ["--peer", addr]
+    sets = [a for k, v in CHANGES.items() for a in ("--set", f"{k}={str(v).lower()}")]
+    cmd = [sys.executable, "-m", "bilateral", "rt", role, "bilateral-free-contact", *where,
+           "--key", str(key), "--out", str(out), *COMMON, *sets,
+           "--device", f"dynamixel:{port}?{QUERY}"]
+    return subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _run(tmp_path, fault=None):
+    key = tmp_path / "key"
+    key.write_text(KEY_HEX)
+    key.chmod(0o600)
+    addr = f"127.0.0.1:{_free_port()}"
+    out = tmp_path / "run"
+    with fast_thread_switching():
+        emu_m, emu_s = _emulator("master"), _emulator("slave")
+        try:
+            if fault is not None:
+                emu_s.at(*fault)
+            slave = _launch("slave", addr, out, key, emu_s.port)
+            master = _launch("master", addr, out, key, emu_m.port)
+            _, m_err = master.communicate(timeout=120)
+            _, s_err = slave.communicate(timeout=120)
+        finally:
+            emu_m.close()
+            emu_s.close()
+    return master.returncode, slave.returncode, out, m_err, s_err, emu_m, emu_s
+
+
+def _summary(out, role):
+    return json.loads((out / f"{role}.summary.json").read_text())
+
+
+def _log_complete(out, role, s):
+    header, rec = read_log(out / f"{role}.log")
+    k = column(header, rec, "k")
+    assert rec.shape[0] == s["ticks"] == s["log_records"]
+    assert int(k[-1]) + 1 == rec.shape[0] + s["overruns"]
+    return header, rec
+
+
+def test_emulated_dynamixel_on_both_sides_runs_to_the_end_and_tracks(tmp_path):
+    rc_m, rc_s, out, m_err, s_err, emu_m, emu_s = _run(tmp_path)
+    assert (rc_m, rc_s) == (0, 0), m_err + s_err
+    xs = {}
+    for role, emu in (("master", emu_m), ("slave", emu_s)):
+        s = _summary(out, role)
+        assert set(s["entry_causes"]) <= {"shutdown", "peer_shutdown"}, s["entry_causes"]
+        dev = s["device"]
+        assert dev["kind"] == "dynamixel" and dev["causes"] == [] and dev["torque_off_acknowledged"]
+        # every tick's bus time was measured; the median is below the period (a 1 kHz loop ran)
+        assert dev["bus_transactions"] >= s["ticks"]
+        assert 0.0 < dev["bus_time"]["p50_us"] < 1e3
+        bus = np.load(out / f"{role}.device.npz")["bus_s"]
+        assert bus.shape[0] == dev["bus_transactions"] and np.all(bus > 0)
+        assert emu.servos[1].table[64] == 0  # torque off at the end, through the protocol
+        header, rec = _log_complete(out, role, s)
+        run = column(header, rec, "mode") == RUN
+        xs[role] = dict(zip(column(header, rec, "k")[run].astype(int), column(header, rec, "x_enc")[run],
+                            strict=True))
+        assert "device dynamixel [1]: bus time" in (m_err if role == "master" else s_err)
+    # the hand moved the master by millimetres within 1.5 s and the slave followed it: at the
+    # last tick both ran, the encoders agree within 0.5 mm, a sixth of the travel (measured:
+    # 3-5 µm). This is the "it works" check of processes on a wall clock; the trajectory match
+    # with a derived bound is test_hw_emulated.py's lockstep test)
+    k_end = max(set(xs["master"]) & set(xs["slave"]))
+    assert k_end > 0.9 * SECONDS / 1e-3
+    assert max(abs(x) for x in xs["master"].values()) > 1e-3
+    assert abs(xs["master"][k_end] - xs["slave"][k_end]) < 5e-4
+
+
+def test_a_servo_that_stops_answering_mid_run_is_named_and_both_sides_stop(tmp_path):
+    silent = (700, lambda e: setattr(e.servos[1], "silent", True))  # 0.7 s into the run
+    rc_m, rc_s, out, m_err, s_err, emu_m, emu_s = _run(tmp_path, silent)
+    assert (rc_m, rc_s) == (4, 4), m_err + s_err
+    s = _summary(out, "slave")
+    assert s["entry_causes"] == ["device"]
+    assert s["device"]["causes"] == ["no_status"] and "servo 1" in s["device"]["fault"]
+    assert s["device"]["torque_off_acknowledged"] is False  # said, not hidden
+    line = [ln for ln in s_err.splitlines() if "ended" in ln]
+    assert len(line) == 1 and "device: no_status" in line[0], s_err
+    m = _summary(out, "master")
+    assert "peer_safe" in m["entry_causes"] and m["device"]["torque_off_acknowledged"]
+    assert emu_m.servos[1].table[64] == 0
+    for role, summ in (("master", m), ("slave", s)):
+        _log_complete(out, role, summ)
