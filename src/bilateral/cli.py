@@ -157,6 +157,11 @@ def _cmd_rt(args) -> int:
         return command.keygen(args.key_file, args.force)
     if args.role == "show":
         return command.show(args.name, parse_set(args.set), args.rt_config)
+    if args.role == "identify":
+        from .hardware.identify_command import identify
+
+        return identify(args.name, parse_set(args.set), args.device, args.axis, args.side,
+                        args.current, args.range, args.seconds, args.load, args.out)
     return command.run_rt(args.role, args.name, parse_set(args.set), args.rt_config, args.key,
                           args.listen, args.peer, args.out, args.device)
 
@@ -323,6 +328,22 @@ def build_parser() -> argparse.ArgumentParser:
     rt_show.add_argument("--rt-config", type=Path, default=None)
     rt_show.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     rt_show.set_defaults(func=_cmd_rt)
+    ident = rt_sub.add_parser("identify", help="identify one axis of a device: inertia, friction, "
+                                               "torque constant (docs/hardware.md)")
+    ident.add_argument("name", help="preset name or .toml scenario (period, limits, nominal K)")
+    ident.add_argument("--device", required=True, help="dynamixel:PORT?..., can:CHANNEL?...")
+    ident.add_argument("--axis", type=int, default=0, help="axis (index into ids), default 0")
+    ident.add_argument("--side", choices=("master", "slave"), default="slave",
+                       help="whose motor limits apply (default slave)")
+    ident.add_argument("--current", type=float, default=None, help="A (default 0.3 x limit)")
+    ident.add_argument("--range", type=float, default=None,
+                       help="total travel allowed, rad or m (default 0.5 rad / 0.01 m)")
+    ident.add_argument("--seconds", type=float, default=3.0, help="excitation time (default 3)")
+    ident.add_argument("--load", type=float, default=None,
+                       help="known inertia/mass added for a second run: identifies K")
+    ident.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    ident.add_argument("--out", type=Path, default=None, help="TOML snippet file")
+    ident.set_defaults(func=_cmd_rt)
     keygen = rt_sub.add_parser("keygen", help="write a new shared key file")
     keygen.add_argument("key_file", type=Path)
     keygen.add_argument("--force", action="store_true", help="replace an existing key file")

@@ -141,8 +141,14 @@ class CanMitDevice(HardwareDevice):
             self.current[a] = t / self.k_t
         return 0
 
+    def _drain(self) -> None:
+        """Drop the frames already received (answers to frames before this one)."""
+        while self.bus.recv(0.0) is not None:
+            pass
+
     def _special(self, frame: bytes) -> bool:
         """Send a special frame to every motor and wait for the answers (setup: may block)."""
+        self._drain()
         for a in range(self.axes):
             if not self._send(a, frame):
                 return False
@@ -164,6 +170,9 @@ class CanMitDevice(HardwareDevice):
         """The disable frame to every motor, acknowledged (three tries). Idempotent."""
         if not self.open:
             return
+        if self._pending:
+            self._collect_quiet()  # the answers to the last command first
+        self._drain()
         ok = False
         for _ in range(3):
             try:

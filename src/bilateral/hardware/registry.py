@@ -5,7 +5,7 @@ from __future__ import annotations
 from ..errors import ConfigError
 
 
-def open_backend(spec: str, config, role: str, clock: str = "wall"):
+def open_backend(spec: str, config, role: str):
     """The n-axis backend named by ``spec`` (or None when ``spec`` names no hardware)."""
     from .spec import parse_device_spec, torque_constant
 
@@ -30,7 +30,7 @@ def open_backend(spec: str, config, role: str, clock: str = "wall"):
         from .emulators.mit_can import MitEmulator
         from .emulators.plant import PlantAxis
 
-        plants = {i: PlantAxis(config, role, clock) for i in params.ids}
+        plants = {i: PlantAxis(config, role, params.emulate_clock) for i in params.ids}
         emulator = MitEmulator(plants, params, torque_constant(params, config.scenario),
                                params.channel, params.interface).start()
     return CanMitDevice(params, config, role, emulator)

@@ -102,6 +102,10 @@ class CanParams(AxisParams):
     kd_max: float = param(5.0, lo=0.0, lo_open=True, hi=1e5, doc="kd field range [0, kd_max]")
     emulate: bool = param(False, doc="start an MIT-mode emulator of the scenario's plant on "
                                      "this (virtual) channel in this process")
+    emulate_clock: str = param("wall", choices=("wall", "tick"),
+                               doc="emulated plant: 'wall' moves in real time; 'tick' one period "
+                                   "per command frame, as fast as they come (identify runs "
+                                   "without waiting)")
 
 
 PARAMS = {"dynamixel": DynamixelParams, "can": CanParams}
