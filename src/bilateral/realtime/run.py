@@ -193,14 +193,20 @@ def run_side(role: str, config: RealtimeConfig, key: bytes, listen: tuple[str, i
         out_dir = prepare_out_dir(Path(out_dir), config)
     transport = open_udp(listen, peer)
     try:
-        say(f"{role}: configuration {digest.hex()[:16]}…, period {period * 1e3:g} ms, "
-            f"duration {config.scenario.sim.duration_s:g} s; compiling…")
-        warm_up(config, role)
         from ..hardware.registry import make_device as make_any_device  # issue 17: hardware
 
+        # a device that cannot be opened is refused before the compile (torque stays off)
         device = make_any_device(device_spec, config, role)
     except BaseException:
         transport.close()
+        raise
+    try:
+        say(f"{role}: configuration {digest.hex()[:16]}…, period {period * 1e3:g} ms, "
+            f"duration {config.scenario.sim.duration_s:g} s; compiling…")
+        warm_up(config, role)
+    except BaseException:
+        transport.close()
+        getattr(device, "close", device.disable)()
         raise
     controller = make_side_controller(config, role)
     schedule = incoming_schedule(config, role)
