@@ -104,3 +104,31 @@ def test_emulated_hardware_run_matches_the_simulated_device_within_the_field_qua
     assert np.all(err <= bound), f"{backend}: max error {err} m, bound {bound} m"
     # and the bound is not vacuous: well below the motion
     assert np.all(bound < 0.1 * travel), (bound, travel)
+
+
+def test_rotary_preset_on_emulated_servos_converts_counts_and_amperes():
+    # rotary-bilateral on two emulated XM430s: counts of 2 pi / 4096 rad, currents of 2.69 mA
+    cfg = config({"sim.duration_s": 5.0}, scenario="rotary-bilateral")
+    sc = cfg.scenario
+    assert sc.encoder.resolution_m == 2 * np.pi / 4096  # the preset's encoder is the servo's
+    with fast_thread_switching():
+        dev_m, emu_m = dynamixel(cfg, "master", "axis_kind=rotary")
+        dev_s, emu_s = dynamixel(cfg, "slave", "axis_kind=rotary")
+        try:
+            p = pair_with(cfg, dev_m, dev_s)
+            p.step(1500)  # the hand turns the master from 0.5 s on
+            for dev, emu in ((dev_m, emu_m), (dev_s, emu_s)):
+                servo, hw = emu.servos[1], dev.device
+                ticks = int.from_bytes(servo.table[132:136], "little", signed=True)
+                # the reading is the register's counts in rad, and within half a count of the plant
+                assert hw.position[0] == ticks * 2 * np.pi / 4096
+                assert abs(hw.position[0] - servo.plant.position) <= np.pi / 4096 + 1e-12
+                goal = int.from_bytes(servo.table[102:104], "little", signed=True)
+                assert abs(goal * 2.69e-3 - hw.command[0]) <= 2.69e-3 / 2 + 1e-12
+            assert p.master.device.truth()[0] != p.master.device.truth()[0]  # NaN: real hardware
+            assert abs(emu_m.servos[1].plant.position) > 0.05  # turned by the hand
+            assert not p.master.faulted and not p.slave.faulted
+        finally:
+            for dev, emu in ((dev_m, emu_m), (dev_s, emu_s)):
+                dev.close()
+                emu.close()

@@ -13,6 +13,7 @@ def open_backend(spec: str, config, role: str):
     if parsed is None:
         return None
     kind, params = parsed
+    _require(kind)
     if config.scenario.estimators.velocity_source == "exact":
         raise ConfigError("estimators.velocity_source", "'exact' needs the simulator's true "
                           "velocity, which a real device does not give", "'pseudo_derivative'")
@@ -34,6 +35,17 @@ def open_backend(spec: str, config, role: str):
         emulator = MitEmulator(plants, params, torque_constant(params, config.scenario),
                                params.channel, params.interface).start()
     return CanMitDevice(params, config, role, emulator)
+
+
+def _require(kind: str) -> None:
+    """One line, not a traceback, when the optional package of a backend is missing."""
+    import importlib.util
+
+    module, package = {"dynamixel": ("dynamixel_sdk", "dynamixel-sdk"),
+                       "can": ("can", "python-can")}[kind]
+    if importlib.util.find_spec(module) is None:
+        raise ConfigError("device", f"the {kind} backend needs {package}",
+                          "pip install 'bilateral[hardware]'")
 
 
 def make_device(spec: str, config, role: str):
