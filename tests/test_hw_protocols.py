@@ -6,6 +6,7 @@ import math
 
 import pytest
 from dynamixel_sdk import Protocol2PacketHandler
+from rt_helpers import config
 
 from bilateral.cli import main
 from bilateral.errors import ConfigError
@@ -13,7 +14,6 @@ from bilateral.hardware import dxl_protocol as dp
 from bilateral.hardware import mit
 from bilateral.hardware.dynamixel import max_rate_hz, tick_bus_time_s
 from bilateral.hardware.spec import CanParams, count_size, parse_device_spec
-from rt_helpers import config
 
 
 def test_crc_and_packets_match_the_e_manual_and_the_sdk():
