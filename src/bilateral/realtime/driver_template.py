@@ -1,6 +1,9 @@
-"""Template of a real device driver for ``bilateral rt --device package.module:Class``.
+"""Template of a third device driver for ``bilateral rt --device package.module:Class``.
 
-Copy this file into your own package, fill in the four marked methods for your
+Two drivers ship, as worked examples of what goes here: ``bilateral.hardware.dynamixel``
+(Dynamixel servos, ``--device dynamixel:PORT?ids=...``) and ``bilateral.hardware.can_mit``
+(CAN MIT-mode motors, ``--device can:CHANNEL?ids=...``), each with a protocol emulator
+(docs/hardware.md). Copy this file into your own package, fill in the four marked methods for your
 drive (EtherCAT, CAN, an FPGA, a serial amplifier...), and run, e.g.::
 
     bilateral rt slave my-scenario.toml --listen 0.0.0.0:9000 --key key.hex \\
