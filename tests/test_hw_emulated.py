@@ -132,3 +132,34 @@ def test_rotary_preset_on_emulated_servos_converts_counts_and_amperes():
             for dev, emu in ((dev_m, emu_m), (dev_s, emu_s)):
                 dev.close()
                 emu.close()
+
+
+@pytest.mark.parametrize("backend", ["dynamixel", "can"])
+def test_two_ids_are_two_axes_read_and_written_in_one_bus_cycle(backend):
+    cfg = config({"environment.enabled": False})
+    make, query = ((dynamixel, "axis_kind=linear") if backend == "dynamixel"
+                   else (can_mit, "axis_kind=linear&p_max=0.5&t_max=12"))
+    with fast_thread_switching():
+        dev, emu = make(cfg, "slave", query, ids=(1, 2), adapt=False)
+        try:
+            assert dev.axes == 2 and dev.max_current_a.shape == (2,)
+            dev.enable()
+            cmd = np.array([0.3, -0.15])
+            for k in range(1, 201):
+                x, i = dev.read(k)
+                dev.write_current(cmd)
+            plants = [(emu.servos if backend == "dynamixel" else emu.motors)[j].plant for j in (1, 2)]
+            # opposite currents, opposite motion; twice the current, more than twice the travel
+            # (Coulomb friction 0.3 N against 2.85 and 1.43 N of drive)
+            assert x[0] > 0 > x[1] and x[0] > 2 * -x[1]
+            assert [p.current_a for p in plants] == pytest.approx(cmd, abs=3e-3)
+            assert dev.n_bus >= 200 and not dev.faulted
+        finally:
+            dev.close()
+            emu.close()
+    # the loop of today drives one axis per side: two ids are refused in one line
+    from bilateral.errors import ConfigError
+    from bilateral.hardware.registry import make_device
+
+    with pytest.raises(ConfigError, match="device.ids"):
+        make_device("can:two?interface=virtual&emulate=1&ids=1,2&axis_kind=linear", cfg, "slave")

@@ -21,7 +21,7 @@ import threading
 import tty
 
 from .. import dxl_protocol as dp
-from .plant import counts
+from .plant import as_a_device, counts
 
 
 class Servo:
@@ -161,6 +161,7 @@ class DynamixelEmulator:
 
     # -- the bus ---------------------------------------------------------------------------------
     def _serve(self) -> None:
+        as_a_device()
         while not self._stop.is_set():
             ready, _, _ = select.select([self.master_fd], [], [], 0.02)
             if not ready:

@@ -15,6 +15,7 @@ from __future__ import annotations
 import threading
 
 from .. import mit
+from .plant import as_a_device
 
 CAN_ERR_BUSOFF = 0x00000040  # linux/can/error.h: the controller went bus-off
 
@@ -94,6 +95,7 @@ class MitEmulator:
         self.close()
 
     def _serve(self) -> None:
+        as_a_device()
         while not self._stop.is_set():
             msg = self.bus.recv(0.02)
             if msg is None or msg.is_error_frame or self.bus_off:

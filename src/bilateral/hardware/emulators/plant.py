@@ -10,6 +10,19 @@ import numpy as np
 from ...realtime.devices import Q_INV_MASS, Z_F_EXT, Z_V, Z_X, Z_X_INT, SimulatedDevice
 
 CLOCKS = ("tick", "wall")
+# an emulator's thread answers as a device does, whatever else runs: SCHED_FIFO just below
+# the loop's default 80 where permitted (root, rtprio), else as it is
+EMULATOR_PRIORITY = 70
+
+
+def as_a_device() -> None:
+    """Give the calling (emulator) thread real-time priority where the system permits it."""
+    try:
+        import os
+
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(EMULATOR_PRIORITY))
+    except (AttributeError, OSError):
+        pass
 
 
 class PlantAxis:
