@@ -35,7 +35,7 @@ from bilateral.hardware.spec import count_size, parse_device_spec  # noqa: E402
 from bilateral.realtime.config import RealtimeConfig  # noqa: E402
 
 DXL = "ids=1&axis_kind=linear&latency_timer_ms=10&max_speed=2"
-CAN = "interface=virtual&emulate=1&ids=1&axis_kind=linear&p_max=0.5&t_max=12&max_speed=2"
+CAN = "interface=virtual&emulate=1&ids=1&axis_kind=linear&p_max=0.5&t_max=12&max_speed=2&frame_timeout_ms=10"
 
 
 def _run(seconds: float, devices: dict, folder: Path) -> dict:

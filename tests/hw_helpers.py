@@ -23,9 +23,10 @@ from bilateral.realtime.side import Side
 from bilateral.realtime.timing import FakeClock
 from bilateral.realtime.transport import mock_pair
 
-# lockstep runs: the SDK waits for each status packet; timing is not under test there
-# (a missing packet is waited for 2 x 25 ms), and a loaded CI machine must not make one late
-DXL_Q, CAN_Q = "latency_timer_ms=25", "frame_timeout_ms=50"
+# lockstep runs: the SDK waits for each status packet; timing is not under test there (a
+# missing packet is waited for 2 x 100 ms), and a loaded CI machine, whose stalls of the
+# whole process reach tens of ms, must not make three in a row late
+DXL_Q, CAN_Q = "latency_timer_ms=100", "frame_timeout_ms=200"
 
 
 @contextlib.contextmanager

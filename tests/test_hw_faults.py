@@ -67,7 +67,9 @@ def test_dynamixel_faults_are_named_and_end_in_torque_off(name):
 
 def test_one_corrupt_status_packet_is_bridged_not_a_fault():
     p, dev_s, emu_s, _, _ = _run(dynamixel, lambda e: setattr(e.servos[1], "corrupt", 1), ticks=600)
-    assert dev_s.hw_causes == 0 and not p.slave.faulted and p.slave.mode != SAFE
+    assert dev_s.hw_causes == 0 and not p.slave.faulted and p.slave.mode != SAFE, (
+        cause_names(p.slave.entry_causes), cause_names(p.master.entry_causes), dev_s.fault_text,
+        p.master.device.device.fault_text)
 
 
 MOTOR_FAULTS = {

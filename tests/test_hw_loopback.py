@@ -29,8 +29,11 @@ SRC = str(Path(bilateral.__file__).resolve().parents[1])
 SECONDS = 1.5
 CHANGES = {"environment.enabled": False, "sim.duration_s": SECONDS}
 # the emulator answers from a thread of this (loaded) process: a status packet is waited for
-# 2 x 10 ms + its bytes, far beyond the emulator's usual reply (tens of µs) and a scheduler stall
-QUERY = "ids=1&axis_kind=linear&latency_timer_ms=10&max_speed=2"
+# 2 x latency + its bytes. 40 ms: beyond the whole-machine stalls of a loaded 2-core machine
+# (outages of 45 ms seen) times the 3 ticks a fault needs; the silent-servo test uses 10 ms,
+# so that the servo's silence is named (3 x 20.5 ms) before the peer's data goes stale
+QUERY = "ids=1&axis_kind=linear&latency_timer_ms=40&max_speed=2"
+QUERY_SILENT = "ids=1&axis_kind=linear&latency_timer_ms=10&max_speed=2"
 
 
 def _emulator(role):
@@ -41,18 +44,18 @@ def _emulator(role):
                              velocity_lsb(params, size)).start()
 
 
-def _launch(role, addr, out, key, port):
+def _launch(role, addr, out, key, port, query=QUERY):
     env = dict(os.environ)
     env["PYTHONPATH"] = SRC + os.pathsep + env.get("PYTHONPATH", "")
     where = ["--listen", addr] if role == "slave" else ["--peer", addr]
     sets = [a for k, v in CHANGES.items() for a in ("--set", f"{k}={str(v).lower()}")]
     cmd = [sys.executable, "-m", "bilateral", "rt", role, "bilateral-free-contact", *where,
            "--key", str(key), "--out", str(out), *COMMON, *sets,
-           "--device", f"dynamixel:{port}?{QUERY}"]
+           "--device", f"dynamixel:{port}?{query}"]
     return subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
-def _run(tmp_path, fault=None):
+def _run(tmp_path, fault=None, query=QUERY):
     key = tmp_path / "key"
     key.write_text(KEY_HEX)
     key.chmod(0o600)
@@ -63,8 +66,8 @@ def _run(tmp_path, fault=None):
         try:
             if fault is not None:
                 emu_s.at(*fault)
-            slave = _launch("slave", addr, out, key, emu_s.port)
-            master = _launch("master", addr, out, key, emu_m.port)
+            slave = _launch("slave", addr, out, key, emu_s.port, query)
+            master = _launch("master", addr, out, key, emu_m.port, query)
             _, m_err = master.communicate(timeout=120)
             _, s_err = slave.communicate(timeout=120)
         finally:
@@ -117,7 +120,7 @@ def test_emulated_dynamixel_on_both_sides_runs_to_the_end_and_tracks(tmp_path):
 
 def test_a_servo_that_stops_answering_mid_run_is_named_and_both_sides_stop(tmp_path):
     silent = (700, lambda e: setattr(e.servos[1], "silent", True))  # 0.7 s into the run
-    rc_m, rc_s, out, m_err, s_err, emu_m, emu_s = _run(tmp_path, silent)
+    rc_m, rc_s, out, m_err, s_err, emu_m, emu_s = _run(tmp_path, silent, QUERY_SILENT)
     assert (rc_m, rc_s) == (4, 4), m_err + s_err
     s = _summary(out, "slave")
     assert s["entry_causes"] == ["device"]
