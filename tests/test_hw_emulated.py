@@ -163,3 +163,18 @@ def test_two_ids_are_two_axes_read_and_written_in_one_bus_cycle(backend):
 
     with pytest.raises(ConfigError, match="device.ids"):
         make_device("can:two?interface=virtual&emulate=1&ids=1,2&axis_kind=linear", cfg, "slave")
+
+
+def test_can_set_zero_makes_the_present_position_the_origin():
+    cfg = config({"environment.enabled": False, "slave.initial_position_m": 0.1})
+    with fast_thread_switching():
+        dev, emu = can_mit(cfg, "slave", "axis_kind=linear&p_max=0.5&zero_at_start=true", adapt=False)
+        try:
+            x, _ = dev.read(0)
+            lsb = mit.lsb(-0.5, 0.5, 16)
+            assert [e[1] for e in emu.log][:2] == ["disable", "zero"]
+            assert emu.motors[1].zero == pytest.approx(0.1)
+            assert abs(x[0]) <= lsb / 2 + 1e-12  # 0.1 m from the scenario's origin, 0 on the motor's
+        finally:
+            dev.close()
+            emu.close()

@@ -92,6 +92,8 @@ class CanMitDevice(HardwareDevice):
                 missing = [i for a, i in enumerate(self.ids) if not self._seen[a]]
                 raise ConfigError("device.ids", f"motor(s) {missing} on {params.channel} did not "
                                   "answer", "the motors' CAN ids, bit rate and termination")
+            if params.zero_at_start:
+                self.set_zero()
         except BaseException:
             self.close()
             raise

@@ -100,6 +100,8 @@ class CanParams(AxisParams):
                          doc="torque field range")
     kp_max: float = param(500.0, lo=0.0, lo_open=True, hi=1e5, doc="kp field range [0, kp_max]")
     kd_max: float = param(5.0, lo=0.0, lo_open=True, hi=1e5, doc="kd field range [0, kd_max]")
+    zero_at_start: bool = param(False, doc="send 'set zero' at start: the motors' present "
+                                           "positions become 0 (the axes' home)")
     emulate: bool = param(False, doc="start an MIT-mode emulator of the scenario's plant on "
                                      "this (virtual) channel in this process")
     emulate_clock: str = param("wall", choices=("wall", "tick"),
