@@ -117,11 +117,19 @@ class CanMitDevice(HardwareDevice):
         left = self.axes
         deadline = time.perf_counter() + self.timeout_s
         lim = self.params
-        while left:
-            wait = deadline - time.perf_counter()
-            msg = self.bus.recv(max(0.0, wait)) if wait > 0 else None
-            if msg is None:
-                return hc.HW_NO_STATUS
+        while True:
+            if left:
+                wait = deadline - time.perf_counter()
+                msg = self.bus.recv(wait) if wait > 0 else None
+                if msg is None:
+                    return hc.HW_NO_STATUS
+            else:
+                # every motor has answered: take what else is queued too (answers that came
+                # after an earlier timeout), so that the reading is the newest and no backlog
+                # of old frames builds up behind it
+                msg = self.bus.recv(0.0)
+                if msg is None:
+                    return 0
             if msg.is_error_frame:
                 if msg.arbitration_id & CAN_ERR_BUSOFF:
                     self.fault(hc.HW_BUS_OFF, "the CAN controller went bus-off")
@@ -133,15 +141,15 @@ class CanMitDevice(HardwareDevice):
                 continue
             motor_id, state, p, v, t = mit.unpack_feedback(bytes(msg.data), lim)
             a = self.index.get(motor_id)
-            if a is None or seen[a]:
+            if a is None:
                 continue
-            seen[a] = True
-            left -= 1
+            if not seen[a]:
+                seen[a] = True
+                left -= 1
             self.state[a] = state
             self.position[a] = p
             self.velocity[a] = v
             self.current[a] = t / self.k_t
-        return 0
 
     def _drain(self) -> None:
         """Drop the frames already received (answers to frames before this one)."""
