@@ -1,8 +1,9 @@
-"""``bilateral rt`` master and slave as processes on loopback, each on emulated Dynamixel servos.
+"""``bilateral rt`` master and slave as processes on loopback, on emulated hardware.
 
-The emulators run in the test process on pseudo-terminals (wall clock: the plants move in
-real time); the two processes open them with the official SDK exactly as they would open a
-U2D2. Judged by the summaries, logs and the one line each process prints.
+The Dynamixel emulators run in the test process on pseudo-terminals (wall clock: the plants
+move in real time); the processes open them with the official SDK exactly as they would open
+a U2D2. The CAN slave's MIT emulator runs inside the slave process (``emulate=1``). Judged by
+the summaries, logs and the one line each process prints.
 """
 
 from __future__ import annotations
@@ -34,6 +35,10 @@ CHANGES = {"environment.enabled": False, "sim.duration_s": SECONDS}
 # so that the servo's silence is named (3 x 20.5 ms) before the peer's data goes stale
 QUERY = "ids=1&axis_kind=linear&latency_timer_ms=40&max_speed=2"
 QUERY_SILENT = "ids=1&axis_kind=linear&latency_timer_ms=10&max_speed=2"
+# the normal run's slave is a CAN MIT motor emulated inside the slave process (its own virtual
+# bus); a feedback frame is waited for 40 ms for the same reason
+CAN_SLAVE = ("can:slave?interface=virtual&emulate=1&ids=1&axis_kind=linear&p_max=0.5&t_max=12"
+             "&max_speed=2&frame_timeout_ms=40")
 
 
 def _emulator(role):
@@ -44,18 +49,18 @@ def _emulator(role):
                              velocity_lsb(params, size)).start()
 
 
-def _launch(role, addr, out, key, port, query=QUERY):
+def _launch(role, addr, out, key, port, query=QUERY, device=None):
     env = dict(os.environ)
     env["PYTHONPATH"] = SRC + os.pathsep + env.get("PYTHONPATH", "")
     where = ["--listen", addr] if role == "slave" else ["--peer", addr]
     sets = [a for k, v in CHANGES.items() for a in ("--set", f"{k}={str(v).lower()}")]
     cmd = [sys.executable, "-m", "bilateral", "rt", role, "bilateral-free-contact", *where,
            "--key", str(key), "--out", str(out), *COMMON, *sets,
-           "--device", f"dynamixel:{port}?{query}"]
+           "--device", device or f"dynamixel:{port}?{query}"]
     return subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
-def _run(tmp_path, fault=None, query=QUERY):
+def _run(tmp_path, fault=None, query=QUERY, slave_device=None):
     key = tmp_path / "key"
     key.write_text(KEY_HEX)
     key.chmod(0o600)
@@ -66,7 +71,7 @@ def _run(tmp_path, fault=None, query=QUERY):
         try:
             if fault is not None:
                 emu_s.at(*fault)
-            slave = _launch("slave", addr, out, key, emu_s.port, query)
+            slave = _launch("slave", addr, out, key, emu_s.port, query, slave_device)
             master = _launch("master", addr, out, key, emu_m.port, query)
             _, m_err = master.communicate(timeout=120)
             _, s_err = slave.communicate(timeout=120)
@@ -88,29 +93,29 @@ def _log_complete(out, role, s):
     return header, rec
 
 
-def test_emulated_dynamixel_on_both_sides_runs_to_the_end_and_tracks(tmp_path):
-    rc_m, rc_s, out, m_err, s_err, emu_m, emu_s = _run(tmp_path)
+def test_emulated_dynamixel_master_and_can_slave_run_to_the_end_and_track(tmp_path):
+    rc_m, rc_s, out, m_err, s_err, emu_m, emu_s = _run(tmp_path, slave_device=CAN_SLAVE)
     assert (rc_m, rc_s) == (0, 0), m_err + s_err
     xs = {}
-    for role, emu in (("master", emu_m), ("slave", emu_s)):
+    for role, kind in (("master", "dynamixel"), ("slave", "can")):
         s = _summary(out, role)
         assert set(s["entry_causes"]) <= {"shutdown", "peer_shutdown"}, s["entry_causes"]
         dev = s["device"]
-        assert dev["kind"] == "dynamixel" and dev["causes"] == [] and dev["torque_off_acknowledged"]
+        assert dev["kind"] == kind and dev["causes"] == [] and dev["torque_off_acknowledged"]
         # every tick's bus time was measured; the median is below the period (a 1 kHz loop ran)
         assert dev["bus_transactions"] >= s["ticks"]
         assert 0.0 < dev["bus_time"]["p50_us"] < 1e3
         bus = np.load(out / f"{role}.device.npz")["bus_s"]
         assert bus.shape[0] == dev["bus_transactions"] and np.all(bus > 0)
-        assert emu.servos[1].table[64] == 0  # torque off at the end, through the protocol
         header, rec = _log_complete(out, role, s)
         run = column(header, rec, "mode") == RUN
         xs[role] = dict(zip(column(header, rec, "k")[run].astype(int), column(header, rec, "x_enc")[run],
                             strict=True))
-        assert "device dynamixel [1]: bus time" in (m_err if role == "master" else s_err)
+        assert f"device {kind} [1]: bus time" in (m_err if role == "master" else s_err)
+    assert emu_m.servos[1].table[64] == 0  # torque off at the end, through the protocol
     # the hand moved the master by millimetres within 1.5 s and the slave followed it: at the
     # last tick both ran, the encoders agree within 0.5 mm, a sixth of the travel (measured:
-    # 3-5 µm). This is the "it works" check of processes on a wall clock; the trajectory match
+    # 4-9 µm). This is the "it works" check of processes on a wall clock; the trajectory match
     # with a derived bound is test_hw_emulated.py's lockstep test)
     k_end = max(set(xs["master"]) & set(xs["slave"]))
     assert k_end > 0.9 * SECONDS / 1e-3
