@@ -108,3 +108,15 @@ def test_cli_device_errors_are_one_line(tmp_path, capsys):
                "--out", str(tmp_path / "o"), "--device", "dynamixel:/nonexistent-port?ids=1"])
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and "device.port: cannot open" in err[-1] and "compiling" not in " ".join(err), err
+
+
+def test_a_missing_backend_package_is_one_line(monkeypatch):
+    import importlib.util
+
+    from bilateral.hardware import registry
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec",
+                        lambda name, *a: None if name == "dynamixel_sdk" else real(name, *a))
+    with pytest.raises(ConfigError, match=r"needs dynamixel-sdk.*bilateral\[hardware\]"):
+        registry.open_backend("dynamixel:/dev/ttyUSB0?ids=1", config(), "slave")
