@@ -19,7 +19,7 @@ from ..network.delay import DelayParams
 from ..plants.operator import OperatorParams, intent_seed
 from . import teleop_engine as eng
 from ._shared import motor_rows
-from .assembly import distinct_intents, shared_columns
+from .assembly import check_structural, distinct_intents, shared_columns
 from .loop import run_loop
 from .network_params import SlaveWallParams
 from .network_simulate import CONTROL_STREAM, MEASUREMENT_STREAM
@@ -92,9 +92,7 @@ def initial_state(P: np.ndarray, scenarios: Sequence) -> np.ndarray:
 
 def assemble_teleop(scenarios: list) -> dict:
     """Parameters, initial state, delivery plans, ring buffer and intents of a batch."""
-    from .simulate import _check_structural
-
-    _check_structural(scenarios)
+    check_structural(scenarios)
     first = scenarios[0]
     period = first.sim.period_s
     n_samples = int(round(first.sim.duration_s / period)) + 1
