@@ -104,6 +104,33 @@ def sense_two_devices(p, s, lanes, with_fobs, rows):
 
 
 @njit(inline="always", cache=True)
+def hand_master_rows_substep(p, s, i, j, dt, rows):
+    """Sub-step ``j`` of the master held by the hand, on column ``i`` (``rows`` as below).
+
+    The master's half of the physics phase: the hand's intent moves on at its
+    velocity within the sample, the hand's force on the master is summed into
+    ``f_op_sum``. The real-time simulated device runs this same sub-step.
+    """
+    motor_m, oper, _motor_s, _wall, x_m, v_m, _x_s, _v_s, i_m, _i_s, x_int, v_int, f_op, _f_env = rows
+    vi = s[v_int, i]
+    xm, vm, fo = hand_master_substep(p, motor_m, oper, i, s[i_m, i], s[x_int, i] + vi * (j * dt),
+                                     vi, s[x_m, i], s[v_m, i], dt)
+    s[f_op, i] += fo
+    s[x_m, i] = xm
+    s[v_m, i] = vm
+
+
+@njit(inline="always", cache=True)
+def wall_slave_rows_substep(p, s, i, dt, rows):
+    """One sub-step of the slave against the wall, on column ``i``: the slave's half of the physics."""
+    _motor_m, _oper, motor_s, wall, _x_m, _v_m, x_s, v_s, _i_m, i_s, _x_int, _v_int, _f_op, f_env = rows
+    xs, vs, fe = wall_slave_substep(p, motor_s, wall, i, s[i_s, i], s[x_s, i], s[v_s, i], dt)
+    s[f_env, i] += fe
+    s[x_s, i] = xs
+    s[v_s, i] = vs
+
+
+@njit(inline="always", cache=True)
 def hand_and_wall_physics(p, s, lanes, n_sub, dt, rows):
     """``n_sub`` sub-steps of the master held by the hand and of the slave against the wall.
 
@@ -113,21 +140,30 @@ def hand_and_wall_physics(p, s, lanes, n_sub, dt, rows):
     v_m, x_s, v_s, i_m, i_s, x_int, v_int, f_op_sum, f_env_sum)``: parameter bands,
     then state rows (true motion, held currents, the intent at the sample's start
     and its velocity, the sums of the true forces over the sub-steps). The intent
-    moves on at its velocity within the sample.
+    moves on at its velocity within the sample. Each half is one side's plant
+    (:func:`hand_master_physics`, :func:`wall_slave_physics`: the real-time
+    simulated devices); both in one lane loop here, as that vectorises best.
     """
-    motor_m, oper, motor_s, wall, x_m, v_m, x_s, v_s, i_m, i_s, x_int, v_int, f_op, f_env = rows
     for j in range(n_sub):
         for i in range(lanes):
-            vi = s[v_int, i]
-            xm, vm, fo = hand_master_substep(p, motor_m, oper, i, s[i_m, i], s[x_int, i] + vi * (j * dt),
-                                             vi, s[x_m, i], s[v_m, i], dt)
-            s[f_op, i] += fo
-            s[x_m, i] = xm
-            s[v_m, i] = vm
-            xs, vs, fe = wall_slave_substep(p, motor_s, wall, i, s[i_s, i], s[x_s, i], s[v_s, i], dt)
-            s[f_env, i] += fe
-            s[x_s, i] = xs
-            s[v_s, i] = vs
+            hand_master_rows_substep(p, s, i, j, dt, rows)
+            wall_slave_rows_substep(p, s, i, dt, rows)
+
+
+@njit(inline="always", cache=True)
+def hand_master_physics(p, s, lanes, n_sub, dt, rows):
+    """The master's plant alone over one sample: the master half of :func:`hand_and_wall_physics`."""
+    for j in range(n_sub):
+        for i in range(lanes):
+            hand_master_rows_substep(p, s, i, j, dt, rows)
+
+
+@njit(inline="always", cache=True)
+def wall_slave_physics(p, s, lanes, n_sub, dt, rows):
+    """The slave's plant alone over one sample: the slave half of :func:`hand_and_wall_physics`."""
+    for _j in range(n_sub):
+        for i in range(lanes):
+            wall_slave_rows_substep(p, s, i, dt, rows)
 
 
 # kinds of health check (per checked row): a true position, a true velocity, an estimate

@@ -102,7 +102,9 @@ SMC_S0 = V_INT + 1
 ADAPT_S0 = SMC_S0 + smc.N_STATE
 FORCE_S0 = ADAPT_S0 + force_delay.N_ADAPT_STATE
 F_D, F_USED, U_SMC = range(FORCE_S0 + force_delay.N_FORCE_STATE, FORCE_S0 + force_delay.N_FORCE_STATE + 3)
-N_S = U_SMC + 1
+# 1 when the measurement held arrived this sample (the stiffness estimate uses each packet once)
+MEAS_NEW = U_SMC + 1
+N_S = MEAS_NEW + 1
 
 # the rows the shared sensing phase works on (_shared.sense_two_devices)
 SENSE_ROWS = (DEV_M_P0, DEV_M_S0, X_M, V_M, DEV_S_P0, DEV_S_S0, X_S, V_S)
@@ -114,6 +116,11 @@ PHYSICS_ROWS = (MOTOR_M_P0, OPER_P0, MOTOR_S_P0, WALL_P0, X_M, V_M, X_S, V_S,
 # rows of the ring buffer shared by both channels
 RING_I_C, RING_X_S, RING_V_S, RING_F_S = 0, 1, 2, 3
 N_RING = 4
+# what each direction carries, per axis: the state rows sent and where the receiver holds them
+MEAS_SEND_ROWS = (DEV_S_S0 + devices.S_X_PREV, DEV_S_S0 + devices.S_V_PREV, DEV_S_S0 + devices.S_F_HAT)
+MEAS_RECV_ROWS = (X_D, V_D, F_D)
+CTRL_SEND_ROWS = (CTRL_S0 + network_position.S_I_C,)
+CTRL_RECV_ROWS = (I_RX,)
 
 SIGNALS = (
     "x_m", "x_s", "v_m", "v_s",
@@ -143,6 +150,74 @@ _HEALTH_ROWS = (X_M, X_S, V_M, V_S, CTRL_S0 + network_position.S_X_HAT,
                 CTRL_S0 + network_position.S_V_HAT, DEV_M_S0 + devices.S_TAU_HAT,
                 DEV_S_S0 + devices.S_TAU_HAT, CTRL_S0 + network_position.S_TAU_NW)
 _HEALTH_KINDS = (POSITION, POSITION, VELOCITY, VELOCITY, POSITION, VELOCITY, FINITE, FINITE, FINITE)
+
+@njit(inline="always", cache=True)
+def master_step(p, s, lanes, gain):
+    """The master's sample after sensing and receiving: 5b stiffness, 6 controller, 9c actuation.
+
+    On the rows of the measurement received this sample (``X_D``, ``V_D``,
+    ``F_D``; ``MEAS_NEW`` = 1 when it is a new packet): the stiffness estimate
+    ``K̂`` from the pair (x_d, f_d) of one slave instant, once per packet
+    (``stiffness_update``); the network DOB and the PD of eq 65 giving the control
+    current ``i_c`` to send (``network_master_step``, row ``CTRL_SEND_ROWS``); the
+    master's own actuation: its reference tracking, or, moved by the hand, no
+    current or the local force loop (eqs 77-79) with the delayed or the estimated
+    force. ``gain`` scales the current applied (1 in simulation; the real-time soft
+    start and waiting ramp it, and the DOB sees the current applied). One lane loop
+    per phase: smaller loop bodies vectorise (the simulator and the real-time master
+    call this same function, on ``lanes`` columns).
+    """
+    for i in range(lanes):
+        stiffness_update(p, ADAPT_P0, s, ADAPT_S0, i, s[X_D, i], s[F_D, i], s[MEAS_NEW, i] > 0.5)
+    for i in range(lanes):
+        network_master_step(p, CTRL_P0, s, CTRL_S0, i, s[DEV_M_S0 + devices.S_X_PREV, i],
+                            s[DEV_M_S0 + devices.S_V_PREV, i], s[X_D, i], s[V_D, i])
+    for i in range(lanes):
+        x_m_enc = s[DEV_M_S0 + devices.S_X_PREV, i]
+        v_m_hat = s[DEV_M_S0 + devices.S_V_PREV, i]
+        hand_mode = p[DRIVE_P0 + master_drive.P_MODE_HAND, i] > 0.5
+        a_m = master_reference_acceleration(p, DRIVE_P0, i, s[X_INT, i], s[V_INT, i],
+                                            x_m_enc, v_m_hat)
+        a_f, f_used = master_force_acceleration(
+            p, FORCE_P0, s, FORCE_S0, i, s[DEV_M_S0 + devices.S_F_HAT, i], s[F_D, i],
+            s[CTRL_S0 + network_position.S_X_HAT, i], s[ADAPT_S0 + force_delay.S_STIFFNESS, i])
+        force_on = p[FORCE_P0 + force_delay.P_MODE, i] > 0.5
+        s[F_USED, i] = f_used
+        a_m = (a_f if force_on else 0.0) if hand_mode else a_m
+        s[DEV_M_S0 + devices.S_I_PREV, i] = device_actuate(p, DEV_M_P0, s, DEV_M_S0, i, a_m) * gain
+        if hand_mode and not force_on:
+            # an unpowered handle: no current, and its DOB sees none
+            s[DEV_M_S0 + devices.S_I_PREV, i] = 0.0
+        s[A_M_REF, i] = a_m
+
+
+@njit(inline="always", cache=True)
+def slave_step(p, s, lanes, gain):
+    """The slave's sample after sensing and receiving ``I_RX``: 9 its law, compensation, actuation.
+
+    ``b (i_rx - K_P x_s - K_D v_s)`` (eq 63) plus the model-following compensation
+    ``u`` (§3.1.4; 0 when disabled) through its DOB, which sees the total current
+    applied (``gain`` as in :func:`master_step`); the virtual slave runs the same
+    law on its own state with the compensation actually applied.
+    """
+    for i in range(lanes):
+        x_s_enc = s[DEV_S_S0 + devices.S_X_PREV, i]
+        v_s_hat = s[DEV_S_S0 + devices.S_V_PREV, i]
+        i_rx = s[I_RX, i]
+        a_s = slave_acceleration(p, CTRL_P0, i, i_rx, x_s_enc, v_s_hat)
+        u_s, _sigma, _dx = model_following_update(p, SMC_P0, s, SMC_S0, i, x_s_enc, v_s_hat)
+        i_s = device_actuate(p, DEV_S_P0, s, DEV_S_S0, i, a_s + p[SMC_P0 + smc.P_B, i] * u_s) * gain
+        s[DEV_S_S0 + devices.S_I_PREV, i] = i_s
+        u_applied = i_s - (p[DEV_S_P0 + devices.P_MN, i] * a_s
+                           + s[DEV_S_S0 + devices.S_TAU_HAT, i]) / p[DEV_S_P0 + devices.P_KN, i]
+        u_applied = u_applied if p[SMC_P0 + smc.P_ENABLED, i] > 0.5 else 0.0
+        # the virtual slave runs the slave's own law on its own state, same input i_rx
+        a_v = slave_acceleration(p, CTRL_P0, i, i_rx, s[SMC_S0 + smc.S_X_V, i],
+                                 s[SMC_S0 + smc.S_V_V, i])
+        model_following_commit(s, SMC_S0, i, a_v, u_applied)
+        s[U_SMC, i] = u_applied
+        s[A_S_REF, i] = a_s
+
 
 @njit(inline="always", cache=True)
 def _run_chunk(P, S, inputs, cfg, status, lo, width, lanes):
@@ -182,9 +257,9 @@ def _run_chunk(P, S, inputs, cfg, status, lo, width, lanes):
         sense_two_devices(p, s, lanes, with_fobs, SENSE_ROWS)
         for i in range(lanes):
             # 3: the slave sends its measurement (x_s_enc and f_s_hat: one slave instant)
-            channel_send(r, RING_X_S, i, k, s[DEV_S_S0 + devices.S_X_PREV, i])
-            channel_send(r, RING_V_S, i, k, s[DEV_S_S0 + devices.S_V_PREV, i])
-            channel_send(r, RING_F_S, i, k, s[DEV_S_S0 + devices.S_F_HAT, i])
+            channel_send(r, RING_X_S, i, k, s[MEAS_SEND_ROWS[0], i])
+            channel_send(r, RING_V_S, i, k, s[MEAS_SEND_ROWS[1], i])
+            channel_send(r, RING_F_S, i, k, s[MEAS_SEND_ROWS[2], i])
         for i in range(lanes):
             # 5: the master receives the newest measurement
             seq = plan_meas[col[i], k]
@@ -192,65 +267,26 @@ def _run_chunk(P, S, inputs, cfg, status, lo, width, lanes):
             _, x_d = channel_receive(r, RING_X_S, i, seq, held, s[X_D, i])
             seq_m, v_d = channel_receive(r, RING_V_S, i, seq, held, s[V_D, i])
             _, f_d = channel_receive(r, RING_F_S, i, seq, held, s[F_D, i])
-            s[F_D, i] = f_d
-            # 5b: stiffness estimate from the pair (x_d, f_d) of one slave instant, once per packet
-            stiffness_update(p, ADAPT_P0, s, ADAPT_S0, i, x_d, f_d, seq_m > held)
+            s[MEAS_NEW, i] = 1.0 if seq_m > held else 0.0
             s[MEAS_SEQ, i] = seq_m
             s[X_D, i] = x_d
             s[V_D, i] = v_d
+            s[F_D, i] = f_d
             s[AGE_MEAS, i] = (k - seq_m) * period_s if seq_m >= 0.0 else np.nan
+        # 5b, 6, 9c: the master's step (stiffness, controller, its actuation)
+        master_step(p, s, lanes, 1.0)
         for i in range(lanes):
-            # 6-7: network DOB and PD; send the control current
-            i_c, _x_hat, _v_hat = network_master_step(
-                p, CTRL_P0, s, CTRL_S0, i, s[DEV_M_S0 + devices.S_X_PREV, i],
-                s[DEV_M_S0 + devices.S_V_PREV, i], s[X_D, i], s[V_D, i])
-            channel_send(r, RING_I_C, i, k, i_c)
-        for i in range(lanes):
-            # 8: slave receives the newest control packet (no current before the first)
+            # 7-8: the control current sent; the slave receives the newest (none before the first)
+            channel_send(r, RING_I_C, i, k, s[CTRL_SEND_ROWS[0], i])
             seq_c, i_rx = channel_receive(r, RING_I_C, i, plan_ctrl[col[i], k], s[CTRL_SEQ, i],
                                           s[I_RX, i])
             s[CTRL_SEQ, i] = seq_c
             s[I_RX, i] = i_rx
             s[AGE_CTRL, i] = (k - seq_c) * period_s if seq_c >= 0.0 else np.nan
-        for i in range(lanes):
-            # 9: slave actuation
-            x_s_enc = s[DEV_S_S0 + devices.S_X_PREV, i]
-            v_s_hat = s[DEV_S_S0 + devices.S_V_PREV, i]
-            i_rx = s[I_RX, i]
-            a_s = slave_acceleration(p, CTRL_P0, i, i_rx, x_s_enc, v_s_hat)
-            # 9b: model-following compensation u (0 when disabled); the DOB sees the total
-            u_s, _sigma, _dx = model_following_update(p, SMC_P0, s, SMC_S0, i, x_s_enc, v_s_hat)
-            i_s = device_actuate(p, DEV_S_P0, s, DEV_S_S0, i, a_s + p[SMC_P0 + smc.P_B, i] * u_s)
-            u_applied = i_s - (p[DEV_S_P0 + devices.P_MN, i] * a_s
-                               + s[DEV_S_S0 + devices.S_TAU_HAT, i]) / p[DEV_S_P0 + devices.P_KN, i]
-            u_applied = u_applied if p[SMC_P0 + smc.P_ENABLED, i] > 0.5 else 0.0
-            # the virtual slave runs the slave's own law on its own state, same input i_rx
-            a_v = slave_acceleration(p, CTRL_P0, i, i_rx, s[SMC_S0 + smc.S_X_V, i],
-                                     s[SMC_S0 + smc.S_V_V, i])
-            model_following_commit(s, SMC_S0, i, a_v, u_applied)
-            s[U_SMC, i] = u_applied
-            s[A_S_REF, i] = a_s
-        for i in range(lanes):
-            # 9c: master actuation: its reference tracking, or the handle's local force loop
-            # (eqs 77-79) when a force is fed back
-            x_m_enc = s[DEV_M_S0 + devices.S_X_PREV, i]
-            v_m_hat = s[DEV_M_S0 + devices.S_V_PREV, i]
-            hand_mode = p[DRIVE_P0 + master_drive.P_MODE_HAND, i] > 0.5
-            a_m = master_reference_acceleration(p, DRIVE_P0, i, s[X_INT, i], s[V_INT, i],
-                                                x_m_enc, v_m_hat)
-            a_f, f_used = master_force_acceleration(
-                p, FORCE_P0, s, FORCE_S0, i, s[DEV_M_S0 + devices.S_F_HAT, i], s[F_D, i],
-                s[CTRL_S0 + network_position.S_X_HAT, i], s[ADAPT_S0 + force_delay.S_STIFFNESS, i])
-            force_on = p[FORCE_P0 + force_delay.P_MODE, i] > 0.5
-            s[F_USED, i] = f_used
-            a_m = (a_f if force_on else 0.0) if hand_mode else a_m
-            device_actuate(p, DEV_M_P0, s, DEV_M_S0, i, a_m)
-            if hand_mode and not force_on:
-                # an unpowered handle: no current, and its DOB sees none
-                s[DEV_M_S0 + devices.S_I_PREV, i] = 0.0
-            s[A_M_REF, i] = a_m
             s[F_OP_SUM, i] = 0.0
             s[F_ENV_SUM, i] = 0.0
+        # 9: the slave's step (its law, the model-following compensation, its actuation)
+        slave_step(p, s, lanes, 1.0)
         # 10: record the signals at t_k
         rec = k % record_every == 0
         k_rec = k // record_every
