@@ -98,7 +98,62 @@ RECORD_ROWS = np.array([
 HEALTH_SIGNALS = ("x_m", "x_s", "v_m", "v_s", "d_m_hat", "d_s_hat", "f_m_hat", "f_s_hat")
 _HEALTH_ROWS = (X_M, X_S, V_M, V_S, DEV_M_S0 + devices.S_TAU_HAT, DEV_S_S0 + devices.S_TAU_HAT,
                 DEV_M_S0 + devices.S_F_HAT, DEV_S_S0 + devices.S_F_HAT)
+# what each side sends its peer per axis (its encoder position, velocity, reaction force):
+# the peer holds them in the same rows of its own arrays
+MASTER_SEND_ROWS = (DEV_M_S0 + devices.S_X_PREV, DEV_M_S0 + devices.S_V_PREV,
+                    DEV_M_S0 + devices.S_F_HAT)
+SLAVE_SEND_ROWS = (DEV_S_S0 + devices.S_X_PREV, DEV_S_S0 + devices.S_V_PREV,
+                   DEV_S_S0 + devices.S_F_HAT)
 _HEALTH_KINDS = (POSITION, POSITION, VELOCITY, VELOCITY, FINITE, FINITE, FINITE, FINITE)
+
+
+@njit(inline="always", cache=True)
+def controller_step(p, s, i):
+    """4: Table 2.1 (eqs 16-22) on column ``i``'s estimates -> rows ``A_M_REF``, ``A_S_REF``.
+
+    Reads the master's and the slave's encoder position, velocity and reaction force
+    (the device rows, :data:`MASTER_SEND_ROWS` / :data:`SLAVE_SEND_ROWS`). In real
+    time each side holds the peer's newest values in the peer's rows and evaluates
+    this same law, applying its own half.
+    """
+    a_m, a_s = bilateral_accelerations(
+        p, CTRL_P0, i, s[DEV_M_S0 + devices.S_X_PREV, i], s[DEV_M_S0 + devices.S_V_PREV, i],
+        s[DEV_M_S0 + devices.S_F_HAT, i], s[DEV_S_S0 + devices.S_X_PREV, i],
+        s[DEV_S_S0 + devices.S_V_PREV, i], s[DEV_S_S0 + devices.S_F_HAT, i])
+    s[A_M_REF, i] = a_m
+    s[A_S_REF, i] = a_s
+
+
+@njit(inline="always", cache=True)
+def master_actuation(p, s, i, gain):
+    """5: the master's DOB compensation and saturation; ``gain`` scales the current applied."""
+    s[DEV_M_S0 + devices.S_I_PREV, i] = device_actuate(p, DEV_M_P0, s, DEV_M_S0, i, s[A_M_REF, i]) * gain
+
+
+@njit(inline="always", cache=True)
+def slave_actuation(p, s, i, gain):
+    """5: the slave's DOB compensation and saturation; ``gain`` as :func:`master_actuation`."""
+    s[DEV_S_S0 + devices.S_I_PREV, i] = device_actuate(p, DEV_S_P0, s, DEV_S_S0, i, s[A_S_REF, i]) * gain
+
+
+@njit(inline="always", cache=True)
+def master_step(p, s, lanes, gain):
+    """The master's sample after sensing (and, in real time, receiving the slave's rows): 4-5.
+
+    ``gain`` scales the current applied: 1 in simulation; the real-time soft start
+    and waiting ramp it (the DOB sees the current applied).
+    """
+    for i in range(lanes):
+        controller_step(p, s, i)
+        master_actuation(p, s, i, gain)
+
+
+@njit(inline="always", cache=True)
+def slave_step(p, s, lanes, gain):
+    """The slave's sample after sensing (and receiving the master's rows): 4-5."""
+    for i in range(lanes):
+        controller_step(p, s, i)
+        slave_actuation(p, s, i, gain)
 
 
 @njit(inline="always", cache=True)
@@ -132,14 +187,9 @@ def _run_chunk(P, S, inputs, cfg, status, lo, width, lanes):
         # 2-3: sensing on both devices; 4-5: the controller on the estimates they stored
         sense_two_devices(p, s, lanes, with_fobs, SENSE_ROWS)
         for i in range(lanes):
-            a_m, a_s = bilateral_accelerations(
-                p, CTRL_P0, i, s[DEV_M_S0 + devices.S_X_PREV, i], s[DEV_M_S0 + devices.S_V_PREV, i],
-                s[DEV_M_S0 + devices.S_F_HAT, i], s[DEV_S_S0 + devices.S_X_PREV, i],
-                s[DEV_S_S0 + devices.S_V_PREV, i], s[DEV_S_S0 + devices.S_F_HAT, i])
-            device_actuate(p, DEV_M_P0, s, DEV_M_S0, i, a_m)
-            device_actuate(p, DEV_S_P0, s, DEV_S_S0, i, a_s)
-            s[A_M_REF, i] = a_m
-            s[A_S_REF, i] = a_s
+            controller_step(p, s, i)
+            master_actuation(p, s, i, 1.0)
+            slave_actuation(p, s, i, 1.0)
             s[F_OP_SUM, i] = 0.0
             s[F_ENV_SUM, i] = 0.0
         # 6: record the signals at t_k
