@@ -8,7 +8,6 @@ import numpy as np
 
 import bilateral as bl
 from bilateral.realtime.config import RealtimeConfig
-from bilateral.realtime.controllers import make_side_controller
 from bilateral.realtime.devices import SimulatedDevice
 from bilateral.realtime.link import Link
 from bilateral.realtime.packets import Codec
@@ -61,27 +60,37 @@ def pair(cfg: RealtimeConfig, schedule_to_slave=None, schedule_to_master=None, k
     clock = FakeClock(start_s)
     wire_m, wire_s = mock_pair()
     rt, period = cfg.realtime, cfg.period_s
-    link_m = Link(wire_m, Codec(key_m, "master"), SESSION, 0.0, start_s, period, rt, schedule_to_master)
-    link_s = Link(wire_s, Codec(key_s, "slave"), SESSION, 0.0, start_s, period, rt, schedule_to_slave)
-    master = Side("master", cfg, SimulatedDevice(cfg, "master"), make_side_controller(cfg, "master"),
-                  link_m, clock, start_s, log_m)
-    slave = Side("slave", cfg, SimulatedDevice(cfg, "slave"), make_side_controller(cfg, "slave"),
-                 link_s, clock, start_s, log_s)
+    axes = cfg.scenario.sim.axes
+    link_m = Link(wire_m, Codec(key_m, "master", axes), SESSION, 0.0, start_s, period, rt,
+                  schedule_to_master)
+    link_s = Link(wire_s, Codec(key_s, "slave", axes), SESSION, 0.0, start_s, period, rt,
+                  schedule_to_slave)
+    master = Side("master", cfg, SimulatedDevice(cfg, "master"), link_m, clock, start_s, log_m)
+    slave = Side("slave", cfg, SimulatedDevice(cfg, "slave"), link_s, clock, start_s, log_s)
     return Pair(cfg, clock, master, slave, wire_m, wire_s, start_s)
 
 
 def record(p: Pair, seconds: float, **kw) -> dict[str, np.ndarray]:
-    """Step ``seconds`` and return per-tick arrays of a few true and link signals."""
+    """Step ``seconds`` and return per-tick arrays of a few true and link signals.
+
+    ``x_m``, ``x_s``, ``i_m``, ``i_s`` are of axis 0; ``*_axes`` hold ``(ticks, n)`` of all.
+    """
     n = int(round(seconds / p.period))
+    axes = p.master.axes
     out = {name: np.full(n, np.nan) for name in
            ("x_m", "x_s", "i_m", "i_s", "mode_m", "mode_s", "seq_s", "seq_m", "t")}
+    out.update({f"{name}_axes": np.full((n, axes), np.nan) for name in ("x_m", "x_s", "i_m", "i_s")})
     for j in range(n):
         p.step(1, **kw)
         out["t"][j] = (p.k - 1) * p.period
-        out["x_m"][j] = p.master.device.truth()[0]
-        out["x_s"][j] = p.slave.device.truth()[0]
-        out["i_m"][j] = p.master.current_a
-        out["i_s"][j] = p.slave.current_a
+        out["x_m_axes"][j] = p.master.device.truth()[0]
+        out["x_s_axes"][j] = p.slave.device.truth()[0]
+        out["i_m_axes"][j] = p.master.current_a
+        out["i_s_axes"][j] = p.slave.current_a
+        out["x_m"][j] = out["x_m_axes"][j, 0]
+        out["x_s"][j] = out["x_s_axes"][j, 0]
+        out["i_m"][j] = out["i_m_axes"][j, 0]
+        out["i_s"][j] = out["i_s_axes"][j, 0]
         out["mode_m"][j] = p.master.mode
         out["mode_s"][j] = p.slave.mode
         out["seq_s"][j] = p.slave.link.newest[0]

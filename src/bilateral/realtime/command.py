@@ -9,10 +9,9 @@ import sys
 from pathlib import Path
 
 from ..errors import ConfigError
+from .worlds import RT_WORLDS  # worlds with a two-process form
 
 RT_SECTIONS = ("realtime", "control_channel", "measurement_channel")
-# worlds with a two-process form (controllers.make_side_controller)
-RT_WORLDS = ("bilateral", "network")
 
 
 def split_changes(scenario_sections, changes: dict) -> tuple[dict, dict]:

@@ -1,14 +1,16 @@
-"""Device interface of the real-time loop, and a simulated backend stepping the plant models.
+"""Device interface of the real-time loop (n axes), and a simulated backend stepping the world's plant.
 
-A device is what the loop talks to on each side: it reads the encoder and the
-current, takes a current command, and can be enabled and disabled. The loop's
-estimators (velocity, DOB, RFOB: :class:`bilateral.devices.Device`) and
-controller sit above it and do not know whether the motor is real.
+A device is what the loop talks to on each side: it reads the encoders and the
+currents of its n axes, takes n current commands, and can be enabled and
+disabled. The loop's estimators (velocity, DOB, RFOB: :mod:`bilateral.devices`)
+and the world's step sit above it and do not know whether the motors are real.
 
-:class:`SimulatedDevice` steps the simulator's plant models (``motor_substep``
-with Karnopp friction, the hand impedance on the master, the wall on the slave)
-through one control period per tick, in real time, with the current held over
-the period exactly as the simulator's sample loop does. A real drive is a
+:class:`SimulatedDevice` steps the world's own plant phase (its side's half of
+:func:`bilateral.sim._shared.hand_and_wall_physics`: ``motor_substep`` with
+Karnopp friction, the hand impedance on the master, the wall on the slave) on
+its own copy of the world's row layout, one column per axis, through one control
+period per tick, with the currents held over the period exactly as the
+simulator's sample loop does: there is no second integrator. A real drive is a
 subclass of :class:`DeviceInterface`; ``docs/realtime.md`` ("Writing a driver")
 and :mod:`bilateral.realtime.driver_template` show what to fill in.
 """
@@ -22,99 +24,71 @@ from pathlib import Path
 import numpy as np
 from numba import njit
 
+from ..devices import P_MAX_CURRENT, P_RESOLUTION
 from ..errors import ConfigError
-from ..plants.environment import wall_force
-from ..plants.motor import motor_substep, quantise
-from ..plants.operator import hand_force, intended_motion, intent_seed
+from ..plants.motor import quantise
+from ..plants.operator import intended_motion, intent_seed
 
 
 class DeviceInterface(ABC):
-    """What the real-time loop needs from one motor and its drive.
+    """What the real-time loop needs from the motors and drives of one side (n axes).
 
     Every method is called from the loop, once per tick, so it must return
-    within a few tens of microseconds and must not allocate or block.
+    within a few tens of microseconds and must not allocate or block. Arrays
+    are of shape ``(axes,)``, axis ``a`` of the scenario's ``sim.axes``.
+
+    Attributes
+    ----------
+    axes : int
+        Number of axes (motors) of the device.
+    max_current_a : ndarray, shape (axes,)
+        Each drive's own current limit, A (commands are clipped to it).
     """
 
-    #: the drive's own current limit, A (commands are clipped to it)
-    max_current_a: float = math.inf
+    axes: int = 1
+    max_current_a: np.ndarray
 
     @abstractmethod
     def enable(self) -> None:
-        """Power the drive (current commands take effect from now on)."""
+        """Power the drives (current commands take effect from now on)."""
 
     @abstractmethod
     def disable(self) -> None:
-        """Cut the drive's current (and its power stage where it has one). Idempotent."""
+        """Cut the drives' currents (and their power stages where they have one). Idempotent."""
 
     @abstractmethod
-    def read(self, tick: int) -> tuple[float, float]:
-        """Encoder position (m) and measured current (A) at the start of tick ``tick``."""
+    def read(self, tick: int) -> tuple[np.ndarray, np.ndarray]:
+        """Encoder positions (m) and measured currents (A) at the start of tick ``tick``.
+
+        Two ``(axes,)`` arrays owned by the device (preallocated, valid until the
+        next call).
+        """
 
     @abstractmethod
-    def write_current(self, current_a: float) -> None:
-        """Command a current, A, held until the next command."""
+    def write_current(self, current_a: np.ndarray) -> None:
+        """Command the currents ``(axes,)``, A, held until the next command."""
 
-    def truth(self) -> tuple[float, float, float, float]:
-        """True position, velocity, external force and operator intent (NaN for a real device)."""
-        return math.nan, math.nan, math.nan, math.nan
+    def truth(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """True positions, velocities, external forces and operator intents, ``(axes,)`` each.
 
-
-# plant parameter and state rows of the simulated device
-(Q_INV_MASS, Q_K, Q_VISCOUS, Q_COULOMB, Q_STATIC, Q_STICK_V, Q_GRAVITY, Q_HAND_MASS, Q_HAND_K,
- Q_HAND_D, Q_WALL_X, Q_WALL_K, Q_WALL_D, Q_KINEMATIC) = range(14)
-N_Q = 14
-Z_X, Z_V, Z_F_EXT, Z_X_INT = range(4)
-
-
-@njit(cache=True)
-def advance_plant(q, z, intent_x, intent_v, k0, k1, n_sub, period, current):
-    """Advance the plant from tick ``k0`` to ``k1`` with ``current`` held (thesis §2.1.1).
-
-    Master (hand) and slave (wall) share this kernel: a zero hand stiffness, or
-    a zero wall stiffness, removes that term. The external force of the last
-    tick (hand force on the master, wall force on the slave; sample means, as in
-    the simulator's ``f_op`` and ``f_env``) is left in ``z[Z_F_EXT]``. With
-    ``q[Q_KINEMATIC] = 1`` the handle is moved exactly along the intent.
-    """
-    last = intent_x.shape[0] - 1
-    dt = period / n_sub
-    for k in range(k0, k1):
-        j = min(k, last)
-        x_int0 = intent_x[j]
-        v_int = intent_v[j]
-        if q[Q_KINEMATIC] > 0.5:
-            jn = min(k + 1, last)
-            z[Z_X] = intent_x[jn]
-            z[Z_V] = intent_v[jn]
-            z[Z_F_EXT] = np.nan
-            continue
-        x = z[Z_X]
-        v = z[Z_V]
-        f_sum = 0.0
-        for i in range(n_sub):
-            x_int = x_int0 + v_int * (i * dt)
-            f_hand = hand_force(q[Q_HAND_K], q[Q_HAND_D], x_int, v_int, x, v)
-            f_wall = wall_force(q[Q_WALL_X], q[Q_WALL_K], q[Q_WALL_D], x, v)
-            x, v, acc = motor_substep(q[Q_INV_MASS], q[Q_K], q[Q_VISCOUS], q[Q_COULOMB],
-                                      q[Q_STATIC], q[Q_STICK_V], q[Q_GRAVITY], current,
-                                      f_hand - f_wall, x, v, dt)
-            # master: the hand's force f_op (spring-damper less the hand's inertia), slave: the
-            # wall's force f_env (towards -x); the other term is zero on each side
-            f_sum += f_hand - q[Q_HAND_MASS] * acc + f_wall
-        z[Z_X] = x
-        z[Z_V] = v
-        z[Z_F_EXT] = f_sum / n_sub
-    jn = min(k1, last)
-    z[Z_X_INT] = intent_x[jn]
+        NaN for a real device (only a simulation knows them).
+        """
+        nan = self.__dict__.get("_nan_truth")
+        if nan is None:
+            nan = self._nan_truth = tuple(np.full((4, self.axes), math.nan))
+        return nan
 
 
-def load_recorded_intent(path: str | Path, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def load_recorded_intent(path: str | Path, t: np.ndarray, axes: int = 1
+                         ) -> tuple[np.ndarray, np.ndarray]:
     """Intended motion from a file, resampled on the tick times ``t``.
 
-    ``.npz``: a trajectory (``t`` and ``x_int``, else ``x_m``; batch element 0)
-    as written by ``bilateral run`` or ``bilateral plot``; ``.csv``: two columns
-    ``t, x`` (a header line is skipped). The velocity is the central difference
-    of the resampled position.
+    ``.npz``: a trajectory (``t`` and ``x_int``, else ``x_m``; batch element 0;
+    signals ``(B, T, n)`` of a run with n axes give axis ``a``'s motion) as written
+    by ``bilateral run`` or ``bilateral plot``; ``.csv``: columns ``t, x`` (one
+    axis) or ``t, x_0, ..., x_{n-1}`` (a header line is skipped). The velocity is
+    the central difference of the resampled position. Returns ``(T,)`` arrays for
+    ``axes = 1``, else ``(axes, T)``.
     """
     path = Path(path)
     key = "realtime.operator_file"
@@ -124,27 +98,61 @@ def load_recorded_intent(path: str | Path, t: np.ndarray) -> tuple[np.ndarray, n
                 name = "x_int" if "x_int" in data.files else "x_m"
                 t_rec = np.asarray(data["t"], dtype=float)
                 x_rec = np.atleast_2d(np.asarray(data[name], dtype=float))[0]
+                x_rec = x_rec.T if x_rec.ndim == 2 else x_rec[None]
         elif path.suffix == ".csv":
             arr = np.genfromtxt(path, delimiter=",", skip_header=0)
-            arr = arr[np.all(np.isfinite(arr[:, :2]), axis=1)]
-            t_rec, x_rec = arr[:, 0], arr[:, 1]
+            arr = np.atleast_2d(arr)
+            arr = arr[np.all(np.isfinite(arr), axis=1)]
+            t_rec, x_rec = arr[:, 0], arr[:, 1:].T
         else:
             raise ConfigError(key, f"{str(path)!r} is neither .npz nor .csv", ".npz or .csv")
     except (OSError, KeyError, IndexError, ValueError) as err:
         raise ConfigError(key, f"cannot read a recorded intent from {str(path)!r}: {err}",
                           "an .npz with t and x_int or x_m, or a .csv with t, x") from None
-    ok = np.isfinite(t_rec) & np.isfinite(x_rec)
-    t_rec, x_rec = t_rec[ok], x_rec[ok]
+    if x_rec.shape[0] < axes or x_rec.shape[1] != t_rec.shape[0]:
+        raise ConfigError(key, f"{str(path)!r} holds {x_rec.shape[0]} axes of intent for "
+                          f"sim.axes = {axes}", f"a recording of {axes} axes")
+    ok = np.isfinite(t_rec) & np.all(np.isfinite(x_rec), axis=0)
+    t_rec, x_rec = t_rec[ok], x_rec[:axes, ok]
     if t_rec.size < 2 or np.any(np.diff(t_rec) <= 0) or np.any(np.abs(x_rec) > 1.0):
         raise ConfigError(key, f"{str(path)!r}: need >= 2 samples, increasing times, |x| <= 1 m",
                           "a recorded intended motion")
-    x = np.interp(t, t_rec, x_rec)
-    v = np.gradient(x, t) if t.size > 1 else np.zeros_like(x)
-    return x, v
+    x = np.stack([np.interp(t, t_rec, row) for row in x_rec])
+    v = np.stack([np.gradient(row, t) if t.size > 1 else np.zeros_like(row) for row in x])
+    return (x[0], v[0]) if axes == 1 else (x, v)
+
+
+def operator_intent(config) -> tuple[np.ndarray, np.ndarray]:
+    """The intended motion of every axis on the run's ticks, ``(axes, ticks)`` each.
+
+    The scenario's (axis ``a`` seeded by :func:`~bilateral.plants.operator.intent_seed`,
+    as in simulation) or the recorded one (``realtime.operator_source = 'file'``).
+    Two ticks past the duration: the loop runs on into the shutdown ramp, where the
+    last value is held. The master's simulated hand follows it and a
+    position-controlled network master tracks it.
+    """
+    sc, rt = config.scenario, config.realtime
+    period = sc.sim.period_s
+    t = np.arange(int(round(sc.sim.duration_s / period)) + 2) * period
+    axes = sc.axis_scenarios()
+    if rt.operator_source == "file":
+        x, v = load_recorded_intent(rt.operator_file, t, len(axes))
+        x, v = np.atleast_2d(x), np.atleast_2d(v)
+    else:
+        motions = [intended_motion(a.operator, t, intent_seed(a.sim)) for a in axes]
+        x, v = np.stack([m[0] for m in motions]), np.stack([m[1] for m in motions])
+    return np.ascontiguousarray(x), np.ascontiguousarray(v)
+
+
+@njit(cache=True)
+def quantise_axes(out, x, resolution):
+    """``out[a] = quantise(x[a], resolution[a])``: the encoder readings of n axes."""
+    for a in range(out.shape[0]):
+        out[a] = quantise(x[a], resolution[a])
 
 
 class SimulatedDevice(DeviceInterface):
-    """The simulator's plant for one side, stepped one control period per tick.
+    """The world's plant for one side, stepped one control period per tick, n axes.
 
     Parameters
     ----------
@@ -152,78 +160,86 @@ class SimulatedDevice(DeviceInterface):
     role : {'master', 'slave'}
         The master carries the operator (hand impedance, or a scripted or
         recorded intent), the slave the wall of the scenario.
+
+    Notes
+    -----
+    Holds its own copy of the world's ``P``/``S`` (the simulator's assembly, one
+    column per axis) and, per tick, sets the intent at the tick's start, zeroes
+    the force sum, holds the commanded currents and calls the side's ``plant``
+    (:class:`bilateral.sim._shared.SideSteps`): the simulator's sub-steps, bit for
+    bit. ``realtime.operator_source = 'script'`` moves the handle exactly along the
+    intent instead (no plant: a kinematic operator, ``f_ext`` NaN).
     """
 
     def __init__(self, config, role: str) -> None:
+        from .worlds import world_arrays, world_sides
+
         sc = config.scenario
-        rt = config.realtime
-        motor = sc.master if role == "master" else sc.slave
-        # network world, master position-controlled along a reference: no hand attached
-        hand_attached = role == "master" and not (
-            "master_drive" in sc.sections and sc.master_drive.mode == "reference")
-        self.period_s = sc.sim.period_s
+        side = world_sides(sc.world)[role]
+        self.p, self.s = world_arrays(sc)
+        n = self.axes = self.s.shape[1]
+        self.plant = side.plant
+        self.rows = side.physics_rows
+        self.x_row, self.v_row, self.i_row, self.f_row = side.true_rows
+        self.x_int_row, self.v_int_row = side.physics_rows[10], side.physics_rows[11]
         self.n_sub = int(sc.sim.substeps)
-        self.resolution_m = sc.encoder.resolution_m
-        self.max_current_a = motor.max_force_n / sc.estimators.nominal_force_constant_n_per_a
-        q = np.zeros(N_Q)
-        hand_mass = sc.operator.hand_mass_kg if hand_attached else 0.0
-        q[Q_INV_MASS] = 1.0 / (motor.mass_kg + hand_mass)
-        q[Q_K], q[Q_VISCOUS], q[Q_COULOMB] = (motor.force_constant_n_per_a, motor.viscous_n_s_per_m,
-                                              motor.coulomb_n)
-        q[Q_STATIC], q[Q_STICK_V], q[Q_GRAVITY] = motor.static_n, motor.stick_velocity_m_s, motor.gravity_n
-        n_ticks = int(round(sc.sim.duration_s / self.period_s)) + 2
-        t = np.arange(n_ticks) * self.period_s
+        self.dt = sc.sim.period_s / self.n_sub
+        self.resolution_m = np.ascontiguousarray(self.p[side.dev_p0 + P_RESOLUTION])
+        self.max_current_a = np.array(self.p[side.dev_p0 + P_MAX_CURRENT])
         if role == "master":
-            op = sc.operator
-            if hand_attached:
-                q[Q_HAND_MASS], q[Q_HAND_K], q[Q_HAND_D] = (
-                    op.hand_mass_kg, op.hand_stiffness_n_per_m, op.hand_damping_n_s_per_m)
-            if rt.operator_source == "file":
-                x_int, v_int = load_recorded_intent(rt.operator_file, t)
-            else:
-                x_int, v_int = intended_motion(op, t, intent_seed(sc.sim))
-            q[Q_KINEMATIC] = 1.0 if rt.operator_source == "script" else 0.0
+            self.intent_x, self.intent_v = operator_intent(config)
         else:
-            env = sc.environment
-            x_int, v_int = np.zeros(n_ticks), np.zeros(n_ticks)
-            q[Q_WALL_X] = env.position_m
-            q[Q_WALL_K] = env.stiffness_n_per_m if env.enabled else 0.0
-            q[Q_WALL_D] = env.damping_n_s_per_m if env.enabled else 0.0
-        self.q = q
-        self.intent_x = np.ascontiguousarray(x_int)
-        self.intent_v = np.ascontiguousarray(v_int)
-        self.z = np.zeros(4)
-        self.z[Z_X] = x_int[0] if q[Q_KINEMATIC] > 0.5 else motor.initial_position_m
-        self.z[Z_F_EXT] = math.nan
-        self.z[Z_X_INT] = x_int[0]
+            ticks = int(round(sc.sim.duration_s / sc.sim.period_s)) + 2
+            self.intent_x, self.intent_v = np.zeros((n, ticks)), np.zeros((n, ticks))
+        self.kinematic = role == "master" and config.realtime.operator_source == "script"
+        if self.kinematic:
+            self.s[self.x_row] = self.intent_x[:, 0]
+            self.s[self.v_row] = self.intent_v[:, 0]
+        self.f_ext = np.full(n, math.nan)
+        self.x_int = np.array(self.intent_x[:, 0])
+        self.position = np.zeros(n)
+        self.current_a = np.zeros(n)
         self.tick = 0
-        self.current_a = 0.0
         self.enabled = False
+        self._truth = (self.s[self.x_row], self.s[self.v_row], self.f_ext, self.x_int)
 
     def enable(self) -> None:
         self.enabled = True
 
     def disable(self) -> None:
         self.enabled = False
-        self.current_a = 0.0
+        self.current_a[:] = 0.0
 
-    def read(self, tick: int) -> tuple[float, float]:
-        if tick > self.tick:
-            advance_plant(self.q, self.z, self.intent_x, self.intent_v, self.tick, tick, self.n_sub,
-                          self.period_s, self.current_a)
-            self.tick = tick
-        return quantise(self.z[Z_X], self.resolution_m), self.current_a
+    def read(self, tick: int) -> tuple[np.ndarray, np.ndarray]:
+        s = self.s
+        last = self.intent_x.shape[1] - 1
+        while self.tick < tick:
+            k = self.tick
+            if self.kinematic:
+                s[self.x_row] = self.intent_x[:, min(k + 1, last)]
+                s[self.v_row] = self.intent_v[:, min(k + 1, last)]
+            else:
+                # the world's physics phase of this side: intent at the sample's start, the
+                # currents held, the external force summed over the sub-steps
+                s[self.x_int_row] = self.intent_x[:, min(k, last)]
+                s[self.v_int_row] = self.intent_v[:, min(k, last)]
+                s[self.f_row] = 0.0
+                s[self.i_row] = self.current_a
+                self.plant(self.p, s, self.axes, self.n_sub, self.dt, self.rows)
+                np.divide(s[self.f_row], self.n_sub, out=self.f_ext)
+            self.tick = k + 1
+        self.x_int[:] = self.intent_x[:, min(self.tick, last)]
+        quantise_axes(self.position, s[self.x_row], self.resolution_m)
+        return self.position, self.current_a
 
-    def write_current(self, current_a: float) -> None:
+    def write_current(self, current_a: np.ndarray) -> None:
         if not self.enabled:
-            self.current_a = 0.0
+            self.current_a[:] = 0.0
             return
-        limit = self.max_current_a
-        self.current_a = limit if current_a > limit else (-limit if current_a < -limit else current_a)
+        np.clip(current_a, -self.max_current_a, self.max_current_a, out=self.current_a)
 
-    def truth(self) -> tuple[float, float, float, float]:
-        z = self.z
-        return z[Z_X], z[Z_V], z[Z_F_EXT], z[Z_X_INT]
+    def truth(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        return self._truth
 
 
 def make_device(spec: str, config, role: str) -> DeviceInterface:

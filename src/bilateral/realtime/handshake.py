@@ -19,6 +19,8 @@ can be made to start by packets recorded in an earlier run:
 * a replayed START carries another slave nonce and is refused (counted);
 * a START whose start time is not within ``now .. now + start_delay_s +
   clock_tolerance_s`` is refused (counted);
+* a HELLO from a master with another axis count (byte 7 of every packet) is
+  refused like one for another configuration, naming ``sim.axes`` on both sides;
 * a waiting slave ignores, and counts, a HELLO that is stale (it echoes a send
   time from before this slave started: recorded from an earlier run), replayed
   (a sequence number of its session already seen) or for another configuration
@@ -104,6 +106,11 @@ def _mismatch(own_hash: bytes, own_period: float, peer_hash: bytes, peer_period:
                        "the same scenario, --set changes and real-time file on both sides")
 
 
+def _axes_mismatch(own_axes: int, peer_axes: int) -> ConfigError:
+    return ConfigError("sim.axes", f"the peer's devices have {peer_axes} axes, this side's "
+                       f"{own_axes}", "the same sim.axes on both sides")
+
+
 def _sender(transport):
     return getattr(transport, "last_sender", None)
 
@@ -153,6 +160,8 @@ def master_handshake(transport, codec: packets.Codec, clock, config_hash: bytes,
             if sess != nonce_m:
                 continue
             if kind == packets.REFUSE:
+                if packets.axes(rx) != codec.axes:
+                    raise _axes_mismatch(codec.axes, packets.axes(rx))
                 peer_hash, peer_period, _ = packets.hello_payload(rx)
                 raise _mismatch(config_hash, period_s, peer_hash, peer_period)
             if kind == packets.HELLO_ACK:
@@ -258,9 +267,12 @@ def slave_handshake(transport, codec: packets.Codec, clock, config_hash: bytes, 
             last_seq[sess] = pseq
             peer_hash, peer_period, _ = packets.hello_payload(rx)
             seq += 1
-            if peer_hash != config_hash or peer_period != period_s:
+            other_axes = packets.axes(rx) != codec.axes
+            if other_axes or peer_hash != config_hash or peer_period != period_s:
+                # another axis count is named first: it also changes the configuration's hash
                 counts["hello_other_config"] += 1
-                mismatch = _mismatch(config_hash, period_s, peer_hash, peer_period)
+                mismatch = (_axes_mismatch(codec.axes, packets.axes(rx)) if other_axes
+                            else _mismatch(config_hash, period_s, peer_hash, peer_period))
                 codec.encode_hello(tx, packets.REFUSE, sess, seq, clock.now(), t_send, config_hash,
                                    period_s)
                 _reply(transport, tx)

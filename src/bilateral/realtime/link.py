@@ -78,12 +78,13 @@ COUNTERS = (
     "rx_reflected",       # authentic, but carrying this side's own role: reflected back
     "rx_bad_role",        # authentic, with a role that is neither side's
     "rx_missing",         # sequence numbers below the newest never received (so far)
+    "rx_bad_axes",        # authentic DATA of a peer with another axis count
 )
 C = {name: j for j, name in enumerate(COUNTERS)}
 _CHECK_COUNTER = {packets.TRUNCATED: C["rx_truncated"], packets.GARBAGE: C["rx_garbage"],
                   packets.BAD_VERSION: C["rx_bad_version"], packets.BAD_MAC: C["rx_bad_mac"],
                   packets.BAD_KIND: C["rx_bad_kind"], packets.REFLECTED: C["rx_reflected"],
-                  packets.BAD_ROLE: C["rx_bad_role"]}
+                  packets.BAD_ROLE: C["rx_bad_role"], packets.BAD_AXES: C["rx_bad_axes"]}
 _MAX_SEQ = 2**62
 
 
@@ -110,8 +111,9 @@ class Link:
 
     Attributes
     ----------
-    current : ndarray, shape (6,)
-        Values of the newest DATA packet.
+    current : ndarray, shape (6 n,)
+        Values of the newest DATA packet (``codec.n_values``: 6 per axis, axis ``a``
+        at ``6a .. 6a + 5``).
     newest : ndarray, shape (5,)
         Its sequence number, send time (peer clock), flags, local release time and the
         echo of this side's own send time.
@@ -139,7 +141,7 @@ class Link:
         self._t_send = np.zeros(cap)
         self._t_echo = np.zeros(cap)
         self._flags = np.zeros(cap, dtype=np.int64)
-        self._values = np.zeros((cap, packets.N_VALUES))
+        self._values = np.zeros((cap, codec.n_values))
         self._count = np.zeros(1, dtype=np.int64)
         self._seen = np.full(self.window, -1, dtype=np.int64)
         self.clock = ClockTracker(peer_offset_s, start_local_s, 0.5 * float(rtt_s))
@@ -152,10 +154,11 @@ class Link:
         self._arr_t_send = 0.0
         self._arr_time = 0.0
         self.newest = np.array([-1.0, math.nan, 0.0, -math.inf, 0.0])
-        self.current = np.zeros(packets.N_VALUES)
+        self.current = np.zeros(codec.n_values)
         self.counters = np.zeros(len(COUNTERS), dtype=np.int64)
         self._rx = bytearray(2048)
-        self._tx = bytearray(packets.PACKET_SIZE)
+        self._tx = bytearray(max(codec.data_size, packets.PACKET_SIZE))
+        self._tx_view = memoryview(self._tx)
         self._ctrl_seq = 0
         self._peer_ctrl_seq = -1
         self.estop = False
@@ -219,7 +222,7 @@ class Link:
             if (session, nonce) == self.start_ids:
                 self.codec.encode_start(self._tx, packets.START_ACK, session, seq, now, t_send,
                                         start, offset, nonce, rtt)
-                self._send()
+                self._send(packets.PACKET_SIZE)
                 counters[C["rx_control"]] += 1
             else:
                 counters[C["rx_wrong_session"]] += 1
@@ -311,7 +314,7 @@ class Link:
 
     # -- send ------------------------------------------------------------------------------
     def send_data(self, seq: int, flags: int, t_send: float, values) -> None:
-        """Send one DATA packet carrying ``values`` (6 floats).
+        """Send one DATA packet carrying ``values`` (``codec.n_values`` floats: 6 per axis).
 
         It echoes the send time of the newest peer packet that arrived, and how
         long ago it arrived: the peer's clock sample.
@@ -320,20 +323,18 @@ class Link:
             echo, hold = self._arr_t_send, t_send - self._arr_time
         else:
             echo, hold = 0.0, 0.0
-        self.codec.encode_values(self._tx, packets.DATA, flags, self.session, seq, t_send, echo,
-                                 values, hold)
-        self._send()
+        self._send(self.codec.encode_values(self._tx, packets.DATA, flags, self.session, seq, t_send,
+                                            echo, values, hold))
 
     def send_control(self, kind: int, flags: int, t_send: float) -> None:
         """Send an ESTOP or BYE with the next control sequence number."""
         self._ctrl_seq += 1
-        self.codec.encode_values(self._tx, kind, flags, self.session, self._ctrl_seq, t_send, 0.0,
-                                 _ZEROS)
-        self._send()
+        self._send(self.codec.encode_values(self._tx, kind, flags, self.session, self._ctrl_seq,
+                                            t_send, 0.0, _ZEROS))
 
-    def _send(self) -> None:
+    def _send(self, n: int) -> None:
         try:
-            self.transport.send(self._tx)
+            self.transport.send(self._tx_view[:n])
             self.counters[C["tx_packets"]] += 1
         except OSError:
             # the peer's port closed (ICMP unreachable) or the buffer is full: the watchdogs cope

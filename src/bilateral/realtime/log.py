@@ -4,9 +4,11 @@ File layout::
 
     b"BLRTLOG1"  uint32 n  n bytes of UTF-8 JSON header  records...
 
-The header holds the role, the fields, the period, the resolved configuration
-and its hash. Each record is one tick: ``len(FIELDS)`` little-endian float64
-(integers are exact below 2**53). The loop fills preallocated blocks of
+The header holds the role, the fields, the axis count, the period, the resolved
+configuration and its hash. Each record is one tick: ``len(fields)`` little-endian
+float64 (integers are exact below 2**53): the tick's common fields, then each
+per-axis field (:data:`AXIS_FIELDS` and the world signals the side logs) for
+every axis, named ``name`` with one axis and ``name[a]`` with n axes. The loop fills preallocated blocks of
 ``log_flush_s`` worth of records; a writer thread appends each full block,
 flushes and (optionally) fsyncs it, so the loop never waits on the disk and a
 killed process loses at most the block being filled (about 0.1 s) — the reader
@@ -29,18 +31,37 @@ from .link import COUNTERS
 
 MAGIC = b"BLRTLOG1"
 
-FIELDS = (
+COMMON_FIELDS = (
     "k", "t", "lateness_s", "compute_s", "work_s", "mode", "causes", "overruns", "log_dropped",
-    "x_true", "v_true", "f_ext", "x_int",
-    "x_enc", "v_hat", "d_hat", "f_hat", "a_ref", "i_cmd", "ramp",
-    "remote_seq", "remote_age_s", "rtt_s", "r0", "r1", "r2", "r3", "r4", "r5",
-    "aux0", "aux1", "aux2", "aux3", "aux4", "aux5",
+    "ramp", "remote_seq", "remote_age_s", "rtt_s",
     "gap_s", "outages",  # time since the last new peer data; outages recorded so far
     *COUNTERS,
 )
-F = {name: j for j, name in enumerate(FIELDS)}
-N_FIELDS = len(FIELDS)
+# per axis: the device's truth (NaN on hardware), its estimates, the reference and the current
+AXIS_FIELDS = ("x_true", "v_true", "f_ext", "x_int", "x_enc", "v_hat", "d_hat", "f_hat", "a_ref",
+               "i_cmd")
+F = {name: j for j, name in enumerate(COMMON_FIELDS)}
 COUNTER0 = F[COUNTERS[0]]
+N_COMMON = len(COMMON_FIELDS)
+
+
+def axis_field(name: str, a: int, axes: int) -> str:
+    """The log field of per-axis value ``name`` of axis ``a``."""
+    return name if axes == 1 else f"{name}[{a}]"
+
+
+def log_fields(axes: int = 1, signals=()) -> tuple[str, ...]:
+    """Every field of a side's records: the common ones, then per-axis value by value.
+
+    The ``axes`` fields of one value are adjacent (value-major), so a record takes a
+    world row of n axes as one slice.
+    """
+    return COMMON_FIELDS + tuple(axis_field(name, a, axes) for name in AXIS_FIELDS + tuple(signals)
+                                 for a in range(axes))
+
+
+FIELDS = log_fields()
+N_FIELDS = len(FIELDS)
 RECORD_BYTES = 8 * N_FIELDS
 
 
@@ -58,18 +79,22 @@ class LogWriter:
         Blocks in the ring: how far the disk may lag behind, in blocks.
     fsync : bool
         fsync every block.
+    fields : tuple of str
+        The record's fields (:func:`log_fields`; default one axis, no world signals).
     """
 
     def __init__(self, path: str | Path, header: dict, block_records: int, n_blocks: int = 16,
-                 fsync: bool = True) -> None:
+                 fsync: bool = True, fields: tuple[str, ...] = FIELDS) -> None:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = open(self.path, "wb")
-        head = json.dumps({**header, "fields": list(FIELDS), "record_bytes": RECORD_BYTES}).encode()
+        self.fields = tuple(fields)
+        head = json.dumps({**header, "fields": list(self.fields),
+                           "record_bytes": 8 * len(self.fields)}).encode()
         self._file.write(MAGIC + struct.pack("<I", len(head)) + head)
         self._file.flush()
         os.fsync(self._file.fileno())
-        self._blocks = np.full((n_blocks, block_records, N_FIELDS), np.nan)
+        self._blocks = np.full((n_blocks, block_records, len(self.fields)), np.nan)
         self._busy = [False] * n_blocks
         self._block = 0
         self._fill = 0

@@ -23,7 +23,6 @@ import numpy as np
 
 from . import packets
 from .config import RealtimeConfig
-from .controllers import make_side_controller
 from .devices import make_device
 from .handshake import master_handshake, slave_handshake
 from .link import COUNTERS, Link
@@ -64,13 +63,32 @@ def incoming_schedule(config: RealtimeConfig, role: str):
     return packet_schedule(channel, n, period, (sc.sim.seed, stream))
 
 
-def log_header(role: str, config: RealtimeConfig, controller, session: int, scheduling: str) -> dict:
-    """What a side's log header records (see :mod:`bilateral.realtime.log`)."""
+def log_header(role: str, config: RealtimeConfig, session: int, scheduling: str) -> dict:
+    """What a side's log header records (see :mod:`bilateral.realtime.log`).
+
+    Besides the run's identity: the axis count, the world signals this side's
+    records hold per axis, and the world signal its data age is.
+    """
+    from .worlds import world_sides
+
+    sc = config.scenario
+    steps = world_sides(sc.world)[role]
     return {"role": role, "period_s": config.period_s, "config": config.to_toml(),
-            "scenario": config.scenario.to_toml(comments=False),
+            "scenario": sc.to_toml(comments=False),
             "config_hash": config.digest().hex(), "session": session, "scheduling": scheduling,
-            "aux_names": list(controller.AUX_NAMES), "remote_names": list(controller.REMOTE_NAMES),
-            "age_name": controller.AGE_NAME}
+            "axes": sc.sim.axes, "signals": list(steps.signals), "age_name": steps.age_signal}
+
+
+def open_log(path: Path, role: str, config: RealtimeConfig, session: int, scheduling: str,
+             block_records: int, n_blocks: int = 16, fsync: bool = True) -> LogWriter:
+    """A :class:`LogWriter` with the header and the fields of this side's records."""
+    from .log import log_fields
+    from .worlds import world_sides
+
+    steps = world_sides(config.scenario.world)[role]
+    return LogWriter(path, log_header(role, config, session, scheduling), block_records,
+                     n_blocks=n_blocks, fsync=fsync,
+                     fields=log_fields(config.scenario.sim.axes, steps.signals))
 
 
 def warm_up(config: RealtimeConfig, role: str, ticks: int = 50) -> None:
@@ -79,15 +97,16 @@ def warm_up(config: RealtimeConfig, role: str, ticks: int = 50) -> None:
 
     clock = FakeClock()
     end = MockTransport()
-    codec = packets.Codec(b"w" * 32, role)
-    peer = packets.Codec(b"w" * 32, "slave" if role == "master" else "master")
+    axes = config.scenario.sim.axes
+    codec = packets.Codec(b"w" * 32, role, axes)
+    peer = packets.Codec(b"w" * 32, "slave" if role == "master" else "master", axes)
     link = Link(end, codec, 1, 0.0, 0.0, config.period_s, config.realtime,
                 incoming_schedule(config, role))
     device = make_device("sim", config, role)
-    side = Side(role, config, device, make_side_controller(config, role), link, clock, 0.0)
-    buf = bytearray(packets.PACKET_SIZE)
+    side = Side(role, config, device, link, clock, 0.0)
+    buf = bytearray(peer.data_size)
     for k in range(ticks):
-        peer.encode_values(buf, packets.DATA, 0, 1, k, clock.now(), 0.0, (0.0,) * packets.N_VALUES)
+        peer.encode_values(buf, packets.DATA, 0, 1, k, clock.now(), 0.0, (0.0,) * peer.n_values)
         end.inject(buf)
         side.tick(k, clock.now())
         clock.advance(config.period_s)
@@ -178,7 +197,7 @@ def run_side(role: str, config: RealtimeConfig, key: bytes, listen: tuple[str, i
 
     rt = config.realtime
     period = config.period_s
-    codec = packets.Codec(key, role)
+    codec = packets.Codec(key, role, config.scenario.sim.axes)
     digest = config.digest()
     # what an operator can get wrong is refused before the compile and the handshake
     if out_dir is not None:
@@ -192,7 +211,6 @@ def run_side(role: str, config: RealtimeConfig, key: bytes, listen: tuple[str, i
     except BaseException:
         transport.close()
         raise
-    controller = make_side_controller(config, role)
     schedule = incoming_schedule(config, role)
     clock = MonotonicClock()
     status = enter_realtime(rt.scheduling, rt.fifo_priority)
@@ -230,13 +248,13 @@ def run_side(role: str, config: RealtimeConfig, key: bytes, listen: tuple[str, i
         if out_dir is not None:
             log_path = out_dir / f"{role}.log"
             block = max(1, int(round(rt.log_flush_s / period)))
-            log = LogWriter(log_path, log_header(role, config, controller, session.session,
-                                                 status.message), block, fsync=rt.log_fsync)
+            log = open_log(log_path, role, config, session.session, status.message, block,
+                           fsync=rt.log_fsync)
         link = Link(transport, codec, session.session, session.peer_offset_s, session.start_local_s,
                     period, rt, schedule, session.rtt_s)
         if role == "slave":
             link.start_ids = session.ids
-        side = Side(role, config, device, controller, link, clock, session.start_local_s, log)
+        side = Side(role, config, device, link, clock, session.start_local_s, log)
         n_max = int(math.ceil((config.scenario.sim.duration_s + rt.safe_ramp_s
                                + rt.startup_timeout_s + 1.0) / period))
         lateness = np.full(n_max, np.nan)
@@ -248,7 +266,7 @@ def run_side(role: str, config: RealtimeConfig, key: bytes, listen: tuple[str, i
         side.say_goodbye(clock.now())
         summary = _summary(side, status, lateness, compute, work, n_ticks, session, log_path)
     except BaseException:
-        device.write_current(0.0)
+        device.write_current(np.zeros(device.axes))
         device.disable()
         raise
     finally:

@@ -7,15 +7,18 @@ For tick ``k`` (deadline ``start + k T``), :meth:`Side.tick` does, in this order
                   peer data older than the channel allows), reflected packets, e-stop,
                   peer's safe flag, peer's goodbye, end of run, faults -> causes; any
                   cause latches the safe state; gaps in the new data are recorded as outages
-    3. device     read encoder and current; the estimators (velocity, DOB, RFOB: the
-                  simulator's kernels, bilateral.devices.Device)
-    4. control    RUN: controller(tick, own state, peer's newest data), soft-start ramp
-                  (WAIT: the controller runs but no current is applied);
-                  SAFE_RAMP: slave holds position with damping, master stops driving
-                  force back; the current ramps to zero, then the device is disabled
-    5. actuate    DOB compensation and saturation (device_actuate), the applied
-                  current is what the DOB sees next tick; write it to the device
-    6. send       this side's payload, flags = its safe-state causes
+    3. device     read the encoders and currents of the n axes; the operator's intent
+                  at t_k into the world's intent rows (a master tracking it); the peer's
+                  newest payload into the world's receive rows; the estimators on this
+                  side's device band (velocity, DOB, RFOB: bilateral.devices.device_sense)
+    4. control    RUN: the world's own step of this side (SideSteps.step: the function
+                  the simulator's chunk loop calls, here on one column per axis) with
+                  the soft-start ramp as its current gain (WAIT: the step runs, no
+                  current is applied); SAFE_RAMP: slave holds position with damping,
+                  master stops driving force back; the current ramps to zero, then the
+                  device is disabled
+    5. actuate    the applied current is what the DOB sees next tick; write it
+    6. send       the world's send rows of every axis, flags = its safe-state causes
     7. record     one fixed-size log record
 
 Modes: WAIT (no peer data yet: zero current), RUN, SAFE_RAMP, SAFE (disabled;
@@ -27,11 +30,15 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 from .. import devices as dev
+from ..errors import ConfigError
 from . import packets
+from .devices import operator_intent
 from .link import R_FLAGS, R_SEQ
-from .log import COUNTER0, F
+from .log import COUNTER0, N_COMMON, F, log_fields
+from .worlds import signal_rows, world_arrays, world_sides
 
 WAIT, RUN, SAFE_RAMP, SAFE = range(4)
 MODE_NAMES = ("wait", "run", "safe_ramp", "safe")
@@ -61,6 +68,48 @@ NORMAL_END = CAUSE_SHUTDOWN | CAUSE_PEER_SHUTDOWN
 
 def cause_names(mask: int) -> list[str]:
     return [name for bit, name in CAUSE_NAMES.items() if mask & bit]
+
+
+@njit(cache=True)
+def sense_axes(p, dev_p0, s, dev_s0, x_enc, v_true):
+    """The device's estimators on every axis' column; whether every estimate is finite."""
+    ok = True
+    for a in range(x_enc.shape[0]):
+        x, v, d_hat, f_hat = dev.device_sense(p, dev_p0, s, dev_s0, a, x_enc[a], v_true[a])
+        ok &= math.isfinite(x) & math.isfinite(v) & math.isfinite(d_hat) & math.isfinite(f_hat)
+    return ok
+
+
+@njit(cache=True)
+def actuate_axes(p, dev_p0, s, dev_s0, a_ref, gain, out):
+    """``out[a]``: the DOB-compensated, saturated current for ``a_ref[a]``, times ``gain``."""
+    for a in range(out.shape[0]):
+        out[a] = dev.device_actuate(p, dev_p0, s, dev_s0, a, a_ref[a]) * gain
+
+
+@njit(cache=True)
+def rows_from_values(s, rows, values, per_axis):
+    """``s[rows[j], a] = values[a per_axis + j]``: a payload into the world's receive rows."""
+    for j in range(rows.shape[0]):
+        for a in range(s.shape[1]):
+            s[rows[j], a] = values[a * per_axis + j]
+
+
+@njit(cache=True)
+def values_from_rows(values, s, rows, per_axis):
+    """``values[a per_axis + j] = s[rows[j], a]``: the world's send rows as a payload."""
+    for j in range(rows.shape[0]):
+        for a in range(s.shape[1]):
+            values[a * per_axis + j] = s[rows[j], a]
+
+
+@njit(cache=True)
+def copy_rows(out, s, rows):
+    """``out[j n + a] = s[rows[j], a]``: world rows into a log record, value-major."""
+    n = s.shape[1]
+    for j in range(rows.shape[0]):
+        for a in range(n):
+            out[j * n + a] = s[rows[j], a]
 
 
 class Watchdog:
@@ -99,15 +148,22 @@ class Side:
     role : {'master', 'slave'}
     config : RealtimeConfig
     device : DeviceInterface
-    controller : side controller (see :mod:`bilateral.realtime.controllers`)
+        With the scenario's ``sim.axes`` axes.
     link : Link
     clock : object with ``now() -> float``
     start_s : float
         Local clock time of tick 0.
     log : LogWriter, optional
+        With the fields of :meth:`log_fields`.
+
+    Notes
+    -----
+    The side holds its world's ``P``/``S`` (the simulator's assembly, one column per
+    axis: :func:`~bilateral.realtime.worlds.world_arrays`) and runs the world's
+    steps for its role (:class:`~bilateral.sim._shared.SideSteps`) on them.
     """
 
-    def __init__(self, role: str, config, device, controller, link, clock, start_s: float,
+    def __init__(self, role: str, config, device, link, clock, start_s: float,
                  log=None) -> None:
         sc = config.scenario
         rt = config.realtime
@@ -117,16 +173,37 @@ class Side:
         self.period_s = sc.sim.period_s
         self.duration_s = sc.sim.duration_s
         self.device = device
-        self.controller = controller
         self.link = link
         self.clock = clock
         self.start_s = float(start_s)
         self.log = log
-        motor = sc.master if self.is_master else sc.slave
+        self.steps = steps = world_sides(sc.world)[role]
+        self.p, self.s = world_arrays(sc)
+        n = self.axes = self.s.shape[1]
+        if int(getattr(device, "axes", 1)) != n:
+            raise ConfigError("--device", f"the device has {device.axes} axes, the scenario "
+                              f"sim.axes = {n}", f"a device with {n} axes")
+        if link.codec.axes != n:
+            raise ConfigError("sim.axes", f"the link carries {link.codec.axes} axes, the scenario "
+                              f"{n}", "the same axis count")
         x0, _ = device.read(0)
-        self.estimator = dev.Device(sc.estimators, motor.max_force_n, sc.encoder.resolution_m,
-                                    self.period_s, initial_position_m=x0)
-        self._S = self.estimator.state
+        # the estimators at rest at the device's reading (a real device starts where it is)
+        d_s = slice(steps.dev_s0, steps.dev_s0 + dev.N_STATE)
+        self.s[d_s] = dev.initial_device_state(self.p[steps.dev_p0:steps.dev_p0 + dev.N_PARAMS],
+                                               np.array(x0, dtype=float))
+        self.intent_x = self.intent_v = None
+        if steps.intent_rows:
+            self.intent_x, self.intent_v = operator_intent(config)
+        self._send_rows = np.array(steps.send_rows, dtype=np.int64)
+        self._recv_rows = np.array(steps.recv_rows, dtype=np.int64)
+        self._i_row = steps.dev_s0 + dev.S_I_PREV
+        self._x_row = steps.dev_s0 + dev.S_X_PREV
+        self._v_row = steps.dev_s0 + dev.S_V_PREV
+        # what each record holds per axis beyond the device's truth and the current
+        self._log_rows = np.array((self._x_row, self._v_row, steps.dev_s0 + dev.S_TAU_HAT,
+                                   steps.dev_s0 + dev.S_F_HAT, steps.a_ref_row,
+                                   *signal_rows(sc.world, steps.signals)), dtype=np.int64)
+        self._log_values = np.zeros(self._log_rows.shape[0] * n)
         incoming = config.measurement_channel if self.is_master else config.control_channel
         self.watchdog = Watchdog(rt.watchdog_timeout_s, rt.startup_timeout_s + incoming.max_delay_s,
                                  self.start_s)
@@ -144,18 +221,24 @@ class Side:
         self.entry_causes = 0
         self.t_first_data = math.nan
         self.t_safe = math.nan
-        self.x_hold = x0
-        self.i_at_safe = 0.0
-        self.current_a = 0.0
+        self.x_hold = np.array(self.s[self._x_row])
+        self.i_at_safe = np.zeros(n)
+        self.current_a = np.zeros(n)
+        self._zeros = np.zeros(n)
+        self._hold_a = np.zeros(n)
         self.estop_requested = False
         self.shutdown_requested = False
         self._estop_sends = 0
         self.overruns = 0
         self.last_compute_s = math.nan
-        self.tx_values = np.zeros(packets.N_VALUES)
+        self.tx_values = np.zeros(link.codec.n_values)
         self.remote = link.current
         self.last_k = -1
         device.enable()
+
+    def log_fields(self) -> tuple[str, ...]:
+        """The fields of this side's log records (:func:`bilateral.realtime.log.log_fields`)."""
+        return log_fields(self.axes, self.steps.signals)
 
     # -- requests (signal handlers, tests) ---------------------------------------------------
     def request_estop(self) -> None:
@@ -192,62 +275,72 @@ class Side:
         x_enc, _i_measured = self.device.read(k)
         x_true, v_true, f_ext, x_int = self.device.truth()
         t0 = self.clock.now()
-        x, v, d_hat, f_hat = self.estimator.sense(x_enc, v_true)
-        if not (math.isfinite(x) and math.isfinite(v) and math.isfinite(f_hat)
-                and math.isfinite(d_hat)):
+        steps, p, s = self.steps, self.p, self.s
+        # the world's inputs of this sample: the intent at t_k, the peer's newest payload
+        if self.intent_x is not None:
+            j = min(k, self.intent_x.shape[1] - 1)
+            s[steps.intent_rows[0]] = self.intent_x[:, j]
+            s[steps.intent_rows[1]] = self.intent_v[:, j]
+        has_remote = link.has_data
+        if has_remote:
+            rows_from_values(s, self._recv_rows, self.remote, packets.N_VALUES)
+        if steps.fresh_row >= 0:
+            s[steps.fresh_row] = 1.0 if fresh else 0.0
+        if not sense_axes(p, steps.dev_p0, s, steps.dev_s0, x_enc, v_true):
             causes |= CAUSE_FAULT
         self.causes |= causes
         if causes and self.mode < SAFE_RAMP:
-            self._enter_safe(now, x)
+            self._enter_safe(now)
             if now - self.t_last_new > self.outage_gap_s:
                 # an outage that did not recover (its missed packets are not known yet)
                 self._record_outage(now - self.t_last_new, -1, 0.0)
-        controller = self.controller
-        has_remote = link.has_data
-        if self.mode == WAIT and (has_remote or not controller.needs_peer):
+        if self.mode == WAIT and (has_remote or not steps.needs_peer):
             self.mode = RUN
             self.t_first_data = now
 
-        a_ref = 0.0
         ramp = 0.0
-        current = 0.0
+        current = self.current_a
         if self.mode == RUN:
             soft = self.rt.soft_start_s
             ramp = 1.0 if soft <= 0.0 else min(1.0, (now - self.t_first_data) / soft)
-            a_ref = controller.acceleration(k, x, v, f_hat, self.remote, has_remote, fresh)
-            current = self.estimator.actuate(a_ref) * ramp if controller.powered else 0.0
-            if not math.isfinite(current):
-                current = 0.0
-            controller.commit(current, d_hat)
+            steps.step(p, s, self.axes, ramp)
+            current[:] = s[self._i_row]
         elif self.mode == WAIT:
-            # no current yet, but a controller with state keeps it current (and may have
+            # no current yet, but the world's step keeps its state current (and may have
             # something to send)
-            controller.acceleration(k, x, v, f_hat, self.remote, has_remote, fresh)
-            controller.commit(0.0, d_hat)
+            steps.step(p, s, self.axes, 0.0)
+            current[:] = 0.0
         elif self.mode == SAFE_RAMP:
             span = self.rt.safe_ramp_s
             ramp = 0.0 if span <= 0.0 else max(0.0, 1.0 - (now - self.t_safe) / span)
-            if self.is_master or not controller.powered:
+            a_hold = self._hold_a
+            if self.is_master:
                 # stop driving force back to the operator: the last current fades out
-                current = self.i_at_safe * ramp
+                np.multiply(self.i_at_safe, ramp, out=current)
+                a_hold[:] = 0.0
             else:
                 # hold where the safe state began, damped, through the DOB
-                a_ref = -self.hold_kp * (x - self.x_hold) - self.hold_kd * v
-                current = self.estimator.actuate(a_ref) * ramp
+                np.subtract(s[self._x_row], self.x_hold, out=a_hold)
+                a_hold *= -self.hold_kp
+                a_hold -= self.hold_kd * s[self._v_row]
+                actuate_axes(p, steps.dev_p0, s, steps.dev_s0, a_hold, ramp, current)
+            s[steps.a_ref_row] = a_hold
             if ramp <= 0.0:
-                current = 0.0
+                current[:] = 0.0
                 self.mode = SAFE
                 self.device.disable()
-        if not math.isfinite(current):
-            current = 0.0
+        else:
+            current[:] = 0.0
+        if not np.all(np.isfinite(current)):
+            current[~np.isfinite(current)] = 0.0
+            self.causes |= CAUSE_FAULT
         # the DOB must see the current actually applied (after the ramps), not the request
-        self._S[dev.S_I_PREV, 0] = current
-        self.current_a = current
+        s[self._i_row] = current
         self.device.write_current(current)
         compute = self.clock.now() - t0
         self.last_compute_s = compute
 
-        self.controller.payload(self.tx_values, x, v, f_hat)
+        values_from_rows(self.tx_values, s, self._send_rows, packets.N_VALUES)
         link.send_data(k, self.causes, now, self.tx_values)
         if self._estop_sends > 0:
             # an e-stop is repeated for a few ticks: one lost datagram must not lose it
@@ -259,18 +352,25 @@ class Side:
         if log is not None:
             row = log.row()
             if row is not None:
-                row[0:F["remote_seq"]] = (
-                    k, now - self.start_s, lateness_s, compute, 0.0, self.mode, self.causes,
-                    self.overruns, log.dropped, x_true, v_true, f_ext, x_int,
-                    x, v, d_hat, f_hat, a_ref, current, ramp)
+                row[0:F["remote_seq"]] = (k, now - self.start_s, lateness_s, compute, 0.0, self.mode,
+                                          self.causes, self.overruns, log.dropped, ramp)
                 row[F["remote_seq"]] = link.newest[R_SEQ]
                 row[F["remote_age_s"]] = link.age_s(now)
                 row[F["rtt_s"]] = link.rtt_s
-                row[F["r0"]:F["aux0"]] = self.remote
-                row[F["aux0"]:F["gap_s"]] = self.controller.aux
                 row[F["gap_s"]] = now - self.t_last_new
                 row[F["outages"]] = self.n_outages
-                row[COUNTER0:] = link.counters
+                row[COUNTER0:N_COMMON] = link.counters
+                n = self.axes
+                o = N_COMMON
+                for values in (x_true, v_true, f_ext, x_int):
+                    row[o:o + n] = values
+                    o += n
+                copy_rows(self._log_values, s, self._log_rows)
+                m = self._log_values.shape[0]
+                # x_enc, v_hat, d_hat, f_hat, a_ref, then i_cmd, then the world's signals
+                row[o:o + 5 * n] = self._log_values[:5 * n]
+                row[o + 5 * n:o + 6 * n] = current
+                row[o + 6 * n:o + n + m] = self._log_values[5 * n:]
                 # the tick's work so far: everything but this record's commit
                 row[F["work_s"]] = self.clock.now() - now
                 log.commit()
@@ -296,7 +396,7 @@ class Side:
 
     def _causes(self, now: float) -> int:
         link = self.link
-        causes = 0
+        causes = self.causes & CAUSE_FAULT  # a non-finite current last tick
         if link.reflected:
             causes |= CAUSE_REFLECTED
         if self.watchdog.expired(now):
@@ -317,11 +417,11 @@ class Side:
             causes |= CAUSE_SHUTDOWN
         return causes
 
-    def _enter_safe(self, now: float, x: float) -> None:
+    def _enter_safe(self, now: float) -> None:
         self.mode = SAFE_RAMP
         self.t_safe = now
-        self.x_hold = x
-        self.i_at_safe = self.current_a
+        self.x_hold[:] = self.s[self._x_row]
+        self.i_at_safe[:] = self.current_a
         self.entry_causes = self.causes
 
     def say_goodbye(self, now: float, repeats: int = 3) -> None:
@@ -332,6 +432,6 @@ class Side:
     def emergency_stop_device(self) -> None:
         """Cut the current and disable the device at once (exceptions, end of process)."""
         try:
-            self.device.write_current(0.0)
+            self.device.write_current(self._zeros)
         finally:
             self.device.disable()

@@ -6,9 +6,11 @@ both logs cover, on a uniform grid as in a simulation. A tick one side skipped
 (an overrun) is filled by linear interpolation between that side's neighbouring
 records, and marked 0 in ``recorded_m`` / ``recorded_s`` (1 where the side ran
 the tick), so the world's metrics apply unchanged. Signals of a side whose log
-is absent are NaN. Beyond the common signals, each side controller names its
-logged internals, the peer's payload values and the data age (the network
-world's ``x_hat``, ``x_d``, ``i_rx``, ``age_meas``, ...), as its simulator does.
+is absent are NaN. Beyond the common signals, each side's header names the world
+signals its records hold (the network world's ``x_hat``, ``x_d``, ``i_rx``, ...)
+and the one its data age is (``age_meas``), as its simulator records them. With
+n axes (``axes`` in the headers) the world's signals are ``(1, T, n)``, as in
+simulation; the loop's own (lateness, mode, ramp, data age) stay ``(1, T)``.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from ..sim.trajectory import Trajectory
-from .log import column, read_log
+from .log import axis_field, column, read_log
 
 # trajectory signal <- (side, log field)
 SIGNAL_MAP = {
@@ -76,13 +78,25 @@ def check_same_run(headers: dict, paths: dict) -> None:
                          f"{m.get('session')} and {s.get('session')})")
 
 
+# the loop's own signals: one value per tick whatever the axis count
+_LOOP_SIGNALS = ("lateness_m", "lateness_s", "compute_m", "compute_s", "mode_m", "mode_s",
+                 "data_age_m", "data_age_s", "ramp_m", "ramp_s")
+
+
 def _side_fields(header: dict) -> dict[str, str]:
-    """Extra trajectory signal -> log field of one side, from the names its controller gave."""
-    out = {name: f"aux{j}" for j, name in enumerate(header.get("aux_names", []))}
-    out.update({name: f"r{j}" for j, name in enumerate(header.get("remote_names", []))})
+    """Extra trajectory signal -> log field of one side, from the world signals it logged."""
+    out = {name: name for name in header.get("signals", [])}
     if header.get("age_name"):
         out[header["age_name"]] = "remote_age_s"
     return out
+
+
+def _field(header: dict, records: np.ndarray, field: str, axes: int) -> np.ndarray:
+    """``(n, len(records))`` values of a field: per axis, or a common field repeated."""
+    fields = header["fields"]
+    if field in fields:
+        return np.repeat(records[:, fields.index(field)][None], axes, axis=0)
+    return np.stack([records[:, fields.index(axis_field(field, a, axes))] for a in range(axes)])
 
 
 def logs_to_trajectory(path: str | Path, n_ticks: int | None = None) -> tuple[Trajectory, dict]:
@@ -110,14 +124,16 @@ def logs_to_trajectory(path: str | Path, n_ticks: int | None = None) -> tuple[Tr
     wanted = dict(SIGNAL_MAP)
     for role, (header, _records) in data.items():
         wanted.update({name: (role, field) for name, field in _side_fields(header).items()})
+    axes = int(any_header.get("axes", 1))
     signals = {}
     for name, (role, field) in wanted.items():
-        values = np.full(ks.shape[0], np.nan)
+        n = 1 if name in _LOOP_SIGNALS else axes
+        values = np.full((n, ks.shape[0]), np.nan)
         if role in data:
             header, records = data[role]
             k = column(header, records, "k")
-            values = np.interp(ks, k, column(header, records, field))
-        signals[name] = values[None, :]
+            values = np.stack([np.interp(ks, k, row) for row in _field(header, records, field, n)])
+        signals[name] = values[None, :, :].transpose(0, 2, 1) if axes > 1 and n > 1 else values
     for role, suffix in (("master", "m"), ("slave", "s")):
         ran = np.zeros(ks.shape[0])
         if role in data:

@@ -7,6 +7,9 @@ inlining they compile to the same code as written out in place.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from dataclasses import dataclass
+
 import numpy as np
 from numba import njit
 
@@ -164,6 +167,73 @@ def wall_slave_physics(p, s, lanes, n_sub, dt, rows):
     for _j in range(n_sub):
         for i in range(lanes):
             wall_slave_rows_substep(p, s, i, dt, rows)
+
+
+@dataclass(frozen=True)
+class SideSteps:
+    """One side of a two-device world as the real-time loop runs it: the world's own steps.
+
+    A real-time side holds the world's ``P``/``S`` row layout with one column per
+    axis (a chunk of width n) and, every tick, senses its device on its device
+    band, writes the peer's newest payload into ``recv_rows``, calls ``step`` (the
+    same inlined function the simulator's chunk loop calls) and sends
+    ``send_rows``; the simulated device steps ``plant`` on its own copy of the
+    layout. Nothing of the world is composed a second time.
+
+    Attributes
+    ----------
+    role : {'master', 'slave'}
+    dev_p0, dev_s0 : int
+        This side's device bands (encoder, estimators, drive limit).
+    step : numba function
+        ``step(p, s, lanes, gain)``: the side's sample after sensing and receiving;
+        ``gain`` scales the current applied (1 in simulation).
+    send_rows, recv_rows : tuple of int
+        State rows sent to the peer, per axis, and the rows the peer's payload goes to.
+    fresh_row : int
+        Row set to 1 on a tick a new payload arrived, else 0 (-1: none).
+    a_ref_row : int
+        The acceleration reference's row.
+    intent_rows : tuple of int
+        ``(x_int, v_int)`` rows the side's step reads (a master tracking the intended
+        motion), else empty.
+    plant : numba function
+        ``plant(p, s, lanes, n_sub, dt, physics_rows)``: this side's half of the
+        world's physics phase.
+    physics_rows : tuple of int
+        The world's physics rows (:func:`hand_and_wall_physics`).
+    true_rows : tuple of int
+        ``(x, v, i, f_sum)``: true position, velocity, held current and the sum of
+        the external force over the sub-steps of this side's plant.
+    needs_peer : bool
+        The side applies current only once peer data arrived.
+    signals : tuple of str
+        World signals beyond the device's that this side's log records.
+    age_signal : str
+        The world signal of the age of the peer's data ('' if none).
+    """
+
+    role: str
+    dev_p0: int
+    dev_s0: int
+    step: Callable
+    send_rows: tuple[int, ...]
+    recv_rows: tuple[int, ...]
+    fresh_row: int
+    a_ref_row: int
+    intent_rows: tuple[int, ...]
+    plant: Callable
+    physics_rows: tuple[int, ...]
+    true_rows: tuple[int, int, int, int]
+    needs_peer: bool = True
+    signals: tuple[str, ...] = ()
+    age_signal: str = ""
+
+
+def plant_sides(physics_rows: tuple[int, ...]) -> tuple[tuple[int, ...], tuple[int, ...]]:
+    """``true_rows`` of the master and of the slave from a world's physics rows."""
+    _, _, _, _, x_m, v_m, x_s, v_s, i_m, i_s, _, _, f_op, f_env = physics_rows
+    return (x_m, v_m, i_m, f_op), (x_s, v_s, i_s, f_env)
 
 
 # kinds of health check (per checked row): a true position, a true velocity, an estimate

@@ -39,6 +39,7 @@ from ._shared import (
     N_MOTOR,
     POSITION,
     VELOCITY,
+    SideSteps,
     chunk_copy,
     chunk_health,
     chunk_index,
@@ -47,8 +48,11 @@ from ._shared import (
     chunk_uses_functional_observer,
     chunk_write_back,
     hand_and_wall_physics,
+    hand_master_physics,
+    plant_sides,
     rows_at_sample_start,
     sense_two_devices,
+    wall_slave_physics,
 )
 from .loop import LoopSpec, run_tasks
 
@@ -238,6 +242,18 @@ def _one_lane_tasks(P, S, inputs, cfg, status, first):
 
 LOOP = LoopSpec(SIGNALS, RECORD_ROWS, HEALTH_SIGNALS, _HEALTH_KINDS, _vector_tasks, _one_lane_tasks,
                 world="bilateral", compile_s=COMPILE_S)
+
+# the two sides in real time (bilateral.realtime): each holds the peer's newest encoder
+# position, velocity and force in the peer's device rows and runs its step on them (without
+# delay this is the centralised law; with delay each sees the peer one channel delay ago)
+_TRUE_M, _TRUE_S = plant_sides(PHYSICS_ROWS)
+RT_SIDES = {
+    "master": SideSteps("master", DEV_M_P0, DEV_M_S0, master_step, MASTER_SEND_ROWS,
+                        SLAVE_SEND_ROWS, -1, A_M_REF, (), hand_master_physics, PHYSICS_ROWS,
+                        _TRUE_M),
+    "slave": SideSteps("slave", DEV_S_P0, DEV_S_S0, slave_step, SLAVE_SEND_ROWS, MASTER_SEND_ROWS,
+                       -1, A_S_REF, (), wall_slave_physics, PHYSICS_ROWS, _TRUE_S),
+}
 
 
 def run_bilateral(P, S, intent_x, intent_v, intent_row, cfg, status):

@@ -55,6 +55,7 @@ from ._shared import (
     N_MOTOR,
     POSITION,
     VELOCITY,
+    SideSteps,
     chunk_columns,
     chunk_copy,
     chunk_copy_3d,
@@ -66,8 +67,11 @@ from ._shared import (
     chunk_write_back,
     chunk_write_back_3d,
     hand_and_wall_physics,
+    hand_master_physics,
+    plant_sides,
     rows_at_sample_start,
     sense_two_devices,
+    wall_slave_physics,
 )
 from .loop import LoopSpec
 
@@ -335,3 +339,19 @@ def _one_lane_tasks(P, S, inputs, cfg, status, first):
 # the network loop (tasks and record as in bilateral.sim.loop)
 LOOP = LoopSpec(SIGNALS, RECORD_ROWS, HEALTH_SIGNALS, _HEALTH_KINDS, _vector_tasks, _one_lane_tasks,
                 world="network", compile_s=COMPILE_S)
+
+# the two sides in real time (bilateral.realtime): the master runs from the first tick (until
+# the first measurement it uses the assumed slave position held in X_D), the slave once
+# control data arrived; the real network takes the ring buffer's place
+_TRUE_M, _TRUE_S = plant_sides(PHYSICS_ROWS)
+RT_SIDES = {
+    "master": SideSteps("master", DEV_M_P0, DEV_M_S0, master_step, CTRL_SEND_ROWS, MEAS_RECV_ROWS,
+                        MEAS_NEW, A_M_REF, (X_INT, V_INT), hand_master_physics, PHYSICS_ROWS,
+                        _TRUE_M, needs_peer=False,
+                        signals=("x_hat", "v_hat", "tau_nw_hat", "i_c", "x_d", "v_d",
+                                 "f_s_delayed", "f_s_used", "k_hat"),
+                        age_signal="age_meas"),
+    "slave": SideSteps("slave", DEV_S_P0, DEV_S_S0, slave_step, MEAS_SEND_ROWS, CTRL_RECV_ROWS, -1,
+                       A_S_REF, (), wall_slave_physics, PHYSICS_ROWS, _TRUE_S,
+                       signals=("i_rx", "x_virtual", "sigma", "u_smc"), age_signal="age_ctrl"),
+}

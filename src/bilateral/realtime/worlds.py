@@ -1,0 +1,55 @@
+"""The worlds with a two-process form, and one side's arrays in its world's own row layout.
+
+A real-time side runs its world's steps (:class:`bilateral.sim._shared.SideSteps`,
+``RT_SIDES`` of the world's engine file) on the world's parameter and state
+arrays, assembled by the world's own simulator assembly for the scenario's
+one-axis scenarios: ``P (N_P, n)``, ``S (N_S, n)``, one column per axis, the
+layout of a vector chunk of width n. So the parameters, the initial state and
+every kernel are the simulation's; this module only finds them.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import ConfigError
+
+# worlds with a master/slave split (their engine files define RT_SIDES)
+RT_WORLDS = ("bilateral", "network")
+
+
+def world_sides(world: str) -> dict:
+    """``{'master': SideSteps, 'slave': SideSteps}`` of ``world``."""
+    if world == "bilateral":
+        from ..sim.engine import RT_SIDES
+    elif world == "network":
+        from ..sim.network_engine import RT_SIDES
+    else:
+        raise ConfigError("world", f"no real-time form for world {world!r}", ", ".join(RT_WORLDS))
+    return RT_SIDES
+
+
+def world_arrays(scenario) -> tuple[np.ndarray, np.ndarray]:
+    """``(P, S)`` of the scenario's world, one column per axis (the simulator's assembly).
+
+    Column ``a`` is axis ``a``'s one-axis scenario (:meth:`Scenario.axis_scenarios`),
+    exactly as the simulator packs element 0 of a run with n axes.
+    """
+    axes = scenario.axis_scenarios()
+    if scenario.world == "bilateral":
+        from ..sim.simulate import assemble
+    elif scenario.world == "network":
+        from ..sim.network_simulate import assemble_network as assemble
+    else:
+        world_sides(scenario.world)  # raises
+    arrays = assemble(axes)
+    return np.ascontiguousarray(arrays["P"]), np.ascontiguousarray(arrays["S"])
+
+
+def signal_rows(world: str, names) -> tuple[int, ...]:
+    """The state rows the world records its signals ``names`` from."""
+    if world == "bilateral":
+        from ..sim.engine import RECORD_ROWS, SIGNALS
+    else:
+        from ..sim.network_engine import RECORD_ROWS, SIGNALS
+    return tuple(int(RECORD_ROWS[SIGNALS.index(name)]) for name in names)
