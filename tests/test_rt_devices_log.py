@@ -23,10 +23,10 @@ def test_recorded_intent_from_a_trajectory_file_plays_back_the_recorded_motion(t
     cfg = h.config({"sim.duration_s": 2.0}, {"realtime.operator_source": "file",
                                               "realtime.operator_file": str(tmp_path / "trajectory.npz")})
     dev = SimulatedDevice(cfg, "master")
-    t = np.arange(dev.intent_x.size) * cfg.period_s
+    t = np.arange(dev.intent_x.shape[1]) * cfg.period_s
     x_ref, _ = intended_motion(sc.operator, t, sc.sim.seed)
     n = int(round(2.0 / cfg.period_s)) + 1  # the recording ends at 2 s: held beyond
-    np.testing.assert_allclose(dev.intent_x[:n], x_ref[:n], atol=1e-15)
+    np.testing.assert_allclose(dev.intent_x[0, :n], x_ref[:n], atol=1e-15)
 
 
 def test_recorded_intent_from_csv_and_bad_files(tmp_path):
@@ -49,24 +49,24 @@ def test_scripted_operator_moves_the_handle_exactly_along_the_intent():
     cfg = h.config({"sim.duration_s": 1.0}, {"realtime.operator_source": "script"})
     dev = SimulatedDevice(cfg, "master")
     dev.enable()
-    dev.write_current(1.0)  # ignored by a kinematically driven handle
+    dev.write_current(np.array([1.0]))  # ignored by a kinematically driven handle
     for k in (1, 250, 700):
         dev.read(k)
-        assert dev.truth()[0] == dev.intent_x[k] and dev.truth()[1] == dev.intent_v[k]
+        assert dev.truth()[0][0] == dev.intent_x[0, k] and dev.truth()[1][0] == dev.intent_v[0, k]
 
 
 def test_device_clips_current_and_ignores_commands_when_disabled():
     cfg = h.config()
     dev = SimulatedDevice(cfg, "slave")
-    dev.write_current(5.0)
-    assert dev.current_a == 0.0  # not enabled
+    dev.write_current(np.array([5.0]))
+    assert dev.current_a[0] == 0.0  # not enabled
     dev.enable()
-    dev.write_current(5.0)
-    assert dev.current_a == dev.max_current_a == pytest.approx(12.0 / 10.0)
-    dev.write_current(-5.0)
-    assert dev.current_a == -dev.max_current_a
+    dev.write_current(np.array([5.0]))
+    assert dev.current_a[0] == dev.max_current_a[0] == pytest.approx(12.0 / 10.0)
+    dev.write_current(np.array([-5.0]))
+    assert dev.current_a[0] == -dev.max_current_a[0]
     dev.disable()
-    assert dev.current_a == 0.0
+    assert dev.current_a[0] == 0.0
 
 
 def test_log_writer_is_readable_while_open_and_drops_a_torn_record(tmp_path):
@@ -171,7 +171,7 @@ def test_cli_errors_are_one_line(tmp_path, capsys):
     ("teleop-delay", 7.0, ("f_s_delayed", "f_s_used", "k_hat", "x_virtual", "sigma", "u_smc")),
 ])
 def test_network_run_logs_give_the_simulators_signals_and_metrics(tmp_path, preset, seconds, extra):
-    from bilateral.realtime.run import incoming_schedule, log_header
+    from bilateral.realtime.run import incoming_schedule, open_log
 
     cfg = h.config({"sim.duration_s": seconds}, {"realtime.soft_start_s": 0.0}, scenario=preset)
     logs = {}
@@ -179,9 +179,8 @@ def test_network_run_logs_give_the_simulators_signals_and_metrics(tmp_path, pres
     for role, side in (("master", p.master), ("slave", p.slave)):
         # a fake clock ticks far faster than 1 kHz: give the writer room for the whole run
         # (a writer that falls behind drops records rather than block the loop)
-        logs[role] = side.log = LogWriter(tmp_path / f"{role}.log",
-                                          log_header(role, cfg, side.controller, h.SESSION, "fake"),
-                                          100, n_blocks=int(seconds * 10) + 2, fsync=False)
+        logs[role] = side.log = open_log(tmp_path / f"{role}.log", role, cfg, h.SESSION, "fake",
+                                         100, n_blocks=int(seconds * 10) + 2, fsync=False)
     p.run_until(seconds - cfg.period_s)
     for log in logs.values():
         log.close()
@@ -250,14 +249,15 @@ def test_realtime_config_file_and_dotted_changes(tmp_path):
 
 
 def test_recorded_intent_is_also_the_network_masters_reference(tmp_path):
-    from bilateral.realtime.controllers import make_side_controller
-
     path = tmp_path / "ref.csv"
     path.write_text("0,0\n1,0.001\n2,0.001\n")
     cfg = h.config({"sim.duration_s": 2.0}, {"realtime.operator_source": "file",
                                               "realtime.operator_file": str(path)},
                    scenario="delay-step")
-    master = make_side_controller(cfg, "master")
-    dev = SimulatedDevice(cfg, "master")
-    np.testing.assert_array_equal(master.x_ref, dev.intent_x)
-    assert master.x_ref[1000] == pytest.approx(0.001)
+    p = h.pair(cfg)
+    master = p.master
+    np.testing.assert_array_equal(master.intent_x, master.device.intent_x)
+    assert master.intent_x[0, 1000] == pytest.approx(0.001)
+    # the master's step tracks it: the world's intent rows hold it at the tick's start
+    p.step(1001)
+    assert master.s[master.steps.intent_rows[0], 0] == master.intent_x[0, 1000]

@@ -92,8 +92,8 @@ def test_classification_of_malformed_packets():
     assert codec.check(other_version, len(other_version)) == pk.BAD_VERSION
     # an authentic packet of an unknown kind (a newer peer) is dropped, not interpreted
     unknown = bytearray(pk.PACKET_SIZE)
-    struct.pack_into("<4sBBBxHIQddd", unknown, 0, pk.MAGIC, pk.VERSION, 99, pk.ROLE_MASTER, 0, 1, 1,
-                     0.0, 0.0, 0.0)
+    struct.pack_into("<4sBBBBHIQddd", unknown, 0, pk.MAGIC, pk.VERSION, 99, pk.ROLE_MASTER, 1, 0, 1,
+                     1, 0.0, 0.0, 0.0)
     codec.seal(unknown)
     assert codec.check(unknown, len(unknown)) == pk.BAD_KIND
 

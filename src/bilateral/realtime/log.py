@@ -8,7 +8,9 @@ The header holds the role, the fields, the axis count, the period, the resolved
 configuration and its hash. Each record is one tick: ``len(fields)`` little-endian
 float64 (integers are exact below 2**53): the tick's common fields, then each
 per-axis field (:data:`AXIS_FIELDS` and the world signals the side logs) for
-every axis, named ``name`` with one axis and ``name[a]`` with n axes. The loop fills preallocated blocks of
+every axis, named ``name`` with one axis and ``name[a]`` with n axes (a world
+signal ``name`` as ``world.name``: the network world's ``v_hat`` is not the
+device's). The loop fills preallocated blocks of
 ``log_flush_s`` worth of records; a writer thread appends each full block,
 flushes and (optionally) fsyncs it, so the loop never waits on the disk and a
 killed process loses at most the block being filled (about 0.1 s) — the reader
@@ -56,8 +58,8 @@ def log_fields(axes: int = 1, signals=()) -> tuple[str, ...]:
     The ``axes`` fields of one value are adjacent (value-major), so a record takes a
     world row of n axes as one slice.
     """
-    return COMMON_FIELDS + tuple(axis_field(name, a, axes) for name in AXIS_FIELDS + tuple(signals)
-                                 for a in range(axes))
+    names = AXIS_FIELDS + tuple(f"world.{name}" for name in signals)
+    return COMMON_FIELDS + tuple(axis_field(name, a, axes) for name in names for a in range(axes))
 
 
 FIELDS = log_fields()

@@ -180,6 +180,8 @@ class Side:
         self.steps = steps = world_sides(sc.world)[role]
         self.p, self.s = world_arrays(sc)
         n = self.axes = self.s.shape[1]
+        if log is not None and tuple(log.fields) != self.log_fields():
+            raise ValueError(f"the {role} log's fields are not this side's (see Side.log_fields)")
         if int(getattr(device, "axes", 1)) != n:
             raise ConfigError("--device", f"the device has {device.axes} axes, the scenario "
                               f"sim.axes = {n}", f"a device with {n} axes")

@@ -85,7 +85,7 @@ _LOOP_SIGNALS = ("lateness_m", "lateness_s", "compute_m", "compute_s", "mode_m",
 
 def _side_fields(header: dict) -> dict[str, str]:
     """Extra trajectory signal -> log field of one side, from the world signals it logged."""
-    out = {name: name for name in header.get("signals", [])}
+    out = {name: f"world.{name}" for name in header.get("signals", [])}
     if header.get("age_name"):
         out[header["age_name"]] = "remote_age_s"
     return out
