@@ -221,7 +221,8 @@ def test_the_loop_does_not_grow_memory():
 
 def _handshake_pair(cfg_m, cfg_s):
     wire_m, wire_s = mock_pair()
-    codec_m, codec_s = packets.Codec(h.KEY, "master"), packets.Codec(h.KEY, "slave")
+    codec_m = packets.Codec(h.KEY, "master", cfg_m.scenario.sim.axes)
+    codec_s = packets.Codec(h.KEY, "slave", cfg_s.scenario.sim.axes)
     clock = MonotonicClock()
     out = {}
 
