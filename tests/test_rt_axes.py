@@ -103,3 +103,37 @@ def test_a_peer_with_another_axis_count_is_refused_at_the_handshake_with_one_lin
         assert err.key == "sim.axes" and "\n" not in str(err)
     assert "have 1 axes, this side's 2" in str(out["master"])
     assert "have 2 axes, this side's 1" in str(out["slave"])
+
+
+class _OneAxisDrive:
+    """A stand-in driver with one axis, for a scenario with two."""
+
+    axes = 1
+    max_current_a = np.array([1.0])
+
+    def read(self, tick):
+        return np.zeros(1), np.zeros(1)
+
+
+def test_a_device_with_another_axis_count_is_refused_and_the_template_cannot_move_a_motor():
+    from bilateral.realtime.devices import DeviceInterface
+    from bilateral.realtime.driver_template import LinearMotorDriverTemplate
+    from bilateral.realtime.link import Link
+    from bilateral.realtime.side import Side
+    from bilateral.realtime.timing import FakeClock
+    from bilateral.realtime.transport import mock_pair
+
+    cfg = h.config({"sim.duration_s": 1.0, "sim.axes": 2})
+    link = Link(mock_pair()[0], pk.Codec(h.KEY, "master", 2), 1, 0.0, 0.0, cfg.period_s, cfg.realtime)
+    with pytest.raises(ConfigError, match="--device: the device has 1 axes, the scenario sim.axes = 2"):
+        Side("master", cfg, _OneAxisDrive(), link, FakeClock(), 0.0)
+    with pytest.raises(NotImplementedError):
+        LinearMotorDriverTemplate(cfg, "slave")
+
+    class Bare(DeviceInterface):
+        axes = 3
+        enable = disable = write_current = lambda self, *a: None  # noqa: E731
+        read = lambda self, tick: (np.zeros(3), np.zeros(3))  # noqa: E731
+
+    truth = Bare().truth()
+    assert len(truth) == 4 and all(t.shape == (3,) and np.isnan(t).all() for t in truth)

@@ -157,9 +157,9 @@ MUTANTS: tuple[Mutant, ...] = (
        (T + "test_transparency.py", T + "test_force_scenarios.py", T + "test_force_delay.py")),
     _m("stiffness-pair-from-xhat",
        Edit("bilateral/sim/network_engine.py",
-            "stiffness_update(p, ADAPT_P0, s, ADAPT_S0, i, x_d, f_d, seq_m > held)",
+            "stiffness_update(p, ADAPT_P0, s, ADAPT_S0, i, s[X_D, i], s[F_D, i], s[MEAS_NEW, i] > 0.5)",
             "stiffness_update(p, ADAPT_P0, s, ADAPT_S0, i, s[CTRL_S0 + network_position.S_X_HAT, i], "
-            "f_d, seq_m > held)"),
+            "s[F_D, i], s[MEAS_NEW, i] > 0.5)"),
        "K̂ adapted from (x̂_s, F_s(t - D_m)) instead of the delayed pair",
        "E21: position and force of different instants bias K̂",
        (T + "test_force_delay.py", T + "test_force_scenarios.py")),

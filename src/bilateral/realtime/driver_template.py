@@ -1,14 +1,19 @@
 """Template of a real device driver for ``bilateral rt --device package.module:Class``.
 
 Copy this file into your own package, fill in the four marked methods for your
-drive (EtherCAT, CAN, an FPGA, a serial amplifier...), and run, e.g.::
+drives (EtherCAT, CAN, an FPGA, a serial amplifier...), and run, e.g.::
 
     bilateral rt slave my-scenario.toml --listen 0.0.0.0:9000 --key key.hex \\
         --device my_rig.driver:LinearMotorDriver
 
-The loop calls, every tick and in this order: ``read(k)`` (encoder position in
-metres and measured current in amperes, as close to the tick's start as the bus
-allows), then ``write_current(i)`` with the saturated, ramped current. It calls
+A device has ``axes`` axes, one motor each: the scenario's ``sim.axes`` (a
+Cartesian set-up; the loop refuses a device with another count). Every array is
+of shape ``(axes,)``. The loop calls, every tick and in this order: ``read(k)``
+(encoder positions in metres and measured currents in amperes, as close to the
+tick's start as the bus allows: two arrays the driver owns, preallocated, valid
+until the next ``read``), then ``write_current(i)`` with the saturated, ramped
+currents (an array of the loop's; copy what you need). ``truth()`` need not be
+written: a real device does not know its true state (NaN). It calls
 ``enable()`` once before the first tick and ``disable()`` when the safe state
 has ramped the current to zero, on a normal end, and on any exception (so a
 crash of the loop leaves the drive off). Every call must return within a few
@@ -27,28 +32,36 @@ in, so that a half-written driver cannot move a motor.
 
 from __future__ import annotations
 
+import numpy as np
+
 from .devices import DeviceInterface
 
 
 class LinearMotorDriverTemplate(DeviceInterface):
-    """Skeleton of a driver for one linear motor with an incremental encoder.
+    """Skeleton of a driver for ``sim.axes`` linear motors with incremental encoders.
 
     Parameters
     ----------
     config : RealtimeConfig
-        The run's configuration; ``config.scenario.master`` / ``.slave`` hold
-        the motor's drive limit (``max_force_n``), ``config.scenario.encoder``
-        its resolution.
+        The run's configuration; ``config.scenario.axis_scenarios()[a]`` is axis
+        ``a``'s one-axis scenario: its ``.master`` / ``.slave`` hold the motor's
+        drive limit (``max_force_n``), its ``.encoder`` the resolution.
     role : {'master', 'slave'}
     """
 
     def __init__(self, config, role: str) -> None:
-        sc = config.scenario
-        motor = sc.master if role == "master" else sc.slave
-        # the drive's limit in amperes; the loop's saturation uses the same number
-        self.max_current_a = motor.max_force_n / sc.estimators.nominal_force_constant_n_per_a
-        self.counts_per_m = 1.0 / sc.encoder.resolution_m if sc.encoder.resolution_m > 0 else 1.0
-        raise NotImplementedError("fill in: open the bus, find the drive, home the axis")
+        axes = config.scenario.axis_scenarios()
+        self.axes = len(axes)
+        motors = [a.master if role == "master" else a.slave for a in axes]
+        # each drive's limit in amperes; the loop's saturation uses the same numbers
+        self.max_current_a = np.array([m.max_force_n / a.estimators.nominal_force_constant_n_per_a
+                                       for m, a in zip(motors, axes, strict=True)])
+        self.counts_per_m = np.array([1.0 / a.encoder.resolution_m if a.encoder.resolution_m > 0
+                                      else 1.0 for a in axes])
+        # what read() returns: preallocated once, filled in place every tick
+        self.position_m = np.zeros(self.axes)
+        self.current_a = np.zeros(self.axes)
+        raise NotImplementedError("fill in: open the bus, find the drives, home the axes")
 
     def enable(self) -> None:
         raise NotImplementedError("fill in: switch the drive's power stage on (current mode)")
@@ -56,11 +69,13 @@ class LinearMotorDriverTemplate(DeviceInterface):
     def disable(self) -> None:
         raise NotImplementedError("fill in: command 0 A and switch the power stage off; idempotent")
 
-    def read(self, tick: int) -> tuple[float, float]:
-        # position_m = encoder_counts / self.counts_per_m (with your sign convention: +x is
-        # the master's push direction, the same on both sides); current_a = measured current
-        raise NotImplementedError("fill in: latch and read the encoder and the current")
+    def read(self, tick: int) -> tuple[np.ndarray, np.ndarray]:
+        # self.position_m[a] = encoder_counts[a] / self.counts_per_m[a] (with your sign
+        # convention: +x is the master's push direction, the same on both sides);
+        # self.current_a[a] = measured current; then return (self.position_m, self.current_a)
+        raise NotImplementedError("fill in: latch and read the encoders and the currents")
 
-    def write_current(self, current_a: float) -> None:
-        # clip again here: the drive must never see more than its limit, whatever the caller
-        raise NotImplementedError("fill in: send the current command")
+    def write_current(self, current_a: np.ndarray) -> None:
+        # clip again here: a drive must never see more than its limit, whatever the caller
+        # (np.clip(current_a, -self.max_current_a, self.max_current_a, out=your_buffer))
+        raise NotImplementedError("fill in: send the current commands")

@@ -30,7 +30,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 from .. import devices as dev
 from ..errors import ConfigError
@@ -38,7 +37,16 @@ from . import packets
 from .devices import operator_intent
 from .link import R_FLAGS, R_SEQ
 from .log import COUNTER0, N_COMMON, F, log_fields
-from .worlds import signal_rows, world_arrays, world_sides
+from .worlds import (
+    actuate_axes,
+    copy_rows,
+    rows_from_values,
+    sense_axes,
+    signal_rows,
+    values_from_rows,
+    world_arrays,
+    world_sides,
+)
 
 WAIT, RUN, SAFE_RAMP, SAFE = range(4)
 MODE_NAMES = ("wait", "run", "safe_ramp", "safe")
@@ -68,48 +76,6 @@ NORMAL_END = CAUSE_SHUTDOWN | CAUSE_PEER_SHUTDOWN
 
 def cause_names(mask: int) -> list[str]:
     return [name for bit, name in CAUSE_NAMES.items() if mask & bit]
-
-
-@njit(cache=True)
-def sense_axes(p, dev_p0, s, dev_s0, x_enc, v_true):
-    """The device's estimators on every axis' column; whether every estimate is finite."""
-    ok = True
-    for a in range(x_enc.shape[0]):
-        x, v, d_hat, f_hat = dev.device_sense(p, dev_p0, s, dev_s0, a, x_enc[a], v_true[a])
-        ok &= math.isfinite(x) & math.isfinite(v) & math.isfinite(d_hat) & math.isfinite(f_hat)
-    return ok
-
-
-@njit(cache=True)
-def actuate_axes(p, dev_p0, s, dev_s0, a_ref, gain, out):
-    """``out[a]``: the DOB-compensated, saturated current for ``a_ref[a]``, times ``gain``."""
-    for a in range(out.shape[0]):
-        out[a] = dev.device_actuate(p, dev_p0, s, dev_s0, a, a_ref[a]) * gain
-
-
-@njit(cache=True)
-def rows_from_values(s, rows, values, per_axis):
-    """``s[rows[j], a] = values[a per_axis + j]``: a payload into the world's receive rows."""
-    for j in range(rows.shape[0]):
-        for a in range(s.shape[1]):
-            s[rows[j], a] = values[a * per_axis + j]
-
-
-@njit(cache=True)
-def values_from_rows(values, s, rows, per_axis):
-    """``values[a per_axis + j] = s[rows[j], a]``: the world's send rows as a payload."""
-    for j in range(rows.shape[0]):
-        for a in range(s.shape[1]):
-            values[a * per_axis + j] = s[rows[j], a]
-
-
-@njit(cache=True)
-def copy_rows(out, s, rows):
-    """``out[j n + a] = s[rows[j], a]``: world rows into a log record, value-major."""
-    n = s.shape[1]
-    for j in range(rows.shape[0]):
-        for a in range(n):
-            out[j * n + a] = s[rows[j], a]
 
 
 class Watchdog:

@@ -10,8 +10,12 @@ every kernel are the simulation's; this module only finds them.
 
 from __future__ import annotations
 
-import numpy as np
+import math
 
+import numpy as np
+from numba import njit
+
+from .. import devices as dev
 from ..errors import ConfigError
 
 # worlds with a master/slave split (their engine files define RT_SIDES)
@@ -53,3 +57,47 @@ def signal_rows(world: str, names) -> tuple[int, ...]:
     else:
         from ..sim.network_engine import RECORD_ROWS, SIGNALS
     return tuple(int(RECORD_ROWS[SIGNALS.index(name)]) for name in names)
+
+
+# -- the compiled glue of a side's tick: the device kernels on n columns, rows <-> payload --
+
+@njit(cache=True)
+def sense_axes(p, dev_p0, s, dev_s0, x_enc, v_true):
+    """The device's estimators on every axis' column; whether every estimate is finite."""
+    ok = True
+    for a in range(x_enc.shape[0]):
+        x, v, d_hat, f_hat = dev.device_sense(p, dev_p0, s, dev_s0, a, x_enc[a], v_true[a])
+        ok &= math.isfinite(x) & math.isfinite(v) & math.isfinite(d_hat) & math.isfinite(f_hat)
+    return ok
+
+
+@njit(cache=True)
+def actuate_axes(p, dev_p0, s, dev_s0, a_ref, gain, out):
+    """``out[a]``: the DOB-compensated, saturated current for ``a_ref[a]``, times ``gain``."""
+    for a in range(out.shape[0]):
+        out[a] = dev.device_actuate(p, dev_p0, s, dev_s0, a, a_ref[a]) * gain
+
+
+@njit(cache=True)
+def rows_from_values(s, rows, values, per_axis):
+    """``s[rows[j], a] = values[a per_axis + j]``: a payload into the world's receive rows."""
+    for j in range(rows.shape[0]):
+        for a in range(s.shape[1]):
+            s[rows[j], a] = values[a * per_axis + j]
+
+
+@njit(cache=True)
+def values_from_rows(values, s, rows, per_axis):
+    """``values[a per_axis + j] = s[rows[j], a]``: the world's send rows as a payload."""
+    for j in range(rows.shape[0]):
+        for a in range(s.shape[1]):
+            values[a * per_axis + j] = s[rows[j], a]
+
+
+@njit(cache=True)
+def copy_rows(out, s, rows):
+    """``out[j n + a] = s[rows[j], a]``: world rows into a log record, value-major."""
+    n = s.shape[1]
+    for j in range(rows.shape[0]):
+        for a in range(n):
+            out[j * n + a] = s[rows[j], a]

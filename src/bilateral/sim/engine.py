@@ -6,11 +6,17 @@ processed. For sample ``k`` (time ``t_k = k T``)::
     1. operator   the intended motion x_int[k], v_int[k] (generated beforehand)
     2. master     encoder, velocity, DOB, RFOB              (device_sense: the functional
     3. slave      encoder, velocity, DOB, RFOB               observer, if used, then the rest)
-    4. controller Table 2.1 -> a_m_ref, a_s_ref             (bilateral_accelerations)
-    5. actuation  DOB compensation, saturation -> i_m, i_s  (device_actuate)
+    4. controller Table 2.1 -> a_m_ref, a_s_ref             (controller_step)
+    5. actuation  DOB compensation, saturation -> i_m, i_s  (master_actuation, slave_actuation)
     6. record     the signals at t_k
     7. physics    n_sub sub-steps of hand + master and of slave + wall, currents held
     8. health     stop if a state is non-finite or runs away
+
+In real time (:mod:`bilateral.realtime`, ``RT_SIDES`` below) each side holds the
+peer's newest encoder position, velocity and force in the peer's device rows and
+runs ``master_step`` or ``slave_step`` (4 and its own half of 5) on them: the
+same functions, so without delay the two sides are this loop with the peer's
+data one packet late, and the simulated devices run the two halves of 7.
 
 All parameters of a batch live in one array ``P`` of shape ``(N_P, B)`` and all
 state in one array ``S`` of shape ``(N_S, B)``; each block owns a band of rows

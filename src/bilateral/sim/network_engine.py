@@ -1,25 +1,38 @@
 """The sample loop of the network world: master and slave joined by two delayed channels.
 
-One function, :func:`run_network`, holds the fixed order in which sample ``k``
-(time ``t_k = k T``) is processed::
+The chunk body :func:`_run_chunk` holds the fixed order in which sample ``k``
+(time ``t_k = k T``) is processed, as the world's step functions::
 
      1. operator    the intended motion x_int[k], v_int[k] (generated beforehand)
-     2. slave       encoder, velocity, DOB, RFOB                   (device_sense)
-     3. send meas   (x_s, v_s, f_s) as packet k of the measurement channel (channel_send)
-     4. master      encoder, velocity, DOB, RFOB                   (device_sense)
-     5. recv meas   newest measurement packet arrived by t_k -> x_d, v_d, f_d, its age
-    5b. stiffness   K̂ from the pair (x_d, f_d), once per new packet (stiffness_update)
-     6. controller  network DOB, estimate, PD of eq 65 -> i_c      (network_master_step)
-     7. send ctrl   i_c as packet k of the control channel
-     8. recv ctrl   newest control packet arrived by t_k -> i_rx, its age
-     9. actuation   slave: b (i_rx - K_P x_s - K_D v_s) plus the model-following
-                    compensation u (model_following_update; 0 when disabled) through its
-                    DOB, which sees the total current; master: its reference tracking, or,
-                    moved by the hand, no current or its local force loop (eqs 77-79:
-                    master_force_acceleration with the delayed or the estimated force)
-    10. record      the signals at t_k
-    11. physics     n_sub sub-steps of hand + master and of slave + wall, currents held
-    12. health      stop if a state or the estimate is non-finite or runs away
+     2. sensing     both devices: encoder, velocity, DOB, RFOB (sense_two_devices)
+     3. channel     the slave sends (x_s, v_s, f_s) as packet k of the measurement
+                    channel; the master receives the newest arrived by t_k -> x_d,
+                    v_d, f_d, its age, MEAS_NEW (a new packet)
+     4. master      master_step: 5b stiffness K̂ from the pair (x_d, f_d), once per new
+                    packet (stiffness_update); 6 controller: network DOB, estimate, PD
+                    of eq 65 -> i_c (network_master_step); 9c its actuation: reference
+                    tracking, or, moved by the hand, no current or the local force loop
+                    (eqs 77-79: master_force_acceleration, delayed or estimated force)
+     5. channel     i_c as packet k of the control channel; the slave receives the
+                    newest arrived by t_k -> i_rx, its age
+     6. slave       slave_step: b (i_rx - K_P x_s - K_D v_s) plus the model-following
+                    compensation u (model_following_update; 0 when disabled) through
+                    its DOB, which sees the total current
+     7. record      the signals at t_k
+     8. environment physics: n_sub sub-steps of hand + master and of slave + wall,
+                    currents held (hand_and_wall_physics)
+     9. health      stop if a state or the estimate is non-finite or runs away
+
+The update map is ``x[k+1] = f(k, x[k], u[k])`` with ``x`` the columns of ``S``
+(and the ring buffer) and ``u`` the intent and the delivery plans. Why this order:
+each device reads only its own rows, so sensing both first changes nothing and
+vectorises (one lane loop per phase); the slave's measurement is sent before the
+master receives and the master's current before the slave receives, so with both
+delays zero this is the delay-free loop; a side's step reads only its own device
+and the rows its receiver holds, which is what lets the real-time sides
+(:mod:`bilateral.realtime`, ``RT_SIDES`` below) call ``master_step`` and
+``slave_step`` themselves, the real network taking the ring buffer's place, and the
+simulated devices the two halves of the physics phase.
 
 The slave sends before the master computes, and the master sends before the
 slave actuates, so with both delays zero the loop is the delay-free loop of the
@@ -33,7 +46,7 @@ one state array ``S (N_S, B)`` with a band of rows per block, the batch split
 into chunks with the batch innermost, and each element's arithmetic independent
 of the batch size (a batch of B is bit-for-bit B single runs). To add a block
 (contact force control, SMC compensation), give it a band here, call its kernel
-at its place in the order above, and renumber the order in this docstring.
+in the step of the side it runs on, and renumber the order in this docstring.
 """
 
 from __future__ import annotations
