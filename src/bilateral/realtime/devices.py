@@ -28,6 +28,7 @@ from ..devices import P_MAX_CURRENT, P_RESOLUTION
 from ..errors import ConfigError
 from ..plants.motor import quantise
 from ..plants.operator import intended_motion, intent_seed
+from ..sim._shared import hand_master_physics, wall_slave_physics
 
 
 class DeviceInterface(ABC):
@@ -151,6 +152,36 @@ def quantise_axes(out, x, resolution):
         out[a] = quantise(x[a], resolution[a])
 
 
+@njit(cache=True)
+def advance_world_plant(master, p, s, rows, n_sub, dt, intent_x, intent_v, k0, k1, current,
+                        f_ext):
+    """Ticks ``k0 .. k1 - 1`` of one side's half of the world's physics phase, currents held.
+
+    Per tick, as the simulator's sample: the intent at the tick's start in the
+    world's intent rows, the force sum zeroed, the held currents in the current
+    rows, then ``hand_master_physics`` (``master``) or ``wall_slave_physics``; the
+    external force's sample mean in ``f_ext``. One compiled call per tick.
+    """
+    _, _, _, _, x_m, v_m, x_s, v_s, i_m, i_s, x_int, v_int, f_op, f_env = rows
+    last = intent_x.shape[1] - 1
+    lanes = s.shape[1]
+    f_row = f_op if master else f_env
+    i_row = i_m if master else i_s
+    for k in range(k0, k1):
+        j = min(k, last)
+        for a in range(lanes):
+            s[x_int, a] = intent_x[a, j]
+            s[v_int, a] = intent_v[a, j]
+            s[f_row, a] = 0.0
+            s[i_row, a] = current[a]
+        if master:
+            hand_master_physics(p, s, lanes, n_sub, dt, rows)
+        else:
+            wall_slave_physics(p, s, lanes, n_sub, dt, rows)
+        for a in range(lanes):
+            f_ext[a] = s[f_row, a] / n_sub
+
+
 class SimulatedDevice(DeviceInterface):
     """The world's plant for one side, stepped one control period per tick, n axes.
 
@@ -178,10 +209,12 @@ class SimulatedDevice(DeviceInterface):
         side = world_sides(sc.world)[role]
         self.p, self.s = world_arrays(sc)
         n = self.axes = self.s.shape[1]
-        self.plant = side.plant
+        if side.plant not in (hand_master_physics, wall_slave_physics):
+            raise ConfigError("world", f"no simulated device for the {role} plant of world "
+                              f"{sc.world!r}", "a world whose plants are _shared's halves")
+        self.is_master_plant = side.plant is hand_master_physics
         self.rows = side.physics_rows
-        self.x_row, self.v_row, self.i_row, self.f_row = side.true_rows
-        self.x_int_row, self.v_int_row = side.physics_rows[10], side.physics_rows[11]
+        self.x_row, self.v_row = side.true_rows[:2]
         self.n_sub = int(sc.sim.substeps)
         self.dt = sc.sim.period_s / self.n_sub
         self.resolution_m = np.ascontiguousarray(self.p[side.dev_p0 + P_RESOLUTION])
@@ -213,21 +246,16 @@ class SimulatedDevice(DeviceInterface):
     def read(self, tick: int) -> tuple[np.ndarray, np.ndarray]:
         s = self.s
         last = self.intent_x.shape[1] - 1
-        while self.tick < tick:
-            k = self.tick
+        if tick > self.tick:
             if self.kinematic:
-                s[self.x_row] = self.intent_x[:, min(k + 1, last)]
-                s[self.v_row] = self.intent_v[:, min(k + 1, last)]
+                s[self.x_row] = self.intent_x[:, min(tick, last)]
+                s[self.v_row] = self.intent_v[:, min(tick, last)]
             else:
-                # the world's physics phase of this side: intent at the sample's start, the
-                # currents held, the external force summed over the sub-steps
-                s[self.x_int_row] = self.intent_x[:, min(k, last)]
-                s[self.v_int_row] = self.intent_v[:, min(k, last)]
-                s[self.f_row] = 0.0
-                s[self.i_row] = self.current_a
-                self.plant(self.p, s, self.axes, self.n_sub, self.dt, self.rows)
-                np.divide(s[self.f_row], self.n_sub, out=self.f_ext)
-            self.tick = k + 1
+                # this side's half of the world's physics phase, tick by tick, currents held
+                advance_world_plant(self.is_master_plant, self.p, s, self.rows, self.n_sub, self.dt,
+                                    self.intent_x, self.intent_v, self.tick, tick, self.current_a,
+                                    self.f_ext)
+            self.tick = tick
         self.x_int[:] = self.intent_x[:, min(self.tick, last)]
         quantise_axes(self.position, s[self.x_row], self.resolution_m)
         return self.position, self.current_a

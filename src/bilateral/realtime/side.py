@@ -39,11 +39,10 @@ from .link import R_FLAGS, R_SEQ
 from .log import COUNTER0, N_COMMON, F, log_fields
 from .worlds import (
     actuate_axes,
+    apply_and_pack,
     copy_rows,
-    rows_from_values,
-    sense_axes,
+    receive_and_sense,
     signal_rows,
-    values_from_rows,
     world_arrays,
     world_sides,
 )
@@ -250,11 +249,8 @@ class Side:
             s[steps.intent_rows[0]] = self.intent_x[:, j]
             s[steps.intent_rows[1]] = self.intent_v[:, j]
         has_remote = link.has_data
-        if has_remote:
-            rows_from_values(s, self._recv_rows, self.remote, packets.N_VALUES)
-        if steps.fresh_row >= 0:
-            s[steps.fresh_row] = 1.0 if fresh else 0.0
-        if not sense_axes(p, steps.dev_p0, s, steps.dev_s0, x_enc, v_true):
+        if not receive_and_sense(p, steps.dev_p0, s, steps.dev_s0, x_enc, v_true, self._recv_rows,
+                                 self.remote, has_remote, steps.fresh_row, fresh, packets.N_VALUES):
             causes |= CAUSE_FAULT
         self.causes |= causes
         if causes and self.mode < SAFE_RAMP:
@@ -299,16 +295,14 @@ class Side:
                 self.device.disable()
         else:
             current[:] = 0.0
-        if not np.all(np.isfinite(current)):
-            current[~np.isfinite(current)] = 0.0
-            self.causes |= CAUSE_FAULT
         # the DOB must see the current actually applied (after the ramps), not the request
-        s[self._i_row] = current
+        if not apply_and_pack(s, self._i_row, current, self.tx_values, self._send_rows,
+                              packets.N_VALUES):
+            self.causes |= CAUSE_FAULT
         self.device.write_current(current)
         compute = self.clock.now() - t0
         self.last_compute_s = compute
 
-        values_from_rows(self.tx_values, s, self._send_rows, packets.N_VALUES)
         link.send_data(k, self.causes, now, self.tx_values)
         if self._estop_sends > 0:
             # an e-stop is repeated for a few ticks: one lost datagram must not lose it

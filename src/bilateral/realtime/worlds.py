@@ -62,6 +62,34 @@ def signal_rows(world: str, names) -> tuple[int, ...]:
 # -- the compiled glue of a side's tick: the device kernels on n columns, rows <-> payload --
 
 @njit(cache=True)
+def receive_and_sense(p, dev_p0, s, dev_s0, x_enc, v_true, recv_rows, remote, has_remote,
+                      fresh_row, fresh, per_axis):
+    """The peer's newest payload into the receive rows, then :func:`sense_axes` (one call a tick)."""
+    if has_remote:
+        rows_from_values(s, recv_rows, remote, per_axis)
+    if fresh_row >= 0:
+        for a in range(s.shape[1]):
+            s[fresh_row, a] = 1.0 if fresh else 0.0
+    return sense_axes(p, dev_p0, s, dev_s0, x_enc, v_true)
+
+
+@njit(cache=True)
+def apply_and_pack(s, i_row, current, values, send_rows, per_axis):
+    """Zero non-finite currents, let the DOB see the current applied, fill the payload.
+
+    Returns whether every current was finite.
+    """
+    ok = True
+    for a in range(current.shape[0]):
+        if not math.isfinite(current[a]):
+            current[a] = 0.0
+            ok = False
+        s[i_row, a] = current[a]
+    values_from_rows(values, s, send_rows, per_axis)
+    return ok
+
+
+@njit(cache=True)
 def sense_axes(p, dev_p0, s, dev_s0, x_enc, v_true):
     """The device's estimators on every axis' column; whether every estimate is finite."""
     ok = True
