@@ -73,8 +73,13 @@ def test_two_axis_bilateral_pair_is_its_one_axis_pairs_bit_for_bit(tmp_path):
 
     traj, headers = logs_to_trajectory(tmp_path)
     assert headers["master"]["axes"] == 2
-    assert traj["x_m"].shape == (1, traj.t.size, 2) and traj["mode_m"].shape == (1, traj.t.size)
+    assert traj["x_m"].shape == traj["mode_m"].shape == (1, traj.t.size, 2)
     np.testing.assert_array_equal(traj["x_s"][0][:r["t"].size], r["x_s_axes"])
+    # and `bilateral plot` takes them: the trajectory in every format, metrics per axis
+    from bilateral import cli
+
+    assert cli.main(["plot", str(tmp_path)]) == 0
+    assert bl.Trajectory.load(tmp_path)["x_m"].shape == (1, traj.t.size, 2)
 
 
 def test_n_axis_packets_round_trip_and_another_axis_count_is_refused():

@@ -9,8 +9,9 @@ the tick), so the world's metrics apply unchanged. Signals of a side whose log
 is absent are NaN. Beyond the common signals, each side's header names the world
 signals its records hold (the network world's ``x_hat``, ``x_d``, ``i_rx``, ...)
 and the one its data age is (``age_meas``), as its simulator records them. With
-n axes (``axes`` in the headers) the world's signals are ``(1, T, n)``, as in
-simulation; the loop's own (lateness, mode, ramp, data age) stay ``(1, T)``.
+n axes (``axes`` in the headers) every signal is ``(1, T, n)``, as in simulation;
+the loop's own (lateness, mode, ramp, data age, recorded), one value per tick,
+are repeated on every axis.
 """
 
 from __future__ import annotations
@@ -141,6 +142,9 @@ def logs_to_trajectory(path: str | Path, n_ticks: int | None = None) -> tuple[Tr
             k = column(header, records, "k").astype(np.int64)
             ran[np.isin(ks, k)] = 1.0
         signals[f"recorded_{suffix}"] = ran[None, :]
+    if axes > 1:
+        signals = {name: value if value.ndim == 3 else np.repeat(value[:, :, None], axes, axis=2)
+                   for name, value in signals.items()}
     headers = {role: header for role, (header, _records) in data.items()}
     toml = [any_header.get("scenario", "")]
     return Trajectory(ks * period, signals, toml), headers
