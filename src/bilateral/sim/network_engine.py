@@ -170,7 +170,7 @@ _HEALTH_KINDS = (POSITION, POSITION, VELOCITY, VELOCITY, POSITION, VELOCITY, FIN
 
 @njit(inline="always", cache=True)
 def master_step(p, s, lanes, gain):
-    """The master's sample after sensing and receiving: 5b stiffness, 6 controller, 9c actuation.
+    """4, the master's sample after sensing and receiving: stiffness, controller, actuation.
 
     On the rows of the measurement received this sample (``X_D``, ``V_D``,
     ``F_D``; ``MEAS_NEW`` = 1 when it is a new packet): the stiffness estimate
@@ -210,7 +210,7 @@ def master_step(p, s, lanes, gain):
 
 @njit(inline="always", cache=True)
 def slave_step(p, s, lanes, gain):
-    """The slave's sample after sensing and receiving ``I_RX``: 9 its law, compensation, actuation.
+    """6, the slave's sample after sensing and receiving ``I_RX``: its law, compensation, actuation.
 
     ``b (i_rx - K_P x_s - K_D v_s)`` (eq 63) plus the model-following compensation
     ``u`` (§3.1.4; 0 when disabled) through its DOB, which sees the total current
@@ -270,15 +270,15 @@ def _run_chunk(P, S, inputs, cfg, status, lo, width, lanes):
         for i in range(lanes):
             s[X_INT, i] = intent_x[src[i], k]
             s[V_INT, i] = intent_v[src[i], k]
-        # 2, 4: sensing on both devices (the functional observer only in chunks that use it)
+        # 2: sensing on both devices (the functional observer only in chunks that use it)
         sense_two_devices(p, s, lanes, with_fobs, SENSE_ROWS)
         for i in range(lanes):
-            # 3: the slave sends its measurement (x_s_enc and f_s_hat: one slave instant)
+            # 3: channel: the slave sends its measurement (x_s_enc and f_s_hat: one slave instant)
             channel_send(r, RING_X_S, i, k, s[MEAS_SEND_ROWS[0], i])
             channel_send(r, RING_V_S, i, k, s[MEAS_SEND_ROWS[1], i])
             channel_send(r, RING_F_S, i, k, s[MEAS_SEND_ROWS[2], i])
         for i in range(lanes):
-            # 5: the master receives the newest measurement
+            # 3: the master receives the newest measurement
             seq = plan_meas[col[i], k]
             held = s[MEAS_SEQ, i]
             _, x_d = channel_receive(r, RING_X_S, i, seq, held, s[X_D, i])
@@ -290,10 +290,10 @@ def _run_chunk(P, S, inputs, cfg, status, lo, width, lanes):
             s[V_D, i] = v_d
             s[F_D, i] = f_d
             s[AGE_MEAS, i] = (k - seq_m) * period_s if seq_m >= 0.0 else np.nan
-        # 5b, 6, 9c: the master's step (stiffness, controller, its actuation)
+        # 4: the master's step (stiffness, controller, its actuation)
         master_step(p, s, lanes, 1.0)
         for i in range(lanes):
-            # 7-8: the control current sent; the slave receives the newest (none before the first)
+            # 5: channel: the control current sent; the slave receives the newest (none before the first)
             channel_send(r, RING_I_C, i, k, s[CTRL_SEND_ROWS[0], i])
             seq_c, i_rx = channel_receive(r, RING_I_C, i, plan_ctrl[col[i], k], s[CTRL_SEQ, i],
                                           s[I_RX, i])
@@ -302,16 +302,16 @@ def _run_chunk(P, S, inputs, cfg, status, lo, width, lanes):
             s[AGE_CTRL, i] = (k - seq_c) * period_s if seq_c >= 0.0 else np.nan
             s[F_OP_SUM, i] = 0.0
             s[F_ENV_SUM, i] = 0.0
-        # 9: the slave's step (its law, the model-following compensation, its actuation)
+        # 6: the slave's step (its law, the model-following compensation, its actuation)
         slave_step(p, s, lanes, 1.0)
-        # 10: record the signals at t_k
+        # 7: record the signals at t_k
         rec = k % record_every == 0
         k_rec = k // record_every
         if rec:
             chunk_record(out, s, record_rows, n_start, k_rec, lo, width)
-        # 11: physics, currents held over the sample
+        # 8: environment: physics, currents held over the sample
         hand_and_wall_physics(p, s, lanes, n_sub, dt, PHYSICS_ROWS)
-        # 12: sample means of the true forces, and health
+        # 9: sample means of the true forces, and health
         if rec:
             chunk_record_means(out, s, record_rows, n_start, n_sub, k_rec, lo, width)
         if chunk_health(s, _HEALTH_ROWS, _HEALTH_KINDS, x_limit, v_limit, lanes, width, lo, k,
