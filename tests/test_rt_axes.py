@@ -142,3 +142,16 @@ def test_a_device_with_another_axis_count_is_refused_and_the_template_cannot_mov
 
     truth = Bare().truth()
     assert len(truth) == 4 and all(t.shape == (3,) and np.isnan(t).all() for t in truth)
+
+
+def test_a_recorded_intent_of_n_axes_gives_each_axis_its_column(tmp_path):
+    from bilateral.realtime.devices import load_recorded_intent
+
+    path = tmp_path / "hand.csv"
+    path.write_text("t,x0,x1\n0,0,0\n1,0.002,-0.001\n2,0.002,-0.001\n")
+    t = np.linspace(0, 2, 201)
+    x, v = load_recorded_intent(path, t, axes=2)
+    assert x.shape == v.shape == (2, 201)
+    np.testing.assert_allclose(x[1], np.interp(t, [0, 1, 2], [0, -0.001, -0.001]))
+    with pytest.raises(ConfigError, match="realtime.operator_file.*2 axes of intent for sim.axes = 3"):
+        load_recorded_intent(path, t, axes=3)
