@@ -6,11 +6,17 @@ processed. For sample ``k`` (time ``t_k = k T``)::
     1. operator   the intended motion x_int[k], v_int[k] (generated beforehand)
     2. master     encoder, velocity, DOB, RFOB              (device_sense: the functional
     3. slave      encoder, velocity, DOB, RFOB               observer, if used, then the rest)
-    4. controller Table 2.1 -> a_m_ref, a_s_ref             (bilateral_accelerations)
-    5. actuation  DOB compensation, saturation -> i_m, i_s  (device_actuate)
+    4. controller Table 2.1 -> a_m_ref, a_s_ref             (controller_step)
+    5. actuation  DOB compensation, saturation -> i_m, i_s  (master_actuation, slave_actuation)
     6. record     the signals at t_k
     7. physics    n_sub sub-steps of hand + master and of slave + wall, currents held
     8. health     stop if a state is non-finite or runs away
+
+In real time (:mod:`bilateral.realtime`, ``RT_SIDES`` below) each side holds the
+peer's newest encoder position, velocity and force in the peer's device rows and
+runs ``master_step`` or ``slave_step`` (4 and its own half of 5) on them: the
+same functions, so without delay the two sides are this loop with the peer's
+data one packet late, and the simulated devices run the two halves of 7.
 
 All parameters of a batch live in one array ``P`` of shape ``(N_P, B)`` and all
 state in one array ``S`` of shape ``(N_S, B)``; each block owns a band of rows
@@ -39,6 +45,7 @@ from ._shared import (
     N_MOTOR,
     POSITION,
     VELOCITY,
+    SideSteps,
     chunk_copy,
     chunk_health,
     chunk_index,
@@ -47,8 +54,11 @@ from ._shared import (
     chunk_uses_functional_observer,
     chunk_write_back,
     hand_and_wall_physics,
+    hand_master_physics,
+    plant_sides,
     rows_at_sample_start,
     sense_two_devices,
+    wall_slave_physics,
 )
 from .loop import LoopSpec, run_tasks
 
@@ -98,7 +108,62 @@ RECORD_ROWS = np.array([
 HEALTH_SIGNALS = ("x_m", "x_s", "v_m", "v_s", "d_m_hat", "d_s_hat", "f_m_hat", "f_s_hat")
 _HEALTH_ROWS = (X_M, X_S, V_M, V_S, DEV_M_S0 + devices.S_TAU_HAT, DEV_S_S0 + devices.S_TAU_HAT,
                 DEV_M_S0 + devices.S_F_HAT, DEV_S_S0 + devices.S_F_HAT)
+# what each side sends its peer per axis (its encoder position, velocity, reaction force):
+# the peer holds them in the same rows of its own arrays
+MASTER_SEND_ROWS = (DEV_M_S0 + devices.S_X_PREV, DEV_M_S0 + devices.S_V_PREV,
+                    DEV_M_S0 + devices.S_F_HAT)
+SLAVE_SEND_ROWS = (DEV_S_S0 + devices.S_X_PREV, DEV_S_S0 + devices.S_V_PREV,
+                   DEV_S_S0 + devices.S_F_HAT)
 _HEALTH_KINDS = (POSITION, POSITION, VELOCITY, VELOCITY, FINITE, FINITE, FINITE, FINITE)
+
+
+@njit(inline="always", cache=True)
+def controller_step(p, s, i):
+    """4: Table 2.1 (eqs 16-22) on column ``i``'s estimates -> rows ``A_M_REF``, ``A_S_REF``.
+
+    Reads the master's and the slave's encoder position, velocity and reaction force
+    (the device rows, :data:`MASTER_SEND_ROWS` / :data:`SLAVE_SEND_ROWS`). In real
+    time each side holds the peer's newest values in the peer's rows and evaluates
+    this same law, applying its own half.
+    """
+    a_m, a_s = bilateral_accelerations(
+        p, CTRL_P0, i, s[DEV_M_S0 + devices.S_X_PREV, i], s[DEV_M_S0 + devices.S_V_PREV, i],
+        s[DEV_M_S0 + devices.S_F_HAT, i], s[DEV_S_S0 + devices.S_X_PREV, i],
+        s[DEV_S_S0 + devices.S_V_PREV, i], s[DEV_S_S0 + devices.S_F_HAT, i])
+    s[A_M_REF, i] = a_m
+    s[A_S_REF, i] = a_s
+
+
+@njit(inline="always", cache=True)
+def master_actuation(p, s, i, gain):
+    """5: the master's DOB compensation and saturation; ``gain`` scales the current applied."""
+    s[DEV_M_S0 + devices.S_I_PREV, i] = device_actuate(p, DEV_M_P0, s, DEV_M_S0, i, s[A_M_REF, i]) * gain
+
+
+@njit(inline="always", cache=True)
+def slave_actuation(p, s, i, gain):
+    """5: the slave's DOB compensation and saturation; ``gain`` as :func:`master_actuation`."""
+    s[DEV_S_S0 + devices.S_I_PREV, i] = device_actuate(p, DEV_S_P0, s, DEV_S_S0, i, s[A_S_REF, i]) * gain
+
+
+@njit(inline="always", cache=True)
+def master_step(p, s, lanes, gain):
+    """The master's sample after sensing (and, in real time, receiving the slave's rows): 4-5.
+
+    ``gain`` scales the current applied: 1 in simulation; the real-time soft start
+    and waiting ramp it (the DOB sees the current applied).
+    """
+    for i in range(lanes):
+        controller_step(p, s, i)
+        master_actuation(p, s, i, gain)
+
+
+@njit(inline="always", cache=True)
+def slave_step(p, s, lanes, gain):
+    """The slave's sample after sensing (and receiving the master's rows): 4-5."""
+    for i in range(lanes):
+        controller_step(p, s, i)
+        slave_actuation(p, s, i, gain)
 
 
 @njit(inline="always", cache=True)
@@ -132,14 +197,9 @@ def _run_chunk(P, S, inputs, cfg, status, lo, width, lanes):
         # 2-3: sensing on both devices; 4-5: the controller on the estimates they stored
         sense_two_devices(p, s, lanes, with_fobs, SENSE_ROWS)
         for i in range(lanes):
-            a_m, a_s = bilateral_accelerations(
-                p, CTRL_P0, i, s[DEV_M_S0 + devices.S_X_PREV, i], s[DEV_M_S0 + devices.S_V_PREV, i],
-                s[DEV_M_S0 + devices.S_F_HAT, i], s[DEV_S_S0 + devices.S_X_PREV, i],
-                s[DEV_S_S0 + devices.S_V_PREV, i], s[DEV_S_S0 + devices.S_F_HAT, i])
-            device_actuate(p, DEV_M_P0, s, DEV_M_S0, i, a_m)
-            device_actuate(p, DEV_S_P0, s, DEV_S_S0, i, a_s)
-            s[A_M_REF, i] = a_m
-            s[A_S_REF, i] = a_s
+            controller_step(p, s, i)
+            master_actuation(p, s, i, 1.0)
+            slave_actuation(p, s, i, 1.0)
             s[F_OP_SUM, i] = 0.0
             s[F_ENV_SUM, i] = 0.0
         # 6: record the signals at t_k
@@ -188,6 +248,18 @@ def _one_lane_tasks(P, S, inputs, cfg, status, first):
 
 LOOP = LoopSpec(SIGNALS, RECORD_ROWS, HEALTH_SIGNALS, _HEALTH_KINDS, _vector_tasks, _one_lane_tasks,
                 world="bilateral", compile_s=COMPILE_S)
+
+# the two sides in real time (bilateral.realtime): each holds the peer's newest encoder
+# position, velocity and force in the peer's device rows and runs its step on them (without
+# delay this is the centralised law; with delay each sees the peer one channel delay ago)
+_TRUE_M, _TRUE_S = plant_sides(PHYSICS_ROWS)
+RT_SIDES = {
+    "master": SideSteps("master", DEV_M_P0, DEV_M_S0, master_step, MASTER_SEND_ROWS,
+                        SLAVE_SEND_ROWS, -1, A_M_REF, (), hand_master_physics, PHYSICS_ROWS,
+                        _TRUE_M),
+    "slave": SideSteps("slave", DEV_S_P0, DEV_S_S0, slave_step, SLAVE_SEND_ROWS, MASTER_SEND_ROWS,
+                       -1, A_S_REF, (), wall_slave_physics, PHYSICS_ROWS, _TRUE_S),
+}
 
 
 def run_bilateral(P, S, intent_x, intent_v, intent_row, cfg, status):

@@ -1,25 +1,38 @@
 """The sample loop of the network world: master and slave joined by two delayed channels.
 
-One function, :func:`run_network`, holds the fixed order in which sample ``k``
-(time ``t_k = k T``) is processed::
+The chunk body :func:`_run_chunk` holds the fixed order in which sample ``k``
+(time ``t_k = k T``) is processed, as the world's step functions::
 
      1. operator    the intended motion x_int[k], v_int[k] (generated beforehand)
-     2. slave       encoder, velocity, DOB, RFOB                   (device_sense)
-     3. send meas   (x_s, v_s, f_s) as packet k of the measurement channel (channel_send)
-     4. master      encoder, velocity, DOB, RFOB                   (device_sense)
-     5. recv meas   newest measurement packet arrived by t_k -> x_d, v_d, f_d, its age
-    5b. stiffness   K̂ from the pair (x_d, f_d), once per new packet (stiffness_update)
-     6. controller  network DOB, estimate, PD of eq 65 -> i_c      (network_master_step)
-     7. send ctrl   i_c as packet k of the control channel
-     8. recv ctrl   newest control packet arrived by t_k -> i_rx, its age
-     9. actuation   slave: b (i_rx - K_P x_s - K_D v_s) plus the model-following
-                    compensation u (model_following_update; 0 when disabled) through its
-                    DOB, which sees the total current; master: its reference tracking, or,
-                    moved by the hand, no current or its local force loop (eqs 77-79:
-                    master_force_acceleration with the delayed or the estimated force)
-    10. record      the signals at t_k
-    11. physics     n_sub sub-steps of hand + master and of slave + wall, currents held
-    12. health      stop if a state or the estimate is non-finite or runs away
+     2. sensing     both devices: encoder, velocity, DOB, RFOB (sense_two_devices)
+     3. channel     the slave sends (x_s, v_s, f_s) as packet k of the measurement
+                    channel; the master receives the newest arrived by t_k -> x_d,
+                    v_d, f_d, its age, MEAS_NEW (a new packet)
+     4. master      master_step: 5b stiffness K̂ from the pair (x_d, f_d), once per new
+                    packet (stiffness_update); 6 controller: network DOB, estimate, PD
+                    of eq 65 -> i_c (network_master_step); 9c its actuation: reference
+                    tracking, or, moved by the hand, no current or the local force loop
+                    (eqs 77-79: master_force_acceleration, delayed or estimated force)
+     5. channel     i_c as packet k of the control channel; the slave receives the
+                    newest arrived by t_k -> i_rx, its age
+     6. slave       slave_step: b (i_rx - K_P x_s - K_D v_s) plus the model-following
+                    compensation u (model_following_update; 0 when disabled) through
+                    its DOB, which sees the total current
+     7. record      the signals at t_k
+     8. environment physics: n_sub sub-steps of hand + master and of slave + wall,
+                    currents held (hand_and_wall_physics)
+     9. health      stop if a state or the estimate is non-finite or runs away
+
+The update map is ``x[k+1] = f(k, x[k], u[k])`` with ``x`` the columns of ``S``
+(and the ring buffer) and ``u`` the intent and the delivery plans. Why this order:
+each device reads only its own rows, so sensing both first changes nothing and
+vectorises (one lane loop per phase); the slave's measurement is sent before the
+master receives and the master's current before the slave receives, so with both
+delays zero this is the delay-free loop; a side's step reads only its own device
+and the rows its receiver holds, which is what lets the real-time sides
+(:mod:`bilateral.realtime`, ``RT_SIDES`` below) call ``master_step`` and
+``slave_step`` themselves, the real network taking the ring buffer's place, and the
+simulated devices the two halves of the physics phase.
 
 The slave sends before the master computes, and the master sends before the
 slave actuates, so with both delays zero the loop is the delay-free loop of the
@@ -33,7 +46,7 @@ one state array ``S (N_S, B)`` with a band of rows per block, the batch split
 into chunks with the batch innermost, and each element's arithmetic independent
 of the batch size (a batch of B is bit-for-bit B single runs). To add a block
 (contact force control, SMC compensation), give it a band here, call its kernel
-at its place in the order above, and renumber the order in this docstring.
+in the step of the side it runs on, and renumber the order in this docstring.
 """
 
 from __future__ import annotations
@@ -55,6 +68,7 @@ from ._shared import (
     N_MOTOR,
     POSITION,
     VELOCITY,
+    SideSteps,
     chunk_columns,
     chunk_copy,
     chunk_copy_3d,
@@ -66,8 +80,11 @@ from ._shared import (
     chunk_write_back,
     chunk_write_back_3d,
     hand_and_wall_physics,
+    hand_master_physics,
+    plant_sides,
     rows_at_sample_start,
     sense_two_devices,
+    wall_slave_physics,
 )
 from .loop import LoopSpec
 
@@ -102,7 +119,9 @@ SMC_S0 = V_INT + 1
 ADAPT_S0 = SMC_S0 + smc.N_STATE
 FORCE_S0 = ADAPT_S0 + force_delay.N_ADAPT_STATE
 F_D, F_USED, U_SMC = range(FORCE_S0 + force_delay.N_FORCE_STATE, FORCE_S0 + force_delay.N_FORCE_STATE + 3)
-N_S = U_SMC + 1
+# 1 when the measurement held arrived this sample (the stiffness estimate uses each packet once)
+MEAS_NEW = U_SMC + 1
+N_S = MEAS_NEW + 1
 
 # the rows the shared sensing phase works on (_shared.sense_two_devices)
 SENSE_ROWS = (DEV_M_P0, DEV_M_S0, X_M, V_M, DEV_S_P0, DEV_S_S0, X_S, V_S)
@@ -114,6 +133,11 @@ PHYSICS_ROWS = (MOTOR_M_P0, OPER_P0, MOTOR_S_P0, WALL_P0, X_M, V_M, X_S, V_S,
 # rows of the ring buffer shared by both channels
 RING_I_C, RING_X_S, RING_V_S, RING_F_S = 0, 1, 2, 3
 N_RING = 4
+# what each direction carries, per axis: the state rows sent and where the receiver holds them
+MEAS_SEND_ROWS = (DEV_S_S0 + devices.S_X_PREV, DEV_S_S0 + devices.S_V_PREV, DEV_S_S0 + devices.S_F_HAT)
+MEAS_RECV_ROWS = (X_D, V_D, F_D)
+CTRL_SEND_ROWS = (CTRL_S0 + network_position.S_I_C,)
+CTRL_RECV_ROWS = (I_RX,)
 
 SIGNALS = (
     "x_m", "x_s", "v_m", "v_s",
@@ -143,6 +167,74 @@ _HEALTH_ROWS = (X_M, X_S, V_M, V_S, CTRL_S0 + network_position.S_X_HAT,
                 CTRL_S0 + network_position.S_V_HAT, DEV_M_S0 + devices.S_TAU_HAT,
                 DEV_S_S0 + devices.S_TAU_HAT, CTRL_S0 + network_position.S_TAU_NW)
 _HEALTH_KINDS = (POSITION, POSITION, VELOCITY, VELOCITY, POSITION, VELOCITY, FINITE, FINITE, FINITE)
+
+@njit(inline="always", cache=True)
+def master_step(p, s, lanes, gain):
+    """4, the master's sample after sensing and receiving: stiffness, controller, actuation.
+
+    On the rows of the measurement received this sample (``X_D``, ``V_D``,
+    ``F_D``; ``MEAS_NEW`` = 1 when it is a new packet): the stiffness estimate
+    ``K̂`` from the pair (x_d, f_d) of one slave instant, once per packet
+    (``stiffness_update``); the network DOB and the PD of eq 65 giving the control
+    current ``i_c`` to send (``network_master_step``, row ``CTRL_SEND_ROWS``); the
+    master's own actuation: its reference tracking, or, moved by the hand, no
+    current or the local force loop (eqs 77-79) with the delayed or the estimated
+    force. ``gain`` scales the current applied (1 in simulation; the real-time soft
+    start and waiting ramp it, and the DOB sees the current applied). One lane loop
+    per phase: smaller loop bodies vectorise (the simulator and the real-time master
+    call this same function, on ``lanes`` columns).
+    """
+    for i in range(lanes):
+        stiffness_update(p, ADAPT_P0, s, ADAPT_S0, i, s[X_D, i], s[F_D, i], s[MEAS_NEW, i] > 0.5)
+    for i in range(lanes):
+        network_master_step(p, CTRL_P0, s, CTRL_S0, i, s[DEV_M_S0 + devices.S_X_PREV, i],
+                            s[DEV_M_S0 + devices.S_V_PREV, i], s[X_D, i], s[V_D, i])
+    for i in range(lanes):
+        x_m_enc = s[DEV_M_S0 + devices.S_X_PREV, i]
+        v_m_hat = s[DEV_M_S0 + devices.S_V_PREV, i]
+        hand_mode = p[DRIVE_P0 + master_drive.P_MODE_HAND, i] > 0.5
+        a_m = master_reference_acceleration(p, DRIVE_P0, i, s[X_INT, i], s[V_INT, i],
+                                            x_m_enc, v_m_hat)
+        a_f, f_used = master_force_acceleration(
+            p, FORCE_P0, s, FORCE_S0, i, s[DEV_M_S0 + devices.S_F_HAT, i], s[F_D, i],
+            s[CTRL_S0 + network_position.S_X_HAT, i], s[ADAPT_S0 + force_delay.S_STIFFNESS, i])
+        force_on = p[FORCE_P0 + force_delay.P_MODE, i] > 0.5
+        s[F_USED, i] = f_used
+        a_m = (a_f if force_on else 0.0) if hand_mode else a_m
+        s[DEV_M_S0 + devices.S_I_PREV, i] = device_actuate(p, DEV_M_P0, s, DEV_M_S0, i, a_m) * gain
+        if hand_mode and not force_on:
+            # an unpowered handle: no current, and its DOB sees none
+            s[DEV_M_S0 + devices.S_I_PREV, i] = 0.0
+        s[A_M_REF, i] = a_m
+
+
+@njit(inline="always", cache=True)
+def slave_step(p, s, lanes, gain):
+    """6, the slave's sample after sensing and receiving ``I_RX``: its law, compensation, actuation.
+
+    ``b (i_rx - K_P x_s - K_D v_s)`` (eq 63) plus the model-following compensation
+    ``u`` (§3.1.4; 0 when disabled) through its DOB, which sees the total current
+    applied (``gain`` as in :func:`master_step`); the virtual slave runs the same
+    law on its own state with the compensation actually applied.
+    """
+    for i in range(lanes):
+        x_s_enc = s[DEV_S_S0 + devices.S_X_PREV, i]
+        v_s_hat = s[DEV_S_S0 + devices.S_V_PREV, i]
+        i_rx = s[I_RX, i]
+        a_s = slave_acceleration(p, CTRL_P0, i, i_rx, x_s_enc, v_s_hat)
+        u_s, _sigma, _dx = model_following_update(p, SMC_P0, s, SMC_S0, i, x_s_enc, v_s_hat)
+        i_s = device_actuate(p, DEV_S_P0, s, DEV_S_S0, i, a_s + p[SMC_P0 + smc.P_B, i] * u_s) * gain
+        s[DEV_S_S0 + devices.S_I_PREV, i] = i_s
+        u_applied = i_s - (p[DEV_S_P0 + devices.P_MN, i] * a_s
+                           + s[DEV_S_S0 + devices.S_TAU_HAT, i]) / p[DEV_S_P0 + devices.P_KN, i]
+        u_applied = u_applied if p[SMC_P0 + smc.P_ENABLED, i] > 0.5 else 0.0
+        # the virtual slave runs the slave's own law on its own state, same input i_rx
+        a_v = slave_acceleration(p, CTRL_P0, i, i_rx, s[SMC_S0 + smc.S_X_V, i],
+                                 s[SMC_S0 + smc.S_V_V, i])
+        model_following_commit(s, SMC_S0, i, a_v, u_applied)
+        s[U_SMC, i] = u_applied
+        s[A_S_REF, i] = a_s
+
 
 @njit(inline="always", cache=True)
 def _run_chunk(P, S, inputs, cfg, status, lo, width, lanes):
@@ -178,87 +270,48 @@ def _run_chunk(P, S, inputs, cfg, status, lo, width, lanes):
         for i in range(lanes):
             s[X_INT, i] = intent_x[src[i], k]
             s[V_INT, i] = intent_v[src[i], k]
-        # 2, 4: sensing on both devices (the functional observer only in chunks that use it)
+        # 2: sensing on both devices (the functional observer only in chunks that use it)
         sense_two_devices(p, s, lanes, with_fobs, SENSE_ROWS)
         for i in range(lanes):
-            # 3: the slave sends its measurement (x_s_enc and f_s_hat: one slave instant)
-            channel_send(r, RING_X_S, i, k, s[DEV_S_S0 + devices.S_X_PREV, i])
-            channel_send(r, RING_V_S, i, k, s[DEV_S_S0 + devices.S_V_PREV, i])
-            channel_send(r, RING_F_S, i, k, s[DEV_S_S0 + devices.S_F_HAT, i])
+            # 3: channel: the slave sends its measurement (x_s_enc and f_s_hat: one slave instant)
+            channel_send(r, RING_X_S, i, k, s[MEAS_SEND_ROWS[0], i])
+            channel_send(r, RING_V_S, i, k, s[MEAS_SEND_ROWS[1], i])
+            channel_send(r, RING_F_S, i, k, s[MEAS_SEND_ROWS[2], i])
         for i in range(lanes):
-            # 5: the master receives the newest measurement
+            # 3: the master receives the newest measurement
             seq = plan_meas[col[i], k]
             held = s[MEAS_SEQ, i]
             _, x_d = channel_receive(r, RING_X_S, i, seq, held, s[X_D, i])
             seq_m, v_d = channel_receive(r, RING_V_S, i, seq, held, s[V_D, i])
             _, f_d = channel_receive(r, RING_F_S, i, seq, held, s[F_D, i])
-            s[F_D, i] = f_d
-            # 5b: stiffness estimate from the pair (x_d, f_d) of one slave instant, once per packet
-            stiffness_update(p, ADAPT_P0, s, ADAPT_S0, i, x_d, f_d, seq_m > held)
+            s[MEAS_NEW, i] = 1.0 if seq_m > held else 0.0
             s[MEAS_SEQ, i] = seq_m
             s[X_D, i] = x_d
             s[V_D, i] = v_d
+            s[F_D, i] = f_d
             s[AGE_MEAS, i] = (k - seq_m) * period_s if seq_m >= 0.0 else np.nan
+        # 4: the master's step (stiffness, controller, its actuation)
+        master_step(p, s, lanes, 1.0)
         for i in range(lanes):
-            # 6-7: network DOB and PD; send the control current
-            i_c, _x_hat, _v_hat = network_master_step(
-                p, CTRL_P0, s, CTRL_S0, i, s[DEV_M_S0 + devices.S_X_PREV, i],
-                s[DEV_M_S0 + devices.S_V_PREV, i], s[X_D, i], s[V_D, i])
-            channel_send(r, RING_I_C, i, k, i_c)
-        for i in range(lanes):
-            # 8: slave receives the newest control packet (no current before the first)
+            # 5: channel: the control current sent; the slave receives the newest (none before the first)
+            channel_send(r, RING_I_C, i, k, s[CTRL_SEND_ROWS[0], i])
             seq_c, i_rx = channel_receive(r, RING_I_C, i, plan_ctrl[col[i], k], s[CTRL_SEQ, i],
                                           s[I_RX, i])
             s[CTRL_SEQ, i] = seq_c
             s[I_RX, i] = i_rx
             s[AGE_CTRL, i] = (k - seq_c) * period_s if seq_c >= 0.0 else np.nan
-        for i in range(lanes):
-            # 9: slave actuation
-            x_s_enc = s[DEV_S_S0 + devices.S_X_PREV, i]
-            v_s_hat = s[DEV_S_S0 + devices.S_V_PREV, i]
-            i_rx = s[I_RX, i]
-            a_s = slave_acceleration(p, CTRL_P0, i, i_rx, x_s_enc, v_s_hat)
-            # 9b: model-following compensation u (0 when disabled); the DOB sees the total
-            u_s, _sigma, _dx = model_following_update(p, SMC_P0, s, SMC_S0, i, x_s_enc, v_s_hat)
-            i_s = device_actuate(p, DEV_S_P0, s, DEV_S_S0, i, a_s + p[SMC_P0 + smc.P_B, i] * u_s)
-            u_applied = i_s - (p[DEV_S_P0 + devices.P_MN, i] * a_s
-                               + s[DEV_S_S0 + devices.S_TAU_HAT, i]) / p[DEV_S_P0 + devices.P_KN, i]
-            u_applied = u_applied if p[SMC_P0 + smc.P_ENABLED, i] > 0.5 else 0.0
-            # the virtual slave runs the slave's own law on its own state, same input i_rx
-            a_v = slave_acceleration(p, CTRL_P0, i, i_rx, s[SMC_S0 + smc.S_X_V, i],
-                                     s[SMC_S0 + smc.S_V_V, i])
-            model_following_commit(s, SMC_S0, i, a_v, u_applied)
-            s[U_SMC, i] = u_applied
-            s[A_S_REF, i] = a_s
-        for i in range(lanes):
-            # 9c: master actuation: its reference tracking, or the handle's local force loop
-            # (eqs 77-79) when a force is fed back
-            x_m_enc = s[DEV_M_S0 + devices.S_X_PREV, i]
-            v_m_hat = s[DEV_M_S0 + devices.S_V_PREV, i]
-            hand_mode = p[DRIVE_P0 + master_drive.P_MODE_HAND, i] > 0.5
-            a_m = master_reference_acceleration(p, DRIVE_P0, i, s[X_INT, i], s[V_INT, i],
-                                                x_m_enc, v_m_hat)
-            a_f, f_used = master_force_acceleration(
-                p, FORCE_P0, s, FORCE_S0, i, s[DEV_M_S0 + devices.S_F_HAT, i], s[F_D, i],
-                s[CTRL_S0 + network_position.S_X_HAT, i], s[ADAPT_S0 + force_delay.S_STIFFNESS, i])
-            force_on = p[FORCE_P0 + force_delay.P_MODE, i] > 0.5
-            s[F_USED, i] = f_used
-            a_m = (a_f if force_on else 0.0) if hand_mode else a_m
-            device_actuate(p, DEV_M_P0, s, DEV_M_S0, i, a_m)
-            if hand_mode and not force_on:
-                # an unpowered handle: no current, and its DOB sees none
-                s[DEV_M_S0 + devices.S_I_PREV, i] = 0.0
-            s[A_M_REF, i] = a_m
             s[F_OP_SUM, i] = 0.0
             s[F_ENV_SUM, i] = 0.0
-        # 10: record the signals at t_k
+        # 6: the slave's step (its law, the model-following compensation, its actuation)
+        slave_step(p, s, lanes, 1.0)
+        # 7: record the signals at t_k
         rec = k % record_every == 0
         k_rec = k // record_every
         if rec:
             chunk_record(out, s, record_rows, n_start, k_rec, lo, width)
-        # 11: physics, currents held over the sample
+        # 8: environment: physics, currents held over the sample
         hand_and_wall_physics(p, s, lanes, n_sub, dt, PHYSICS_ROWS)
-        # 12: sample means of the true forces, and health
+        # 9: sample means of the true forces, and health
         if rec:
             chunk_record_means(out, s, record_rows, n_start, n_sub, k_rec, lo, width)
         if chunk_health(s, _HEALTH_ROWS, _HEALTH_KINDS, x_limit, v_limit, lanes, width, lo, k,
@@ -299,3 +352,19 @@ def _one_lane_tasks(P, S, inputs, cfg, status, first):
 # the network loop (tasks and record as in bilateral.sim.loop)
 LOOP = LoopSpec(SIGNALS, RECORD_ROWS, HEALTH_SIGNALS, _HEALTH_KINDS, _vector_tasks, _one_lane_tasks,
                 world="network", compile_s=COMPILE_S)
+
+# the two sides in real time (bilateral.realtime): the master runs from the first tick (until
+# the first measurement it uses the assumed slave position held in X_D), the slave once
+# control data arrived; the real network takes the ring buffer's place
+_TRUE_M, _TRUE_S = plant_sides(PHYSICS_ROWS)
+RT_SIDES = {
+    "master": SideSteps("master", DEV_M_P0, DEV_M_S0, master_step, CTRL_SEND_ROWS, MEAS_RECV_ROWS,
+                        MEAS_NEW, A_M_REF, (X_INT, V_INT), hand_master_physics, PHYSICS_ROWS,
+                        _TRUE_M, needs_peer=False,
+                        signals=("x_hat", "v_hat", "tau_nw_hat", "i_c", "x_d", "v_d",
+                                 "f_s_delayed", "f_s_used", "k_hat"),
+                        age_signal="age_meas"),
+    "slave": SideSteps("slave", DEV_S_P0, DEV_S_S0, slave_step, MEAS_SEND_ROWS, CTRL_RECV_ROWS, -1,
+                       A_S_REF, (), wall_slave_physics, PHYSICS_ROWS, _TRUE_S,
+                       signals=("i_rx", "x_virtual", "sigma", "u_smc"), age_signal="age_ctrl"),
+}

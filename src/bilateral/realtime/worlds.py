@@ -1,0 +1,131 @@
+"""The worlds with a two-process form, and one side's arrays in its world's own row layout.
+
+A real-time side runs its world's steps (:class:`bilateral.sim._shared.SideSteps`,
+``RT_SIDES`` of the world's engine file) on the world's parameter and state
+arrays, assembled by the world's own simulator assembly for the scenario's
+one-axis scenarios: ``P (N_P, n)``, ``S (N_S, n)``, one column per axis, the
+layout of a vector chunk of width n. So the parameters, the initial state and
+every kernel are the simulation's; this module only finds them.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from .. import devices as dev
+from ..errors import ConfigError
+
+# worlds with a master/slave split (their engine files define RT_SIDES)
+RT_WORLDS = ("bilateral", "network")
+
+
+def world_sides(world: str) -> dict:
+    """``{'master': SideSteps, 'slave': SideSteps}`` of ``world``."""
+    if world == "bilateral":
+        from ..sim.engine import RT_SIDES
+    elif world == "network":
+        from ..sim.network_engine import RT_SIDES
+    else:
+        raise ConfigError("world", f"no real-time form for world {world!r}", ", ".join(RT_WORLDS))
+    return RT_SIDES
+
+
+def world_arrays(scenario) -> tuple[np.ndarray, np.ndarray]:
+    """``(P, S)`` of the scenario's world, one column per axis (the simulator's assembly).
+
+    Column ``a`` is axis ``a``'s one-axis scenario (:meth:`Scenario.axis_scenarios`),
+    exactly as the simulator packs element 0 of a run with n axes.
+    """
+    axes = scenario.axis_scenarios()
+    if scenario.world == "bilateral":
+        from ..sim.simulate import assemble
+    elif scenario.world == "network":
+        from ..sim.network_simulate import assemble_network as assemble
+    else:
+        world_sides(scenario.world)  # raises
+    arrays = assemble(axes)
+    return np.ascontiguousarray(arrays["P"]), np.ascontiguousarray(arrays["S"])
+
+
+def signal_rows(world: str, names) -> tuple[int, ...]:
+    """The state rows the world records its signals ``names`` from."""
+    if world == "bilateral":
+        from ..sim.engine import RECORD_ROWS, SIGNALS
+    else:
+        from ..sim.network_engine import RECORD_ROWS, SIGNALS
+    return tuple(int(RECORD_ROWS[SIGNALS.index(name)]) for name in names)
+
+
+# -- the compiled glue of a side's tick: the device kernels on n columns, rows <-> payload --
+
+@njit(cache=True)
+def receive_and_sense(p, dev_p0, s, dev_s0, x_enc, v_true, recv_rows, remote, has_remote,
+                      fresh_row, fresh, per_axis):
+    """The peer's newest payload into the receive rows, then :func:`sense_axes` (one call a tick)."""
+    if has_remote:
+        rows_from_values(s, recv_rows, remote, per_axis)
+    if fresh_row >= 0:
+        for a in range(s.shape[1]):
+            s[fresh_row, a] = 1.0 if fresh else 0.0
+    return sense_axes(p, dev_p0, s, dev_s0, x_enc, v_true)
+
+
+@njit(cache=True)
+def apply_and_pack(s, i_row, current, values, send_rows, per_axis):
+    """Zero non-finite currents, let the DOB see the current applied, fill the payload.
+
+    Returns whether every current was finite.
+    """
+    ok = True
+    for a in range(current.shape[0]):
+        if not math.isfinite(current[a]):
+            current[a] = 0.0
+            ok = False
+        s[i_row, a] = current[a]
+    values_from_rows(values, s, send_rows, per_axis)
+    return ok
+
+
+@njit(cache=True)
+def sense_axes(p, dev_p0, s, dev_s0, x_enc, v_true):
+    """The device's estimators on every axis' column; whether every estimate is finite."""
+    ok = True
+    for a in range(x_enc.shape[0]):
+        x, v, d_hat, f_hat = dev.device_sense(p, dev_p0, s, dev_s0, a, x_enc[a], v_true[a])
+        ok &= math.isfinite(x) & math.isfinite(v) & math.isfinite(d_hat) & math.isfinite(f_hat)
+    return ok
+
+
+@njit(cache=True)
+def actuate_axes(p, dev_p0, s, dev_s0, a_ref, gain, out):
+    """``out[a]``: the DOB-compensated, saturated current for ``a_ref[a]``, times ``gain``."""
+    for a in range(out.shape[0]):
+        out[a] = dev.device_actuate(p, dev_p0, s, dev_s0, a, a_ref[a]) * gain
+
+
+@njit(cache=True)
+def rows_from_values(s, rows, values, per_axis):
+    """``s[rows[j], a] = values[a per_axis + j]``: a payload into the world's receive rows."""
+    for j in range(rows.shape[0]):
+        for a in range(s.shape[1]):
+            s[rows[j], a] = values[a * per_axis + j]
+
+
+@njit(cache=True)
+def values_from_rows(values, s, rows, per_axis):
+    """``values[a per_axis + j] = s[rows[j], a]``: the world's send rows as a payload."""
+    for j in range(rows.shape[0]):
+        for a in range(s.shape[1]):
+            values[a * per_axis + j] = s[rows[j], a]
+
+
+@njit(cache=True)
+def copy_rows(out, s, rows):
+    """``out[j n + a] = s[rows[j], a]``: world rows into a log record, value-major."""
+    n = s.shape[1]
+    for j in range(rows.shape[0]):
+        for a in range(n):
+            out[j * n + a] = s[rows[j], a]
