@@ -28,8 +28,8 @@ print(json.dumps({"d_dob": float(traj["d_dob"].sum()), "hits": hits,
                   "cache": os.environ["NUMBA_CACHE_DIR"], "file": bl.__file__}))
 """
 
-ORIGINAL = "return pole * tau_prev + (1.0 - pole) * d_raw"
-EDITED = "return pole * tau_prev + (1.0 - pole) * 2.0 * d_raw"
+ORIGINAL = "return pole * d_prev + (1.0 - pole) * d_raw"
+EDITED = "return pole * d_prev + (1.0 - pole) * 2.0 * d_raw"
 
 
 def _run(pkg_root: Path, cache: Path) -> dict:

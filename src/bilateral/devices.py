@@ -51,9 +51,9 @@ P_FO_V0 = 16
 P_FO_D0 = P_FO_V0 + fo.N_COEFFS
 N_PARAMS = P_FO_D0 + fo.N_COEFFS
 
-# state rows (S_TAU_HAT: the disturbance estimate compensated, S_TAU_DOB: the DOB's own)
-S_X_PREV, S_V_PD, S_V_PREV, S_TAU_HAT, S_F_HAT, S_I_PREV = 0, 1, 2, 3, 4, 5
-S_FO_V_Y1, S_FO_V_Y2, S_FO_D_Y1, S_FO_D_Y2, S_TAU_DOB = 6, 7, 8, 9, 10
+# state rows (S_D_HAT: the disturbance estimate compensated, S_D_DOB: the DOB's own)
+S_X_PREV, S_V_PD, S_V_PREV, S_D_HAT, S_F_HAT, S_I_PREV = 0, 1, 2, 3, 4, 5
+S_FO_V_Y1, S_FO_V_Y2, S_FO_D_Y1, S_FO_D_Y2, S_D_DOB = 6, 7, 8, 9, 10
 # the functional observer's outputs of this sample, read by the selection in device_sense_estimates
 S_FO_V, S_FO_D = 11, 12
 N_STATE = 13
@@ -170,7 +170,7 @@ def device_sense(P, p0, S, s0, b, x_true, v_true):
 
     Returns
     -------
-    x_enc, v, tau_hat, f_hat : float
+    x_enc, v, d_hat, f_hat : float
         Encoder position (m), velocity used (m/s), disturbance estimate compensated
         (N; the DOB's, or the functional observer's) and RFOB reaction force estimate (N).
 
@@ -228,10 +228,10 @@ def device_sense_estimates(P, p0, S, s0, b, x_true, v_true):
 
     Order: ``x[k] = Q(x)``; ``v[k]`` = pseudo-derivative, exact, or the functional
     observer's (``velocity_source``; rows written by :func:`device_functional_observer`
-    this sample); ``tau_dob[k]`` from ``i[k-1]`` and ``v[k] - v[k-1]`` (DOB);
-    ``tau_hat[k]`` = DOB or functional observer (``disturbance_source``);
+    this sample); ``d_dob[k]`` from ``i[k-1]`` and ``v[k] - v[k-1]`` (DOB);
+    ``d_hat[k]`` = DOB or functional observer (``disturbance_source``);
     ``f_hat[k]`` as the DOB with the known friction and gravity removed (RFOB).
-    Returns ``x_enc, v, tau_hat, f_hat`` as :func:`device_sense`.
+    Returns ``x_enc, v, d_hat, f_hat`` as :func:`device_sense`.
     """
     x_enc = quantise(x_true, P[p0 + P_RESOLUTION, b])
     x_prev = S[s0 + S_X_PREV, b]
@@ -245,8 +245,8 @@ def device_sense_estimates(P, p0, S, s0, b, x_true, v_true):
     mn = P[p0 + P_MN, b]
     period = P[p0 + P_PERIOD, b]
     v_prev = S[s0 + S_V_PREV, b]
-    tau_dob = dob_update(P[p0 + P_DOB_POLE, b], kn, mn, period, S[s0 + S_TAU_DOB, b], i_prev, v, v_prev)
-    tau_hat = S[s0 + S_FO_D, b] if P[p0 + P_FOBS_DISTURBANCE, b] > 0.5 else tau_dob
+    d_dob = dob_update(P[p0 + P_DOB_POLE, b], kn, mn, period, S[s0 + S_D_DOB, b], i_prev, v, v_prev)
+    d_hat = S[s0 + S_FO_D, b] if P[p0 + P_FOBS_DISTURBANCE, b] > 0.5 else d_dob
     known = known_friction(P[p0 + P_KNOWN_VISCOUS, b], P[p0 + P_KNOWN_COULOMB, b],
                            P[p0 + P_COULOMB_VEL, b], v)
     f_hat = rfob_update(P[p0 + P_RFOB_POLE, b], kn, mn, period, S[s0 + S_F_HAT, b], i_prev, v, v_prev,
@@ -254,10 +254,10 @@ def device_sense_estimates(P, p0, S, s0, b, x_true, v_true):
     S[s0 + S_X_PREV, b] = x_enc
     S[s0 + S_V_PD, b] = v_pd
     S[s0 + S_V_PREV, b] = v
-    S[s0 + S_TAU_HAT, b] = tau_hat
+    S[s0 + S_D_HAT, b] = d_hat
     S[s0 + S_F_HAT, b] = f_hat
-    S[s0 + S_TAU_DOB, b] = tau_dob
-    return x_enc, v, tau_hat, f_hat
+    S[s0 + S_D_DOB, b] = d_dob
+    return x_enc, v, d_hat, f_hat
 
 
 @njit(inline="always", cache=True)
@@ -267,7 +267,7 @@ def device_actuate(P, p0, S, s0, b, acceleration_ref):
     The saturated current is stored as ``i[k]`` for the next observer update.
     Returns the current, A.
     """
-    current = acceleration_to_current(acceleration_ref, S[s0 + S_TAU_HAT, b], P[p0 + P_MN, b],
+    current = acceleration_to_current(acceleration_ref, S[s0 + S_D_HAT, b], P[p0 + P_MN, b],
                                       P[p0 + P_KN, b], P[p0 + P_MAX_CURRENT, b])
     S[s0 + S_I_PREV, b] = current
     return current
@@ -285,7 +285,7 @@ class Device:
     Examples
     --------
     >>> dev = Device(EstimatorParams(), 12.0, 1e-6, 1e-3)
-    >>> x_enc, v, tau_hat, f_hat = dev.sense(0.0, 0.0)
+    >>> x_enc, v, d_hat, f_hat = dev.sense(0.0, 0.0)
     >>> current = dev.actuate(0.0)
     """
 

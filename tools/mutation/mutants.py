@@ -61,7 +61,7 @@ MUTANTS: tuple[Mutant, ...] = (
         Edit("bilateral/devices.py",
              "    S[s0 + S_I_PREV, b] = current\n",
              "    S[s0 + S_I_PREV, b] = current\n"
-             "    S[s0 + S_I_RAW, b] = (P[p0 + P_MN, b] * acceleration_ref + S[s0 + S_TAU_HAT, b])"
+             "    S[s0 + S_I_RAW, b] = (P[p0 + P_MN, b] * acceleration_ref + S[s0 + S_D_HAT, b])"
              " / P[p0 + P_KN, b]\n")),
        "DOB and RFOB fed the unsaturated current while the motor gets the saturated one",
        "the observers attribute the clipped current to a disturbance and wind up",
@@ -204,8 +204,8 @@ MUTANTS: tuple[Mutant, ...] = (
        (T + "test_plants.py",)),
     _m("dob-compensation-sign",
        Edit("bilateral/observers/dob.py",
-            "(nominal_mass * acceleration_ref + tau_hat) / nominal_force_constant",
-            "(nominal_mass * acceleration_ref - tau_hat) / nominal_force_constant"),
+            "(nominal_mass * acceleration_ref + d_hat) / nominal_force_constant",
+            "(nominal_mass * acceleration_ref - d_hat) / nominal_force_constant"),
        "acceleration control adds −τ̂ instead of +τ̂",
        "the DOB doubles the disturbance instead of cancelling it",
        (T + "test_observers.py", T + "test_bilateral.py")),

@@ -179,7 +179,7 @@ def network_parts(scenario, operating_point: str = "rest") -> LoopParts:
         u_s, _sigma, _dx = model_following_update(P, eng.SMC_P0, S, eng.SMC_S0, 0, x_enc, v_hat)
         i_s = device_actuate(P, eng.DEV_S_P0, S, ds, 0, a_s + P[eng.SMC_P0 + smc.P_B, 0] * u_s)
         u_applied = i_s - (P[eng.DEV_S_P0 + devices.P_MN, 0] * a_s
-                           + S[ds + devices.S_TAU_HAT, 0]) / P[eng.DEV_S_P0 + devices.P_KN, 0]
+                           + S[ds + devices.S_D_HAT, 0]) / P[eng.DEV_S_P0 + devices.P_KN, 0]
         u_applied = u_applied if P[eng.SMC_P0 + smc.P_ENABLED, 0] > 0.5 else 0.0
         a_v = slave_acceleration(P, eng.CTRL_P0, 0, i_rx, S[eng.SMC_S0 + smc.S_X_V, 0],
                                  S[eng.SMC_S0 + smc.S_V_V, 0])

@@ -3,7 +3,7 @@
 Slave side: acceleration control with its DOB, and the *convergence* PD of eq 63,
 in current units (the thesis's gains are current gains; errata E15)::
 
-    i_s = i_rx - K_P x_s - K_D v_s  (+ tau_hat_s / K_n from the DOB)
+    i_s = i_rx - K_P x_s - K_D v_s  (+ d_hat_s / K_n from the DOB)
 
 so that, with the DOB making the slave nominal, ``x_s'' = b (i_rx - K_P x_s - K_D v_s)``
 with ``b = K_n / M_n``. Master side: the network DOB
@@ -184,7 +184,7 @@ def network_master_step(P, p0, S, s0, b, x_m, v_m, x_delayed, v_delayed):
 
 @njit(inline="always", cache=True)
 def slave_acceleration(P, p0, b, i_received, x_s, v_s):
-    """Slave acceleration reference: ``b (i_rx - K_P x_s - K_D v_s)`` (the DOB adds tau_hat/K_n).
+    """Slave acceleration reference: ``b (i_rx - K_P x_s - K_D v_s)`` (the DOB adds d_hat/K_n).
 
     References
     ----------

@@ -5,7 +5,7 @@ velocity references (Figs 2.16, 2.17), and with current pulses (Fig 2.18). It
 does not give the velocity controller; here it is acceleration control through
 the classical DOB (thesis §2.1.2) with a proportional velocity loop::
 
-    a_ref = dv_ref/dt + K_v (v_ref - v_fb),   i = sat((M_n a_ref + tau_hat) / K_n)
+    a_ref = dv_ref/dt + K_v (v_ref - v_fb),   i = sat((M_n a_ref + d_hat) / K_n)
 
 ``mode = "current"`` applies the current profile open loop instead,
 ``i = sat(i_profile)``.
@@ -62,9 +62,9 @@ class DriveParams(Params):
 
 
 @njit(inline="always", cache=True)
-def velocity_loop_current(velocity_ref, acceleration_ff, velocity_fb, gain, tau_hat, nominal_mass,
+def velocity_loop_current(velocity_ref, acceleration_ff, velocity_fb, gain, d_hat, nominal_mass,
                           nominal_force_constant, max_current):
-    """``i = sat((M_n (a_ff + K_v (v_ref - v_fb)) + tau_hat) / K_n)``, A (``tau_hat = 0`` without DOB)."""
+    """``i = sat((M_n (a_ff + K_v (v_ref - v_fb)) + d_hat) / K_n)``, A (``d_hat = 0`` without DOB)."""
     a_ref = acceleration_ff + gain * (velocity_ref - velocity_fb)
-    current = (nominal_mass * a_ref + tau_hat) / nominal_force_constant
+    current = (nominal_mass * a_ref + d_hat) / nominal_force_constant
     return min(max(current, -max_current), max_current)

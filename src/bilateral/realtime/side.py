@@ -169,7 +169,7 @@ class Side:
         self._x_row = steps.dev_s0 + dev.S_X_PREV
         self._v_row = steps.dev_s0 + dev.S_V_PREV
         # what each record holds per axis beyond the device's truth and the current
-        self._log_rows = np.array((self._x_row, self._v_row, steps.dev_s0 + dev.S_TAU_HAT,
+        self._log_rows = np.array((self._x_row, self._v_row, steps.dev_s0 + dev.S_D_HAT,
                                    steps.dev_s0 + dev.S_F_HAT, steps.a_ref_row,
                                    *signal_rows(sc.world, steps.signals)), dtype=np.int64)
         self._log_values = np.zeros(self._log_rows.shape[0] * n)

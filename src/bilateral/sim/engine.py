@@ -100,13 +100,13 @@ RECORD_ROWS = np.array([
     DEV_M_S0 + devices.S_X_PREV, DEV_S_S0 + devices.S_X_PREV,
     DEV_M_S0 + devices.S_V_PREV, DEV_S_S0 + devices.S_V_PREV,
     DEV_M_S0 + devices.S_F_HAT, DEV_S_S0 + devices.S_F_HAT,
-    DEV_M_S0 + devices.S_TAU_HAT, DEV_S_S0 + devices.S_TAU_HAT,
+    DEV_M_S0 + devices.S_D_HAT, DEV_S_S0 + devices.S_D_HAT,
     DEV_M_S0 + devices.S_I_PREV, DEV_S_S0 + devices.S_I_PREV,
     A_M_REF, A_S_REF, X_INT, F_OP_SUM, F_ENV_SUM,
 ], dtype=np.int64)
 
 HEALTH_SIGNALS = ("x_m", "x_s", "v_m", "v_s", "d_m_hat", "d_s_hat", "f_m_hat", "f_s_hat")
-_HEALTH_ROWS = (X_M, X_S, V_M, V_S, DEV_M_S0 + devices.S_TAU_HAT, DEV_S_S0 + devices.S_TAU_HAT,
+_HEALTH_ROWS = (X_M, X_S, V_M, V_S, DEV_M_S0 + devices.S_D_HAT, DEV_S_S0 + devices.S_D_HAT,
                 DEV_M_S0 + devices.S_F_HAT, DEV_S_S0 + devices.S_F_HAT)
 # what each side sends its peer per axis (its encoder position, velocity, reaction force):
 # the peer holds them in the same rows of its own arrays

@@ -8,7 +8,7 @@ sample ``k`` (time ``t_k = k T``)::
     2. sense      encoder x[k] = Q(x(t_k)); truth: v(t_k), the mean acceleration of the last
                   sample a[k] = (v(t_k) - v(t_k-1)) / T and the lumped disturbance
                   tau[k] = K_n i[k-1] - M_n a[k] (eq 11)
-    3. estimate   filtered derivative v_pd; double-filtered derivative a_dd; DOB tau_dob
+    3. estimate   filtered derivative v_pd; double-filtered derivative a_dd; DOB d_dob
                   (from v_pd and i[k-1]); functional observer in its three configurations
                   (from x[k] and i[k-1]): v_fobs, a_fobs, d_fobs
     4. drive      current mode: i[k] = sat(i_cmd[k]); velocity mode: DOB acceleration
@@ -72,7 +72,7 @@ MODE_CURRENT, MODE_VELOCITY = 0.0, 1.0
 FEEDBACK_PD, FEEDBACK_FOBS, FEEDBACK_EXACT = 0.0, 1.0, 2.0
 
 # state rows
-X, V, V_TRUE_PREV, X_ENC_PREV, V_PD, DD1, A_DD, TAU_DOB = range(8)
+X, V, V_TRUE_PREV, X_ENC_PREV, V_PD, DD1, A_DD, D_DOB = range(8)
 FO_V_Y1, FO_V_Y2, FO_A_Y1, FO_A_Y2, FO_D_Y1, FO_D_Y2 = range(8, 14)
 I_PREV, X_ENC, A_TRUE, D_TRUE, V_FOBS, A_FOBS, D_FOBS, V_REF, F_EXT = range(14, 23)
 N_S = 23
@@ -86,10 +86,10 @@ SIGNALS = (
     "v_fobs", "v_pd", "a_fobs", "a_dd", "d_fobs", "d_dob",
 )
 RECORD_ROWS = np.array([X, V, X_ENC, I_PREV, V_REF, F_EXT, A_TRUE, D_TRUE,
-                        V_FOBS, V_PD, A_FOBS, A_DD, D_FOBS, TAU_DOB], dtype=np.int64)
+                        V_FOBS, V_PD, A_FOBS, A_DD, D_FOBS, D_DOB], dtype=np.int64)
 
 HEALTH_SIGNALS = ("x_true", "v_true", "v_fobs", "v_pd", "a_fobs", "a_dd", "d_fobs", "d_dob")
-_HEALTH_ROWS = (X, V, V_FOBS, V_PD, A_FOBS, A_DD, D_FOBS, TAU_DOB)
+_HEALTH_ROWS = (X, V, V_FOBS, V_PD, A_FOBS, A_DD, D_FOBS, D_DOB)
 _HEALTH_KINDS = (POSITION, VELOCITY, FINITE, FINITE, FINITE, FINITE, FINITE, FINITE)
 
 @njit(inline="always", cache=True)
@@ -148,9 +148,9 @@ def _run_chunk(P, S, inputs, cfg, status, lo, width, lanes):
             s[A_DD, i] = pseudo_derivative_step(p[P_DD_POLE, i], p[P_DD_GAIN, i], s[A_DD, i],
                                                 dd1, s[DD1, i])
             s[DD1, i] = dd1
-            tau_dob = dob_update(p[P_DOB_POLE, i], kn, mn, period_s, s[TAU_DOB, i], i_prev,
+            d_dob = dob_update(p[P_DOB_POLE, i], kn, mn, period_s, s[D_DOB, i], i_prev,
                                  v_pd, s[V_PD, i])
-            s[TAU_DOB, i] = tau_dob
+            s[D_DOB, i] = d_dob
             s[V_PD, i] = v_pd
             v_fobs = _fobs(p, FO_V_P0, s, FO_V_Y1, FO_V_Y2, i, x_enc, x_prev, i_prev)
             s[V_FOBS, i] = v_fobs
@@ -162,7 +162,7 @@ def _run_chunk(P, S, inputs, cfg, status, lo, width, lanes):
             feedback = p[P_FEEDBACK, i]
             v_fb = v_pd if feedback < 0.5 else (v_fobs if feedback < 1.5 else v_true)
             i_loop = velocity_loop_current(v_ref, a_ff, v_fb, p[P_VEL_GAIN, i],
-                                           p[P_DOB_COMP, i] * tau_dob, mn, kn, max_current)
+                                           p[P_DOB_COMP, i] * d_dob, mn, kn, max_current)
             i_open = clip(i_cmd, -max_current, max_current)
             s[I_PREV, i] = i_loop if p[P_MODE, i] > 0.5 else i_open
         # 5: record

@@ -90,13 +90,13 @@ RECORD_ROWS = np.array([
     DEV_M_S0 + devices.S_X_PREV, DEV_S_S0 + devices.S_X_PREV,
     DEV_M_S0 + devices.S_V_PREV, DEV_S_S0 + devices.S_V_PREV,
     DEV_M_S0 + devices.S_F_HAT, DEV_S_S0 + devices.S_F_HAT,
-    DEV_M_S0 + devices.S_TAU_HAT, DEV_S_S0 + devices.S_TAU_HAT,
+    DEV_M_S0 + devices.S_D_HAT, DEV_S_S0 + devices.S_D_HAT,
     DEV_M_S0 + devices.S_I_PREV, DEV_S_S0 + devices.S_I_PREV,
     A_M_REF, A_S_REF, X_O, X_O_REF, V_O_REF, F_G_REF, F_G_HAT, F_OBJ_SUM,
 ], dtype=np.int64)
 
 HEALTH_SIGNALS = ("x_m", "x_s", "v_m", "v_s", "d_m_hat", "d_s_hat", "f_m_hat", "f_s_hat")
-_HEALTH_ROWS = (X_M, X_S, V_M, V_S, DEV_M_S0 + devices.S_TAU_HAT, DEV_S_S0 + devices.S_TAU_HAT,
+_HEALTH_ROWS = (X_M, X_S, V_M, V_S, DEV_M_S0 + devices.S_D_HAT, DEV_S_S0 + devices.S_D_HAT,
                 DEV_M_S0 + devices.S_F_HAT, DEV_S_S0 + devices.S_F_HAT)
 _HEALTH_KINDS = (POSITION, POSITION, VELOCITY, VELOCITY, FINITE, FINITE, FINITE, FINITE)
 

@@ -151,7 +151,7 @@ RECORD_ROWS = np.array([
     X_M, X_S, V_M, V_S,
     DEV_M_S0 + devices.S_X_PREV, DEV_S_S0 + devices.S_X_PREV,
     DEV_M_S0 + devices.S_V_PREV, DEV_S_S0 + devices.S_V_PREV,
-    DEV_M_S0 + devices.S_TAU_HAT, DEV_S_S0 + devices.S_TAU_HAT,
+    DEV_M_S0 + devices.S_D_HAT, DEV_S_S0 + devices.S_D_HAT,
     DEV_M_S0 + devices.S_I_PREV, DEV_S_S0 + devices.S_I_PREV,
     A_M_REF, A_S_REF, X_INT,
     CTRL_S0 + network_position.S_X_HAT, CTRL_S0 + network_position.S_V_HAT,
@@ -164,8 +164,8 @@ RECORD_ROWS = np.array([
 
 HEALTH_SIGNALS = ("x_m", "x_s", "v_m", "v_s", "x_hat", "v_hat", "d_m_hat", "d_s_hat", "tau_nw_hat")
 _HEALTH_ROWS = (X_M, X_S, V_M, V_S, CTRL_S0 + network_position.S_X_HAT,
-                CTRL_S0 + network_position.S_V_HAT, DEV_M_S0 + devices.S_TAU_HAT,
-                DEV_S_S0 + devices.S_TAU_HAT, CTRL_S0 + network_position.S_TAU_NW)
+                CTRL_S0 + network_position.S_V_HAT, DEV_M_S0 + devices.S_D_HAT,
+                DEV_S_S0 + devices.S_D_HAT, CTRL_S0 + network_position.S_TAU_NW)
 _HEALTH_KINDS = (POSITION, POSITION, VELOCITY, VELOCITY, POSITION, VELOCITY, FINITE, FINITE, FINITE)
 
 @njit(inline="always", cache=True)
@@ -226,7 +226,7 @@ def slave_step(p, s, lanes, gain):
         i_s = device_actuate(p, DEV_S_P0, s, DEV_S_S0, i, a_s + p[SMC_P0 + smc.P_B, i] * u_s) * gain
         s[DEV_S_S0 + devices.S_I_PREV, i] = i_s
         u_applied = i_s - (p[DEV_S_P0 + devices.P_MN, i] * a_s
-                           + s[DEV_S_S0 + devices.S_TAU_HAT, i]) / p[DEV_S_P0 + devices.P_KN, i]
+                           + s[DEV_S_S0 + devices.S_D_HAT, i]) / p[DEV_S_P0 + devices.P_KN, i]
         u_applied = u_applied if p[SMC_P0 + smc.P_ENABLED, i] > 0.5 else 0.0
         # the virtual slave runs the slave's own law on its own state, same input i_rx
         a_v = slave_acceleration(p, CTRL_P0, i, i_rx, s[SMC_S0 + smc.S_X_V, i],

@@ -17,7 +17,7 @@ Sample ``k`` (time ``t_k = k T``), in this fixed order::
      8. slave       the scheme's slave law, wave v_s, passivity observer/controller
                     (slave_step)
      9. actuation   force -> current on both devices (actuate): f / K_n, plus with the DOB
-                    on (tau_hat - f_react) / K_n (the disturbance compensated with the
+                    on (d_hat - f_react) / K_n (the disturbance compensated with the
                     external force, as measured, re-injected), clipped at the drive limit
     10. record      the signals at t_k
     11. physics     n_sub sub-steps of hand + master and slave + wall (currents held)
@@ -206,9 +206,9 @@ def slave_step(p, s, i):
 
 @njit(inline="always", cache=True)
 def _current(p, dev_p0, s, dev_s0, i, dob, f_cmd, f_react):
-    """``sat((f + dob (tau_hat - f_react)) / K_n)``, stored as ``i[k]`` for the observers."""
+    """``sat((f + dob (d_hat - f_react)) / K_n)``, stored as ``i[k]`` for the observers."""
     i_max = p[dev_p0 + devices.P_MAX_CURRENT, i]
-    comp = dob * (s[dev_s0 + devices.S_TAU_HAT, i] - f_react)
+    comp = dob * (s[dev_s0 + devices.S_D_HAT, i] - f_react)
     s[dev_s0 + devices.S_I_PREV, i] = clip((f_cmd + comp) / p[dev_p0 + devices.P_KN, i], -i_max, i_max)
 
 
