@@ -247,7 +247,7 @@ def _one_lane_tasks(P, S, inputs, cfg, status, first):
 
 
 LOOP = LoopSpec(SIGNALS, RECORD_ROWS, HEALTH_SIGNALS, _HEALTH_KINDS, _vector_tasks, _one_lane_tasks,
-                world="bilateral", compile_s=COMPILE_S)
+                world="bilateral", compile_s=COMPILE_S, one_lane=_one_lane)
 
 # the two sides in real time (bilateral.realtime): each holds the peer's newest encoder
 # position, velocity and force in the peer's device rows and runs its step on them (without

@@ -216,4 +216,4 @@ def _one_lane_tasks(P, S, inputs, cfg, status, first):
 
 # the functional-observer world's loop (tasks and record as in bilateral.sim.loop)
 LOOP = LoopSpec(SIGNALS, RECORD_ROWS, HEALTH_SIGNALS, _HEALTH_KINDS, _vector_tasks, _one_lane_tasks,
-                world="fobs", compile_s=COMPILE_S)
+                world="fobs", compile_s=COMPILE_S, one_lane=_one_lane)

@@ -212,4 +212,4 @@ def _one_lane_tasks(P, S, inputs, cfg, status, first):
 
 # the grasping loop (tasks and record as in bilateral.sim.loop)
 LOOP = LoopSpec(SIGNALS, RECORD_ROWS, HEALTH_SIGNALS, _HEALTH_KINDS, _vector_tasks, _one_lane_tasks,
-                world="grasp", compile_s=COMPILE_S)
+                world="grasp", compile_s=COMPILE_S, one_lane=_one_lane)

@@ -90,6 +90,9 @@ class LoopSpec:
     one_lane_tasks: Callable
     world: str = ""
     compile_s: float = 10.0
+    #: ``one_lane(P, S, inputs, cfg, status, b)``: element ``b`` alone, without the
+    #: parallel entry (a single run skips the thread pool's start: about 2 % of it)
+    one_lane: Callable | None = None
 
 
 def chunk_plan(batch: int) -> tuple[int, int]:
@@ -114,7 +117,9 @@ def run_tasks(spec: LoopSpec, P: np.ndarray, S: np.ndarray, inputs: tuple, cfg: 
     n_vector, first_one_lane = chunk_plan(batch)
     if n_vector:
         _call(spec, "batched", spec.vector_tasks, P, S, inputs, cfg, status, n_vector)
-    if first_one_lane < batch:
+    if first_one_lane == batch - 1 and spec.one_lane is not None:
+        _call(spec, "single-run", spec.one_lane, P, S, inputs, cfg, status, first_one_lane)
+    elif first_one_lane < batch:
         _call(spec, "single-run", spec.one_lane_tasks, P, S, inputs, cfg, status, first_one_lane)
 
 

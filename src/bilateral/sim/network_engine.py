@@ -351,7 +351,7 @@ def _one_lane_tasks(P, S, inputs, cfg, status, first):
 
 # the network loop (tasks and record as in bilateral.sim.loop)
 LOOP = LoopSpec(SIGNALS, RECORD_ROWS, HEALTH_SIGNALS, _HEALTH_KINDS, _vector_tasks, _one_lane_tasks,
-                world="network", compile_s=COMPILE_S)
+                world="network", compile_s=COMPILE_S, one_lane=_one_lane)
 
 # the two sides in real time (bilateral.realtime): the master runs from the first tick (until
 # the first measurement it uses the assumed slave position held in X_D), the slave once

@@ -330,4 +330,4 @@ def _one_lane_tasks(P, S, inputs, cfg, status, first):
 
 
 LOOP = LoopSpec(SIGNALS, RECORD_ROWS, HEALTH_SIGNALS, _HEALTH_KINDS, _vector_tasks, _one_lane_tasks,
-                world="teleop", compile_s=COMPILE_S)
+                world="teleop", compile_s=COMPILE_S, one_lane=_one_lane)
