@@ -70,8 +70,15 @@ def linear_scenario(scenario, contact: bool):
     return scenario.with_changes(changes)
 
 
-def _one_sample(scenario):
-    """``step(state, rx) -> (state', tx)``: one sample of the compiled loop, one element."""
+def _one_sample(scenario, port_forces: bool = False):
+    """``step(state, rx) -> (state', tx)``: one sample of the compiled loop, one element.
+
+    With ``port_forces`` the step is ``step(state, rx, f_h, f_e)``: the two-port's held
+    external forces (:mod:`bilateral.analysis.two_port`), ``+f_h`` on the master and ``-f_e``
+    on the slave through the plants' constant-force term (their gravity row, 0 in the
+    linear scenario), and the true forces the ideal sensors read next sample set to them.
+    """
+    from ..sim._shared import M_GRAVITY
     from ..sim.teleop_simulate import _param_column, initial_state
 
     P = _param_column(scenario)[:, None].copy()
@@ -83,7 +90,11 @@ def _one_sample(scenario):
     rows = eng.RECORD_ROWS
     cfg = (sim.period_s, sim.substeps, 1, 1e12, 1e12, 1, 2)
 
-    def step(state, rx):
+    def step(state, rx, f_h=0.0, f_e=0.0):
+        if port_forces:
+            # the motor's drive is K i + f_ext - gravity: gravity -f_h pushes the master with f_h
+            P[eng.MOTOR_M_P0 + M_GRAVITY, 0] = -f_h
+            P[eng.MOTOR_S_P0 + M_GRAVITY, 0] = f_e
         S = S0.copy()
         S[STATE_ROWS, 0] = state
         ring = np.zeros((eng.N_RING, 2, 1))
@@ -94,6 +105,9 @@ def _one_sample(scenario):
         eng._one_lane(P, S, (ring, plan, plan.copy(), intent, intent.copy(), np.zeros(1, dtype=np.int64)),
                       cfg, status, 0)
         tx = np.concatenate([ring[eng.RB0:eng.RB0 + N_PAY, 1, 0], ring[eng.RF0:eng.RF0 + N_PAY, 1, 0]])
+        if port_forces:
+            # the sample means of the true forces (no hand, no wall: only the port forces)
+            S[eng.F_OP_PREV, 0], S[eng.F_ENV_PREV, 0] = f_h, f_e
         return S[STATE_ROWS, 0].copy(), tx
 
     return step

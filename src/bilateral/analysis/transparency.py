@@ -22,7 +22,7 @@ _UNIT_SCALE = np.array([[0.0, 1.0], [1.0, 0.0]])
 
 def round_trip_s(scenario) -> float:
     """Round-trip delay of the linear model (0 for the delay-free world)."""
-    if scenario.world != "network":
+    if scenario.world not in ("network", "teleop"):
         return 0.0
     from .two_port_worlds import channel_samples
 

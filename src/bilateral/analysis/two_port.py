@@ -132,7 +132,7 @@ def loop_parts(scenario, operating_point: str = "rest") -> LoopParts:
     scheme switches on contact (the estimated force of eq 79), linearise in contact; a
     world's builder takes it as a keyword and ignores it where nothing switches.
     """
-    from . import two_port_worlds  # noqa: F401  (registers the shipped worlds)
+    from . import two_port_teleop, two_port_worlds  # noqa: F401  (registers the shipped worlds)
 
     build = WORLDS.get(scenario.world)
     if build is None:
