@@ -184,8 +184,14 @@ def _run(scenarios, intent_x, intent_v):
 
         a = assemble_network(scenarios)
         inputs = (a["ring"], a["plan_meas"], a["plan_ctrl"], intent_x, intent_v, rows)
+    elif world == "teleop":
+        from ..sim import teleop_engine as eng
+        from ..sim.teleop_simulate import assemble_teleop
+
+        a = assemble_teleop(scenarios)
+        inputs = (a["ring"], a["plan_meas"], a["plan_ctrl"], intent_x, intent_v, rows)
     else:
-        raise ConfigError("world", f"{world!r} has no hybrid-matrix measurement", "bilateral, network")
+        raise ConfigError("world", f"{world!r} has no hybrid-matrix measurement", "bilateral, network, teleop")
     record = select_signals(eng.SIGNALS, eng.RECORD_ROWS, list(RECORDED))
     return run_loop(eng.LOOP, a["P"], a["S"], inputs, a["t"], scenarios, record=record)
 
@@ -195,9 +201,9 @@ def check_measurable(scenario) -> None:
     if scenario.world == "network" and scenario.master_drive.mode != "hand":
         raise ConfigError("master_drive.mode", "'reference': no hand moves the master, so the operator "
                           "side cannot be excited", "'hand' for --measure (the model needs neither)")
-    if scenario.world not in ("bilateral", "network"):
+    if scenario.world not in ("bilateral", "network", "teleop"):
         raise ConfigError("world", f"{scenario.world!r} has no hybrid-matrix measurement",
-                          "bilateral, network")
+                          "bilateral, network, teleop")
 
 
 def _segments(x: np.ndarray, exc: Excitation, which: int | None = None) -> np.ndarray:

@@ -92,7 +92,7 @@ def initial_state(P: np.ndarray, scenarios: Sequence) -> np.ndarray:
 
 def assemble_teleop(scenarios: list) -> dict:
     """Parameters, initial state, delivery plans, ring buffer and intents of a batch."""
-    from .simulate import _check_structural
+    from .assembly import check_structural as _check_structural
 
     _check_structural(scenarios)
     first = scenarios[0]
