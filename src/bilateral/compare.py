@@ -158,6 +158,11 @@ def format_table(metrics: dict) -> str:
     for key, unit in UNITS.items():
         cells = "".join(f"{metrics[s][key]:>{width + 1}.4g}" for s in schemes)
         rows.append(f"{key:<30}{unit:>6}  {cells}")
+    for key in ("perceived_stiffness_model_n_per_m", "z_width_db_at_1hz"):   # --transparency
+        if all(key in metrics[s] for s in schemes):
+            unit = "N/m" if key.endswith("n_per_m") else "dB"
+            cells = "".join(f"{metrics[s][key]:>{width + 1}.4g}" for s in schemes)
+            rows.append(f"{key:<30}{unit:>6}  {cells}")
     cells = "".join(f"{('yes' if metrics[s]['stable'] else 'NO'):>{width + 1}}" for s in schemes)
     rows.append(f"{'stable':<30}{'':>6}  {cells}")
     for s in schemes:
@@ -177,6 +182,16 @@ def command(args) -> int:
 
     schemes = parse_schemes(args.schemes)
     scen, trajs, metrics = run_compare(args.name, schemes, parse_set(args.set))
+    figure = None
+    if args.transparency:
+        from .analysis.transparency import compare_transparency
+        from .cli_args import DEFAULT_OUT
+        from .plot.transparency_figures import save_compare_transparency
+
+        reports = compare_transparency(scen, metrics)
+        folder = Path(args.out) if args.out is not None else DEFAULT_OUT / args.name
+        folder.mkdir(parents=True, exist_ok=True)
+        figure = save_compare_transparency(reports, folder / "compare_transparency.png")
     if args.out is not None:
         write_outputs(Path(args.out), scen, trajs, metrics)
     if args.json:
@@ -188,6 +203,8 @@ def command(args) -> int:
         print(format_table(metrics))
         if args.out is not None:
             print(f"results in {args.out}/: one folder per scheme, compare_*.png, metrics.json")
+        if figure is not None:
+            print(f"transparency of every scheme (model): {figure}")
     return 0
 
 
@@ -229,4 +246,8 @@ def add_parser(sub) -> None:
     p.add_argument("--out", type=Path, default=None,
                    help="folder for each scheme's trajectory and the overlay figures")
     p.add_argument("--json", action="store_true", help="print the metrics as JSON")
+    p.add_argument("--transparency", action="store_true",
+                   help="also the model hybrid matrix of every scheme: one figure "
+                        "compare_transparency.png (|h_ij| overlaid, Z-width, Z_t/Z_e) in --out (or "
+                        "bilateral-out/NAME), and the model's perceived stiffness beside the measured one")
     p.set_defaults(func=command)

@@ -103,6 +103,30 @@ def transparency_report(scenario, freq_hz=None, measure: bool = False, table_hz=
     return out
 
 
+def compare_transparency(scenarios: dict, metrics: dict | None = None) -> dict:
+    """The model report of each scheme of ``bilateral compare`` (``{scheme: report}``).
+
+    The network world's scheme (``dob-network``) is linearised in contact
+    (``operating_point="contact"``: its eq 79 force with the converged ``K̂``, what the
+    operator feels on the wall); the teleop schemes have no contact switch. With
+    ``metrics`` (the comparison's), each scheme's gains ``perceived_stiffness_model_n_per_m``
+    (Z_t against the scenario's wall, low band) beside the measured
+    ``perceived_stiffness_n_per_m``, and ``z_width_db_at_1hz``.
+    """
+    reports = {}
+    for scheme, sc in scenarios.items():
+        point = "contact" if sc.world == "network" and sc.force.feedback == "estimated" else "rest"
+        rep = transparency_report(sc, tp.default_grid(sc.sim.period_s, 200), operating_point=point,
+                                  table_hz=(1.0,))
+        reports[scheme] = rep
+        if metrics is not None:
+            metrics[scheme]["perceived_stiffness_model_n_per_m"] = \
+                rep["perceived"]["scenario_wall"]["stiffness_n_per_m"]
+            metrics[scheme]["z_width_db_at_1hz"] = (float(rep["table"]["z_width_db"][0])
+                                                    if rep["table"]["freq_hz"].size else math.nan)
+    return reports
+
+
 def _table(scenario, parts, tab: np.ndarray, wall) -> dict:
     """H, Z-width, Z_t / Z_e of the wall and operationality at the table's frequencies."""
     if not tab.size:

@@ -115,3 +115,48 @@ def save_transparency_figures(rep: dict, folder: str | Path) -> list[Path]:
     return [save_hybrid_bode(rep, folder / "hybrid_bode.png"),
             save_transmitted_impedance(rep, folder / "transmitted_impedance.png"),
             save_z_width(rep, folder / "z_width.png")]
+
+
+def save_compare_transparency(reports: dict, path: str | Path) -> Path:
+    """One page for ``bilateral compare --transparency``: the model |h_ij| of every scheme overlaid
+    (ideal dashed), the Z-width (free-space and rigid |Z_t|) and |Z_t / Z_e| against the wall."""
+    from ..analysis.two_port import environment_z
+
+    plt = _pyplot()
+    fig, axes = plt.subplots(2, 3, figsize=(16, 8.5), sharex=True)
+    panels = [axes[0, 0], axes[0, 1], axes[1, 0], axes[1, 1]]
+    for i, (scheme, rep) in enumerate(reports.items()):
+        f, h, colour = rep["freq_hz"], rep["h"], f"C{i}"
+        rt = f", {rep['round_trip_s'] * 1e3:g} ms" if rep["round_trip_s"] else ""
+        for j, ax in enumerate(panels):
+            r, c = divmod(j, 2)
+            ax.loglog(f, np.abs(h[:, r, c]), color=colour, label=f"{scheme}{rt}" if j == 0 else None)
+        zw = rep["z_width"]
+        axes[0, 2].loglog(f, np.abs(zw["z_free"]), color=colour, label=f"{scheme} free")
+        axes[0, 2].loglog(f, np.abs(zw["z_rigid"]), color=colour, ls=":", label=f"{scheme} rigid")
+        kd = rep["environments"]["scenario_wall"]
+        z_e = environment_z(kd, f, rep["period_s"], rep["substeps"])
+        axes[1, 2].loglog(f, np.abs(rep["z_t"]["scenario_wall"] / z_e), color=colour, label=scheme)
+    ideal = next(iter(reports.values()))["ideal_h"]
+    for j, (ax, (name, unit)) in enumerate(zip(panels, _LABELS, strict=True)):
+        r, c = divmod(j, 2)
+        if ideal[r, c]:
+            ax.axhline(abs(ideal[r, c]), color="k", ls="--", lw=1)
+        ax.set_title(f"|{name}| ({unit}), ideal {abs(ideal[r, c]):g}")
+    axes[0, 2].set_title("Z-width: |Z_t| free (solid) to rigid (dotted), N s/m")
+    axes[1, 2].axhline(1.0, color="k", ls="--", lw=1)
+    k_w, d_w = next(iter(reports.values()))["environments"]["scenario_wall"]
+    axes[1, 2].set_title(f"|Z_t / Z_e| against the wall (k = {k_w:g} N/m, d = {d_w:g} N s/m)")
+    for ax in axes.flat:
+        ax.grid(True, which="both", alpha=0.3)
+    for ax in axes[1]:
+        ax.set_xlabel("frequency (Hz)")
+    axes[0, 0].legend(fontsize=8)
+    axes[0, 2].legend(fontsize=6, ncol=2)
+    fig.suptitle("Transparency of every scheme (model, linearised loop as built): "
+                 "[f_h; -v_s] = H [v_m; f_e]")
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
