@@ -193,3 +193,26 @@ def test_tdpa_model_is_its_base_with_the_controller_off_and_says_so():
     f = np.array([0.5, 5.0])
     assert np.allclose(tp.hybrid_model(tdpa, f), tp.hybrid_model(base, f), rtol=1e-12, atol=0)
     assert any("tdpa is nonlinear" in n for n in tp.loop_parts(tdpa).notes)
+
+
+def test_compare_transparency_figure_and_model_stiffness(tmp_path, capsys):
+    """`bilateral compare --transparency`: one figure for all schemes, and in --json the model's
+    perceived stiffness (Z_t against the wall, low band) beside the measured one; the model's
+    value is the one `bilateral transparency` reports for that scheme's scenario."""
+    import json
+
+    from bilateral.analysis.transparency import transparency_report
+    from bilateral.cli import main
+    from bilateral.compare import run_compare
+
+    argv = ["compare", "compare-wall", "--schemes", "pp,4ch", "--set", "sim.duration_s=0.5",
+            "--transparency", "--out", str(tmp_path), "--json"]
+    assert main(argv) == 0
+    got = json.loads(capsys.readouterr().out)
+    assert (tmp_path / "compare_transparency.png").stat().st_size > 20_000
+    scen, _t, _m = run_compare("compare-wall", ["4ch"], {"sim.duration_s": 0.5})
+    want = transparency_report(scen["4ch"])["perceived"]["scenario_wall"]["stiffness_n_per_m"]
+    assert got["4ch"]["perceived_stiffness_model_n_per_m"] == pytest.approx(want, rel=1e-6)
+    for scheme in ("pp", "4ch"):
+        assert "perceived_stiffness_n_per_m" in got[scheme]
+        assert np.isfinite(got[scheme]["z_width_db_at_1hz"])

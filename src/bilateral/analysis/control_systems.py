@@ -28,7 +28,7 @@ def linear_system(scenario, name: str | None = None, operating_point: str = "res
     Parameters
     ----------
     scenario : Scenario
-        Of a world with a two-port model (``bilateral``, ``network``).
+        Of a world with a two-port model (``bilateral``, ``network``, ``teleop``).
     name : str, optional
         System name (default: the scenario's).
     operating_point : str
