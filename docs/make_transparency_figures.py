@@ -5,7 +5,9 @@
 For each covered preset: the model H (and, where a hand moves the master, the measured
 H), Z_t and the Z-width as figures in docs/figures/transparency_*.png, and the numbers
 of the tables (printed as Markdown). Then the delay study: the same schemes with
-constant one-way delays of 0, 10, 100 and 500 ms.
+constant one-way delays of 0, 10, 100 and 500 ms; then the comparison preset
+(`bilateral compare compare-wall --transparency`): every scheme's model on one page and
+its perceived stiffness, model and measured in the run.
 """
 
 from __future__ import annotations
@@ -22,13 +24,20 @@ from bilateral.plot.transparency_figures import save_hybrid_bode, save_transmitt
 
 HERE = Path(__file__).parent / "figures"
 PRESETS = ("bilateral-free-contact", "delay-human", "delay-force-local", "delay-force-adaptive",
-           "teleop-delay", "delay-step")
+           "teleop-delay", "delay-step", "teleop-pp", "teleop-pf", "teleop-4ch", "teleop-wave",
+           "teleop-tdpa")
+TELEOP_STUDY = ("teleop-pp", "teleop-pf", "teleop-4ch", "teleop-wave")
 DELAYS_S = (0.0, 0.01, 0.1, 0.5)
 WALL = (100.0, 0.0)   # the study's wall: soft enough for the delayed force loop (E20)
+# the attribution runs of the teleop schemes: the linear plant and the mean delay only
+LINEAR_NO_JITTER = {**{f"{d}.{k}": v for d in ("master", "slave") for k, v in (
+    ("coulomb_n", 0.0), ("static_n", 0.0), ("stick_velocity_m_s", 1e-12))},
+    "encoder.resolution_m": 0.0, "estimators.known_coulomb_n": 0.0,
+    "control_channel.variable": "none", "measurement_channel.variable": "none"}
 # the figures docs/transparency.md shows
 FIGURES = {("bilateral-free-contact", "bode"), ("bilateral-free-contact", "zt"),
            ("bilateral-free-contact", "zwidth"), ("delay-force-local", "bode"),
-           ("teleop-delay_contact", "zt")}
+           ("teleop-delay_contact", "zt"), ("teleop-4ch", "bode"), ("teleop-wave", "bode")}
 
 
 def _at(rep, f_hz):
@@ -41,18 +50,23 @@ def presets() -> None:
           " wall k (N/m) | perceived k (N/m) | perceived d (N s/m) | |h12| at 1 Hz | |h21| at 1 Hz |"
           " Z-width at 1 Hz (dB) |")
     print("|---|---|---|---|---|---|---|---|---|---|---|")
-    for name, point in [(n, "rest") for n in PRESETS] + [("teleop-delay", "contact")]:
-        sc = bl.load_scenario(name)
-        hand = (sc.world == "bilateral" or sc.master_drive.mode == "hand") and point == "rest"
+    runs = [(n, "rest", {}) for n in PRESETS] + [("teleop-delay", "contact", {})]
+    runs += [(n, "rest", LINEAR_NO_JITTER) for n in PRESETS if n.startswith("teleop-") and n != "teleop-delay"]
+    for name, point, changes in runs:
+        sc = bl.load_scenario(name).with_changes(changes)
+        hand = (sc.world != "network" or sc.master_drive.mode == "hand") and point == "rest"
         started = time.perf_counter()
         rep = transparency_report(sc, measure=hand, operating_point=point)
         wall_s = time.perf_counter() - started
         tag0 = f"{name}_contact" if point == "contact" else name
         for save, tag in ((save_hybrid_bode, "bode"), (save_transmitted_impedance, "zt"),
                           (save_z_width, "zwidth")):
-            if (tag0, tag) in FIGURES:
+            if (tag0, tag) in FIGURES and not changes:
                 print(save(rep, HERE / f"transparency_{tag0}_{tag}.png"))
         scheme = ("Table 2.1, 4-channel DOB" if sc.world == "bilateral" else
+                  f"{sc.controller.scheme}" + (" (model: its base, controller off)"
+                                               if sc.controller.scheme == "tdpa" else "")
+                  if sc.world == "teleop" else
                   f"network DOB, master {sc.master_drive.mode}, force {sc.force.feedback}")
         h1, zw1 = _at(rep, 1.0)
         k_w = rep["environments"]["scenario_wall"][0]
@@ -65,6 +79,7 @@ def presets() -> None:
         else:
             cells = f"model only ({wall_s:.1f} s) | - | -"
         label = f"{name} (in contact)" if point == "contact" else name
+        label += " (no jitter, friction, quantisation)" if changes else ""
         print(f"| {label} | {sc.world}, {scheme} | {cells} | {k_w:g} | {p['stiffness_n_per_m']:.4g} | "
               f"{p['damping_n_s_per_m']:.3g} | {abs(h1[0, 1]):.3g} | {abs(h1[1, 0]):.3g} | {zw1:.1f} |")
 
@@ -75,10 +90,11 @@ def delay_study() -> None:
     print("|---|---|---|---|---|---|---|---|")
     rows = [("bilateral-free-contact", 0.0, "rest")] + [
         (n, d, op) for n, op in (("delay-human", "rest"), ("delay-force-local", "rest"),
-                                 ("teleop-delay", "rest"), ("teleop-delay", "contact")) for d in DELAYS_S]
+                                 ("teleop-delay", "rest"), ("teleop-delay", "contact"),
+                                 *((t, "rest") for t in TELEOP_STUDY)) for d in DELAYS_S]
     for name, delay, point in rows:
         sc = bl.load_scenario(name)
-        if sc.world == "network":
+        if sc.world in ("network", "teleop"):
             sc = sc.with_changes({f"{ch}.{k}": v for ch in ("control_channel", "measurement_channel")
                                   for k, v in (("constant_s", delay), ("variable", "none"))})
         sc = sc.with_changes({"environment.enabled": True, "environment.stiffness_n_per_m": WALL[0],
@@ -91,6 +107,26 @@ def delay_study() -> None:
               f"{p['mass_kg']:.3g} | {q['mass_kg']:.3g} | {abs(h[1, 0] + 1):.3g} | {abs(h[0, 1] - 1):.3g} |")
 
 
+def comparison() -> None:
+    """`bilateral compare compare-wall --transparency`: the figure and the stiffness table."""
+    from bilateral.analysis.transparency import compare_transparency
+    from bilateral.compare import ALL_SCHEMES, run_compare
+    from bilateral.plot.transparency_figures import save_compare_transparency
+
+    scen, _trajs, metrics = run_compare("compare-wall", list(ALL_SCHEMES), {})
+    reports = compare_transparency(scen, metrics)
+    print(save_compare_transparency(reports, HERE / "transparency_compare-wall.png"))
+    print("\n| scheme | wall k (N/m) | perceived k, model (N/m) | perceived k, measured in the run (N/m) |"
+          " Z-width at 1 Hz (dB) | |h12| at 1 Hz | |h21| at 1 Hz | stable |")
+    print("|---|---|---|---|---|---|---|---|")
+    for s, m in metrics.items():
+        h1, _ = _at(reports[s], 1.0)
+        print(f"| {s} | {m['wall_stiffness_n_per_m']:g} | {m['perceived_stiffness_model_n_per_m']:.4g} | "
+              f"{m['perceived_stiffness_n_per_m']:.4g} | {m['z_width_db_at_1hz']:.1f} | {abs(h1[0, 1]):.3g} | "
+              f"{abs(h1[1, 0]):.3g} | {'yes' if m['stable'] else 'NO'} |")
+
+
 if __name__ == "__main__":
     presets()
     delay_study()
+    comparison()

@@ -136,6 +136,12 @@ def contact_offset(scenario, stiffness_n_per_m: float, force_n: float) -> float:
     # estimates no output reads) are left at the minimum norm, the rest is exact
     x = np.linalg.lstsq(np.eye(a.shape[0]) - a - b @ feedback, b[:, fh] * k_h, rcond=None)[0]  # o = 1 m
     force_per_m = stiffness_n_per_m * float(c[xs] @ x)
+    if 0 < force_per_m < 1e-6 * stiffness_n_per_m and np.linalg.cond(np.eye(a.shape[0]) - a - b @ feedback) > 1e12:
+        # no unique static equilibrium: the slave's rest position is set by the motion's
+        # history (the wave scheme without drift correction integrates the wave velocity).
+        # The slave has followed the handle's motion to the wall: hand and wall springs in
+        # series (the press is doubled in measure_hybrid while B still leaves the wall)
+        return force_n / stiffness_n_per_m + force_n / k_h
     if not force_per_m > 0:
         raise ConfigError("operator.hand_stiffness_n_per_m", "the hand cannot press the slave on "
                           "the wall at rest (no static path from the handle to the slave)",
