@@ -51,7 +51,8 @@ def presets() -> None:
           " Z-width at 1 Hz (dB) |")
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     runs = [(n, "rest", {}) for n in PRESETS] + [("teleop-delay", "contact", {})]
-    runs += [(n, "rest", LINEAR_NO_JITTER) for n in PRESETS if n.startswith("teleop-") and n != "teleop-delay"]
+    runs += [(n, "rest", LINEAR_NO_JITTER) for n in PRESETS
+             if n.startswith("teleop-") and n != "teleop-delay"]
     for name, point, changes in runs:
         sc = bl.load_scenario(name).with_changes(changes)
         hand = (sc.world != "network" or sc.master_drive.mode == "hand") and point == "rest"
@@ -121,7 +122,8 @@ def comparison() -> None:
     print("|---|---|---|---|---|---|---|---|")
     for s, m in metrics.items():
         h1, _ = _at(reports[s], 1.0)
-        print(f"| {s} | {m['wall_stiffness_n_per_m']:g} | {m['perceived_stiffness_model_n_per_m']:.4g} | "
+        print(f"| {s} | {m['wall_stiffness_n_per_m']:g} | "
+              f"{m['perceived_stiffness_model_n_per_m']:.4g} | "
               f"{m['perceived_stiffness_n_per_m']:.4g} | {m['z_width_db_at_1hz']:.1f} | {abs(h1[0, 1]):.3g} | "
               f"{abs(h1[1, 0]):.3g} | {'yes' if m['stable'] else 'NO'} |")
 

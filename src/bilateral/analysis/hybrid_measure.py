@@ -136,7 +136,8 @@ def contact_offset(scenario, stiffness_n_per_m: float, force_n: float) -> float:
     # estimates no output reads) are left at the minimum norm, the rest is exact
     x = np.linalg.lstsq(np.eye(a.shape[0]) - a - b @ feedback, b[:, fh] * k_h, rcond=None)[0]  # o = 1 m
     force_per_m = stiffness_n_per_m * float(c[xs] @ x)
-    if 0 < force_per_m < 1e-6 * stiffness_n_per_m and np.linalg.cond(np.eye(a.shape[0]) - a - b @ feedback) > 1e12:
+    static = np.eye(a.shape[0]) - a - b @ feedback
+    if 0 < force_per_m < 1e-6 * stiffness_n_per_m and np.linalg.cond(static) > 1e12:
         # no unique static equilibrium: the slave's rest position is set by the motion's
         # history (the wave scheme without drift correction integrates the wave velocity).
         # The slave has followed the handle's motion to the wall: hand and wall springs in
@@ -197,7 +198,8 @@ def _run(scenarios, intent_x, intent_v):
         a = assemble_teleop(scenarios)
         inputs = (a["ring"], a["plan_meas"], a["plan_ctrl"], intent_x, intent_v, rows)
     else:
-        raise ConfigError("world", f"{world!r} has no hybrid-matrix measurement", "bilateral, network, teleop")
+        raise ConfigError("world", f"{world!r} has no hybrid-matrix measurement",
+                          "bilateral, network, teleop")
     record = select_signals(eng.SIGNALS, eng.RECORD_ROWS, list(RECORDED))
     return run_loop(eng.LOOP, a["P"], a["S"], inputs, a["t"], scenarios, record=record)
 
