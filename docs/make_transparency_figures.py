@@ -124,7 +124,8 @@ def comparison() -> None:
         h1, _ = _at(reports[s], 1.0)
         print(f"| {s} | {m['wall_stiffness_n_per_m']:g} | "
               f"{m['perceived_stiffness_model_n_per_m']:.4g} | "
-              f"{m['perceived_stiffness_n_per_m']:.4g} | {m['z_width_db_at_1hz']:.1f} | {abs(h1[0, 1]):.3g} | "
+              f"{m['perceived_stiffness_n_per_m']:.4g} | {m['z_width_db_at_1hz']:.1f} | "
+              f"{abs(h1[0, 1]):.3g} | "
               f"{abs(h1[1, 0]):.3g} | {'yes' if m['stable'] else 'NO'} |")
 
 
