@@ -216,3 +216,10 @@ def test_compare_transparency_figure_and_model_stiffness(tmp_path, capsys):
     for scheme in ("pp", "4ch"):
         assert "perceived_stiffness_n_per_m" in got[scheme]
         assert np.isfinite(got[scheme]["z_width_db_at_1hz"])
+
+
+def test_tdpa_report_says_it_is_nonlinear():
+    from bilateral.analysis.transparency import format_report, transparency_report
+
+    text = format_report(transparency_report(load_scenario("teleop-tdpa"), np.logspace(-1, 1, 20)))
+    assert "model: tdpa is nonlinear" in text and "passivity controller inactive" in text

@@ -196,6 +196,7 @@ def format_report(rep: dict) -> str:
         lines.append(f"DOB school at {tab['freq_hz'][0]:g} Hz: operationality |h11|/(w M_n) = "
                      f"{tab['operationality'][0]:.3g}, reproducibility |Z_t - Z_e|/|Z_e| against the "
                      f"wall = {abs(tab['z_t_wall_over_z_e'][0] - 1):.3g} (0 is ideal for both)")
+    lines.extend(f"model: {note}" for note in rep["model_notes"] if "nonlinear" in note)
     meas = rep.get("measured")
     if meas is not None:
         med = meas["median_deviation_coherent"]
