@@ -136,6 +136,13 @@ def contact_offset(scenario, stiffness_n_per_m: float, force_n: float) -> float:
     # estimates no output reads) are left at the minimum norm, the rest is exact
     x = np.linalg.lstsq(np.eye(a.shape[0]) - a - b @ feedback, b[:, fh] * k_h, rcond=None)[0]  # o = 1 m
     force_per_m = stiffness_n_per_m * float(c[xs] @ x)
+    static = np.eye(a.shape[0]) - a - b @ feedback
+    if 0 < force_per_m < 1e-6 * stiffness_n_per_m and np.linalg.cond(static) > 1e12:
+        # no unique static equilibrium: the slave's rest position is set by the motion's
+        # history (the wave scheme without drift correction integrates the wave velocity).
+        # The slave has followed the handle's motion to the wall: hand and wall springs in
+        # series (the press is doubled in measure_hybrid while B still leaves the wall)
+        return force_n / stiffness_n_per_m + force_n / k_h
     if not force_per_m > 0:
         raise ConfigError("operator.hand_stiffness_n_per_m", "the hand cannot press the slave on "
                           "the wall at rest (no static path from the handle to the slave)",
@@ -184,8 +191,15 @@ def _run(scenarios, intent_x, intent_v):
 
         a = assemble_network(scenarios)
         inputs = (a["ring"], a["plan_meas"], a["plan_ctrl"], intent_x, intent_v, rows)
+    elif world == "teleop":
+        from ..sim import teleop_engine as eng
+        from ..sim.teleop_simulate import assemble_teleop
+
+        a = assemble_teleop(scenarios)
+        inputs = (a["ring"], a["plan_meas"], a["plan_ctrl"], intent_x, intent_v, rows)
     else:
-        raise ConfigError("world", f"{world!r} has no hybrid-matrix measurement", "bilateral, network")
+        raise ConfigError("world", f"{world!r} has no hybrid-matrix measurement",
+                          "bilateral, network, teleop")
     record = select_signals(eng.SIGNALS, eng.RECORD_ROWS, list(RECORDED))
     return run_loop(eng.LOOP, a["P"], a["S"], inputs, a["t"], scenarios, record=record)
 
@@ -195,9 +209,9 @@ def check_measurable(scenario) -> None:
     if scenario.world == "network" and scenario.master_drive.mode != "hand":
         raise ConfigError("master_drive.mode", "'reference': no hand moves the master, so the operator "
                           "side cannot be excited", "'hand' for --measure (the model needs neither)")
-    if scenario.world not in ("bilateral", "network"):
+    if scenario.world not in ("bilateral", "network", "teleop"):
         raise ConfigError("world", f"{scenario.world!r} has no hybrid-matrix measurement",
-                          "bilateral, network")
+                          "bilateral, network, teleop")
 
 
 def _segments(x: np.ndarray, exc: Excitation, which: int | None = None) -> np.ndarray:

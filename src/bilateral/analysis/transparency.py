@@ -22,7 +22,7 @@ _UNIT_SCALE = np.array([[0.0, 1.0], [1.0, 0.0]])
 
 def round_trip_s(scenario) -> float:
     """Round-trip delay of the linear model (0 for the delay-free world)."""
-    if scenario.world != "network":
+    if scenario.world not in ("network", "teleop"):
         return 0.0
     from .two_port_worlds import channel_samples
 
@@ -103,6 +103,30 @@ def transparency_report(scenario, freq_hz=None, measure: bool = False, table_hz=
     return out
 
 
+def compare_transparency(scenarios: dict, metrics: dict | None = None) -> dict:
+    """The model report of each scheme of ``bilateral compare`` (``{scheme: report}``).
+
+    The network world's scheme (``dob-network``) is linearised in contact
+    (``operating_point="contact"``: its eq 79 force with the converged ``K̂``, what the
+    operator feels on the wall); the teleop schemes have no contact switch. With
+    ``metrics`` (the comparison's), each scheme's gains ``perceived_stiffness_model_n_per_m``
+    (Z_t against the scenario's wall, low band) beside the measured
+    ``perceived_stiffness_n_per_m``, and ``z_width_db_at_1hz``.
+    """
+    reports = {}
+    for scheme, sc in scenarios.items():
+        point = "contact" if sc.world == "network" and sc.force.feedback == "estimated" else "rest"
+        rep = transparency_report(sc, tp.default_grid(sc.sim.period_s, 200), operating_point=point,
+                                  table_hz=(1.0,))
+        reports[scheme] = rep
+        if metrics is not None:
+            metrics[scheme]["perceived_stiffness_model_n_per_m"] = \
+                rep["perceived"]["scenario_wall"]["stiffness_n_per_m"]
+            metrics[scheme]["z_width_db_at_1hz"] = (float(rep["table"]["z_width_db"][0])
+                                                    if rep["table"]["freq_hz"].size else math.nan)
+    return reports
+
+
 def _table(scenario, parts, tab: np.ndarray, wall) -> dict:
     """H, Z-width, Z_t / Z_e of the wall and operationality at the table's frequencies."""
     if not tab.size:
@@ -172,6 +196,7 @@ def format_report(rep: dict) -> str:
         lines.append(f"DOB school at {tab['freq_hz'][0]:g} Hz: operationality |h11|/(w M_n) = "
                      f"{tab['operationality'][0]:.3g}, reproducibility |Z_t - Z_e|/|Z_e| against the "
                      f"wall = {abs(tab['z_t_wall_over_z_e'][0] - 1):.3g} (0 is ideal for both)")
+    lines.extend(f"model: {note}" for note in rep["model_notes"] if "nonlinear" in note)
     meas = rep.get("measured")
     if meas is not None:
         med = meas["median_deviation_coherent"]
