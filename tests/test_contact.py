@@ -34,8 +34,8 @@ def dob_on_exact_plant(d, g, kn=10.0, mn=0.5):
 def test_residual_equals_what_the_dob_kernel_leaves(g, seed):
     rng = np.random.default_rng(seed)
     d = np.cumsum(rng.normal(0.0, 0.1, 300))                  # any disturbance history
-    tau_hat = dob_on_exact_plant(d, g)
-    np.testing.assert_allclose(dob_residual(d, g, T), d - tau_hat, rtol=0, atol=1e-10)
+    d_hat = dob_on_exact_plant(d, g)
+    np.testing.assert_allclose(dob_residual(d, g, T), d - d_hat, rtol=0, atol=1e-10)
 
 
 @FAST

@@ -182,7 +182,7 @@ def test_rfob_response_to_sinusoidal_external_force_is_q_alone(viscous, gravity)
     assert 0 <= np.angle(Q / H) <= w * T                    # phase: lags Q by < one sample
     if viscous > 0:
         # E3: would fail on a form that subtracts B v + G outside Q_gr (time and Laplace
-        # forms mixed): tau_hat - (B v + G) is not the RFOB estimate
+        # forms mixed): d_hat - (B v + G) is not the RFOB estimate
         mixed = tau - (viscous * v[:n] + gravity)
         assert np.max(np.abs(mixed[50:] - f_hat[50:])) > 1e-3
         assert np.max(np.abs(mixed[50:] - expected[50:])) > 1e-3

@@ -60,10 +60,10 @@ def test_device_velocity_is_the_functional_observer_kernel():
     x = 0.01
     for _ in range(50):
         x += rng.normal(0, 2e-5)
-        x_enc, v, tau_hat, _ = dev.sense(x)
+        x_enc, v, d_hat, _ = dev.sense(x)
         v_ref, *yv = fo.functional_observer_step(coeffs_v, *yv, x_enc, x_prev, i_prev)
         d_ref, *yd = fo.functional_observer_step(coeffs_d, *yd, x_enc, x_prev, i_prev)
-        assert v == v_ref and tau_hat == d_ref
+        assert v == v_ref and d_hat == d_ref
         i_prev = dev.actuate(rng.normal(0, 2.0))
         x_prev = x_enc
 

@@ -43,7 +43,7 @@ T = 1e-3
 def simulate_dob_on_nominal_plant(pole, kn, mn, d, a_ref, max_current=1e9):
     """Acceleration control with DOB on the exact discrete nominal plant, exact velocity.
 
-    Returns arrays over samples k = 0..N-1: v[k], tau_hat[k], i[k].
+    Returns arrays over samples k = 0..N-1: v[k], d_hat[k], i[k].
     """
     n = len(d)
     v = np.zeros(n + 1)
@@ -71,7 +71,7 @@ def simulate_dob_on_nominal_plant(pole, kn, mn, d, a_ref, max_current=1e9):
     seed=st.integers(0, 2**16),
 )
 def test_dob_step_response_matches_exact(d0, k0, g, mn, kn, seed):
-    # tau_hat[k0 + n] = d0 (1 - a^n), whatever current the controller applies
+    # d_hat[k0 + n] = d0 (1 - a^n), whatever current the controller applies
     a = lowpass_pole(g, T)
     n_total = k0 + 150
     d = np.where(np.arange(n_total) >= k0, d0, 0.0)
@@ -121,15 +121,15 @@ def test_dob_converges_to_mass_and_force_constant_mismatch(mn, kn, mass_ratio, d
 @FAST
 @given(
     a_ref=st.floats(-1e4, 1e4),
-    tau_hat=st.floats(-100.0, 100.0),
+    d_hat=st.floats(-100.0, 100.0),
     mn=st.floats(0.05, 5.0),
     kn=st.floats(0.5, 50.0),
     max_current=st.floats(0.1, 10.0),
 )
-def test_acceleration_to_current_saturates_and_returns_saturated_value(a_ref, tau_hat, mn, kn,
+def test_acceleration_to_current_saturates_and_returns_saturated_value(a_ref, d_hat, mn, kn,
                                                                       max_current):
-    raw = (mn * a_ref + tau_hat) / kn
-    i = acceleration_to_current(a_ref, tau_hat, mn, kn, max_current)
+    raw = (mn * a_ref + d_hat) / kn
+    i = acceleration_to_current(a_ref, d_hat, mn, kn, max_current)
     assert -max_current <= i <= max_current
     assert i == pytest.approx(min(max(raw, -max_current), max_current), rel=1e-15, abs=0.0)
     if abs(raw) >= max_current:
@@ -146,7 +146,7 @@ def simulate_rfob_plant(kn, mn, viscous, gravity, f_ext, current, g):
     is evaluated at ``v[k+1]``, the sample at which the RFOB removes it, so that the
     RFOB's one-sample balance is exact. The observers start at sample 1 (sample 0
     has no previous sample: before it the motor was not known to be in equilibrium
-    under G with zero current). Returns v, f_hat (RFOB), tau_hat (DOB).
+    under G with zero current). Returns v, f_hat (RFOB), d_hat (DOB).
     """
     n = len(f_ext)
     a = lowpass_pole(g, T)
@@ -236,9 +236,9 @@ def test_device_quantises_to_one_micrometre():
 def test_device_at_rest_at_its_initial_position_reads_no_motion(x0):
     # the initial state is quantised like the encoder: no velocity kick at the first sample
     dev = Device(EstimatorParams(), 12.0, 1e-6, T, initial_position_m=x0)
-    x_enc, v, tau_hat, f_hat = dev.sense(x0, 0.0)
+    x_enc, v, d_hat, f_hat = dev.sense(x0, 0.0)
     assert dev.state[S_X_PREV, 0] == x_enc
-    assert v == 0.0 and tau_hat == 0.0 and f_hat == 0.0
+    assert v == 0.0 and d_hat == 0.0 and f_hat == 0.0
 
 
 def test_device_exact_velocity_source_passes_true_velocity():
@@ -247,12 +247,12 @@ def test_device_exact_velocity_source_passes_true_velocity():
     a = lowpass_pole(est.dob_cutoff_rad_s, T)
     tau_prev, v_prev, i_prev = 0.0, 0.0, 0.0
     for k, v_true in enumerate([0.0, 0.013, -0.2, 0.3141592653589793, 1e-7]):
-        _, v, tau_hat, _ = dev.sense(1e-5 * k, v_true)
+        _, v, d_hat, _ = dev.sense(1e-5 * k, v_true)
         assert v == v_true
         expected = dob_update(a, est.nominal_force_constant_n_per_a, est.nominal_mass_kg, T,
                               tau_prev, i_prev, v_true, v_prev)
-        assert tau_hat == expected
-        tau_prev, v_prev = tau_hat, v_true
+        assert d_hat == expected
+        tau_prev, v_prev = d_hat, v_true
         i_prev = dev.actuate(0.0)
 
 
@@ -278,12 +278,12 @@ def test_device_stores_saturated_current_and_dob_sees_it(sign):
     assert dev.state[S_I_PREV, 0] == sign * i_max
     # the next DOB update uses the saturated current (otherwise it winds up)
     tau_prev = dev.state[3, 0]
-    _, v, tau_hat, _ = dev.sense(0.0, 0.0)
+    _, v, d_hat, _ = dev.sense(0.0, 0.0)
     a = lowpass_pole(est.dob_cutoff_rad_s, T)
     expected = dob_update(a, est.nominal_force_constant_n_per_a, est.nominal_mass_kg, T,
                           tau_prev, sign * i_max, v, 0.0)
-    assert tau_hat == expected
-    assert tau_hat == pytest.approx(sign * (1 - a) * max_force, rel=1e-12)
+    assert d_hat == expected
+    assert d_hat == pytest.approx(sign * (1 - a) * max_force, rel=1e-12)
 
 
 def test_device_one_sample_at_a_time_equals_kernels_on_arrays():

@@ -163,13 +163,13 @@ def run_contact(smc: bool | None, frequency_hz: float, stiffness: float = 2000.0
     dt = T / sub
     k_env = 0.0 if smc is None else stiffness
     for k in range(n):
-        x_enc, v_hat, tau_hat, _ = dev.sense(x, v)
+        x_enc, v_hat, d_hat, _ = dev.sense(x, v)
         u, _, dev_x[k] = mf.update(x_enc, v_hat)
         a_ref = a_ff[k] + kp * (x_ref[k] - x_enc) + kd * (v_ref[k] - v_hat)
         i = dev.actuate(a_ref + kn / mn * u)          # the DOB sees the total current
         x_v, v_v = mf.virtual_state                   # the same law on the virtual slave
         mf.commit(a_ff[k] + kp * (x_ref[k] - x_v) + kd * (v_ref[k] - v_v),
-                  i - (mn * a_ref + tau_hat) / kn)
+                  i - (mn * a_ref + d_hat) / kn)
         out[k] = x
         for _ in range(sub):
             f_env = k_env * max(0.0, x)
