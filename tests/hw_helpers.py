@@ -9,13 +9,11 @@ import numpy as np
 from rt_helpers import KEY, SESSION, Pair
 
 from bilateral.hardware.can_mit import CanMitDevice
-from bilateral.hardware.device import SingleAxisAdapter
 from bilateral.hardware.dynamixel import DynamixelDevice
 from bilateral.hardware.emulators.dynamixel_pty import DynamixelEmulator, velocity_lsb
 from bilateral.hardware.emulators.mit_can import MitEmulator
 from bilateral.hardware.emulators.plant import PlantAxis
 from bilateral.hardware.spec import count_size, parse_device_spec, torque_constant
-from bilateral.realtime.controllers import make_side_controller
 from bilateral.realtime.devices import SimulatedDevice
 from bilateral.realtime.link import Link
 from bilateral.realtime.packets import Codec
@@ -40,28 +38,33 @@ def fast_thread_switching():
         sys.setswitchinterval(old)
 
 
-def dynamixel(cfg, role: str, query: str = "", ids=(1,), clock: str = "tick", adapt: bool = True):
+def _plants(cfg, role: str, clock: str, ids) -> dict:
+    """One emulated motor per id: id ``ids[a]`` is axis ``a`` of the scenario."""
+    return {i: PlantAxis(cfg, role, clock, axis=a) for a, i in enumerate(ids)}
+
+
+def dynamixel(cfg, role: str, query: str = "", ids=(1,), clock: str = "tick"):
     """``(device, emulator)``: servos ``ids`` on a started pty emulator of the side's plant."""
     q = f"ids={','.join(map(str, ids))}&{DXL_Q}&{query}".strip("&")
     _, params = parse_device_spec(f"dynamixel:pty?{q}")
     size = count_size(params, cfg.scenario)
-    emu = DynamixelEmulator({i: PlantAxis(cfg, role, clock) for i in ids}, size,
+    emu = DynamixelEmulator(_plants(cfg, role, clock, ids), size,
                             params.current_unit_a, velocity_lsb(params, size)).start()
     _, params = parse_device_spec(f"dynamixel:{emu.port}?{q}")
     dev = DynamixelDevice(params, cfg, role)
-    return (SingleAxisAdapter(dev) if adapt else dev), emu
+    return dev, emu
 
 
-def can_mit(cfg, role: str, query: str = "", ids=(1,), clock: str = "tick", adapt: bool = True,
+def can_mit(cfg, role: str, query: str = "", ids=(1,), clock: str = "tick",
             channel: str | None = None):
     """``(device, emulator)``: motors ``ids`` on a started virtual-bus emulator of the side's plant."""
     channel = channel or f"hw-test-{role}-{id(cfg)}"
     q = f"ids={','.join(map(str, ids))}&interface=virtual&{CAN_Q}&{query}".strip("&")
     _, params = parse_device_spec(f"can:{channel}?{q}")
-    emu = MitEmulator({i: PlantAxis(cfg, role, clock) for i in ids}, params,
+    emu = MitEmulator(_plants(cfg, role, clock, ids), params,
                       torque_constant(params, cfg.scenario), channel).start()
     dev = CanMitDevice(params, cfg, role)
-    return (SingleAxisAdapter(dev) if adapt else dev), emu
+    return dev, emu
 
 
 def pair_with(cfg, dev_m, dev_s, start_s: float = 100.0, log_m=None, log_s=None) -> Pair:
@@ -69,21 +72,21 @@ def pair_with(cfg, dev_m, dev_s, start_s: float = 100.0, log_m=None, log_s=None)
     clock = FakeClock(start_s)
     wire_m, wire_s = mock_pair()
     rt, period = cfg.realtime, cfg.period_s
-    link_m = Link(wire_m, Codec(KEY, "master"), SESSION, 0.0, start_s, period, rt, None)
-    link_s = Link(wire_s, Codec(KEY, "slave"), SESSION, 0.0, start_s, period, rt, None)
-    master = Side("master", cfg, dev_m, make_side_controller(cfg, "master"), link_m, clock, start_s,
-                  log_m)
-    slave = Side("slave", cfg, dev_s, make_side_controller(cfg, "slave"), link_s, clock, start_s,
-                 log_s)
+    axes = cfg.scenario.sim.axes
+    link_m = Link(wire_m, Codec(KEY, "master", axes), SESSION, 0.0, start_s, period, rt, None)
+    link_s = Link(wire_s, Codec(KEY, "slave", axes), SESSION, 0.0, start_s, period, rt, None)
+    master = Side("master", cfg, dev_m, link_m, clock, start_s, log_m)
+    slave = Side("slave", cfg, dev_s, link_s, clock, start_s, log_s)
     return Pair(cfg, clock, master, slave, wire_m, wire_s, start_s)
 
 
 def run_positions(p: Pair, n: int, truth_m, truth_s) -> np.ndarray:
-    """Step ``n`` ticks; ``(n, 2)`` true positions (master, slave) after each."""
-    out = np.full((n, 2), np.nan)
+    """Step ``n`` ticks; ``(n, 2, axes)`` true positions (master, slave) after each."""
+    out = np.full((n, 2, p.cfg.scenario.sim.axes), np.nan)
     for j in range(n):
         p.step(1)
-        out[j] = truth_m(), truth_s()
+        out[j, 0] = truth_m()
+        out[j, 1] = truth_s()
     return out
 
 
@@ -101,7 +104,7 @@ class Perturbed(SimulatedDevice):
         x, i = super().read(tick)
         return (x + self.dx if tick == self.at else x), i
 
-    def write_current(self, current_a: float) -> None:
+    def write_current(self, current_a) -> None:
         super().write_current(current_a)
         if self._k == self.at:
             self.current_a += self.di

@@ -95,8 +95,8 @@ def test_emulated_hardware_run_matches_the_simulated_device_within_the_field_qua
                 dev.close()
                 emu.close()
     assert not p.master.faulted and not p.slave.faulted
-    assert dev_m.device.hw_causes == 0 and dev_s.device.hw_causes == 0
-    assert i_max < dev_m.max_current_a  # no saturation: the loop stayed linear
+    assert dev_m.hw_causes == 0 and dev_s.hw_causes == 0
+    assert np.all(i_max < dev_m.max_current_a)  # no saturation: the loop stayed linear
     err = np.max(np.abs(got - reference), axis=0)
     travel = np.max(np.abs(reference), axis=0)
     assert travel[0] > 2e-3  # the hand did move the master (and the slave followed)
@@ -118,7 +118,7 @@ def test_rotary_preset_on_emulated_servos_converts_counts_and_amperes():
             p = pair_with(cfg, dev_m, dev_s)
             p.step(1500)  # the hand turns the master from 0.5 s on
             for dev, emu in ((dev_m, emu_m), (dev_s, emu_s)):
-                servo, hw = emu.servos[1], dev.device
+                servo, hw = emu.servos[1], dev
                 ticks = int.from_bytes(servo.table[132:136], "little", signed=True)
                 # the reading is the register's counts in rad, and within half a count of the plant
                 assert hw.position[0] == ticks * 2 * np.pi / 4096
@@ -136,11 +136,11 @@ def test_rotary_preset_on_emulated_servos_converts_counts_and_amperes():
 
 @pytest.mark.parametrize("backend", ["dynamixel", "can"])
 def test_two_ids_are_two_axes_read_and_written_in_one_bus_cycle(backend):
-    cfg = config({"environment.enabled": False})
+    cfg = config({"environment.enabled": False, "sim.axes": 2})
     make, query = ((dynamixel, "axis_kind=linear") if backend == "dynamixel"
                    else (can_mit, "axis_kind=linear&p_max=0.5&t_max=12"))
     with fast_thread_switching():
-        dev, emu = make(cfg, "slave", query, ids=(1, 2), adapt=False)
+        dev, emu = make(cfg, "slave", query, ids=(1, 2))
         try:
             assert dev.axes == 2 and dev.max_current_a.shape == (2,)
             dev.enable()
@@ -157,18 +157,25 @@ def test_two_ids_are_two_axes_read_and_written_in_one_bus_cycle(backend):
         finally:
             dev.close()
             emu.close()
-    # the loop of today drives one axis per side: two ids are refused in one line
+    # two ids are two axes: against a scenario of one axis (or three) refused in one line
+    # naming both counts, before any bus is opened
     from bilateral.errors import ConfigError
     from bilateral.hardware.registry import make_device
 
-    with pytest.raises(ConfigError, match="device.ids"):
-        make_device("can:two?interface=virtual&emulate=1&ids=1,2&axis_kind=linear", cfg, "slave")
+    for axes in (1, 3):
+        other = config({"environment.enabled": False, "sim.axes": axes})
+        with pytest.raises(ConfigError) as err:
+            make_device(f"{backend}:{'two' if backend == 'can' else 'no-such-port'}?ids=1,2&"
+                        + ("interface=virtual&emulate=1&" if backend == "can" else "")
+                        + "axis_kind=linear", other, "slave")
+        assert err.value.key == "device.ids" and "\n" not in str(err.value)
+        assert f"the device has 2 axes (ids=1,2), the scenario sim.axes = {axes}" in str(err.value)
 
 
 def test_can_set_zero_makes_the_present_position_the_origin():
     cfg = config({"environment.enabled": False, "slave.initial_position_m": 0.1})
     with fast_thread_switching():
-        dev, emu = can_mit(cfg, "slave", "axis_kind=linear&p_max=0.5&zero_at_start=true", adapt=False)
+        dev, emu = can_mit(cfg, "slave", "axis_kind=linear&p_max=0.5&zero_at_start=true")
         try:
             x, _ = dev.read(0)
             lsb = mit.lsb(-0.5, 0.5, 16)

@@ -27,7 +27,7 @@ def _run(make, fault, query="axis_kind=linear&max_speed=2", ticks=900):
             for dev, emu in ((dev_m, emu_m), (dev_s, emu_s)):
                 dev.close()
                 emu.close()
-    return p, dev_s.device, emu_s, dev_m.device, emu_m
+    return p, dev_s, emu_s, dev_m, emu_m
 
 
 def _check_safe(p, dev_s, cause_name):
@@ -69,7 +69,7 @@ def test_one_corrupt_status_packet_is_bridged_not_a_fault():
     p, dev_s, emu_s, _, _ = _run(dynamixel, lambda e: setattr(e.servos[1], "corrupt", 1), ticks=600)
     assert dev_s.hw_causes == 0 and not p.slave.faulted and p.slave.mode != SAFE, (
         cause_names(p.slave.entry_causes), cause_names(p.master.entry_causes), dev_s.fault_text,
-        p.master.device.device.fault_text)
+        p.master.device.fault_text)
 
 
 MOTOR_FAULTS = {

@@ -22,7 +22,7 @@ RANGE = 0.02
 def _identify(make, query, seconds=3.0):
     cfg = config({"environment.enabled": False})
     with fast_thread_switching():
-        dev, emu = make(cfg, "slave", query, adapt=False)
+        dev, emu = make(cfg, "slave", query)
         plant = (emu.servos if hasattr(emu, "servos") else emu.motors)[1].plant
         try:
             first = excite(dev, 0, 0.4, RANGE, seconds, cfg.period_s, realtime=False)
@@ -76,7 +76,7 @@ def test_identify_recovers_the_emulated_plant_within_its_intervals(make, query):
 def test_identify_aborts_on_the_first_fault_with_the_torque_off():
     cfg = config({"environment.enabled": False})
     with fast_thread_switching():
-        dev, emu = dynamixel(cfg, "slave", "axis_kind=linear", adapt=False)
+        dev, emu = dynamixel(cfg, "slave", "axis_kind=linear")
         emu.at(400, lambda e: e.servos[1].set_hardware_error(dp.HWERR_OVERHEAT))
         try:
             with pytest.raises(IdentifyAborted, match="overheat"):

@@ -19,7 +19,7 @@ import time
 from ..errors import ConfigError
 from . import causes as hc
 from . import mit
-from .device import HardwareDevice
+from .device import HardwareDevice, check_device_axes, drive_limits_a
 from .dynamixel import BAD_TICKS_ALLOWED
 from .spec import count_size, torque_constant
 
@@ -54,9 +54,8 @@ class CanMitDevice(HardwareDevice):
         import can
 
         sc = config.scenario
-        motor = sc.master if role == "master" else sc.slave
-        k_n = sc.estimators.nominal_force_constant_n_per_a
-        super().__init__(params, count_size(params, sc), motor.max_force_n / k_n, sc.sim.period_s)
+        check_device_axes(params, sc)
+        super().__init__(params, count_size(params, sc), drive_limits_a(sc, role), sc.sim.period_s)
         self.k_t = torque_constant(params, sc)
         t_lim = params.t_max / self.k_t
         for a in range(self.axes):

@@ -1,10 +1,11 @@
 """What the hardware backends share: n-axis buffers, latched named faults, bus time, the summary.
 
-A backend follows the n-axis device contract (``axes``, ``max_current_a`` of
-shape ``(axes,)``, ``enable``/``disable``, ``read(tick) -> (position, current)``
-into arrays it owns, ``write_current(current)``, ``truth()``).
-:class:`SingleAxisAdapter` lets today's scalar loop drive a one-axis backend;
-it goes when the loop itself has n axes.
+A backend is a :class:`~bilateral.realtime.devices.DeviceInterface` of n axes
+(one per id, in id order, axis ``a`` of the scenario's ``sim.axes``):
+``max_current_a`` of shape ``(axes,)``, ``enable``/``disable``,
+``read(tick) -> (position, current)`` into arrays it owns,
+``write_current(current)``, ``truth()`` (NaN: a real device); plus what
+``bilateral rt`` reports about hardware (``summary``, ``save_log``, ``close``).
 """
 
 from __future__ import annotations
@@ -13,11 +14,30 @@ import math
 
 import numpy as np
 
+from ..errors import ConfigError
 from ..realtime.devices import DeviceInterface
 from .causes import hw_cause_names
 
 
-class HardwareDevice:
+def check_device_axes(params, scenario) -> None:
+    """One line when the device's ids are not the scenario's ``sim.axes`` axes (one id an axis)."""
+    n, ids = scenario.sim.axes, tuple(params.ids)
+    if len(ids) != n:
+        raise ConfigError("device.ids", f"the device has {len(ids)} axes (ids="
+                          f"{','.join(map(str, ids))}), the scenario sim.axes = {n}",
+                          f"{n} ids, or sim.axes = {len(ids)}")
+
+
+def drive_limits_a(scenario, role: str) -> np.ndarray:
+    """Each axis's current limit, A: its motor's ``max_force_n`` over its nominal ``K``."""
+    out = []
+    for sc in scenario.axis_scenarios():
+        motor = sc.master if role == "master" else sc.slave
+        out.append(motor.max_force_n / sc.estimators.nominal_force_constant_n_per_a)
+    return np.array(out, dtype=float)
+
+
+class HardwareDevice(DeviceInterface):
     """Base of the backends: buffers, fault latch, position-jump check, per-tick bus time.
 
     Parameters
@@ -26,8 +46,8 @@ class HardwareDevice:
         With ``ids`` (one axis each).
     count_size : float
         Scenario units per count (rad or m).
-    max_current_a : float
-        The loop's current limit per axis, A.
+    max_current_a : float or array_like, shape (axes,)
+        The loop's current limit per axis, A (:func:`drive_limits_a`).
     period_s : float
     n_log : int
         Ticks of bus time kept (a ring; the summary covers the kept ones).
@@ -35,14 +55,15 @@ class HardwareDevice:
 
     kind = "hardware"
 
-    def __init__(self, params, count_size: float, max_current_a: float, period_s: float,
+    def __init__(self, params, count_size: float, max_current_a, period_s: float,
                  n_log: int = 1 << 16) -> None:
         self.params = params
         self.ids = tuple(params.ids)
         self.axes = len(self.ids)
         self.count_size = float(count_size)
         self.period_s = float(period_s)
-        self.max_current_a = np.full(self.axes, float(max_current_a))
+        self.max_current_a = np.array(np.broadcast_to(np.asarray(max_current_a, dtype=float),
+                                                      (self.axes,)))
         self.position = np.zeros(self.axes)
         self.current = np.zeros(self.axes)
         self.velocity = np.zeros(self.axes)
@@ -126,54 +147,3 @@ class HardwareDevice:
             bus, first = np.concatenate([self.bus_s[j:], self.bus_s[:j]]), self.n_bus - n
         np.savez(path, bus_s=bus, first=first, causes=np.array(self.cause_names()),
                  fault=np.array(self.fault_text))
-
-
-class SingleAxisAdapter(DeviceInterface):
-    """Drives a one-axis backend from the scalar loop of today (goes when the loop has n axes).
-
-    Parameters
-    ----------
-    device : HardwareDevice
-        With ``axes == 1``.
-    """
-
-    def __init__(self, device) -> None:
-        if device.axes != 1:
-            raise ValueError("SingleAxisAdapter needs a one-axis device")
-        self.device = device
-        self.max_current_a = float(device.max_current_a[0])
-        self._cmd = np.zeros(1)
-
-    @property
-    def faulted(self) -> bool:
-        return self.device.faulted
-
-    def enable(self) -> None:
-        self.device.enable()
-
-    def disable(self) -> None:
-        self.device.disable()
-
-    def read(self, tick: int) -> tuple[float, float]:
-        x, i = self.device.read(tick)
-        return float(x[0]), float(i[0])
-
-    def write_current(self, current_a: float) -> None:
-        self._cmd[0] = current_a
-        self.device.write_current(self._cmd)
-
-    def truth(self) -> tuple[float, float, float, float]:
-        x, v, f, xi = self.device.truth()
-        return float(x[0]), float(v[0]), float(f[0]), float(xi[0])
-
-    # what run.py reports about a hardware device
-    def summary(self) -> dict:
-        return self.device.summary()
-
-    def save_log(self, path) -> None:
-        self.device.save_log(path)
-
-    def close(self) -> None:
-        close = getattr(self.device, "close", None)
-        if close is not None:
-            close()

@@ -22,7 +22,7 @@ import time
 from ..errors import ConfigError
 from . import causes as hc
 from . import dxl_protocol as dp
-from .device import HardwareDevice
+from .device import HardwareDevice, check_device_axes, drive_limits_a
 from .spec import count_size
 
 # consecutive ticks with a missing or corrupt status packet that are bridged by the last
@@ -79,10 +79,9 @@ class DynamixelDevice(HardwareDevice):
 
     def __init__(self, params, config, role: str) -> None:
         sc = config.scenario
-        motor = sc.master if role == "master" else sc.slave
-        k_n = sc.estimators.nominal_force_constant_n_per_a
+        check_device_axes(params, sc)
         size = count_size(params, sc)
-        super().__init__(params, size, motor.max_force_n / k_n, sc.sim.period_s)
+        super().__init__(params, size, drive_limits_a(sc, role), sc.sim.period_s)
         need = tick_bus_time_s(self.axes, params.baud, params.turnaround_us, params.return_delay_us)
         if need > self.period_s:
             raise ConfigError("device.baud", f"{self.axes} servo(s) at {params.baud} bit/s need "

@@ -14,6 +14,9 @@ def open_backend(spec: str, config, role: str):
         return None
     kind, params = parsed
     _require(kind)
+    from .device import check_device_axes
+
+    check_device_axes(params, config.scenario)
     if config.scenario.estimators.velocity_source == "exact":
         raise ConfigError("estimators.velocity_source", "'exact' needs the simulator's true "
                           "velocity, which a real device does not give", "'pseudo_derivative'")
@@ -31,7 +34,8 @@ def open_backend(spec: str, config, role: str):
         from .emulators.mit_can import MitEmulator
         from .emulators.plant import PlantAxis
 
-        plants = {i: PlantAxis(config, role, params.emulate_clock) for i in params.ids}
+        plants = {i: PlantAxis(config, role, params.emulate_clock, axis=a)
+                  for a, i in enumerate(params.ids)}
         emulator = MitEmulator(plants, params, torque_constant(params, config.scenario),
                                params.channel, params.interface).start()
     return CanMitDevice(params, config, role, emulator)
@@ -49,16 +53,9 @@ def _require(kind: str) -> None:
 
 
 def make_device(spec: str, config, role: str):
-    """A device for today's single-axis loop: hardware behind :class:`SingleAxisAdapter`, or
-    :func:`bilateral.realtime.devices.make_device` for ``sim`` and ``module:Class``."""
+    """The side's device: a hardware backend (n axes, one per id) or, for ``sim`` and
+    ``module:Class``, :func:`bilateral.realtime.devices.make_device`."""
     from ..realtime.devices import make_device as make_plain
-    from .device import SingleAxisAdapter
 
     backend = open_backend(spec, config, role)
-    if backend is None:
-        return make_plain(spec, config, role)
-    if backend.axes != 1:
-        backend.close()
-        raise ConfigError("device.ids", f"{backend.axes} axes: the real-time loop drives one "
-                          "axis per side until it has n axes", "one id")
-    return SingleAxisAdapter(backend)
+    return make_plain(spec, config, role) if backend is None else backend

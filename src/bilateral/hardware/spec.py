@@ -186,13 +186,31 @@ def parse_device_spec(spec: str):
     return None
 
 
+def _shared(scenario, section: str, name: str, device_key: str) -> float:
+    """A scenario value the device uses for all of its axes (one count size, one constant).
+
+    A per-axis list of equal numbers is that number; differing ones are refused in one
+    line (the device key gives each device its own value instead).
+    """
+    value = getattr(getattr(scenario, section), name)
+    if isinstance(value, tuple):
+        if len(set(value)) != 1:
+            raise ConfigError(f"device.{device_key}", f"0 takes the scenario's {section}.{name}, "
+                              f"which differs between the axes {list(value)}",
+                              f"device.{device_key} > 0, or one {section}.{name} for all axes")
+        value = value[0]
+    return float(value)
+
+
 def count_size(params: AxisParams, scenario) -> float:
     """Scenario units (rad or m) per encoder count."""
     if params.axis_kind == "rotary":
         return 2.0 * math.pi / (params.counts_per_rev * params.gear_ratio)
-    return params.metres_per_count or scenario.encoder.resolution_m or 1e-6
+    return (params.metres_per_count
+            or _shared(scenario, "encoder", "resolution_m", "metres_per_count") or 1e-6)
 
 
 def torque_constant(params: AxisParams, scenario) -> float:
     """The drive's current → torque/force constant used to convert the loop's amperes."""
-    return params.torque_constant or scenario.estimators.nominal_force_constant_n_per_a
+    return params.torque_constant or _shared(scenario, "estimators",
+                                             "nominal_force_constant_n_per_a", "torque_constant")

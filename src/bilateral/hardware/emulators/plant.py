@@ -7,7 +7,8 @@ import time
 
 import numpy as np
 
-from ...realtime.devices import Q_INV_MASS, Z_F_EXT, Z_V, Z_X, Z_X_INT, SimulatedDevice
+from ...realtime.devices import SimulatedDevice
+from ...sim._shared import M_INV_MASS
 
 CLOCKS = ("tick", "wall")
 # an emulator's thread answers as a device does, whatever else runs: SCHED_FIFO just below
@@ -44,18 +45,29 @@ class PlantAxis:
         before that the plant and the operator's intent wait).
     load_inertia : float
         Added to the moving mass/inertia (a known load for ``identify``), kg or kg·m².
+    axis : int
+        Which axis of the scenario's ``sim.axes`` this motor is (its column of the
+        simulated device; the other columns are stepped with zero current and unused).
     """
 
-    def __init__(self, config, role: str, clock: str = "tick", load_inertia: float = 0.0) -> None:
+    def __init__(self, config, role: str, clock: str = "tick", load_inertia: float = 0.0,
+                 axis: int = 0) -> None:
         if clock not in CLOCKS:
             raise ValueError(f"clock {clock!r} not in {CLOCKS}")
         # compile (or load) the plant kernel now, not in the first bus cycle's reply time
         SimulatedDevice(config, role).read(1)
         self.sim = SimulatedDevice(config, role)
+        if not 0 <= axis < self.sim.axes:
+            raise ValueError(f"axis {axis} of a {self.sim.axes}-axis scenario")
+        self.axis = axis
         self.sim.enable()
         self.clock = clock
-        self.period_s = self.sim.period_s
-        self.max_current_a = self.sim.max_current_a
+        self.period_s = config.scenario.sim.period_s
+        self.max_current_a = float(self.sim.max_current_a[axis])
+        self._cmd = np.zeros(self.sim.axes)
+        # the motor's band in the world's parameter rows (physics rows: motor_m_p0, oper_p0,
+        # motor_s_p0, ...)
+        self._motor_p0 = self.sim.rows[0 if self.sim.is_master_plant else 2]
         self.set_load(load_inertia)
         self.tick = 0
         self._t0 = math.nan
@@ -63,10 +75,10 @@ class PlantAxis:
 
     def set_load(self, load_inertia: float) -> None:
         """Change the known load (between identification runs)."""
-        q = self.sim.q
+        row, a = self._motor_p0 + M_INV_MASS, self.axis
         if not hasattr(self, "_inv0"):
-            self._inv0 = q[Q_INV_MASS]
-        q[Q_INV_MASS] = 1.0 / (1.0 / self._inv0 + load_inertia)
+            self._inv0 = self.sim.p[row, a]
+        self.sim.p[row, a] = 1.0 / (1.0 / self._inv0 + load_inertia)
 
     def start_clock(self) -> None:
         """The drive is enabled: the wall clock's tick 0 is now (only the first call counts)."""
@@ -90,20 +102,20 @@ class PlantAxis:
 
     def set_current(self, current_a: float) -> None:
         """The drive's current (clipped by the simulated drive to its limit)."""
-        self.sim.write_current(current_a)
-        self.current_a = self.sim.current_a
+        self._cmd[self.axis] = current_a
+        self.sim.write_current(self._cmd)
+        self.current_a = float(self.sim.current_a[self.axis])
 
     @property
     def position(self) -> float:
-        return float(self.sim.z[Z_X])
+        return float(self.sim.s[self.sim.x_row, self.axis])
 
     @property
     def velocity(self) -> float:
-        return float(self.sim.z[Z_V])
+        return float(self.sim.s[self.sim.v_row, self.axis])
 
     def truth(self) -> tuple[float, float, float, float]:
-        z = self.sim.z
-        return float(z[Z_X]), float(z[Z_V]), float(z[Z_F_EXT]), float(z[Z_X_INT])
+        return tuple(float(row[self.axis]) for row in self.sim.truth())
 
 
 def counts(position: float, count_size: float) -> int:
