@@ -29,16 +29,18 @@ def _sim_run(cfg, n, dev_m=None, dev_s=None):
     return run_positions(p, n, lambda: p.master.device.truth()[0], lambda: p.slave.device.truth()[0])
 
 
-def error_gains(n: int) -> dict[str, np.ndarray]:
+def error_gains(n: int, extra: dict | None = None) -> dict[str, np.ndarray]:
     """l1 norms (over ``n`` ticks) of the loop's responses to a unit error at one tick, per output.
 
     The loop with an ideal encoder is linear here (LINEAR, RT), so the difference of two runs
     is the sum of its responses to their differences: a current error (the plant gets ``di``
     more than the loop commanded: the current field's rounding) and a position error (the
     reading differs by ``dx``: the encoders' rounding). Keys ``di_master`` ... ``dx_slave``;
-    values ``(2,)``: gain to the master's and the slave's position.
+    values ``(2, axes)``: gain to the master's and the slave's position of each axis. The axes
+    are independent (a run of n axes is, axis by axis, its one-axis runs: test_rt_axes), so
+    one perturbed run of n axes gives every axis's own response in its column.
     """
-    cfg = config({**LINEAR, "encoder.resolution_m": 0.0}, RT)
+    cfg = config({**LINEAR, **(extra or {}), "encoder.resolution_m": 0.0}, RT)
     at, m = 5, n + 5
     base = _sim_run(cfg, m)
     gains = {}
@@ -51,15 +53,22 @@ def error_gains(n: int) -> dict[str, np.ndarray]:
     return gains
 
 
+# two axes that differ (their slaves' masses, their hands' stiffness): each has its own bound
+TWO_AXES = {"sim.axes": 2, "slave.mass_kg": [0.55, 0.8], "operator.hand_stiffness_n_per_m": [400.0, 250.0]}
+
+
 @pytest.fixture(scope="module")
 def gains():
     return error_gains(int(round(SECONDS / 1e-3)))
 
 
-@pytest.mark.parametrize("backend", ["dynamixel", "can"])
-def test_emulated_hardware_run_matches_the_simulated_device_within_the_field_quantisation(
-        backend, gains):
-    cfg = config(LINEAR, RT)
+@pytest.fixture(scope="module")
+def gains_2():
+    return error_gains(int(round(SECONDS / 1e-3)), TWO_AXES)
+
+
+def _match(backend, cfg, gains, ids):
+    """Emulated hardware (servos/motors ``ids`` per side) against the simulated devices."""
     sc = cfg.scenario
     n = int(round(SECONDS / cfg.period_s))
     r = sc.encoder.resolution_m
@@ -82,14 +91,15 @@ def test_emulated_hardware_run_matches_the_simulated_device_within_the_field_qua
     bound = sum(gains[f"di_{role}"] * di + gains[f"dx_{role}"] * dx for role in ("master", "slave"))
     reference = _sim_run(cfg, n)
     with fast_thread_switching():
-        dev_m, emu_m = make(cfg, "master", query)
-        dev_s, emu_s = make(cfg, "slave", query)
-        plant_m = (emu_m.servos if backend == "dynamixel" else emu_m.motors)[1].plant
-        plant_s = (emu_s.servos if backend == "dynamixel" else emu_s.motors)[1].plant
+        dev_m, emu_m = make(cfg, "master", query, ids=ids)
+        dev_s, emu_s = make(cfg, "slave", query, ids=ids)
+        plants_m = [(emu_m.servos if backend == "dynamixel" else emu_m.motors)[i].plant for i in ids]
+        plants_s = [(emu_s.servos if backend == "dynamixel" else emu_s.motors)[i].plant for i in ids]
         try:
             p = pair_with(cfg, dev_m, dev_s)
-            got = run_positions(p, n, lambda: plant_m.position, lambda: plant_s.position)
-            i_max = max(abs(plant_m.current_a), abs(plant_s.current_a))
+            got = run_positions(p, n, lambda: [pl.position for pl in plants_m],
+                                lambda: [pl.position for pl in plants_s])
+            i_max = np.array([[abs(pl.current_a) for pl in plants] for plants in (plants_m, plants_s)])
         finally:
             for dev, emu in ((dev_m, emu_m), (dev_s, emu_s)):
                 dev.close()
@@ -97,13 +107,29 @@ def test_emulated_hardware_run_matches_the_simulated_device_within_the_field_qua
     assert not p.master.faulted and not p.slave.faulted
     assert dev_m.hw_causes == 0 and dev_s.hw_causes == 0
     assert np.all(i_max < dev_m.max_current_a)  # no saturation: the loop stayed linear
-    err = np.max(np.abs(got - reference), axis=0)
+    err = np.max(np.abs(got - reference), axis=0)  # (side, axis)
     travel = np.max(np.abs(reference), axis=0)
-    assert travel[0] > 2e-3  # the hand did move the master (and the slave followed)
-    print(f"{backend}: max error {err} m, bound {bound} m, travel {travel} m")
+    assert np.all(travel[0] > 2e-3)  # the hand did move each master axis (and the slave followed)
+    print(f"{backend} x {len(ids)}: max error {err.tolist()} m, bound {bound.tolist()} m, "
+          f"travel {travel.tolist()} m")
     assert np.all(err <= bound), f"{backend}: max error {err} m, bound {bound} m"
     # and the bound is not vacuous: well below the motion
     assert np.all(bound < 0.1 * travel), (bound, travel)
+    return err, bound, travel
+
+
+@pytest.mark.parametrize("backend", ["dynamixel", "can"])
+def test_emulated_hardware_run_matches_the_simulated_device_within_the_field_quantisation(
+        backend, gains):
+    _match(backend, config(LINEAR, RT), gains, (1,))
+
+
+@pytest.mark.parametrize("backend", ["dynamixel", "can"])
+def test_two_axis_emulated_run_matches_the_two_axis_simulated_run_axis_by_axis(backend, gains_2):
+    # ids 1, 2 are axes 0, 1 of sim.axes = 2 on each side, in one bus cycle per tick; each axis
+    # within its own bound (its own impulse responses), and the axes did differ
+    err, bound, travel = _match(backend, config({**LINEAR, **TWO_AXES}, RT), gains_2, (1, 2))
+    assert bound.shape == (2, 2) and abs(travel[1, 0] - travel[1, 1]) > 10 * bound[1].max()
 
 
 def test_rotary_preset_on_emulated_servos_converts_counts_and_amperes():

@@ -128,7 +128,7 @@ def test_a_servo_that_stops_answering_mid_run_is_named_and_both_sides_stop(tmp_p
     rc_m, rc_s, out, m_err, s_err, emu_m, emu_s = _run(tmp_path, silent, QUERY_SILENT)
     assert (rc_m, rc_s) == (4, 4), m_err + s_err
     s = _summary(out, "slave")
-    assert s["entry_causes"] == ["device"]
+    assert s["entry_causes"] == ["device"], (s, _summary(out, "master"), s_err, m_err)
     assert s["device"]["causes"] == ["no_status"] and "servo 1" in s["device"]["fault"]
     assert s["device"]["torque_off_acknowledged"] is False  # said, not hidden
     line = [ln for ln in s_err.splitlines() if "ended" in ln]

@@ -126,7 +126,10 @@ def _metrics_per_axis(sc, traj, scenarios) -> tuple[dict, dict, dict, dict]:
     n_axes = sc.sim.axes
     flat = (traj, scenarios) if n_axes == 1 else (unflatten_axes(traj, n_axes), flat_axes(scenarios))
     metrics, lacking = partial_metrics(sc.spec.metrics, sc.world, *flat)
+    from .parameters import unit_for
+
     units, descriptions = sc.spec.metric_docs()
+    units = {k: unit_for(u, sc.sim.axis_kind) for k, u in units.items()}  # rotary axes
     if n_axes > 1:
         metrics = axis_metrics(metrics, len(scenarios), n_axes)
         base = {name: name.rpartition("[")[0] for name in metrics}

@@ -48,8 +48,25 @@ def param(
     return dataclasses.field(default=default, metadata=meta)
 
 
-def allowed_text(meta: dict) -> str:
-    """Describe the allowed values of a field in words."""
+# a rotary axis (``sim.axis_kind = 'rotary'``) reads the same numbers in these units: the
+# kernels are unit-agnostic (x in rad, v in rad/s, f in N·m, mass_kg is an inertia in kg·m²,
+# K in N·m/A); units without a length (s, Hz, A, rad/s of a filter's pole, J) are unchanged
+ROTARY_UNITS = {
+    "m": "rad", "m/s": "rad/s", "m/s^2": "rad/s^2", "N": "N·m", "kg": "kg·m²", "N/A": "N·m/A",
+    "N s/m": "N·m·s/rad", "N/m": "N·m/rad", "A/m": "A/rad", "A s/m": "A·s/rad",
+    "1/m^2": "1/rad^2", "1/(m^2 s)": "1/(rad^2 s)", "rad or m": "rad", "rad/s or m/s": "rad/s",
+    "N·m or N": "N·m", "N·m/A or N/A": "N·m/A",
+}
+AXIS_KINDS = ("linear", "rotary")
+
+
+def unit_for(unit: str, axis_kind: str = "linear") -> str:
+    """``unit`` (a linear axis's) as it reads on an axis of ``axis_kind``."""
+    return ROTARY_UNITS.get(unit, unit) if axis_kind == "rotary" else unit
+
+
+def allowed_text(meta: dict, axis_kind: str = "linear") -> str:
+    """Describe the allowed values of a field in words (units of an ``axis_kind`` axis)."""
     if meta.get("choices"):
         return "one of " + ", ".join(repr(c) for c in meta["choices"])
     lo, hi = meta.get("lo"), meta.get("hi")
@@ -61,7 +78,7 @@ def allowed_text(meta: dict) -> str:
         left = "("
     if hi is None:
         right = ")"
-    unit = f" {meta['unit']}" if meta.get("unit") not in (None, "", "1") else ""
+    unit = f" {unit_for(meta['unit'], axis_kind)}" if meta.get("unit") not in (None, "", "1") else ""
     return f"{left}{lo_s}, {hi_s}{right}{unit}"
 
 

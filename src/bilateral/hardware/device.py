@@ -20,7 +20,15 @@ from .causes import hw_cause_names
 
 
 def check_device_axes(params, scenario) -> None:
-    """One line when the device's ids are not the scenario's ``sim.axes`` axes (one id an axis)."""
+    """One line when the device does not fit the scenario: its ids are not the scenario's
+    ``sim.axes`` axes (one id an axis), or its ``axis_kind`` is not ``sim.axis_kind`` (counts
+    would be read as rad in a scenario of metres, or the reverse)."""
+    if params.axis_kind != scenario.sim.axis_kind:
+        raise ConfigError("device.axis_kind", f"{params.axis_kind!r} (the device's counts in "
+                          f"{'rad' if params.axis_kind == 'rotary' else 'm'}), the scenario "
+                          f"sim.axis_kind = {scenario.sim.axis_kind!r}",
+                          f"axis_kind={scenario.sim.axis_kind} in the device spec, or a scenario "
+                          f"with sim.axis_kind = {params.axis_kind!r}")
     n, ids = scenario.sim.axes, tuple(params.ids)
     if len(ids) != n:
         raise ConfigError("device.ids", f"the device has {len(ids)} axes (ids="

@@ -233,6 +233,7 @@ class Scenario:
     def to_toml(self, comments: bool = True) -> str:
         """The fully resolved scenario as TOML, with units, meaning and source as comments."""
         lines = [f"world = {_toml_value(self.world)}"]
+        kind = self.sim.axis_kind  # units of the fields that have a length or a force
         for key in DESCRIPTIVE:
             lines.append(f"{key} = {_toml_value(getattr(self, key))}")
         for section, obj in self.sections.items():
@@ -243,7 +244,7 @@ class Scenario:
                 if comments:
                     meta = f.metadata
                     note = meta.get("doc", "")
-                    note += f"; allowed {allowed_text(meta)}" if meta else ""
+                    note += f"; allowed {allowed_text(meta, kind)}" if meta else ""
                     if meta.get("source"):
                         note += f"; source: {meta['source']}"
                     text = f"{text:<44} # {note}"

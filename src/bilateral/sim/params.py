@@ -29,6 +29,13 @@ class SimParams(Params):
                       "one linear motor per axis); per-axis keys take a number or a list of n")
     axis: int = param(0, lo=0, hi=15, doc="which axis of a Cartesian set-up a one-axis scenario "
                       "is (seeds its random intent); 0 when sim.axes > 1")
+    # one key for the whole scenario, not one per device section: the laws couple the
+    # master's and the slave's positions and forces (x_m - x_s, f_m + f_s) without a scale,
+    # so both devices, and every axis, are in the same units (bilateral.parameters.ROTARY_UNITS)
+    axis_kind: str = param("linear", choices=("linear", "rotary"),
+                           doc="units of every device axis: 'linear' (m, m/s, N, kg, N/A) or "
+                               "'rotary' (rad, rad/s, N·m, kg·m², N·m/A); the kernels and all "
+                               "values are the same, only the units printed and recorded differ")
     runaway_position_m: float = param(1.0, lo=0.0, lo_open=True, hi=1e6, unit="m",
                                       doc="a true position beyond ±this stops the run as unstable",
                                       source="assumption: far beyond any linear-motor stroke")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 import zipfile
 from collections.abc import Callable
 from pathlib import Path
@@ -35,6 +36,9 @@ UNITS.update({
     "mode_m": "1", "mode_s": "1", "data_age_m": "s", "data_age_s": "s",
     "ramp_m": "1", "ramp_s": "1", "recorded_m": "1", "recorded_s": "1",
 })
+
+# the scenario's declaration of rotary axes, as Scenario.to_toml writes it in [sim]
+_ROTARY = re.compile(r'^axis_kind = "rotary"', re.MULTILINE)
 
 DESCRIPTIONS = {
     "x_m": "true master position", "x_s": "true slave position",
@@ -151,6 +155,16 @@ class Trajectory:
             self._scenario_toml = list(self._scenario_toml())
         return self._scenario_toml
 
+    @property
+    def units(self) -> dict[str, str]:
+        """Each signal's unit: :data:`UNITS`, or their rotary form when the run's scenario says
+        ``sim.axis_kind = "rotary"`` (:data:`bilateral.parameters.ROTARY_UNITS`; same values)."""
+        from ..parameters import unit_for
+
+        toml = self.scenario_toml
+        kind = "rotary" if toml and _ROTARY.search(toml[0]) else "linear"
+        return {k: unit_for(u, kind) for k, u in UNITS.items()}
+
     def __getitem__(self, name: str) -> np.ndarray:
         if name == "t":
             return self.t
@@ -198,7 +212,7 @@ class Trajectory:
         written = []
         if "npz" in formats:
             path = folder / "trajectory.npz"
-            _write_npz(path, {"t": self.t, **self.signals, "_units": np.asarray(json.dumps(UNITS)),
+            _write_npz(path, {"t": self.t, **self.signals, "_units": np.asarray(json.dumps(self.units)),
                               "_scenario": np.asarray(json.dumps(self.scenario_toml))})
             written.append(path)
         if "csv" in formats:
@@ -220,9 +234,10 @@ class Trajectory:
         # one column per signal, or per signal and axis: x_m[0], x_m[1], ...
         columns = [(n, None) for n in names] if n_axes == 1 else [
             (n, a) for n in names for a in range(n_axes)]
+        units = self.units
         with path.open("w", newline="") as handle:
             writer = csv.writer(handle)
-            head = ["t"] + [f"{n}{'' if a is None else f'[{a}]'} [{UNITS.get(n, '')}]"
+            head = ["t"] + [f"{n}{'' if a is None else f'[{a}]'} [{units.get(n, '')}]"
                             for n, a in columns]
             writer.writerow((["batch"] if batch > 1 else []) + head)
             for b in range(batch):
