@@ -53,8 +53,10 @@ def error_gains(n: int, extra: dict | None = None) -> dict[str, np.ndarray]:
     return gains
 
 
-# two axes that differ (their slaves' masses, their hands' stiffness): each has its own bound
-TWO_AXES = {"sim.axes": 2, "slave.mass_kg": [0.55, 0.8], "operator.hand_stiffness_n_per_m": [400.0, 250.0]}
+# two axes that differ (their hands' motions, their slaves' masses, their hands' stiffness):
+# each has its own bound
+TWO_AXES = {"sim.axes": 2, "operator.intent": "sine", "operator.amplitude_m": [0.005, 0.008],
+            "slave.mass_kg": [0.55, 0.8], "operator.hand_stiffness_n_per_m": [400.0, 250.0]}
 
 
 @pytest.fixture(scope="module")
@@ -115,7 +117,7 @@ def _match(backend, cfg, gains, ids):
     assert np.all(err <= bound), f"{backend}: max error {err} m, bound {bound} m"
     # and the bound is not vacuous: well below the motion
     assert np.all(bound < 0.1 * travel), (bound, travel)
-    return err, bound, travel
+    return reference, bound
 
 
 @pytest.mark.parametrize("backend", ["dynamixel", "can"])
@@ -128,8 +130,13 @@ def test_emulated_hardware_run_matches_the_simulated_device_within_the_field_qua
 def test_two_axis_emulated_run_matches_the_two_axis_simulated_run_axis_by_axis(backend, gains_2):
     # ids 1, 2 are axes 0, 1 of sim.axes = 2 on each side, in one bus cycle per tick; each axis
     # within its own bound (its own impulse responses), and the axes did differ
-    err, bound, travel = _match(backend, config({**LINEAR, **TWO_AXES}, RT), gains_2, (1, 2))
-    assert bound.shape == (2, 2) and abs(travel[1, 0] - travel[1, 1]) > 10 * bound[1].max()
+    reference, bound = _match(backend, config({**LINEAR, **TWO_AXES}, RT), gains_2, (1, 2))
+    assert bound.shape == (2, 2)
+    # the two axes' runs differ by more than twice the bound, so axes swapped or mixed up
+    # (an error of at least difference - bound > bound) would fail the check above
+    apart = np.max(np.abs(reference[:, :, 0] - reference[:, :, 1]), axis=0)
+    print(f"{backend}: axes apart by {apart.tolist()} m")
+    assert np.all(apart > 2 * bound.max(axis=1)), (apart, bound)
 
 
 def test_rotary_preset_on_emulated_servos_converts_counts_and_amperes():
