@@ -90,6 +90,31 @@ def run_positions(p: Pair, n: int, truth_m, truth_s) -> np.ndarray:
     return out
 
 
+def run_settled(p: Pair, n: int, plants_m, plants_s, timeout_s: float = 5.0) -> np.ndarray:
+    """Step ``n`` ticks; ``(n, 2, axes)`` true positions of the emulated plants after each tick's
+    current command has been served.
+
+    A backend's write returns once the command is sent; the emulator's thread steps its plant
+    (tick clock: one period per command) when it serves it, so reading the plant right after
+    the tick would race it. Row ``j`` is the plants after command ``j``: the state of tick
+    ``j + 1``, which a simulated device shows after tick ``j + 1``'s read.
+    """
+    import time
+
+    plants = [*plants_m, *plants_s]
+    out = np.full((n, 2, len(plants_m)), np.nan)
+    for j in range(n):
+        p.step(1)
+        deadline = time.monotonic() + timeout_s
+        while any(pl.tick < j + 1 for pl in plants):
+            if time.monotonic() > deadline:
+                raise AssertionError(f"tick {j}: plant ticks {[pl.tick for pl in plants]}")
+            time.sleep(0)
+        out[j, 0] = [pl.position for pl in plants_m]
+        out[j, 1] = [pl.position for pl in plants_s]
+    return out
+
+
 class Perturbed(SimulatedDevice):
     """A simulated device whose plant gets ``di`` more current, or whose encoder reads ``dx`` more,
     at tick ``at`` only (impulse responses of the loop's error dynamics)."""

@@ -5,7 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hw_helpers import Perturbed, can_mit, dynamixel, fast_thread_switching, pair_with, run_positions
+from hw_helpers import (Perturbed, can_mit, dynamixel, fast_thread_switching, pair_with, run_positions,
+                        run_settled)
 from rt_helpers import config, pair
 
 from bilateral.hardware import mit
@@ -91,7 +92,7 @@ def _match(backend, cfg, gains, ids):
         di = mit.lsb(-t_max, t_max, 12) / 2 / k_t
         dx = mit.lsb(-p_max, p_max, 16) / 2 + r / 2
     bound = sum(gains[f"di_{role}"] * di + gains[f"dx_{role}"] * dx for role in ("master", "slave"))
-    reference = _sim_run(cfg, n)
+    reference = _sim_run(cfg, n + 1)[1:]  # the state of tick j + 1: run_settled's row j
     with fast_thread_switching():
         dev_m, emu_m = make(cfg, "master", query, ids=ids)
         dev_s, emu_s = make(cfg, "slave", query, ids=ids)
@@ -99,8 +100,7 @@ def _match(backend, cfg, gains, ids):
         plants_s = [(emu_s.servos if backend == "dynamixel" else emu_s.motors)[i].plant for i in ids]
         try:
             p = pair_with(cfg, dev_m, dev_s)
-            got = run_positions(p, n, lambda: [pl.position for pl in plants_m],
-                                lambda: [pl.position for pl in plants_s])
+            got = run_settled(p, n, plants_m, plants_s)
             i_max = np.array([[abs(pl.current_a) for pl in plants] for plants in (plants_m, plants_s)])
         finally:
             for dev, emu in ((dev_m, emu_m), (dev_s, emu_s)):

@@ -105,7 +105,8 @@ def test_cli_device_errors_are_one_line(tmp_path, capsys):
     key.write_text("5a" * 32)
     key.chmod(0o600)
     rc = main(["rt", "slave", "bilateral-free-contact", "--listen", "127.0.0.1:0", "--key", str(key),
-               "--out", str(tmp_path / "o"), "--device", "dynamixel:/nonexistent-port?ids=1&axis_kind=linear"])
+               "--out", str(tmp_path / "o"),
+               "--device", "dynamixel:/nonexistent-port?ids=1&axis_kind=linear"])
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and "device.port: cannot open" in err[-1] and "compiling" not in " ".join(err), err
 

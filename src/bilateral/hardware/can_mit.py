@@ -172,7 +172,10 @@ class CanMitDevice(HardwareDevice):
     def enable(self) -> None:
         if not self._special(mit.ENABLE):
             self.fault(hc.HW_NO_STATUS, "enable was not acknowledged")
-        self._fb_tick = -1
+        # the enable's answers are this tick's reading (fresh: every motor's present state);
+        # asking again would send a command frame, one more period of an emulated plant on
+        # the tick clock than the loop's ticks (its intent one tick ahead of the loop's)
+        self._fb_tick = self.tick
         self.enabled = True
 
     def disable(self) -> None:
