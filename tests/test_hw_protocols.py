@@ -68,7 +68,7 @@ def test_bus_time_and_rate_from_the_packet_sizes():
 
 def test_a_period_the_bus_cannot_meet_is_refused_in_one_line():
     cfg = config({"environment.enabled": False, "sim.axes": 4})
-    _, params = parse_device_spec("dynamixel:/nonexistent?ids=1,2,3,4&baud=1000000")
+    _, params = parse_device_spec("dynamixel:/nonexistent?ids=1,2,3,4&baud=1000000&axis_kind=linear")
     from bilateral.hardware.dynamixel import DynamixelDevice
 
     with pytest.raises(ConfigError) as err:
