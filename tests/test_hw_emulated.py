@@ -5,8 +5,15 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hw_helpers import (Perturbed, can_mit, dynamixel, fast_thread_switching, pair_with, run_positions,
-                        run_settled)
+from hw_helpers import (
+    Perturbed,
+    can_mit,
+    dynamixel,
+    fast_thread_switching,
+    pair_with,
+    run_positions,
+    run_settled,
+)
 from rt_helpers import config, pair
 
 from bilateral.hardware import mit
