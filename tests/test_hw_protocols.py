@@ -67,8 +67,8 @@ def test_bus_time_and_rate_from_the_packet_sizes():
 
 
 def test_a_period_the_bus_cannot_meet_is_refused_in_one_line():
-    cfg = config({"environment.enabled": False})
-    _, params = parse_device_spec("dynamixel:/nonexistent?ids=1,2,3,4&baud=1000000")
+    cfg = config({"environment.enabled": False, "sim.axes": 4})
+    _, params = parse_device_spec("dynamixel:/nonexistent?ids=1,2,3,4&baud=1000000&axis_kind=linear")
     from bilateral.hardware.dynamixel import DynamixelDevice
 
     with pytest.raises(ConfigError) as err:
@@ -105,7 +105,8 @@ def test_cli_device_errors_are_one_line(tmp_path, capsys):
     key.write_text("5a" * 32)
     key.chmod(0o600)
     rc = main(["rt", "slave", "bilateral-free-contact", "--listen", "127.0.0.1:0", "--key", str(key),
-               "--out", str(tmp_path / "o"), "--device", "dynamixel:/nonexistent-port?ids=1"])
+               "--out", str(tmp_path / "o"),
+               "--device", "dynamixel:/nonexistent-port?ids=1&axis_kind=linear"])
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and "device.port: cannot open" in err[-1] and "compiling" not in " ".join(err), err
 

@@ -19,7 +19,7 @@ import time
 from ..errors import ConfigError
 from . import causes as hc
 from . import mit
-from .device import HardwareDevice
+from .device import HardwareDevice, check_device_axes, drive_limits_a
 from .dynamixel import BAD_TICKS_ALLOWED
 from .spec import count_size, torque_constant
 
@@ -54,9 +54,8 @@ class CanMitDevice(HardwareDevice):
         import can
 
         sc = config.scenario
-        motor = sc.master if role == "master" else sc.slave
-        k_n = sc.estimators.nominal_force_constant_n_per_a
-        super().__init__(params, count_size(params, sc), motor.max_force_n / k_n, sc.sim.period_s)
+        check_device_axes(params, sc)
+        super().__init__(params, count_size(params, sc), drive_limits_a(sc, role), sc.sim.period_s)
         self.k_t = torque_constant(params, sc)
         t_lim = params.t_max / self.k_t
         for a in range(self.axes):
@@ -173,7 +172,10 @@ class CanMitDevice(HardwareDevice):
     def enable(self) -> None:
         if not self._special(mit.ENABLE):
             self.fault(hc.HW_NO_STATUS, "enable was not acknowledged")
-        self._fb_tick = -1
+        # the enable's answers are this tick's reading (fresh: every motor's present state);
+        # asking again would send a command frame, one more period of an emulated plant on
+        # the tick clock than the loop's ticks (its intent one tick ahead of the loop's)
+        self._fb_tick = self.tick
         self.enabled = True
 
     def disable(self) -> None:
