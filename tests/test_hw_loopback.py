@@ -49,18 +49,18 @@ def _emulator(role):
                              velocity_lsb(params, size)).start()
 
 
-def _launch(role, addr, out, key, port, query=QUERY, device=None):
+def _launch(role, addr, out, key, port, query=QUERY, device=None, extra=()):
     env = dict(os.environ)
     env["PYTHONPATH"] = SRC + os.pathsep + env.get("PYTHONPATH", "")
     where = ["--listen", addr] if role == "slave" else ["--peer", addr]
     sets = [a for k, v in CHANGES.items() for a in ("--set", f"{k}={str(v).lower()}")]
     cmd = [sys.executable, "-m", "bilateral", "rt", role, "bilateral-free-contact", *where,
            "--key", str(key), "--out", str(out), *COMMON, *sets,
-           "--device", device or f"dynamixel:{port}?{query}"]
+           "--device", device or f"dynamixel:{port}?{query}", *extra]
     return subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
-def _run(tmp_path, fault=None, query=QUERY, slave_device=None):
+def _run(tmp_path, fault=None, query=QUERY, slave_device=None, extra=()):
     key = tmp_path / "key"
     key.write_text(KEY_HEX)
     key.chmod(0o600)
@@ -71,8 +71,8 @@ def _run(tmp_path, fault=None, query=QUERY, slave_device=None):
         try:
             if fault is not None:
                 emu_s.at(*fault)
-            slave = _launch("slave", addr, out, key, emu_s.port, query, slave_device)
-            master = _launch("master", addr, out, key, emu_m.port, query)
+            slave = _launch("slave", addr, out, key, emu_s.port, query, slave_device, extra)
+            master = _launch("master", addr, out, key, emu_m.port, query, extra=extra)
             _, m_err = master.communicate(timeout=120)
             _, s_err = slave.communicate(timeout=120)
         finally:
@@ -125,7 +125,11 @@ def test_emulated_dynamixel_master_and_can_slave_run_to_the_end_and_track(tmp_pa
 
 def test_a_servo_that_stops_answering_mid_run_is_named_and_both_sides_stop(tmp_path):
     silent = (700, lambda e: setattr(e.servos[1], "silent", True))  # 0.7 s into the run
-    rc_m, rc_s, out, m_err, s_err, emu_m, emu_s = _run(tmp_path, silent, QUERY_SILENT)
+    # the slave names the silence after 3 x 20.5 ms; the master must not call the slave's data
+    # stale first: with the suite's 0.1 s margin a loaded machine's stalls (45 ms seen) made it
+    # do so once (slave cause peer_safe), so this run gives the master 0.3 s
+    rc_m, rc_s, out, m_err, s_err, emu_m, emu_s = _run(
+        tmp_path, silent, QUERY_SILENT, extra=("--set", "realtime.stale_margin_s=0.3"))
     assert (rc_m, rc_s) == (4, 4), m_err + s_err
     s = _summary(out, "slave")
     assert s["entry_causes"] == ["device"], (s, _summary(out, "master"), s_err, m_err)
