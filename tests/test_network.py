@@ -27,9 +27,9 @@ import bilateral as bl
 from bilateral.analysis.metrics import decay_rate
 from bilateral.analysis.network_metrics import network_metrics
 from bilateral.controllers.network_position import NetworkPositionParams
+from bilateral.network.channel import CONTROL_STREAM, MEASUREMENT_STREAM
 from bilateral.network.delay import newest_by_tick, packet_schedule
 from bilateral.observers.network_dob import network_dob_update
-from bilateral.sim.network_simulate import CONTROL_STREAM, MEASUREMENT_STREAM
 
 IDEAL = {
     "slave.coulomb_n": 0.0, "slave.static_n": 0.0, "slave.viscous_n_s_per_m": 0.0,

@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..network.channel import CONTROL_STREAM, MEASUREMENT_STREAM
 from ..network.delay import packet_schedule, stale_arrivals
-from ..sim.network_simulate import CONTROL_STREAM, MEASUREMENT_STREAM
 from ..sim.trajectory import Trajectory
 from . import force_delay_metrics
 

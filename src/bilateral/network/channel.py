@@ -23,6 +23,11 @@ from numba import njit, prange
 
 from .delay import TICK_TOLERANCE, DelayParams, PacketSchedule, arrival_ticks, raw_delays
 
+# the two directions' schedules are drawn from the children (sim.seed, stream) of a run's seed:
+# distinct streams, so the control and measurement delays are independent; the simulator and
+# the real-time emulated channel use the same streams
+CONTROL_STREAM, MEASUREMENT_STREAM = 1, 2
+
 
 def ring_length(*schedules: PacketSchedule) -> int:
     """Slots a ring buffer needs so that every delivered copy is still in it on arrival."""

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..network.channel import CONTROL_STREAM, MEASUREMENT_STREAM
 from . import packets
 from .config import RealtimeConfig
 from .devices import make_device
@@ -32,8 +33,6 @@ from .timing import MonotonicClock, Waiter, enter_realtime, leave_realtime, perc
 from .transport import MockTransport, open_udp
 
 EXIT_OK, EXIT_SAFE_STOP, EXIT_HANDSHAKE = 0, 4, 5
-# seed streams of the two channels, as in the network simulation (sim/network_simulate.py)
-CONTROL_STREAM, MEASUREMENT_STREAM = 1, 2
 
 
 @dataclass

@@ -13,8 +13,10 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from ..errors import ConfigError
+from ..network.channel import CONTROL_STREAM, MEASUREMENT_STREAM, delivery_plan
 from ..plants.operator import intended_motion, intent_seed
 from .params import STRUCTURAL
+from .recording import RunEstimate, ring_length_bound
 
 
 def check_structural(scenarios: Sequence, keys: Sequence[str] = STRUCTURAL) -> None:
@@ -81,3 +83,46 @@ def distinct_intents(scenarios: Sequence, t: np.ndarray) -> dict[str, np.ndarray
         row_of[b] = row
     return {"intent_x": np.ascontiguousarray(np.stack(rows_x)),
             "intent_v": np.ascontiguousarray(np.stack(rows_v)), "intent_row": row_of}
+
+
+def count_intents(scenarios: Sequence) -> int:
+    """At most how many intended motions :func:`distinct_intents` makes (for memory estimates).
+
+    Counted by the identity of the operator sections: cheap for a thousand copies, and
+    never below the count by value that :func:`distinct_intents` reaches.
+    """
+    return len({(id(sc.operator), intent_seed(sc.sim) if sc.operator.intent == "random" else None)
+                for sc in scenarios})
+
+
+def channel_inputs(scenarios: Sequence, n_samples: int, n_ring_rows: int) -> dict[str, np.ndarray]:
+    """The two delayed channels of a batch: ``plan_ctrl``, ``plan_meas`` (B, T) and the ``ring``.
+
+    The control channel (master to slave) and the measurement channel (slave to
+    master) of each element, drawn from the children ``(sim.seed, stream)`` of its
+    seed (:func:`bilateral.network.channel.delivery_plan`); the ring buffer of
+    ``n_ring_rows`` payload rows is as long as the longest delay of either needs.
+    """
+    period = scenarios[0].sim.period_s
+    seeds = [sc.sim.seed for sc in scenarios]
+    plan_c, len_c = delivery_plan([sc.control_channel for sc in scenarios], n_samples, period,
+                                  [(s, CONTROL_STREAM) for s in seeds])
+    plan_m, len_m = delivery_plan([sc.measurement_channel for sc in scenarios], n_samples, period,
+                                  [(s, MEASUREMENT_STREAM) for s in seeds])
+    ring = np.zeros((n_ring_rows, max(len_c, len_m), len(scenarios)))
+    return {"ring": ring, "plan_meas": plan_m, "plan_ctrl": plan_c}
+
+
+def channel_world_estimate(scenarios: Sequence, n_signals: int, n_records: int, n_samples: int,
+                           n_params: int, n_state: int, n_ring_rows: int) -> RunEstimate:
+    """Memory of a run of a world with two delayed channels, before anything is allocated.
+
+    Parameters, state and the ring per element, the two int64 ``(B, T)`` delivery
+    plans and the draws they are built from, and the distinct intended motions.
+    """
+    batch = len(scenarios)
+    ring = ring_length_bound([c for sc in scenarios for c in (sc.control_channel, sc.measurement_channel)],
+                             scenarios[0].sim.period_s, n_samples)
+    return RunEstimate(n_signals, n_records, batch, 8 * (
+        (n_params + n_state + n_ring_rows * ring + 8) * batch + 4 * n_samples * batch
+        + (2 * count_intents(scenarios) + 1) * n_samples))

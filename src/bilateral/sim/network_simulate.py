@@ -13,17 +13,18 @@ from ..controllers.master_drive import pack_master_drive
 from ..controllers.network_position import pack_network_position
 from ..controllers.smc import initial_model_following_state, pack_model_following
 from ..errors import ConfigError
-from ..network.channel import delivery_plan
-from ..plants.operator import intent_seed
 from . import network_engine as eng
 from ._shared import motor_rows as _motor_row
-from .assembly import check_structural, distinct_intents, shared_columns
+from .assembly import (
+    channel_inputs,
+    channel_world_estimate,
+    check_structural,
+    distinct_intents,
+    shared_columns,
+)
 from .loop import run_loop
-from .recording import RunEstimate, check_memory, record_counts, ring_length_bound, select_signals
+from .recording import check_memory, record_counts, select_signals
 from .trajectory import Trajectory
-
-# seeds of the two channels' schedules are children of sim.seed, distinct per channel
-CONTROL_STREAM, MEASUREMENT_STREAM = 1, 2
 
 
 def _param_column(sc) -> np.ndarray:
@@ -86,14 +87,7 @@ def assemble_network(scenarios: list) -> dict[str, Any]:
     S[eng.ADAPT_S0:eng.ADAPT_S0 + force_delay.N_ADAPT_STATE] = np.concatenate(
         [initial_stiffness_state(sc.adaptation) for sc in scenarios], axis=1)
 
-    seeds = [sc.sim.seed for sc in scenarios]
-    plan_c, len_c = delivery_plan([sc.control_channel for sc in scenarios], n_samples, period,
-                                  [(s, CONTROL_STREAM) for s in seeds])
-    plan_m, len_m = delivery_plan([sc.measurement_channel for sc in scenarios], n_samples, period,
-                                  [(s, MEASUREMENT_STREAM) for s in seeds])
-    ring = np.zeros((eng.N_RING, max(len_c, len_m), batch))
-
-    return {"P": P, "S": S, "ring": ring, "plan_meas": plan_m, "plan_ctrl": plan_c,
+    return {"P": P, "S": S, **channel_inputs(scenarios, n_samples, eng.N_RING),
             **distinct_intents(scenarios, t), "t": t}
 
 
@@ -102,15 +96,8 @@ def simulate_network(scenarios: list, progress: bool = False, signals=None) -> T
     first = scenarios[0]
     names, rows = select_signals(eng.SIGNALS, eng.RECORD_ROWS, signals)
     n_samples, n_rec = record_counts(first.sim)
-    batch = len(scenarios)
-    ring = ring_length_bound([c for sc in scenarios for c in (sc.control_channel, sc.measurement_channel)],
-                             first.sim.period_s, n_samples)
-    n_intents = len({(sc.operator, intent_seed(sc.sim) if sc.operator.intent == "random" else None)
-                     for sc in scenarios})
-    # delivery plans: int64 (B, T) per channel, and one stacked copy while they are built
-    check_memory(RunEstimate(len(rows), n_rec, batch, 8 * (
-        (eng.N_P + eng.N_S + eng.N_RING * ring + 8) * batch + 4 * n_samples * batch
-        + (2 * n_intents + 1) * n_samples)))
+    check_memory(channel_world_estimate(scenarios, len(rows), n_rec, n_samples, eng.N_P, eng.N_S,
+                                        eng.N_RING))
     a = assemble_network(scenarios)
     inputs = (a["ring"], a["plan_meas"], a["plan_ctrl"], a["intent_x"], a["intent_v"], a["intent_row"])
     return run_loop(eng.LOOP, a["P"], a["S"], inputs, a["t"], scenarios, progress,

@@ -11,10 +11,9 @@ from .. import devices
 from ..controllers import bilateral
 from ..controllers.bilateral import pack_bilateral
 from ..errors import ConfigError
-from ..plants.operator import intent_seed
 from . import engine
 from ._shared import motor_rows as _motor_row
-from .assembly import check_structural, distinct_intents, shared_columns
+from .assembly import check_structural, count_intents, distinct_intents, shared_columns
 from .axes import flat_axes, run_axes
 from .loop import run_loop
 from .recording import RunEstimate, check_memory, parse_signal_list, record_counts, select_signals
@@ -157,12 +156,6 @@ def simulate(scenario, batch: int | None = None, sweep: Mapping[str, Sequence[An
     return run_axes(lambda flat: run_world(flat, progress, wanted), scenarios)
 
 
-def intent_rows(scenarios: list) -> int:
-    """At most how many distinct intended motions :func:`assemble` generates (for the estimate)."""
-    return len({(id(sc.operator), intent_seed(sc.sim) if sc.operator.intent == "random" else None)
-                for sc in scenarios})
-
-
 def simulate_bilateral(scenarios: list, progress: bool = False,
                        signals: Sequence[str] | None = None) -> Trajectory:
     """Run a batch of ``bilateral``-world scenarios through the loop of :mod:`.engine`."""
@@ -170,7 +163,7 @@ def simulate_bilateral(scenarios: list, progress: bool = False,
     n_samples, n_rec = record_counts(scenarios[0].sim)
     batch = len(scenarios)
     check_memory(RunEstimate(len(rows), n_rec, batch, 8 * (
-        (engine.N_P + engine.N_S + 8) * batch + (2 * intent_rows(scenarios) + 1) * n_samples)))
+        (engine.N_P + engine.N_S + 8) * batch + (2 * count_intents(scenarios) + 1) * n_samples)))
     a = assemble(scenarios)
     inputs = (a["intent_x"], a["intent_v"], a["intent_row"])
     return run_loop(engine.LOOP, a["P"], a["S"], inputs, a["t"], scenarios, progress,

@@ -14,17 +14,21 @@ import numpy as np
 
 from .. import devices
 from ..controllers.teleop.params import TeleopParams, check_scheme_fields, pack_teleop
-from ..network.channel import delivery_plan
 from ..network.delay import DelayParams
-from ..plants.operator import OperatorParams, intent_seed
+from ..plants.operator import OperatorParams
 from . import teleop_engine as eng
 from ._shared import motor_rows
-from .assembly import check_structural, distinct_intents, shared_columns
+from .assembly import (
+    channel_inputs,
+    channel_world_estimate,
+    check_structural,
+    distinct_intents,
+    shared_columns,
+)
 from .loop import run_loop
 from .network_params import SlaveWallParams
-from .network_simulate import CONTROL_STREAM, MEASUREMENT_STREAM
 from .params import TWO_DEVICE_SECTIONS
-from .recording import RunEstimate, check_memory, record_counts, ring_length_bound, select_signals
+from .recording import check_memory, record_counts, select_signals
 from .trajectory import UNITS, Trajectory
 
 # units of the signals this world adds (csv headers, mat files)
@@ -99,13 +103,7 @@ def assemble_teleop(scenarios: list) -> dict:
     t = np.arange(n_samples) * period
     P = shared_columns(scenarios, _param_column)
     S = initial_state(P, scenarios)
-    seeds = [sc.sim.seed for sc in scenarios]
-    plan_c, len_c = delivery_plan([sc.control_channel for sc in scenarios], n_samples, period,
-                                  [(s, CONTROL_STREAM) for s in seeds])
-    plan_m, len_m = delivery_plan([sc.measurement_channel for sc in scenarios], n_samples, period,
-                                  [(s, MEASUREMENT_STREAM) for s in seeds])
-    ring = np.zeros((eng.N_RING, max(len_c, len_m), len(scenarios)))
-    return {"P": P, "S": S, "ring": ring, "plan_meas": plan_m, "plan_ctrl": plan_c,
+    return {"P": P, "S": S, **channel_inputs(scenarios, n_samples, eng.N_RING),
             **distinct_intents(scenarios, t), "t": t}
 
 
@@ -114,14 +112,8 @@ def simulate_teleop(scenarios: list, progress: bool = False, signals=None) -> Tr
     first = scenarios[0]
     names, rows = select_signals(eng.SIGNALS, eng.RECORD_ROWS, signals)
     n_samples, n_rec = record_counts(first.sim)
-    batch = len(scenarios)
-    ring = ring_length_bound([c for sc in scenarios for c in (sc.control_channel, sc.measurement_channel)],
-                             first.sim.period_s, n_samples)
-    n_intents = len({(sc.operator, intent_seed(sc.sim) if sc.operator.intent == "random" else None)
-                     for sc in scenarios})
-    check_memory(RunEstimate(len(rows), n_rec, batch, 8 * (
-        (eng.N_P + eng.N_S + eng.N_RING * ring + 8) * batch + 4 * n_samples * batch
-        + (2 * n_intents + 1) * n_samples)))
+    check_memory(channel_world_estimate(scenarios, len(rows), n_rec, n_samples, eng.N_P, eng.N_S,
+                                        eng.N_RING))
     a = assemble_teleop(scenarios)
     inputs = (a["ring"], a["plan_meas"], a["plan_ctrl"], a["intent_x"], a["intent_v"], a["intent_row"])
     return run_loop(eng.LOOP, a["P"], a["S"], inputs, a["t"], scenarios, progress,
