@@ -81,3 +81,16 @@ def test_cache_key_ignores_the_command_line_layer(tmp_path):
     assert _compile_cache.source_key(pkg) == key
     (pkg / "filters.py").write_text((pkg / "filters.py").read_text() + "\n# edited\n")
     assert _compile_cache.source_key(pkg) != key
+
+
+def test_the_inliner_patch_is_applied_to_this_numba():
+    # the shared-memo block copy (bilateral._numba_inline) halves cold compiles; if a numba
+    # release changes the inliner, the patch is skipped and this test says so, so that
+    # someone looks at the compile times (the golden test keeps the results either way)
+    from numba.core import inline_closurecall
+
+    from bilateral import _numba_inline
+
+    assert _numba_inline.INSTALLED
+    assert getattr(inline_closurecall.InlineWorker.inline_ir, "_bilateral_shared_memo", False)
+    assert _numba_inline.install() is True  # idempotent
