@@ -15,8 +15,6 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 from .cli_args import DEFAULT_OUT, parse_set
 from .cli_outputs import BATCH_FORMATS, FORMATS, lacking_lines, parse_formats, skipped_note
 from .errors import ConfigError, SimulationUnstable
@@ -210,136 +208,6 @@ def _cmd_report(args) -> int:
     return 0
 
 
-def _parse_map(items: list[str]) -> list[tuple[str, tuple[float, float]]]:
-    out = []
-    for item in items:
-        key, sep, text = item.partition("=")
-        lo, colon, hi = text.partition(":")
-        try:
-            bounds = (float(lo), float(hi))
-        except ValueError:
-            bounds = None
-        if not sep or not colon or bounds is None or not bounds[0] < bounds[1]:
-            raise ConfigError("--map", f"{item!r} is not PARAM=lo:hi with lo < hi",
-                              "e.g. controller.network_observer_cutoff_rad_s=50:3000")
-        out.append((key.strip(), bounds))
-    if len(out) != 2:
-        raise ConfigError("--map", f"{len(out)} parameters given", "exactly two PARAM=lo:hi")
-    return out
-
-
-def _stability_per_axis(sc, args) -> int:
-    """``bilateral stability`` of a device with n independent axes: each axis on its own."""
-    from .analysis.stability import stability_report
-
-    if args.map:
-        raise ConfigError("--map", f"maps one axis, the scenario has sim.axes = {sc.sim.axes}",
-                          "sim.axes = 1 (give that axis's values)")
-    per_axis = [stability_report(one) for one in sc.axis_scenarios()]
-    if args.json:
-        print(json.dumps({"scenario": sc.name, "world": sc.world, "axes": [
-            {"axis": a, "tests": [v.to_json() for v in verdicts]}
-            for a, verdicts in enumerate(per_axis)]}, indent=2))
-        return 0
-    print(f"{sc.name}: {sc.sim.axes} independent axes, each analysed on its own")
-    for a, verdicts in enumerate(per_axis):
-        print(f"axis {a}:")
-        for v in verdicts:
-            print(f"  {v.test:<21} {v.model}")
-            print(f"  {'':<21} {v.summary()}")
-    return 0
-
-
-def _cmd_stability(args) -> int:
-    from .analysis.stability import gains_of, stability_report
-    from .analysis.stability_map import stability_map
-    from .scenarios import load_scenario
-
-    sc = load_scenario(args.name).with_changes(parse_set(args.set))
-    if sc.world == "teleop" and not args.map:
-        from .analysis.teleop_loop import print_teleop_stability
-
-        return print_teleop_stability(sc, args.json)
-    if sc.world != "network":
-        raise ConfigError("scenario", f"world {sc.world!r} has no delay-stability analysis"
-                          + (" map" if sc.world == "teleop" else ""),
-                          "a scenario of world 'network' (or 'teleop' without --map)")
-    spec = _parse_map(args.map) if args.map else None
-    for key, _range in spec or ():
-        sc.get(key)  # unknown keys fail before the analysis runs
-    if sc.sim.axes > 1:
-        return _stability_per_axis(sc, args)
-    verdicts = stability_report(sc)
-    payload = {"scenario": sc.name, "world": sc.world,
-               "tests": [v.to_json() for v in verdicts]}
-    if args.map:
-        from .plot.stability_figures import save_stability_map
-
-        (px, rx), (py, ry) = spec
-        result = stability_map(sc, px, rx, py, ry, n=args.n, model=args.model,
-                               progress=not args.json)
-        folder = Path(args.out) if args.out is not None else DEFAULT_OUT / sc.name
-        path = save_stability_map(result, folder / "stability_map.png",
-                                  point=(float(sc.get(px)), float(sc.get(py))))
-        finite = np.isfinite(result["margin_s"])
-        payload["map"] = {"figure": str(path), "model": args.model, "param_x": px, "param_y": py,
-                          "points": int(result["margin_s"].size),
-                          "stable_fraction": float(result["stable"].mean()),
-                          "delay_independent_fraction": float(result["delay_independent"].mean()),
-                          "min_finite_margin_s": (float(result["margin_s"][finite].min())
-                                                  if finite.any() else None)}
-    if args.json:
-        print(json.dumps(payload, indent=2))
-        return 0
-    g = gains_of(sc)
-    print(f"{sc.name}: b = K_n/M_n = {g['b']:.4g}, K_Pc = {g['kpc']:g}, K_Dc = {g['kdc']:g}, "
-          f"K_P = {g['kp']:g}, K_D = {g['kd']:g}, network-observer cut-off {g['g']:g} rad/s; "
-          f"worst-case delays D_c = {g['control_delay_s']:g} s, D_m = {g['measurement_delay_s']:g} s")
-    for v in verdicts:
-        print(f"  {v.test:<21} {v.model}")
-        print(f"  {'':<21} {v.summary()}")
-    if "map" in payload:
-        m = payload["map"]
-        print(f"map: {m['points']} points, stable {m['stable_fraction']:.0%}, delay-independent "
-              f"{m['delay_independent_fraction']:.0%}; figure {m['figure']}")
-    return 0
-
-
-def _parse_grid(text: str) -> np.ndarray:
-    """``LO:HI[:N]`` (Hz) as a log-spaced grid of N points (default 500)."""
-    parts = text.split(":")
-    try:
-        lo, hi, n = float(parts[0]), float(parts[1]), int(parts[2]) if len(parts) > 2 else 500
-    except (ValueError, IndexError):
-        raise ConfigError("--freq", f"{text!r} is not LO:HI[:N]", "e.g. 0.1:400:500 (Hz)") from None
-    if len(parts) > 3 or n < 2 or not (0 < lo < hi):
-        raise ConfigError("--freq", f"{text!r}", "0 < LO < HI, N >= 2, e.g. 0.1:400:500 (Hz)")
-    return np.logspace(np.log10(lo), np.log10(hi), n)
-
-
-def _cmd_transparency(args) -> int:
-    from .analysis.transparency import format_report, to_json, transparency_report
-    from .scenarios import load_scenario
-
-    sc = load_scenario(args.name).with_changes(parse_set(args.set))
-    grid = _parse_grid(args.freq) if args.freq else None
-    rep = transparency_report(sc, grid, measure=args.measure,
-                              operating_point="contact" if args.contact else "rest")
-    from .plot.transparency_figures import save_transparency_figures
-
-    folder = Path(args.out) if args.out is not None else DEFAULT_OUT / sc.name
-    paths = save_transparency_figures(rep, folder)
-    payload = to_json(rep)
-    payload["figures"] = [str(p) for p in paths]
-    (folder / "transparency.json").write_text(json.dumps(payload) + "\n", encoding="utf-8")
-    if args.json:
-        print(json.dumps(payload))
-        return 0
-    print(format_report(rep))
-    print(f"figures and transparency.json in {folder}/: " + ", ".join(p.name for p in paths))
-    return 0
-
-
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="bilateral",
@@ -368,44 +236,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--quiet", action="store_true",
                      help="print nothing but errors (no table, no progress bar)")
     run.set_defaults(func=_cmd_run)
-    stab = sub.add_parser(
-        "stability", help="delay stability of a network scenario: the thesis's test and the exact one",
-        description="Prints what each test says for the scenario's gains (delays: constant + variable "
-                    "bound of each channel). --json keys: scenario, world, tests[] with test, model, "
-                    "delay_s (s: D_c for eq 66, round trip for the built loop), stable, "
-                    "delay_independent, delay_margin_s (s; null when infinite or not given), "
-                    "summary, details; and map{} with --map.")
-    stab.add_argument("name", help="preset name or path to a .toml file (world 'network')")
-    stab.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
-    stab.add_argument("--map", nargs=2, metavar="PARAM=lo:hi", default=None,
-                      help="draw the delay margin over two parameters")
-    stab.add_argument("--n", type=int, default=41, help="grid points per axis of the map")
-    stab.add_argument("--model", choices=("real_loop", "thesis_exact"), default="real_loop",
-                      help="which model the map shows")
-    stab.add_argument("--out", type=Path, default=None,
-                      help=f"folder of the map figure (default {DEFAULT_OUT}/NAME)")
-    stab.add_argument("--json", action="store_true", help="print the verdicts as JSON")
-    stab.set_defaults(func=_cmd_stability)
-    tr = sub.add_parser(
-        "transparency", help="hybrid matrix H, transmitted impedance and Z-width of a scenario "
-                             "(model; --measure: also identified from the simulation)",
-        description="Conventions: [f_h; -v_s] = H [v_m; f_e], ideal [[0, 1], [-1, 0]] "
-                    "(docs/transparency.md). Prints a table and writes hybrid_bode.png, "
-                    "transmitted_impedance.png, z_width.png and transparency.json (every number; "
-                    "complex values as {re, im}).")
-    tr.add_argument("name", help="preset name or path to a .toml file (world 'bilateral' or 'network')")
-    tr.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
-    tr.add_argument("--measure", action="store_true",
-                    help="identify H from the nonlinear simulation too (two batched experiments)")
-    tr.add_argument("--freq", default=None, metavar="LO:HI[:N]",
-                    help="model grid in Hz, log-spaced (default 0.1 Hz to 0.9 Nyquist, 500 points)")
-    tr.add_argument("--contact", action="store_true",
-                    help="linearise the estimated force of eq 79 in contact (K̂ = the wall's K_e); "
-                         "default: at rest, out of contact")
-    tr.add_argument("--json", action="store_true", help="print every number as JSON")
-    tr.add_argument("--out", type=Path, default=None,
-                    help=f"folder of the figures and transparency.json (default {DEFAULT_OUT}/NAME)")
-    tr.set_defaults(func=_cmd_transparency)
+    from .cli_analysis import add_parsers as add_analysis_parsers
+
+    add_analysis_parsers(sub)
     demo = sub.add_parser("demo", help="run the main experiment and say where its results are")
     demo.add_argument("--out", type=Path, default=None)
     demo.set_defaults(func=_cmd_demo)

@@ -9,10 +9,10 @@ from ..observers import functional as fo
 from ..observers.comparison import offline_second_derivative
 from ..profiles import sample_profile
 from . import fobs_engine as fe
-from .assembly import check_structural
+from .assembly import check_structural, shared_columns
 from .loop import run_loop
 from .params import STRUCTURAL
-from .recording import RunEstimate, check_memory, record_counts, select_signals
+from .recording import RunEstimate, check_memory, record_counts, sample_times, select_signals
 from .trajectory import Trajectory
 
 _MODES = {"current": fe.MODE_CURRENT, "velocity": fe.MODE_VELOCITY}
@@ -97,8 +97,8 @@ def simulate_fobs(scenarios: list, progress: bool = False, signals=None) -> Traj
         (fe.N_P + fe.N_S + 8) * len(scenarios) + (fe.N_IN * n_inputs + 1) * n_samples)))
     period = first.sim.period_s
     every = first.sim.record_every
-    t = np.arange(n_samples) * period
-    P = np.ascontiguousarray(np.stack([_param_column(sc) for sc in scenarios], axis=1))
+    t = sample_times(first.sim)
+    P = shared_columns(scenarios, _param_column)
     S = _initial_state(P, scenarios)
     keys: dict[tuple, int] = {}
     rows, row_of = [], np.zeros(len(scenarios), dtype=np.int64)

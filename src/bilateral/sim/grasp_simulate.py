@@ -10,9 +10,9 @@ from .. import devices
 from ..controllers import grasping
 from . import grasp_engine as eng
 from ._shared import motor_rows as _motor_row
-from .assembly import check_structural
+from .assembly import check_structural, shared_columns
 from .loop import run_loop
-from .recording import RunEstimate, check_memory, record_counts, select_signals
+from .recording import RunEstimate, check_memory, record_counts, sample_times, select_signals
 from .trajectory import Trajectory
 
 
@@ -38,15 +38,13 @@ def assemble_grasp(scenarios: list) -> dict[str, Any]:
     """
     check_structural(scenarios)
     first = scenarios[0]
-    period = first.sim.period_s
-    n_samples = int(round(first.sim.duration_s / period)) + 1
-    P = np.ascontiguousarray(np.stack([_param_column(sc) for sc in scenarios], axis=1))
+    P = shared_columns(scenarios, _param_column)
     S = np.zeros((eng.N_S, len(scenarios)))
     S[eng.X_M] = [sc.master.initial_position_m for sc in scenarios]
     S[eng.X_S] = [sc.slave.initial_position_m for sc in scenarios]
     for p0, s0, row in ((eng.DEV_M_P0, eng.DEV_M_S0, eng.X_M), (eng.DEV_S_P0, eng.DEV_S_S0, eng.X_S)):
         S[s0:s0 + devices.N_STATE] = devices.initial_device_state(P[p0:p0 + devices.N_PARAMS], S[row])
-    t = np.arange(n_samples) * period
+    t = sample_times(first.sim)
     rows: dict[Any, int] = {}
     refs, ref_row = [], np.zeros(len(scenarios), dtype=np.int64)
     for b, sc in enumerate(scenarios):

@@ -23,7 +23,7 @@ from .assembly import (
     shared_columns,
 )
 from .loop import run_loop
-from .recording import check_memory, record_counts, select_signals
+from .recording import check_memory, record_counts, sample_times, select_signals
 from .trajectory import Trajectory
 
 
@@ -66,9 +66,8 @@ def assemble_network(scenarios: list) -> dict[str, Any]:
     """Parameters, initial state, delivery plans, ring buffer and intents of a batch."""
     check_structural(scenarios)
     first = scenarios[0]
-    period = first.sim.period_s
-    n_samples = int(round(first.sim.duration_s / period)) + 1
-    t = np.arange(n_samples) * period
+    t = sample_times(first.sim)
+    n_samples = t.shape[0]
     batch = len(scenarios)
     P = shared_columns(scenarios, _param_column)
     S = np.zeros((eng.N_S, batch))

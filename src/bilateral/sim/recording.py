@@ -168,6 +168,11 @@ def record_counts(sim) -> tuple[int, int]:
     return n_samples, (n_samples + sim.record_every - 1) // sim.record_every
 
 
+def sample_times(sim) -> np.ndarray:
+    """The control samples' times ``k T``, s, both ends included: shape ``(record_counts[0],)``."""
+    return np.arange(record_counts(sim)[0]) * sim.period_s
+
+
 def select_signals(all_signals: Sequence[str], record_rows: np.ndarray,
                    wanted: Sequence[str] | None, derived: Sequence[str] = ()
                    ) -> tuple[tuple[str, ...], np.ndarray]:

@@ -16,7 +16,14 @@ from ._shared import motor_rows as _motor_row
 from .assembly import check_structural, count_intents, distinct_intents, shared_columns
 from .axes import flat_axes, run_axes
 from .loop import run_loop
-from .recording import RunEstimate, check_memory, parse_signal_list, record_counts, select_signals
+from .recording import (
+    RunEstimate,
+    check_memory,
+    parse_signal_list,
+    record_counts,
+    sample_times,
+    select_signals,
+)
 from .trajectory import Trajectory
 
 
@@ -87,9 +94,7 @@ def assemble(scenarios: list) -> dict[str, Any]:
     """Pack per-element parameters and initial states into the kernel's ``(rows, B)`` arrays."""
     check_structural(scenarios)
     first = scenarios[0]
-    period = first.sim.period_s
-    n_samples = int(round(first.sim.duration_s / period)) + 1
-    t = np.arange(n_samples) * period
+    t = sample_times(first.sim)
     P = shared_columns(scenarios, _param_column)
     S = np.zeros((engine.N_S, len(scenarios)))
     S[engine.X_M] = [sc.master.initial_position_m for sc in scenarios]

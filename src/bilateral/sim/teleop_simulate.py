@@ -28,7 +28,7 @@ from .assembly import (
 from .loop import run_loop
 from .network_params import SlaveWallParams
 from .params import TWO_DEVICE_SECTIONS
-from .recording import check_memory, record_counts, select_signals
+from .recording import check_memory, record_counts, sample_times, select_signals
 from .trajectory import UNITS, Trajectory
 
 # units of the signals this world adds (csv headers, mat files)
@@ -98,9 +98,8 @@ def assemble_teleop(scenarios: list) -> dict:
     """Parameters, initial state, delivery plans, ring buffer and intents of a batch."""
     check_structural(scenarios)
     first = scenarios[0]
-    period = first.sim.period_s
-    n_samples = int(round(first.sim.duration_s / period)) + 1
-    t = np.arange(n_samples) * period
+    t = sample_times(first.sim)
+    n_samples = t.shape[0]
     P = shared_columns(scenarios, _param_column)
     S = initial_state(P, scenarios)
     return {"P": P, "S": S, **channel_inputs(scenarios, n_samples, eng.N_RING),
