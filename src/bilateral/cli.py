@@ -95,8 +95,7 @@ def run_scenario(name: str, changes: dict, out: Path | None, batch: int | None =
             else:  # one folder of figures per axis: axis0/, axis1/, ...
                 for a, one in enumerate(sc.axis_scenarios()):
                     (folder / f"axis{a}").mkdir(exist_ok=True)
-                    written += [p.relative_to(folder) for p in
-                                sc.spec.figures(traj.axis(a), folder / f"axis{a}", one)]
+                    written += sc.spec.figures(traj.axis(a), folder / f"axis{a}", one)
         except KeyError as err:  # a figure needs a signal that --signals left out
             figure_note = f"figures not drawn: {err.args[0]}"
     if not quiet:
@@ -107,8 +106,7 @@ def run_scenario(name: str, changes: dict, out: Path | None, batch: int | None =
             print(line)
         if figure_note:
             print(figure_note)
-        print(f"results in {folder}/: " + ", ".join(
-            p.name if isinstance(p, Path) and p.is_absolute() else str(p) for p in written)
+        print(f"results in {folder}/: " + ", ".join(str(Path(p).relative_to(folder)) for p in written)
               + ", metrics.json, scenario.toml" + skipped_note(chosen, formats))
     return folder
 
