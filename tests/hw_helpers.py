@@ -52,6 +52,7 @@ def dynamixel(cfg, role: str, query: str = "", ids=(1,), clock: str = "tick"):
                             params.current_unit_a, velocity_lsb(params, size)).start()
     _, params = parse_device_spec(f"dynamixel:{emu.port}?{q}")
     dev = DynamixelDevice(params, cfg, role)
+    dev.moves_in_wall_time = clock == "wall"
     return dev, emu
 
 
@@ -64,6 +65,7 @@ def can_mit(cfg, role: str, query: str = "", ids=(1,), clock: str = "tick",
     emu = MitEmulator(_plants(cfg, role, clock, ids), params,
                       torque_constant(params, cfg.scenario), channel).start()
     dev = CanMitDevice(params, cfg, role)
+    dev.moves_in_wall_time = clock == "wall"
     return dev, emu
 
 

@@ -3,6 +3,8 @@ the protocol, and the peer follows."""
 
 from __future__ import annotations
 
+import time
+
 import pytest
 from hw_helpers import can_mit, dynamixel, fast_thread_switching, pair_with
 from rt_helpers import config
@@ -92,3 +94,30 @@ def test_can_faults_are_named_and_end_in_torque_off(name):
         assert dev_s.torque_off_ok is False
     else:
         assert not motor.enabled and dev_s.torque_off_ok and motor.plant.current_a == 0.0
+
+
+def test_a_stall_between_a_command_and_its_reading_is_motion_not_a_position_jump():
+    """Seen on CI: a process stalled for 120 ms between a command and its reading. The motor
+    moved on the wall clock all that time; the tick count says one period. The jump check
+    allows max_speed over the time since the previous reading's request, so the move is not
+    called a jump. Here: the answer to command 1 is the state before a 0.15 s pause; the
+    answer to command 2 (one tick later) is the state after it."""
+    cfg = config({"environment.enabled": False, "sim.duration_s": 5.0})
+    with fast_thread_switching():
+        dev, emu = can_mit(cfg, "slave", "axis_kind=linear&max_speed=2&p_max=0.5&t_max=12",
+                           clock="wall")
+        try:
+            dev.enable()
+            x0 = dev.read(0)[0][0]
+            dev.write_current([dev.max_current_a[0]])
+            x1 = dev.read(1)[0][0]  # the state when command 1 arrived
+            time.sleep(0.15)  # the stall: the motor accelerates under the held current
+            dev.write_current([dev.max_current_a[0]])
+            x2 = dev.read(2)[0][0]
+        finally:
+            dev.close()
+            emu.close()
+    assert dev.hw_causes == 0, dev.fault_text
+    allowed_in_one_tick = 2.0 * cfg.period_s + 2.0 * dev.count_size
+    assert abs(x2 - x1) > 5 * allowed_in_one_tick, (x0, x1, x2)  # the check is exercised
+    assert abs(x2 - x1) <= 2.0 * 0.15 + 2.0 * dev.count_size + 2.0 * 0.05  # physical, not a jump

@@ -29,16 +29,19 @@ from bilateral.realtime.side import RUN
 SRC = str(Path(bilateral.__file__).resolve().parents[1])
 SECONDS = 1.5
 CHANGES = {"environment.enabled": False, "sim.duration_s": SECONDS}
-# the emulator answers from a thread of this (loaded) process: a status packet is waited for
-# 2 x latency + its bytes. 40 ms: beyond the whole-machine stalls of a loaded 2-core machine
-# (outages of 45 ms seen) times the 3 ticks a fault needs; the silent-servo test uses 10 ms,
-# so that the servo's silence is named (3 x 20.5 ms) before the peer's data goes stale
-QUERY = "ids=1&axis_kind=linear&latency_timer_ms=40&max_speed=2"
+# The emulators answer from threads of this process; the processes run on a wall clock. A
+# loaded 2-core CI machine stalls every process at once for over 100 ms now and then (seen on CI:
+# 131 overruns in 332 ticks, then the slave's data stale). COMMON's stale-data margin and
+# watchdog (0.5 s) are above such stalls; here a status packet is waited for 2 x 100 ms + its
+# bytes and a CAN feedback frame 200 ms (a fault needs 3 such ticks in a row)
+QUERY = "ids=1&axis_kind=linear&latency_timer_ms=100&max_speed=2"
+# the silent-servo test: the servo's silence is named after 3 x 20.5 ms, well before the
+# master's 0.5 s would call the slave's data stale
 QUERY_SILENT = "ids=1&axis_kind=linear&latency_timer_ms=10&max_speed=2"
 # the normal run's slave is a CAN MIT motor emulated inside the slave process (its own virtual
-# bus); a feedback frame is waited for 40 ms for the same reason
+# bus)
 CAN_SLAVE = ("can:slave?interface=virtual&emulate=1&ids=1&axis_kind=linear&p_max=0.5&t_max=12"
-             "&max_speed=2&frame_timeout_ms=40")
+             "&max_speed=2&frame_timeout_ms=200")
 
 
 def _emulator(role):
@@ -49,18 +52,18 @@ def _emulator(role):
                              velocity_lsb(params, size)).start()
 
 
-def _launch(role, addr, out, key, port, query=QUERY, device=None, extra=()):
+def _launch(role, addr, out, key, port, query=QUERY, device=None):
     env = dict(os.environ)
     env["PYTHONPATH"] = SRC + os.pathsep + env.get("PYTHONPATH", "")
     where = ["--listen", addr] if role == "slave" else ["--peer", addr]
     sets = [a for k, v in CHANGES.items() for a in ("--set", f"{k}={str(v).lower()}")]
     cmd = [sys.executable, "-m", "bilateral", "rt", role, "bilateral-free-contact", *where,
            "--key", str(key), "--out", str(out), *COMMON, *sets,
-           "--device", device or f"dynamixel:{port}?{query}", *extra]
+           "--device", device or f"dynamixel:{port}?{query}"]
     return subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
-def _run(tmp_path, fault=None, query=QUERY, slave_device=None, extra=()):
+def _run(tmp_path, fault=None, query=QUERY, slave_device=None):
     key = tmp_path / "key"
     key.write_text(KEY_HEX)
     key.chmod(0o600)
@@ -71,8 +74,8 @@ def _run(tmp_path, fault=None, query=QUERY, slave_device=None, extra=()):
         try:
             if fault is not None:
                 emu_s.at(*fault)
-            slave = _launch("slave", addr, out, key, emu_s.port, query, slave_device, extra)
-            master = _launch("master", addr, out, key, emu_m.port, query, extra=extra)
+            slave = _launch("slave", addr, out, key, emu_s.port, query, slave_device)
+            master = _launch("master", addr, out, key, emu_m.port, query)
             _, m_err = master.communicate(timeout=120)
             _, s_err = slave.communicate(timeout=120)
         finally:
@@ -125,11 +128,7 @@ def test_emulated_dynamixel_master_and_can_slave_run_to_the_end_and_track(tmp_pa
 
 def test_a_servo_that_stops_answering_mid_run_is_named_and_both_sides_stop(tmp_path):
     silent = (700, lambda e: setattr(e.servos[1], "silent", True))  # 0.7 s into the run
-    # the slave names the silence after 3 x 20.5 ms; the master must not call the slave's data
-    # stale first: with the suite's 0.1 s margin a loaded machine's stalls (45 ms seen) made it
-    # do so once (slave cause peer_safe), so this run gives the master 0.3 s
-    rc_m, rc_s, out, m_err, s_err, emu_m, emu_s = _run(
-        tmp_path, silent, QUERY_SILENT, extra=("--set", "realtime.stale_margin_s=0.3"))
+    rc_m, rc_s, out, m_err, s_err, emu_m, emu_s = _run(tmp_path, silent, QUERY_SILENT)
     assert (rc_m, rc_s) == (4, 4), m_err + s_err
     s = _summary(out, "slave")
     assert s["entry_causes"] == ["device"], (s, _summary(out, "master"), s_err, m_err)

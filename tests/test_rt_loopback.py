@@ -28,13 +28,16 @@ from bilateral.realtime.trajectory import logs_to_trajectory
 
 KEY_HEX = "5a" * 32
 SRC = str(Path(bilateral.__file__).resolve().parents[1])
-# SCHED_FIFO where permitted (as root), else normal scheduling (CI): other load on the
-# machine is not to decide a test. A loaded 2-core machine under normal scheduling still
-# stalls a process for tens of milliseconds now and then: the stale-data margin (10 ms by
-# default) is widened so that only injected faults stop a run; test_rt_faults.py tests
-# staleness itself
+# SCHED_FIFO where permitted (as root), else normal scheduling: other load on the machine is
+# not to decide a test. A loaded 2-core CI machine stalls every process at once for over 100 ms
+# now and then (seen on CI: the peer's data stale after a 0.1 s margin; reproduced with 150 ms
+# FIFO-90 hogs on both cores, which failed four tests of this file). Such a stall is a fault the
+# sides rightly name; these tests are of processes that run, so the stale-data margin and the
+# watchdog (10 ms and 0.1 s by default) are 0.5 s here, above the stalls. test_rt_faults.py and
+# the watchdog test below test staleness and the watchdog themselves
 COMMON = ["--set", "environment.enabled=false", "--set", "realtime.scheduling=auto",
-          "--set", "realtime.log_fsync=false", "--set", "realtime.stale_margin_s=0.1"]
+          "--set", "realtime.log_fsync=false", "--set", "realtime.stale_margin_s=0.5",
+          "--set", "realtime.watchdog_timeout_s=0.5"]
 
 
 def _free_port() -> int:
@@ -96,12 +99,39 @@ def _check_log_complete(out, role, summary):
     return header, rec
 
 
+def _longest_skip_s(out, period_s: float) -> float:
+    """The longest run of ticks skipped at once by either process (a stall of the machine), s."""
+    longest = 0
+    for role in ("master", "slave"):
+        header, rec = read_log(out / f"{role}.log")
+        k = column(header, rec, "k")
+        longest = max(longest, int(np.max(np.diff(k), initial=1)) - 1)
+    return longest * period_s
+
+
+# a held current of 20 ms barely moves the slow mismatch mode (3.2 rad/s): the checks of the
+# 500 ms run below hold through shorter stalls (40 % of the ticks skipped singly: measured)
+STALL_S = 0.02
+
+
 def test_loopback_500_ms_delay_slave_tracks_and_log_is_complete(tmp_path):
     # the network world's position controller over 500 ms + U(0, 20 ms) both ways (thesis
     # §3.1.3, Fig 3.3): the master follows a 3 mm step, the slave follows the master
-    changes = {"sim.duration_s": 2.0, "realtime.watchdog_timeout_s": 0.25}
-    rc_m, rc_s, out, m_err, s_err = _run_pair(tmp_path, changes, scenario="delay-step")
-    assert (rc_m, rc_s) == (0, 0), m_err + s_err
+    changes = {"sim.duration_s": 2.0}
+    # A stall of the whole machine (over 100 ms on CI now and then) holds a current for its
+    # length and kicks the slow mode: the run is then not the scenario's, and the tracking
+    # checks cannot hold (measured: one 150 ms stall moved the static ratio from 0.975 to
+    # 0.51-1.34). Such a run, measured by its logs, is repeated once; two are a failure.
+    for attempt in (1, 2):
+        where = tmp_path / f"attempt{attempt}"
+        where.mkdir()
+        rc_m, rc_s, out, m_err, s_err = _run_pair(where, changes, scenario="delay-step")
+        assert (rc_m, rc_s) == (0, 0), m_err + s_err
+        stall_s = _longest_skip_s(out, bilateral.load_scenario("delay-step").sim.period_s)
+        if stall_s <= STALL_S:
+            break
+    assert stall_s <= STALL_S, (f"the machine stalled both runs: {stall_s * 1e3:.0f} ms of "
+                                "ticks skipped at once; the tracking checks need a run without")
     for role in ("master", "slave"):
         s = _summary(out, role)
         assert s["packets"]["rx_bad_mac"] == 0 and s["packets"]["rx_wrong_session"] == 0
@@ -197,7 +227,7 @@ class FaultProxy(threading.Thread):
                 self.sock.sendto(data, self.slave)
                 continue
             phase = int((t - self.t_faults) / 0.1)  # a new fault every 100 ms
-            if phase == 0:  # a loss burst of 60 ms (below the 250 ms watchdog)
+            if phase == 0:  # a loss burst of 60 ms (below the 0.5 s watchdog)
                 if t - self.t_faults < 0.06:
                     self.injected["dropped"] += 1
                     continue
@@ -252,10 +282,10 @@ def test_loopback_fault_injection_drops_and_counts_everything(tmp_path):
     slave_addr = ("127.0.0.1", port)
     proxy = FaultProxy(slave_addr, bytes.fromhex(KEY_HEX))
     proxy.start()
-    # the 60 ms loss burst is not to stop the run: data may grow 0.2 s old
+    # the 60 ms loss burst is not to stop the run: below COMMON's 0.5 s watchdog and margin
+    # even with a stall of the machine on top
     changes = {"sim.duration_s": 2.0, "realtime.operator_source": "script",
-               "controller.force_gain": 0.0, "realtime.watchdog_timeout_s": 0.25,
-               "realtime.stale_margin_s": 0.2}
+               "controller.force_gain": 0.0}
     try:
         rc_m, rc_s, out, m_err, s_err = _run_pair(tmp_path, changes, slave_addr=f"127.0.0.1:{port}",
                                                   master_peer=proxy.address)

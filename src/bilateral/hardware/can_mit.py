@@ -66,6 +66,7 @@ class CanMitDevice(HardwareDevice):
                                   "motor ids 1..15")
         self._can = can
         self.emulator = emulator
+        self.moves_in_wall_time = not (params.emulate and params.emulate_clock == "tick")
         kwargs = {"bitrate": params.bitrate} if params.interface != "virtual" else {}
         try:
             self.bus = can.Bus(interface=params.interface, channel=params.channel,
@@ -217,6 +218,7 @@ class CanMitDevice(HardwareDevice):
         if not self._pending:
             # nothing in flight (the first reading): ask without moving (disabled: a disable
             # frame; enabled: the held command)
+            self._t_asked = t0
             for a in range(self.axes):
                 if not self._send(a, self._frame(a) if self.enabled else mit.DISABLE):
                     return self.position, self.current
@@ -240,12 +242,13 @@ class CanMitDevice(HardwareDevice):
                     cause, what = STATE_CAUSES.get(self.state[a], (hc.HW_HARDWARE_ERROR, "error"))
                     self.fault(cause, f"motor {self.ids[a]}: {what} (state {self.state[a]:#x})")
                     return self.position, self.current
-        jump = self.check_jump(tick)
+        jump = self.check_jump(tick, self._t_asked)  # the feedback answers the last command
         if jump >= 0:
             self.fault(hc.HW_POSITION_JUMP, self.jump_text(jump, "motor"))
         return self.position, self.current
 
     _t_write = 0.0
+    _t_asked = 0.0
 
     def _frame(self, a: int) -> bytes:
         return mit.pack_command(0.0, 0.0, 0.0, 0.0, self.command[a] * self.k_t, self.params)
@@ -257,7 +260,7 @@ class CanMitDevice(HardwareDevice):
             self.command[a] = lim[a] if c > lim[a] else (-lim[a] if c < -lim[a] else c)
         if not self.enabled or self.hw_causes:
             return
-        t0 = time.perf_counter()
+        t0 = self._t_asked = time.perf_counter()
         for a in range(self.axes):
             if not self._send(a, self._frame(a)):
                 return

@@ -11,6 +11,7 @@ A backend is a :class:`~bilateral.realtime.devices.DeviceInterface` of n axes
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 
@@ -62,6 +63,10 @@ class HardwareDevice(DeviceInterface):
     """
 
     kind = "hardware"
+    #: the axes move in wall-clock time (hardware; emulators on the wall clock). False for
+    #: emulated plants that advance one period per tick (lockstep runs), where the wall time
+    #: between readings says nothing about the motion
+    moves_in_wall_time = True
 
     def __init__(self, params, count_size: float, max_current_a, period_s: float,
                  n_log: int = 1 << 16) -> None:
@@ -79,6 +84,7 @@ class HardwareDevice(DeviceInterface):
         self._nan3 = np.full(self.axes, math.nan)
         self._last_pos = np.full(self.axes, math.nan)
         self._last_tick = -1
+        self._last_asked_s = math.nan
         self.hw_causes = 0
         self.fault_text = ""
         self.fault_tick = -1
@@ -104,17 +110,29 @@ class HardwareDevice(DeviceInterface):
         self.current[:] = 0.0
         self.command[:] = 0.0
 
-    def check_jump(self, tick: int) -> int:
+    def check_jump(self, tick: int, asked_s: float) -> int:
         # (the reading is kept as the last good one only when no axis jumped)
-        """The first axis whose new position moved further than ``max_speed`` allows, or -1."""
+        """The first axis whose new position moved further than ``max_speed`` allows, or -1.
+
+        ``asked_s`` is when the request this reading answers was sent (``perf_counter``):
+        the reading is of a moment after it. The time an axis had to move is the ticks
+        between the readings; on the wall clock (:attr:`moves_in_wall_time`) at least from
+        the previous reading's request to now, because a process stalled between a request
+        and its answer (or between an answer and its reading) lets the axis move for the
+        whole stall while the tick count says one period (seen on emulators: 120 ms
+        stalls, 4-7 mm at 2 m/s "in 1 tick").
+        """
         if self._last_tick >= 0:
             dt = max(1, tick - self._last_tick) * self.period_s
+            if self.moves_in_wall_time:
+                dt = max(dt, time.perf_counter() - self._last_asked_s)
             allowed = self.params.max_speed * dt + 2.0 * self.count_size
             for a in range(self.axes):
                 if abs(self.position[a] - self._last_pos[a]) > allowed:
                     return a
         self._last_pos[:] = self.position
         self._last_tick = tick
+        self._last_asked_s = asked_s
         return -1
 
     def jump_text(self, a: int, what: str) -> str:

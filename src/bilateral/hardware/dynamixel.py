@@ -214,7 +214,7 @@ class DynamixelDevice(HardwareDevice):
                 self.fault(bad, f"servo {bad_id}: {what} for {self._bad_ticks} ticks")
             return self.position, self.current  # the last reading, held
         self._bad_ticks = 0
-        jump = self.check_jump(tick)
+        jump = self.check_jump(tick, t0)  # the sync read was sent after t0
         if jump >= 0:
             self.fault(hc.HW_POSITION_JUMP, self.jump_text(jump, "servo"))
         return self.position, self.current
