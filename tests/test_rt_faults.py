@@ -1,6 +1,6 @@
 """The fault suite: both processes on loopback behind a relay that attacks them.
 
-Reflection, an 80 ms outage that recovers, a delay ramp, a 200 ms outage, a replayed
+Reflection, an 80 ms outage that recovers, a delay ramp, a 600 ms outage, a replayed
 handshake and kill -9 of the slave; each asserts the cause named, the exit codes and a
 complete, readable log. (Garbage, duplicates, reorders and replayed DATA, kill -9 of
 the master, SIGTERM, SIGINT and SIGUSR1 are in ``test_rt_loopback.py``.) Times are
@@ -31,10 +31,11 @@ from bilateral.realtime import packets as pk
 from bilateral.realtime.log import column
 from bilateral.realtime.side import SAFE_RAMP
 
-# the watchdog (150 ms) lies between the two outages; stale data (one period + 0.3 s
-# here: the loaded test machine) does not name them first
-SUITE = {"realtime.operator_source": "script", "realtime.watchdog_timeout_s": 0.15,
-         "realtime.stale_margin_s": 0.3}
+# the watchdog (0.35 s) lies between the two outages (80 ms, 600 ms), far enough from both
+# that a stall of a loaded CI machine (over 100 ms now and then) does not move an outage
+# across it; stale data (one period + 0.5 s) does not name them first
+SUITE = {"realtime.operator_source": "script", "realtime.watchdog_timeout_s": 0.35,
+         "realtime.stale_margin_s": 0.5}
 
 
 class Relay(threading.Thread):
@@ -160,7 +161,7 @@ def test_reflection_makes_both_sides_go_safe_naming_the_cause(tmp_path):
 
 
 def test_an_80_ms_outage_is_recorded_and_a_delay_ramp_is_stale_data(tmp_path):
-    # master -> slave: nothing for 80 ms at 1 s (recovers: below the 150 ms watchdog),
+    # master -> slave: nothing for 80 ms at 1 s (recovers: below the 0.35 s watchdog),
     # then from 2 s on a delay growing by 1 s per second (every packet still new)
     def policy(t, from_master):
         if not from_master:
@@ -185,7 +186,8 @@ def test_an_80_ms_outage_is_recorded_and_a_delay_ramp_is_stale_data(tmp_path):
     # the log's gap (time since the last new data, at each tick) grew to the outage, less
     # the tick on which the next data came
     gap = column(header, rec, "gap_s")
-    assert 0.08 - 0.002 <= np.nanmax(gap[column(header, rec, "t") < 2.0]) < 0.15
+    assert 0.08 - 0.002 <= np.nanmax(gap[column(header, rec, "t") < 2.0]) < SUITE[
+        "realtime.watchdog_timeout_s"]
     assert column(header, rec, "outages")[-1] == s["outages_total"]
     # stale data: named on the first tick its age exceeded the derived threshold
     j = _safe_entry(header, rec)
@@ -197,8 +199,8 @@ def test_an_80_ms_outage_is_recorded_and_a_delay_ramp_is_stale_data(tmp_path):
           f"{long[0]['missed']} missed, recovered")
 
 
-def test_a_200_ms_outage_trips_the_watchdog_and_is_recorded_unrecovered(tmp_path):
-    policy = lambda t, m: [] if m and 1.0 <= t < 1.2 else [(0.0, "on")]  # noqa: E731
+def test_a_600_ms_outage_trips_the_watchdog_and_is_recorded_unrecovered(tmp_path):
+    policy = lambda t, m: [] if m and 1.0 <= t < 1.6 else [(0.0, "on")]  # noqa: E731
     rc_m, rc_s, out, err = _run_relayed(tmp_path, policy, {**SUITE, "sim.duration_s": 3.0})
     assert (rc_m, rc_s) == (4, 4), err
     s = _summary(out, "slave")
@@ -212,7 +214,7 @@ def test_a_200_ms_outage_trips_the_watchdog_and_is_recorded_unrecovered(tmp_path
     assert gap[j] > timeout >= gap[j - 1]
     last = s["outages"][-1]
     assert not last["recovered"] and last["length_s"] > timeout
-    _report("200 ms outage, slave", header, rec, j)
+    _report("600 ms outage, slave", header, rec, j)
 
 
 def _record_a_handshake(changes) -> list[bytes]:

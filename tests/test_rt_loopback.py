@@ -178,9 +178,14 @@ def test_loopback_500_ms_delay_slave_tracks_and_log_is_complete(tmp_path):
 
 
 class FaultProxy(threading.Thread):
-    """A UDP relay between master and slave that injects faults into the master → slave stream."""
+    """A UDP relay between master and slave that injects faults into the master → slave stream.
 
-    def __init__(self, slave_addr, key: bytes, t_faults_s=1.2):
+    The faults follow the count of the master's DATA packets (one per tick it ran: 100 are
+    100 ms at 1 kHz), not the relay's clock, so that a stall of the machine, which stops the
+    packets, cannot skip a fault; they start after ``faults_after`` packets.
+    """
+
+    def __init__(self, slave_addr, key: bytes, faults_after=800):
         super().__init__(daemon=True)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
@@ -188,13 +193,12 @@ class FaultProxy(threading.Thread):
         self.slave = slave_addr
         self.master = None
         self.key = key
-        self.t_faults = t_faults_s
+        self.faults_after = faults_after
         self.stop = False
         self.injected = {"garbage": 0, "truncated": 0, "bad_version": 0, "bad_mac": 0,
                          "wrong_session": 0, "duplicated": 0, "replayed": 0, "reordered": 0,
                          "dropped": 0}
         self.captured: list[bytes] = []
-        self.t0 = None
 
     @property
     def address(self):
@@ -217,18 +221,16 @@ class FaultProxy(threading.Thread):
             if not is_data:
                 self.sock.sendto(data, self.slave)
                 continue
-            if self.t0 is None:
-                self.t0 = time.monotonic()
-            t = time.monotonic() - self.t0
             n_data += 1
-            if t < self.t_faults:
+            if n_data <= self.faults_after:
                 if n_data % 50 == 0:
                     self.captured.append(data)
                 self.sock.sendto(data, self.slave)
                 continue
-            phase = int((t - self.t_faults) / 0.1)  # a new fault every 100 ms
-            if phase == 0:  # a loss burst of 60 ms (below the 0.5 s watchdog)
-                if t - self.t_faults < 0.06:
+            n = n_data - self.faults_after - 1
+            phase = n // 100  # a new fault every 100 packets
+            if phase == 0:  # a loss burst of 60 packets (60 ms; below the 0.5 s watchdog)
+                if n < 60:
                     self.injected["dropped"] += 1
                     continue
             elif phase == 1:  # every packet twice
