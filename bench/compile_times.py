@@ -19,7 +19,7 @@ import sys
 import tempfile
 
 PRESETS = {"bilateral": "bilateral-free-contact", "grasp": "grasp-step-force",
-           "network": "delay-step", "fobs": "fobs-disturbance"}
+           "network": "delay-step", "fobs": "fobs-disturbance", "teleop": "teleop-delay"}
 
 SCRIPT = """
 import json, sys, time

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from bilateral.network.channel import delivery_plan, ring_length
+from bilateral.network.channel import PARALLEL_PLANS_FROM, delivery_plan, ring_length
 from bilateral.network.delay import DelayParams, newest_by_tick, packet_schedule
 
 PERIOD = 1e-3
@@ -39,3 +39,17 @@ def test_delivery_plan_equals_schedule_plan(name):
         want_length = max(want_length, ring_length(sched))
     assert length == want_length
     assert plan.shape == (3, N_TICKS) and plan.dtype == np.int64
+
+
+def test_serial_and_parallel_plans_are_the_same():
+    # a batch below PARALLEL_PLANS_FROM builds its plans in one thread, a larger one in
+    # parallel: the same integers, row by row (shared schedules included)
+    params = CASES["duplicates-reordering"]
+    n = PARALLEL_PLANS_FROM
+    seeds = [(b % 5, 1) for b in range(n)]
+    big, big_length = delivery_plan([params] * n, N_TICKS, PERIOD, seeds)
+    for lo in range(0, n, 8):
+        small, small_length = delivery_plan([params] * 8, N_TICKS, PERIOD, seeds[lo:lo + 8])
+        np.testing.assert_array_equal(big[lo:lo + 8], small)
+        assert small_length <= big_length
+    assert big_length == max(delivery_plan([params] * 5, N_TICKS, PERIOD, seeds[:5])[1], 1)

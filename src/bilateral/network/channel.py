@@ -96,8 +96,32 @@ def delivery_plan(params_list: list[DelayParams], n_ticks: int, period_s: float,
         fifo[r] = order
     del draws
     longest = np.zeros(n_rows, dtype=np.int64)
-    plan = _plans(delays, dups, copies, fifo, row_of, float(period_s), TICK_TOLERANCE, longest)
+    # the parallel version costs 3 s more to compile, once: only a large batch repays that
+    plans = _plans if batch >= PARALLEL_PLANS_FROM else _plans_serial
+    plan = plans(delays, dups, copies, fifo, row_of, float(period_s), TICK_TOLERANCE, longest)
     return plan, int(longest.max(initial=0)) + 1
+
+
+#: batches of at least this many elements build their plans in parallel (:func:`_plans`);
+#: smaller ones (a single run, a batch of a few) serially (:func:`_plans_serial`), which
+#: compiles in a fraction of the time (3.4 s of a single network run's 11 s cold start)
+PARALLEL_PLANS_FROM = 64
+
+
+@njit(cache=True)
+def _plans_serial(delays, dups, copies, fifo, row_of, period_s, tolerance, longest):
+    """:func:`_plans` in one thread (same plans: integers, each row on its own)."""
+    plan = np.empty((row_of.shape[0], delays.shape[1]), dtype=np.int64)
+    first = np.full(delays.shape[0], -1, dtype=np.int64)
+    for b in range(row_of.shape[0]):
+        r = row_of[b]
+        if first[r] < 0:
+            first[r] = b
+            longest[r] = _newest_and_longest(delays[r], dups[r], copies[r], fifo[r], period_s,
+                                             tolerance, plan[b])
+        else:
+            plan[b] = plan[first[r]]
+    return plan
 
 
 @njit(parallel=True, cache=True)
