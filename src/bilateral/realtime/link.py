@@ -42,17 +42,7 @@ import numpy as np
 from ..network.delay import arrival_ticks
 from . import packets
 from .clock import ClockTracker
-
-# the row names of Link.newest, re-exported for the side and the tests
-from .window import (  # noqa: F401
-    R_FLAGS,
-    R_RELEASED_AT,
-    R_SEQ,
-    R_T_ECHO,
-    R_T_SEND,
-    emulator_push,
-    release_due,
-)
+from .window import R_SEQ, R_T_SEND, emulator_push, release_due
 
 COUNTERS = (
     "rx_datagrams",       # datagrams read from the socket

@@ -35,8 +35,8 @@ from .. import devices as dev
 from ..errors import ConfigError
 from . import packets
 from .devices import operator_intent
-from .link import R_FLAGS, R_SEQ
 from .log import COUNTER0, N_COMMON, F, log_fields
+from .window import R_FLAGS, R_SEQ
 from .worlds import (
     actuate_axes,
     apply_and_pack,
