@@ -87,15 +87,37 @@ class Row:
         return bool(self.dx <= self.tol_x and (self.df is None or self.df <= self.tol_f))
 
 
-def best_time(fn: Callable[[], object], repeats: int) -> tuple[float, object]:
-    """Best wall time of ``repeats`` calls (time.perf_counter) and the last result."""
-    best = float("inf")
-    result = None
-    for _ in range(repeats):
-        gc.collect()
-        t0 = time.perf_counter()
-        result = fn()
-        best = min(best, time.perf_counter() - t0)
+def best_time(fn: Callable[[], object], repeats: int,
+              min_sample_s: float = 0.1) -> tuple[float, object]:
+    """Best per-call wall time of ``repeats`` samples (time.perf_counter), and the last result.
+
+    As :mod:`timeit` does: the garbage collector is off while a sample runs, and a call
+    shorter than ``min_sample_s`` is timed as the mean of enough back-to-back calls to
+    fill it. A lone millisecond-scale call right after a collection measures cold caches
+    and the collector's timing, not the code (a single bilateral run: 3.8 ms that way,
+    3.1 ms in steady state). Every row, the hand-fused baselines included, is timed alike.
+    """
+    gc.collect()
+    t0 = time.perf_counter()
+    result = fn()
+    first = time.perf_counter() - t0
+    calls = max(1, int(np.ceil(min_sample_s / max(first, 1e-9))))
+    # a call long enough to be its own sample is one of the repeats (the slow frameworks)
+    best, samples = (first, repeats - 1) if calls == 1 else (float("inf"), repeats)
+    was_enabled = gc.isenabled()
+    try:
+        for _ in range(samples):
+            gc.collect()
+            gc.disable()
+            t0 = time.perf_counter()
+            for _ in range(calls):
+                result = fn()
+            best = min(best, (time.perf_counter() - t0) / calls)
+            if was_enabled:
+                gc.enable()
+    finally:
+        if was_enabled:
+            gc.enable()
     return best, result
 
 
@@ -590,7 +612,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"machine: {info.get('cpu', info['machine'])}, {info['cpu_count']} CPUs, "
           f"numba {info['numba']} with {info['numba_threads']} threads, python {info['python']}, "
           f"control {info['control']}, bdsim {info['bdsim']}")
-    print("measuring (best of 3 for the fast ones; numba compiles or loads caches first):")
+    print("measuring (best of 3 samples, each at least 0.1 s of back-to-back calls with the "
+          "garbage collector off, as timeit; numba compiles or loads caches first):")
 
     bench.engine_single()  # the reference: everything else is checked against it
     bench.guarded("engine single, kernel only", bench.engine_single_kernel)
