@@ -111,8 +111,11 @@ PARALLEL_PLANS_FROM = 64
 @njit(cache=True)
 def _plans_serial(delays, dups, copies, fifo, row_of, period_s, tolerance, longest):
     """:func:`_plans` in one thread (same plans: integers, each row on its own)."""
+    # (loops, not np.full and row assignment: those two took 1.7 s of its 2.2 s compile)
     plan = np.empty((row_of.shape[0], delays.shape[1]), dtype=np.int64)
-    first = np.full(delays.shape[0], -1, dtype=np.int64)
+    first = np.empty(delays.shape[0], dtype=np.int64)
+    for r in range(first.shape[0]):
+        first[r] = -1
     for b in range(row_of.shape[0]):
         r = row_of[b]
         if first[r] < 0:
@@ -120,7 +123,9 @@ def _plans_serial(delays, dups, copies, fifo, row_of, period_s, tolerance, longe
             longest[r] = _newest_and_longest(delays[r], dups[r], copies[r], fifo[r], period_s,
                                              tolerance, plan[b])
         else:
-            plan[b] = plan[first[r]]
+            src = first[r]
+            for j in range(plan.shape[1]):
+                plan[b, j] = plan[src, j]
     return plan
 
 
@@ -135,7 +140,9 @@ def _plans(delays, dups, copies, fifo, row_of, period_s, tolerance, longest):
     """
     plan = np.empty((row_of.shape[0], delays.shape[1]), dtype=np.int64)
     n_rows = delays.shape[0]
-    first = np.full(n_rows, -1, dtype=np.int64)
+    first = np.empty(n_rows, dtype=np.int64)  # (loops for the reason of _plans_serial)
+    for r in range(n_rows):
+        first[r] = -1
     for b in range(row_of.shape[0]):
         if first[row_of[b]] < 0:
             first[row_of[b]] = b
@@ -145,7 +152,8 @@ def _plans(delays, dups, copies, fifo, row_of, period_s, tolerance, longest):
     for b in prange(row_of.shape[0]):
         src = first[row_of[b]]
         if src != b:
-            plan[b] = plan[src]
+            for j in range(plan.shape[1]):
+                plan[b, j] = plan[src, j]
     return plan
 
 
@@ -161,7 +169,8 @@ def _newest_and_longest(delay_s, duplicate_delay_s, n_copies, fifo, period_s, to
     drawn (``duplicate_delay_s`` is not read).
     """
     n_ticks = newest.shape[0]
-    newest[:] = -1
+    for j in range(n_ticks):
+        newest[j] = -1
     longest = 0
     latest = -np.inf
     for k in range(delay_s.shape[0]):

@@ -323,7 +323,7 @@ def _run_chunk(P, S, inputs, cfg, status, lo, width, lanes):
 
 
 # cold compile of one path (single-run or batched), s, measured by bench/compile_times.py
-COMPILE_S = 13
+COMPILE_S = 10
 
 
 @njit(cache=True, error_model="numpy")

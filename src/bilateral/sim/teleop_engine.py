@@ -303,7 +303,7 @@ def _run_chunk(P, S, inputs, cfg, status, lo, width, lanes):
 
 
 # cold compile of one path (single-run or batched), s (measured on the 2-core machine)
-COMPILE_S = 12
+COMPILE_S = 10
 
 
 @njit(cache=True, error_model="numpy")
