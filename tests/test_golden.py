@@ -42,3 +42,43 @@ def test_preset_matches_golden_bit_for_bit(key, scenario, batch):
         if got[name]["shape"] != expected[name]["shape"] or got[name]["sha256"] != expected[name]["sha256"]
     ]
     assert not wrong, f"{key} differs from its golden trajectory:\n  " + "\n  ".join(wrong)
+
+
+# the golden runs again in a process where NumPy's dispatched SIMD paths (AVX2 and AVX-512
+# on x86-64) and OpenBLAS's CPU-specific kernels are off: the digests must not change
+_PLAIN_CPU_SCRIPT = """
+import json, sys
+sys.path.insert(0, sys.argv[1])
+import bilateral as bl
+from make_golden import golden_runs, signal_digest
+golden = json.loads(open(sys.argv[2]).read())
+wrong = []
+for key, scenario, batch in golden_runs():
+    traj = bl.simulate(scenario, batch=batch)
+    for name in ["t", *traj.names]:
+        if signal_digest(traj[name])["sha256"] != golden[key][name]["sha256"]:
+            wrong.append(f"{key}: {name}")
+print(json.dumps(wrong))
+"""
+
+
+def test_trajectories_do_not_depend_on_the_cpus_simd_paths():
+    """Seen: NumPy's float ``power``/``exp`` round differently on AVX-512 and AVX2 CPUs, and 18
+    of 28 golden runs failed on a machine without AVX-512. The intent is now computed with
+    products, the C library's ``exp`` and sums in a fixed order; this guards it."""
+    import os
+    import subprocess
+
+    from numpy._core._multiarray_umath import __cpu_dispatch__, __cpu_features__
+
+    off = [f for f in __cpu_dispatch__ if __cpu_features__.get(f)]
+    if not off:
+        pytest.skip("this CPU has none of NumPy's dispatched SIMD paths: nothing to turn off")
+    env = {**os.environ, "NPY_DISABLE_CPU_FEATURES": " ".join(off),
+           "OPENBLAS_CORETYPE": "Prescott"}
+    done = subprocess.run([sys.executable, "-c", _PLAIN_CPU_SCRIPT, str(GOLDEN_DIR),
+                           str(GOLDEN_DIR / "presets.json")], env=env, capture_output=True,
+                          text=True, timeout=600, check=False)
+    assert done.returncode == 0, done.stderr[-2000:]
+    wrong = json.loads(done.stdout.strip().splitlines()[-1])
+    assert not wrong, f"with {off} off, these differ from the golden digests: {wrong}"

@@ -15,6 +15,7 @@ for the whole horizon before the sample loop (``intended_motion``).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -70,9 +71,27 @@ def _minimum_jerk(times: np.ndarray, points: np.ndarray, t: np.ndarray):
         s = (t[inside] - t0) / span
         if s.size == 0:
             continue
-        x[inside] = points[j] + (points[j + 1] - points[j]) * (10 * s**3 - 15 * s**4 + 6 * s**5)
-        v[inside] = (points[j + 1] - points[j]) * (30 * s**2 - 60 * s**3 + 30 * s**4) / span
+        # powers as products: NumPy's float power (like its exp, log, arctan2) is dispatched
+        # to SIMD code that rounds differently on CPUs with and without AVX-512, and every
+        # trajectory would then depend on the machine; a product is rounded alike everywhere
+        s2 = s * s
+        s3 = s2 * s
+        s4 = s3 * s
+        s5 = s4 * s
+        x[inside] = points[j] + (points[j + 1] - points[j]) * (10 * s3 - 15 * s4 + 6 * s5)
+        v[inside] = (points[j + 1] - points[j]) * (30 * s2 - 60 * s3 + 30 * s4) / span
     return x, v
+
+
+def _exp(x: np.ndarray) -> np.ndarray:
+    """``exp`` of each element by the C library (``math.exp``), not NumPy's SIMD ``exp``.
+
+    NumPy's float64 ``exp`` takes an AVX-512 code path where the CPU has one, which rounds
+    some values differently from the C library that it uses elsewhere: the random intent
+    (and every trajectory driven by it) would depend on the machine.
+    """
+    x = np.asarray(x, dtype=float)
+    return np.fromiter(map(math.exp, x.ravel()), dtype=float, count=x.size).reshape(x.shape)
 
 
 def intent_seed(sim) -> int | tuple[int, int]:
@@ -140,12 +159,19 @@ def intended_motion(params: OperatorParams, t: np.ndarray,
         # fade = (1 - exp(-t/tau))^2: starts at the offset at rest (fade = fade' = 0 at
         # t = 0) and is centred on the offset once faded in (tau = 0.5 s)
         tau = 0.5
-        rise = 1.0 - np.exp(-t / tau)
-        fade = rise**2
-        fade_rate = 2.0 * rise * np.exp(-t / tau) / tau
-        s_val = np.sin(arg) @ amps
+        decay = _exp(-t / tau)
+        rise = 1.0 - decay
+        fade = rise * rise
+        fade_rate = 2.0 * rise * decay / tau
+        # the sums in a fixed order, one sinusoid after the other: a matrix product goes to
+        # the BLAS, whose kernels (and so the rounding) differ from one CPU to another
+        s_val = np.zeros_like(t)
+        c_val = np.zeros_like(t)
+        for i in range(n):
+            s_val += amps[i] * np.sin(arg[:, i])
+            c_val += (amps[i] * w[i]) * np.cos(arg[:, i])
         x_out = params.offset_m + fade * s_val
-        v_out = fade * (np.cos(arg) @ (amps * w)) + fade_rate * s_val
+        v_out = fade * c_val + fade_rate * s_val
         return x_out, v_out
     raise ConfigError("operator.intent", f"{kind!r} is not known", ", ".join(INTENT_KINDS))
 
