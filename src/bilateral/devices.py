@@ -32,6 +32,7 @@ from .filters import (
     pseudo_derivative_coefficients,
     pseudo_derivative_step,
 )
+from .layout import declare
 from .observers import functional as fo
 from .observers.dob import acceleration_to_current, dob_update
 from .observers.rfob import known_friction, rfob_update
@@ -41,22 +42,25 @@ from .plants.motor import quantise
 VELOCITY_SOURCES = ("pseudo_derivative", "exact", "functional_observer")
 DISTURBANCE_SOURCES = ("dob", "functional_observer")
 
-# parameter rows
-P_PERIOD, P_KN, P_MN, P_VEL_POLE, P_VEL_GAIN, P_EXACT_VELOCITY = 0, 1, 2, 3, 4, 5
-P_DOB_POLE, P_RFOB_POLE, P_KNOWN_VISCOUS, P_KNOWN_COULOMB, P_COULOMB_VEL = 6, 7, 8, 9, 10
-P_KNOWN_GRAVITY, P_MAX_CURRENT, P_RESOLUTION = 11, 12, 13
-# functional observer (thesis §2.4): flags, then its velocity and disturbance coefficients
-P_FOBS_VELOCITY, P_FOBS_DISTURBANCE = 14, 15
-P_FO_V0 = 16
-P_FO_D0 = P_FO_V0 + fo.N_COEFFS
-N_PARAMS = P_FO_D0 + fo.N_COEFFS
+# parameter rows (the functional observer, thesis §2.4: flags, then its velocity and
+# disturbance coefficients, fo.N_COEFFS rows each)
+PARAMS = declare(
+    "device", "period", "kn", "mn", "vel_pole", "vel_gain", "exact_velocity", "dob_pole",
+    "rfob_pole", "known_viscous", "known_coulomb", "coulomb_vel", "known_gravity", "max_current",
+    "resolution", "fobs_velocity", "fobs_disturbance", ("fo_v", fo.N_COEFFS), ("fo_d", fo.N_COEFFS))
+(P_PERIOD, P_KN, P_MN, P_VEL_POLE, P_VEL_GAIN, P_EXACT_VELOCITY, P_DOB_POLE, P_RFOB_POLE,
+ P_KNOWN_VISCOUS, P_KNOWN_COULOMB, P_COULOMB_VEL, P_KNOWN_GRAVITY, P_MAX_CURRENT, P_RESOLUTION,
+ P_FOBS_VELOCITY, P_FOBS_DISTURBANCE, P_FO_V0, P_FO_D0) = PARAMS.offsets
+N_PARAMS = PARAMS.size
 
-# state rows (S_D_HAT: the disturbance estimate compensated, S_D_DOB: the DOB's own)
-S_X_PREV, S_V_PD, S_V_PREV, S_D_HAT, S_F_HAT, S_I_PREV = 0, 1, 2, 3, 4, 5
-S_FO_V_Y1, S_FO_V_Y2, S_FO_D_Y1, S_FO_D_Y2, S_D_DOB = 6, 7, 8, 9, 10
-# the functional observer's outputs of this sample, read by the selection in device_sense_estimates
-S_FO_V, S_FO_D = 11, 12
-N_STATE = 13
+# state rows (d_hat: the disturbance estimate compensated, d_dob: the DOB's own; fo_v, fo_d:
+# the functional observer's outputs of this sample, read by the selection in
+# device_sense_estimates)
+STATE = declare("device state", "x_prev", "v_pd", "v_prev", "d_hat", "f_hat", "i_prev",
+                "fo_v_y1", "fo_v_y2", "fo_d_y1", "fo_d_y2", "d_dob", "fo_v", "fo_d")
+(S_X_PREV, S_V_PD, S_V_PREV, S_D_HAT, S_F_HAT, S_I_PREV, S_FO_V_Y1, S_FO_V_Y2, S_FO_D_Y1,
+ S_FO_D_Y2, S_D_DOB, S_FO_V, S_FO_D) = STATE.offsets
+N_STATE = STATE.size
 
 
 @dataclass(frozen=True)

@@ -39,8 +39,8 @@ from .. import devices
 from ..controllers import network_position as npos
 from ..controllers.network_position import network_master_step, slave_acceleration
 from ..devices import device_actuate, device_sense
+from ..layout import span
 from ..plants.motor import motor_substep
-from ..sim._shared import M_INV_MASS, M_K, M_STICK_V, M_VISCOUS
 
 N_SLAVE = 2 + devices.N_STATE        # true x, v and the device rows
 N_MASTER = npos.N_STATE             # the network DOB and controller rows
@@ -66,17 +66,17 @@ def _slave_step(P, state, i_rx, period, n_sub):
 
     S = np.zeros((eng.N_S, 1))
     S[eng.X_S, 0], S[eng.V_S, 0] = state[0], state[1]
-    S[eng.DEV_S_S0:eng.DEV_S_S0 + devices.N_STATE, 0] = state[2:]
-    x_enc, v_hat, _d, _f = device_sense(P, eng.DEV_S_P0, S, eng.DEV_S_S0, 0, S[eng.X_S, 0], S[eng.V_S, 0])
-    a_s = slave_acceleration(P, eng.CTRL_P0, 0, i_rx, x_enc, v_hat)
-    current = device_actuate(P, eng.DEV_S_P0, S, eng.DEV_S_S0, 0, a_s)
+    dev_p, dev_s, motor = eng.DEV_S_P, eng.DEV_S_S, eng.MOTOR_S_P
+    S[span(dev_s), 0] = state[2:]
+    x_enc, v_hat, _d, _f = device_sense(P, dev_p.start, S, dev_s.start, 0, S[eng.X_S, 0], S[eng.V_S, 0])
+    a_s = slave_acceleration(P, eng.CTRL_P.start, 0, i_rx, x_enc, v_hat)
+    current = device_actuate(P, dev_p.start, S, dev_s.start, 0, a_s)
     x, v = S[eng.X_S, 0], S[eng.V_S, 0]
-    m0 = eng.MOTOR_S_P0
     dt = period / n_sub
     for _ in range(n_sub):
-        x, v, _acc = motor_substep(P[m0 + M_INV_MASS, 0], P[m0 + M_K, 0], P[m0 + M_VISCOUS, 0],
-                                   0.0, 0.0, P[m0 + M_STICK_V, 0], 0.0, current, 0.0, x, v, dt)
-    new = np.concatenate([[x, v], S[eng.DEV_S_S0:eng.DEV_S_S0 + devices.N_STATE, 0]])
+        x, v, _acc = motor_substep(P[motor.inv_mass, 0], P[motor.k, 0], P[motor.viscous, 0],
+                                   0.0, 0.0, P[motor.stick_v, 0], 0.0, current, 0.0, x, v, dt)
+    new = np.concatenate([[x, v], S[span(dev_s), 0]])
     return new, np.array([x_enc, v_hat])
 
 
@@ -84,10 +84,11 @@ def _master_step(P, state, y_d):
     from ..sim import network_engine as eng
 
     S = np.zeros((eng.N_S, 1))
-    S[eng.CTRL_S0:eng.CTRL_S0 + npos.N_STATE, 0] = state
+    S[span(eng.CTRL_S), 0] = state
     # the master itself rests at the origin (it does not depend on the slave)
-    i_c, _x, _v = network_master_step(P, eng.CTRL_P0, S, eng.CTRL_S0, 0, 0.0, 0.0, y_d[0], y_d[1])
-    return S[eng.CTRL_S0:eng.CTRL_S0 + npos.N_STATE, 0].copy(), i_c
+    i_c, _x, _v = network_master_step(P, eng.CTRL_P.start, S, eng.CTRL_S.start, 0, 0.0, 0.0,
+                                      y_d[0], y_d[1])
+    return S[span(eng.CTRL_S), 0].copy(), i_c
 
 
 def _jacobian(step, n_state, n_in):

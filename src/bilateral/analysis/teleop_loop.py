@@ -78,7 +78,6 @@ def _one_sample(scenario, port_forces: bool = False):
     on the slave through the plants' constant-force term (their gravity row, 0 in the
     linear scenario), and the true forces the ideal sensors read next sample set to them.
     """
-    from ..sim._shared import M_GRAVITY
     from ..sim.teleop_simulate import _param_column, initial_state
 
     P = _param_column(scenario)[:, None].copy()
@@ -93,8 +92,8 @@ def _one_sample(scenario, port_forces: bool = False):
     def step(state, rx, f_h=0.0, f_e=0.0):
         if port_forces:
             # the motor's drive is K i + f_ext - gravity: gravity -f_h pushes the master with f_h
-            P[eng.MOTOR_M_P0 + M_GRAVITY, 0] = -f_h
-            P[eng.MOTOR_S_P0 + M_GRAVITY, 0] = f_e
+            P[eng.MOTOR_M_P.gravity, 0] = -f_h
+            P[eng.MOTOR_S_P.gravity, 0] = f_e
         S = S0.copy()
         S[STATE_ROWS, 0] = state
         ring = np.zeros((eng.N_RING, 2, 1))

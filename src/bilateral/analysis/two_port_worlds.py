@@ -37,8 +37,6 @@ import math
 
 import numpy as np
 
-from .. import devices
-from ..controllers import force_delay, master_drive, network_position, smc
 from ..controllers.bilateral import bilateral_accelerations
 from ..controllers.force_delay import master_force_acceleration
 from ..controllers.master_drive import master_reference_acceleration
@@ -119,26 +117,25 @@ def bilateral_parts(scenario, operating_point: str = "rest") -> LoopParts:
     lin = linear_scenario(scenario)
     P = _param_column(lin)[:, None].copy()
     period, n_sub = lin.sim.period_s, lin.sim.substeps
-    dm, ds = eng.DEV_M_S0, eng.DEV_S_S0
+    dm, ds = eng.DEV_M_S, eng.DEV_S_S
 
     def step(S, u):
         f_h, f_e = u
-        _sense(P, S, eng.DEV_M_P0, dm, S[eng.X_M, 0], S[eng.V_M, 0])
-        _sense(P, S, eng.DEV_S_P0, ds, S[eng.X_S, 0], S[eng.V_S, 0])
+        _sense(P, S, eng.DEV_M_P.start, dm.start, S[eng.X_M, 0], S[eng.V_M, 0])
+        _sense(P, S, eng.DEV_S_P.start, ds.start, S[eng.X_S, 0], S[eng.V_S, 0])
         y = [S[eng.X_M, 0], S[eng.V_M, 0], S[eng.X_S, 0], S[eng.V_S, 0],
-             S[dm + devices.S_F_HAT, 0], S[ds + devices.S_F_HAT, 0]]
+             S[dm.f_hat, 0], S[ds.f_hat, 0]]
         a_m, a_s = bilateral_accelerations(
-            P, eng.CTRL_P0, 0, S[dm + devices.S_X_PREV, 0], S[dm + devices.S_V_PREV, 0],
-            S[dm + devices.S_F_HAT, 0], S[ds + devices.S_X_PREV, 0], S[ds + devices.S_V_PREV, 0],
-            S[ds + devices.S_F_HAT, 0])
-        i_m = device_actuate(P, eng.DEV_M_P0, S, dm, 0, a_m)
-        i_s = device_actuate(P, eng.DEV_S_P0, S, ds, 0, a_s)
-        _physics(P, S, eng.MOTOR_M_P0, eng.X_M, eng.V_M, i_m, f_h, period, n_sub)
-        _physics(P, S, eng.MOTOR_S_P0, eng.X_S, eng.V_S, i_s, -f_e, period, n_sub)
+            P, eng.CTRL_P.start, 0, S[dm.x_prev, 0], S[dm.v_prev, 0], S[dm.f_hat, 0],
+            S[ds.x_prev, 0], S[ds.v_prev, 0], S[ds.f_hat, 0])
+        i_m = device_actuate(P, eng.DEV_M_P.start, S, dm.start, 0, a_m)
+        i_s = device_actuate(P, eng.DEV_S_P.start, S, ds.start, 0, a_s)
+        _physics(P, S, eng.MOTOR_M_P.start, eng.X_M, eng.V_M, i_m, f_h, period, n_sub)
+        _physics(P, S, eng.MOTOR_S_P.start, eng.X_S, eng.V_S, i_s, -f_e, period, n_sub)
         return y + [i_m, i_s]
 
-    rows = [eng.X_M, eng.V_M, eng.X_S, eng.V_S, *range(dm, dm + devices.N_STATE),
-            *range(ds, ds + devices.N_STATE)]
+    rows = [eng.X_M, eng.V_M, eng.X_S, eng.V_S, *range(dm.start, dm.stop),
+            *range(ds.start, ds.stop)]
     blk = block_from_step("loop", step, rows, eng.N_S, ("f_h", "f_e"),
                  ("x_m", "v_m", "x_s", "v_s", "f_m_hat", "f_s_hat", "i_m", "i_s"))
     return LoopParts((blk,), (), period)
@@ -158,63 +155,65 @@ def network_parts(scenario, operating_point: str = "rest") -> LoopParts:
     lin = linear_scenario(scenario)
     P = _param_column(lin)[:, None].copy()
     period, n_sub = lin.sim.period_s, lin.sim.substeps
-    ds, dm = eng.DEV_S_S0, eng.DEV_M_S0
+    ds, dm = eng.DEV_S_S, eng.DEV_M_S
     if operating_point == "contact":
         # eq 79 in contact with the converged estimate K̂ = K_e (E18, E19): the master's
         # wall far behind, so K̂ max(0, x̂_s - x_w) is affine over every perturbation
-        P[eng.FORCE_P0 + force_delay.P_WALL, 0] = -1e3
+        P[eng.FORCE_P.wall, 0] = -1e3
         k_hat = lin.environment.stiffness_n_per_m
     else:
         # eq 79 out of contact: the master's wall out of reach (module docstring)
-        P[eng.FORCE_P0 + force_delay.P_WALL, 0] = 1e30
+        P[eng.FORCE_P.wall, 0] = 1e30
         k_hat = lin.adaptation.initial_stiffness_n_per_m
 
     def slave_step(S, u):
         i_rx, f_e = u
-        _sense(P, S, eng.DEV_S_P0, ds, S[eng.X_S, 0], S[eng.V_S, 0])
-        x_enc, v_hat = S[ds + devices.S_X_PREV, 0], S[ds + devices.S_V_PREV, 0]
-        y = [x_enc, v_hat, S[ds + devices.S_F_HAT, 0], S[eng.X_S, 0], S[eng.V_S, 0]]
+        _sense(P, S, eng.DEV_S_P.start, ds.start, S[eng.X_S, 0], S[eng.V_S, 0])
+        x_enc, v_hat = S[ds.x_prev, 0], S[ds.v_prev, 0]
+        y = [x_enc, v_hat, S[ds.f_hat, 0], S[eng.X_S, 0], S[eng.V_S, 0]]
         # step 9 of the engine: actuation with the model-following compensation
-        a_s = slave_acceleration(P, eng.CTRL_P0, 0, i_rx, x_enc, v_hat)
-        u_s, _sigma, _dx = model_following_update(P, eng.SMC_P0, S, eng.SMC_S0, 0, x_enc, v_hat)
-        i_s = device_actuate(P, eng.DEV_S_P0, S, ds, 0, a_s + P[eng.SMC_P0 + smc.P_B, 0] * u_s)
-        u_applied = i_s - (P[eng.DEV_S_P0 + devices.P_MN, 0] * a_s
-                           + S[ds + devices.S_D_HAT, 0]) / P[eng.DEV_S_P0 + devices.P_KN, 0]
-        u_applied = u_applied if P[eng.SMC_P0 + smc.P_ENABLED, 0] > 0.5 else 0.0
-        a_v = slave_acceleration(P, eng.CTRL_P0, 0, i_rx, S[eng.SMC_S0 + smc.S_X_V, 0],
-                                 S[eng.SMC_S0 + smc.S_V_V, 0])
-        model_following_commit(S, eng.SMC_S0, 0, a_v, u_applied)
-        _physics(P, S, eng.MOTOR_S_P0, eng.X_S, eng.V_S, S[ds + devices.S_I_PREV, 0], -f_e,
+        a_s = slave_acceleration(P, eng.CTRL_P.start, 0, i_rx, x_enc, v_hat)
+        u_s, _sigma, _dx = model_following_update(P, eng.SMC_P.start, S, eng.SMC_S.start, 0, x_enc,
+                                                  v_hat)
+        i_s = device_actuate(P, eng.DEV_S_P.start, S, ds.start, 0, a_s + P[eng.SMC_P.b, 0] * u_s)
+        u_applied = i_s - (P[eng.DEV_S_P.mn, 0] * a_s + S[ds.d_hat, 0]) / P[eng.DEV_S_P.kn, 0]
+        u_applied = u_applied if P[eng.SMC_P.enabled, 0] > 0.5 else 0.0
+        a_v = slave_acceleration(P, eng.CTRL_P.start, 0, i_rx, S[eng.SMC_S.x_v, 0],
+                                 S[eng.SMC_S.v_v, 0])
+        model_following_commit(S, eng.SMC_S.start, 0, a_v, u_applied)
+        _physics(P, S, eng.MOTOR_S_P.start, eng.X_S, eng.V_S, S[ds.i_prev, 0], -f_e,
                  period, n_sub)
         return y + [i_s]
 
     def master_step(S, u):
         x_d, v_d, f_d, f_h = u
         x_m, v_m = S[eng.X_M, 0], S[eng.V_M, 0]
-        _sense(P, S, eng.DEV_M_P0, dm, x_m, v_m)
-        x_enc, v_hat = S[dm + devices.S_X_PREV, 0], S[dm + devices.S_V_PREV, 0]
-        f_m_hat = S[dm + devices.S_F_HAT, 0]
-        i_c, x_hat, _v_hat = network_master_step(P, eng.CTRL_P0, S, eng.CTRL_S0, 0, x_enc, v_hat,
+        _sense(P, S, eng.DEV_M_P.start, dm.start, x_m, v_m)
+        x_enc, v_hat = S[dm.x_prev, 0], S[dm.v_prev, 0]
+        f_m_hat = S[dm.f_hat, 0]
+        i_c, x_hat, _v_hat = network_master_step(P, eng.CTRL_P.start, S, eng.CTRL_S.start, 0, x_enc,
+                                                 v_hat,
                                                  x_d, v_d)
         # step 9c: the reference tracking (reference 0 in the two-port), or the handle
-        hand = P[eng.DRIVE_P0 + master_drive.P_MODE_HAND, 0] > 0.5
-        a_m = master_reference_acceleration(P, eng.DRIVE_P0, 0, 0.0, 0.0, x_enc, v_hat)
-        a_f, _f_used = master_force_acceleration(P, eng.FORCE_P0, S, eng.FORCE_S0, 0, f_m_hat, f_d,
+        hand = P[eng.DRIVE_P.mode_hand, 0] > 0.5
+        a_m = master_reference_acceleration(P, eng.DRIVE_P.start, 0, 0.0, 0.0, x_enc, v_hat)
+        a_f, _f_used = master_force_acceleration(P, eng.FORCE_P.start, S, eng.FORCE_S.start, 0, f_m_hat,
+                                                 f_d,
                                                  x_hat, k_hat)
-        force_on = P[eng.FORCE_P0 + force_delay.P_MODE, 0] > 0.5
+        force_on = P[eng.FORCE_P.mode, 0] > 0.5
         a_m = (a_f if force_on else 0.0) if hand else a_m
-        device_actuate(P, eng.DEV_M_P0, S, dm, 0, a_m)
+        device_actuate(P, eng.DEV_M_P.start, S, dm.start, 0, a_m)
         if hand and not force_on:
-            S[dm + devices.S_I_PREV, 0] = 0.0  # an unpowered handle, as in the engine
-        i_m = S[dm + devices.S_I_PREV, 0]
-        _physics(P, S, eng.MOTOR_M_P0, eng.X_M, eng.V_M, i_m, f_h, period, n_sub)
+            S[dm.i_prev, 0] = 0.0  # an unpowered handle, as in the engine
+        i_m = S[dm.i_prev, 0]
+        _physics(P, S, eng.MOTOR_M_P.start, eng.X_M, eng.V_M, i_m, f_h, period, n_sub)
         return [i_c, x_m, v_m, f_m_hat, i_m, x_hat]
 
-    slave_rows = [eng.X_S, eng.V_S, *range(ds, ds + devices.N_STATE),
-                  *range(eng.SMC_S0, eng.SMC_S0 + smc.N_STATE)]
-    master_rows = [eng.X_M, eng.V_M, *range(dm, dm + devices.N_STATE),
-                   *range(eng.CTRL_S0, eng.CTRL_S0 + network_position.N_STATE),
-                   *range(eng.FORCE_S0, eng.FORCE_S0 + force_delay.N_FORCE_STATE)]
+    slave_rows = [eng.X_S, eng.V_S, *range(ds.start, ds.stop),
+                  *range(eng.SMC_S.start, eng.SMC_S.stop)]
+    master_rows = [eng.X_M, eng.V_M, *range(dm.start, dm.stop),
+                   *range(eng.CTRL_S.start, eng.CTRL_S.stop),
+                   *range(eng.FORCE_S.start, eng.FORCE_S.stop)]
     slave = block_from_step("slave", slave_step, slave_rows, eng.N_S, ("i_rx", "f_e"),
                    ("x_s_enc", "v_s_hat", "f_s_hat", "x_s", "v_s", "i_s"))
     master = block_from_step("master", master_step, master_rows, eng.N_S, ("x_d", "v_d", "f_d", "f_h"),

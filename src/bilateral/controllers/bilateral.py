@@ -29,10 +29,12 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from ..layout import declare
 from ..parameters import Params, param
 
-P_K1, P_K2, P_K3, P_ALPHA, P_BETA = 0, 1, 2, 3, 4
-N_PARAMS = 5
+PARAMS = declare("bilateral controller", "k1", "k2", "k3", "alpha", "beta")
+P_K1, P_K2, P_K3, P_ALPHA, P_BETA = PARAMS.offsets
+N_PARAMS = PARAMS.size
 
 
 @dataclass(frozen=True)

@@ -63,26 +63,32 @@ from numba import njit
 from .._kernels import clip, smaller
 from ..errors import ConfigError
 from ..filters import lowpass_pole
+from ..layout import declare
 from ..parameters import Params, param
 
 FORCE_FEEDBACK_KINDS = ("none", "delayed", "estimated")
 ADAPTATION_LAWS = ("normalised", "gradient", "frozen")
 
 # parameter rows and state of the force controller
-P_FORCE_GAIN_PER_MASS, P_MODE, P_WALL, P_FILTER_POLE = range(4)
-N_FORCE_PARAMS = 4
-S_F_FILTERED = 0
-N_FORCE_STATE = 1
+FORCE_PARAMS = declare("force feedback", "force_gain_per_mass", "mode", "wall", "filter_pole")
+P_FORCE_GAIN_PER_MASS, P_MODE, P_WALL, P_FILTER_POLE = FORCE_PARAMS.offsets
+N_FORCE_PARAMS = FORCE_PARAMS.size
+FORCE_STATE = declare("force feedback state", "f_filtered")
+(S_F_FILTERED,) = FORCE_STATE.offsets
+N_FORCE_STATE = FORCE_STATE.size
 MODE_NONE, MODE_DELAYED, MODE_ESTIMATED = 0.0, 1.0, 2.0
 
 # parameter rows of the stiffness estimator
-P_PERIOD, P_GAIN, P_NORMALISATION, P_LAW, P_MAX_STIFFNESS, P_EST_WALL = range(6)
-N_ADAPT_PARAMS = 6
+ADAPT_PARAMS = declare("stiffness estimator", "period", "gain", "normalisation", "law",
+                       "max_stiffness", "est_wall")
+P_PERIOD, P_GAIN, P_NORMALISATION, P_LAW, P_MAX_STIFFNESS, P_EST_WALL = ADAPT_PARAMS.offsets
+N_ADAPT_PARAMS = ADAPT_PARAMS.size
 LAW_NORMALISED, LAW_GRADIENT, LAW_FROZEN = 0.0, 1.0, 2.0
 
 # state rows of the stiffness estimator
-S_STIFFNESS = 0
-N_ADAPT_STATE = 1
+ADAPT_STATE = declare("stiffness estimator state", "stiffness")
+(S_STIFFNESS,) = ADAPT_STATE.offsets
+N_ADAPT_STATE = ADAPT_STATE.size
 
 
 @dataclass(frozen=True)

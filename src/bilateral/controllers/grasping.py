@@ -40,10 +40,12 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from ..layout import declare
 from ..parameters import Params, param
 
-P_K1, P_K2, P_K3, P_K4, P_K5, P_K6, P_KO, P_DO = range(8)
-N_PARAMS = 8
+PARAMS = declare("grasp controller", "k1", "k2", "k3", "k4", "k5", "k6", "ko", "do")
+P_K1, P_K2, P_K3, P_K4, P_K5, P_K6, P_KO, P_DO = PARAMS.offsets
+N_PARAMS = PARAMS.size
 
 REFERENCE_SIGNALS = ("x_o_ref", "v_o_ref", "a_o_ref", "f_g_ref", "df_g_ref")
 

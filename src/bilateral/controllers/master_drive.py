@@ -17,11 +17,13 @@ from dataclasses import dataclass
 
 from numba import njit
 
+from ..layout import declare
 from ..parameters import Params, param
 
 MASTER_MODES = ("reference", "hand")
-P_MODE_HAND, P_KP, P_KD = 0, 1, 2
-N_PARAMS = 3
+PARAMS = declare("master drive", "mode_hand", "kp", "kd")
+P_MODE_HAND, P_KP, P_KD = PARAMS.offsets
+N_PARAMS = PARAMS.size
 
 
 @dataclass(frozen=True)

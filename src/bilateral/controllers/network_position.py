@@ -34,16 +34,21 @@ from numba import njit
 
 from ..errors import ConfigError
 from ..filters import lowpass_pole
+from ..layout import declare
 from ..observers.network_dob import network_dob_update
 from ..parameters import Params, param
 
 # parameter rows
-P_KPC, P_KDC, P_KP, P_KD, P_B, P_NW_POLE, P_KN, P_MN, P_PERIOD = range(9)
-N_PARAMS = 9
+PARAMS = declare("network position controller", "kpc", "kdc", "kp", "kd", "b", "nw_pole", "kn", "mn",
+                 "period")
+P_KPC, P_KDC, P_KP, P_KD, P_B, P_NW_POLE, P_KN, P_MN, P_PERIOD = PARAMS.offsets
+N_PARAMS = PARAMS.size
 # state rows: network-DOB state, the model current u[k-1], the delayed velocity held
 # one sample ago, the estimate and the current sent
-S_TAU_NW, S_DV, S_DX, S_U_PREV, S_VD_PREV, S_X_HAT, S_V_HAT, S_I_C = range(8)
-N_STATE = 8
+STATE = declare("network position controller state", "tau_nw", "dv", "dx", "u_prev", "vd_prev",
+                "x_hat", "v_hat", "i_c")
+S_TAU_NW, S_DV, S_DX, S_U_PREV, S_VD_PREV, S_X_HAT, S_V_HAT, S_I_C = STATE.offsets
+N_STATE = STATE.size
 
 
 @dataclass(frozen=True)

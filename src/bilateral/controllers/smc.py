@@ -49,17 +49,22 @@ from numba import njit
 
 from ..devices import EstimatorParams
 from ..filters import pseudo_derivative_coefficients, pseudo_derivative_step
+from ..layout import declare
 from ..parameters import Params, param
 
 # parameter rows
+PARAMS = declare("model-following compensation", "period", "b", "alpha", "beta", "lambda_", "mu",
+                 "vel_pole", "vel_gain", "exact_vel", "enabled", "rate")
 (P_PERIOD, P_B, P_ALPHA, P_BETA, P_LAMBDA, P_MU, P_VEL_POLE, P_VEL_GAIN, P_EXACT_VEL, P_ENABLED,
- P_RATE) = range(11)
-N_PARAMS = 11
+ P_RATE) = PARAMS.offsets
+N_PARAMS = PARAMS.size
 
 # state rows: virtual plant (position, velocity), the position error and its velocity
 # estimate, sliding variable, applied compensation, and the reference of the last sample
-S_X_V, S_V_V, S_DX, S_DV_HAT, S_SIGMA, S_U, S_A_REF = range(7)
-N_STATE = 7
+STATE = declare("model-following compensation state", "x_v", "v_v", "dx", "dv_hat", "sigma", "u",
+                "a_ref")
+S_X_V, S_V_V, S_DX, S_DV_HAT, S_SIGMA, S_U, S_A_REF = STATE.offsets
+N_STATE = STATE.size
 ERROR_VELOCITY_SOURCES = ("difference", "pseudo_derivative", "exact")
 
 

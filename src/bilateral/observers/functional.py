@@ -50,13 +50,15 @@ import numpy as np
 from numba import njit
 
 from ..errors import ConfigError
+from ..layout import declare
 from ..parameters import Params, param
 
 CONFIGURATIONS = ("velocity", "acceleration", "disturbance")
 
 # coefficient layout of one configuration (pack_functional_observer)
-C_POLE, C_GAIN, C_F1_I, C_F1_X, C_F2_I, C_F2_X, C_OUT_I, C_OUT_X = range(8)
-N_COEFFS = 8
+COEFFS = declare("functional observer", "pole", "gain", "f1_i", "f1_x", "f2_i", "f2_x", "out_i", "out_x")
+C_POLE, C_GAIN, C_F1_I, C_F1_X, C_F2_I, C_F2_X, C_OUT_I, C_OUT_X = COEFFS.offsets
+N_COEFFS = COEFFS.size
 
 
 @dataclass(frozen=True)

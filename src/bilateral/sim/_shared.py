@@ -17,13 +17,13 @@ from ..devices import device_functional_observer, device_sense_estimates, uses_f
 from ..plants.environment import wall_force
 from ..plants.motor import motor_substep
 from ..plants.operator import hand_force
+from .blocks import MOTOR, OPERATOR, WALL
 
-# rows of one motor's true parameters (M_INV_MASS: 1 / moving mass, hand included)
-M_INV_MASS, M_K, M_VISCOUS, M_COULOMB, M_STATIC, M_STICK_V, M_GRAVITY = range(7)
-N_MOTOR = 7
-# rows of the operator's hand and of the wall
-O_MASS, O_STIFFNESS, O_DAMPING = range(3)
-W_POSITION, W_STIFFNESS, W_DAMPING = range(3)
+# rows of one motor's true parameters, of the operator's hand and of the wall (blocks.py)
+M_INV_MASS, M_K, M_VISCOUS, M_COULOMB, M_STATIC, M_STICK_V, M_GRAVITY = MOTOR.offsets
+N_MOTOR = MOTOR.size
+O_MASS, O_STIFFNESS, O_DAMPING = OPERATOR.offsets
+W_POSITION, W_STIFFNESS, W_DAMPING = WALL.offsets
 
 
 def motor_rows(motor, extra_mass_kg: float = 0.0) -> np.ndarray:

@@ -20,7 +20,8 @@ data one packet late, and the simulated devices run the two halves of 7.
 
 All parameters of a batch live in one array ``P`` of shape ``(N_P, B)`` and all
 state in one array ``S`` of shape ``(N_S, B)``; each block owns a band of rows
-(``*_P0`` / ``*_S0`` below). The batch is cut into chunks of ``LANES`` elements;
+(the layouts ``P_LAYOUT`` / ``S_LAYOUT`` below, assembled from the blocks'
+declarations: :mod:`bilateral.layout`). The batch is cut into chunks of ``LANES`` elements;
 each chunk copies its columns into private ``(rows, LANES)`` arrays, runs the
 segment with the lanes as the innermost loop of every phase, and writes its state
 back. Because ``LANES`` is a compile-time constant the compiler vectorises those
@@ -35,14 +36,13 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from .. import devices
 from ..controllers import bilateral
 from ..controllers.bilateral import bilateral_accelerations
 from ..devices import device_actuate
+from ..layout import Layout
 from ._shared import (
     FINITE,
     LANES,
-    N_MOTOR,
     POSITION,
     VELOCITY,
     SideSteps,
@@ -60,32 +60,30 @@ from ._shared import (
     sense_two_devices,
     wall_slave_physics,
 )
+from .blocks import OPERATOR, WALL, physics_rows, sense_rows, two_device_params, two_device_state
 from .loop import LoopSpec, run_tasks
 
-# parameter layout
-MOTOR_M_P0 = 0
-MOTOR_S_P0 = MOTOR_M_P0 + N_MOTOR
-DEV_M_P0 = MOTOR_S_P0 + N_MOTOR
-DEV_S_P0 = DEV_M_P0 + devices.N_PARAMS
-CTRL_P0 = DEV_S_P0 + devices.N_PARAMS
-OPER_P0 = CTRL_P0 + bilateral.N_PARAMS
-WALL_P0 = OPER_P0 + 3
-N_P = WALL_P0 + 3
+# parameter layout: the two-device prefix (blocks.py), the controller, the hand, the wall
+P_LAYOUT = Layout("bilateral parameters")
+MOTOR_M_P, MOTOR_S_P, DEV_M_P, DEV_S_P = two_device_params(P_LAYOUT)
+CTRL_P = P_LAYOUT.add("ctrl", bilateral.PARAMS)
+OPER_P = P_LAYOUT.add("oper", OPERATOR)
+WALL_P = P_LAYOUT.add("wall", WALL)
+N_P = P_LAYOUT.size
 
 # state layout: true plant, the two devices, and per-sample scratch values
-X_M, V_M, X_S, V_S = range(4)
-DEV_M_S0 = 4
-DEV_S_S0 = DEV_M_S0 + devices.N_STATE
-A_M_REF = DEV_S_S0 + devices.N_STATE
-A_S_REF, F_OP_SUM, F_ENV_SUM, X_INT, V_INT = range(A_M_REF + 1, A_M_REF + 6)
-N_S = V_INT + 1
+S_LAYOUT = Layout("bilateral state")
+TRUE, DEV_M_S, DEV_S_S = two_device_state(S_LAYOUT)
+X_M, V_M, X_S, V_S = TRUE.x_m, TRUE.v_m, TRUE.x_s, TRUE.v_s
+A_M_REF, A_S_REF, F_OP_SUM, F_ENV_SUM, X_INT, V_INT = S_LAYOUT.scalars(
+    "sample", "a_m_ref", "a_s_ref", "f_op_sum", "f_env_sum", "x_int", "v_int")
+N_S = S_LAYOUT.size
 
 # the rows the shared sensing phase works on (_shared.sense_two_devices)
-SENSE_ROWS = (DEV_M_P0, DEV_M_S0, X_M, V_M, DEV_S_P0, DEV_S_S0, X_S, V_S)
+SENSE_ROWS = sense_rows(DEV_M_P, DEV_S_P, TRUE, DEV_M_S, DEV_S_S)
 # the rows the shared physics phase works on (_shared.hand_and_wall_physics)
-PHYSICS_ROWS = (MOTOR_M_P0, OPER_P0, MOTOR_S_P0, WALL_P0, X_M, V_M, X_S, V_S,
-                DEV_M_S0 + devices.S_I_PREV, DEV_S_S0 + devices.S_I_PREV, X_INT, V_INT,
-                F_OP_SUM, F_ENV_SUM)
+PHYSICS_ROWS = physics_rows(MOTOR_M_P, OPER_P, MOTOR_S_P, WALL_P, TRUE, DEV_M_S, DEV_S_S,
+                            X_INT, V_INT, F_OP_SUM, F_ENV_SUM)
 
 SIGNALS = (
     "x_m", "x_s", "v_m", "v_s",
@@ -97,23 +95,17 @@ SIGNALS = (
 # the state row each recorded signal is copied from (f_op, f_env: sums over sub-steps)
 RECORD_ROWS = np.array([
     X_M, X_S, V_M, V_S,
-    DEV_M_S0 + devices.S_X_PREV, DEV_S_S0 + devices.S_X_PREV,
-    DEV_M_S0 + devices.S_V_PREV, DEV_S_S0 + devices.S_V_PREV,
-    DEV_M_S0 + devices.S_F_HAT, DEV_S_S0 + devices.S_F_HAT,
-    DEV_M_S0 + devices.S_D_HAT, DEV_S_S0 + devices.S_D_HAT,
-    DEV_M_S0 + devices.S_I_PREV, DEV_S_S0 + devices.S_I_PREV,
+    DEV_M_S.x_prev, DEV_S_S.x_prev, DEV_M_S.v_prev, DEV_S_S.v_prev,
+    DEV_M_S.f_hat, DEV_S_S.f_hat, DEV_M_S.d_hat, DEV_S_S.d_hat, DEV_M_S.i_prev, DEV_S_S.i_prev,
     A_M_REF, A_S_REF, X_INT, F_OP_SUM, F_ENV_SUM,
 ], dtype=np.int64)
 
 HEALTH_SIGNALS = ("x_m", "x_s", "v_m", "v_s", "d_m_hat", "d_s_hat", "f_m_hat", "f_s_hat")
-_HEALTH_ROWS = (X_M, X_S, V_M, V_S, DEV_M_S0 + devices.S_D_HAT, DEV_S_S0 + devices.S_D_HAT,
-                DEV_M_S0 + devices.S_F_HAT, DEV_S_S0 + devices.S_F_HAT)
+_HEALTH_ROWS = (X_M, X_S, V_M, V_S, DEV_M_S.d_hat, DEV_S_S.d_hat, DEV_M_S.f_hat, DEV_S_S.f_hat)
 # what each side sends its peer per axis (its encoder position, velocity, reaction force):
 # the peer holds them in the same rows of its own arrays
-MASTER_SEND_ROWS = (DEV_M_S0 + devices.S_X_PREV, DEV_M_S0 + devices.S_V_PREV,
-                    DEV_M_S0 + devices.S_F_HAT)
-SLAVE_SEND_ROWS = (DEV_S_S0 + devices.S_X_PREV, DEV_S_S0 + devices.S_V_PREV,
-                   DEV_S_S0 + devices.S_F_HAT)
+MASTER_SEND_ROWS = (DEV_M_S.x_prev, DEV_M_S.v_prev, DEV_M_S.f_hat)
+SLAVE_SEND_ROWS = (DEV_S_S.x_prev, DEV_S_S.v_prev, DEV_S_S.f_hat)
 _HEALTH_KINDS = (POSITION, POSITION, VELOCITY, VELOCITY, FINITE, FINITE, FINITE, FINITE)
 
 
@@ -127,9 +119,8 @@ def controller_step(p, s, i):
     this same law, applying its own half.
     """
     a_m, a_s = bilateral_accelerations(
-        p, CTRL_P0, i, s[DEV_M_S0 + devices.S_X_PREV, i], s[DEV_M_S0 + devices.S_V_PREV, i],
-        s[DEV_M_S0 + devices.S_F_HAT, i], s[DEV_S_S0 + devices.S_X_PREV, i],
-        s[DEV_S_S0 + devices.S_V_PREV, i], s[DEV_S_S0 + devices.S_F_HAT, i])
+        p, CTRL_P.start, i, s[DEV_M_S.x_prev, i], s[DEV_M_S.v_prev, i], s[DEV_M_S.f_hat, i],
+        s[DEV_S_S.x_prev, i], s[DEV_S_S.v_prev, i], s[DEV_S_S.f_hat, i])
     s[A_M_REF, i] = a_m
     s[A_S_REF, i] = a_s
 
@@ -137,13 +128,13 @@ def controller_step(p, s, i):
 @njit(inline="always", cache=True)
 def master_actuation(p, s, i, gain):
     """5: the master's DOB compensation and saturation; ``gain`` scales the current applied."""
-    s[DEV_M_S0 + devices.S_I_PREV, i] = device_actuate(p, DEV_M_P0, s, DEV_M_S0, i, s[A_M_REF, i]) * gain
+    s[DEV_M_S.i_prev, i] = device_actuate(p, DEV_M_P.start, s, DEV_M_S.start, i, s[A_M_REF, i]) * gain
 
 
 @njit(inline="always", cache=True)
 def slave_actuation(p, s, i, gain):
     """5: the slave's DOB compensation and saturation; ``gain`` as :func:`master_actuation`."""
-    s[DEV_S_S0 + devices.S_I_PREV, i] = device_actuate(p, DEV_S_P0, s, DEV_S_S0, i, s[A_S_REF, i]) * gain
+    s[DEV_S_S.i_prev, i] = device_actuate(p, DEV_S_P.start, s, DEV_S_S.start, i, s[A_S_REF, i]) * gain
 
 
 @njit(inline="always", cache=True)
@@ -254,10 +245,10 @@ LOOP = LoopSpec(SIGNALS, RECORD_ROWS, HEALTH_SIGNALS, _HEALTH_KINDS, _vector_tas
 # delay this is the centralised law; with delay each sees the peer one channel delay ago)
 _TRUE_M, _TRUE_S = plant_sides(PHYSICS_ROWS)
 RT_SIDES = {
-    "master": SideSteps("master", DEV_M_P0, DEV_M_S0, master_step, MASTER_SEND_ROWS,
+    "master": SideSteps("master", DEV_M_P.start, DEV_M_S.start, master_step, MASTER_SEND_ROWS,
                         SLAVE_SEND_ROWS, -1, A_M_REF, (), hand_master_physics, PHYSICS_ROWS,
                         _TRUE_M),
-    "slave": SideSteps("slave", DEV_S_P0, DEV_S_S0, slave_step, SLAVE_SEND_ROWS, MASTER_SEND_ROWS,
+    "slave": SideSteps("slave", DEV_S_P.start, DEV_S_S.start, slave_step, SLAVE_SEND_ROWS, MASTER_SEND_ROWS,
                        -1, A_S_REF, (), wall_slave_physics, PHYSICS_ROWS, _TRUE_S),
 }
 
@@ -268,7 +259,7 @@ def run_bilateral(P, S, intent_x, intent_v, intent_row, cfg, status):
     Parameters
     ----------
     P : ndarray, shape (N_P, B)
-        All parameters (layout: the ``*_P0`` constants of this module).
+        All parameters (layout: ``P_LAYOUT`` of this module).
     S : ndarray, shape (N_S, B)
         All state, updated in place. Because every changing value is here, the
         horizon can be run in segments that continue exactly.

@@ -23,7 +23,7 @@ they are compared on one logged experiment, as in the thesis. The offline
 (:mod:`bilateral.sim.fobs_simulate`).
 
 Layout as in :mod:`bilateral.sim.engine`: parameters ``P`` of shape ``(N_P, B)``,
-state ``S`` of shape ``(N_S, B)``, rows named by the constants below; the batch is
+state ``S`` of shape ``(N_S, B)``, rows assembled in ``P_LAYOUT`` / ``S_LAYOUT`` below; the batch is
 split into chunks of ``CHUNK`` and is the innermost loop of every phase; no
 operation crosses batch elements, so a batch of B is bit-for-bit B single runs.
 
@@ -42,6 +42,7 @@ from numba import njit, prange
 from .._kernels import clip
 from ..controllers.velocity import velocity_loop_current
 from ..filters import pseudo_derivative_step
+from ..layout import Layout
 from ..observers import functional as fo
 from ..observers.dob import dob_update
 from ..plants.motor import motor_substep, quantise
@@ -56,26 +57,36 @@ from ._shared import (
     chunk_record,
     chunk_write_back,
 )
+from .blocks import MOTOR
 from .loop import LoopSpec
 
-# parameter rows: true motor (M_INV_MASS: 1 / moving mass)
-M_INV_MASS, M_K, M_VISCOUS, M_COULOMB, M_STATIC, M_STICK_V, M_GRAVITY = range(7)
-P_KN, P_MN, P_RESOLUTION, P_MAX_CURRENT = range(7, 11)
-P_PD_POLE, P_PD_GAIN, P_DD_POLE, P_DD_GAIN, P_DOB_POLE = range(11, 16)
-P_MODE, P_VEL_GAIN, P_FEEDBACK, P_DOB_COMP = range(16, 20)
-FO_V_P0 = 20
-FO_A_P0 = FO_V_P0 + fo.N_COEFFS
-FO_D_P0 = FO_A_P0 + fo.N_COEFFS
-N_P = FO_D_P0 + fo.N_COEFFS
+# parameter layout: the true motor (blocks.MOTOR), the estimators' and the drive's
+# coefficients, the functional observer in its three configurations
+P_LAYOUT = Layout("fobs parameters")
+MOTOR_P = P_LAYOUT.add("motor", MOTOR)
+P_KN, P_MN, P_RESOLUTION, P_MAX_CURRENT = P_LAYOUT.scalars(
+    "device", "kn", "mn", "resolution", "max_current")
+P_PD_POLE, P_PD_GAIN, P_DD_POLE, P_DD_GAIN, P_DOB_POLE = P_LAYOUT.scalars(
+    "estimators", "pd_pole", "pd_gain", "dd_pole", "dd_gain", "dob_pole")
+P_MODE, P_VEL_GAIN, P_FEEDBACK, P_DOB_COMP = P_LAYOUT.scalars(
+    "drive", "mode", "vel_gain", "feedback", "dob_comp")
+FO_V_P = P_LAYOUT.add("fo_v", fo.COEFFS)
+FO_A_P = P_LAYOUT.add("fo_a", fo.COEFFS)
+FO_D_P = P_LAYOUT.add("fo_d", fo.COEFFS)
+N_P = P_LAYOUT.size
 
 MODE_CURRENT, MODE_VELOCITY = 0.0, 1.0
 FEEDBACK_PD, FEEDBACK_FOBS, FEEDBACK_EXACT = 0.0, 1.0, 2.0
 
-# state rows
-X, V, V_TRUE_PREV, X_ENC_PREV, V_PD, DD1, A_DD, D_DOB = range(8)
-FO_V_Y1, FO_V_Y2, FO_A_Y1, FO_A_Y2, FO_D_Y1, FO_D_Y2 = range(8, 14)
-I_PREV, X_ENC, A_TRUE, D_TRUE, V_FOBS, A_FOBS, D_FOBS, V_REF, F_EXT = range(14, 23)
-N_S = 23
+# state layout
+S_LAYOUT = Layout("fobs state")
+X, V, V_TRUE_PREV, X_ENC_PREV, V_PD, DD1, A_DD, D_DOB = S_LAYOUT.scalars(
+    "motion", "x", "v", "v_true_prev", "x_enc_prev", "v_pd", "dd1", "a_dd", "d_dob")
+FO_V_Y1, FO_V_Y2, FO_A_Y1, FO_A_Y2, FO_D_Y1, FO_D_Y2 = S_LAYOUT.scalars(
+    "functional_observers", "fo_v_y1", "fo_v_y2", "fo_a_y1", "fo_a_y2", "fo_d_y1", "fo_d_y2")
+I_PREV, X_ENC, A_TRUE, D_TRUE, V_FOBS, A_FOBS, D_FOBS, V_REF, F_EXT = S_LAYOUT.scalars(
+    "sample", "i_prev", "x_enc", "a_true", "d_true", "v_fobs", "a_fobs", "d_fobs", "v_ref", "f_ext")
+N_S = S_LAYOUT.size
 
 # inputs: rows of one profile set (R, N_IN, T)
 IN_CURRENT, IN_V_REF, IN_A_FF, IN_F_EXT = range(4)
@@ -152,10 +163,10 @@ def _run_chunk(P, S, inputs, cfg, status, lo, width, lanes):
                                  v_pd, s[V_PD, i])
             s[D_DOB, i] = d_dob
             s[V_PD, i] = v_pd
-            v_fobs = _fobs(p, FO_V_P0, s, FO_V_Y1, FO_V_Y2, i, x_enc, x_prev, i_prev)
+            v_fobs = _fobs(p, FO_V_P.start, s, FO_V_Y1, FO_V_Y2, i, x_enc, x_prev, i_prev)
             s[V_FOBS, i] = v_fobs
-            s[A_FOBS, i] = _fobs(p, FO_A_P0, s, FO_A_Y1, FO_A_Y2, i, x_enc, x_prev, i_prev)
-            s[D_FOBS, i] = _fobs(p, FO_D_P0, s, FO_D_Y1, FO_D_Y2, i, x_enc, x_prev, i_prev)
+            s[A_FOBS, i] = _fobs(p, FO_A_P.start, s, FO_A_Y1, FO_A_Y2, i, x_enc, x_prev, i_prev)
+            s[D_FOBS, i] = _fobs(p, FO_D_P.start, s, FO_D_Y1, FO_D_Y2, i, x_enc, x_prev, i_prev)
             s[X_ENC_PREV, i] = x_enc
             # 4: drive
             max_current = p[P_MAX_CURRENT, i]
@@ -174,8 +185,8 @@ def _run_chunk(P, S, inputs, cfg, status, lo, width, lanes):
                 x = s[X, i]
                 v = s[V, i]
                 _, v_new, _ = motor_substep(
-                    p[M_INV_MASS, i], p[M_K, i], p[M_VISCOUS, i], p[M_COULOMB, i],
-                    p[M_STATIC, i], p[M_STICK_V, i], p[M_GRAVITY, i], s[I_PREV, i],
+                    p[MOTOR_P.inv_mass, i], p[MOTOR_P.k, i], p[MOTOR_P.viscous, i], p[MOTOR_P.coulomb, i],
+                    p[MOTOR_P.static, i], p[MOTOR_P.stick_v, i], p[MOTOR_P.gravity, i], s[I_PREV, i],
                     s[F_EXT, i], x, v, dt)
                 s[X, i] = x + 0.5 * (v + v_new) * dt
                 s[V, i] = v_new

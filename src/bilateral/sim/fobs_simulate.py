@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..filters import lowpass_pole, pseudo_derivative_coefficients
+from ..layout import span
 from ..observers import functional as fo
 from ..observers.comparison import offline_second_derivative
 from ..profiles import sample_profile
@@ -32,8 +33,8 @@ def _param_column(sc) -> np.ndarray:
     period = sc.sim.period_s
     m, est, drive = sc.motor, sc.estimators, sc.drive
     col = np.zeros(fe.N_P)
-    col[fe.M_INV_MASS:fe.M_GRAVITY + 1] = (1.0 / m.mass_kg, m.force_constant_n_per_a, m.viscous_n_s_per_m,
-                                           m.coulomb_n, m.static_n, m.stick_velocity_m_s, m.gravity_n)
+    col[span(fe.MOTOR_P)] = (1.0 / m.mass_kg, m.force_constant_n_per_a, m.viscous_n_s_per_m,
+                             m.coulomb_n, m.static_n, m.stick_velocity_m_s, m.gravity_n)
     col[fe.P_KN] = est.nominal_force_constant_n_per_a
     col[fe.P_MN] = est.nominal_mass_kg
     col[fe.P_RESOLUTION] = sc.encoder.resolution_m
@@ -47,8 +48,8 @@ def _param_column(sc) -> np.ndarray:
     col[fe.P_VEL_GAIN] = drive.velocity_gain_rad_s
     col[fe.P_FEEDBACK] = _FEEDBACK[drive.feedback]
     col[fe.P_DOB_COMP] = 1.0 if drive.dob_compensation else 0.0
-    for p0, cfg in ((fe.FO_V_P0, "velocity"), (fe.FO_A_P0, "acceleration"), (fe.FO_D_P0, "disturbance")):
-        col[p0:p0 + fo.N_COEFFS] = _observer_coeffs(sc, cfg)
+    for band, cfg in ((fe.FO_V_P, "velocity"), (fe.FO_A_P, "acceleration"), (fe.FO_D_P, "disturbance")):
+        col[span(band)] = _observer_coeffs(sc, cfg)
     return col
 
 
@@ -61,10 +62,10 @@ def _initial_state(P: np.ndarray, scenarios: list) -> np.ndarray:
     S[fe.X] = x0
     S[fe.X_ENC_PREV] = x_enc0
     S[fe.X_ENC] = x_enc0
-    for p0, y1, y2 in ((fe.FO_V_P0, fe.FO_V_Y1, fe.FO_V_Y2), (fe.FO_A_P0, fe.FO_A_Y1, fe.FO_A_Y2),
-                       (fe.FO_D_P0, fe.FO_D_Y1, fe.FO_D_Y2)):
+    for band, y1, y2 in ((fe.FO_V_P, fe.FO_V_Y1, fe.FO_V_Y2), (fe.FO_A_P, fe.FO_A_Y1, fe.FO_A_Y2),
+                         (fe.FO_D_P, fe.FO_D_Y1, fe.FO_D_Y2)):
         for b in range(len(scenarios)):
-            S[y1, b], S[y2, b] = fo.initial_filter_state(P[p0:p0 + fo.N_COEFFS, b], x_enc0[b])
+            S[y1, b], S[y2, b] = fo.initial_filter_state(P[span(band), b], x_enc0[b])
     return S
 
 

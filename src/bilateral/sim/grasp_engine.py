@@ -20,7 +20,7 @@ is processed::
 Both actuators share one axis and one positive direction (errata E6), so the
 squeeze is ``x_m - x_s`` and the centre is ``(x_m + x_s)/2``. The layout follows
 :mod:`bilateral.sim.engine`: one parameter array ``P`` (rows, B), one state array
-``S`` (rows, B), bands addressed by the ``*_P0`` / ``*_S0`` constants; the batch is
+``S`` (rows, B), bands assembled in ``P_LAYOUT`` / ``S_LAYOUT``; the batch is
 cut into chunks of ``engine.LANES`` elements, each copied into private
 ``(rows, LANES)`` arrays so that the compiler can vectorise across the lanes, with
 the lanes innermost in every phase. The references are generated beforehand (one
@@ -34,15 +34,14 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from .. import devices
 from ..controllers import grasping
 from ..controllers.grasping import grasp_accelerations, modelled_grasp_force
 from ..devices import device_actuate, device_sense
+from ..layout import Layout
 from ..plants.grasped_object import object_force
 from ._shared import (
     FINITE,
     LANES,
-    N_MOTOR,
     POSITION,
     VELOCITY,
     chunk_copy,
@@ -54,28 +53,26 @@ from ._shared import (
     motor_substep_rows,
     rows_at_sample_start,
 )
+from .blocks import OBJECT, two_device_params, two_device_state
 from .loop import LoopSpec
 
-OBJ_STIFFNESS, OBJ_DAMPING = range(2)
-
-# parameter layout
-MOTOR_M_P0 = 0
-MOTOR_S_P0 = MOTOR_M_P0 + N_MOTOR
-DEV_M_P0 = MOTOR_S_P0 + N_MOTOR
-DEV_S_P0 = DEV_M_P0 + devices.N_PARAMS
-CTRL_P0 = DEV_S_P0 + devices.N_PARAMS
-OBJ_P0 = CTRL_P0 + grasping.N_PARAMS
-N_P = OBJ_P0 + 2
+# parameter layout: the two-device prefix (blocks.py), the controller, the object
+P_LAYOUT = Layout("grasp parameters")
+MOTOR_M_P, MOTOR_S_P, DEV_M_P, DEV_S_P = two_device_params(P_LAYOUT)
+CTRL_P = P_LAYOUT.add("ctrl", grasping.PARAMS)
+OBJ_P = P_LAYOUT.add("obj", OBJECT)
+N_P = P_LAYOUT.size
 
 # state layout: true plant, the two devices, and per-sample scratch values
-X_M, V_M, X_S, V_S = range(4)
-DEV_M_S0 = 4
-DEV_S_S0 = DEV_M_S0 + devices.N_STATE
-A_M_REF = DEV_S_S0 + devices.N_STATE
-A_S_REF, X_O, F_G_HAT, F_OBJ_SUM = range(A_M_REF + 1, A_M_REF + 5)
+S_LAYOUT = Layout("grasp state")
+TRUE, DEV_M_S, DEV_S_S = two_device_state(S_LAYOUT)
+X_M, V_M, X_S, V_S = TRUE.x_m, TRUE.v_m, TRUE.x_s, TRUE.v_s
+A_M_REF, A_S_REF, X_O, F_G_HAT, F_OBJ_SUM = S_LAYOUT.scalars(
+    "sample", "a_m_ref", "a_s_ref", "x_o", "f_g_hat", "f_obj_sum")
 # the references at t_k, rows in the order of grasping.REFERENCE_SIGNALS
-X_O_REF, V_O_REF, A_O_REF, F_G_REF, DF_G_REF = range(F_OBJ_SUM + 1, F_OBJ_SUM + 6)
-N_S = DF_G_REF + 1
+X_O_REF, V_O_REF, A_O_REF, F_G_REF, DF_G_REF = S_LAYOUT.scalars(
+    "reference", "x_o_ref", "v_o_ref", "a_o_ref", "f_g_ref", "df_g_ref")
+N_S = S_LAYOUT.size
 
 SIGNALS = (
     "x_m", "x_s", "v_m", "v_s",
@@ -87,17 +84,13 @@ SIGNALS = (
 )
 RECORD_ROWS = np.array([
     X_M, X_S, V_M, V_S,
-    DEV_M_S0 + devices.S_X_PREV, DEV_S_S0 + devices.S_X_PREV,
-    DEV_M_S0 + devices.S_V_PREV, DEV_S_S0 + devices.S_V_PREV,
-    DEV_M_S0 + devices.S_F_HAT, DEV_S_S0 + devices.S_F_HAT,
-    DEV_M_S0 + devices.S_D_HAT, DEV_S_S0 + devices.S_D_HAT,
-    DEV_M_S0 + devices.S_I_PREV, DEV_S_S0 + devices.S_I_PREV,
+    DEV_M_S.x_prev, DEV_S_S.x_prev, DEV_M_S.v_prev, DEV_S_S.v_prev,
+    DEV_M_S.f_hat, DEV_S_S.f_hat, DEV_M_S.d_hat, DEV_S_S.d_hat, DEV_M_S.i_prev, DEV_S_S.i_prev,
     A_M_REF, A_S_REF, X_O, X_O_REF, V_O_REF, F_G_REF, F_G_HAT, F_OBJ_SUM,
 ], dtype=np.int64)
 
 HEALTH_SIGNALS = ("x_m", "x_s", "v_m", "v_s", "d_m_hat", "d_s_hat", "f_m_hat", "f_s_hat")
-_HEALTH_ROWS = (X_M, X_S, V_M, V_S, DEV_M_S0 + devices.S_D_HAT, DEV_S_S0 + devices.S_D_HAT,
-                DEV_M_S0 + devices.S_F_HAT, DEV_S_S0 + devices.S_F_HAT)
+_HEALTH_ROWS = (X_M, X_S, V_M, V_S, DEV_M_S.d_hat, DEV_S_S.d_hat, DEV_M_S.f_hat, DEV_S_S.f_hat)
 _HEALTH_KINDS = (POSITION, POSITION, VELOCITY, VELOCITY, FINITE, FINITE, FINITE, FINITE)
 
 
@@ -136,19 +129,21 @@ def _run_chunk(P, S, inputs, cfg, status, lo, width, lanes):
             s[DF_G_REF, i] = refs[src[i], 4, k]
         for i in range(lanes):
             # 2-3: sensing and estimation on both devices
-            x_m_enc, v_m_hat, d_m, f_m = device_sense(p, DEV_M_P0, s, DEV_M_S0, i, s[X_M, i], s[V_M, i])
-            x_s_enc, v_s_hat, d_s, f_s = device_sense(p, DEV_S_P0, s, DEV_S_S0, i, s[X_S, i], s[V_S, i])
+            x_m_enc, v_m_hat, d_m, f_m = device_sense(p, DEV_M_P.start, s, DEV_M_S.start, i,
+                                                      s[X_M, i], s[V_M, i])
+            x_s_enc, v_s_hat, d_s, f_s = device_sense(p, DEV_S_P.start, s, DEV_S_S.start, i,
+                                                      s[X_S, i], s[V_S, i])
             # 4: Table 2.2 (eq 37 corrected)
-            a_m, a_s = grasp_accelerations(p, CTRL_P0, i, x_m_enc, v_m_hat, x_s_enc, v_s_hat,
+            a_m, a_s = grasp_accelerations(p, CTRL_P.start, i, x_m_enc, v_m_hat, x_s_enc, v_s_hat,
                                            s[X_O_REF, i], s[V_O_REF, i], s[A_O_REF, i],
                                            s[F_G_REF, i], s[DF_G_REF, i])
             # 5: through the DOBs; the saturated current is stored for the next sample
-            device_actuate(p, DEV_M_P0, s, DEV_M_S0, i, a_m)
-            device_actuate(p, DEV_S_P0, s, DEV_S_S0, i, a_s)
+            device_actuate(p, DEV_M_P.start, s, DEV_M_S.start, i, a_m)
+            device_actuate(p, DEV_S_P.start, s, DEV_S_S.start, i, a_s)
             s[A_M_REF, i] = a_m
             s[A_S_REF, i] = a_s
             s[X_O, i] = 0.5 * (s[X_M, i] + s[X_S, i])
-            s[F_G_HAT, i] = modelled_grasp_force(p, CTRL_P0, i, x_m_enc, v_m_hat, x_s_enc, v_s_hat)
+            s[F_G_HAT, i] = modelled_grasp_force(p, CTRL_P.start, i, x_m_enc, v_m_hat, x_s_enc, v_s_hat)
             s[F_OBJ_SUM, i] = 0.0
         # 6: record the signals at t_k
         rec = k % record_every == 0
@@ -162,11 +157,11 @@ def _run_chunk(P, S, inputs, cfg, status, lo, width, lanes):
                 v_m = s[V_M, i]
                 x_s = s[X_S, i]
                 v_s = s[V_S, i]
-                f_obj = object_force(p[OBJ_P0 + OBJ_STIFFNESS, i], p[OBJ_P0 + OBJ_DAMPING, i],
+                f_obj = object_force(p[OBJ_P.stiffness, i], p[OBJ_P.damping, i],
                                      x_m - x_s, v_m - v_s)
-                x_m, v_m, _ = motor_substep_rows(p, MOTOR_M_P0, i, s[DEV_M_S0 + devices.S_I_PREV, i],
+                x_m, v_m, _ = motor_substep_rows(p, MOTOR_M_P.start, i, s[DEV_M_S.i_prev, i],
                                                  -f_obj, x_m, v_m, dt)
-                x_s, v_s, _ = motor_substep_rows(p, MOTOR_S_P0, i, s[DEV_S_S0 + devices.S_I_PREV, i],
+                x_s, v_s, _ = motor_substep_rows(p, MOTOR_S_P.start, i, s[DEV_S_S.i_prev, i],
                                                  f_obj, x_s, v_s, dt)
                 s[F_OBJ_SUM, i] += f_obj
                 s[X_M, i] = x_m

@@ -8,6 +8,7 @@ import numpy as np
 
 from .. import devices
 from ..controllers import grasping
+from ..layout import span
 from . import grasp_engine as eng
 from ._shared import motor_rows as _motor_row
 from .assembly import check_structural, shared_columns
@@ -20,13 +21,13 @@ def _param_column(sc) -> np.ndarray:
     """All kernel parameters of one scenario, in the grasp engine's row layout."""
     period = sc.sim.period_s
     col = np.zeros(eng.N_P)
-    col[eng.MOTOR_M_P0:eng.MOTOR_M_P0 + eng.N_MOTOR] = _motor_row(sc.master)
-    col[eng.MOTOR_S_P0:eng.MOTOR_S_P0 + eng.N_MOTOR] = _motor_row(sc.slave)
-    for p0, motor in ((eng.DEV_M_P0, sc.master), (eng.DEV_S_P0, sc.slave)):
-        col[p0:p0 + devices.N_PARAMS] = devices.pack_device(
+    col[span(eng.MOTOR_M_P)] = _motor_row(sc.master)
+    col[span(eng.MOTOR_S_P)] = _motor_row(sc.slave)
+    for band, motor in ((eng.DEV_M_P, sc.master), (eng.DEV_S_P, sc.slave)):
+        col[span(band)] = devices.pack_device(
             sc.estimators, motor.max_force_n, sc.encoder.resolution_m, period)
-    col[eng.CTRL_P0:eng.CTRL_P0 + grasping.N_PARAMS] = grasping.pack_grasp(sc.controller)
-    col[eng.OBJ_P0:eng.OBJ_P0 + 2] = (sc.object.stiffness_n_per_m, sc.object.damping_n_s_per_m)
+    col[span(eng.CTRL_P)] = grasping.pack_grasp(sc.controller)
+    col[span(eng.OBJ_P)] = (sc.object.stiffness_n_per_m, sc.object.damping_n_s_per_m)
     return col
 
 
@@ -42,8 +43,9 @@ def assemble_grasp(scenarios: list) -> dict[str, Any]:
     S = np.zeros((eng.N_S, len(scenarios)))
     S[eng.X_M] = [sc.master.initial_position_m for sc in scenarios]
     S[eng.X_S] = [sc.slave.initial_position_m for sc in scenarios]
-    for p0, s0, row in ((eng.DEV_M_P0, eng.DEV_M_S0, eng.X_M), (eng.DEV_S_P0, eng.DEV_S_S0, eng.X_S)):
-        S[s0:s0 + devices.N_STATE] = devices.initial_device_state(P[p0:p0 + devices.N_PARAMS], S[row])
+    for p_band, s_band, row in ((eng.DEV_M_P, eng.DEV_M_S, eng.X_M),
+                                (eng.DEV_S_P, eng.DEV_S_S, eng.X_S)):
+        S[span(s_band)] = devices.initial_device_state(P[span(p_band)], S[row])
     t = sample_times(first.sim)
     rows: dict[Any, int] = {}
     refs, ref_row = [], np.zeros(len(scenarios), dtype=np.int64)

@@ -45,7 +45,8 @@ Layout as in :mod:`bilateral.sim.engine`: one parameter array ``P (N_P, B)`` and
 one state array ``S (N_S, B)`` with a band of rows per block, the batch split
 into chunks with the batch innermost, and each element's arithmetic independent
 of the batch size (a batch of B is bit-for-bit B single runs). To add a block
-(contact force control, SMC compensation), give it a band here, call its kernel
+(contact force control, SMC compensation), declare its rows beside its kernel
+(:func:`bilateral.layout.declare`), add it to ``P_LAYOUT`` / ``S_LAYOUT`` here, call its kernel
 in the step of the side it runs on, and renumber the order in this docstring.
 """
 
@@ -54,18 +55,17 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from .. import devices
 from ..controllers import force_delay, master_drive, network_position, smc
 from ..controllers.force_delay import master_force_acceleration, stiffness_update
 from ..controllers.master_drive import master_reference_acceleration
 from ..controllers.network_position import network_master_step, slave_acceleration
 from ..controllers.smc import model_following_commit, model_following_update
 from ..devices import device_actuate
+from ..layout import Layout
 from ..network.channel import channel_receive, channel_send
 from ._shared import (
     FINITE,
     LANES,
-    N_MOTOR,
     POSITION,
     VELOCITY,
     SideSteps,
@@ -86,57 +86,55 @@ from ._shared import (
     sense_two_devices,
     wall_slave_physics,
 )
+from .blocks import OPERATOR, WALL, physics_rows, sense_rows, two_device_params, two_device_state
 from .loop import LoopSpec
 
-# the motor band's row names (M_*) are those of ._shared, imported above
-
-# parameter layout
-MOTOR_M_P0 = 0
-MOTOR_S_P0 = MOTOR_M_P0 + N_MOTOR
-DEV_M_P0 = MOTOR_S_P0 + N_MOTOR
-DEV_S_P0 = DEV_M_P0 + devices.N_PARAMS
-CTRL_P0 = DEV_S_P0 + devices.N_PARAMS
-DRIVE_P0 = CTRL_P0 + network_position.N_PARAMS
-OPER_P0 = DRIVE_P0 + master_drive.N_PARAMS
-WALL_P0 = OPER_P0 + 3
-# force under delay (thesis §3.1.4-3.2): slave compensation, master force loop, stiffness estimate
-SMC_P0 = WALL_P0 + 3
-FORCE_P0 = SMC_P0 + smc.N_PARAMS
-ADAPT_P0 = FORCE_P0 + force_delay.N_FORCE_PARAMS
-N_P = ADAPT_P0 + force_delay.N_ADAPT_PARAMS
+# parameter layout: the two-device prefix (blocks.py), the position controller, the master's
+# drive, the hand, the wall, and force under delay (thesis §3.1.4-3.2): slave compensation,
+# master force loop, stiffness estimate
+P_LAYOUT = Layout("network parameters")
+MOTOR_M_P, MOTOR_S_P, DEV_M_P, DEV_S_P = two_device_params(P_LAYOUT)
+CTRL_P = P_LAYOUT.add("ctrl", network_position.PARAMS)
+DRIVE_P = P_LAYOUT.add("drive", master_drive.PARAMS)
+OPER_P = P_LAYOUT.add("oper", OPERATOR)
+WALL_P = P_LAYOUT.add("wall", WALL)
+SMC_P = P_LAYOUT.add("smc", smc.PARAMS)
+FORCE_P = P_LAYOUT.add("force", force_delay.FORCE_PARAMS)
+ADAPT_P = P_LAYOUT.add("adapt", force_delay.ADAPT_PARAMS)
+N_P = P_LAYOUT.size
 
 # state layout
-X_M, V_M, X_S, V_S = range(4)
-DEV_M_S0 = 4
-DEV_S_S0 = DEV_M_S0 + devices.N_STATE
-CTRL_S0 = DEV_S_S0 + devices.N_STATE
+S_LAYOUT = Layout("network state")
+TRUE, DEV_M_S, DEV_S_S = two_device_state(S_LAYOUT)
+X_M, V_M, X_S, V_S = TRUE.x_m, TRUE.v_m, TRUE.x_s, TRUE.v_s
+CTRL_S = S_LAYOUT.add("ctrl", network_position.STATE)
 # receivers: held sequence numbers (-1: nothing yet), held payloads, ages (NaN: nothing yet)
-MEAS_SEQ = CTRL_S0 + network_position.N_STATE
-X_D, V_D, CTRL_SEQ, I_RX, AGE_MEAS, AGE_CTRL = range(MEAS_SEQ + 1, MEAS_SEQ + 7)
-A_M_REF, A_S_REF, F_OP_SUM, F_ENV_SUM, X_INT, V_INT = range(AGE_CTRL + 1, AGE_CTRL + 7)
+MEAS_SEQ, X_D, V_D, CTRL_SEQ, I_RX, AGE_MEAS, AGE_CTRL = S_LAYOUT.scalars(
+    "receivers", "meas_seq", "x_d", "v_d", "ctrl_seq", "i_rx", "age_meas", "age_ctrl")
+A_M_REF, A_S_REF, F_OP_SUM, F_ENV_SUM, X_INT, V_INT = S_LAYOUT.scalars(
+    "sample", "a_m_ref", "a_s_ref", "f_op_sum", "f_env_sum", "x_int", "v_int")
 # force under delay: SMC band, stiffness estimate, held delayed slave force, per-sample values
-SMC_S0 = V_INT + 1
-ADAPT_S0 = SMC_S0 + smc.N_STATE
-FORCE_S0 = ADAPT_S0 + force_delay.N_ADAPT_STATE
-F_D, F_USED, U_SMC = range(FORCE_S0 + force_delay.N_FORCE_STATE, FORCE_S0 + force_delay.N_FORCE_STATE + 3)
-# 1 when the measurement held arrived this sample (the stiffness estimate uses each packet once)
-MEAS_NEW = U_SMC + 1
-N_S = MEAS_NEW + 1
+SMC_S = S_LAYOUT.add("smc", smc.STATE)
+ADAPT_S = S_LAYOUT.add("adapt", force_delay.ADAPT_STATE)
+FORCE_S = S_LAYOUT.add("force", force_delay.FORCE_STATE)
+# MEAS_NEW: 1 when the measurement held arrived this sample (the stiffness estimate uses each
+# packet once)
+F_D, F_USED, U_SMC, MEAS_NEW = S_LAYOUT.scalars("force_sample", "f_d", "f_used", "u_smc", "meas_new")
+N_S = S_LAYOUT.size
 
 # the rows the shared sensing phase works on (_shared.sense_two_devices)
-SENSE_ROWS = (DEV_M_P0, DEV_M_S0, X_M, V_M, DEV_S_P0, DEV_S_S0, X_S, V_S)
+SENSE_ROWS = sense_rows(DEV_M_P, DEV_S_P, TRUE, DEV_M_S, DEV_S_S)
 # the rows the shared physics phase works on (_shared.hand_and_wall_physics)
-PHYSICS_ROWS = (MOTOR_M_P0, OPER_P0, MOTOR_S_P0, WALL_P0, X_M, V_M, X_S, V_S,
-                DEV_M_S0 + devices.S_I_PREV, DEV_S_S0 + devices.S_I_PREV, X_INT, V_INT,
-                F_OP_SUM, F_ENV_SUM)
+PHYSICS_ROWS = physics_rows(MOTOR_M_P, OPER_P, MOTOR_S_P, WALL_P, TRUE, DEV_M_S, DEV_S_S,
+                            X_INT, V_INT, F_OP_SUM, F_ENV_SUM)
 
 # rows of the ring buffer shared by both channels
 RING_I_C, RING_X_S, RING_V_S, RING_F_S = 0, 1, 2, 3
 N_RING = 4
 # what each direction carries, per axis: the state rows sent and where the receiver holds them
-MEAS_SEND_ROWS = (DEV_S_S0 + devices.S_X_PREV, DEV_S_S0 + devices.S_V_PREV, DEV_S_S0 + devices.S_F_HAT)
+MEAS_SEND_ROWS = (DEV_S_S.x_prev, DEV_S_S.v_prev, DEV_S_S.f_hat)
 MEAS_RECV_ROWS = (X_D, V_D, F_D)
-CTRL_SEND_ROWS = (CTRL_S0 + network_position.S_I_C,)
+CTRL_SEND_ROWS = (CTRL_S.i_c,)
 CTRL_RECV_ROWS = (I_RX,)
 
 SIGNALS = (
@@ -149,23 +147,18 @@ SIGNALS = (
 )
 RECORD_ROWS = np.array([
     X_M, X_S, V_M, V_S,
-    DEV_M_S0 + devices.S_X_PREV, DEV_S_S0 + devices.S_X_PREV,
-    DEV_M_S0 + devices.S_V_PREV, DEV_S_S0 + devices.S_V_PREV,
-    DEV_M_S0 + devices.S_D_HAT, DEV_S_S0 + devices.S_D_HAT,
-    DEV_M_S0 + devices.S_I_PREV, DEV_S_S0 + devices.S_I_PREV,
+    DEV_M_S.x_prev, DEV_S_S.x_prev, DEV_M_S.v_prev, DEV_S_S.v_prev,
+    DEV_M_S.d_hat, DEV_S_S.d_hat, DEV_M_S.i_prev, DEV_S_S.i_prev,
     A_M_REF, A_S_REF, X_INT,
-    CTRL_S0 + network_position.S_X_HAT, CTRL_S0 + network_position.S_V_HAT,
-    CTRL_S0 + network_position.S_TAU_NW, X_D, V_D, CTRL_S0 + network_position.S_I_C, I_RX,
-    AGE_MEAS, AGE_CTRL,
-    DEV_M_S0 + devices.S_F_HAT, DEV_S_S0 + devices.S_F_HAT, F_D, F_USED,
-    ADAPT_S0 + force_delay.S_STIFFNESS, SMC_S0 + smc.S_X_V, SMC_S0 + smc.S_SIGMA, U_SMC,
+    CTRL_S.x_hat, CTRL_S.v_hat, CTRL_S.tau_nw, X_D, V_D, CTRL_S.i_c, I_RX, AGE_MEAS, AGE_CTRL,
+    DEV_M_S.f_hat, DEV_S_S.f_hat, F_D, F_USED,
+    ADAPT_S.stiffness, SMC_S.x_v, SMC_S.sigma, U_SMC,
     F_OP_SUM, F_ENV_SUM,
 ], dtype=np.int64)
 
 HEALTH_SIGNALS = ("x_m", "x_s", "v_m", "v_s", "x_hat", "v_hat", "d_m_hat", "d_s_hat", "tau_nw_hat")
-_HEALTH_ROWS = (X_M, X_S, V_M, V_S, CTRL_S0 + network_position.S_X_HAT,
-                CTRL_S0 + network_position.S_V_HAT, DEV_M_S0 + devices.S_D_HAT,
-                DEV_S_S0 + devices.S_D_HAT, CTRL_S0 + network_position.S_TAU_NW)
+_HEALTH_ROWS = (X_M, X_S, V_M, V_S, CTRL_S.x_hat, CTRL_S.v_hat, DEV_M_S.d_hat, DEV_S_S.d_hat,
+                CTRL_S.tau_nw)
 _HEALTH_KINDS = (POSITION, POSITION, VELOCITY, VELOCITY, POSITION, VELOCITY, FINITE, FINITE, FINITE)
 
 @njit(inline="always", cache=True)
@@ -185,26 +178,26 @@ def master_step(p, s, lanes, gain):
     call this same function, on ``lanes`` columns).
     """
     for i in range(lanes):
-        stiffness_update(p, ADAPT_P0, s, ADAPT_S0, i, s[X_D, i], s[F_D, i], s[MEAS_NEW, i] > 0.5)
+        stiffness_update(p, ADAPT_P.start, s, ADAPT_S.start, i, s[X_D, i], s[F_D, i], s[MEAS_NEW, i] > 0.5)
     for i in range(lanes):
-        network_master_step(p, CTRL_P0, s, CTRL_S0, i, s[DEV_M_S0 + devices.S_X_PREV, i],
-                            s[DEV_M_S0 + devices.S_V_PREV, i], s[X_D, i], s[V_D, i])
+        network_master_step(p, CTRL_P.start, s, CTRL_S.start, i, s[DEV_M_S.x_prev, i],
+                            s[DEV_M_S.v_prev, i], s[X_D, i], s[V_D, i])
     for i in range(lanes):
-        x_m_enc = s[DEV_M_S0 + devices.S_X_PREV, i]
-        v_m_hat = s[DEV_M_S0 + devices.S_V_PREV, i]
-        hand_mode = p[DRIVE_P0 + master_drive.P_MODE_HAND, i] > 0.5
-        a_m = master_reference_acceleration(p, DRIVE_P0, i, s[X_INT, i], s[V_INT, i],
+        x_m_enc = s[DEV_M_S.x_prev, i]
+        v_m_hat = s[DEV_M_S.v_prev, i]
+        hand_mode = p[DRIVE_P.mode_hand, i] > 0.5
+        a_m = master_reference_acceleration(p, DRIVE_P.start, i, s[X_INT, i], s[V_INT, i],
                                             x_m_enc, v_m_hat)
         a_f, f_used = master_force_acceleration(
-            p, FORCE_P0, s, FORCE_S0, i, s[DEV_M_S0 + devices.S_F_HAT, i], s[F_D, i],
-            s[CTRL_S0 + network_position.S_X_HAT, i], s[ADAPT_S0 + force_delay.S_STIFFNESS, i])
-        force_on = p[FORCE_P0 + force_delay.P_MODE, i] > 0.5
+            p, FORCE_P.start, s, FORCE_S.start, i, s[DEV_M_S.f_hat, i], s[F_D, i],
+            s[CTRL_S.x_hat, i], s[ADAPT_S.stiffness, i])
+        force_on = p[FORCE_P.mode, i] > 0.5
         s[F_USED, i] = f_used
         a_m = (a_f if force_on else 0.0) if hand_mode else a_m
-        s[DEV_M_S0 + devices.S_I_PREV, i] = device_actuate(p, DEV_M_P0, s, DEV_M_S0, i, a_m) * gain
+        s[DEV_M_S.i_prev, i] = device_actuate(p, DEV_M_P.start, s, DEV_M_S.start, i, a_m) * gain
         if hand_mode and not force_on:
             # an unpowered handle: no current, and its DOB sees none
-            s[DEV_M_S0 + devices.S_I_PREV, i] = 0.0
+            s[DEV_M_S.i_prev, i] = 0.0
         s[A_M_REF, i] = a_m
 
 
@@ -218,20 +211,20 @@ def slave_step(p, s, lanes, gain):
     law on its own state with the compensation actually applied.
     """
     for i in range(lanes):
-        x_s_enc = s[DEV_S_S0 + devices.S_X_PREV, i]
-        v_s_hat = s[DEV_S_S0 + devices.S_V_PREV, i]
+        x_s_enc = s[DEV_S_S.x_prev, i]
+        v_s_hat = s[DEV_S_S.v_prev, i]
         i_rx = s[I_RX, i]
-        a_s = slave_acceleration(p, CTRL_P0, i, i_rx, x_s_enc, v_s_hat)
-        u_s, _sigma, _dx = model_following_update(p, SMC_P0, s, SMC_S0, i, x_s_enc, v_s_hat)
-        i_s = device_actuate(p, DEV_S_P0, s, DEV_S_S0, i, a_s + p[SMC_P0 + smc.P_B, i] * u_s) * gain
-        s[DEV_S_S0 + devices.S_I_PREV, i] = i_s
-        u_applied = i_s - (p[DEV_S_P0 + devices.P_MN, i] * a_s
-                           + s[DEV_S_S0 + devices.S_D_HAT, i]) / p[DEV_S_P0 + devices.P_KN, i]
-        u_applied = u_applied if p[SMC_P0 + smc.P_ENABLED, i] > 0.5 else 0.0
+        a_s = slave_acceleration(p, CTRL_P.start, i, i_rx, x_s_enc, v_s_hat)
+        u_s, _sigma, _dx = model_following_update(p, SMC_P.start, s, SMC_S.start, i, x_s_enc, v_s_hat)
+        i_s = device_actuate(p, DEV_S_P.start, s, DEV_S_S.start, i, a_s + p[SMC_P.b, i] * u_s) * gain
+        s[DEV_S_S.i_prev, i] = i_s
+        u_applied = i_s - (p[DEV_S_P.mn, i] * a_s
+                           + s[DEV_S_S.d_hat, i]) / p[DEV_S_P.kn, i]
+        u_applied = u_applied if p[SMC_P.enabled, i] > 0.5 else 0.0
         # the virtual slave runs the slave's own law on its own state, same input i_rx
-        a_v = slave_acceleration(p, CTRL_P0, i, i_rx, s[SMC_S0 + smc.S_X_V, i],
-                                 s[SMC_S0 + smc.S_V_V, i])
-        model_following_commit(s, SMC_S0, i, a_v, u_applied)
+        a_v = slave_acceleration(p, CTRL_P.start, i, i_rx, s[SMC_S.x_v, i],
+                                 s[SMC_S.v_v, i])
+        model_following_commit(s, SMC_S.start, i, a_v, u_applied)
         s[U_SMC, i] = u_applied
         s[A_S_REF, i] = a_s
 
@@ -358,13 +351,13 @@ LOOP = LoopSpec(SIGNALS, RECORD_ROWS, HEALTH_SIGNALS, _HEALTH_KINDS, _vector_tas
 # control data arrived; the real network takes the ring buffer's place
 _TRUE_M, _TRUE_S = plant_sides(PHYSICS_ROWS)
 RT_SIDES = {
-    "master": SideSteps("master", DEV_M_P0, DEV_M_S0, master_step, CTRL_SEND_ROWS, MEAS_RECV_ROWS,
+    "master": SideSteps("master", DEV_M_P.start, DEV_M_S.start, master_step, CTRL_SEND_ROWS, MEAS_RECV_ROWS,
                         MEAS_NEW, A_M_REF, (X_INT, V_INT), hand_master_physics, PHYSICS_ROWS,
                         _TRUE_M, needs_peer=False,
                         signals=("x_hat", "v_hat", "tau_nw_hat", "i_c", "x_d", "v_d",
                                  "f_s_delayed", "f_s_used", "k_hat"),
                         age_signal="age_meas"),
-    "slave": SideSteps("slave", DEV_S_P0, DEV_S_S0, slave_step, MEAS_SEND_ROWS, CTRL_RECV_ROWS, -1,
+    "slave": SideSteps("slave", DEV_S_P.start, DEV_S_S.start, slave_step, MEAS_SEND_ROWS, CTRL_RECV_ROWS, -1,
                        A_S_REF, (), wall_slave_physics, PHYSICS_ROWS, _TRUE_S,
                        signals=("i_rx", "x_virtual", "sigma", "u_smc"), age_signal="age_ctrl"),
 }

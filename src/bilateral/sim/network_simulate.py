@@ -7,12 +7,12 @@ from typing import Any
 import numpy as np
 
 from .. import devices
-from ..controllers import force_delay, master_drive, network_position, smc
 from ..controllers.force_delay import initial_stiffness_state, pack_force_feedback, pack_stiffness_adaptation
 from ..controllers.master_drive import pack_master_drive
 from ..controllers.network_position import pack_network_position
 from ..controllers.smc import initial_model_following_state, pack_model_following
 from ..errors import ConfigError
+from ..layout import span
 from . import network_engine as eng
 from ._shared import motor_rows as _motor_row
 from .assembly import (
@@ -33,31 +33,28 @@ def _param_column(sc) -> np.ndarray:
     hand = sc.master_drive.mode == "hand"
     op = sc.operator
     col = np.zeros(eng.N_P)
-    col[eng.MOTOR_M_P0:eng.MOTOR_M_P0 + eng.N_MOTOR] = _motor_row(
-        sc.master, op.hand_mass_kg if hand else 0.0)
-    col[eng.MOTOR_S_P0:eng.MOTOR_S_P0 + eng.N_MOTOR] = _motor_row(sc.slave)
-    for p0, motor in ((eng.DEV_M_P0, sc.master), (eng.DEV_S_P0, sc.slave)):
-        col[p0:p0 + devices.N_PARAMS] = devices.pack_device(
+    col[span(eng.MOTOR_M_P)] = _motor_row(sc.master, op.hand_mass_kg if hand else 0.0)
+    col[span(eng.MOTOR_S_P)] = _motor_row(sc.slave)
+    for band, motor in ((eng.DEV_M_P, sc.master), (eng.DEV_S_P, sc.slave)):
+        col[span(band)] = devices.pack_device(
             sc.estimators, motor.max_force_n, sc.encoder.resolution_m, period)
-    col[eng.CTRL_P0:eng.CTRL_P0 + network_position.N_PARAMS] = pack_network_position(
-        sc.controller, sc.estimators, period)
-    col[eng.DRIVE_P0:eng.DRIVE_P0 + master_drive.N_PARAMS] = pack_master_drive(sc.master_drive)
+    col[span(eng.CTRL_P)] = pack_network_position(sc.controller, sc.estimators, period)
+    col[span(eng.DRIVE_P)] = pack_master_drive(sc.master_drive)
     # the hand is attached only when it moves the master; a reference drives it otherwise
-    col[eng.OPER_P0:eng.OPER_P0 + 3] = ((op.hand_mass_kg, op.hand_stiffness_n_per_m,
-                                        op.hand_damping_n_s_per_m) if hand else (0.0, 0.0, 0.0))
+    col[span(eng.OPER_P)] = ((op.hand_mass_kg, op.hand_stiffness_n_per_m,
+                              op.hand_damping_n_s_per_m) if hand else (0.0, 0.0, 0.0))
     env = sc.environment
-    col[eng.WALL_P0:eng.WALL_P0 + 3] = (
+    col[span(eng.WALL_P)] = (
         env.position_m, env.stiffness_n_per_m if env.enabled else 0.0,
         env.damping_n_s_per_m if env.enabled else 0.0)
     # force under delay: the master knows where the environment is (§3.2.2)
     if sc.force.feedback != "none" and not hand:
         raise ConfigError("force.feedback", f"{sc.force.feedback!r} needs a handle moved by the hand",
                           "'none' with master_drive.mode = 'reference'; or master_drive.mode = 'hand'")
-    col[eng.SMC_P0:eng.SMC_P0 + smc.N_PARAMS] = pack_model_following(sc.compensation, sc.estimators,
-                                                                      period)
-    col[eng.FORCE_P0:eng.FORCE_P0 + force_delay.N_FORCE_PARAMS] = pack_force_feedback(
+    col[span(eng.SMC_P)] = pack_model_following(sc.compensation, sc.estimators, period)
+    col[span(eng.FORCE_P)] = pack_force_feedback(
         sc.force, sc.estimators.nominal_mass_kg, env.position_m, period)
-    col[eng.ADAPT_P0:eng.ADAPT_P0 + force_delay.N_ADAPT_PARAMS] = pack_stiffness_adaptation(
+    col[span(eng.ADAPT_P)] = pack_stiffness_adaptation(
         sc.adaptation, period, env.position_m + sc.force.wall_position_error_m)
     return col
 
@@ -73,17 +70,18 @@ def assemble_network(scenarios: list) -> dict[str, Any]:
     S = np.zeros((eng.N_S, batch))
     S[eng.X_M] = [sc.master.initial_position_m for sc in scenarios]
     S[eng.X_S] = [sc.slave.initial_position_m for sc in scenarios]
-    for p0, s0, row in ((eng.DEV_M_P0, eng.DEV_M_S0, eng.X_M), (eng.DEV_S_P0, eng.DEV_S_S0, eng.X_S)):
-        S[s0:s0 + devices.N_STATE] = devices.initial_device_state(P[p0:p0 + devices.N_PARAMS], S[row])
+    for p_band, s_band, row in ((eng.DEV_M_P, eng.DEV_M_S, eng.X_M),
+                                (eng.DEV_S_P, eng.DEV_S_S, eng.X_S)):
+        S[span(s_band)] = devices.initial_device_state(P[span(p_band)], S[row])
     # until the first measurement arrives the master holds its assumption about the slave
     S[eng.X_D] = [sc.controller.assumed_slave_initial_position_m for sc in scenarios]
-    S[eng.CTRL_S0 + network_position.S_X_HAT] = S[eng.X_D]
+    S[eng.CTRL_S.x_hat] = S[eng.X_D]
     S[eng.MEAS_SEQ] = -1.0
     S[eng.CTRL_SEQ] = -1.0
     S[eng.AGE_MEAS] = np.nan
     S[eng.AGE_CTRL] = np.nan
-    S[eng.SMC_S0:eng.SMC_S0 + smc.N_STATE] = initial_model_following_state(S[eng.X_S])
-    S[eng.ADAPT_S0:eng.ADAPT_S0 + force_delay.N_ADAPT_STATE] = np.concatenate(
+    S[span(eng.SMC_S)] = initial_model_following_state(S[eng.X_S])
+    S[span(eng.ADAPT_S)] = np.concatenate(
         [initial_stiffness_state(sc.adaptation) for sc in scenarios], axis=1)
 
     return {"P": P, "S": S, **channel_inputs(scenarios, n_samples, eng.N_RING),

@@ -8,9 +8,9 @@ from typing import Any
 import numpy as np
 
 from .. import devices
-from ..controllers import bilateral
 from ..controllers.bilateral import pack_bilateral
 from ..errors import ConfigError
+from ..layout import span
 from . import engine
 from ._shared import motor_rows as _motor_row
 from .assembly import check_structural, count_intents, distinct_intents, shared_columns
@@ -72,19 +72,17 @@ def _param_column(sc) -> np.ndarray:
     """All kernel parameters of one scenario, in the engine's row layout."""
     period = sc.sim.period_s
     col = np.zeros(engine.N_P)
-    col[engine.MOTOR_M_P0:engine.MOTOR_M_P0 + engine.N_MOTOR] = _motor_row(
-        sc.master, sc.operator.hand_mass_kg)
-    col[engine.MOTOR_S_P0:engine.MOTOR_S_P0 + engine.N_MOTOR] = _motor_row(sc.slave)
-    for p0, motor in ((engine.DEV_M_P0, sc.master), (engine.DEV_S_P0, sc.slave)):
-        col[p0:p0 + devices.N_PARAMS] = devices.pack_device(
+    col[span(engine.MOTOR_M_P)] = _motor_row(sc.master, sc.operator.hand_mass_kg)
+    col[span(engine.MOTOR_S_P)] = _motor_row(sc.slave)
+    for band, motor in ((engine.DEV_M_P, sc.master), (engine.DEV_S_P, sc.slave)):
+        col[span(band)] = devices.pack_device(
             sc.estimators, motor.max_force_n, sc.encoder.resolution_m, period)
-    col[engine.CTRL_P0:engine.CTRL_P0 + bilateral.N_PARAMS] = pack_bilateral(
-        sc.controller, sc.estimators.nominal_mass_kg)
+    col[span(engine.CTRL_P)] = pack_bilateral(sc.controller, sc.estimators.nominal_mass_kg)
     op = sc.operator
-    col[engine.OPER_P0:engine.OPER_P0 + 3] = (op.hand_mass_kg, op.hand_stiffness_n_per_m,
-                                              op.hand_damping_n_s_per_m)
+    col[span(engine.OPER_P)] = (op.hand_mass_kg, op.hand_stiffness_n_per_m,
+                                op.hand_damping_n_s_per_m)
     env = sc.environment
-    col[engine.WALL_P0:engine.WALL_P0 + 3] = (
+    col[span(engine.WALL_P)] = (
         env.position_m, env.stiffness_n_per_m if env.enabled else 0.0,
         env.damping_n_s_per_m if env.enabled else 0.0)
     return col
@@ -99,10 +97,9 @@ def assemble(scenarios: list) -> dict[str, Any]:
     S = np.zeros((engine.N_S, len(scenarios)))
     S[engine.X_M] = [sc.master.initial_position_m for sc in scenarios]
     S[engine.X_S] = [sc.slave.initial_position_m for sc in scenarios]
-    for p0, s0, row in ((engine.DEV_M_P0, engine.DEV_M_S0, engine.X_M),
-                        (engine.DEV_S_P0, engine.DEV_S_S0, engine.X_S)):
-        S[s0:s0 + devices.N_STATE] = devices.initial_device_state(
-            P[p0:p0 + devices.N_PARAMS], S[row])
+    for p_band, s_band, row in ((engine.DEV_M_P, engine.DEV_M_S, engine.X_M),
+                                (engine.DEV_S_P, engine.DEV_S_S, engine.X_S)):
+        S[span(s_band)] = devices.initial_device_state(P[span(p_band)], S[row])
 
     # distinct intended motions only (a sweep of gains shares one)
     return {"P": P, "S": S, **distinct_intents(scenarios, t), "t": t}

@@ -42,12 +42,12 @@ from ..controllers.teleop.pf import pf_master_force, pf_slave_force
 from ..controllers.teleop.pp import pp_master_force, pp_slave_force
 from ..controllers.teleop.tdpa import passivity_step
 from ..controllers.teleop.wave import wave_filter, wave_master, wave_slave
+from ..layout import Layout
 from ..network.channel import channel_receive, channel_send
 from ..observers.rfob import known_friction
 from ._shared import (
     FINITE,
     LANES,
-    N_MOTOR,
     POSITION,
     VELOCITY,
     chunk_columns,
@@ -64,40 +64,43 @@ from ._shared import (
     rows_at_sample_start,
     sense_two_devices,
 )
+from .blocks import OPERATOR, WALL, physics_rows, sense_rows, two_device_params, two_device_state
 from .loop import LoopSpec
 
-# parameter layout
-MOTOR_M_P0 = 0
-MOTOR_S_P0 = MOTOR_M_P0 + N_MOTOR
-DEV_M_P0 = MOTOR_S_P0 + N_MOTOR
-DEV_S_P0 = DEV_M_P0 + devices.N_PARAMS
-CTRL_P0 = DEV_S_P0 + devices.N_PARAMS
-OPER_P0 = CTRL_P0 + tp.N_PARAMS
-WALL_P0 = OPER_P0 + 3
-N_P = WALL_P0 + 3
+# parameter layout: the two-device prefix (blocks.py), the scheme's controller, hand, wall
+P_LAYOUT = Layout("teleop parameters")
+MOTOR_M_P, MOTOR_S_P, DEV_M_P, DEV_S_P = two_device_params(P_LAYOUT)
+CTRL_P = P_LAYOUT.add("ctrl", tp.PARAMS)
+OPER_P = P_LAYOUT.add("oper", OPERATOR)
+WALL_P = P_LAYOUT.add("wall", WALL)
+N_P = P_LAYOUT.size
 
 # state layout: true motion, devices
-X_M, V_M, X_S, V_S = range(4)
-DEV_M_S0 = 4
-DEV_S_S0 = DEV_M_S0 + devices.N_STATE
+S_LAYOUT = Layout("teleop state")
+TRUE, DEV_M_S, DEV_S_S = two_device_state(S_LAYOUT)
+X_M, V_M, X_S, V_S = TRUE.x_m, TRUE.v_m, TRUE.x_s, TRUE.v_s
 # receivers: held sequence number, payload (x, v, a, f, wave, E_in), age; B: at the master
-SEQ_B = DEV_S_S0 + devices.N_STATE
-XB, VB, AB, FB, WB, EB, AGE_B = range(SEQ_B + 1, SEQ_B + 8)
-SEQ_F = AGE_B + 1
-XF, VF, AF, FF, WF, EF, AGE_F = range(SEQ_F + 1, SEQ_F + 8)
+# (the payload rows in this order: _receive fills them as one run)
+SEQ_B, XB, VB, AB, FB, WB, EB, AGE_B = S_LAYOUT.scalars(
+    "receiver_b", "seq_b", "xb", "vb", "ab", "fb", "wb", "eb", "age_b")
+SEQ_F, XF, VF, AF, FF, WF, EF, AGE_F = S_LAYOUT.scalars(
+    "receiver_f", "seq_f", "xf", "vf", "af", "ff", "wf", "ef", "age_f")
 # wave filters and the slave's wave reference, the waves sent
-WB_FILT, WF_FILT, X_SD, V_SD, WAVE_S_OUT, WAVE_M_OUT = range(AGE_F + 1, AGE_F + 7)
+WB_FILT, WF_FILT, X_SD, V_SD, WAVE_S_OUT, WAVE_M_OUT = S_LAYOUT.scalars(
+    "wave", "wb_filt", "wf_filt", "x_sd", "v_sd", "wave_s_out", "wave_m_out")
 # passivity observers/controllers of both sides
-EI_M, EO_M, W_M, ALPHA_M, EI_S, EO_S, W_S, ALPHA_S = range(WAVE_M_OUT + 1, WAVE_M_OUT + 9)
+EI_M, EO_M, W_M, ALPHA_M, EI_S, EO_S, W_S, ALPHA_S = S_LAYOUT.scalars(
+    "passivity", "ei_m", "eo_m", "w_m", "alpha_m", "ei_s", "eo_s", "w_s", "alpha_s")
 # measured forces and accelerations, previous velocities, the commands
-F_H, F_E, A_M, A_S, V_M_OLD, V_S_OLD, F_M_CMD, F_S_CMD = range(ALPHA_S + 1, ALPHA_S + 9)
-F_OP_PREV, F_ENV_PREV, X_INT, V_INT, F_OP_SUM, F_ENV_SUM = range(F_S_CMD + 1, F_S_CMD + 7)
-N_S = F_ENV_SUM + 1
+F_H, F_E, A_M, A_S, V_M_OLD, V_S_OLD, F_M_CMD, F_S_CMD = S_LAYOUT.scalars(
+    "measured", "f_h", "f_e", "a_m", "a_s", "v_m_old", "v_s_old", "f_m_cmd", "f_s_cmd")
+F_OP_PREV, F_ENV_PREV, X_INT, V_INT, F_OP_SUM, F_ENV_SUM = S_LAYOUT.scalars(
+    "sample", "f_op_prev", "f_env_prev", "x_int", "v_int", "f_op_sum", "f_env_sum")
+N_S = S_LAYOUT.size
 
-SENSE_ROWS = (DEV_M_P0, DEV_M_S0, X_M, V_M, DEV_S_P0, DEV_S_S0, X_S, V_S)
-PHYSICS_ROWS = (MOTOR_M_P0, OPER_P0, MOTOR_S_P0, WALL_P0, X_M, V_M, X_S, V_S,
-                DEV_M_S0 + devices.S_I_PREV, DEV_S_S0 + devices.S_I_PREV, X_INT, V_INT,
-                F_OP_SUM, F_ENV_SUM)
+SENSE_ROWS = sense_rows(DEV_M_P, DEV_S_P, TRUE, DEV_M_S, DEV_S_S)
+PHYSICS_ROWS = physics_rows(MOTOR_M_P, OPER_P, MOTOR_S_P, WALL_P, TRUE, DEV_M_S, DEV_S_S,
+                            X_INT, V_INT, F_OP_SUM, F_ENV_SUM)
 
 # ring rows: forward (master -> slave) then backward, each x, v, a, f, wave, E_in
 RF0, RB0 = 0, 6
@@ -111,9 +114,9 @@ SIGNALS = (
     "f_op", "f_env",
 )
 RECORD_ROWS = np.array([
-    X_M, X_S, V_M, V_S, DEV_M_S0 + devices.S_X_PREV, DEV_S_S0 + devices.S_X_PREV,
-    DEV_M_S0 + devices.S_V_PREV, DEV_S_S0 + devices.S_V_PREV,
-    DEV_M_S0 + devices.S_I_PREV, DEV_S_S0 + devices.S_I_PREV, X_INT,
+    X_M, X_S, V_M, V_S, DEV_M_S.x_prev, DEV_S_S.x_prev,
+    DEV_M_S.v_prev, DEV_S_S.v_prev,
+    DEV_M_S.i_prev, DEV_S_S.i_prev, X_INT,
     F_H, F_E, A_M, A_S, F_M_CMD, F_S_CMD, XB, XF, AGE_B, AGE_F,
     X_SD, WAVE_M_OUT, WAVE_S_OUT, W_M, W_S, ALPHA_M, ALPHA_S,
     F_OP_SUM, F_ENV_SUM,
@@ -133,41 +136,39 @@ def _friction_model(p, dev_p0, i, v):
 @njit(inline="always", cache=True)
 def measure(p, s, i):
     """Step 2b: accelerations and the measured forces ``f_h``, ``f_e`` of element ``i``."""
-    c = CTRL_P0
-    period = p[c + tp.P_PERIOD, i]
-    v_m = s[DEV_M_S0 + devices.S_V_PREV, i]
-    v_s = s[DEV_S_S0 + devices.S_V_PREV, i]
+    period = p[CTRL_P.period, i]
+    v_m = s[DEV_M_S.v_prev, i]
+    v_s = s[DEV_S_S.v_prev, i]
     s[A_M, i] = (v_m - s[V_M_OLD, i]) / period
     s[A_S, i] = (v_s - s[V_S_OLD, i]) / period
     s[V_M_OLD, i] = v_m
     s[V_S_OLD, i] = v_s
-    ideal = p[c + tp.P_IDEAL_FORCE, i] > 0.5
+    ideal = p[CTRL_P.ideal_force, i] > 0.5
     # the master's RFOB sees the hand's push as a reaction -f_h
-    s[F_H, i] = s[F_OP_PREV, i] if ideal else -s[DEV_M_S0 + devices.S_F_HAT, i]
-    s[F_E, i] = s[F_ENV_PREV, i] if ideal else s[DEV_S_S0 + devices.S_F_HAT, i]
+    s[F_H, i] = s[F_OP_PREV, i] if ideal else -s[DEV_M_S.f_hat, i]
+    s[F_E, i] = s[F_ENV_PREV, i] if ideal else s[DEV_S_S.f_hat, i]
 
 
 @njit(inline="always", cache=True)
 def master_step(p, s, i):
     """Step 5: the master law of the element's scheme, its wave and its passivity controller."""
-    c = CTRL_P0
-    scheme = p[c + tp.P_SCHEME, i]
-    kp, kd, b_m = p[c + tp.P_KP, i], p[c + tp.P_KD, i], p[c + tp.P_DAMP_M, i]
-    x_m = s[DEV_M_S0 + devices.S_X_PREV, i]
-    v_m = s[DEV_M_S0 + devices.S_V_PREV, i]
-    w_rx = wave_filter(p[c + tp.P_WAVE_POLE, i], s[WB_FILT, i], s[WB, i])
+    scheme = p[CTRL_P.scheme, i]
+    kp, kd, b_m = p[CTRL_P.kp, i], p[CTRL_P.kd, i], p[CTRL_P.damp_m, i]
+    x_m = s[DEV_M_S.x_prev, i]
+    v_m = s[DEV_M_S.v_prev, i]
+    w_rx = wave_filter(p[CTRL_P.wave_pole, i], s[WB_FILT, i], s[WB, i])
     s[WB_FILT, i] = w_rx
     f_pp = pp_master_force(kp, kd, b_m, x_m, v_m, s[XB, i], s[VB, i])
-    f_pf = pf_master_force(p[c + tp.P_KF, i], b_m, v_m, s[FB, i])
-    friction = (1.0 - p[c + tp.P_DOB, i]) * _friction_model(p, DEV_M_P0, i, s[VB, i])
-    f_4 = fourch_master_force(kp, kd, p[c + tp.P_MASS_FF, i], p[c + tp.P_C2, i], p[c + tp.P_C6, i],
+    f_pf = pf_master_force(p[CTRL_P.kf, i], b_m, v_m, s[FB, i])
+    friction = (1.0 - p[CTRL_P.dob, i]) * _friction_model(p, DEV_M_P.start, i, s[VB, i])
+    f_4 = fourch_master_force(kp, kd, p[CTRL_P.mass_ff, i], p[CTRL_P.c2, i], p[CTRL_P.c6, i],
                               x_m, v_m, s[F_H, i], s[XB, i], s[VB, i], s[AB, i], friction, s[FB, i])
-    f_w, u_m = wave_master(p[c + tp.P_B_WAVE, i], v_m, w_rx)
-    f_t = f_pf if p[c + tp.P_TDPA_PF, i] > 0.5 else f_pp
+    f_w, u_m = wave_master(p[CTRL_P.b_wave, i], v_m, w_rx)
+    f_t = f_pf if p[CTRL_P.tdpa_pf, i] > 0.5 else f_pp
     f = (f_pp if scheme == tp.PP else f_pf if scheme == tp.PF else f_4 if scheme == tp.FOURCH
          else f_w if scheme == tp.WAVE else f_t)
-    on = p[c + tp.P_TDPA_ON, i] if scheme == tp.TDPA else 0.0
-    f, e_in, e_out, w, alpha = passivity_step(on, p[c + tp.P_PERIOD, i], s[EI_M, i], s[EO_M, i], s[EB, i],
+    on = p[CTRL_P.tdpa_on, i] if scheme == tp.TDPA else 0.0
+    f, e_in, e_out, w, alpha = passivity_step(on, p[CTRL_P.period, i], s[EI_M, i], s[EO_M, i], s[EB, i],
                                               f, v_m)
     s[EI_M, i], s[EO_M, i], s[W_M, i], s[ALPHA_M, i] = e_in, e_out, w, alpha
     s[F_M_CMD, i] = f
@@ -177,27 +178,26 @@ def master_step(p, s, i):
 @njit(inline="always", cache=True)
 def slave_step(p, s, i):
     """Step 8: the slave law of the element's scheme, its wave and its passivity controller."""
-    c = CTRL_P0
-    scheme = p[c + tp.P_SCHEME, i]
-    kp, kd = p[c + tp.P_KP, i], p[c + tp.P_KD, i]
-    period = p[c + tp.P_PERIOD, i]
-    x_s = s[DEV_S_S0 + devices.S_X_PREV, i]
-    v_s = s[DEV_S_S0 + devices.S_V_PREV, i]
-    u_rx = wave_filter(p[c + tp.P_WAVE_POLE, i], s[WF_FILT, i], s[WF, i])
+    scheme = p[CTRL_P.scheme, i]
+    kp, kd = p[CTRL_P.kp, i], p[CTRL_P.kd, i]
+    period = p[CTRL_P.period, i]
+    x_s = s[DEV_S_S.x_prev, i]
+    v_s = s[DEV_S_S.v_prev, i]
+    u_rx = wave_filter(p[CTRL_P.wave_pole, i], s[WF_FILT, i], s[WF, i])
     s[WF_FILT, i] = u_rx
-    f_pp = pp_slave_force(kp, kd, p[c + tp.P_DAMP_S, i], x_s, v_s, s[XF, i], s[VF, i])
+    f_pp = pp_slave_force(kp, kd, p[CTRL_P.damp_s, i], x_s, v_s, s[XF, i], s[VF, i])
     f_pf = pf_slave_force(kp, kd, x_s, v_s, s[XF, i], s[VF, i])
-    friction = (1.0 - p[c + tp.P_DOB, i]) * _friction_model(p, DEV_S_P0, i, s[VF, i])
-    f_4 = fourch_slave_force(kp, kd, p[c + tp.P_MASS_FF, i], p[c + tp.P_C3, i], p[c + tp.P_C5, i],
+    friction = (1.0 - p[CTRL_P.dob, i]) * _friction_model(p, DEV_S_P.start, i, s[VF, i])
+    f_4 = fourch_slave_force(kp, kd, p[CTRL_P.mass_ff, i], p[CTRL_P.c3, i], p[CTRL_P.c5, i],
                              x_s, v_s, s[F_E, i], s[XF, i], s[VF, i], s[AF, i], friction, s[FF, i])
-    f_w, v_wave, x_sd, v_sd = wave_slave(p[c + tp.P_B_WAVE, i], kp, kd, period, u_rx, x_s, v_s,
+    f_w, v_wave, x_sd, v_sd = wave_slave(p[CTRL_P.b_wave, i], kp, kd, period, u_rx, x_s, v_s,
                                          s[X_SD, i])
-    s[X_SD, i] = x_sd + period * p[c + tp.P_DRIFT, i] * (s[XF, i] - x_sd)
+    s[X_SD, i] = x_sd + period * p[CTRL_P.drift, i] * (s[XF, i] - x_sd)
     s[V_SD, i] = v_sd
-    f_t = f_pf if p[c + tp.P_TDPA_PF, i] > 0.5 else f_pp
+    f_t = f_pf if p[CTRL_P.tdpa_pf, i] > 0.5 else f_pp
     f = (f_pp if scheme == tp.PP else f_pf if scheme == tp.PF else f_4 if scheme == tp.FOURCH
          else f_w if scheme == tp.WAVE else f_t)
-    on = p[c + tp.P_TDPA_ON, i] if scheme == tp.TDPA else 0.0
+    on = p[CTRL_P.tdpa_on, i] if scheme == tp.TDPA else 0.0
     f, e_in, e_out, w, alpha = passivity_step(on, period, s[EI_S, i], s[EO_S, i], s[EF, i], f, v_s)
     s[EI_S, i], s[EO_S, i], s[W_S, i], s[ALPHA_S, i] = e_in, e_out, w, alpha
     s[F_S_CMD, i] = f
@@ -215,10 +215,10 @@ def _current(p, dev_p0, s, dev_s0, i, dob, f_cmd, f_react):
 @njit(inline="always", cache=True)
 def actuate(p, s, i):
     """Step 9: force commands -> currents on both devices."""
-    dob = p[CTRL_P0 + tp.P_DOB, i]
+    dob = p[CTRL_P.dob, i]
     # the master's external force as a reaction is -f_h; the slave's is f_e
-    _current(p, DEV_M_P0, s, DEV_M_S0, i, dob, s[F_M_CMD, i], -s[F_H, i])
-    _current(p, DEV_S_P0, s, DEV_S_S0, i, dob, s[F_S_CMD, i], s[F_E, i])
+    _current(p, DEV_M_P.start, s, DEV_M_S.start, i, dob, s[F_M_CMD, i], -s[F_H, i])
+    _current(p, DEV_S_P.start, s, DEV_S_S.start, i, dob, s[F_S_CMD, i], s[F_E, i])
 
 
 @njit(inline="always", cache=True)
@@ -269,13 +269,13 @@ def _run_chunk(P, S, inputs, cfg, status, lo, width, lanes):
         sense_two_devices(p, s, lanes, with_fobs, SENSE_ROWS)
         for i in range(lanes):
             measure(p, s, i)
-            _send(r, RB0, i, k, s, DEV_S_S0 + devices.S_X_PREV, DEV_S_S0 + devices.S_V_PREV, A_S, F_E,
+            _send(r, RB0, i, k, s, DEV_S_S.x_prev, DEV_S_S.v_prev, A_S, F_E,
                   WAVE_S_OUT, EI_S)
         for i in range(lanes):
             _receive(r, RB0, i, k, plan_meas[col[i], k], s, SEQ_B, XB, AGE_B, period_s)
         for i in range(lanes):
             master_step(p, s, i)
-            _send(r, RF0, i, k, s, DEV_M_S0 + devices.S_X_PREV, DEV_M_S0 + devices.S_V_PREV, A_M, F_H,
+            _send(r, RF0, i, k, s, DEV_M_S.x_prev, DEV_M_S.v_prev, A_M, F_H,
                   WAVE_M_OUT, EI_M)
         for i in range(lanes):
             _receive(r, RF0, i, k, plan_ctrl[col[i], k], s, SEQ_F, XF, AGE_F, period_s)

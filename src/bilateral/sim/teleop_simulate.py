@@ -14,6 +14,7 @@ import numpy as np
 
 from .. import devices
 from ..controllers.teleop.params import TeleopParams, check_scheme_fields, pack_teleop
+from ..layout import span
 from ..network.delay import DelayParams
 from ..plants.operator import OperatorParams
 from . import teleop_engine as eng
@@ -61,18 +62,16 @@ def _param_column(sc) -> np.ndarray:
     period = sc.sim.period_s
     op = sc.operator
     col = np.zeros(eng.N_P)
-    col[eng.MOTOR_M_P0:eng.MOTOR_M_P0 + eng.N_MOTOR] = motor_rows(sc.master, op.hand_mass_kg)
-    col[eng.MOTOR_S_P0:eng.MOTOR_S_P0 + eng.N_MOTOR] = motor_rows(sc.slave)
-    for p0, motor in ((eng.DEV_M_P0, sc.master), (eng.DEV_S_P0, sc.slave)):
-        col[p0:p0 + devices.N_PARAMS] = devices.pack_device(
+    col[span(eng.MOTOR_M_P)] = motor_rows(sc.master, op.hand_mass_kg)
+    col[span(eng.MOTOR_S_P)] = motor_rows(sc.slave)
+    for band, motor in ((eng.DEV_M_P, sc.master), (eng.DEV_S_P, sc.slave)):
+        col[span(band)] = devices.pack_device(
             sc.estimators, motor.max_force_n, sc.encoder.resolution_m, period)
-    col[eng.CTRL_P0:eng.OPER_P0] = pack_teleop(
-        sc.controller, sc.estimators.nominal_mass_kg, period)
-    col[eng.OPER_P0:eng.OPER_P0 + 3] = (op.hand_mass_kg, op.hand_stiffness_n_per_m,
-                                        op.hand_damping_n_s_per_m)
+    col[span(eng.CTRL_P)] = pack_teleop(sc.controller, sc.estimators.nominal_mass_kg, period)
+    col[span(eng.OPER_P)] = (op.hand_mass_kg, op.hand_stiffness_n_per_m, op.hand_damping_n_s_per_m)
     env = sc.environment
-    col[eng.WALL_P0:eng.WALL_P0 + 3] = (env.position_m, env.stiffness_n_per_m if env.enabled else 0.0,
-                                        env.damping_n_s_per_m if env.enabled else 0.0)
+    col[span(eng.WALL_P)] = (env.position_m, env.stiffness_n_per_m if env.enabled else 0.0,
+                             env.damping_n_s_per_m if env.enabled else 0.0)
     return col
 
 
@@ -81,8 +80,9 @@ def initial_state(P: np.ndarray, scenarios: Sequence) -> np.ndarray:
     S = np.zeros((eng.N_S, len(scenarios)))
     S[eng.X_M] = [sc.master.initial_position_m for sc in scenarios]
     S[eng.X_S] = [sc.slave.initial_position_m for sc in scenarios]
-    for p0, s0, row in ((eng.DEV_M_P0, eng.DEV_M_S0, eng.X_M), (eng.DEV_S_P0, eng.DEV_S_S0, eng.X_S)):
-        S[s0:s0 + devices.N_STATE] = devices.initial_device_state(P[p0:p0 + devices.N_PARAMS], S[row])
+    for p_band, s_band, row in ((eng.DEV_M_P, eng.DEV_M_S, eng.X_M),
+                                (eng.DEV_S_P, eng.DEV_S_S, eng.X_S)):
+        S[span(s_band)] = devices.initial_device_state(P[span(p_band)], S[row])
     # until the first packet arrives each side holds the other at its own start, at rest
     S[eng.XB] = S[eng.X_S]
     S[eng.XF] = S[eng.X_M]

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ...errors import ConfigError
+from ...layout import declare
 from ...parameters import Params, param
 
 SCHEMES = ("pp", "pf", "4ch", "wave", "tdpa")
@@ -25,9 +26,12 @@ FORCE_SOURCES = ("rfob", "ideal")
 TDPA_BASES = ("pp", "pf")
 
 # parameter rows of the controller band
+PARAMS = declare("teleop controller", "scheme", "kp", "kd", "damp_m", "damp_s", "kf", "ideal_force",
+                 "dob", "c2", "c3", "c5", "c6", "mass_ff", "b_wave", "wave_pole", "drift", "tdpa_pf",
+                 "tdpa_on", "period")
 (P_SCHEME, P_KP, P_KD, P_DAMP_M, P_DAMP_S, P_KF, P_IDEAL_FORCE, P_DOB, P_C2, P_C3, P_C5, P_C6,
- P_MASS_FF, P_B_WAVE, P_WAVE_POLE, P_DRIFT, P_TDPA_PF, P_TDPA_ON, P_PERIOD) = range(19)
-N_PARAMS = 19
+ P_MASS_FF, P_B_WAVE, P_WAVE_POLE, P_DRIFT, P_TDPA_PF, P_TDPA_ON, P_PERIOD) = PARAMS.offsets
+N_PARAMS = PARAMS.size
 
 
 @dataclass(frozen=True)
