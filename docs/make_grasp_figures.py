@@ -18,6 +18,7 @@ import bilateral as bl
 from bilateral.analysis import decay_rate
 from bilateral.analysis.grasp_metrics import grasp_scenario_metrics
 from bilateral.controllers import grasping
+from bilateral.layout import span
 from bilateral.plot.figures import _pyplot
 from bilateral.plot.grasp_figures import save_grasp_figures
 from bilateral.sim import grasp_engine, grasp_simulate
@@ -104,8 +105,7 @@ def decay_rates() -> None:
     kf, ko, do = c.force_decay_rate_rad_s, c.object_stiffness_n_per_m, c.object_damping_n_s_per_m
     root = max(np.roots([do, kf * do + ko, -kf * ko]).real)
     a = grasp_simulate.assemble_grasp([sc])
-    a["P"][grasp_engine.CTRL_P0:grasp_engine.CTRL_P0 + grasping.N_PARAMS, 0] = (
-        grasping._printed_eq37_pack_grasp(sc.controller))
+    a["P"][span(grasp_engine.CTRL_P), 0] = grasping._printed_eq37_pack_grasp(sc.controller)
     try:
         grasp_simulate.run_assembled_grasp(a, [sc])
         print("printed eq 37: did not diverge (unexpected)")

@@ -23,6 +23,7 @@ from bilateral.analysis.grasp_metrics import grasp_scenario_metrics
 from bilateral.cli import main
 from bilateral.controllers import grasping
 from bilateral.controllers.grasping import GraspParams, GraspReferenceParams
+from bilateral.layout import span
 from bilateral.plants.grasped_object import object_force
 from bilateral.sim import grasp_engine, grasp_simulate
 from bilateral.sim.simulate import expand_batch
@@ -154,7 +155,7 @@ def test_printed_eq37_has_a_right_half_plane_root_and_diverges_in_simulation(ste
     root = max(np.roots([do, kf * do + ko, -kf * ko]).real)
     assert root > 0.0
     a = grasp_simulate.assemble_grasp([sc])
-    rows = slice(grasp_engine.CTRL_P0, grasp_engine.CTRL_P0 + grasping.N_PARAMS)
+    rows = span(grasp_engine.CTRL_P)
     a["P"][rows, 0] = grasping._printed_eq37_pack_grasp(c)
     with pytest.raises(bl.SimulationUnstable) as info:
         grasp_simulate.run_assembled_grasp(a, [sc])

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from ._kernels import clip
 from .filters import (
     PSEUDO_DERIVATIVE_METHODS,
     lowpass_pole,
@@ -306,3 +307,22 @@ class Device:
     def actuate(self, acceleration_ref: float) -> float:
         """Current to apply for an acceleration reference (see device_actuate)."""
         return device_actuate(self.params, 0, self.state, 0, 0, acceleration_ref)
+
+
+@njit(inline="always", cache=True)
+def device_known_friction(P, p0, b, v):
+    """The device's identified friction ``B v + F_c sat(v/v_c)`` at velocity ``v`` (the 4ch's ``B_n``)."""
+    return known_friction(P[p0 + P_KNOWN_VISCOUS, b], P[p0 + P_KNOWN_COULOMB, b],
+                          P[p0 + P_COULOMB_VEL, b], v)
+
+
+@njit(inline="always", cache=True)
+def device_force_actuate(P, p0, S, s0, b, dob, f_cmd, f_react):
+    """Force command -> current: ``sat((f + dob (d_hat - f_react)) / K_n)``, stored as ``i[k]``.
+
+    The teleop schemes' actuation: with ``dob`` = 1 the disturbance estimate is
+    compensated and the external force ``f_react`` (as measured) re-injected.
+    """
+    i_max = P[p0 + P_MAX_CURRENT, b]
+    comp = dob * (S[s0 + S_D_HAT, b] - f_react)
+    S[s0 + S_I_PREV, b] = clip((f_cmd + comp) / P[p0 + P_KN, b], -i_max, i_max)

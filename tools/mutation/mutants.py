@@ -53,8 +53,10 @@ MUTANTS: tuple[Mutant, ...] = (
        "the inertial term of eq 13 with the wrong sign",
        (T + "test_observers.py", T + "test_bilateral.py")),
     _m("saturation-not-fed-back",
-       (Edit("bilateral/devices.py", "N_STATE = 13\n",
-             "N_STATE = 14\nS_I_RAW = 13\n"),
+       (Edit("bilateral/devices.py", '"d_dob", "fo_v", "fo_d")\n',
+             '"d_dob", "fo_v", "fo_d", "i_raw")\n'),
+        Edit("bilateral/devices.py", " S_FO_D_Y2, S_D_DOB, S_FO_V, S_FO_D) = STATE.offsets\n",
+             " S_FO_D_Y2, S_D_DOB, S_FO_V, S_FO_D, S_I_RAW) = STATE.offsets\n"),
         Edit("bilateral/devices.py",
              "    i_prev = S[s0 + S_I_PREV, b]\n    v_pd = ",
              "    i_prev = S[s0 + S_I_RAW, b]\n    v_pd = "),
@@ -157,8 +159,9 @@ MUTANTS: tuple[Mutant, ...] = (
        (T + "test_transparency.py", T + "test_force_scenarios.py", T + "test_force_delay.py")),
     _m("stiffness-pair-from-xhat",
        Edit("bilateral/sim/network_engine.py",
-            "stiffness_update(p, ADAPT_P0, s, ADAPT_S0, i, s[X_D, i], s[F_D, i], s[MEAS_NEW, i] > 0.5)",
-            "stiffness_update(p, ADAPT_P0, s, ADAPT_S0, i, s[CTRL_S0 + network_position.S_X_HAT, i], "
+            "stiffness_update(p, ADAPT_P.start, s, ADAPT_S.start, i, s[X_D, i], s[F_D, i], "
+            "s[MEAS_NEW, i] > 0.5)",
+            "stiffness_update(p, ADAPT_P.start, s, ADAPT_S.start, i, s[CTRL_S.x_hat, i], "
             "s[F_D, i], s[MEAS_NEW, i] > 0.5)"),
        "K̂ adapted from (x̂_s, F_s(t - D_m)) instead of the delayed pair",
        "E21: position and force of different instants bias K̂",

@@ -34,17 +34,15 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from .. import devices
-from .._kernels import clip
 from ..controllers.teleop import params as tp
 from ..controllers.teleop.fourch import fourch_master_force, fourch_slave_force
 from ..controllers.teleop.pf import pf_master_force, pf_slave_force
 from ..controllers.teleop.pp import pp_master_force, pp_slave_force
 from ..controllers.teleop.tdpa import passivity_step
 from ..controllers.teleop.wave import wave_filter, wave_master, wave_slave
+from ..devices import device_force_actuate, device_known_friction
 from ..layout import Layout
 from ..network.channel import channel_receive, channel_send
-from ..observers.rfob import known_friction
 from ._shared import (
     FINITE,
     LANES,
@@ -127,13 +125,6 @@ _HEALTH_KINDS = (POSITION, POSITION, VELOCITY, VELOCITY, FINITE, FINITE, FINITE,
 
 
 @njit(inline="always", cache=True)
-def _friction_model(p, dev_p0, i, v):
-    """The devices' identified friction ``B v + F_c sat(v/v_c)`` (the 4ch's ``B_n``)."""
-    return known_friction(p[dev_p0 + devices.P_KNOWN_VISCOUS, i], p[dev_p0 + devices.P_KNOWN_COULOMB, i],
-                          p[dev_p0 + devices.P_COULOMB_VEL, i], v)
-
-
-@njit(inline="always", cache=True)
 def measure(p, s, i):
     """Step 2b: accelerations and the measured forces ``f_h``, ``f_e`` of element ``i``."""
     period = p[CTRL_P.period, i]
@@ -160,7 +151,7 @@ def master_step(p, s, i):
     s[WB_FILT, i] = w_rx
     f_pp = pp_master_force(kp, kd, b_m, x_m, v_m, s[XB, i], s[VB, i])
     f_pf = pf_master_force(p[CTRL_P.kf, i], b_m, v_m, s[FB, i])
-    friction = (1.0 - p[CTRL_P.dob, i]) * _friction_model(p, DEV_M_P.start, i, s[VB, i])
+    friction = (1.0 - p[CTRL_P.dob, i]) * device_known_friction(p, DEV_M_P.start, i, s[VB, i])
     f_4 = fourch_master_force(kp, kd, p[CTRL_P.mass_ff, i], p[CTRL_P.c2, i], p[CTRL_P.c6, i],
                               x_m, v_m, s[F_H, i], s[XB, i], s[VB, i], s[AB, i], friction, s[FB, i])
     f_w, u_m = wave_master(p[CTRL_P.b_wave, i], v_m, w_rx)
@@ -187,7 +178,7 @@ def slave_step(p, s, i):
     s[WF_FILT, i] = u_rx
     f_pp = pp_slave_force(kp, kd, p[CTRL_P.damp_s, i], x_s, v_s, s[XF, i], s[VF, i])
     f_pf = pf_slave_force(kp, kd, x_s, v_s, s[XF, i], s[VF, i])
-    friction = (1.0 - p[CTRL_P.dob, i]) * _friction_model(p, DEV_S_P.start, i, s[VF, i])
+    friction = (1.0 - p[CTRL_P.dob, i]) * device_known_friction(p, DEV_S_P.start, i, s[VF, i])
     f_4 = fourch_slave_force(kp, kd, p[CTRL_P.mass_ff, i], p[CTRL_P.c3, i], p[CTRL_P.c5, i],
                              x_s, v_s, s[F_E, i], s[XF, i], s[VF, i], s[AF, i], friction, s[FF, i])
     f_w, v_wave, x_sd, v_sd = wave_slave(p[CTRL_P.b_wave, i], kp, kd, period, u_rx, x_s, v_s,
@@ -205,20 +196,12 @@ def slave_step(p, s, i):
 
 
 @njit(inline="always", cache=True)
-def _current(p, dev_p0, s, dev_s0, i, dob, f_cmd, f_react):
-    """``sat((f + dob (d_hat - f_react)) / K_n)``, stored as ``i[k]`` for the observers."""
-    i_max = p[dev_p0 + devices.P_MAX_CURRENT, i]
-    comp = dob * (s[dev_s0 + devices.S_D_HAT, i] - f_react)
-    s[dev_s0 + devices.S_I_PREV, i] = clip((f_cmd + comp) / p[dev_p0 + devices.P_KN, i], -i_max, i_max)
-
-
-@njit(inline="always", cache=True)
 def actuate(p, s, i):
     """Step 9: force commands -> currents on both devices."""
     dob = p[CTRL_P.dob, i]
     # the master's external force as a reaction is -f_h; the slave's is f_e
-    _current(p, DEV_M_P.start, s, DEV_M_S.start, i, dob, s[F_M_CMD, i], -s[F_H, i])
-    _current(p, DEV_S_P.start, s, DEV_S_S.start, i, dob, s[F_S_CMD, i], s[F_E, i])
+    device_force_actuate(p, DEV_M_P.start, s, DEV_M_S.start, i, dob, s[F_M_CMD, i], -s[F_H, i])
+    device_force_actuate(p, DEV_S_P.start, s, DEV_S_S.start, i, dob, s[F_S_CMD, i], s[F_E, i])
 
 
 @njit(inline="always", cache=True)
