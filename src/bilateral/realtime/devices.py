@@ -24,7 +24,6 @@ from pathlib import Path
 import numpy as np
 from numba import njit
 
-from ..devices import P_MAX_CURRENT, P_RESOLUTION
 from ..errors import ConfigError
 from ..plants.motor import quantise
 from ..plants.operator import intended_motion, intent_seed
@@ -217,8 +216,8 @@ class SimulatedDevice(DeviceInterface):
         self.x_row, self.v_row = side.true_rows[:2]
         self.n_sub = int(sc.sim.substeps)
         self.dt = sc.sim.period_s / self.n_sub
-        self.resolution_m = np.ascontiguousarray(self.p[side.dev_p0 + P_RESOLUTION])
-        self.max_current_a = np.array(self.p[side.dev_p0 + P_MAX_CURRENT])
+        self.resolution_m = np.ascontiguousarray(self.p[side.dev_p.resolution])
+        self.max_current_a = np.array(self.p[side.dev_p.max_current])
         if role == "master":
             self.intent_x, self.intent_v = operator_intent(config)
         else:

@@ -33,6 +33,7 @@ import numpy as np
 
 from .. import devices as dev
 from ..errors import ConfigError
+from ..layout import span
 from . import packets
 from .devices import operator_intent
 from .link import R_FLAGS, R_SEQ
@@ -157,20 +158,19 @@ class Side:
                               f"{n}", "the same axis count")
         x0, _ = device.read(0)
         # the estimators at rest at the device's reading (a real device starts where it is)
-        d_s = slice(steps.dev_s0, steps.dev_s0 + dev.N_STATE)
-        self.s[d_s] = dev.initial_device_state(self.p[steps.dev_p0:steps.dev_p0 + dev.N_PARAMS],
-                                               np.array(x0, dtype=float))
+        self.s[span(steps.dev_s)] = dev.initial_device_state(self.p[span(steps.dev_p)],
+                                                             np.array(x0, dtype=float))
         self.intent_x = self.intent_v = None
         if steps.intent_rows:
             self.intent_x, self.intent_v = operator_intent(config)
         self._send_rows = np.array(steps.send_rows, dtype=np.int64)
         self._recv_rows = np.array(steps.recv_rows, dtype=np.int64)
-        self._i_row = steps.dev_s0 + dev.S_I_PREV
-        self._x_row = steps.dev_s0 + dev.S_X_PREV
-        self._v_row = steps.dev_s0 + dev.S_V_PREV
+        self._i_row = steps.dev_s.i_prev
+        self._x_row = steps.dev_s.x_prev
+        self._v_row = steps.dev_s.v_prev
         # what each record holds per axis beyond the device's truth and the current
-        self._log_rows = np.array((self._x_row, self._v_row, steps.dev_s0 + dev.S_D_HAT,
-                                   steps.dev_s0 + dev.S_F_HAT, steps.a_ref_row,
+        self._log_rows = np.array((self._x_row, self._v_row, steps.dev_s.d_hat,
+                                   steps.dev_s.f_hat, steps.a_ref_row,
                                    *signal_rows(sc.world, steps.signals)), dtype=np.int64)
         self._log_values = np.zeros(self._log_rows.shape[0] * n)
         incoming = config.measurement_channel if self.is_master else config.control_channel
@@ -253,7 +253,7 @@ class Side:
             s[steps.intent_rows[0]] = self.intent_x[:, j]
             s[steps.intent_rows[1]] = self.intent_v[:, j]
         has_remote = link.has_data
-        if not receive_and_sense(p, steps.dev_p0, s, steps.dev_s0, x_enc, v_true, self._recv_rows,
+        if not receive_and_sense(p, steps.dev_p.start, s, steps.dev_s.start, x_enc, v_true, self._recv_rows,
                                  self.remote, has_remote, steps.fresh_row, fresh, packets.N_VALUES):
             causes |= CAUSE_FAULT
         self.causes |= causes
@@ -291,7 +291,7 @@ class Side:
                 np.subtract(s[self._x_row], self.x_hold, out=a_hold)
                 a_hold *= -self.hold_kp
                 a_hold -= self.hold_kd * s[self._v_row]
-                actuate_axes(p, steps.dev_p0, s, steps.dev_s0, a_hold, ramp, current)
+                actuate_axes(p, steps.dev_p.start, s, steps.dev_s.start, a_hold, ramp, current)
             s[steps.a_ref_row] = a_hold
             if ramp <= 0.0:
                 current[:] = 0.0

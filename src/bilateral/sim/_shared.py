@@ -183,8 +183,9 @@ class SideSteps:
     Attributes
     ----------
     role : {'master', 'slave'}
-    dev_p0, dev_s0 : int
-        This side's device bands (encoder, estimators, drive limit).
+    dev_p, dev_s : named tuple
+        This side's device bands (encoder, estimators, drive limit) in ``P`` and ``S``
+        (:meth:`bilateral.layout.Layout.add`).
     step : numba function
         ``step(p, s, lanes, gain)``: the side's sample after sensing and receiving;
         ``gain`` scales the current applied (1 in simulation).
@@ -214,8 +215,8 @@ class SideSteps:
     """
 
     role: str
-    dev_p0: int
-    dev_s0: int
+    dev_p: tuple
+    dev_s: tuple
     step: Callable
     send_rows: tuple[int, ...]
     recv_rows: tuple[int, ...]

@@ -245,10 +245,10 @@ LOOP = LoopSpec(SIGNALS, RECORD_ROWS, HEALTH_SIGNALS, _HEALTH_KINDS, _vector_tas
 # delay this is the centralised law; with delay each sees the peer one channel delay ago)
 _TRUE_M, _TRUE_S = plant_sides(PHYSICS_ROWS)
 RT_SIDES = {
-    "master": SideSteps("master", DEV_M_P.start, DEV_M_S.start, master_step, MASTER_SEND_ROWS,
+    "master": SideSteps("master", DEV_M_P, DEV_M_S, master_step, MASTER_SEND_ROWS,
                         SLAVE_SEND_ROWS, -1, A_M_REF, (), hand_master_physics, PHYSICS_ROWS,
                         _TRUE_M),
-    "slave": SideSteps("slave", DEV_S_P.start, DEV_S_S.start, slave_step, SLAVE_SEND_ROWS, MASTER_SEND_ROWS,
+    "slave": SideSteps("slave", DEV_S_P, DEV_S_S, slave_step, SLAVE_SEND_ROWS, MASTER_SEND_ROWS,
                        -1, A_S_REF, (), wall_slave_physics, PHYSICS_ROWS, _TRUE_S),
 }
 
