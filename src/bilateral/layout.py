@@ -8,17 +8,19 @@ per-sample scratch values) owns a contiguous band of rows. A block declares the
 names of its rows once (:func:`declare`); a world assembles its layout from those
 declarations in one place::
 
-    P = Layout("bilateral parameters")
-    MOTOR_M = P.add("motor_m", MOTOR)          # MOTOR = declare("motor", "inv_mass", ...)
-    DEV_M = P.add("dev_m", devices.PARAMS)
-    N_P = P.size
+    P_LAYOUT = Layout("bilateral parameters")
+    MOTOR_M_P = P_LAYOUT.add("motor_m", MOTOR)   # MOTOR = declare("motor", "inv_mass", ...)
+    DEV_M_P = P_LAYOUT.add("dev_m", devices.PARAMS)
+    N_P = P_LAYOUT.size
 
 :meth:`Layout.add` returns an immutable named tuple of absolute row numbers, one
 field per declared row plus ``start`` and ``stop`` of the band, so the compiled
-code writes ``s[DEV_M.x_prev, i]`` or hands ``DEV_M.start`` to a block kernel that
-addresses its own rows relative to its start (``p[p0 + P_KN, b]``). Numba reads a
-global named tuple of ints as a constant: ``DEV_M.x_prev`` compiles to the same
-machine code as the literal row number.
+code writes ``s[DEV_M_S.x_prev, i]`` or hands ``DEV_M_P.start`` to a block kernel
+that addresses its own rows relative to its start (``p[p0 + P_KN, b]``); packers
+write ``col[span(DEV_M_P)] = ...``. Numba reads a global named tuple of ints as a
+constant: ``DEV_M_S.x_prev`` compiles to the same machine code as the literal row
+number (the worlds' vector chunks are instruction for instruction those of the
+hand-numbered layouts they replaced).
 
 A row declared as ``(name, width)`` is a sub-band of ``width`` rows (the
 coefficients of a filter, or later one row per joint of a coupled multi-joint
