@@ -17,13 +17,13 @@ from ..devices import device_functional_observer, device_sense_estimates, uses_f
 from ..plants.environment import wall_force
 from ..plants.motor import motor_substep
 from ..plants.operator import hand_force
+from .blocks import MOTOR, OPERATOR, WALL
 
-# rows of one motor's true parameters (M_INV_MASS: 1 / moving mass, hand included)
-M_INV_MASS, M_K, M_VISCOUS, M_COULOMB, M_STATIC, M_STICK_V, M_GRAVITY = range(7)
-N_MOTOR = 7
-# rows of the operator's hand and of the wall
-O_MASS, O_STIFFNESS, O_DAMPING = range(3)
-W_POSITION, W_STIFFNESS, W_DAMPING = range(3)
+# rows of one motor's true parameters, of the operator's hand and of the wall (blocks.py)
+M_INV_MASS, M_K, M_VISCOUS, M_COULOMB, M_STATIC, M_STICK_V, M_GRAVITY = MOTOR.offsets
+N_MOTOR = MOTOR.size
+O_MASS, O_STIFFNESS, O_DAMPING = OPERATOR.offsets
+W_POSITION, W_STIFFNESS, W_DAMPING = WALL.offsets
 
 
 def motor_rows(motor, extra_mass_kg: float = 0.0) -> np.ndarray:
@@ -183,8 +183,9 @@ class SideSteps:
     Attributes
     ----------
     role : {'master', 'slave'}
-    dev_p0, dev_s0 : int
-        This side's device bands (encoder, estimators, drive limit).
+    dev_p, dev_s : named tuple
+        This side's device bands (encoder, estimators, drive limit) in ``P`` and ``S``
+        (:meth:`bilateral.layout.Layout.add`).
     step : numba function
         ``step(p, s, lanes, gain)``: the side's sample after sensing and receiving;
         ``gain`` scales the current applied (1 in simulation).
@@ -214,8 +215,8 @@ class SideSteps:
     """
 
     role: str
-    dev_p0: int
-    dev_s0: int
+    dev_p: tuple
+    dev_s: tuple
     step: Callable
     send_rows: tuple[int, ...]
     recv_rows: tuple[int, ...]
