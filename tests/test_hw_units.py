@@ -94,3 +94,80 @@ def test_a_device_of_the_other_axis_kind_is_refused_in_one_line(scenario, query,
     text = str(err.value)
     assert err.value.key == "device.axis_kind" and "\n" not in text
     assert want in text and f"sim.axis_kind = {cfg.scenario.sim.axis_kind!r}" in text
+
+
+def _labels_of_saved_figures(monkeypatch) -> list[str]:
+    """Every axis label and title of the figures saved from now on (a spy on ``savefig``)."""
+    from matplotlib.figure import Figure
+
+    seen: list[str] = []
+    original = Figure.savefig
+
+    def spy(fig, *args, **kwargs):
+        for ax in fig.get_axes():
+            seen.extend([ax.get_xlabel(), ax.get_ylabel(), ax.get_title()])
+        return original(fig, *args, **kwargs)
+
+    monkeypatch.setattr(Figure, "savefig", spy)
+    return seen
+
+
+@pytest.mark.parametrize(("name", "linear_twin", "want"), [
+    ("rotary-bilateral", "bilateral-free-contact", ("[mrad]", "[µrad]", "[N·m]")),
+    ("rotary-network", "delay-step", ("position (mrad)", "error (mrad)")),   # no force panel
+])
+def test_a_rotary_run_labels_its_figures_in_rad_and_newton_metres(name, linear_twin, want, tmp_path,
+                                                                  monkeypatch):
+    seen = _labels_of_saved_figures(monkeypatch)
+    run_scenario(name, SHORT, tmp_path / "r", figures=True, quiet=True)
+    rotary = " ".join(seen)
+    assert all(w in rotary for w in want), rotary
+    # no linear unit left in a bracket: [mm], (mm), [µm], [N], (N), ...
+    for unit in ("mm", "µm", "m", "N", "mm/s", "m/s"):
+        assert f"[{unit}]" not in rotary and f"({unit})" not in rotary, (unit, rotary)
+    seen.clear()
+    run_scenario(linear_twin, SHORT, tmp_path / "l", figures=True, quiet=True)
+    linear = " ".join(seen)
+    assert "mm" in linear and "rad" not in linear.replace("rad/s", "") and "N·m" not in linear
+
+
+def test_label_units_map_only_bracketed_linear_units():
+    from bilateral.plot.units import label_in_units
+
+    assert label_in_units("position [mm]", "rotary") == "position [mrad]"
+    assert label_in_units("operator force $f_{op}$ (N)", "rotary") == "operator force $f_{op}$ (N·m)"
+    assert label_in_units(r"$x_m - \alpha x_s$ [µm]", "rotary") == r"$x_m - \alpha x_s$ [µrad]"
+    assert label_in_units("|Z_t| (N s/m)", "rotary") == "|Z_t| (N·m·s/rad)"
+    assert label_in_units("h22 (m/(N s))", "rotary") == "h22 (rad/(N·m·s))"
+    # time, frequency and dimensionless labels, and linear axes, are unchanged
+    for text in ("time [s]", "frequency (Hz)", "age (ms)", "Nominal [N] mass"):
+        assert label_in_units(text, "rotary") == text.replace("[N]", "[N·m]")
+    assert label_in_units("position [mm]", "linear") == "position [mm]"
+
+
+@pytest.mark.parametrize(("key", "value", "unit"), [
+    ("master.coulomb_n", -1.0, "N·m"), ("master.viscous_n_s_per_m", -1.0, "N·m·s/rad"),
+    ("master.mass_kg", [0.01, -1.0], "kg·m²"), ("encoder.resolution_m", 1.0, "rad"),
+    ("sim.runaway_position_m", "far", "rad"),
+])
+def test_a_bad_value_in_a_rotary_scenario_names_the_rotary_unit(key, value, unit, capsys):
+    from bilateral.cli import main
+
+    rotary = bl.load_scenario("rotary-bilateral")
+    with pytest.raises(ConfigError) as err:
+        rotary.with_changes({key: value})
+    text = str(err.value)
+    assert text.startswith(key) and "\n" not in text and text.endswith(f" {unit})"), text
+    # the same key in a linear scenario keeps the linear unit; TOML files and --set agree
+    with pytest.raises(ConfigError) as lin:
+        rotary.with_changes({"sim.axis_kind": "linear", key: value})
+    assert f" {unit})" not in str(lin.value) and str(lin.value).startswith(key)
+    data = rotary.to_dict()
+    section, field = key.split(".")
+    data[section][field] = value
+    with pytest.raises(ConfigError) as from_file:
+        bl.Scenario.from_dict(data)
+    assert str(from_file.value) == text
+    arg = json.dumps(value) if not isinstance(value, str) else value
+    assert main(["show", "rotary-bilateral", "--set", f"{key}={arg}"]) == 2
+    assert f" {unit})" in capsys.readouterr().err

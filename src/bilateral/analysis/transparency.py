@@ -91,6 +91,7 @@ def transparency_report(scenario, freq_hz=None, measure: bool = False, table_hz=
     tab = np.array([x for x in table_hz if 0 < x < 0.5 / period], dtype=float)
     out = {
         "scenario": scenario.name, "world": scenario.world, "period_s": period, "substeps": n_sub,
+        "axis_kind": scenario.sim.axis_kind,
         "operating_point": operating_point, "ideal_h": tp.ideal_hybrid(scenario),
         "round_trip_s": round_trip_s(scenario), "model_notes": list(parts.notes),
         "freq_hz": f, "h": h, "z_t": z_t, "z_width": zw, "environments": envs,

@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from ..sim.trajectory import Trajectory
+from .units import axis_kind_of, save_figure
 
 
 def _pyplot():
@@ -53,7 +54,7 @@ def save_bilateral_figures(traj: Trajectory, folder: str | Path, wall_position_m
     ax2.legend(loc="upper left", fontsize=8, ncol=2)
     fig.tight_layout()
     p1 = folder / "fig_2_5_tracking.png"
-    fig.savefig(p1, dpi=110)
+    save_figure(fig, p1, 110, axis_kind_of(traj))
     plt.close(fig)
 
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
@@ -71,7 +72,7 @@ def save_bilateral_figures(traj: Trajectory, folder: str | Path, wall_position_m
         ax.axhline(0.0, color="k", lw=0.5)
     fig.tight_layout()
     p2 = folder / "fig_2_6_errors.png"
-    fig.savefig(p2, dpi=110)
+    save_figure(fig, p2, 110, axis_kind_of(traj))
     plt.close(fig)
     return [p1, p2]
 

@@ -8,6 +8,7 @@ import numpy as np
 
 from ..sim.trajectory import Trajectory
 from .figures import _pyplot
+from .units import axis_kind_of, save_figure
 
 # which quantity a preset's figure shows, by the thesis figure named in the scenario
 _PANELS = {
@@ -52,7 +53,7 @@ def save_fobs_figure(traj: Trajectory, path: str | Path, quantity: str, title: s
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=100)
+    save_figure(fig, path, 100, axis_kind_of(traj))
     plt.close(fig)
     return path
 

@@ -9,6 +9,7 @@ import numpy as np
 from ..analysis.contact import dob_residual
 from ..sim.trajectory import Trajectory
 from .figures import _pyplot
+from .units import axis_kind_of, save_figure
 
 
 def _shift(x: np.ndarray, n: int) -> np.ndarray:
@@ -58,7 +59,7 @@ def save_contact_figure(traj: Trajectory, path: Path, scenario, title: str, b: i
     speed.set_ylabel("slave speed (mm/s)", color="C2")
     ax3.legend(loc="upper right", fontsize=7)
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
+    save_figure(fig, path, 100, axis_kind_of(traj))
     plt.close(fig)
     return path
 
@@ -82,7 +83,7 @@ def save_compensation_errors(traj_on: Trajectory, traj_off: Trajectory, path: Pa
     ax.legend(loc="upper right", fontsize=8)
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
+    save_figure(fig, path, 100, axis_kind_of(traj_on))
     plt.close(fig)
     return path
 
@@ -123,7 +124,7 @@ def save_force_figure(traj: Trajectory, path: Path, scenario, title: str, b: int
         ax3.grid(alpha=0.3)
     axes[-1].set_xlabel("time (s)")
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
+    save_figure(fig, path, 100, axis_kind_of(traj))
     plt.close(fig)
     return path
 

@@ -8,6 +8,7 @@ import numpy as np
 
 from ..sim.trajectory import Trajectory
 from .figures import _pyplot
+from .units import axis_kind_of, save_figure
 
 
 def rfob_grasp_force(traj: Trajectory) -> np.ndarray:
@@ -56,7 +57,7 @@ def save_grasp_figures(traj: Trajectory, folder: str | Path, b: int = 0, names=(
     ax2.legend(loc="lower right", fontsize=8, ncol=2)
     fig.tight_layout()
     p1 = folder / names[0]
-    fig.savefig(p1, dpi=100)
+    save_figure(fig, p1, 100, axis_kind_of(traj))
     plt.close(fig)
 
     e_x = (traj["x_o_ref"][b] - traj["x_o"][b]) * 1e6
@@ -86,7 +87,7 @@ def save_grasp_figures(traj: Trajectory, folder: str | Path, b: int = 0, names=(
         ax.axhline(0.0, color="k", lw=0.5)
     fig.tight_layout()
     p2 = folder / names[1]
-    fig.savefig(p2, dpi=100)
+    save_figure(fig, p2, 100, axis_kind_of(traj))
     plt.close(fig)
     return [p1, p2]
 

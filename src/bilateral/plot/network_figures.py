@@ -8,6 +8,7 @@ import numpy as np
 
 from ..sim.trajectory import Trajectory
 from .figures import _pyplot
+from .units import axis_kind_of, save_figure
 
 
 def _shift(x: np.ndarray, n: int) -> np.ndarray:
@@ -66,7 +67,7 @@ def save_network_figures(traj: Trajectory, folder: str | Path, control_delay_s: 
     ax3.grid(alpha=0.3)
     fig.tight_layout()
     path = folder / name
-    fig.savefig(path, dpi=100)
+    save_figure(fig, path, 100, axis_kind_of(traj))
     plt.close(fig)
     return [path]
 

@@ -5,13 +5,12 @@ from __future__ import annotations
 from pathlib import Path
 
 from .figures import _pyplot
+from .units import axis_kind_of, save_figure
 
 
-def _save(fig, folder: Path, name: str) -> Path:
+def _save(fig, folder: Path, name: str, axis_kind: str = "linear") -> Path:
     fig.tight_layout()
-    path = folder / name
-    fig.savefig(path, dpi=100)
-    return path
+    return save_figure(fig, folder / name, 100, axis_kind)
 
 
 def compare_figures(runs: dict, folder: str | Path, wall_position_m: float | None,
@@ -28,6 +27,7 @@ def compare_figures(runs: dict, folder: str | Path, wall_position_m: float | Non
     folder.mkdir(parents=True, exist_ok=True)
     mm = 1e3
     colours = {name: f"C{j}" for j, name in enumerate(runs)}
+    kind = axis_kind_of(next(iter(runs.values()))) if runs else "linear"
     paths = []
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True)
     for name, traj in runs.items():
@@ -43,7 +43,7 @@ def compare_figures(runs: dict, folder: str | Path, wall_position_m: float | Non
     ax2.set_xlabel("time (s)")
     if title:
         ax1.set_title(title, fontsize=10)
-    paths.append(_save(fig, folder, "compare_positions.png"))
+    paths.append(_save(fig, folder, "compare_positions.png", kind))
     plt.close(fig)
 
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True)
@@ -58,7 +58,7 @@ def compare_figures(runs: dict, folder: str | Path, wall_position_m: float | Non
         ax.legend(fontsize=7, ncol=3, loc="best")
     if title:
         ax1.set_title(title, fontsize=10)
-    paths.append(_save(fig, folder, "compare_forces.png"))
+    paths.append(_save(fig, folder, "compare_forces.png", kind))
     plt.close(fig)
 
     if wall_position_m is not None:
@@ -73,7 +73,7 @@ def compare_figures(runs: dict, folder: str | Path, wall_position_m: float | Non
         ax.legend(fontsize=8)
         ax.set_title("perceived force against penetration" + (f"\n{title}" if title else ""),
                      fontsize=10)
-        paths.append(_save(fig, folder, "compare_perceived_force.png"))
+        paths.append(_save(fig, folder, "compare_perceived_force.png", kind))
         plt.close(fig)
     return paths
 

@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from .figures import _pyplot
+from .units import save_figure
 
 _LABELS = (("h11", "N s/m"), ("h12", "1"), ("h21", "1"), ("h22", "m/(N s)"))
 
@@ -51,7 +52,7 @@ def save_hybrid_bode(rep: dict, path: Path) -> Path:
     fig.suptitle(f"{rep['scenario']}: hybrid matrix [f_h; -v_s] = H [v_m; f_e]"
                  + (" (points: measured, opacity = coherence)" if meas is not None else ""))
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, 110, rep.get("axis_kind", "linear"))
     plt.close(fig)
     return path
 
@@ -83,7 +84,7 @@ def save_transmitted_impedance(rep: dict, path: Path) -> Path:
     ax_p.grid(True, which="both", alpha=0.3)
     ax_m.set_title(f"{rep['scenario']}: impedance felt at the handle, Z_t (dashed: Z_e, the ideal)")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, 110, rep.get("axis_kind", "linear"))
     plt.close(fig)
     return path
 
@@ -103,7 +104,7 @@ def save_z_width(rep: dict, path: Path) -> Path:
     ax.legend(fontsize=8)
     ax.set_title(f"{rep['scenario']}: Z-width")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, 110, rep.get("axis_kind", "linear"))
     plt.close(fig)
     return path
 
@@ -157,6 +158,6 @@ def save_compare_transparency(reports: dict, path: str | Path) -> Path:
                  "[f_h; -v_s] = H [v_m; f_e]")
     fig.tight_layout()
     path = Path(path)
-    fig.savefig(path, dpi=100)
+    save_figure(fig, path, 100, next(iter(reports.values()), {}).get("axis_kind", "linear"))
     plt.close(fig)
     return path

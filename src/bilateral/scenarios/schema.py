@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from ..errors import ConfigError
-from ..parameters import allowed_text, check_value
+from ..parameters import AXIS_KINDS, allowed_text, check_value
 from .axes import axis_scenarios, check_axes
 from .worlds import WORLDS, World
 
@@ -37,7 +37,28 @@ def _world_of(name: Any) -> World:
     return WORLDS[name]
 
 
-def _build_section(section: str, cls: type, values: dict[str, Any]):
+def _in_section(section: str, cls: type, err: ConfigError, axis_kind: str) -> ConfigError:
+    """``err`` of a field of ``section``, its allowed range in the units of an ``axis_kind`` axis.
+
+    The sections validate themselves without knowing ``sim.axis_kind``, so their messages
+    say m and N; a rotary scenario's say rad and N·m (:data:`bilateral.parameters.ROTARY_UNITS`).
+    """
+    allowed = err.allowed
+    name = err.key.split("[", 1)[0]
+    if axis_kind != "linear" and name in _field_names(cls):
+        meta = _field(cls, name).metadata
+        if "lo" in meta:
+            allowed = allowed.replace(allowed_text(meta), allowed_text(meta, axis_kind))
+    return ConfigError(f"{section}.{err.key}", err.message, allowed)
+
+
+def _axis_kind_of(sim_values: Any, default: str = "linear") -> str:
+    """``sim.axis_kind`` as given (the sim section checks it; anything else reads as linear)."""
+    kind = sim_values.get("axis_kind", default) if isinstance(sim_values, dict) else default
+    return kind if kind in AXIS_KINDS else "linear"
+
+
+def _build_section(section: str, cls: type, values: dict[str, Any], axis_kind: str = "linear"):
     names = {f.name for f in dataclasses.fields(cls)}
     for key in values:
         if key not in names:
@@ -46,7 +67,7 @@ def _build_section(section: str, cls: type, values: dict[str, Any]):
     try:
         return cls(**values)
     except ConfigError as err:
-        raise ConfigError(f"{section}.{err.key}", err.message, err.allowed) from None
+        raise _in_section(section, cls, err, axis_kind) from None
 
 
 @dataclass(frozen=True, eq=True)
@@ -121,6 +142,7 @@ class Scenario:
         spec = _world_of(data.get("world", "bilateral"))
         kwargs: dict[str, Any] = {"world": spec.name}
         sections: dict[str, Any] = {}
+        kind = _axis_kind_of(data.get("sim"))
         for key, value in data.items():
             if key == "world":
                 continue
@@ -131,7 +153,7 @@ class Scenario:
             elif key in spec.sections:
                 if not isinstance(value, dict):
                     raise ConfigError(key, "expected a table", f"[{key}] with keys")
-                sections[key] = _build_section(key, spec.sections[key], value)
+                sections[key] = _build_section(key, spec.sections[key], value, kind)
             else:
                 raise ConfigError(key, f"unknown key for world {spec.name!r}",
                                   "one of " + ", ".join(["world", *DESCRIPTIVE, *spec.sections]))
@@ -197,11 +219,12 @@ class Scenario:
             if not isinstance(kwargs[key], str):
                 raise ConfigError(key, f"expected a string, got {kwargs[key]!r}", "a string")
         sections = dict(self.sections)
+        kind = _axis_kind_of(by_section.get("sim"), self.sim.axis_kind if "sim" in sections else "linear")
         for section, values in by_section.items():
             try:
                 sections[section] = dataclasses.replace(sections[section], **values)
             except ConfigError as err:
-                raise ConfigError(f"{section}.{err.key}", err.message, err.allowed) from None
+                raise _in_section(section, type(sections[section]), err, kind) from None
         return Scenario(world=world, sections=sections, **kwargs)
 
     def axis_scenarios(self) -> list[Scenario]:
