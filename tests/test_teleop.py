@@ -178,7 +178,8 @@ def test_wave_stays_stable_against_a_stiff_wall_where_pp_goes_unstable():
     K_p^2 / |D_m D_s| is about 22 at the 38 rad/s resonances (docs/schemes.md); wave with its
     defaults. The hand presses the wall, then lets go: pinned by the wall the slave cannot take
     part in the oscillation (pp is stable in steady contact), which grows once the hand pulls it
-    off. Both measured in one batch; the compare driver reruns the stable one."""
+    off. Both measured in one batch; the compare driver reruns the stable one. (The presets' damped
+    pp: the next test; with the presets' friction it sticks instead of oscillating.)"""
     linear = {"max_force_n": 1e6, "coulomb_n": 0.0, "static_n": 0.0}
     delay = {"constant_s": 0.1, "variable": "none", "variable_s": 0.0}
     sc = _scenario(master=linear, slave=linear, control_channel=delay, measurement_channel=delay,
@@ -194,6 +195,37 @@ def test_wave_stays_stable_against_a_stiff_wall_where_pp_goes_unstable():
     assert failures[0][1] > 2.0                       # after the contact, as the hand lets go
     assert np.isfinite(runs[1]["x_s"]).all()
     assert np.abs(runs[1]["x_s"]).max() < 0.015 and runs[1]["f_env"].max() > 1.0
+
+
+def test_wave_decays_where_the_presets_damped_pp_grows_at_its_exact_loop_rate():
+    """The same press through 100 ms each way with pp at the presets' gains (K_d = 20 N s/m, 5 N s/m
+    local damping each side): its free-motion margin is 100 ms of round trip (the exact discrete
+    loop), so after the hand lets go its oscillation grows, slowly, at ``ln(rho) / T`` (0.23 /s, rho
+    the closed loop's spectral radius at the delay). Measured as the peak-to-peak of x_s over 2 s
+    windows from 4-6 s to 14-16 s, within 10 % (a window's peak-to-peak follows the envelope to
+    within the growth over half a period of the 27 rad/s mode, 3 %, 1 % of the rate over 10 s; the
+    rest for the decaying modes' remainder at 4 s); wave,
+    same run, decays. Only on linear devices: the presets' stiction holds both devices still
+    (peak-to-peak 0 after the press, measured), so with them the pp run shows nothing."""
+    from bilateral.analysis.teleop_loop import teleop_margin
+
+    linear = {"max_force_n": 1e6, "coulomb_n": 0.0, "static_n": 0.0, "stick_velocity_m_s": 1e-12}
+    delay = {"constant_s": 0.1, "variable": "none", "variable_s": 0.0}
+    sc = _scenario(master=linear, slave=linear, control_channel=delay, measurement_channel=delay,
+                   sim={"runaway_position_m": 0.05, "duration_s": 16.0},
+                   operator={"waypoint_times_s": [0.0, 0.3, 1.3, 2.0, 2.6],
+                             "waypoint_positions_m": [0.0, 0.0, 0.009, 0.009, 0.0]})
+    pp, wave = teleop_scenario(sc, "pp", {}), teleop_scenario(sc, "wave", {})
+    margin = teleop_margin(pp, contact=False)
+    assert margin["margin_s"] < 0.2 and not margin["stable_at_delay"]
+    rate = math.log(margin["spectral_radius_at_delay"]) / sc.sim.period_s
+    runs, failures = _run_batch([pp, wave])
+    assert not failures
+    per_s = round(1.0 / sc.sim.period_s)
+    ptp = [[np.ptp(np.ravel(r["x_s"])[k * per_s:(k + 2) * per_s]) for k in (4, 14)] for r in runs]
+    measured = math.log(ptp[0][1] / ptp[0][0]) / 10.0
+    assert abs(measured / rate - 1.0) < 0.1, (measured, rate)
+    assert ptp[1][1] < 1e-3 * ptp[1][0]
 
 
 def test_tdpa_observer_stays_above_tolerance_with_its_controller_and_goes_negative_without():
