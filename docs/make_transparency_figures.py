@@ -7,11 +7,13 @@ H), Z_t and the Z-width as figures in docs/figures/transparency_*.png, and the n
 of the tables (printed as Markdown). Then the delay study: the same schemes with
 constant one-way delays of 0, 10, 100 and 500 ms; then the comparison preset
 (`bilateral compare compare-wall --transparency`): every scheme's model on one page and
-its perceived stiffness, model and measured in the run.
+its perceived stiffness, model and measured in the run. `python docs/make_transparency_figures.py
+fourch` prints only the tables of why 4ch's run feels less than its slow-motion fit.
 """
 
 from __future__ import annotations
 
+import sys
 import time
 from pathlib import Path
 
@@ -129,7 +131,59 @@ def comparison() -> None:
               f"{abs(h1[1, 0]):.3g} | {'yes' if m['stable'] else 'NO'} |")
 
 
+def fourch_feel() -> None:
+    """compare-wall's 4ch: the felt stiffness of a sinusoidal press (model and measured) and the
+    run's slope against the lagged feel ``K_e / (1 + tau s)`` fed the run's own motion."""
+    from scipy.signal import lfilter
+
+    from bilateral.analysis.teleop_metrics import element_metrics
+    from bilateral.compare import teleop_scenario
+
+    base = teleop_scenario(bl.load_scenario("compare-wall"), "4ch", {})
+    k_e, period = base.environment.stiffness_n_per_m, base.sim.period_s
+    cases = {"preset": {}, "linear, no jitter": LINEAR_NO_JITTER}
+
+    def h_at(sc, f):
+        return tp.hybrid_from_admittance(tp.admittance(tp.loop_parts(sc, "rest"), np.asarray(f, float)))
+
+    def tau(sc):    # h22 = c s^2 at low frequency, tau = c K_e (docs/transparency.md)
+        return float((h_at(sc, [1e-3])[0, 1, 1] / (2j * np.pi * 1e-3) ** 2).real) * k_e
+
+    freqs = (0.1, 0.25, 0.5, 1.0)
+    print("\n| devices, delay | tau (s) | " + " | ".join(f"{f:g} Hz: model / measured" for f in freqs) + " |")
+    print("|---|---|" + "---|" * len(freqs))
+    for label, ch in cases.items():
+        press = base.with_changes({**ch, "sim.duration_s": 26.0, "operator.intent": "sine",
+                                   "operator.offset_m": 0.009, "operator.amplitude_m": 0.002})
+        scs = [press.with_changes({"operator.frequency_hz": f}) for f in freqs]
+        traj = bl.simulate(scs)
+        z_e = tp.environment_z((k_e, base.environment.damping_n_s_per_m), freqs, period, base.sim.substeps)
+        model = 2j * np.pi * np.array(freqs) * tp.transmitted_impedance(h_at(press, freqs), z_e)
+        cells = []
+        for b, f in enumerate(freqs):
+            n = (round(20.0 / period) // round(1 / (f * period))) * round(1 / (f * period))
+            e = np.exp(-2j * np.pi * f * np.arange(n) * period)
+            felt = np.sum(np.asarray(traj["f_op"][b])[-n:] * e) / np.sum(np.asarray(traj["x_m"][b])[-n:] * e)
+            cells.append(f"{model[b].real:.0f} / {felt.real:.0f}")
+        print(f"| {label} | {tau(press):.3f} | " + " | ".join(cells) + " |")
+    print("\n| devices, delay | slope in the run (N/m) | lagged feel of the run's motion (N/m) |")
+    print("|---|---|---|")
+    scs = [base.with_changes(ch) for ch in cases.values()]
+    traj = bl.simulate(scs)
+    for b, (label, sc) in enumerate(zip(cases, scs, strict=True)):
+        sig = {n: np.asarray(traj[n][b]) for n in ("x_m", "x_s", "v_m", "v_s", "i_m", "i_s", "f_op", "f_env")}
+        pole = np.exp(-period / tau(sc))
+        y = lfilter([1 - pole], [1, -pole],
+                    np.where(sig["f_env"] > 0, sig["x_m"] - sc.environment.position_m, 0.0))
+        lagged = {**sig, "f_op": k_e * y + h_at(sc, [1e-3])[0, 0, 0].real * np.gradient(sig["x_m"], period)}
+        slope, pred = (element_metrics(g, sc, period)["perceived_stiffness_n_per_m"] for g in (sig, lagged))
+        print(f"| {label} | {slope:.0f} | {pred:.0f} |")
+
+
 if __name__ == "__main__":
+    if sys.argv[1:] == ["fourch"]:
+        fourch_feel()
+        sys.exit(0)
     presets()
     delay_study()
     comparison()
