@@ -195,13 +195,13 @@ class Bench:
     def engine_internals(self):
         """The engine's kernel and assembly (internal API: may change while the project moves)."""
         simulate_mod = importlib.import_module("bilateral.sim.simulate")
-        engine = importlib.import_module("bilateral.sim.engine")
+        engine = importlib.import_module("bilateral.worlds.bilateral")
         return simulate_mod, engine
 
     def _engine_kernel(self, scenarios: list, every: int) -> tuple[dict, Callable[[], np.ndarray]]:
         """Assembled arrays and a function that runs the whole horizon in one kernel call."""
-        simulate_mod, engine = self.engine_internals()
-        a = simulate_mod.assemble(scenarios)
+        _, engine = self.engine_internals()
+        a = engine.assemble(scenarios)
         sim = scenarios[0].sim
         n = a["t"].shape[0]
         batch = len(scenarios)
@@ -250,10 +250,10 @@ class Bench:
         self.add(row)
 
         # the Python-side setup inside simulate(): per-element scenarios, then packing
-        simulate_mod, _ = self.engine_internals()
+        simulate_mod, engine = self.engine_internals()
         t_expand, scenarios = best_time(lambda: simulate_mod.expand_batch(sc, B),
                                         self.repeats_fast)
-        t_assemble, _ = best_time(lambda: simulate_mod.assemble(scenarios), self.repeats_fast)
+        t_assemble, _ = best_time(lambda: engine.assemble(scenarios), self.repeats_fast)
         setup = t_expand + t_assemble
         meta, kernel = self._engine_kernel(scenarios, every)
         kernel()

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 import bilateral as bl
-from bilateral.sim import engine
 from bilateral.sim._shared import LANES, MIN_REAL_LANES
+from bilateral.worlds import bilateral as bilateral_world
 
 
 def test_batch_of_b_equals_b_single_runs_bit_for_bit(base):
@@ -67,7 +67,7 @@ def test_instability_stops_and_names_signal_and_time(base):
     with pytest.raises(bl.SimulationUnstable) as info:
         bl.simulate(sc)
     err = info.value
-    assert err.signal in engine.HEALTH_SIGNALS
+    assert err.signal in bilateral_world.HEALTH_SIGNALS
     assert 0.5 < err.time_s < 10.0
     assert str(err.time_s)[:4] in str(err) or f"{err.time_s:.4f}" in str(err)
     # the partial trajectory is kept, and stops where the run was stopped

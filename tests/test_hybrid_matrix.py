@@ -82,8 +82,8 @@ def test_linearised_step_is_the_engine(name, changes):
     batch = 16   # one vector chunk: the compiled path the measurement uses too
     x0 = np.zeros((a.shape[0], batch))
     if sc.world == "bilateral":
-        from bilateral.sim import engine as eng
-        from bilateral.sim.simulate import assemble
+        from bilateral.worlds import bilateral as eng
+        from bilateral.worlds.bilateral import assemble
 
         asm = assemble([sc] * batch)
         inputs = (asm["intent_x"], asm["intent_v"], asm["intent_row"])

@@ -19,7 +19,7 @@ from bilateral.errors import ConfigError
 from bilateral.sim import fobs_simulate, grasp_simulate, loop, network_simulate, recording
 from bilateral.sim.recording import MemoryLimitExceeded, RunEstimate, parse_size
 
-simulate_mod = importlib.import_module("bilateral.sim.simulate")
+bilateral_world = importlib.import_module("bilateral.worlds.bilateral")
 
 SHORT = {"sim.duration_s": 0.6}
 # one preset per world, and a subset of its signals with a sub-step mean among them
@@ -36,7 +36,7 @@ def _forbid_allocation(monkeypatch):
     def forbidden(*_a, **_k):
         raise AssertionError("allocated after the memory check refused the run")
 
-    monkeypatch.setattr(simulate_mod, "assemble", forbidden)
+    monkeypatch.setattr(bilateral_world, "assemble", forbidden)
     monkeypatch.setattr(loop, "allocate_record", forbidden)
     monkeypatch.setattr(grasp_simulate, "assemble_grasp", forbidden)
     monkeypatch.setattr(network_simulate, "assemble_network", forbidden)

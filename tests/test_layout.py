@@ -7,9 +7,10 @@ import pytest
 
 from bilateral import devices
 from bilateral.layout import Layout, declare, span
-from bilateral.sim import engine, fobs_engine, grasp_engine, network_engine, teleop_engine
+from bilateral.sim import fobs_engine, grasp_engine, network_engine, teleop_engine
+from bilateral.worlds import bilateral as bilateral_world
 
-WORLDS = (engine, grasp_engine, fobs_engine, network_engine, teleop_engine)
+WORLDS = (bilateral_world, grasp_engine, fobs_engine, network_engine, teleop_engine)
 
 
 def test_add_returns_absolute_rows_and_the_band():
@@ -88,7 +89,7 @@ def test_recorded_and_checked_rows_are_distinct_state_rows(world):
 
 def test_the_two_device_worlds_share_the_prefix():
     for w in (grasp_engine, network_engine, teleop_engine):
-        assert w.P_LAYOUT.table()[:4] == engine.P_LAYOUT.table()[:4]
-        assert w.S_LAYOUT.table()[:3] == engine.S_LAYOUT.table()[:3]
+        assert w.P_LAYOUT.table()[:4] == bilateral_world.P_LAYOUT.table()[:4]
+        assert w.S_LAYOUT.table()[:3] == bilateral_world.S_LAYOUT.table()[:3]
     for w in (network_engine, teleop_engine):
-        assert w.SENSE_ROWS == engine.SENSE_ROWS
+        assert w.SENSE_ROWS == bilateral_world.SENSE_ROWS

@@ -5,7 +5,7 @@ the per-sample functions here are also what the python-control and bdsim
 baselines call inside their update functions, so those measure their
 framework's overhead on top of the very same arithmetic.
 
-The order of one sample ``k`` is the engine's (``bilateral.sim.engine``)::
+The order of one sample ``k`` is the engine's (``bilateral.worlds.bilateral``)::
 
     1. intended motion x_int[k], v_int[k]
     2-3. master, then slave: encoder, velocity, DOB, RFOB

@@ -180,8 +180,8 @@ def _run(scenarios, intent_x, intent_v):
     world = scenarios[0].world
     rows = np.arange(len(scenarios), dtype=np.int64)
     if world == "bilateral":
-        from ..sim import engine as eng
-        from ..sim.simulate import assemble
+        from ..worlds import bilateral as eng
+        from ..worlds.bilateral import assemble
 
         a = assemble(scenarios)
         inputs = (intent_x, intent_v, rows)

@@ -12,7 +12,7 @@ it at every speed). The hand and the wall are not part of the two-port: the oper
 force ``f_h`` acts on the master's own mass (the hand's mass belongs to the operator)
 and ``-f_e`` on the slave, both held over the sample as the engines hold the currents.
 
-``bilateral`` world (:mod:`bilateral.sim.engine`): one block, the whole delay-free
+``bilateral`` world (:mod:`bilateral.worlds.bilateral`): one block, the whole delay-free
 loop (sensing, Table 2.1, actuation, physics sub-steps).
 
 ``network`` world (:mod:`bilateral.sim.network_engine`): a slave block (sensing, then,
@@ -110,9 +110,9 @@ def block_from_step(name, step, rows, n_state_rows, inputs, outputs):
 
 @register_world("bilateral")
 def bilateral_parts(scenario, operating_point: str = "rest") -> LoopParts:
-    """The delay-free loop of :mod:`bilateral.sim.engine` as one block (inputs ``f_h, f_e``)."""
-    from ..sim import engine as eng
-    from ..sim.simulate import _param_column
+    """The delay-free loop of :mod:`bilateral.worlds.bilateral` as one block (inputs ``f_h, f_e``)."""
+    from ..worlds import bilateral as eng
+    from ..worlds.bilateral import _param_column
 
     lin = linear_scenario(scenario)
     P = _param_column(lin)[:, None].copy()

@@ -1,7 +1,7 @@
 """The worlds with a two-process form, and one side's arrays in its world's own row layout.
 
 A real-time side runs its world's steps (:class:`bilateral.sim._shared.SideSteps`,
-``RT_SIDES`` of the world's engine file) on the world's parameter and state
+``RT_SIDES`` of the world's module in :mod:`bilateral.worlds`) on the world's parameter and state
 arrays, assembled by the world's own simulator assembly for the scenario's
 one-axis scenarios: ``P (N_P, n)``, ``S (N_S, n)``, one column per axis, the
 layout of a vector chunk of width n. So the parameters, the initial state and
@@ -18,14 +18,14 @@ from numba import njit
 from .. import devices as dev
 from ..errors import ConfigError
 
-# worlds with a master/slave split (their engine files define RT_SIDES)
+# worlds with a master/slave split (their world modules define RT_SIDES)
 RT_WORLDS = ("bilateral", "network")
 
 
 def world_sides(world: str) -> dict:
     """``{'master': SideSteps, 'slave': SideSteps}`` of ``world``."""
     if world == "bilateral":
-        from ..sim.engine import RT_SIDES
+        from ..worlds.bilateral import RT_SIDES
     elif world == "network":
         from ..sim.network_engine import RT_SIDES
     else:
@@ -41,7 +41,7 @@ def world_arrays(scenario) -> tuple[np.ndarray, np.ndarray]:
     """
     axes = scenario.axis_scenarios()
     if scenario.world == "bilateral":
-        from ..sim.simulate import assemble
+        from ..worlds.bilateral import assemble
     elif scenario.world == "network":
         from ..sim.network_simulate import assemble_network as assemble
     else:
@@ -53,7 +53,7 @@ def world_arrays(scenario) -> tuple[np.ndarray, np.ndarray]:
 def signal_rows(world: str, names) -> tuple[int, ...]:
     """The state rows the world records its signals ``names`` from."""
     if world == "bilateral":
-        from ..sim.engine import RECORD_ROWS, SIGNALS
+        from ..worlds.bilateral import RECORD_ROWS, SIGNALS
     else:
         from ..sim.network_engine import RECORD_ROWS, SIGNALS
     return tuple(int(RECORD_ROWS[SIGNALS.index(name)]) for name in names)

@@ -29,24 +29,21 @@ from dataclasses import dataclass
 from typing import Any
 
 from ..analysis import fobs_metrics, grasp_metrics, metrics, network_metrics, teleop_metrics
-from ..controllers.bilateral import BilateralParams
 from ..controllers.grasping import GraspParams, GraspReferenceParams
 from ..controllers.velocity import DriveParams
 from ..devices import EstimatorParams
 from ..observers.comparison import ComparisonParams
 from ..observers.functional import FunctionalObserverParams
 from ..plants.disturbance import DisturbanceParams
-from ..plants.environment import WallParams
 from ..plants.grasped_object import ObjectParams
 from ..plants.motor import EncoderParams, MotorParams
-from ..plants.operator import OperatorParams
 from ..sim.fobs_simulate import simulate_fobs
 from ..sim.grasp_simulate import simulate_grasp
 from ..sim.network_params import NETWORK_SECTIONS
 from ..sim.network_simulate import simulate_network
 from ..sim.params import TWO_DEVICE_SECTIONS, SimParams
-from ..sim.simulate import simulate_bilateral
 from ..sim.teleop_simulate import TELEOP_SECTIONS, check_teleop, simulate_teleop
+from ..worlds import bilateral
 from .checks_fobs import check_fobs
 
 
@@ -120,13 +117,8 @@ WORLDS: dict[str, World] = {
     "bilateral": World(
         name="bilateral",
         doc="master and slave linear motors with DOB/RFOB, bilateral control (thesis §2.2)",
-        sections={
-            **TWO_DEVICE_SECTIONS,
-            "controller": BilateralParams,
-            "operator": OperatorParams,
-            "environment": WallParams,
-        },
-        simulate=simulate_bilateral,
+        sections=bilateral.SECTIONS,
+        simulate=bilateral.simulate_bilateral,
         metrics=metrics.scenario_metrics,
         metrics_module=metrics,
         figures=_bilateral_figures,

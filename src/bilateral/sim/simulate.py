@@ -1,4 +1,9 @@
-"""Assemble a (batch of) scenario(s) into arrays, run the sample loop, return a Trajectory."""
+"""Run a (batch of) scenario(s) in its world and return a Trajectory: world-independent.
+
+:func:`simulate` expands the batch (:func:`expand_batch`), splits devices with
+``sim.axes = n > 1`` into one-axis columns (:mod:`.axes`) and calls the world's
+runner, ``scenario.spec.simulate`` (one module per world in :mod:`bilateral.worlds`).
+"""
 
 from __future__ import annotations
 
@@ -7,23 +12,9 @@ from typing import Any
 
 import numpy as np
 
-from .. import devices
-from ..controllers.bilateral import pack_bilateral
 from ..errors import ConfigError
-from ..layout import span
-from . import engine
-from ._shared import motor_rows as _motor_row
-from .assembly import check_structural, count_intents, distinct_intents, shared_columns
 from .axes import flat_axes, run_axes
-from .loop import run_loop
-from .recording import (
-    RunEstimate,
-    check_memory,
-    parse_signal_list,
-    record_counts,
-    sample_times,
-    select_signals,
-)
+from .recording import parse_signal_list
 from .trajectory import Trajectory
 
 
@@ -66,43 +57,6 @@ def expand_batch(scenario, batch: int | None = None,
             element = element.with_seed(seed + b)
         out.append(element)
     return out
-
-
-def _param_column(sc) -> np.ndarray:
-    """All kernel parameters of one scenario, in the engine's row layout."""
-    period = sc.sim.period_s
-    col = np.zeros(engine.N_P)
-    col[span(engine.MOTOR_M_P)] = _motor_row(sc.master, sc.operator.hand_mass_kg)
-    col[span(engine.MOTOR_S_P)] = _motor_row(sc.slave)
-    for band, motor in ((engine.DEV_M_P, sc.master), (engine.DEV_S_P, sc.slave)):
-        col[span(band)] = devices.pack_device(
-            sc.estimators, motor.max_force_n, sc.encoder.resolution_m, period)
-    col[span(engine.CTRL_P)] = pack_bilateral(sc.controller, sc.estimators.nominal_mass_kg)
-    op = sc.operator
-    col[span(engine.OPER_P)] = (op.hand_mass_kg, op.hand_stiffness_n_per_m,
-                                op.hand_damping_n_s_per_m)
-    env = sc.environment
-    col[span(engine.WALL_P)] = (
-        env.position_m, env.stiffness_n_per_m if env.enabled else 0.0,
-        env.damping_n_s_per_m if env.enabled else 0.0)
-    return col
-
-
-def assemble(scenarios: list) -> dict[str, Any]:
-    """Pack per-element parameters and initial states into the kernel's ``(rows, B)`` arrays."""
-    check_structural(scenarios)
-    first = scenarios[0]
-    t = sample_times(first.sim)
-    P = shared_columns(scenarios, _param_column)
-    S = np.zeros((engine.N_S, len(scenarios)))
-    S[engine.X_M] = [sc.master.initial_position_m for sc in scenarios]
-    S[engine.X_S] = [sc.slave.initial_position_m for sc in scenarios]
-    for p_band, s_band, row in ((engine.DEV_M_P, engine.DEV_M_S, engine.X_M),
-                                (engine.DEV_S_P, engine.DEV_S_S, engine.X_S)):
-        S[span(s_band)] = devices.initial_device_state(P[span(p_band)], S[row])
-
-    # distinct intended motions only (a sweep of gains shares one)
-    return {"P": P, "S": S, **distinct_intents(scenarios, t), "t": t}
 
 
 def simulate(scenario, batch: int | None = None, sweep: Mapping[str, Sequence[Any]] | None = None,
@@ -156,17 +110,3 @@ def simulate(scenario, batch: int | None = None, sweep: Mapping[str, Sequence[An
     if axes == {1}:
         return run_world(flat_axes(scenarios), progress, wanted)
     return run_axes(lambda flat: run_world(flat, progress, wanted), scenarios)
-
-
-def simulate_bilateral(scenarios: list, progress: bool = False,
-                       signals: Sequence[str] | None = None) -> Trajectory:
-    """Run a batch of ``bilateral``-world scenarios through the loop of :mod:`.engine`."""
-    names, rows = select_signals(engine.SIGNALS, engine.RECORD_ROWS, signals)
-    n_samples, n_rec = record_counts(scenarios[0].sim)
-    batch = len(scenarios)
-    check_memory(RunEstimate(len(rows), n_rec, batch, 8 * (
-        (engine.N_P + engine.N_S + 8) * batch + (2 * count_intents(scenarios) + 1) * n_samples)))
-    a = assemble(scenarios)
-    inputs = (a["intent_x"], a["intent_v"], a["intent_row"])
-    return run_loop(engine.LOOP, a["P"], a["S"], inputs, a["t"], scenarios, progress,
-                    record=(names, rows))

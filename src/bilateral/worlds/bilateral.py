@@ -1,16 +1,33 @@
-"""The sample loop of the delay-free bilateral system.
+"""The ``bilateral`` world: master and slave linear motors under Table 2.1, no delay (thesis §2.2).
 
-One function, :func:`run_bilateral`, holds the fixed order in which a sample is
-processed. For sample ``k`` (time ``t_k = k T``)::
+This file is the whole world: its scenario sections (:data:`SECTIONS`), its row
+layouts, its sample as step functions, the compiled entries and :data:`LOOP`, the
+real-time sides :data:`RT_SIDES`, the packing of a batch (:func:`assemble`) and its
+runner :func:`simulate_bilateral`. The machinery every world shares (chunks,
+recording, health, segments, the driver) is in :mod:`bilateral.sim`.
+
+A sample is the update map ``x[k+1] = f(k, x[k], u[k])``: ``x`` the columns of
+``S`` (true motion, both devices' filters, the currents held), ``u[k]`` the
+intended motion at ``t_k``. For sample ``k`` (time ``t_k = k T``), in the order
+operator -> master -> controller -> channel -> slave -> environment::
 
     1. operator   the intended motion x_int[k], v_int[k] (generated beforehand)
-    2. master     encoder, velocity, DOB, RFOB              (device_sense: the functional
+    2. master     encoder, velocity, DOB, RFOB              (sense_two_devices: the functional
     3. slave      encoder, velocity, DOB, RFOB               observer, if used, then the rest)
     4. controller Table 2.1 -> a_m_ref, a_s_ref             (controller_step)
+                  (no channel: the law reads both devices' rows of the same sample)
     5. actuation  DOB compensation, saturation -> i_m, i_s  (master_actuation, slave_actuation)
     6. record     the signals at t_k
     7. physics    n_sub sub-steps of hand + master and of slave + wall, currents held
     8. health     stop if a state is non-finite or runs away
+
+Why this order: each device reads only its own rows, so sensing both first
+changes nothing and is one vectorised phase; the centralised law of Table 2.1
+needs both sides' estimates of the same instant ``t_k``, so it follows both
+sensings; actuation follows the law, so the recorded currents are those held over
+``[t_k, t_k+1)``; the signals are recorded before the physics moves the state
+(the sub-step means ``f_op``, ``f_env`` after it: they are the means over that
+sample), and health is checked on ``x[k+1]`` before the next sample uses it.
 
 In real time (:mod:`bilateral.realtime`, ``RT_SIDES`` below) each side holds the
 peer's newest encoder position, velocity and force in the peer's device rows and
@@ -33,14 +50,19 @@ batch, so a batch of B is bit-for-bit B single runs.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from typing import Any
+
 import numpy as np
 from numba import njit, prange
 
 from ..controllers import bilateral
-from ..controllers.bilateral import bilateral_accelerations
+from ..controllers.bilateral import BilateralParams, bilateral_accelerations, pack_bilateral
 from ..devices import device_actuate
-from ..layout import Layout
-from ._shared import (
+from ..layout import Layout, span
+from ..plants.environment import WallParams
+from ..plants.operator import OperatorParams
+from ..sim._shared import (
     FINITE,
     LANES,
     POSITION,
@@ -60,8 +82,28 @@ from ._shared import (
     sense_two_devices,
     wall_slave_physics,
 )
-from .blocks import OPERATOR, WALL, physics_rows, sense_rows, two_device_params, two_device_state
-from .loop import LoopSpec, run_tasks
+from ..sim.assembly import (
+    check_structural,
+    count_intents,
+    distinct_intents,
+    init_two_devices,
+    pack_two_devices,
+    shared_columns,
+    wall_rows,
+)
+from ..sim.blocks import OPERATOR, WALL, physics_rows, sense_rows, two_device_params, two_device_state
+from ..sim.loop import LoopSpec, run_loop, run_tasks
+from ..sim.params import TWO_DEVICE_SECTIONS
+from ..sim.recording import RunEstimate, check_memory, record_counts, sample_times, select_signals
+from ..sim.trajectory import Trajectory
+
+# the scenario's sections ([name] tables), in TOML order
+SECTIONS: dict[str, type] = {
+    **TWO_DEVICE_SECTIONS,
+    "controller": BilateralParams,
+    "operator": OperatorParams,
+    "environment": WallParams,
+}
 
 # parameter layout: the two-device prefix (blocks.py), the controller, the hand, the wall
 P_LAYOUT = Layout("bilateral parameters")
@@ -287,3 +329,40 @@ def run_bilateral(P, S, intent_x, intent_v, intent_row, cfg, status):
     bit-for-bit B single runs.
     """
     run_tasks(LOOP, P, S, (intent_x, intent_v, intent_row), cfg, status)
+
+
+# -- packing a batch of scenarios into P, S and the intents, and the world's runner ---------
+
+def _param_column(sc) -> np.ndarray:
+    """All kernel parameters of one scenario, in the row layout ``P_LAYOUT``."""
+    col = np.zeros(N_P)
+    pack_two_devices(col, sc, (MOTOR_M_P, MOTOR_S_P, DEV_M_P, DEV_S_P), sc.operator.hand_mass_kg)
+    col[span(CTRL_P)] = pack_bilateral(sc.controller, sc.estimators.nominal_mass_kg)
+    op = sc.operator
+    col[span(OPER_P)] = (op.hand_mass_kg, op.hand_stiffness_n_per_m, op.hand_damping_n_s_per_m)
+    col[span(WALL_P)] = wall_rows(sc.environment)
+    return col
+
+
+def assemble(scenarios: list) -> dict[str, Any]:
+    """Pack per-element parameters and initial states into the kernel's ``(rows, B)`` arrays."""
+    check_structural(scenarios)
+    t = sample_times(scenarios[0].sim)
+    P = shared_columns(scenarios, _param_column)
+    S = np.zeros((N_S, len(scenarios)))
+    init_two_devices(S, P, scenarios, TRUE, (DEV_M_P, DEV_S_P), (DEV_M_S, DEV_S_S))
+    # distinct intended motions only (a sweep of gains shares one)
+    return {"P": P, "S": S, **distinct_intents(scenarios, t), "t": t}
+
+
+def simulate_bilateral(scenarios: list, progress: bool = False,
+                       signals: Sequence[str] | None = None) -> Trajectory:
+    """Run a batch of ``bilateral``-world scenarios through :data:`LOOP`."""
+    names, rows = select_signals(SIGNALS, RECORD_ROWS, signals)
+    n_samples, n_rec = record_counts(scenarios[0].sim)
+    batch = len(scenarios)
+    check_memory(RunEstimate(len(rows), n_rec, batch, 8 * (
+        (N_P + N_S + 8) * batch + (2 * count_intents(scenarios) + 1) * n_samples)))
+    a = assemble(scenarios)
+    inputs = (a["intent_x"], a["intent_v"], a["intent_row"])
+    return run_loop(LOOP, a["P"], a["S"], inputs, a["t"], scenarios, progress, record=(names, rows))
