@@ -20,10 +20,10 @@ import bilateral
 
 SCRIPT = """
 import json, os, bilateral as bl
-from bilateral.sim import fobs_engine
+from bilateral.worlds import fobs as fobs_world
 sc = bl.load_scenario("fobs-disturbance").with_changes({"sim.duration_s": 0.05})
 traj = bl.simulate(sc)
-hits = sum(sum(f.stats.cache_hits.values()) for f in (fobs_engine._one_lane,))
+hits = sum(sum(f.stats.cache_hits.values()) for f in (fobs_world._one_lane,))
 print(json.dumps({"d_dob": float(traj["d_dob"].sum()), "hits": hits,
                   "cache": os.environ["NUMBA_CACHE_DIR"], "file": bl.__file__}))
 """

@@ -13,7 +13,7 @@ from bilateral.cli import main
 from bilateral.errors import ConfigError
 from bilateral.observers.comparison import offline_second_derivative
 from bilateral.scenarios import Scenario
-from bilateral.sim import fobs_engine
+from bilateral.worlds import fobs as fobs_world
 
 PRESETS = ("fobs-velocity-step", "fobs-velocity-trapezoid", "fobs-acceleration-pulses", "fobs-disturbance")
 
@@ -23,7 +23,7 @@ def test_presets_load_name_their_figure_and_run():
         sc = bl.load_scenario(name)
         assert sc.world == "fobs" and sc.figure.startswith("Fig 2.1") and sc.rationale
         traj = bl.simulate(sc.with_changes({"sim.duration_s": 0.3}))
-        for signal in fobs_engine.SIGNALS:
+        for signal in fobs_world.SIGNALS:
             assert np.isfinite(traj[signal]).all(), (name, signal)
         assert np.isfinite(traj["a_offline"][0, 2:-2]).all()
 

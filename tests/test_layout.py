@@ -7,10 +7,11 @@ import pytest
 
 from bilateral import devices
 from bilateral.layout import Layout, declare, span
-from bilateral.sim import fobs_engine, grasp_engine, network_engine, teleop_engine
+from bilateral.sim import grasp_engine, network_engine, teleop_engine
 from bilateral.worlds import bilateral as bilateral_world
+from bilateral.worlds import fobs as fobs_world
 
-WORLDS = (bilateral_world, grasp_engine, fobs_engine, network_engine, teleop_engine)
+WORLDS = (bilateral_world, grasp_engine, fobs_world, network_engine, teleop_engine)
 
 
 def test_add_returns_absolute_rows_and_the_band():

@@ -131,11 +131,11 @@ def _stand_in(traj: Trajectory, names: tuple[str, ...]) -> Trajectory:
 
 def world_signals(world: str) -> tuple[str, ...]:
     """Every signal a world's ``simulate`` can give (its loop's, and what it derives)."""
-    from ..sim import fobs_engine, grasp_engine, network_engine
-    from ..worlds import bilateral
+    from ..sim import grasp_engine, network_engine
+    from ..worlds import bilateral, fobs
 
     return {"bilateral": bilateral.SIGNALS, "grasp": grasp_engine.SIGNALS,
-            "fobs": fobs_engine.SIGNALS + ("a_offline",),
+            "fobs": fobs.SIGNALS + ("a_offline",),
             "network": network_engine.SIGNALS}.get(world, ())
 
 

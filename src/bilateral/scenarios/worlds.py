@@ -30,21 +30,13 @@ from typing import Any
 
 from ..analysis import fobs_metrics, grasp_metrics, metrics, network_metrics, teleop_metrics
 from ..controllers.grasping import GraspParams, GraspReferenceParams
-from ..controllers.velocity import DriveParams
-from ..devices import EstimatorParams
-from ..observers.comparison import ComparisonParams
-from ..observers.functional import FunctionalObserverParams
-from ..plants.disturbance import DisturbanceParams
 from ..plants.grasped_object import ObjectParams
-from ..plants.motor import EncoderParams, MotorParams
-from ..sim.fobs_simulate import simulate_fobs
 from ..sim.grasp_simulate import simulate_grasp
 from ..sim.network_params import NETWORK_SECTIONS
 from ..sim.network_simulate import simulate_network
-from ..sim.params import TWO_DEVICE_SECTIONS, SimParams
+from ..sim.params import TWO_DEVICE_SECTIONS
 from ..sim.teleop_simulate import TELEOP_SECTIONS, check_teleop, simulate_teleop
-from ..worlds import bilateral
-from .checks_fobs import check_fobs
+from ..worlds import bilateral, fobs
 
 
 @dataclass(frozen=True)
@@ -142,21 +134,12 @@ WORLDS: dict[str, World] = {
     "fobs": World(
         name="fobs",
         doc="one linear motor, the functional observer of thesis §2.4 against classical estimators",
-        sections={
-            "sim": SimParams,
-            "motor": MotorParams,
-            "encoder": EncoderParams,
-            "estimators": EstimatorParams,
-            "observer": FunctionalObserverParams,
-            "comparison": ComparisonParams,
-            "drive": DriveParams,
-            "disturbance": DisturbanceParams,
-        },
-        simulate=simulate_fobs,
+        sections=fobs.SECTIONS,
+        simulate=fobs.simulate_fobs,
         metrics=fobs_metrics.fobs_metrics,
         metrics_module=fobs_metrics,
         figures=_fobs_figures,
-        check=check_fobs,
+        check=fobs.check_fobs,
     ),
     "network": World(
         name="network",

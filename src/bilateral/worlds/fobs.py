@@ -1,7 +1,17 @@
-"""The sample loop of the functional-observer world: one motor, every estimator, the truth.
+"""The ``fobs`` world: one motor, the functional observer of thesis §2.4 against every estimator.
 
-:func:`run_fobs` holds the fixed order in which a sample is processed. For
-sample ``k`` (time ``t_k = k T``)::
+This file is the whole world: its scenario sections (:data:`SECTIONS`) and their
+cross-section check (:func:`check_fobs`), its row layouts, its sample, the compiled
+entries and :data:`LOOP`, the packing of a batch and its runner
+:func:`simulate_fobs`. There is no master/slave split, so no channel and no
+real-time form.
+
+A sample is the update map ``x[k+1] = f(k, x[k], u[k])``: ``x`` the columns of
+``S`` (true motion, every estimator's state, the current held), ``u[k]`` the
+input profiles at ``t_k``. Of the order operator -> master -> controller ->
+channel -> slave -> environment this world has the operator (the input
+profiles), one device and its drive, and the environment (the external force).
+For sample ``k`` (time ``t_k = k T``)::
 
     1. inputs     current profile i_cmd[k], velocity reference v_ref[k] and its slope,
                   external force f_ext[k] (held over [t_k, t_k+1))
@@ -17,12 +27,14 @@ sample ``k`` (time ``t_k = k T``)::
     6. physics    n_sub sub-steps of the motor with i[k] and f_ext[k] held
     7. health     stop if the true motion runs away or an estimate is non-finite
 
-Every estimator reads the same encoder samples and the same applied currents, so
-they are compared on one logged experiment, as in the thesis. The offline
-5-sample differentiator needs future samples and is computed after the run
-(:mod:`bilateral.sim.fobs_simulate`).
+Why this order: every estimator reads the same encoder samples and the same
+applied currents, so they are compared on one logged experiment, as in the
+thesis; the drive follows the estimators because velocity mode feeds one of them
+back; the signals are recorded before the physics moves the state, and health is
+checked on ``x[k+1]``. The offline 5-sample differentiator needs future samples
+and is computed after the run (:func:`simulate_fobs`).
 
-Layout as in :mod:`bilateral.sim.engine`: parameters ``P`` of shape ``(N_P, B)``,
+Layout as in :mod:`bilateral.worlds.bilateral`: parameters ``P`` of shape ``(N_P, B)``,
 state ``S`` of shape ``(N_S, B)``, rows assembled in ``P_LAYOUT`` / ``S_LAYOUT`` below; the batch is
 split into chunks of ``CHUNK`` and is the innermost loop of every phase; no
 operation crosses batch elements, so a batch of B is bit-for-bit B single runs.
@@ -40,13 +52,19 @@ import numpy as np
 from numba import njit, prange
 
 from .._kernels import clip
-from ..controllers.velocity import velocity_loop_current
-from ..filters import pseudo_derivative_step
-from ..layout import Layout
+from ..controllers.velocity import DriveParams, velocity_loop_current
+from ..devices import EstimatorParams
+from ..errors import ConfigError
+from ..filters import lowpass_pole, pseudo_derivative_coefficients, pseudo_derivative_step
+from ..layout import Layout, span
 from ..observers import functional as fo
+from ..observers.comparison import ComparisonParams, offline_second_derivative
 from ..observers.dob import dob_update
-from ..plants.motor import motor_substep, quantise
-from ._shared import (
+from ..observers.functional import FunctionalObserverParams
+from ..plants.disturbance import DisturbanceParams
+from ..plants.motor import EncoderParams, MotorParams, motor_substep, quantise
+from ..profiles import sample_profile
+from ..sim._shared import (
     FINITE,
     LANES,
     POSITION,
@@ -57,8 +75,45 @@ from ._shared import (
     chunk_record,
     chunk_write_back,
 )
-from .blocks import MOTOR
-from .loop import LoopSpec
+from ..sim.assembly import check_structural, shared_columns
+from ..sim.blocks import MOTOR
+from ..sim.loop import LoopSpec, run_loop
+from ..sim.params import STRUCTURAL, SimParams
+from ..sim.recording import RunEstimate, check_memory, record_counts, sample_times, select_signals
+from ..sim.trajectory import Trajectory
+
+# the scenario's sections ([name] tables), in TOML order
+SECTIONS: dict[str, type] = {
+    "sim": SimParams,
+    "motor": MotorParams,
+    "encoder": EncoderParams,
+    "estimators": EstimatorParams,
+    "observer": FunctionalObserverParams,
+    "comparison": ComparisonParams,
+    "drive": DriveParams,
+    "disturbance": DisturbanceParams,
+}
+
+def check_fobs(sc) -> None:
+    """Refuse what the fixed physics sub-step cannot integrate, and a run shorter than a sample.
+
+    The viscous term must satisfy ``dt B / M <= 0.5`` (as in the bilateral world,
+    :func:`~bilateral.scenarios.checks.check_bilateral_integrator`), and the
+    offline window must fit in the record.
+    """
+    dt = sc.sim.period_s / sc.sim.substeps
+    limit = 0.5 * sc.motor.mass_kg / dt
+    if sc.motor.viscous_n_s_per_m > limit:
+        raise ConfigError("motor.viscous_n_s_per_m",
+                          f"{sc.motor.viscous_n_s_per_m:g} is too damped for the physics sub-step "
+                          f"{dt:g} s (raise sim.substeps)",
+                          f"<= {limit:.4g} N s/m at sim.substeps = {sc.sim.substeps}")
+    n_rec = int(round(sc.sim.duration_s / sc.sim.period_s)) // sc.sim.record_every + 1
+    window = sc.comparison.offline_window_samples
+    if n_rec < window:
+        raise ConfigError("sim.duration_s", "too short for the offline differentiator's window",
+                          f">= {window * sc.sim.period_s * sc.sim.record_every:g} s")
+
 
 # parameter layout: the true motor (blocks.MOTOR), the estimators' and the drive's
 # coefficients, the functional observer in its three configurations
@@ -228,3 +283,110 @@ def _one_lane_tasks(P, S, inputs, cfg, status, first):
 # the functional-observer world's loop (tasks and record as in bilateral.sim.loop)
 LOOP = LoopSpec(SIGNALS, RECORD_ROWS, HEALTH_SIGNALS, _HEALTH_KINDS, _vector_tasks, _one_lane_tasks,
                 world="fobs", compile_s=COMPILE_S, one_lane=_one_lane)
+
+
+# -- packing a batch of scenarios into P, S and the input profiles, and the world's runner ---
+
+_MODES = {"current": MODE_CURRENT, "velocity": MODE_VELOCITY}
+_FEEDBACK = {"pseudo_derivative": FEEDBACK_PD, "functional_observer": FEEDBACK_FOBS,
+             "exact": FEEDBACK_EXACT}
+
+
+def _observer_coeffs(sc, configuration: str) -> np.ndarray:
+    est = sc.estimators
+    return fo.pack_functional_observer(configuration, sc.observer.cutoff(configuration),
+                                       est.nominal_force_constant_n_per_a, est.nominal_mass_kg,
+                                       sc.sim.period_s)
+
+
+def _param_column(sc) -> np.ndarray:
+    """All kernel parameters of one scenario, in the row layout ``P_LAYOUT``."""
+    period = sc.sim.period_s
+    m, est, drive = sc.motor, sc.estimators, sc.drive
+    col = np.zeros(N_P)
+    col[span(MOTOR_P)] = (1.0 / m.mass_kg, m.force_constant_n_per_a, m.viscous_n_s_per_m,
+                             m.coulomb_n, m.static_n, m.stick_velocity_m_s, m.gravity_n)
+    col[P_KN] = est.nominal_force_constant_n_per_a
+    col[P_MN] = est.nominal_mass_kg
+    col[P_RESOLUTION] = sc.encoder.resolution_m
+    col[P_MAX_CURRENT] = m.max_force_n / est.nominal_force_constant_n_per_a
+    col[P_PD_POLE], col[P_PD_GAIN] = pseudo_derivative_coefficients(
+        est.velocity_cutoff_rad_s, period, est.velocity_discretisation)
+    col[P_DD_POLE], col[P_DD_GAIN] = pseudo_derivative_coefficients(
+        sc.comparison.double_derivative_cutoff_rad_s, period, est.velocity_discretisation)
+    col[P_DOB_POLE] = lowpass_pole(est.dob_cutoff_rad_s, period)
+    col[P_MODE] = _MODES[drive.mode]
+    col[P_VEL_GAIN] = drive.velocity_gain_rad_s
+    col[P_FEEDBACK] = _FEEDBACK[drive.feedback]
+    col[P_DOB_COMP] = 1.0 if drive.dob_compensation else 0.0
+    for band, cfg in ((FO_V_P, "velocity"), (FO_A_P, "acceleration"), (FO_D_P, "disturbance")):
+        col[span(band)] = _observer_coeffs(sc, cfg)
+    return col
+
+
+def _initial_state(P: np.ndarray, scenarios: list) -> np.ndarray:
+    """At rest at ``motor.initial_position_m``, every filter in its steady state there."""
+    S = np.zeros((N_S, len(scenarios)))
+    x0 = np.array([sc.motor.initial_position_m for sc in scenarios])
+    res = P[P_RESOLUTION]
+    x_enc0 = np.where(res > 0, res * np.floor(x0 / np.where(res > 0, res, 1.0) + 0.5), x0)
+    S[X] = x0
+    S[X_ENC_PREV] = x_enc0
+    S[X_ENC] = x_enc0
+    for band, y1, y2 in ((FO_V_P, FO_V_Y1, FO_V_Y2), (FO_A_P, FO_A_Y1, FO_A_Y2),
+                         (FO_D_P, FO_D_Y1, FO_D_Y2)):
+        for b in range(len(scenarios)):
+            S[y1, b], S[y2, b] = fo.initial_filter_state(P[span(band), b], x_enc0[b])
+    return S
+
+
+def input_profiles(sc, t: np.ndarray) -> np.ndarray:
+    """The ``IN_*`` input rows of one scenario at the sample times, shape ``(N_IN, T)``."""
+    d, dist = sc.drive, sc.disturbance
+    rows = np.zeros((N_IN, t.shape[0]))
+    rows[IN_CURRENT] = sample_profile(d.current_times_s, d.current_values_a, d.current_interpolation,
+                                         t)[0]
+    rows[IN_V_REF], rows[IN_A_FF] = sample_profile(d.velocity_times_s, d.velocity_values_m_s,
+                                                         d.velocity_interpolation, t)
+    rows[IN_F_EXT] = sample_profile(dist.times_s, dist.values_n, dist.interpolation, t)[0]
+    return rows
+
+
+def simulate_fobs(scenarios: list, progress: bool = False, signals=None) -> Trajectory:
+    """Run a batch of ``fobs``-world scenarios; adds the offline differentiator ``a_offline``.
+
+    ``a_offline`` is computed from ``x_enc`` after the run: asking for it records ``x_enc``.
+    """
+    check_structural(scenarios, (*STRUCTURAL, "comparison.offline_window_samples"))
+    first = scenarios[0]
+    offline = not signals or "a_offline" in signals
+    wanted = list(signals) + ["x_enc"] if signals and offline else signals
+    names, rec_rows = select_signals(SIGNALS, RECORD_ROWS, wanted, derived=("a_offline",))
+    n_samples, n_rec = record_counts(first.sim)
+    n_inputs = len({(sc.drive, sc.disturbance) for sc in scenarios})
+    # before anything is allocated
+    check_memory(RunEstimate(len(rec_rows) + offline, n_rec, len(scenarios), 8 * (
+        (N_P + N_S + 8) * len(scenarios) + (N_IN * n_inputs + 1) * n_samples)))
+    period = first.sim.period_s
+    every = first.sim.record_every
+    t = sample_times(first.sim)
+    P = shared_columns(scenarios, _param_column)
+    S = _initial_state(P, scenarios)
+    keys: dict[tuple, int] = {}
+    rows, row_of = [], np.zeros(len(scenarios), dtype=np.int64)
+    for b, sc in enumerate(scenarios):
+        key = (sc.drive, sc.disturbance)
+        if key not in keys:
+            keys[key] = len(rows)
+            rows.append(input_profiles(sc, t))
+        row_of[b] = keys[key]
+    inputs = np.ascontiguousarray(np.stack(rows))
+
+    def add_offline(signals: dict[str, np.ndarray]) -> None:
+        # offline: the whole encoder record is known after the run (record_every = 1 needed
+        # for a 5-sample window in samples; with decimation it spans 5 recorded samples)
+        signals["a_offline"] = offline_second_derivative(signals["x_enc"], period * every,
+                                                         first.comparison.offline_window_samples)
+
+    return run_loop(LOOP, P, S, (inputs, row_of), t, scenarios, progress,
+                    finish=add_offline if offline else None, record=(names, rec_rows))
