@@ -21,8 +21,8 @@ from bilateral.controllers import grasping
 from bilateral.layout import span
 from bilateral.plot.figures import _pyplot
 from bilateral.plot.grasp_figures import save_grasp_figures
-from bilateral.sim import grasp_engine, grasp_simulate
 from bilateral.sim.simulate import expand_batch
+from bilateral.worlds import grasp as grasp_world
 
 HERE = Path(__file__).parent / "figures"
 FRICTIONLESS = {"master.coulomb_n": 0.0, "master.static_n": 0.0, "slave.coulomb_n": 0.0,
@@ -104,10 +104,10 @@ def decay_rates() -> None:
                             "master.max_force_n": 1e6, "slave.max_force_n": 1e6})
     kf, ko, do = c.force_decay_rate_rad_s, c.object_stiffness_n_per_m, c.object_damping_n_s_per_m
     root = max(np.roots([do, kf * do + ko, -kf * ko]).real)
-    a = grasp_simulate.assemble_grasp([sc])
-    a["P"][span(grasp_engine.CTRL_P), 0] = grasping._printed_eq37_pack_grasp(sc.controller)
+    a = grasp_world.assemble_grasp([sc])
+    a["P"][span(grasp_world.CTRL_P), 0] = grasping._printed_eq37_pack_grasp(sc.controller)
     try:
-        grasp_simulate.run_assembled_grasp(a, [sc])
+        grasp_world.run_assembled_grasp(a, [sc])
         print("printed eq 37: did not diverge (unexpected)")
     except bl.SimulationUnstable as err:
         e = eps_f(err.trajectory, sc)

@@ -25,8 +25,8 @@ from bilateral.controllers import grasping
 from bilateral.controllers.grasping import GraspParams, GraspReferenceParams
 from bilateral.layout import span
 from bilateral.plants.grasped_object import object_force
-from bilateral.sim import grasp_engine, grasp_simulate
 from bilateral.sim.simulate import expand_batch
+from bilateral.worlds import grasp as grasp_world
 
 FAST = settings(max_examples=40, deadline=None, derandomize=True, database=None)
 
@@ -154,11 +154,11 @@ def test_printed_eq37_has_a_right_half_plane_root_and_diverges_in_simulation(ste
     kf, ko, do = c.force_decay_rate_rad_s, c.object_stiffness_n_per_m, c.object_damping_n_s_per_m
     root = max(np.roots([do, kf * do + ko, -kf * ko]).real)
     assert root > 0.0
-    a = grasp_simulate.assemble_grasp([sc])
-    rows = span(grasp_engine.CTRL_P)
+    a = grasp_world.assemble_grasp([sc])
+    rows = span(grasp_world.CTRL_P)
     a["P"][rows, 0] = grasping._printed_eq37_pack_grasp(c)
     with pytest.raises(bl.SimulationUnstable) as info:
-        grasp_simulate.run_assembled_grasp(a, [sc])
+        grasp_world.run_assembled_grasp(a, [sc])
     traj = info.value.trajectory
     e = eps_f(traj, sc)
     ok = np.isfinite(e)
@@ -413,10 +413,10 @@ def test_batch_of_b_equals_b_single_runs_bit_for_bit(sine):
 def test_batch_across_a_chunk_boundary_and_segments_equal_singles(sine, extra):
     """A full vector chunk plus a remainder run one lane at a time (2) or as a padded chunk (5)."""
     sc = sine.with_changes({"sim.duration_s": 0.05})
-    n = grasp_engine.LANES + extra
+    n = grasp_world.LANES + extra
     stiffness = np.linspace(500.0, 1500.0, n)
     batch = bl.simulate(sc, sweep={"object.stiffness_n_per_m": stiffness})
-    for b in (0, grasp_engine.LANES - 1, grasp_engine.LANES, n - 1):
+    for b in (0, grasp_world.LANES - 1, grasp_world.LANES, n - 1):
         single = bl.simulate(sc.with_changes({"object.stiffness_n_per_m": float(stiffness[b]),
                                               "sim.seed": b}))
         for name in ("f_obj", "x_s", "i_m", "f_g_hat"):

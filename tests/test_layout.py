@@ -7,11 +7,12 @@ import pytest
 
 from bilateral import devices
 from bilateral.layout import Layout, declare, span
-from bilateral.sim import grasp_engine, network_engine, teleop_engine
+from bilateral.sim import network_engine, teleop_engine
 from bilateral.worlds import bilateral as bilateral_world
 from bilateral.worlds import fobs as fobs_world
+from bilateral.worlds import grasp as grasp_world
 
-WORLDS = (bilateral_world, grasp_engine, fobs_world, network_engine, teleop_engine)
+WORLDS = (bilateral_world, grasp_world, fobs_world, network_engine, teleop_engine)
 
 
 def test_add_returns_absolute_rows_and_the_band():
@@ -89,7 +90,7 @@ def test_recorded_and_checked_rows_are_distinct_state_rows(world):
 
 
 def test_the_two_device_worlds_share_the_prefix():
-    for w in (grasp_engine, network_engine, teleop_engine):
+    for w in (grasp_world, network_engine, teleop_engine):
         assert w.P_LAYOUT.table()[:4] == bilateral_world.P_LAYOUT.table()[:4]
         assert w.S_LAYOUT.table()[:3] == bilateral_world.S_LAYOUT.table()[:3]
     for w in (network_engine, teleop_engine):

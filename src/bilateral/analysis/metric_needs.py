@@ -131,10 +131,10 @@ def _stand_in(traj: Trajectory, names: tuple[str, ...]) -> Trajectory:
 
 def world_signals(world: str) -> tuple[str, ...]:
     """Every signal a world's ``simulate`` can give (its loop's, and what it derives)."""
-    from ..sim import grasp_engine, network_engine
-    from ..worlds import bilateral, fobs
+    from ..sim import network_engine
+    from ..worlds import bilateral, fobs, grasp
 
-    return {"bilateral": bilateral.SIGNALS, "grasp": grasp_engine.SIGNALS,
+    return {"bilateral": bilateral.SIGNALS, "grasp": grasp.SIGNALS,
             "fobs": fobs.SIGNALS + ("a_offline",),
             "network": network_engine.SIGNALS}.get(world, ())
 

@@ -29,14 +29,10 @@ from dataclasses import dataclass
 from typing import Any
 
 from ..analysis import fobs_metrics, grasp_metrics, metrics, network_metrics, teleop_metrics
-from ..controllers.grasping import GraspParams, GraspReferenceParams
-from ..plants.grasped_object import ObjectParams
-from ..sim.grasp_simulate import simulate_grasp
 from ..sim.network_params import NETWORK_SECTIONS
 from ..sim.network_simulate import simulate_network
-from ..sim.params import TWO_DEVICE_SECTIONS
 from ..sim.teleop_simulate import TELEOP_SECTIONS, check_teleop, simulate_teleop
-from ..worlds import bilateral, fobs
+from ..worlds import bilateral, fobs, grasp
 
 
 @dataclass(frozen=True)
@@ -119,13 +115,8 @@ WORLDS: dict[str, World] = {
     "grasp": World(
         name="grasp",
         doc="two linear motors facing each other squeeze an object: grasping force control (thesis §2.3)",
-        sections={
-            **TWO_DEVICE_SECTIONS,
-            "object": ObjectParams,
-            "controller": GraspParams,
-            "reference": GraspReferenceParams,
-        },
-        simulate=simulate_grasp,
+        sections=grasp.SECTIONS,
+        simulate=grasp.simulate_grasp,
         metrics=grasp_metrics.grasp_scenario_metrics,
         metrics_module=grasp_metrics,
         figures=_grasp_figures,

@@ -1,7 +1,15 @@
-"""The sample loop of the grasping pair (thesis §2.3): two actuators squeezing one object.
+"""The ``grasp`` world: two actuators facing each other squeeze one object (thesis §2.3).
 
-:func:`run_grasp` holds the fixed order in which sample ``k`` (time ``t_k = k T``)
-is processed::
+This file is the whole world: its scenario sections (:data:`SECTIONS`), its row
+layouts, its sample, the compiled entries and :data:`LOOP`, the packing of a batch
+(:func:`assemble_grasp`) and its runner :func:`simulate_grasp`.
+
+A sample is the update map ``x[k+1] = f(k, x[k], u[k])``: ``x`` the columns of
+``S`` (true motion, both devices' filters, the currents held), ``u[k]`` the
+references at ``t_k``. In the order operator -> master -> controller -> channel ->
+slave -> environment (the references take the operator's place; no channel: the
+law of Table 2.2 reads both devices of the same sample; the object is the
+environment), sample ``k`` (time ``t_k = k T``) is processed as::
 
     1. references x_o_ref, its derivatives, F_ref and F_ref' at t_k (generated
                   beforehand from the [reference] section; derivatives analytic)
@@ -17,11 +25,17 @@ is processed::
     8. health     record the sample mean of the object force; stop if a state is
                   non-finite or runs away
 
+Why this order: each device reads only its own rows, so sensing both first
+changes nothing; the law needs both sides' estimates of ``t_k``; the object force
+of a sub-step is computed before either motor moves, so both see the same force
+(action and reaction); the signals are recorded before the physics (the sub-step
+mean ``f_obj`` after it), and health is checked on ``x[k+1]``.
+
 Both actuators share one axis and one positive direction (errata E6), so the
 squeeze is ``x_m - x_s`` and the centre is ``(x_m + x_s)/2``. The layout follows
-:mod:`bilateral.sim.engine`: one parameter array ``P`` (rows, B), one state array
+:mod:`bilateral.worlds.bilateral`: one parameter array ``P`` (rows, B), one state array
 ``S`` (rows, B), bands assembled in ``P_LAYOUT`` / ``S_LAYOUT``; the batch is
-cut into chunks of ``engine.LANES`` elements, each copied into private
+cut into chunks of ``LANES`` elements, each copied into private
 ``(rows, LANES)`` arrays so that the compiler can vectorise across the lanes, with
 the lanes innermost in every phase. The references are generated beforehand (one
 row per distinct reference, like the bilateral world's intended motions). There
@@ -31,15 +45,22 @@ B single runs.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numba import njit, prange
 
 from ..controllers import grasping
-from ..controllers.grasping import grasp_accelerations, modelled_grasp_force
+from ..controllers.grasping import (
+    GraspParams,
+    GraspReferenceParams,
+    grasp_accelerations,
+    modelled_grasp_force,
+)
 from ..devices import device_actuate, device_sense
-from ..layout import Layout
-from ..plants.grasped_object import object_force
-from ._shared import (
+from ..layout import Layout, span
+from ..plants.grasped_object import ObjectParams, object_force
+from ..sim._shared import (
     FINITE,
     LANES,
     POSITION,
@@ -53,8 +74,20 @@ from ._shared import (
     motor_substep_rows,
     rows_at_sample_start,
 )
-from .blocks import OBJECT, two_device_params, two_device_state
-from .loop import LoopSpec
+from ..sim.assembly import check_structural, init_two_devices, pack_two_devices, shared_columns
+from ..sim.blocks import OBJECT, two_device_params, two_device_state
+from ..sim.loop import LoopSpec, run_loop
+from ..sim.params import TWO_DEVICE_SECTIONS
+from ..sim.recording import RunEstimate, check_memory, record_counts, sample_times, select_signals
+from ..sim.trajectory import Trajectory
+
+# the scenario's sections ([name] tables), in TOML order
+SECTIONS: dict[str, type] = {
+    **TWO_DEVICE_SECTIONS,
+    "object": ObjectParams,
+    "controller": GraspParams,
+    "reference": GraspReferenceParams,
+}
 
 # parameter layout: the two-device prefix (blocks.py), the controller, the object
 P_LAYOUT = Layout("grasp parameters")
@@ -208,3 +241,60 @@ def _one_lane_tasks(P, S, inputs, cfg, status, first):
 # the grasping loop (tasks and record as in bilateral.sim.loop)
 LOOP = LoopSpec(SIGNALS, RECORD_ROWS, HEALTH_SIGNALS, _HEALTH_KINDS, _vector_tasks, _one_lane_tasks,
                 world="grasp", compile_s=COMPILE_S, one_lane=_one_lane)
+
+
+# -- packing a batch of scenarios into P, S and the references, and the world's runner -------
+
+def _param_column(sc) -> np.ndarray:
+    """All kernel parameters of one scenario, in the row layout ``P_LAYOUT``."""
+    col = np.zeros(N_P)
+    pack_two_devices(col, sc, (MOTOR_M_P, MOTOR_S_P, DEV_M_P, DEV_S_P))
+    col[span(CTRL_P)] = grasping.pack_grasp(sc.controller)
+    col[span(OBJ_P)] = (sc.object.stiffness_n_per_m, sc.object.damping_n_s_per_m)
+    return col
+
+
+def assemble_grasp(scenarios: list) -> dict[str, Any]:
+    """Pack per-element parameters and initial states into the kernel's ``(rows, B)`` arrays.
+
+    Returns ``{"P", "S", "refs", "ref_row", "t"}``; :func:`run_assembled_grasp` runs them.
+    Distinct references are generated once (a sweep of gains shares one).
+    """
+    check_structural(scenarios)
+    first = scenarios[0]
+    P = shared_columns(scenarios, _param_column)
+    S = np.zeros((N_S, len(scenarios)))
+    init_two_devices(S, P, scenarios, TRUE, (DEV_M_P, DEV_S_P), (DEV_M_S, DEV_S_S))
+    t = sample_times(first.sim)
+    rows: dict[Any, int] = {}
+    refs, ref_row = [], np.zeros(len(scenarios), dtype=np.int64)
+    for b, sc in enumerate(scenarios):
+        if sc.reference not in rows:
+            rows[sc.reference] = len(refs)
+            refs.append(grasping.grasp_reference_signals(sc.reference, t))
+        ref_row[b] = rows[sc.reference]
+    return {"P": P, "S": S, "refs": np.ascontiguousarray(np.stack(refs)), "ref_row": ref_row, "t": t}
+
+
+def run_assembled_grasp(a: dict[str, Any], scenarios: list, progress: bool = False,
+                        signals=None) -> Trajectory:
+    """Run arrays from :func:`assemble_grasp` (in segments of about one simulated second).
+
+    Raises
+    ------
+    SimulationUnstable
+        A state became non-finite or ran away; ``err.trajectory`` holds the run so far.
+    """
+    record = select_signals(SIGNALS, RECORD_ROWS, signals)
+    return run_loop(LOOP, a["P"], a["S"], (a["refs"], a["ref_row"]), a["t"], scenarios, progress,
+                    record=record)
+
+
+def simulate_grasp(scenarios: list, progress: bool = False, signals=None) -> Trajectory:
+    """The ``grasp`` world's ``simulate`` entry: run a batch through its loop."""
+    names, rows = select_signals(SIGNALS, RECORD_ROWS, signals)
+    n_samples, n_rec = record_counts(scenarios[0].sim)
+    n_refs = len({sc.reference for sc in scenarios})
+    check_memory(RunEstimate(len(rows), n_rec, len(scenarios), 8 * (
+        (N_P + N_S + 8) * len(scenarios) + (5 * n_refs + 1) * n_samples)))
+    return run_assembled_grasp(assemble_grasp(scenarios), scenarios, progress, names)
