@@ -298,12 +298,11 @@ class Bench:
     def network_kernel(self, B: int, every: int) -> None:
         """The network world's loop alone on assembled arrays (its delay schedules excluded)."""
         simulate_mod = importlib.import_module("bilateral.sim.simulate")
-        ns = importlib.import_module("bilateral.sim.network_simulate")
-        eng = importlib.import_module("bilateral.sim.network_engine")
+        eng = importlib.import_module("bilateral.worlds.network")
         loop = importlib.import_module("bilateral.sim.loop")
         sc = bilateral.load_scenario(WORLD_PRESETS["network"]).with_changes({"sim.record_every": every})
         scenarios = simulate_mod.expand_batch(sc, B)
-        t_assemble, a = best_time(lambda: ns.assemble_network(scenarios), 1)
+        t_assemble, a = best_time(lambda: eng.assemble_network(scenarios), 1)
         n, sim = a["t"].shape[0], sc.sim
         out = loop.allocate_record(len(eng.SIGNALS), (n + every - 1) // every, B)
 

@@ -48,7 +48,7 @@ def count(asm: str) -> tuple[int, int]:
 WORLD_PRESETS = {"bilateral": "bilateral-free-contact", "grasp": "grasp-step-force",
                  "fobs": "fobs-disturbance", "network": "teleop-delay", "teleop": "compare-wall"}
 ENGINES = {"bilateral": "bilateral.worlds.bilateral", "grasp": "bilateral.worlds.grasp",
-           "fobs": "bilateral.worlds.fobs", "network": "bilateral.sim.network_engine",
+           "fobs": "bilateral.worlds.fobs", "network": "bilateral.worlds.network",
            "teleop": "bilateral.sim.teleop_engine"}
 
 

@@ -88,8 +88,8 @@ def test_linearised_step_is_the_engine(name, changes):
         asm = assemble([sc] * batch)
         inputs = (asm["intent_x"], asm["intent_v"], asm["intent_row"])
     else:
-        from bilateral.sim import network_engine as eng
-        from bilateral.sim.network_simulate import assemble_network
+        from bilateral.worlds import network as eng
+        from bilateral.worlds.network import assemble_network
 
         asm = assemble_network([sc] * batch)
         inputs = (asm["ring"], asm["plan_meas"], asm["plan_ctrl"], asm["intent_x"], asm["intent_v"],

@@ -16,12 +16,13 @@ import bilateral as bl
 from bilateral import cli, progress
 from bilateral.analysis.metric_needs import NEEDS, derive_needs, partial_metrics
 from bilateral.errors import ConfigError
-from bilateral.sim import loop, network_simulate, recording
+from bilateral.sim import loop, recording
 from bilateral.sim.recording import MemoryLimitExceeded, RunEstimate, parse_size
 
 bilateral_world = importlib.import_module("bilateral.worlds.bilateral")
 fobs_world = importlib.import_module("bilateral.worlds.fobs")
 grasp_world = importlib.import_module("bilateral.worlds.grasp")
+network_world = importlib.import_module("bilateral.worlds.network")
 
 SHORT = {"sim.duration_s": 0.6}
 # one preset per world, and a subset of its signals with a sub-step mean among them
@@ -41,7 +42,7 @@ def _forbid_allocation(monkeypatch):
     monkeypatch.setattr(bilateral_world, "assemble", forbidden)
     monkeypatch.setattr(loop, "allocate_record", forbidden)
     monkeypatch.setattr(grasp_world, "assemble_grasp", forbidden)
-    monkeypatch.setattr(network_simulate, "assemble_network", forbidden)
+    monkeypatch.setattr(network_world, "assemble_network", forbidden)
     monkeypatch.setattr(fobs_world, "_initial_state", forbidden)
 
 

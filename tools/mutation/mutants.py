@@ -158,7 +158,7 @@ MUTANTS: tuple[Mutant, ...] = (
        "`rfob_cutoff_rad_s` (100 rad/s in three presets) silently ignored",
        (T + "test_transparency.py", T + "test_force_scenarios.py", T + "test_force_delay.py")),
     _m("stiffness-pair-from-xhat",
-       Edit("bilateral/sim/network_engine.py",
+       Edit("bilateral/worlds/network.py",
             "stiffness_update(p, ADAPT_P.start, s, ADAPT_S.start, i, s[X_D, i], s[F_D, i], "
             "s[MEAS_NEW, i] > 0.5)",
             "stiffness_update(p, ADAPT_P.start, s, ADAPT_S.start, i, s[CTRL_S.x_hat, i], "

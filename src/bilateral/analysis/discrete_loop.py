@@ -6,7 +6,7 @@ velocity filter, the DOB low-pass with its one-sample current delay, the physics
 integrated over sub-steps, and delays of a whole number of samples. This module
 linearises *the very kernels of the sample loop* (``device_sense``,
 ``device_actuate``, ``network_master_step``, ``slave_acceleration``,
-``motor_substep``) around rest, in the order of :mod:`bilateral.sim.network_engine`,
+``motor_substep``) around rest, in the order of :mod:`bilateral.worlds.network`,
 for the linear part of the plants (true mass, force constant and viscous friction;
 Coulomb friction, stiction, encoder quantisation and saturation are left out):
 
@@ -56,13 +56,13 @@ def _linear_scenario(scenario):
 
 
 def _parameters(scenario) -> np.ndarray:
-    from ..sim.network_simulate import _param_column
+    from ..worlds.network import _param_column
 
     return _param_column(_linear_scenario(scenario))[:, None].copy()
 
 
 def _slave_step(P, state, i_rx, period, n_sub):
-    from ..sim import network_engine as eng
+    from ..worlds import network as eng
 
     S = np.zeros((eng.N_S, 1))
     S[eng.X_S, 0], S[eng.V_S, 0] = state[0], state[1]
@@ -81,7 +81,7 @@ def _slave_step(P, state, i_rx, period, n_sub):
 
 
 def _master_step(P, state, y_d):
-    from ..sim import network_engine as eng
+    from ..worlds import network as eng
 
     S = np.zeros((eng.N_S, 1))
     S[span(eng.CTRL_S), 0] = state

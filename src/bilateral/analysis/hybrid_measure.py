@@ -186,8 +186,8 @@ def _run(scenarios, intent_x, intent_v):
         a = assemble(scenarios)
         inputs = (intent_x, intent_v, rows)
     elif world == "network":
-        from ..sim import network_engine as eng
-        from ..sim.network_simulate import assemble_network
+        from ..worlds import network as eng
+        from ..worlds.network import assemble_network
 
         a = assemble_network(scenarios)
         inputs = (a["ring"], a["plan_meas"], a["plan_ctrl"], intent_x, intent_v, rows)

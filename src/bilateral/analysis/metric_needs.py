@@ -131,12 +131,11 @@ def _stand_in(traj: Trajectory, names: tuple[str, ...]) -> Trajectory:
 
 def world_signals(world: str) -> tuple[str, ...]:
     """Every signal a world's ``simulate`` can give (its loop's, and what it derives)."""
-    from ..sim import network_engine
-    from ..worlds import bilateral, fobs, grasp
+    from ..worlds import bilateral, fobs, grasp, network
 
     return {"bilateral": bilateral.SIGNALS, "grasp": grasp.SIGNALS,
             "fobs": fobs.SIGNALS + ("a_offline",),
-            "network": network_engine.SIGNALS}.get(world, ())
+            "network": network.SIGNALS}.get(world, ())
 
 
 def partial_metrics(metrics_fn: Callable, world: str, traj: Trajectory, scenarios: list

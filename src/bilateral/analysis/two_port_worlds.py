@@ -15,7 +15,7 @@ and ``-f_e`` on the slave, both held over the sample as the engines hold the cur
 ``bilateral`` world (:mod:`bilateral.worlds.bilateral`): one block, the whole delay-free
 loop (sensing, Table 2.1, actuation, physics sub-steps).
 
-``network`` world (:mod:`bilateral.sim.network_engine`): a slave block (sensing, then,
+``network`` world (:mod:`bilateral.worlds.network`): a slave block (sensing, then,
 after the control packet of this sample has arrived, actuation with the
 model-following compensation, physics) and a master block (sensing, network DOB and
 PD, the handle's drive or force loop, physics), joined by the measurement channel
@@ -148,9 +148,9 @@ def channel_samples(channel, period_s: float) -> int:
 
 @register_world("network")
 def network_parts(scenario, operating_point: str = "rest") -> LoopParts:
-    """Slave and master blocks of :mod:`bilateral.sim.network_engine` and their two channels."""
-    from ..sim import network_engine as eng
-    from ..sim.network_simulate import _param_column
+    """Slave and master blocks of :mod:`bilateral.worlds.network` and their two channels."""
+    from ..worlds import network as eng
+    from ..worlds.network import _param_column
 
     lin = linear_scenario(scenario)
     P = _param_column(lin)[:, None].copy()

@@ -27,7 +27,7 @@ def world_sides(world: str) -> dict:
     if world == "bilateral":
         from ..worlds.bilateral import RT_SIDES
     elif world == "network":
-        from ..sim.network_engine import RT_SIDES
+        from ..worlds.network import RT_SIDES
     else:
         raise ConfigError("world", f"no real-time form for world {world!r}", ", ".join(RT_WORLDS))
     return RT_SIDES
@@ -43,7 +43,7 @@ def world_arrays(scenario) -> tuple[np.ndarray, np.ndarray]:
     if scenario.world == "bilateral":
         from ..worlds.bilateral import assemble
     elif scenario.world == "network":
-        from ..sim.network_simulate import assemble_network as assemble
+        from ..worlds.network import assemble_network as assemble
     else:
         world_sides(scenario.world)  # raises
     arrays = assemble(axes)
@@ -55,7 +55,7 @@ def signal_rows(world: str, names) -> tuple[int, ...]:
     if world == "bilateral":
         from ..worlds.bilateral import RECORD_ROWS, SIGNALS
     else:
-        from ..sim.network_engine import RECORD_ROWS, SIGNALS
+        from ..worlds.network import RECORD_ROWS, SIGNALS
     return tuple(int(RECORD_ROWS[SIGNALS.index(name)]) for name in names)
 
 

@@ -29,10 +29,8 @@ from dataclasses import dataclass
 from typing import Any
 
 from ..analysis import fobs_metrics, grasp_metrics, metrics, network_metrics, teleop_metrics
-from ..sim.network_params import NETWORK_SECTIONS
-from ..sim.network_simulate import simulate_network
 from ..sim.teleop_simulate import TELEOP_SECTIONS, check_teleop, simulate_teleop
-from ..worlds import bilateral, fobs, grasp
+from ..worlds import bilateral, fobs, grasp, network
 
 
 @dataclass(frozen=True)
@@ -135,8 +133,8 @@ WORLDS: dict[str, World] = {
     "network": World(
         name="network",
         doc="master and slave over delayed control/measurement channels, network DOB (thesis §3.1)",
-        sections=NETWORK_SECTIONS,
-        simulate=simulate_network,
+        sections=network.SECTIONS,
+        simulate=network.simulate_network,
         metrics=network_metrics.network_metrics,
         metrics_module=network_metrics,
         figures=_network_figures,

@@ -17,6 +17,7 @@ from ..controllers.teleop.params import TeleopParams, check_scheme_fields, pack_
 from ..layout import span
 from ..network.delay import DelayParams
 from ..plants.operator import OperatorParams
+from ..worlds.network import SlaveWallParams
 from . import teleop_engine as eng
 from ._shared import motor_rows
 from .assembly import (
@@ -27,7 +28,6 @@ from .assembly import (
     shared_columns,
 )
 from .loop import run_loop
-from .network_params import SlaveWallParams
 from .params import TWO_DEVICE_SECTIONS
 from .recording import check_memory, record_counts, sample_times, select_signals
 from .trajectory import UNITS, Trajectory

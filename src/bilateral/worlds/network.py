@@ -1,7 +1,19 @@
-"""The sample loop of the network world: master and slave joined by two delayed channels.
+"""The ``network`` world: master and slave joined by two delayed channels (thesis §3.1-3.2).
+
+This file is the whole world: its scenario sections (:data:`SECTIONS`, with the
+force-under-delay sections of §3.1.4-3.2), its row layouts, its sample as step
+functions, the compiled entries and :data:`LOOP`, the real-time sides
+:data:`RT_SIDES`, the packing of a batch (:func:`assemble_network`) and its runner
+:func:`simulate_network`. It is longer than the house's ~400 lines because the
+world is: five controller blocks (position, master drive, SMC, force loop,
+stiffness estimate) and two channels, each with its sections, rows, step and
+packing; what every world shares (chunks, recording, health, the two-device
+packing, the channels' delivery plans) is already in :mod:`bilateral.sim`, and
+splitting the world again over files is what issue 10 removed.
 
 The chunk body :func:`_run_chunk` holds the fixed order in which sample ``k``
-(time ``t_k = k T``) is processed, as the world's step functions::
+(time ``t_k = k T``) is processed, operator -> master -> controller -> channel ->
+slave -> environment, as the world's step functions::
 
      1. operator    the intended motion x_int[k], v_int[k] (generated beforehand)
      2. sensing     both devices: encoder, velocity, DOB, RFOB (sense_two_devices)
@@ -34,23 +46,25 @@ and the rows its receiver holds, which is what lets the real-time sides
 ``slave_step`` themselves, the real network taking the ring buffer's place, and the
 simulated devices the two halves of the physics phase.
 
-The slave sends before the master computes, and the master sends before the
-slave actuates, so with both delays zero the loop is the delay-free loop of the
-same controller. A packet delayed by exactly ``N`` samples is used ``N`` samples
+A packet delayed by exactly ``N`` samples is used ``N`` samples
 after it was sent. The delays are drawn before the run; the loop only looks up
 the delivery plan (``plan[k, b]``: newest sequence number arrived by tick ``k``)
 and copies payloads out of the ring buffer (:mod:`bilateral.network.channel`).
 
-Layout as in :mod:`bilateral.sim.engine`: one parameter array ``P (N_P, B)`` and
+Layout as in :mod:`bilateral.worlds.bilateral`: one parameter array ``P (N_P, B)`` and
 one state array ``S (N_S, B)`` with a band of rows per block, the batch split
 into chunks with the batch innermost, and each element's arithmetic independent
 of the batch size (a batch of B is bit-for-bit B single runs). To add a block
 (contact force control, SMC compensation), declare its rows beside its kernel
 (:func:`bilateral.layout.declare`), add it to ``P_LAYOUT`` / ``S_LAYOUT`` here, call its kernel
-in the step of the side it runs on, and renumber the order in this docstring.
+in the step of the side it runs on, pack it in :func:`_param_column`, add its section to
+:data:`SECTIONS`, and renumber the order in this docstring.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numba import njit, prange
@@ -61,9 +75,15 @@ from ..controllers.master_drive import master_reference_acceleration
 from ..controllers.network_position import network_master_step, slave_acceleration
 from ..controllers.smc import model_following_commit, model_following_update
 from ..devices import device_actuate
-from ..layout import Layout
+from ..errors import ConfigError
+from ..layout import Layout, span
 from ..network.channel import channel_receive, channel_send
-from ._shared import (
+from ..network.delay import DelayParams
+from ..parameters import param
+from ..plants.environment import WallParams
+from ..plants.operator import OperatorParams
+from ..sim import assembly
+from ..sim._shared import (
     FINITE,
     LANES,
     POSITION,
@@ -86,8 +106,54 @@ from ._shared import (
     sense_two_devices,
     wall_slave_physics,
 )
-from .blocks import OPERATOR, WALL, physics_rows, sense_rows, two_device_params, two_device_state
-from .loop import LoopSpec
+from ..sim.blocks import OPERATOR, WALL, physics_rows, sense_rows, two_device_params, two_device_state
+from ..sim.loop import LoopSpec, run_loop
+from ..sim.params import TWO_DEVICE_SECTIONS
+from ..sim.recording import check_memory, record_counts, sample_times, select_signals
+from ..sim.trajectory import Trajectory
+
+# -- the scenario's sections ([name] tables); force under delay (§3.1.4-3.2) is off unless turned on
+
+@dataclass(frozen=True)
+class SlaveWallParams(WallParams):
+    """A wall ahead of the slave; absent unless enabled (§3.1.1-3.1.3 are free motion)."""
+
+    enabled: bool = param(False, doc="whether the wall exists",
+                          source="thesis §3.1.3: free-motion experiments; §3.1.4 adds contact")
+
+
+@dataclass(frozen=True)
+class NetworkCompensationParams(smc.ModelFollowingParams):
+    """Model-following SMC on the slave (§3.1.4); off unless enabled."""
+
+    enabled: bool = param(False, doc="apply the compensation u (the virtual plant and σ run either way)",
+                          source="thesis §3.1.4: added for environment contact")
+
+
+@dataclass(frozen=True)
+class NetworkForceParams(force_delay.ForceFeedbackParams):
+    """The handle's local force loop (§3.2); 'none' keeps the unpowered handle of §3.1."""
+
+    feedback: str = param("none", choices=force_delay.FORCE_FEEDBACK_KINDS,
+                          doc="'none': unpowered handle (§3.1); 'delayed': F_s(t - D_m), eq 78; "
+                              "'estimated': K̂ max(0, x̂_s - x_w), eq 79 (master_drive.mode = 'hand')",
+                          source="thesis §3.2.1 (delayed), §3.2.2 (estimated)")
+
+
+SECTIONS: dict[str, type] = {
+    **TWO_DEVICE_SECTIONS,
+    "controller": network_position.NetworkPositionParams,
+    "master_drive": master_drive.MasterDriveParams,
+    "control_channel": DelayParams,
+    "measurement_channel": DelayParams,
+    "operator": OperatorParams,
+    "environment": SlaveWallParams,
+    "compensation": NetworkCompensationParams,
+    "force": NetworkForceParams,
+    "adaptation": force_delay.StiffnessAdaptationParams,
+}
+
+# -- layouts -----------------------------------------------------------------------------------
 
 # parameter layout: the two-device prefix (blocks.py), the position controller, the master's
 # drive, the hand, the wall, and force under delay (thesis §3.1.4-3.2): slave compensation,
@@ -361,3 +427,70 @@ RT_SIDES = {
                        A_S_REF, (), wall_slave_physics, PHYSICS_ROWS, _TRUE_S,
                        signals=("i_rx", "x_virtual", "sigma", "u_smc"), age_signal="age_ctrl"),
 }
+
+
+# -- packing a batch of scenarios into P, S, the channels and the intents; the world's runner --
+
+def _param_column(sc) -> np.ndarray:
+    """All kernel parameters of one scenario, in the row layout ``P_LAYOUT``."""
+    period = sc.sim.period_s
+    hand = sc.master_drive.mode == "hand"
+    op = sc.operator
+    col = np.zeros(N_P)
+    assembly.pack_two_devices(col, sc, (MOTOR_M_P, MOTOR_S_P, DEV_M_P, DEV_S_P),
+                              op.hand_mass_kg if hand else 0.0)
+    col[span(CTRL_P)] = network_position.pack_network_position(sc.controller, sc.estimators, period)
+    col[span(DRIVE_P)] = master_drive.pack_master_drive(sc.master_drive)
+    # the hand is attached only when it moves the master; a reference drives it otherwise
+    col[span(OPER_P)] = ((op.hand_mass_kg, op.hand_stiffness_n_per_m,
+                          op.hand_damping_n_s_per_m) if hand else (0.0, 0.0, 0.0))
+    env = sc.environment
+    col[span(WALL_P)] = assembly.wall_rows(env)
+    # force under delay: the master knows where the environment is (§3.2.2)
+    if sc.force.feedback != "none" and not hand:
+        raise ConfigError("force.feedback", f"{sc.force.feedback!r} needs a handle moved by the hand",
+                          "'none' with master_drive.mode = 'reference'; or master_drive.mode = 'hand'")
+    col[span(SMC_P)] = smc.pack_model_following(sc.compensation, sc.estimators, period)
+    col[span(FORCE_P)] = force_delay.pack_force_feedback(
+        sc.force, sc.estimators.nominal_mass_kg, env.position_m, period)
+    col[span(ADAPT_P)] = force_delay.pack_stiffness_adaptation(
+        sc.adaptation, period, env.position_m + sc.force.wall_position_error_m)
+    return col
+
+
+def assemble_network(scenarios: list) -> dict[str, Any]:
+    """Parameters, initial state, delivery plans, ring buffer and intents of a batch."""
+    assembly.check_structural(scenarios)
+    first = scenarios[0]
+    t = sample_times(first.sim)
+    n_samples = t.shape[0]
+    batch = len(scenarios)
+    P = assembly.shared_columns(scenarios, _param_column)
+    S = np.zeros((N_S, batch))
+    assembly.init_two_devices(S, P, scenarios, TRUE, (DEV_M_P, DEV_S_P), (DEV_M_S, DEV_S_S))
+    # until the first measurement arrives the master holds its assumption about the slave
+    S[X_D] = [sc.controller.assumed_slave_initial_position_m for sc in scenarios]
+    S[CTRL_S.x_hat] = S[X_D]
+    S[MEAS_SEQ] = -1.0
+    S[CTRL_SEQ] = -1.0
+    S[AGE_MEAS] = np.nan
+    S[AGE_CTRL] = np.nan
+    S[span(SMC_S)] = smc.initial_model_following_state(S[X_S])
+    S[span(ADAPT_S)] = np.concatenate(
+        [force_delay.initial_stiffness_state(sc.adaptation) for sc in scenarios], axis=1)
+
+    return {"P": P, "S": S, **assembly.channel_inputs(scenarios, n_samples, N_RING),
+            **assembly.distinct_intents(scenarios, t), "t": t}
+
+
+def simulate_network(scenarios: list, progress: bool = False, signals=None) -> Trajectory:
+    """Run a batch of ``network``-world scenarios; see :func:`bilateral.sim.simulate.simulate`."""
+    first = scenarios[0]
+    names, rows = select_signals(SIGNALS, RECORD_ROWS, signals)
+    n_samples, n_rec = record_counts(first.sim)
+    check_memory(assembly.channel_world_estimate(scenarios, len(rows), n_rec, n_samples, N_P, N_S,
+                                                 N_RING))
+    a = assemble_network(scenarios)
+    inputs = (a["ring"], a["plan_meas"], a["plan_ctrl"], a["intent_x"], a["intent_v"], a["intent_row"])
+    return run_loop(LOOP, a["P"], a["S"], inputs, a["t"], scenarios, progress,
+                    record=(names, rows))
