@@ -47,14 +47,11 @@ def count(asm: str) -> tuple[int, int]:
 
 WORLD_PRESETS = {"bilateral": "bilateral-free-contact", "grasp": "grasp-step-force",
                  "fobs": "fobs-disturbance", "network": "teleop-delay", "teleop": "compare-wall"}
-ENGINES = {"bilateral": "bilateral.worlds.bilateral", "grasp": "bilateral.worlds.grasp",
-           "fobs": "bilateral.worlds.fobs", "network": "bilateral.worlds.network",
-           "teleop": "bilateral.sim.teleop_engine"}
 
 
 def world_asm(world: str) -> str:
     """Machine code of ``world``'s vector-chunk function, after a batch of ``LANES`` ran."""
-    engine = importlib.import_module(ENGINES[world])
+    engine = importlib.import_module(f"bilateral.worlds.{world}")
     sc = bilateral.load_scenario(WORLD_PRESETS[world]).with_changes({"sim.duration_s": 0.01})
     bilateral.simulate(sc, batch=engine.LANES)
     sigs = engine._vector_chunk.signatures

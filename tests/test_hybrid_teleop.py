@@ -56,9 +56,9 @@ def test_teleop_linearised_step_is_the_compiled_engine(name):
     model's free response agree to rounding. The receivers' held payloads start at 0: before the
     first packet arrives the engine holds them, the model's empty delay lines give 0."""
     from bilateral.analysis.two_port_teleop import linear_scenario
-    from bilateral.sim import teleop_engine as eng
     from bilateral.sim.loop import run_loop
-    from bilateral.sim.teleop_simulate import assemble_teleop
+    from bilateral.worlds import teleop as eng
+    from bilateral.worlds.teleop import assemble_teleop
 
     sc = linear_scenario(load_scenario(name).with_changes(SHORT)).with_changes({"sim.duration_s": 0.06})
     parts = tp.loop_parts(sc)

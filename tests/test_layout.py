@@ -7,13 +7,13 @@ import pytest
 
 from bilateral import devices
 from bilateral.layout import Layout, declare, span
-from bilateral.sim import teleop_engine
 from bilateral.worlds import bilateral as bilateral_world
 from bilateral.worlds import fobs as fobs_world
 from bilateral.worlds import grasp as grasp_world
 from bilateral.worlds import network as network_world
+from bilateral.worlds import teleop as teleop_world
 
-WORLDS = (bilateral_world, grasp_world, fobs_world, network_world, teleop_engine)
+WORLDS = (bilateral_world, grasp_world, fobs_world, network_world, teleop_world)
 
 
 def test_add_returns_absolute_rows_and_the_band():
@@ -91,8 +91,8 @@ def test_recorded_and_checked_rows_are_distinct_state_rows(world):
 
 
 def test_the_two_device_worlds_share_the_prefix():
-    for w in (grasp_world, network_world, teleop_engine):
+    for w in (grasp_world, network_world, teleop_world):
         assert w.P_LAYOUT.table()[:4] == bilateral_world.P_LAYOUT.table()[:4]
         assert w.S_LAYOUT.table()[:3] == bilateral_world.S_LAYOUT.table()[:3]
-    for w in (network_world, teleop_engine):
+    for w in (network_world, teleop_world):
         assert w.SENSE_ROWS == bilateral_world.SENSE_ROWS

@@ -192,8 +192,8 @@ def _run(scenarios, intent_x, intent_v):
         a = assemble_network(scenarios)
         inputs = (a["ring"], a["plan_meas"], a["plan_ctrl"], intent_x, intent_v, rows)
     elif world == "teleop":
-        from ..sim import teleop_engine as eng
-        from ..sim.teleop_simulate import assemble_teleop
+        from ..worlds import teleop as eng
+        from ..worlds.teleop import assemble_teleop
 
         a = assemble_teleop(scenarios)
         inputs = (a["ring"], a["plan_meas"], a["plan_ctrl"], intent_x, intent_v, rows)

@@ -1,7 +1,7 @@
 """Exact discrete-time stability of the teleop world's loop as built, for each linear scheme.
 
 As :mod:`bilateral.analysis.discrete_loop` does for the network world, the loop is not
-modelled a second time: the compiled sample of :mod:`bilateral.sim.teleop_engine` itself
+modelled a second time: the compiled sample of :mod:`bilateral.worlds.teleop` itself
 (``_one_lane``: sensing, laws, actuation, physics) is run for one sample on the linear
 part of the plants (no Coulomb friction or stiction, no quantisation, no drive limit; the
 hand holding still, its intent at rest) with the received packets as inputs, and its
@@ -38,7 +38,7 @@ import math
 import numpy as np
 
 from ..controllers.teleop.params import SCHEMES
-from ..sim import teleop_engine as eng
+from ..worlds import teleop as eng
 
 # the payload rows of each direction that the linear schemes use (x, v, a, f, wave; not E_in)
 N_PAY = 5
@@ -78,7 +78,7 @@ def _one_sample(scenario, port_forces: bool = False):
     on the slave through the plants' constant-force term (their gravity row, 0 in the
     linear scenario), and the true forces the ideal sensors read next sample set to them.
     """
-    from ..sim.teleop_simulate import _param_column, initial_state
+    from ..worlds.teleop import _param_column, initial_state
 
     P = _param_column(scenario)[:, None].copy()
     S0 = initial_state(P, [scenario])

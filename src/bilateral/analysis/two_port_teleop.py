@@ -1,7 +1,7 @@
 """The two-port of the ``teleop`` world: the field's schemes (pp, pf, 4ch, wave, tdpa).
 
 Not a second model: the block is the one-sample map of the compiled
-``teleop_engine._one_lane`` that :mod:`bilateral.analysis.teleop_loop` linearises for
+``worlds.teleop._one_lane`` that :mod:`bilateral.analysis.teleop_loop` linearises for
 ``bilateral stability`` (sensing, the scheme's laws, actuation, physics, in the engine's
 sample order; received packets in, sent packets out), on the same linear scenario
 (no Coulomb friction or stiction, no quantisation, no drive limit, the stick band
@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..sim import teleop_engine as eng
+from ..worlds import teleop as eng
 from .teleop_loop import N_PAY, STATE_ROWS, _one_sample
 from .teleop_loop import linear_scenario as _loop_linear
 from .two_port import Link, LoopParts, register_world

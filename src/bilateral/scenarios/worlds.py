@@ -29,8 +29,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from ..analysis import fobs_metrics, grasp_metrics, metrics, network_metrics, teleop_metrics
-from ..sim.teleop_simulate import TELEOP_SECTIONS, check_teleop, simulate_teleop
-from ..worlds import bilateral, fobs, grasp, network
+from ..worlds import bilateral, fobs, grasp, network, teleop
 
 
 @dataclass(frozen=True)
@@ -144,12 +143,12 @@ WORLDS: dict[str, World] = {
     "teleop": World(
         name="teleop",
         doc="the field's schemes (pp, pf, 4ch, wave, tdpa) over the network world's channels (issue 11)",
-        sections=TELEOP_SECTIONS,
-        simulate=simulate_teleop,
+        sections=teleop.SECTIONS,
+        simulate=teleop.simulate_teleop,
         metrics=teleop_metrics.comparison_metrics,
         metrics_module=teleop_metrics,
         figures=_teleop_figures,
-        check=check_teleop,
+        check=teleop.check_teleop,
         shared_sections=("sim", "control_channel", "measurement_channel"),
     ),
 }

@@ -1,6 +1,17 @@
-"""The sample loop of the teleop world: the field's schemes between master and slave over a network.
+"""The ``teleop`` world: the field's schemes (pp, pf, 4ch, wave, tdpa) over the network's channels.
 
-Sample ``k`` (time ``t_k = k T``), in this fixed order::
+This file is the whole world: its scenario sections (:data:`SECTIONS`: those of the
+``network`` world's devices, operator, environment and channels, with the field's
+schemes as ``[controller]``, :class:`~bilateral.controllers.teleop.params.TeleopParams`;
+the master is always the handle held by the operator's hand) and their check
+(:func:`check_teleop`), its row layouts, its sample as step functions, the compiled
+entries and :data:`LOOP`, the packing of a batch (:func:`assemble_teleop`) and its
+runner :func:`simulate_teleop`.
+
+A sample is the update map ``x[k+1] = f(k, x[k], u[k])``: ``x`` the columns of
+``S`` and the ring buffer, ``u`` the intent and the delivery plans. Sample ``k``
+(time ``t_k = k T``), in the order operator -> master -> controller -> channel ->
+slave -> environment::
 
      1. operator    the intended motion x_int[k], v_int[k] (generated beforehand)
      2. sensing     encoder, velocity, DOB, RFOB on both devices (_shared.sense_two_devices);
@@ -23,27 +34,39 @@ Sample ``k`` (time ``t_k = k T``), in this fixed order::
     11. physics     n_sub sub-steps of hand + master and slave + wall (currents held)
     12. health      stop if a state or a command is non-finite or runs away
 
-With both delays zero the loop is the delay-free loop of the same scheme (the
-slave's wave and energy rows then lag one sample). Every scheme's law is computed
+Why this order: each device reads only its own rows, so sensing both first
+changes nothing and vectorises; the slave's packet is sent before the master
+receives and the master's before the slave receives, so with both delays zero
+the loop is the delay-free loop of the same scheme (the slave's wave and energy
+rows then lag one sample: its wave output needs its input); the forces are
+actuated after both laws, recorded before the physics moves the state, and the
+true forces' sample means are kept after it for the ideal sensors of the next
+sample. Every scheme's law is computed
 and the element's ``controller.scheme`` selects one (selects vectorise; a
-compare of all schemes is one batch). Layout as in :mod:`.network_engine`.
+compare of all schemes is one batch). Layout as in :mod:`bilateral.worlds.network`.
 """
 
 from __future__ import annotations
+
+from collections.abc import Sequence
 
 import numpy as np
 from numba import njit, prange
 
 from ..controllers.teleop import params as tp
 from ..controllers.teleop.fourch import fourch_master_force, fourch_slave_force
+from ..controllers.teleop.params import TeleopParams, check_scheme_fields, pack_teleop
 from ..controllers.teleop.pf import pf_master_force, pf_slave_force
 from ..controllers.teleop.pp import pp_master_force, pp_slave_force
 from ..controllers.teleop.tdpa import passivity_step
 from ..controllers.teleop.wave import wave_filter, wave_master, wave_slave
 from ..devices import device_force_actuate, device_known_friction
-from ..layout import Layout
+from ..layout import Layout, span
 from ..network.channel import channel_receive, channel_send
-from ._shared import (
+from ..network.delay import DelayParams
+from ..plants.operator import OperatorParams
+from ..sim import assembly
+from ..sim._shared import (
     FINITE,
     LANES,
     POSITION,
@@ -62,8 +85,37 @@ from ._shared import (
     rows_at_sample_start,
     sense_two_devices,
 )
-from .blocks import OPERATOR, WALL, physics_rows, sense_rows, two_device_params, two_device_state
-from .loop import LoopSpec
+from ..sim.blocks import OPERATOR, WALL, physics_rows, sense_rows, two_device_params, two_device_state
+from ..sim.loop import LoopSpec, run_loop
+from ..sim.params import TWO_DEVICE_SECTIONS
+from ..sim.recording import check_memory, record_counts, sample_times, select_signals
+from ..sim.trajectory import UNITS, Trajectory
+from .network import SlaveWallParams
+
+# units of the signals this world adds (csv headers, mat files)
+UNITS.update({name: UNITS.get(name, unit) for name, unit in (
+    ("f_h_meas", "N"), ("f_e_meas", "N"), ("a_m_hat", "m/s^2"), ("a_s_hat", "m/s^2"),
+    ("f_m_cmd", "N"), ("f_s_cmd", "N"), ("x_s_rx", "m"),
+    ("x_m_rx", "m"), ("x_sd", "m"), ("wave_u_m", "sqrt(W)"), ("wave_v_s", "sqrt(W)"),
+    ("po_master_j", "J"), ("po_slave_j", "J"), ("pc_damping_m", "N s/m"), ("pc_damping_s", "N s/m"))})
+
+SECTIONS: dict[str, type] = {
+    **TWO_DEVICE_SECTIONS,
+    "controller": TeleopParams,
+    "control_channel": DelayParams,       # master -> slave
+    "measurement_channel": DelayParams,   # slave -> master
+    "operator": OperatorParams,
+    "environment": SlaveWallParams,
+}
+
+
+def check_teleop(sc) -> None:
+    """The integrator limits of the two-device worlds, and no field of another scheme."""
+    from ..scenarios.checks import check_bilateral_integrator
+
+    check_bilateral_integrator(sc)
+    check_scheme_fields(sc.controller)
+
 
 # parameter layout: the two-device prefix (blocks.py), the scheme's controller, hand, wall
 P_LAYOUT = Layout("teleop parameters")
@@ -231,7 +283,7 @@ def _run_chunk(P, S, inputs, cfg, status, lo, width, lanes):
     """Samples ``k_start <= k < k_end`` of elements ``lo .. lo + width - 1``.
 
     ``inputs = (ring, plan_meas, plan_ctrl, intent_x, intent_v, intent_row)`` as in
-    :mod:`.network_engine` (``plan_meas``: slave -> master, ``plan_ctrl``: master -> slave).
+    :mod:`bilateral.worlds.network` (``plan_meas``: slave -> master, ``plan_ctrl``: master -> slave).
     """
     ring, plan_meas, plan_ctrl, intent_x, intent_v, intent_row = inputs
     period_s, n_sub, record_every, x_limit, v_limit, k_start, k_end = cfg
@@ -314,3 +366,56 @@ def _one_lane_tasks(P, S, inputs, cfg, status, first):
 
 LOOP = LoopSpec(SIGNALS, RECORD_ROWS, HEALTH_SIGNALS, _HEALTH_KINDS, _vector_tasks, _one_lane_tasks,
                 world="teleop", compile_s=COMPILE_S, one_lane=_one_lane)
+
+
+# -- packing a batch of scenarios into P, S, the channels and the intents; the world's runner --
+
+def _param_column(sc) -> np.ndarray:
+    """All kernel parameters of one scenario, in the row layout ``P_LAYOUT``."""
+    op = sc.operator
+    col = np.zeros(N_P)
+    assembly.pack_two_devices(col, sc, (MOTOR_M_P, MOTOR_S_P, DEV_M_P, DEV_S_P), op.hand_mass_kg)
+    col[span(CTRL_P)] = pack_teleop(sc.controller, sc.estimators.nominal_mass_kg, sc.sim.period_s)
+    col[span(OPER_P)] = (op.hand_mass_kg, op.hand_stiffness_n_per_m, op.hand_damping_n_s_per_m)
+    col[span(WALL_P)] = assembly.wall_rows(sc.environment)
+    return col
+
+
+def initial_state(P: np.ndarray, scenarios: Sequence) -> np.ndarray:
+    """``S (N_S, B)`` at rest: devices at their initial positions, receivers empty."""
+    S = np.zeros((N_S, len(scenarios)))
+    assembly.init_two_devices(S, P, scenarios, TRUE, (DEV_M_P, DEV_S_P), (DEV_M_S, DEV_S_S))
+    # until the first packet arrives each side holds the other at its own start, at rest
+    S[XB] = S[X_S]
+    S[XF] = S[X_M]
+    S[X_SD] = S[X_S]
+    S[SEQ_B] = -1.0
+    S[SEQ_F] = -1.0
+    S[AGE_B] = np.nan
+    S[AGE_F] = np.nan
+    return S
+
+
+def assemble_teleop(scenarios: list) -> dict:
+    """Parameters, initial state, delivery plans, ring buffer and intents of a batch."""
+    assembly.check_structural(scenarios)
+    first = scenarios[0]
+    t = sample_times(first.sim)
+    n_samples = t.shape[0]
+    P = assembly.shared_columns(scenarios, _param_column)
+    S = initial_state(P, scenarios)
+    return {"P": P, "S": S, **assembly.channel_inputs(scenarios, n_samples, N_RING),
+            **assembly.distinct_intents(scenarios, t), "t": t}
+
+
+def simulate_teleop(scenarios: list, progress: bool = False, signals=None) -> Trajectory:
+    """Run a batch of ``teleop``-world scenarios; see :func:`bilateral.sim.simulate.simulate`."""
+    first = scenarios[0]
+    names, rows = select_signals(SIGNALS, RECORD_ROWS, signals)
+    n_samples, n_rec = record_counts(first.sim)
+    check_memory(assembly.channel_world_estimate(scenarios, len(rows), n_rec, n_samples, N_P, N_S,
+                                                 N_RING))
+    a = assemble_teleop(scenarios)
+    inputs = (a["ring"], a["plan_meas"], a["plan_ctrl"], a["intent_x"], a["intent_v"], a["intent_row"])
+    return run_loop(LOOP, a["P"], a["S"], inputs, a["t"], scenarios, progress,
+                    record=(names, rows))

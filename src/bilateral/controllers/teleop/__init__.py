@@ -1,7 +1,7 @@
 """The field's teleoperation schemes: one small block per scheme (issue 11, ``docs/schemes.md``).
 
 Every law is a pure function of the quantities one side has at sample ``k``; the
-``teleop`` world's loop (:mod:`bilateral.sim.teleop_engine`) calls them in its
+``teleop`` world's loop (:mod:`bilateral.worlds.teleop`) calls them in its
 fixed order. Conventions, shared by all the blocks:
 
 * positions ``x``, velocities ``v``, accelerations ``a`` along +x, measured (encoder,
