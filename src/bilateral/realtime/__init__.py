@@ -1,7 +1,7 @@
 """Real time over a real network: two processes, a 1 kHz loop each, authenticated UDP.
 
 The master and the slave run their world's own step functions (the ones the
-simulator's chunk loop calls: ``RT_SIDES`` of the world's engine file) on the
+simulator's chunk loop calls: ``RT_SIDES`` of the world's module in ``bilateral.worlds``) on the
 world's row layout with one column per axis, each in its own periodic loop, and
 exchange one packet per tick carrying every axis. Layers, from the wire up:
 

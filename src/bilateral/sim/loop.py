@@ -4,7 +4,7 @@ A world's compiled part is one inlined chunk function with the uniform signature
 ``_run_chunk(P, S, inputs, cfg, status, lo, width, lanes)`` (its sample in the
 numbered order, on private ``(rows, lanes)`` copies of its columns) and four
 small compiled entries that this module calls (written out in each world's
-engine file, see :data:`LoopSpec`):
+module in :mod:`bilateral.worlds`, see :data:`LoopSpec`):
 
 * ``vector_chunk`` / ``one_lane`` — plain ``@njit(error_model="numpy")``
   functions that inline ``_run_chunk`` with ``lanes = LANES`` or ``1`` (a

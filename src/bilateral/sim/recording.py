@@ -181,7 +181,7 @@ def select_signals(all_signals: Sequence[str], record_rows: np.ndarray,
     Parameters
     ----------
     all_signals : sequence of str
-        The world's recorded signals (its engine's ``SIGNALS``).
+        The world's recorded signals (its world module's ``SIGNALS``).
     record_rows : ndarray of int64
         Their state rows (its ``RECORD_ROWS``).
     wanted : sequence of str, optional
