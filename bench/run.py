@@ -195,13 +195,13 @@ class Bench:
     def engine_internals(self):
         """The engine's kernel and assembly (internal API: may change while the project moves)."""
         simulate_mod = importlib.import_module("bilateral.sim.simulate")
-        engine = importlib.import_module("bilateral.sim.engine")
+        engine = importlib.import_module("bilateral.worlds.bilateral")
         return simulate_mod, engine
 
     def _engine_kernel(self, scenarios: list, every: int) -> tuple[dict, Callable[[], np.ndarray]]:
         """Assembled arrays and a function that runs the whole horizon in one kernel call."""
-        simulate_mod, engine = self.engine_internals()
-        a = simulate_mod.assemble(scenarios)
+        _, engine = self.engine_internals()
+        a = engine.assemble(scenarios)
         sim = scenarios[0].sim
         n = a["t"].shape[0]
         batch = len(scenarios)
@@ -250,10 +250,10 @@ class Bench:
         self.add(row)
 
         # the Python-side setup inside simulate(): per-element scenarios, then packing
-        simulate_mod, _ = self.engine_internals()
+        simulate_mod, engine = self.engine_internals()
         t_expand, scenarios = best_time(lambda: simulate_mod.expand_batch(sc, B),
                                         self.repeats_fast)
-        t_assemble, _ = best_time(lambda: simulate_mod.assemble(scenarios), self.repeats_fast)
+        t_assemble, _ = best_time(lambda: engine.assemble(scenarios), self.repeats_fast)
         setup = t_expand + t_assemble
         meta, kernel = self._engine_kernel(scenarios, every)
         kernel()
@@ -298,12 +298,11 @@ class Bench:
     def network_kernel(self, B: int, every: int) -> None:
         """The network world's loop alone on assembled arrays (its delay schedules excluded)."""
         simulate_mod = importlib.import_module("bilateral.sim.simulate")
-        ns = importlib.import_module("bilateral.sim.network_simulate")
-        eng = importlib.import_module("bilateral.sim.network_engine")
+        eng = importlib.import_module("bilateral.worlds.network")
         loop = importlib.import_module("bilateral.sim.loop")
         sc = bilateral.load_scenario(WORLD_PRESETS["network"]).with_changes({"sim.record_every": every})
         scenarios = simulate_mod.expand_batch(sc, B)
-        t_assemble, a = best_time(lambda: ns.assemble_network(scenarios), 1)
+        t_assemble, a = best_time(lambda: eng.assemble_network(scenarios), 1)
         n, sim = a["t"].shape[0], sc.sim
         out = loop.allocate_record(len(eng.SIGNALS), (n + every - 1) // every, B)
 

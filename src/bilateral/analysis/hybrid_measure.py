@@ -180,20 +180,20 @@ def _run(scenarios, intent_x, intent_v):
     world = scenarios[0].world
     rows = np.arange(len(scenarios), dtype=np.int64)
     if world == "bilateral":
-        from ..sim import engine as eng
-        from ..sim.simulate import assemble
+        from ..worlds import bilateral as eng
+        from ..worlds.bilateral import assemble
 
         a = assemble(scenarios)
         inputs = (intent_x, intent_v, rows)
     elif world == "network":
-        from ..sim import network_engine as eng
-        from ..sim.network_simulate import assemble_network
+        from ..worlds import network as eng
+        from ..worlds.network import assemble_network
 
         a = assemble_network(scenarios)
         inputs = (a["ring"], a["plan_meas"], a["plan_ctrl"], intent_x, intent_v, rows)
     elif world == "teleop":
-        from ..sim import teleop_engine as eng
-        from ..sim.teleop_simulate import assemble_teleop
+        from ..worlds import teleop as eng
+        from ..worlds.teleop import assemble_teleop
 
         a = assemble_teleop(scenarios)
         inputs = (a["ring"], a["plan_meas"], a["plan_ctrl"], intent_x, intent_v, rows)

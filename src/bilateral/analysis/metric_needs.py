@@ -130,12 +130,12 @@ def _stand_in(traj: Trajectory, names: tuple[str, ...]) -> Trajectory:
 
 
 def world_signals(world: str) -> tuple[str, ...]:
-    """Every signal a world's ``simulate`` can give (its engine's, and what it derives)."""
-    from ..sim import engine, fobs_engine, grasp_engine, network_engine
+    """Every signal a world's ``simulate`` can give (its loop's, and what it derives)."""
+    from ..worlds import bilateral, fobs, grasp, network
 
-    return {"bilateral": engine.SIGNALS, "grasp": grasp_engine.SIGNALS,
-            "fobs": fobs_engine.SIGNALS + ("a_offline",),
-            "network": network_engine.SIGNALS}.get(world, ())
+    return {"bilateral": bilateral.SIGNALS, "grasp": grasp.SIGNALS,
+            "fobs": fobs.SIGNALS + ("a_offline",),
+            "network": network.SIGNALS}.get(world, ())
 
 
 def partial_metrics(metrics_fn: Callable, world: str, traj: Trajectory, scenarios: list

@@ -29,25 +29,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from ..analysis import fobs_metrics, grasp_metrics, metrics, network_metrics, teleop_metrics
-from ..controllers.bilateral import BilateralParams
-from ..controllers.grasping import GraspParams, GraspReferenceParams
-from ..controllers.velocity import DriveParams
-from ..devices import EstimatorParams
-from ..observers.comparison import ComparisonParams
-from ..observers.functional import FunctionalObserverParams
-from ..plants.disturbance import DisturbanceParams
-from ..plants.environment import WallParams
-from ..plants.grasped_object import ObjectParams
-from ..plants.motor import EncoderParams, MotorParams
-from ..plants.operator import OperatorParams
-from ..sim.fobs_simulate import simulate_fobs
-from ..sim.grasp_simulate import simulate_grasp
-from ..sim.network_params import NETWORK_SECTIONS
-from ..sim.network_simulate import simulate_network
-from ..sim.params import TWO_DEVICE_SECTIONS, SimParams
-from ..sim.simulate import simulate_bilateral
-from ..sim.teleop_simulate import TELEOP_SECTIONS, check_teleop, simulate_teleop
-from .checks_fobs import check_fobs
+from ..worlds import bilateral, fobs, grasp, network, teleop
 
 
 @dataclass(frozen=True)
@@ -120,13 +102,8 @@ WORLDS: dict[str, World] = {
     "bilateral": World(
         name="bilateral",
         doc="master and slave linear motors with DOB/RFOB, bilateral control (thesis §2.2)",
-        sections={
-            **TWO_DEVICE_SECTIONS,
-            "controller": BilateralParams,
-            "operator": OperatorParams,
-            "environment": WallParams,
-        },
-        simulate=simulate_bilateral,
+        sections=bilateral.SECTIONS,
+        simulate=bilateral.simulate_bilateral,
         metrics=metrics.scenario_metrics,
         metrics_module=metrics,
         figures=_bilateral_figures,
@@ -135,13 +112,8 @@ WORLDS: dict[str, World] = {
     "grasp": World(
         name="grasp",
         doc="two linear motors facing each other squeeze an object: grasping force control (thesis §2.3)",
-        sections={
-            **TWO_DEVICE_SECTIONS,
-            "object": ObjectParams,
-            "controller": GraspParams,
-            "reference": GraspReferenceParams,
-        },
-        simulate=simulate_grasp,
+        sections=grasp.SECTIONS,
+        simulate=grasp.simulate_grasp,
         metrics=grasp_metrics.grasp_scenario_metrics,
         metrics_module=grasp_metrics,
         figures=_grasp_figures,
@@ -150,27 +122,18 @@ WORLDS: dict[str, World] = {
     "fobs": World(
         name="fobs",
         doc="one linear motor, the functional observer of thesis §2.4 against classical estimators",
-        sections={
-            "sim": SimParams,
-            "motor": MotorParams,
-            "encoder": EncoderParams,
-            "estimators": EstimatorParams,
-            "observer": FunctionalObserverParams,
-            "comparison": ComparisonParams,
-            "drive": DriveParams,
-            "disturbance": DisturbanceParams,
-        },
-        simulate=simulate_fobs,
+        sections=fobs.SECTIONS,
+        simulate=fobs.simulate_fobs,
         metrics=fobs_metrics.fobs_metrics,
         metrics_module=fobs_metrics,
         figures=_fobs_figures,
-        check=check_fobs,
+        check=fobs.check_fobs,
     ),
     "network": World(
         name="network",
         doc="master and slave over delayed control/measurement channels, network DOB (thesis §3.1)",
-        sections=NETWORK_SECTIONS,
-        simulate=simulate_network,
+        sections=network.SECTIONS,
+        simulate=network.simulate_network,
         metrics=network_metrics.network_metrics,
         metrics_module=network_metrics,
         figures=_network_figures,
@@ -180,12 +143,12 @@ WORLDS: dict[str, World] = {
     "teleop": World(
         name="teleop",
         doc="the field's schemes (pp, pf, 4ch, wave, tdpa) over the network world's channels (issue 11)",
-        sections=TELEOP_SECTIONS,
-        simulate=simulate_teleop,
+        sections=teleop.SECTIONS,
+        simulate=teleop.simulate_teleop,
         metrics=teleop_metrics.comparison_metrics,
         metrics_module=teleop_metrics,
         figures=_teleop_figures,
-        check=check_teleop,
+        check=teleop.check_teleop,
         shared_sections=("sim", "control_channel", "measurement_channel"),
     ),
 }
