@@ -3,7 +3,7 @@
 Plain wave variables carry velocity and force, not position: a master-slave offset is a
 neutral mode that nothing restores. The correction moves the slave's reference toward the
 master position received beside the wave, ``x_sd += T λ (x_m,d - x_sd)`` per sample
-(``sim/teleop_engine.slave_step``). What it must do, derived (continuous time, one-way delay
+(``worlds/teleop.slave_step``). What it must do, derived (continuous time, one-way delay
 ``T_1``, wave impedance ``b``; the slave reference's wave part is
 ``b x'_sd = sqrt(2b) u_rx - F_s`` with ``u_rx = (b v_m + F_m)(t - T_1) / sqrt(2b)``)::
 
