@@ -9,15 +9,19 @@ module in :mod:`bilateral.worlds`, see :data:`LoopSpec`):
 * ``vector_chunk`` / ``one_lane`` — plain ``@njit(error_model="numpy")``
   functions that inline ``_run_chunk`` with ``lanes = LANES`` or ``1`` (a
   literal, so the lane loops have a compile-time trip count and vectorise);
-* ``vector_tasks`` / ``one_lane_tasks`` — ``@njit(parallel=True)`` entries with
-  a ``prange`` over the vector chunks or the one-lane elements.
+* ``vector_tasks`` / ``one_lane_tasks`` — ``@njit(nogil=True)`` entries that run a
+  range of vector chunks or one-lane elements; :func:`run_tasks` gives each of
+  ``numba.get_num_threads()`` threads one contiguous range (no ``parallel=True``:
+  see :func:`_spread`).
 
 Why this shape (measured on the 2-core machine with numba 0.68, bilateral world):
 
-* inlining the chunk body twice *into* the ``parallel=True`` function, as the
+* inlining the chunk body twice *into* a ``parallel=True`` function, as the
   loops once did, made numba's parfor passes work on the whole inlined body:
   47 s cold compile; as separate functions called from a small parallel entry,
-  15 s, with the same machine code (459 packed instructions) and speed;
+  15 s, with the same machine code (459 packed instructions) and speed; the
+  small parallel entry itself still cost 3.4 s of a network batch's cold
+  compile, so the tasks are now handed to threads from Python;
 * the chunk functions need ``error_model="numpy"``: under the default
   ``"python"`` model every division carries a zero check that raises, and the
   loop vectoriser gives up (143 packed instructions instead of 459). The
@@ -42,13 +46,15 @@ delivery plans, ...) and of arrays it updates in place (a ring buffer).
 from __future__ import annotations
 
 import sys
+import threading
 import time
 from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from numba import njit
+from numba import get_num_threads, njit
 
 from .. import _compile_cache
 from ._shared import LANES, MIN_REAL_LANES
@@ -71,10 +77,11 @@ class LoopSpec:
         Names of the checked states (health code ``c`` is ``health_signals[c - 1]``).
     health_kinds : tuple of int
         Their kinds (``_shared.POSITION``, ``VELOCITY``, ``FINITE``).
-    vector_tasks, one_lane_tasks : numba dispatchers
-        ``vector_tasks(P, S, inputs, cfg, status, n_vector)`` runs the first
-        ``n_vector`` chunks of ``LANES`` elements; ``one_lane_tasks(P, S,
-        inputs, cfg, status, first)`` runs elements ``first ..`` one at a time.
+    vector_tasks, one_lane_tasks : numba dispatchers (``nogil=True``)
+        ``vector_tasks(P, S, inputs, cfg, status, first, end)`` runs chunks
+        ``first .. end - 1`` of ``LANES`` elements; ``one_lane_tasks(P, S,
+        inputs, cfg, status, first, end)`` runs elements ``first .. end - 1``
+        one at a time. Each call runs in one thread.
     world : str
         The world's name, for the compile notice.
     compile_s : float
@@ -90,8 +97,8 @@ class LoopSpec:
     one_lane_tasks: Callable
     world: str = ""
     compile_s: float = 10.0
-    #: ``one_lane(P, S, inputs, cfg, status, b)``: element ``b`` alone, without the
-    #: parallel entry (a single run skips the thread pool's start: about 2 % of it)
+    #: ``one_lane(P, S, inputs, cfg, status, b)``: element ``b`` alone, in this thread
+    #: (a single run needs no task range and no thread)
     one_lane: Callable | None = None
 
 
@@ -115,12 +122,53 @@ def run_tasks(spec: LoopSpec, P: np.ndarray, S: np.ndarray, inputs: tuple, cfg: 
     """Run samples ``cfg[5] <= k < cfg[6]`` of every element (one segment)."""
     batch = S.shape[1]
     n_vector, first_one_lane = chunk_plan(batch)
+    args = (P, S, inputs, cfg, status)
     if n_vector:
-        _call(spec, "batched", spec.vector_tasks, P, S, inputs, cfg, status, n_vector)
+        _spread(spec, "batched", spec.vector_tasks, args, 0, n_vector)
     if first_one_lane == batch - 1 and spec.one_lane is not None:
-        _call(spec, "single-run", spec.one_lane, P, S, inputs, cfg, status, first_one_lane)
+        _call(spec, "single-run", spec.one_lane, *args, first_one_lane)
     elif first_one_lane < batch:
-        _call(spec, "single-run", spec.one_lane_tasks, P, S, inputs, cfg, status, first_one_lane)
+        _spread(spec, "single-run", spec.one_lane_tasks, args, first_one_lane, batch)
+
+
+_POOLS: dict[int, ThreadPoolExecutor] = {}  # the driver's thread pools, by size, made on first use
+_POOLS_LOCK = threading.Lock()
+
+
+def _pool(workers: int) -> ThreadPoolExecutor:
+    # one pool per size, never shut down: simulations may run from several threads at
+    # once (a threaded Dask worker), and a pool in use must not go away under another
+    with _POOLS_LOCK:
+        if workers not in _POOLS:
+            _POOLS[workers] = ThreadPoolExecutor(workers, thread_name_prefix="bilateral-loop")
+        return _POOLS[workers]
+
+
+def _spread(spec: LoopSpec, path: str, entry: Callable, args: tuple, first: int, end: int) -> None:
+    """Run tasks ``first .. end - 1`` of a compiled range entry on ``numba.get_num_threads()``
+    threads, one contiguous block each (the entries release the GIL).
+
+    Why threads and not ``prange``: a ``parallel=True`` entry costs numba's parfor passes,
+    3.4 s of the network world's 11.7 s batched cold compile, for a loop that only hands
+    out tasks; the tasks are independent columns, so the results are the same bit for bit,
+    and the time is the same (measured: 0.254 s against 0.255 s for a bilateral batch of
+    1000). The first block runs in this thread, and alone while the entry compiles (its
+    compile notice comes first).
+    """
+    n = max(1, min(get_num_threads(), end - first))
+    cuts = [first + (end - first) * i // n for i in range(n + 1)]
+    if n == 1 or not entry.signatures:
+        _call(spec, path, entry, *args, cuts[0], cuts[1])
+        if n == 1:
+            return
+        rest = [(cuts[i], cuts[i + 1]) for i in range(1, n)]
+        for done in [_pool(n).submit(entry, *args, lo, hi) for lo, hi in rest]:
+            done.result()
+        return
+    futures = [_pool(n).submit(entry, *args, cuts[i], cuts[i + 1]) for i in range(1, n)]
+    entry(*args, cuts[0], cuts[1])
+    for done in futures:
+        done.result()
 
 
 def _call(spec: LoopSpec, path: str, entry: Callable, *args) -> None:

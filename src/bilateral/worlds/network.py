@@ -67,7 +67,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from ..controllers import force_delay, master_drive, network_position, smc
 from ..controllers.force_delay import master_force_acceleration, stiffness_update
@@ -385,26 +385,26 @@ def _run_chunk(P, S, inputs, cfg, status, lo, width, lanes):
 COMPILE_S = 10
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", nogil=True)
 def _vector_chunk(P, S, inputs, cfg, status, lo, width):
     _run_chunk(P, S, inputs, cfg, status, lo, width, LANES)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", nogil=True)
 def _one_lane(P, S, inputs, cfg, status, b):
     _run_chunk(P, S, inputs, cfg, status, b, 1, 1)
 
 
-@njit(parallel=True, cache=True)
-def _vector_tasks(P, S, inputs, cfg, status, n_vector):
-    for task in prange(n_vector):
+@njit(cache=True, nogil=True)
+def _vector_tasks(P, S, inputs, cfg, status, first, end):
+    for task in range(first, end):
         lo = task * LANES
         _vector_chunk(P, S, inputs, cfg, status, lo, min(LANES, S.shape[1] - lo))
 
 
-@njit(parallel=True, cache=True)
-def _one_lane_tasks(P, S, inputs, cfg, status, first):
-    for b in prange(first, S.shape[1]):
+@njit(cache=True, nogil=True)
+def _one_lane_tasks(P, S, inputs, cfg, status, first, end):
+    for b in range(first, end):
         _one_lane(P, S, inputs, cfg, status, b)
 
 
