@@ -6,7 +6,7 @@ numbered order, on private ``(rows, lanes)`` copies of its columns) and four
 small compiled entries that this module calls (written out in each world's
 module in :mod:`bilateral.worlds`, see :data:`LoopSpec`):
 
-* ``vector_chunk`` / ``one_lane`` — plain ``@njit(error_model="numpy")``
+* ``vector_chunk`` / ``one_lane`` — plain ``@njit(error_model="numpy", nogil=True)``
   functions that inline ``_run_chunk`` with ``lanes = LANES`` or ``1`` (a
   literal, so the lane loops have a compile-time trip count and vectorise);
 * ``vector_tasks`` / ``one_lane_tasks`` — ``@njit(nogil=True)`` entries that run a
