@@ -193,6 +193,15 @@ def measure(p, s, i):
 
 
 @njit(inline="always", cache=True)
+def _scheme_force(scheme, tdpa_pf, f_pp, f_pf, f_4, f_w):
+    """The force of the element's scheme among the laws computed (selects: every law runs,
+    so a batch of mixed schemes vectorises); tdpa acts on pp's or pf's force."""
+    f_t = f_pf if tdpa_pf > 0.5 else f_pp
+    return (f_pp if scheme == tp.PP else f_pf if scheme == tp.PF else f_4 if scheme == tp.FOURCH
+            else f_w if scheme == tp.WAVE else f_t)
+
+
+@njit(inline="always", cache=True)
 def master_step(p, s, i):
     """Step 5: the master law of the element's scheme, its wave and its passivity controller."""
     scheme = p[CTRL_P.scheme, i]
@@ -207,9 +216,7 @@ def master_step(p, s, i):
     f_4 = fourch_master_force(kp, kd, p[CTRL_P.mass_ff, i], p[CTRL_P.c2, i], p[CTRL_P.c6, i],
                               x_m, v_m, s[F_H, i], s[XB, i], s[VB, i], s[AB, i], friction, s[FB, i])
     f_w, u_m = wave_master(p[CTRL_P.b_wave, i], v_m, w_rx)
-    f_t = f_pf if p[CTRL_P.tdpa_pf, i] > 0.5 else f_pp
-    f = (f_pp if scheme == tp.PP else f_pf if scheme == tp.PF else f_4 if scheme == tp.FOURCH
-         else f_w if scheme == tp.WAVE else f_t)
+    f = _scheme_force(scheme, p[CTRL_P.tdpa_pf, i], f_pp, f_pf, f_4, f_w)
     on = p[CTRL_P.tdpa_on, i] if scheme == tp.TDPA else 0.0
     f, e_in, e_out, w, alpha = passivity_step(on, p[CTRL_P.period, i], s[EI_M, i], s[EO_M, i], s[EB, i],
                                               f, v_m)
@@ -237,9 +244,7 @@ def slave_step(p, s, i):
                                          s[X_SD, i])
     s[X_SD, i] = x_sd + period * p[CTRL_P.drift, i] * (s[XF, i] - x_sd)
     s[V_SD, i] = v_sd
-    f_t = f_pf if p[CTRL_P.tdpa_pf, i] > 0.5 else f_pp
-    f = (f_pp if scheme == tp.PP else f_pf if scheme == tp.PF else f_4 if scheme == tp.FOURCH
-         else f_w if scheme == tp.WAVE else f_t)
+    f = _scheme_force(scheme, p[CTRL_P.tdpa_pf, i], f_pp, f_pf, f_4, f_w)
     on = p[CTRL_P.tdpa_on, i] if scheme == tp.TDPA else 0.0
     f, e_in, e_out, w, alpha = passivity_step(on, period, s[EI_S, i], s[EO_S, i], s[EF, i], f, v_s)
     s[EI_S, i], s[EO_S, i], s[W_S, i], s[ALPHA_S, i] = e_in, e_out, w, alpha
