@@ -20,13 +20,16 @@ import numpy as np
 from test_rt_loopback import (
     COMMON,
     KEY_HEX,
+    STALL_S,
     _check_log_complete,
     _free_port,
     _launch,
+    _longest_skip_s,
     _summary,
     _wait_running,
 )
 
+import bilateral as bl
 from bilateral.realtime import packets as pk
 from bilateral.realtime.log import column
 from bilateral.realtime.side import SAFE_RAMP
@@ -36,6 +39,7 @@ from bilateral.realtime.side import SAFE_RAMP
 # across it; stale data (one period + 0.5 s) does not name them first
 SUITE = {"realtime.operator_source": "script", "realtime.watchdog_timeout_s": 0.35,
          "realtime.stale_margin_s": 0.5}
+PERIOD_S = bl.load_scenario("bilateral-free-contact").sim.period_s  # these runs' scenario
 
 
 class Relay(threading.Thread):
@@ -170,7 +174,17 @@ def test_an_80_ms_outage_is_recorded_and_a_delay_ramp_is_stale_data(tmp_path):
             return []
         return [(max(0.0, t - 2.0), "on")]
 
-    rc_m, rc_s, out, err = _run_relayed(tmp_path, policy, {**SUITE, "sim.duration_s": 4.0})
+    # a stall of the whole machine during the outage lengthens it as the slave sees it
+    # (measured under 150 ms hogs: 146 ms): such a run, measured by its logs, is repeated once
+    for attempt in (1, 2):
+        where = tmp_path / f"attempt{attempt}"
+        where.mkdir()
+        rc_m, rc_s, out, err = _run_relayed(where, policy, {**SUITE, "sim.duration_s": 4.0})
+        stall_s = _longest_skip_s(out, PERIOD_S)
+        if stall_s <= STALL_S:
+            break
+    assert stall_s <= STALL_S, (f"the machine stalled both runs: {stall_s * 1e3:.0f} ms of "
+                                "ticks skipped at once; the outage's length needs a run without")
     assert (rc_m, rc_s) == (4, 4), err
     s = _summary(out, "slave")
     assert s["entry_causes"] == ["stale_data"], s["entry_causes"]
@@ -179,8 +193,11 @@ def test_an_80_ms_outage_is_recorded_and_a_delay_ramp_is_stale_data(tmp_path):
     _check_log_complete(out, "master", _summary(out, "master"))
     # the outage: recovered, in the summary and in the log
     # (the relay's clock starts at the master's first packet, tick 0: the outage began at
-    # about 1 s of run time; a stall of the loaded machine elsewhere may add others)
-    long = [o for o in s["outages"] if o["length_s"] >= 0.08 and 0.9 <= o["start_s"] <= 1.1]
+    # about 1 s of run time; a stall of the loaded machine elsewhere may add others). The
+    # slave sees the gap between the ticks that read the last packet before and the first
+    # after: 80 ms give or take a period at each end (seen on CI: 79.99 ms), so 2 ms less
+    long = [o for o in s["outages"]
+            if o["length_s"] >= 0.08 - 0.002 and 0.9 <= o["start_s"] <= 1.1]
     assert len(long) == 1 and long[0]["recovered"], s["outages"]
     assert long[0]["length_s"] < 0.08 + 0.05 and long[0]["missed"] >= 70
     # the log's gap (time since the last new data, at each tick) grew to the outage, less
