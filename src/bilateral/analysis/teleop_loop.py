@@ -102,7 +102,7 @@ def _one_sample(scenario, port_forces: bool = False):
         status = (np.empty((rows.size, 2, 1)), rows, np.zeros(1, dtype=np.int64),
                   np.full(1, -1, dtype=np.int64), np.zeros(1), np.full(1, -1, dtype=np.int64))
         eng._one_lane(P, S, (ring, plan, plan.copy(), intent, intent.copy(), np.zeros(1, dtype=np.int64)),
-                      cfg, status, 0)
+                      cfg, status, 0, 1)
         tx = np.concatenate([ring[eng.RB0:eng.RB0 + N_PAY, 1, 0], ring[eng.RF0:eng.RF0 + N_PAY, 1, 0]])
         if port_forces:
             # the sample means of the true forces (no hand, no wall: only the port forces)

@@ -2,17 +2,14 @@
 
 A world's compiled part is one inlined chunk function with the uniform signature
 ``_run_chunk(P, S, inputs, cfg, status, lo, width, lanes)`` (its sample in the
-numbered order, on private ``(rows, lanes)`` copies of its columns) and four
+numbered order, on private ``(rows, lanes)`` copies of its columns) and two
 small compiled entries that this module calls (written out in each world's
-module in :mod:`bilateral.worlds`, see :data:`LoopSpec`):
-
-* ``vector_chunk`` / ``one_lane`` — plain ``@njit(error_model="numpy", nogil=True)``
-  functions that inline ``_run_chunk`` with ``lanes = LANES`` or ``1`` (a
-  literal, so the lane loops have a compile-time trip count and vectorise);
-* ``vector_tasks`` / ``one_lane_tasks`` — ``@njit(nogil=True)`` entries that run a
-  range of vector chunks or one-lane elements; :func:`run_tasks` gives each of
-  ``numba.get_num_threads()`` threads one contiguous range (no ``parallel=True``:
-  see :func:`_spread`).
+module in :mod:`bilateral.worlds`, see :data:`LoopSpec`): ``_vector_chunk`` /
+``_one_lane``, plain ``@njit(error_model="numpy", nogil=True)`` functions that run
+a range of tasks, each an inlined ``_run_chunk`` with ``lanes = LANES`` or ``1`` (a
+literal, so the lane loops have a compile-time trip count and vectorise).
+:func:`run_tasks` gives each of ``numba.get_num_threads()`` threads one contiguous
+range (no ``parallel=True``: see :func:`_spread`).
 
 Why this shape (measured on the 2-core machine with numba 0.68, bilateral world):
 
@@ -78,10 +75,11 @@ class LoopSpec:
     health_kinds : tuple of int
         Their kinds (``_shared.POSITION``, ``VELOCITY``, ``FINITE``).
     vector_tasks, one_lane_tasks : numba dispatchers (``nogil=True``)
-        ``vector_tasks(P, S, inputs, cfg, status, first, end)`` runs chunks
-        ``first .. end - 1`` of ``LANES`` elements; ``one_lane_tasks(P, S,
-        inputs, cfg, status, first, end)`` runs elements ``first .. end - 1``
-        one at a time. Each call runs in one thread.
+        The world's ``_vector_chunk(P, S, inputs, cfg, status, first, end)``, which
+        runs chunks ``first .. end - 1`` of ``LANES`` elements, and ``_one_lane(P, S,
+        inputs, cfg, status, first, end)``, which runs elements ``first .. end - 1``
+        one at a time (a single run: ``first, first + 1``). Each call runs in one
+        thread.
     world : str
         The world's name, for the compile notice.
     compile_s : float
@@ -97,9 +95,6 @@ class LoopSpec:
     one_lane_tasks: Callable
     world: str = ""
     compile_s: float = 10.0
-    #: ``one_lane(P, S, inputs, cfg, status, b)``: element ``b`` alone, in this thread
-    #: (a single run needs no task range and no thread)
-    one_lane: Callable | None = None
 
 
 def chunk_plan(batch: int) -> tuple[int, int]:
@@ -125,9 +120,7 @@ def run_tasks(spec: LoopSpec, P: np.ndarray, S: np.ndarray, inputs: tuple, cfg: 
     args = (P, S, inputs, cfg, status)
     if n_vector:
         _spread(spec, "batched", spec.vector_tasks, args, 0, n_vector)
-    if first_one_lane == batch - 1 and spec.one_lane is not None:
-        _call(spec, "single-run", spec.one_lane, *args, first_one_lane)
-    elif first_one_lane < batch:
+    if first_one_lane < batch:  # (a single run: one task, in this thread)
         _spread(spec, "single-run", spec.one_lane_tasks, args, first_one_lane, batch)
 
 

@@ -216,31 +216,21 @@ COMPILE_S = 5
 
 
 @njit(cache=True, error_model="numpy", nogil=True)
-def _vector_chunk(P, S, inputs, cfg, status, lo, width):
-    _run_chunk(P, S, inputs, cfg, status, lo, width, LANES)
+def _vector_chunk(P, S, inputs, cfg, status, first, end):
+    for task in range(first, end):
+        lo = task * LANES
+        _run_chunk(P, S, inputs, cfg, status, lo, min(LANES, S.shape[1] - lo), LANES)
 
 
 @njit(cache=True, error_model="numpy", nogil=True)
-def _one_lane(P, S, inputs, cfg, status, b):
-    _run_chunk(P, S, inputs, cfg, status, b, 1, 1)
-
-
-@njit(cache=True, nogil=True)
-def _vector_tasks(P, S, inputs, cfg, status, first, end):
-    for task in range(first, end):
-        lo = task * LANES
-        _vector_chunk(P, S, inputs, cfg, status, lo, min(LANES, S.shape[1] - lo))
-
-
-@njit(cache=True, nogil=True)
-def _one_lane_tasks(P, S, inputs, cfg, status, first, end):
+def _one_lane(P, S, inputs, cfg, status, first, end):
     for b in range(first, end):
-        _one_lane(P, S, inputs, cfg, status, b)
+        _run_chunk(P, S, inputs, cfg, status, b, 1, 1)
 
 
 # the grasping loop (tasks and record as in bilateral.sim.loop)
-LOOP = LoopSpec(SIGNALS, RECORD_ROWS, HEALTH_SIGNALS, _HEALTH_KINDS, _vector_tasks, _one_lane_tasks,
-                world="grasp", compile_s=COMPILE_S, one_lane=_one_lane)
+LOOP = LoopSpec(SIGNALS, RECORD_ROWS, HEALTH_SIGNALS, _HEALTH_KINDS, _vector_chunk, _one_lane,
+                world="grasp", compile_s=COMPILE_S)
 
 
 # -- packing a batch of scenarios into P, S and the references, and the world's runner -------
