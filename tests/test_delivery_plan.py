@@ -1,11 +1,16 @@
-"""The compiled delivery plan equals the plan built from the packet schedule, for every model."""
+"""The compiled delivery plan equals the plan built from the packet schedule, for every model.
+
+The schedules of the models made of uniform variates are drawn in compiled code
+(:mod:`bilateral.network.pcg64`), the others by NumPy: either way the plan must be
+the one of :func:`packet_schedule`, which draws with NumPy's own generators.
+"""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from bilateral.network.channel import PARALLEL_PLANS_FROM, delivery_plan, ring_length
+from bilateral.network.channel import delivery_plan, drawn_in_plan, ring_length
 from bilateral.network.delay import DelayParams, newest_by_tick, packet_schedule
 
 PERIOD = 1e-3
@@ -24,32 +29,41 @@ CASES = {
     "duplicates-reordering": DelayParams(duplicate_probability=0.5, duplicate_lag_s=0.03,
                                          delivery="reorder", loss="independent",
                                          loss_probability=0.1),
+    "duplicates-loss-fifo": DelayParams(duplicate_probability=0.2, duplicate_lag_s=0.01,
+                                        loss="independent", loss_probability=0.3, variable_s=0.04),
+    "walk-of-zero-width": DelayParams(variable="random_walk", variable_s=0.0, constant_s=0.0105),
 }
+# the models that must take the compiled draws (the rest: NumPy's)
+COMPILED = {"uniform-fifo", "uniform-reordering", "exact-periods", "zero-delay", "independent-loss",
+            "duplicates-fifo", "duplicates-reordering", "duplicates-loss-fifo", "walk-of-zero-width"}
+
+
+def test_which_models_are_drawn_in_compiled_code():
+    assert {name for name, p in CASES.items() if drawn_in_plan(p)} == COMPILED
 
 
 @pytest.mark.parametrize("name", list(CASES))
 def test_delivery_plan_equals_schedule_plan(name):
     params = CASES[name]
-    seeds = [(7, 1), (8, 1), (7, 1)]  # the repeated seed shares one schedule
-    plan, length = delivery_plan([params] * 3, N_TICKS, PERIOD, seeds)
+    # the repeated seed shares one schedule; seeds of several words and plain integers too
+    seeds = [(7, 1), (8, 1), (7, 1), (2**40 + 5, 2), 11, (0, 0, 0, 0, 3)]
+    plan, length = delivery_plan([params] * len(seeds), N_TICKS, PERIOD, seeds)
     want_length = 1
     for b, seed in enumerate(seeds):
         sched = packet_schedule(params, N_TICKS, PERIOD, seed)
         np.testing.assert_array_equal(plan[b], newest_by_tick(sched, N_TICKS))
         want_length = max(want_length, ring_length(sched))
     assert length == want_length
-    assert plan.shape == (3, N_TICKS) and plan.dtype == np.int64
+    assert plan.shape == (len(seeds), N_TICKS) and plan.dtype == np.int64
 
 
-def test_serial_and_parallel_plans_are_the_same():
-    # a batch below PARALLEL_PLANS_FROM builds its plans in one thread, a larger one in
-    # parallel: the same integers, row by row (shared schedules included)
-    params = CASES["duplicates-reordering"]
-    n = PARALLEL_PLANS_FROM
-    seeds = [(b % 5, 1) for b in range(n)]
-    big, big_length = delivery_plan([params] * n, N_TICKS, PERIOD, seeds)
-    for lo in range(0, n, 8):
-        small, small_length = delivery_plan([params] * 8, N_TICKS, PERIOD, seeds[lo:lo + 8])
+def test_a_batch_equals_its_pieces_whatever_the_threads_get():
+    # the schedules are spread over threads in blocks: any split gives the same integers,
+    # shared schedules and schedules drawn by NumPy included
+    params = [CASES["duplicates-reordering"], CASES["walk"]] * 20
+    seeds = [(b % 5, 1) for b in range(len(params))]
+    big, big_length = delivery_plan(params, N_TICKS, PERIOD, seeds)
+    for lo in range(0, len(params), 8):
+        small, small_length = delivery_plan(params[lo:lo + 8], N_TICKS, PERIOD, seeds[lo:lo + 8])
         np.testing.assert_array_equal(big[lo:lo + 8], small)
         assert small_length <= big_length
-    assert big_length == max(delivery_plan([params] * 5, N_TICKS, PERIOD, seeds[:5])[1], 1)

@@ -19,8 +19,10 @@ sequence number and payload in the caller's state array.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
+from .. import _threads
+from . import pcg64
 from .delay import TICK_TOLERANCE, DelayParams, PacketSchedule, arrival_ticks, raw_delays
 
 # the two directions' schedules are drawn from the children (sim.seed, stream) of a run's seed:
@@ -65,96 +67,157 @@ def delivery_plan(params_list: list[DelayParams], n_ticks: int, period_s: float,
     -----
     Equal to :func:`~bilateral.network.delay.newest_by_tick` and
     :func:`ring_length` of each element's :func:`packet_schedule` (tested), in one
-    compiled pass over the schedule instead of a dozen array passes: the delivery
-    plans dominated a batched network run otherwise. Elements with the same
-    channel and seed (a sweep over gains) share one schedule.
+    compiled pass per schedule instead of a dozen array passes. Elements with the
+    same channel and seed (a sweep over gains) share one schedule. The schedules of
+    the models drawn only from uniform variates (variable part ``none`` or
+    ``uniform``, loss ``none`` or ``independent``, any duplication) are drawn in
+    that compiled pass too, from the same streams as
+    :func:`~bilateral.network.delay.raw_delays` (:mod:`bilateral.network.pcg64`);
+    the others are drawn by NumPy first. Distinct schedules are spread over
+    threads (:mod:`bilateral._threads`).
     """
     batch = len(params_list)
-    # one row of draws per distinct (channel, seed): a sweep over gains shares one schedule
     rows: dict[tuple, int] = {}
     row_of = np.empty(batch, dtype=np.int64)
-    draws: list[tuple[np.ndarray, np.ndarray | None, bool]] = []
+    keys: list[tuple] = []
     for b, (params, seed) in enumerate(zip(params_list, seeds, strict=True)):
-        key = (params, tuple(np.atleast_1d(seed).tolist()))
-        if key not in rows:
-            rows[key] = len(draws)
-            delay, dup = raw_delays(params, n_ticks, period_s, seed)
-            # a run without duplicates has no second copy to walk through
-            draws.append((delay, dup if params.duplicate_probability > 0.0 else None,
-                          params.delivery == "order_preserving"))
-        row_of[b] = rows[key]
-    n_rows = len(draws)
-    delays = np.empty((n_rows, n_ticks))
-    dups = np.empty((n_rows, n_ticks))
-    copies = np.empty(n_rows, dtype=np.int64)
-    fifo = np.empty(n_rows, dtype=np.bool_)
-    for r, (delay, dup, order) in enumerate(draws):
-        delays[r] = delay
-        copies[r] = 1 if dup is None else 2
-        if dup is not None:
-            dups[r] = dup
-        fifo[r] = order
-    del draws
+        key = (params, seed if type(seed) is tuple else tuple(np.atleast_1d(seed).tolist()))
+        row = rows.get(key)
+        if row is None:
+            row = rows[key] = len(keys)
+            keys.append((params, seed))
+        row_of[b] = row
+    n_rows = len(keys)
+    par = np.zeros((n_rows, N_ROW_PAR))
+    entropy = np.zeros((n_rows, pcg64.MAX_WORDS + 1), dtype=np.uint32)
+    n_words = np.zeros(n_rows, dtype=np.int64)
+    given: list[tuple[np.ndarray, np.ndarray]] = []
+    for r, (params, seed) in enumerate(keys):
+        words = pcg64.entropy_words(seed, (0,)) if drawn_in_plan(params) else None
+        if words is None:
+            # drawn by NumPy: the row's index among the given schedules, negative
+            par[r, R_GIVEN] = len(given) + 1.0
+            given.append(raw_delays(params, n_ticks, period_s, seed))
+        else:
+            entropy[r, :words.shape[0]] = words
+            n_words[r] = words.shape[0]  # (the last word is the child index, set per stream)
+        par[r, R_CONSTANT] = params.constant_s
+        par[r, R_UNIFORM] = params.variable_s if params.variable == "uniform" else 0.0
+        par[r, R_LOSS] = params.loss_probability if params.loss == "independent" else -1.0
+        par[r, R_DUP] = params.duplicate_probability
+        par[r, R_DUP_LAG] = params.duplicate_lag_s
+        par[r, R_FIFO] = 1.0 if params.delivery == "order_preserving" else 0.0
+    given_delay = np.empty((max(len(given), 1), n_ticks))
+    given_dup = np.empty((max(len(given), 1), n_ticks))
+    for g, (delay, dup) in enumerate(given):
+        given_delay[g], given_dup[g] = delay, dup
+    del given
+    first = np.full(n_rows, -1, dtype=np.int64)
+    for b in range(batch - 1, -1, -1):
+        first[row_of[b]] = b
+    plan = _empty_plan(batch, n_ticks)
     longest = np.zeros(n_rows, dtype=np.int64)
-    # the parallel version costs 3 s more to compile, once: only a large batch repays that
-    plans = _plans if batch >= PARALLEL_PLANS_FROM else _plans_serial
-    plan = plans(delays, dups, copies, fifo, row_of, float(period_s), TICK_TOLERANCE, longest)
+    _threads.run_ranges(_plan_rows, (par, entropy, n_words, given_delay, given_dup, first,
+                                     float(period_s), TICK_TOLERANCE, plan, longest), 0, n_rows)
+    if n_rows < batch:
+        _threads.run_ranges(_share_rows, (row_of, first, plan), 0, batch)
     return plan, int(longest.max(initial=0)) + 1
 
 
-#: batches of at least this many elements build their plans in parallel (:func:`_plans`);
-#: smaller ones (a single run, a batch of a few) serially (:func:`_plans_serial`), which
-#: compiles in a fraction of the time (3.4 s of a single network run's 11 s cold start)
-PARALLEL_PLANS_FROM = 64
+def drawn_in_plan(params: DelayParams) -> bool:
+    """Whether :func:`delivery_plan` draws this channel's schedule in compiled code."""
+    uniform_only = params.variable in ("none", "uniform") or params.variable_s == 0.0
+    return uniform_only and params.loss in ("none", "independent")
+
+
+# the columns of a schedule's row of parameters in _plan_rows
+R_GIVEN, R_CONSTANT, R_UNIFORM, R_LOSS, R_DUP, R_DUP_LAG, R_FIFO = range(7)
+N_ROW_PAR = 7
+# the children of a schedule's seed: delay, loss, duplication (as raw_delays)
+_DELAY_CHILD, _LOSS_CHILD, _DUP_CHILD = 0, 1, 2
 
 
 @njit(cache=True)
-def _plans_serial(delays, dups, copies, fifo, row_of, period_s, tolerance, longest):
-    """:func:`_plans` in one thread (same plans: integers, each row on its own)."""
-    # (loops, not np.full and row assignment: those two took 1.7 s of its 2.2 s compile)
-    plan = np.empty((row_of.shape[0], delays.shape[1]), dtype=np.int64)
-    first = np.empty(delays.shape[0], dtype=np.int64)
-    for r in range(first.shape[0]):
-        first[r] = -1
-    for b in range(row_of.shape[0]):
-        r = row_of[b]
-        if first[r] < 0:
-            first[r] = b
-            longest[r] = _newest_and_longest(delays[r], dups[r], copies[r], fifo[r], period_s,
-                                             tolerance, plan[b])
-        else:
-            src = first[r]
-            for j in range(plan.shape[1]):
-                plan[b, j] = plan[src, j]
-    return plan
+def _empty_plan(batch, n_ticks):
+    """The ``(B, T)`` plan, allocated by numba for the reason of
+    :func:`bilateral.sim.loop.allocate_record` (no transparent-huge-page stall on first touch)."""
+    return np.empty((batch, n_ticks), dtype=np.int64)
 
 
-@njit(parallel=True, cache=True)
-def _plans(delays, dups, copies, fifo, row_of, period_s, tolerance, longest):
-    """:func:`_newest_and_longest` of every distinct schedule, in parallel: the ``(B, T)`` plan.
-
-    Distinct schedules are computed once (into the first element that uses them)
-    and copied to the other elements that share them. The plan is allocated
-    here, by numba, for the reason given in :func:`bilateral.sim.loop.allocate_record`
-    (no transparent-huge-page compaction stall on first touch).
-    """
-    plan = np.empty((row_of.shape[0], delays.shape[1]), dtype=np.int64)
-    n_rows = delays.shape[0]
-    first = np.empty(n_rows, dtype=np.int64)  # (loops for the reason of _plans_serial)
-    for r in range(n_rows):
-        first[r] = -1
-    for b in range(row_of.shape[0]):
-        if first[row_of[b]] < 0:
-            first[row_of[b]] = b
-    for r in prange(n_rows):
-        longest[r] = _newest_and_longest(delays[r], dups[r], copies[r], fifo[r], period_s,
+@njit(cache=True, nogil=True)
+def _plan_rows(par, entropy, n_words, given_delay, given_dup, first, period_s, tolerance, plan,
+               longest, lo, hi):
+    """Schedules ``lo .. hi - 1``: drawn (or given), then their plans into their first element's row."""
+    n_ticks = plan.shape[1]
+    delay = np.empty(n_ticks)
+    dup = np.empty(n_ticks)
+    duplicated = np.empty(n_ticks, dtype=np.bool_)
+    words = np.empty(entropy.shape[1], dtype=np.uint32)
+    for r in range(lo, hi):
+        g = int(par[r, R_GIVEN]) - 1
+        n_copies = 2 if par[r, R_DUP] > 0.0 else 1
+        if g >= 0:
+            longest[r] = _newest_and_longest(given_delay[g], given_dup[g], n_copies,
+                                             par[r, R_FIFO] > 0.5, period_s, tolerance,
+                                             plan[first[r]])
+            continue
+        for i in range(words.shape[0]):
+            words[i] = entropy[r, i]
+        _draw_uniform_schedule(par[r], words, n_words[r], delay, dup, duplicated)
+        longest[r] = _newest_and_longest(delay, dup, n_copies, par[r, R_FIFO] > 0.5, period_s,
                                          tolerance, plan[first[r]])
-    for b in prange(row_of.shape[0]):
+
+
+@njit(inline="always", cache=True)
+def _child_state(words, n_words, child):
+    words[n_words - 1] = child
+    return pcg64.seeded_state(words, n_words)
+
+
+@njit(cache=True)
+def _draw_uniform_schedule(row, words, n_words, delay, dup, duplicated):
+    """:func:`~bilateral.network.delay.raw_delays` of a model drawn from uniform variates only.
+
+    The same operations on the same variates, in the same order: the delay stream
+    ``constant + (0 + v u)``; the loss stream ``u < p`` (lost: ``inf``); the
+    duplication stream, ``n`` draws ``u < p_dup`` and then ``n`` lags ``0 + lag u``.
+    """
+    n = delay.shape[0]
+    constant, v = row[R_CONSTANT], row[R_UNIFORM]
+    if v != 0.0:
+        hi, lo, inc_hi, inc_lo = _child_state(words, n_words, _DELAY_CHILD)
+        for k in range(n):
+            u, hi, lo = pcg64.next_double(hi, lo, inc_hi, inc_lo)
+            delay[k] = constant + (0.0 + v * u)
+    else:
+        for k in range(n):
+            delay[k] = constant + 0.0
+    p_loss = row[R_LOSS]
+    if p_loss >= 0.0:
+        hi, lo, inc_hi, inc_lo = _child_state(words, n_words, _LOSS_CHILD)
+        for k in range(n):
+            u, hi, lo = pcg64.next_double(hi, lo, inc_hi, inc_lo)
+            if u < p_loss:
+                delay[k] = np.inf
+    p_dup, lag = row[R_DUP], row[R_DUP_LAG]
+    if p_dup > 0.0:
+        hi, lo, inc_hi, inc_lo = _child_state(words, n_words, _DUP_CHILD)
+        for k in range(n):
+            u, hi, lo = pcg64.next_double(hi, lo, inc_hi, inc_lo)
+            duplicated[k] = u < p_dup
+        for k in range(n):
+            u, hi, lo = pcg64.next_double(hi, lo, inc_hi, inc_lo)
+            dup[k] = delay[k] + (0.0 + lag * u) if duplicated[k] and np.isfinite(delay[k]) else np.inf
+
+
+@njit(cache=True, nogil=True)
+def _share_rows(row_of, first, plan, lo, hi):
+    """Elements ``lo .. hi - 1`` that share a schedule with an earlier one: copy its plan."""
+    for b in range(lo, hi):
         src = first[row_of[b]]
         if src != b:
             for j in range(plan.shape[1]):
                 plan[b, j] = plan[src, j]
-    return plan
 
 
 @njit(cache=True)
@@ -173,25 +236,37 @@ def _newest_and_longest(delay_s, duplicate_delay_s, n_copies, fifo, period_s, to
         newest[j] = -1
     longest = 0
     latest = -np.inf
-    for k in range(delay_s.shape[0]):
-        send = k * period_s
-        for copy in range(n_copies):
-            d = delay_s[k] if copy == 0 else duplicate_delay_s[k]
-            if np.isfinite(d):
-                if fifo:
-                    arrival = send + d
-                    latest = arrival if arrival > latest else latest
-                    d = latest - send
-                lag = np.ceil(d / period_s - tolerance)
-                ticks = int(lag) if lag > 0.0 else 0
-                longest = max(longest, ticks)
-                tick = k + ticks
-                if tick < n_ticks and k > newest[tick]:
-                    newest[tick] = k
-    for j in range(1, n_ticks):
-        if newest[j - 1] > newest[j]:
-            newest[j] = newest[j - 1]
+    # one loop over the copies in the order sent (original of k, duplicate of k, ...): copy c
+    # is of packet c >> shift. (Written as a loop over the copies of each packet, or with the
+    # copy's arithmetic in an inlined helper, LLVM made this 4-6x slower; measured.)
+    shift = 1 if n_copies == 2 else 0
+    for c in range(delay_s.shape[0] << shift):
+        k = c >> shift
+        d = duplicate_delay_s[k] if c & shift else delay_s[k]
+        if np.isfinite(d):
+            send = k * period_s
+            if fifo:
+                arrival = send + d
+                latest = arrival if arrival > latest else latest
+                d = latest - send
+            lag = np.ceil(d / period_s - tolerance)
+            ticks = int(lag) if lag > 0.0 else 0
+            longest = max(longest, ticks)
+            tick = k + ticks
+            # copies come in the order sent, so k is the newest yet at any tick: a plain store
+            if tick < n_ticks:
+                newest[tick] = k
+    _hold_newest(newest)
     return longest
+
+
+@njit(cache=True)
+def _hold_newest(newest):
+    """The running maximum: what the receiver holds is the newest arrived by each tick."""
+    held = -1
+    for j in range(newest.shape[0]):
+        held = max(held, newest[j])
+        newest[j] = held
 
 
 @njit(inline="always", cache=True)

@@ -43,17 +43,15 @@ delivery plans, ...) and of arrays it updates in place (a ring buffer).
 from __future__ import annotations
 
 import sys
-import threading
 import time
 from collections.abc import Callable, Sequence
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from numba import get_num_threads, njit
+from numba import njit
 
-from .. import _compile_cache
+from .. import _compile_cache, _threads
 from ._shared import LANES, MIN_REAL_LANES
 from .segments import blank_unrun, run_in_segments, unstable_error
 from .trajectory import Trajectory
@@ -124,19 +122,6 @@ def run_tasks(spec: LoopSpec, P: np.ndarray, S: np.ndarray, inputs: tuple, cfg: 
         _spread(spec, "single-run", spec.one_lane_tasks, args, first_one_lane, batch)
 
 
-_POOLS: dict[int, ThreadPoolExecutor] = {}  # the driver's thread pools, by size, made on first use
-_POOLS_LOCK = threading.Lock()
-
-
-def _pool(workers: int) -> ThreadPoolExecutor:
-    # one pool per size, never shut down: simulations may run from several threads at
-    # once (a threaded Dask worker), and a pool in use must not go away under another
-    with _POOLS_LOCK:
-        if workers not in _POOLS:
-            _POOLS[workers] = ThreadPoolExecutor(workers, thread_name_prefix="bilateral-loop")
-        return _POOLS[workers]
-
-
 def _spread(spec: LoopSpec, path: str, entry: Callable, args: tuple, first: int, end: int) -> None:
     """Run tasks ``first .. end - 1`` of a compiled range entry on ``numba.get_num_threads()``
     threads, one contiguous block each (the entries release the GIL).
@@ -148,20 +133,13 @@ def _spread(spec: LoopSpec, path: str, entry: Callable, args: tuple, first: int,
     1000). The first block runs in this thread, and alone while the entry compiles (its
     compile notice comes first).
     """
-    n = max(1, min(get_num_threads(), end - first))
-    cuts = [first + (end - first) * i // n for i in range(n + 1)]
-    if n == 1 or not entry.signatures:
-        _call(spec, path, entry, *args, cuts[0], cuts[1])
-        if n == 1:
-            return
-        rest = [(cuts[i], cuts[i + 1]) for i in range(1, n)]
-        for done in [_pool(n).submit(entry, *args, lo, hi) for lo, hi in rest]:
-            done.result()
+    if entry.signatures:
+        _threads.run_ranges(entry, args, first, end)
         return
-    futures = [_pool(n).submit(entry, *args, cuts[i], cuts[i + 1]) for i in range(1, n)]
-    entry(*args, cuts[0], cuts[1])
-    for done in futures:
-        done.result()
+    bounds = _threads.cuts(first, end)
+    _call(spec, path, entry, *args, bounds[0], bounds[1])
+    if len(bounds) > 2:
+        _threads.run_ranges(entry, args, bounds[1], end)
 
 
 def _call(spec: LoopSpec, path: str, entry: Callable, *args) -> None:

@@ -1,0 +1,198 @@
+"""NumPy's ``SeedSequence`` and ``PCG64`` in compiled code, bit for bit.
+
+Why: a batched network run draws one delay schedule per channel and element
+(2000 for a batch of 1000). In NumPy each costs a ``SeedSequence``, its
+``spawn``, a ``Generator`` and its draws, about 65 µs of which 45 µs are Python:
+more than the whole sample loop of the batch took. Here the same streams are
+computed in compiled code, in the worker threads that build the delivery plans
+(:mod:`bilateral.network.channel`), so a seed gives the same delays as
+:func:`bilateral.network.delay.raw_delays` (tested against NumPy for the raw
+words, the seeding and every drawn model that uses this path).
+
+The algorithms, as NumPy implements them (``numpy/random/bit_generator.pyx``,
+``numpy/random/src/pcg64``):
+
+* ``SeedSequence``: the entropy words (each non-negative integer as 32-bit
+  words, least significant first; the run entropy padded with zeros to the pool
+  size when there is a spawn key) are hashed into a pool of four 32-bit words
+  (``hashmix`` / ``mix``), and ``generate_state`` hashes the pool cyclically into
+  output words (two 32-bit words per 64-bit word, little end first);
+* ``PCG64`` (PCG XSL-RR 128/64): the 128-bit state ``s <- s * M + inc`` (mod
+  2**128), output ``rotr64(hi(s) ^ lo(s), hi(s) >> 58)`` of the state after the
+  step; seeded from ``generate_state(4, uint64) = (s_hi, s_lo, i_hi, i_lo)`` by
+  ``inc = (i << 1) | 1``, ``s = 0``, step, ``s += seed``, step;
+* ``random()``: ``(next64 >> 11) * 2**-53``; ``uniform(low, high)``:
+  ``low + (high - low) * random()``.
+
+Only non-negative integer entropy of at most :data:`MAX_WORDS` words is taken
+(the seeds of a scenario are that); anything else is drawn by NumPy itself.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from numba import njit
+from numpy import uint64
+
+POOL_SIZE = 4
+#: longest entropy (run entropy padded, plus the spawn key) in 32-bit words handled here
+MAX_WORDS = 16
+
+_MASK32 = uint64(0xFFFFFFFF)
+_INIT_A = uint64(0x43B0D7E5)
+_MULT_A = uint64(0x931E8875)
+_INIT_B = uint64(0x8B51F9DD)
+_MULT_B = uint64(0x58F38DED)
+_MIX_MULT_L = uint64(0xCA01F9DD)
+_MIX_MULT_R = uint64(0x4973F715)
+_XSHIFT = uint64(16)
+# PCG's default 128-bit multiplier, high and low words
+_MULT_HI = uint64(0x2360ED051FC65DA4)
+_MULT_LO = uint64(0x4385DF649FCCF645)
+_TO_DOUBLE = 1.0 / 9007199254740992.0  # 2**-53
+
+
+def entropy_words(entropy, spawn_key: Sequence[int]) -> np.ndarray | None:
+    """The assembled entropy of ``SeedSequence(entropy, spawn_key=spawn_key)`` as uint32 words.
+
+    ``None`` where this module does not handle the entropy (not a non-negative
+    integer or a sequence of them, or longer than :data:`MAX_WORDS` words).
+    """
+    run = _int_words(entropy)
+    spawn = _int_words(tuple(spawn_key))
+    if run is None or spawn is None:
+        return None
+    if spawn and len(run) < POOL_SIZE:
+        run = run + [0] * (POOL_SIZE - len(run))
+    words = run + spawn
+    return np.array(words, dtype=np.uint32) if len(words) <= MAX_WORDS else None
+
+
+def _int_words(value) -> list[int] | None:
+    if type(value) is tuple and all(type(v) is int and 0 <= v <= 0xFFFFFFFF for v in value):
+        return list(value)  # the common case, a seed (sim.seed, stream): one word each
+    if isinstance(value, bool | np.bool_):
+        return None
+    if isinstance(value, int | np.integer):
+        value = int(value)
+        if value < 0:
+            return None
+        words = [value & 0xFFFFFFFF]
+        value >>= 32
+        while value:
+            words.append(value & 0xFFFFFFFF)
+            value >>= 32
+        return words
+    if isinstance(value, tuple | list | np.ndarray):
+        out: list[int] = []
+        for v in np.asarray(value, dtype=object).ravel().tolist() if isinstance(value, np.ndarray) else value:
+            w = _int_words(v)
+            if w is None:
+                return None
+            out.extend(w)
+        return out
+    return None
+
+
+@njit(inline="always", cache=True)
+def _hashmix(value, hash_const):
+    value = (value ^ hash_const) & _MASK32
+    hash_const = (hash_const * _MULT_A) & _MASK32
+    value = (value * hash_const) & _MASK32
+    return value ^ (value >> _XSHIFT), hash_const
+
+
+@njit(inline="always", cache=True)
+def _mix(x, y):
+    result = (_MIX_MULT_L * x - _MIX_MULT_R * y) & _MASK32
+    return result ^ (result >> _XSHIFT)
+
+
+@njit(cache=True)
+def seeded_state(words, n_words):
+    """PCG64's ``(state_hi, state_lo, inc_hi, inc_lo)`` seeded from the entropy ``words[:n_words]``."""
+    pool = np.empty(POOL_SIZE, dtype=np.uint64)
+    hash_const = _INIT_A
+    for i in range(POOL_SIZE):
+        w = uint64(words[i]) if i < n_words else uint64(0)
+        pool[i], hash_const = _hashmix(w, hash_const)
+    for i_src in range(POOL_SIZE):
+        for i_dst in range(POOL_SIZE):
+            if i_src != i_dst:
+                h, hash_const = _hashmix(pool[i_src], hash_const)
+                pool[i_dst] = _mix(pool[i_dst], h)
+    for i_src in range(POOL_SIZE, n_words):
+        for i_dst in range(POOL_SIZE):
+            h, hash_const = _hashmix(uint64(words[i_src]), hash_const)
+            pool[i_dst] = _mix(pool[i_dst], h)
+    # generate_state(4, uint64): eight 32-bit words, little end first in each 64-bit word
+    out = np.empty(4, dtype=np.uint64)
+    hash_const = _INIT_B
+    for i in range(8):
+        data = pool[i % POOL_SIZE] ^ hash_const
+        hash_const = (hash_const * _MULT_B) & _MASK32
+        data = (data * hash_const) & _MASK32
+        data = data ^ (data >> _XSHIFT)
+        if i % 2 == 0:
+            out[i // 2] = data
+        else:
+            out[i // 2] |= data << uint64(32)
+    seed_hi, seed_lo, inc_hi, inc_lo = out[0], out[1], out[2], out[3]
+    inc_hi = (inc_hi << uint64(1)) | (inc_lo >> uint64(63))
+    inc_lo = (inc_lo << uint64(1)) | uint64(1)
+    hi, lo = _step(uint64(0), uint64(0), inc_hi, inc_lo)
+    lo2 = lo + seed_lo
+    hi = hi + seed_hi + (uint64(1) if lo2 < lo else uint64(0))
+    hi, lo = _step(hi, lo2, inc_hi, inc_lo)
+    return hi, lo, inc_hi, inc_lo
+
+
+@njit(inline="always", cache=True)
+def _mulhi64(a, b):
+    """High 64 bits of the 128-bit product of two uint64."""
+    a_lo, a_hi = a & _MASK32, a >> uint64(32)
+    b_lo, b_hi = b & _MASK32, b >> uint64(32)
+    ll = a_lo * b_lo
+    lh = a_lo * b_hi
+    hl = a_hi * b_lo
+    hh = a_hi * b_hi
+    mid = (ll >> uint64(32)) + (lh & _MASK32) + (hl & _MASK32)
+    return hh + (lh >> uint64(32)) + (hl >> uint64(32)) + (mid >> uint64(32))
+
+
+@njit(inline="always", cache=True)
+def _step(hi, lo, inc_hi, inc_lo):
+    """``s * M + inc`` modulo 2**128, as (high, low) words."""
+    new_hi = _mulhi64(lo, _MULT_LO) + lo * _MULT_HI + hi * _MULT_LO
+    new_lo = lo * _MULT_LO
+    out_lo = new_lo + inc_lo
+    out_hi = new_hi + inc_hi + (uint64(1) if out_lo < new_lo else uint64(0))
+    return out_hi, out_lo
+
+
+@njit(inline="always", cache=True)
+def next64(hi, lo, inc_hi, inc_lo):
+    """One step and its 64-bit output: ``(word, hi, lo)`` (XSL-RR of the new state)."""
+    hi, lo = _step(hi, lo, inc_hi, inc_lo)
+    x = hi ^ lo
+    rot = hi >> uint64(58)
+    return (x >> rot) | (x << ((uint64(64) - rot) & uint64(63))), hi, lo
+
+
+@njit(inline="always", cache=True)
+def next_double(hi, lo, inc_hi, inc_lo):
+    """``Generator.random()``: ``(next64 >> 11) * 2**-53`` in [0, 1); ``(u, hi, lo)``."""
+    word, hi, lo = next64(hi, lo, inc_hi, inc_lo)
+    return float(word >> uint64(11)) * _TO_DOUBLE, hi, lo
+
+
+@njit(cache=True)
+def raw_words(words, n_words, n):
+    """The first ``n`` outputs of ``PCG64(SeedSequence(...)).random_raw`` (for tests)."""
+    hi, lo, inc_hi, inc_lo = seeded_state(words, n_words)
+    out = np.empty(n, dtype=np.uint64)
+    for i in range(n):
+        out[i], hi, lo = next64(hi, lo, inc_hi, inc_lo)
+    return out

@@ -1,0 +1,35 @@
+"""The compiled SeedSequence + PCG64 are NumPy's, bit for bit (bilateral.network.pcg64)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from bilateral.network import pcg64
+
+ENTROPIES = [
+    ((5, 1), (0,)),  # a run's channel seed (sim.seed, stream), child 0
+    ((0, 2), (2,)),
+    (2**40 + 3, ()),  # two words, no spawn key (no padding)
+    ((2**33, 7, 9, 11, 13), (1,)),  # longer than the pool
+    (12345, (1, 2)),  # a grandchild
+    (0, (0,)),
+]
+
+
+@pytest.mark.parametrize(("entropy", "spawn_key"), ENTROPIES)
+def test_seeding_and_raw_words_equal_numpys(entropy, spawn_key):
+    ss = np.random.SeedSequence(entropy, spawn_key=spawn_key)
+    words = pcg64.entropy_words(entropy, spawn_key)
+    state = np.random.PCG64(ss).state["state"]
+    hi, lo, inc_hi, inc_lo = pcg64.seeded_state(words, words.shape[0])
+    assert (int(hi) << 64 | int(lo)) == state["state"]
+    assert (int(inc_hi) << 64 | int(inc_lo)) == state["inc"]
+    np.testing.assert_array_equal(pcg64.raw_words(words, words.shape[0], 2000),
+                                  np.random.PCG64(ss).random_raw(2000))
+
+
+@pytest.mark.parametrize("entropy", [-1, 1.5, "7", True, (3, -2), 2**600])
+def test_entropy_it_does_not_handle_is_left_to_numpy(entropy):
+    # None sends the schedule to NumPy's own generators (channel.delivery_plan)
+    assert pcg64.entropy_words(entropy, (0,)) is None
