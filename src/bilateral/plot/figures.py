@@ -19,6 +19,16 @@ def _pyplot():
     return plt
 
 
+def _fixed_layout(fig) -> None:
+    """Margins for two stacked axes with a shared time axis, set once.
+
+    Why not ``tight_layout``: it renders the whole figure to measure its labels,
+    and ``savefig`` renders it again; with 10 001 points per line that was 0.33 s
+    of the 0.7 s a ``bilateral run`` spent on its two figures, which every run pays.
+    """
+    fig.subplots_adjust(left=0.1, right=0.98, bottom=0.09, top=0.94, hspace=0.12)
+
+
 def save_bilateral_figures(traj: Trajectory, folder: str | Path, wall_position_m: float | None = None,
                            position_scale: float = 1.0, force_scale: float = 1.0,
                            b: int = 0) -> list[Path]:
@@ -52,7 +62,7 @@ def save_bilateral_figures(traj: Trajectory, folder: str | Path, wall_position_m
     ax2.set_ylabel("force [N]")
     ax2.set_xlabel("time [s]")
     ax2.legend(loc="upper left", fontsize=8, ncol=2)
-    fig.tight_layout()
+    _fixed_layout(fig)
     p1 = folder / "fig_2_5_tracking.png"
     save_figure(fig, p1, 110, axis_kind_of(traj))
     plt.close(fig)
@@ -70,7 +80,7 @@ def save_bilateral_figures(traj: Trajectory, folder: str | Path, wall_position_m
     ax2.legend(loc="upper left", fontsize=8)
     for ax in (ax1, ax2):
         ax.axhline(0.0, color="k", lw=0.5)
-    fig.tight_layout()
+    _fixed_layout(fig)
     p2 = folder / "fig_2_6_errors.png"
     save_figure(fig, p2, 110, axis_kind_of(traj))
     plt.close(fig)
