@@ -1,6 +1,7 @@
 """Cold compile time of every world's loop, each path in a fresh process and a fresh cache.
 
-    python bench/compile_times.py
+    python bench/compile_times.py              # every world
+    python bench/compile_times.py network      # some of them
 
 For each world it runs one preset twice in new processes with an empty
 ``NUMBA_CACHE_DIR``: a single run (compiles the one-lane path) and a batch of
@@ -41,9 +42,15 @@ def first_call_s(preset: str, path: str, cache: str) -> float:
     return json.loads(done.stdout.strip().splitlines()[-1])["seconds"]
 
 
-def main() -> int:
+def main(worlds: list[str]) -> int:
+    unknown = sorted(set(worlds) - set(PRESETS))
+    if unknown:
+        print(f"unknown world {unknown[0]!r}; allowed: {', '.join(PRESETS)}", file=sys.stderr)
+        return 2
     print(f"{'world':<10} {'preset':<24} {'single-run s':>13} {'batched s':>10} {'cached s':>9}")
     for world, preset in PRESETS.items():
+        if worlds and world not in worlds:
+            continue
         with tempfile.TemporaryDirectory() as c1, tempfile.TemporaryDirectory() as c2:
             single = first_call_s(preset, "single", c1)
             batched = first_call_s(preset, "batch", c2)
@@ -53,4 +60,4 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(main(sys.argv[1:]))

@@ -22,11 +22,18 @@ def test_seeding_and_raw_words_equal_numpys(entropy, spawn_key):
     ss = np.random.SeedSequence(entropy, spawn_key=spawn_key)
     words = pcg64.entropy_words(entropy, spawn_key)
     state = np.random.PCG64(ss).state["state"]
-    hi, lo, inc_hi, inc_lo = pcg64.seeded_state(words, words.shape[0])
-    assert (int(hi) << 64 | int(lo)) == state["state"]
-    assert (int(inc_hi) << 64 | int(inc_lo)) == state["inc"]
-    np.testing.assert_array_equal(pcg64.raw_words(words, words.shape[0], 2000),
+    # seeded in a batch of rows with other entropies of other lengths (vectorised per length)
+    table = np.zeros((3, pcg64.MAX_WORDS), dtype=np.uint32)
+    table[1, :words.shape[0]] = words
+    table[0, :3] = table[2, :6] = 7
+    seeded = pcg64.seeded_states(table, np.array([3, words.shape[0], 6]))
+    hi, lo, inc_hi, inc_lo = (int(w) for w in seeded[1])
+    assert (hi << 64 | lo) == state["state"]
+    assert (inc_hi << 64 | inc_lo) == state["inc"]
+    np.testing.assert_array_equal(pcg64.raw_words(seeded[1], 2000),
                                   np.random.PCG64(ss).random_raw(2000))
+    other = np.random.PCG64(np.random.SeedSequence([7] * 6)).state["state"]["state"]
+    assert (int(seeded[2, 0]) << 64 | int(seeded[2, 1])) == other
 
 
 @pytest.mark.parametrize("entropy", [-1, 1.5, "7", True, (3, -2), 2**600])

@@ -44,7 +44,7 @@ def ring_length(*schedules: PacketSchedule) -> int:
 
 
 def delivery_plan(params_list: list[DelayParams], n_ticks: int, period_s: float,
-                  seeds: list) -> tuple[np.ndarray, int]:
+                  seeds: list, allocate=None) -> tuple[np.ndarray, int]:
     """Newest sequence number held at each tick, per batch element, and the ring length.
 
     Parameters
@@ -55,6 +55,10 @@ def delivery_plan(params_list: list[DelayParams], n_ticks: int, period_s: float,
     period_s : float
     seeds : list, length B
         Seed of each element's schedule (int or sequence of int).
+    allocate : callable, optional
+        ``allocate(B, T)`` returns the uninitialised int64 plan (the simulator passes
+        numba's allocator, for the reason of :func:`bilateral.sim.loop.allocate_record`);
+        default ``np.empty``.
 
     Returns
     -------
@@ -89,38 +93,45 @@ def delivery_plan(params_list: list[DelayParams], n_ticks: int, period_s: float,
         row_of[b] = row
     n_rows = len(keys)
     par = np.zeros((n_rows, N_ROW_PAR))
-    entropy = np.zeros((n_rows, pcg64.MAX_WORDS + 1), dtype=np.uint32)
+    entropy = np.zeros((n_rows, pcg64.MAX_WORDS), dtype=np.uint32)
     n_words = np.zeros(n_rows, dtype=np.int64)
     given: list[tuple[np.ndarray, np.ndarray]] = []
     for r, (params, seed) in enumerate(keys):
         words = pcg64.entropy_words(seed, (0,)) if drawn_in_plan(params) else None
         if words is None:
-            # drawn by NumPy: the row's index among the given schedules, negative
+            # drawn by NumPy: 1 + the row's index among the given schedules
             par[r, R_GIVEN] = len(given) + 1.0
             given.append(raw_delays(params, n_ticks, period_s, seed))
         else:
             entropy[r, :words.shape[0]] = words
-            n_words[r] = words.shape[0]  # (the last word is the child index, set per stream)
+            n_words[r] = words.shape[0]
         par[r, R_CONSTANT] = params.constant_s
         par[r, R_UNIFORM] = params.variable_s if params.variable == "uniform" else 0.0
         par[r, R_LOSS] = params.loss_probability if params.loss == "independent" else -1.0
         par[r, R_DUP] = params.duplicate_probability
         par[r, R_DUP_LAG] = params.duplicate_lag_s
         par[r, R_FIFO] = 1.0 if params.delivery == "order_preserving" else 0.0
+    # the seeded generator of each stream (the delay, loss and duplication children, as
+    # raw_delays: the spawn key's one word, the last, is the child's index)
+    drawn = np.flatnonzero(n_words > 0)
+    states = np.zeros((n_rows, 3, 4), dtype=np.uint64)
+    for child in (_DELAY_CHILD, _LOSS_CHILD, _DUP_CHILD):
+        entropy[drawn, n_words[drawn] - 1] = child
+        states[drawn, child] = pcg64.seeded_states(entropy[drawn], n_words[drawn])
     given_delay = np.empty((max(len(given), 1), n_ticks))
     given_dup = np.empty((max(len(given), 1), n_ticks))
     for g, (delay, dup) in enumerate(given):
         given_delay[g], given_dup[g] = delay, dup
     del given
-    first = np.full(n_rows, -1, dtype=np.int64)
-    for b in range(batch - 1, -1, -1):
-        first[row_of[b]] = b
-    plan = _empty_plan(batch, n_ticks)
+    first = np.unique(row_of, return_index=True)[1]  # the first element of each schedule
+    plan = allocate(batch, n_ticks) if allocate is not None else np.empty((batch, n_ticks), dtype=np.int64)
     longest = np.zeros(n_rows, dtype=np.int64)
-    _threads.run_ranges(_plan_rows, (par, entropy, n_words, given_delay, given_dup, first,
-                                     float(period_s), TICK_TOLERANCE, plan, longest), 0, n_rows)
-    if n_rows < batch:
-        _threads.run_ranges(_share_rows, (row_of, first, plan), 0, batch)
+    _threads.run_ranges(_plan_rows, (par, states, given_delay, given_dup, first, float(period_s),
+                                     TICK_TOLERANCE, plan, longest), 0, n_rows)
+    # elements that share a schedule with an earlier one: a copy of its plan
+    shared = np.flatnonzero(first[row_of] != np.arange(batch))
+    if shared.size:
+        plan[shared] = plan[first[row_of[shared]]]
     return plan, int(longest.max(initial=0)) + 1
 
 
@@ -137,22 +148,14 @@ N_ROW_PAR = 7
 _DELAY_CHILD, _LOSS_CHILD, _DUP_CHILD = 0, 1, 2
 
 
-@njit(cache=True)
-def _empty_plan(batch, n_ticks):
-    """The ``(B, T)`` plan, allocated by numba for the reason of
-    :func:`bilateral.sim.loop.allocate_record` (no transparent-huge-page stall on first touch)."""
-    return np.empty((batch, n_ticks), dtype=np.int64)
-
-
 @njit(cache=True, nogil=True)
-def _plan_rows(par, entropy, n_words, given_delay, given_dup, first, period_s, tolerance, plan,
-               longest, lo, hi):
+def _plan_rows(par, states, given_delay, given_dup, first, period_s, tolerance, plan, longest, lo,
+               hi):
     """Schedules ``lo .. hi - 1``: drawn (or given), then their plans into their first element's row."""
     n_ticks = plan.shape[1]
     delay = np.empty(n_ticks)
     dup = np.empty(n_ticks)
-    duplicated = np.empty(n_ticks, dtype=np.bool_)
-    words = np.empty(entropy.shape[1], dtype=np.uint32)
+    uniforms = np.empty(2 * n_ticks)
     for r in range(lo, hi):
         g = int(par[r, R_GIVEN]) - 1
         n_copies = 2 if par[r, R_DUP] > 0.0 else 1
@@ -160,64 +163,54 @@ def _plan_rows(par, entropy, n_words, given_delay, given_dup, first, period_s, t
             longest[r] = _newest_and_longest(given_delay[g], given_dup[g], n_copies,
                                              par[r, R_FIFO] > 0.5, period_s, tolerance,
                                              plan[first[r]])
-            continue
-        for i in range(words.shape[0]):
-            words[i] = entropy[r, i]
-        _draw_uniform_schedule(par[r], words, n_words[r], delay, dup, duplicated)
-        longest[r] = _newest_and_longest(delay, dup, n_copies, par[r, R_FIFO] > 0.5, period_s,
-                                         tolerance, plan[first[r]])
+        else:
+            _draw_uniform_schedule(par[r], states[r], delay, dup, uniforms)
+            longest[r] = _newest_and_longest(delay, dup, n_copies, par[r, R_FIFO] > 0.5, period_s,
+                                             tolerance, plan[first[r]])
 
 
 @njit(inline="always", cache=True)
-def _child_state(words, n_words, child):
-    words[n_words - 1] = child
-    return pcg64.seeded_state(words, n_words)
-
-
-@njit(cache=True)
-def _draw_uniform_schedule(row, words, n_words, delay, dup, duplicated):
+def _draw_uniform_schedule(row, states, delay, dup, u):
     """:func:`~bilateral.network.delay.raw_delays` of a model drawn from uniform variates only.
 
     The same operations on the same variates, in the same order: the delay stream
     ``constant + (0 + v u)``; the loss stream ``u < p`` (lost: ``inf``); the
-    duplication stream, ``n`` draws ``u < p_dup`` and then ``n`` lags ``0 + lag u``.
+    duplication stream, ``n`` draws ``u < p_dup`` and then ``n`` lags ``0 + lag u``
+    (``u`` is scratch of ``2 n``; ``states`` the three streams' seeded generators).
     """
     n = delay.shape[0]
     constant, v = row[R_CONSTANT], row[R_UNIFORM]
     if v != 0.0:
-        hi, lo, inc_hi, inc_lo = _child_state(words, n_words, _DELAY_CHILD)
+        _uniforms(states[_DELAY_CHILD], u, n)
         for k in range(n):
-            u, hi, lo = pcg64.next_double(hi, lo, inc_hi, inc_lo)
-            delay[k] = constant + (0.0 + v * u)
+            delay[k] = constant + (0.0 + v * u[k])
     else:
         for k in range(n):
             delay[k] = constant + 0.0
     p_loss = row[R_LOSS]
     if p_loss >= 0.0:
-        hi, lo, inc_hi, inc_lo = _child_state(words, n_words, _LOSS_CHILD)
+        _uniforms(states[_LOSS_CHILD], u, n)
         for k in range(n):
-            u, hi, lo = pcg64.next_double(hi, lo, inc_hi, inc_lo)
-            if u < p_loss:
+            if u[k] < p_loss:
                 delay[k] = np.inf
     p_dup, lag = row[R_DUP], row[R_DUP_LAG]
     if p_dup > 0.0:
-        hi, lo, inc_hi, inc_lo = _child_state(words, n_words, _DUP_CHILD)
+        _uniforms(states[_DUP_CHILD], u, 2 * n)
         for k in range(n):
-            u, hi, lo = pcg64.next_double(hi, lo, inc_hi, inc_lo)
-            duplicated[k] = u < p_dup
-        for k in range(n):
-            u, hi, lo = pcg64.next_double(hi, lo, inc_hi, inc_lo)
-            dup[k] = delay[k] + (0.0 + lag * u) if duplicated[k] and np.isfinite(delay[k]) else np.inf
+            duplicated = u[k] < p_dup
+            dup[k] = delay[k] + (0.0 + lag * u[n + k]) if duplicated and np.isfinite(delay[k]) else np.inf
 
 
-@njit(cache=True, nogil=True)
-def _share_rows(row_of, first, plan, lo, hi):
-    """Elements ``lo .. hi - 1`` that share a schedule with an earlier one: copy its plan."""
-    for b in range(lo, hi):
-        src = first[row_of[b]]
-        if src != b:
-            for j in range(plan.shape[1]):
-                plan[b, j] = plan[src, j]
+@njit(cache=True)
+def _uniforms(state, out, count):
+    """``Generator.random()`` ``count`` times into ``out``, from a generator seeded as ``state``.
+
+    One compiled copy of the generator for the three streams (each inlined copy cost
+    0.15 s of cold compile).
+    """
+    hi, lo, inc_hi, inc_lo = state[0], state[1], state[2], state[3]
+    for k in range(count):
+        out[k], hi, lo = pcg64.next_double(hi, lo, inc_hi, inc_lo)
 
 
 @njit(cache=True)

@@ -96,80 +96,91 @@ def _int_words(value) -> list[int] | None:
     return None
 
 
-@njit(inline="always", cache=True)
-def _hashmix(value, hash_const):
-    value = (value ^ hash_const) & _MASK32
-    hash_const = (hash_const * _MULT_A) & _MASK32
-    value = (value * hash_const) & _MASK32
-    return value ^ (value >> _XSHIFT), hash_const
+def seeded_states(words: np.ndarray, n_words: np.ndarray) -> np.ndarray:
+    """PCG64's seeded ``(state_hi, state_lo, inc_hi, inc_lo)`` for each row of entropy words.
+
+    Parameters
+    ----------
+    words : ndarray of uint32, shape (R, W)
+        Row ``r``'s assembled entropy is ``words[r, :n_words[r]]`` (:func:`entropy_words`).
+    n_words : ndarray of int, shape (R,)
+
+    Returns
+    -------
+    ndarray of uint64, shape (R, 4)
+
+    Notes
+    -----
+    In NumPy, vectorised over the rows: the hash constants of ``SeedSequence``
+    follow the same sequence for every entropy, so each step is one array
+    operation. (Compiled, this seeding cost 0.45 s of every cold start.)
+    """
+    out = np.empty((words.shape[0], 4), dtype=np.uint64)
+    for n in np.unique(n_words):
+        rows = np.flatnonzero(n_words == n)
+        out[rows] = _seed_rows(words[rows, :n].astype(np.uint64))
+    return out
 
 
-@njit(inline="always", cache=True)
-def _mix(x, y):
-    result = (_MIX_MULT_L * x - _MIX_MULT_R * y) & _MASK32
-    return result ^ (result >> _XSHIFT)
+def _seed_rows(words: np.ndarray) -> np.ndarray:
+    """:func:`seeded_states` of rows that all have ``words.shape[1]`` words (as uint64)."""
+    n_rows, n = words.shape
+    zero = np.zeros(n_rows, dtype=np.uint64)
+    hash_const = [_INIT_A]
 
+    def hashmix(value):
+        value = (value ^ hash_const[0]) & _MASK32
+        hash_const[0] = (hash_const[0] * _MULT_A) & _MASK32
+        value = (value * hash_const[0]) & _MASK32
+        return value ^ (value >> _XSHIFT)
 
-@njit(cache=True)
-def seeded_state(words, n_words):
-    """PCG64's ``(state_hi, state_lo, inc_hi, inc_lo)`` seeded from the entropy ``words[:n_words]``."""
-    pool = np.empty(POOL_SIZE, dtype=np.uint64)
-    hash_const = _INIT_A
-    for i in range(POOL_SIZE):
-        w = uint64(words[i]) if i < n_words else uint64(0)
-        pool[i], hash_const = _hashmix(w, hash_const)
-    for i_src in range(POOL_SIZE):
-        for i_dst in range(POOL_SIZE):
-            if i_src != i_dst:
-                h, hash_const = _hashmix(pool[i_src], hash_const)
-                pool[i_dst] = _mix(pool[i_dst], h)
-    for i_src in range(POOL_SIZE, n_words):
-        for i_dst in range(POOL_SIZE):
-            h, hash_const = _hashmix(uint64(words[i_src]), hash_const)
-            pool[i_dst] = _mix(pool[i_dst], h)
-    # generate_state(4, uint64): eight 32-bit words, little end first in each 64-bit word
-    out = np.empty(4, dtype=np.uint64)
-    hash_const = _INIT_B
-    for i in range(8):
-        data = pool[i % POOL_SIZE] ^ hash_const
-        hash_const = (hash_const * _MULT_B) & _MASK32
-        data = (data * hash_const) & _MASK32
-        data = data ^ (data >> _XSHIFT)
-        if i % 2 == 0:
-            out[i // 2] = data
-        else:
-            out[i // 2] |= data << uint64(32)
-    seed_hi, seed_lo, inc_hi, inc_lo = out[0], out[1], out[2], out[3]
-    inc_hi = (inc_hi << uint64(1)) | (inc_lo >> uint64(63))
-    inc_lo = (inc_lo << uint64(1)) | uint64(1)
-    hi, lo = _step(uint64(0), uint64(0), inc_hi, inc_lo)
-    lo2 = lo + seed_lo
-    hi = hi + seed_hi + (uint64(1) if lo2 < lo else uint64(0))
-    hi, lo = _step(hi, lo2, inc_hi, inc_lo)
-    return hi, lo, inc_hi, inc_lo
+    def mix(x, y):
+        result = (_MIX_MULT_L * x - _MIX_MULT_R * y) & _MASK32
+        return result ^ (result >> _XSHIFT)
 
-
-@njit(inline="always", cache=True)
-def _mulhi64(a, b):
-    """High 64 bits of the 128-bit product of two uint64."""
-    a_lo, a_hi = a & _MASK32, a >> uint64(32)
-    b_lo, b_hi = b & _MASK32, b >> uint64(32)
-    ll = a_lo * b_lo
-    lh = a_lo * b_hi
-    hl = a_hi * b_lo
-    hh = a_hi * b_hi
-    mid = (ll >> uint64(32)) + (lh & _MASK32) + (hl & _MASK32)
-    return hh + (lh >> uint64(32)) + (hl >> uint64(32)) + (mid >> uint64(32))
+    with np.errstate(over="ignore"):
+        pool = [hashmix(words[:, i] if i < n else zero) for i in range(POOL_SIZE)]
+        for i_src in range(POOL_SIZE):
+            for i_dst in range(POOL_SIZE):
+                if i_src != i_dst:
+                    pool[i_dst] = mix(pool[i_dst], hashmix(pool[i_src]))
+        for i_src in range(POOL_SIZE, n):
+            for i_dst in range(POOL_SIZE):
+                pool[i_dst] = mix(pool[i_dst], hashmix(words[:, i_src]))
+        # generate_state(4, uint64): eight 32-bit words, little end first in each 64-bit word
+        const = _INIT_B
+        state = np.zeros((n_rows, 4), dtype=np.uint64)
+        for i in range(8):
+            data = pool[i % POOL_SIZE] ^ const
+            const = (const * _MULT_B) & _MASK32
+            data = (data * const) & _MASK32
+            data = data ^ (data >> _XSHIFT)
+            state[:, i // 2] |= data << np.uint64(32 * (i % 2))
+        seed_hi, seed_lo, inc_hi, inc_lo = state.T
+        inc_hi = (inc_hi << np.uint64(1)) | (inc_lo >> np.uint64(63))
+        inc_lo = (inc_lo << np.uint64(1)) | np.uint64(1)
+        hi, lo = _step.py_func(zero, zero, inc_hi, inc_lo)
+        lo2 = lo + seed_lo
+        hi = hi + seed_hi + (lo2 < lo).astype(np.uint64)
+        hi, lo = _step.py_func(hi, lo2, inc_hi, inc_lo)
+    return np.stack([hi, lo, inc_hi, inc_lo], axis=1)
 
 
 @njit(inline="always", cache=True)
 def _step(hi, lo, inc_hi, inc_lo):
-    """``s * M + inc`` modulo 2**128, as (high, low) words."""
-    new_hi = _mulhi64(lo, _MULT_LO) + lo * _MULT_HI + hi * _MULT_LO
+    """``s * M + inc`` modulo 2**128, as (high, low) words (scalars here, uint64 arrays in
+    :func:`_seed_rows` through ``_step.py_func``: so no call and no ``if`` inside)."""
+    # the high word of lo * M_lo (64 x 64 -> 128 bits) from 32-bit halves
+    a_lo, a_hi = lo & _MASK32, lo >> uint64(32)
+    b_lo, b_hi = _MULT_LO & _MASK32, _MULT_LO >> uint64(32)
+    lh = a_lo * b_hi
+    hl = a_hi * b_lo
+    mid = ((a_lo * b_lo) >> uint64(32)) + (lh & _MASK32) + (hl & _MASK32)
+    mulhi = a_hi * b_hi + (lh >> uint64(32)) + (hl >> uint64(32)) + (mid >> uint64(32))
+    new_hi = mulhi + lo * _MULT_HI + hi * _MULT_LO
     new_lo = lo * _MULT_LO
     out_lo = new_lo + inc_lo
-    out_hi = new_hi + inc_hi + (uint64(1) if out_lo < new_lo else uint64(0))
-    return out_hi, out_lo
+    return new_hi + inc_hi + uint64(out_lo < new_lo), out_lo
 
 
 @njit(inline="always", cache=True)
@@ -189,9 +200,9 @@ def next_double(hi, lo, inc_hi, inc_lo):
 
 
 @njit(cache=True)
-def raw_words(words, n_words, n):
-    """The first ``n`` outputs of ``PCG64(SeedSequence(...)).random_raw`` (for tests)."""
-    hi, lo, inc_hi, inc_lo = seeded_state(words, n_words)
+def raw_words(state, n):
+    """The first ``n`` outputs of a PCG64 seeded as ``state`` (:func:`seeded_states`; for tests)."""
+    hi, lo, inc_hi, inc_lo = state[0], state[1], state[2], state[3]
     out = np.empty(n, dtype=np.uint64)
     for i in range(n):
         out[i], hi, lo = next64(hi, lo, inc_hi, inc_lo)

@@ -18,6 +18,7 @@ from ..layout import span
 from ..network.channel import CONTROL_STREAM, MEASUREMENT_STREAM, delivery_plan
 from ..plants.operator import intended_motion, intent_seed
 from ._shared import motor_rows
+from .loop import allocate_record
 from .params import STRUCTURAL
 from .recording import RunEstimate, ring_length_bound
 
@@ -143,11 +144,17 @@ def channel_inputs(scenarios: Sequence, n_samples: int, n_ring_rows: int) -> dic
     period = scenarios[0].sim.period_s
     seeds = [sc.sim.seed for sc in scenarios]
     plan_c, len_c = delivery_plan([sc.control_channel for sc in scenarios], n_samples, period,
-                                  [(s, CONTROL_STREAM) for s in seeds])
+                                  [(s, CONTROL_STREAM) for s in seeds], _allocate_plan)
     plan_m, len_m = delivery_plan([sc.measurement_channel for sc in scenarios], n_samples, period,
-                                  [(s, MEASUREMENT_STREAM) for s in seeds])
+                                  [(s, MEASUREMENT_STREAM) for s in seeds], _allocate_plan)
     ring = np.zeros((n_ring_rows, max(len_c, len_m), len(scenarios)))
     return {"ring": ring, "plan_meas": plan_m, "plan_ctrl": plan_c}
+
+
+def _allocate_plan(batch: int, n_samples: int) -> np.ndarray:
+    # numba's allocator, as the record's (allocate_record: no huge-page stall on first touch);
+    # int64 and float64 are both 8 bytes, and the plan is written before it is read
+    return allocate_record(1, batch, n_samples)[0].view(np.int64)
 
 
 def channel_world_estimate(scenarios: Sequence, n_signals: int, n_records: int, n_samples: int,
