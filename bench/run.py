@@ -306,8 +306,13 @@ class Bench:
         n, sim = a["t"].shape[0], sc.sim
         out = loop.allocate_record(len(eng.SIGNALS), (n + every - 1) // every, B)
 
+        # the loop's state and ring, reset before each call by copies into memory touched once
+        # (a fresh 16 MB ring per call measured its page faults, not the loop)
+        S, ring = a["S"].copy(), a["ring"].copy()
+
         def kernel() -> None:
-            S, ring = a["S"].copy(), a["ring"].copy()
+            np.copyto(S, a["S"])
+            np.copyto(ring, a["ring"])
             status = (out, eng.RECORD_ROWS, np.zeros(B, dtype=np.int64), np.full(B, -1, dtype=np.int64),
                       np.zeros(B), np.full(B, -1, dtype=np.int64))
             inputs = (ring, a["plan_meas"], a["plan_ctrl"], a["intent_x"], a["intent_v"], a["intent_row"])

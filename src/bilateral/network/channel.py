@@ -84,8 +84,15 @@ def delivery_plan(params_list: list[DelayParams], n_ticks: int, period_s: float,
     rows: dict[tuple, int] = {}
     row_of = np.empty(batch, dtype=np.int64)
     keys: list[tuple] = []
+    # channels by value, looked up by identity first: a batch usually shares a few parameter
+    # objects, and hashing a frozen dataclass per element was a third of this function's Python
+    canonical: dict[DelayParams, int] = {}
+    by_id: dict[int, int] = {}
     for b, (params, seed) in enumerate(zip(params_list, seeds, strict=True)):
-        key = (params, seed if type(seed) is tuple else tuple(np.atleast_1d(seed).tolist()))
+        which = by_id.get(id(params))
+        if which is None:
+            which = by_id[id(params)] = canonical.setdefault(params, len(canonical))
+        key = (which, seed if type(seed) is tuple else tuple(np.atleast_1d(seed).tolist()))
         row = rows.get(key)
         if row is None:
             row = rows[key] = len(keys)
