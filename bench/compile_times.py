@@ -3,10 +3,12 @@
     python bench/compile_times.py              # every world
     python bench/compile_times.py network      # some of them
 
-For each world it runs one preset twice in new processes with an empty
-``NUMBA_CACHE_DIR``: a single run (compiles the one-lane path) and a batch of
-``LANES`` (compiles the vector path), and a third time with the cache filled
-(loads it). Prints the wall time of the first ``simulate`` call of each.
+For each world it runs one preset in new processes with an empty
+``NUMBA_CACHE_DIR``: a single run (compiles the one-lane path), a batch of
+``LANES`` (compiles the vector path) and a batch of 1000 (the vector path, and
+for the worlds with delayed channels the compiled delivery plans, which batches
+of fewer than ``COMPILED_PLANS_FROM`` schedules build with NumPy), and once more
+with the cache filled (loads it). Prints the wall time of the first ``simulate`` call of each.
 The engines' ``COMPILE_S`` constants (the compile notice's estimate) come from
 this table.
 """
@@ -27,7 +29,8 @@ import json, sys, time
 import bilateral as bl
 from bilateral.sim._shared import LANES
 sc = bl.load_scenario(sys.argv[1]).with_changes({"sim.duration_s": 0.05})
-batch = None if sys.argv[2] == "single" else LANES
+path = sys.argv[2]
+batch = None if path == "single" else LANES if path == "batch" else int(path)
 start = time.perf_counter()
 bl.simulate(sc, batch=batch)
 print(json.dumps({"seconds": time.perf_counter() - start}))
@@ -47,15 +50,19 @@ def main(worlds: list[str]) -> int:
     if unknown:
         print(f"unknown world {unknown[0]!r}; allowed: {', '.join(PRESETS)}", file=sys.stderr)
         return 2
-    print(f"{'world':<10} {'preset':<24} {'single-run s':>13} {'batched s':>10} {'cached s':>9}")
+    print(f"{'world':<10} {'preset':<24} {'single-run s':>13} {'batched s':>10} {'B=1000 s':>9} "
+          f"{'cached s':>9}")
     for world, preset in PRESETS.items():
         if worlds and world not in worlds:
             continue
-        with tempfile.TemporaryDirectory() as c1, tempfile.TemporaryDirectory() as c2:
+        with tempfile.TemporaryDirectory() as c1, tempfile.TemporaryDirectory() as c2, \
+                tempfile.TemporaryDirectory() as c3:
             single = first_call_s(preset, "single", c1)
             batched = first_call_s(preset, "batch", c2)
+            large = first_call_s(preset, "1000", c3)
             cached = first_call_s(preset, "single", c1)
-        print(f"{world:<10} {preset:<24} {single:>13.1f} {batched:>10.1f} {cached:>9.2f}", flush=True)
+        print(f"{world:<10} {preset:<24} {single:>13.1f} {batched:>10.1f} {large:>9.1f} {cached:>9.2f}",
+              flush=True)
     return 0
 
 

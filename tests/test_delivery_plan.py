@@ -42,12 +42,13 @@ def test_which_models_are_drawn_in_compiled_code():
     assert {name for name, p in CASES.items() if drawn_in_plan(p)} == COMPILED
 
 
+@pytest.mark.parametrize("compiled", [True, False], ids=["compiled", "numpy"])
 @pytest.mark.parametrize("name", list(CASES))
-def test_delivery_plan_equals_schedule_plan(name):
+def test_delivery_plan_equals_schedule_plan(name, compiled):
     params = CASES[name]
     # the repeated seed shares one schedule; seeds of several words and plain integers too
     seeds = [(7, 1), (8, 1), (7, 1), (2**40 + 5, 2), 11, (0, 0, 0, 0, 3)]
-    plan, length = delivery_plan([params] * len(seeds), N_TICKS, PERIOD, seeds)
+    plan, length = delivery_plan([params] * len(seeds), N_TICKS, PERIOD, seeds, compiled=compiled)
     want_length = 1
     for b, seed in enumerate(seeds):
         sched = packet_schedule(params, N_TICKS, PERIOD, seed)
@@ -62,8 +63,28 @@ def test_a_batch_equals_its_pieces_whatever_the_threads_get():
     # shared schedules and schedules drawn by NumPy included
     params = [CASES["duplicates-reordering"], CASES["walk"]] * 20
     seeds = [(b % 5, 1) for b in range(len(params))]
-    big, big_length = delivery_plan(params, N_TICKS, PERIOD, seeds)
+    big, big_length = delivery_plan(params, N_TICKS, PERIOD, seeds, compiled=True)
     for lo in range(0, len(params), 8):
-        small, small_length = delivery_plan(params[lo:lo + 8], N_TICKS, PERIOD, seeds[lo:lo + 8])
+        small, small_length = delivery_plan(params[lo:lo + 8], N_TICKS, PERIOD, seeds[lo:lo + 8],
+                                            compiled=True)
         np.testing.assert_array_equal(big[lo:lo + 8], small)
         assert small_length <= big_length
+    # and NumPy's array functions give the same (the path of fewer than COMPILED_PLANS_FROM)
+    by_numpy, numpy_length = delivery_plan(params, N_TICKS, PERIOD, seeds, compiled=False)
+    np.testing.assert_array_equal(by_numpy, big)
+    assert numpy_length == big_length
+
+
+def test_the_path_follows_the_number_of_distinct_schedules(monkeypatch):
+    import bilateral.network.channel as channel
+
+    calls = []
+    monkeypatch.setattr(channel, "_numpy_plans", lambda *a: calls.append(len(a[0])) or (None, 0))
+    params = CASES["uniform-fifo"]
+    n = channel.COMPILED_PLANS_FROM
+    delivery_plan([params] * (n - 1), 10, PERIOD, [(b, 1) for b in range(n - 1)])
+    # a batch of many elements that share few schedules is still built by NumPy
+    delivery_plan([params] * 3 * n, 10, PERIOD, [(b % 3, 1) for b in range(3 * n)])
+    assert calls == [n - 1, 3]
+    plan, _ = delivery_plan([params] * n, 10, PERIOD, [(b, 1) for b in range(n)])
+    assert calls == [n - 1, 3] and plan.shape == (n, 10)

@@ -23,7 +23,15 @@ from numba import njit
 
 from .. import _threads
 from . import pcg64
-from .delay import TICK_TOLERANCE, DelayParams, PacketSchedule, arrival_ticks, raw_delays
+from .delay import (
+    TICK_TOLERANCE,
+    DelayParams,
+    PacketSchedule,
+    arrival_ticks,
+    newest_by_tick,
+    packet_schedule,
+    raw_delays,
+)
 
 # the two directions' schedules are drawn from the children (sim.seed, stream) of a run's seed:
 # distinct streams, so the control and measurement delays are independent; the simulator and
@@ -44,7 +52,7 @@ def ring_length(*schedules: PacketSchedule) -> int:
 
 
 def delivery_plan(params_list: list[DelayParams], n_ticks: int, period_s: float,
-                  seeds: list, allocate=None) -> tuple[np.ndarray, int]:
+                  seeds: list, allocate=None, compiled: bool | None = None) -> tuple[np.ndarray, int]:
     """Newest sequence number held at each tick, per batch element, and the ring length.
 
     Parameters
@@ -59,6 +67,10 @@ def delivery_plan(params_list: list[DelayParams], n_ticks: int, period_s: float,
         ``allocate(B, T)`` returns the uninitialised int64 plan (the simulator passes
         numba's allocator, for the reason of :func:`bilateral.sim.loop.allocate_record`);
         default ``np.empty``.
+    compiled : bool, optional
+        Build the plans in compiled code (``True``) or with NumPy's array functions
+        (``False``); default: compiled from :data:`COMPILED_PLANS_FROM` distinct
+        schedules on. The plans are the same either way (tested).
 
     Returns
     -------
@@ -99,6 +111,8 @@ def delivery_plan(params_list: list[DelayParams], n_ticks: int, period_s: float,
             keys.append((params, seed))
         row_of[b] = row
     n_rows = len(keys)
+    if not (n_rows >= COMPILED_PLANS_FROM if compiled is None else compiled):
+        return _numpy_plans(keys, row_of, n_ticks, period_s, allocate)
     par = np.zeros((n_rows, N_ROW_PAR))
     entropy = np.zeros((n_rows, pcg64.MAX_WORDS), dtype=np.uint32)
     n_words = np.zeros(n_rows, dtype=np.int64)
@@ -140,6 +154,28 @@ def delivery_plan(params_list: list[DelayParams], n_ticks: int, period_s: float,
     if shared.size:
         plan[shared] = plan[first[row_of[shared]]]
     return plan, int(longest.max(initial=0)) + 1
+
+
+#: from this many distinct schedules on, :func:`delivery_plan` builds them in compiled code;
+#: fewer (a single run, a small batch) take NumPy's array functions, about 0.2 ms a schedule,
+#: and spare a cold start the 1.1 s compile of the plan pass
+COMPILED_PLANS_FROM = 64
+
+
+def _numpy_plans(keys: list, row_of: np.ndarray, n_ticks: int, period_s: float,
+                 allocate) -> tuple[np.ndarray, int]:
+    """:func:`delivery_plan` by :func:`packet_schedule` and :func:`newest_by_tick` per schedule."""
+    batch = row_of.shape[0]
+    plan = allocate(batch, n_ticks) if allocate is not None else np.empty((batch, n_ticks), dtype=np.int64)
+    length = 1
+    rows = []
+    for params, seed in keys:
+        schedule = packet_schedule(params, n_ticks, period_s, seed)
+        rows.append(newest_by_tick(schedule, n_ticks))
+        length = max(length, ring_length(schedule))
+    for b in range(batch):
+        plan[b] = rows[row_of[b]]
+    return plan, length
 
 
 def drawn_in_plan(params: DelayParams) -> bool:
@@ -256,17 +292,12 @@ def _newest_and_longest(delay_s, duplicate_delay_s, n_copies, fifo, period_s, to
             # copies come in the order sent, so k is the newest yet at any tick: a plain store
             if tick < n_ticks:
                 newest[tick] = k
-    _hold_newest(newest)
-    return longest
-
-
-@njit(cache=True)
-def _hold_newest(newest):
-    """The running maximum: what the receiver holds is the newest arrived by each tick."""
+    # the running maximum: what the receiver holds is the newest arrived by each tick
     held = -1
-    for j in range(newest.shape[0]):
+    for j in range(n_ticks):
         held = max(held, newest[j])
         newest[j] = held
+    return longest
 
 
 @njit(inline="always", cache=True)
