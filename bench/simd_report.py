@@ -20,8 +20,9 @@ import sys
 import tempfile
 from pathlib import Path
 
-# an empty cache: the world loops must compile in this process to be inspected
-os.environ["NUMBA_CACHE_DIR"] = tempfile.mkdtemp(prefix="simd-report-")
+# an empty cache: the world loops must compile in this process to be inspected (both names:
+# bilateral's cache folder wins over numba's, and a set BILATERAL_CACHE_DIR hid the code)
+os.environ["NUMBA_CACHE_DIR"] = os.environ["BILATERAL_CACHE_DIR"] = tempfile.mkdtemp(prefix="simd-report-")
 
 import numpy as np  # noqa: E402
 from numba import njit  # noqa: E402
