@@ -1,13 +1,14 @@
-"""NumPy's ``SeedSequence`` and ``PCG64`` in compiled code, bit for bit.
+"""NumPy's ``SeedSequence`` and ``PCG64`` for many seeds at once, bit for bit.
 
 Why: a batched network run draws one delay schedule per channel and element
 (2000 for a batch of 1000). In NumPy each costs a ``SeedSequence``, its
 ``spawn``, a ``Generator`` and its draws, about 65 µs of which 45 µs are Python:
-more than the whole sample loop of the batch took. Here the same streams are
-computed in compiled code, in the worker threads that build the delivery plans
-(:mod:`bilateral.network.channel`), so a seed gives the same delays as
-:func:`bilateral.network.delay.raw_delays` (tested against NumPy for the raw
-words, the seeding and every drawn model that uses this path).
+more than the whole sample loop of the batch took. Here the seeding is done for
+all schedules at once in NumPy array operations (:func:`seeded_states`), and the
+draws in compiled code (:func:`next_double`), in the worker threads that build
+the delivery plans (:mod:`bilateral.network.channel`), so a seed gives the same
+delays as :func:`bilateral.network.delay.raw_delays` (tested against NumPy for
+the seeded state, the raw words and every model drawn this way).
 
 The algorithms, as NumPy implements them (``numpy/random/bit_generator.pyx``,
 ``numpy/random/src/pcg64``):
