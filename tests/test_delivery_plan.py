@@ -55,7 +55,7 @@ def test_delivery_plan_equals_schedule_plan(name, compiled):
         np.testing.assert_array_equal(plan[b], newest_by_tick(sched, N_TICKS))
         want_length = max(want_length, ring_length(sched))
     assert length == want_length
-    assert plan.shape == (len(seeds), N_TICKS) and plan.dtype == np.int64
+    assert plan.shape == (len(seeds), N_TICKS) and plan.dtype == np.int32
 
 
 def test_a_batch_equals_its_pieces_whatever_the_threads_get():

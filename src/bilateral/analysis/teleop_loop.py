@@ -38,6 +38,7 @@ import math
 import numpy as np
 
 from ..controllers.teleop.params import SCHEMES
+from ..network.channel import PLAN_DTYPE
 from ..worlds import teleop as eng
 
 # the payload rows of each direction that the linear schemes use (x, v, a, f, wave; not E_in)
@@ -84,7 +85,7 @@ def _one_sample(scenario, port_forces: bool = False):
     S0 = initial_state(P, [scenario])
     S0[eng.AGE_B] = S0[eng.AGE_F] = 0.0
     sim = scenario.sim
-    plan = np.array([[-1, 0]], dtype=np.int64)
+    plan = np.array([[-1, 0]], dtype=PLAN_DTYPE)  # the type of the simulator's plans: the same compiled loop
     intent = np.zeros((1, 2))
     rows = eng.RECORD_ROWS
     cfg = (sim.period_s, sim.substeps, 1, 1e12, 1e12, 1, 2)

@@ -22,6 +22,7 @@ import numpy as np
 from numba import njit
 
 from .. import _threads
+from ..errors import ConfigError
 from . import pcg64
 from .delay import (
     TICK_TOLERANCE,
@@ -32,6 +33,9 @@ from .delay import (
     packet_schedule,
     raw_delays,
 )
+
+#: the delivery plans' integer type (sequence numbers, -1 before the first arrival)
+PLAN_DTYPE = np.int32
 
 # the two directions' schedules are drawn from the children (sim.seed, stream) of a run's seed:
 # distinct streams, so the control and measurement delays are independent; the simulator and
@@ -64,7 +68,7 @@ def delivery_plan(params_list: list[DelayParams], n_ticks: int, period_s: float,
     seeds : list, length B
         Seed of each element's schedule (int or sequence of int).
     allocate : callable, optional
-        ``allocate(B, T)`` returns the uninitialised int64 plan (the simulator passes
+        ``allocate(B, T)`` returns the uninitialised int32 plan (the simulator passes
         numba's allocator, for the reason of :func:`bilateral.sim.loop.allocate_record`);
         default ``np.empty``.
     compiled : bool, optional
@@ -74,8 +78,9 @@ def delivery_plan(params_list: list[DelayParams], n_ticks: int, period_s: float,
 
     Returns
     -------
-    plan : ndarray of int64, shape (B, n_ticks)
-        ``-1`` until the first packet arrives.
+    plan : ndarray of int32, shape (B, n_ticks)
+        ``-1`` until the first packet arrives. (int32: half the memory of int64, and a
+        sequence number is below ``n_ticks``; a run of 2**31 samples is refused.)
     length : int
         Ring length needed by these schedules.
 
@@ -92,6 +97,9 @@ def delivery_plan(params_list: list[DelayParams], n_ticks: int, period_s: float,
     the others are drawn by NumPy first. Distinct schedules are spread over
     threads (:mod:`bilateral._threads`).
     """
+    if n_ticks >= np.iinfo(PLAN_DTYPE).max:
+        raise ConfigError("sim.duration_s", f"{n_ticks} samples do not fit a delivery plan",
+                          f"fewer than {np.iinfo(PLAN_DTYPE).max} samples")
     batch = len(params_list)
     rows: dict[tuple, int] = {}
     row_of = np.empty(batch, dtype=np.int64)
@@ -145,7 +153,7 @@ def delivery_plan(params_list: list[DelayParams], n_ticks: int, period_s: float,
         given_delay[g], given_dup[g] = delay, dup
     del given
     first = np.unique(row_of, return_index=True)[1]  # the first element of each schedule
-    plan = allocate(batch, n_ticks) if allocate is not None else np.empty((batch, n_ticks), dtype=np.int64)
+    plan = allocate(batch, n_ticks) if allocate is not None else np.empty((batch, n_ticks), dtype=PLAN_DTYPE)
     longest = np.zeros(n_rows, dtype=np.int64)
     _threads.run_ranges(_plan_rows, (par, states, given_delay, given_dup, first, float(period_s),
                                      TICK_TOLERANCE, plan, longest), 0, n_rows)
@@ -166,7 +174,7 @@ def _numpy_plans(keys: list, row_of: np.ndarray, n_ticks: int, period_s: float,
                  allocate) -> tuple[np.ndarray, int]:
     """:func:`delivery_plan` by :func:`packet_schedule` and :func:`newest_by_tick` per schedule."""
     batch = row_of.shape[0]
-    plan = allocate(batch, n_ticks) if allocate is not None else np.empty((batch, n_ticks), dtype=np.int64)
+    plan = allocate(batch, n_ticks) if allocate is not None else np.empty((batch, n_ticks), dtype=PLAN_DTYPE)
     length = 1
     rows = []
     for params, seed in keys:

@@ -15,7 +15,7 @@ import numpy as np
 from .. import devices
 from ..errors import ConfigError
 from ..layout import span
-from ..network.channel import CONTROL_STREAM, MEASUREMENT_STREAM, delivery_plan
+from ..network.channel import CONTROL_STREAM, MEASUREMENT_STREAM, PLAN_DTYPE, delivery_plan
 from ..plants.operator import intended_motion, intent_seed
 from ._shared import motor_rows
 from .loop import allocate_record
@@ -152,21 +152,24 @@ def channel_inputs(scenarios: Sequence, n_samples: int, n_ring_rows: int) -> dic
 
 
 def _allocate_plan(batch: int, n_samples: int) -> np.ndarray:
-    # numba's allocator, as the record's (allocate_record: no huge-page stall on first touch);
-    # int64 and float64 are both 8 bytes, and the plan is written before it is read
-    return allocate_record(1, batch, n_samples)[0].view(np.int64)
+    # numba's allocator, as the record's (allocate_record: no huge-page stall on first touch),
+    # as flat bytes for the (B, T) int32 plan, which is written before it is read
+    count = batch * n_samples
+    flat = allocate_record(1, 1, (count + 1) // 2)[0, 0].view(PLAN_DTYPE)
+    return flat[:count].reshape(batch, n_samples)
 
 
 def channel_world_estimate(scenarios: Sequence, n_signals: int, n_records: int, n_samples: int,
                            n_params: int, n_state: int, n_ring_rows: int) -> RunEstimate:
     """Memory of a run of a world with two delayed channels, before anything is allocated.
 
-    Parameters, state and the ring per element, the two int64 ``(B, T)`` delivery
-    plans and the draws they are built from, and the distinct intended motions.
+    Parameters, state and the ring per element, the two int32 ``(B, T)`` delivery
+    plans (one 8-byte word per element and sample together) and the draws they are
+    built from (two), and the distinct intended motions.
     """
     batch = len(scenarios)
     ring = ring_length_bound([c for sc in scenarios for c in (sc.control_channel, sc.measurement_channel)],
                              scenarios[0].sim.period_s, n_samples)
     return RunEstimate(n_signals, n_records, batch, 8 * (
-        (n_params + n_state + n_ring_rows * ring + 8) * batch + 4 * n_samples * batch
+        (n_params + n_state + n_ring_rows * ring + 8) * batch + 3 * n_samples * batch
         + (2 * count_intents(scenarios) + 1) * n_samples))

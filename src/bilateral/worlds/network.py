@@ -303,7 +303,7 @@ def _run_chunk(P, S, inputs, cfg, status, lo, width, lanes):
 
     * ``ring`` (N_RING, L, B): payloads in flight, slot ``k % L`` for packet
       ``k``; the chunk works on its own copy and writes it back;
-    * ``plan_meas``, ``plan_ctrl`` (B, T), int64: the newest sequence number
+    * ``plan_meas``, ``plan_ctrl`` (B, T), int32: the newest sequence number
       arrived by each tick at the master (measurement) and at the slave
       (control); -1 before the first arrival;
     * ``intent_x``, ``intent_v`` (R, T) and ``intent_row`` (B,): the distinct
