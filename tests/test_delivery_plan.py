@@ -88,3 +88,10 @@ def test_the_path_follows_the_number_of_distinct_schedules(monkeypatch):
     assert calls == [n - 1, 3]
     plan, _ = delivery_plan([params] * n, 10, PERIOD, [(b, 1) for b in range(n)])
     assert calls == [n - 1, 3] and plan.shape == (n, 10)
+
+
+def test_a_run_too_long_for_int32_plans_is_refused_before_anything_is_allocated():
+    from bilateral.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="sim.duration_s"):
+        delivery_plan([CASES["uniform-fifo"]], 2**31, PERIOD, [(1, 1)])
