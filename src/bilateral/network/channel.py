@@ -124,12 +124,12 @@ def delivery_plan(params_list: list[DelayParams], n_ticks: int, period_s: float,
     par = np.zeros((n_rows, N_ROW_PAR))
     entropy = np.zeros((n_rows, pcg64.MAX_WORDS), dtype=np.uint32)
     n_words = np.zeros(n_rows, dtype=np.int64)
+    given_of = np.full(n_rows, -1, dtype=np.int64)  # a schedule's row among those NumPy drew
     given: list[tuple[np.ndarray, np.ndarray]] = []
     for r, (params, seed) in enumerate(keys):
         words = pcg64.entropy_words(seed, (0,)) if drawn_in_plan(params) else None
         if words is None:
-            # drawn by NumPy: 1 + the row's index among the given schedules
-            par[r, R_GIVEN] = len(given) + 1.0
+            given_of[r] = len(given)
             given.append(raw_delays(params, n_ticks, period_s, seed))
         else:
             entropy[r, :words.shape[0]] = words
@@ -142,7 +142,7 @@ def delivery_plan(params_list: list[DelayParams], n_ticks: int, period_s: float,
         par[r, R_FIFO] = 1.0 if params.delivery == "order_preserving" else 0.0
     # the seeded generator of each stream (the delay, loss and duplication children, as
     # raw_delays: the spawn key's one word, the last, is the child's index)
-    drawn = np.flatnonzero(n_words > 0)
+    drawn = np.flatnonzero(given_of < 0)
     states = np.zeros((n_rows, 3, 4), dtype=np.uint64)
     for child in (_DELAY_CHILD, _LOSS_CHILD, _DUP_CHILD):
         entropy[drawn, n_words[drawn] - 1] = child
@@ -153,9 +153,10 @@ def delivery_plan(params_list: list[DelayParams], n_ticks: int, period_s: float,
         given_delay[g], given_dup[g] = delay, dup
     del given
     first = np.unique(row_of, return_index=True)[1]  # the first element of each schedule
-    plan = allocate(batch, n_ticks) if allocate is not None else np.empty((batch, n_ticks), dtype=PLAN_DTYPE)
+    plan = _new_plan(allocate, batch, n_ticks)
     longest = np.zeros(n_rows, dtype=np.int64)
-    _threads.run_ranges(_plan_rows, (par, states, given_delay, given_dup, first, float(period_s),
+    _threads.run_ranges(_plan_rows, (par, states, given_of, given_delay, given_dup, first,
+                                     float(period_s),
                                      TICK_TOLERANCE, plan, longest), 0, n_rows)
     # elements that share a schedule with an earlier one: a copy of its plan
     shared = np.flatnonzero(first[row_of] != np.arange(batch))
@@ -173,17 +174,20 @@ COMPILED_PLANS_FROM = 64
 def _numpy_plans(keys: list, row_of: np.ndarray, n_ticks: int, period_s: float,
                  allocate) -> tuple[np.ndarray, int]:
     """:func:`delivery_plan` by :func:`packet_schedule` and :func:`newest_by_tick` per schedule."""
-    batch = row_of.shape[0]
-    plan = allocate(batch, n_ticks) if allocate is not None else np.empty((batch, n_ticks), dtype=PLAN_DTYPE)
+    plan = _new_plan(allocate, row_of.shape[0], n_ticks)
     length = 1
-    rows = []
-    for params, seed in keys:
+    rows = np.empty((len(keys), n_ticks), dtype=PLAN_DTYPE)
+    for r, (params, seed) in enumerate(keys):
         schedule = packet_schedule(params, n_ticks, period_s, seed)
-        rows.append(newest_by_tick(schedule, n_ticks))
+        rows[r] = newest_by_tick(schedule, n_ticks)
         length = max(length, ring_length(schedule))
-    for b in range(batch):
-        plan[b] = rows[row_of[b]]
+    np.take(rows, row_of, axis=0, out=plan)
     return plan, length
+
+
+def _new_plan(allocate, batch: int, n_ticks: int) -> np.ndarray:
+    """The uninitialised ``(B, T)`` plan: ``allocate``'s, or NumPy's."""
+    return allocate(batch, n_ticks) if allocate is not None else np.empty((batch, n_ticks), dtype=PLAN_DTYPE)
 
 
 def drawn_in_plan(params: DelayParams) -> bool:
@@ -193,22 +197,22 @@ def drawn_in_plan(params: DelayParams) -> bool:
 
 
 # the columns of a schedule's row of parameters in _plan_rows
-R_GIVEN, R_CONSTANT, R_UNIFORM, R_LOSS, R_DUP, R_DUP_LAG, R_FIFO = range(7)
-N_ROW_PAR = 7
+R_CONSTANT, R_UNIFORM, R_LOSS, R_DUP, R_DUP_LAG, R_FIFO = range(6)
+N_ROW_PAR = 6
 # the children of a schedule's seed: delay, loss, duplication (as raw_delays)
 _DELAY_CHILD, _LOSS_CHILD, _DUP_CHILD = 0, 1, 2
 
 
 @njit(cache=True, nogil=True)
-def _plan_rows(par, states, given_delay, given_dup, first, period_s, tolerance, plan, longest, lo,
-               hi):
+def _plan_rows(par, states, given_of, given_delay, given_dup, first, period_s, tolerance, plan,
+               longest, lo, hi):
     """Schedules ``lo .. hi - 1``: drawn (or given), then their plans into their first element's row."""
     n_ticks = plan.shape[1]
     delay = np.empty(n_ticks)
     dup = np.empty(n_ticks)
     uniforms = np.empty(2 * n_ticks)
     for r in range(lo, hi):
-        g = int(par[r, R_GIVEN]) - 1
+        g = given_of[r]
         n_copies = 2 if par[r, R_DUP] > 0.0 else 1
         if g >= 0:
             longest[r] = _newest_and_longest(given_delay[g], given_dup[g], n_copies,
