@@ -68,17 +68,11 @@ from ..sim._shared import (
     POSITION,
     VELOCITY,
     SideSteps,
-    chunk_copy,
-    chunk_health,
     chunk_index,
-    chunk_record,
-    chunk_record_means,
     chunk_uses_functional_observer,
-    chunk_write_back,
     hand_and_wall_physics,
     hand_master_physics,
     plant_sides,
-    rows_at_sample_start,
     sense_two_devices,
     wall_slave_physics,
 )
@@ -95,6 +89,7 @@ from ..sim.blocks import OPERATOR, WALL, physics_rows, sense_rows, two_device_pa
 from ..sim.loop import LoopSpec, run_loop, run_tasks
 from ..sim.params import TWO_DEVICE_SECTIONS
 from ..sim.recording import RunEstimate, check_memory, record_counts, sample_times, select_signals
+from ..sim.sample import chunk_runner
 from ..sim.trajectory import Trajectory
 
 # the scenario's sections ([name] tables), in TOML order
@@ -200,56 +195,35 @@ def slave_step(p, s, lanes, gain):
 
 
 @njit(inline="always", cache=True)
-def _run_chunk(P, S, inputs, cfg, status, lo, width, lanes):
-    """Samples ``k_start <= k < k_end`` of elements ``lo .. lo + width - 1``.
-
-    ``inputs = (intent_x, intent_v, intent_row)``; ``cfg`` and ``status`` as in
-    :mod:`bilateral.sim.loop`. ``lanes`` is a literal at each call site
-    (``LANES`` or 1), so after inlining it is a compile-time constant. The chunk
-    works on private copies ``p``, ``s`` of its columns of ``P``, ``S`` (lanes
-    beyond ``width`` are copies of the last element, computed and discarded) and
-    writes ``s`` back at the end, with the last sample it completed in
-    ``done_step``.
-    """
+def _prepare(p, inputs, lo, width, lanes):
+    """The chunk's intent rows per lane, and whether the functional observer runs in it."""
     intent_x, intent_v, intent_row = inputs
-    period_s, n_sub, record_every, x_limit, v_limit, k_start, k_end = cfg
-    out, record_rows, fail_code, fail_step, fail_value, done_step = status
-    dt = period_s / n_sub
-    # the sub-step means (f_op, f_env) come last in the record, stored after the physics
-    n_start = rows_at_sample_start(record_rows, F_OP_SUM, F_ENV_SUM)
-    p = chunk_copy(P, lo, width, lanes)
-    s = chunk_copy(S, lo, width, lanes)
-    src = chunk_index(intent_row, lo, width, lanes)
-    with_fobs = chunk_uses_functional_observer(p, lanes, SENSE_ROWS)
-    k_done = k_end - 1
-    for k in range(k_start, k_end):
-        # 1: operator intent at t_k
-        for i in range(lanes):
-            s[X_INT, i] = intent_x[src[i], k]
-            s[V_INT, i] = intent_v[src[i], k]
-        # 2-3: sensing on both devices; 4-5: the controller on the estimates they stored
-        sense_two_devices(p, s, lanes, with_fobs, SENSE_ROWS)
-        for i in range(lanes):
-            controller_step(p, s, i)
-            master_actuation(p, s, i, 1.0)
-            slave_actuation(p, s, i, 1.0)
-            s[F_OP_SUM, i] = 0.0
-            s[F_ENV_SUM, i] = 0.0
-        # 6: record the signals at t_k
-        rec = k % record_every == 0
-        k_rec = k // record_every
-        if rec:
-            chunk_record(out, s, record_rows, n_start, k_rec, lo, width)
-        # 7: physics, currents held over the sample
-        hand_and_wall_physics(p, s, lanes, n_sub, dt, PHYSICS_ROWS)
-        # 8: sample means of the true forces, and health
-        if rec:
-            chunk_record_means(out, s, record_rows, n_start, n_sub, k_rec, lo, width)
-        if chunk_health(s, _HEALTH_ROWS, _HEALTH_KINDS, x_limit, v_limit, lanes, width, lo, k,
-                        fail_code, fail_step, fail_value):
-            k_done = k
-            break
-    chunk_write_back(S, s, lo, width, done_step, k_done)
+    return (intent_x, intent_v, chunk_index(intent_row, lo, width, lanes),
+            chunk_uses_functional_observer(p, lanes, SENSE_ROWS))
+
+
+@njit(inline="always", cache=True)
+def _head(p, s, work, k, lanes, period_s):
+    """Phases 1-5 of sample ``k`` (the rest: :mod:`bilateral.sim.sample`)."""
+    intent_x, intent_v, src, with_fobs = work
+    # 1: operator intent at t_k
+    for i in range(lanes):
+        s[X_INT, i] = intent_x[src[i], k]
+        s[V_INT, i] = intent_v[src[i], k]
+    # 2-3: sensing on both devices; 4-5: the controller on the estimates they stored
+    sense_two_devices(p, s, lanes, with_fobs, SENSE_ROWS)
+    for i in range(lanes):
+        controller_step(p, s, i)
+        master_actuation(p, s, i, 1.0)
+        slave_actuation(p, s, i, 1.0)
+        s[F_OP_SUM, i] = 0.0
+        s[F_ENV_SUM, i] = 0.0
+
+
+# samples k_start <= k < k_end of elements lo .. lo + width - 1: _head, then 6-8 and the
+# write-back as every world (sim/sample.py); inputs = (intent_x, intent_v, intent_row)
+_run_chunk = chunk_runner(_prepare, _head, hand_and_wall_physics, PHYSICS_ROWS,
+                          (F_OP_SUM, F_ENV_SUM), _HEALTH_ROWS, _HEALTH_KINDS)
 
 
 # cold compile of one path (single-run or batched), s, measured by bench/compile_times.py

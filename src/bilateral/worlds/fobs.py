@@ -69,17 +69,14 @@ from ..sim._shared import (
     LANES,
     POSITION,
     VELOCITY,
-    chunk_copy,
-    chunk_health,
     chunk_index,
-    chunk_record,
-    chunk_write_back,
 )
 from ..sim.assembly import check_structural, shared_columns
 from ..sim.blocks import MOTOR
 from ..sim.loop import LoopSpec, run_loop
 from ..sim.params import STRUCTURAL, SimParams
 from ..sim.recording import RunEstimate, check_memory, record_counts, sample_times, select_signals
+from ..sim.sample import chunk_runner
 from ..sim.trajectory import Trajectory
 
 # the scenario's sections ([name] tables), in TOML order
@@ -170,87 +167,83 @@ def _fobs(P, p0, S, y1_row, y2_row, b, x, x_prev, i_prev):
 
 
 @njit(inline="always", cache=True)
-def _run_chunk(P, S, inputs, cfg, status, lo, width, lanes):
-    """Samples ``k_start <= k < k_end`` of elements ``lo .. lo + width - 1``.
-
-    ``inputs = (profiles, profile_row)``: the distinct input profiles ``(R, N_IN, T)``
-    (``IN_*`` rows) and each element's row; ``cfg``, ``status`` and the lanes as in
-    :mod:`bilateral.sim.loop`.
-    """
+def _prepare(p, inputs, lo, width, lanes):
+    """The chunk's input-profile rows per lane."""
     profiles, profile_row = inputs
-    period_s, n_sub, record_every, x_limit, v_limit, k_start, k_end = cfg
-    out, record_rows, fail_code, fail_step, fail_value, done_step = status
-    dt = period_s / n_sub
-    p = chunk_copy(P, lo, width, lanes)
-    s = chunk_copy(S, lo, width, lanes)
-    src = chunk_index(profile_row, lo, width, lanes)
-    k_done = k_end - 1
-    for k in range(k_start, k_end):
+    return profiles, chunk_index(profile_row, lo, width, lanes)
+
+
+@njit(inline="always", cache=True)
+def _head(p, s, work, k, lanes, period_s):
+    """Phases 1-4 of sample ``k`` (the rest: :mod:`bilateral.sim.sample`)."""
+    profiles, src = work
+    for i in range(lanes):
+        # 1: inputs
+        row = src[i]
+        i_cmd = profiles[row, IN_CURRENT, k]
+        v_ref = profiles[row, IN_V_REF, k]
+        a_ff = profiles[row, IN_A_FF, k]
+        s[V_REF, i] = v_ref
+        s[F_EXT, i] = profiles[row, IN_F_EXT, k]
+        # 2: sense and truth
+        kn = p[P_KN, i]
+        mn = p[P_MN, i]
+        i_prev = s[I_PREV, i]
+        x_enc = quantise(s[X, i], p[P_RESOLUTION, i])
+        x_prev = s[X_ENC_PREV, i]
+        v_true = s[V, i]
+        a_true = (v_true - s[V_TRUE_PREV, i]) / period_s
+        s[A_TRUE, i] = a_true
+        s[D_TRUE, i] = kn * i_prev - mn * a_true
+        s[V_TRUE_PREV, i] = v_true
+        s[X_ENC, i] = x_enc
+        # 3: estimators (each reads the old state before it is overwritten)
+        v_pd = pseudo_derivative_step(p[P_PD_POLE, i], p[P_PD_GAIN, i], s[V_PD, i],
+                                      x_enc, x_prev)
+        dd1 = pseudo_derivative_step(p[P_DD_POLE, i], p[P_DD_GAIN, i], s[DD1, i],
+                                     x_enc, x_prev)
+        s[A_DD, i] = pseudo_derivative_step(p[P_DD_POLE, i], p[P_DD_GAIN, i], s[A_DD, i],
+                                            dd1, s[DD1, i])
+        s[DD1, i] = dd1
+        d_dob = dob_update(p[P_DOB_POLE, i], kn, mn, period_s, s[D_DOB, i], i_prev,
+                             v_pd, s[V_PD, i])
+        s[D_DOB, i] = d_dob
+        s[V_PD, i] = v_pd
+        v_fobs = _fobs(p, FO_V_P.start, s, FO_V_Y1, FO_V_Y2, i, x_enc, x_prev, i_prev)
+        s[V_FOBS, i] = v_fobs
+        s[A_FOBS, i] = _fobs(p, FO_A_P.start, s, FO_A_Y1, FO_A_Y2, i, x_enc, x_prev, i_prev)
+        s[D_FOBS, i] = _fobs(p, FO_D_P.start, s, FO_D_Y1, FO_D_Y2, i, x_enc, x_prev, i_prev)
+        s[X_ENC_PREV, i] = x_enc
+        # 4: drive
+        max_current = p[P_MAX_CURRENT, i]
+        feedback = p[P_FEEDBACK, i]
+        v_fb = v_pd if feedback < 0.5 else (v_fobs if feedback < 1.5 else v_true)
+        i_loop = velocity_loop_current(v_ref, a_ff, v_fb, p[P_VEL_GAIN, i],
+                                       p[P_DOB_COMP, i] * d_dob, mn, kn, max_current)
+        i_open = clip(i_cmd, -max_current, max_current)
+        s[I_PREV, i] = i_loop if p[P_MODE, i] > 0.5 else i_open
+
+
+@njit(inline="always", cache=True)
+def _motor_physics(p, s, lanes, n_sub, dt, rows):
+    """6: the motor, current and external force held over the sample (``rows`` unused)."""
+    for _ in range(n_sub):
         for i in range(lanes):
-            # 1: inputs
-            row = src[i]
-            i_cmd = profiles[row, IN_CURRENT, k]
-            v_ref = profiles[row, IN_V_REF, k]
-            a_ff = profiles[row, IN_A_FF, k]
-            s[V_REF, i] = v_ref
-            s[F_EXT, i] = profiles[row, IN_F_EXT, k]
-            # 2: sense and truth
-            kn = p[P_KN, i]
-            mn = p[P_MN, i]
-            i_prev = s[I_PREV, i]
-            x_enc = quantise(s[X, i], p[P_RESOLUTION, i])
-            x_prev = s[X_ENC_PREV, i]
-            v_true = s[V, i]
-            a_true = (v_true - s[V_TRUE_PREV, i]) / period_s
-            s[A_TRUE, i] = a_true
-            s[D_TRUE, i] = kn * i_prev - mn * a_true
-            s[V_TRUE_PREV, i] = v_true
-            s[X_ENC, i] = x_enc
-            # 3: estimators (each reads the old state before it is overwritten)
-            v_pd = pseudo_derivative_step(p[P_PD_POLE, i], p[P_PD_GAIN, i], s[V_PD, i],
-                                          x_enc, x_prev)
-            dd1 = pseudo_derivative_step(p[P_DD_POLE, i], p[P_DD_GAIN, i], s[DD1, i],
-                                         x_enc, x_prev)
-            s[A_DD, i] = pseudo_derivative_step(p[P_DD_POLE, i], p[P_DD_GAIN, i], s[A_DD, i],
-                                                dd1, s[DD1, i])
-            s[DD1, i] = dd1
-            d_dob = dob_update(p[P_DOB_POLE, i], kn, mn, period_s, s[D_DOB, i], i_prev,
-                                 v_pd, s[V_PD, i])
-            s[D_DOB, i] = d_dob
-            s[V_PD, i] = v_pd
-            v_fobs = _fobs(p, FO_V_P.start, s, FO_V_Y1, FO_V_Y2, i, x_enc, x_prev, i_prev)
-            s[V_FOBS, i] = v_fobs
-            s[A_FOBS, i] = _fobs(p, FO_A_P.start, s, FO_A_Y1, FO_A_Y2, i, x_enc, x_prev, i_prev)
-            s[D_FOBS, i] = _fobs(p, FO_D_P.start, s, FO_D_Y1, FO_D_Y2, i, x_enc, x_prev, i_prev)
-            s[X_ENC_PREV, i] = x_enc
-            # 4: drive
-            max_current = p[P_MAX_CURRENT, i]
-            feedback = p[P_FEEDBACK, i]
-            v_fb = v_pd if feedback < 0.5 else (v_fobs if feedback < 1.5 else v_true)
-            i_loop = velocity_loop_current(v_ref, a_ff, v_fb, p[P_VEL_GAIN, i],
-                                           p[P_DOB_COMP, i] * d_dob, mn, kn, max_current)
-            i_open = clip(i_cmd, -max_current, max_current)
-            s[I_PREV, i] = i_loop if p[P_MODE, i] > 0.5 else i_open
-        # 5: record
-        if k % record_every == 0:
-            chunk_record(out, s, record_rows, len(record_rows), k // record_every, lo, width)
-        # 6: physics, current and external force held over the sample
-        for _ in range(n_sub):
-            for i in range(lanes):
-                x = s[X, i]
-                v = s[V, i]
-                _, v_new, _ = motor_substep(
-                    p[MOTOR_P.inv_mass, i], p[MOTOR_P.k, i], p[MOTOR_P.viscous, i], p[MOTOR_P.coulomb, i],
-                    p[MOTOR_P.static, i], p[MOTOR_P.stick_v, i], p[MOTOR_P.gravity, i], s[I_PREV, i],
-                    s[F_EXT, i], x, v, dt)
-                s[X, i] = x + 0.5 * (v + v_new) * dt
-                s[V, i] = v_new
-        # 7: health
-        if chunk_health(s, _HEALTH_ROWS, _HEALTH_KINDS, x_limit, v_limit, lanes, width, lo, k,
-                        fail_code, fail_step, fail_value):
-            k_done = k
-            break
-    chunk_write_back(S, s, lo, width, done_step, k_done)
+            x = s[X, i]
+            v = s[V, i]
+            _, v_new, _ = motor_substep(
+                p[MOTOR_P.inv_mass, i], p[MOTOR_P.k, i], p[MOTOR_P.viscous, i], p[MOTOR_P.coulomb, i],
+                p[MOTOR_P.static, i], p[MOTOR_P.stick_v, i], p[MOTOR_P.gravity, i], s[I_PREV, i],
+                s[F_EXT, i], x, v, dt)
+            s[X, i] = x + 0.5 * (v + v_new) * dt
+            s[V, i] = v_new
+
+
+# samples k_start <= k < k_end of elements lo .. lo + width - 1: _head, then 5 (record), 6
+# (_motor_physics), 7 (health) and the write-back as every world (sim/sample.py); inputs =
+# (profiles, profile_row): the distinct input profiles (R, N_IN, T) (IN_* rows) and each
+# element's row
+_run_chunk = chunk_runner(_prepare, _head, _motor_physics, (), (), _HEALTH_ROWS, _HEALTH_KINDS)
 
 
 # cold compile of one path (single-run or batched), s, measured by bench/compile_times.py

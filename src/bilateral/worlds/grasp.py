@@ -65,20 +65,15 @@ from ..sim._shared import (
     LANES,
     POSITION,
     VELOCITY,
-    chunk_copy,
-    chunk_health,
     chunk_index,
-    chunk_record,
-    chunk_record_means,
-    chunk_write_back,
     motor_substep_rows,
-    rows_at_sample_start,
 )
 from ..sim.assembly import check_structural, init_two_devices, pack_two_devices, shared_columns
 from ..sim.blocks import OBJECT, two_device_params, two_device_state
 from ..sim.loop import LoopSpec, run_loop
 from ..sim.params import TWO_DEVICE_SECTIONS
 from ..sim.recording import RunEstimate, check_memory, record_counts, sample_times, select_signals
+from ..sim.sample import chunk_runner
 from ..sim.trajectory import Trajectory
 
 # the scenario's sections ([name] tables), in TOML order
@@ -129,86 +124,71 @@ _HEALTH_KINDS = (POSITION, POSITION, VELOCITY, VELOCITY, FINITE, FINITE, FINITE,
 
 
 @njit(inline="always", cache=True)
-def _run_chunk(P, S, inputs, cfg, status, lo, width, lanes):
-    """Samples ``k_start <= k < k_end`` of elements ``lo .. lo + width - 1``.
-
-    ``inputs = (refs, ref_row)``: the distinct references ``(R, 5, T)`` (rows as
-    ``grasping.REFERENCE_SIGNALS``) and each element's row; ``cfg`` and
-    ``status`` as in :mod:`bilateral.sim.loop`.
-
-    ``lanes`` is a literal at each call site (``LANES`` or 1), so after inlining it
-    is a compile-time constant. The chunk works on private copies ``p``, ``s`` of
-    its columns (lanes beyond ``width`` are copies of the last element, computed
-    and discarded) and writes ``s`` back at the end, with the last sample it
-    completed in ``done_step``.
-    """
+def _prepare(p, inputs, lo, width, lanes):
+    """The chunk's reference rows per lane."""
     refs, ref_row = inputs
-    period_s, n_sub, record_every, x_limit, v_limit, k_start, k_end = cfg
-    out, record_rows, fail_code, fail_step, fail_value, done_step = status
-    dt = period_s / n_sub
-    # the sub-step mean f_obj comes last in the record, stored after the physics
-    n_start = rows_at_sample_start(record_rows, F_OBJ_SUM, F_OBJ_SUM)
-    p = chunk_copy(P, lo, width, lanes)
-    s = chunk_copy(S, lo, width, lanes)
-    src = chunk_index(ref_row, lo, width, lanes)
-    k_done = k_end - 1
-    for k in range(k_start, k_end):
-        # 1: references at t_k (generated beforehand, derivatives analytic)
+    return refs, chunk_index(ref_row, lo, width, lanes)
+
+
+@njit(inline="always", cache=True)
+def _head(p, s, work, k, lanes, period_s):
+    """Phases 1-5 of sample ``k`` (the rest: :mod:`bilateral.sim.sample`)."""
+    refs, src = work
+    # 1: references at t_k (generated beforehand, derivatives analytic)
+    for i in range(lanes):
+        s[X_O_REF, i] = refs[src[i], 0, k]
+        s[V_O_REF, i] = refs[src[i], 1, k]
+        s[A_O_REF, i] = refs[src[i], 2, k]
+        s[F_G_REF, i] = refs[src[i], 3, k]
+        s[DF_G_REF, i] = refs[src[i], 4, k]
+    for i in range(lanes):
+        # 2-3: sensing and estimation on both devices
+        x_m_enc, v_m_hat, d_m, f_m = device_sense(p, DEV_M_P.start, s, DEV_M_S.start, i,
+                                                  s[X_M, i], s[V_M, i])
+        x_s_enc, v_s_hat, d_s, f_s = device_sense(p, DEV_S_P.start, s, DEV_S_S.start, i,
+                                                  s[X_S, i], s[V_S, i])
+        # 4: Table 2.2 (eq 37 corrected)
+        a_m, a_s = grasp_accelerations(p, CTRL_P.start, i, x_m_enc, v_m_hat, x_s_enc, v_s_hat,
+                                       s[X_O_REF, i], s[V_O_REF, i], s[A_O_REF, i],
+                                       s[F_G_REF, i], s[DF_G_REF, i])
+        # 5: through the DOBs; the saturated current is stored for the next sample
+        device_actuate(p, DEV_M_P.start, s, DEV_M_S.start, i, a_m)
+        device_actuate(p, DEV_S_P.start, s, DEV_S_S.start, i, a_s)
+        s[A_M_REF, i] = a_m
+        s[A_S_REF, i] = a_s
+        s[X_O, i] = 0.5 * (s[X_M, i] + s[X_S, i])
+        s[F_G_HAT, i] = modelled_grasp_force(p, CTRL_P.start, i, x_m_enc, v_m_hat, x_s_enc, v_s_hat)
+        s[F_OBJ_SUM, i] = 0.0
+
+
+@njit(inline="always", cache=True)
+def _object_physics(p, s, lanes, n_sub, dt, rows):
+    """7: both motors see the same object force, computed before either moves (``rows`` unused)."""
+    for _j in range(n_sub):
         for i in range(lanes):
-            s[X_O_REF, i] = refs[src[i], 0, k]
-            s[V_O_REF, i] = refs[src[i], 1, k]
-            s[A_O_REF, i] = refs[src[i], 2, k]
-            s[F_G_REF, i] = refs[src[i], 3, k]
-            s[DF_G_REF, i] = refs[src[i], 4, k]
-        for i in range(lanes):
-            # 2-3: sensing and estimation on both devices
-            x_m_enc, v_m_hat, d_m, f_m = device_sense(p, DEV_M_P.start, s, DEV_M_S.start, i,
-                                                      s[X_M, i], s[V_M, i])
-            x_s_enc, v_s_hat, d_s, f_s = device_sense(p, DEV_S_P.start, s, DEV_S_S.start, i,
-                                                      s[X_S, i], s[V_S, i])
-            # 4: Table 2.2 (eq 37 corrected)
-            a_m, a_s = grasp_accelerations(p, CTRL_P.start, i, x_m_enc, v_m_hat, x_s_enc, v_s_hat,
-                                           s[X_O_REF, i], s[V_O_REF, i], s[A_O_REF, i],
-                                           s[F_G_REF, i], s[DF_G_REF, i])
-            # 5: through the DOBs; the saturated current is stored for the next sample
-            device_actuate(p, DEV_M_P.start, s, DEV_M_S.start, i, a_m)
-            device_actuate(p, DEV_S_P.start, s, DEV_S_S.start, i, a_s)
-            s[A_M_REF, i] = a_m
-            s[A_S_REF, i] = a_s
-            s[X_O, i] = 0.5 * (s[X_M, i] + s[X_S, i])
-            s[F_G_HAT, i] = modelled_grasp_force(p, CTRL_P.start, i, x_m_enc, v_m_hat, x_s_enc, v_s_hat)
-            s[F_OBJ_SUM, i] = 0.0
-        # 6: record the signals at t_k
-        rec = k % record_every == 0
-        k_rec = k // record_every
-        if rec:
-            chunk_record(out, s, record_rows, n_start, k_rec, lo, width)
-        # 7: physics; both motors see the same object force, computed before either moves
-        for _j in range(n_sub):
-            for i in range(lanes):
-                x_m = s[X_M, i]
-                v_m = s[V_M, i]
-                x_s = s[X_S, i]
-                v_s = s[V_S, i]
-                f_obj = object_force(p[OBJ_P.stiffness, i], p[OBJ_P.damping, i],
-                                     x_m - x_s, v_m - v_s)
-                x_m, v_m, _ = motor_substep_rows(p, MOTOR_M_P.start, i, s[DEV_M_S.i_prev, i],
-                                                 -f_obj, x_m, v_m, dt)
-                x_s, v_s, _ = motor_substep_rows(p, MOTOR_S_P.start, i, s[DEV_S_S.i_prev, i],
-                                                 f_obj, x_s, v_s, dt)
-                s[F_OBJ_SUM, i] += f_obj
-                s[X_M, i] = x_m
-                s[V_M, i] = v_m
-                s[X_S, i] = x_s
-                s[V_S, i] = v_s
-        # 8: sample mean of the true object force, and health
-        if rec:
-            chunk_record_means(out, s, record_rows, n_start, n_sub, k_rec, lo, width)
-        if chunk_health(s, _HEALTH_ROWS, _HEALTH_KINDS, x_limit, v_limit, lanes, width, lo, k,
-                        fail_code, fail_step, fail_value):
-            k_done = k
-            break
-    chunk_write_back(S, s, lo, width, done_step, k_done)
+            x_m = s[X_M, i]
+            v_m = s[V_M, i]
+            x_s = s[X_S, i]
+            v_s = s[V_S, i]
+            f_obj = object_force(p[OBJ_P.stiffness, i], p[OBJ_P.damping, i],
+                                 x_m - x_s, v_m - v_s)
+            x_m, v_m, _ = motor_substep_rows(p, MOTOR_M_P.start, i, s[DEV_M_S.i_prev, i],
+                                             -f_obj, x_m, v_m, dt)
+            x_s, v_s, _ = motor_substep_rows(p, MOTOR_S_P.start, i, s[DEV_S_S.i_prev, i],
+                                             f_obj, x_s, v_s, dt)
+            s[F_OBJ_SUM, i] += f_obj
+            s[X_M, i] = x_m
+            s[V_M, i] = v_m
+            s[X_S, i] = x_s
+            s[V_S, i] = v_s
+
+
+# samples k_start <= k < k_end of elements lo .. lo + width - 1: _head, then 6 (record), 7
+# (_object_physics), 8 (the mean of f_obj, health) and the write-back as every world
+# (sim/sample.py); inputs = (refs, ref_row): the distinct references (R, 5, T) and each
+# element's row
+_run_chunk = chunk_runner(_prepare, _head, _object_physics, (), (F_OBJ_SUM,), _HEALTH_ROWS,
+                          _HEALTH_KINDS)
 
 
 # cold compile of one path (single-run or batched), s, measured by bench/compile_times.py

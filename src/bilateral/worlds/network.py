@@ -90,19 +90,13 @@ from ..sim._shared import (
     VELOCITY,
     SideSteps,
     chunk_columns,
-    chunk_copy,
     chunk_copy_3d,
-    chunk_health,
     chunk_index,
-    chunk_record,
-    chunk_record_means,
     chunk_uses_functional_observer,
-    chunk_write_back,
     chunk_write_back_3d,
     hand_and_wall_physics,
     hand_master_physics,
     plant_sides,
-    rows_at_sample_start,
     sense_two_devices,
     wall_slave_physics,
 )
@@ -110,6 +104,7 @@ from ..sim.blocks import OPERATOR, WALL, physics_rows, sense_rows, two_device_pa
 from ..sim.loop import LoopSpec, run_loop
 from ..sim.params import TWO_DEVICE_SECTIONS
 from ..sim.recording import check_memory, record_counts, sample_times, select_signals
+from ..sim.sample import chunk_runner
 from ..sim.trajectory import Trajectory
 
 # -- the scenario's sections ([name] tables); force under delay (§3.1.4-3.2) is off unless turned on
@@ -296,89 +291,76 @@ def slave_step(p, s, lanes, gain):
 
 
 @njit(inline="always", cache=True)
-def _run_chunk(P, S, inputs, cfg, status, lo, width, lanes):
-    """Samples ``k_start <= k < k_end`` of elements ``lo .. lo + width - 1``.
-
-    ``inputs = (ring, plan_meas, plan_ctrl, intent_x, intent_v, intent_row)``:
-
-    * ``ring`` (N_RING, L, B): payloads in flight, slot ``k % L`` for packet
-      ``k``; the chunk works on its own copy and writes it back;
-    * ``plan_meas``, ``plan_ctrl`` (B, T), int32: the newest sequence number
-      arrived by each tick at the master (measurement) and at the slave
-      (control); -1 before the first arrival;
-    * ``intent_x``, ``intent_v`` (R, T) and ``intent_row`` (B,): the distinct
-      intended motions (the master reference or the hand's intent).
-
-    ``cfg``, ``status`` and the lanes as in :mod:`bilateral.sim.loop`.
-    """
+def _prepare(p, inputs, lo, width, lanes):
+    """The chunk's copy of the ring, its intent rows and columns, whether the functional
+    observer runs in it."""
     ring, plan_meas, plan_ctrl, intent_x, intent_v, intent_row = inputs
-    period_s, n_sub, record_every, x_limit, v_limit, k_start, k_end = cfg
-    out, record_rows, fail_code, fail_step, fail_value, done_step = status
-    dt = period_s / n_sub
-    # the sub-step means (f_op, f_env) come last in the record, stored after the physics
-    n_start = rows_at_sample_start(record_rows, F_OP_SUM, F_ENV_SUM)
-    p = chunk_copy(P, lo, width, lanes)
-    s = chunk_copy(S, lo, width, lanes)
-    r = chunk_copy_3d(ring, lo, width, lanes)
-    src = chunk_index(intent_row, lo, width, lanes)
-    col = chunk_columns(lo, width, lanes)
-    with_fobs = chunk_uses_functional_observer(p, lanes, SENSE_ROWS)
-    k_done = k_end - 1
-    for k in range(k_start, k_end):
-        # 1: operator intent / master reference at t_k
-        for i in range(lanes):
-            s[X_INT, i] = intent_x[src[i], k]
-            s[V_INT, i] = intent_v[src[i], k]
-        # 2: sensing on both devices (the functional observer only in chunks that use it)
-        sense_two_devices(p, s, lanes, with_fobs, SENSE_ROWS)
-        for i in range(lanes):
-            # 3: channel: the slave sends its measurement (x_s_enc and f_s_hat: one slave instant)
-            channel_send(r, RING_X_S, i, k, s[MEAS_SEND_ROWS[0], i])
-            channel_send(r, RING_V_S, i, k, s[MEAS_SEND_ROWS[1], i])
-            channel_send(r, RING_F_S, i, k, s[MEAS_SEND_ROWS[2], i])
-        for i in range(lanes):
-            # 3: the master receives the newest measurement
-            seq = plan_meas[col[i], k]
-            held = s[MEAS_SEQ, i]
-            _, x_d = channel_receive(r, RING_X_S, i, seq, held, s[X_D, i])
-            seq_m, v_d = channel_receive(r, RING_V_S, i, seq, held, s[V_D, i])
-            _, f_d = channel_receive(r, RING_F_S, i, seq, held, s[F_D, i])
-            s[MEAS_NEW, i] = 1.0 if seq_m > held else 0.0
-            s[MEAS_SEQ, i] = seq_m
-            s[X_D, i] = x_d
-            s[V_D, i] = v_d
-            s[F_D, i] = f_d
-            s[AGE_MEAS, i] = (k - seq_m) * period_s if seq_m >= 0.0 else np.nan
-        # 4: the master's step (stiffness, controller, its actuation)
-        master_step(p, s, lanes, 1.0)
-        for i in range(lanes):
-            # 5: channel: the control current sent; the slave receives the newest (none before the first)
-            channel_send(r, RING_I_C, i, k, s[CTRL_SEND_ROWS[0], i])
-            seq_c, i_rx = channel_receive(r, RING_I_C, i, plan_ctrl[col[i], k], s[CTRL_SEQ, i],
-                                          s[I_RX, i])
-            s[CTRL_SEQ, i] = seq_c
-            s[I_RX, i] = i_rx
-            s[AGE_CTRL, i] = (k - seq_c) * period_s if seq_c >= 0.0 else np.nan
-            s[F_OP_SUM, i] = 0.0
-            s[F_ENV_SUM, i] = 0.0
-        # 6: the slave's step (its law, the model-following compensation, its actuation)
-        slave_step(p, s, lanes, 1.0)
-        # 7: record the signals at t_k
-        rec = k % record_every == 0
-        k_rec = k // record_every
-        if rec:
-            chunk_record(out, s, record_rows, n_start, k_rec, lo, width)
-        # 8: environment: physics, currents held over the sample
-        hand_and_wall_physics(p, s, lanes, n_sub, dt, PHYSICS_ROWS)
-        # 9: sample means of the true forces, and health
-        if rec:
-            chunk_record_means(out, s, record_rows, n_start, n_sub, k_rec, lo, width)
-        if chunk_health(s, _HEALTH_ROWS, _HEALTH_KINDS, x_limit, v_limit, lanes, width, lo, k,
-                        fail_code, fail_step, fail_value):
-            k_done = k
-            break
-    chunk_write_back(S, s, lo, width, done_step, k_done)
-    chunk_write_back_3d(ring, r, lo, width)
+    return (chunk_copy_3d(ring, lo, width, lanes), plan_meas, plan_ctrl, intent_x, intent_v,
+            chunk_index(intent_row, lo, width, lanes), chunk_columns(lo, width, lanes),
+            chunk_uses_functional_observer(p, lanes, SENSE_ROWS))
+
+
+@njit(inline="always", cache=True)
+def _finish(inputs, work, lo, width):
+    """The chunk's ring back into the batch's."""
+    chunk_write_back_3d(inputs[0], work[0], lo, width)
+
+
+@njit(inline="always", cache=True)
+def _head(p, s, work, k, lanes, period_s):
+    """Phases 1-6 of sample ``k`` (the rest: :mod:`bilateral.sim.sample`)."""
+    r, plan_meas, plan_ctrl, intent_x, intent_v, src, col, with_fobs = work
+    # 1: operator intent / master reference at t_k
+    for i in range(lanes):
+        s[X_INT, i] = intent_x[src[i], k]
+        s[V_INT, i] = intent_v[src[i], k]
+    # 2: sensing on both devices (the functional observer only in chunks that use it)
+    sense_two_devices(p, s, lanes, with_fobs, SENSE_ROWS)
+    for i in range(lanes):
+        # 3: channel: the slave sends its measurement (x_s_enc and f_s_hat: one slave instant)
+        channel_send(r, RING_X_S, i, k, s[MEAS_SEND_ROWS[0], i])
+        channel_send(r, RING_V_S, i, k, s[MEAS_SEND_ROWS[1], i])
+        channel_send(r, RING_F_S, i, k, s[MEAS_SEND_ROWS[2], i])
+    for i in range(lanes):
+        # 3: the master receives the newest measurement
+        seq = plan_meas[col[i], k]
+        held = s[MEAS_SEQ, i]
+        _, x_d = channel_receive(r, RING_X_S, i, seq, held, s[X_D, i])
+        seq_m, v_d = channel_receive(r, RING_V_S, i, seq, held, s[V_D, i])
+        _, f_d = channel_receive(r, RING_F_S, i, seq, held, s[F_D, i])
+        s[MEAS_NEW, i] = 1.0 if seq_m > held else 0.0
+        s[MEAS_SEQ, i] = seq_m
+        s[X_D, i] = x_d
+        s[V_D, i] = v_d
+        s[F_D, i] = f_d
+        s[AGE_MEAS, i] = (k - seq_m) * period_s if seq_m >= 0.0 else np.nan
+    # 4: the master's step (stiffness, controller, its actuation)
+    master_step(p, s, lanes, 1.0)
+    for i in range(lanes):
+        # 5: channel: the control current sent; the slave receives the newest (none before the first)
+        channel_send(r, RING_I_C, i, k, s[CTRL_SEND_ROWS[0], i])
+        seq_c, i_rx = channel_receive(r, RING_I_C, i, plan_ctrl[col[i], k], s[CTRL_SEQ, i],
+                                      s[I_RX, i])
+        s[CTRL_SEQ, i] = seq_c
+        s[I_RX, i] = i_rx
+        s[AGE_CTRL, i] = (k - seq_c) * period_s if seq_c >= 0.0 else np.nan
+        s[F_OP_SUM, i] = 0.0
+        s[F_ENV_SUM, i] = 0.0
+    # 6: the slave's step (its law, the model-following compensation, its actuation)
+    slave_step(p, s, lanes, 1.0)
+
+
+# samples k_start <= k < k_end of elements lo .. lo + width - 1: _head, then the record,
+# the physics, the sub-step means, health and the write-back as every world (sim/sample.py).
+# inputs = (ring, plan_meas, plan_ctrl, intent_x, intent_v, intent_row):
+#   ring (N_RING, L, B): payloads in flight, slot k % L for packet k; the chunk works on
+#     its own copy and writes it back (_finish);
+#   plan_meas, plan_ctrl (B, T), int32: the newest sequence number arrived by each tick at
+#     the master (measurement) and at the slave (control); -1 before the first arrival;
+#   intent_x, intent_v (R, T) and intent_row (B,): the distinct intended motions (the
+#     master reference or the hand's intent).
+_run_chunk = chunk_runner(_prepare, _head, hand_and_wall_physics, PHYSICS_ROWS, (F_OP_SUM, F_ENV_SUM),
+                          _HEALTH_ROWS, _HEALTH_KINDS, _finish)
 
 
 # cold compile of one path (single-run or batched), s, measured by bench/compile_times.py

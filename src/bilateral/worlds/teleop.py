@@ -72,23 +72,18 @@ from ..sim._shared import (
     POSITION,
     VELOCITY,
     chunk_columns,
-    chunk_copy,
     chunk_copy_3d,
-    chunk_health,
     chunk_index,
-    chunk_record,
-    chunk_record_means,
     chunk_uses_functional_observer,
-    chunk_write_back,
     chunk_write_back_3d,
     hand_and_wall_physics,
-    rows_at_sample_start,
     sense_two_devices,
 )
 from ..sim.blocks import OPERATOR, WALL, physics_rows, sense_rows, two_device_params, two_device_state
 from ..sim.loop import LoopSpec, run_loop
 from ..sim.params import TWO_DEVICE_SECTIONS
 from ..sim.recording import check_memory, record_counts, sample_times, select_signals
+from ..sim.sample import chunk_runner
 from ..sim.trajectory import UNITS, Trajectory
 from .network import SlaveWallParams
 
@@ -284,62 +279,63 @@ def _receive(r, row0, i, k, seq, s, seq_row, first_row, age_row, period):
 
 
 @njit(inline="always", cache=True)
-def _run_chunk(P, S, inputs, cfg, status, lo, width, lanes):
-    """Samples ``k_start <= k < k_end`` of elements ``lo .. lo + width - 1``.
-
-    ``inputs = (ring, plan_meas, plan_ctrl, intent_x, intent_v, intent_row)`` as in
-    :mod:`bilateral.worlds.network` (``plan_meas``: slave -> master, ``plan_ctrl``: master -> slave).
-    """
+def _prepare(p, inputs, lo, width, lanes):
+    """The chunk's copy of the ring, its intent rows and columns, whether the functional
+    observer runs in it."""
     ring, plan_meas, plan_ctrl, intent_x, intent_v, intent_row = inputs
-    period_s, n_sub, record_every, x_limit, v_limit, k_start, k_end = cfg
-    out, record_rows, fail_code, fail_step, fail_value, done_step = status
-    dt = period_s / n_sub
-    n_start = rows_at_sample_start(record_rows, F_OP_SUM, F_ENV_SUM)
-    p = chunk_copy(P, lo, width, lanes)
-    s = chunk_copy(S, lo, width, lanes)
-    r = chunk_copy_3d(ring, lo, width, lanes)
-    src = chunk_index(intent_row, lo, width, lanes)
-    col = chunk_columns(lo, width, lanes)
-    with_fobs = chunk_uses_functional_observer(p, lanes, SENSE_ROWS)
-    k_done = k_end - 1
-    for k in range(k_start, k_end):
-        for i in range(lanes):
-            s[X_INT, i] = intent_x[src[i], k]
-            s[V_INT, i] = intent_v[src[i], k]
-        sense_two_devices(p, s, lanes, with_fobs, SENSE_ROWS)
-        for i in range(lanes):
-            measure(p, s, i)
-            _send(r, RB0, i, k, s, DEV_S_S.x_prev, DEV_S_S.v_prev, A_S, F_E,
-                  WAVE_S_OUT, EI_S)
-        for i in range(lanes):
-            _receive(r, RB0, i, k, plan_meas[col[i], k], s, SEQ_B, XB, AGE_B, period_s)
-        for i in range(lanes):
-            master_step(p, s, i)
-            _send(r, RF0, i, k, s, DEV_M_S.x_prev, DEV_M_S.v_prev, A_M, F_H,
-                  WAVE_M_OUT, EI_M)
-        for i in range(lanes):
-            _receive(r, RF0, i, k, plan_ctrl[col[i], k], s, SEQ_F, XF, AGE_F, period_s)
-        for i in range(lanes):
-            slave_step(p, s, i)
-            actuate(p, s, i)
-            s[F_OP_SUM, i] = 0.0
-            s[F_ENV_SUM, i] = 0.0
-        rec = k % record_every == 0
-        k_rec = k // record_every
-        if rec:
-            chunk_record(out, s, record_rows, n_start, k_rec, lo, width)
-        hand_and_wall_physics(p, s, lanes, n_sub, dt, PHYSICS_ROWS)
-        for i in range(lanes):
-            s[F_OP_PREV, i] = s[F_OP_SUM, i] / n_sub
-            s[F_ENV_PREV, i] = s[F_ENV_SUM, i] / n_sub
-        if rec:
-            chunk_record_means(out, s, record_rows, n_start, n_sub, k_rec, lo, width)
-        if chunk_health(s, _HEALTH_ROWS, _HEALTH_KINDS, x_limit, v_limit, lanes, width, lo, k,
-                        fail_code, fail_step, fail_value):
-            k_done = k
-            break
-    chunk_write_back(S, s, lo, width, done_step, k_done)
-    chunk_write_back_3d(ring, r, lo, width)
+    return (chunk_copy_3d(ring, lo, width, lanes), plan_meas, plan_ctrl, intent_x, intent_v,
+            chunk_index(intent_row, lo, width, lanes), chunk_columns(lo, width, lanes),
+            chunk_uses_functional_observer(p, lanes, SENSE_ROWS))
+
+
+@njit(inline="always", cache=True)
+def _finish(inputs, work, lo, width):
+    """The chunk's ring back into the batch's."""
+    chunk_write_back_3d(inputs[0], work[0], lo, width)
+
+
+@njit(inline="always", cache=True)
+def _head(p, s, work, k, lanes, period_s):
+    """Phases 1-9 of sample ``k`` (the rest: :mod:`bilateral.sim.sample`)."""
+    r, plan_meas, plan_ctrl, intent_x, intent_v, src, col, with_fobs = work
+    for i in range(lanes):
+        s[X_INT, i] = intent_x[src[i], k]
+        s[V_INT, i] = intent_v[src[i], k]
+    sense_two_devices(p, s, lanes, with_fobs, SENSE_ROWS)
+    for i in range(lanes):
+        measure(p, s, i)
+        _send(r, RB0, i, k, s, DEV_S_S.x_prev, DEV_S_S.v_prev, A_S, F_E,
+              WAVE_S_OUT, EI_S)
+    for i in range(lanes):
+        _receive(r, RB0, i, k, plan_meas[col[i], k], s, SEQ_B, XB, AGE_B, period_s)
+    for i in range(lanes):
+        master_step(p, s, i)
+        _send(r, RF0, i, k, s, DEV_M_S.x_prev, DEV_M_S.v_prev, A_M, F_H,
+              WAVE_M_OUT, EI_M)
+    for i in range(lanes):
+        _receive(r, RF0, i, k, plan_ctrl[col[i], k], s, SEQ_F, XF, AGE_F, period_s)
+    for i in range(lanes):
+        slave_step(p, s, i)
+        actuate(p, s, i)
+        s[F_OP_SUM, i] = 0.0
+        s[F_ENV_SUM, i] = 0.0
+
+
+@njit(inline="always", cache=True)
+def _physics(p, s, lanes, n_sub, dt, rows):
+    """11: hand + master and slave + wall (``rows``: ``PHYSICS_ROWS``), then the true forces'
+    sample means, kept for the ideal sensors of the next sample."""
+    hand_and_wall_physics(p, s, lanes, n_sub, dt, rows)
+    for i in range(lanes):
+        s[F_OP_PREV, i] = s[F_OP_SUM, i] / n_sub
+        s[F_ENV_PREV, i] = s[F_ENV_SUM, i] / n_sub
+
+
+# samples k_start <= k < k_end of elements lo .. lo + width - 1: _head, then 10-12 and the
+# write-back as every world (sim/sample.py); inputs as in bilateral.worlds.network
+# (plan_meas: slave -> master, plan_ctrl: master -> slave)
+_run_chunk = chunk_runner(_prepare, _head, _physics, PHYSICS_ROWS, (F_OP_SUM, F_ENV_SUM),
+                          _HEALTH_ROWS, _HEALTH_KINDS, _finish)
 
 
 # cold compile of one path (single-run or batched), s (measured on the 2-core machine)

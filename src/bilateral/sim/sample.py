@@ -1,0 +1,117 @@
+"""The chunk of samples every world runs, written once: its copies, its loop, its tail.
+
+A world's sample is its own (the numbered order in its module docstring); what
+follows the actuation is the same in every world and is written here once::
+
+    record     the signals at t_k (every ``record_every``-th sample)
+    physics    the world's plant over the sample, currents held (n_sub sub-steps)
+    means      the sub-step means of the true forces (f_op, f_env, f_obj), recorded
+    health     stop if a state is non-finite or runs away
+    (after the last sample) write the chunk's state back, and the world's private inputs
+
+:func:`chunk_runner` builds a world's ``_run_chunk`` from its phases:
+
+``prepare(p, inputs, lo, width, lanes) -> work``
+    The chunk's private view of the world's inputs (intent rows per lane, a copy of
+    the ring buffer, whether the functional observer runs), once per chunk.
+``head(p, s, work, k, lanes, period_s)``
+    The world's sample ``k`` up to and including the actuation (operator, sensing,
+    channels, controllers, actuation), zeroing the sub-step sums it records.
+``physics(p, s, lanes, n_sub, dt, physics_rows)``
+    The world's plant: ``_shared.hand_and_wall_physics`` or the world's own.
+``finish(inputs, work, lo, width)``
+    Writes the chunk's private inputs back (the network worlds' ring), else nothing.
+
+Why a factory and not a function taking the phases as arguments: numba does not
+inline a kernel passed as an argument, but it does inline one that the compiled
+function reads as a constant (a global, or here a closure's free variable), so the
+chunk built here is, after inlining, the same code as the one written out in each
+world before (the golden test: the same bits; ``bench/simd_report.py``: the same
+packed instructions). Only the two compiled entries (``_vector_chunk``,
+``_one_lane``) stay in each world's file: a ``cache=True`` function must be a
+module's top-level function for numba to find it again.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from numba import njit
+
+from ._shared import (
+    chunk_copy,
+    chunk_health,
+    chunk_record,
+    chunk_record_means,
+    chunk_write_back,
+    rows_at_sample_start,
+)
+
+
+@njit(inline="always", cache=True)
+def no_inputs_back(inputs, work, lo, width):
+    """``finish`` of a world whose chunk keeps no private copy of its inputs."""
+    return None
+
+
+def chunk_runner(prepare: Callable, head: Callable, physics: Callable, physics_rows: tuple,
+                 sum_rows: tuple[int, ...], health_rows: tuple[int, ...],
+                 health_kinds: tuple[int, ...], finish: Callable = no_inputs_back) -> Callable:
+    """A world's ``_run_chunk(P, S, inputs, cfg, status, lo, width, lanes)`` from its phases.
+
+    Parameters
+    ----------
+    prepare, head, physics, finish : numba functions (``inline="always"``)
+        The world's phases, as in the module docstring.
+    physics_rows : tuple of int
+        The constant rows the physics phase works on.
+    sum_rows : tuple of int
+        State rows of the sub-step sums, recorded (as means) after the physics; they
+        come last in the world's ``RECORD_ROWS``. At most two; ``()`` if none.
+    health_rows, health_kinds : tuple of int
+        The rows the health check reads and their kinds (``_shared.POSITION``, ...).
+
+    Returns
+    -------
+    numba function
+        ``_run_chunk``: samples ``k_start <= k < k_end`` of elements ``lo .. lo + width
+        - 1`` on private ``(rows, lanes)`` copies of their columns (lanes beyond ``width``
+        repeat the last element, computed and discarded), written back at the end with
+        the last completed sample in ``done_step``. ``lanes`` must be a literal at the
+        call site (``LANES`` or 1), so that it is a compile-time constant.
+    """
+    if len(sum_rows) > 2:
+        raise ValueError(f"at most two sub-step sum rows, got {sum_rows}")
+    # a row no record row equals (-1) stands in for a missing sum
+    sum_a, sum_b = (*sum_rows, -1, -1)[:2]
+
+    @njit(inline="always")
+    def run_chunk(P, S, inputs, cfg, status, lo, width, lanes):
+        period_s, n_sub, record_every, x_limit, v_limit, k_start, k_end = cfg
+        out, record_rows, fail_code, fail_step, fail_value, done_step = status
+        dt = period_s / n_sub
+        # the sub-step means come last in the record, stored after the physics
+        n_start = rows_at_sample_start(record_rows, sum_a, sum_b)
+        p = chunk_copy(P, lo, width, lanes)
+        s = chunk_copy(S, lo, width, lanes)
+        work = prepare(p, inputs, lo, width, lanes)
+        k_done = k_end - 1
+        for k in range(k_start, k_end):
+            head(p, s, work, k, lanes, period_s)
+            # the signals at t_k, before the physics moves the state
+            rec = k % record_every == 0
+            k_rec = k // record_every
+            if rec:
+                chunk_record(out, s, record_rows, n_start, k_rec, lo, width)
+            physics(p, s, lanes, n_sub, dt, physics_rows)
+            # the sub-step means over this sample, and health of x[k+1]
+            if rec:
+                chunk_record_means(out, s, record_rows, n_start, n_sub, k_rec, lo, width)
+            if chunk_health(s, health_rows, health_kinds, x_limit, v_limit, lanes, width, lo, k,
+                            fail_code, fail_step, fail_value):
+                k_done = k
+                break
+        chunk_write_back(S, s, lo, width, done_step, k_done)
+        finish(inputs, work, lo, width)
+
+    return run_chunk
