@@ -95,4 +95,4 @@ def test_the_two_device_worlds_share_the_prefix():
         assert w.P_LAYOUT.table()[:4] == bilateral_world.P_LAYOUT.table()[:4]
         assert w.S_LAYOUT.table()[:3] == bilateral_world.S_LAYOUT.table()[:3]
     for w in (network_world, teleop_world):
-        assert w.SENSE_ROWS == bilateral_world.SENSE_ROWS
+        assert (w.MASTER, w.SLAVE) == (bilateral_world.MASTER, bilateral_world.SLAVE)

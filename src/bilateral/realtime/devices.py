@@ -6,7 +6,8 @@ disabled. The loop's estimators (velocity, DOB, RFOB: :mod:`bilateral.devices`)
 and the world's step sit above it and do not know whether the motors are real.
 
 :class:`SimulatedDevice` steps the world's own plant phase (its side's half of
-:func:`bilateral.sim._shared.hand_and_wall_physics`: ``motor_substep`` with
+the world's physics phase, :func:`bilateral.sim._shared.hand_master_physics` or
+``wall_slave_physics``: ``motor_substep`` with
 Karnopp friction, the hand impedance on the master, the wall on the slave) on
 its own copy of the world's row layout, one column per axis, through one control
 period per tick, with the currents held over the period exactly as the

@@ -13,7 +13,6 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from ..devices import device_functional_observer, device_sense_estimates, uses_functional_observer
 from ..plants.environment import wall_force
 from ..plants.motor import motor_substep
 from ..plants.operator import hand_force
@@ -71,42 +70,6 @@ def wall_slave_substep(p, motor_p0, wall_p0, b, current, x, v, dt):
 
 
 @njit(inline="always", cache=True)
-def chunk_uses_functional_observer(p, lanes, rows):
-    """Whether some lane of a two-device chunk selects the functional observer on either device.
-
-    ``rows`` as :func:`sense_two_devices`. The observer then runs for the whole chunk;
-    its outputs are unused otherwise, and it costs about 7 % of the loop.
-    """
-    dev_m_p0, dev_s_p0 = rows[0], rows[4]
-    used = False
-    for i in range(lanes):
-        used |= uses_functional_observer(p, dev_m_p0, i) | uses_functional_observer(p, dev_s_p0, i)
-    return used
-
-
-@njit(inline="always", cache=True)
-def sense_two_devices(p, s, lanes, with_fobs, rows):
-    """Sensing and estimation on master and slave: the sensing phase of the two-device worlds.
-
-    ``rows`` is the world's constant tuple ``(dev_m_p0, dev_m_s0, x_m, v_m, dev_s_p0,
-    dev_s_s0, x_s, v_s)``: each device's parameter and state bands and its true
-    position and velocity rows. The functional observer first (when ``with_fobs``),
-    then one lane loop per device (smaller loop bodies vectorise better: measured 3 %
-    faster batched than one fused body). Each device reads only its own rows, so the
-    devices' order does not change any result.
-    """
-    dev_m_p0, dev_m_s0, x_m, v_m, dev_s_p0, dev_s_s0, x_s, v_s = rows
-    if with_fobs:
-        for i in range(lanes):
-            device_functional_observer(p, dev_m_p0, s, dev_m_s0, i, s[x_m, i])
-            device_functional_observer(p, dev_s_p0, s, dev_s_s0, i, s[x_s, i])
-    for i in range(lanes):
-        device_sense_estimates(p, dev_m_p0, s, dev_m_s0, i, s[x_m, i], s[v_m, i])
-    for i in range(lanes):
-        device_sense_estimates(p, dev_s_p0, s, dev_s_s0, i, s[x_s, i], s[v_s, i])
-
-
-@njit(inline="always", cache=True)
 def hand_master_rows_substep(p, s, i, j, dt, rows):
     """Sub-step ``j`` of the master held by the hand, on column ``i`` (``rows`` as below).
 
@@ -134,28 +97,8 @@ def wall_slave_rows_substep(p, s, i, dt, rows):
 
 
 @njit(inline="always", cache=True)
-def hand_and_wall_physics(p, s, lanes, n_sub, dt, rows):
-    """``n_sub`` sub-steps of the master held by the hand and of the slave against the wall.
-
-    The physics phase of the two-device worlds (``bilateral``, ``network``), on a
-    chunk's private ``(rows, lanes)`` arrays, currents held over the sample. ``rows``
-    is the world's constant tuple ``(motor_m_p0, oper_p0, motor_s_p0, wall_p0, x_m,
-    v_m, x_s, v_s, i_m, i_s, x_int, v_int, f_op_sum, f_env_sum)``: parameter bands,
-    then state rows (true motion, held currents, the intent at the sample's start
-    and its velocity, the sums of the true forces over the sub-steps). The intent
-    moves on at its velocity within the sample. Each half is one side's plant
-    (:func:`hand_master_physics`, :func:`wall_slave_physics`: the real-time
-    simulated devices); both in one lane loop here, as that vectorises best.
-    """
-    for j in range(n_sub):
-        for i in range(lanes):
-            hand_master_rows_substep(p, s, i, j, dt, rows)
-            wall_slave_rows_substep(p, s, i, dt, rows)
-
-
-@njit(inline="always", cache=True)
 def hand_master_physics(p, s, lanes, n_sub, dt, rows):
-    """The master's plant alone over one sample: the master half of :func:`hand_and_wall_physics`."""
+    """The master's plant alone over one sample: the master's half of the hand-and-wall physics."""
     for j in range(n_sub):
         for i in range(lanes):
             hand_master_rows_substep(p, s, i, j, dt, rows)
@@ -163,7 +106,7 @@ def hand_master_physics(p, s, lanes, n_sub, dt, rows):
 
 @njit(inline="always", cache=True)
 def wall_slave_physics(p, s, lanes, n_sub, dt, rows):
-    """The slave's plant alone over one sample: the slave half of :func:`hand_and_wall_physics`."""
+    """The slave's plant alone over one sample: the slave's half of the hand-and-wall physics."""
     for _j in range(n_sub):
         for i in range(lanes):
             wall_slave_rows_substep(p, s, i, dt, rows)
@@ -202,7 +145,7 @@ class SideSteps:
         ``plant(p, s, lanes, n_sub, dt, physics_rows)``: this side's half of the
         world's physics phase.
     physics_rows : tuple of int
-        The world's physics rows (:func:`hand_and_wall_physics`).
+        The world's physics rows (:func:`bilateral.sim.blocks.physics_rows`).
     true_rows : tuple of int
         ``(x, v, i, f_sum)``: true position, velocity, held current and the sum of
         the external force over the sub-steps of this side's plant.

@@ -12,12 +12,9 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from .. import devices
 from ..errors import ConfigError
-from ..layout import span
 from ..network.channel import CONTROL_STREAM, MEASUREMENT_STREAM, PLAN_DTYPE, delivery_plan
 from ..plants.operator import intended_motion, intent_seed
-from ._shared import motor_rows
 from .loop import allocate_record
 from .params import STRUCTURAL
 from .recording import RunEstimate, ring_length_bound
@@ -59,38 +56,10 @@ def shared_columns(scenarios: Sequence, pack: Callable[[object], np.ndarray]) ->
     return np.ascontiguousarray(np.stack(picked, axis=1))
 
 
-def pack_two_devices(col: np.ndarray, sc, bands: tuple, hand_mass_kg: float = 0.0) -> None:
-    """Fill the two-device prefix of one parameter column: true motors, then both devices.
-
-    ``bands = (motor_m, motor_s, dev_m, dev_s)`` as :func:`~bilateral.sim.blocks.two_device_params`
-    returns them; ``hand_mass_kg`` moves with the master (its inverse mass includes it).
-    """
-    motor_m, motor_s, dev_m, dev_s = bands
-    col[span(motor_m)] = motor_rows(sc.master, hand_mass_kg)
-    col[span(motor_s)] = motor_rows(sc.slave)
-    for band, motor in ((dev_m, sc.master), (dev_s, sc.slave)):
-        col[span(band)] = devices.pack_device(
-            sc.estimators, motor.max_force_n, sc.encoder.resolution_m, sc.sim.period_s)
-
-
 def wall_rows(env) -> tuple[float, float, float]:
     """A wall's rows (``blocks.WALL``): its position; stiffness and damping 0 when it is absent."""
     return (env.position_m, env.stiffness_n_per_m if env.enabled else 0.0,
             env.damping_n_s_per_m if env.enabled else 0.0)
-
-
-def init_two_devices(S: np.ndarray, P: np.ndarray, scenarios: Sequence, true, dev_p: tuple,
-                     dev_s: tuple) -> None:
-    """Both devices at rest at their initial positions: rows ``true`` and the device bands of ``S``.
-
-    ``dev_p = (dev_m_p, dev_s_p)``, ``dev_s = (dev_m_s, dev_s_s)``; each device's
-    filters start in their steady state at its position
-    (:func:`~bilateral.devices.initial_device_state`).
-    """
-    S[true.x_m] = [sc.master.initial_position_m for sc in scenarios]
-    S[true.x_s] = [sc.slave.initial_position_m for sc in scenarios]
-    for p_band, s_band, row in ((dev_p[0], dev_s[0], true.x_m), (dev_p[1], dev_s[1], true.x_s)):
-        S[span(s_band)] = devices.initial_device_state(P[span(p_band)], S[row])
 
 
 def distinct_intents(scenarios: Sequence, t: np.ndarray) -> dict[str, np.ndarray]:

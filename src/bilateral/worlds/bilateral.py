@@ -12,7 +12,7 @@ intended motion at ``t_k``. For sample ``k`` (time ``t_k = k T``), in the order
 operator -> master -> controller -> channel -> slave -> environment::
 
     1. operator   the intended motion x_int[k], v_int[k] (generated beforehand)
-    2. master     encoder, velocity, DOB, RFOB              (sense_two_devices: the functional
+    2. master     encoder, velocity, DOB, RFOB              (SENSE: the functional
     3. slave      encoder, velocity, DOB, RFOB               observer, if used, then the rest)
     4. controller Table 2.1 -> a_m_ref, a_s_ref             (controller_step)
                   (no channel: the law reads both devices' rows of the same sample)
@@ -69,26 +69,31 @@ from ..sim._shared import (
     VELOCITY,
     SideSteps,
     chunk_index,
-    chunk_uses_functional_observer,
-    hand_and_wall_physics,
     hand_master_physics,
     plant_sides,
-    sense_two_devices,
     wall_slave_physics,
 )
 from ..sim.assembly import (
     check_structural,
     count_intents,
     distinct_intents,
-    init_two_devices,
-    pack_two_devices,
     shared_columns,
     wall_rows,
 )
-from ..sim.blocks import OPERATOR, WALL, physics_rows, sense_rows, two_device_params, two_device_state
+from ..sim.blocks import OPERATOR, WALL, physics_rows
 from ..sim.loop import LoopSpec, run_loop, run_tasks
 from ..sim.params import TWO_DEVICE_SECTIONS
 from ..sim.recording import RunEstimate, check_memory, record_counts, sample_times, select_signals
+from ..sim.roster import (
+    PAIR,
+    Hand,
+    Wall,
+    init_devices,
+    pack_devices,
+    physics_phase,
+    sense_phase,
+    uses_functional_observer,
+)
 from ..sim.sample import chunk_runner
 from ..sim.trajectory import Trajectory
 
@@ -102,25 +107,31 @@ SECTIONS: dict[str, type] = {
 
 # parameter layout: the two-device prefix (blocks.py), the controller, the hand, the wall
 P_LAYOUT = Layout("bilateral parameters")
-MOTOR_M_P, MOTOR_S_P, DEV_M_P, DEV_S_P = two_device_params(P_LAYOUT)
+S_LAYOUT = Layout("bilateral state")
+# the devices (sim/roster.py): true motors and devices in P, true motion and devices in S
+MASTER, SLAVE = PAIR.place(P_LAYOUT, S_LAYOUT)
+MOTOR_M_P, MOTOR_S_P, DEV_M_P, DEV_S_P = MASTER.motor, SLAVE.motor, MASTER.dev_p, SLAVE.dev_p
 CTRL_P = P_LAYOUT.add("ctrl", bilateral.PARAMS)
 OPER_P = P_LAYOUT.add("oper", OPERATOR)
 WALL_P = P_LAYOUT.add("wall", WALL)
 N_P = P_LAYOUT.size
 
 # state layout: true plant, the two devices, and per-sample scratch values
-S_LAYOUT = Layout("bilateral state")
-TRUE, DEV_M_S, DEV_S_S = two_device_state(S_LAYOUT)
+TRUE, DEV_M_S, DEV_S_S = S_LAYOUT.bands["true"], MASTER.dev_s, SLAVE.dev_s
 X_M, V_M, X_S, V_S = TRUE.x_m, TRUE.v_m, TRUE.x_s, TRUE.v_s
 A_M_REF, A_S_REF, F_OP_SUM, F_ENV_SUM, X_INT, V_INT = S_LAYOUT.scalars(
     "sample", "a_m_ref", "a_s_ref", "f_op_sum", "f_env_sum", "x_int", "v_int")
 N_S = S_LAYOUT.size
 
-# the rows the shared sensing phase works on (_shared.sense_two_devices)
-SENSE_ROWS = sense_rows(DEV_M_P, DEV_S_P, TRUE, DEV_M_S, DEV_S_S)
-# the rows the shared physics phase works on (_shared.hand_and_wall_physics)
+# the sensing phase of both devices, and whether a chunk runs the functional observer
+SENSE = sense_phase((MASTER, SLAVE))
+USES_FOBS = uses_functional_observer((MASTER, SLAVE))
+# the rows of the real-time sides' plant halves (_shared.hand_master_physics, ...)
 PHYSICS_ROWS = physics_rows(MOTOR_M_P, OPER_P, MOTOR_S_P, WALL_P, TRUE, DEV_M_S, DEV_S_S,
                             X_INT, V_INT, F_OP_SUM, F_ENV_SUM)
+# the physics phase: the hand on the master, the wall on the slave, currents held
+PHYSICS = physics_phase((MASTER, SLAVE), (Hand(OPER_P.start, X_INT, V_INT, F_OP_SUM),
+                                         Wall(WALL_P.start, F_ENV_SUM)))
 
 SIGNALS = (
     "x_m", "x_s", "v_m", "v_s",
@@ -199,7 +210,7 @@ def _prepare(p, inputs, lo, width, lanes):
     """The chunk's intent rows per lane, and whether the functional observer runs in it."""
     intent_x, intent_v, intent_row = inputs
     return (intent_x, intent_v, chunk_index(intent_row, lo, width, lanes),
-            chunk_uses_functional_observer(p, lanes, SENSE_ROWS))
+            USES_FOBS(p, lanes))
 
 
 @njit(inline="always", cache=True)
@@ -211,7 +222,7 @@ def _head(p, s, work, k, lanes, period_s):
         s[X_INT, i] = intent_x[src[i], k]
         s[V_INT, i] = intent_v[src[i], k]
     # 2-3: sensing on both devices; 4-5: the controller on the estimates they stored
-    sense_two_devices(p, s, lanes, with_fobs, SENSE_ROWS)
+    SENSE(p, s, lanes, with_fobs)
     for i in range(lanes):
         controller_step(p, s, i)
         master_actuation(p, s, i, 1.0)
@@ -222,7 +233,7 @@ def _head(p, s, work, k, lanes, period_s):
 
 # samples k_start <= k < k_end of elements lo .. lo + width - 1: _head, then 6-8 and the
 # write-back as every world (sim/sample.py); inputs = (intent_x, intent_v, intent_row)
-_run_chunk = chunk_runner(_prepare, _head, hand_and_wall_physics, PHYSICS_ROWS,
+_run_chunk = chunk_runner(_prepare, _head, PHYSICS, (),
                           (F_OP_SUM, F_ENV_SUM), _HEALTH_ROWS, _HEALTH_KINDS)
 
 
@@ -300,7 +311,7 @@ def run_bilateral(P, S, intent_x, intent_v, intent_row, cfg, status):
 def _param_column(sc) -> np.ndarray:
     """All kernel parameters of one scenario, in the row layout ``P_LAYOUT``."""
     col = np.zeros(N_P)
-    pack_two_devices(col, sc, (MOTOR_M_P, MOTOR_S_P, DEV_M_P, DEV_S_P), sc.operator.hand_mass_kg)
+    pack_devices(col, sc, (MASTER, SLAVE), sc.operator.hand_mass_kg)
     col[span(CTRL_P)] = pack_bilateral(sc.controller, sc.estimators.nominal_mass_kg)
     op = sc.operator
     col[span(OPER_P)] = (op.hand_mass_kg, op.hand_stiffness_n_per_m, op.hand_damping_n_s_per_m)
@@ -314,7 +325,7 @@ def assemble(scenarios: list) -> dict[str, Any]:
     t = sample_times(scenarios[0].sim)
     P = shared_columns(scenarios, _param_column)
     S = np.zeros((N_S, len(scenarios)))
-    init_two_devices(S, P, scenarios, TRUE, (DEV_M_P, DEV_S_P), (DEV_M_S, DEV_S_S))
+    init_devices(S, P, scenarios, (MASTER, SLAVE))
     # distinct intended motions only (a sweep of gains shares one)
     return {"P": P, "S": S, **distinct_intents(scenarios, t), "t": t}
 

@@ -68,11 +68,12 @@ from ..sim._shared import (
     chunk_index,
     motor_substep_rows,
 )
-from ..sim.assembly import check_structural, init_two_devices, pack_two_devices, shared_columns
-from ..sim.blocks import OBJECT, two_device_params, two_device_state
+from ..sim.assembly import check_structural, shared_columns
+from ..sim.blocks import OBJECT
 from ..sim.loop import LoopSpec, run_loop
 from ..sim.params import TWO_DEVICE_SECTIONS
 from ..sim.recording import RunEstimate, check_memory, record_counts, sample_times, select_signals
+from ..sim.roster import Device, Roster, init_devices, pack_devices
 from ..sim.sample import chunk_runner
 from ..sim.trajectory import Trajectory
 
@@ -85,15 +86,19 @@ SECTIONS: dict[str, type] = {
 }
 
 # parameter layout: the two-device prefix (blocks.py), the controller, the object
+# the two actuators gripping the object: free devices (the object couples them in _object_physics)
+GRASP_PAIR = Roster(Device("master"), Device("slave"))
 P_LAYOUT = Layout("grasp parameters")
-MOTOR_M_P, MOTOR_S_P, DEV_M_P, DEV_S_P = two_device_params(P_LAYOUT)
+S_LAYOUT = Layout("grasp state")
+# the devices (sim/roster.py): true motors and devices in P, true motion and devices in S
+MASTER, SLAVE = GRASP_PAIR.place(P_LAYOUT, S_LAYOUT)
+MOTOR_M_P, MOTOR_S_P, DEV_M_P, DEV_S_P = MASTER.motor, SLAVE.motor, MASTER.dev_p, SLAVE.dev_p
 CTRL_P = P_LAYOUT.add("ctrl", grasping.PARAMS)
 OBJ_P = P_LAYOUT.add("obj", OBJECT)
 N_P = P_LAYOUT.size
 
 # state layout: true plant, the two devices, and per-sample scratch values
-S_LAYOUT = Layout("grasp state")
-TRUE, DEV_M_S, DEV_S_S = two_device_state(S_LAYOUT)
+TRUE, DEV_M_S, DEV_S_S = S_LAYOUT.bands["true"], MASTER.dev_s, SLAVE.dev_s
 X_M, V_M, X_S, V_S = TRUE.x_m, TRUE.v_m, TRUE.x_s, TRUE.v_s
 A_M_REF, A_S_REF, X_O, F_G_HAT, F_OBJ_SUM = S_LAYOUT.scalars(
     "sample", "a_m_ref", "a_s_ref", "x_o", "f_g_hat", "f_obj_sum")
@@ -218,7 +223,7 @@ LOOP = LoopSpec(SIGNALS, RECORD_ROWS, HEALTH_SIGNALS, _HEALTH_KINDS, _vector_chu
 def _param_column(sc) -> np.ndarray:
     """All kernel parameters of one scenario, in the row layout ``P_LAYOUT``."""
     col = np.zeros(N_P)
-    pack_two_devices(col, sc, (MOTOR_M_P, MOTOR_S_P, DEV_M_P, DEV_S_P))
+    pack_devices(col, sc, (MASTER, SLAVE))
     col[span(CTRL_P)] = grasping.pack_grasp(sc.controller)
     col[span(OBJ_P)] = (sc.object.stiffness_n_per_m, sc.object.damping_n_s_per_m)
     return col
@@ -234,7 +239,7 @@ def assemble_grasp(scenarios: list) -> dict[str, Any]:
     first = scenarios[0]
     P = shared_columns(scenarios, _param_column)
     S = np.zeros((N_S, len(scenarios)))
-    init_two_devices(S, P, scenarios, TRUE, (DEV_M_P, DEV_S_P), (DEV_M_S, DEV_S_S))
+    init_devices(S, P, scenarios, (MASTER, SLAVE))
     t = sample_times(first.sim)
     rows: dict[Any, int] = {}
     refs, ref_row = [], np.zeros(len(scenarios), dtype=np.int64)

@@ -16,7 +16,7 @@ The chunk body :func:`_run_chunk` holds the fixed order in which sample ``k``
 slave -> environment, as the world's step functions::
 
      1. operator    the intended motion x_int[k], v_int[k] (generated beforehand)
-     2. sensing     both devices: encoder, velocity, DOB, RFOB (sense_two_devices)
+     2. sensing     both devices: encoder, velocity, DOB, RFOB (SENSE, sim/roster.py)
      3. channel     the slave sends (x_s, v_s, f_s) as packet k of the measurement
                     channel; the master receives the newest arrived by t_k -> x_d,
                     v_d, f_d, its age, MEAS_NEW (a new packet)
@@ -32,7 +32,7 @@ slave -> environment, as the world's step functions::
                     its DOB, which sees the total current
      7. record      the signals at t_k
      8. environment physics: n_sub sub-steps of hand + master and of slave + wall,
-                    currents held (hand_and_wall_physics)
+                    currents held (PHYSICS, sim/roster.py)
      9. health      stop if a state or the estimate is non-finite or runs away
 
 The update map is ``x[k+1] = f(k, x[k], u[k])`` with ``x`` the columns of ``S``
@@ -92,18 +92,25 @@ from ..sim._shared import (
     chunk_columns,
     chunk_copy_3d,
     chunk_index,
-    chunk_uses_functional_observer,
     chunk_write_back_3d,
-    hand_and_wall_physics,
     hand_master_physics,
     plant_sides,
-    sense_two_devices,
     wall_slave_physics,
 )
-from ..sim.blocks import OPERATOR, WALL, physics_rows, sense_rows, two_device_params, two_device_state
+from ..sim.blocks import OPERATOR, WALL, physics_rows
 from ..sim.loop import LoopSpec, run_loop
 from ..sim.params import TWO_DEVICE_SECTIONS
 from ..sim.recording import check_memory, record_counts, sample_times, select_signals
+from ..sim.roster import (
+    PAIR,
+    Hand,
+    Wall,
+    init_devices,
+    pack_devices,
+    physics_phase,
+    sense_phase,
+    uses_functional_observer,
+)
 from ..sim.sample import chunk_runner
 from ..sim.trajectory import Trajectory
 
@@ -154,7 +161,10 @@ SECTIONS: dict[str, type] = {
 # drive, the hand, the wall, and force under delay (thesis §3.1.4-3.2): slave compensation,
 # master force loop, stiffness estimate
 P_LAYOUT = Layout("network parameters")
-MOTOR_M_P, MOTOR_S_P, DEV_M_P, DEV_S_P = two_device_params(P_LAYOUT)
+S_LAYOUT = Layout("network state")
+# the devices (sim/roster.py): true motors and devices in P, true motion and devices in S
+MASTER, SLAVE = PAIR.place(P_LAYOUT, S_LAYOUT)
+MOTOR_M_P, MOTOR_S_P, DEV_M_P, DEV_S_P = MASTER.motor, SLAVE.motor, MASTER.dev_p, SLAVE.dev_p
 CTRL_P = P_LAYOUT.add("ctrl", network_position.PARAMS)
 DRIVE_P = P_LAYOUT.add("drive", master_drive.PARAMS)
 OPER_P = P_LAYOUT.add("oper", OPERATOR)
@@ -165,8 +175,7 @@ ADAPT_P = P_LAYOUT.add("adapt", force_delay.ADAPT_PARAMS)
 N_P = P_LAYOUT.size
 
 # state layout
-S_LAYOUT = Layout("network state")
-TRUE, DEV_M_S, DEV_S_S = two_device_state(S_LAYOUT)
+TRUE, DEV_M_S, DEV_S_S = S_LAYOUT.bands["true"], MASTER.dev_s, SLAVE.dev_s
 X_M, V_M, X_S, V_S = TRUE.x_m, TRUE.v_m, TRUE.x_s, TRUE.v_s
 CTRL_S = S_LAYOUT.add("ctrl", network_position.STATE)
 # receivers: held sequence numbers (-1: nothing yet), held payloads, ages (NaN: nothing yet)
@@ -183,11 +192,15 @@ FORCE_S = S_LAYOUT.add("force", force_delay.FORCE_STATE)
 F_D, F_USED, U_SMC, MEAS_NEW = S_LAYOUT.scalars("force_sample", "f_d", "f_used", "u_smc", "meas_new")
 N_S = S_LAYOUT.size
 
-# the rows the shared sensing phase works on (_shared.sense_two_devices)
-SENSE_ROWS = sense_rows(DEV_M_P, DEV_S_P, TRUE, DEV_M_S, DEV_S_S)
-# the rows the shared physics phase works on (_shared.hand_and_wall_physics)
+# the sensing phase of both devices, and whether a chunk runs the functional observer
+SENSE = sense_phase((MASTER, SLAVE))
+USES_FOBS = uses_functional_observer((MASTER, SLAVE))
+# the rows of the real-time sides' plant halves (_shared.hand_master_physics, ...)
 PHYSICS_ROWS = physics_rows(MOTOR_M_P, OPER_P, MOTOR_S_P, WALL_P, TRUE, DEV_M_S, DEV_S_S,
                             X_INT, V_INT, F_OP_SUM, F_ENV_SUM)
+# the physics phase: the hand on the master, the wall on the slave, currents held
+PHYSICS = physics_phase((MASTER, SLAVE), (Hand(OPER_P.start, X_INT, V_INT, F_OP_SUM),
+                                         Wall(WALL_P.start, F_ENV_SUM)))
 
 # rows of the ring buffer shared by both channels
 RING_I_C, RING_X_S, RING_V_S, RING_F_S = 0, 1, 2, 3
@@ -297,7 +310,7 @@ def _prepare(p, inputs, lo, width, lanes):
     ring, plan_meas, plan_ctrl, intent_x, intent_v, intent_row = inputs
     return (chunk_copy_3d(ring, lo, width, lanes), plan_meas, plan_ctrl, intent_x, intent_v,
             chunk_index(intent_row, lo, width, lanes), chunk_columns(lo, width, lanes),
-            chunk_uses_functional_observer(p, lanes, SENSE_ROWS))
+            USES_FOBS(p, lanes))
 
 
 @njit(inline="always", cache=True)
@@ -315,7 +328,7 @@ def _head(p, s, work, k, lanes, period_s):
         s[X_INT, i] = intent_x[src[i], k]
         s[V_INT, i] = intent_v[src[i], k]
     # 2: sensing on both devices (the functional observer only in chunks that use it)
-    sense_two_devices(p, s, lanes, with_fobs, SENSE_ROWS)
+    SENSE(p, s, lanes, with_fobs)
     for i in range(lanes):
         # 3: channel: the slave sends its measurement (x_s_enc and f_s_hat: one slave instant)
         channel_send(r, RING_X_S, i, k, s[MEAS_SEND_ROWS[0], i])
@@ -359,7 +372,7 @@ def _head(p, s, work, k, lanes, period_s):
 #     the master (measurement) and at the slave (control); -1 before the first arrival;
 #   intent_x, intent_v (R, T) and intent_row (B,): the distinct intended motions (the
 #     master reference or the hand's intent).
-_run_chunk = chunk_runner(_prepare, _head, hand_and_wall_physics, PHYSICS_ROWS, (F_OP_SUM, F_ENV_SUM),
+_run_chunk = chunk_runner(_prepare, _head, PHYSICS, (), (F_OP_SUM, F_ENV_SUM),
                           _HEALTH_ROWS, _HEALTH_KINDS, _finish)
 
 
@@ -409,7 +422,7 @@ def _param_column(sc) -> np.ndarray:
     hand = sc.master_drive.mode == "hand"
     op = sc.operator
     col = np.zeros(N_P)
-    assembly.pack_two_devices(col, sc, (MOTOR_M_P, MOTOR_S_P, DEV_M_P, DEV_S_P),
+    pack_devices(col, sc, (MASTER, SLAVE),
                               op.hand_mass_kg if hand else 0.0)
     col[span(CTRL_P)] = network_position.pack_network_position(sc.controller, sc.estimators, period)
     col[span(DRIVE_P)] = master_drive.pack_master_drive(sc.master_drive)
@@ -439,7 +452,7 @@ def assemble_network(scenarios: list) -> dict[str, Any]:
     batch = len(scenarios)
     P = assembly.shared_columns(scenarios, _param_column)
     S = np.zeros((N_S, batch))
-    assembly.init_two_devices(S, P, scenarios, TRUE, (DEV_M_P, DEV_S_P), (DEV_M_S, DEV_S_S))
+    init_devices(S, P, scenarios, (MASTER, SLAVE))
     # until the first measurement arrives the master holds its assumption about the slave
     S[X_D] = [sc.controller.assumed_slave_initial_position_m for sc in scenarios]
     S[CTRL_S.x_hat] = S[X_D]

@@ -14,7 +14,7 @@ A sample is the update map ``x[k+1] = f(k, x[k], u[k])``: ``x`` the columns of
 slave -> environment::
 
      1. operator    the intended motion x_int[k], v_int[k] (generated beforehand)
-     2. sensing     encoder, velocity, DOB, RFOB on both devices (_shared.sense_two_devices);
+     2. sensing     encoder, velocity, DOB, RFOB on both devices (SENSE, sim/roster.py);
                     the accelerations a = (v[k] - v[k-1]) / T and the measured forces
                     f_h (operator on master), f_e (slave on environment): the RFOBs, or
                     the true forces' means over the previous sample (ideal sensors)
@@ -74,15 +74,22 @@ from ..sim._shared import (
     chunk_columns,
     chunk_copy_3d,
     chunk_index,
-    chunk_uses_functional_observer,
     chunk_write_back_3d,
-    hand_and_wall_physics,
-    sense_two_devices,
 )
-from ..sim.blocks import OPERATOR, WALL, physics_rows, sense_rows, two_device_params, two_device_state
+from ..sim.blocks import OPERATOR, WALL, physics_rows
 from ..sim.loop import LoopSpec, run_loop
 from ..sim.params import TWO_DEVICE_SECTIONS
 from ..sim.recording import check_memory, record_counts, sample_times, select_signals
+from ..sim.roster import (
+    PAIR,
+    Hand,
+    Wall,
+    init_devices,
+    pack_devices,
+    physics_phase,
+    sense_phase,
+    uses_functional_observer,
+)
 from ..sim.sample import chunk_runner
 from ..sim.trajectory import UNITS, Trajectory
 from .network import SlaveWallParams
@@ -114,15 +121,17 @@ def check_teleop(sc) -> None:
 
 # parameter layout: the two-device prefix (blocks.py), the scheme's controller, hand, wall
 P_LAYOUT = Layout("teleop parameters")
-MOTOR_M_P, MOTOR_S_P, DEV_M_P, DEV_S_P = two_device_params(P_LAYOUT)
+S_LAYOUT = Layout("teleop state")
+# the devices (sim/roster.py): true motors and devices in P, true motion and devices in S
+MASTER, SLAVE = PAIR.place(P_LAYOUT, S_LAYOUT)
+MOTOR_M_P, MOTOR_S_P, DEV_M_P, DEV_S_P = MASTER.motor, SLAVE.motor, MASTER.dev_p, SLAVE.dev_p
 CTRL_P = P_LAYOUT.add("ctrl", tp.PARAMS)
 OPER_P = P_LAYOUT.add("oper", OPERATOR)
 WALL_P = P_LAYOUT.add("wall", WALL)
 N_P = P_LAYOUT.size
 
 # state layout: true motion, devices
-S_LAYOUT = Layout("teleop state")
-TRUE, DEV_M_S, DEV_S_S = two_device_state(S_LAYOUT)
+TRUE, DEV_M_S, DEV_S_S = S_LAYOUT.bands["true"], MASTER.dev_s, SLAVE.dev_s
 X_M, V_M, X_S, V_S = TRUE.x_m, TRUE.v_m, TRUE.x_s, TRUE.v_s
 # receivers: held sequence number, payload (x, v, a, f, wave, E_in), age; B: at the master
 # (the payload rows in this order: _receive fills them as one run)
@@ -143,9 +152,14 @@ F_OP_PREV, F_ENV_PREV, X_INT, V_INT, F_OP_SUM, F_ENV_SUM = S_LAYOUT.scalars(
     "sample", "f_op_prev", "f_env_prev", "x_int", "v_int", "f_op_sum", "f_env_sum")
 N_S = S_LAYOUT.size
 
-SENSE_ROWS = sense_rows(DEV_M_P, DEV_S_P, TRUE, DEV_M_S, DEV_S_S)
+# the sensing phase of both devices, and whether a chunk runs the functional observer
+SENSE = sense_phase((MASTER, SLAVE))
+USES_FOBS = uses_functional_observer((MASTER, SLAVE))
 PHYSICS_ROWS = physics_rows(MOTOR_M_P, OPER_P, MOTOR_S_P, WALL_P, TRUE, DEV_M_S, DEV_S_S,
                             X_INT, V_INT, F_OP_SUM, F_ENV_SUM)
+# the physics phase: the hand on the master, the wall on the slave, currents held
+PHYSICS = physics_phase((MASTER, SLAVE), (Hand(OPER_P.start, X_INT, V_INT, F_OP_SUM),
+                                         Wall(WALL_P.start, F_ENV_SUM)))
 
 # ring rows: forward (master -> slave) then backward, each x, v, a, f, wave, E_in
 RF0, RB0 = 0, 6
@@ -285,7 +299,7 @@ def _prepare(p, inputs, lo, width, lanes):
     ring, plan_meas, plan_ctrl, intent_x, intent_v, intent_row = inputs
     return (chunk_copy_3d(ring, lo, width, lanes), plan_meas, plan_ctrl, intent_x, intent_v,
             chunk_index(intent_row, lo, width, lanes), chunk_columns(lo, width, lanes),
-            chunk_uses_functional_observer(p, lanes, SENSE_ROWS))
+            USES_FOBS(p, lanes))
 
 
 @njit(inline="always", cache=True)
@@ -301,7 +315,7 @@ def _head(p, s, work, k, lanes, period_s):
     for i in range(lanes):
         s[X_INT, i] = intent_x[src[i], k]
         s[V_INT, i] = intent_v[src[i], k]
-    sense_two_devices(p, s, lanes, with_fobs, SENSE_ROWS)
+    SENSE(p, s, lanes, with_fobs)
     for i in range(lanes):
         measure(p, s, i)
         _send(r, RB0, i, k, s, DEV_S_S.x_prev, DEV_S_S.v_prev, A_S, F_E,
@@ -325,7 +339,7 @@ def _head(p, s, work, k, lanes, period_s):
 def _physics(p, s, lanes, n_sub, dt, rows):
     """11: hand + master and slave + wall (``rows``: ``PHYSICS_ROWS``), then the true forces'
     sample means, kept for the ideal sensors of the next sample."""
-    hand_and_wall_physics(p, s, lanes, n_sub, dt, rows)
+    PHYSICS(p, s, lanes, n_sub, dt, rows)
     for i in range(lanes):
         s[F_OP_PREV, i] = s[F_OP_SUM, i] / n_sub
         s[F_ENV_PREV, i] = s[F_ENV_SUM, i] / n_sub
@@ -334,7 +348,7 @@ def _physics(p, s, lanes, n_sub, dt, rows):
 # samples k_start <= k < k_end of elements lo .. lo + width - 1: _head, then 10-12 and the
 # write-back as every world (sim/sample.py); inputs as in bilateral.worlds.network
 # (plan_meas: slave -> master, plan_ctrl: master -> slave)
-_run_chunk = chunk_runner(_prepare, _head, _physics, PHYSICS_ROWS, (F_OP_SUM, F_ENV_SUM),
+_run_chunk = chunk_runner(_prepare, _head, _physics, (), (F_OP_SUM, F_ENV_SUM),
                           _HEALTH_ROWS, _HEALTH_KINDS, _finish)
 
 
@@ -365,7 +379,7 @@ def _param_column(sc) -> np.ndarray:
     """All kernel parameters of one scenario, in the row layout ``P_LAYOUT``."""
     op = sc.operator
     col = np.zeros(N_P)
-    assembly.pack_two_devices(col, sc, (MOTOR_M_P, MOTOR_S_P, DEV_M_P, DEV_S_P), op.hand_mass_kg)
+    pack_devices(col, sc, (MASTER, SLAVE), op.hand_mass_kg)
     col[span(CTRL_P)] = pack_teleop(sc.controller, sc.estimators.nominal_mass_kg, sc.sim.period_s)
     col[span(OPER_P)] = (op.hand_mass_kg, op.hand_stiffness_n_per_m, op.hand_damping_n_s_per_m)
     col[span(WALL_P)] = assembly.wall_rows(sc.environment)
@@ -375,7 +389,7 @@ def _param_column(sc) -> np.ndarray:
 def initial_state(P: np.ndarray, scenarios: Sequence) -> np.ndarray:
     """``S (N_S, B)`` at rest: devices at their initial positions, receivers empty."""
     S = np.zeros((N_S, len(scenarios)))
-    assembly.init_two_devices(S, P, scenarios, TRUE, (DEV_M_P, DEV_S_P), (DEV_M_S, DEV_S_S))
+    init_devices(S, P, scenarios, (MASTER, SLAVE))
     # until the first packet arrives each side holds the other at its own start, at rest
     S[XB] = S[X_S]
     S[XF] = S[X_M]
