@@ -18,6 +18,7 @@ import bilateral as bl
 
 GOLDEN_DIR = Path(__file__).resolve().parent / "golden"
 sys.path.insert(0, str(GOLDEN_DIR))
+import make_golden  # noqa: E402
 from make_golden import golden_runs, signal_digest  # noqa: E402
 
 GOLDEN = json.loads((GOLDEN_DIR / "presets.json").read_text())
@@ -27,6 +28,34 @@ RUNS = list(golden_runs())
 def test_golden_set_covers_every_preset():
     names = {sc.name for sc in bl.list_scenarios()}
     assert names <= set(GOLDEN), f"presets without golden data: {sorted(names - set(GOLDEN))}"
+    assert set(make_golden.golden_keys()) == set(GOLDEN) == {key for key, _, _ in RUNS}
+
+
+def test_the_teleop_world_itself_runs_batched_with_every_scheme():
+    """``teleop-delay@batch17`` is the network world: the teleop batch mixes all five schemes."""
+    from bilateral.controllers.teleop.params import SCHEMES
+
+    batch = dict((key, sc) for key, sc, _ in RUNS)[make_golden.TELEOP_BATCH_KEY]
+    assert {sc.world for sc in batch} == {"teleop"}
+    assert {sc.controller.scheme for sc in batch[:16]} == set(SCHEMES)  # one vector chunk
+    assert len(batch) == 17
+
+
+def test_make_golden_only_refuses_an_unknown_name_in_one_line(capsys):
+    assert make_golden.main(["--only", "no-such-preset"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and err.startswith("make_golden: error: --only 'no-such-preset'")
+
+
+def test_make_golden_only_recomputes_just_that_run(tmp_path, monkeypatch):
+    out = tmp_path / "presets.json"
+    stale = {**GOLDEN, "fobs-disturbance": {"t": {"sha256": "stale"}}, "teleop-pp": {"kept": 1}}
+    out.write_text(json.dumps(stale))
+    monkeypatch.setattr(make_golden, "OUT", out)
+    assert make_golden.main(["--only", "fobs-disturbance"]) == 0
+    got = json.loads(out.read_text())
+    assert got["fobs-disturbance"] == GOLDEN["fobs-disturbance"]  # recomputed, as recorded
+    assert got["teleop-pp"] == {"kept": 1} and set(got) == set(stale)  # the others untouched
 
 
 @pytest.mark.parametrize(("key", "scenario", "batch"), RUNS, ids=[r[0] for r in RUNS])
