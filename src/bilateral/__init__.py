@@ -12,12 +12,11 @@ Quick use::
 # first: the compile cache must be keyed before any compiled kernel module is imported
 from . import _compile_cache  # noqa: F401, I001
 from . import _numba_inline  # noqa: F401, I001  (faster cold compiles; same code)
+from ._version import __version__  # noqa: F401  (bilateral.__version__)
 from .errors import ConfigError, SimulationUnstable
 from .scenarios import Scenario, list_scenarios, load_scenario
 from .sim import Trajectory, simulate
 from .sweeps import sweep
-
-__version__ = "0.1.0"
 
 __all__ = [
     "ConfigError",

@@ -47,79 +47,27 @@ later: a network channel; ``N = 0`` within a sample). The inputs no link feeds a
 the two-port's external inputs ``f_h`` and ``f_e``. :data:`WORLDS` maps a world's
 name to the function building its :class:`LoopParts` (``build(scenario, *,
 operating_point)``); adding a world or a scheme is one entry there
-(:func:`register_world`). :func:`hybrid_model` evaluates the blocks' frequency responses and
-closes the links per frequency (delays as ``z^-N``), which stays fast for long
-delays; :func:`state_space` builds the same loop as one state-space system with the
+(:func:`register_world`). The blocks, links and that registry live in
+:mod:`bilateral.analysis.loop_parts`, which the builders of the shipped worlds
+(:mod:`.two_port_worlds`, :mod:`.two_port_teleop`) import; this module imports them to
+fill the registry, so no import runs back up. :func:`hybrid_model` evaluates the
+blocks' frequency responses and closes the links per frequency (delays as ``z^-N``),
+which stays fast for long delays; :func:`state_space` builds the same loop as one state-space system with the
 delays as shift registers (for :func:`bilateral.analysis.linear_system`).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-from dataclasses import dataclass
 
 import numpy as np
 
 from ..errors import ConfigError
+from .loop_parts import WORLDS, Block, Link, LoopParts, register_world  # noqa: F401  (re-exported)
 
 PORT_INPUTS = ("f_h", "f_e")
 PORT_OUTPUTS = ("v_m", "v_s")
 IDEAL_H = np.array([[0.0, 1.0], [-1.0, 0.0]])
-
-
-@dataclass(frozen=True)
-class Block:
-    """A linear one-sample map with named inputs and outputs."""
-
-    name: str
-    a: np.ndarray
-    b: np.ndarray
-    c: np.ndarray
-    d: np.ndarray
-    inputs: tuple[str, ...]
-    outputs: tuple[str, ...]
-    state_rows: tuple[int, ...] = ()  # the engine's state rows of the states, if it has any
-
-
-@dataclass(frozen=True)
-class Link:
-    """Output ``source`` of one block is input ``target`` of another, ``delay_samples`` later."""
-
-    source: str
-    target: str
-    delay_samples: int
-
-
-@dataclass(frozen=True)
-class LoopParts:
-    """A linearised loop: its blocks, the links between them and its sample period."""
-
-    blocks: tuple[Block, ...]
-    links: tuple[Link, ...]
-    period_s: float
-    notes: tuple[str, ...] = ()
-
-    @property
-    def inputs(self) -> tuple[str, ...]:
-        fed = {ln.target for ln in self.links}
-        return tuple(n for blk in self.blocks for n in blk.inputs if n not in fed)
-
-    @property
-    def outputs(self) -> tuple[str, ...]:
-        return tuple(n for blk in self.blocks for n in blk.outputs)
-
-
-# world name -> function(scenario) -> LoopParts (filled by bilateral.analysis.two_port_worlds)
-WORLDS: dict[str, Callable] = {}
-
-
-def register_world(name: str):
-    """Decorator: ``@register_world("network") def parts(scenario) -> LoopParts``."""
-    def add(build: Callable) -> Callable:
-        WORLDS[name] = build
-        return build
-    return add
 
 
 OPERATING_POINTS = ("rest", "contact")
@@ -132,7 +80,9 @@ def loop_parts(scenario, operating_point: str = "rest") -> LoopParts:
     scheme switches on contact (the estimated force of eq 79), linearise in contact; a
     world's builder takes it as a keyword and ignores it where nothing switches.
     """
-    from . import two_port_teleop, two_port_worlds  # noqa: F401  (registers the shipped worlds)
+    # the shipped worlds' builders register themselves in loop_parts.WORLDS when imported;
+    # they import loop_parts, not this module, so the arrows run one way
+    from . import two_port_teleop, two_port_worlds  # noqa: F401
 
     build = WORLDS.get(scenario.world)
     if build is None:

@@ -14,7 +14,7 @@ later, as they read the sample means of the true forces in the engine.
 The block's inputs are the five received payloads of each direction (``rx_b_*`` at
 the master, ``rx_f_*`` at the slave: x, v, a, f, wave) and ``f_h``, ``f_e``; its
 outputs the sent payloads (``tx_b_*``, ``tx_f_*``) and the true and measured
-signals at ``t_k``. The channels are :class:`~.two_port.Link` s with
+signals at ``t_k``. The channels are :class:`~.loop_parts.Link` s with
 ``N = ceil(mean delay / T)`` samples (as for the network world: jitter, loss and
 reordering are not in the linear model; at ``N = 0`` a packet sent at ``t_k`` is
 received at ``t_k``, as in the engine).
@@ -30,9 +30,9 @@ from __future__ import annotations
 import numpy as np
 
 from ..worlds import teleop as eng
+from .loop_parts import Link, LoopParts, register_world
 from .teleop_loop import N_PAY, STATE_ROWS, _one_sample
 from .teleop_loop import linear_scenario as _loop_linear
-from .two_port import Link, LoopParts, register_world
 from .two_port_worlds import block_from_step, channel_samples
 
 PAYLOAD = ("x", "v", "a", "f", "wave")

@@ -1,7 +1,7 @@
 """The two-port models of the shipped worlds: their sample loops linearised around rest.
 
-Each entry of :data:`bilateral.analysis.two_port.WORLDS` takes a scenario and returns
-its :class:`~bilateral.analysis.two_port.LoopParts`: the blocks are Jacobians (exact:
+Each entry of :data:`bilateral.analysis.loop_parts.WORLDS` takes a scenario and returns
+its :class:`~bilateral.analysis.loop_parts.LoopParts`: the blocks are Jacobians (exact:
 every map is linear once the nonlinear parts are removed) of one sample of *the
 world's own kernels*, called in the order of its engine, as
 :mod:`bilateral.analysis.discrete_loop` does for the stability test. What is removed
@@ -51,7 +51,7 @@ from ..devices import (
 from ..plants.motor import motor_substep
 from ..sim._shared import M_INV_MASS, M_K, M_VISCOUS
 from .discrete_loop import _jacobian, _linear_scenario
-from .two_port import Block, Link, LoopParts, register_world
+from .loop_parts import Block, Link, LoopParts, register_world
 
 
 def linear_scenario(scenario):

@@ -29,6 +29,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from ..analysis import fobs_metrics, grasp_metrics, metrics, network_metrics, teleop_metrics
+from ..sim.checks import check_bilateral_integrator, check_grasp_integrator
 from ..worlds import bilateral, fobs, grasp, network, teleop
 
 
@@ -86,18 +87,6 @@ def _teleop_figures(traj, folder, scenario) -> list:
     return teleop_scenario_figures(traj, folder, scenario)
 
 
-def _check_bilateral(sc) -> None:
-    from .checks import check_bilateral_integrator
-
-    check_bilateral_integrator(sc)
-
-
-def _check_grasp(sc) -> None:
-    from .checks import check_grasp_integrator
-
-    check_grasp_integrator(sc)
-
-
 WORLDS: dict[str, World] = {
     "bilateral": World(
         name="bilateral",
@@ -107,7 +96,7 @@ WORLDS: dict[str, World] = {
         metrics=metrics.scenario_metrics,
         metrics_module=metrics,
         figures=_bilateral_figures,
-        check=_check_bilateral,
+        check=check_bilateral_integrator,
     ),
     "grasp": World(
         name="grasp",
@@ -117,7 +106,7 @@ WORLDS: dict[str, World] = {
         metrics=grasp_metrics.grasp_scenario_metrics,
         metrics_module=grasp_metrics,
         figures=_grasp_figures,
-        check=_check_grasp,
+        check=check_grasp_integrator,
     ),
     "fobs": World(
         name="fobs",
@@ -137,7 +126,7 @@ WORLDS: dict[str, World] = {
         metrics=network_metrics.network_metrics,
         metrics_module=network_metrics,
         figures=_network_figures,
-        check=_check_bilateral,
+        check=check_bilateral_integrator,
         shared_sections=("sim", "control_channel", "measurement_channel"),
     ),
     "teleop": World(

@@ -35,7 +35,7 @@ def plan_record(plan: Plan) -> dict[str, Any]:
 
 
 def plan_to_toml(plan: Plan) -> str:
-    from .. import __version__
+    from .._version import __version__
 
     data = {"sweep": {**plan_record(plan), "chunk": plan.chunk, "bilateral_version": __version__},
             "scenario": plan.scenario.to_dict()}

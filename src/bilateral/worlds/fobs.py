@@ -98,7 +98,7 @@ def check_fobs(sc) -> None:
     """Refuse what the fixed physics sub-step cannot integrate, and a run shorter than a sample.
 
     The viscous term must satisfy ``dt B / M <= 0.5`` (as in the bilateral world,
-    :func:`~bilateral.scenarios.checks.check_bilateral_integrator`), and the
+    :func:`~bilateral.sim.checks.check_bilateral_integrator`), and the
     offline window must fit in the record.
     """
     dt = sc.sim.period_s / sc.sim.substeps

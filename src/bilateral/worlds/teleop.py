@@ -86,6 +86,7 @@ from ..sim._shared import (
     sense_two_devices,
 )
 from ..sim.blocks import OPERATOR, WALL, physics_rows, sense_rows, two_device_params, two_device_state
+from ..sim.checks import check_bilateral_integrator
 from ..sim.loop import LoopSpec, run_loop
 from ..sim.params import TWO_DEVICE_SECTIONS
 from ..sim.recording import check_memory, record_counts, sample_times, select_signals
@@ -111,8 +112,6 @@ SECTIONS: dict[str, type] = {
 
 def check_teleop(sc) -> None:
     """The integrator limits of the two-device worlds, and no field of another scheme."""
-    from ..scenarios.checks import check_bilateral_integrator
-
     check_bilateral_integrator(sc)
     check_scheme_fields(sc.controller)
 

@@ -1,4 +1,9 @@
-"""Constraints that span sections of a scenario, one function per world."""
+"""The integrator checks across a scenario's sections: what the fixed physics sub-step can integrate.
+
+They live in ``sim/`` (below the worlds), not in ``scenarios/``: a world's own check
+(``worlds/teleop.py: check_teleop``) calls them, and no world imports the scenario layer
+(``tests/test_layers.py``). They read the sections duck-typed (``sc.sim``, ``sc.master``, ...).
+"""
 
 from __future__ import annotations
 
