@@ -80,6 +80,7 @@ def keygen(path: Path, force: bool = False) -> int:
 
 def run_rt(role: str, name: str, changes: dict, rt_file: Path | None, key_file: Path,
            listen: str | None, peer: str | None, out: Path | None, device: str) -> int:
+    from ..hardware.registry import make_device  # issue 17: the hardware backends, then sim
     from .packets import load_key
     from .run import run_side
     from .transport import parse_address, resolve
@@ -98,7 +99,7 @@ def run_rt(role: str, name: str, changes: dict, rt_file: Path | None, key_file: 
         local = resolve(parse_address(listen, "--listen"), "--listen", passive=True) if listen else (
             "::" if ":" in remote[0] else "0.0.0.0", 0)
     folder = Path(out) if out is not None else Path("bilateral-out") / f"rt-{config.scenario.name}"
-    result = run_side(role, config, key, local, remote, folder, device)
+    result = run_side(role, config, key, local, remote, folder, device, device_factory=make_device)
     return result.exit_code
 
 

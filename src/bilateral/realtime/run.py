@@ -188,8 +188,13 @@ def format_summary(s: dict) -> str:
 
 def run_side(role: str, config: RealtimeConfig, key: bytes, listen: tuple[str, int],
              peer: tuple[str, int] | None, out_dir: Path | None, device_spec: str = "sim",
-             quiet: bool = False) -> RunResult:
+             quiet: bool = False, device_factory=None) -> RunResult:
     """Run the master or the slave until the end of the scenario, a stop or a fault.
+
+    ``device_factory(device_spec, config, role)`` opens the side's device; the command
+    layer passes the hardware registry's (``hardware.registry.make_device``), so that
+    this layer, below ``hardware/``, never imports it. Default: the simulated device or a
+    ``module:Class`` (:func:`bilateral.realtime.devices.make_device`).
 
     Returns a :class:`RunResult` whose ``exit_code`` is 0 for a normal end (the
     scenario's duration, SIGINT/SIGTERM, or the peer's normal end), 4 for a stop
@@ -211,10 +216,8 @@ def run_side(role: str, config: RealtimeConfig, key: bytes, listen: tuple[str, i
         out_dir = prepare_out_dir(Path(out_dir), config)
     transport = open_udp(listen, peer)
     try:
-        from ..hardware.registry import make_device as make_any_device  # issue 17: hardware
-
         # a device that cannot be opened is refused before the compile (torque stays off)
-        device = make_any_device(device_spec, config, role)
+        device = (device_factory or make_device)(device_spec, config, role)
     except BaseException:
         transport.close()
         raise
