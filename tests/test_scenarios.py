@@ -22,6 +22,19 @@ def test_resolved_toml_documents_every_default_with_its_source(base):
     assert "period_s = 0.001" in text
 
 
+def test_a_boolean_field_allows_true_and_false_not_a_range(base):
+    line = next(ln for ln in base.to_toml().splitlines() if ln.startswith("enabled = "))
+    assert line.rstrip().endswith("allowed true, false") or "allowed true, false;" in line
+    assert "inf" not in line
+    with pytest.raises(ConfigError) as err:
+        base.with_changes({"environment.enabled": 1})
+    assert err.value.allowed == "true, false"
+    for sc in bl.list_scenarios():  # no flag of any world reads as a number range
+        for ln in sc.to_toml().splitlines():
+            if ln.split("#")[0].strip().endswith(("= true", "= false")):
+                assert "allowed true, false" in ln, ln
+
+
 def test_with_changes_validates_and_coerces(base):
     sc = base.with_changes({"controller.force_gain": 2})
     assert sc.controller.force_gain == 2.0 and isinstance(sc.controller.force_gain, float)

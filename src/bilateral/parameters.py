@@ -43,8 +43,9 @@ def param(
         Unit, one-line meaning, and where the default comes from (the thesis
         section or a stated assumption). Shown by ``bilateral show``.
     """
+    # ``boolean``: a flag has no range, and its allowed values read "true, false" (allowed_text)
     meta = dict(lo=lo, hi=hi, lo_open=lo_open, hi_open=hi_open, choices=choices,
-                unit=unit, doc=doc, source=source)
+                unit=unit, doc=doc, source=source, boolean=isinstance(default, bool))
     return dataclasses.field(default=default, metadata=meta)
 
 
@@ -67,6 +68,8 @@ def unit_for(unit: str, axis_kind: str = "linear") -> str:
 
 def allowed_text(meta: dict, axis_kind: str = "linear") -> str:
     """Describe the allowed values of a field in words (units of an ``axis_kind`` axis)."""
+    if meta.get("boolean"):
+        return "true, false"  # as TOML writes them (and as check_value's error says)
     if meta.get("choices"):
         return "one of " + ", ".join(repr(c) for c in meta["choices"])
     lo, hi = meta.get("lo"), meta.get("hi")
@@ -86,7 +89,7 @@ def check_value(key: str, value: Any, default: Any, meta: dict) -> Any:
     """Check one value against its declaration and return it coerced to the field type."""
     if isinstance(default, bool):
         if not isinstance(value, bool):
-            raise ConfigError(key, f"expected true or false, got {value!r}", "true, false")
+            raise ConfigError(key, f"expected true or false, got {value!r}", allowed_text(meta))
         return value
     if isinstance(default, str):
         if not isinstance(value, str):
