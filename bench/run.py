@@ -35,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 import bilateral
+from bilateral.controllers.teleop.params import SCHEMES
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))  # the baselines package lives next to this script
@@ -286,7 +287,7 @@ class Bench:
 
     def teleop_schemes(self, B: int, every: int) -> None:
         """Each teleop scheme batched (its preset, end to end): the field's schemes' speed."""
-        for scheme in ("pp", "pf", "4ch", "wave", "tdpa"):
+        for scheme in SCHEMES:
             sc = bilateral.load_scenario(f"teleop-{scheme}").with_changes({"sim.record_every": every})
             n = int(round(sc.sim.duration_s / sc.sim.period_s)) + 1
             bilateral.simulate(sc, batch=B)  # warm-up

@@ -16,6 +16,7 @@ from pathlib import Path
 import bilateral as bl
 from bilateral.analysis.teleop_loop import teleop_verdicts
 from bilateral.compare import ALL_SCHEMES, format_table, run_compare, write_outputs
+from bilateral.controllers.teleop.params import SCHEMES
 
 HERE = Path(__file__).parent / "figures"
 
@@ -30,7 +31,7 @@ def main() -> None:
                 for fig, target in (("compare_forces.png", "compare_wall_forces.png"),
                                     ("compare_perceived_force.png", "compare_wall_perceived_force.png")):
                     shutil.copy(Path(tmp) / fig, HERE / target)
-    for scheme in ("pp", "pf", "4ch", "wave", "tdpa"):
+    for scheme in SCHEMES:
         for v in teleop_verdicts(bl.load_scenario(f"teleop-{scheme}")):
             print(f"{v.test:<16} {v.summary()}")
 

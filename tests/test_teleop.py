@@ -16,9 +16,19 @@ import bilateral as bl
 from bilateral.cli import main
 from bilateral.compare import _run_batch, parse_schemes, teleop_scenario
 from bilateral.controllers.teleop.fourch import fourch_master_force, fourch_slave_force
-from bilateral.controllers.teleop.params import APPLIES, TeleopParams, check_scheme_fields
+from bilateral.controllers.teleop.params import (
+    APPLIES,
+    RECORDS,
+    SCHEME_CODE,
+    SCHEMES,
+    TeleopParams,
+    check_scheme_fields,
+    for_scheme,
+    scheme_record,
+)
 from bilateral.controllers.teleop.pf import pf_master_force, pf_slave_force
 from bilateral.controllers.teleop.pp import pp_master_force, pp_slave_force
+from bilateral.controllers.teleop.scheme import COMMON_FIELDS
 from bilateral.controllers.teleop.tdpa import passivity_step
 from bilateral.controllers.teleop.wave import wave_filter, wave_master, wave_slave
 from bilateral.errors import ConfigError
@@ -248,7 +258,7 @@ def test_tdpa_observer_stays_above_tolerance_with_its_controller_and_goes_negati
 
 
 def test_every_scheme_runs_delay_free_and_compare_batches_them():
-    scenarios = [teleop_scenario(_scenario(), s, {}) for s in ("pp", "pf", "4ch", "wave", "tdpa")]
+    scenarios = [teleop_scenario(_scenario(), s, {}) for s in SCHEMES]
     traj = bl.simulate(scenarios)    # one batch, the scheme a per-element value
     assert np.isfinite(traj["x_s"]).all()
     err = np.abs(traj["x_s"] - traj["x_m"])
@@ -259,9 +269,54 @@ def test_scheme_fields_and_names_are_checked():
     with pytest.raises(ConfigError, match="controller.wave_impedance_n_s_per_m"):
         check_scheme_fields(TeleopParams(scheme="pp", wave_impedance_n_s_per_m=30.0))
     for field, owners in APPLIES.items():
-        assert owners and owners <= {"pp", "pf", "4ch", "wave", "tdpa"}, field
+        assert owners and owners <= set(SCHEMES), field
     with pytest.raises(ConfigError, match="--schemes"):
         parse_schemes("pp,lqr")
+
+
+def test_the_registry_is_the_one_list_of_schemes():
+    """Every field is common or opted into by a record; the codes follow the registry order."""
+    import dataclasses
+
+    from bilateral.analysis.teleop_loop import scheme_gains_text
+    from bilateral.controllers.teleop import params as tp
+
+    names = [f.name for f in dataclasses.fields(TeleopParams)]
+    assert SCHEMES == tuple(r.name for r in RECORDS) == TeleopParams.__dataclass_fields__[
+        "scheme"].metadata["choices"]
+    assert [SCHEME_CODE[s] for s in SCHEMES] == list(range(len(SCHEMES)))
+    assert [tp.PP, tp.PF, tp.FOURCH, tp.WAVE, tp.TDPA] == [
+        SCHEMES.index(m.SCHEME.name) for m in (tp.pp, tp.pf, tp.fourch, tp.wave, tp.tdpa)]
+    assert set(COMMON_FIELDS) <= set(names)
+    for r in RECORDS:
+        assert set(r.fields) <= set(names) and not set(r.fields) & set(COMMON_FIELDS), r.name
+        text = scheme_gains_text(TeleopParams(scheme=r.name))
+        assert [part.split(" = ")[0] for part in text.split(", ")] == [lbl for _, lbl in r.gain_labels]
+    unowned = [n for n in names if not APPLIES[n]]
+    assert not unowned, f"fields no scheme opts into: {unowned}"
+    assert [r.name for r in RECORDS if not r.linear] == ["tdpa"]
+    assert "K_f = 0.7" in scheme_gains_text(TeleopParams(scheme="pf", force_reflection_gain=0.7))
+    with pytest.raises(ValueError, match="nonlinear"):
+        from bilateral.analysis.teleop_loop import teleop_margin
+
+        teleop_margin(bl.load_scenario("teleop-tdpa"), contact=False)
+    assert scheme_record("4ch").owns("fourch_c5") and not scheme_record("pp").owns("fourch_c5")
+
+
+@pytest.mark.parametrize("scheme", SCHEMES)
+def test_show_of_a_scheme_prints_only_its_fields_and_loads_back(scheme, capsys):
+    owned = {f for f in APPLIES if scheme in APPLIES[f]}
+    assert main(["show", f"teleop-{scheme}"]) == 0
+    text = capsys.readouterr().out
+    section = text.split("[controller]\n")[1].split("\n\n")[0]
+    assert {ln.split(" = ")[0] for ln in section.splitlines()} == owned
+    sc = bl.Scenario.from_toml(text)
+    assert sc == bl.load_scenario(f"teleop-{scheme}")
+    # a field of its own away from its default is written, and read back
+    field = next(f for f in scheme_record(scheme).fields if isinstance(getattr(sc.controller, f), float))
+    changed = sc.with_changes({f"controller.{field}": getattr(sc.controller, field) + 0.5})
+    assert bl.Scenario.from_toml(changed.to_toml()) == changed
+    assert for_scheme(changed.controller, scheme) == changed.controller
 
 
 @pytest.mark.parametrize("argv", [

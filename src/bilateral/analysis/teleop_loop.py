@@ -37,7 +37,7 @@ import math
 
 import numpy as np
 
-from ..controllers.teleop.params import SCHEMES
+from ..controllers.teleop.params import scheme_record
 from ..network.channel import PLAN_DTYPE
 from ..worlds import teleop as eng
 
@@ -202,8 +202,8 @@ def closed_loop_matrix(model, n_f: int, n_b: int) -> np.ndarray:
 
 def teleop_margin(scenario, contact: bool, n_grid: int = 4001) -> dict:
     """Delay-independence, the exact margin and the check at the scenario's worst-case delays."""
-    if scenario.controller.scheme not in SCHEMES[:4]:
-        raise ValueError("tdpa is nonlinear")
+    if not scheme_record(scenario.controller.scheme).linear:
+        raise ValueError(f"{scenario.controller.scheme} is nonlinear: no exact margin")
     model = loop_model(scenario, contact)
     period = scenario.sim.period_s
     rho_open, neutral = _radius(np.linalg.eigvals(model[0]))
@@ -273,6 +273,19 @@ def teleop_verdicts(scenario) -> list:
     return out
 
 
+def scheme_gains_text(controller) -> str:
+    """``K_p = 800 N/m, K_d = 20 N s/m, ...``: the gains of the section's scheme, as its record
+    labels them (``Scheme.gain_labels``), each with its field's unit."""
+    import dataclasses
+
+    units = {f.name: f.metadata.get("unit", "") for f in dataclasses.fields(controller)}
+    parts = []
+    for field, label in scheme_record(controller.scheme).gain_labels:
+        unit = f" {units[field]}" if units[field] else ""
+        parts.append(f"{label} = {getattr(controller, field):g}{unit}")
+    return ", ".join(parts)
+
+
 def print_teleop_stability(scenario, as_json: bool) -> int:
     """What ``bilateral stability`` prints for a teleop scenario."""
     import json
@@ -284,8 +297,7 @@ def print_teleop_stability(scenario, as_json: bool) -> int:
                           "tests": [v.to_json() for v in verdicts]}, indent=2))
         return 0
     c = scenario.controller
-    print(f"{scenario.name}: scheme {c.scheme}, K_p = {c.position_gain_n_per_m:g} N/m, "
-          f"K_d = {c.velocity_gain_n_s_per_m:g} N s/m; worst-case delays "
+    print(f"{scenario.name}: scheme {c.scheme}, {scheme_gains_text(c)}; worst-case delays "
           f"{scenario.control_channel.constant_s + scenario.control_channel.variable_s:g} s forward, "
           f"{scenario.measurement_channel.constant_s + scenario.measurement_channel.variable_s:g} s back")
     for v in verdicts:

@@ -262,7 +262,12 @@ class Scenario:
         for section, obj in self.sections.items():
             lines.append("")
             lines.append(f"[{section}]")
+            # a section may narrow what it writes (the teleop controller: only its scheme's
+            # fields); what it leaves out is at its default, so the text loads back equal
+            shown = obj.toml_fields() if hasattr(type(obj), "toml_fields") else None
             for f in dataclasses.fields(obj):
+                if shown is not None and f.name not in shown:
+                    continue
                 text = f"{f.name} = {_toml_value(getattr(obj, f.name))}"
                 if comments:
                     meta = f.metadata

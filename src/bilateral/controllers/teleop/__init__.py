@@ -14,9 +14,11 @@ fixed order. Conventions, shared by all the blocks:
 
 Blocks: :mod:`.pp`, :mod:`.pf`, :mod:`.fourch`, :mod:`.wave`, :mod:`.tdpa` (the
 passivity observer and controller, which the loop runs on every scheme and
-applies only under ``tdpa``); parameters in :mod:`.params`.
+applies only under ``tdpa``), each with its record ``SCHEME`` (:class:`.scheme.Scheme`:
+its fields, whether it is linear, its gains' labels); parameters and the registry of
+records (:data:`.params.RECORDS`) in :mod:`.params`.
 """
 
-from .params import SCHEMES, TeleopParams
+from .params import RECORDS, SCHEMES, TeleopParams
 
-__all__ = ["SCHEMES", "TeleopParams"]
+__all__ = ["RECORDS", "SCHEMES", "TeleopParams"]

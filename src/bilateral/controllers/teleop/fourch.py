@@ -34,6 +34,17 @@ from __future__ import annotations
 
 from numba import njit
 
+from .scheme import Scheme
+
+# the scheme's record (collected in params.RECORDS): its fields, linearity, gain labels
+SCHEME = Scheme(
+    name="4ch", title="Lawrence 4-channel", linear=True,
+    fields=("position_gain_n_per_m", "velocity_gain_n_s_per_m", "fourch_c2", "fourch_c3",
+            "fourch_c5", "fourch_c6", "fourch_mass_feedforward"),
+    gain_labels=(("position_gain_n_per_m", "K_p"), ("velocity_gain_n_s_per_m", "K_d"),
+                 ("fourch_c2", "C_2"), ("fourch_c3", "C_3"), ("fourch_c5", "C_5"),
+                 ("fourch_c6", "C_6"), ("fourch_mass_feedforward", "m_ff / M_n")))
+
 
 @njit(inline="always", cache=True)
 def fourch_master_force(kp, kd, m_ff, c2, c6, x_m, v_m, f_h, x_sd, v_sd, a_sd, friction_sd, f_ed):

@@ -1,10 +1,15 @@
 """Parameters of the field's teleoperation schemes (the ``teleop`` world's ``[controller]``).
 
-One frozen section serves the five schemes; :data:`APPLIES` says which fields
-belong to which scheme, and :func:`check_scheme_fields` rejects a field of
-another scheme set away from its default (one line naming the key and the
-schemes it applies to). The gains' defaults are derived for the default devices
-(0.55 kg motors, 12 N drive limit, a 0.3 kg hand) in ``docs/schemes.md``.
+One frozen section serves the five schemes. :data:`RECORDS`, the registry, collects
+each scheme's record (:class:`~.scheme.Scheme`, declared in the scheme's block file);
+its order gives the scheme codes of the compiled loop, and :data:`SCHEMES`,
+:data:`SCHEME_CODE`, :data:`APPLIES`, :func:`applies`, :func:`check_scheme_fields` and
+:func:`for_scheme` are derived from it. A field belongs to a scheme only if its record
+names it (or it is one of :data:`~.scheme.COMMON_FIELDS`): opt-in, so a new field of a
+new scheme is not silently inherited by the others. :func:`check_scheme_fields` rejects
+a field of another scheme set away from its default (one line naming the key and the
+schemes it applies to). The gains' defaults are derived for the default devices (0.55 kg
+motors, 12 N drive limit, a 0.3 kg hand) in ``docs/schemes.md``.
 """
 
 from __future__ import annotations
@@ -18,10 +23,19 @@ import numpy as np
 from ...errors import ConfigError
 from ...layout import declare
 from ...parameters import Params, param
+from . import fourch, pf, pp, tdpa, wave
+from .scheme import Scheme
 
-SCHEMES = ("pp", "pf", "4ch", "wave", "tdpa")
+# the registry: one record per scheme, from its block file; the order is the scheme code
+RECORDS: tuple[Scheme, ...] = (pp.SCHEME, pf.SCHEME, fourch.SCHEME, wave.SCHEME, tdpa.SCHEME)
+BY_NAME: dict[str, Scheme] = {r.name: r for r in RECORDS}
+SCHEMES = tuple(BY_NAME)
 SCHEME_CODE = {name: float(code) for code, name in enumerate(SCHEMES)}
-PP, PF, FOURCH, WAVE, TDPA = range(5)
+# the codes the compiled selection (worlds/teleop.py: _scheme_force, master_step, slave_step)
+# compares with; ints, read by numba as constants. The selection itself cannot be derived
+# from the records: numba inlines only kernels it sees by name, not ones passed as values
+PP, PF, FOURCH, WAVE, TDPA = (SCHEMES.index(r.name) for r in
+                              (pp.SCHEME, pf.SCHEME, fourch.SCHEME, wave.SCHEME, tdpa.SCHEME))
 FORCE_SOURCES = ("rfob", "ideal")
 TDPA_BASES = ("pp", "pf")
 
@@ -39,8 +53,7 @@ class TeleopParams(Params):
     """Which scheme couples master and slave, and its gains (forces in N, SI units)."""
 
     scheme: str = param("pp", choices=SCHEMES,
-                        doc="'pp' position-position, 'pf' position-force, '4ch' Lawrence 4-channel, "
-                            "'wave' wave variables, 'tdpa' time-domain passivity on pp or pf",
+                        doc=", ".join(f"{r.name!r} {r.title}" for r in RECORDS),
                         source="issue 11; docs/schemes.md")
     position_gain_n_per_m: float = param(
         800.0, lo=0.0, hi=1e7, unit="N/m",
@@ -106,22 +119,31 @@ class TeleopParams(Params):
     tdpa_controller: bool = param(True, doc="apply the passivity controllers (off: observers only) (tdpa)",
                                   source="issue 11")
 
+    def toml_fields(self) -> tuple[str, ...]:
+        """What ``Scenario.to_toml`` writes of this section: the scheme's fields (:func:`shown_fields`)."""
+        return shown_fields(self)
 
-_ALL = set(SCHEMES)
-# which schemes each field belongs to (unlisted fields apply to every scheme)
+
+# which schemes each field belongs to, from the records (a common field: every scheme)
 APPLIES: dict[str, set[str]] = {
-    "master_damping_n_s_per_m": {"pp", "pf", "tdpa"},
-    "slave_damping_n_s_per_m": {"pp", "tdpa"},
-    "force_reflection_gain": {"pf", "tdpa"},
-    **{f"fourch_{c}": {"4ch"} for c in ("c2", "c3", "c5", "c6", "mass_feedforward")},
-    **{f"wave_{n}": {"wave"} for n in ("impedance_n_s_per_m", "filter_cutoff_rad_s", "drift_gain_per_s")},
-    **{f"tdpa_{n}": {"tdpa"} for n in ("base", "controller")},
-}
+    f.name: {r.name for r in RECORDS if r.owns(f.name)} for f in dataclasses.fields(TeleopParams)}
+
+
+def scheme_record(scheme: str) -> Scheme:
+    """The record of the scheme named ``scheme`` (a value of ``controller.scheme``)."""
+    return BY_NAME[scheme]
 
 
 def applies(field: str, scheme: str) -> bool:
     """Whether ``controller.<field>`` belongs to ``scheme``."""
-    return scheme in APPLIES.get(field, _ALL)
+    return BY_NAME[scheme].owns(field)
+
+
+def shown_fields(params: TeleopParams) -> tuple[str, ...]:
+    """The fields ``bilateral show`` writes for the section's scheme: its own and the common
+    ones, in declaration order. The others must be at their defaults
+    (:func:`check_scheme_fields`), so the TOML loads back to the same section."""
+    return tuple(f.name for f in dataclasses.fields(params) if applies(f.name, params.scheme))
 
 
 def check_scheme_fields(params: TeleopParams) -> None:

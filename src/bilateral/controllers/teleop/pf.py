@@ -22,6 +22,16 @@ from __future__ import annotations
 
 from numba import njit
 
+from .scheme import Scheme
+
+# the scheme's record (collected in params.RECORDS): its fields, linearity, gain labels
+SCHEME = Scheme(
+    name="pf", title="position-force", linear=True,
+    fields=("position_gain_n_per_m", "velocity_gain_n_s_per_m", "master_damping_n_s_per_m",
+            "force_reflection_gain"),
+    gain_labels=(("position_gain_n_per_m", "K_p"), ("velocity_gain_n_s_per_m", "K_d"),
+                 ("force_reflection_gain", "K_f"), ("master_damping_n_s_per_m", "B_m")))
+
 
 @njit(inline="always", cache=True)
 def pf_master_force(kf, b_m, v_m, f_ed):

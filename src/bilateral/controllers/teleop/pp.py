@@ -24,6 +24,16 @@ from __future__ import annotations
 
 from numba import njit
 
+from .scheme import Scheme
+
+# the scheme's record (collected in params.RECORDS): its fields, linearity, gain labels
+SCHEME = Scheme(
+    name="pp", title="position-position", linear=True,
+    fields=("position_gain_n_per_m", "velocity_gain_n_s_per_m", "master_damping_n_s_per_m",
+            "slave_damping_n_s_per_m"),
+    gain_labels=(("position_gain_n_per_m", "K_p"), ("velocity_gain_n_s_per_m", "K_d"),
+                 ("master_damping_n_s_per_m", "B_m"), ("slave_damping_n_s_per_m", "B_s")))
+
 
 @njit(inline="always", cache=True)
 def pp_master_force(kp, kd, b_m, x_m, v_m, x_sd, v_sd):

@@ -40,6 +40,18 @@ from __future__ import annotations
 
 from numba import njit
 
+from .scheme import Scheme
+
+# the scheme's record (collected in params.RECORDS): its fields, linearity, gain labels
+# nonlinear: the passivity controller switches (no exact margin; its observers instead)
+SCHEME = Scheme(
+    name="tdpa", title="time-domain passivity on pp or pf", linear=False,
+    fields=("position_gain_n_per_m", "velocity_gain_n_s_per_m", "master_damping_n_s_per_m",
+            "slave_damping_n_s_per_m", "force_reflection_gain", "tdpa_base", "tdpa_controller"),
+    gain_labels=(("position_gain_n_per_m", "K_p"), ("velocity_gain_n_s_per_m", "K_d"),
+                 ("master_damping_n_s_per_m", "B_m"), ("slave_damping_n_s_per_m", "B_s"),
+                 ("force_reflection_gain", "K_f")))
+
 
 @njit(inline="always", cache=True)
 def passivity_step(on, period, e_in_prev, e_out_prev, e_in_remote, f, v):

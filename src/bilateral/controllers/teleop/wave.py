@@ -37,6 +37,17 @@ import math
 
 from numba import njit
 
+from .scheme import Scheme
+
+# the scheme's record (collected in params.RECORDS): its fields, linearity, gain labels
+SCHEME = Scheme(
+    name="wave", title="wave variables", linear=True,
+    fields=("position_gain_n_per_m", "velocity_gain_n_s_per_m", "wave_impedance_n_s_per_m",
+            "wave_filter_cutoff_rad_s", "wave_drift_gain_per_s"),
+    gain_labels=(("wave_impedance_n_s_per_m", "b"), ("position_gain_n_per_m", "K_p"),
+                 ("velocity_gain_n_s_per_m", "K_d"), ("wave_filter_cutoff_rad_s", "wave filter"),
+                 ("wave_drift_gain_per_s", "lambda")))
+
 
 @njit(inline="always", cache=True)
 def wave_master(b, v_m, v_rx):
