@@ -54,11 +54,16 @@ TOL_EXACT_F = 1e-6  # N
 TOL_CONT_X = 5e-3  # m
 TOL_CONT_F = 5.0  # N
 
-TARGET_SINGLE_X_RT = 3000.0
-TARGET_FUSED_RATIO = 1.5
-TARGET_BATCH = 5e7
+# Targets are ratios of rows measured side by side in the same run (this machine's absolute
+# speed moves by 15 % or more within a day, so absolute targets said more about the host than
+# about the code): the engine against the hand-fused loops that share its arithmetic, the
+# network world against the bilateral world, a coupled two-joint plant against the same world
+# with independent joints. The absolute rates are printed beside them.
+TARGET_FUSED_RATIO = 1.3          # hand-fused single / engine single, at most
+TARGET_BATCH_OF_FUSED = 0.8       # engine batched end to end / hand-fused SIMD kernel, at least
+TARGET_NETWORK_OF_BILATERAL = 0.4  # network world batched / bilateral world batched, at least
+TARGET_COUPLED_OF_INDEPENDENT = 0.5  # two-joint coupled plant / independent joints, at least
 TARGET_CLI_S = 2.0
-TARGET_NETWORK_BATCH = 2e7
 # one preset per world for the per-world batched rows
 WORLD_PRESETS = {"bilateral": "bilateral-free-contact", "grasp": "grasp-step-force",
                  "fobs": "fobs-disturbance", "network": "delay-step", "network (teleop)": "teleop-delay"}
@@ -284,6 +289,19 @@ class Bench:
                          note=f"simulate(batch=B) end to end, sim.record_every = {every}"))
         self.network_kernel(B, every)
         self.teleop_schemes(B, every)
+        self.guarded("joint bench", lambda: self.joints(B))
+
+    def joints(self, B: int) -> None:
+        """A two-joint device, coupled plant and independent joints, side by side (joint_world.py)."""
+        sys.path.insert(0, str(HERE))
+        joint_world = importlib.import_module("joint_world")
+        duration = 0.5 if self.quick else 2.0
+        rates = joint_world.measure(B, duration, self.repeats_fast)
+        for plant in ("independent", "coupled"):
+            self.add(Row(f"joints: two-joint device, {plant}, batched", rates[plant], duration,
+                         batch=B, repeats=self.repeats_fast,
+                         note="bench/joint_world.py: the roster's per-joint rows, PD through each "
+                              "joint's DOB; the loop alone"))
 
     def teleop_schemes(self, B: int, every: int) -> None:
         """Each teleop scheme batched (its preset, end to end): the field's schemes' speed."""
@@ -536,31 +554,39 @@ def evaluate_targets(bench: Bench, cli: dict) -> list[dict]:
         x_rt = engine.steps_per_s / REAL_TIME_STEPS_PER_S
         info = (f"kernel only: {engine_kernel.steps_per_s / REAL_TIME_STEPS_PER_S:.0f}x"
                 if engine_kernel else "")
-        target(f"engine single run >= {TARGET_SINGLE_X_RT:g}x real time", x_rt,
-               x_rt >= TARGET_SINGLE_X_RT, f"{x_rt:.0f}x real time", info)
+        target("engine single run, x real time (reported)", x_rt, None,
+               f"{x_rt:.0f}x real time", info)
     if engine and fused:
         ratio = fused.steps_per_s / engine.steps_per_s
         info = (f"kernel only: {fused.steps_per_s / engine_kernel.steps_per_s:.2f}x"
                 if engine_kernel else "")
         target(f"engine single within {TARGET_FUSED_RATIO:g}x of hand-fused single", ratio,
                ratio <= TARGET_FUSED_RATIO, f"hand-fused is {ratio:.2f}x faster", info)
-    if batch:
-        info = []
+    if batch and fused_batch:
+        best = max(fused_batch, key=lambda r: r.steps_per_s)
+        ratio = batch.steps_per_s / best.steps_per_s
+        info = f"engine {batch.steps_per_s:.3g}, hand-fused {best.steps_per_s:.3g} system-steps/s"
         if batch_kernel:
-            info.append(f"kernel only: {batch_kernel.steps_per_s:.3g}")
-        if fused_batch:
-            best = max(fused_batch, key=lambda r: r.steps_per_s)
-            info.append(f"hand-fused best: {best.steps_per_s:.3g}")
-        target(f"engine batched >= {TARGET_BATCH:.0e} system-steps/s (B={batch.batch})",
-               batch.steps_per_s, batch.steps_per_s >= TARGET_BATCH,
-               f"{batch.steps_per_s:.3g} system-steps/s", "; ".join(info))
+            info += f"; engine kernel only {batch_kernel.steps_per_s:.3g}"
+        target(f"engine batched end to end >= {TARGET_BATCH_OF_FUSED:g} of hand-fused SIMD (B={batch.batch})",
+               ratio, ratio >= TARGET_BATCH_OF_FUSED, f"{ratio:.2f} of hand-fused", info)
     network = find("world network batched")
     network_kernel = find("world network, kernel only")
-    if network:
-        target(f"network world batched >= {TARGET_NETWORK_BATCH:.0e} system-steps/s (B={network.batch})",
-               network.steps_per_s, network.steps_per_s >= TARGET_NETWORK_BATCH,
-               f"{network.steps_per_s:.3g} system-steps/s",
-               f"kernel only: {network_kernel.steps_per_s:.3g}" if network_kernel else "")
+    bilateral_world = find("world bilateral batched")
+    if network and bilateral_world:
+        ratio = network.steps_per_s / bilateral_world.steps_per_s
+        info = f"network {network.steps_per_s:.3g}, bilateral {bilateral_world.steps_per_s:.3g}"
+        if network_kernel:
+            info += f"; network kernel only {network_kernel.steps_per_s:.3g}"
+        target(f"network world batched >= {TARGET_NETWORK_OF_BILATERAL:g} of the bilateral world",
+               ratio, ratio >= TARGET_NETWORK_OF_BILATERAL, f"{ratio:.2f} of bilateral", info)
+    coupled = find("joints: two-joint device, coupled")
+    independent = find("joints: two-joint device, independent")
+    if coupled and independent:
+        ratio = coupled.steps_per_s / independent.steps_per_s
+        target(f"two-joint coupled plant >= {TARGET_COUPLED_OF_INDEPENDENT:g} of independent joints",
+               ratio, ratio >= TARGET_COUPLED_OF_INDEPENDENT, f"{ratio:.2f} of independent",
+               f"coupled {coupled.steps_per_s:.3g}, independent {independent.steps_per_s:.3g}")
     if cli["available"]:
         target(f"second `bilateral run` < {TARGET_CLI_S:g} s wall", cli["second_s"],
                cli["second_s"] < TARGET_CLI_S, f"{cli['second_s']:.2f} s",

@@ -31,6 +31,29 @@ from .worlds import WORLDS, World
 DESCRIPTIVE = ("name", "summary", "figure", "rationale")
 
 
+def split_key(key: str, sections) -> tuple[str, str]:
+    """``(section, field)`` of a dotted key: ``controller.force_gain``, ``master.1.mass_kg``.
+
+    A world with several devices of a role names their sections ``master.1``,
+    ``master.2`` (the roster's device names, :mod:`bilateral.sim.roster`): a key whose
+    first two parts name a section is that section's field.
+    """
+    head, _, rest = key.partition(".")
+    index, _, name = rest.partition(".")
+    if name and f"{head}.{index}" in sections:
+        return f"{head}.{index}", name
+    return head, rest
+
+
+def _roster_tables(key: str, value: Any, spec: World) -> dict[str, Any] | None:
+    """The sections ``key.1``, ``key.2`` ... of a parsed ``[key.1]`` table, or None if it is not one."""
+    if key in spec.sections or not isinstance(value, dict) or not value:
+        return None
+    if all(f"{key}.{sub}" in spec.sections for sub in value):
+        return {f"{key}.{sub}": table for sub, table in value.items()}
+    return None
+
+
 def _world_of(name: Any) -> World:
     if not isinstance(name, str) or name not in WORLDS:
         raise ConfigError("world", f"unknown world {name!r}", "one of " + ", ".join(sorted(WORLDS)))
@@ -154,6 +177,12 @@ class Scenario:
                 if not isinstance(value, dict):
                     raise ConfigError(key, "expected a table", f"[{key}] with keys")
                 sections[key] = _build_section(key, spec.sections[key], value, kind)
+            elif (tables := _roster_tables(key, value, spec)) is not None:
+                # [master.1], [master.2]: a role with several devices (TOML nests them)
+                for name, table in tables.items():
+                    if not isinstance(table, dict):
+                        raise ConfigError(name, "expected a table", f"[{name}] with keys")
+                    sections[name] = _build_section(name, spec.sections[name], table, kind)
             else:
                 raise ConfigError(key, f"unknown key for world {spec.name!r}",
                                   "one of " + ", ".join(["world", *DESCRIPTIVE, *spec.sections]))
@@ -171,13 +200,17 @@ class Scenario:
         data: dict[str, Any] = {k: getattr(self, k) for k in DESCRIPTIVE}
         data["world"] = self.world
         for section, obj in self.sections.items():
-            data[section] = dataclasses.asdict(obj)
+            head, dot, index = section.partition(".")
+            if dot:  # master.1: nested, as TOML reads [master.1]
+                data.setdefault(head, {})[index] = dataclasses.asdict(obj)
+            else:
+                data[section] = dataclasses.asdict(obj)
         return data
 
     # -- changes --------------------------------------------------------------------
     def get(self, key: str) -> Any:
-        """Value of a dotted key such as ``"controller.force_gain"``."""
-        section, _, name = key.partition(".")
+        """Value of a dotted key such as ``"controller.force_gain"`` (or ``"master.1.mass_kg"``)."""
+        section, name = split_key(key, self.sections)
         if (section in DESCRIPTIVE or section == "world") and not name:
             return getattr(self, section)
         if section not in self.sections or not name:
@@ -199,7 +232,7 @@ class Scenario:
         by_section: dict[str, dict[str, Any]] = {}
         for key, value in changes.items():
             self.get(key)  # unknown keys fail here with the allowed names
-            section, _, name = key.partition(".")
+            section, name = split_key(key, self.sections)
             if not name:
                 if section == "world":
                     world = value
@@ -213,7 +246,8 @@ class Scenario:
             data.update(kwargs)
             data["world"] = world
             for section, values in by_section.items():
-                data[section].update(values)
+                head, dot, index = section.partition(".")
+                (data[head][index] if dot else data[section]).update(values)
             return Scenario.from_dict(data)
         for key in DESCRIPTIVE:
             if not isinstance(kwargs[key], str):

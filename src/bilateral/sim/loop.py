@@ -26,11 +26,12 @@ Why this shape (measured on the 2-core machine with numba 0.68, bilateral world)
   reports, instead of ``ZeroDivisionError``;
 * separate entries compile lazily: a single run compiles only the one-lane
   path, a batch of 16 only the vector path;
-* numba does not inline a kernel passed as an argument (nor a closure's free
-  variable; closures are not cached either), so the world's chunk body cannot
-  be a parameter of one shared compiled driver: the shared parts are the
-  inlined pieces of :mod:`._shared` (copy, record, health, write-back) and this
-  module's Python driver.
+* numba does not inline a kernel passed as an argument, so the world's chunk
+  body cannot be a parameter of one shared compiled driver; it does inline a
+  closure's free variable, so :mod:`.sample` builds each world's chunk from its
+  phases (copy, the world's sample, record, physics, health, write-back written
+  once), and the world's two compiled entries call it: a ``cache=True`` function
+  must be a module's top-level function for numba to find its cache again.
 
 ``cfg`` is ``(period_s, n_sub, record_every, x_limit, v_limit, k_start, k_end)``
 and ``status`` is ``(out, record_rows, fail_code, fail_step, fail_value,

@@ -51,6 +51,8 @@ _ROLE_TAG = {"master": "m", "slave": "s"}
 LOADS = ("hand", "wall", "none")
 # at most this many devices of one role (n = k + p <= 6 in the multilateral worlds; room to spare)
 MAX_PER_ROLE = 8
+# at most this many joints in one device
+MAX_JOINTS = 16
 
 
 @dataclass(frozen=True)
@@ -66,12 +68,18 @@ class Device:
     load : {'hand', 'wall', 'none'}
         What acts on the device in the physics phase: the operator's hand (a
         spring-damper to the intended motion, its mass moving with the device), a
-        one-sided wall, or nothing (a free device).
+        one-sided wall, or nothing (a free device, or one whose plant block over its
+        joints says what acts on it).
+    joints : int
+        Its joints (1 .. 16): each has its own actuator, encoder and estimators (a
+        device band of its own) and its own true motion rows; the device's plant
+        block sees all of them in one call and may couple them (:func:`physics_phase`).
     """
 
     role: str
     index: int = 0
     load: str = "none"
+    joints: int = 1
 
     def __post_init__(self):
         if self.role not in ROLES:
@@ -81,6 +89,9 @@ class Device:
             raise ValueError(f"device index {self.index!r}; allowed: 0 .. {MAX_PER_ROLE}")
         if self.load not in LOADS:
             raise ValueError(f"device load {self.load!r}; allowed: one of {', '.join(LOADS)}")
+        if not isinstance(self.joints, int) or isinstance(self.joints, bool) \
+                or not 1 <= self.joints <= MAX_JOINTS:
+            raise ValueError(f"device {self.name}: joints {self.joints!r}; allowed: 1 .. {MAX_JOINTS}")
 
     @property
     def name(self) -> str:
@@ -92,23 +103,29 @@ class Device:
         """The suffix of its rows: ``m``, ``s``, ``m1``, ..."""
         return _ROLE_TAG[self.role] + ("" if self.index == 0 else str(self.index))
 
+    @property
+    def joint_tags(self) -> tuple[str, ...]:
+        """The suffix of each joint's rows: the device's tag for one joint, else ``m_j0``, ``m_j1``, ..."""
+        if self.joints == 1:
+            return (self.tag,)
+        return tuple(f"{self.tag}_j{j}" for j in range(self.joints))
+
 
 @dataclass(frozen=True)
-class DeviceRows:
-    """Where one device lives in a world's ``P`` and ``S``.
+class JointRows:
+    """Where one joint of a device lives in a world's ``P`` and ``S``.
 
     Attributes
     ----------
-    device : Device
     motor : named tuple
-        Its true motor's parameter band (``blocks.MOTOR``).
+        Its true actuator's parameter band (``blocks.MOTOR``).
     dev_p, dev_s : named tuple
-        Its device's parameter and state bands (:data:`bilateral.devices.PARAMS` / ``STATE``).
+        Its encoder and estimators' parameter and state bands (:data:`bilateral.devices.PARAMS`
+        / ``STATE``): the device kernels run per joint, unchanged.
     x, v : int
         Its true position and velocity rows.
     """
 
-    device: Device
     motor: tuple
     dev_p: tuple
     dev_s: tuple
@@ -117,8 +134,50 @@ class DeviceRows:
 
     @property
     def sense_rows(self) -> tuple[int, int, int, int]:
-        """``(dev_p0, dev_s0, x, v)``: what the sensing phase reads of this device."""
+        """``(dev_p0, dev_s0, x, v)``: what the sensing phase reads of this joint."""
         return (self.dev_p.start, self.dev_s.start, self.x, self.v)
+
+
+@dataclass(frozen=True)
+class DeviceRows:
+    """Where one device lives in a world's ``P`` and ``S``: the rows of each of its joints.
+
+    A one-joint device (every device of the shipped worlds) also reads as its joint:
+    ``rows.motor``, ``rows.dev_p``, ``rows.dev_s``, ``rows.x``, ``rows.v``.
+    """
+
+    device: Device
+    joints: tuple[JointRows, ...]
+
+    def _only(self) -> JointRows:
+        if len(self.joints) != 1:
+            raise ValueError(f"device {self.device.name} has {len(self.joints)} joints: "
+                             "address one of rows.joints")
+        return self.joints[0]
+
+    @property
+    def motor(self):
+        return self._only().motor
+
+    @property
+    def dev_p(self):
+        return self._only().dev_p
+
+    @property
+    def dev_s(self):
+        return self._only().dev_s
+
+    @property
+    def x(self) -> int:
+        return self._only().x
+
+    @property
+    def v(self) -> int:
+        return self._only().v
+
+    @property
+    def sense_rows(self) -> tuple[int, int, int, int]:
+        return self._only().sense_rows
 
 
 class Roster:
@@ -159,21 +218,27 @@ class Roster:
         return sum(d.role == role for d in self.devices)
 
     def true_motion(self):
-        """The declaration of the true motion rows: ``x_<tag>, v_<tag>`` per device."""
-        return declare("true motion", *(f"{kind}_{d.tag}" for d in self.devices for kind in ("x", "v")))
+        """The declaration of the true motion rows: ``x_<tag>, v_<tag>`` per joint of every device."""
+        return declare("true motion", *(f"{kind}_{tag}" for d in self.devices
+                                        for tag in d.joint_tags for kind in ("x", "v")))
 
     def place(self, P: Layout, S: Layout) -> tuple[DeviceRows, ...]:
         """Add every device's bands to a world's layouts; its rows, in roster order.
 
-        ``P`` gets the true motors (``motor_<tag>``), then the devices (``dev_<tag>``);
-        ``S`` the true motion (band ``true``), then the devices' state (``dev_<tag>``).
+        ``P`` gets the true actuators (``motor_<tag>``, per joint ``motor_<tag>_j<j>``),
+        then the devices (``dev_<tag>``, per joint); ``S`` the true motion (band ``true``:
+        ``x_<tag>, v_<tag>`` per joint), then the devices' state (``dev_<tag>``, per joint).
+        A device's joints are adjacent in each, joint 0 first.
         """
-        motors = [P.add(f"motor_{d.tag}", MOTOR) for d in self.devices]
-        dev_p = [P.add(f"dev_{d.tag}", devices.PARAMS) for d in self.devices]
+        tags = [d.joint_tags for d in self.devices]
+        motors = [[P.add(f"motor_{t}", MOTOR) for t in ts] for ts in tags]
+        dev_p = [[P.add(f"dev_{t}", devices.PARAMS) for t in ts] for ts in tags]
         true = S.add("true", self.true_motion())
-        dev_s = [S.add(f"dev_{d.tag}", devices.STATE) for d in self.devices]
-        return tuple(DeviceRows(d, m, dp, ds, getattr(true, f"x_{d.tag}"), getattr(true, f"v_{d.tag}"))
-                     for d, m, dp, ds in zip(self.devices, motors, dev_p, dev_s, strict=True))
+        dev_s = [[S.add(f"dev_{t}", devices.STATE) for t in ts] for ts in tags]
+        return tuple(
+            DeviceRows(d, tuple(JointRows(m, dp, ds, getattr(true, f"x_{t}"), getattr(true, f"v_{t}"))
+                                for t, m, dp, ds in zip(ts, ms, dps, dss, strict=True)))
+            for d, ts, ms, dps, dss in zip(self.devices, tags, motors, dev_p, dev_s, strict=True))
 
 
 # the roster of every world with one master and one slave
@@ -225,7 +290,11 @@ def _either(first: Callable, second: Callable) -> Callable:
     return either
 
 
-def _fobs_one(rows: DeviceRows) -> Callable:
+def _joints(devs: Sequence[DeviceRows]) -> list[JointRows]:
+    return [joint for d in devs for joint in d.joints]
+
+
+def _fobs_one(rows: JointRows) -> Callable:
     dev_p0, dev_s0, x, _v = rows.sense_rows
 
     @njit(inline="always")
@@ -235,7 +304,7 @@ def _fobs_one(rows: DeviceRows) -> Callable:
     return one
 
 
-def _estimates_one(rows: DeviceRows) -> Callable:
+def _estimates_one(rows: JointRows) -> Callable:
     dev_p0, dev_s0, x, v = rows.sense_rows
 
     @njit(inline="always")
@@ -250,12 +319,12 @@ def sense_phase(devs: Sequence[DeviceRows]) -> Callable:
     """The sensing phase of ``devs``: ``sense(p, s, lanes, with_fobs)``.
 
     The functional observer first (when ``with_fobs``; every device in one lane loop),
-    then one lane loop per device (encoder, velocity, DOB, RFOB): smaller loop bodies
-    vectorise better, and each device reads only its own rows, so the devices' order
-    changes no result.
+    then one lane loop per device and joint (encoder, velocity, DOB, RFOB): smaller
+    loop bodies vectorise better, and each joint reads only its own rows, so their
+    order changes no result.
     """
-    fobs = reduce(_chain_column, [_fobs_one(d) for d in devs])
-    estimates = reduce(_chain_lanes, [_estimates_one(d) for d in devs])
+    fobs = reduce(_chain_column, [_fobs_one(j) for j in _joints(devs)])
+    estimates = reduce(_chain_lanes, [_estimates_one(j) for j in _joints(devs)])
 
     @njit(inline="always")
     def sense(p, s, lanes, with_fobs):
@@ -273,7 +342,7 @@ def uses_functional_observer(devs: Sequence[DeviceRows]) -> Callable:
     The observer then runs for the whole chunk; its outputs are unused otherwise, and
     it costs about 7 % of the loop.
     """
-    any_device = reduce(_either, [_device_fobs(d.dev_p.start) for d in devs])
+    any_device = reduce(_either, [_device_fobs(j.dev_p.start) for j in _joints(devs)])
 
     @njit(inline="always")
     def used(p, lanes):
@@ -311,8 +380,8 @@ class Wall:
     f_sum: int
 
 
-def _substep_one(rows: DeviceRows, load) -> Callable:
-    """One physics sub-step of one device under its load, on column ``i`` (inlined)."""
+def _substep_one(rows: JointRows, load, name: str) -> Callable:
+    """One physics sub-step of one joint's actuator under its load, on column ``i`` (inlined)."""
     motor_p0, x, v, i_row = rows.motor.start, rows.x, rows.v, rows.dev_s.i_prev
     if isinstance(load, Hand):
         oper_p0, x_int, v_int, f_sum = load.oper_p0, load.x_int, load.v_int, load.f_sum
@@ -342,21 +411,41 @@ def _substep_one(rows: DeviceRows, load) -> Callable:
             s[x, i] = xn
             s[v, i] = vn
     else:
-        raise ValueError(f"device {rows.device.name}: load {load!r}; allowed: Hand, Wall or None")
+        raise ValueError(f"device {name}: load {load!r}; allowed: Hand, Wall, None or a plant block")
     return sub
+
+
+def _device_substep(rows: DeviceRows, load) -> Callable:
+    """One physics sub-step of a whole device, on column ``i``.
+
+    ``load`` is a plant block over the device's joints (an object with
+    ``substep(rows) -> sub(p, s, i, j, dt)``, which may couple them), or what acts on
+    each joint's own actuator: one :class:`Hand` / :class:`Wall` / ``None`` for a
+    one-joint device, ``None`` (all free) or a tuple of one per joint otherwise
+    (independent joints: a constant diagonal inertia).
+    """
+    name = rows.device.name
+    if hasattr(load, "substep"):
+        return load.substep(rows)
+    per_joint = load if isinstance(load, tuple) else (load,) * len(rows.joints)
+    if len(per_joint) != len(rows.joints):
+        raise ValueError(f"device {name}: {len(per_joint)} joint loads for {len(rows.joints)} joints")
+    return reduce(_chain_substep, [_substep_one(jr, jl, name)
+                                   for jr, jl in zip(rows.joints, per_joint, strict=True)])
 
 
 def physics_phase(devs: Sequence[DeviceRows], loads: Sequence) -> Callable:
     """The physics phase: ``physics(p, s, lanes, n_sub, dt, rows)``, currents held over the sample.
 
     ``loads[d]`` is what acts on device ``d``: a :class:`Hand`, a :class:`Wall` or
-    ``None``. Every device in one lane loop per sub-step (that vectorises best); each
-    reads only its own rows and its load's. ``rows`` is unused (the rows are the
+    ``None``, a tuple of those per joint, or a plant block over its joints
+    (:func:`_device_substep`). Every device in one lane loop per sub-step (that
+    vectorises best); each reads only its own rows and its load's. ``rows`` is unused (the rows are the
     phase's constants); it keeps the signature of :mod:`bilateral.sim.sample`'s physics.
     """
     if len(loads) != len(devs):
         raise ValueError(f"{len(devs)} devices, {len(loads)} loads")
-    body = reduce(_chain_substep, [_substep_one(d, load) for d, load in zip(devs, loads, strict=True)])
+    body = reduce(_chain_substep, [_device_substep(d, load) for d, load in zip(devs, loads, strict=True)])
 
     @njit(inline="always")
     def physics(p, s, lanes, n_sub, dt, rows):
@@ -370,27 +459,32 @@ def physics_phase(devs: Sequence[DeviceRows], loads: Sequence) -> Callable:
 # -- packing a scenario by role ----------------------------------------------------------------
 
 def pack_devices(col: np.ndarray, sc, devs: Sequence[DeviceRows], hand_mass_kg: float = 0.0) -> None:
-    """Fill every device's true motor and device band of one parameter column, by role.
+    """Fill every device's true actuators and device bands of one parameter column, by role.
 
     Device ``d`` reads its motor from the scenario's section ``d.name`` (``[master]``,
-    ``[master.1]``, ...); the encoder and estimators are the scenario's. The hand's
-    mass moves with the devices the hand holds (their inverse mass includes it).
+    ``[master.1]``, ...), every joint the same; the encoder and estimators are the
+    scenario's. The hand's mass moves with the devices the hand holds (their inverse
+    mass includes it).
     """
     for rows in devs:
         motor = sc.sections[rows.device.name]
         extra = hand_mass_kg if rows.device.load == "hand" else 0.0
-        col[span(rows.motor)] = motor_rows(motor, extra)
-        col[span(rows.dev_p)] = devices.pack_device(
-            sc.estimators, motor.max_force_n, sc.encoder.resolution_m, sc.sim.period_s)
+        for joint in rows.joints:
+            col[span(joint.motor)] = motor_rows(motor, extra)
+            col[span(joint.dev_p)] = devices.pack_device(
+                sc.estimators, motor.max_force_n, sc.encoder.resolution_m, sc.sim.period_s)
 
 
 def init_devices(S: np.ndarray, P: np.ndarray, scenarios: Sequence, devs: Sequence[DeviceRows]) -> None:
     """Every device at rest at its initial position: its true motion and its device state.
 
-    Each device's filters start in their steady state at its position
-    (:func:`~bilateral.devices.initial_device_state`).
+    Every joint of a device starts at the device section's position; each joint's
+    filters start in their steady state there (:func:`~bilateral.devices.initial_device_state`).
     """
     for rows in devs:
-        S[rows.x] = [sc.sections[rows.device.name].initial_position_m for sc in scenarios]
+        x0 = [sc.sections[rows.device.name].initial_position_m for sc in scenarios]
+        for joint in rows.joints:
+            S[joint.x] = x0
     for rows in devs:
-        S[span(rows.dev_s)] = devices.initial_device_state(P[span(rows.dev_p)], S[rows.x])
+        for joint in rows.joints:
+            S[span(joint.dev_s)] = devices.initial_device_state(P[span(joint.dev_p)], S[joint.x])
