@@ -247,6 +247,75 @@ def test_tdpa_observer_stays_above_tolerance_with_its_controller_and_goes_negati
             assert po.min() < -0.01
 
 
+def _received(ein_sent, age, period):
+    """The other side's ``E_in`` as held at each sample: the payload of the packet whose age is
+    recorded (``age = (k - seq) T``), 0 before the first one arrives (``age`` NaN)."""
+    k = np.arange(age.size)
+    seq = k - np.rint(np.nan_to_num(age) / period).astype(np.int64)
+    return np.where(np.isnan(age), 0.0, ein_sent[np.clip(seq, 0, age.size - 1)])
+
+
+def test_tdpa_energy_bookkeeping_rebuilt_from_the_record_port_by_port():
+    """Each side's passivity observer and controller, rebuilt from the record alone.
+
+    tdpa on pf against the wall through asymmetric delays (20 ms forward, 45 ms back, so the
+    two sides' packets differ in age and the two velocities differ). From the recorded
+    command ``f`` (after the controller) and velocity ``v`` of *its own* device each side's
+    energies are ``E_in = sum T max(0, -f v)``, ``E_out = sum T max(0, f v)``; the master sends
+    its ``E_in`` after its step of sample ``k``, the slave its ``E_in`` of sample ``k - 1`` (its
+    packet leaves before its step). So, per sample::
+
+        W_m[k] = E_in,s(packet held at the master) - E_out,m[k]
+        W_s[k] = E_in,m(packet held at the slave)  - E_out,s[k]
+
+    and each controller, where it acts (``alpha > 0``), removes through its series damper
+    exactly the deficit its own observer saw before it acted: ``T alpha v^2 = -W_free`` with
+    ``W_free = E_in,remote - (E_out[k-1] + T max(0, f_pre v))``, ``f_pre = f + alpha v``; it
+    acts wherever that deficit is positive while ``f_pre v > 0``, and nowhere else.
+
+    Tolerance: the kernel and the rebuild sum the same float terms in the same order, so they
+    agree to the rounding of a running sum: ``n`` samples of one rounding each, ``4 n eps`` of
+    the largest energy (a port or a delay taken from the wrong side shifts ``W`` by mJ).
+    """
+    delay = {"variable": "none", "variable_s": 0.0}
+    sc = _scenario(controller={"scheme": "tdpa", "tdpa_base": "pf"},
+                   control_channel={**delay, "constant_s": 0.02},
+                   measurement_channel={**delay, "constant_s": 0.045})
+    traj = bl.simulate(sc)
+    period = sc.sim.period_s
+
+    def row(name):
+        return np.ravel(traj[name])
+
+    sides = {}
+    for side, f, v in (("m", row("f_m_cmd"), row("v_m_hat")), ("s", row("f_s_cmd"), row("v_s_hat"))):
+        p = f * v
+        sides[side] = {"f": f, "v": v, "e_in": np.cumsum(period * np.maximum(-p, 0.0)),
+                       "e_out": np.cumsum(period * np.maximum(p, 0.0))}
+    n = sides["m"]["f"].size
+    slave_sent = np.concatenate([[0.0], sides["s"]["e_in"][:-1]])
+    sides["m"].update(rx=_received(slave_sent, row("age_meas"), period),
+                      w=row("po_master_j"), alpha=row("pc_damping_m"))
+    sides["s"].update(rx=_received(sides["m"]["e_in"], row("age_ctrl"), period),
+                      w=row("po_slave_j"), alpha=row("pc_damping_s"))
+    scale = max(float(np.abs(d[key]).max()) for d in sides.values() for key in ("e_in", "e_out", "rx"))
+    tol = 4 * n * np.finfo(float).eps * scale
+    for side, d in sides.items():                                                 # the observers
+        assert np.abs(d["w"] - (d["rx"] - d["e_out"])).max() <= tol, side
+    for side, d in sides.items():                                                 # the controllers
+        f, v, alpha = d["f"], d["v"], d["alpha"]
+        acts = alpha > 0.0
+        assert acts.sum() > 20, side                    # both controllers act in this run
+        f_pre = f + alpha * v
+        e_out_prev = np.concatenate([[0.0], d["e_out"][:-1]])
+        w_free = d["rx"] - (e_out_prev + period * np.maximum(f_pre * v, 0.0))
+        removed = period * alpha * v * v
+        assert np.abs(removed[acts] + w_free[acts]).max() <= tol, side
+        assert np.abs(d["w"][acts]).max() <= tol, side
+        assert not np.any(~acts & (w_free < -tol) & (f_pre * v > 0.0)), side    # and only there
+        assert np.all(alpha[~acts] == 0.0), side
+
+
 def test_every_scheme_runs_delay_free_and_compare_batches_them():
     scenarios = [teleop_scenario(_scenario(), s, {}) for s in ("pp", "pf", "4ch", "wave", "tdpa")]
     traj = bl.simulate(scenarios)    # one batch, the scheme a per-element value
