@@ -243,6 +243,78 @@ def test_z_t_limits_and_z_width():
     assert np.allclose([p["stiffness_n_per_m"], p["damping_n_s_per_m"], p["mass_kg"]], [300, 4, 0.2])
 
 
+def _mass_spring_mass(s, m_m, k, m_s):
+    """Master mass ``m_m`` and slave mass ``m_s`` joined by a spring ``k``, in the module's
+    conventions: its impedance matrix ``[f_h; f_e] = Z [v_m; v_s]`` (Newton on each mass,
+    the spring force ``(k/s)(v_m - v_s)``, the environment pushing the slave with ``-f_e``)
+    and its hybrid matrix solved by hand (``D = m_s s + k/s``: the slave's own impedance)."""
+    c = k / s
+    z = np.array([[m_m * s + c, -c], [c, -(m_s * s + c)]])
+    d = m_s * s + c
+    h = np.array([[m_m * s + c * m_s * s / d, c / d], [-c / d, 1.0 / d]])
+    return np.moveaxis(z, -1, 0), np.moveaxis(h, -1, 0)
+
+
+def test_hybrid_conversion_and_z_width_ends_on_two_ports_with_known_h():
+    """Both ends of the Z-width are the definitions, on two-ports whose H is known by hand.
+
+    Z_free is what the operator feels with the slave free (``f_e = 0``): ``h11``. Z_rigid is
+    what he feels with the slave clamped (``v_s = 0``): ``h11 - h12 h21 / h22``. Known H:
+
+    * a rigid mass M between the ports (``f_h - f_e = M s v``, ``v_m = v_s``):
+      ``[[sM, 1], [-1, 0]]``: Z_free = sM, Z_rigid infinite (the clamp holds the handle);
+    * a massless spring k (``f_h = f_e = (k/s)(v_m - v_s)``): ``[[0, 1], [-1, s/k]]``:
+      Z_free = 0 (nothing to push), Z_rigid = k/s;
+    * the ideal ``[[0, 1], [-1, 0]]``: Z_free = 0, Z_rigid infinite;
+    * master mass, spring, slave mass: Z_free = ``m_m s`` plus the spring in series with the
+      slave mass, Z_rigid = ``m_m s + k/s`` (the spring against the clamp); its H also comes
+      from the admittance ``Y = Z^-1`` through :func:`hybrid_from_admittance`.
+
+    Tolerance: closed forms against the module's arithmetic on the same numbers, a few
+    roundings of a 2x2 inverse: 1e-12 relative (the grid avoids the free resonance
+    ``sqrt(k/m_s)`` by more than 5 %, which bounds the condition number below 1e3).
+    """
+    f = np.geomspace(0.1, 300.0, 40)
+    s = 2j * np.pi * f
+    one, zero = np.ones_like(s), np.zeros_like(s)
+    m, k = 0.4, 2000.0
+
+    def stack(rows):
+        return np.moveaxis(np.array(rows), -1, 0)
+
+    def ends(h):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return tp.z_width(h)
+
+    mass = ends(stack([[s * m, one], [-one, zero]]))
+    assert np.allclose(mass["z_free"], s * m, rtol=1e-12, atol=0)
+    assert np.all(np.isinf(np.abs(mass["z_rigid"])))
+    spring = ends(stack([[zero, one], [-one, s / k]]))
+    assert np.all(spring["z_free"] == 0)
+    assert np.allclose(spring["z_rigid"], k / s, rtol=1e-12, atol=0)
+    ideal = ends(np.broadcast_to(tp.IDEAL_H.astype(complex), (f.size, 2, 2)))
+    assert np.all(ideal["z_free"] == 0) and np.all(np.isinf(np.abs(ideal["z_rigid"])))
+    assert np.all(np.isinf(ideal["z_width_db"]))
+
+    m_m, m_s = 0.3, 0.5
+    assert np.min(np.abs(2 * np.pi * f / np.sqrt(k / m_s) - 1.0)) > 0.05
+    z, h_hand = _mass_spring_mass(s, m_m, k, m_s)
+    h = tp.hybrid_from_admittance(np.linalg.inv(z))
+    assert np.allclose(h, h_hand, rtol=1e-12, atol=0)
+    msm = tp.z_width(h)
+    c = k / s
+    assert np.allclose(msm["z_free"], m_m * s + 1.0 / (1.0 / c + 1.0 / (m_s * s)), rtol=1e-12, atol=0)
+    assert np.allclose(msm["z_rigid"], m_m * s + c, rtol=1e-12, atol=0)
+    assert np.allclose(msm["z_width_db"], 20 * np.log10(np.abs(m_m * s + c) / np.abs(h_hand[:, 0, 0])),
+                       rtol=1e-12, atol=1e-12)
+    # the transmitted impedance between the ends: a spring k_e behind the slave is felt as the
+    # master mass, the coupling spring in series with (slave mass + k_e)
+    k_e = 800.0
+    z_e = k_e / s
+    felt = m_m * s + 1.0 / (1.0 / c + 1.0 / (m_s * s + z_e))
+    assert np.allclose(tp.transmitted_impedance(h, z_e), felt, rtol=1e-12, atol=0)
+
+
 def test_model_speed_500_frequencies():
     import time
 
