@@ -147,6 +147,96 @@ def test_simulation_is_stable_below_and_unstable_above_the_computed_margin():
     assert late[1.1] > 0.9          # grows into a limit cycle at the current limit
 
 
+def _decay(traj) -> float:
+    """``max |i_c|`` over the last half second against ``max |i_c|`` over 0.5-1 s."""
+    i_c, t = np.abs(traj["i_c"][0]), traj.t
+    return float(i_c[t > 2.0].max() / i_c[(t > 0.5) & (t < 1.0)].max())
+
+
+def test_every_verdict_of_the_built_loop_runs_at_the_round_trip_with_asymmetric_delays():
+    """The built loop has one delay, the round trip ``D_c + D_m`` (module doc of stability.py).
+
+    Two scenarios whose *one-way* delays are both below the margin ``tau*`` of the ideal plant
+    at 10 kHz (g = 150 rad/s, ``tau*`` ~ 10.7 ms; as in the test above) while the round trip is
+    0.9 ``tau*`` in one (forward 0.7, back 0.2) and 1.1 ``tau*`` in the other (forward 0.2,
+    back 0.9): a verdict evaluated at either one-way delay calls both stable. The simulation
+    decides (the 10 % either side is 20 times the 0.5 % between the discrete and continuous
+    margins at 10 kHz): it decays in the first and grows in the second, and every verdict
+    must say so, each at ``delay_s = D_c + D_m``: ``bilateral stability``'s real_loop and
+    discrete_loop, the stability map over the two delays, and the sweep's ``--stability``.
+    """
+    period = 1e-4
+    sc = _ideal(150.0, period)
+    tau = stab.check_real_loop(sc).delay_margin_s
+    assert 0.005 < tau < 0.05
+
+    def samples(fraction):
+        return round(fraction * tau / period) * period
+
+    cases = {(0.7, 0.2): True, (0.2, 0.9): False}        # (forward, back) / tau*: stable?
+    for (fwd, back), stable in cases.items():
+        d_c, d_m = samples(fwd), samples(back)
+        assert max(d_c, d_m) < tau and (d_c + d_m < tau) is stable
+        run = sc.with_changes({"control_channel.constant_s": d_c, "measurement_channel.constant_s": d_m})
+        decay = _decay(bl.simulate(run))
+        assert (decay < 0.1) if stable else (decay > 0.9), (fwd, back, decay)
+        for test in ("real_loop", "discrete_loop"):
+            v = stab.TESTS[test](run)
+            assert v.delay_s == pytest.approx(d_c + d_m, abs=1e-12), test
+            assert v.stable is stable, (test, fwd, back)
+    # the map over (forward, back) and the sweep over the same values: four points, the two
+    # above off the diagonal
+    fwd_s, back_s = (samples(0.2), samples(0.7)), (samples(0.2), samples(0.9))
+    res = smap.stability_map(sc, "control_channel.constant_s", fwd_s,
+                             "measurement_channel.constant_s", back_s, n=2)
+    want = np.array([[d_c + d_m < tau for d_c in fwd_s] for d_m in back_s])
+    np.testing.assert_allclose(res["delay_s"], [[d_c + d_m for d_c in fwd_s] for d_m in back_s])
+    np.testing.assert_array_equal(res["stable"], want)
+    assert res["stable"][0, 1] and not res["stable"][1, 0]       # (0.7, 0.2) and (0.2, 0.9)
+    ds = bl.sweep(sc, values={"control_channel.constant_s": list(fwd_s),
+                              "measurement_channel.constant_s": list(back_s)},
+                  metrics=(), stability=True)
+    got = ds["stable_predicted"].transpose("measurement_channel.constant_s",
+                                           "control_channel.constant_s").values
+    np.testing.assert_array_equal(got, want)
+    np.testing.assert_allclose(ds["round_trip_delay_s"].transpose(
+        "measurement_channel.constant_s", "control_channel.constant_s").values, res["delay_s"])
+
+
+def _eq66_decay(a1, a2, delay_s, h=1e-5, t_end=1.0) -> float:
+    """Explicit Euler of ``x' = A1 x + A2 x(t - D)`` from ``x = (1 mm, 0)`` with a history at
+    rest: ``max |x|`` over the last fifth against the first fifth (h = 1e-5 s is 1e-3 of the
+    delays and of the fastest pole's time constant, so Euler's error is far below the 30 %
+    distance to the margin used)."""
+    n, lag = round(t_end / h), round(delay_s / h)
+    x = np.zeros((n + 1, 2))
+    x[0] = (1e-3, 0.0)
+    for k in range(n):
+        x[k + 1] = x[k] + h * (a1 @ x[k] + (a2 @ x[k - lag] if k >= lag else 0.0))
+    mag = np.abs(x[:, 0])
+    return float(mag[-n // 5:].max() / mag[: n // 5].max())
+
+
+def test_the_thesis_verdict_runs_at_the_forward_delay_with_asymmetric_delays():
+    """Eq 66 puts only the control delay in the loop, ``x_s(t - D_c)``: its verdict is at
+    ``D_c``, not at the round trip. With ``D_c`` = 0.7 of its margin and ``D_m`` = 0.6 (round
+    trip 1.3) the verdict is stable, and so is eq 66 integrated with ``D_c``; with ``D_c`` = 1.3
+    and ``D_m`` = 0 both are unstable. The map's ``thesis_exact`` model agrees."""
+    sc = _ideal(150.0, 1e-4)
+    g = stab.gains_of(sc)
+    a1, a2 = stab.thesis_matrices(g["kpc"], g["kdc"], g["kp"], g["kd"], g["b"])
+    tau = stab.check_thesis_exact(sc).delay_margin_s
+    for fwd, back, stable in ((0.7, 0.6, True), (1.3, 0.0, False)):
+        run = sc.with_changes({"control_channel.constant_s": fwd * tau,
+                               "measurement_channel.constant_s": back * tau})
+        v = stab.check_thesis_exact(run)
+        assert v.delay_s == pytest.approx(fwd * tau) and v.stable is stable
+        decay = _eq66_decay(a1, a2, fwd * tau)
+        assert (decay < 0.1) if stable else (decay > 10.0), (fwd, decay)
+        pt = smap.point_stability([run], "thesis_exact")
+        assert bool(pt["stable"][0]) is stable and pt["delay_s"][0] == pytest.approx(fwd * tau)
+
+
 def test_stability_map_is_vectorised_and_matches_single_points():
     sc = bl.load_scenario("delay-step")
     res = smap.stability_map(sc, "controller.network_observer_cutoff_rad_s", (60.0, 2000.0),

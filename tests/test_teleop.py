@@ -368,6 +368,29 @@ def test_stability_of_the_built_loop_wave_delay_independent_pf_margin_exact():
     assert radius(below) < 1.0 < radius(above)
 
 
+def test_teleop_verdict_is_at_the_round_trip_with_asymmetric_delays():
+    """Every loop of a teleop scheme goes master -> slave -> master, through both channels, so
+    its verdict depends on the round trip ``n_f + n_b`` only. pf against the wall has a margin
+    ``N*`` of about 22 samples: at (forward, back) = (4, 20) samples neither one-way delay
+    reaches it but the round trip does (unstable), at (16, 4) the round trip does not (stable).
+    The verdict at the scenario's delays must say so, at ``delay_s = (n_f + n_b) T``."""
+    from bilateral.analysis.teleop_loop import teleop_margin
+
+    pf = bl.load_scenario("teleop-pf")
+    period = pf.sim.period_s
+    n_star = teleop_margin(pf, True)["margin_samples"]
+    assert 20.5 < n_star < 23.5
+    for n_f, n_b in ((4, 20), (16, 4)):
+        sc = pf.with_changes({f"{ch}.{key}": value for ch, n in (("control_channel", n_f),
+                                                                 ("measurement_channel", n_b))
+                              for key, value in (("constant_s", n * period), ("variable", "none"),
+                                                 ("variable_s", 0.0))})
+        r = teleop_margin(sc, True)
+        assert max(n_f, n_b) < n_star
+        assert r["round_trip_s"] == pytest.approx((n_f + n_b) * period)
+        assert r["stable_at_delay"] is bool(n_f + n_b < n_star), (n_f, n_b)
+
+
 def test_stability_command_for_teleop(capsys):
     assert main(["stability", "teleop-tdpa"]) == 0
     assert "nonlinear" in capsys.readouterr().out
