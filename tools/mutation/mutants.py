@@ -7,6 +7,11 @@ tests of one file in file order, whatever order they are named in: to see whethe
 one particular test kills a mutant, use ``run.py NAME --tests NODE``).
 ``equivalent`` is the argument for a mutant that no test can kill because it does
 not change the physics of anything shipped.
+
+``tests/test_golden.py`` (bit-for-bit digests of every preset) fails on *any* change of a
+simulation, right or wrong, so it says nothing about which physics is wrong: the harness
+runs it only after the other tests of a mutant have passed, and reports a mutant that only
+it kills as "killed by digest only", a survivor (``run.py``).
 """
 
 from __future__ import annotations
@@ -38,6 +43,10 @@ def _m(name, edits, change, why, tests, equivalent=""):
 
 
 T = "tests/"
+GOLDEN = T + "test_golden.py"
+ZW = T + "test_hybrid_matrix.py::test_hybrid_conversion_and_z_width_ends_on_two_ports_with_known_h"
+ROUND_TRIP = (T + "test_stability.py::test_every_verdict_of_the_built_loop_runs_at_the_round_trip_"
+              "with_asymmetric_delays")
 WORLD = (T + "test_transparency.py", T + "test_engine.py", T + "test_bilateral.py")
 # transparency judged on the true forces f_op, f_env (issue 15, item 2)
 FELT = (T + "test_transparency.py::test_operator_feels_only_the_nominal_inertia_in_free_motion",
@@ -230,4 +239,92 @@ MUTANTS: tuple[Mutant, ...] = (
        "network-DOB position correction by the rectangle instead of the trapezoid rule",
        "x̂ lags by half a sample of the velocity correction",
        (T + "test_network.py", T + "test_delay.py")),
+    # -- analyses and the passivity layer (issue 29): ports, transposes, delay conventions -----
+    _m("tdpa-slave-wrong-side-energy",
+       Edit("bilateral/worlds/teleop.py",
+            "passivity_step(on, period, s[EI_S, i], s[EO_S, i], s[EF, i], f, v_s)",
+            "passivity_step(on, period, s[EI_S, i], s[EO_S, i], s[EB, i], f, v_s)"),
+       "slave's passivity observer fed the E_in held at the master (its own, delayed) instead of "
+       "the master's as received",
+       "W_s = E_in,m(received) - E_out,s: the energy that came across the channel from the other side",
+       (T + "test_teleop.py::test_tdpa_energy_bookkeeping_rebuilt_from_the_record_port_by_port",
+        T + "test_teleop.py", GOLDEN)),
+    _m("tdpa-master-received-velocity",
+       Edit("bilateral/worlds/teleop.py", "s[EB, i],\n                                              f, v_m)",
+            "s[EB, i],\n                                              f, s[VB, i])"),
+       "master's passivity observer/controller on the received slave velocity instead of its own v_m",
+       "the power through the master's port is f_m v_m; the damper must act on the master's own velocity",
+       (T + "test_teleop.py::test_tdpa_energy_bookkeeping_rebuilt_from_the_record_port_by_port",
+        T + "test_teleop.py", GOLDEN)),
+    _m("zwidth-free-end-slave-port",
+       Edit("bilateral/analysis/two_port.py", "z_free = h[..., 0, 0]", "z_free = 1.0 / h[..., 1, 1]"),
+       "Z-width's free-space end 1/h22 (the slave port) instead of h11",
+       "Z_free is what the operator feels with f_e = 0: f_h / v_m = h11",
+       (ZW, T + "test_hybrid_matrix.py")),
+    _m("zwidth-rigid-end-without-h11",
+       Edit("bilateral/analysis/two_port.py", "        return h11 - h12 * h21 / h22",
+            "        return -h12 * h21 / h22"),
+       "rigid-environment end `h11 - h12 h21/h22` without h11",
+       "with v_s = 0, f_e = -h21 v_m / h22 and f_h = h11 v_m + h12 f_e",
+       (ZW, T + "test_hybrid_matrix.py")),
+    _m("hybrid-transposed",
+       Edit("bilateral/analysis/two_port.py",
+            "    h[..., 0, 1] = -y12 / y11\n    h[..., 1, 0] = -y21 / y11",
+            "    h[..., 0, 1] = -y21 / y11\n    h[..., 1, 0] = -y12 / y11"),
+       "H from Y with h12 and h21 exchanged (the transpose's off-diagonal)",
+       "h12 = f_h/f_e at v_m = 0 is -y12/y11; -h21 = v_s/v_m at f_e = 0 is y21/y11",
+       (ZW, T + "test_hybrid_matrix.py")),
+    _m("hybrid-h22-sign",
+       Edit("bilateral/analysis/two_port.py", "h[..., 1, 1] = y21 * y12 / y11 - y22",
+            "h[..., 1, 1] = y22 - y21 * y12 / y11"),
+       "h22 with the sign of +v_s instead of the output -v_s",
+       "the hybrid matrix's second row is -v_s (slave velocity against the environment's force)",
+       (ZW, T + "test_hybrid_matrix.py")),
+    _m("zt-h12h21-sign",
+       Edit("bilateral/analysis/two_port.py", "return h11 - h12 * h21 * z_e / (1.0 + h22 * z_e)",
+            "return h11 + h12 * h21 * z_e / (1.0 + h22 * z_e)"),
+       "transmitted impedance `h11 - h12 h21 Z_e/(1 + h22 Z_e)` with + h12 h21",
+       "the ideal H then renders -Z_e: a spring felt as a negative spring",
+       (ZW, T + "test_hybrid_matrix.py")),
+    _m("stability-real-loop-one-way",
+       Edit("bilateral/analysis/stability.py",
+            '                  g["control_delay_s"] + g["measurement_delay_s"], p0, p1,',
+            '                  g["control_delay_s"], p0, p1,'),
+       "`bilateral stability`: the exact verdict of the built loop at the one-way delay D_c",
+       "the built loop has one delay, the round trip D_c + D_m",
+       (ROUND_TRIP, T + "test_stability.py")),
+    _m("stability-discrete-one-way",
+       Edit("bilateral/analysis/stability.py",
+            '    delay = g["control_delay_s"] + g["measurement_delay_s"]\n    return Verdict("discrete_loop"',
+            '    delay = g["control_delay_s"]\n    return Verdict("discrete_loop"'),
+       "the discrete loop's verdict at the one-way delay D_c",
+       "1 - L0(z) z^-N with N = N_c + N_m: the round trip",
+       (ROUND_TRIP, T + "test_stability.py")),
+    _m("stability-map-sweep-one-way",
+       Edit("bilateral/analysis/stability_map.py",
+            'delay = np.array([r["control_delay_s"] + r["measurement_delay_s"] for r in rows])',
+            'delay = np.array([r["control_delay_s"] for r in rows])'),
+       "the stability map's and the sweep's `--stability` verdict at the one-way delay D_c",
+       "the built loop has one delay, the round trip D_c + D_m",
+       (ROUND_TRIP, T + "test_stability.py", T + "test_sweep.py")),
+    _m("stability-thesis-round-trip",
+       (Edit("bilateral/analysis/stability.py",
+             '"eq 66 (x_hat replaced by x_s, gains with b), exact", g["control_delay_s"],',
+             '"eq 66 (x_hat replaced by x_s, gains with b), exact",\n'
+             '                  g["control_delay_s"] + g["measurement_delay_s"],'),
+        Edit("bilateral/analysis/stability_map.py",
+             '        delay = np.array([r["control_delay_s"] for r in rows])',
+             '        delay = np.array([r["control_delay_s"] + r["measurement_delay_s"] for r in rows])')),
+       "eq 66's verdict (and the map's thesis_exact) at the round trip instead of D_c",
+       "eq 66 replaces x_hat by x_s(t - D_c): its only delay is the control delay",
+       (T + "test_stability.py::test_the_thesis_verdict_runs_at_the_forward_delay_with_asymmetric_delays",
+        T + "test_stability.py")),
+    _m("stability-teleop-one-way",
+       Edit("bilateral/analysis/teleop_loop.py",
+            "    rho_at, _ = _radius(np.linalg.eigvals(closed_loop_matrix(model, n_f, n_b)))",
+            "    rho_at, _ = _radius(np.linalg.eigvals(closed_loop_matrix(model, n_f, 0)))"),
+       "the teleop verdict from the closed loop with the forward delay only",
+       "every loop of a teleop scheme crosses both channels: the round trip n_f + n_b",
+       (T + "test_teleop.py::test_teleop_verdict_is_at_the_round_trip_with_asymmetric_delays",
+        T + "test_teleop.py")),
 )

@@ -7,10 +7,14 @@ against that copy (``PYTHONPATH`` points at it) with a fresh ``NUMBA_CACHE_DIR``
 numba's cache is keyed on the file that holds a compiled loop, not on the files it
 inlines, so a cache shared between mutants would test old compiled code.
 
-A mutant is *killed* when pytest fails, *survived* when it passes. An edit whose
-original text is not found exactly once stops the harness with an error (a
-mutant that silently did not apply would read as "survived" or, worse, as
-"killed" for an unrelated reason).
+A mutant is *killed* when pytest fails, *survived* when it passes. The golden digests
+(``tests/test_golden.py``) fail on any change of a simulation, right or wrong, so they
+never count as a kill: they are left out of the first run, and run only for a mutant
+that survived it (where the mutant names them, or every survivor with
+``--probe-golden``); a mutant that only they kill is *killed by digest only*, and
+counts as a survivor. An edit whose original text is not found exactly once stops the
+harness with an error (a mutant that silently did not apply would read as "survived"
+or, worse, as "killed" for an unrelated reason).
 
 Usage (from the repository root)::
 
@@ -20,6 +24,7 @@ Usage (from the repository root)::
     python tools/mutation/run.py --check          # only verify that every edit applies
     python tools/mutation/run.py --table docs/mutation-table.md
     python tools/mutation/run.py rfob-friction --tests tests/test_transparency.py::test_x
+    python tools/mutation/run.py --probe-golden   # survivors also against the digests
 """
 
 from __future__ import annotations
@@ -82,8 +87,36 @@ def snapshot_tests(dest: Path) -> Path:
     return dest
 
 
-def run_one(mutant: Mutant, python: str, timeout_s: float, tests_root: Path) -> dict:
-    """Apply ``mutant`` to a temporary copy and run its tests; the outcome and wall time."""
+GOLDEN = "tests/test_golden.py"
+DIGEST_ONLY = "killed by digest only"
+
+
+def _is_golden(node: str) -> bool:
+    return node.split("::")[0].rstrip("/") == GOLDEN
+
+
+def _pytest(python: str, nodes, tests_root: Path, env: dict, timeout_s: float) -> tuple[int, str]:
+    """One pytest run (stop at the first failure); its exit code (-1: timeout) and output."""
+    cmd = [python, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", "--no-header", "-rf", *nodes]
+    try:
+        proc = subprocess.run(cmd, cwd=tests_root, env=env, capture_output=True, text=True,
+                              timeout=timeout_s)
+        return proc.returncode, proc.stdout + proc.stderr
+    except subprocess.TimeoutExpired as exc:
+        return -1, (exc.stdout or "") if isinstance(exc.stdout, str) else ""
+
+
+def run_one(mutant: Mutant, python: str, timeout_s: float, tests_root: Path,
+            probe_golden: bool = False) -> dict:
+    """Apply ``mutant`` to a temporary copy and run its tests; the outcome and wall time.
+
+    The mutant's tests other than the golden digests run first (``--ignore`` keeps the
+    digests out of a folder named whole); only if they all pass do the digests run
+    (those the mutant names, or the whole file with ``probe_golden``), and a failure there
+    is :data:`DIGEST_ONLY`, not a kill.
+    """
+    physics = [t for t in mutant.tests if not _is_golden(t)]
+    golden = [t for t in mutant.tests if _is_golden(t)] or ([GOLDEN] if probe_golden else [])
     with tempfile.TemporaryDirectory(prefix="bilateral-mutant-") as tmp_name:
         tmp = Path(tmp_name)
         src = copy_package(tmp)
@@ -93,23 +126,20 @@ def run_one(mutant: Mutant, python: str, timeout_s: float, tests_root: Path) -> 
         env["NUMBA_CACHE_DIR"] = str(tmp / "numba-cache")
         env["BILATERAL_CACHE_DIR"] = str(tmp / "numba-cache")   # the package's own cache root, if it has one
         env["MPLBACKEND"] = "Agg"
-        cmd = [python, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", "--no-header", "-rf",
-               *mutant.tests]
         start = time.monotonic()
-        try:
-            proc = subprocess.run(cmd, cwd=tests_root, env=env, capture_output=True, text=True,
-                                  timeout=timeout_s)
-            out = proc.stdout + proc.stderr
-            code = proc.returncode
-        except subprocess.TimeoutExpired as exc:
-            out = (exc.stdout or "") if isinstance(exc.stdout, str) else ""
-            code = -1
+        code, out = 0, ""
+        if physics:
+            code, out = _pytest(python, [*physics, f"--ignore={GOLDEN}"], tests_root, env, timeout_s)
+        digest = False
+        if code == 0 and golden:
+            code, out = _pytest(python, golden, tests_root, env, timeout_s)
+            digest = code == 1
         wall = time.monotonic() - start
     failed = re.findall(r"^FAILED (\S+)", out, flags=re.M)
     if code == 0:
         outcome = "survived"
     elif code == 1:
-        outcome = "killed"
+        outcome = DIGEST_ONLY if digest else "killed"
     elif code == -1:
         outcome = "timeout"
     else:  # collection errors, usage errors: the mutant broke the import, not a test
@@ -139,6 +169,9 @@ def main(argv: list[str] | None = None) -> int:
                         help="only check that every edit applies exactly once")
     parser.add_argument("--table", type=Path, help="also write the result table (Markdown) here")
     parser.add_argument("--timeout-s", type=float, default=900.0, help="per mutant")
+    parser.add_argument("--probe-golden", action="store_true",
+                        help="run the golden digests on every survivor (a kill there is reported "
+                             "as 'killed by digest only', still a survivor)")
     parser.add_argument("--tests", nargs="+", metavar="NODE",
                         help="run these tests instead of each mutant's own (e.g. to see whether "
                              "one particular test kills it)")
@@ -166,19 +199,23 @@ def main(argv: list[str] | None = None) -> int:
     tests_dir = tempfile.TemporaryDirectory(prefix="bilateral-mutant-tests-")
     tests_root = snapshot_tests(Path(tests_dir.name))
     for m in chosen:
-        r = run_one(m, sys.executable, args.timeout_s, tests_root)
+        r = run_one(m, sys.executable, args.timeout_s, tests_root, args.probe_golden)
         results.append(r)
-        print(f"{r['outcome']:9s} {r['wall_s']:6.0f} s  {m.name:28s} {r['killed_by']}", flush=True)
+        print(f"{r['outcome']:9s} {r['wall_s']:6.0f} s  {m.name:30s} {r['killed_by']}", flush=True)
         if args.table:                          # after every mutant: a long run cut short keeps its rows
             args.table.write_text(table(results))
         if r["outcome"].startswith(("error", "timeout")):
             print(r["tail"], flush=True)
     tests_dir.cleanup()
-    survivors = [r["name"] for r in results if r["outcome"] == "survived"]
-    unexplained = [n for n in survivors if not next(m for m in MUTANTS if m.name == n).equivalent]
+    # a mutant only the digests kill survived the tests that name the physics; an equivalence
+    # argument cannot cover it (the digests saw it change a run)
+    digest_only = [r["name"] for r in results if r["outcome"] == DIGEST_ONLY]
+    survivors = [r["name"] for r in results if r["outcome"] == "survived"] + digest_only
+    unexplained = [n for n in survivors
+                   if n in digest_only or not next(m for m in MUTANTS if m.name == n).equivalent]
     print(f"{len(results)} mutants, {sum(r['outcome'] == 'killed' for r in results)} killed, "
-          f"{len(survivors)} survived ({len(unexplained)} unexplained), "
-          f"{time.monotonic() - total:.0f} s")
+          f"{len(survivors)} survived ({len(digest_only)} of them killed by digest only; "
+          f"{len(unexplained)} unexplained), {time.monotonic() - total:.0f} s")
     if args.table:
         args.table.write_text(table(results))
     return 1 if unexplained or any(r["outcome"].startswith(("error", "timeout")) for r in results) else 0
