@@ -470,3 +470,21 @@ def test_compare_json_and_out(tmp_path, capsys):
     assert 'wave_impedance_n_s_per_m = 30.0' in (tmp_path / "wave" / "scenario.toml").read_text()
     for fig in ("compare_positions.png", "compare_forces.png", "compare_perceived_force.png"):
         assert (tmp_path / fig).stat().st_size > 10_000
+
+
+def test_teleop_verdict_delay_ignores_the_variable_part_of_a_channel_without_one():
+    # variable = "none" means no variable part, whatever variable_s says: the worst-case
+    # delay the verdict checks is constant_s alone (it once added variable_s anyway)
+    from bilateral.analysis.teleop_loop import teleop_margin
+
+    base = bl.load_scenario("teleop-pp")
+    changes = {f"{ch}.{k}": v for ch in ("control_channel", "measurement_channel")
+               for k, v in (("constant_s", 0.01), ("variable", "none"))}
+    with_s = teleop_margin(base.with_changes({**changes, "control_channel.variable_s": 0.05,
+                                              "measurement_channel.variable_s": 0.05}), contact=False,
+                           n_grid=201)
+    without = teleop_margin(base.with_changes({**changes, "control_channel.variable_s": 0.0,
+                                               "measurement_channel.variable_s": 0.0}), contact=False,
+                            n_grid=201)
+    period = base.sim.period_s
+    assert with_s["round_trip_s"] == without["round_trip_s"] == pytest.approx(0.02, abs=period / 2)

@@ -227,10 +227,9 @@ def teleop_margin(scenario, contact: bool, n_grid: int = 4001) -> dict:
                 margin = min(margin, float(arg / th))
         if rho_open >= 1:
             margin = 0.0
-    n_f = int(math.ceil((scenario.control_channel.constant_s + scenario.control_channel.variable_s)
-                        / period - 1e-9))
-    n_b = int(math.ceil((scenario.measurement_channel.constant_s
-                         + scenario.measurement_channel.variable_s) / period - 1e-9))
+    # the worst-case delays (a channel with no variable part has none, whatever variable_s says)
+    n_f = int(math.ceil(scenario.control_channel.max_delay_s / period - 1e-9))
+    n_b = int(math.ceil(scenario.measurement_channel.max_delay_s / period - 1e-9))
     rho_0, _ = _radius(np.linalg.eigvals(closed_loop_matrix(model, 0, 0)))
     rho_at, _ = _radius(np.linalg.eigvals(closed_loop_matrix(model, n_f, n_b)))
     return {"contact": contact, "open_loop_spectral_radius": rho_open, "neutral_modes": neutral,
@@ -251,8 +250,8 @@ def teleop_verdicts(scenario) -> list:
         po_m, po_s = float(np.nanmin(traj["po_master_j"])), float(np.nanmin(traj["po_slave_j"]))
         return [Verdict("tdpa_observers", "tdpa is nonlinear (its passivity controllers switch): no "
                         "delay margin; the passivity observers of a simulated run instead",
-                        sum(c.constant_s + c.variable_s for c in (scenario.control_channel,
-                                                                   scenario.measurement_channel)),
+                        sum(c.max_delay_s for c in (scenario.control_channel,
+                                                    scenario.measurement_channel)),
                         None, None, None,
                         {"po_min_master_j": po_m, "po_min_slave_j": po_s},
                         head=f"observed energy min {po_m:.3g} J (master side), {po_s:.3g} J (slave "
@@ -298,8 +297,8 @@ def print_teleop_stability(scenario, as_json: bool) -> int:
         return 0
     c = scenario.controller
     print(f"{scenario.name}: scheme {c.scheme}, {scheme_gains_text(c)}; worst-case delays "
-          f"{scenario.control_channel.constant_s + scenario.control_channel.variable_s:g} s forward, "
-          f"{scenario.measurement_channel.constant_s + scenario.measurement_channel.variable_s:g} s back")
+          f"{scenario.control_channel.max_delay_s:g} s forward, "
+          f"{scenario.measurement_channel.max_delay_s:g} s back")
     for v in verdicts:
         print(f"  {v.test:<21} {v.model}")
         print(f"  {'':<21} {v.summary()}")
