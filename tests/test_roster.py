@@ -207,3 +207,28 @@ def test_physics_needs_one_load_per_device():
     rows = PAIR.place(P, S)
     with pytest.raises(ValueError, match="2 devices, 1 loads"):
         physics_phase(rows, (None,))
+
+
+def test_links_name_devices_of_the_roster_and_one_channel_each():
+    from bilateral.sim.roster import NETWORK_PAIR, Link
+
+    assert NETWORK_PAIR.channels == ("control_channel", "measurement_channel")
+    assert NETWORK_PAIR.link("slave", "master").channel == "measurement_channel"
+    assert NETWORK_PAIR.devices == PAIR.devices
+    with pytest.raises(ValueError, match="no link master -> master"):
+        NETWORK_PAIR.link("master", "master")
+    devs = PAIR.devices
+    with pytest.raises(ValueError, match=r"no device 'slave\.1'; allowed: one of master, slave"):
+        Roster(*devs, links=(Link("master", "slave.1", "c"),))
+    with pytest.raises(ValueError, match="to itself"):
+        Roster(*devs, links=(Link("master", "master", "c"),))
+    with pytest.raises(ValueError, match="twice"):
+        Roster(*devs, links=(Link("master", "slave", "c"), Link("slave", "master", "c")))
+
+
+def test_the_network_worlds_take_their_channel_sections_from_their_links():
+    from bilateral.sim.roster import NETWORK_PAIR
+    from bilateral.worlds import network, teleop
+
+    for world in (network, teleop):
+        assert [s for s in world.SECTIONS if s.endswith("_channel")] == list(NETWORK_PAIR.channels)

@@ -180,22 +180,44 @@ class DeviceRows:
         return self._only().sense_rows
 
 
+@dataclass(frozen=True)
+class Link:
+    """One device's data reaching another through a delay channel.
+
+    Attributes
+    ----------
+    sender, receiver : str
+        Device names of the roster (``master``, ``slave.2``, ...).
+    channel : str
+        The scenario section of its delay channel (``control_channel``: master to
+        slave; ``measurement_channel``: slave to master).
+    """
+
+    sender: str
+    receiver: str
+    channel: str
+
+
 class Roster:
-    """The devices of a world, in order.
+    """The devices of a world, in order, and the links between them.
 
     Parameters
     ----------
     *devices : Device
         A role with several devices numbers them ``1, 2, ...`` in order; a role with
         one device gives it index 0.
+    links : tuple of Link
+        Which device's data reaches which, through which channel (none: the devices
+        share one sample, as in the delay-free worlds).
 
     Raises
     ------
     ValueError
-        No device, a name twice, or a role's indices not ``0`` alone or ``1 .. n``.
+        No device, a name twice, a role's indices not ``0`` alone or ``1 .. n``, or a
+        link between unknown devices, to itself, twice, or two links on one channel.
     """
 
-    def __init__(self, *devices: Device):
+    def __init__(self, *devices: Device, links: tuple[Link, ...] = ()):
         if not devices:
             raise ValueError("a roster has at least one device")
         names = [d.name for d in devices]
@@ -207,11 +229,36 @@ class Roster:
                 raise ValueError(f"roster: the {role}s have indices {idx}; allowed: 0 for one "
                                  f"{role}, 1 .. n for n of them")
         self.devices: tuple[Device, ...] = tuple(devices)
+        for link in links:
+            for end in (link.sender, link.receiver):
+                if end not in names:
+                    raise ValueError(f"roster: link {link.sender} -> {link.receiver}: no device "
+                                     f"{end!r}; allowed: one of {', '.join(names)}")
+            if link.sender == link.receiver:
+                raise ValueError(f"roster: link {link.sender} -> {link.receiver} to itself")
+        pairs = [(link.sender, link.receiver) for link in links]
+        channels = [link.channel for link in links]
+        if len(set(pairs)) != len(pairs) or len(set(channels)) != len(channels):
+            twice = list(zip(pairs, channels, strict=True))
+            raise ValueError(f"roster: a link or a channel twice in {twice}")
+        self.links: tuple[Link, ...] = tuple(links)
 
     @property
     def names(self) -> tuple[str, ...]:
         """The devices' names (and scenario sections), in roster order."""
         return tuple(d.name for d in self.devices)
+
+    @property
+    def channels(self) -> tuple[str, ...]:
+        """The scenario sections of the links' delay channels, in link order."""
+        return tuple(link.channel for link in self.links)
+
+    def link(self, sender: str, receiver: str) -> Link:
+        """The link from ``sender`` to ``receiver`` (ValueError if there is none)."""
+        for link in self.links:
+            if (link.sender, link.receiver) == (sender, receiver):
+                return link
+        raise ValueError(f"roster: no link {sender} -> {receiver}")
 
     def count(self, role: str) -> int:
         """How many devices have ``role``."""
@@ -241,8 +288,11 @@ class Roster:
             for d, ts, ms, dps, dss in zip(self.devices, tags, motors, dev_p, dev_s, strict=True))
 
 
-# the roster of every world with one master and one slave
+# the roster of every world with one master and one slave (held by the hand, at the wall)
 PAIR = Roster(Device("master", load="hand"), Device("slave", load="wall"))
+# the same pair across a network: a delay channel each way
+NETWORK_PAIR = Roster(*PAIR.devices, links=(Link("master", "slave", "control_channel"),
+                                            Link("slave", "master", "measurement_channel")))
 
 
 # -- phases over the roster: built in Python, each device's rows constants --------------------

@@ -102,7 +102,7 @@ from ..sim.loop import LoopSpec, run_loop
 from ..sim.params import TWO_DEVICE_SECTIONS
 from ..sim.recording import check_memory, record_counts, sample_times, select_signals
 from ..sim.roster import (
-    PAIR,
+    NETWORK_PAIR,
     Hand,
     Wall,
     init_devices,
@@ -146,8 +146,8 @@ SECTIONS: dict[str, type] = {
     **TWO_DEVICE_SECTIONS,
     "controller": network_position.NetworkPositionParams,
     "master_drive": master_drive.MasterDriveParams,
-    "control_channel": DelayParams,
-    "measurement_channel": DelayParams,
+    # the links' delay channels (sim/roster.py: NETWORK_PAIR): master -> slave, slave -> master
+    **dict.fromkeys(NETWORK_PAIR.channels, DelayParams),
     "operator": OperatorParams,
     "environment": SlaveWallParams,
     "compensation": NetworkCompensationParams,
@@ -163,7 +163,7 @@ SECTIONS: dict[str, type] = {
 P_LAYOUT = Layout("network parameters")
 S_LAYOUT = Layout("network state")
 # the devices (sim/roster.py): true motors and devices in P, true motion and devices in S
-MASTER, SLAVE = PAIR.place(P_LAYOUT, S_LAYOUT)
+MASTER, SLAVE = NETWORK_PAIR.place(P_LAYOUT, S_LAYOUT)
 MOTOR_M_P, MOTOR_S_P, DEV_M_P, DEV_S_P = MASTER.motor, SLAVE.motor, MASTER.dev_p, SLAVE.dev_p
 CTRL_P = P_LAYOUT.add("ctrl", network_position.PARAMS)
 DRIVE_P = P_LAYOUT.add("drive", master_drive.PARAMS)

@@ -82,7 +82,7 @@ from ..sim.loop import LoopSpec, run_loop
 from ..sim.params import TWO_DEVICE_SECTIONS
 from ..sim.recording import check_memory, record_counts, sample_times, select_signals
 from ..sim.roster import (
-    PAIR,
+    NETWORK_PAIR,
     Hand,
     Wall,
     init_devices,
@@ -105,8 +105,8 @@ UNITS.update({name: UNITS.get(name, unit) for name, unit in (
 SECTIONS: dict[str, type] = {
     **TWO_DEVICE_SECTIONS,
     "controller": TeleopParams,
-    "control_channel": DelayParams,       # master -> slave
-    "measurement_channel": DelayParams,   # slave -> master
+    # the links' delay channels (sim/roster.py: NETWORK_PAIR): master -> slave, slave -> master
+    **dict.fromkeys(NETWORK_PAIR.channels, DelayParams),
     "operator": OperatorParams,
     "environment": SlaveWallParams,
 }
@@ -122,7 +122,7 @@ def check_teleop(sc) -> None:
 P_LAYOUT = Layout("teleop parameters")
 S_LAYOUT = Layout("teleop state")
 # the devices (sim/roster.py): true motors and devices in P, true motion and devices in S
-MASTER, SLAVE = PAIR.place(P_LAYOUT, S_LAYOUT)
+MASTER, SLAVE = NETWORK_PAIR.place(P_LAYOUT, S_LAYOUT)
 MOTOR_M_P, MOTOR_S_P, DEV_M_P, DEV_S_P = MASTER.motor, SLAVE.motor, MASTER.dev_p, SLAVE.dev_p
 CTRL_P = P_LAYOUT.add("ctrl", tp.PARAMS)
 OPER_P = P_LAYOUT.add("oper", OPERATOR)
