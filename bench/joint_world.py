@@ -37,7 +37,8 @@ from bilateral.plants.coupled import (
 )
 from bilateral.sim._shared import LANES, POSITION, VELOCITY, chunk_index, motor_rows
 from bilateral.sim.loop import LoopSpec, chunk_plan
-from bilateral.sim.roster import Device, Roster, physics_phase, sense_phase
+from bilateral.sim.phases import physics_phase, sense_phase
+from bilateral.sim.roster import Device, Roster
 from bilateral.sim.sample import chunk_runner
 
 JOINTS = 2

@@ -24,7 +24,8 @@ from bilateral.plants.coupled import (
     coupled_inertia_rows,
     coupled_inertia_state,
 )
-from bilateral.sim.roster import Device, Roster, physics_phase
+from bilateral.sim.phases import physics_phase
+from bilateral.sim.roster import Device, Roster
 
 M_COUPLED = ((0.6, 0.2), (0.2, 0.9))
 K, B = (9.5, 8.0), (2.0, 3.0)

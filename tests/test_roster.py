@@ -22,18 +22,8 @@ from bilateral.layout import Layout, declare
 from bilateral.plants.motor import MotorParams
 from bilateral.sim._shared import hand_master_substep, wall_slave_substep
 from bilateral.sim.blocks import MOTOR, OPERATOR, WALL
-from bilateral.sim.roster import (
-    PAIR,
-    Device,
-    Hand,
-    Roster,
-    Wall,
-    init_devices,
-    pack_devices,
-    physics_phase,
-    sense_phase,
-    uses_functional_observer,
-)
+from bilateral.sim.phases import Hand, Wall, physics_phase, sense_phase, uses_functional_observer
+from bilateral.sim.roster import PAIR, Device, Roster, init_devices, pack_devices
 
 
 def test_the_pair_places_the_two_device_prefix_row_for_row():

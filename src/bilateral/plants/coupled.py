@@ -17,7 +17,7 @@ physics sub-step with the currents held over the sample::
 operation of the loop). With ``M`` diagonal the joints are independent axes, each the
 frictionless motor of :func:`~bilateral.plants.motor.motor_substep`.
 
-A plant block is what :func:`bilateral.sim.roster.physics_phase` accepts as a
+A plant block is what :func:`bilateral.sim.phases.physics_phase` accepts as a
 device's load: an object with ``substep(rows)`` returning the inlined sub-step of the
 whole device. This module reads the device's rows by duck typing (``rows.joints[j]``
 with ``.x``, ``.v``, ``.dev_s.i_prev``), so it imports nothing above ``plants/``.

@@ -18,7 +18,7 @@ follows the actuation is the same in every world and is written here once::
     The world's sample ``k`` up to and including the actuation (operator, sensing,
     channels, controllers, actuation), zeroing the sub-step sums it records.
 ``physics(p, s, lanes, n_sub, dt, physics_rows)``
-    The world's plant: the roster's (:func:`bilateral.sim.roster.physics_phase`) or the
+    The world's plant: the roster's (:func:`bilateral.sim.phases.physics_phase`) or the
     world's own (the grasped object, the single motor).
 ``finish(inputs, work, lo, width)``
     Writes the chunk's private inputs back (the network worlds' ring), else nothing.

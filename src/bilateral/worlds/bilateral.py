@@ -83,17 +83,9 @@ from ..sim.assembly import (
 from ..sim.blocks import OPERATOR, WALL, physics_rows
 from ..sim.loop import LoopSpec, run_loop, run_tasks
 from ..sim.params import TWO_DEVICE_SECTIONS
+from ..sim.phases import Hand, Wall, physics_phase, sense_phase, uses_functional_observer
 from ..sim.recording import RunEstimate, check_memory, record_counts, sample_times, select_signals
-from ..sim.roster import (
-    PAIR,
-    Hand,
-    Wall,
-    init_devices,
-    pack_devices,
-    physics_phase,
-    sense_phase,
-    uses_functional_observer,
-)
+from ..sim.roster import PAIR, init_devices, pack_devices
 from ..sim.sample import chunk_runner
 from ..sim.trajectory import Trajectory
 

@@ -16,7 +16,7 @@ The chunk body :func:`_run_chunk` holds the fixed order in which sample ``k``
 slave -> environment, as the world's step functions::
 
      1. operator    the intended motion x_int[k], v_int[k] (generated beforehand)
-     2. sensing     both devices: encoder, velocity, DOB, RFOB (SENSE, sim/roster.py)
+     2. sensing     both devices: encoder, velocity, DOB, RFOB (SENSE, sim/phases.py)
      3. channel     the slave sends (x_s, v_s, f_s) as packet k of the measurement
                     channel; the master receives the newest arrived by t_k -> x_d,
                     v_d, f_d, its age, MEAS_NEW (a new packet)
@@ -32,7 +32,7 @@ slave -> environment, as the world's step functions::
                     its DOB, which sees the total current
      7. record      the signals at t_k
      8. environment physics: n_sub sub-steps of hand + master and of slave + wall,
-                    currents held (PHYSICS, sim/roster.py)
+                    currents held (PHYSICS, sim/phases.py)
      9. health      stop if a state or the estimate is non-finite or runs away
 
 The update map is ``x[k+1] = f(k, x[k], u[k])`` with ``x`` the columns of ``S``
@@ -100,17 +100,9 @@ from ..sim._shared import (
 from ..sim.blocks import OPERATOR, WALL, physics_rows
 from ..sim.loop import LoopSpec, run_loop
 from ..sim.params import TWO_DEVICE_SECTIONS
+from ..sim.phases import Hand, Wall, physics_phase, sense_phase, uses_functional_observer
 from ..sim.recording import check_memory, record_counts, sample_times, select_signals
-from ..sim.roster import (
-    NETWORK_PAIR,
-    Hand,
-    Wall,
-    init_devices,
-    pack_devices,
-    physics_phase,
-    sense_phase,
-    uses_functional_observer,
-)
+from ..sim.roster import NETWORK_PAIR, init_devices, pack_devices
 from ..sim.sample import chunk_runner
 from ..sim.trajectory import Trajectory
 

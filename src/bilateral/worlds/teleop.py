@@ -14,7 +14,7 @@ A sample is the update map ``x[k+1] = f(k, x[k], u[k])``: ``x`` the columns of
 slave -> environment::
 
      1. operator    the intended motion x_int[k], v_int[k] (generated beforehand)
-     2. sensing     encoder, velocity, DOB, RFOB on both devices (SENSE, sim/roster.py);
+     2. sensing     encoder, velocity, DOB, RFOB on both devices (SENSE, sim/phases.py);
                     the accelerations a = (v[k] - v[k-1]) / T and the measured forces
                     f_h (operator on master), f_e (slave on environment): the RFOBs, or
                     the true forces' means over the previous sample (ideal sensors)
@@ -80,17 +80,9 @@ from ..sim.blocks import OPERATOR, WALL, physics_rows
 from ..sim.checks import check_bilateral_integrator
 from ..sim.loop import LoopSpec, run_loop
 from ..sim.params import TWO_DEVICE_SECTIONS
+from ..sim.phases import Hand, Wall, physics_phase, sense_phase, uses_functional_observer
 from ..sim.recording import check_memory, record_counts, sample_times, select_signals
-from ..sim.roster import (
-    NETWORK_PAIR,
-    Hand,
-    Wall,
-    init_devices,
-    pack_devices,
-    physics_phase,
-    sense_phase,
-    uses_functional_observer,
-)
+from ..sim.roster import NETWORK_PAIR, init_devices, pack_devices
 from ..sim.sample import chunk_runner
 from ..sim.trajectory import UNITS, Trajectory
 from .network import SlaveWallParams

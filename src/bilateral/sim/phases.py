@@ -1,0 +1,241 @@
+"""The phases every device of a roster goes through, built per world: sensing and physics.
+
+Given the rows :meth:`bilateral.sim.roster.Roster.place` returned:
+
+* :func:`sense_phase` builds the sensing phase of all devices and joints, and
+  :func:`uses_functional_observer` whether a chunk needs the functional observer;
+* :func:`physics_phase` builds the physics phase from each device's load (the
+  operator's hand, :class:`Hand`; a wall, :class:`Wall`; nothing; per joint; or a
+  plant block over its joints, :mod:`bilateral.plants.coupled`).
+
+Why the phases are built, not looped: each device's rows must be compile-time
+constants in the compiled sample, so that its lane loops vectorise
+(``bench/simd_report.py``). The builders unroll the roster in Python: each device
+becomes a small inlined function whose rows are constants (a closure's free
+variables, which numba reads as constants and inlines as it does globals), and the
+phase calls them in roster order. For one master and one slave the built phases are
+the two-device phases they replace, operation for operation (the golden test). The
+rows are read by attribute (``rows.joints[j].dev_p``, ...), so this module needs
+nothing of the roster but its placed rows.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from functools import reduce
+
+from numba import njit
+
+from ..devices import device_functional_observer, device_sense_estimates
+from ..devices import uses_functional_observer as _device_uses_fobs
+from ._shared import hand_master_substep, motor_substep_rows, wall_slave_substep
+
+
+def _chain_column(first: Callable, second: Callable) -> Callable:
+    """``first(p, s, i)`` then ``second(p, s, i)`` (inlined; numba's inliner takes no ``*args``)."""
+
+    @njit(inline="always")
+    def both(p, s, i):
+        first(p, s, i)
+        second(p, s, i)
+
+    return both
+
+
+def _chain_lanes(first: Callable, second: Callable) -> Callable:
+    """``first(p, s, lanes)`` then ``second(p, s, lanes)`` (inlined)."""
+
+    @njit(inline="always")
+    def both(p, s, lanes):
+        first(p, s, lanes)
+        second(p, s, lanes)
+
+    return both
+
+
+def _chain_substep(first: Callable, second: Callable) -> Callable:
+    """``first(p, s, i, j, dt)`` then ``second(p, s, i, j, dt)`` (inlined)."""
+
+    @njit(inline="always")
+    def both(p, s, i, j, dt):
+        first(p, s, i, j, dt)
+        second(p, s, i, j, dt)
+
+    return both
+
+
+def _either(first: Callable, second: Callable) -> Callable:
+    """``first(p, i) | second(p, i)`` (inlined; ``|``, not ``or``: it vectorises)."""
+
+    @njit(inline="always")
+    def either(p, i):
+        return first(p, i) | second(p, i)
+
+    return either
+
+
+def _joints(devs: Sequence) -> list:
+    return [joint for d in devs for joint in d.joints]
+
+
+def _fobs_one(rows) -> Callable:
+    dev_p0, dev_s0, x, _v = rows.sense_rows
+
+    @njit(inline="always")
+    def one(p, s, i):
+        device_functional_observer(p, dev_p0, s, dev_s0, i, s[x, i])
+
+    return one
+
+
+def _estimates_one(rows) -> Callable:
+    dev_p0, dev_s0, x, v = rows.sense_rows
+
+    @njit(inline="always")
+    def one(p, s, lanes):
+        for i in range(lanes):
+            device_sense_estimates(p, dev_p0, s, dev_s0, i, s[x, i], s[v, i])
+
+    return one
+
+
+def sense_phase(devs: Sequence) -> Callable:
+    """The sensing phase of ``devs``: ``sense(p, s, lanes, with_fobs)``.
+
+    The functional observer first (when ``with_fobs``; every device in one lane loop),
+    then one lane loop per device and joint (encoder, velocity, DOB, RFOB): smaller
+    loop bodies vectorise better, and each joint reads only its own rows, so their
+    order changes no result.
+    """
+    fobs = reduce(_chain_column, [_fobs_one(j) for j in _joints(devs)])
+    estimates = reduce(_chain_lanes, [_estimates_one(j) for j in _joints(devs)])
+
+    @njit(inline="always")
+    def sense(p, s, lanes, with_fobs):
+        if with_fobs:
+            for i in range(lanes):
+                fobs(p, s, i)
+        estimates(p, s, lanes)
+
+    return sense
+
+
+def uses_functional_observer(devs: Sequence) -> Callable:
+    """``used(p, lanes)``: whether some lane of a chunk selects the functional observer on a device.
+
+    The observer then runs for the whole chunk; its outputs are unused otherwise, and
+    it costs about 7 % of the loop.
+    """
+    any_device = reduce(_either, [_device_fobs(j.dev_p.start) for j in _joints(devs)])
+
+    @njit(inline="always")
+    def used(p, lanes):
+        out = False
+        for i in range(lanes):
+            out |= any_device(p, i)
+        return out
+
+    return used
+
+
+def _device_fobs(dev_p0: int) -> Callable:
+    @njit(inline="always")
+    def one(p, i):
+        return _device_uses_fobs(p, dev_p0, i)
+
+    return one
+
+
+@dataclass(frozen=True)
+class Hand:
+    """The operator's hand on a device: its band, the intent rows and the force sum's row."""
+
+    oper_p0: int
+    x_int: int
+    v_int: int
+    f_sum: int
+
+
+@dataclass(frozen=True)
+class Wall:
+    """A one-sided wall on a device: its band and the force sum's row."""
+
+    wall_p0: int
+    f_sum: int
+
+
+def _substep_one(rows, load, name: str) -> Callable:
+    """One physics sub-step of one joint's actuator under its load, on column ``i`` (inlined)."""
+    motor_p0, x, v, i_row = rows.motor.start, rows.x, rows.v, rows.dev_s.i_prev
+    if isinstance(load, Hand):
+        oper_p0, x_int, v_int, f_sum = load.oper_p0, load.x_int, load.v_int, load.f_sum
+
+        @njit(inline="always")
+        def sub(p, s, i, j, dt):
+            # the intent moves on at its velocity within the sample
+            vi = s[v_int, i]
+            xn, vn, fo = hand_master_substep(p, motor_p0, oper_p0, i, s[i_row, i],
+                                             s[x_int, i] + vi * (j * dt), vi, s[x, i], s[v, i], dt)
+            s[f_sum, i] += fo
+            s[x, i] = xn
+            s[v, i] = vn
+    elif isinstance(load, Wall):
+        wall_p0, f_sum = load.wall_p0, load.f_sum
+
+        @njit(inline="always")
+        def sub(p, s, i, j, dt):
+            xn, vn, fe = wall_slave_substep(p, motor_p0, wall_p0, i, s[i_row, i], s[x, i], s[v, i], dt)
+            s[f_sum, i] += fe
+            s[x, i] = xn
+            s[v, i] = vn
+    elif load is None:
+        @njit(inline="always")
+        def sub(p, s, i, j, dt):
+            xn, vn, _acc = motor_substep_rows(p, motor_p0, i, s[i_row, i], 0.0, s[x, i], s[v, i], dt)
+            s[x, i] = xn
+            s[v, i] = vn
+    else:
+        raise ValueError(f"device {name}: load {load!r}; allowed: Hand, Wall, None or a plant block")
+    return sub
+
+
+def _device_substep(rows, load) -> Callable:
+    """One physics sub-step of a whole device, on column ``i``.
+
+    ``load`` is a plant block over the device's joints (an object with
+    ``substep(rows) -> sub(p, s, i, j, dt)``, which may couple them), or what acts on
+    each joint's own actuator: one :class:`Hand` / :class:`Wall` / ``None`` for a
+    one-joint device, ``None`` (all free) or a tuple of one per joint otherwise
+    (independent joints: a constant diagonal inertia).
+    """
+    name = rows.device.name
+    if hasattr(load, "substep"):
+        return load.substep(rows)
+    per_joint = load if isinstance(load, tuple) else (load,) * len(rows.joints)
+    if len(per_joint) != len(rows.joints):
+        raise ValueError(f"device {name}: {len(per_joint)} joint loads for {len(rows.joints)} joints")
+    return reduce(_chain_substep, [_substep_one(jr, jl, name)
+                                   for jr, jl in zip(rows.joints, per_joint, strict=True)])
+
+
+def physics_phase(devs: Sequence, loads: Sequence) -> Callable:
+    """The physics phase: ``physics(p, s, lanes, n_sub, dt, rows)``, currents held over the sample.
+
+    ``loads[d]`` is what acts on device ``d``: a :class:`Hand`, a :class:`Wall` or
+    ``None``, a tuple of those per joint, or a plant block over its joints
+    (:func:`_device_substep`). Every device in one lane loop per sub-step (that
+    vectorises best); each reads only its own rows and its load's. ``rows`` is unused (the rows are the
+    phase's constants); it keeps the signature of :mod:`bilateral.sim.sample`'s physics.
+    """
+    if len(loads) != len(devs):
+        raise ValueError(f"{len(devs)} devices, {len(loads)} loads")
+    body = reduce(_chain_substep, [_device_substep(d, load) for d, load in zip(devs, loads, strict=True)])
+
+    @njit(inline="always")
+    def physics(p, s, lanes, n_sub, dt, rows):
+        for j in range(n_sub):
+            for i in range(lanes):
+                body(p, s, i, j, dt)
+
+    return physics
