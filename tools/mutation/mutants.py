@@ -329,7 +329,7 @@ MUTANTS: tuple[Mutant, ...] = (
         T + "test_teleop.py")),
     # -- the roster, joints and the shared sample tail (issue 22) -----------------------------
     _m("roster-hand-intent-frozen",
-       Edit("bilateral/sim/roster.py",
+       Edit("bilateral/sim/phases.py",
             "s[x_int, i] + vi * (j * dt), vi, s[x, i], s[v, i], dt)",
             "s[x_int, i], vi, s[x, i], s[v, i], dt)"),
        "the roster's hand load: the intent held at its sample-start value over the sub-steps",
@@ -337,7 +337,7 @@ MUTANTS: tuple[Mutant, ...] = (
        (T + "test_roster.py::test_the_built_physics_phase_is_each_device_under_its_own_load",
         T + "test_transparency.py")),
     _m("roster-sense-skips-last-device",
-       Edit("bilateral/sim/roster.py",
+       Edit("bilateral/sim/phases.py",
             "estimates = reduce(_chain_lanes, [_estimates_one(j) for j in _joints(devs)])",
             "estimates = reduce(_chain_lanes, [_estimates_one(j) for j in _joints(devs)[:-1]])"),
        "the built sensing phase leaves out the roster's last device",
