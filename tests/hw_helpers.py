@@ -17,6 +17,7 @@ from bilateral.hardware.spec import count_size, parse_device_spec, torque_consta
 from bilateral.realtime.devices import SimulatedDevice
 from bilateral.realtime.link import Link
 from bilateral.realtime.packets import Codec
+from bilateral.realtime.run import peer_bounds
 from bilateral.realtime.side import Side
 from bilateral.realtime.timing import FakeClock
 from bilateral.realtime.transport import mock_pair
@@ -75,8 +76,10 @@ def pair_with(cfg, dev_m, dev_s, start_s: float = 100.0, log_m=None, log_s=None)
     wire_m, wire_s = mock_pair()
     rt, period = cfg.realtime, cfg.period_s
     axes = cfg.scenario.sim.axes
-    link_m = Link(wire_m, Codec(KEY, "master", axes), SESSION, 0.0, start_s, period, rt, None)
-    link_s = Link(wire_s, Codec(KEY, "slave", axes), SESSION, 0.0, start_s, period, rt, None)
+    link_m = Link(wire_m, Codec(KEY, "master", axes), SESSION, 0.0, start_s, period, rt, None,
+                  bounds=peer_bounds(cfg, "master"))
+    link_s = Link(wire_s, Codec(KEY, "slave", axes), SESSION, 0.0, start_s, period, rt, None,
+                  bounds=peer_bounds(cfg, "slave"))
     master = Side("master", cfg, dev_m, link_m, clock, start_s, log_m)
     slave = Side("slave", cfg, dev_s, link_s, clock, start_s, log_s)
     return Pair(cfg, clock, master, slave, wire_m, wire_s, start_s)

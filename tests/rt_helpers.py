@@ -11,6 +11,7 @@ from bilateral.realtime.config import RealtimeConfig
 from bilateral.realtime.devices import SimulatedDevice
 from bilateral.realtime.link import Link
 from bilateral.realtime.packets import Codec
+from bilateral.realtime.run import peer_bounds
 from bilateral.realtime.side import Side
 from bilateral.realtime.timing import FakeClock
 from bilateral.realtime.transport import mock_pair
@@ -62,9 +63,9 @@ def pair(cfg: RealtimeConfig, schedule_to_slave=None, schedule_to_master=None, k
     rt, period = cfg.realtime, cfg.period_s
     axes = cfg.scenario.sim.axes
     link_m = Link(wire_m, Codec(key_m, "master", axes), SESSION, 0.0, start_s, period, rt,
-                  schedule_to_master)
+                  schedule_to_master, bounds=peer_bounds(cfg, "master"))
     link_s = Link(wire_s, Codec(key_s, "slave", axes), SESSION, 0.0, start_s, period, rt,
-                  schedule_to_slave)
+                  schedule_to_slave, bounds=peer_bounds(cfg, "slave"))
     master = Side("master", cfg, SimulatedDevice(cfg, "master"), link_m, clock, start_s, log_m)
     slave = Side("slave", cfg, SimulatedDevice(cfg, "slave"), link_s, clock, start_s, log_s)
     return Pair(cfg, clock, master, slave, wire_m, wire_s, start_s)

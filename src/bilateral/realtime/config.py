@@ -70,6 +70,17 @@ class RealtimeParams(Params):
         1.5, lo=1e-3, hi=600.0, unit="s",
         doc="older packets are dropped (replay window in time; must exceed the emulated delay)",
         source="assumption: 500 ms + 50 ms delays with a margin (checked)")
+    stall_timeout_s: float = param(
+        0.1, lo=1e-3, hi=10.0, unit="s",
+        doc="a side whose own tick comes later than this after its previous one (the process "
+            "or the machine stalled; the device held its current unsupervised) goes safe "
+            "naming 'stall'; the smaller of this and watchdog_timeout_s applies",
+        source="assumption: the default watchdog time; a raised watchdog must not hide a stall")
+    bad_value_limit: int = param(
+        3, lo=1, hi=10**6, unit="packets",
+        doc="authenticated DATA packets with a value outside what the scenario makes physically "
+            "possible (or non-finite) are dropped; this many latch 'bad_value'",
+        source="assumption: an authentic peer never sends one; a few rule out a counting slip")
     clock_tolerance_s: float = param(0.05, lo=0.0, hi=10.0, unit="s",
                                      doc="packets stamped further than this in the future are dropped",
                                      source="assumption: the handshake offset error is below RTT/2")

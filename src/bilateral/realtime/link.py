@@ -52,9 +52,9 @@ COUNTERS = (
     "rx_bad_mac",         # wrong key or altered
     "rx_bad_kind",
     "rx_wrong_session",   # valid MAC, another session (e.g. replayed from an earlier run)
-    "rx_bad_value",       # non-finite payload or sequence number out of range
+    "rx_bad_value",       # payload non-finite or beyond the physical bounds, or a bad stamp
     "rx_repeated",        # a sequence number already received: duplicate or replay
-    "rx_outside_window",  # timestamp outside the age window, or sequence too far behind
+    "rx_outside_window",  # timestamp outside the age window, or sequence not near the tick
     "rx_late",            # older than the newest held, first time seen (reordered): not used
     "rx_superseded",      # in order, but a newer packet arrived in the same tick: not used
     "rx_newest",          # became the newest data (used by the controller)
@@ -98,6 +98,11 @@ class Link:
     params : RealtimeParams
     schedule : PacketSchedule or None
         Emulated delay of the incoming direction (None: no emulation).
+    rtt_s : float
+        The handshake's round trip (the clock tracker's initial error).
+    bounds : ndarray, shape (codec.n_values,), optional
+        The largest magnitude each received value can physically have
+        (:func:`~bilateral.realtime.worlds.payload_bounds`); None: the finite check only.
 
     Attributes
     ----------
@@ -110,11 +115,14 @@ class Link:
     counters : ndarray of int64, shape (len(COUNTERS),)
     estop, bye : bool
         An authenticated e-stop / goodbye was received.
+    bad_values : int
+        Authenticated DATA packets dropped for a value beyond ``bounds`` or non-finite (the
+        side names ``bad_value`` at ``bad_value_limit``).
     """
 
     def __init__(self, transport, codec: packets.Codec, session: int, peer_offset_s: float,
                  start_local_s: float, period_s: float, params, schedule=None,
-                 rtt_s: float = 0.0) -> None:
+                 rtt_s: float = 0.0, bounds=None) -> None:
         self.transport = transport
         self.codec = codec
         self.session = int(session)
@@ -124,6 +132,15 @@ class Link:
         self.max_age_s = float(params.max_packet_age_s)
         self.tolerance_s = float(params.clock_tolerance_s)
         self.window = int(params.sequence_window)
+        # a DATA packet's sequence number is the sender's tick, on the same grid as ours: on
+        # arrival it is at most the clock's tolerance (and a tick of rounding) ahead of the
+        # tick now, and at most the packet age plus the window behind. Anything else, if
+        # authentic, would become the newest and lock every genuine packet out as "behind"
+        self.ahead_ticks = int(math.ceil(self.tolerance_s / self.period_s)) + 2
+        self.behind_ticks = int(math.ceil(self.max_age_s / self.period_s)) + self.window
+        self.bounds = (np.full(codec.n_values, np.inf) if bounds is None
+                       else np.asarray(bounds, dtype=float))
+        self.bad_values = 0
         self.max_datagrams = int(params.max_datagrams_per_tick)
         cap = int(params.emulator_capacity)
         self._release_at = np.zeros(cap)
@@ -184,7 +201,7 @@ class Link:
                 break
             got += 1
             counters[0] += 1
-            self._accept(self._rx, n, now)
+            self._accept(self._rx, n, now, tick)
         if got >= self.max_datagrams:
             counters[C["rx_flood_ticks"]] += 1
         c = self._c
@@ -197,7 +214,7 @@ class Link:
         counters[C["rx_missing"]] = int(self.newest[R_SEQ]) + 1 - seen
         return fresh
 
-    def _accept(self, buf: bytearray, n: int, now: float) -> None:
+    def _accept(self, buf: bytearray, n: int, now: float, tick: int) -> None:
         counters = self.counters
         verdict = self.codec.check(buf, n)
         if verdict != packets.OK:
@@ -222,12 +239,19 @@ class Link:
             return
         if not (math.isfinite(t_send) and math.isfinite(t_echo) and seq < _MAX_SEQ):
             counters[C["rx_bad_value"]] += 1
+            if kind == packets.DATA:
+                self.bad_values += 1
             return
         if kind == packets.DATA:
+            if not tick - self.behind_ticks <= seq <= tick + self.ahead_ticks:
+                counters[C["rx_outside_window"]] += 1
+                return
             vals = packets.values(buf)
             hold = packets.hold(buf)
-            if not (all(map(math.isfinite, vals)) and math.isfinite(hold)):
+            # NaN fails the comparison too: one check for non-finite and absurd values
+            if not (math.isfinite(hold) and _within(vals, self.bounds)):
                 counters[C["rx_bad_value"]] += 1
+                self.bad_values += 1
                 return
             if seq > self._arr_seq:
                 self._arr_seq = seq
@@ -332,3 +356,11 @@ class Link:
 
 
 _ZEROS = (0.0,) * packets.N_VALUES
+
+
+def _within(values, bounds) -> bool:
+    """Every value finite and within its bound (``abs(v) <= b`` is False for NaN)."""
+    for v, b in zip(values, bounds, strict=False):
+        if not abs(v) <= b or math.isinf(v):
+            return False
+    return True

@@ -15,7 +15,9 @@ device's). The loop fills preallocated blocks of
 flushes and (optionally) fsyncs it, so the loop never waits on the disk and a
 killed process loses at most the block being filled (about 0.1 s) — the reader
 drops a torn last record. If the disk falls behind by every block, records are
-dropped and counted (``log_dropped``) rather than blocking the loop.
+dropped and counted (``log_dropped``) rather than blocking the loop; a write that
+fails (a full disk, an I/O error) stops the writer and is kept in :attr:`LogWriter.error`.
+Either is the side's ``log`` cause: a run whose log is incomplete goes safe.
 """
 
 from __future__ import annotations
@@ -83,6 +85,13 @@ class LogWriter:
         fsync every block.
     fields : tuple of str
         The record's fields (:func:`log_fields`; default one axis, no world signals).
+
+    Attributes
+    ----------
+    error : str
+        Why the writer stopped ('' while it writes): the first failed write, flush or fsync.
+    dropped, records : int
+        Records dropped because every block waited for the disk; records committed.
     """
 
     def __init__(self, path: str | Path, header: dict, block_records: int, n_blocks: int = 16,
@@ -102,6 +111,7 @@ class LogWriter:
         self._fill = 0
         self.dropped = 0
         self.records = 0
+        self.error = ""
         self._fsync = fsync
         self._queue: queue.SimpleQueue = queue.SimpleQueue()
         self._thread = threading.Thread(target=self._writer, name="bilateral-log", daemon=True)
@@ -142,11 +152,18 @@ class LogWriter:
             item = self._queue.get()
             if item is None:
                 return
+            if self.error:
+                continue  # the disk failed: the blocks stay busy, the loop counts drops
             b, n = item
-            self._file.write(memoryview(self._blocks[b, :n]).cast("B"))
-            self._file.flush()
-            if self._fsync:
-                os.fsync(self._file.fileno())
+            try:
+                self._file.write(memoryview(self._blocks[b, :n]).cast("B"))
+                self._file.flush()
+                if self._fsync:
+                    os.fsync(self._file.fileno())
+            except (OSError, ValueError) as err:
+                # the thread must not die silently: the loop reads this and goes safe
+                self.error = f"{self.path}: {getattr(err, 'strerror', None) or err}"
+                continue
             self._busy[b] = False
 
     def close(self) -> None:
@@ -158,9 +175,16 @@ class LogWriter:
             self._hand_over(self._fill)
         self._queue.put(None)
         self._thread.join()
-        self._file.flush()
-        os.fsync(self._file.fileno())
-        self._file.close()
+        try:
+            self._file.flush()
+            os.fsync(self._file.fileno())
+        except (OSError, ValueError) as err:
+            self.error = self.error or f"{self.path}: {getattr(err, 'strerror', None) or err}"
+        finally:
+            try:
+                self._file.close()
+            except OSError as err:
+                self.error = self.error or f"{self.path}: {err.strerror or err}"
 
 
 def read_log(path: str | Path) -> tuple[dict, np.ndarray]:

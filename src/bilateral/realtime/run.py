@@ -90,6 +90,14 @@ def open_log(path: Path, role: str, config: RealtimeConfig, session: int, schedu
                      fields=log_fields(config.scenario.sim.axes, steps.signals))
 
 
+def peer_bounds(config: RealtimeConfig, role: str) -> np.ndarray:
+    """What each value the peer of ``role`` sends can physically be (:func:`payload_bounds`)."""
+    from .worlds import payload_bounds
+
+    peer = "slave" if role == "master" else "master"
+    return payload_bounds(config.scenario, peer, packets.N_VALUES)
+
+
 def warm_up(config: RealtimeConfig, role: str, ticks: int = 50) -> None:
     """Compile every kernel the loop calls before the loop starts (numba compiles on first call)."""
     from .timing import FakeClock
@@ -100,7 +108,7 @@ def warm_up(config: RealtimeConfig, role: str, ticks: int = 50) -> None:
     codec = packets.Codec(b"w" * 32, role, axes)
     peer = packets.Codec(b"w" * 32, "slave" if role == "master" else "master", axes)
     link = Link(end, codec, 1, 0.0, 0.0, config.period_s, config.realtime,
-                incoming_schedule(config, role))
+                incoming_schedule(config, role), bounds=peer_bounds(config, role))
     device = make_device("sim", config, role)
     side = Side(role, config, device, link, clock, 0.0)
     buf = bytearray(peer.data_size)
@@ -148,6 +156,13 @@ def _summary(side: Side, status, lateness, compute, work, n_ticks: int, session,
         "log": str(log_path) if log_path is not None else None,
         "log_records": int(side.log.records) if side.log is not None else 0,
         "log_dropped": int(side.log.dropped) if side.log is not None else 0,
+        "log_error": side.log.error if side.log is not None else "",
+        "bad_values": int(side.link.bad_values),
+        # the longest gap between this side's ticks in the 0.2 s before the safe state: a
+        # cause that coincides with one beyond the stale limit may be a stall of the machine
+        "stall_before_safe_s": (None if math.isnan(side.late_before_safe_s)
+                                else side.late_before_safe_s),
+        "machine_stall_at_cause": bool(side.late_before_safe_s > side.stale_after_s),
     }
 
 
@@ -183,6 +198,11 @@ def format_summary(s: dict) -> str:
         + (f"; device: {', '.join(dev['causes'])}" if dev and dev["causes"] else "")
         + (f"; log {s['log']} ({s['log_records']} records)" if s["log"] else ""),
         *dev_line,
+        *([f"  this side's own ticks stalled {s['stall_before_safe_s'] * 1e3:.0f} ms just before "
+           "the safe state: on a machine where both processes stall together that is a stall "
+           "of the machine, not only the peer or the network (docs/realtime.md, stale limit)"]
+          if s.get("machine_stall_at_cause") else []),
+        *([f"  log: {s['log_error']}"] if s.get("log_error") else []),
     ])
 
 
@@ -266,7 +286,7 @@ def run_side(role: str, config: RealtimeConfig, key: bytes, listen: tuple[str, i
             log = open_log(log_path, role, config, session.session, status.message, block,
                            fsync=rt.log_fsync)
         link = Link(transport, codec, session.session, session.peer_offset_s, session.start_local_s,
-                    period, rt, schedule, session.rtt_s)
+                    period, rt, schedule, session.rtt_s, bounds=peer_bounds(config, role))
         if role == "slave":
             link.start_ids = session.ids
         side = Side(role, config, device, link, clock, session.start_local_s, log)
@@ -284,7 +304,10 @@ def run_side(role: str, config: RealtimeConfig, key: bytes, listen: tuple[str, i
             device.disable()
             summary["device"] = device.summary()
             if out_dir is not None:
-                device.save_log(Path(out_dir) / f"{role}.device.npz")
+                try:
+                    device.save_log(Path(out_dir) / f"{role}.device.npz")
+                except OSError as err:
+                    say(f"{role}: cannot write {role}.device.npz: {err.strerror or err}")
     except BaseException:
         device.write_current(np.zeros(device.axes))
         device.disable()
@@ -302,8 +325,13 @@ def run_side(role: str, config: RealtimeConfig, key: bytes, listen: tuple[str, i
             log.close()
     if out_dir is not None:
         summary["log_records"] = int(log.records)
-        (Path(out_dir) / f"{role}.summary.json").write_text(json.dumps(summary, indent=2) + "\n",
-                                                              encoding="utf-8")
+        summary["log_error"] = log.error
+        try:
+            (Path(out_dir) / f"{role}.summary.json").write_text(
+                json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+        except OSError as err:
+            # a full disk: the run still ends in its safe state and says so (one line)
+            say(f"{role}: cannot write {role}.summary.json: {err.strerror or err}")
     say(format_summary(summary))
     code = EXIT_SAFE_STOP if side.faulted else EXIT_OK
     return RunResult(role, code, summary)

@@ -5,7 +5,10 @@ For tick ``k`` (deadline ``start + k T``), :meth:`Side.tick` does, in this order
     1. link       drain the socket, emulated network, replay window -> newest peer data
     2. safety     watchdog (time since the last new peer data), stale data (the newest
                   peer data older than the channel allows), reflected packets, e-stop,
-                  peer's safe flag, peer's goodbye, end of run, faults -> causes; any
+                  peer's safe flag, peer's goodbye, end of run, faults, values beyond
+                  physics from the peer (bad_value), this side's own stall (a tick later
+                  than the stall limit after the one before), a log that failed or fell
+                  behind -> causes; any
                   cause latches the safe state; gaps in the new data are recorded as outages
     3. device     read the encoders and currents of the n axes; the operator's intent
                   at t_k into the world's intent rows (a master tracking it); the peer's
@@ -17,7 +20,9 @@ For tick ``k`` (deadline ``start + k T``), :meth:`Side.tick` does, in this order
                   current is applied); SAFE_RAMP: slave holds position with damping,
                   master stops driving force back; the current ramps to zero, then the
                   device is disabled
-    5. actuate    the applied current is what the DOB sees next tick; write it
+    5. actuate    saturated to the device's own limit (read from the drive at start:
+                  it may be below the scenario's); the applied current is what the DOB
+                  sees next tick; write it
     6. send       the world's send rows of every axis, flags = its safe-state causes
     7. record     one fixed-size log record
 
@@ -63,12 +68,16 @@ CAUSE_PEER_SHUTDOWN = 1 << 8
 CAUSE_STALE_DATA = 1 << 9
 CAUSE_REFLECTED = 1 << 10
 CAUSE_DEVICE = 1 << 11  # the device latched a fault of its own (bilateral.hardware.causes names it)
+CAUSE_BAD_VALUE = 1 << 12  # the peer sent authentic values no device can have (or non-finite)
+CAUSE_STALL = 1 << 13      # this side's own tick came too late: the device ran unsupervised
+CAUSE_LOG = 1 << 14        # the log could not be written, or fell behind (records lost)
 CAUSE_NAMES = {CAUSE_WATCHDOG: "watchdog", CAUSE_ESTOP_LOCAL: "estop_local",
                CAUSE_ESTOP_REMOTE: "estop_remote", CAUSE_PEER_SAFE: "peer_safe",
                CAUSE_PEER_BYE: "peer_bye", CAUSE_SHUTDOWN: "shutdown", CAUSE_FAULT: "fault",
                CAUSE_START_TIMEOUT: "start_timeout", CAUSE_PEER_SHUTDOWN: "peer_shutdown",
                CAUSE_STALE_DATA: "stale_data", CAUSE_REFLECTED: "reflected",
-               CAUSE_DEVICE: "device"}
+               CAUSE_DEVICE: "device", CAUSE_BAD_VALUE: "bad_value", CAUSE_STALL: "stall",
+               CAUSE_LOG: "log"}
 # outages kept for the summary (later ones are counted only)
 MAX_OUTAGES = 64
 OUTAGE_FIELDS = ("start_s", "length_s", "missed", "recovered")
@@ -203,6 +212,17 @@ class Side:
         self.tx_values = np.zeros(link.codec.n_values)
         self.remote = link.current
         self.last_k = -1
+        # the drive's own limit (a servo's Current Limit may be below the scenario's): the
+        # current is saturated to it here, so the DOB sees what the wire carries
+        self.limit_a = np.array(np.broadcast_to(
+            np.asarray(getattr(device, "max_current_a", np.inf), dtype=float), (n,)))
+        self._neg_limit_a = -self.limit_a  # (preallocated: the loop allocates nothing)
+        self.stall_after_s = min(rt.stall_timeout_s, rt.watchdog_timeout_s)
+        self.bad_value_limit = int(rt.bad_value_limit)
+        self.t_last_tick = math.nan
+        # this side's lateness over the last 0.2 s: how late it woke just before a cause
+        self._late = np.zeros(max(1, int(round(0.2 / self.period_s))))
+        self.late_before_safe_s = math.nan
         device.enable()
 
     def log_fields(self) -> tuple[str, ...]:
@@ -229,6 +249,10 @@ class Side:
     def tick(self, k: int, now: float, lateness_s: float = 0.0) -> None:
         """Run tick ``k`` woken at ``now`` (local clock, s), ``lateness_s`` after its deadline."""
         link = self.link
+        # this side's own stall: the time since its previous tick (whatever skipped it)
+        tick_gap = now - self.t_last_tick  # NaN on the first tick
+        self.t_last_tick = now
+        self._late[k % self._late.shape[0]] = tick_gap if tick_gap > 0.0 else 0.0
         fresh = link.poll(now, k) > 0
         if fresh:
             self.watchdog.feed(now)
@@ -238,6 +262,8 @@ class Side:
             self.t_last_new = now
             self._seq_last_new = int(link.newest[R_SEQ])
         causes = self._causes(now)
+        if tick_gap > self.stall_after_s:
+            causes |= CAUSE_STALL
         if link.has_data and link.age_s(now) > self.stale_after_s:
             causes |= CAUSE_STALE_DATA
 
@@ -279,6 +305,7 @@ class Side:
             steps.step(p, s, self.axes, 0.0)
             current[:] = 0.0
         elif self.mode == SAFE_RAMP:
+            # (the safe ramp fades what was applied: no new saturation needed)
             span = self.rt.safe_ramp_s
             ramp = 0.0 if span <= 0.0 else max(0.0, 1.0 - (now - self.t_safe) / span)
             a_hold = self._hold_a
@@ -299,6 +326,8 @@ class Side:
                 self.device.disable()
         else:
             current[:] = 0.0
+        # the drive clips to its own limit: the DOB must see that, not the request
+        np.clip(current, self._neg_limit_a, self.limit_a, out=current)
         # the DOB must see the current actually applied (after the ramps), not the request
         if not apply_and_pack(s, self._i_row, current, self.tx_values, self._send_rows,
                               packets.N_VALUES):
@@ -363,6 +392,11 @@ class Side:
     def _causes(self, now: float) -> int:
         link = self.link
         causes = self.causes & CAUSE_FAULT  # a non-finite current last tick
+        if link.bad_values >= self.bad_value_limit:
+            causes |= CAUSE_BAD_VALUE
+        log = self.log
+        if log is not None and (log.error or log.dropped):
+            causes |= CAUSE_LOG
         if link.reflected:
             causes |= CAUSE_REFLECTED
         if self.watchdog.expired(now):
@@ -389,6 +423,9 @@ class Side:
         self.x_hold[:] = self.s[self._x_row]
         self.i_at_safe[:] = self.current_a
         self.entry_causes = self.causes
+        # the longest gap between this side's ticks just before: a stall of this process
+        # (or of the whole machine, which stalls the peer and the network alike)
+        self.late_before_safe_s = float(np.max(self._late))
 
     def say_goodbye(self, now: float, repeats: int = 3) -> None:
         """Tell the peer this side has stopped (repeated: datagrams may be lost)."""

@@ -59,6 +59,55 @@ def signal_rows(world: str, names) -> tuple[int, ...]:
     return tuple(int(RECORD_ROWS[SIGNALS.index(name)]) for name in names)
 
 
+# what each world's payload carries, by sender: the kind of each value, in send-row order
+# ('position' m or rad, 'velocity' per s, 'force' N or N m of a DOB estimate, 'current' A)
+PAYLOAD_KINDS = {
+    ("bilateral", "master"): ("position", "velocity", "force"),
+    ("bilateral", "slave"): ("position", "velocity", "force"),
+    ("network", "master"): ("current",),
+    ("network", "slave"): ("position", "velocity", "force"),
+}
+
+
+def payload_bounds(scenario, sender: str, per_axis: int) -> np.ndarray:
+    """The largest magnitude each value of ``sender``'s DATA payload can physically have.
+
+    Shape ``(per_axis * axes,)``, axis ``a`` at ``a per_axis ..``; slots a world does not use
+    are 0 (the sender leaves them 0). Derived from the scenario's devices, per axis:
+
+    * a position is within the simulator's runaway limit ``sim.runaway_position_m`` (a run
+      beyond it is a runaway, not a motion), a velocity within ``sim.runaway_velocity_m_s``;
+    * a DOB force estimate is the drive's force ``K_n i`` less the nominal inertia times the
+      pseudo-derivative's acceleration, which for a velocity within the runaway limit is at
+      most ``2 g v_run`` (``g`` its cut-off): ``max_force_n + m_n 2 g v_run``;
+    * a current command of the network world's position loop is
+      ``K_Pc dx + K_Dc dv`` with both errors within twice the runaway limits.
+
+    Values beyond these come from a broken or hostile peer (1e30 with a valid MAC), never
+    from a device: the receiver drops them (``rx_bad_value``) and names ``bad_value``.
+    """
+    kinds = PAYLOAD_KINDS.get((scenario.world, sender))
+    out = np.zeros(per_axis * scenario.sim.axes)
+    if kinds is None:
+        out[:] = np.inf  # a world without a table: the finite check only
+        return out
+    x_run, v_run = scenario.sim.runaway_position_m, scenario.sim.runaway_velocity_m_s
+    for a, sc in enumerate(scenario.axis_scenarios()):
+        motor = sc.master if sender == "master" else sc.slave
+        est = sc.estimators
+        bound = {"position": x_run, "velocity": v_run,
+                 "force": motor.max_force_n + est.nominal_mass_kg * 2.0 * est.velocity_cutoff_rad_s
+                 * v_run}
+        if "current" in kinds:
+            c = sc.controller
+            gains = (getattr(c, "position_gain_a_per_m", math.inf),
+                     getattr(c, "velocity_gain_a_s_per_m", math.inf))
+            bound["current"] = 2.0 * (abs(gains[0]) * x_run + abs(gains[1]) * v_run)
+        for j, kind in enumerate(kinds):
+            out[a * per_axis + j] = bound[kind]
+    return out
+
+
 # -- the compiled glue of a side's tick: the device kernels on n columns, rows <-> payload --
 
 @njit(cache=True)
