@@ -24,8 +24,9 @@ from bilateral.realtime.transport import mock_pair
 
 # lockstep runs: the SDK waits for each status packet; timing is not under test there (a
 # missing packet is waited for 2 x 100 ms), and a loaded CI machine, whose stalls of the
-# whole process reach tens of ms, must not make three in a row late
-DXL_Q, CAN_Q = "latency_timer_ms=100", "frame_timeout_ms=200"
+# whole process reach tens of ms, must not make three in a row late (nor trip the servo's
+# Bus Watchdog between two ticks: kill -9 in test_hw_loopback.py tests it on a wall clock)
+DXL_Q, CAN_Q = "latency_timer_ms=100&bus_watchdog_ms=0", "frame_timeout_ms=200"
 
 
 @contextlib.contextmanager

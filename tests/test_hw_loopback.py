@@ -20,6 +20,7 @@ from rt_helpers import config
 from test_rt_loopback import COMMON, KEY_HEX, _free_port
 
 import bilateral
+from bilateral.hardware import dxl_protocol as dp
 from bilateral.hardware.emulators.dynamixel_pty import DynamixelEmulator, velocity_lsb
 from bilateral.hardware.emulators.plant import PlantAxis
 from bilateral.hardware.spec import count_size, parse_device_spec
@@ -141,3 +142,43 @@ def test_a_servo_that_stops_answering_mid_run_is_named_and_both_sides_stop(tmp_p
     assert emu_m.servos[1].table[64] == 0
     for role, summ in (("master", m), ("slave", s)):
         _log_complete(out, role, summ)
+
+
+def test_kill_9_of_the_slave_lets_the_servos_bus_watchdog_cut_the_current(tmp_path):
+    # the servo's own Bus Watchdog (address 98) is set at the start: when the killed process
+    # stops writing, the servo stops itself (the emulator does as the e-manual says)
+    import signal
+    import time
+
+    key = tmp_path / "key"
+    key.write_text(KEY_HEX)
+    key.chmod(0o600)
+    addr = f"127.0.0.1:{_free_port()}"
+    out = tmp_path / "run"
+    with fast_thread_switching():
+        emu_m, emu_s = _emulator("master"), _emulator("slave")
+        try:
+            slave = _launch("slave", addr, out, key, emu_s.port)
+            master = _launch("master", addr, out, key, emu_m.port)
+            line = ""
+            while "running" not in line:
+                line = slave.stderr.readline()
+                assert line, "slave ended before running"
+            time.sleep(0.5)
+            plant = emu_s.servos[1].plant
+            slave.send_signal(signal.SIGKILL)
+            t_kill = time.monotonic()
+            slave.wait(10)
+            while plant.current_a != 0.0 and time.monotonic() - t_kill < 5.0:
+                time.sleep(0.005)
+            cut_s = time.monotonic() - t_kill
+            watchdog = emu_s.servos[1].table[getattr(dp, "BUS_WATCHDOG", 98)]
+            master.communicate(timeout=60)
+        finally:
+            emu_m.close()
+            emu_s.close()
+    assert plant.current_a == 0.0, f"the servo still drives {plant.current_a} A after {cut_s:.1f} s"
+    # the watchdog's time (20 ms units) plus the emulator's 20 ms polling, and a stall of the
+    # loaded machine (the emulator's thread is this process's)
+    assert watchdog == 0xFF  # tripped: -1, as on a servo
+    assert cut_s < 1.0, cut_s

@@ -37,9 +37,14 @@ from bilateral.realtime.side import SAFE_RAMP
 # the watchdog (0.35 s) lies between the two outages (80 ms, 600 ms), far enough from both
 # that a stall of a loaded CI machine (over 100 ms now and then) does not move an outage
 # across it; stale data (one period + 0.5 s) does not name them first
+#
+# Each side compiles before its handshake clock starts, but on a fresh compile cache of a loaded
+# machine one side may finish compiling long after the other: the handshake waits for both
+# (60 s, not 10 s: seen on CI, the slave gave up while the master still compiled)
 SUITE = {"realtime.operator_source": "script", "realtime.watchdog_timeout_s": 0.35,
-         "realtime.stale_margin_s": 0.5}
+         "realtime.stale_margin_s": 0.5, "realtime.handshake_timeout_s": 60.0}
 PERIOD_S = bl.load_scenario("bilateral-free-contact").sim.period_s  # these runs' scenario
+SUITE_TOLERANCE_S = 0.05  # realtime.clock_tolerance_s (its default)
 
 
 class Relay(threading.Thread):
@@ -314,3 +319,33 @@ def test_slave_killed_master_names_stale_data_within_milliseconds(tmp_path):
     sh, srec = read_log(out / "slave.log")
     sk = column(sh, srec, "k")
     assert np.all(np.diff(sk) >= 1) and sk[-1] >= column(header, rec, "remote_seq").max() - 250
+
+
+def test_a_master_started_before_the_slave_gets_the_quiet_handshakes_clock_offset(tmp_path):
+    # the master greets for a second and a half before the slave listens, and the slave's
+    # socket queues greetings while it compiles: the offset must not carry that queueing.
+    # Both processes read the same monotonic clock on loopback: the true offset is 0, and a
+    # quiet handshake's error is below half its shortest round trip (well under 1 ms here)
+    changes = {**SUITE, "sim.duration_s": 1.0}
+    key = tmp_path / "key"
+    key.write_text(KEY_HEX)
+    key.chmod(0o600)
+    addr = f"127.0.0.1:{_free_port()}"
+    out = tmp_path / "run"
+    master = _launch("master", addr, out, key, changes)
+    line = ""
+    while "handshake" not in line:
+        line = master.stderr.readline()
+        assert line, "master ended before its handshake"
+    time.sleep(1.5)
+    slave = _launch("slave", addr, out, key, changes)
+    _, m_err = master.communicate(timeout=90)
+    _, s_err = slave.communicate(timeout=90)
+    assert (master.returncode, slave.returncode) == (0, 0), m_err + s_err
+    for role in ("master", "slave"):
+        s = _summary(out, role)
+        # a machine stall during the chosen probe would show as its round trip: bounded by it
+        bound = max(2e-3, s["handshake_rtt_s"])
+        assert abs(s["peer_offset_s"]) <= bound, (role, s["peer_offset_s"], s["handshake_rtt_s"])
+        assert s["handshake_rtt_s"] < 0.5 * SUITE_TOLERANCE_S, s["handshake_rtt_s"]
+        _check_log_complete(out, role, s)

@@ -33,11 +33,12 @@ SRC = str(Path(bilateral.__file__).resolve().parents[1])
 # now and then (seen on CI: the peer's data stale after a 0.1 s margin; reproduced with 150 ms
 # FIFO-90 hogs on both cores, which failed four tests of this file). Such a stall is a fault the
 # sides rightly name; these tests are of processes that run, so the stale-data margin and the
-# watchdog (10 ms and 0.1 s by default) are 0.5 s here, above the stalls. test_rt_faults.py and
-# the watchdog test below test staleness and the watchdog themselves
+# watchdog (10 ms and 0.1 s by default) are 0.5 s here, above the stalls, and so is a side's own
+# stall limit (realtime.stall_timeout_s, 0.1 s by default). test_rt_faults.py and the watchdog
+# test below test staleness and the watchdog themselves, test_rt_faults_lockstep.py the stall
 COMMON = ["--set", "environment.enabled=false", "--set", "realtime.scheduling=auto",
           "--set", "realtime.log_fsync=false", "--set", "realtime.stale_margin_s=0.5",
-          "--set", "realtime.watchdog_timeout_s=0.5"]
+          "--set", "realtime.watchdog_timeout_s=0.5", "--set", "realtime.stall_timeout_s=0.5"]
 
 
 def _free_port() -> int:

@@ -9,7 +9,9 @@ command, as the simulated device's); a motor that has not answered within
 ticks, then ``no_status``. An error frame (bus-off: ``bus_off``, else
 ``error_frame``), a send the bus refuses (``bus_off``), a feedback state other
 than enabled (overload, over-temperature, voltage, current: named) or a
-position jump are faults. Torque off: the disable frame, acknowledged.
+position jump are faults. Torque off: the disable frame, acknowledged. A bus
+that is gone (shut down, interface down: python-can's CanOperationError) is
+``port_lost``; disable and close are then best-effort.
 """
 
 from __future__ import annotations
@@ -102,12 +104,37 @@ class CanMitDevice(HardwareDevice):
     def _send(self, a: int, data: bytes) -> bool:
         msg = self._msgs[a]
         msg.data = bytearray(data)
+        if self.hw_causes & hc.HW_PORT_LOST:
+            return False
         try:
             self.bus.send(msg, timeout=self.timeout_s)
         except self._can.CanError as err:
-            self.fault(hc.HW_BUS_OFF, f"motor {self.ids[a]}: the bus refused a frame ({err})")
+            if self._is_lost(err):
+                self.port_lost(err)
+            else:
+                self.fault(hc.HW_BUS_OFF, f"motor {self.ids[a]}: the bus refused a frame ({err})")
             return False
         return True
+
+    def _is_lost(self, err: BaseException) -> bool:
+        """Whether ``err`` says the bus itself is gone (shut down, interface down or removed),
+        not that it refused one frame."""
+        import errno
+
+        if getattr(self.bus, "_is_shutdown", False):
+            return True
+        code = getattr(err, "error_code", None) or getattr(err.__cause__, "errno", None)
+        return code in (errno.ENETDOWN, errno.ENODEV, errno.ENXIO, errno.EBADF)
+
+    def _recv(self, timeout_s: float):
+        """One frame or None; a bus that is gone is ``port_lost`` (None from then on)."""
+        if self.hw_causes & hc.HW_PORT_LOST:
+            return None
+        try:
+            return self.bus.recv(timeout_s)
+        except (self._can.CanError, OSError) as err:
+            self.port_lost(err)
+            return None
 
     def _collect(self) -> int:
         """Wait for one feedback per motor; 0, or the cause of what went wrong."""
@@ -120,16 +147,16 @@ class CanMitDevice(HardwareDevice):
         while True:
             if left:
                 wait = deadline - time.perf_counter()
-                msg = self.bus.recv(wait) if wait > 0 else None
+                msg = self._recv(wait) if wait > 0 else None
                 if msg is None:
-                    return hc.HW_NO_STATUS
+                    return hc.HW_PORT_LOST if self.hw_causes & hc.HW_PORT_LOST else hc.HW_NO_STATUS
             else:
                 # every motor has answered: take what else is queued too (answers that came
                 # after an earlier timeout), so that the reading is the newest and no backlog
                 # of old frames builds up behind it
-                msg = self.bus.recv(0.0)
+                msg = self._recv(0.0)
                 if msg is None:
-                    return 0
+                    return hc.HW_PORT_LOST if self.hw_causes & hc.HW_PORT_LOST else 0
             if msg.is_error_frame:
                 if msg.arbitration_id & CAN_ERR_BUSOFF:
                     self.fault(hc.HW_BUS_OFF, "the CAN controller went bus-off")
@@ -153,7 +180,7 @@ class CanMitDevice(HardwareDevice):
 
     def _drain(self) -> None:
         """Drop the frames already received (answers to frames before this one)."""
-        while self.bus.recv(0.0) is not None:
+        while self._recv(0.0) is not None:
             pass
 
     def _special(self, frame: bytes) -> bool:
@@ -188,11 +215,15 @@ class CanMitDevice(HardwareDevice):
         self._drain()
         ok = False
         for _ in range(3):
+            if self.hw_causes & hc.HW_PORT_LOST:
+                break  # best-effort: nothing can be sent; not acknowledged (said)
             try:
                 for a in range(self.axes):
                     self.bus.send(self._can.Message(arbitration_id=self.ids[a], data=mit.DISABLE,
                                                     is_extended_id=False), timeout=self.timeout_s)
-            except self._can.CanError:
+            except self._can.CanError as err:
+                if self._is_lost(err):
+                    self.port_lost(err)
                 continue
             if self._collect_quiet():
                 ok = True
@@ -205,6 +236,9 @@ class CanMitDevice(HardwareDevice):
         saved = (self.hw_causes, self.fault_text, self.fault_tick)
         pos, cur = self.position.copy(), self.current.copy()
         got = self._collect() == 0
+        if self.hw_causes & hc.HW_PORT_LOST and not saved[0] & hc.HW_PORT_LOST:
+            saved = (saved[0] | hc.HW_PORT_LOST, saved[1] or self.fault_text,
+                     saved[2] if saved[0] else self.fault_tick)  # a lost bus stays lost
         self.hw_causes, self.fault_text, self.fault_tick = saved
         if self.hw_causes:
             self.position[:], self.current[:] = pos, cur
@@ -254,10 +288,7 @@ class CanMitDevice(HardwareDevice):
         return mit.pack_command(0.0, 0.0, 0.0, 0.0, self.command[a] * self.k_t, self.params)
 
     def write_current(self, current) -> None:
-        lim = self.max_current_a
-        for a in range(self.axes):
-            c = current[a] if (self.enabled and not self.hw_causes) else 0.0
-            self.command[a] = lim[a] if c > lim[a] else (-lim[a] if c < -lim[a] else c)
+        self.clip_command(current)  # a NaN is 0, as on the Dynamixel backend
         if not self.enabled or self.hw_causes:
             return
         t0 = self._t_asked = time.perf_counter()
@@ -272,7 +303,10 @@ class CanMitDevice(HardwareDevice):
             try:
                 self.disable()
             finally:
-                self.bus.shutdown()
+                try:
+                    self.bus.shutdown()
+                except (self._can.CanError, OSError):
+                    pass  # best-effort: a bus already gone
                 self.open = False
         if self.emulator is not None:
             self.emulator.close()

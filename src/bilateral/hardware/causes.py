@@ -22,12 +22,14 @@ HW_ERROR_FRAME = 1 << 7      # a CAN error frame on the bus
 HW_POSITION_JUMP = 1 << 8    # a position reading moved further than the axis can in the time
 HW_HARDWARE_ERROR = 1 << 9   # another hardware error bit / motor error code
 HW_DISABLED = 1 << 10        # the motor reports that it is not enabled (torque off, reset)
+HW_PORT_LOST = 1 << 11       # the serial port or CAN interface vanished (unplugged, closed)
 
 HW_CAUSE_NAMES = {
     HW_NO_STATUS: "no_status", HW_CORRUPT: "corrupt_status", HW_OVERLOAD: "overload",
     HW_OVERHEAT: "overheat", HW_ELECTRICAL: "electrical", HW_ENCODER: "encoder_error",
     HW_BUS_OFF: "bus_off", HW_ERROR_FRAME: "error_frame", HW_POSITION_JUMP: "position_jump",
     HW_HARDWARE_ERROR: "hardware_error", HW_DISABLED: "motor_disabled",
+    HW_PORT_LOST: "port_lost",
 }
 
 

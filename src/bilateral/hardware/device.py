@@ -17,6 +17,7 @@ import numpy as np
 
 from ..errors import ConfigError
 from ..realtime.devices import DeviceInterface
+from . import causes as hc
 from .causes import hw_cause_names
 
 
@@ -109,6 +110,21 @@ class HardwareDevice(DeviceInterface):
         self.hw_causes |= cause
         self.current[:] = 0.0
         self.command[:] = 0.0
+
+    def port_lost(self, err: BaseException) -> None:
+        """The port or bus vanished under the loop (``err``): latch ``port_lost``; from now on
+        nothing is sent (disable and close are best-effort)."""
+        self.fault(hc.HW_PORT_LOST, f"{self.kind} port lost: {type(err).__name__}: {err}")
+
+    def clip_command(self, current) -> None:
+        """``command`` from ``current``: clipped to the limit; zero when disabled, faulted or
+        not finite (NaN compares false both ways: it must not reach the wire, nor raise)."""
+        lim = self.max_current_a
+        for a in range(self.axes):
+            c = current[a] if (self.enabled and not self.hw_causes) else 0.0
+            if not math.isfinite(c):
+                c = 0.0
+            self.command[a] = lim[a] if c > lim[a] else (-lim[a] if c < -lim[a] else c)
 
     def check_jump(self, tick: int, asked_s: float) -> int:
         # (the reading is kept as the last good one only when no axis jumped)

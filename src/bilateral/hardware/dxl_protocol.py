@@ -21,7 +21,8 @@ ERR_RESULT_FAIL, ERR_INSTRUCTION, ERR_CRC, ERR_DATA_RANGE, ERR_DATA_LENGTH, ERR_
 
 # control table of the X series (XM430-W350), address: (size, name)
 MODEL_NUMBER, RETURN_DELAY, OPERATING_MODE, CURRENT_LIMIT = 0, 9, 11, 38
-TORQUE_ENABLE, HARDWARE_ERROR, GOAL_CURRENT = 64, 70, 102
+TORQUE_ENABLE, HARDWARE_ERROR, BUS_WATCHDOG, GOAL_CURRENT = 64, 70, 98, 102
+BUS_WATCHDOG_UNIT_S = 0.02   # Bus Watchdog counts 20 ms; 0 off, 1-127 armed, 0xFF (-1) tripped
 PRESENT_CURRENT, PRESENT_VELOCITY, PRESENT_POSITION, PRESENT_TEMPERATURE = 126, 128, 132, 146
 EEPROM_END = 64              # addresses below are writable only with the torque off
 MODE_CURRENT = 0             # Operating Mode: current control

@@ -7,7 +7,11 @@ is kept: an *alert* bit makes the backend read ``Hardware Error Status`` (70)
 and name the cause (overload, overheat, electrical, encoder); a missing or
 corrupt status packet is held for up to ``BAD_TICKS_ALLOWED`` ticks, then it
 is ``no_status`` / ``corrupt_status``. Torque is enabled at the start and
-switched off, acknowledged servo by servo, in the safe state.
+switched off, acknowledged servo by servo, in the safe state. A port that
+vanishes (the adapter unplugged: pyserial's SerialException, EIO) is
+``port_lost``; disable and close are then best-effort. The servo's own Bus
+Watchdog (98) is armed at the loop's first tick, so a process killed mid-run
+(kill -9: no safe state of its own) leaves servos that stop themselves.
 
 Bus time per tick (:func:`tick_bus_time_s`): 28 + 25 N bytes of 10 bits (sync
 read instruction 14 + N, N status packets of 21, sync write 14 + 3 N), N return
@@ -17,6 +21,7 @@ delays and two USB turnarounds. A period below it is refused with one line.
 from __future__ import annotations
 
 import math
+import termios
 import time
 
 from ..errors import ConfigError
@@ -28,6 +33,22 @@ from .spec import count_size
 # consecutive ticks with a missing or corrupt status packet that are bridged by the last
 # reading (2 ms at 1 kHz: one lost packet on a noisy bus is not yet a fault)
 BAD_TICKS_ALLOWED = 2
+# what a vanished port raises through the SDK (pyserial's SerialException is an OSError)
+PORT_ERRORS = (OSError, termios.error)
+
+
+def bus_watchdog_units(params, config) -> int:
+    """The Bus Watchdog value (20 ms units, 0 off) for ``params.bus_watchdog_ms``.
+
+    -1 derives it from the side's own stall limit (rounded up): the servo stops itself no
+    sooner than the side would have named the stall, so a stall the loop survives never
+    leaves it with a servo that ignores its goal current.
+    """
+    ms = params.bus_watchdog_ms
+    if ms < 0:
+        rt = config.realtime
+        ms = 1e3 * min(rt.stall_timeout_s, rt.watchdog_timeout_s)
+    return 0 if ms == 0 else max(1, min(127, math.ceil(ms / (1e3 * dp.BUS_WATCHDOG_UNIT_S) - 1e-9)))
 
 
 def tick_bus_time_s(n_servos: int, baud: int, turnaround_us: float = 125.0,
@@ -89,6 +110,8 @@ class DynamixelDevice(HardwareDevice):
                               f" (at most {1.0 / need:.0f} Hz)",
                               "a higher baud rate, fewer servos per port, or a longer sim.period_s")
         self.bus_estimate_s = need
+        self.watchdog_units = bus_watchdog_units(params, config)
+        self._armed = False
         self.current_unit_a = params.current_unit_a
         self.velocity_lsb = params.velocity_unit_rev_min / 60.0 * params.counts_per_rev * size
         from dynamixel_sdk import COMM_SUCCESS, GroupSyncRead, GroupSyncWrite, PacketHandler
@@ -140,6 +163,8 @@ class DynamixelDevice(HardwareDevice):
                 raise ConfigError("device.ids", f"servo {dxl_id} is in hardware error {hw:#04x}",
                                   "reboot the servo (Dynamixel Wizard) and check the cause")
             self._check("torque off", dxl_id, *ph.write1ByteTxRx(port, dxl_id, dp.TORQUE_ENABLE, 0))
+            # a watchdog tripped by an earlier run makes the goal current read-only: clear it
+            self._check("bus watchdog", dxl_id, *ph.write1ByteTxRx(port, dxl_id, dp.BUS_WATCHDOG, 0))
             delay = int(round(self.params.return_delay_us / 2.0))
             self._check("return delay", dxl_id, *ph.write1ByteTxRx(port, dxl_id, dp.RETURN_DELAY, delay))
             self._check("operating mode", dxl_id,
@@ -152,27 +177,53 @@ class DynamixelDevice(HardwareDevice):
 
     # -- the device contract ---------------------------------------------------------------------
     def enable(self) -> None:
+        try:
+            for dxl_id in self.ids:
+                result, error = self.ph.write1ByteTxRx(self.port, dxl_id, dp.TORQUE_ENABLE, 1)
+                if result != self._ok or error:
+                    self._name_error(dxl_id, result, error)
+        except PORT_ERRORS as err:
+            self.port_lost(err)
+        self.enabled = True
+
+    def _arm_watchdog(self) -> None:
+        # at the first tick, not in enable(): the loop starts a start delay after it, and
+        # the watchdog must not trip before the first goal current
+        self._armed = True
+        if not self.watchdog_units:
+            return
         for dxl_id in self.ids:
-            result, error = self.ph.write1ByteTxRx(self.port, dxl_id, dp.TORQUE_ENABLE, 1)
+            result, error = self.ph.write1ByteTxRx(self.port, dxl_id, dp.BUS_WATCHDOG,
+                                                   self.watchdog_units)
             if result != self._ok or error:
                 self._name_error(dxl_id, result, error)
-        self.enabled = True
 
     def disable(self) -> None:
         """Goal current 0, then torque off servo by servo (three tries each). Idempotent."""
         if not self.open:
             return
         self.command[:] = 0.0
-        self._send()
         acknowledged = True
-        for dxl_id in self.ids:
-            for _ in range(3):
-                result, error = self.ph.write1ByteTxRx(self.port, dxl_id, dp.TORQUE_ENABLE, 0)
-                if result == self._ok:
-                    break
-                self.port.clearPort()
-            else:
-                acknowledged = False
+        try:
+            if self.hw_causes & hc.HW_PORT_LOST:
+                raise OSError("the port is lost")
+            self._send()
+            for dxl_id in self.ids:
+                for _ in range(3):
+                    result, error = self.ph.write1ByteTxRx(self.port, dxl_id, dp.TORQUE_ENABLE, 0)
+                    if result == self._ok:
+                        break
+                    self.port.clearPort()
+                else:
+                    acknowledged = False
+                if self._armed and self.watchdog_units:
+                    # torque is off: an idle servo must not read as tripped later
+                    self.ph.write1ByteTxRx(self.port, dxl_id, dp.BUS_WATCHDOG, 0)
+        except PORT_ERRORS as err:
+            # best-effort: the torque-off cannot be acknowledged (said in the summary)
+            if not self.hw_causes & hc.HW_PORT_LOST:
+                self.port_lost(err)
+            acknowledged = False
         self.torque_off_ok = acknowledged if self.torque_off_ok is None else (
             self.torque_off_ok and acknowledged)
         self.enabled = False
@@ -181,6 +232,13 @@ class DynamixelDevice(HardwareDevice):
         self.tick = tick
         if self.hw_causes:
             return self.position, self.current
+        try:
+            return self._read(tick)
+        except PORT_ERRORS as err:
+            self.port_lost(err)
+            return self.position, self.current
+
+    def _read(self, tick: int):
         t0 = time.perf_counter()
         ph, port = self.ph, self.port
         if self._bad_ticks:
@@ -220,12 +278,16 @@ class DynamixelDevice(HardwareDevice):
         return self.position, self.current
 
     def write_current(self, current) -> None:
-        lim = self.max_current_a
-        for a in range(self.axes):
-            c = current[a] if (self.enabled and not self.hw_causes) else 0.0
-            self.command[a] = lim[a] if c > lim[a] else (-lim[a] if c < -lim[a] else c)
+        self.clip_command(current)
+        if self.hw_causes & hc.HW_PORT_LOST:
+            return
         t0 = time.perf_counter()
-        self._send()
+        try:
+            if self.enabled and not self._armed:
+                self._arm_watchdog()
+            self._send()
+        except PORT_ERRORS as err:
+            self.port_lost(err)
         self._t_write = time.perf_counter() - t0
 
     def _send(self) -> None:
@@ -265,9 +327,13 @@ class DynamixelDevice(HardwareDevice):
         return out
 
     def close(self) -> None:
+        """Disable, then close the port; best-effort (a lost port raises nothing). Idempotent."""
         if self.open:
             try:
                 self.disable()
             finally:
-                self.port.closePort()
+                try:
+                    self.port.closePort()
+                except PORT_ERRORS:
+                    pass
                 self.open = False

@@ -76,6 +76,13 @@ class DynamixelParams(AxisParams):
                                   doc="goal/present current LSB", source="XM430 e-manual: 2.69 mA")
     velocity_unit_rev_min: float = param(0.229, lo=0.0, lo_open=True, hi=100.0, unit="rev/min",
                                          doc="present velocity LSB", source="X series: 0.229 rpm")
+    bus_watchdog_ms: float = param(
+        -1.0, lo=-1.0, hi=2540.0, unit="ms",
+        doc="the servo's own Bus Watchdog (address 98, 20 ms units), armed at the loop's first "
+            "tick: a servo that hears nothing for this long stops itself (a killed process). "
+            "-1: the side's stall limit, min(realtime.stall_timeout_s, watchdog_timeout_s); "
+            "0: off",
+        source="X-series e-manual, Bus Watchdog (98); issue 28: kill -9 left a servo powered")
 
 
 @dataclass(frozen=True)

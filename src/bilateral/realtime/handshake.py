@@ -6,7 +6,9 @@
     HELLO(m, hash, period, echo)            ──▶     same hash and period?
                                             ◀──     HELLO_ACK(m, hash, period, s, echo)  (or REFUSE)
     ... repeated 8 times: round trip and clock offset (NTP-style, the sample with
-        the shortest round trip is kept); each HELLO echoes the slave's last send time
+        the shortest round trip is kept); each HELLO echoes the slave's last send time;
+        only the answer to the newest HELLO is a sample, and probing goes on (up to
+        8 x 8) while the shortest round trip is above half the clock tolerance
     START(m, start time, offset, s, rtt)    ──▶     s is ours, start time within
                                             ◀──     START_ACK                  now + start delay?
     both loops start at the same instant, tick k at start + k T on both sides
@@ -27,6 +29,11 @@ can be made to start by packets recorded in an earlier run:
   (answered with REFUSE, so a real master with another configuration stops with
   one line, while the slave keeps waiting for the right master; at its timeout
   it stops with the mismatch line).
+
+Start order does not matter: a side discards what its socket queued before it
+listens (:func:`discard_queued`: greetings of a master started first, queued while
+this side compiled, would answer with their queueing delay in the round trip and
+half of it in the offset).
 
 Packets with the protocol's form but a wrong MAC are counted per sender; the
 slave answers them (at most one per resend interval) with a packet sealed with
@@ -115,6 +122,19 @@ def _sender(transport):
     return getattr(transport, "last_sender", None)
 
 
+def discard_queued(transport, limit: int = 1 << 16) -> int:
+    """Read and drop every datagram waiting on ``transport``; returns how many.
+
+    Called after the compile, before the handshake: what queued meanwhile is stale (a
+    master's repeated HELLOs, a peer's earlier packets) and would carry its queueing delay.
+    """
+    rx = bytearray(2048)
+    n = 0
+    while n < limit and transport.recv_into(rx) > 0:
+        n += 1
+    return n
+
+
 def master_handshake(transport, codec: packets.Codec, clock, config_hash: bytes, period_s: float,
                      params) -> Session:
     """Run the master's side of the handshake; returns the agreed :class:`Session`."""
@@ -130,7 +150,15 @@ def master_handshake(transport, codec: packets.Codec, clock, config_hash: bytes,
     last_ack = clock.now()
     seq = 0
     next_send = clock.now()
-    while len(samples) < N_SAMPLES:
+    sent_at = -1.0  # the send time of the newest HELLO: only its answer is a sample
+    good_rtt_s = 0.5 * params.clock_tolerance_s
+
+    def probing() -> bool:
+        if len(samples) < N_SAMPLES:
+            return True
+        return min(samples)[0] > good_rtt_s and len(samples) < 8 * N_SAMPLES
+
+    while probing():
         now = clock.now()
         if now - last_ack > 3 * RESEND_S:
             echo = 0.0  # a slave that restarted would take our echo of its predecessor as stale
@@ -142,6 +170,7 @@ def master_handshake(transport, codec: packets.Codec, clock, config_hash: bytes,
             codec.encode_hello(tx, packets.HELLO, nonce_m, seq, now, echo, config_hash, period_s)
             try:
                 transport.send(tx)
+                sent_at = now
             except OSError:
                 pass  # the slave may not be listening yet: keep trying until the timeout
             next_send = now + RESEND_S
@@ -174,7 +203,9 @@ def master_handshake(transport, codec: packets.Codec, clock, config_hash: bytes,
                 rtt = t3 - t_echo
                 echo = t_send
                 last_ack = t3
-                if 0.0 <= rtt < params.handshake_timeout_s:
+                # the answer to an older HELLO (queued, or overtaken by a resend) carries
+                # its wait in the round trip: not a sample
+                if t_echo == sent_at and 0.0 <= rtt < params.handshake_timeout_s:
                     samples.append((rtt, t_send - 0.5 * (t_echo + t3)))
                     next_send = t3  # next probe at once
         # block on the socket: the answer is stamped the moment it arrives (offset error < RTT/2)

@@ -266,6 +266,10 @@ def run_side(role: str, config: RealtimeConfig, key: bytes, listen: tuple[str, i
     old[signal.SIGUSR1] = signal.signal(signal.SIGUSR1, on_estop)
     log = None
     try:
+        from .handshake import discard_queued
+
+        # what queued while this side compiled is stale (whichever side started first)
+        discard_queued(transport)
         say(f"{role}: listening on {transport.address[0]}:{transport.address[1]}"
             + (f", peer {peer[0]}:{peer[1]}" if peer else "") + "; handshake…")
         shake = master_handshake if role == "master" else slave_handshake

@@ -7,7 +7,10 @@ present current, velocity, position), checks each instruction's CRC (a bad
 one is answered with the CRC result code), and answers PING, READ, WRITE,
 SYNC READ and REBOOT, and applies SYNC WRITE. A SYNC WRITE of goal current
 starts a control period of the plants (:class:`~.plant.PlantAxis`); a SYNC
-READ answers their quantised state (cycles are counted in SYNC READs). Faults for tests:
+READ answers their quantised state (cycles are counted in SYNC READs). The Bus
+Watchdog (98) acts as the e-manual says: armed (1-127, 20 ms units), a servo
+that receives no instruction packet for that long sets its goal current to 0,
+ignores goal writes and reads -1 (0xFF) until 0 is written. Faults for tests:
 :meth:`at` schedules a change at a cycle (a servo falls silent, a burst of
 corrupt status packets, a hardware error bit, a position jump).
 """
@@ -18,6 +21,7 @@ import math
 import os
 import select
 import threading
+import time
 import tty
 
 from .. import dxl_protocol as dp
@@ -47,6 +51,7 @@ class Servo:
         self.silent = False
         self.corrupt = 0
         self.offset = 0.0  # position jump injected, scenario units
+        self.heard_s = time.monotonic()  # the last instruction packet (the Bus Watchdog)
         self.refresh()
 
     @property
@@ -61,6 +66,18 @@ class Servo:
         self.table[dp.HARDWARE_ERROR] = bits
         self.table[dp.TORQUE_ENABLE] = 0
         self.plant.set_current(0.0)
+
+    @property
+    def watchdog_tripped(self) -> bool:
+        return self.table[dp.BUS_WATCHDOG] == 0xFF
+
+    def check_watchdog(self, now_s: float) -> None:
+        """Trip the Bus Watchdog if armed and nothing was heard for its time."""
+        units = self.table[dp.BUS_WATCHDOG]
+        if 1 <= units <= 127 and now_s - self.heard_s > units * dp.BUS_WATCHDOG_UNIT_S:
+            self.table[dp.BUS_WATCHDOG] = 0xFF
+            self.table[dp.GOAL_CURRENT:dp.GOAL_CURRENT + 2] = b"\x00\x00"
+            self.apply_goal()
 
     def apply_goal(self, cycle: bool = False) -> None:
         goal = int.from_bytes(self.table[dp.GOAL_CURRENT:dp.GOAL_CURRENT + 2], "little", signed=True)
@@ -94,6 +111,8 @@ class Servo:
         if address <= dp.TORQUE_ENABLE < address + len(data) and data[dp.TORQUE_ENABLE - address] \
                 and self.table[dp.HARDWARE_ERROR]:
             return dp.ERR_ACCESS  # a servo in hardware error needs a reboot
+        if self.watchdog_tripped and address <= dp.GOAL_CURRENT < address + len(data):
+            return dp.ERR_ACCESS  # tripped: goal values are read-only until 98 is cleared
         self.table[address:address + len(data)] = data
         if self.torque:
             self.plant.start_clock()
@@ -164,6 +183,9 @@ class DynamixelEmulator:
         as_a_device()
         while not self._stop.is_set():
             ready, _, _ = select.select([self.master_fd], [], [], 0.02)
+            now = time.monotonic()
+            for servo in self.servos.values():
+                servo.check_watchdog(now)
             if not ready:
                 continue
             try:
@@ -173,6 +195,10 @@ class DynamixelEmulator:
             self._parser.feed(data)
             out = bytearray()
             for dxl_id, inst, params, ok in self._parser.packets():
+                for servo in self.servos.values():
+                    # (every servo hears every packet; a real one resets its watchdog on
+                    # instructions to it, which every packet of the loop is)
+                    servo.heard_s = now
                 out += self._handle(dxl_id, inst, params, ok)
             if out:
                 os.write(self.master_fd, bytes(out))
