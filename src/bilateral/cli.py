@@ -16,7 +16,14 @@ import time
 from pathlib import Path
 
 from .cli_args import DEFAULT_OUT, parse_set
-from .cli_outputs import BATCH_FORMATS, FORMATS, lacking_lines, parse_formats, skipped_note
+from .cli_outputs import (
+    BATCH_FORMATS,
+    FORMATS,
+    lacking_lines,
+    parse_formats,
+    skipped_note,
+    writable_out,
+)
 from .errors import ConfigError, SimulationUnstable
 from .tables import format_metrics_table
 
@@ -56,7 +63,7 @@ def run_scenario(name: str, changes: dict, out: Path | None, batch: int | None =
     from .sim.simulate import expand_batch, simulate
 
     sc = load_scenario(name).with_changes(changes)
-    folder = Path(out) if out is not None else DEFAULT_OUT / sc.name
+    folder = writable_out(Path(out) if out is not None else DEFAULT_OUT / sc.name)
     scenarios = expand_batch(sc, batch)
     wanted = parse_signal_list(signals)
     chosen = formats if formats is not None else (FORMATS if len(scenarios) == 1 else BATCH_FORMATS)
@@ -198,8 +205,10 @@ def _cmd_plot(args) -> int:
 
 
 def _cmd_report(args) -> int:
+    from .cli_outputs import writable_out
     from .report import write_report
 
+    writable_out(args.out)
     path = write_report(args.out, args.only or None, embed_figures=not args.link_figures,
                         progress=not args.quiet, changes=parse_set(args.set))
     print(f"report: {path}")

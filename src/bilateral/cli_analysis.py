@@ -74,6 +74,10 @@ def _cmd_stability(args) -> int:
     spec = _parse_map(args.map) if args.map else None
     for key, _range in spec or ():
         sc.get(key)  # unknown keys fail before the analysis runs
+    if args.map:
+        from .cli_outputs import writable_out
+
+        writable_out(Path(args.out) if args.out is not None else DEFAULT_OUT / sc.name)
     if sc.sim.axes > 1:
         return _stability_per_axis(sc, args)
     verdicts = stability_report(sc)
@@ -126,10 +130,12 @@ def _parse_grid(text: str) -> np.ndarray:
 
 def _cmd_transparency(args) -> int:
     from .analysis.transparency import format_report, to_json, transparency_report
+    from .cli_outputs import writable_out
     from .scenarios import load_scenario
 
     sc = load_scenario(args.name).with_changes(parse_set(args.set))
     grid = _parse_grid(args.freq) if args.freq else None
+    folder = writable_out(Path(args.out) if args.out is not None else DEFAULT_OUT / sc.name)
     rep = transparency_report(sc, grid, measure=args.measure,
                               operating_point="contact" if args.contact else "rest")
     from .plot.transparency_figures import save_transparency_figures

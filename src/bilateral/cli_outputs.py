@@ -38,3 +38,26 @@ def skipped_note(chosen: tuple[str, ...], asked: tuple[str, ...] | None) -> str:
     why = "a batch writes npz only by default" if asked is None else "not in --formats"
     return (f"; not written: {', '.join('trajectory.' + f for f in skipped)} ({why}; "
             f"ask with --formats {','.join(FORMATS)})")
+
+
+def writable_out(folder, key: str = "--out"):
+    """``folder`` as a Path, created and checked writable now; one line (``--out``) if not.
+
+    Commands call this before their work (a sweep before its calibration), so an output
+    folder that cannot be written (under /proc, an existing file, a path under a file) is
+    refused at once in one line, exit 2, not by a traceback once the results are ready.
+    """
+    import os
+    import tempfile
+    from pathlib import Path
+
+    folder = Path(folder)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(prefix=".write-test-", dir=folder)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as err:
+        raise ConfigError(key, f"cannot write the output folder {str(folder)!r}: "
+                          f"{err.strerror or err}", "a folder this user can create and write") from None
+    return folder

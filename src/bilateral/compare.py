@@ -179,8 +179,11 @@ def _json_value(v):
 def command(args) -> int:
     """``bilateral compare`` (see :func:`add_parser`)."""
     from .cli_args import parse_set
+    from .cli_outputs import writable_out
 
     schemes = parse_schemes(args.schemes)
+    if args.out is not None:
+        writable_out(args.out)
     scen, trajs, metrics = run_compare(args.name, schemes, parse_set(args.set))
     figure = None
     if args.transparency:

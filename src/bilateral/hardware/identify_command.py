@@ -5,6 +5,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from ..errors import ConfigError
 from .identify import IdentifyAborted, excite, fit, format_result
 
@@ -30,8 +32,12 @@ def identify(name: str, changes: dict, device_spec: str, axis: int = 0, role: st
     if not 0.5 <= seconds <= 600:
         raise ConfigError("--seconds", f"{seconds:g}", "[0.5, 600] s")
     range_ = DEFAULT_RANGE[params.axis_kind] if range_ is None else range_
-    if not range_ > 0:
-        raise ConfigError("--range", f"{range_:g}", "> 0 (scenario units from the start position)")
+    # beyond the simulator's runaway limit the range bounds nothing: the excitation would push
+    # the axis one way for the whole run (inf, 1e9), and the fit has no swings to work on
+    most = 2.0 * config.scenario.sim.runaway_position_m
+    if not 0 < range_ <= most:
+        raise ConfigError("--range", f"{range_:g}", f"> 0 and at most {most:g} (twice "
+                          "sim.runaway_position_m; scenario units from the start position)")
     device = open_backend(device_spec, config, role)
     try:
         limit = float(device.max_current_a[axis]) if 0 <= axis < device.axes else 0.0
@@ -48,7 +54,12 @@ def identify(name: str, changes: dict, device_spec: str, axis: int = 0, role: st
                 print(f"identify: attach the known load ({load:g}) and press Enter", flush=True)
                 sys.stdin.readline()
                 loaded = excite(device, axis, current, range_, seconds, config.period_s, realtime)
-            result = fit(first, k_nominal, loaded, load or 0.0)
+            try:
+                result = fit(first, k_nominal, loaded, load or 0.0)
+            except (np.linalg.LinAlgError, ValueError) as err:
+                raise IdentifyAborted(f"the recording does not determine the model ({err}): "
+                                      "a larger --current or --range, or a longer --seconds"
+                                      ) from None
         except IdentifyAborted as err:
             print(f"identify: aborted, torque off: {err}", file=sys.stderr)
             return EXIT_ABORTED

@@ -71,7 +71,10 @@ def keygen(path: Path, force: bool = False) -> int:
             os.close(fd)
         os.replace(tmp, path)
     except OSError as err:
-        tmp.unlink(missing_ok=True)
+        try:
+            tmp.unlink(missing_ok=True)
+        except OSError:
+            pass  # a path under a file: there is no temporary file to remove
         raise ConfigError("key_file", f"cannot write {str(path)!r}: {err.strerror or err}",
                           "a writable folder") from None
     print(f"wrote a 32-byte key to {path}; copy it to the other machine over a secure channel")

@@ -104,8 +104,11 @@ def _plan(args):
 
 def run_command(args) -> int:
     from ..cli_args import DEFAULT_OUT
+    from ..cli_outputs import writable_out
 
     plan = _plan(args)
+    # before the calibration and the run: one line, not a traceback at the first chunk
+    writable_out(args.out if args.out is not None else DEFAULT_OUT / f"{plan.scenario.name}-sweep")
     if plan.n_points > CONFIRM_POINTS and not args.yes and not args.resume:
         raise ConfigError("--yes", f"{plan.n_points} points (more than {CONFIRM_POINTS})",
                           "add --yes to run them")
