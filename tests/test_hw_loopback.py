@@ -85,6 +85,46 @@ def _run(tmp_path, fault=None, query=QUERY, slave_device=None):
     return master.returncode, slave.returncode, out, m_err, s_err, emu_m, emu_s
 
 
+def _disturbed_by_load(out, m_err, s_err) -> str:
+    """Why a run says nothing about the code (the loaded machine), or '' (then it is judged).
+
+    The emulators answer from this process's threads: under load a ping at the start may get
+    no status packet in time (exit 2), a stall of the machine skips ticks, and the bus time
+    measured includes the emulator's wait for a core.
+    """
+    err = m_err + s_err
+    if "ping" in err or "did not answer" in err:
+        return "a setup ping got no answer in time"
+    skip = 0
+    for role in ("master", "slave"):
+        if not (out / f"{role}.log").exists():
+            return f"the {role} did not run"
+        header, rec = read_log(out / f"{role}.log")
+        k = column(header, rec, "k")
+        skip = max(skip, int(np.max(np.diff(k), initial=1)) - 1)
+    for role in ("master", "slave"):
+        s = _summary(out, role) if (out / f"{role}.summary.json").exists() else None
+        if s and s.get("device") and not s["device"]["bus_time"]["p50_us"] < 1e3:
+            # (the stall is measured and said: a median above the period on an idle machine
+            # would fail the second run too)
+            return (f"the {role}'s median bus time was {s['device']['bus_time']['p50_us']:.0f} µs,"
+                    f" with up to {skip} ticks skipped at once")
+    return ""
+
+
+def _run_robust(tmp_path, *args, **kw):
+    """:func:`_run`, repeated once when the machine's load disturbed it (the reason is said)."""
+    for attempt in (1, 2):
+        where = tmp_path / f"attempt{attempt}"
+        where.mkdir()
+        result = _run(where, *args, **kw)
+        why = _disturbed_by_load(result[2], result[3], result[4])
+        if not why:
+            return result
+        print(f"attempt {attempt} disturbed by load: {why}")
+    raise AssertionError(f"both runs disturbed by the machine's load: {why}")
+
+
 def _summary(out, role):
     return json.loads((out / f"{role}.summary.json").read_text())
 
@@ -98,7 +138,7 @@ def _log_complete(out, role, s):
 
 
 def test_emulated_dynamixel_master_and_can_slave_run_to_the_end_and_track(tmp_path):
-    rc_m, rc_s, out, m_err, s_err, emu_m, emu_s = _run(tmp_path, slave_device=CAN_SLAVE)
+    rc_m, rc_s, out, m_err, s_err, emu_m, emu_s = _run_robust(tmp_path, slave_device=CAN_SLAVE)
     assert (rc_m, rc_s) == (0, 0), m_err + s_err
     xs = {}
     for role, kind in (("master", "dynamixel"), ("slave", "can")):
@@ -129,7 +169,7 @@ def test_emulated_dynamixel_master_and_can_slave_run_to_the_end_and_track(tmp_pa
 
 def test_a_servo_that_stops_answering_mid_run_is_named_and_both_sides_stop(tmp_path):
     silent = (700, lambda e: setattr(e.servos[1], "silent", True))  # 0.7 s into the run
-    rc_m, rc_s, out, m_err, s_err, emu_m, emu_s = _run(tmp_path, silent, QUERY_SILENT)
+    rc_m, rc_s, out, m_err, s_err, emu_m, emu_s = _run_robust(tmp_path, silent, QUERY_SILENT)
     assert (rc_m, rc_s) == (4, 4), m_err + s_err
     s = _summary(out, "slave")
     assert s["entry_causes"] == ["device"], (s, _summary(out, "master"), s_err, m_err)
@@ -169,16 +209,20 @@ def test_kill_9_of_the_slave_lets_the_servos_bus_watchdog_cut_the_current(tmp_pa
             slave.send_signal(signal.SIGKILL)
             t_kill = time.monotonic()
             slave.wait(10)
-            while plant.current_a != 0.0 and time.monotonic() - t_kill < 5.0:
+            servo = emu_s.servos[1]
+            armed = servo.table[dp.BUS_WATCHDOG]
+            # (the slave's current may be below one 2.69 mA step: the trip itself is judged)
+            while servo.table[dp.BUS_WATCHDOG] != 0xFF and time.monotonic() - t_kill < 5.0:
                 time.sleep(0.005)
             cut_s = time.monotonic() - t_kill
-            watchdog = emu_s.servos[1].table[getattr(dp, "BUS_WATCHDOG", 98)]
             master.communicate(timeout=60)
         finally:
             emu_m.close()
             emu_s.close()
-    assert plant.current_a == 0.0, f"the servo still drives {plant.current_a} A after {cut_s:.1f} s"
-    # the watchdog's time (20 ms units) plus the emulator's 20 ms polling, and a stall of the
-    # loaded machine (the emulator's thread is this process's)
-    assert watchdog == 0xFF  # tripped: -1, as on a servo
-    assert cut_s < 1.0, cut_s
+    # armed at the side's stall limit (COMMON: 0.5 s, 25 x 20 ms), then tripped: -1, goal 0
+    assert armed == 25, armed
+    assert servo.table[dp.BUS_WATCHDOG] == 0xFF, f"no trip {cut_s:.1f} s after kill -9"
+    assert plant.current_a == 0.0 and servo.table[dp.GOAL_CURRENT:dp.GOAL_CURRENT + 2] == b"\0\0"
+    # its time, the emulator's 20 ms polling, and a stall of the loaded machine (the
+    # emulator's thread is this process's: up to 0.5 s more)
+    assert cut_s < 2 * 0.5, cut_s

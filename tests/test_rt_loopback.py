@@ -174,8 +174,15 @@ def test_loopback_500_ms_delay_slave_tracks_and_log_is_complete(tmp_path):
         v_max = np.abs(sim["v_s"][0]).max()
         assert np.max(np.abs(traj["x_s"][0] - x_s_sim)) <= 3 * sc.sim.period_s * v_max
     else:
+        # a skipped tick holds a current for two periods: the slave moves at most v_max T
+        # off the simulated path for each, and the slow mode (3.2 rad/s) keeps that for the
+        # rest of a 2 s run. So the bound comes from the ticks this run actually skipped
+        # (seen on CI with a few skipped: 281 µm against twice the simulation's 91 µm)
         want = sc.spec.entry("metrics")(sim.select(0), [sc])
-        assert got["tracking_error_rms_m"][0] <= 2 * want["tracking_error_rms_m"][0]
+        v_max = np.abs(sim["v_s"][0]).max()
+        bound = 2 * want["tracking_error_rms_m"][0] + skipped * sc.sim.period_s * v_max
+        assert got["tracking_error_rms_m"][0] <= bound, (got["tracking_error_rms_m"][0], bound,
+                                                         skipped)
 
 
 class FaultProxy(threading.Thread):
