@@ -274,7 +274,10 @@ def build_parser() -> argparse.ArgumentParser:
         side.add_argument("--out", type=Path, default=None,
                           help="run folder for the log (default bilateral-out/rt-NAME)")
         side.add_argument("--device", default="sim",
-                          help="'sim' (simulated plant) or package.module:Class of a driver")
+                          help="'sim' (simulated plant); a hardware back-end: "
+                               "'dynamixel:PORT?ids=1,2&...' (Dynamixel X, Protocol 2.0) or "
+                               "'can:CHANNEL?ids=1&...' (CAN MIT mode), or a device .toml "
+                               "(docs/hardware.md); or package.module:Class of a driver")
         side.set_defaults(func=_cmd_rt)
     rt_show = rt_sub.add_parser("show", help="print the resolved real-time configuration and its hash")
     rt_show.add_argument("name", help="preset name or path to a .toml scenario")
