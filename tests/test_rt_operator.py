@@ -162,14 +162,15 @@ def test_the_hold_at_its_bound_does_not_ring_and_beyond_it_diverges():
     assert diverging[-1] > 1e6 * diverging[0]
 
 
-def _write_log(folder, role, session, config_hash):
-    head = {"role": role, "period_s": 1e-3, "config": "", "scenario": "", "session": session,
+def _write_log(folder, role, session, config_hash, config="", x=0.0):
+    head = {"role": role, "period_s": 1e-3, "config": config, "scenario": "", "session": session,
             "config_hash": config_hash}
     log = LogWriter(folder / f"{role}.log", head, 10, fsync=False)
     for k in range(20):
         row = log.row()
         row[:] = 0.0
         row[FIELDS.index("k")] = k
+        row[FIELDS.index("x_true")] = x
         log.commit()
     log.close()
 
@@ -181,3 +182,60 @@ def test_plot_refuses_logs_of_different_runs(tmp_path, capsys, slave_session, sl
     _write_log(tmp_path, "slave", slave_session, slave_hash)
     assert cli.main(["plot", str(tmp_path)]) == 2
     _one_line(capsys, needle)
+
+
+def _run_pair(folder, session):
+    """The two logs of one run (the slave 1 mm away from the master: not a perfect run)."""
+    folder.mkdir()
+    _write_log(folder, "master", session, "aa", x=0.0)
+    _write_log(folder, "slave", session, "aa", x=1e-3)
+    return folder
+
+
+@pytest.mark.parametrize("copy, target, needles", [
+    # master.log is the run's own slave log: same session and hash, so joined as a perfect run
+    # (x_m == x_s) before issue 28
+    (("run", "slave.log"), "master.log", ("master.log is a slave log", "not the master's")),
+    (("run", "master.log"), "slave.log", ("slave.log is a master log", "not the slave's")),
+    # another run's master log copied in: a different session
+    (("other", "master.log"), "master.log", ("different runs", "session 7 and 1")),
+    # another run's slave log as master.log: its role is named first
+    (("other", "slave.log"), "master.log", ("master.log is a slave log",)),
+])
+def test_plot_refuses_a_run_folder_holding_a_copied_log(tmp_path, capsys, copy, target, needles):
+    import shutil
+
+    runs = {"run": _run_pair(tmp_path / "run", 1), "other": _run_pair(tmp_path / "other", 7)}
+    shutil.copyfile(runs[copy[0]] / copy[1], runs["run"] / target)
+    assert cli.main(["plot", str(runs["run"])]) == 2
+    line = _one_line(capsys, *needles)
+    assert "Traceback" not in line
+    assert not (runs["run"] / "trajectory.npz").exists()  # nothing plotted
+
+
+def test_plot_of_one_log_refuses_a_partner_of_the_same_role(tmp_path, capsys):
+    import shutil
+
+    run_dir = _run_pair(tmp_path / "run", 1)
+    shutil.copyfile(run_dir / "master.log", run_dir / "slave.log")
+    # before issue 28 the partner replaced the log asked for: a master "joined" with itself
+    assert cli.main(["plot", str(run_dir / "master.log")]) == 2
+    _one_line(capsys, "both master logs")
+
+
+def test_plot_refuses_logs_whose_configuration_differs_under_one_hash(tmp_path, capsys):
+    # an edited copy: the session and the hash agree, the configuration text does not
+    _write_log(tmp_path, "master", 1, "aa", config="[realtime]\nperiod_s = 0.001\n")
+    _write_log(tmp_path, "slave", 1, "aa", config="[realtime]\nperiod_s = 0.002\n")
+    assert cli.main(["plot", str(tmp_path)]) == 2
+    _one_line(capsys, "differ in config", "configuration hash is the same")
+
+
+def test_plot_refuses_a_log_that_names_no_role(tmp_path, capsys):
+    _write_log(tmp_path, "master", 1, "aa")
+    _write_log(tmp_path, "slave", 1, "aa")
+    log = LogWriter(tmp_path / "x.log", {"role": "operator", "period_s": 1e-3}, 10, fsync=False)
+    log.close()
+    (tmp_path / "x.log").replace(tmp_path / "master.log")
+    assert cli.main(["plot", str(tmp_path)]) == 2
+    _one_line(capsys, "names no role", "'operator'")

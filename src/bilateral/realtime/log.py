@@ -187,6 +187,16 @@ class LogWriter:
                 self.error = self.error or f"{self.path}: {err.strerror or err}"
 
 
+def read_header(path: str | Path) -> dict:
+    """The header of a run log, without reading its records."""
+    with open(path, "rb") as f:
+        head = f.read(12)
+        if head[:8] != MAGIC or len(head) < 12:
+            raise ValueError(f"{path}: not a bilateral real-time log")
+        (n_head,) = struct.unpack_from("<I", head, 8)
+        return json.loads(f.read(n_head).decode())
+
+
 def read_log(path: str | Path) -> tuple[dict, np.ndarray]:
     """``(header, records)`` of a run log; ``records`` has shape ``(n, len(fields))``.
 

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ..sim.trajectory import Trajectory
-from .log import axis_field, column, read_log
+from .log import axis_field, column, read_header, read_log
 
 # trajectory signal <- (side, log field)
 SIGNAL_MAP = {
@@ -44,17 +44,27 @@ SIGNAL_MAP = {
 
 
 def find_logs(path: str | Path) -> dict[str, Path]:
-    """``{'master': path, 'slave': path}`` from a run folder or one log file."""
+    """``{'master': path, 'slave': path}`` from a run folder or one log file.
+
+    A log is taken for the role its header names, never for its file name alone:
+    ``master.log`` that holds a slave's log (a copy) is refused (ValueError, one line),
+    as is a pair of logs of one role.
+    """
     path = Path(path)
     if path.is_dir():
         found = {role: path / f"{role}.log" for role in ("master", "slave")
                  if (path / f"{role}.log").is_file()}
+        for role, p in found.items():
+            _check_role(read_header(p), role, p)
     elif path.is_file():
-        header, _ = read_log(path)
-        found = {header["role"]: path}
-        other = path.with_name(("slave" if header["role"] == "master" else "master") + ".log")
-        if other.is_file():
-            found[read_log(other)[0]["role"]] = other
+        role = _check_role(read_header(path), None, path)
+        found = {role: path}
+        other = path.with_name(("slave" if role == "master" else "master") + ".log")
+        if other.is_file() and other.resolve() != path.resolve():
+            other_role = _check_role(read_header(other), None, other)
+            if other_role == role:
+                raise ValueError(f"{path} and {other} are both {role} logs (one is a copy)")
+            found[other_role] = other
     else:
         found = {}
     if not found:
@@ -62,21 +72,43 @@ def find_logs(path: str | Path) -> dict[str, Path]:
     return found
 
 
+def _check_role(header: dict, expected: str | None, path: Path) -> str:
+    """The role a log's header names; ValueError (one line) if it is not ``expected``."""
+    role = header.get("role")
+    if role not in ("master", "slave"):
+        raise ValueError(f"{path}: its header names no role (master or slave): {role!r}")
+    if expected is not None and role != expected:
+        raise ValueError(f"{path} is a {role} log, not the {expected}'s (role {role!r} in its "
+                         f"header: a copy of the {role}'s log?)")
+    return role
+
+
+# what both logs of one run hold alike, beyond the session and the configuration's hash
+_SAME_IN_BOTH = ("config", "scenario", "period_s", "axes")
+
+
 def check_same_run(headers: dict, paths: dict) -> None:
     """Refuse (ValueError, one line) to join a master and a slave log of different runs.
 
     Both logs name their session (derived from both sides' nonces) and the hash of
-    the configuration; logs left in one folder by two runs differ in the session.
+    the configuration; logs left in one folder by two runs differ in the session. A
+    pair whose configuration text, period or axis count differ although the hashes
+    agree (an edited copy) is refused too.
     """
     if len(headers) < 2:
         return
     m, s = headers["master"], headers["slave"]
+    pm, ps = paths["master"], paths["slave"]
     if m.get("config_hash") != s.get("config_hash"):
-        raise ValueError(f"{paths['master']} and {paths['slave']} are of different configurations "
+        raise ValueError(f"{pm} and {ps} are of different configurations "
                          f"({str(m.get('config_hash'))[:16]}… and {str(s.get('config_hash'))[:16]}…)")
     if m.get("session") != s.get("session"):
-        raise ValueError(f"{paths['master']} and {paths['slave']} are of different runs (session "
+        raise ValueError(f"{pm} and {ps} are of different runs (session "
                          f"{m.get('session')} and {s.get('session')})")
+    differ = [key for key in _SAME_IN_BOTH if m.get(key) != s.get(key)]
+    if differ:
+        raise ValueError(f"{pm} and {ps} differ in {', '.join(differ)} although their "
+                         "configuration hash is the same (an edited log?)")
 
 
 # the loop's own signals: one value per tick whatever the axis count
