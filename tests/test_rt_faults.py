@@ -17,6 +17,7 @@ import threading
 import time
 
 import numpy as np
+import pytest
 from test_rt_loopback import (
     COMMON,
     KEY_HEX,
@@ -45,6 +46,28 @@ SUITE = {"realtime.operator_source": "script", "realtime.watchdog_timeout_s": 0.
          "realtime.stale_margin_s": 0.5, "realtime.handshake_timeout_s": 60.0}
 PERIOD_S = bl.load_scenario("bilateral-free-contact").sim.period_s  # these runs' scenario
 SUITE_TOLERANCE_S = 0.05  # realtime.clock_tolerance_s (its default)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _both_sides_compiled():
+    """Compile both sides' loops into the shared cache before any side is started.
+
+    A side compiles before its own handshake clock starts, but not before its peer's: on a
+    fresh compile cache of a loaded machine the master compiled for over 10 s after the slave
+    had started waiting ("no master within 10 s"; the reflection test, run on its own, 3 of
+    3). Compiled here first, in this process (the cache on disk is the processes' own,
+    ``NUMBA_CACHE_DIR``), both sides only load the compiled loops and reach their handshake
+    together, whatever ran before.
+    """
+    from bilateral.cli_args import parse_set
+    from bilateral.realtime.command import build_config
+    from bilateral.realtime.run import warm_up
+
+    changes = parse_set(COMMON[1::2])
+    changes.update(SUITE)
+    cfg = build_config("bilateral-free-contact", changes, None)
+    for role in ("master", "slave"):
+        warm_up(cfg, role)
 
 
 class Relay(threading.Thread):
