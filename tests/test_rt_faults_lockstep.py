@@ -211,3 +211,66 @@ def test_a_nan_current_is_zero_on_every_backend(make):
         finally:
             dev.close()
             emu.close()
+
+
+def _side_summary(side) -> dict:
+    """The side's ``summary.json`` as :func:`bilateral.realtime.run._summary` writes it."""
+    from types import SimpleNamespace
+
+    from bilateral.realtime.run import _summary
+
+    status = SimpleNamespace(message="test", fifo=False, locked_memory=False)
+    session = SimpleNamespace(rtt_s=0.0, counts={}, peer_offset_s=0.0)
+    n = 10
+    z = np.zeros(n)
+    return _summary(side, status, z, z, z, n, session, None)
+
+
+def test_the_summary_says_when_a_cause_coincided_with_a_stall_of_the_whole_machine():
+    # both processes stopped for 60 ms at once (a loaded machine): on resuming the master
+    # (ticked first) names stale_data, the slave then gets its safe packet (peer_safe), and
+    # each summary says its own ticks stalled as long just before
+    cfg = config({"sim.duration_s": 3.0})
+    period = cfg.period_s
+    stall_s = 0.06
+    assert cfg.stale_after_s("master") < stall_s < cfg.realtime.stall_timeout_s  # not 'stall'
+    p = pair(cfg)
+    p.run_until(1.0)
+    p.step(int(round(stall_s / period)), master_alive=False, slave_alive=False)
+    p.step(1)
+    assert cause_names(p.master.entry_causes) == ["stale_data"], cause_names(p.master.entry_causes)
+    assert p.slave.faulted, cause_names(p.slave.entry_causes)
+    for side in (p.master, p.slave):
+        s = _side_summary(side)
+        # the resumed tick came stall_s + one period after the one before
+        assert abs(s["stall_before_safe_s"] - (stall_s + period)) < 1e-9, s["stall_before_safe_s"]
+        assert s["machine_stall_at_cause"] is True
+    from bilateral.realtime.run import format_summary
+
+    assert "stalled" in format_summary(_side_summary(p.master))
+
+
+def test_the_summary_says_no_machine_stall_when_only_the_peer_went_quiet():
+    # the slave alone stops for 60 ms: the master names stale_data with its own ticks on time
+    cfg = config({"sim.duration_s": 3.0})
+    period = cfg.period_s
+    p = pair(cfg)
+    p.run_until(1.0)
+    p.step(int(round(0.06 / period)), slave_alive=False)
+    assert "stale_data" in cause_names(p.master.entry_causes), cause_names(p.master.entry_causes)
+    s = _side_summary(p.master)
+    assert abs(s["stall_before_safe_s"] - period) < 1e-9, s["stall_before_safe_s"]
+    assert s["machine_stall_at_cause"] is False
+    assert "stalled" not in format_summary_of(s)
+    # a side that ended normally has no safe-state entry stall to report
+    q = pair(config({"sim.duration_s": 0.3}))
+    while not (q.master.finished and q.slave.finished):
+        q.step()
+    s = _side_summary(q.master)
+    assert s["machine_stall_at_cause"] is False and s["stall_before_safe_s"] <= 2 * period
+
+
+def format_summary_of(s):
+    from bilateral.realtime.run import format_summary
+
+    return format_summary(s)
