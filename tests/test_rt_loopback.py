@@ -174,13 +174,23 @@ def test_loopback_500_ms_delay_slave_tracks_and_log_is_complete(tmp_path):
         v_max = np.abs(sim["v_s"][0]).max()
         assert np.max(np.abs(traj["x_s"][0] - x_s_sim)) <= 3 * sc.sim.period_s * v_max
     else:
-        # a skipped tick holds a current for two periods: the slave moves at most v_max T
-        # off the simulated path for each, and the slow mode (3.2 rad/s) keeps that for the
-        # rest of a 2 s run. So the bound comes from the ticks this run actually skipped
-        # (seen on CI with a few skipped: 281 µm against twice the simulation's 91 µm)
+        # The bound comes from the ticks this run actually skipped (seen on CI with a few
+        # skipped: 281 µm against twice the simulation's 91 µm). Derivation, in the model of
+        # the skip-free branch above (a packet used a tick late shifts a side by at most
+        # v_max T; up to 3 such ticks on an unskipped run):
+        #  - a skipped tick holds the last current for two periods: that side's plant gets
+        #    the command of tick k one period late, i.e. one more tick of shift, at most
+        #    v_max T off the simulated path; its peer, whose data then arrive a tick late,
+        #    is shifted the same way. The slow mode (3.2 rad/s) keeps such a shift, it does
+        #    not grow it, for the rest of the 2 s run, so the shifts add up:
+        #    |x - x_sim| <= (3 + skipped) T v_max on each side.
+        #  - the tracking error e = x_s(t) - x_m(t - D_f) is linear in both positions, so
+        #    |e - e_sim| <= (3 + skipped) T (v_m,max + v_s,max), and by the triangle
+        #    inequality of the RMS norm rms(e) <= rms(e_sim) + max|e - e_sim|.
+        # (skipped sums both sides' overruns: each side's skipped tick counts once.)
         want = sc.spec.entry("metrics")(sim.select(0), [sc])
-        v_max = np.abs(sim["v_s"][0]).max()
-        bound = 2 * want["tracking_error_rms_m"][0] + skipped * sc.sim.period_s * v_max
+        v_sum = np.abs(sim["v_m"][0]).max() + np.abs(sim["v_s"][0]).max()
+        bound = want["tracking_error_rms_m"][0] + (3 + skipped) * sc.sim.period_s * v_sum
         assert got["tracking_error_rms_m"][0] <= bound, (got["tracking_error_rms_m"][0], bound,
                                                          skipped)
 
