@@ -372,3 +372,100 @@ def test_a_master_started_before_the_slave_gets_the_quiet_handshakes_clock_offse
         assert abs(s["peer_offset_s"]) <= bound, (role, s["peer_offset_s"], s["handshake_rtt_s"])
         assert s["handshake_rtt_s"] < 0.5 * SUITE_TOLERANCE_S, s["handshake_rtt_s"]
         _check_log_complete(out, role, s)
+
+
+def _start(tmp_path, changes, out):
+    key = tmp_path / "key"
+    key.write_text(KEY_HEX)
+    key.chmod(0o600)
+    addr = f"127.0.0.1:{_free_port()}"
+    slave = _launch("slave", addr, out, key, changes)
+    master = _launch("master", addr, out, key, changes)
+    return master, slave
+
+
+def test_sigstop_of_the_master_for_300_ms_is_its_own_stall_and_a_safe_state(tmp_path):
+    # the issue's reproduction: watchdog and stale limits raised to 1 s, so that only the
+    # master's own stall (a tick over stall_timeout_s after the one before) can name it;
+    # before issue 28 it resumed driving with no cause and exit 0. The stall limit is 0.2 s
+    # (COMMON's 0.5 s would hide the 300 ms stop; the default 0.1 s is within reach of a
+    # loaded CI machine's own stalls, which on the slave first would make it peer_safe here)
+    changes = {**SUITE, "sim.duration_s": 4.0, "realtime.watchdog_timeout_s": 1.0,
+               "realtime.stale_margin_s": 1.0, "realtime.stall_timeout_s": 0.2}
+    out = tmp_path / "run"
+    master, slave = _start(tmp_path, changes, out)
+    try:
+        _wait_running(master)
+        time.sleep(1.0)
+        master.send_signal(signal.SIGSTOP)
+        time.sleep(0.3)
+        master.send_signal(signal.SIGCONT)
+        _, m_err = master.communicate(timeout=60)
+        _, s_err = slave.communicate(timeout=60)
+    finally:
+        for proc in (master, slave):
+            if proc.poll() is None:
+                proc.kill()
+    assert (master.returncode, slave.returncode) == (4, 4), m_err + s_err
+    assert "Traceback" not in m_err + s_err
+    sm = _summary(out, "master")
+    # (a stall of the loaded machine over 0.1 s before the SIGSTOP names the same cause)
+    assert sm["entry_causes"] == ["stall"], sm["entry_causes"]
+    header, rec = _check_log_complete(out, "master", sm)
+    t, mode = column(header, rec, "t"), column(header, rec, "mode")
+    # the first tick after the longest gap (the SIGSTOP, at least 0.3 s less the scheduler's
+    # slack) is already in the safe state: the master never drove on after it
+    r = int(np.argmax(np.diff(t))) + 1
+    assert t[r] - t[r - 1] >= 0.25, t[r] - t[r - 1]
+    assert mode[r] >= SAFE_RAMP and np.all(mode[r:] >= SAFE_RAMP)
+    i = np.abs(column(header, rec, "i_cmd"))
+    assert i[-1] == 0.0 and np.all(i[r + 1:] <= i[r] + 1e-12)  # ramped down, never up
+    ss = _summary(out, "slave")
+    assert ss["mode"] == "safe" and set(ss["entry_causes"]) <= {"peer_safe", "stall"}, ss
+    _check_log_complete(out, "slave", ss)
+
+
+def _tiny_tmpfs(folder, size):
+    """A tmpfs of ``size`` mounted on ``folder``, or the reason it cannot be (pytest.skip)."""
+    import shutil
+    import subprocess
+
+    folder.mkdir()
+    mount = shutil.which("mount")
+    if mount is None or os.geteuid() != 0:
+        pytest.skip("a full file system needs a tmpfs mount: not root, or no mount(8)")
+    done = subprocess.run([mount, "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(folder)],
+                          capture_output=True, text=True)
+    if done.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here: {done.stderr.strip()}")
+    return folder
+
+
+def test_out_on_a_full_file_system_is_a_named_log_cause_and_a_safe_state(tmp_path):
+    import subprocess
+
+    # 256 KiB: room for config.toml and both logs' headers, full within a second of records
+    disk = _tiny_tmpfs(tmp_path / "disk", "256k")
+    try:
+        out = disk / "run"
+        master, slave = _start(tmp_path, {**SUITE, "sim.duration_s": 5.0}, out)
+        try:
+            _, m_err = master.communicate(timeout=90)
+            _, s_err = slave.communicate(timeout=90)
+        finally:
+            for proc in (master, slave):
+                if proc.poll() is None:
+                    proc.kill()
+        err = m_err + s_err
+        assert "Traceback" not in err, err
+        assert (master.returncode, slave.returncode) == (4, 4), err
+        # each side's end is said on stderr (its summary.json may not fit either)
+        for role, text in (("master", m_err), ("slave", s_err)):
+            ended = [line for line in text.splitlines() if line.strip().startswith("ended")]
+            assert ended and ended[-1].split(":")[0].strip() == "ended safe", (role, text)
+        # the first side whose write failed names the log; the other its peer's safe state
+        causes = " ".join(m_err.splitlines()[-40:] + s_err.splitlines()[-40:])
+        assert "ended safe: log" in causes or ", log" in causes, err
+        assert "No space left" in err, err
+    finally:
+        subprocess.run(["umount", "-l", str(tmp_path / "disk")], capture_output=True)
