@@ -52,11 +52,20 @@ def writable_out(folder, key: str = "--out"):
     from pathlib import Path
 
     folder = Path(folder)
+    # the folders this check creates are removed again: a run refused later (too large to
+    # record, a bad option) leaves nothing behind; the work itself creates them
+    created = []
+    for parent in (folder, *folder.parents):
+        if parent.exists():
+            break
+        created.append(parent)
     try:
         folder.mkdir(parents=True, exist_ok=True)
         fd, probe = tempfile.mkstemp(prefix=".write-test-", dir=folder)
         os.close(fd)
         os.unlink(probe)
+        for made in created:
+            os.rmdir(made)
     except OSError as err:
         raise ConfigError(key, f"cannot write the output folder {str(folder)!r}: "
                           f"{err.strerror or err}", "a folder this user can create and write") from None
