@@ -20,6 +20,7 @@ from rt_helpers import config
 from test_rt_loopback import COMMON, KEY_HEX, _free_port
 
 import bilateral
+from bilateral.hardware import dxl_protocol as dp
 from bilateral.hardware.emulators.dynamixel_pty import DynamixelEmulator, velocity_lsb
 from bilateral.hardware.emulators.plant import PlantAxis
 from bilateral.hardware.spec import count_size, parse_device_spec
@@ -84,6 +85,46 @@ def _run(tmp_path, fault=None, query=QUERY, slave_device=None):
     return master.returncode, slave.returncode, out, m_err, s_err, emu_m, emu_s
 
 
+def _disturbed_by_load(out, m_err, s_err) -> str:
+    """Why a run says nothing about the code (the loaded machine), or '' (then it is judged).
+
+    The emulators answer from this process's threads: under load a ping at the start may get
+    no status packet in time (exit 2), a stall of the machine skips ticks, and the bus time
+    measured includes the emulator's wait for a core.
+    """
+    err = m_err + s_err
+    if "ping" in err or "did not answer" in err:
+        return "a setup ping got no answer in time"
+    skip = 0
+    for role in ("master", "slave"):
+        if not (out / f"{role}.log").exists():
+            return f"the {role} did not run"
+        header, rec = read_log(out / f"{role}.log")
+        k = column(header, rec, "k")
+        skip = max(skip, int(np.max(np.diff(k), initial=1)) - 1)
+    for role in ("master", "slave"):
+        s = _summary(out, role) if (out / f"{role}.summary.json").exists() else None
+        if s and s.get("device") and not s["device"]["bus_time"]["p50_us"] < 1e3:
+            # (the stall is measured and said: a median above the period on an idle machine
+            # would fail the second run too)
+            return (f"the {role}'s median bus time was {s['device']['bus_time']['p50_us']:.0f} µs,"
+                    f" with up to {skip} ticks skipped at once")
+    return ""
+
+
+def _run_robust(tmp_path, *args, **kw):
+    """:func:`_run`, repeated once when the machine's load disturbed it (the reason is said)."""
+    for attempt in (1, 2):
+        where = tmp_path / f"attempt{attempt}"
+        where.mkdir()
+        result = _run(where, *args, **kw)
+        why = _disturbed_by_load(result[2], result[3], result[4])
+        if not why:
+            return result
+        print(f"attempt {attempt} disturbed by load: {why}")
+    raise AssertionError(f"both runs disturbed by the machine's load: {why}")
+
+
 def _summary(out, role):
     return json.loads((out / f"{role}.summary.json").read_text())
 
@@ -97,7 +138,7 @@ def _log_complete(out, role, s):
 
 
 def test_emulated_dynamixel_master_and_can_slave_run_to_the_end_and_track(tmp_path):
-    rc_m, rc_s, out, m_err, s_err, emu_m, emu_s = _run(tmp_path, slave_device=CAN_SLAVE)
+    rc_m, rc_s, out, m_err, s_err, emu_m, emu_s = _run_robust(tmp_path, slave_device=CAN_SLAVE)
     assert (rc_m, rc_s) == (0, 0), m_err + s_err
     xs = {}
     for role, kind in (("master", "dynamixel"), ("slave", "can")):
@@ -128,7 +169,7 @@ def test_emulated_dynamixel_master_and_can_slave_run_to_the_end_and_track(tmp_pa
 
 def test_a_servo_that_stops_answering_mid_run_is_named_and_both_sides_stop(tmp_path):
     silent = (700, lambda e: setattr(e.servos[1], "silent", True))  # 0.7 s into the run
-    rc_m, rc_s, out, m_err, s_err, emu_m, emu_s = _run(tmp_path, silent, QUERY_SILENT)
+    rc_m, rc_s, out, m_err, s_err, emu_m, emu_s = _run_robust(tmp_path, silent, QUERY_SILENT)
     assert (rc_m, rc_s) == (4, 4), m_err + s_err
     s = _summary(out, "slave")
     assert s["entry_causes"] == ["device"], (s, _summary(out, "master"), s_err, m_err)
@@ -141,3 +182,47 @@ def test_a_servo_that_stops_answering_mid_run_is_named_and_both_sides_stop(tmp_p
     assert emu_m.servos[1].table[64] == 0
     for role, summ in (("master", m), ("slave", s)):
         _log_complete(out, role, summ)
+
+
+def test_kill_9_of_the_slave_lets_the_servos_bus_watchdog_cut_the_current(tmp_path):
+    # the servo's own Bus Watchdog (address 98) is set at the start: when the killed process
+    # stops writing, the servo stops itself (the emulator does as the e-manual says)
+    import signal
+    import time
+
+    key = tmp_path / "key"
+    key.write_text(KEY_HEX)
+    key.chmod(0o600)
+    addr = f"127.0.0.1:{_free_port()}"
+    out = tmp_path / "run"
+    with fast_thread_switching():
+        emu_m, emu_s = _emulator("master"), _emulator("slave")
+        try:
+            slave = _launch("slave", addr, out, key, emu_s.port)
+            master = _launch("master", addr, out, key, emu_m.port)
+            line = ""
+            while "running" not in line:
+                line = slave.stderr.readline()
+                assert line, "slave ended before running"
+            time.sleep(0.5)
+            plant = emu_s.servos[1].plant
+            slave.send_signal(signal.SIGKILL)
+            t_kill = time.monotonic()
+            slave.wait(10)
+            servo = emu_s.servos[1]
+            armed = servo.table[dp.BUS_WATCHDOG]
+            # (the slave's current may be below one 2.69 mA step: the trip itself is judged)
+            while servo.table[dp.BUS_WATCHDOG] != 0xFF and time.monotonic() - t_kill < 5.0:
+                time.sleep(0.005)
+            cut_s = time.monotonic() - t_kill
+            master.communicate(timeout=60)
+        finally:
+            emu_m.close()
+            emu_s.close()
+    # armed at the side's stall limit (COMMON: 0.5 s, 25 x 20 ms), then tripped: -1, goal 0
+    assert armed == 25, armed
+    assert servo.table[dp.BUS_WATCHDOG] == 0xFF, f"no trip {cut_s:.1f} s after kill -9"
+    assert plant.current_a == 0.0 and servo.table[dp.GOAL_CURRENT:dp.GOAL_CURRENT + 2] == b"\0\0"
+    # its time, the emulator's 20 ms polling, and a stall of the loaded machine (the
+    # emulator's thread is this process's: up to 0.5 s more)
+    assert cut_s < 2 * 0.5, cut_s
