@@ -124,7 +124,7 @@ def contact_offset(scenario, stiffness_n_per_m: float, force_n: float) -> float:
 
     parts = loop_parts(scenario)
     parts = LoopParts(parts.blocks, tuple(Link(ln.source, ln.target, 0) for ln in parts.links),
-                      parts.period_s)
+                      parts.period_s, ports=parts.ports)
     a, b, c, _d = state_space(parts)
     fh, fe = parts.inputs.index("f_h"), parts.inputs.index("f_e")
     xm, xs = parts.outputs.index("x_m"), parts.outputs.index("x_s")

@@ -11,6 +11,7 @@ import math
 
 import numpy as np
 
+from ..errors import ConfigError
 from . import two_port as tp
 
 TABLE_HZ = (0.1, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 50.0, 100.0)
@@ -76,7 +77,13 @@ def transparency_report(scenario, freq_hz=None, measure: bool = False, table_hz=
     period, n_sub = scenario.sim.period_s, scenario.sim.substeps
     parts = tp.loop_parts(scenario, operating_point)
     f = tp.check_frequencies(tp.default_grid(period) if freq_hz is None else freq_hz, period)
-    h = tp.hybrid_from_admittance(tp.admittance(parts, f))
+    nport = tp.port_admittance(parts, f)
+    if [p.kind for p in nport.hybrid_ports] != ["operator", "environment"]:
+        # Z-width, Z_t and the perceived parameters are a two-port's: refuse the others here
+        raise ConfigError("transparency", f"a two-port report; {scenario.world!r} has the ports "
+                          f"{', '.join(f'{p.device} ({p.kind})' for p in nport.ports)}",
+                          "one operator and one environment port (NPort.select for the n-port)")
+    h = nport.hybrid()
     k_w, d_w = scenario_wall(scenario)
     envs = {**tp.ENVIRONMENTS, "scenario_wall": (k_w, d_w)}
     z_t = {name: tp.transmitted_impedance(h, tp.environment_z(kd, f, period, n_sub))
@@ -94,7 +101,7 @@ def transparency_report(scenario, freq_hz=None, measure: bool = False, table_hz=
         "axis_kind": scenario.sim.axis_kind,
         "operating_point": operating_point, "ideal_h": tp.ideal_hybrid(scenario),
         "round_trip_s": round_trip_s(scenario), "model_notes": list(parts.notes),
-        "freq_hz": f, "h": h, "z_t": z_t, "z_width": zw, "environments": envs,
+        "ports": nport.ports, "freq_hz": f, "h": h, "z_t": z_t, "z_width": zw, "environments": envs,
         "perceived": perceived, "low_band_hz": [float(low[0]), float(low[-1])],
         "ohnishi": terms, "table": _table(scenario, parts, tab, (k_w, d_w)),
     }

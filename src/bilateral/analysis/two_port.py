@@ -54,19 +54,51 @@ fill the registry, so no import runs back up. :func:`hybrid_model` evaluates the
 blocks' frequency responses and closes the links per frequency (delays as ``z^-N``),
 which stays fast for long delays; :func:`state_space` builds the same loop as one state-space system with the
 delays as shift registers (for :func:`bilateral.analysis.linear_system`).
+
+The n-port
+----------
+The loop's external ports are its roster's devices that meet a hand or an environment
+(:class:`~bilateral.analysis.loop_parts.Port`, :attr:`LoopParts.ports`; for the shipped
+worlds the pair ``master`` (``f_h``, ``v_m``) and ``slave`` (``f_e``, ``v_s``)).
+:func:`port_admittance` returns the ``n x n`` admittance of all of them, with its port
+list (:class:`NPort`)::
+
+    v = Y(z) f,    v = [v_1 .. v_n],  f = [f_1 .. f_n]   (each port's own sign convention)
+
+and :meth:`NPort.hybrid` the hybrid matrix of the operator ports ``o`` against the
+environment ports ``e`` (the blocks of ``Y`` partitioned by ``(o, e)``)::
+
+    [ f_o ]   [ Y_oo^-1              -Y_oo^-1 Y_oe          ] [ v_o ]
+    [-v_e ] = [ -Y_eo Y_oo^-1   Y_eo Y_oo^-1 Y_oe - Y_ee    ] [ f_e ]
+
+which for one operator and one environment port is the 2x2 H above
+(:func:`hybrid_from_admittance`). Z-width, the transmitted impedance and the Ohnishi
+terms are two-port notions: they take a 2x2 H and refuse any other in one line
+(:meth:`NPort.select` picks two ports, the others left free, ``f = 0``).
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
 from ..errors import ConfigError
-from .loop_parts import WORLDS, Block, Link, LoopParts, register_world  # noqa: F401  (re-exported)
+from .loop_parts import (  # noqa: F401  (re-exported)
+    PAIR_PORTS,
+    WORLDS,
+    Block,
+    Link,
+    LoopParts,
+    Port,
+    register_world,
+    roster_ports,
+)
 
-PORT_INPUTS = ("f_h", "f_e")
-PORT_OUTPUTS = ("v_m", "v_s")
+# the two-device worlds' port forces and velocities (master at the hand, slave at the wall)
+PORT_INPUTS = tuple(p.force for p in PAIR_PORTS)
+PORT_OUTPUTS = tuple(p.velocity for p in PAIR_PORTS)
 IDEAL_H = np.array([[0.0, 1.0], [-1.0, 0.0]])
 
 
@@ -230,8 +262,23 @@ def state_space(parts: LoopParts) -> tuple[np.ndarray, np.ndarray, np.ndarray, n
     return a_cl, b_cl, cy, dy
 
 
+def _require_two_port(h: np.ndarray, what: str) -> None:
+    """One line where a two-port notion meets an n-port."""
+    shape = np.shape(h)[-2:]
+    if shape != (2, 2):
+        raise ConfigError(what, f"a two-port notion, given a {shape[0]}x{shape[-1]} matrix",
+                          "the 2x2 H of one operator and one environment port: "
+                          "NPort.select(operator, environment).hybrid()")
+
+
 def hybrid_from_admittance(y: np.ndarray) -> np.ndarray:
-    """H from the admittance ``[v_m; v_s] = Y [f_h; f_e]`` (the module's conventions), (..., 2, 2)."""
+    """H from the admittance ``[v_m; v_s] = Y [f_h; f_e]`` (the module's conventions), (..., 2, 2).
+
+    The closed form of :func:`hybrid_blocks` for one operator and one environment port::
+
+        h11 = 1/y11,  h12 = -y12/y11,  h21 = -y21/y11,  h22 = y21 y12 / y11 - y22
+    """
+    _require_two_port(y, "hybrid_from_admittance")
     y11, y12, y21, y22 = y[..., 0, 0], y[..., 0, 1], y[..., 1, 0], y[..., 1, 1]
     h = np.empty(y.shape, dtype=complex)
     h[..., 0, 0] = 1.0 / y11
@@ -241,17 +288,130 @@ def hybrid_from_admittance(y: np.ndarray) -> np.ndarray:
     return h
 
 
-def admittance(parts: LoopParts, freq_hz) -> np.ndarray:
-    """``Y(e^jwT)``: ``[v_m; v_s]`` against ``[f_h; f_e]``, shape (F, 2, 2)."""
+def hybrid_blocks(y: np.ndarray, operators, environments) -> np.ndarray:
+    """The n-port hybrid matrix from the admittance ``v = Y f``, shape (..., n, n).
+
+    Parameters
+    ----------
+    y : ndarray, shape (..., n, n)
+        Port admittance (m/s per N), rows velocities, columns forces, in port order.
+    operators, environments : sequence of int
+        The indices of the operator ports ``o`` and environment ports ``e`` (together
+        every port once).
+
+    Returns
+    -------
+    ndarray, shape (..., n, n)
+        ``H`` with ``[f_o; -v_e] = H [v_o; f_e]``, operator ports first (in the order
+        given), then environment ports: solving ``v_o = Y_oo f_o + Y_oe f_e`` for ``f_o``
+        and substituting into ``v_e = Y_eo f_o + Y_ee f_e``::
+
+            H = [[ Y_oo^-1,          -Y_oo^-1 Y_oe              ],
+                 [ -Y_eo Y_oo^-1,     Y_eo Y_oo^-1 Y_oe - Y_ee  ]]
+
+        Without operator ports ``H = -Y_ee``; without environment ports ``H = Y_oo^-1``
+        (the impedance).
+    """
+    o, e = list(operators), list(environments)
+    n = y.shape[-1]
+    if sorted(o + e) != list(range(n)):
+        raise ValueError(f"ports {o} + {e} must name each of the {n} ports once")
+    y = np.asarray(y, dtype=complex)
+    y_oo, y_oe = y[..., o, :][..., :, o], y[..., o, :][..., :, e]
+    y_eo, y_ee = y[..., e, :][..., :, o], y[..., e, :][..., :, e]
+    h = np.empty(y.shape, dtype=complex)
+    no = len(o)
+    if no:
+        # one LU per frequency for Y_oo^-1 [I, Y_oe]; Y_eo Y_oo^-1 = (Y_oo^-T Y_eo^T)^T
+        eye = np.broadcast_to(np.eye(no, dtype=complex), y_oo.shape)
+        sol = np.linalg.solve(y_oo, np.concatenate([eye, y_oe], axis=-1))
+        z_oo, g_oe = sol[..., :, :no], sol[..., :, no:]
+        h[..., :no, :no] = z_oo
+        h[..., :no, no:] = -g_oe
+        h[..., no:, :no] = -y_eo @ z_oo
+        h[..., no:, no:] = y_eo @ g_oe - y_ee
+    else:
+        h[...] = -y_ee
+    return h
+
+
+@dataclass(frozen=True)
+class NPort:
+    """A loop's port admittance on a grid, with its ports.
+
+    Attributes
+    ----------
+    freq_hz : ndarray, shape (F,)
+    ports : tuple of Port
+        The ports in the order of the matrix's rows and columns (roster order): each
+        names its device, its load, its force input and its velocity output.
+    admittance : ndarray, shape (F, n, n)
+        ``v = Y f`` at ``z = e^{jwT}`` (m/s per N): ``Y[:, i, j]`` is the velocity of port
+        ``i`` per force of port ``j``, each force in its port's sign convention
+        (:class:`~bilateral.analysis.loop_parts.Port`).
+    """
+
+    freq_hz: np.ndarray
+    ports: tuple[Port, ...]
+    admittance: np.ndarray
+
+    @property
+    def devices(self) -> tuple[str, ...]:
+        """The ports' device names, in order."""
+        return tuple(p.device for p in self.ports)
+
+    @property
+    def power_admittance(self) -> np.ndarray:
+        """``Y diag(sign)``: velocity against the force acting *on* each device, so that
+        ``Re(f^H Y_p f)`` is the power into the loop; symmetric for a reciprocal loop."""
+        signs = np.array([p.sign for p in self.ports])
+        return self.admittance * signs[None, None, :]
+
+    def impedance(self) -> np.ndarray:
+        """``Z = Y^-1`` (N per m/s): the port forces that hold the velocities ``v``."""
+        return np.linalg.inv(self.admittance)
+
+    def select(self, *devices: str) -> NPort:
+        """The n-port of the named ports alone, in the order given; every other port left
+        free (its force 0), so the sub-matrix of ``Y`` is exact."""
+        idx = [_index(self.devices, d, "port") for d in devices]
+        return NPort(self.freq_hz, tuple(self.ports[i] for i in idx),
+                     self.admittance[:, idx][:, :, idx])
+
+    @property
+    def hybrid_ports(self) -> tuple[Port, ...]:
+        """The ports in the order of :meth:`hybrid`'s rows: the operators, then the environments."""
+        return tuple(p for p in self.ports if p.kind == "operator") + tuple(
+            p for p in self.ports if p.kind == "environment")
+
+    def hybrid(self) -> np.ndarray:
+        """``H`` with ``[f_o; -v_e] = H [v_o; f_e]`` (:func:`hybrid_blocks`), ports in
+        :attr:`hybrid_ports` order; for one master at a hand and one slave at a wall,
+        today's 2x2 H (:func:`hybrid_from_admittance`, the same floating-point operations)."""
+        o = [i for i, p in enumerate(self.ports) if p.kind == "operator"]
+        e = [i for i, p in enumerate(self.ports) if p.kind == "environment"]
+        if o == [0] and e == [1]:
+            return hybrid_from_admittance(self.admittance)
+        return hybrid_blocks(self.admittance, o, e)
+
+
+def port_admittance(parts: LoopParts, freq_hz) -> NPort:
+    """The loop's n-port: ``v = Y f`` over :attr:`LoopParts.ports`, shape (F, n, n)."""
     resp = loop_response(parts, freq_hz)
-    rows = [parts.outputs.index(n) for n in PORT_OUTPUTS]
-    cols = [parts.inputs.index(n) for n in PORT_INPUTS]
-    return resp[:, rows][:, :, cols]
+    rows = [_index(parts.outputs, p.velocity, f"port {p.device} velocity") for p in parts.ports]
+    cols = [_index(parts.inputs, p.force, f"port {p.device} force") for p in parts.ports]
+    return NPort(check_frequencies(freq_hz, parts.period_s), parts.ports, resp[:, rows][:, :, cols])
+
+
+def admittance(parts: LoopParts, freq_hz) -> np.ndarray:
+    """``Y(e^jwT)`` of the loop's ports (:func:`port_admittance`); for the two-device worlds
+    ``[v_m; v_s]`` against ``[f_h; f_e]``, shape (F, 2, 2)."""
+    return port_admittance(parts, freq_hz).admittance
 
 
 def hybrid_model(scenario, freq_hz, operating_point: str = "rest") -> np.ndarray:
-    """The model hybrid matrix of a scenario on a grid (Hz), shape (F, 2, 2)."""
-    return hybrid_from_admittance(admittance(loop_parts(scenario, operating_point), freq_hz))
+    """The model hybrid matrix of a scenario on a grid (Hz), shape (F, n, n) (2x2 for a pair)."""
+    return port_admittance(loop_parts(scenario, operating_point), freq_hz).hybrid()
 
 
 # -- derived measures ---------------------------------------------------------------------
@@ -292,7 +452,8 @@ def environment_z(name_or_kd, freq_hz, period_s: float, substeps: int = 10) -> n
 
 
 def transmitted_impedance(h: np.ndarray, z_e) -> np.ndarray:
-    """``Z_t = h11 - h12 h21 Z_e / (1 + h22 Z_e)``; ``Z_e = inf`` gives the rigid limit."""
+    """``Z_t = h11 - h12 h21 Z_e / (1 + h22 Z_e)``; ``Z_e = inf`` gives the rigid limit (2x2 H only)."""
+    _require_two_port(h, "transmitted_impedance")
     h11, h12, h21, h22 = h[..., 0, 0], h[..., 0, 1], h[..., 1, 0], h[..., 1, 1]
     z_e = np.asarray(z_e, dtype=complex)
     if np.all(np.isinf(z_e)):
@@ -301,7 +462,11 @@ def transmitted_impedance(h: np.ndarray, z_e) -> np.ndarray:
 
 
 def z_width(h: np.ndarray) -> dict[str, np.ndarray]:
-    """Free-space and rigid-environment impedances and their ratio (the Z-width), per frequency."""
+    """Free-space and rigid-environment impedances and their ratio (the Z-width), per frequency.
+
+    A two-port notion (one operator, one environment): any H but 2x2 is refused in one line.
+    """
+    _require_two_port(h, "z_width")
     z_free = h[..., 0, 0]
     z_rigid = transmitted_impedance(h, np.inf)
     return {"z_free": z_free, "z_rigid": z_rigid,
@@ -341,6 +506,7 @@ def ohnishi_terms(h: np.ndarray, freq_hz: np.ndarray, nominal_mass_kg: float,
       felt against the environment ``Z_e`` (values of ``Z_e`` on the grid);
     * ``force_reproduction = |h12 - 1|``: the force tracking alone.
     """
+    _require_two_port(h, "ohnishi_terms")
     w = 2.0 * np.pi * np.asarray(freq_hz, dtype=float)
     z_e = np.asarray(z_e, dtype=complex)
     return {"operationality": np.abs(h[..., 0, 0]) / (w * nominal_mass_kg),

@@ -33,7 +33,7 @@ from ..worlds import teleop as eng
 from .loop_parts import Link, LoopParts, register_world
 from .teleop_loop import N_PAY, STATE_ROWS, _one_sample
 from .teleop_loop import linear_scenario as _loop_linear
-from .two_port_worlds import block_from_step, channel_samples
+from .two_port_worlds import block_from_step, channel_samples, world_ports
 
 PAYLOAD = ("x", "v", "a", "f", "wave")
 OUTPUTS = ("x_m", "v_m", "x_s", "v_s", "f_h_meas", "f_e_meas", "f_m_cmd", "f_s_cmd")
@@ -79,4 +79,4 @@ def teleop_parts(scenario, operating_point: str = "rest") -> LoopParts:
         notes.append(f"tdpa is nonlinear: this is its base scheme {scenario.controller.tdpa_base!r} "
                      "with the passivity controller inactive (the observers feed nothing back); "
                      "see `bilateral stability` for its passivity observers")
-    return LoopParts((blk,), links, period, tuple(notes))
+    return LoopParts((blk,), links, period, tuple(notes), ports=world_ports(eng))

@@ -51,7 +51,7 @@ from ..devices import (
 from ..plants.motor import motor_substep
 from ..sim._shared import M_INV_MASS, M_K, M_VISCOUS
 from .discrete_loop import _jacobian, _linear_scenario
-from .loop_parts import Block, Link, LoopParts, register_world
+from .loop_parts import Block, Link, LoopParts, Port, register_world, roster_ports
 
 
 def linear_scenario(scenario):
@@ -138,7 +138,15 @@ def bilateral_parts(scenario, operating_point: str = "rest") -> LoopParts:
             *range(ds.start, ds.stop)]
     blk = block_from_step("loop", step, rows, eng.N_S, ("f_h", "f_e"),
                  ("x_m", "v_m", "x_s", "v_s", "f_m_hat", "f_s_hat", "i_m", "i_s"))
-    return LoopParts((blk,), (), period)
+    return LoopParts((blk,), (), period, ports=world_ports(eng))
+
+
+def world_ports(eng) -> tuple[Port, ...]:
+    """The ports of a world module's roster devices (``eng.MASTER``, ``eng.SLAVE``: their
+    placed rows, :mod:`bilateral.sim.roster`): the master at the hand, the slave at the wall."""
+    from ..sim.roster import Roster
+
+    return roster_ports(Roster(eng.MASTER.device, eng.SLAVE.device))
 
 
 def channel_samples(channel, period_s: float) -> int:
@@ -223,4 +231,5 @@ def network_parts(scenario, operating_point: str = "rest") -> LoopParts:
     links = (Link("x_s_enc", "x_d", n_m), Link("v_s_hat", "v_d", n_m), Link("f_s_hat", "f_d", n_m),
              Link("i_c", "i_rx", n_c))
     return LoopParts((slave, master), links, period,
-                     (f"delays: measurement {n_m}, control {n_c} samples (mean delay, no jitter)",))
+                     (f"delays: measurement {n_m}, control {n_c} samples (mean delay, no jitter)",),
+                     ports=world_ports(eng))
