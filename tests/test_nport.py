@@ -121,6 +121,7 @@ def test_reciprocal_three_port_equals_its_closed_form_and_is_symmetric():
 
 # -- a three-port with delays: two blocks joined by position links ---------------------------
 K_PAIR, D_PAIR = _chain(400.0, 4.0)      # masses 1 and 2 within the first block
+K_PAIR[0, 0] += 150.0                    # and mass 1 to ground: no rigid mode at z = 1
 K_C = 300.0                              # N/m: the coupling force k_c (x_received - x_own)
 N_TO_PAIR, N_TO_FAR = 3, 5               # samples: x_3 -> the pair, x_2 -> the far mass
 
@@ -251,3 +252,45 @@ def test_two_device_worlds_n_port_path_equals_the_two_port(name):
     scale = np.abs(h_two)
     scale[:, 1, 1] = np.abs(y[:, 1, 0] * y[:, 0, 1] / y[:, 0, 0]) + np.abs(y[:, 1, 1])
     assert np.all(np.abs(h_blocks - h_two) <= 1e-12 * scale)
+
+
+# -- the exact discrete margin for any roster ------------------------------------------------
+def test_link_margin_of_a_three_device_loop_is_where_it_loses_stability():
+    """The three-port with delays: ``det(I - e^{-jN*θ*} L(e^{jθ*})) = 0`` at the margin, the
+    loop (every channel ``N`` samples, shift registers) is stable below it and not above it."""
+    from bilateral.analysis.loop_margin import cut_loop_gain, link_margin, spectral_radius_at
+
+    parts = _linked_parts()
+    m = link_margin(parts)
+    assert m["links"] == ["x3 -> x3_rx", "x2 -> x2_rx"]
+    assert m["stable_without_delay"] and not m["delay_independent"]
+    n_star = m["margin_samples"]
+    assert 0 < n_star < 1e3
+    theta = [2 * np.pi * f * PERIOD_S for f in m["crossing_hz"]]
+    dets = [abs(np.linalg.det(np.eye(2) - np.exp(-1j * n_star * th) * cut_loop_gain(parts, [th])[0]))
+            for th in theta]
+    assert min(dets) < 1e-6
+    assert spectral_radius_at(parts, int(np.floor(n_star))) < 1.0
+    assert spectral_radius_at(parts, int(np.ceil(n_star)) + 1) > 1.0
+
+
+def test_link_margin_of_the_compiled_teleop_sample_is_half_its_round_trip_margin():
+    """On the Jacobians of the compiled ``teleop`` sample (``teleop_loop.loop_model``), the
+    general margin over the two channels is half the two-sided round-trip margin:
+    ``det(I - z^-N [[0, G_bf], [G_fb, 0]]) = det(I - z^-2N G_fb G_bf)``."""
+    from bilateral.analysis.loop_margin import link_margin
+    from bilateral.analysis.loop_parts import Block
+    from bilateral.analysis.teleop_loop import N_PAY, loop_model, teleop_margin
+
+    sc = load_scenario("teleop-pf")
+    a, b, c, d = loop_model(sc, contact=True)
+    pay = ("x", "v", "a", "f", "wave")
+    rx = tuple(f"rx_b_{n}" for n in pay) + tuple(f"rx_f_{n}" for n in pay)
+    tx = tuple(f"tx_b_{n}" for n in pay) + tuple(f"tx_f_{n}" for n in pay)
+    assert len(rx) == 2 * N_PAY
+    links = tuple(Link(t, r, 1) for t, r in zip(tx, rx, strict=True))
+    parts = LoopParts((Block("loop", a, b, c, d, rx, tx),), links, sc.sim.period_s)
+    general = link_margin(parts)
+    two_sided = teleop_margin(sc, contact=True)
+    assert not general["delay_independent"] and np.isfinite(two_sided["margin_samples"])
+    assert np.isclose(2 * general["margin_samples"], two_sided["margin_samples"], rtol=1e-6)
