@@ -282,15 +282,35 @@ def test_fifo_refusal_is_reported_or_raised(monkeypatch):
         enter_realtime("fifo", 80, lock_memory=False)
 
 
-NETWORK_PRESETS = sorted(sc.name for sc in bl.list_scenarios() if sc.world == "network")
+# every preset of a world whose two sides talk over the channels (the network world's
+# controllers, the teleop world's five schemes)
+CHANNEL_PRESETS = sorted(sc.name for sc in bl.list_scenarios() if sc.world in ("network", "teleop"))
 
 
-@pytest.mark.parametrize("preset", NETWORK_PRESETS)
-def test_network_world_pair_reproduces_the_network_simulator_bit_for_bit(preset):
+def test_every_world_with_rt_sides_has_a_real_time_form():
+    from bilateral.realtime.worlds import RT_WORLDS, world_sides
+    from bilateral.scenarios.worlds import WORLDS
+
+    assert set(RT_WORLDS) == {"bilateral", "network", "teleop"}
+    for world in RT_WORLDS:
+        sides = world_sides(world)
+        # the peers are the roster's device names; exactly one side holds the operator
+        assert set(sides) == {"master", "slave"}
+        assert all(name == steps.name for name, steps in sides.items())
+        assert [steps.holds_operator for steps in sides.values()].count(True) == 1
+    with pytest.raises(ConfigError, match="no real-time form"):
+        world_sides("grasp")
+    assert WORLDS["fobs"].realtime is None
+
+
+@pytest.mark.parametrize("preset", CHANNEL_PRESETS)
+def test_channel_world_pair_reproduces_its_simulator_bit_for_bit(preset):
     # the emulated network uses the simulator's schedules (same seeds), a packet due at a
-    # tick is used at that tick, and both sides run the simulator's kernels (position
+    # tick is used at that tick, and both sides run the simulator's kernels (network: position
     # control, network DOB, model-following compensation, force feedback, stiffness
-    # adaptation): with the soft start off, the two sides' trajectories ARE the simulation
+    # adaptation; teleop: each scheme's master and slave law, waves, passivity observers and
+    # controllers, actuation): with the soft start off, the two sides' trajectories ARE the
+    # simulation
     seconds = min(4.0, bl.load_scenario(preset).sim.duration_s)
     cfg = h.config({"sim.duration_s": seconds}, {"realtime.soft_start_s": 0.0}, scenario=preset)
     p = _delayed_pair(cfg)

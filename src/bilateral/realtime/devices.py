@@ -188,9 +188,10 @@ class SimulatedDevice(DeviceInterface):
     Parameters
     ----------
     config : RealtimeConfig
-    role : {'master', 'slave'}
-        The master carries the operator (hand impedance, or a scripted or
-        recorded intent), the slave the wall of the scenario.
+    role : str
+        The side's device name (a key of the world's ``RT_SIDES``). A side whose
+        plant is the hand's half (``hand_master_physics``) carries the operator
+        (hand impedance, or a scripted or recorded intent), the other the wall.
 
     Notes
     -----
@@ -219,12 +220,12 @@ class SimulatedDevice(DeviceInterface):
         self.dt = sc.sim.period_s / self.n_sub
         self.resolution_m = np.ascontiguousarray(self.p[side.dev_p.resolution])
         self.max_current_a = np.array(self.p[side.dev_p.max_current])
-        if role == "master":
+        if self.is_master_plant:
             self.intent_x, self.intent_v = operator_intent(config)
         else:
             ticks = int(round(sc.sim.duration_s / sc.sim.period_s)) + 2
             self.intent_x, self.intent_v = np.zeros((n, ticks)), np.zeros((n, ticks))
-        self.kinematic = role == "master" and config.realtime.operator_source == "script"
+        self.kinematic = self.is_master_plant and config.realtime.operator_source == "script"
         if self.kinematic:
             self.s[self.x_row] = self.intent_x[:, 0]
             self.s[self.v_row] = self.intent_v[:, 0]

@@ -113,7 +113,9 @@ class Side:
 
     Parameters
     ----------
-    role : {'master', 'slave'}
+    role : str
+        The side's device name in the world's roster (a key of its ``RT_SIDES``:
+        ``master``, ``slave``).
     config : RealtimeConfig
     device : DeviceInterface
         With the scenario's ``sim.axes`` axes.
@@ -136,7 +138,6 @@ class Side:
         sc = config.scenario
         rt = config.realtime
         self.role = role
-        self.is_master = role == "master"
         self.rt = rt
         self.period_s = sc.sim.period_s
         self.duration_s = sc.sim.duration_s
@@ -146,6 +147,9 @@ class Side:
         self.start_s = float(start_s)
         self.log = log
         self.steps = steps = world_sides(sc.world)[role]
+        # what this side does follows from its steps, not its name: the side the operator
+        # holds fades its current out in the safe state and requests the scripted e-stop
+        self.is_master = steps.holds_operator
         self.p, self.s = world_arrays(sc)
         n = self.axes = self.s.shape[1]
         if log is not None and tuple(log.fields) != self.log_fields():

@@ -5,7 +5,9 @@ A real-time side runs its world's steps (:class:`bilateral.sim._shared.SideSteps
 arrays, assembled by the world's own simulator assembly for the scenario's
 one-axis scenarios: ``P (N_P, n)``, ``S (N_S, n)``, one column per axis, the
 layout of a vector chunk of width n. So the parameters, the initial state and
-every kernel are the simulation's; this module only finds them.
+every kernel are the simulation's; this module only finds them, in the world's
+registry entry (:attr:`bilateral.scenarios.worlds.World.realtime`): no world is
+named here, and a world that defines ``RT_SIDES`` runs in real time.
 """
 
 from __future__ import annotations
@@ -17,20 +19,23 @@ from numba import njit
 
 from .. import devices as dev
 from ..errors import ConfigError
+from ..scenarios.worlds import WORLDS, RealtimeForm
 
-# worlds with a master/slave split (their world modules define RT_SIDES)
-RT_WORLDS = ("bilateral", "network")
+# worlds with a two-process form (their world modules define RT_SIDES)
+RT_WORLDS = tuple(name for name, world in WORLDS.items() if world.realtime is not None)
+
+
+def realtime_form(world: str) -> RealtimeForm:
+    """The real-time form of ``world`` (ConfigError, key ``world``, if it has none)."""
+    entry = WORLDS.get(world)
+    if entry is None or entry.realtime is None:
+        raise ConfigError("world", f"no real-time form for world {world!r}", ", ".join(RT_WORLDS))
+    return entry.realtime
 
 
 def world_sides(world: str) -> dict:
-    """``{'master': SideSteps, 'slave': SideSteps}`` of ``world``."""
-    if world == "bilateral":
-        from ..worlds.bilateral import RT_SIDES
-    elif world == "network":
-        from ..worlds.network import RT_SIDES
-    else:
-        raise ConfigError("world", f"no real-time form for world {world!r}", ", ".join(RT_WORLDS))
-    return RT_SIDES
+    """``{device name: SideSteps}`` of ``world``: its peers, ``master`` and ``slave`` today."""
+    return dict(realtime_form(world).sides)
 
 
 def world_arrays(scenario) -> tuple[np.ndarray, np.ndarray]:
@@ -39,24 +44,13 @@ def world_arrays(scenario) -> tuple[np.ndarray, np.ndarray]:
     Column ``a`` is axis ``a``'s one-axis scenario (:meth:`Scenario.axis_scenarios`),
     exactly as the simulator packs element 0 of a run with n axes.
     """
-    axes = scenario.axis_scenarios()
-    if scenario.world == "bilateral":
-        from ..worlds.bilateral import assemble
-    elif scenario.world == "network":
-        from ..worlds.network import assemble_network as assemble
-    else:
-        world_sides(scenario.world)  # raises
-    arrays = assemble(axes)
+    arrays = realtime_form(scenario.world).assemble(scenario.axis_scenarios())
     return np.ascontiguousarray(arrays["P"]), np.ascontiguousarray(arrays["S"])
 
 
 def signal_rows(world: str, names) -> tuple[int, ...]:
     """The state rows the world records its signals ``names`` from."""
-    if world == "bilateral":
-        from ..worlds.bilateral import RECORD_ROWS, SIGNALS
-    else:
-        from ..worlds.network import RECORD_ROWS, SIGNALS
-    return tuple(int(RECORD_ROWS[SIGNALS.index(name)]) for name in names)
+    return realtime_form(world).signal_rows(names)
 
 
 # -- the compiled glue of a side's tick: the device kernels on n columns, rows <-> payload --

@@ -20,6 +20,12 @@ Conventions for the three entry points (see ``docs/design.md``):
     the metric's module also defines ``UNITS`` and ``DESCRIPTIONS`` dicts;
 ``figures(traj, folder, scenario) -> list[Path]``
     PNG files written for batch element 0.
+
+A world whose module defines ``RT_SIDES`` (one
+:class:`~bilateral.sim._shared.SideSteps` per device of its roster, keyed by the
+device's name) has a real-time form, :attr:`World.realtime`: the sides, the
+simulator's assembly of ``P`` and ``S`` and the rows its signals are recorded
+from. :mod:`bilateral.realtime` reads a world only through it.
 """
 
 from __future__ import annotations
@@ -31,6 +37,41 @@ from typing import Any
 from ..analysis import fobs_metrics, grasp_metrics, metrics, network_metrics, teleop_metrics
 from ..sim.checks import check_bilateral_integrator, check_grasp_integrator
 from ..worlds import bilateral, fobs, grasp, network, teleop
+
+
+@dataclass(frozen=True)
+class RealtimeForm:
+    """What the real-time runner needs of a world: its sides, its arrays, its signals' rows.
+
+    Attributes
+    ----------
+    sides : mapping of str to SideSteps
+        The world's ``RT_SIDES``: device name (``master``, ``slave``) -> that side's
+        steps; the session's peers are its keys.
+    assemble : callable
+        ``assemble(scenarios) -> dict`` with ``'P' (N_P, B)`` and ``'S' (N_S, B)``:
+        the simulator's own packing (one column per one-axis scenario).
+    signals : tuple of str
+    record_rows : ndarray of int64
+        The world's ``SIGNALS`` and the state row each is recorded from.
+    """
+
+    sides: Mapping[str, Any]
+    assemble: Callable[[list], dict]
+    signals: tuple[str, ...]
+    record_rows: Any
+
+    def signal_rows(self, names) -> tuple[int, ...]:
+        """The state rows the world records its signals ``names`` from."""
+        return tuple(int(self.record_rows[self.signals.index(name)]) for name in names)
+
+
+def _realtime(module, assemble: Callable) -> RealtimeForm | None:
+    """The real-time form of a world module that defines ``RT_SIDES``, else None."""
+    sides = getattr(module, "RT_SIDES", None)
+    if sides is None:
+        return None
+    return RealtimeForm(sides, assemble, tuple(module.SIGNALS), module.RECORD_ROWS)
 
 
 @dataclass(frozen=True)
@@ -47,6 +88,8 @@ class World:
     check: Callable[[Any], None] | None = None
     #: sections shared by all axes of a device with sim.axes > 1 (one number per key)
     shared_sections: tuple[str, ...] = ("sim",)
+    #: the two-process form (``bilateral rt``), None for a world without a split
+    realtime: RealtimeForm | None = None
 
     def entry(self, which: str) -> Callable:
         """The ``simulate``, ``metrics`` or ``figures`` function."""
@@ -97,6 +140,7 @@ WORLDS: dict[str, World] = {
         metrics_module=metrics,
         figures=_bilateral_figures,
         check=check_bilateral_integrator,
+        realtime=_realtime(bilateral, bilateral.assemble),
     ),
     "grasp": World(
         name="grasp",
@@ -107,6 +151,7 @@ WORLDS: dict[str, World] = {
         metrics_module=grasp_metrics,
         figures=_grasp_figures,
         check=check_grasp_integrator,
+        realtime=_realtime(grasp, grasp.assemble_grasp),  # None while grasp.py has no RT_SIDES
     ),
     "fobs": World(
         name="fobs",
@@ -128,6 +173,7 @@ WORLDS: dict[str, World] = {
         figures=_network_figures,
         check=check_bilateral_integrator,
         shared_sections=("sim", "control_channel", "measurement_channel"),
+        realtime=_realtime(network, network.assemble_network),
     ),
     "teleop": World(
         name="teleop",
@@ -139,5 +185,6 @@ WORLDS: dict[str, World] = {
         figures=_teleop_figures,
         check=teleop.check_teleop,
         shared_sections=("sim", "control_channel", "measurement_channel"),
+        realtime=_realtime(teleop, teleop.assemble_teleop),
     ),
 }

@@ -125,7 +125,11 @@ class SideSteps:
 
     Attributes
     ----------
-    role : {'master', 'slave'}
+    name : str
+        The side's device in the world's roster (:attr:`bilateral.sim.roster.Device.name`:
+        ``master``, ``slave``): the key of the world's ``RT_SIDES``, the role on the
+        wire, the name of its log. What the side *does* is read from the fields below,
+        never from its name (:attr:`holds_operator`, ``needs_peer``, ``intent_rows``).
     dev_p, dev_s : named tuple
         This side's device bands (encoder, estimators, drive limit) in ``P`` and ``S``
         (:meth:`bilateral.layout.Layout.add`).
@@ -157,7 +161,7 @@ class SideSteps:
         The world signal of the age of the peer's data ('' if none).
     """
 
-    role: str
+    name: str
     dev_p: tuple
     dev_s: tuple
     step: Callable
@@ -172,6 +176,16 @@ class SideSteps:
     needs_peer: bool = True
     signals: tuple[str, ...] = ()
     age_signal: str = ""
+
+    @property
+    def holds_operator(self) -> bool:
+        """Whether the operator's hand holds this side's device (its plant is the hand's half).
+
+        Such a side requests the scripted e-stop and, in the safe state, stops driving
+        force back to the hand (its last current fades out); a side whose device meets
+        the environment holds its position instead (:mod:`bilateral.realtime.side`).
+        """
+        return self.plant is hand_master_physics
 
 
 def plant_sides(physics_rows: tuple[int, ...]) -> tuple[tuple[int, ...], tuple[int, ...]]:

@@ -261,11 +261,13 @@ LOOP = LoopSpec(SIGNALS, RECORD_ROWS, HEALTH_SIGNALS, _HEALTH_KINDS, _vector_chu
 # position, velocity and force in the peer's device rows and runs its step on them (without
 # delay this is the centralised law; with delay each sees the peer one channel delay ago)
 _TRUE_M, _TRUE_S = plant_sides(PHYSICS_ROWS)
+# each side is named by its device in the roster (the key, the role on the wire, its log)
+_NAME_M, _NAME_S = MASTER.device.name, SLAVE.device.name
 RT_SIDES = {
-    "master": SideSteps("master", DEV_M_P, DEV_M_S, master_step, MASTER_SEND_ROWS,
+    _NAME_M: SideSteps(_NAME_M, DEV_M_P, DEV_M_S, master_step, MASTER_SEND_ROWS,
                         SLAVE_SEND_ROWS, -1, A_M_REF, (), hand_master_physics, PHYSICS_ROWS,
                         _TRUE_M),
-    "slave": SideSteps("slave", DEV_S_P, DEV_S_S, slave_step, SLAVE_SEND_ROWS, MASTER_SEND_ROWS,
+    _NAME_S: SideSteps(_NAME_S, DEV_S_P, DEV_S_S, slave_step, SLAVE_SEND_ROWS, MASTER_SEND_ROWS,
                        -1, A_S_REF, (), wall_slave_physics, PHYSICS_ROWS, _TRUE_S),
 }
 

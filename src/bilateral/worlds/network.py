@@ -401,14 +401,16 @@ LOOP = LoopSpec(SIGNALS, RECORD_ROWS, HEALTH_SIGNALS, _HEALTH_KINDS, _vector_chu
 # the first measurement it uses the assumed slave position held in X_D), the slave once
 # control data arrived; the real network takes the ring buffer's place
 _TRUE_M, _TRUE_S = plant_sides(PHYSICS_ROWS)
+# each side is named by its device in the roster (the key, the role on the wire, its log)
+_NAME_M, _NAME_S = MASTER.device.name, SLAVE.device.name
 RT_SIDES = {
-    "master": SideSteps("master", DEV_M_P, DEV_M_S, master_step, CTRL_SEND_ROWS, MEAS_RECV_ROWS,
+    _NAME_M: SideSteps(_NAME_M, DEV_M_P, DEV_M_S, master_step, CTRL_SEND_ROWS, MEAS_RECV_ROWS,
                         MEAS_NEW, A_M_REF, (X_INT, V_INT), hand_master_physics, PHYSICS_ROWS,
                         _TRUE_M, needs_peer=False,
                         signals=("x_hat", "v_hat", "tau_nw_hat", "i_c", "x_d", "v_d",
                                  "f_s_delayed", "f_s_used", "k_hat"),
                         age_signal="age_meas"),
-    "slave": SideSteps("slave", DEV_S_P, DEV_S_S, slave_step, MEAS_SEND_ROWS, CTRL_RECV_ROWS, -1,
+    _NAME_S: SideSteps(_NAME_S, DEV_S_P, DEV_S_S, slave_step, MEAS_SEND_ROWS, CTRL_RECV_ROWS, -1,
                        A_S_REF, (), wall_slave_physics, PHYSICS_ROWS, _TRUE_S,
                        signals=("i_rx", "x_virtual", "sigma", "u_smc"), age_signal="age_ctrl"),
 }

@@ -71,10 +71,14 @@ from ..sim._shared import (
     LANES,
     POSITION,
     VELOCITY,
+    SideSteps,
     chunk_columns,
     chunk_copy_3d,
     chunk_index,
     chunk_write_back_3d,
+    hand_master_physics,
+    plant_sides,
+    wall_slave_physics,
 )
 from ..sim.blocks import OPERATOR, WALL, physics_rows
 from ..sim.checks import check_bilateral_integrator
@@ -149,6 +153,12 @@ F_H, F_E, A_M, A_S, V_M_OLD, V_S_OLD, F_M_CMD, F_S_CMD = S_LAYOUT.scalars(
     "measured", "f_h", "f_e", "a_m", "a_s", "v_m_old", "v_s_old", "f_m_cmd", "f_s_cmd")
 F_OP_PREV, F_ENV_PREV, X_INT, V_INT, F_OP_SUM, F_ENV_SUM = S_LAYOUT.scalars(
     "sample", "f_op_prev", "f_env_prev", "x_int", "v_int", "f_op_sum", "f_env_sum")
+# real time only: the slave's wave and E_in as its packet k carries them (those of k - 1: the
+# simulator's sample sends before the slave's law, the real-time side packs after its step);
+# each side's acceleration reference (the schemes command forces: only the real-time safe
+# state's hold sets one, m/s^2)
+WAVE_S_TX, EI_S_TX, A_REF_M, A_REF_S = S_LAYOUT.scalars(
+    "realtime", "wave_s_tx", "ei_s_tx", "a_ref_m", "a_ref_s")
 N_S = S_LAYOUT.size
 
 # the sensing phase of both devices, and whether a chunk runs the functional observer
@@ -185,19 +195,32 @@ _HEALTH_KINDS = (POSITION, POSITION, VELOCITY, VELOCITY, FINITE, FINITE, FINITE,
 
 
 @njit(inline="always", cache=True)
-def measure(p, s, i):
-    """Step 2b: accelerations and the measured forces ``f_h``, ``f_e`` of element ``i``."""
-    period = p[CTRL_P.period, i]
+def measure_master(p, s, i):
+    """Step 2b on the master: its acceleration and the measured hand force ``f_h``."""
     v_m = s[DEV_M_S.v_prev, i]
-    v_s = s[DEV_S_S.v_prev, i]
-    s[A_M, i] = (v_m - s[V_M_OLD, i]) / period
-    s[A_S, i] = (v_s - s[V_S_OLD, i]) / period
+    s[A_M, i] = (v_m - s[V_M_OLD, i]) / p[CTRL_P.period, i]
     s[V_M_OLD, i] = v_m
-    s[V_S_OLD, i] = v_s
-    ideal = p[CTRL_P.ideal_force, i] > 0.5
     # the master's RFOB sees the hand's push as a reaction -f_h
-    s[F_H, i] = s[F_OP_PREV, i] if ideal else -s[DEV_M_S.f_hat, i]
-    s[F_E, i] = s[F_ENV_PREV, i] if ideal else s[DEV_S_S.f_hat, i]
+    s[F_H, i] = s[F_OP_PREV, i] if p[CTRL_P.ideal_force, i] > 0.5 else -s[DEV_M_S.f_hat, i]
+
+
+@njit(inline="always", cache=True)
+def measure_slave(p, s, i):
+    """Step 2b on the slave: its acceleration and the measured environment force ``f_e``."""
+    v_s = s[DEV_S_S.v_prev, i]
+    s[A_S, i] = (v_s - s[V_S_OLD, i]) / p[CTRL_P.period, i]
+    s[V_S_OLD, i] = v_s
+    s[F_E, i] = s[F_ENV_PREV, i] if p[CTRL_P.ideal_force, i] > 0.5 else s[DEV_S_S.f_hat, i]
+
+
+@njit(inline="always", cache=True)
+def measure(p, s, i):
+    """Step 2b: accelerations and the measured forces ``f_h``, ``f_e`` of element ``i``.
+
+    Each device's half reads only its own rows (the real-time sides call one each).
+    """
+    measure_master(p, s, i)
+    measure_slave(p, s, i)
 
 
 @njit(inline="always", cache=True)
@@ -261,12 +284,25 @@ def slave_step(p, s, i):
 
 
 @njit(inline="always", cache=True)
+def actuate_master(p, s, i):
+    """Step 9 on the master: its force command -> current (its external force as a
+    reaction is -f_h)."""
+    device_force_actuate(p, DEV_M_P.start, s, DEV_M_S.start, i, p[CTRL_P.dob, i], s[F_M_CMD, i],
+                         -s[F_H, i])
+
+
+@njit(inline="always", cache=True)
+def actuate_slave(p, s, i):
+    """Step 9 on the slave: its force command -> current (its external force is f_e)."""
+    device_force_actuate(p, DEV_S_P.start, s, DEV_S_S.start, i, p[CTRL_P.dob, i], s[F_S_CMD, i],
+                         s[F_E, i])
+
+
+@njit(inline="always", cache=True)
 def actuate(p, s, i):
     """Step 9: force commands -> currents on both devices."""
-    dob = p[CTRL_P.dob, i]
-    # the master's external force as a reaction is -f_h; the slave's is f_e
-    device_force_actuate(p, DEV_M_P.start, s, DEV_M_S.start, i, dob, s[F_M_CMD, i], -s[F_H, i])
-    device_force_actuate(p, DEV_S_P.start, s, DEV_S_S.start, i, dob, s[F_S_CMD, i], s[F_E, i])
+    actuate_master(p, s, i)
+    actuate_slave(p, s, i)
 
 
 @njit(inline="always", cache=True)
@@ -370,6 +406,71 @@ def _one_lane(P, S, inputs, cfg, status, first, end):
 
 LOOP = LoopSpec(SIGNALS, RECORD_ROWS, HEALTH_SIGNALS, _HEALTH_KINDS, _vector_chunk, _one_lane,
                 world="teleop", compile_s=COMPILE_S)
+
+
+# -- the two sides in real time (bilateral.realtime): each side's part of the sample, built of
+# the functions _head calls; the real network takes the ring buffer's place, the real-time side
+# fills the receiver's payload rows (its sequence and age rows are the simulator's), and the
+# simulated devices run the two halves of the physics (11)
+
+# what each direction carries, per axis (the ring's rows RF0.. / RB0..), and where the
+# receiver holds it: x, v, a, f, wave, E_in
+MASTER_SEND_ROWS = (DEV_M_S.x_prev, DEV_M_S.v_prev, A_M, F_H, WAVE_M_OUT, EI_M)
+SLAVE_SEND_ROWS = (DEV_S_S.x_prev, DEV_S_S.v_prev, A_S, F_E, WAVE_S_TX, EI_S_TX)
+MASTER_RECV_ROWS = (XB, VB, AB, FB, WB, EB)
+SLAVE_RECV_ROWS = (XF, VF, AF, FF, WF, EF)
+
+
+@njit(inline="always", cache=True)
+def master_side_step(p, s, lanes, gain):
+    """The master's sample after sensing and receiving the slave's packet into ``XB ..``: 2b, 5, 9.
+
+    ``gain`` scales the current applied (the real-time soft start and waiting ramp
+    it; the side then stores the current applied, which the DOB sees next tick).
+    """
+    for i in range(lanes):
+        measure_master(p, s, i)
+    for i in range(lanes):
+        master_step(p, s, i)
+        actuate_master(p, s, i)
+        s[DEV_M_S.i_prev, i] *= gain
+
+
+@njit(inline="always", cache=True)
+def slave_side_step(p, s, lanes, gain):
+    """The slave's sample after sensing and receiving the master's packet into ``XF ..``: 2b, 8, 9.
+
+    Its packet (sent after this step) carries the wave and ``E_in`` of the
+    previous sample, as in the simulator's step 3: they are kept in the ``*_TX``
+    rows before the law moves them. ``gain`` as in :func:`master_side_step`.
+    """
+    for i in range(lanes):
+        measure_slave(p, s, i)
+        s[WAVE_S_TX, i] = s[WAVE_S_OUT, i]
+        s[EI_S_TX, i] = s[EI_S, i]
+    for i in range(lanes):
+        slave_step(p, s, i)
+        actuate_slave(p, s, i)
+        s[DEV_S_S.i_prev, i] *= gain
+
+
+# the master runs from the first tick, holding the slave at its start until the first packet
+# (as the simulator's receiver: S[XB] = S[X_S]); the slave once the master's data arrived
+_TRUE_M, _TRUE_S = plant_sides(PHYSICS_ROWS)
+_NAME_M, _NAME_S = MASTER.device.name, SLAVE.device.name
+RT_SIDES = {
+    _NAME_M: SideSteps(_NAME_M, DEV_M_P, DEV_M_S, master_side_step, MASTER_SEND_ROWS,
+                       MASTER_RECV_ROWS, -1, A_REF_M, (), hand_master_physics, PHYSICS_ROWS, _TRUE_M,
+                       needs_peer=False,
+                       signals=("f_h_meas", "a_m_hat", "f_m_cmd", "x_s_rx", "wave_u_m", "po_master_j",
+                                "pc_damping_m"),
+                       age_signal="age_meas"),
+    _NAME_S: SideSteps(_NAME_S, DEV_S_P, DEV_S_S, slave_side_step, SLAVE_SEND_ROWS,
+                       SLAVE_RECV_ROWS, -1, A_REF_S, (), wall_slave_physics, PHYSICS_ROWS, _TRUE_S,
+                       signals=("f_e_meas", "a_s_hat", "f_s_cmd", "x_m_rx", "x_sd", "wave_v_s",
+                                "po_slave_j", "pc_damping_s"),
+                       age_signal="age_ctrl"),
+}
 
 
 # -- packing a batch of scenarios into P, S, the channels and the intents; the world's runner --
