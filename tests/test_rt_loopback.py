@@ -21,6 +21,7 @@ import numpy as np
 import pytest
 
 import bilateral
+from bilateral.controllers.teleop.params import SCHEMES
 from bilateral.realtime import packets as pk
 from bilateral.realtime.log import column, read_log
 from bilateral.realtime.side import SAFE, SAFE_RAMP
@@ -175,6 +176,77 @@ def test_loopback_500_ms_delay_slave_tracks_and_log_is_complete(tmp_path):
     else:
         want = sc.spec.entry("metrics")(sim.select(0), [sc])
         assert got["tracking_error_rms_m"][0] <= 2 * want["tracking_error_rms_m"][0]
+
+
+def _ticks_skipped(out, n_ticks: int) -> np.ndarray:
+    """The ticks ``0 .. n_ticks - 1`` that either process skipped (an overrun)."""
+    ran = np.ones(n_ticks, dtype=bool)
+    for role in ("master", "slave"):
+        header, rec = read_log(out / f"{role}.log")
+        ran &= np.isin(np.arange(n_ticks), column(header, rec, "k").astype(np.int64))
+    return np.nonzero(~ran)[0]
+
+
+@pytest.mark.parametrize("scheme", SCHEMES)
+def test_loopback_teleop_scheme_tracks_like_its_simulation(tmp_path, scheme):
+    # each of the field's five schemes as two processes over its preset's channels, 50 ms +
+    # U(0, 10 ms) each way, emulated with the simulator's own delay draws: the hand moves the
+    # master 9 mm out and back in free motion (COMMON: no wall; the lockstep test of
+    # test_rt_side.py covers the presets with their wall, bit for bit)
+    name = f"teleop-{scheme}"
+    changes = {"sim.duration_s": 1.5}
+    rc_m, rc_s, out, m_err, s_err = _run_pair(tmp_path, changes, scenario=name)
+    assert (rc_m, rc_s) == (0, 0), m_err + s_err
+    for role in ("master", "slave"):
+        s = _summary(out, role)
+        assert s["packets"]["rx_bad_mac"] == 0 and s["packets"]["rx_wrong_session"] == 0
+        assert s["entry_causes"] in (["shutdown"], ["shutdown", "peer_shutdown"])
+        _check_log_complete(out, role, s)
+    traj, _ = logs_to_trajectory(out)
+    # the world's own signals of both sides are in the trajectory, as its simulator names them
+    for world_signal in ("f_m_cmd", "f_s_cmd", "x_s_rx", "x_m_rx", "wave_v_s", "po_slave_j",
+                         "age_meas"):
+        assert world_signal in traj.names, world_signal
+    sc = bilateral.load_scenario(name).with_changes({**changes, "environment.enabled": False})
+    sim = bilateral.simulate(sc)
+    period = sc.sim.period_s
+    run = traj.t <= sc.sim.duration_s - period / 2  # the shutdown ramp is not the scenario's
+    n = int(run.sum())
+    np.testing.assert_allclose(traj.t[:n], sim.t[:n])
+    # everything a side does is keyed on the tick index (the plant's advance, the channel's
+    # delivery plan, the intent), not on the time it woke: a late tick is the same tick. A run
+    # differs from the simulation only where a tick was skipped, or where a packet arrived on
+    # the wire after the tick the plan gives it (then it is used on arrival), once the loop
+    # moves; both are counted from the logs
+    moving = np.zeros(n, dtype=bool)
+    for name_ in ("x_m", "x_s", "i_m", "i_s"):
+        moving |= sim[name_][0][:n] != sim[name_][0][0]
+    k_move = int(np.argmax(moving)) - 1
+    skipped = int(np.sum(_ticks_skipped(out, n) >= k_move))
+    extra_delay_s, off_plan = 0.0, 0
+    for role, age in (("master", "age_meas"), ("slave", "age_ctrl")):
+        header, rec = read_log(out / f"{role}.log")
+        k = column(header, rec, "k").astype(np.int64)
+        use = (k >= k_move) & (k < n)
+        k = k[use]
+        planned = np.where(np.isfinite(sim[age][0][k]), k - np.round(sim[age][0][k] / period), -1)
+        behind = planned - column(header, rec, "remote_seq")[use]
+        off_plan += int(np.sum(behind != 0))
+        extra_delay_s = max(extra_delay_s, float(np.max(behind, initial=0)) * period)
+    if skipped == 0 and off_plan == 0:
+        for name_ in ("x_m", "x_s", "i_m", "i_s"):
+            np.testing.assert_array_equal(traj[name_][0][:n], sim[name_][0][:n], err_msg=name_)
+    else:
+        # a skipped tick holds both currents a period longer, a packet behind its plan is
+        # older by that much: the tracking error may grow by the motion over that time
+        cut = bilateral.Trajectory(traj.t[:n], {k: v[:, :n] for k, v in traj.signals.items()},
+                                   traj.scenario_toml)
+        got = sc.spec.entry("metrics")(cut, [sc])["tracking_error_rms_m"][0]
+        want = sc.spec.entry("metrics")(sim, [sc])["tracking_error_rms_m"][0]
+        v_max = np.abs(sim["v_m"][0]).max()
+        allowance = v_max * (skipped * period + extra_delay_s)
+        assert got <= 2 * want + allowance, (got, want, skipped, off_plan, extra_delay_s)
+    assert np.abs(traj["x_s"][0][:n]).max() > 0.005  # the slave followed the hand out
 
 
 class FaultProxy(threading.Thread):
