@@ -384,6 +384,18 @@ def _start(tmp_path, changes, out):
     return master, slave
 
 
+def _communicate_both(master, slave, timeout_s):
+    """Both sides' stderr once they ended; a side still running after ``timeout_s`` is killed."""
+    try:
+        _, m_err = master.communicate(timeout=timeout_s)
+        _, s_err = slave.communicate(timeout=timeout_s)
+    finally:
+        for proc in (master, slave):
+            if proc.poll() is None:
+                proc.kill()
+    return m_err, s_err
+
+
 def test_sigstop_of_the_master_for_300_ms_is_its_own_stall_and_a_safe_state(tmp_path):
     # the issue's reproduction: watchdog and stale limits raised to 1 s, so that only the
     # master's own stall (a tick over stall_timeout_s after the one before) can name it;
@@ -400,12 +412,8 @@ def test_sigstop_of_the_master_for_300_ms_is_its_own_stall_and_a_safe_state(tmp_
         master.send_signal(signal.SIGSTOP)
         time.sleep(0.3)
         master.send_signal(signal.SIGCONT)
-        _, m_err = master.communicate(timeout=60)
-        _, s_err = slave.communicate(timeout=60)
     finally:
-        for proc in (master, slave):
-            if proc.poll() is None:
-                proc.kill()
+        m_err, s_err = _communicate_both(master, slave, 60)
     assert (master.returncode, slave.returncode) == (4, 4), m_err + s_err
     assert "Traceback" not in m_err + s_err
     sm = _summary(out, "master")
@@ -449,13 +457,7 @@ def test_out_on_a_full_file_system_is_a_named_log_cause_and_a_safe_state(tmp_pat
     try:
         out = disk / "run"
         master, slave = _start(tmp_path, {**SUITE, "sim.duration_s": 5.0}, out)
-        try:
-            _, m_err = master.communicate(timeout=90)
-            _, s_err = slave.communicate(timeout=90)
-        finally:
-            for proc in (master, slave):
-                if proc.poll() is None:
-                    proc.kill()
+        m_err, s_err = _communicate_both(master, slave, 90)
         err = m_err + s_err
         assert "Traceback" not in err, err
         assert (master.returncode, slave.returncode) == (4, 4), err

@@ -127,14 +127,18 @@ def test_a_log_that_falls_behind_is_a_named_cause(tmp_path):
     assert log.dropped >= 1
 
 
-def test_a_vanished_dynamixel_port_is_port_lost_and_close_is_best_effort():
+@pytest.mark.parametrize(("backend", "lose"), [
+    (dynamixel, lambda dev, emu: emu.close()),       # the adapter unplugged: the pty's other end is gone
+    (can_mit, lambda dev, emu: dev.bus.shutdown()),  # the CAN interface went away
+], ids=["dynamixel-pty-closed", "can-bus-shut-down"])
+def test_a_lost_port_is_port_lost_and_close_is_best_effort(backend, lose):
     cfg = config({"environment.enabled": False, "sim.duration_s": 5.0})
     with fast_thread_switching():
-        dev_s, emu_s = dynamixel(cfg, "slave", "axis_kind=linear&max_speed=2")
+        dev_s, emu_s = backend(cfg, "slave", "axis_kind=linear&max_speed=2")
         try:
             p = pair_with(cfg, SimulatedDevice(cfg, "master"), dev_s)
             p.step(200)
-            emu_s.close()  # the adapter unplugged: the pty's other end is gone
+            lose(dev_s, emu_s)
             p.step(400)
             assert p.slave.mode == SAFE and p.master.mode == SAFE
             assert cause_names(p.slave.entry_causes) == ["device"]
@@ -143,23 +147,6 @@ def test_a_vanished_dynamixel_port_is_port_lost_and_close_is_best_effort():
             dev_s.close()  # must not raise
             emu_s.close()
     assert not dev_s.open
-
-
-def test_a_can_bus_shut_down_mid_run_is_port_lost_and_close_is_best_effort():
-    cfg = config({"environment.enabled": False, "sim.duration_s": 5.0})
-    with fast_thread_switching():
-        dev_s, emu_s = can_mit(cfg, "slave", "axis_kind=linear&max_speed=2")
-        try:
-            p = pair_with(cfg, SimulatedDevice(cfg, "master"), dev_s)
-            p.step(200)
-            dev_s.bus.shutdown()  # the interface went away
-            p.step(400)
-            assert p.slave.mode == SAFE and p.master.mode == SAFE
-            assert cause_names(p.slave.entry_causes) == ["device"]
-            assert dev_s.cause_names() == ["port_lost"], (dev_s.cause_names(), dev_s.fault_text)
-        finally:
-            dev_s.close()  # must not raise
-            emu_s.close()
 
 
 def test_the_loop_saturates_to_the_servos_own_current_limit():

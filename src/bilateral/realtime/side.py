@@ -158,7 +158,7 @@ class Side:
         self.steps = steps = world_sides(sc.world)[role]
         # what this side does follows from its steps, not its name: the side the operator
         # holds fades its current out in the safe state and requests the scripted e-stop
-        self.is_master = steps.holds_operator
+        self.holds_operator = steps.holds_operator
         self.p, self.s = world_arrays(sc)
         n = self.axes = self.s.shape[1]
         if log is not None and tuple(log.fields) != self.log_fields():
@@ -186,7 +186,7 @@ class Side:
                                    steps.dev_s.f_hat, steps.a_ref_row,
                                    *signal_rows(sc.world, steps.signals)), dtype=np.int64)
         self._log_values = np.zeros(self._log_rows.shape[0] * n)
-        incoming = config.measurement_channel if self.is_master else config.control_channel
+        incoming = config.measurement_channel if self.holds_operator else config.control_channel
         self.watchdog = Watchdog(rt.watchdog_timeout_s, rt.startup_timeout_s + incoming.max_delay_s,
                                  self.start_s)
         self.stale_after_s = config.stale_after_s(self.role)
@@ -224,8 +224,9 @@ class Side:
         self.stall_after_s = min(rt.stall_timeout_s, rt.watchdog_timeout_s)
         self.bad_value_limit = int(rt.bad_value_limit)
         self.t_last_tick = math.nan
-        # this side's lateness over the last 0.2 s: how late it woke just before a cause
-        self._late = np.zeros(max(1, int(round(0.2 / self.period_s))))
+        # the gaps between this side's ticks over the last 0.2 s: how long it stalled just
+        # before a cause
+        self._tick_gaps_s = np.zeros(max(1, int(round(0.2 / self.period_s))))
         self.late_before_safe_s = math.nan
         device.enable()
 
@@ -256,7 +257,7 @@ class Side:
         # this side's own stall: the time since its previous tick (whatever skipped it)
         tick_gap = now - self.t_last_tick  # NaN on the first tick
         self.t_last_tick = now
-        self._late[k % self._late.shape[0]] = tick_gap if tick_gap > 0.0 else 0.0
+        self._tick_gaps_s[k % self._tick_gaps_s.shape[0]] = tick_gap if tick_gap > 0.0 else 0.0
         fresh = link.poll(now, k) > 0
         if fresh:
             self.watchdog.feed(now)
@@ -313,7 +314,7 @@ class Side:
             span = self.rt.safe_ramp_s
             ramp = 0.0 if span <= 0.0 else max(0.0, 1.0 - (now - self.t_safe) / span)
             a_hold = self._hold_a
-            if self.is_master:
+            if self.holds_operator:
                 # stop driving force back to the operator: the last current fades out
                 np.multiply(self.i_at_safe, ramp, out=current)
                 a_hold[:] = 0.0
@@ -413,7 +414,7 @@ class Side:
         if peer_flags:
             causes |= CAUSE_PEER_SHUTDOWN if not (peer_flags & ~NORMAL_END) else CAUSE_PEER_SAFE
         t_run = now - self.start_s
-        if self.estop_requested or (self.is_master and t_run >= self.rt.estop_at_s):
+        if self.estop_requested or (self.holds_operator and t_run >= self.rt.estop_at_s):
             if not self.causes & CAUSE_ESTOP_LOCAL:
                 self._estop_sends = 10
             causes |= CAUSE_ESTOP_LOCAL
@@ -429,7 +430,7 @@ class Side:
         self.entry_causes = self.causes
         # the longest gap between this side's ticks just before: a stall of this process
         # (or of the whole machine, which stalls the peer and the network alike)
-        self.late_before_safe_s = float(np.max(self._late))
+        self.late_before_safe_s = float(np.max(self._tick_gaps_s))
 
     def say_goodbye(self, now: float, repeats: int = 3) -> None:
         """Tell the peer this side has stopped (repeated: datagrams may be lost)."""

@@ -265,6 +265,14 @@ def chunk_index(index, lo, width, lanes):
 
 
 @njit(inline="always", cache=True)
+def copy_intent(s, lanes, intent_x, intent_v, src, k, x_row, v_row):
+    """Phase 1 of the hand worlds: each lane's intended motion at sample ``k`` into its rows."""
+    for i in range(lanes):
+        s[x_row, i] = intent_x[src[i], k]
+        s[v_row, i] = intent_v[src[i], k]
+
+
+@njit(inline="always", cache=True)
 def chunk_record(out, s, record_rows, n_rows, k_rec, lo, width):
     """Store rows ``record_rows[:n_rows]`` of the chunk state as recorded sample ``k_rec``."""
     for r in range(n_rows):

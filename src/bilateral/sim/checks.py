@@ -33,21 +33,7 @@ def check_bilateral_integrator(sc) -> None:
             ("environment.damping_n_s_per_m",
              sc.environment.damping_n_s_per_m + sc.slave.viscous_n_s_per_m, sc.slave.mass_kg, "d"),
         ]
-    for key, value, mass, kind in checks:
-        if kind == "k":
-            limit = mass * (0.2 / dt) ** 2
-            unit = "N/m"
-        else:
-            limit = 0.5 * mass / dt
-            unit = "N s/m"
-        if value > limit:
-            raise ConfigError(
-                key, f"{value:g} is too {'stiff' if kind == 'k' else 'damped'} for the physics "
-                f"sub-step {dt:g} s (raise sim.substeps)",
-                f"<= {limit:.4g} {unit} at sim.substeps = {sc.sim.substeps}")
-    if sc.sim.duration_s < sc.sim.period_s:
-        raise ConfigError("sim.duration_s", "shorter than one control period",
-                          f">= sim.period_s = {sc.sim.period_s:g} s")
+    _check_substep_limits(sc, dt, checks)
 
 
 def check_grasp_integrator(sc) -> None:
@@ -66,13 +52,20 @@ def check_grasp_integrator(sc) -> None:
         ("master.viscous_n_s_per_m", sc.master.viscous_n_s_per_m, sc.master.mass_kg, "d"),
         ("slave.viscous_n_s_per_m", sc.slave.viscous_n_s_per_m, sc.slave.mass_kg, "d"),
     ]
+    _check_substep_limits(sc, dt, checks)
+
+
+def _check_substep_limits(sc, dt: float, checks) -> None:
+    """Each ``(key, value, mass, kind)``: a stiffness (``"k"``) within ``dt sqrt(k/m) <= 0.2``,
+    a damping (``"d"``) within ``dt d / m <= 0.5``; and a run of at least one period."""
     for key, value, mass, kind in checks:
-        limit = mass * (0.2 / dt) ** 2 if kind == "k" else 0.5 * mass / dt
+        stiff = kind == "k"
+        limit = mass * (0.2 / dt) ** 2 if stiff else 0.5 * mass / dt
         if value > limit:
             raise ConfigError(
-                key, f"{value:g} is too {'stiff' if kind == 'k' else 'damped'} for the physics "
+                key, f"{value:g} is too {'stiff' if stiff else 'damped'} for the physics "
                 f"sub-step {dt:g} s (raise sim.substeps)",
-                f"<= {limit:.4g} {'N/m' if kind == 'k' else 'N s/m'} at sim.substeps = {sc.sim.substeps}")
+                f"<= {limit:.4g} {'N/m' if stiff else 'N s/m'} at sim.substeps = {sc.sim.substeps}")
     if sc.sim.duration_s < sc.sim.period_s:
         raise ConfigError("sim.duration_s", "shorter than one control period",
                           f">= sim.period_s = {sc.sim.period_s:g} s")

@@ -297,10 +297,12 @@ def pack_devices(col: np.ndarray, sc, devs: Sequence[DeviceRows], hand_mass_kg: 
     for rows in devs:
         motor = sc.sections[rows.device.name]
         extra = hand_mass_kg if rows.device.load == "hand" else 0.0
+        motor_col = motor_rows(motor, extra)
+        device_col = devices.pack_device(sc.estimators, motor.max_force_n, sc.encoder.resolution_m,
+                                         sc.sim.period_s)
         for joint in rows.joints:
-            col[span(joint.motor)] = motor_rows(motor, extra)
-            col[span(joint.dev_p)] = devices.pack_device(
-                sc.estimators, motor.max_force_n, sc.encoder.resolution_m, sc.sim.period_s)
+            col[span(joint.motor)] = motor_col
+            col[span(joint.dev_p)] = device_col
 
 
 def init_devices(S: np.ndarray, P: np.ndarray, scenarios: Sequence, devs: Sequence[DeviceRows]) -> None:

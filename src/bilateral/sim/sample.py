@@ -40,11 +40,15 @@ from collections.abc import Callable
 from numba import njit
 
 from ._shared import (
+    chunk_columns,
     chunk_copy,
+    chunk_copy_3d,
     chunk_health,
+    chunk_index,
     chunk_record,
     chunk_record_means,
     chunk_write_back,
+    chunk_write_back_3d,
     rows_at_sample_start,
 )
 
@@ -53,6 +57,48 @@ from ._shared import (
 def no_inputs_back(inputs, work, lo, width):
     """``finish`` of a world whose chunk keeps no private copy of its inputs."""
     return None
+
+
+def intent_prepare(uses_fobs: Callable) -> Callable:
+    """``prepare`` of a world whose inputs are the intents, ``(intent_x, intent_v, intent_row)``.
+
+    The chunk's work is ``(intent_x, intent_v, src, with_fobs)``: the distinct intended
+    motions, each lane's row of them, and whether the functional observer runs in the
+    chunk (``uses_fobs(p, lanes)``, :func:`bilateral.sim.phases.uses_functional_observer`).
+    """
+
+    @njit(inline="always")
+    def prepare(p, inputs, lo, width, lanes):
+        intent_x, intent_v, intent_row = inputs
+        return intent_x, intent_v, chunk_index(intent_row, lo, width, lanes), uses_fobs(p, lanes)
+
+    return prepare
+
+
+def channel_prepare(uses_fobs: Callable) -> Callable:
+    """``prepare`` of a world with two delayed channels (``network``, ``teleop``).
+
+    Its inputs are ``(ring, plan_meas, plan_ctrl, intent_x, intent_v, intent_row)``; the
+    chunk's work is ``(r, plan_meas, plan_ctrl, intent_x, intent_v, src, col, with_fobs)``:
+    the chunk's own copy of the ring (written back by :func:`ring_back`), the plans, the
+    intents and each lane's row of them, the batch column each lane mirrors, and whether
+    the functional observer runs in the chunk.
+    """
+
+    @njit(inline="always")
+    def prepare(p, inputs, lo, width, lanes):
+        ring, plan_meas, plan_ctrl, intent_x, intent_v, intent_row = inputs
+        return (chunk_copy_3d(ring, lo, width, lanes), plan_meas, plan_ctrl, intent_x, intent_v,
+                chunk_index(intent_row, lo, width, lanes), chunk_columns(lo, width, lanes),
+                uses_fobs(p, lanes))
+
+    return prepare
+
+
+@njit(inline="always", cache=True)
+def ring_back(inputs, work, lo, width):
+    """``finish`` of the channel worlds: the chunk's ring back into the batch's."""
+    chunk_write_back_3d(inputs[0], work[0], lo, width)
 
 
 def chunk_runner(prepare: Callable, head: Callable, physics: Callable, physics_rows: tuple,

@@ -68,7 +68,7 @@ from ..sim._shared import (
     POSITION,
     VELOCITY,
     SideSteps,
-    chunk_index,
+    copy_intent,
     hand_master_physics,
     plant_sides,
     wall_slave_physics,
@@ -86,7 +86,7 @@ from ..sim.params import TWO_DEVICE_SECTIONS
 from ..sim.phases import Hand, Wall, physics_phase, sense_phase, uses_functional_observer
 from ..sim.recording import RunEstimate, check_memory, record_counts, sample_times, select_signals
 from ..sim.roster import PAIR, init_devices, pack_devices
-from ..sim.sample import chunk_runner
+from ..sim.sample import chunk_runner, intent_prepare
 from ..sim.trajectory import Trajectory
 
 # the scenario's sections ([name] tables), in TOML order
@@ -198,21 +198,11 @@ def slave_step(p, s, lanes, gain):
 
 
 @njit(inline="always", cache=True)
-def _prepare(p, inputs, lo, width, lanes):
-    """The chunk's intent rows per lane, and whether the functional observer runs in it."""
-    intent_x, intent_v, intent_row = inputs
-    return (intent_x, intent_v, chunk_index(intent_row, lo, width, lanes),
-            USES_FOBS(p, lanes))
-
-
-@njit(inline="always", cache=True)
 def _head(p, s, work, k, lanes, period_s):
     """Phases 1-5 of sample ``k`` (the rest: :mod:`bilateral.sim.sample`)."""
     intent_x, intent_v, src, with_fobs = work
     # 1: operator intent at t_k
-    for i in range(lanes):
-        s[X_INT, i] = intent_x[src[i], k]
-        s[V_INT, i] = intent_v[src[i], k]
+    copy_intent(s, lanes, intent_x, intent_v, src, k, X_INT, V_INT)
     # 2-3: sensing on both devices; 4-5: the controller on the estimates they stored
     SENSE(p, s, lanes, with_fobs)
     for i in range(lanes):
@@ -225,7 +215,7 @@ def _head(p, s, work, k, lanes, period_s):
 
 # samples k_start <= k < k_end of elements lo .. lo + width - 1: _head, then 6-8 and the
 # write-back as every world (sim/sample.py); inputs = (intent_x, intent_v, intent_row)
-_run_chunk = chunk_runner(_prepare, _head, PHYSICS, (),
+_run_chunk = chunk_runner(intent_prepare(USES_FOBS), _head, PHYSICS, (),
                           (F_OP_SUM, F_ENV_SUM), _HEALTH_ROWS, _HEALTH_KINDS)
 
 

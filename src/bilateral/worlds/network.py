@@ -89,10 +89,7 @@ from ..sim._shared import (
     POSITION,
     VELOCITY,
     SideSteps,
-    chunk_columns,
-    chunk_copy_3d,
-    chunk_index,
-    chunk_write_back_3d,
+    copy_intent,
     hand_master_physics,
     plant_sides,
     wall_slave_physics,
@@ -103,7 +100,7 @@ from ..sim.params import TWO_DEVICE_SECTIONS
 from ..sim.phases import Hand, Wall, physics_phase, sense_phase, uses_functional_observer
 from ..sim.recording import check_memory, record_counts, sample_times, select_signals
 from ..sim.roster import NETWORK_PAIR, init_devices, pack_devices
-from ..sim.sample import chunk_runner
+from ..sim.sample import channel_prepare, chunk_runner, ring_back
 from ..sim.trajectory import Trajectory
 
 # -- the scenario's sections ([name] tables); force under delay (§3.1.4-3.2) is off unless turned on
@@ -296,29 +293,11 @@ def slave_step(p, s, lanes, gain):
 
 
 @njit(inline="always", cache=True)
-def _prepare(p, inputs, lo, width, lanes):
-    """The chunk's copy of the ring, its intent rows and columns, whether the functional
-    observer runs in it."""
-    ring, plan_meas, plan_ctrl, intent_x, intent_v, intent_row = inputs
-    return (chunk_copy_3d(ring, lo, width, lanes), plan_meas, plan_ctrl, intent_x, intent_v,
-            chunk_index(intent_row, lo, width, lanes), chunk_columns(lo, width, lanes),
-            USES_FOBS(p, lanes))
-
-
-@njit(inline="always", cache=True)
-def _finish(inputs, work, lo, width):
-    """The chunk's ring back into the batch's."""
-    chunk_write_back_3d(inputs[0], work[0], lo, width)
-
-
-@njit(inline="always", cache=True)
 def _head(p, s, work, k, lanes, period_s):
     """Phases 1-6 of sample ``k`` (the rest: :mod:`bilateral.sim.sample`)."""
     r, plan_meas, plan_ctrl, intent_x, intent_v, src, col, with_fobs = work
     # 1: operator intent / master reference at t_k
-    for i in range(lanes):
-        s[X_INT, i] = intent_x[src[i], k]
-        s[V_INT, i] = intent_v[src[i], k]
+    copy_intent(s, lanes, intent_x, intent_v, src, k, X_INT, V_INT)
     # 2: sensing on both devices (the functional observer only in chunks that use it)
     SENSE(p, s, lanes, with_fobs)
     for i in range(lanes):
@@ -359,13 +338,13 @@ def _head(p, s, work, k, lanes, period_s):
 # the physics, the sub-step means, health and the write-back as every world (sim/sample.py).
 # inputs = (ring, plan_meas, plan_ctrl, intent_x, intent_v, intent_row):
 #   ring (N_RING, L, B): payloads in flight, slot k % L for packet k; the chunk works on
-#     its own copy and writes it back (_finish);
+#     its own copy and writes it back (sim/sample.py: channel_prepare, ring_back);
 #   plan_meas, plan_ctrl (B, T), int32: the newest sequence number arrived by each tick at
 #     the master (measurement) and at the slave (control); -1 before the first arrival;
 #   intent_x, intent_v (R, T) and intent_row (B,): the distinct intended motions (the
 #     master reference or the hand's intent).
-_run_chunk = chunk_runner(_prepare, _head, PHYSICS, (), (F_OP_SUM, F_ENV_SUM),
-                          _HEALTH_ROWS, _HEALTH_KINDS, _finish)
+_run_chunk = chunk_runner(channel_prepare(USES_FOBS), _head, PHYSICS, (), (F_OP_SUM, F_ENV_SUM),
+                          _HEALTH_ROWS, _HEALTH_KINDS, ring_back)
 
 
 # cold compile of one path (single-run or batched), s, measured by bench/compile_times.py

@@ -72,10 +72,7 @@ from ..sim._shared import (
     POSITION,
     VELOCITY,
     SideSteps,
-    chunk_columns,
-    chunk_copy_3d,
-    chunk_index,
-    chunk_write_back_3d,
+    copy_intent,
     hand_master_physics,
     plant_sides,
     wall_slave_physics,
@@ -87,7 +84,7 @@ from ..sim.params import TWO_DEVICE_SECTIONS
 from ..sim.phases import Hand, Wall, physics_phase, sense_phase, uses_functional_observer
 from ..sim.recording import check_memory, record_counts, sample_times, select_signals
 from ..sim.roster import NETWORK_PAIR, init_devices, pack_devices
-from ..sim.sample import chunk_runner
+from ..sim.sample import channel_prepare, chunk_runner, ring_back
 from ..sim.trajectory import UNITS, Trajectory
 from .network import SlaveWallParams
 
@@ -320,28 +317,10 @@ def _receive(r, row0, i, k, seq, s, seq_row, first_row, age_row, period):
 
 
 @njit(inline="always", cache=True)
-def _prepare(p, inputs, lo, width, lanes):
-    """The chunk's copy of the ring, its intent rows and columns, whether the functional
-    observer runs in it."""
-    ring, plan_meas, plan_ctrl, intent_x, intent_v, intent_row = inputs
-    return (chunk_copy_3d(ring, lo, width, lanes), plan_meas, plan_ctrl, intent_x, intent_v,
-            chunk_index(intent_row, lo, width, lanes), chunk_columns(lo, width, lanes),
-            USES_FOBS(p, lanes))
-
-
-@njit(inline="always", cache=True)
-def _finish(inputs, work, lo, width):
-    """The chunk's ring back into the batch's."""
-    chunk_write_back_3d(inputs[0], work[0], lo, width)
-
-
-@njit(inline="always", cache=True)
 def _head(p, s, work, k, lanes, period_s):
     """Phases 1-9 of sample ``k`` (the rest: :mod:`bilateral.sim.sample`)."""
     r, plan_meas, plan_ctrl, intent_x, intent_v, src, col, with_fobs = work
-    for i in range(lanes):
-        s[X_INT, i] = intent_x[src[i], k]
-        s[V_INT, i] = intent_v[src[i], k]
+    copy_intent(s, lanes, intent_x, intent_v, src, k, X_INT, V_INT)
     SENSE(p, s, lanes, with_fobs)
     for i in range(lanes):
         measure(p, s, i)
@@ -375,8 +354,8 @@ def _physics(p, s, lanes, n_sub, dt, rows):
 # samples k_start <= k < k_end of elements lo .. lo + width - 1: _head, then 10-12 and the
 # write-back as every world (sim/sample.py); inputs as in bilateral.worlds.network
 # (plan_meas: slave -> master, plan_ctrl: master -> slave)
-_run_chunk = chunk_runner(_prepare, _head, _physics, (), (F_OP_SUM, F_ENV_SUM),
-                          _HEALTH_ROWS, _HEALTH_KINDS, _finish)
+_run_chunk = chunk_runner(channel_prepare(USES_FOBS), _head, _physics, (), (F_OP_SUM, F_ENV_SUM),
+                          _HEALTH_ROWS, _HEALTH_KINDS, ring_back)
 
 
 # cold compile of one path (single-run or batched), s (measured on the 2-core machine)
