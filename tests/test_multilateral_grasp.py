@@ -12,8 +12,8 @@ Derived, not tuned:
 * in the world (its linear part), the object relative to the slaves' mean is the physics'
   overdamped filter of the common acceleration, bounded by its DC gain ``m_o / (2 K_o)``;
   the grasping force reaches ``F_ref`` at its rate;
-* a held object with one slave, a grasp mode without an object, real time and the loop
-  analysis of the held shape: refused in one line (the command line with code 2).
+* a held object with one slave, a grasp mode without an object and real time: refused in
+  one line (the command line with code 2).
 
 Compile cost: the held shape's single-run path once (a module fixture); runs are short.
 """
@@ -186,15 +186,14 @@ def test_a_bad_grasp_is_refused_in_one_line(changes, key, text):
     assert text in str(err.value) and "\n" not in str(err.value)
 
 
-def test_real_time_and_the_loop_analysis_refuse_the_held_object_in_one_line(capsys):
-    from bilateral.analysis.multilateral_parts import multilateral_parts
+def test_real_time_refuses_the_held_object_in_one_line(capsys):
+    # the loop analysis takes it (tests/test_multilateral_held_loop.py); real time does not
     from bilateral.worlds.multilateral_rt import rt_sides
 
     sc = bilateral.load_scenario("multilateral-1m2s-grasp")
-    for call in (lambda: rt_sides(sc), lambda: multilateral_parts(sc, "loaded")):
-        with pytest.raises(ConfigError) as err:
-            call()
-        assert err.value.key == "devices.held_object" and "\n" not in str(err.value)
+    with pytest.raises(ConfigError) as err:
+        rt_sides(sc)
+    assert err.value.key == "devices.held_object" and "\n" not in str(err.value)
     assert main(["show", "multilateral-1m2s-grasp", "--set", "devices.slaves=3"]) == 2
     assert "devices.held_object" in capsys.readouterr().err
 

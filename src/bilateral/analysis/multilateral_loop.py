@@ -28,27 +28,49 @@ import numpy as np
 from ..controllers.multilateral import mode_functions, mode_matrix
 from .loop_margin import link_margin
 from .loop_parts import Link, LoopParts
+from .multilateral_held import roster_parts
 from .multilateral_parts import WALL_BEHIND_M, linear_scenario, multilateral_parts  # noqa: F401
 from .two_port import state_space
 
 
-def unstable_mode(parts: LoopParts, delay_samples: int, q: np.ndarray, device_tags) -> dict:
+def unstable_mode(parts: LoopParts, delay_samples: int, q: np.ndarray, device_tags,
+                  position_rows=None) -> dict:
     """The eigenvalue of largest modulus of the loop with every link ``delay_samples`` long, and
-    the share of each mode (``|Q x|`` of its eigenvector's device positions, summing to 1)."""
+    the share of each mode (``|Q x|`` of its eigenvector's device positions, summing to 1).
+
+    ``position_rows``: the engine's state row of each device's position (a block may hold
+    several devices: the held object's grasp block); default each block's first state."""
     rate = [Link(ln.source, ln.target, delay_samples) for ln in parts.links]
     closed = LoopParts(parts.blocks, tuple(rate), parts.period_s, parts.notes, parts.ports)
     a = state_space(closed)[0]
-    lam, vec = np.linalg.eig(a)
+    lam = np.linalg.eigvals(a)
     top = int(np.argmax(np.abs(lam)))
-    # the device positions among the stacked block states (each block's state rows: x first)
-    at, positions = 0, []
-    for blk in parts.blocks:
-        positions.append(vec[at, top])
-        at += blk.a.shape[0]
+    # its eigenvector by inverse iteration (the links' registers make A large: N samples per
+    # link; all eigenvectors would cost several times the eigenvalues)
+    vec, lam, top = _eigenvector(a, lam[top])[:, None], lam[top:top + 1], 0
+    # the device positions among the stacked block states
+    stacked = [r for blk in parts.blocks for r in blk.state_rows]
+    if position_rows is None:
+        starts = np.cumsum([0] + [blk.a.shape[0] for blk in parts.blocks[:-1]])
+        positions = [vec[at, top] for at in starts]
+    else:
+        positions = [vec[stacked.index(r), top] for r in position_rows]
     modes = np.abs(q @ np.array(positions))
     share = modes / modes.sum() if modes.sum() > 0 else modes
     return {"eigenvalue_abs": float(abs(lam[top])), "mode_share": share.tolist(),
             "mode": int(np.argmax(share)), "devices": list(device_tags)}
+
+
+def _eigenvector(a: np.ndarray, eigenvalue: complex) -> np.ndarray:
+    """The eigenvector of ``a`` for ``eigenvalue`` (unit norm): two steps of inverse iteration
+    with the shift a relative 1e-10 off it (a simple eigenvalue: the solve is well posed)."""
+    shift = eigenvalue * (1.0 + 1e-10) + 1e-12
+    x = np.ones(a.shape[0], dtype=complex)
+    m = a - shift * np.eye(a.shape[0])
+    for _ in range(2):
+        x = np.linalg.solve(m, x)
+        x /= np.linalg.norm(x)
+    return x
 
 
 def multilateral_margin(scenario) -> dict:
@@ -61,14 +83,23 @@ def multilateral_margin(scenario) -> dict:
     q = mode_matrix(scenario.controller, k, p)
     functions = mode_functions(scenario.controller, k + p)
     # the margin is on a common delay of every link: cut them all (one sample each)
-    parts = multilateral_parts(scenario, "loaded", delay_samples=1)
+    parts = roster_parts(scenario, "loaded", delay_samples=1)
     out = link_margin(parts)
     out["links"] = len(parts.links)
     if math.isfinite(out["margin_samples"]) and out["stable_without_delay"]:
+        from ..worlds.multilateral import shape_of
+
+        sh = shape_of(scenario)
         beyond = unstable_mode(parts, math.floor(out["margin_samples"]) + 1, q,
-                               [blk.name for blk in parts.blocks])
+                               [dv.tag for dv in sh.roster.devices], [rows.x for rows in sh.devs])
         out.update(beyond)
         out["function"] = functions[beyond["mode"]]
+    if scenario.devices.held_object:
+        from .multilateral_held_report import mode_labels, operating_point_summary
+
+        out["operating_point"] = operating_point_summary(scenario)
+        if "mode" in out:
+            out["mode_label"] = mode_labels(scenario)[out["mode"]]
     return out
 
 
@@ -83,8 +114,14 @@ def print_multilateral_stability(scenario, as_json: bool) -> int:
                           "link_delay_s": delay_s, **{k: _plain(v) for k, v in m.items()}}, indent=2))
         return 0
     k, p = scenario.devices.masters, scenario.devices.slaves
-    print(f"{scenario.name}: {k} masters, {p} slaves, modes {scenario.controller.mode_set!r}; "
-          f"{m['links']} links, each delayed {delay_s:g} s (worst case); hands holding, walls in contact")
+    if scenario.devices.held_object:
+        from .multilateral_held_report import print_held_stability_header
+
+        print_held_stability_header(scenario, m, delay_s)
+    else:
+        print(f"{scenario.name}: {k} masters, {p} slaves, modes {scenario.controller.mode_set!r}; "
+              f"{m['links']} links, each delayed {delay_s:g} s (worst case); hands holding, walls in "
+              "contact")
     if not m["stable_without_delay"]:
         print("  unstable without delay")
     elif m["delay_independent"]:
@@ -95,7 +132,7 @@ def print_multilateral_stability(scenario, as_json: bool) -> int:
         shares = ", ".join(f"{s:.2f}" for s in m["mode_share"])
         print(f"  exact margin {m['margin_s'] * 1e3:.3f} ms ({m['margin_samples']:.3f} samples) on a "
               f"common delay of every link: {verdict} at {delay_s * 1e3:g} ms")
-        print(f"  beyond it mode {m['mode']} ({m['function']}) goes unstable "
+        print(f"  beyond it mode {m['mode']} ({m.get('mode_label', m['function'])}) goes unstable "
               f"(|z| = {m['eigenvalue_abs']:.4f} at {math.floor(m['margin_samples']) + 1} samples; "
               f"modes' shares of the unstable eigenvector {shares})")
     return 0
@@ -113,7 +150,7 @@ def multilateral_nport(scenario, freq_hz):
     """The n-port of the free devices (``"rest"``): :class:`~bilateral.analysis.two_port.NPort`."""
     from .two_port import port_admittance
 
-    return port_admittance(multilateral_parts(scenario, "rest"), freq_hz)
+    return port_admittance(roster_parts(scenario, "rest"), freq_hz)
 
 
 def modal_impedance(scenario, nport) -> np.ndarray:
@@ -135,6 +172,10 @@ def print_multilateral_transparency(scenario, freq_hz, folder, as_json: bool) ->
     import json
     from pathlib import Path
 
+    if scenario.devices.held_object:
+        from .multilateral_held_report import print_held_transparency
+
+        return print_held_transparency(scenario, freq_hz, folder, as_json)
     nport = multilateral_nport(scenario, freq_hz)
     z_mode = modal_impedance(scenario, nport)
     functions = mode_functions(scenario.controller, scenario.devices.masters + scenario.devices.slaves)

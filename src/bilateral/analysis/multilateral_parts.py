@@ -1,7 +1,9 @@
 """The multilateral world's loop as blocks and links, from its own kernels (the builder).
 
 One block per device (the Jacobian of one sample of the world's kernels in the engine's
-order) and three links per ordered pair of devices; registered in
+order) and three links per ordered pair of devices; the rosters with a held object are
+:mod:`bilateral.analysis.multilateral_held`'s, whose
+:func:`~bilateral.analysis.multilateral_held.roster_parts` takes either and is registered in
 :data:`bilateral.analysis.loop_parts.WORLDS` for :mod:`bilateral.analysis.two_port`. Like
 the other builders (:mod:`bilateral.analysis.two_port_worlds`) it imports only
 :mod:`~bilateral.analysis.loop_parts` of the analysis base, so ``two_port`` can import it;
@@ -15,7 +17,7 @@ import math
 from ..controllers.multilateral import modal_acceleration
 from ..devices import device_actuate
 from ..sim._shared import hand_master_substep, wall_slave_substep
-from .loop_parts import Link, LoopParts, register_world, roster_ports
+from .loop_parts import Link, LoopParts, roster_ports
 from .two_port_worlds import _physics, _sense, block_from_step
 
 # where the loaded loop's walls stand: far behind every slave, so that each is in contact
@@ -55,7 +57,6 @@ def link_samples(channel, period_s: float) -> int:
     return max(0, math.ceil(channel.mean_delay_s / period_s - 1e-6))
 
 
-@register_world("multilateral")
 def multilateral_parts(scenario, operating_point: str = "rest",
                        delay_samples: int | None = None) -> LoopParts:
     """One block per device and three links per ordered pair (``delay_samples`` each; default
@@ -73,8 +74,9 @@ def multilateral_parts(scenario, operating_point: str = "rest",
     if sh.held:
         from ..errors import ConfigError
 
-        raise ConfigError("devices.held_object", "true in the loop analysis",
-                          "false (the held object's coupling of two slaves is not linearised yet)")
+        # the held object's loop is analysis/multilateral_held.py's (it imports this module)
+        raise ConfigError("devices.held_object", "true in the wall rosters' builder",
+                          "false (a held object: bilateral.analysis.multilateral_held.roster_parts)")
     loaded = operating_point == "loaded"
     lin = linear_scenario(scenario, loaded)
     P = sh.param_column(lin)[:, None].copy()
