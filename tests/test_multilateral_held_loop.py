@@ -11,7 +11,8 @@ pressed). Derived, not tuned:
   while both contacts press the sample is affine, so the world's deviation equals
   ``A^k dx`` to rounding;
 * the exact margin ``N*`` against the world on both sides: with every link ``floor(N*)``
-  samples the deviation decays, with ``floor(N*) + 1`` it grows (contacts pressed throughout);
+  samples the deviation decays, with ``floor(N*) + 1`` it grows (contacts pressed throughout),
+  each at the loop's spectral radius;
 * the mode that goes unstable is named; the grasp mode takes no part in it (the slaves are
   alike, so the squeeze decouples from the master's modes by symmetry);
 * in the limit where it holds (plant equal to its nominal model, estimators and sampling
@@ -31,6 +32,7 @@ import numpy as np
 import pytest
 
 import bilateral
+from bilateral.analysis.loop_margin import spectral_radius_at
 from bilateral.analysis.multilateral_held import grasp_operating_point, held_parts
 from bilateral.analysis.multilateral_loop import multilateral_margin
 from bilateral.analysis.multilateral_parts import linear_scenario
@@ -130,26 +132,32 @@ def test_the_linearised_sample_is_the_world_s_sample_while_pressed(preset, point
     assert np.abs(world).max() > 1e3 * tol, "the deviation must be far above the tolerance"
 
 
+WINDOW = 200
+
+
 def _envelope_ratio(tr, names, half: int) -> float:
+    """max |v| over the last window over max |v| over the window ending at half the run."""
     v = np.sqrt(sum(tr[f"v_{t}"][0] ** 2 for t in names))
-    return v[-200:].max() / v[half - 200:half].max()
+    return v[-WINDOW:].max() / v[half - WINDOW:half].max()
 
 
 def test_the_margin_against_the_world_on_both_sides(preset, point, margin):
-    # link_margin: the loop's spectral radius is below 1 with every link floor(N*) samples long
-    # and above it with floor(N*) + 1 (28 and 29 samples here)
     below = math.floor(margin["margin_samples"])
+    parts = held_parts(preset, "loaded", 1)
     sh = shape_of(preset)
     dx = _perturbation(sh, point)
     duration = 3.0
     half = int(round(duration / 2 / preset.sim.period_s))
-    ratios = []
-    for n_link in (below, below + 1):
+    for n_link, side in ((below, "decays"), (below + 1, "grows")):
+        rho = spectral_radius_at(parts, n_link)
         _, _, tr = _world_from(preset, point.state + dx, n_link, duration)
         assert (tr["f_env_s1"][0] > 0).all() and (tr["f_env_s2"][0] < 0).all(), "both contacts press"
-        ratios.append(_envelope_ratio(tr, ("m1", "s1", "s2", "o"), half))
-    # over half the run the slowest mode's envelope moves by rho^(samples): below 1, then above
-    assert ratios[0] < 1.0 < ratios[1]
+        ratio = _envelope_ratio(tr, ("m1", "s1", "s2", "o"), half)
+        assert (ratio < 1.0) if side == "decays" else (ratio > 1.0)
+        # over half the run the slowest mode's envelope moves by rho^half; each window's maximum
+        # (200 samples, more than a period of the 8.3 Hz crossing) lies within rho^200 of it
+        lo, hi = sorted((rho ** (half - WINDOW), rho ** (half + WINDOW)))
+        assert lo <= ratio <= hi, (side, rho, ratio)
 
 
 def test_the_unstable_mode_is_named_and_the_grasp_takes_no_part(margin):
