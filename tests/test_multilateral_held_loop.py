@@ -17,7 +17,8 @@ pressed). Derived, not tuned:
   alike, so the squeeze decouples from the master's modes by symmetry);
 * in the limit where it holds (plant equal to its nominal model, estimators and sampling
   fast) the grasp mode's eigenvalues are the roots of ``s^2 + (K_f D_o/M_n) s + K_f K_o/M_n``
-  within the first-order shift of the loop's lags;
+  within the first-order shift of the loop's lags, and the grasp mode feels the contact's
+  spring and damper, ``Z = s M_n/K_f + D_o + K_o/s``, within the same shift;
 * the command line prints them (exit 0) and refuses an open contact in one line (exit 2).
 
 Compile cost: the held shape's single-run path (shared with tests/test_multilateral_grasp.py
@@ -34,6 +35,7 @@ import pytest
 import bilateral
 from bilateral.analysis.loop_margin import spectral_radius_at
 from bilateral.analysis.multilateral_held import grasp_operating_point, held_parts
+from bilateral.analysis.multilateral_held_report import held_transparency
 from bilateral.analysis.multilateral_loop import multilateral_margin
 from bilateral.analysis.multilateral_parts import linear_scenario
 from bilateral.analysis.two_port import state_space
@@ -201,6 +203,12 @@ def test_the_grasp_mode_in_its_limit_is_the_derived_equation(preset):
     assert s_world.size == 2
     for s in s_g:
         assert np.abs(s_world - s).min() <= bound
+    # what the grasp mode feels there: Z = s M_n/K_f + D_o + K_o/s (a probe force on each slave),
+    # the same lag shifting it by tau w |K_o + j w D_o| at first order
+    w = 2 * np.pi * 1.0
+    z = held_transparency(sc, np.array([1.0]))["z_mode"][0, 2, 2]
+    ideal = 1j * w * m_n / k_f + obj.damping_n_s_per_m + obj.stiffness_n_per_m / (1j * w)
+    assert abs(z - ideal) <= tau * w * abs(obj.stiffness_n_per_m + 1j * w * obj.damping_n_s_per_m)
 
 
 def test_the_command_line_prints_them_and_refuses_an_open_contact(tmp_path, capsys):
