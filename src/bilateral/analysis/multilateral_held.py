@@ -60,10 +60,10 @@ from .two_port_worlds import _sense
 # point: small enough that every perturbed sample stays pressed (checked), large enough that
 # the rounding of the difference quotient, eps |x*| / h, stays near eps
 PERTURBATION_OF_SQUEEZE = 0.25
-# the environment port of the held object (the object's velocity is the port's output)
 # a contact force below this at the operating point counts as open: the fixed point of a grasp
 # without a squeeze is 0 only to the rounding of its solve (eps times the states, far below 1 nN)
 OPEN_BELOW_N = 1e-9
+# the environment port of the held object (the object's velocity is the port's output)
 OBJECT_PORT = Port("object", "wall", "f_e_o", "v_o")
 
 
@@ -297,12 +297,12 @@ def grasp_operating_point(scenario) -> GraspPoint:
     return _POINTS[key]
 
 
-def _operating_point(scenario, sh=None, P=None) -> GraspPoint:
+def _operating_point(scenario) -> GraspPoint:
     from ..worlds.multilateral import shape_of
 
-    sh = sh or shape_of(scenario)
+    sh = shape_of(scenario)
     lin = linear_scenario(scenario, loaded=True)
-    P = sh.param_column(lin)[:, None].copy() if P is None else P
+    P = sh.param_column(lin)[:, None].copy()
     obj, ctrl = lin.sections["object"], lin.controller
     functions = mode_functions(ctrl, sh.n)
     if obj.stiffness_n_per_m <= 0.0:

@@ -117,12 +117,16 @@ def print_held_transparency(scenario, freq_hz, folder, as_json: bool) -> int:
           + ", ".join(f"{pt.device} ({pt.kind})" for pt in nport.ports)
           + "; the object's port: f_e_o, its force on an environment, and v_o")
     print(f"  {rep['notes'][-1]}")
-    print("  the operator (h11 as a mass, kg), an environment's force on the object at the hand "
-          "(h12), the object's velocity per the master's (-h21):")
     shown = np.unique(np.clip(np.searchsorted(nport.freq_hz, [1.0, 10.0, 100.0]), 0, w.size - 1))
-    for f_i in shown:
-        print(f"  {nport.freq_hz[f_i]:8.3g} Hz  h11 {h[f_i, 0, 0].imag / w[f_i]:.3g} kg, |h12| "
-              f"{abs(h[f_i, 0, -1]):.3g}, |h21| {abs(h[f_i, -1, 0]):.3g}")
+    if scenario.devices.masters == 1:
+        print("  the operator (h11 as a mass, kg), an environment's force on the object at the hand "
+              "(h12), the object's velocity per the master's (-h21):")
+        for f_i in shown:
+            print(f"  {nport.freq_hz[f_i]:8.3g} Hz  h11 {h[f_i, 0, 0].imag / w[f_i]:.3g} kg, |h12| "
+                  f"{abs(h[f_i, 0, 1]):.3g}, |h21| {abs(h[f_i, 1, 0]):.3g}")
+    else:
+        # with several operators h11 is their block (each with the others' velocities imposed)
+        print("  the hybrid matrix of the operators against the object: hybrid_abs in transparency.json")
     print("  what each mode feels, Z_mode[r, r] = (Q Z Q^-1)[r, r] (a probe force on each slave): "
           "force modes as a mass Im Z / w, position modes as a stiffness |Z| w, the grasp mode as "
           "-Im Z w (N/m; ideally K_o - w^2 M_n/K_f) and Re Z (N s/m; ideally D_o)")
