@@ -125,8 +125,9 @@ def test_the_linearised_sample_is_the_world_s_sample_while_pressed(preset, point
     world = np.array([tr[name][0, :n] for name in STATES]).T - point.state[[rows[s] for s in STATES]]
     assert (tr["f_env_s1"][0] > 0).all() and (tr["f_env_s2"][0] < 0).all(), "both contacts press"
     # rounding: the Jacobian's difference quotients err by eps |x*| / h (h its step, a quarter of
-    # the squeeze), the world's samples by eps |x*| per operation; over n samples of a stable
-    # loop, n times both, per unit of the deviation
+    # the squeeze), the world's samples by eps |x*| per operation (1e3 bounds the operations of
+    # one sample: 10 sub-steps of three bodies, the estimators, the law); over n samples of a
+    # stable loop, n times both, per unit of the deviation
     h = 0.25 * min(point.squeeze_m)
     scale = np.abs(point.state).max()
     tol = n * 1e3 * EPS * scale * (1.0 + 1.0 / h) * np.abs(dx).max()
