@@ -39,7 +39,7 @@ def test_the_patches_are_applied_to_this_numba():
     # if a numba release changes these functions, the patches are skipped and this says so
     # (compiles are then only slower)
     assert _numba_passes.INSTALLED == {"ssa": True, "liveness": True, "call_types": True,
-                                        "abi_sizes": True}
+                                        "abi_sizes": True, "list_vars": True}
     assert _numba_passes.install() == _numba_passes.INSTALLED  # idempotent
 
 
@@ -88,3 +88,24 @@ def test_the_call_type_memo_answers_as_numba_does():
         add.get_call_type(context, (types.float64, types.unicode_type), {})
     with pytest.raises(numba.core.errors.TypingError):
         add.get_call_type(context, (types.float64, types.unicode_type), {})
+
+
+@pytest.mark.parametrize("which", range(4))
+def test_list_vars_in_line_gives_numbas_own_lists(which):
+    # every statement of a real kernel's IR, and every expression inside one
+    from numba.core import ir
+
+    func_ir = compiler.run_frontend(_kernels()[which])
+    original = _numba_passes.ORIGINAL["list_vars"]
+    checked = 0
+    for block in func_ir.blocks.values():
+        for stmt in block.body:
+            value = getattr(stmt, "value", None)
+            values = [stmt, value] if isinstance(value, ir.Inst) else [stmt]
+            for inst in values:
+                want = original(inst, inst._kws if isinstance(inst, ir.Expr) else inst.__dict__)
+                got = inst.list_vars()
+                assert [v.name for v in got] == [v.name for v in want]
+                assert all(a is b for a, b in zip(got, want, strict=True))
+                checked += 1
+    assert checked > 100  # the comparison covers a real kernel

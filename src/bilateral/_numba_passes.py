@@ -3,7 +3,8 @@
 The sample loops inline every kernel into one function per compiled path, so the
 IR numba analyses is large (the network world's chunk: thousands of blocks, tens of
 thousands of variables), and four parts of numba's front end repeat work over it
-(cProfile of ``bilateral.simulate`` of ``delay-step`` in an empty cache, numba 0.68):
+(cProfile of ``bilateral.simulate`` of ``delay-step`` in an empty cache, numba 0.68),
+and a fifth helper is called far more often than it needs to be:
 
 * **SSA reconstruction** (``numba.core.ssa._run_ssa``) fixes one variable at a time
   (every variable assigned more than once, e.g. each ``for i in range(lanes)`` of a
@@ -24,6 +25,9 @@ thousands of variables), and four parts of numba's front end repeat work over it
   error object); the first answer per typing context and argument types is kept.
 * **ABI sizes** (``BaseContext.get_abi_sizeof``): LLVM parses the type's text at every
   array access lowered; the size is kept per type.
+* **Variables of a statement** (``Inst._rec_list_vars``, behind every ``list_vars``):
+  it calls itself for every value of a statement (names, locations, constants) only to
+  return nothing for most; leaves are skipped in line (:func:`_fast_rec_list_vars`).
 
 Measured (CPU time of the first ``simulate`` of ``delay-step`` in an empty cache, the
 patched and unpatched runs alternated on the same loaded machine): 11.5 and 14.2 s
@@ -224,18 +228,60 @@ def _memoised_abi_sizeof(original):
 ORIGINAL: dict = {}
 
 
+def _fast_rec_list_vars(ir):
+    """``Inst._rec_list_vars`` with the leaves tested in line: the same list, in the same order.
+
+    numba's helper calls itself once for every value of every statement's ``__dict__``
+    (names, locations, constants included) only to return ``[]`` for most of them: 1.6
+    million calls in one multilateral compile, from the use-def and liveness analyses that
+    run after every inlining. Here a variable is appended and a leaf skipped without a call;
+    only instructions and containers recurse, in numba's order.
+    """
+    Var, Inst = ir.Var, ir.Inst
+    containers = (list, tuple)
+
+    def rec_list_vars(self, val):
+        kind = type(val)
+        if kind is dict:
+            values = val.values()
+        elif kind is list or kind is tuple:
+            values = val
+        elif isinstance(val, Var):
+            return [val]
+        elif isinstance(val, Inst):
+            return val.list_vars()
+        elif isinstance(val, containers):
+            values = val
+        elif isinstance(val, dict):
+            values = val.values()
+        else:
+            return []
+        found = []
+        for v in values:
+            kind = type(v)
+            if kind is Var:
+                found.append(v)
+            elif kind is str or kind is int or kind is float or v is None or kind is bool:
+                continue
+            else:
+                found.extend(rec_list_vars(self, v))
+        return found
+
+    return rec_list_vars
+
+
 def install() -> dict[str, bool]:
     """Patch the analyses once (where numba has the expected shape); which are patched.
 
     ``BILATERAL_NUMBA_AS_IS`` (a comma-separated list of ``ssa``, ``liveness``,
-    ``call_types``, ``abi_sizes``, or ``all``) leaves those parts of numba as they are: for comparing
+    ``call_types``, ``abi_sizes``, ``list_vars``, or ``all``) leaves those parts of numba as they are: for comparing
     compile times, or if a numba release ever disagrees with a patch.
     """
     import os
 
     as_is = {p.strip() for p in os.environ.get("BILATERAL_NUMBA_AS_IS", "").split(",") if p.strip()}
     if "all" in as_is:
-        as_is = {"ssa", "liveness", "call_types", "abi_sizes"}
+        as_is = {"ssa", "liveness", "call_types", "abi_sizes", "list_vars"}
     from numba.core import analysis, errors, ir, ir_utils, ssa
     from numba.core.types import functions
 
@@ -271,6 +317,15 @@ def install() -> dict[str, bool]:
         ORIGINAL["call_types"] = base.get_call_type
         base.get_call_type = _memoised_call_type(base.get_call_type)
         done["call_types"] = True
+    done["list_vars"] = getattr(ir.Inst._rec_list_vars, "_bilateral", False)
+    original_rec = getattr(ir.Inst, "_rec_list_vars", None)
+    rec_shape = original_rec is not None and original_rec.__code__.co_argcount == 2
+    if "list_vars" not in as_is and not done["list_vars"] and rec_shape:
+        ORIGINAL["list_vars"] = original_rec
+        fast = _fast_rec_list_vars(ir)
+        fast._bilateral = True
+        ir.Inst._rec_list_vars = fast
+        done["list_vars"] = True
     return done
 
 
