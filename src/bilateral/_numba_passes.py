@@ -274,8 +274,8 @@ def install() -> dict[str, bool]:
     """Patch the analyses once (where numba has the expected shape); which are patched.
 
     ``BILATERAL_NUMBA_AS_IS`` (a comma-separated list of ``ssa``, ``liveness``,
-    ``call_types``, ``abi_sizes``, ``list_vars``, or ``all``) leaves those parts of numba as they are: for comparing
-    compile times, or if a numba release ever disagrees with a patch.
+    ``call_types``, ``abi_sizes``, ``list_vars``, or ``all``) leaves those parts of numba as
+    they are: for comparing compile times, or if a numba release ever disagrees with a patch.
     """
     import os
 
