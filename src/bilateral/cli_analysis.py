@@ -78,8 +78,7 @@ def _cmd_stability(args) -> int:
             raise ConfigError("--at", f"applies to the arm world, not {sc.world!r}",
                               "leave it out, or name an arm scenario")
         if args.map:
-            raise ConfigError("--map", "the arm world's map is not on the command line yet "
-                              "(bilateral.analysis.arm_loop.arm_margin_map)", "leave it out")
+            return _arm_map(sc, args, "margin")
         from .analysis.arm_loop import parse_at, print_arm_stability
 
         return print_arm_stability(sc, parse_at(args.at) if args.at is not None else None,
@@ -148,6 +147,23 @@ def _cmd_stability(args) -> int:
     return 0
 
 
+def _arm_map(sc, args, kind: str) -> int:
+    """``--map N`` of an arm scenario: ``kind`` "margin" (stability) or "merit" (transparency)."""
+    from .analysis.arm_two_port import check_grid_points
+    from .cli_arm import print_arm_map
+    from .cli_outputs import writable_out
+
+    if args.at is not None:
+        raise ConfigError("--at", "the map covers the workspace itself", "leave out --at or --map")
+    items = args.map if isinstance(args.map, list) else [args.map]  # stability's takes words
+    if len(items) != 1:
+        raise ConfigError("--map", f"{' '.join(items)!r} for an arm scenario",
+                          "one integer N in [2, 41]: N x N slave configurations")
+    n = check_grid_points(items[0])
+    folder = writable_out(Path(args.out) if args.out is not None else DEFAULT_OUT / sc.name)
+    return print_arm_map(sc, n, folder, args.json, kind)
+
+
 def _parse_grid(text: str) -> np.ndarray:
     """``LO:HI[:N]`` (Hz) as a log-spaced grid of N points (default 500)."""
     parts = text.split(":")
@@ -174,7 +190,25 @@ def _cmd_transparency(args) -> int:
                               + (f", scheme {sc.controller.scheme!r}" if sc.world == "teleop" else "")
                               + "): nothing in its loop switches on contact",
                               "a network-world scenario with force.feedback = 'estimated' (eq 79)")
+    if (args.at is not None or args.map is not None) and sc.world != "arm":
+        raise ConfigError("--at" if args.at is not None else "--map",
+                          f"applies to the arm world, not {sc.world!r}",
+                          "leave it out, or name an arm scenario")
     grid = _parse_grid(args.freq) if args.freq else None
+    if sc.world == "arm":
+        if args.measure or args.contact:
+            raise ConfigError("--measure" if args.measure else "--contact",
+                              "not for the arm world (its model only, linearised at q0)",
+                              "leave it out")
+        if args.map is not None:
+            return _arm_map(sc, args, "merit")
+        from .analysis.arm_loop import linear_arm_scenario, parse_at
+        from .cli_arm import print_arm_transparency
+
+        at = parse_at(args.at) if args.at is not None else None
+        linear_arm_scenario(sc, at)  # a bad --at fails here, before any output is written
+        folder = writable_out(Path(args.out) if args.out is not None else DEFAULT_OUT / sc.name)
+        return print_arm_transparency(sc, at, grid, folder, args.json)
     folder = writable_out(Path(args.out) if args.out is not None else DEFAULT_OUT / sc.name)
     if sc.world == "multilateral":
         from .analysis.multilateral_loop import print_multilateral_transparency
@@ -210,8 +244,10 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                     "summary, details; and map{} with --map.")
     stab.add_argument("name", help="preset name or path to a .toml file (world 'network')")
     stab.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
-    stab.add_argument("--map", nargs=2, metavar="PARAM=lo:hi", default=None,
-                      help="draw the delay margin over two parameters")
+    stab.add_argument("--map", nargs="+", metavar="PARAM=lo:hi", default=None,
+                      help="draw the delay margin over two parameters (PARAM=lo:hi twice); an "
+                           "arm scenario: --map N, the force-gain margin over N x N slave "
+                           "configurations (writes arm_margin_map.png and .json)")
     stab.add_argument("--n", type=int, default=41, help="grid points per axis of the map")
     stab.add_argument("--delay-map", default=None, metavar="LO:HI[:N]",
                       help="a predictor scheme (teleop smith, cdob, mmt, coupled): stability over "
@@ -242,6 +278,12 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     tr.add_argument("--contact", action="store_true",
                     help="linearise the estimated force of eq 79 in contact (K̂ = the wall's K_e); "
                          "default: at rest, out of contact")
+    tr.add_argument("--at", default=None, metavar="Q0",
+                    help="arm world: the slave's joint angles (rad, comma-separated) to "
+                         "linearise at (default its initial angles)")
+    tr.add_argument("--map", default=None, metavar="N",
+                    help="arm world: the hybrid matrix's figures of merit at 1 Hz over N x N "
+                         "slave configurations (writes arm_transparency_map.png and .json)")
     tr.add_argument("--json", action="store_true", help="print every number as JSON")
     tr.add_argument("--out", type=Path, default=None,
                     help=f"folder of the figures and transparency.json (default {DEFAULT_OUT}/NAME)")

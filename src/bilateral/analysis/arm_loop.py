@@ -70,13 +70,25 @@ def linear_arm_scenario(scenario, at: Sequence[float] | None = None):
     return scenario.with_changes(changes)
 
 
-def _rest_state(scenario):
-    """``(spec, P, S*, inputs)``: the arrays of one element after its first sample at rest."""
+def _rest_state(scenario, no_stick: bool = False):
+    """``(spec, P, S*, inputs)``: the arrays of one element after its first sample at rest.
+
+    ``no_stick``: the joints' stick band removed (the two-port's linear part, below).
+    """
+    from ..plants.arm_kernel import arm_rows
     from ..sim.loop import allocate_record, run_tasks
     from ..worlds import arm as world
 
     a = world.assemble_arm([scenario])
     spec = world.LOOPS[a["variant"].ns]
+    # no stick band (the schema's stick velocity is > 0): at exact rest a joint whose drive is
+    # exactly 0 counts as stuck and is held, the coupling through M(q) left out (a perturbation
+    # of one joint's rows would leave the others stuck); the linear part keeps the viscous
+    # term at every speed and never sticks, as the 1-D worlds' two-port
+    for band in ("arm_m", "arm_s") if no_stick else ():
+        rows = a["variant"].rows[band]
+        a["P"][rows.start + arm_rows(a["variant"].ns if band == "arm_s" else world.MASTER_JOINTS)
+               .offsets[-1]] = 0.0
     S = a["S"].copy()
     inputs = (np.ascontiguousarray(a["profiles"][:, :, :1]), a["profile_row"])
     _step(spec, a["P"], S, inputs, scenario.sim, allocate_record, run_tasks)  # the clutch engages
@@ -89,6 +101,7 @@ def _step(spec, P, S, inputs, sim, allocate_record, run_tasks) -> None:
     Column by column through the single-run path (the loop a one-element ``simulate``
     runs): the same arithmetic as a batch (the engine's construction), without compiling
     the batched path for an analysis (its cold compile is the arm world's longest).
+    ``inputs``: the profiles every column reads, or a list of them, one per column.
     """
     cfg = (sim.period_s, sim.substeps, 1, sim.runaway_position_m, sim.runaway_velocity_m_s, 0, 1)
     for b in range(S.shape[1]):
@@ -96,7 +109,8 @@ def _step(spec, P, S, inputs, sim, allocate_record, run_tasks) -> None:
         status = (allocate_record(len(spec.record_rows), 1, 1), spec.record_rows,
                   np.zeros(1, dtype=np.int64), np.full(1, -1, dtype=np.int64), np.zeros(1),
                   np.zeros(1, dtype=np.int64))
-        run_tasks(spec, np.ascontiguousarray(P[:, b:b + 1]), column, inputs, cfg, status)
+        column_inputs = inputs[b] if isinstance(inputs, list) else inputs
+        run_tasks(spec, np.ascontiguousarray(P[:, b:b + 1]), column, column_inputs, cfg, status)
         if status[2].any():
             raise RuntimeError("arm_loop: a perturbed sample failed its health check")
         S[:, b] = column[:, 0]
@@ -178,19 +192,26 @@ def arm_margin(scenario, at: Sequence[float] | None = None, bisections: int = 40
     return out
 
 
-def arm_margin_map(scenario, q1: np.ndarray, q2: np.ndarray, bisections: int = 12) -> np.ndarray:
+def arm_margin_map(scenario, q1: np.ndarray, q2: np.ndarray, bisections: int = 12,
+                   progress: bool = False) -> np.ndarray:
     """``K_f*`` over a grid of the slave's first two joint angles (other joints as the scenario's).
 
-    Shape ``(len(q2), len(q1))``; NaN where the configuration is refused (a joint limit).
+    Shape ``(len(q2), len(q1))``; NaN where the configuration is refused (a joint limit);
+    ``progress``: a bar on a terminal (:class:`bilateral.progress.Progress`).
     """
+    from ..progress import Progress
+
     rest = list(scenario.slave.initial_angles_rad[2:])
     grid = np.full((len(q2), len(q1)), np.nan)
-    for i, b in enumerate(q2):
-        for j, a in enumerate(q1):
-            try:
-                grid[i, j] = arm_margin(scenario, [a, b, *rest], bisections)["force_gain_margin"]
-            except (ConfigError, RuntimeError):
-                continue
+    with Progress(len(q1) * len(q2), lambda d, _t: f"{d:.0f} configurations", "margin map",
+                  enabled=progress) as bar:
+        for i, b in enumerate(q2):
+            for j, a in enumerate(q1):
+                try:
+                    grid[i, j] = arm_margin(scenario, [a, b, *rest], bisections)["force_gain_margin"]
+                except (ConfigError, RuntimeError):
+                    pass
+                bar.update(i * len(q1) + j + 1)
     return grid
 
 

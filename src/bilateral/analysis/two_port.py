@@ -114,7 +114,7 @@ def loop_parts(scenario, operating_point: str = "rest") -> LoopParts:
     """
     # the shipped worlds' builders register themselves in loop_parts.WORLDS when imported;
     # they import loop_parts, not this module, so the arrows run one way
-    from . import multilateral_parts, two_port_teleop, two_port_worlds  # noqa: F401
+    from . import arm_two_port, multilateral_parts, two_port_teleop, two_port_worlds  # noqa: F401
 
     build = WORLDS.get(scenario.world)
     if build is None:
