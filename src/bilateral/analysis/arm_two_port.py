@@ -69,8 +69,10 @@ def port_scenario(scenario, at: Sequence[float] | None = None):
         "operator.hand_stiffness_n_per_m": CARRIER_STIFFNESS_N_PER_M})
 
 
-def port_model(scenario, at: Sequence[float] | None = None) -> dict:
+def port_model(scenario, at: Sequence[float] | None = None, step: float = STEP) -> dict:
     """``A``, ``B``, ``C`` of the task-space 4-port at ``at`` (module docstring).
+
+    ``step``: the state's central-difference step, relative to ``max(1, |s_r|)``.
 
     Returns
     -------
@@ -88,7 +90,7 @@ def port_model(scenario, at: Sequence[float] | None = None) -> dict:
     spec, P, s_star, inputs = _rest_state(sc, no_stick=True)
     variant = world.VARIANTS[sc.slave.joints]
     n = s_star.size
-    h = STEP * np.maximum(1.0, np.abs(s_star))
+    h = step * np.maximum(1.0, np.abs(s_star))
     cols = np.repeat(s_star[:, None], 2 * n + 1 + 8, axis=1)
     idx = np.arange(n)
     cols[idx, 1 + idx] += h
@@ -134,9 +136,9 @@ def port_model(scenario, at: Sequence[float] | None = None) -> dict:
             "fixed_point_residual": float(np.abs(S[keep, 0] - s_star[keep]).max())}
 
 
-def arm_parts_at(scenario, at: Sequence[float] | None = None) -> LoopParts:
+def arm_parts_at(scenario, at: Sequence[float] | None = None, step: float = STEP) -> LoopParts:
     """The arm's 4-port as :class:`LoopParts` (one block, no links) at ``at``."""
-    m = port_model(scenario, at)
+    m = port_model(scenario, at, step)
     blk = Block("arm", m["a"], m["b"], m["c"], np.zeros((4, 4)), tuple(p.force for p in PORTS),
                 tuple(p.velocity for p in PORTS), tuple(m["rows"]))
     q0 = ", ".join(f"{a:.4g}" for a in m["at_rad"])
