@@ -33,7 +33,7 @@ def save_arm_hybrid_bode(rep: dict, path: str | Path) -> Path:
         ax.grid(True, which="both", alpha=0.3)
     axes[0].legend()
     axes[4].loglog(f, np.maximum(rep["coupling"], 1e-16), color="C3")
-    axes[4].set_title("coupling: max |off-diag| / |diag| of H's blocks")
+    axes[4].set_title("axis coupling of H")
     axes[4].set_xlabel("frequency (Hz)")
     axes[4].grid(True, which="both", alpha=0.3)
     q0 = ", ".join(f"{a:.3g}" for a in rep["at_rad"])
