@@ -34,6 +34,7 @@ import numpy as np
 import pytest
 
 import bilateral
+from bilateral.analysis import arm_transparency
 from bilateral.analysis import arm_two_port as atp
 from bilateral.analysis import two_port as tp
 from bilateral.cli import main
@@ -152,8 +153,8 @@ def test_low_frequency_hybrid_is_table_2_1s(coupled_low):
 def test_map_is_the_pointwise_merit(decoupled):
     sc = bilateral.load_scenario("arm-free-contact")
     q1, q2 = np.array([0.5]), np.array([1.2, 2.9])  # 2.9 rad: beyond the elbow's limit
-    grid = atp.merit_map(sc, q1, q2)
-    point = atp.merit_at(sc, [0.5, 1.2])
+    grid = arm_transparency.merit_map(sc, q1, q2)
+    point = arm_transparency.merit_at(sc, [0.5, 1.2])
     assert grid["reproducibility"][0, 0] == point["reproducibility"]
     assert grid["coupling"][0, 0] == point["coupling"]
     assert np.isnan(grid["reproducibility"][1, 0])

@@ -42,7 +42,7 @@ LAYERS: tuple[tuple[str, dict[str, tuple[str, ...]]], ...] = (
     ("services", {"realtime": ("bilateral.realtime", "bilateral.view"), "sweeps": ("bilateral.sweeps",)}),
     ("hardware", {"hardware": ("bilateral.hardware",)}),
     ("commands", {"commands": ("bilateral.cli", "bilateral.cli_analysis", "bilateral.cli_args",
-                               "bilateral.cli_delay_map", "bilateral.cli_figures",
+                               "bilateral.cli_arm", "bilateral.cli_delay_map", "bilateral.cli_figures",
                                "bilateral.cli_outputs", "bilateral.compare", "bilateral.compare_modes",
                                "bilateral.estimator_compare",
                                "bilateral.report",

@@ -41,7 +41,8 @@ def print_arm_map(scenario, n: int, folder, as_json: bool, kind: str) -> int:
     from pathlib import Path
 
     from .analysis.arm_loop import arm_margin_map
-    from .analysis.arm_two_port import merit_map, workspace_grid
+    from .analysis.arm_transparency import merit_map
+    from .analysis.arm_two_port import workspace_grid
     from .plot.arm_two_port_figures import save_arm_workspace_map
 
     q1, q2 = workspace_grid(scenario, n)

@@ -4,7 +4,7 @@ The model is :mod:`bilateral.analysis.arm_two_port` (the arm's 4-port linearised
 per task-space axis the two-port of that axis with the other left free, the coupling of
 the full 2x2 blocks, what the operator feels in free motion (``h11``) and against the
 scenario's wall along its normal (``n^T Z_t n``), and, with ``--map``, the figures of merit
-over the workspace (:func:`~bilateral.analysis.arm_two_port.merit_map`).
+over the workspace (:func:`merit_map`).
 """
 
 from __future__ import annotations
@@ -14,6 +14,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from ..errors import ConfigError
 from . import two_port as tp
 from .arm_two_port import AXES, arm_parts_at, coupling, ideal_axis, wall_transmitted
 from .transparency import TABLE_HZ, fit_note, low_band_hz
@@ -100,3 +101,47 @@ def format_arm_report(rep: dict) -> str:
     lines.append(f"axis coupling (largest |off-diagonal| / |diagonal| of H's 2x2 blocks): "
                  f"{rep['coupling'][i1]:.3g} at {f[i1]:.3g} Hz, {rep['coupling'].max():.3g} at most")
     return "\n".join(lines)
+
+
+def merit_at(scenario, at: Sequence[float], freq_hz: float = 1.0) -> dict:
+    """The hybrid matrix's figures of merit at one configuration, at ``freq_hz``.
+
+    ``reproducibility``: ``|n^T Z_t n - z_e| / |z_e|`` against the scenario's wall (its
+    normal ``n``, stiffness and damping; the DOB school's figure, 0 ideal); ``coupling``:
+    :func:`~bilateral.analysis.arm_two_port.coupling`; ``free_mass_kg``: ``Im(h11) / w`` per
+    axis, the mass felt in free motion.
+    """
+    f = np.array([freq_hz])
+    h4 = tp.port_admittance(arm_parts_at(scenario, at), f).hybrid()
+    env = scenario.environment
+    z_e = tp.environment_z((env.stiffness_n_per_m, env.damping_n_s_per_m), f,
+                           scenario.sim.period_s, scenario.sim.substeps)
+    z_t = wall_transmitted(h4, z_e, env.normal)
+    w = 2 * math.pi * freq_hz
+    return {"reproducibility": float(abs(z_t[0] - z_e[0]) / abs(z_e[0])),
+            "coupling": float(coupling(h4)[0]),
+            "free_mass_kg": [float(h4[0, c, c].imag / w) for c in range(2)]}
+
+
+def merit_map(scenario, q1: np.ndarray, q2: np.ndarray, freq_hz: float = 1.0,
+              progress: bool = False) -> dict:
+    """:func:`merit_at` over a grid of the slave's first two joints, arrays ``(len(q2), len(q1))``;
+    NaN where the configuration is refused (a joint limit)."""
+    from ..progress import Progress
+
+    rest = list(scenario.slave.initial_angles_rad[2:])
+    keys = ("reproducibility", "coupling")
+    out = {k: np.full((len(q2), len(q1)), np.nan) for k in keys}
+    with Progress(len(q1) * len(q2), lambda d, _t: f"{d:.0f} configurations", "transparency map",
+                  enabled=progress) as bar:
+        for i, b in enumerate(q2):
+            for j, a in enumerate(q1):
+                try:
+                    m = merit_at(scenario, [a, b, *rest], freq_hz)
+                except (ConfigError, RuntimeError):
+                    continue
+                finally:
+                    bar.update(i * len(q1) + j + 1)
+                for k in keys:
+                    out[k][i, j] = m[k]
+    return out

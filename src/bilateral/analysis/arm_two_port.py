@@ -46,7 +46,6 @@ acceleration) at 0.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -201,48 +200,3 @@ def workspace_grid(scenario, n: int) -> tuple[np.ndarray, np.ndarray]:
     """``n`` angles each over the slave's first two joints' limits (the others as the scenario's)."""
     lo, hi = scenario.slave.joint_lower_limits_rad, scenario.slave.joint_upper_limits_rad
     return np.linspace(lo[0], hi[0], n), np.linspace(lo[1], hi[1], n)
-
-
-def merit_at(scenario, at: Sequence[float], freq_hz: float = 1.0) -> dict:
-    """The hybrid matrix's figures of merit at one configuration, at ``freq_hz``.
-
-    ``reproducibility``: ``|n^T Z_t n - z_e| / |z_e|`` against the scenario's wall (its
-    normal ``n``, stiffness and damping; the DOB school's figure, 0 ideal); ``coupling``:
-    :func:`coupling`; ``free_mass_kg``: ``Im(h11) / w`` per axis, the mass felt in free motion.
-    """
-    from . import two_port as tp
-
-    f = np.array([freq_hz])
-    h4 = tp.port_admittance(arm_parts_at(scenario, at), f).hybrid()
-    env = scenario.environment
-    z_e = tp.environment_z((env.stiffness_n_per_m, env.damping_n_s_per_m), f,
-                           scenario.sim.period_s, scenario.sim.substeps)
-    z_t = wall_transmitted(h4, z_e, env.normal)
-    w = 2 * math.pi * freq_hz
-    return {"reproducibility": float(abs(z_t[0] - z_e[0]) / abs(z_e[0])),
-            "coupling": float(coupling(h4)[0]),
-            "free_mass_kg": [float(h4[0, c, c].imag / w) for c in range(2)]}
-
-
-def merit_map(scenario, q1: np.ndarray, q2: np.ndarray, freq_hz: float = 1.0,
-              progress: bool = False) -> dict:
-    """:func:`merit_at` over a grid of the slave's first two joints, arrays ``(len(q2), len(q1))``;
-    NaN where the configuration is refused (a joint limit)."""
-    from ..progress import Progress
-
-    rest = list(scenario.slave.initial_angles_rad[2:])
-    keys = ("reproducibility", "coupling")
-    out = {k: np.full((len(q2), len(q1)), np.nan) for k in keys}
-    with Progress(len(q1) * len(q2), lambda d, _t: f"{d:.0f} configurations", "transparency map",
-                  enabled=progress) as bar:
-        for i, b in enumerate(q2):
-            for j, a in enumerate(q1):
-                try:
-                    m = merit_at(scenario, [a, b, *rest], freq_hz)
-                except (ConfigError, RuntimeError):
-                    continue
-                finally:
-                    bar.update(i * len(q1) + j + 1)
-                for k in keys:
-                    out[k][i, j] = m[k]
-    return out
