@@ -78,20 +78,22 @@ def test_below_the_margin_an_excitation_dies_out(scenario, margin):
 
 
 def test_above_the_margin_an_excitation_grows_as_predicted(scenario, margin):
-    # 2 % above K_f*: rho ~ 1.036 (an eigenvalue through z = -1, a 500 Hz flip), so 100
-    # samples grow ~35x, and the run is still far from its runaway limits (~1e7 x) by 0.14 s
+    # 2 % above K_f*: rho ~ 1.03 (an eigenvalue through z = -1, a 500 Hz flip), so 200
+    # samples grow ~500x, and the run is still far from its runaway limits by 0.42 s. The
+    # windows start at 0.2 s: before, the step's own transient (which decays) dominates the
+    # ripple and hides the mode's growth (measured: the ripple grows ~160x from 0.2 to 0.4 s)
     gain = 1.02 * margin["force_gain_margin"]
     rho = arm_loop.sample_jacobian(scenario.with_changes({"controller.force_gain": gain}),
                                    Q0)["spectral_radius"]
     assert rho > 1.0
-    window = 100  # samples between the two ripple windows' starts
+    window = 200  # samples between the two ripple windows' starts
     predicted = rho ** window
     try:
-        traj = _excited_run(scenario, gain, 0.15)
+        traj = _excited_run(scenario, gain, 0.45)
     except SimulationUnstable as err:  # the windows lie before any runaway: read them all the same
         traj = err.trajectory
-    early = _ripple(traj, 0.02, 0.04)
-    late = _ripple(traj, 0.02 + window * 1e-3, 0.04 + window * 1e-3)
+    early = _ripple(traj, 0.2, 0.22)
+    late = _ripple(traj, 0.2 + window * 1e-3, 0.22 + window * 1e-3)
     assert np.isfinite(late)
     assert late / early > math.sqrt(predicted) > 1.0
 

@@ -5,7 +5,8 @@ do for the other worlds, the loop is not modelled a second time: the map lineari
 sample of the arm world's own compiled chunk (:mod:`bilateral.worlds.arm`: sensing, both
 arms' kinematics, Table 2.1 per task axis, the joint actuation by ``J⁻¹`` and the joint
 DOBs, the coupled physics over its sub-steps), on the scenario's linear part: no Coulomb
-or static friction, no encoder quantum, the wall left out, the hand's intent held at the
+or static friction, no stick band (viscous friction at every speed, no joint ever held),
+no encoder quantum, the wall left out, the hand's intent held at the
 master's tip, the clutch engaged. At rest at ``q0`` (the slave's joint angles; the master
 at its initial angles) every state is an equilibrium of Table 2.1 (``x_m - x_m,0 = x_s -
 x_s,0 = 0``), and the sample map ``s[k+1] = F(s[k])`` has the Jacobian
@@ -70,11 +71,8 @@ def linear_arm_scenario(scenario, at: Sequence[float] | None = None):
     return scenario.with_changes(changes)
 
 
-def _rest_state(scenario, no_stick: bool = False):
-    """``(spec, P, S*, inputs)``: the arrays of one element after its first sample at rest.
-
-    ``no_stick``: the joints' stick band removed (the two-port's linear part, below).
-    """
+def _rest_state(scenario):
+    """``(spec, P, S*, inputs)``: the arrays of one element after its first sample at rest."""
     from ..plants.arm_kernel import arm_rows
     from ..sim.loop import allocate_record, run_tasks
     from ..worlds import arm as world
@@ -82,10 +80,11 @@ def _rest_state(scenario, no_stick: bool = False):
     a = world.assemble_arm([scenario])
     spec = world.LOOPS[a["variant"].ns]
     # no stick band (the schema's stick velocity is > 0): at exact rest a joint whose drive is
-    # exactly 0 counts as stuck and is held, the coupling through M(q) left out (a perturbation
-    # of one joint's rows would leave the others stuck); the linear part keeps the viscous
-    # term at every speed and never sticks, as the 1-D worlds' two-port
-    for band in ("arm_m", "arm_s") if no_stick else ():
+    # exactly 0 counts as stuck and is held (Karnopp), which erased the perturbed velocity of
+    # such a joint (e.g. the last joint's, whose drive is its own Coriolis term, 0 there) and
+    # the coupling through M(q); the linear part keeps the viscous term at every speed and
+    # never sticks, as the 1-D worlds' two-port
+    for band in ("arm_m", "arm_s"):
         rows = a["variant"].rows[band]
         a["P"][rows.start + arm_rows(a["variant"].ns if band == "arm_s" else world.MASTER_JOINTS)
                .offsets[-1]] = 0.0

@@ -86,7 +86,7 @@ def port_model(scenario, at: Sequence[float] | None = None, step: float = STEP) 
     from ..worlds import arm as world
 
     sc = port_scenario(scenario, at)
-    spec, P, s_star, inputs = _rest_state(sc, no_stick=True)
+    spec, P, s_star, inputs = _rest_state(sc)
     variant = world.VARIANTS[sc.slave.joints]
     n = s_star.size
     h = step * np.maximum(1.0, np.abs(s_star))
