@@ -197,6 +197,9 @@ def check_grid_points(n) -> int:
 
 
 def workspace_grid(scenario, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """``n`` angles each over the slave's first two joints' limits (the others as the scenario's)."""
+    """``n`` angles each over the slave's first two joints' limits (the others as the
+    scenario's): the centres of ``n`` equal cells, so that no point lies on a limit (a
+    configuration on a limit is refused: the limits are open)."""
     lo, hi = scenario.slave.joint_lower_limits_rad, scenario.slave.joint_upper_limits_rad
-    return np.linspace(lo[0], hi[0], n), np.linspace(lo[1], hi[1], n)
+    cells = (np.arange(n) + 0.5) / n
+    return lo[0] + (hi[0] - lo[0]) * cells, lo[1] + (hi[1] - lo[1]) * cells
