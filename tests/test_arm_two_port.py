@@ -195,3 +195,24 @@ def test_cli_bad_map_or_at_is_one_line(capsys, argv, key):
     assert main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and key in err[0]
+
+
+def test_cli_stability_map_writes_the_margin_grid(capsys, tmp_path, monkeypatch):
+    # the margin per configuration is tests/test_arm_loop.py's (arm_margin_map against
+    # arm_margin); here the command's grid, JSON and figure, with the margins replaced by a
+    # known function of the configuration (each margin costs ~16 linearisations)
+    from bilateral.analysis import arm_loop
+
+    def fake_map(scenario, q1, q2, bisections=12, progress=False):
+        return np.add.outer(np.asarray(q2), 10.0 * np.asarray(q1))
+
+    monkeypatch.setattr(arm_loop, "arm_margin_map", fake_map)
+    assert main(["stability", "arm-free-contact", "--map", "3", "--json", "--out", str(tmp_path)]) == 0
+    out = json.loads(capsys.readouterr().out)
+    sc = bilateral.load_scenario("arm-free-contact")
+    q1, q2 = atp.workspace_grid(sc, 3)
+    # cell centres: strictly inside the joint limits, which refuse a configuration on them
+    assert q1.min() > sc.slave.joint_lower_limits_rad[0] and q2.max() < sc.slave.joint_upper_limits_rad[1]
+    np.testing.assert_allclose(out["q1_rad"], q1)
+    np.testing.assert_allclose(out["force_gain_margin"], fake_map(sc, q1, q2))
+    assert (tmp_path / "arm_margin_map.png").is_file() and (tmp_path / "arm_margin_map.json").is_file()
