@@ -84,14 +84,23 @@ def _page_chromium(url: str, stop: threading.Event, counted: dict) -> None:
                               options=opts)
     try:
         driver.get(url)
-        first = None
+        running = False
         while not stop.is_set():
-            got = driver.execute_script("return [window.bilateralView && window.bilateralView.frames,"
-                                        " performance.now()]")
+            got = driver.execute_script(
+                "const v = window.bilateralView; const s = v && v.last && v.last.head.state;"
+                " return [v ? v.frames : 0, s ? s.mode : null]")
             if got[0]:
-                first = first or got
-                counted["frames"], counted["seconds"] = got[0] - first[0], (got[1] - first[1]) / 1e3
-            time.sleep(0.5)
+                counted.setdefault("frames", 0)  # the page took frames: the slave may start
+            if got[1] == "run":
+                if not running:
+                    # the page's own figures (view.js, perf) over the loop's run only: not the
+                    # handshake's empty frames before, nor the safe state and the closed view
+                    # after
+                    driver.execute_script("window.bilateralView.perf.reset()")
+                    running = True
+                perf = driver.execute_script("return window.bilateralView.perf.summary()")
+                counted.update(perf=perf, frames=perf["frames"], seconds=perf["seconds"])
+            time.sleep(0.25)
     finally:
         driver.quit()
         shutil.rmtree(profile, ignore_errors=True)
@@ -105,14 +114,18 @@ def _page_python(url: str, stop: threading.Event, counted: dict) -> None:
     async def main():
         async with aiohttp.ClientSession() as s, s.ws_connect(f"{base}/ws?token={token}") as ws:
             await ws.send_str(json.dumps({"width": 1140}))
-            t0, n = time.monotonic(), 0
+            t0, n = None, 0
             while not stop.is_set():
                 msg = await ws.receive()
                 if msg.type != aiohttp.WSMsgType.BINARY:
                     return
-                struct.unpack_from("<I", msg.data)
-                n += 1
-                counted["frames"], counted["seconds"] = n, time.monotonic() - t0
+                length = struct.unpack_from("<I", msg.data)[0]
+                counted.setdefault("frames", 0)  # the slave may start
+                if json.loads(msg.data[4:4 + length])["state"]["mode"] == "run":
+                    # counted over the loop's run only, as the page's
+                    t0 = time.monotonic() if t0 is None else t0
+                    n += 1
+                    counted["frames"], counted["seconds"] = n - 1, time.monotonic() - t0
                 await ws.send_str('{"ack": 1}')
 
     asyncio.run(main())
@@ -161,6 +174,8 @@ def run_case(seconds: float, view: bool, page: str) -> dict:
     if view:
         row["page"] = page
         row["frames_per_s"] = counted.get("frames", 0) / max(counted.get("seconds", 0.0), 1e-9)
+        if "perf" in counted:
+            row["page_perf"] = counted["perf"]
     return row
 
 
@@ -189,9 +204,16 @@ def main(argv=None) -> int:
           f"{'ticks':>7}  page")
     for r in rows:
         tail = f"{r['page']}: {r['frames_per_s']:.1f} frames/s" if "page" in r else ""
+        if "page_perf" in r:
+            tail += f", {r['page_perf']['updates_per_s']:.1f} updates/s"
         tail += f"  (ended: {r['ended']})"
         print(f"{r['case']:<10} {r['p50_us']:8.1f} {r['p99_us']:8.1f} {r['p99.9_us']:9.1f} "
               f"{r['max_us']:8.1f} {r['overruns']:9d} {r['ticks']:7d}  {tail}")
+    if "page_perf" in rows[1]:
+        from view_page import format_perf
+
+        print(f"the page's own figures (window.bilateralView.perf, over the run): "
+              f"{format_perf(rows[1]['page_perf'])}")
     added = rows[1]["p99_us"] - rows[0]["p99_us"]
     more = rows[1]["overruns"] - rows[0]["overruns"]
     print(f"the page adds {added:+.1f} µs to the p99 (target <= {TARGET_ADDED_P99_US:g}) and "

@@ -127,6 +127,15 @@ def session():
         time.sleep(2.0)
         f1, ms1 = driver.execute_script(frames)
         got["frame_rate"] = (f1 - f0) / ((ms1 - ms0) / 1e3)
+        got["perf"] = driver.execute_script("return window.bilateralView.perf.summary()")
+        # the newest frame again: its rows are those drawn, so no chart is redrawn (one
+        # script: no frame of the server's comes between)
+        got["replay"] = driver.execute_script(
+            "const v = window.bilateralView; const before = [v.perf.redraws, v.frames];"
+            "v.onFrame(v.lastFrame); return [before, [v.perf.redraws, v.frames]];")
+        got["columns"] = driver.execute_script(
+            "const v = window.bilateralView;"
+            "return [v.last.points, v.charts.position.plot.over.clientWidth];")
         got["page_data"] = driver.execute_script(
             "const c = window.bilateralView.charts; const out = {};"
             "for (const id in c) out[id] = c[id].plot.data.map((s) => s.filter((v) => v !== null).length);"
@@ -182,6 +191,22 @@ def test_the_page_loads_and_its_charts_fill(session):
     # every series is a line over the data's span: each column of it holds a coloured pixel
     span = min(1.0, session["t_at_screenshot"] / 10.0)
     assert coloured >= 0.8 * span * width, (coloured, width, span)
+
+
+def test_the_page_reports_its_draw_time_and_redraws_only_what_changed(session):
+    perf = session["perf"]
+    # one decode and one draw time per frame, one time per chart redrawn (view.js, perf)
+    assert perf["frames"] >= 1 and perf["draw_ms"]["n"] == perf["decode_ms"]["n"] == perf["frames"]
+    assert 0.0 <= perf["draw_ms"]["p50"] <= perf["draw_ms"]["p99"] <= perf["draw_ms"]["max"]
+    assert set(perf["charts"]) == {"position", "force", "timing", "state"}
+    assert perf["redraws"] == sum(c["redraws"] for c in perf["charts"].values())
+    assert all(1 <= c["redraws"] <= perf["frames"] for c in perf["charts"].values())
+    assert perf["updates"] <= perf["frames"]
+    (redraws0, frames0), (redraws1, frames1) = session["replay"]
+    assert frames1 == frames0 + 1 and redraws1 == redraws0  # the same rows: nothing redrawn
+    points, plot_px = session["columns"]
+    # decimated to the plot area's pixel columns, two points (min, max) each: no more
+    assert 0 < points <= 2 * plot_px, (points, plot_px)
 
 
 def test_a_change_in_the_page_is_applied_at_one_tick_on_both_sides(session):

@@ -196,3 +196,53 @@ def test_a_finished_run_is_served_with_a_slider(tmp_path):
     assert asyncio.run(refused()) == 409  # a recorded run is not changed
     assert cli.main(["view", str(tmp_path / "nothing-here")]) == 2
     assert cli.main(["view", str(tmp_path), "--listen", "127.0.0.1:99999"]) == 2
+
+
+async def _slow_page():
+    """A page that acknowledges late, and one that never acknowledges."""
+    from bilateral.view.server import IN_FLIGHT
+
+    _, source = _source()
+    server = ViewServer(source)
+    await server.start()
+    url = f"http://127.0.0.1:{server.port}/ws?token={server.token}"
+    seen = {"in_flight": IN_FLIGHT}
+    async with aiohttp.ClientSession() as s:
+        async with s.ws_connect(url) as ws:
+            await ws.send_str(json.dumps({"width": 200}))
+            received, acks, worst = 0, 0, 0
+            for _ in range(12):
+                msg = await asyncio.wait_for(ws.receive(), 30.0)
+                assert msg.type == aiohttp.WSMsgType.BINARY
+                received += 1
+                # frames this page got beyond those it acknowledged: a backlog if it grew
+                worst = max(worst, received - acks)
+                await asyncio.sleep(0.1)  # draws in 100 ms: a third of FRAME_HZ
+                await ws.send_str('{"ack": 1}')
+                acks += 1
+            seen["slow"] = worst
+        async with s.ws_connect(url) as ws:
+            await ws.send_str(json.dumps({"width": 200}))
+            first = await asyncio.wait_for(ws.receive(), 30.0)
+            assert first.type == aiohttp.WSMsgType.BINARY
+            received = 1
+            try:
+                while True:  # never acknowledged: the server stops at IN_FLIGHT
+                    msg = await asyncio.wait_for(ws.receive(), 1.0)
+                    if msg.type != aiohttp.WSMsgType.BINARY:
+                        break
+                    received += 1
+            except TimeoutError:
+                pass
+            seen["unacked"] = received
+    await server.close()
+    return seen
+
+
+def test_a_slow_page_gets_fewer_frames_never_a_backlog():
+    seen = asyncio.run(asyncio.wait_for(_slow_page(), 120.0))
+    # the server sends while fewer than IN_FLIGHT frames are unacknowledged: a page is at
+    # most IN_FLIGHT - 1 frames behind the one it draws, however slowly it draws (a client
+    # that acknowledges what it does not read is dropped: the test above)
+    assert seen["slow"] <= seen["in_flight"], seen
+    assert seen["unacked"] == seen["in_flight"], seen

@@ -20,8 +20,11 @@ nothing. A frame is binary::
     uint32 n   n bytes of UTF-8 JSON (series names, state, window)   float32 (1 + m, c) rows
 
 (the times, then each series: ``c`` points, two per pixel column). Each client has its
-own sender, which sends the next frame once the page acknowledged the last (``{"ack": 1}``,
-after drawing it): a page that draws slower gets fewer frames, never older ones. A client
+own sender, which sends a frame on each tick of a :data:`FRAME_HZ` grid while at most
+:data:`IN_FLIGHT` frames are unacknowledged (``{"ack": 1}``, once the page drew one): one
+frame travels and waits while the page draws the one before, so that the time a frame takes
+to build and cross does not add to the page's, and a page that draws slower gets fewer
+frames, never a backlog (it is never more than one frame behind). A client
 that does not read gets no frame while its previous one is unsent (counted
 ``frames_skipped``) and is dropped after :data:`SEND_TIMEOUT_S`: nothing it does reaches
 the others, and nothing here reaches the loop (:mod:`bilateral.view.feed`).
@@ -39,6 +42,8 @@ import numpy as np
 from aiohttp import WSMsgType, web
 
 FRAME_HZ = 30.0
+# frames sent and not yet acknowledged, at most: the one the page draws and the next
+IN_FLIGHT = 2
 MAX_BODY = 4096
 SEND_TIMEOUT_S = 5.0
 STATIC = {"index.html": "text/html", "view.js": "text/javascript",
@@ -191,11 +196,12 @@ class ViewServer:
         return web.json_response(self.source.stop())
 
     async def _ws(self, request):
-        ws = web.WebSocketResponse(max_msg_size=MAX_BODY, heartbeat=10.0)
+        # no permessage-deflate: float32 samples hardly compress, and deflating 30 frames a
+        # second of ~80 kB each costs the server's core (beside the loops) and the page's
+        ws = web.WebSocketResponse(max_msg_size=MAX_BODY, heartbeat=10.0, compress=False)
         await ws.prepare(request)
-        client = {"ws": ws, "width": 600, "t_end": None, "dirty": True,
+        client = {"ws": ws, "width": 600, "t_end": None, "dirty": True, "unacked": 0,
                   "transport": request.transport, "acked": asyncio.Event()}
-        client["acked"].set()
         self._clients.add(id(client))
         sender = asyncio.create_task(self._send_loop(client))
         try:
@@ -204,8 +210,10 @@ class ViewServer:
                     try:
                         data = json.loads(msg.data)
                         if data.get("ack"):
-                            # the page drew the last frame: the next may go (no backlog
-                            # builds up in a page that draws slower than FRAME_HZ)
+                            # the page drew a frame: another may go (no backlog builds up
+                            # in a page that draws slower than FRAME_HZ; an ack of nothing
+                            # grants nothing)
+                            client["unacked"] = max(0, client["unacked"] - 1)
                             client["acked"].set()
                             continue
                         width = int(data.get("width", client["width"]))
@@ -234,14 +242,19 @@ class ViewServer:
         loop = asyncio.get_running_loop()
         next_at = loop.time()
         while not ws.closed:
-            if not client["acked"].is_set():
+            if client["unacked"] >= IN_FLIGHT:
+                client["acked"].clear()
                 try:
                     await asyncio.wait_for(client["acked"].wait(), 1.0)
                 except TimeoutError:
-                    continue
+                    pass
+                continue
             if self.source.live or client["dirty"]:
                 client["dirty"] = False
-                client["acked"].clear()
+                client["unacked"] += 1
+                # the newest rows for each frame (the 30 Hz updater alone may not have
+                # run since the last: the frame would repeat the last one)
+                self.source.update()
                 head, data = self.source.frame(client["width"], client["t_end"])
                 began = loop.time()
                 try:

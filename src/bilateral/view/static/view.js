@@ -2,9 +2,12 @@
 // one uPlot chart per quantity, live tuning and the e-stop over POST with the token.
 "use strict";
 (function () {
-  const token = new URLSearchParams(location.search).get("token") || "";
+  const query = new URLSearchParams(location.search);
+  const token = query.get("token") || "";
+  // ?line_px=W: the charts' line width in CSS pixels, 0.5 to 4 (default 1: see makeCharts)
+  const linePx = Math.min(4, Math.max(0.5, Number(query.get("line_px")) || 1));
   const view = window.bilateralView = { frames: 0, last: null, meta: null, charts: {},
-                                        tuneReplies: [] };
+                                        tuneReplies: [], perf: makePerf() };
   const $ = (id) => document.getElementById(id);
   const esc = (v) => String(v).replace(/[&<>"']/g, (c) => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;",
                                                             '"': "&quot;", "'": "&#39;" })[c]);
@@ -16,6 +19,43 @@
       .then((r) => r.json().then((j) => ({ status: r.status, body: j })));
   }
 
+  // what the page measures of itself, per frame (bench/view_page.py, bench/view_lateness.py
+  // and tests/test_view_browser.py read it): the time between two frames' arrivals, to
+  // decode one, to draw the charts (uPlot's batch: the redraw runs inside it, not in a
+  // later microtask), and how many charts were redrawn
+  function makePerf() {
+    const KEEP = 4096;
+    const perf = { frames: 0, updates: 0, redraws: 0, since: performance.now(), lastAt: null,
+                   interval_ms: [], decode_ms: [], draw_ms: [], wait_ms: [], chart_ms: {},
+                   chart_redraws: {}, ackAt: null };
+    const push = (a, v) => { if (a.length >= KEEP) a.shift(); a.push(v); };
+    perf.push = push;
+    perf.reset = () => {
+      perf.frames = 0; perf.updates = 0; perf.redraws = 0; perf.since = performance.now(); perf.lastAt = null;
+      perf.interval_ms = []; perf.decode_ms = []; perf.draw_ms = []; perf.wait_ms = []; perf.chart_ms = {};
+      perf.ackAt = null;
+      perf.chart_redraws = {};
+    };
+    const pct = (a) => {
+      const s = a.slice().sort((x, y) => x - y);
+      const at = (q) => (s.length ? s[Math.min(s.length - 1, Math.floor(q * s.length))] : null);
+      return { p50: at(0.5), p99: at(0.99), max: s.length ? s[s.length - 1] : null, n: s.length };
+    };
+    perf.summary = () => {
+      const seconds = (performance.now() - perf.since) / 1e3;
+      const charts = {};
+      for (const id in perf.chart_ms) charts[id] = { ...pct(perf.chart_ms[id]), redraws: perf.chart_redraws[id] };
+      // updates: the frames that changed a chart (a frame of the same rows is no update)
+      return { frames: perf.frames, seconds, frames_per_s: perf.frames / Math.max(seconds, 1e-9),
+               updates: perf.updates, updates_per_s: perf.updates / Math.max(seconds, 1e-9),
+               interval_ms: pct(perf.interval_ms), decode_ms: pct(perf.decode_ms),
+               draw_ms: pct(perf.draw_ms), wait_ms: pct(perf.wait_ms), charts, redraws: perf.redraws,
+               redraws_per_frame: perf.redraws / Math.max(perf.frames, 1),
+               pixel_ratio: window.devicePixelRatio };
+    };
+    return perf;
+  }
+
   function width() { return Math.max(300, Math.min(1600, window.innerWidth - 60)); }
 
   function makeCharts(meta) {
@@ -24,51 +64,117 @@
       const div = document.createElement("div");
       div.id = "chart-" + chart.id;
       box.appendChild(div);
+      // width 1: a hairline, which the canvas strokes on its fast path; a wider line is
+      // stroked as a filled outline, several times slower to rasterise in software for the
+      // 9 series of 2 points per column of a frame (bench/view_page.py compares 1 and 1.5)
       const series = [{ label: "t [s]" }].concat(chart.series.map((s) => ({
-        label: s.label, stroke: s.color, width: 1.5, dash: s.dash ? [4, 3] : undefined,
+        label: s.label, stroke: s.color, width: linePx, dash: s.dash ? [4, 3] : undefined,
         spanGaps: false })));
+      const ch = { id: chart.id, names: chart.series.map((s) => s.name), scale: chart.scale || 1, t0: null, t1: null,
+                   prev: null, data: null };
+      // the x scale is the server's 10 s window, not the data's span: the columns the server
+      // decimated to then fall one on each pixel of the plot (see columns())
+      const xRange = (u, lo, hi) => (ch.t0 !== null ? [ch.t0, ch.t1] : [lo, hi]);
       const opts = { width: width(), height: chart.id === "state" ? 150 : 180, series,
-        scales: { x: { time: false } },
-        axes: [{ label: "time [s]" }, { label: chart.label, size: 70 }],
-        legend: { live: false } };
+        scales: { x: { time: false, range: xRange } },
+        // fixed axis sizes: uPlot then lays the axes out once, not again on each frame
+        axes: [{ label: "time [s]", size: 50 }, { label: chart.label, size: 70 }],
+        legend: { live: false },
+        // the canvas is drawn to the end here (read one pixel), not later when the browser
+        // paints: the time measured is the whole draw, and the ack goes once it is drawn
+        hooks: { draw: [(u) => { u.ctx.getImageData(0, 0, 1, 1); }] } };
       const data = [[]].concat(chart.series.map(() => []));
-      view.charts[chart.id] = { plot: new uPlot(opts, data, div), names: chart.series.map((s) => s.name),
-                                scale: chart.scale || 1 };
+      ch.plot = new uPlot(opts, data, div);
+      view.charts[chart.id] = ch;
     }
   }
 
+  // the plot area's width in pixels: the columns the server decimates to (two points each)
+  function columns() {
+    const first = Object.values(view.charts)[0];
+    return first ? Math.max(50, Math.round(first.plot.over.clientWidth)) : width();
+  }
+
+  // this chart's rows of the frame, bit for bit the same as those it drew last?
+  function unchanged(prev, rows) {
+    if (prev === null || prev.length !== rows.length) return false;
+    for (let j = 0; j < rows.length; j++) {
+      const a = prev[j], b = rows[j];
+      if (a.length !== b.length) return false;
+      for (let i = 0; i < a.length; i++) if (a[i] !== b[i]) return false;
+    }
+    return true;
+  }
+
+  function toSeries(bits, scale) {
+    // float32 -> the numbers uPlot draws, NaN (no data) -> null (a gap)
+    const f = new Float32Array(bits.buffer, bits.byteOffset, bits.length);
+    const out = new Array(f.length);
+    for (let i = 0; i < f.length; i++) out[i] = Number.isNaN(f[i]) ? null : f[i] * scale;
+    return out;
+  }
+
   function onFrame(buf) {
-    const dv = new DataView(buf);
-    const n = dv.getUint32(0, true);
+    const perf = view.perf;
+    const began = performance.now();
+    if (perf.lastAt !== null) perf.push(perf.interval_ms, began - perf.lastAt);
+    perf.lastAt = began;
+    if (perf.ackAt !== null) perf.push(perf.wait_ms, began - perf.ackAt);
+    const n = new DataView(buf).getUint32(0, true);
     const head = JSON.parse(new TextDecoder().decode(new Uint8Array(buf, 4, n)));
-    const floats = new Float32Array(buf, 4 + n);
-    const rows = head.series.length + 1;
-    const c = floats.length / rows;
-    const row = (j) => floats.subarray(j * c, (j + 1) * c);
-    const t = row(0);
+    const bits = new Uint32Array(buf, 4 + n);  // the float32 rows, compared as bits (NaN too)
+    const c = bits.length / (head.series.length + 1);
+    const row = (j) => bits.subarray(j * c, (j + 1) * c);
+    const todo = [];
+    let tSeries = null;
     for (const id in view.charts) {
       const ch = view.charts[id];
-      const data = [Array.from(t)].concat(ch.names.map((name) =>
-        Array.from(row(1 + head.series.indexOf(name)), (v) => (Number.isNaN(v) ? null : v * ch.scale))));
-      ch.plot.setData(data);
+      const rows = [row(0)].concat(ch.names.map((name) => row(1 + head.series.indexOf(name))));
+      const t0 = head.t0 === undefined ? null : head.t0, t1 = head.t1 === undefined ? null : head.t1;
+      if (t0 === ch.t0 && t1 === ch.t1 && unchanged(ch.prev, rows)) continue;  // drawn already
+      ch.t0 = t0; ch.t1 = t1; ch.prev = rows;
+      tSeries = tSeries || toSeries(row(0), 1);
+      todo.push([ch, [tSeries].concat(rows.slice(1).map((r) => toSeries(r, ch.scale)))]);
     }
+    const drawAt = performance.now();
+    perf.push(perf.decode_ms, drawAt - began);
+    for (const [ch, data] of todo) {
+      const at = performance.now();
+      ch.plot.batch(() => ch.plot.setData(data));  // drawn inside the batch, not in a microtask
+      const id = ch.id;
+      perf.push(perf.chart_ms[id] = perf.chart_ms[id] || [], performance.now() - at);
+      perf.chart_redraws[id] = (perf.chart_redraws[id] || 0) + 1;
+      perf.redraws += 1;
+    }
+    perf.push(perf.draw_ms, performance.now() - drawAt);
+    perf.frames += 1;
+    if (todo.length) perf.updates += 1;
     view.frames += 1;
     view.last = { head, points: c };
+    view.lastFrame = buf;
     showState(head.state);
+  }
+  view.onFrame = onFrame;  // (tests/test_view_browser.py replays a frame: nothing is redrawn)
+
+  // each element's text or rows, set only when they changed (no layout of the page per frame)
+  const shown = {};
+  function show(id, prop, value) {
+    const key = id + "." + prop;
+    if (shown[key] !== value) { $(id)[prop] = value; shown[key] = value; }
   }
 
   function showState(st) {
     if (!st) return;
-    $("state").textContent = st.mode;
-    $("state").className = (st.mode === "safe" || st.mode === "safe_ramp") ? "safe" : "";
-    $("causes").textContent = (st.causes && st.causes.length) ? st.causes.join(", ") : "none";
-    $("time").textContent = st.t === null || st.t === undefined ? "-" : st.t.toFixed(2);
+    show("state", "textContent", st.mode);
+    show("state", "className", (st.mode === "safe" || st.mode === "safe_ramp") ? "safe" : "");
+    show("causes", "textContent", (st.causes && st.causes.length) ? st.causes.join(", ") : "none");
+    show("time", "textContent", st.t === null || st.t === undefined ? "-" : st.t.toFixed(2));
     const rows = Object.entries(st.counters || {}).map(([k, v]) => `<tr><td>${esc(k)}</td><td>${esc(v)}</td></tr>`);
-    $("counters").innerHTML = rows.join("");
+    show("counters", "innerHTML", rows.join(""));
     const changes = (st.changes || st.tunings || []).map((c) =>
       `<tr><td>${esc(c.key)}</td><td>${esc(c.value)}</td><td>${c.accepted === undefined
         ? esc((c.role || "") + " tick " + c.tick) : (c.accepted ? "accepted" : "refused")}</td></tr>`);
-    $("changes").innerHTML = changes.join("");
+    show("changes", "innerHTML", changes.join(""));
   }
 
   function makeTuning(meta) {
@@ -98,14 +204,14 @@
   function connect(meta) {
     const ws = new WebSocket(`ws://${location.host}/ws?token=${encodeURIComponent(token)}`);
     ws.binaryType = "arraybuffer";
-    ws.onopen = () => ws.send(JSON.stringify({ width: width() }));
+    ws.onopen = () => ws.send(JSON.stringify({ width: columns() }));
     ws.onmessage = (ev) => {
       onFrame(ev.data);
       // taken: the server may send the next (it never queues frames ahead of the page; not
       // requestAnimationFrame, which a background tab or a headless browser may slow down)
-      if (ws.readyState === 1) ws.send('{"ack": 1}');
+      if (ws.readyState === 1) { ws.send('{"ack": 1}'); view.perf.ackAt = performance.now(); }
     };
-    ws.onclose = () => { $("state").textContent += " (view closed)"; };
+    ws.onclose = () => { show("state", "textContent", $("state").textContent + " (view closed)"); };
     view.ws = ws;
     if (meta.mode === "recorded") {
       const s = $("slider");
@@ -113,7 +219,7 @@
       s.min = meta.t_start; s.max = meta.t_start + meta.duration_s; s.value = s.max;
       s.addEventListener("input", () => {
         $("slider-t").textContent = Number(s.value).toFixed(2);
-        ws.send(JSON.stringify({ width: width(), t_end: Number(s.value) }));
+        ws.send(JSON.stringify({ width: columns(), t_end: Number(s.value) }));
       });
     }
   }
