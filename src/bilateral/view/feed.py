@@ -7,7 +7,8 @@ the loop). They share one block of float64::
     [0]            head: ticks written so far
     [1:5]          mailbox, server -> loop: seq, kind (1 tune, 2 stop), field index, value
     [5]            the mailbox seq the loop took last (the server writes the next only then)
-    [6:6+R*C]      the ring: R rows of C channels (:data:`CHANNELS`), row = tick count % R
+    [6:6+R*C]      the ring: R rows of C channels (:data:`CHANNELS`, then the position and
+                   force of each further peer of an n-peer run), row = tick count % R
 
 The loop writes a row's channels and then the head: no lock, no wait, nothing allocated,
 whatever the server does (a reader that falls behind by more than R rows loses rows, never
@@ -39,9 +40,14 @@ TUNE, STOP = 1, 2
 RING_ROWS = 16384
 
 
-def block_floats(rows: int = RING_ROWS) -> int:
+def n_channels(extra_peers: int = 0) -> int:
+    """Channels of a ring row: :data:`CHANNELS`, then (position, force) per further peer."""
+    return len(CHANNELS) + 2 * int(extra_peers)
+
+
+def block_floats(rows: int = RING_ROWS, extra_peers: int = 0) -> int:
     """Float64 values of the shared block."""
-    return RING0 + rows * len(CHANNELS)
+    return RING0 + rows * n_channels(extra_peers)
 
 
 class Feed:
@@ -56,16 +62,24 @@ class Feed:
     change_base : int
         Change ids of this side are ``seq * 256 + change_base`` (its device id): unique
         across the peers of a session.
+    extra_peers : sequence of (str, int, int)
+        An n-peer run: per peer (by device name) where its payload carries its position
+        and force, written after :data:`CHANNELS` in that order (the side's link from
+        that peer, found by name on the first tick).
     """
 
-    def __init__(self, block: np.ndarray, peer_rows=(-1, -1), change_base: int = 1) -> None:
+    def __init__(self, block: np.ndarray, peer_rows=(-1, -1), change_base: int = 1,
+                 extra_peers=()) -> None:
         self.block = block
-        self.rows = (block.shape[0] - RING0) // len(CHANNELS)
-        self.ring = block[RING0:RING0 + self.rows * len(CHANNELS)].reshape(self.rows, len(CHANNELS))
+        self.extra = tuple((str(name), int(pos), int(force)) for name, pos, force in extra_peers)
+        n_ch = n_channels(len(self.extra))
+        self.rows = (block.shape[0] - RING0) // n_ch
+        self.ring = block[RING0:RING0 + self.rows * n_ch].reshape(self.rows, n_ch)
         self.count = 0
         self.pos_j, self.force_j = peer_rows
         self.change_base = int(change_base)
         self._taken = 0.0
+        self._extra_links = None
 
     def commands(self, side, k: int) -> None:
         """Take the mailbox's new command, if any (one float compare on most ticks)."""
@@ -109,24 +123,43 @@ class Feed:
         row[16] = counters[C["rx_missing"]]
         row[17] = side.log.dropped if side.log is not None else 0.0
         row[18] = len(side.tunings)
+        if self.extra:
+            self._write_peers(side, row)
         self.count += 1
         self.block[HEAD] = self.count
 
 
+    def _write_peers(self, side, row) -> None:
+        """Each further peer's position and force as this side last received them."""
+        if self._extra_links is None:  # (once: the links by their peer's name)
+            by_name = {link.codec.peer: link for link in getattr(side, "links", [side.link])}
+            self._extra_links = [(by_name.get(name), pos, force) for name, pos, force in self.extra]
+        j = len(CHANNELS)
+        for link, pos, force in self._extra_links:
+            has = link is not None and link.has_data
+            row[j] = link.current[pos] if has and pos >= 0 else math.nan
+            row[j + 1] = link.current[force] if has and force >= 0 else math.nan
+            j += 2
+
+
 def peer_rows(world: str, peer: str, per_axis: int) -> tuple[int, int]:
-    """Where ``peer``'s payload carries a position and a force (axis 0), -1 where it does not."""
+    """Where ``peer``'s payload carries a position and a force (axis 0), -1 where it does not.
+
+    ``peer`` is a device name: a side (``master``) or a roster's device (``master.2``, whose
+    payload is its role's).
+    """
     from ..realtime.worlds import PAYLOAD_KINDS
 
-    kinds = PAYLOAD_KINDS.get((world, peer), ())
+    kinds = PAYLOAD_KINDS.get((world, peer)) or PAYLOAD_KINDS.get((world, peer.split(".")[0]), ())
     pos = kinds.index("position") if "position" in kinds else -1
     force = kinds.index("force") if "force" in kinds else -1
     del per_axis  # axis 0 is at the start of the payload
     return pos, force
 
 
-def read_rows(block: np.ndarray, since: int, rows: int = RING_ROWS) -> tuple[np.ndarray, int]:
+def read_rows(block: np.ndarray, since: int, rows: int = RING_ROWS,
+              n_ch: int = len(CHANNELS)) -> tuple[np.ndarray, int]:
     """The rows written after tick count ``since`` that are still whole: ``(rows, head)``."""
-    n_ch = len(CHANNELS)
     ring = block[RING0:RING0 + rows * n_ch].reshape(rows, n_ch)
     head = int(block[HEAD])
     first = max(since, head - rows + 1)

@@ -93,9 +93,24 @@ def live_meta(config, role: str) -> dict:
     return {"role": role, "scenario": sc.name, "world": sc.world, "period_s": config.period_s,
             "duration_s": sc.sim.duration_s, "axis_kind": getattr(sc.sim, "axis_kind", "linear"),
             "peers": list(world_sides(config.scenario)), "scenario_toml": sc.to_toml(comments=False),
+            # an n-peer run: every other device's position and force, each in its own
+            # channels of the ring (view/feed.py); two sides: the peer's x_peer, f_peer
+            "extra_peers": _extra_peers(config, role),
             "round_trip_delay_s": config.control_channel.max_delay_s
             + config.measurement_channel.max_delay_s,
             "tunables": [t.to_json() for t in tunables(sc)]}
+
+
+def _extra_peers(config, role: str) -> list[list]:
+    """``[[name, position row, force row], ...]`` of the other devices of an n-peer run."""
+    from ..realtime import packets
+    from ..realtime.worlds import world_sides
+
+    names = list(world_sides(config.scenario))
+    if len(names) <= 2:
+        return []
+    return [[name, *peer_rows(config.scenario.world, name, packets.N_VALUES)]
+            for name in names if name != role]
 
 
 def start_live(config, role: str, host: str, port: int, token: str | None = None,
@@ -110,13 +125,15 @@ def start_live(config, role: str, host: str, port: int, token: str | None = None
 
     names = tuple(world_sides(config.scenario))
     meta = live_meta(config, role)
-    n = block_floats()
+    extra = meta["extra_peers"]
+    n = block_floats(extra_peers=len(extra))
     memory = shared_memory.SharedMemory(create=True, size=8 * n)
     block = np.ndarray((n,), dtype=np.float64, buffer=memory.buf)
     block[:] = 0.0
+    # two sides: the peer's values in x_peer, f_peer; n peers: each in its own channels
     peer = next(x for x in names if x != role)
-    feed = Feed(block, peer_rows(config.scenario.world, peer, packets.N_VALUES),
-                names.index(role) + 1)
+    rows = peer_rows(config.scenario.world, peer, packets.N_VALUES) if not extra else (-1, -1)
+    feed = Feed(block, rows, names.index(role) + 1, extra)
     ctx = multiprocessing.get_context("spawn")
     parent, child = ctx.Pipe()
     # not a daemon: it starts the process of the stability checks; it ends with its parent

@@ -15,29 +15,48 @@ import numpy as np
 
 from ..realtime.causes import cause_names
 from .decimate import minmax_columns
-from .feed import CH, HEAD, MAIL, STOP, TAKEN, TUNE, read_rows
+from .feed import CH, HEAD, MAIL, RING_ROWS, STOP, TAKEN, TUNE, n_channels, read_rows
 
 C0, C1, C2, C3, GREY = "#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#7f7f7f"
+# matplotlib's colour cycle (C0 .. C9)
+CYCLE = (C0, C1, C2, C3, "#9467bd", "#8c564b", "#e377c2", GREY, "#bcbd22", "#17becf")
 MODE_NAMES = ("wait", "run", "safe_ramp", "safe")
 WINDOW_S = 10.0
 
 
-def _charts(role: str, axis_kind: str) -> list[dict]:
-    """The charts of a live side: its own device, and the peer's values as received."""
+def _charts(role: str, axis_kind: str, peers=(), extra_peers=()) -> list[dict]:
+    """The charts of a live side: its own device, and the peers' values as received.
+
+    ``extra_peers`` (an n-peer run, ``[[name, ...], ...]``): one position and one force
+    series per other device, coloured as ``bilateral plot`` colours the roster (device
+    ``j`` of ``peers`` in matplotlib's ``C{j}``); this side's true values then grey.
+    """
     # shown as bilateral plot shows them: positions in mm (mrad), times in ms; sent in SI
     pos = "mrad" if axis_kind == "rotary" else "mm"
     force = "N·m" if axis_kind == "rotary" else "N"
-    me, peer = (C0, C1) if role != "slave" else (C1, C0)
-    other = "slave" if role == "master" else ("master" if role == "slave" else "peer")
+    if extra_peers:
+        peers = list(peers)
+        me, true_x, true_f = CYCLE[peers.index(role) % len(CYCLE)], GREY, GREY
+        pos_peers = [{"name": f"x@{e[0]}", "label": f"{e[0]} x (received)", "dash": True,
+                      "color": CYCLE[peers.index(e[0]) % len(CYCLE)]} for e in extra_peers]
+        force_peers = [{"name": f"f@{e[0]}", "label": f"{e[0]} F̂ (received)", "dash": True,
+                        "color": CYCLE[peers.index(e[0]) % len(CYCLE)]} for e in extra_peers]
+    else:
+        me, peer = (C0, C1) if role != "slave" else (C1, C0)
+        true_x, true_f = C2, C3
+        other = "slave" if role == "master" else ("master" if role == "slave" else "peer")
+        pos_peers = [{"name": "x_peer", "label": f"{other} x (received)", "color": peer, "dash": True}]
+        force_peers = [{"name": "f_peer", "label": f"{other} F̂ (received)", "color": peer,
+                        "dash": True}]
     return [
         {"id": "position", "label": f"position [{pos}]", "scale": 1e3, "series": [
             {"name": "x", "label": f"{role} x (encoder)", "color": me},
-            {"name": "x_true", "label": f"{role} x (true)", "color": C2, "dash": True},
-            {"name": "x_peer", "label": f"{other} x (received)", "color": peer, "dash": True}]},
+            {"name": "x_true", "label": f"{role} x (true)", "color": true_x, "dash": True},
+            *pos_peers]},
         {"id": "force", "label": f"force [{force}]", "series": [
             {"name": "f_hat", "label": f"{role} F̂ (estimated)", "color": me},
-            {"name": "f_true", "label": f"{role} F (true)", "color": C3, "dash": True},
-            {"name": "f_peer", "label": f"{other} F̂ (received)", "color": peer, "dash": True}]},
+            {"name": "f_true", "label": f"{role} F (true)", "color": true_f, "dash": True},
+            *force_peers]},
         {"id": "timing", "label": "time [ms]", "scale": 1e3, "series": [
             {"name": "age_s", "label": "age of the peer's data", "color": me},
             {"name": "lateness_s", "label": "tick lateness", "color": GREY}]},
@@ -58,17 +77,25 @@ class LiveSource:
 
     def __init__(self, block: np.ndarray, meta: dict, checker=None) -> None:
         self.block = block
-        self.meta = {**meta, "mode": "live", "charts": _charts(meta["role"], meta.get("axis_kind", ""))}
+        extra = meta.get("extra_peers", [])
+        self.meta = {**meta, "mode": "live", "charts": _charts(
+            meta["role"], meta.get("axis_kind", ""), meta.get("peers", ()), extra)}
         self.checker = checker
         self.keep = int(round((WINDOW_S + 1.0) / meta["period_s"]))
-        self.rows = np.zeros((0, len(CH)))
+        # the ring's channels: CHANNELS, then each further peer's position and force
+        self.ch = dict(CH)
+        for i, each in enumerate(extra):
+            self.ch[f"x@{each[0]}"] = len(CH) + 2 * i
+            self.ch[f"f@{each[0]}"] = len(CH) + 2 * i + 1
+        self.n_ch = n_channels(len(extra))
+        self.rows = np.zeros((0, self.n_ch))
         self.count = 0
         self._seq = 0
         self.changes: list[dict] = []
 
     def update(self) -> None:
         """Take the rows the loop wrote since the last call (at most the ring's)."""
-        new, head = read_rows(self.block, self.count)
+        new, head = read_rows(self.block, self.count, RING_ROWS, self.n_ch)
         self.count = head
         if new.shape[0]:
             self.rows = np.concatenate([self.rows, new])[-self.keep:]
@@ -81,7 +108,7 @@ class LiveSource:
             return {"series": names, "state": self.state()}, np.zeros((len(names) + 1, 0))
         t = rows[:, CH["t"]]
         t1 = t[-1]
-        tc, yc = minmax_columns(t, rows[:, [CH[n] for n in names]].T, t1 - WINDOW_S, t1, width)
+        tc, yc = minmax_columns(t, rows[:, [self.ch[n] for n in names]].T, t1 - WINDOW_S, t1, width)
         return {"series": names, "state": self.state(), "t0": t1 - WINDOW_S, "t1": t1}, np.vstack(
             [tc[None], yc])
 
