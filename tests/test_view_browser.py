@@ -179,7 +179,7 @@ def session():
 
 def test_the_page_loads_and_its_charts_fill(session):
     assert session["title"].startswith("delay-step: master")
-    # the server offers 30 frames a second and sends the next when the page took the last:
+    # the server offers 40 frames a second, at most two unacknowledged:
     # a page on a loaded 2-core machine takes fewer (bench/view_lateness.py measures the
     # rate); here only that it goes on updating
     assert session["frame_rate"] >= 2.0, session["frame_rate"]

@@ -152,7 +152,7 @@ def test_refused_requests_change_nothing_and_are_counted(attacked):
 def test_a_client_that_never_reads_is_dropped_and_blocks_no_one(attacked):
     seen, stats, _, _ = attacked
     assert stats["refused"]["slow_client_closed"] == 1
-    # the other client was served meanwhile (a send timeout of 1 s at 30 frames a second)
+    # the other client was served meanwhile (a send timeout of 1 s at 40 frames a second)
     assert seen["frames to the reader meanwhile"] >= 10
     assert seen["head"]["state"]["mode"] == "run"
 
@@ -217,7 +217,7 @@ async def _slow_page():
                 received += 1
                 # frames this page got beyond those it acknowledged: a backlog if it grew
                 worst = max(worst, received - acks)
-                await asyncio.sleep(0.1)  # draws in 100 ms: a third of FRAME_HZ
+                await asyncio.sleep(0.1)  # draws in 100 ms: slower than FRAME_HZ
                 await ws.send_str('{"ack": 1}')
                 acks += 1
             seen["slow"] = worst

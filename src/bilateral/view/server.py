@@ -41,7 +41,11 @@ from importlib import resources
 import numpy as np
 from aiohttp import WSMsgType, web
 
-FRAME_HZ = 30.0
+# the frames offered per second: above the "at least 30 updates per second" by a
+# third, since a frame lost to a stall of the machine (the page or the server descheduled
+# for longer than a frame period) is not made up afterwards (that would be a backlog): a
+# page that draws within 25 ms still shows 30 a second while a quarter of them are lost
+FRAME_HZ = 40.0
 # frames sent and not yet acknowledged, at most: the one the page draws and the next
 IN_FLIGHT = 2
 MAX_BODY = 4096
@@ -196,7 +200,7 @@ class ViewServer:
         return web.json_response(self.source.stop())
 
     async def _ws(self, request):
-        # no permessage-deflate: float32 samples hardly compress, and deflating 30 frames a
+        # no permessage-deflate: float32 samples hardly compress, and deflating 40 frames a
         # second of ~80 kB each costs the server's core (beside the loops) and the page's
         ws = web.WebSocketResponse(max_msg_size=MAX_BODY, heartbeat=10.0, compress=False)
         await ws.prepare(request)
@@ -252,8 +256,8 @@ class ViewServer:
             if self.source.live or client["dirty"]:
                 client["dirty"] = False
                 client["unacked"] += 1
-                # the newest rows for each frame (the 30 Hz updater alone may not have
-                # run since the last: the frame would repeat the last one)
+                # the newest rows for each frame (the updater alone may not have run
+                # since the last: the frame would repeat the last one)
                 self.source.update()
                 head, data = self.source.frame(client["width"], client["t_end"])
                 began = loop.time()

@@ -89,10 +89,12 @@
     }
   }
 
-  // the plot area's width in pixels: the columns the server decimates to (two points each)
+  // the plot area's width in CSS pixels: the columns the server decimates to (two points
+  // each); from uPlot's layout (its bbox is in canvas pixels), not the DOM's (no reflow)
   function columns() {
     const first = Object.values(view.charts)[0];
-    return first ? Math.max(50, Math.round(first.plot.over.clientWidth)) : width();
+    const w = first && first.plot.bbox.width / (uPlot.pxRatio || 1);
+    return w > 0 ? Math.max(50, Math.round(w)) : width();
   }
 
   // this chart's rows of the frame, bit for bit the same as those it drew last?
@@ -204,12 +206,23 @@
   function connect(meta) {
     const ws = new WebSocket(`ws://${location.host}/ws?token=${encodeURIComponent(token)}`);
     ws.binaryType = "arraybuffer";
-    ws.onopen = () => ws.send(JSON.stringify({ width: columns() }));
+    // the columns the server decimates to: the plot area's width, sent again once uPlot's
+    // first layout has settled it (at open it may not have yet), with the slider's window end
+    let sent = null, tEnd;
+    const ask = () => {
+      sent = columns();
+      ws.send(JSON.stringify(tEnd === undefined ? { width: sent } : { width: sent, t_end: tEnd }));
+    };
+    ws.onopen = ask;
     ws.onmessage = (ev) => {
       onFrame(ev.data);
-      // taken: the server may send the next (it never queues frames ahead of the page; not
-      // requestAnimationFrame, which a background tab or a headless browser may slow down)
-      if (ws.readyState === 1) { ws.send('{"ack": 1}'); view.perf.ackAt = performance.now(); }
+      // taken (drawn): the server may send another (at most two are unacknowledged: the
+      // next travels while this one is drawn); not requestAnimationFrame, which a background
+      // tab or a headless browser may slow down
+      if (ws.readyState !== 1) return;
+      ws.send('{"ack": 1}');
+      view.perf.ackAt = performance.now();
+      if (columns() !== sent) ask();
     };
     ws.onclose = () => { show("state", "textContent", $("state").textContent + " (view closed)"); };
     view.ws = ws;
@@ -219,7 +232,8 @@
       s.min = meta.t_start; s.max = meta.t_start + meta.duration_s; s.value = s.max;
       s.addEventListener("input", () => {
         $("slider-t").textContent = Number(s.value).toFixed(2);
-        ws.send(JSON.stringify({ width: columns(), t_end: Number(s.value) }));
+        tEnd = Number(s.value);
+        ask();
       });
     }
   }
