@@ -18,10 +18,14 @@ Two cases, one after the other in this one invocation, on the same machine: the
 
 Each row is the master's summary: tick lateness p50/p99/p99.9/max and overruns (ticks
 skipped because a wake-up was a whole period late), and in the second case the frames
-per second the page took. Both sides ask for SCHED_FIFO (``realtime.scheduling =
-auto``); the header line says whether it was granted (root, or an rtprio limit) or why
-not: without it the lateness is the machine's scheduling noise, not the loop's. The
-issue's target: the page adds at most 10 µs to the p99 and no overruns.
+per second the page took and its updates (frames that changed a chart), counted while the
+loop ran (not the handshake before, nor the safe state and the closed view after). In
+Chromium a last line gives the page's own figures (``window.bilateralView.perf``,
+``view/static/view.js``): the time between frames, to decode and to draw one (p50/p99).
+Both sides ask for SCHED_FIFO (``realtime.scheduling = auto``); the header line says
+whether it was granted (root, or an rtprio limit) or why not: without it the lateness is
+the machine's scheduling noise, not the loop's. The issue's targets: the page adds at most
+10 µs to the p99 and no overruns; at least 30 updates a second.
 """
 
 from __future__ import annotations

@@ -13,9 +13,8 @@ prints what the page measures of itself (``window.bilateralView.perf``, see
 ``view/static/view.js``): frames per second, the time between frames, the time to decode a
 frame and to draw the charts (p50/p99), and how many charts it redrew; for the page as it
 is (lines 1 px wide) and with ``?line_px=1.5`` (as the page drew before), side by side.
-The server offers
-:data:`bilateral.view.server.FRAME_HZ` frames a second; a page that takes all of them
-draws at that rate. ``bench/view_lateness.py`` measures the same page beside the two
+The server offers :data:`bilateral.view.server.FRAME_HZ` frames a second; a page that
+takes all of them draws at that rate. ``bench/view_lateness.py`` measures the same page beside the two
 real-time sides (the loop's lateness without and with it).
 """
 
@@ -169,7 +168,9 @@ def main(argv=None) -> int:
 
 def format_perf(p: dict) -> str:
     """One line of the page's figures (``window.bilateralView.perf.summary()``)."""
-    ms = lambda key, digits: f"p50 {p[key]['p50']:.{digits}f} / p99 {p[key]['p99']:.{digits}f} ms"  # noqa: E731
+    def ms(key: str, digits: int) -> str:
+        return f"p50 {p[key]['p50']:.{digits}f} / p99 {p[key]['p99']:.{digits}f} ms"
+
     return (f"{p['updates_per_s']:.1f} updates/s ({p['frames_per_s']:.1f} frames/s), between frames "
             f"{ms('interval_ms', 1)}, decode {ms('decode_ms', 2)}, draw {ms('draw_ms', 2)}, ack to "
             f"next frame {ms('wait_ms', 1)}, {p['redraws_per_frame']:.2f} charts redrawn per frame")
