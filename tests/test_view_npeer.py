@@ -14,8 +14,8 @@ import pytest
 from test_rt_multilateral import Lockstep, _config
 
 from bilateral.realtime.worlds import PAYLOAD_KINDS
-from bilateral.view.feed import CH, RING0, Feed, block_floats, n_channels
-from bilateral.view.launch import live_meta
+from bilateral.view.feed import CH, RING0, block_floats, n_channels
+from bilateral.view.launch import live_meta, make_feed
 from bilateral.view.sources import LiveSource
 
 TICKS = 400
@@ -31,7 +31,8 @@ def run():
             metas[name] = live_meta(cfg, name)
             extra = metas[name]["extra_peers"]
             blocks[name] = np.zeros(block_floats(extra_peers=len(extra)))
-            side.feed = Feed(blocks[name], (-1, -1), steps.names.index(name) + 1, extra)
+            side.feed = make_feed(cfg, name, metas[name], blocks[name])  # as start_live
+            assert side.feed.extra == tuple(tuple(e) for e in extra)
         steps.step(TICKS)
     finally:
         steps.close()

@@ -113,6 +113,19 @@ def _extra_peers(config, role: str) -> list[list]:
             for name in names if name != role]
 
 
+def make_feed(config, role: str, meta: dict, block: np.ndarray) -> Feed:
+    """``role``'s end of the block (:func:`live_meta`'s ``meta``, ``block_floats`` long)."""
+    from ..realtime import packets
+    from ..realtime.worlds import world_sides
+
+    names = tuple(world_sides(config.scenario))
+    extra = meta["extra_peers"]
+    # two sides: the peer's values in x_peer, f_peer; n peers: each in its own channels
+    peer = next(x for x in names if x != role)
+    rows = peer_rows(config.scenario.world, peer, packets.N_VALUES) if not extra else (-1, -1)
+    return Feed(block, rows, names.index(role) + 1, extra)
+
+
 def start_live(config, role: str, host: str, port: int, token: str | None = None,
                timeout_s: float | None = 60.0) -> LiveView:
     """Start the server process for ``role``'s side; ConfigError (``--view``) if it cannot listen.
@@ -120,20 +133,12 @@ def start_live(config, role: str, host: str, port: int, token: str | None = None
     ``timeout_s`` None: return at once (the process imports and starts meanwhile; call
     :meth:`LiveView.wait_url`).
     """
-    from ..realtime import packets
-    from ..realtime.worlds import world_sides
-
-    names = tuple(world_sides(config.scenario))
     meta = live_meta(config, role)
-    extra = meta["extra_peers"]
-    n = block_floats(extra_peers=len(extra))
+    n = block_floats(extra_peers=len(meta["extra_peers"]))
     memory = shared_memory.SharedMemory(create=True, size=8 * n)
     block = np.ndarray((n,), dtype=np.float64, buffer=memory.buf)
     block[:] = 0.0
-    # two sides: the peer's values in x_peer, f_peer; n peers: each in its own channels
-    peer = next(x for x in names if x != role)
-    rows = peer_rows(config.scenario.world, peer, packets.N_VALUES) if not extra else (-1, -1)
-    feed = Feed(block, rows, names.index(role) + 1, extra)
+    feed = make_feed(config, role, meta, block)
     ctx = multiprocessing.get_context("spawn")
     parent, child = ctx.Pipe()
     # not a daemon: it starts the process of the stability checks; it ends with its parent
