@@ -195,8 +195,10 @@ def test_the_page_loads_and_its_charts_fill(session):
 
 def test_the_page_reports_its_draw_time_and_redraws_only_what_changed(session):
     perf = session["perf"]
-    # one decode and one draw time per frame, one time per chart redrawn (view.js, perf)
-    assert perf["frames"] >= 1 and perf["draw_ms"]["n"] == perf["decode_ms"]["n"] == perf["frames"]
+    # one decode and one draw time per frame (of the last `keep`), one time per chart
+    # redrawn (view.js, perf)
+    kept = min(perf["frames"], perf["keep"])
+    assert perf["frames"] >= 1 and perf["draw_ms"]["n"] == perf["decode_ms"]["n"] == kept
     assert 0.0 <= perf["draw_ms"]["p50"] <= perf["draw_ms"]["p99"] <= perf["draw_ms"]["max"]
     assert set(perf["charts"]) == {"position", "force", "timing", "state"}
     assert perf["redraws"] == sum(c["redraws"] for c in perf["charts"].values())

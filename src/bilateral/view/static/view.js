@@ -22,7 +22,8 @@
   // what the page measures of itself, per frame (bench/view_page.py, bench/view_lateness.py
   // and tests/test_view_browser.py read it): the time between two frames' arrivals, to
   // decode one, to draw the charts (uPlot's batch: the redraw runs inside it, not in a
-  // later microtask), and how many charts were redrawn
+  // later microtask; the draw hook reads a pixel, so the canvas is rasterised inside it
+  // too), and how many charts were redrawn; the times of the last KEEP frames
   function makePerf() {
     const KEEP = 4096;
     const perf = { frames: 0, updates: 0, redraws: 0, since: performance.now(), lastAt: null,
@@ -50,7 +51,7 @@
                updates: perf.updates, updates_per_s: perf.updates / Math.max(seconds, 1e-9),
                interval_ms: pct(perf.interval_ms), decode_ms: pct(perf.decode_ms),
                draw_ms: pct(perf.draw_ms), wait_ms: pct(perf.wait_ms), charts, redraws: perf.redraws,
-               redraws_per_frame: perf.redraws / Math.max(perf.frames, 1),
+               redraws_per_frame: perf.redraws / Math.max(perf.frames, 1), keep: KEEP,
                pixel_ratio: window.devicePixelRatio };
     };
     return perf;
