@@ -128,7 +128,6 @@ class Feed:
         self.count += 1
         self.block[HEAD] = self.count
 
-
     def _write_peers(self, side, row) -> None:
         """Each further peer's position and force as this side last received them."""
         if self._extra_links is None:  # (once: the links by their peer's name)

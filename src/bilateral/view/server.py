@@ -41,8 +41,8 @@ from importlib import resources
 import numpy as np
 from aiohttp import WSMsgType, web
 
-# the frames offered per second: above the issue's "at least 30 updates per second" by a
-# third, since a frame lost to a stall of the machine (the page or the server descheduled
+# the frames offered per second: a third above the 30 updates a second the page must show
+# at least (issue 27), since a frame lost to a stall of the machine (the page or the server descheduled
 # for longer than a frame period) is not made up afterwards (that would be a backlog): a
 # page that draws within 25 ms still shows 30 a second while a quarter of them are lost
 FRAME_HZ = 40.0
