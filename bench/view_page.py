@@ -11,7 +11,9 @@ per second, the handshake's mode then ``run``); the page is the real one in the 
 headless Chromium (Selenium), at the window size of ``tests/test_view_browser.py``. It
 prints what the page measures of itself (``window.bilateralView.perf``, see
 ``view/static/view.js``): frames per second, the time between frames, the time to decode a
-frame and to draw the charts (p50/p99), and how many charts it redrew; for the page as it
+frame and to draw the charts (p50/p99), and how many charts it redrew, and the CPU time
+the browser's processes used per frame (Linux ``/proc``; unlike the wall-clock times it
+hardly grows with the machine's load); for the page as it
 is (lines 1 px wide) and with ``?line_px=1.5`` (as the page drew before), side by side.
 The server offers :data:`bilateral.view.server.FRAME_HZ` frames a second; a page that
 takes all of them draws at that rate. ``bench/view_lateness.py`` measures the same page beside the two
@@ -24,6 +26,7 @@ import argparse
 import asyncio
 import json
 import math
+import os
 import shutil
 import sys
 import tempfile
@@ -65,6 +68,30 @@ def _feed(block, stop: threading.Event) -> None:
             block[HEAD] = k + 1
         count = max(count, due)
         time.sleep(0.002)
+
+
+def _cpu_s(root: int) -> float | None:
+    """CPU seconds (user + system) used so far by ``root``'s descendants (Linux ``/proc``):
+    the browser's processes under chromedriver. None where there is no ``/proc``."""
+    proc = Path("/proc")
+    if not (proc / str(root)).exists():
+        return None
+    parent, ticks = {}, {}
+    for each in proc.iterdir():
+        if not each.name.isdigit():
+            continue
+        try:
+            fields = (each / "stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue  # (gone meanwhile)
+        parent[int(each.name)] = int(fields[1])
+        ticks[int(each.name)] = int(fields[11]) + int(fields[12])  # utime, stime
+    total, todo = 0, [root]
+    while todo:
+        pid = todo.pop()
+        total += ticks.get(pid, 0)
+        todo += [child for child, up in parent.items() if up == pid]
+    return total / os.sysconf("SC_CLK_TCK")
 
 
 def _browser(profile):
@@ -128,8 +155,14 @@ def measure(seconds: float, query: str = "") -> dict:
             time.sleep(0.2)
         time.sleep(2.0)  # the window fills, the JIT warms up
         driver.execute_script("window.bilateralView.perf.reset()")
+        cpu0 = _cpu_s(driver.service.process.pid)
         time.sleep(seconds)
         out = driver.execute_script(PERF_JS)
+        cpu1 = _cpu_s(driver.service.process.pid)
+        # the browser's CPU time per frame: what a frame costs the cores, whatever else runs
+        # on them (a wall-clock draw time grows with the load; this hardly does)
+        out["browser_cpu_ms_per_frame"] = (None if cpu0 is None or not out["frames"]
+                                           else (cpu1 - cpu0) * 1e3 / out["frames"])
         out["frames_sent"] = got["server"].frames_sent
     finally:
         driver.quit()
@@ -156,11 +189,17 @@ def main(argv=None) -> int:
     for _ in range(args.repeat):
         for name, query in VARIANTS.items():
             runs[name].append(measure(args.seconds, query))
-            print(f"{name:<20} {format_perf(runs[name][-1])}", flush=True)
-    draw = {name: sorted(r["draw_ms"]["p50"] for r in rs)[len(rs) // 2] for name, rs in runs.items()}
+            cpu = runs[name][-1]["browser_cpu_ms_per_frame"]
+            print(f"{name:<20} {format_perf(runs[name][-1])}"
+                  + ("" if cpu is None else f", browser CPU {cpu:.1f} ms per frame"), flush=True)
     names = list(VARIANTS)
-    print(f"draw time p50 (median of runs): {draw[names[0]]:.2f} ms vs {draw[names[1]]:.2f} ms, "
-          f"ratio {draw[names[1]] / max(draw[names[0]], 1e-9):.2f}")
+    for what, key in (("draw time p50", lambda r: r["draw_ms"]["p50"]),
+                      ("browser CPU per frame", lambda r: r["browser_cpu_ms_per_frame"])):
+        got = {name: sorted(key(r) for r in rs)[len(rs) // 2] for name, rs in runs.items()
+               if all(key(r) is not None for r in rs)}
+        if len(got) == len(names):
+            print(f"{what} (median of runs): {got[names[0]]:.2f} ms vs {got[names[1]]:.2f} ms, "
+                  f"ratio {got[names[1]] / max(got[names[0]], 1e-9):.2f}")
     if args.json is not None:
         args.json.write_text(json.dumps(runs, indent=2) + "\n")
     return 0
