@@ -76,6 +76,7 @@ def _page_chromium(url: str, stop: threading.Event, counted: dict) -> None:
     from selenium import webdriver
     from selenium.webdriver.chrome.options import Options
     from selenium.webdriver.chrome.service import Service
+    from view_page import _cpu_s
 
     opts = Options()
     opts.binary_location = shutil.which("chromium") or "/usr/bin/chromium"
@@ -101,8 +102,13 @@ def _page_chromium(url: str, stop: threading.Event, counted: dict) -> None:
                     # handshake's empty frames before, nor the safe state and the closed view
                     # after
                     driver.execute_script("window.bilateralView.perf.reset()")
+                    cpu0 = _cpu_s(driver.service.process.pid)
                     running = True
                 perf = driver.execute_script("return window.bilateralView.perf.summary()")
+                cpu = _cpu_s(driver.service.process.pid)
+                # the browser's CPU time per frame (all its processes; bench/view_page.py)
+                perf["browser_cpu_ms_per_frame"] = (None if cpu is None or not perf["frames"]
+                                                    else (cpu - cpu0) * 1e3 / perf["frames"])
                 counted.update(perf=perf, frames=perf["frames"], seconds=perf["seconds"])
             time.sleep(0.25)
     finally:
@@ -216,8 +222,10 @@ def main(argv=None) -> int:
     if "page_perf" in rows[1]:
         from view_page import format_perf
 
+        cpu = rows[1]["page_perf"].get("browser_cpu_ms_per_frame")
         print(f"the page's own figures (window.bilateralView.perf, over the run): "
-              f"{format_perf(rows[1]['page_perf'])}")
+              f"{format_perf(rows[1]['page_perf'])}"
+              + ("" if cpu is None else f", browser CPU {cpu:.1f} ms per frame"))
     added = rows[1]["p99_us"] - rows[0]["p99_us"]
     more = rows[1]["overruns"] - rows[0]["overruns"]
     print(f"the page adds {added:+.1f} µs to the p99 (target <= {TARGET_ADDED_P99_US:g}) and "
