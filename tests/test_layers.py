@@ -34,7 +34,8 @@ LAYERS: tuple[tuple[str, dict[str, tuple[str, ...]]], ...] = (
     ("controllers", {"controllers": ("bilateral.controllers", "bilateral.plugins")}),
     ("sim", {"sim": ("bilateral.sim",)}),
     # the teleop world built again with the loaded plug-ins' bands
-    ("worlds", {"worlds": ("bilateral.worlds", "bilateral.plugins.teleop_world")}),
+    ("worlds", {"worlds": ("bilateral.worlds", "bilateral.plugins.teleop_world",
+                           "bilateral.plugins.network_world")}),
     ("analysis", {"analysis": ("bilateral.analysis",)}),
     ("plot", {"plot": ("bilateral.plot",)}),
     ("scenarios", {"scenarios": ("bilateral.scenarios",)}),

@@ -37,6 +37,7 @@ from ..filters import lowpass_pole
 from ..layout import declare
 from ..observers.network_dob import network_dob_update
 from ..parameters import Params, param
+from ..plugins.registry import ReferenceChoices
 
 # parameter rows
 PARAMS = declare("network position controller", "kpc", "kdc", "kp", "kd", "b", "nw_pole", "kn", "mn",
@@ -82,6 +83,11 @@ class NetworkPositionParams(Params):
         0.0, lo=-1.0, hi=1.0, unit="m",
         doc="slave position the master assumes until the first measurement arrives",
         source="assumption: the slave starts at the origin")
+    law: str = param(
+        "thesis", choices=ReferenceChoices(("thesis",), "controller.law"),
+        doc="'thesis': eqs 63-65 with the gains above; or a plug-in controller "
+            "'package.module:attribute' (bilateral.plugins: its own section holds its gains)",
+        source="thesis §3.1.2; issue 26")
 
     # -- Table 3.1 form -------------------------------------------------------------
     @classmethod

@@ -11,6 +11,8 @@ compiled loop (:mod:`bilateral.plugins.teleop_world`) whose compile cache is key
 plug-in's source. See ``docs/plugins.md`` and ``examples/plugin/``.
 """
 
-from .registry import LOADED, SchemePlugin, load, rows
+from .kinds import EnvironmentPlugin, NetworkControllerPlugin, OperatorPlugin, load
+from .registry import LOADED, SchemePlugin, rows
 
-__all__ = ["LOADED", "SchemePlugin", "load", "rows"]
+__all__ = ["LOADED", "EnvironmentPlugin", "NetworkControllerPlugin", "OperatorPlugin", "SchemePlugin",
+           "load", "rows"]

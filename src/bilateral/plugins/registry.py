@@ -40,6 +40,9 @@ from ..errors import ConfigError
 
 # the loaded plug-ins, by reference, in loading order (the order is their scheme code's)
 LOADED: dict[str, SchemePlugin] = {}
+# the loaded plug-ins of the other kinds (an environment law, an operator model, a controller
+# of the network world: plugins/kinds.py), by reference; each has ``key``, the field naming it
+KINDS_LOADED: dict[str, object] = {}
 
 
 @dataclass(frozen=True)
@@ -100,16 +103,33 @@ class SchemeChoices(tuple):
         if tuple.__contains__(self, value):
             return True
         if is_reference(value):
-            load(value)
+            self._load(value)
             return True
         return False
+
+    def _load(self, value) -> None:
+        load(value)
+
+
+class ReferenceChoices(SchemeChoices):
+    """The choices of a field that names a plug-in of another kind (``environment.model``,
+    ``operator.model``, ``controller.law``): the built-in names, and a reference that the
+    loader registered for ``key`` (:data:`KEY_LOADERS`, ``plugins/kinds.py``) loads."""
+
+    def __new__(cls, builtins, key: str):
+        self = super().__new__(cls, builtins)
+        self.key = key
+        return self
+
+    def _load(self, value) -> None:
+        KEY_LOADERS[self.key](value)
 
 
 def _fail(where: str, message: str) -> ConfigError:
     return ConfigError(f"plug-in {where}", message)
 
 
-def _source_digest(plugin: SchemePlugin, module) -> str:
+def _source_digest(plugin, module, laws=None) -> str:
     """sha256 of the source of the plug-in's module and of its laws' modules (the compile key).
 
     Keyed on the module names and the files' text, not on where they lie: the same package
@@ -120,7 +140,7 @@ def _source_digest(plugin: SchemePlugin, module) -> str:
 
     h = hashlib.sha256()
     modules = {module.__name__: module}
-    for law in (plugin.master, plugin.slave):
+    for law in laws if laws is not None else (plugin.master, plugin.slave):
         name = getattr(getattr(law, "py_func", law), "__module__", None)
         if name in sys.modules:
             modules[name] = sys.modules[name]
@@ -181,21 +201,7 @@ def load(ref) -> SchemePlugin:
     else:
         if ref in LOADED:
             return LOADED[ref]
-        if not is_reference(ref):
-            raise ConfigError("controller.scheme", f"{ref!r} is not a plug-in reference",
-                              "'package.module:attribute'")
-        mod_name, attr = ref.split(":")
-        try:
-            module = importlib.import_module(mod_name)
-        except Exception as err:
-            raise _fail(ref, f"module {mod_name!r} cannot be imported: {type(err).__name__}: "
-                        f"{str(err).splitlines()[0] if str(err) else ''}") from None
-        if not hasattr(module, attr):
-            raise _fail(ref, f"module {mod_name!r} has no attribute {attr!r}")
-        plugin = getattr(module, attr)
-        if not isinstance(plugin, SchemePlugin):
-            raise _fail(ref, f"{mod_name}.{attr} is {type(plugin).__name__}, not a "
-                        "bilateral.plugins.SchemePlugin")
+        module, plugin = resolve(ref, "controller.scheme", SchemePlugin)
     _check_params(ref, plugin.params)
     if not plugin.name.isidentifier():
         raise _fail(ref, f"name {plugin.name!r} is not an identifier (it names the section)")
@@ -210,6 +216,27 @@ def load(ref) -> SchemePlugin:
     _register_section(plugin)
     LOADED[ref] = plugin
     return plugin
+
+
+def resolve(ref, field: str, cls: type):
+    """``(module, object)`` the reference ``ref`` names, an instance of ``cls``; a one-line
+    refusal naming ``field`` (not a reference) or the module and attribute otherwise. Every
+    kind of plug-in is imported here."""
+    if not is_reference(ref):
+        raise ConfigError(field, f"{ref!r} is not a plug-in reference", "'package.module:attribute'")
+    mod_name, attr = ref.split(":")
+    try:
+        module = importlib.import_module(mod_name)
+    except Exception as err:
+        raise _fail(ref, f"module {mod_name!r} cannot be imported: {type(err).__name__}: "
+                    f"{str(err).splitlines()[0] if str(err) else ''}") from None
+    if not hasattr(module, attr):
+        raise _fail(ref, f"module {mod_name!r} has no attribute {attr!r}")
+    obj = getattr(module, attr)
+    if not isinstance(obj, cls):
+        raise _fail(ref, f"{mod_name}.{attr} is {type(obj).__name__}, not a "
+                    f"bilateral.plugins.{cls.__name__}")
+    return module, obj
 
 
 def _reference_of(plugin: SchemePlugin) -> str:
@@ -260,7 +287,9 @@ def plugin(ref: str) -> SchemePlugin:
     return LOADED[ref] if ref in LOADED else load(ref)
 
 
-# the keys whose value may name a plug-in (read before the sections that depend on them)
+# the keys whose value may name a plug-in (read before the sections that depend on them), and
+# each one's loader (plugins/kinds.py adds the other kinds' when it is imported)
+KEY_LOADERS: dict[str, Callable] = {"controller.scheme": load}
 PLUGIN_KEYS = ("controller.scheme",)
 
 
@@ -268,13 +297,13 @@ def preload(changes: dict) -> None:
     """Load the plug-ins named in ``changes`` (dotted keys, as ``--set`` gives them, or a
     parsed TOML's nested tables), so that their sections exist before the scenario that
     names them is read."""
-    for key in PLUGIN_KEYS:
+    for key, loader in KEY_LOADERS.items():
         head, _, name = key.partition(".")
         value = changes.get(key)
         if value is None and isinstance(changes.get(head), dict):
             value = changes[head].get(name)
         if is_reference(value):
-            load(value)
+            loader(value)
 
 
 def plugin_record(ref: str):
@@ -288,26 +317,36 @@ def plugin_record(ref: str):
                   master=pl.master, slave=pl.slave)
 
 
+def _loaded_keyed():
+    """``(plugin, key, what)`` of every loaded plug-in: the field that chooses it, its kind."""
+    for p in LOADED.values():
+        yield p, "controller.scheme", "scheme"
+    for p in KINDS_LOADED.values():
+        yield p, p.key, p.what
+
+
+def _chosen(sections: dict, key: str):
+    head, _, name = key.partition(".")
+    return getattr(sections.get(head), name, None)
+
+
 def unused_plugin_section(sections: dict, section: str) -> bool:
-    """Whether ``section`` is a loaded plug-in's whose scheme the scenario does not choose
+    """Whether ``section`` is a loaded plug-in's that the scenario does not choose
     (``Scenario.to_dict`` leaves it out, so that its TOML loads where the plug-in is not)."""
-    controller = sections.get("controller")
-    scheme = getattr(controller, "scheme", None)
-    return any(p.name == section and p.ref != scheme for p in LOADED.values())
+    return any(p.name == section and p.ref != _chosen(sections, key) for p, key, _ in _loaded_keyed())
 
 
 def drop_unused_plugin_sections(resolved: dict, given: dict) -> None:
     """Remove from a scenario's ``resolved`` sections the plug-ins' that its scheme does not
     choose; one ``given`` away from its defaults is refused (one line), as a field of another
     scheme is."""
-    if not LOADED:
+    if not LOADED and not KINDS_LOADED:
         return
-    scheme = getattr(resolved.get("controller"), "scheme", None)
-    for p in LOADED.values():
-        if p.name not in resolved or p.ref == scheme:
+    for p, key, what in list(_loaded_keyed()):
+        chosen = _chosen(resolved, key)
+        if p.name not in resolved or p.ref == chosen:
             continue
         section = resolved.pop(p.name)
         if p.name in given and section != p.params():
-            raise ConfigError(p.name, f"is the section of the plug-in scheme {p.ref!r}; "
-                              f"controller.scheme is {scheme!r}",
-                              f"set it only with controller.scheme = {p.ref!r}")
+            raise ConfigError(p.name, f"is the section of the plug-in {what} {p.ref!r}; "
+                              f"{key} is {chosen!r}", f"set it only with {key} = {p.ref!r}")

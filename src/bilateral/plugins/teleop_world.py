@@ -48,16 +48,23 @@ def variant(refs: Sequence[str]):
     """The world module compiled with the plug-ins ``refs`` (the package's own if none)."""
     if not refs:
         return base
-    plugins = tuple(registry.plugin(r) for r in refs)
+    return build_variant(base, _PREFIX, tuple(registry.plugin(r) for r in refs), building)
+
+
+def build_variant(world, prefix: str, plugins: tuple, builder):
+    """The module ``world`` executed again as ``<prefix><key>`` with ``builder.BUILDING`` set
+    to ``plugins`` (``key``: a digest of their references and sources); built once per process.
+    The teleop world's schemes and the network world's plug-ins (plugins/network_world.py)."""
     key = hashlib.sha256("\n".join(f"{p.ref} {p.source_digest}" for p in plugins).encode()).hexdigest()
-    name = _PREFIX + key[:16]
+    name = prefix + key[:16]
     with _BUILD_LOCK:  # BUILDING is one module-level value: one variant is built at a time
         module = sys.modules.get(name)
         if module is not None:
             return module
-        spec = importlib.util.spec_from_file_location(name, _source_copy(name.rpartition(".")[2]))
+        spec = importlib.util.spec_from_file_location(name, _source_copy(name.rpartition(".")[2],
+                                                                         world))
         module = importlib.util.module_from_spec(spec)
-        building.BUILDING = plugins
+        builder.BUILDING = plugins
         sys.modules[name] = module
         try:
             spec.loader.exec_module(module)
@@ -65,11 +72,11 @@ def variant(refs: Sequence[str]):
             del sys.modules[name]
             raise
         finally:
-            building.BUILDING = ()
+            builder.BUILDING = ()
     return module
 
 
-def _source_copy(stem: str) -> Path:
+def _source_copy(stem: str, world=base) -> Path:
     """A copy of the world's file named ``<stem>.py`` beside the compiled code.
 
     numba names a cached function's files after the *file* its source is in (not its
@@ -80,7 +87,7 @@ def _source_copy(stem: str) -> Path:
     """
     from .._compile_cache import CACHE_DIR
 
-    text = Path(base.__file__).read_text()
+    text = Path(world.__file__).read_text()
     folder = Path(CACHE_DIR) / "plugin-worlds"
     try:
         folder.mkdir(parents=True, exist_ok=True)
@@ -139,16 +146,21 @@ def _realtime_variant():
 
 
 class _Sides(Mapping):
-    """``RT_SIDES`` of :func:`_realtime_variant`, looked up when a side asks for its steps."""
+    """``RT_SIDES`` of a variant (``current()``: :func:`_realtime_variant`), looked up when a
+    side asks for its steps; its keys those of ``world``'s."""
+
+    def __init__(self, current=None, world=base):
+        self._current = current or _realtime_variant
+        self._world = world
 
     def __getitem__(self, role):
-        return _realtime_variant().RT_SIDES[role]
+        return self._current().RT_SIDES[role]
 
     def __iter__(self):
-        return iter(base.RT_SIDES)
+        return iter(self._world.RT_SIDES)
 
     def __len__(self) -> int:
-        return len(base.RT_SIDES)
+        return len(self._world.RT_SIDES)
 
 
 def _assemble_realtime(scenarios: list) -> dict:

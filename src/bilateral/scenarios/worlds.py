@@ -46,7 +46,7 @@ from ..analysis import (
     network_metrics,
     teleop_metrics,
 )
-from ..plugins import teleop_world
+from ..plugins import network_world, teleop_world
 from ..sim.checks import check_bilateral_integrator, check_grasp_integrator
 from ..worlds import arm, bilateral, fobs, grasp, multilateral, multilateral_rt, network, teleop
 
@@ -204,6 +204,8 @@ def _multilateral_figures(traj, folder, scenario) -> list:
 # the teleop world's real-time sides and arrays: of the variant compiled with the loaded
 # plug-in schemes (plugins/teleop_world.py), the world's own when none is loaded
 _TELEOP_RT_SIDES, _TELEOP_RT_ASSEMBLE = teleop_world.realtime_parts()
+# the network world's: of the variant with the loaded plug-in controllers (plugins/network_world.py)
+_NETWORK_RT_SIDES, _NETWORK_RT_ASSEMBLE = network_world.realtime_parts()
 
 WORLDS: dict[str, World] = {
     "bilateral": World(
@@ -242,13 +244,14 @@ WORLDS: dict[str, World] = {
         name="network",
         doc="master and slave over delayed control/measurement channels, network DOB (thesis §3.1)",
         sections=network.SECTIONS,
-        simulate=network.simulate_network,
+        # the world's own loop, or its variant compiled with the batch's plug-ins
+        simulate=network_world.simulate_network,
         metrics=network_metrics.network_metrics,
         metrics_module=network_metrics,
         figures=_network_figures,
         check=check_bilateral_integrator,
         shared_sections=("sim", "control_channel", "measurement_channel"),
-        realtime=_realtime(network, network.assemble_network),
+        realtime=_realtime(network, _NETWORK_RT_ASSEMBLE, _NETWORK_RT_SIDES),
     ),
     "teleop": World(
         name="teleop",

@@ -29,7 +29,21 @@ from numba import njit
 
 from ..devices import device_functional_observer, device_sense_estimates
 from ..devices import uses_functional_observer as _device_uses_fobs
+from ..plants.environment import contact_force
+from ..plants.operator import hand_force
 from ._shared import (
+    O_DAMPING,
+    O_MASS,
+    O_STIFFNESS,
+    W_DAMPING,
+    W_EXPONENT,
+    W_HC_DAMPING,
+    W_HC_STIFFNESS,
+    W_LAYER,
+    W_MODEL,
+    W_POSITION,
+    W_STIFFNESS,
+    W_SUBSTRATE,
     contact_slave_substep,
     hand_master_substep,
     motor_substep_rows,
@@ -155,20 +169,32 @@ def _device_fobs(dev_p0: int) -> Callable:
 
 @dataclass(frozen=True)
 class Hand:
-    """The operator's hand on a device: its band, the intent rows and the force sum's row."""
+    """The operator's hand on a device: its band, the intent rows and the force sum's row.
+
+    ``laws``: plug-in operator models (``plugins/network_building.py``), each
+    ``(code_row, code, law, c)``: an element whose row ``code_row`` holds ``code`` feels
+    ``law(p, c, i, x_int, v_int, x, v)`` in place of the built-in spring-damper.
+    """
 
     oper_p0: int
     x_int: int
     v_int: int
     f_sum: int
+    laws: tuple = ()
 
 
 @dataclass(frozen=True)
 class Wall:
-    """A one-sided wall on a device: its band and the force sum's row."""
+    """A one-sided wall on a device: its band and the force sum's row.
+
+    ``laws``: plug-in environment laws, each ``(code_row, code, law, c)``: an element whose
+    ``code_row`` (the wall's model row) holds ``code`` meets ``law(p, c, i, penetration,
+    velocity)``, kept push-only as the built-in models, in the contact body of the physics.
+    """
 
     wall_p0: int
     f_sum: int
+    laws: tuple = ()
 
 
 def _substep_one(rows, load, name: str, contact: bool) -> Callable:
@@ -178,6 +204,10 @@ def _substep_one(rows, load, name: str, contact: bool) -> Callable:
     (``contact_slave_substep``), else the linear wall (``wall_slave_substep``).
     """
     motor_p0, x, v, i_row = rows.motor.start, rows.x, rows.v, rows.dev_s.i_prev
+    if isinstance(load, Hand) and load.laws:
+        return _hand_plugin_substep(motor_p0, x, v, i_row, load)
+    if isinstance(load, Wall) and load.laws and contact:
+        return _wall_plugin_substep(motor_p0, x, v, i_row, load)
     if isinstance(load, Hand):
         oper_p0, x_int, v_int, f_sum = load.oper_p0, load.x_int, load.v_int, load.f_sum
 
@@ -208,6 +238,81 @@ def _substep_one(rows, load, name: str, contact: bool) -> Callable:
             s[v, i] = vn
     else:
         raise ValueError(f"device {name}: load {load!r}; allowed: Hand, Wall, None or a plant block")
+    return sub
+
+
+def _select_hand(chosen: Callable, one: tuple) -> Callable:
+    """``chosen``, then the plug-in hand ``one`` for the elements whose code selects it (inlined)."""
+    code_row, code, law, c = one
+
+    @njit(inline="always")
+    def select(p, i, f, x_int, v_int, x, v):
+        g = law(p, c, i, x_int, v_int, x, v)
+        f = chosen(p, i, f, x_int, v_int, x, v)
+        return g if p[code_row, i] == code else f
+
+    return select
+
+
+def _select_wall(chosen: Callable, one: tuple) -> Callable:
+    """``chosen``, then the plug-in environment ``one`` for the elements whose code selects it,
+    push-only as the built-in models (:func:`~bilateral.plants.environment.contact_force`)."""
+    code_row, code, law, c = one
+
+    @njit(inline="always")
+    def select(p, i, f, depth, rate, x, v):
+        g = law(p, c, i, depth, rate)
+        g = g if (depth > 0.0) & (g > 0.0) else 0.0
+        f = chosen(p, i, f, depth, rate, x, v)
+        return g if p[code_row, i] == code else f
+
+    return select
+
+
+@njit(inline="always")
+def _builtin(p, i, f, a, b, x, v):
+    return f
+
+
+def _hand_plugin_substep(motor_p0: int, x: int, v: int, i_row: int, load: Hand) -> Callable:
+    """The hand's sub-step with plug-in operator models: ``hand_master_substep`` with the
+    spring-damper force selected among the laws' (the same operations for a built-in hand)."""
+    oper_p0, x_int, v_int, f_sum = load.oper_p0, load.x_int, load.v_int, load.f_sum
+    select = reduce(_select_hand, load.laws, _builtin)
+
+    @njit(inline="always")
+    def sub(p, s, i, j, dt):
+        vi = s[v_int, i]
+        xi = s[x_int, i] + vi * (j * dt)
+        x0, v0 = s[x, i], s[v, i]
+        f = hand_force(p[oper_p0 + O_STIFFNESS, i], p[oper_p0 + O_DAMPING, i], xi, vi, x0, v0)
+        f = select(p, i, f, xi, vi, x0, v0)
+        xn, vn, acc = motor_substep_rows(p, motor_p0, i, s[i_row, i], f, x0, v0, dt)
+        s[f_sum, i] += f - p[oper_p0 + O_MASS, i] * acc
+        s[x, i] = xn
+        s[v, i] = vn
+
+    return sub
+
+
+def _wall_plugin_substep(motor_p0: int, x: int, v: int, i_row: int, load: Wall) -> Callable:
+    """The wall's contact sub-step with plug-in environment laws: ``contact_slave_substep``
+    with the force selected among the laws' at the penetration ``x - x_w`` and velocity."""
+    w0, f_sum = load.wall_p0, load.f_sum
+    select = reduce(_select_wall, load.laws, _builtin)
+
+    @njit(inline="always")
+    def sub(p, s, i, j, dt):
+        x0, v0 = s[x, i], s[v, i]
+        f = contact_force(p[w0 + W_POSITION, i], p[w0 + W_STIFFNESS, i], p[w0 + W_DAMPING, i],
+                          p[w0 + W_MODEL, i], p[w0 + W_EXPONENT, i], p[w0 + W_HC_STIFFNESS, i],
+                          p[w0 + W_HC_DAMPING, i], p[w0 + W_LAYER, i], p[w0 + W_SUBSTRATE, i], x0, v0)
+        f = select(p, i, f, x0 - p[w0 + W_POSITION, i], v0, x0, v0)
+        xn, vn, _acc = motor_substep_rows(p, motor_p0, i, s[i_row, i], -f, x0, v0, dt)
+        s[f_sum, i] += f
+        s[x, i] = xn
+        s[v, i] = vn
+
     return sub
 
 

@@ -86,8 +86,11 @@ from ..layout import Layout, span
 from ..network.channel import channel_receive, channel_send
 from ..network.delay import DelayParams
 from ..parameters import param
-from ..plants.environment import WallParams
+from ..plants.environment import ENVIRONMENT_MODELS, WallParams
 from ..plants.operator import OperatorParams
+from ..plugins import kinds as plugin_kinds
+from ..plugins import network_building
+from ..plugins.registry import ReferenceChoices
 from ..sim import assembly
 from ..sim._shared import (
     FINITE,
@@ -117,6 +120,21 @@ class SlaveWallParams(WallParams):
 
     enabled: bool = param(False, doc="whether the wall exists",
                           source="thesis §3.1.3: free-motion experiments; §3.1.4 adds contact")
+    model: str = param("linear", choices=ReferenceChoices(ENVIRONMENT_MODELS, "environment.model"),
+                       doc="'linear' k p + d ṗ; 'hunt-crossley' pⁿ (k_n + λ ṗ); 'layered' "
+                           "k p + d ṗ + (k_2 - k) max(0, p - h); or a plug-in law "
+                           "'package.module:attribute' (bilateral.plugins); all push only",
+                       source="thesis §2.2.4 (linear); Hunt & Crossley 1975; issue 25; issue 26")
+
+
+@dataclass(frozen=True)
+class NetworkOperatorParams(OperatorParams):
+    """The operator's hand; its force law the built-in spring-damper or a plug-in's."""
+
+    model: str = param("impedance", choices=ReferenceChoices(("impedance",), "operator.model"),
+                       doc="'impedance': k_h (x_int - x_m) + d_h (v_int - v_m); or a plug-in "
+                           "operator model 'package.module:attribute' (bilateral.plugins)",
+                       source="plants/operator.py; issue 26")
 
 
 @dataclass(frozen=True)
@@ -143,13 +161,15 @@ SECTIONS: dict[str, type] = {
     "master_drive": master_drive.MasterDriveParams,
     # the links' delay channels (sim/roster.py: NETWORK_PAIR): master -> slave, slave -> master
     **dict.fromkeys(NETWORK_PAIR.channels, DelayParams),
-    "operator": OperatorParams,
+    "operator": NetworkOperatorParams,
     "environment": SlaveWallParams,
     "compensation": NetworkCompensationParams,
     "force": NetworkForceParams,
     "adaptation": force_delay.StiffnessAdaptationParams,
     "estimation": environment_estimation.EnvironmentEstimationParams,
 }
+# a loaded plug-in's own section (plugins/kinds.py)
+plugin_kinds.attach_sections(SECTIONS)
 
 # -- layouts -----------------------------------------------------------------------------------
 
@@ -169,6 +189,9 @@ SMC_P = P_LAYOUT.add("smc", smc.PARAMS)
 FORCE_P = P_LAYOUT.add("force", force_delay.FORCE_PARAMS)
 ADAPT_P = P_LAYOUT.add("adapt", force_delay.ADAPT_PARAMS)
 ENV_P = P_LAYOUT.add("env_est", environment_estimation.PARAMS)
+# plug-ins (bilateral.plugins): a selection band and a band each, only in a variant of this
+# module built for them (plugins/network_world.py); none here, so this world is unchanged
+PLUGIN_P = network_building.parameter_bands(P_LAYOUT)
 N_P = P_LAYOUT.size
 
 # state layout
@@ -190,6 +213,7 @@ F_D, F_USED, U_SMC, MEAS_NEW = S_LAYOUT.scalars("force_sample", "f_d", "f_used",
 # the environment estimators and the force of the estimated model at (x̂_s, v̂_s)
 ENV_S = S_LAYOUT.add("env_est", environment_estimation.STATE)
 (F_MODEL,) = S_LAYOUT.scalars("env_sample", "f_model")
+PLUGIN_P = network_building.state_bands(S_LAYOUT, PLUGIN_P)
 N_S = S_LAYOUT.size
 
 # the sensing phase of both devices, and whether a chunk runs the functional observer
@@ -199,7 +223,13 @@ USES_FOBS = uses_functional_observer((MASTER, SLAVE))
 PHYSICS_ROWS = physics_rows(MOTOR_M_P, OPER_P, MOTOR_S_P, WALL_P, TRUE, DEV_M_S, DEV_S_S,
                             X_INT, V_INT, F_OP_SUM, F_ENV_SUM)
 # the physics phase: the hand on the master, the wall on the slave, currents held
-_LOADS = (Hand(OPER_P.start, X_INT, V_INT, F_OP_SUM), Wall(WALL_P.start, F_ENV_SUM))
+# the plug-ins' laws and hooks (the identity here: plugins/network_building.py)
+PLUGIN_HOOKS = network_building.hooks(PLUGIN_P, WALL_P.model, {
+    "x_m": DEV_M_S.x_prev, "v_m": DEV_M_S.v_prev, "x_d": X_D, "v_d": V_D, "period": CTRL_P.period,
+    "mass": CTRL_P.mn, "kn": CTRL_P.kn, "i_c": CTRL_S.i_c, "x_hat": CTRL_S.x_hat, "v_hat": CTRL_S.v_hat})
+_PLUGIN_MASTER, _PLUGIN_SLAVE = PLUGIN_HOOKS.master, PLUGIN_HOOKS.slave
+_LOADS = (Hand(OPER_P.start, X_INT, V_INT, F_OP_SUM, PLUGIN_HOOKS.hand_laws),
+          Wall(WALL_P.start, F_ENV_SUM, PLUGIN_HOOKS.wall_laws))
 PHYSICS = physics_phase((MASTER, SLAVE), _LOADS)
 # without the non-linear contact models (the loop of linear walls and no estimators)
 PHYSICS_LINEAR = physics_phase((MASTER, SLAVE), _LOADS, contact_models=False)
@@ -273,6 +303,8 @@ def _master_step(estimators: bool):
         for i in range(lanes):
             network_master_step(p, CTRL_P.start, s, CTRL_S.start, i, s[DEV_M_S.x_prev, i],
                                 s[DEV_M_S.v_prev, i], s[X_D, i], s[V_D, i])
+        # a plug-in controller's master law (selected per element; nothing in this world)
+        _PLUGIN_MASTER(p, s, lanes)
         if estimators:
             if uses_estimator(p, ENV_P.start, lanes):
                 # the environment estimators (a chunk where no element runs one skips their logarithms)
@@ -322,7 +354,8 @@ def slave_step(p, s, lanes, gain):
         x_s_enc = s[DEV_S_S.x_prev, i]
         v_s_hat = s[DEV_S_S.v_prev, i]
         i_rx = s[I_RX, i]
-        a_s = slave_acceleration(p, CTRL_P.start, i, i_rx, x_s_enc, v_s_hat)
+        a_s = _PLUGIN_SLAVE(p, i, i_rx, x_s_enc, v_s_hat,
+                            slave_acceleration(p, CTRL_P.start, i, i_rx, x_s_enc, v_s_hat))
         u_s, _sigma, _dx = model_following_update(p, SMC_P.start, s, SMC_S.start, i, x_s_enc, v_s_hat)
         i_s = device_actuate(p, DEV_S_P.start, s, DEV_S_S.start, i, a_s + p[SMC_P.b, i] * u_s) * gain
         s[DEV_S_S.i_prev, i] = i_s
@@ -330,8 +363,9 @@ def slave_step(p, s, lanes, gain):
                            + s[DEV_S_S.d_hat, i]) / p[DEV_S_P.kn, i]
         u_applied = u_applied if p[SMC_P.enabled, i] > 0.5 else 0.0
         # the virtual slave runs the slave's own law on its own state, same input i_rx
-        a_v = slave_acceleration(p, CTRL_P.start, i, i_rx, s[SMC_S.x_v, i],
-                                 s[SMC_S.v_v, i])
+        a_v = _PLUGIN_SLAVE(p, i, i_rx, s[SMC_S.x_v, i], s[SMC_S.v_v, i],
+                            slave_acceleration(p, CTRL_P.start, i, i_rx, s[SMC_S.x_v, i],
+                                               s[SMC_S.v_v, i]))
         model_following_commit(s, SMC_S.start, i, a_v, u_applied)
         s[U_SMC, i] = u_applied
         s[A_S_REF, i] = a_s
@@ -481,7 +515,7 @@ def _param_column(sc) -> np.ndarray:
     col[span(OPER_P)] = ((op.hand_mass_kg, op.hand_stiffness_n_per_m,
                           op.hand_damping_n_s_per_m) if hand else (0.0, 0.0, 0.0))
     env = sc.environment
-    col[span(WALL_P)] = assembly.wall_rows(env)
+    col[span(WALL_P)] = assembly.wall_rows(network_building.builtin_wall(env))
     # force under delay: the master knows where the environment is (§3.2.2)
     if sc.force.feedback != "none" and not hand:
         raise ConfigError("force.feedback", f"{sc.force.feedback!r} needs a handle moved by the hand",
@@ -494,6 +528,8 @@ def _param_column(sc) -> np.ndarray:
     col[span(ENV_P)] = environment_estimation.pack_environment_estimation(
         sc.estimation, period, env.position_m + sc.force.wall_position_error_m,
         sc.estimators.rfob_cutoff_rad_s)
+    # the plug-ins' codes and bands (plugins/network_building.py; none in this world)
+    network_building.pack(col, sc, PLUGIN_P, WALL_P.model, hand)
     return col
 
 

@@ -1,0 +1,111 @@
+"""The ``network`` world with plug-in blocks: a variant of its module, compiled with their laws.
+
+As :mod:`bilateral.plugins.teleop_world` for the teleop world's schemes (the same builder,
+:func:`~bilateral.plugins.teleop_world.build_variant`, and the same compile cache keyed on
+the plug-ins' references and source text): for the set of environment laws, operator models
+and network controllers a batch names (``environment.model``, ``operator.model``,
+``controller.law``), the world's file ``worlds/network.py`` is executed again as the module
+``bilateral.worlds._network_plugins_<key>`` with
+:data:`bilateral.plugins.network_building.BUILDING` set, so the plug-ins' laws are inlined
+where the built-in blocks' are (no Python call per sample).
+
+Real time runs the variant compiled with every loaded network controller; an environment law
+or an operator model is refused there in one line (the real-time sides' plant halves are the
+built-in hand and wall, ``sim/_shared.py``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from ..errors import ConfigError, SimulationUnstable
+from ..worlds import network as base
+from . import kinds, network_building, registry
+from .teleop_world import _Sides, build_variant
+
+_PREFIX = "bilateral.worlds._network_plugins_"
+
+
+def plugin_refs(scenarios: Sequence) -> tuple[str, ...]:
+    """The plug-in references the scenarios name, sorted (one variant per set)."""
+    return tuple(sorted({ref for sc in scenarios for _key, ref in kinds.references(sc)}))
+
+
+def variant(refs: Sequence[str]):
+    """The world module compiled with the plug-ins ``refs`` (the package's own if none)."""
+    if not refs:
+        return base
+    plugins = tuple(registry.KINDS_LOADED.get(r) or _load(r) for r in refs)
+    return build_variant(base, _PREFIX, plugins, network_building)
+
+
+def _load(ref: str):
+    for loader in kinds.LOADERS.values():
+        try:
+            return loader(ref)
+        except ConfigError:
+            continue
+    raise ConfigError("plug-in", f"{ref!r} is not an environment, operator or controller plug-in")
+
+
+def world_for(scenarios: Sequence):
+    """The world module that runs a batch: the variant for the plug-ins it names."""
+    return variant(plugin_refs(scenarios))
+
+
+# the signals a non-finite plug-in output reaches first (the health check's rows), per field
+_SIGNALS = {"environment.model": ("x_s", "v_s"), "operator.model": ("x_m", "v_m"),
+            "controller.law": ("x_hat", "v_hat", "x_s", "v_s")}
+
+
+def _refused(err: SimulationUnstable, scenarios: Sequence) -> ConfigError | None:
+    """One line naming the plug-in whose law the non-finite value came from, else None."""
+    b = err.batch_index
+    if np.isfinite(err.value) or not 0 <= b < len(scenarios):
+        return None
+    for key, ref in kinds.references(scenarios[b]):
+        if err.signal in _SIGNALS[key]:
+            pl = registry.KINDS_LOADED[ref]
+            names = ", ".join(kinds.law_name(law) for law, _ in pl.laws())
+            return ConfigError(f"plug-in {ref} ({names})",
+                               f"non-finite {err.signal} = {err.value!r} at t = {err.time_s:g} s "
+                               f"(batch element {b})", "a law that returns finite values")
+    return None
+
+
+def simulate_network(scenarios: list, progress: bool = False, signals=None):
+    """:func:`bilateral.worlds.network.simulate_network` in the variant for the batch's plug-ins.
+
+    A plug-in's non-finite output stops the run as any instability does (the health check
+    of the compiled loop), and is reported as the plug-in's error in one line.
+    """
+    module = world_for(scenarios)
+    try:
+        return module.simulate_network(scenarios, progress, signals)
+    except SimulationUnstable as err:
+        refused = _refused(err, scenarios)
+        if refused is None:
+            raise
+        raise refused from None
+
+
+def _realtime_variant():
+    """The variant real time runs: compiled with every loaded network controller."""
+    refs = sorted(r for r, p in registry.KINDS_LOADED.items()
+                  if isinstance(p, kinds.NetworkControllerPlugin))
+    return variant(tuple(refs))
+
+
+def _assemble_realtime(scenarios: list) -> dict:
+    for sc in scenarios:
+        kinds.refuse_plugins(sc, "the real-time sides' plant halves (the built-in hand and wall)",
+                             allowed=("controller.law",))
+    return _realtime_variant().assemble_network(scenarios)
+
+
+def realtime_parts():
+    """``(sides, assemble)`` of the network world's real-time form, plug-in controllers included
+    (the state layout's rows of the world's own signals are the same in every variant)."""
+    return _Sides(_realtime_variant, base), _assemble_realtime
