@@ -383,6 +383,10 @@ def stability_report(scenario, tests: list[str] | None = None) -> list[Verdict]:
     -------
     list of Verdict
     """
+    from ..plugins.kinds import refuse_plugins
+
+    # the tests linearise the built-in kernels (discrete_loop.py) or model them (eqs 59-65)
+    refuse_plugins(scenario, "bilateral stability")
     skip = not_applicable(scenario)
     names = [n for n in TESTS if n not in skip] if tests is None else tests
     return [TESTS[name](scenario) for name in names]

@@ -39,6 +39,9 @@ def stability_map(scenario, param_x: str, range_x: tuple[float, float], param_y:
     """
     if model not in MAP_MODELS:
         raise ConfigError("model", f"{model!r} is not known", ", ".join(MAP_MODELS))
+    from ..plugins.kinds import refuse_plugins
+
+    refuse_plugins(scenario, "bilateral stability --map")  # the models are of the built-in blocks
 
     def axis(lo, hi):
         if lo > 0 and hi > 0 and max(hi / lo, lo / hi) > 20:
