@@ -1,6 +1,6 @@
 """A plug-in copy of ``pp`` against the built-in ``pp``, batched, side by side in one process.
 
-    python bench/plugin_speed.py [--batch 256] [--duration 2] [--repeats 3]
+    python bench/plugin_speed.py [--batch 256] [--duration 2] [--repeats 3] [--world network]
 
 The plug-in is ``examples/plugin/mylab/laws.py:pd_plus``: the built-in ``pp``'s equations
 written again outside the package, compiled into a variant of the teleop world's loop
@@ -9,6 +9,11 @@ end, the same batch and horizon, alternately, best of ``--repeats``; the first r
 is a warm-up (compiles, or loads the compiled loop). The results agree bit for bit (checked
 here, exit status 1 if not). Issue 26's target: the plug-in at least 0.9 of the built-in.
 ``bench/run.py`` runs this as two rows and checks the target.
+
+``--world network``: the network world's plug-in controller ``mylab.net:observer_pd`` (the
+thesis's eqs 56-65 written again, ``examples/plugin/mylab/net.py``) against the built-in
+``controller.law = 'thesis'`` on ``delay-sine``, the same way (both run the loop of linear
+walls; the variant computes both controllers per sample and selects one).
 """
 
 from __future__ import annotations
@@ -27,17 +32,23 @@ REF = "mylab.laws:pd_plus"
 TARGET = 0.9
 
 
-def scenarios(duration_s: float):
-    """``(built-in pp, plug-in)`` scenarios of ``teleop-pp`` over ``duration_s``."""
+# the network world's row: the preset, the field and the plug-in
+NETWORK = ("delay-sine", "controller.law", "mylab.net:observer_pd")
+
+
+def scenarios(duration_s: float, world: str = "teleop"):
+    """``(built-in, plug-in)`` scenarios over ``duration_s``: ``teleop-pp`` and ``pd_plus``, or
+    (``world = 'network'``) ``delay-sine`` and its plug-in controller."""
     if str(PLUGIN_DIR) not in sys.path:
         sys.path.insert(0, str(PLUGIN_DIR))
-    base = bilateral.load_scenario("teleop-pp").with_changes({"sim.duration_s": duration_s})
-    return base, base.with_changes({"controller.scheme": REF})
+    preset, key, ref = NETWORK if world == "network" else ("teleop-pp", "controller.scheme", REF)
+    base = bilateral.load_scenario(preset).with_changes({"sim.duration_s": duration_s})
+    return base, base.with_changes({key: ref})
 
 
-def measure(batch: int, duration_s: float, repeats: int) -> dict[str, float]:
+def measure(batch: int, duration_s: float, repeats: int, world: str = "teleop") -> dict[str, float]:
     """Steps per second (element-samples) of each, and whether the two agreed bit for bit."""
-    pair = dict(zip(("builtin", "plugin"), scenarios(duration_s), strict=True))
+    pair = dict(zip(("builtin", "plugin"), scenarios(duration_s, world), strict=True))
     n = int(round(duration_s / pair["builtin"].sim.period_s)) + 1
     warm = {k: bilateral.simulate(sc, batch=batch, signals="x_s") for k, sc in pair.items()}
     best = dict.fromkeys(pair, float("inf"))
@@ -56,12 +67,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--batch", type=int, default=256)
     ap.add_argument("--duration", type=float, default=2.0)
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--world", choices=("teleop", "network"), default="teleop")
     args = ap.parse_args(argv)
-    r = measure(args.batch, args.duration, args.repeats)
+    r = measure(args.batch, args.duration, args.repeats, args.world)
     ratio = r["plugin"] / r["builtin"]
-    print(f"teleop-pp batched, B = {args.batch}, {args.duration:g} s, best of {args.repeats}")
-    print(f"  built-in pp          {r['builtin']:12.4g} steps/s")
-    print(f"  plug-in {REF}  {r['plugin']:12.4g} steps/s   {ratio:.3f} of the built-in "
+    if args.world == "network":
+        preset, builtin, ref = NETWORK[0], "controller.law = 'thesis'", NETWORK[2]
+    else:
+        preset, builtin, ref = "teleop-pp", "pp", REF
+    print(f"{preset} batched, B = {args.batch}, {args.duration:g} s, best of {args.repeats}")
+    print(f"  built-in {builtin:<20} {r['builtin']:12.4g} steps/s")
+    print(f"  plug-in {ref}  {r['plugin']:12.4g} steps/s   {ratio:.3f} of the built-in "
           f"({'PASS' if ratio >= TARGET else 'MISS'}: target >= {TARGET:g})")
     print(f"  trajectories bit for bit: {'yes' if r['agree'] else 'NO'}")
     return 0 if r["agree"] else 1

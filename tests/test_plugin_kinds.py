@@ -271,3 +271,11 @@ def test_a_plugin_passed_from_python_is_the_one_named_by_its_reference(package, 
     assert bl.plugins.load(walls.spring_damper) is registry.KINDS_LOADED[WALL]
     with pytest.raises(ConfigError, match="module-level name of an importable module"):
         bl.plugins.load(dataclasses.replace(walls.spring_damper, name="local_copy"))
+
+
+def test_the_examples_network_scenario_is_the_plugged_run(pair):
+    example = bl.load_scenario(str(EXAMPLE / "network.toml"))
+    assert (example.environment.model, example.operator.model, example.controller.law) == (WALL, HAND, NET)
+    traj = bl.simulate(example)
+    for name in ("x_m", "x_s", "f_op", "f_env", "i_c"):
+        np.testing.assert_array_equal(traj[name], pair[3][name], err_msg=name)
