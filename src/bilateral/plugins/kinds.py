@@ -4,13 +4,12 @@ Beside the teleop world's schemes (:mod:`bilateral.plugins.registry`), three blo
 ``network`` world can come from the user's own module, each named by its reference
 ``"package.module:attribute"`` in the field that names the built-in block:
 
-=====================  =========================  ==========================================
-field                  plug-in                    replaces
-=====================  =========================  ==========================================
-``environment.model``  :class:`EnvironmentPlugin`  the contact models (``'linear'``, ...)
-``operator.model``     :class:`OperatorPlugin`     the hand's spring-damper (``'impedance'``)
-``controller.law``     :class:`NetworkControllerPlugin`  eqs 63-65 (``'thesis'``)
-=====================  =========================  ==========================================
+- ``environment.model``: an :class:`EnvironmentPlugin`, beside the contact models
+  (``'linear'``, ``'hunt-crossley'``, ``'layered'``: plants/environment.py);
+- ``operator.model``: an :class:`OperatorPlugin`, beside the hand's spring-damper
+  (``'impedance'``: plants/operator.py);
+- ``controller.law``: a :class:`NetworkControllerPlugin`, beside the thesis's network DOB
+  and PD (``'thesis'``, eqs 56-65: controllers/network_position.py).
 
 Each is loaded once per process by the same loader as a scheme (:func:`registry.resolve`:
 imported, its ``param(...)`` dataclass checked, each law's argument names compared with its
@@ -250,8 +249,9 @@ registry.KEY_LOADERS.update(LOADERS)
 
 
 def load(plugin):
-    """Load a plug-in of any kind passed from Python (or a reference with its field's kind
-    unknown: tried as each kind's, the scheme's last)."""
+    """Load (once) and check a plug-in of any kind passed from Python; a reference string is
+    a scheme's (``bl.plugins.load("mylab.laws:pd_plus")``: the other kinds load when their
+    field names them, or by :data:`LOADERS`, ``LOADERS["environment.model"](ref)``)."""
     for cls in KINDS:
         if isinstance(plugin, cls):
             return LOADERS[cls.key](plugin)

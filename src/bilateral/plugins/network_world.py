@@ -29,25 +29,20 @@ _PREFIX = "bilateral.worlds._network_plugins_"
 
 
 def plugin_refs(scenarios: Sequence) -> tuple[str, ...]:
-    """The plug-in references the scenarios name, sorted (one variant per set)."""
-    return tuple(sorted({ref for sc in scenarios for _key, ref in kinds.references(sc)}))
+    """The plug-in references the scenarios name, sorted (one variant per set); each loaded
+    (a scenario unpickled in a sweep's worker was not validated there)."""
+    named = {(key, ref) for sc in scenarios for key, ref in kinds.references(sc)}
+    for key, ref in named:
+        kinds.LOADERS[key](ref)
+    return tuple(sorted({ref for _key, ref in named}))
 
 
 def variant(refs: Sequence[str]):
-    """The world module compiled with the plug-ins ``refs`` (the package's own if none)."""
+    """The world module compiled with the loaded plug-ins ``refs`` (the package's own if none)."""
     if not refs:
         return base
-    plugins = tuple(registry.KINDS_LOADED.get(r) or _load(r) for r in refs)
-    return build_variant(base, _PREFIX, plugins, network_building)
-
-
-def _load(ref: str):
-    for loader in kinds.LOADERS.values():
-        try:
-            return loader(ref)
-        except ConfigError:
-            continue
-    raise ConfigError("plug-in", f"{ref!r} is not an environment, operator or controller plug-in")
+    return build_variant(base, _PREFIX, tuple(registry.KINDS_LOADED[r] for r in refs),
+                         network_building)
 
 
 def world_for(scenarios: Sequence):
