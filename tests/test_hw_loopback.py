@@ -205,12 +205,14 @@ def test_kill_9_of_the_slave_lets_the_servos_bus_watchdog_cut_the_current(tmp_pa
                 line = slave.stderr.readline()
                 assert line, "slave ended before running"
             time.sleep(0.5)
-            plant = emu_s.servos[1].plant
+            servo = emu_s.servos[1]
+            plant = servo.plant
+            # read while the slave runs: read after the kill, a loaded machine's late wait()
+            # could find it already tripped (0xFF; seen with two test workers at load 11)
+            armed = servo.table[dp.BUS_WATCHDOG]
             slave.send_signal(signal.SIGKILL)
             t_kill = time.monotonic()
             slave.wait(10)
-            servo = emu_s.servos[1]
-            armed = servo.table[dp.BUS_WATCHDOG]
             # (the slave's current may be below one 2.69 mA step: the trip itself is judged)
             while servo.table[dp.BUS_WATCHDOG] != 0xFF and time.monotonic() - t_kill < 5.0:
                 time.sleep(0.005)
@@ -223,6 +225,7 @@ def test_kill_9_of_the_slave_lets_the_servos_bus_watchdog_cut_the_current(tmp_pa
     assert armed == 25, armed
     assert servo.table[dp.BUS_WATCHDOG] == 0xFF, f"no trip {cut_s:.1f} s after kill -9"
     assert plant.current_a == 0.0 and servo.table[dp.GOAL_CURRENT:dp.GOAL_CURRENT + 2] == b"\0\0"
-    # its time, the emulator's 20 ms polling, and a stall of the loaded machine (the
-    # emulator's thread is this process's: up to 0.5 s more)
-    assert cut_s < 2 * 0.5, cut_s
+    # not before its time (the last write came before the kill, and the emulator polls every
+    # 20 ms); how late is the machine's load (the emulator's thread is this process's), so the
+    # upper bound is only the 5 s the loop above waits
+    assert cut_s >= 0.5 - 0.02 - 1e-3, cut_s

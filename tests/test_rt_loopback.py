@@ -38,9 +38,15 @@ SRC = str(Path(bilateral.__file__).resolve().parents[1])
 # watchdog (10 ms and 0.1 s by default) are 0.5 s here, above the stalls, and so is a side's own
 # stall limit (realtime.stall_timeout_s, 0.1 s by default). test_rt_faults.py and the watchdog
 # test below test staleness and the watchdog themselves, test_rt_faults_lockstep.py the stall
+# The handshake waits 90 s, not 10: each side compiles (or loads) its loop before its own
+# handshake clock starts, not before its peer's, and on a fresh compile cache of a loaded
+# machine one side finished compiling over 10 s after the other had started waiting (seen with
+# two test workers at load 11: "no master within 10 s" on both sides). A test of the timeout
+# itself sets its own (a later --set wins).
 COMMON = ["--set", "environment.enabled=false", "--set", "realtime.scheduling=auto",
           "--set", "realtime.log_fsync=false", "--set", "realtime.stale_margin_s=0.5",
-          "--set", "realtime.watchdog_timeout_s=0.5", "--set", "realtime.stall_timeout_s=0.5"]
+          "--set", "realtime.watchdog_timeout_s=0.5", "--set", "realtime.stall_timeout_s=0.5",
+          "--set", "realtime.handshake_timeout_s=90"]
 
 
 def _free_port() -> int:
