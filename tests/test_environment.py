@@ -32,7 +32,7 @@ H, K2 = 0.001, 5.0e4
 
 
 def force(model, x, v, exponent=N_HC, lam=LAMBDA):
-    return contact_force(X_W, K, D, model, exponent, K_N, lam, H, K2, x, v)
+    return contact_force(X_W, K, D, model, exponent, K_N, lam, H, K2, 0.0, x, v)
 
 
 @FAST

@@ -104,7 +104,7 @@ def test_unfit_recordings_are_refused_in_one_line_naming_file_and_column(tmp_pat
 def test_an_unknown_resampling_method_is_refused_by_the_field(capsys):
     assert main(["show", BASE, "--set", "operator.intent_resample=cubic"]) == 2
     err = capsys.readouterr().err
-    assert "operator.intent_resample" in err and "'pchip', 'linear'" in err
+    assert "operator.intent_resample" in err and "'linear', 'pchip'" in err
 
 
 def test_a_scenario_file_reads_its_recording_from_its_own_folder(tmp_path, monkeypatch):

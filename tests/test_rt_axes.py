@@ -148,10 +148,11 @@ def test_a_recorded_intent_of_n_axes_gives_each_axis_its_column(tmp_path):
     from bilateral.realtime.devices import load_recorded_intent
 
     path = tmp_path / "hand.csv"
-    path.write_text("t,x0,x1\n0,0,0\n1,0.002,-0.001\n2,0.002,-0.001\n")
+    path.write_text("t [s],x_int[0] [m],x_int[1] [m]\n0,0,0\n1,0.002,-0.001\n2,0.002,-0.001\n")
     t = np.linspace(0, 2, 201)
     x, v = load_recorded_intent(path, t, axes=2)
     assert x.shape == v.shape == (2, 201)
     np.testing.assert_allclose(x[1], np.interp(t, [0, 1, 2], [0, -0.001, -0.001]))
-    with pytest.raises(ConfigError, match="realtime.operator_file.*2 axes of intent for sim.axes = 3"):
+    with pytest.raises(ConfigError, match=r"realtime.operator_file: hand.csv column 'x_int\[2\]': "
+                                          "is not in the file"):
         load_recorded_intent(path, t, axes=3)

@@ -31,14 +31,19 @@ def test_recorded_intent_from_a_trajectory_file_plays_back_the_recorded_motion(t
 
 def test_recorded_intent_from_csv_and_bad_files(tmp_path):
     path = tmp_path / "hand.csv"
-    path.write_text("t,x\n0,0\n1,0.002\n2,0.002\n")
+    # the simulator's format (plants/recorded.py): a header naming each column and its unit
+    path.write_text("t [s],x_int [mm]\n0,0\n1,2\n2,2\n")
     t = np.linspace(0, 2, 201)
     x, v = load_recorded_intent(path, t)
     np.testing.assert_allclose(x, np.interp(t, [0, 1, 2], [0, 0.002, 0.002]))
     assert abs(v[50] - 0.002) < 1e-9  # slope of the first segment
-    (tmp_path / "bad.csv").write_text("t,x\n0,0\n0,1\n")
-    with pytest.raises(ConfigError, match="realtime.operator_file"):
+    (tmp_path / "bad.csv").write_text("t [s],x_int [m]\n0,0\n0,1\n")
+    with pytest.raises(ConfigError, match="realtime.operator_file: bad.csv column 't': does not "
+                                          "increase strictly"):
         load_recorded_intent(tmp_path / "bad.csv", t)
+    (tmp_path / "bare.csv").write_text("t,x_int\n0,0\n1,0.001\n")
+    with pytest.raises(ConfigError, match="bare.csv column 't': declares no unit"):
+        load_recorded_intent(tmp_path / "bare.csv", t)
     with pytest.raises(ConfigError, match="realtime.operator_file"):
         load_recorded_intent(tmp_path / "missing.npz", t)
     with pytest.raises(ConfigError, match="realtime.operator_file"):
@@ -250,7 +255,7 @@ def test_realtime_config_file_and_dotted_changes(tmp_path):
 
 def test_recorded_intent_is_also_the_network_masters_reference(tmp_path):
     path = tmp_path / "ref.csv"
-    path.write_text("0,0\n1,0.001\n2,0.001\n")
+    path.write_text("t [s],x_int [m]\n0,0\n1,0.001\n2,0.001\n")
     cfg = h.config({"sim.duration_s": 2.0}, {"realtime.operator_source": "file",
                                               "realtime.operator_file": str(path)},
                    scenario="delay-step")

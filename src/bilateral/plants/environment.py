@@ -12,7 +12,15 @@ its rate ``ṗ = v`` while ``p > 0``, and 0 outside contact:
 - ``'layered'``: a soft Kelvin-Voigt layer of thickness ``h`` on a stiffer substrate,
   ``F = k p + d ṗ + (k_2 - k) max(0, p - h)``: slope ``k`` through the layer,
   ``k_2`` once it is pressed through (a stand-in for tissue over bone, a mat on a
-  table).
+  table);
+- ``'table'``: a measured force-penetration curve ``F_c(p)`` from ``curve_file``
+  (CSV, NPZ or ``.mat``, units declared: :func:`bilateral.plants.recorded.read_curve`),
+  ``F = F_c(p) + d ṗ``, ``F_c`` piecewise-linear between the curve's points (at most
+  :data:`TABLE_POINTS`, the first at ``p = 0``, forces never decreasing) and beyond its
+  last point extrapolated along its last segment. Each segment ``j`` is kept as its
+  slope and intercept, ``F_c = s_j p + c_j`` on ``[p_j, p_j+1)``, so a curve on the
+  line ``k p`` whose slopes round to ``k`` and intercepts to 0 is the linear wall bit
+  for bit.
 
 Every model only pushes: ``F = max(0, F_model)`` in contact, so a damper cannot pull
 the slave back as it leaves (the Hunt-Crossley force pulls for ``ṗ < -k_n/λ``
@@ -21,15 +29,24 @@ without the clamp).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
 
+import numpy as np
 from numba import njit
 
 from ..errors import ConfigError
 from ..parameters import Params, param
+from .recorded import read_curve
 
-ENVIRONMENT_MODELS = ("linear", "hunt-crossley", "layered")
-MODEL_LINEAR, MODEL_HUNT_CROSSLEY, MODEL_LAYERED = 0.0, 1.0, 2.0
+ENVIRONMENT_MODELS = ("linear", "hunt-crossley", "layered", "table")
+MODEL_LINEAR, MODEL_HUNT_CROSSLEY, MODEL_LAYERED, MODEL_TABLE = 0.0, 1.0, 2.0, 3.0
+# the most points of a 'table' curve: its segments are parameter rows of every wall
+# (three per segment), and the contact kernel scans them all on each sub-step
+TABLE_POINTS = 32
+TABLE_SEGMENTS = TABLE_POINTS - 1
 
 
 @dataclass(frozen=True)
@@ -70,9 +87,19 @@ class WallParams(Params):
                                                doc="k_2: slope once the layer is pressed "
                                                    "through ('layered')",
                                                source="assumption: 4x the default soft layer")
+    curve_file: str = param("", doc="measured force-penetration curve ('table'): a .csv with a "
+                                    "header 'p [mm], f [N]', an .npz or a .mat; piecewise-linear "
+                                    "between its points, extrapolated along its last segment; "
+                                    "plus damping_n_s_per_m ṗ (docs/scenarios.md)")
+    curve_penetration_column: str = param("p", doc="the curve's penetration column ('table'; "
+                                                   "strictly increasing from 0, a length unit)")
+    curve_force_column: str = param("f", doc="the curve's force column ('table'; N, never "
+                                             "decreasing, >= 0)")
 
     def __post_init__(self) -> None:
         super().__post_init__()
+        if self.model == "table" and not self.curve_file:
+            raise ConfigError("environment.curve_file", "empty", "a path, for model = 'table'")
         if self.model == "layered" and self.substrate_stiffness_n_per_m < self.stiffness_n_per_m:
             raise ConfigError("environment.substrate_stiffness_n_per_m",
                               f"{self.substrate_stiffness_n_per_m!r} is below the layer's "
@@ -94,13 +121,69 @@ def linear_wall(env: WallParams, what: str) -> tuple[float, float]:
     return env.stiffness_n_per_m, env.damping_n_s_per_m
 
 
+@lru_cache(maxsize=64)
+def _curve(path: str, penetration_column: str, force_column: str, stamp: tuple
+           ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`~bilateral.plants.recorded.read_curve`, once per file version (``stamp``:
+    its modification time and size; a batch's elements share one read)."""
+    return read_curve(path, penetration_column, force_column, "environment.curve_file",
+                      TABLE_POINTS)
+
+
+def table_segments(env: WallParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each segment's start ``p_j`` (m), slope ``s_j`` (N/m) and intercept ``c_j`` (N).
+
+    ``(TABLE_SEGMENTS,)`` each: ``s_j = (F_j+1 - F_j) / (p_j+1 - p_j)``, ``c_j = F_j -
+    s_j p_j``, so ``s_j p + c_j`` passes through both points of segment ``j`` (to
+    rounding) and the last one continues beyond the curve's end; unused segments start
+    at ``+inf`` (never selected). A wall that is not ``'table'``: all zero past ``p_0``.
+    """
+    starts = np.full(TABLE_SEGMENTS, math.inf)
+    slopes = np.zeros(TABLE_SEGMENTS)
+    intercepts = np.zeros(TABLE_SEGMENTS)
+    starts[0] = 0.0
+    if env.model == "table":
+        path = Path(env.curve_file)
+        try:
+            info = path.stat()
+            stamp = (info.st_mtime_ns, info.st_size)
+        except OSError:
+            stamp = None  # read_curve says why the file cannot be read
+        p, f = _curve(str(path), env.curve_penetration_column, env.curve_force_column, stamp)
+        m = p.size - 1
+        starts[:m] = p[:-1]
+        slopes[:m] = np.diff(f) / np.diff(p)
+        intercepts[:m] = f[:-1] - slopes[:m] * p[:-1]
+    return starts, slopes, intercepts
+
+
 def environment_rows(env: WallParams) -> tuple[float, ...]:
     """The rows of :data:`bilateral.sim.blocks.WALL`; every force coefficient 0 when absent."""
     on = 1.0 if env.enabled else 0.0
+    starts, slopes, intercepts = table_segments(env)
     return (env.position_m, env.stiffness_n_per_m * on, env.damping_n_s_per_m * on,
             float(ENVIRONMENT_MODELS.index(env.model)), env.hc_exponent,
             env.hc_stiffness_n_per_m_n * on, env.hc_damping_n_s_per_m_n1 * on,
-            env.layer_thickness_m, env.substrate_stiffness_n_per_m * on)
+            env.layer_thickness_m, env.substrate_stiffness_n_per_m * on,
+            *starts, *(slopes * on), *(intercepts * on))
+
+
+@njit(inline="always", cache=True)
+def table_spring(p, starts_row, slopes_row, intercepts_row, b, penetration):
+    """The curve's force ``F_c(p) = s_j p + c_j`` of the segment ``j`` holding ``p``, N.
+
+    ``p[starts_row + j, b]`` are the segments' starts (increasing, unused ones ``+inf``),
+    ``p[slopes_row + j, b]``, ``p[intercepts_row + j, b]`` their slopes and intercepts
+    (:func:`table_segments`). Every segment is scanned with selects, not a search, so
+    the lanes of a chunk stay in step; segment 0 holds ``p < p_1``.
+    """
+    slope = p[slopes_row, b]
+    intercept = p[intercepts_row, b]
+    for j in range(1, TABLE_SEGMENTS):
+        beyond = penetration >= p[starts_row + j, b]
+        slope = p[slopes_row + j, b] if beyond else slope
+        intercept = p[intercepts_row + j, b] if beyond else intercept
+    return slope * penetration + intercept
 
 
 @njit(inline="always", cache=True)
@@ -117,7 +200,7 @@ def wall_force(position_m: float, stiffness: float, damping: float, x: float, v:
 
 @njit(inline="always", cache=True)
 def contact_force(position_m, stiffness, damping, model, exponent, hc_stiffness, hc_damping,
-                  layer_m, substrate_stiffness, x, v):
+                  layer_m, substrate_stiffness, curve_force, x, v):
     """Contact force of the environment of ``model`` on the slave, towards -x, N (>= 0).
 
     Parameters
@@ -132,13 +215,15 @@ def contact_force(position_m, stiffness, damping, model, exponent, hc_stiffness,
         ``n``, ``k_n`` (N/mⁿ), ``λ`` (N s/m^(n+1)) of the Hunt-Crossley model.
     layer_m, substrate_stiffness : float
         ``h`` (m) and ``k_2`` (N/m) of the layered model.
+    curve_force : float
+        ``F_c(p)`` of the table model (:func:`table_spring` at this ``p``), N.
     x, v : float
         Slave position (m) and velocity (m/s).
 
     Notes
     -----
     With ``p = x - x_w``: linear ``k p + d v``; Hunt-Crossley ``max(p, 0)ⁿ (k_n + λ v)``;
-    layered ``k p + d v + (k_2 - k) max(0, p - h)``; the result is ``F`` when
+    layered ``k p + d v + (k_2 - k) max(0, p - h)``; table ``F_c(p) + d v``; the result is ``F`` when
     ``p > 0`` and ``F > 0``, else 0. The linear branch is :func:`wall_force`'s
     expression, so a linear wall gives the same bits through either kernel.
     """
@@ -149,6 +234,8 @@ def contact_force(position_m, stiffness, damping, model, exponent, hc_stiffness,
     through = depth - layer_m
     through = through if through > 0.0 else 0.0
     layered = linear + (substrate_stiffness - stiffness) * through
+    tabled = curve_force + damping * v
     force = linear if model == MODEL_LINEAR else (
-        hunt_crossley if model == MODEL_HUNT_CROSSLEY else layered)
+        hunt_crossley if model == MODEL_HUNT_CROSSLEY else (
+            layered if model == MODEL_LAYERED else tabled))
     return force if (penetration > 0.0) & (force > 0.0) else 0.0

@@ -11,6 +11,17 @@ the handle, so the master's moving mass becomes ``M + m_h``.
 
 The intended motion is open loop: it depends on time only, so it is generated
 for the whole horizon before the sample loop (``intended_motion``).
+
+A recorded intended force ``f_int(t)`` (``intent = 'force-file'``) is the hand's own
+push added to its impedance about the rest posture ``x_0 = offset_m``::
+
+    f_op = f_int + k_h (x_0 - x_m) - d_h v_m - m_h x_m''
+
+which is the hand law above with the set point ``x_int = x_0 + f_int / k_h``,
+``v_int = 0`` (``k_h > 0``), or, for a hand without stiffness, ``x_int = x_0``,
+``v_int = f_int / d_h``: the same kernels, equal to rounding. ``f_int`` is resampled
+at each sample's start and held over the sample (``v_int = 0`` keeps the hand's
+damper out of it).
 """
 
 from __future__ import annotations
@@ -23,11 +34,13 @@ from numba import njit
 
 from ..errors import ConfigError
 from ..parameters import Params, param
-from .recorded import RESAMPLE_METHODS, recorded_motion
+from .recorded import FORCE_UNITS, RESAMPLE_METHODS, recorded_motion, recorded_series
 
-INTENT_KINDS = ("waypoints", "sine", "random", "hold", "file")
+INTENT_KINDS = ("waypoints", "sine", "random", "hold", "file", "force-file")
 # the position limit of an intent, m (as the waypoint and offset fields)
 INTENT_LIMIT_M = 1.0
+# the largest recorded hand force, N: far above what a hand pushes (a few tens of N)
+INTENT_FORCE_LIMIT_N = 1000.0
 
 
 @dataclass(frozen=True)
@@ -52,15 +65,19 @@ class OperatorParams(Params):
     frequency_hz: float = param(0.5, lo=0.0, hi=100.0, unit="Hz", doc="frequency ('sine')")
     bandwidth_hz: float = param(1.0, lo=0.0, lo_open=True, hi=100.0, unit="Hz",
                                 doc="highest frequency of the seeded random motion ('random')")
-    intent_file: str = param("", doc="recorded intended position ('file'): a .csv with a header "
-                                     "'t [s], x [mm]', an .npz or a .mat with t and the column, "
-                                     "units declared in the file (bilateral.plants.recorded)")
-    intent_column: str = param("x_int", doc="the column of intent_file that holds the position "
-                                            "('file'; 'x_m[1]': axis 1 of a run's trajectory)")
-    intent_resample: str = param("pchip", choices=RESAMPLE_METHODS,
-                                 doc="resampling to the control rate ('file'): 'pchip' (monotone "
-                                     "cubic, C1, no overshoot) or 'linear'; the velocity is the "
-                                     "interpolant's derivative")
+    intent_file: str = param("", doc="recorded intended position ('file') or hand force "
+                                     "('force-file'): a .csv with a header 't [s], x [mm]', an "
+                                     ".npz or a .mat with t and the column, units declared in the "
+                                     "file (bilateral.plants.recorded; docs/scenarios.md)")
+    intent_column: str = param("x_int", doc="the column of intent_file: a position ('file'; "
+                                            "'x_m[1]': axis 1 of a run's trajectory) or a force "
+                                            "in N ('force-file', added to the hand's impedance "
+                                            "about offset_m, held over each sample)")
+    intent_resample: str = param("linear", choices=RESAMPLE_METHODS,
+                                 doc="resampling to the control rate ('file', 'force-file'): "
+                                     "'linear' (piecewise-linear between the recorded samples) "
+                                     "or 'pchip' (monotone cubic, C1, no overshoot); a "
+                                     "position's velocity is the interpolant's derivative")
 
 
 @njit(cache=True)
@@ -150,7 +167,9 @@ def intended_motion(params: OperatorParams, t: np.ndarray,
         ``amplitude_m`` about ``offset_m``, faded in over about a second from
         rest at the offset; unused otherwise. ``'file'`` reads ``intent_file``
         (:func:`bilateral.plants.recorded.recorded_motion`: units declared in the file,
-        resampled by ``intent_resample``, refused in one line where unfit).
+        resampled by ``intent_resample``, refused in one line where unfit);
+        ``'force-file'`` a force from it, as the hand's equivalent set point
+        (:func:`force_intent`).
 
     Returns
     -------
@@ -209,7 +228,33 @@ def intended_motion(params: OperatorParams, t: np.ndarray,
             raise ConfigError("operator.intent_file", "empty", "a path, for intent = 'file'")
         return recorded_motion(params.intent_file, params.intent_column, t, params.intent_resample,
                                "operator.intent_file", INTENT_LIMIT_M)
+    if kind == "force-file":
+        return force_intent(params, t)
     raise ConfigError("operator.intent", f"{kind!r} is not known", ", ".join(INTENT_KINDS))
+
+
+def force_intent(params: OperatorParams, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The set point ``(x_int, v_int)`` at which the hand law adds the recorded force ``f_int``.
+
+    ``f_int`` from ``intent_file``'s column ``intent_column`` (N, :data:`FORCE_UNITS`;
+    ``|f_int| <= INTENT_FORCE_LIMIT_N``), resampled by ``intent_resample`` at ``t``.
+    With ``k_h > 0``: ``x_int = x_0 + f_int / k_h``, ``v_int = 0``, so that ``k_h (x_int -
+    x_m) + d_h (v_int - v_m) = f_int + k_h (x_0 - x_m) - d_h v_m`` (the module's law);
+    with ``k_h = 0 < d_h``: ``x_int = x_0``, ``v_int = f_int / d_h``; a hand with neither
+    cannot push and is refused.
+    """
+    if not params.intent_file:
+        raise ConfigError("operator.intent_file", "empty", "a path, for intent = 'force-file'")
+    k_h, d_h = params.hand_stiffness_n_per_m, params.hand_damping_n_s_per_m
+    if k_h <= 0.0 and d_h <= 0.0:
+        raise ConfigError("operator.hand_stiffness_n_per_m", "0 with hand_damping_n_s_per_m 0: the "
+                          "hand cannot apply intent = 'force-file'", "> 0 N/m (or a damping > 0)")
+    f_int, _ = recorded_series(params.intent_file, params.intent_column, t, params.intent_resample,
+                               "operator.intent_file", INTENT_FORCE_LIMIT_N, FORCE_UNITS, "N")
+    rest = np.full_like(f_int, params.offset_m)
+    if k_h > 0.0:
+        return rest + f_int / k_h, np.zeros_like(f_int)
+    return rest, f_int / d_h
 
 
 @njit(inline="always", cache=True)

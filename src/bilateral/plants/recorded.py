@@ -1,10 +1,13 @@
 """Measured data in: a recorded signal from CSV, NPZ or MATLAB ``.mat``, with its units.
 
-One reader for every recorded input (the operator's intended position,
-``operator.intent = 'file'``), so that every file is refused the same way: in one
-line naming the file and the column, for a missing file or column, a missing or
-unknown unit, non-finite values, times that do not increase strictly, a recording
-too short for the run, and values out of range.
+One reader for every recorded input, in simulation and in ``bilateral rt`` alike: the
+operator's intended position (``operator.intent = 'file'``, ``realtime.operator_file``),
+the hand's intended force (``operator.intent = 'force-file'``) and an environment's
+force-penetration curve (``environment.model = 'table'``). Every file is refused the
+same way: in one line naming the file and the column, for a missing file or column, a
+missing or unknown unit, non-finite values, times (or penetrations) that do not increase
+strictly, a recording too short for the run or a curve of too few points, and values
+out of range.
 
 Formats (the ones ``bilateral run`` writes, so a run's own output is a valid input):
 
@@ -16,9 +19,10 @@ Formats (the ones ``bilateral run`` writes, so a run's own output is a valid inp
 * ``.mat``: variables ``t`` (row or column) and the column, units in a struct ``units``
   (as ``trajectory.mat``).
 
-Resampling to the control rate (``method``): ``"pchip"``, the shape-preserving cubic
-(Fritsch-Carlson; C1, no overshoot between samples), or ``"linear"``; the velocity is
-the exact derivative of the interpolant. Nothing is low-passed: content above the
+Resampling to the control rate (``method``): ``"linear"`` (the default: piecewise-linear
+between the recorded samples), or ``"pchip"``, the shape-preserving cubic
+(Fritsch-Carlson; C1, no overshoot between samples); a position's velocity is the exact
+derivative of the interpolant. Nothing is low-passed: content above the
 control rate's Nyquist frequency aliases, so filter a fast recording first.
 """
 
@@ -37,7 +41,9 @@ from ..errors import ConfigError
 LENGTH_UNITS = {"m": 1.0, "cm": 1e-2, "mm": 1e-3, "um": 1e-6, "µm": 1e-6, "μm": 1e-6}
 ANGLE_UNITS = {"rad": 1.0, "mrad": 1e-3, "deg": np.pi / 180.0}
 TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "µs": 1e-6}
-RESAMPLE_METHODS = ("pchip", "linear")
+FORCE_UNITS = {"N": 1.0, "mN": 1e-3, "kN": 1e3}
+# the default first: piecewise-linear, no new extrema and no ringing between samples
+RESAMPLE_METHODS = ("linear", "pchip")
 _HEADER = re.compile(r"^\s*(.*?)\s*\[\s*([^\]]*?)\s*\]\s*$")
 _AXIS = re.compile(r"^(.*)\[(\d+)\]$")
 
@@ -119,7 +125,8 @@ def _read_arrays(path: Path, key: str) -> tuple[dict, dict[str, str]]:
 
 
 def read_signal(path: str | Path, column: str, quantity_units: dict[str, float], key: str,
-                time_column: str = "t") -> tuple[np.ndarray, np.ndarray]:
+                time_column: str = "t", index_units: dict[str, float] = TIME_UNITS,
+                index_si: str = "s") -> tuple[np.ndarray, np.ndarray]:
     """The times (s) and values (SI) of one recorded column, refused in one line where unfit.
 
     Parameters
@@ -134,6 +141,9 @@ def read_signal(path: str | Path, column: str, quantity_units: dict[str, float],
         The scenario key named in a refusal (``operator.intent_file``).
     time_column : str
         The time column, declared in :data:`TIME_UNITS`.
+    index_units, index_si : dict of str to float, str
+        The units of the index column and the SI unit named in a refusal: a curve's
+        penetration is indexed by :data:`LENGTH_UNITS`, ``"m"``.
 
     Returns
     -------
@@ -152,7 +162,7 @@ def read_signal(path: str | Path, column: str, quantity_units: dict[str, float],
         raise ConfigError(key, f"cannot read {str(path)!r}: {err}",
                           "a .csv, .npz or .mat file of the formats in docs") from None
     out = []
-    for name, allowed in ((time_column, TIME_UNITS), (column, quantity_units)):
+    for name, allowed in ((time_column, index_units), (column, quantity_units)):
         base = _AXIS.match(name).group(1) if _AXIS.match(name) and name not in arrays else name
         if base not in arrays:
             raise _fail(key, path, name, "is not in the file",
@@ -179,11 +189,12 @@ def read_signal(path: str | Path, column: str, quantity_units: dict[str, float],
     if step.size:
         j = int(step[0]) + 1
         raise _fail(key, path, time_column, f"does not increase strictly at sample {j} "
-                    f"({t[j]:.6g} s after {t[j - 1]:.6g} s)", "strictly increasing times")
+                    f"({t[j]:.6g} {index_si} after {t[j - 1]:.6g} {index_si})",
+                    "strictly increasing values")
     return t, values
 
 
-def resample(t_rec: np.ndarray, x_rec: np.ndarray, t: np.ndarray, method: str = "pchip"
+def resample(t_rec: np.ndarray, x_rec: np.ndarray, t: np.ndarray, method: str = "linear"
              ) -> tuple[np.ndarray, np.ndarray]:
     """``x`` and its exact derivative at the times ``t``, interpolated from the recording.
 
@@ -203,14 +214,15 @@ def resample(t_rec: np.ndarray, x_rec: np.ndarray, t: np.ndarray, method: str = 
     raise ConfigError("method", f"{method!r}", ", ".join(RESAMPLE_METHODS))
 
 
-def recorded_motion(path: str | Path, column: str, t: np.ndarray, method: str, key: str,
-                    limit: float, axis_kind: str = "linear") -> tuple[np.ndarray, np.ndarray]:
-    """A recorded position resampled on the run's times ``t``: ``(x, v)``, SI, shape ``(T,)``.
+def recorded_series(path: str | Path, column: str, t: np.ndarray, method: str, key: str,
+                    limit: float, units: dict[str, float], si: str
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """A recorded column resampled on the run's times ``t``: ``(value, rate)``, SI, ``(T,)``.
 
     The recording must cover ``t`` (its first time at or before ``t[0]``, its last at or
-    after ``t[-1]``: nothing is extrapolated) and stay within ``|x| <= limit``.
+    after ``t[-1]``: nothing is extrapolated) and stay within ``|value| <= limit`` (in
+    ``si``, the SI unit of ``units``); ``rate`` is the interpolant's exact derivative.
     """
-    units = ANGLE_UNITS if axis_kind == "rotary" else LENGTH_UNITS
     t_rec, x_rec = read_signal(path, column, units, key)
     name = Path(path).name
     if t_rec[0] > t[0] + 1e-12 or t_rec[-1] < t[-1] - 1e-12:
@@ -219,7 +231,57 @@ def recorded_motion(path: str | Path, column: str, t: np.ndarray, method: str, k
                           "a recording that covers the run (or a shorter sim.duration_s)")
     worst = int(np.argmax(np.abs(x_rec)))
     if abs(x_rec[worst]) > limit:
-        si = "rad" if axis_kind == "rotary" else "m"
         raise ConfigError(key, f"{name} column {column!r}: {x_rec[worst]:.6g} {si} at "
                           f"t = {t_rec[worst]:.6g} s is out of range", f"[-{limit:g}, {limit:g}] {si}")
     return resample(t_rec, x_rec, np.clip(t, t_rec[0], t_rec[-1]), method)
+
+
+def recorded_motion(path: str | Path, column: str, t: np.ndarray, method: str, key: str,
+                    limit: float, axis_kind: str = "linear") -> tuple[np.ndarray, np.ndarray]:
+    """A recorded position resampled on the run's times ``t``: ``(x, v)``, SI, shape ``(T,)``.
+
+    :func:`recorded_series` with the units of a position (:data:`LENGTH_UNITS`, or
+    :data:`ANGLE_UNITS` on a rotary axis), ``|x| <= limit``.
+    """
+    rotary = axis_kind == "rotary"
+    return recorded_series(path, column, t, method, key, limit,
+                           ANGLE_UNITS if rotary else LENGTH_UNITS, "rad" if rotary else "m")
+
+
+def read_curve(path: str | Path, penetration_column: str, force_column: str, key: str,
+               max_points: int, max_penetration_m: float = 1.0, max_force_n: float = 1e6
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """A force-penetration curve ``(p, F)``, m and N, refused in one line where unfit.
+
+    The penetration column is the index (strictly increasing, declared in
+    :data:`LENGTH_UNITS`), the force column declared in :data:`FORCE_UNITS`. The curve
+    starts at the surface (``p[0] = 0``), has 2 to ``max_points`` points, ``p <=
+    max_penetration_m`` and ``0 <= F <= max_force_n`` never decreasing (a wall pushes
+    harder the deeper it is pressed: a falling segment would be a negative stiffness).
+    """
+    p, f = read_signal(path, force_column, FORCE_UNITS, key, time_column=penetration_column,
+                       index_units=LENGTH_UNITS, index_si="m")
+    name = Path(path).name
+
+    def refuse(column: str, what: str, allowed: str) -> ConfigError:
+        return ConfigError(key, f"{name} column {column!r}: {what}", allowed)
+
+    if p.size > max_points:
+        raise refuse(penetration_column, f"{p.size} points", f"2 to {max_points} points (thin "
+                     "the curve: it is interpolated piecewise-linearly between them)")
+    if p[0] != 0.0:
+        raise refuse(penetration_column, f"starts at {p[0]:.6g} m", "a first point at penetration "
+                     "0 (the surface)")
+    if p[-1] > max_penetration_m:
+        raise refuse(penetration_column, f"{p[-1]:.6g} m is out of range",
+                     f"[0, {max_penetration_m:g}] m")
+    worst = int(np.argmax(np.abs(f - 0.5 * max_force_n)))
+    if not 0.0 <= f[worst] <= max_force_n:
+        raise refuse(force_column, f"{f[worst]:.6g} N at {p[worst]:.6g} m is out of range",
+                     f"[0, {max_force_n:g}] N (the wall only pushes)")
+    fall = np.flatnonzero(np.diff(f) < 0)
+    if fall.size:
+        j = int(fall[0]) + 1
+        raise refuse(force_column, f"decreases at point {j} ({f[j]:.6g} N after {f[j - 1]:.6g} N)",
+                     "a force that never decreases with the penetration")
+    return p, f

@@ -117,8 +117,13 @@ class RealtimeParams(Params):
                                  doc="master operator: 'hand' (simulated hand and intent), "
                                      "'script' (handle moved exactly along the intent), "
                                      "'file' (recorded intent through the simulated hand)")
-    operator_file: str = param("", doc="recorded intent for operator_source = 'file': an .npz "
-                                       "with t and x_int (or x_m), or a .csv with columns t, x")
+    operator_file: str = param("", doc="recorded intent for operator_source = 'file': the "
+                                       "simulator's formats (a .csv with a header 't [s], "
+                                       "x_int [mm]', an .npz or .mat with t, the column and their "
+                                       "units; bilateral.plants.recorded), piecewise-linear "
+                                       "between its samples")
+    operator_column: str = param("x_int", doc="the column of operator_file that holds the "
+                                              "position (axis a of sim.axes > 1: 'x_int[a]')")
     estop_at_s: float = param(math.inf, lo=0.0, unit="s",
                               doc="the master raises an e-stop at this time (scripted tests; "
                                   "inf = never)")

@@ -80,46 +80,35 @@ class DeviceInterface(ABC):
         return nan
 
 
-def load_recorded_intent(path: str | Path, t: np.ndarray, axes: int = 1
+def load_recorded_intent(path: str | Path, t: np.ndarray, axes: int = 1, column: str = "x_int",
+                         until_s: float | None = None, axis_kind: str = "linear"
                          ) -> tuple[np.ndarray, np.ndarray]:
-    """Intended motion from a file, resampled on the tick times ``t``.
+    """Intended motion from a file, resampled on the tick times ``t``: the simulator's reader.
 
-    ``.npz``: a trajectory (``t`` and ``x_int``, else ``x_m``; batch element 0;
-    signals ``(B, T, n)`` of a run with n axes give axis ``a``'s motion) as written
-    by ``bilateral run`` or ``bilateral plot``; ``.csv``: columns ``t, x`` (one
-    axis) or ``t, x_0, ..., x_{n-1}`` (a header line is skipped). The velocity is
-    the central difference of the resampled position. Returns ``(T,)`` arrays for
-    ``axes = 1``, else ``(axes, T)``.
+    :func:`bilateral.plants.recorded.recorded_motion` (the formats of
+    ``operator.intent = 'file'``: a ``.csv`` with a header ``t [s], x_int [mm]``, an
+    ``.npz`` or ``.mat`` with ``t``, the column and their units, a run's own
+    ``trajectory.npz``), piecewise-linear between the recorded samples, the velocity the
+    slope of the segment. One axis reads ``column``; axis ``a`` of ``axes > 1`` reads
+    ``column[a]`` (a trajectory's ``(1, T, n)`` signal, or a CSV column named so). The
+    recording must cover ``t <= until_s`` (the run; every tick by default); the ticks
+    after it hold its last position at rest. Returns ``(T,)`` arrays for ``axes = 1``,
+    else ``(axes, T)``; an unfit file is refused in one line naming it and the column.
     """
-    path = Path(path)
-    key = "realtime.operator_file"
-    try:
-        if path.suffix == ".npz":
-            with np.load(path, allow_pickle=False) as data:
-                name = "x_int" if "x_int" in data.files else "x_m"
-                t_rec = np.asarray(data["t"], dtype=float)
-                x_rec = np.atleast_2d(np.asarray(data[name], dtype=float))[0]
-                x_rec = x_rec.T if x_rec.ndim == 2 else x_rec[None]
-        elif path.suffix == ".csv":
-            arr = np.genfromtxt(path, delimiter=",", skip_header=0)
-            arr = np.atleast_2d(arr)
-            arr = arr[np.all(np.isfinite(arr), axis=1)]
-            t_rec, x_rec = arr[:, 0], arr[:, 1:].T
-        else:
-            raise ConfigError(key, f"{str(path)!r} is neither .npz nor .csv", ".npz or .csv")
-    except (OSError, KeyError, IndexError, ValueError) as err:
-        raise ConfigError(key, f"cannot read a recorded intent from {str(path)!r}: {err}",
-                          "an .npz with t and x_int or x_m, or a .csv with t, x") from None
-    if x_rec.shape[0] < axes or x_rec.shape[1] != t_rec.shape[0]:
-        raise ConfigError(key, f"{str(path)!r} holds {x_rec.shape[0]} axes of intent for "
-                          f"sim.axes = {axes}", f"a recording of {axes} axes")
-    ok = np.isfinite(t_rec) & np.all(np.isfinite(x_rec), axis=0)
-    t_rec, x_rec = t_rec[ok], x_rec[:axes, ok]
-    if t_rec.size < 2 or np.any(np.diff(t_rec) <= 0) or np.any(np.abs(x_rec) > 1.0):
-        raise ConfigError(key, f"{str(path)!r}: need >= 2 samples, increasing times, |x| <= 1 m",
-                          "a recorded intended motion")
-    x = np.stack([np.interp(t, t_rec, row) for row in x_rec])
-    v = np.stack([np.gradient(row, t) if t.size > 1 else np.zeros_like(row) for row in x])
+    from ..plants.operator import INTENT_LIMIT_M
+    from ..plants.recorded import recorded_motion
+
+    t = np.asarray(t, dtype=float)
+    n = t.size if until_s is None else int(np.searchsorted(t, until_s + 1e-12, side="right"))
+    xs, vs = [], []
+    for a in range(axes):
+        name = column if axes == 1 else f"{column}[{a}]"
+        x, v = recorded_motion(path, name, t[:n], "linear", "realtime.operator_file",
+                               INTENT_LIMIT_M, axis_kind)
+        # past the recording's end (the shutdown ramp's ticks) the intent rests where it ended
+        xs.append(np.concatenate([x, np.full(t.size - n, x[-1])]))
+        vs.append(np.concatenate([v, np.zeros(t.size - n)]))
+    x, v = np.stack(xs), np.stack(vs)
     return (x[0], v[0]) if axes == 1 else (x, v)
 
 
@@ -155,7 +144,8 @@ def operator_intent(config, role: str | None = None) -> tuple[np.ndarray, np.nda
     t = np.arange(int(round(sc.sim.duration_s / period)) + 2) * period
     axes = sc.axis_scenarios()
     if rt.operator_source == "file":
-        x, v = load_recorded_intent(rt.operator_file, t, len(axes))
+        x, v = load_recorded_intent(rt.operator_file, t, len(axes), rt.operator_column,
+                                    sc.sim.duration_s, sc.sim.axis_kind)
         x, v = np.atleast_2d(x), np.atleast_2d(v)
     else:
         motions = [intended_motion(op, t, seed) for op, seed in (_operator_of(a, role) for a in axes)]

@@ -51,7 +51,8 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         A preset name (``bilateral list``) or a ``.toml`` file; a file without
         ``world = ...`` is a scenario of the default world, ``bilateral`` (say it to be
         explicit; ``bilateral run`` prints which world it took). A relative
-        ``operator.intent_file`` in a file is read from the file's folder.
+        ``operator.intent_file`` or ``environment.curve_file`` in a file is read from the
+        file's folder.
 
     Returns
     -------
@@ -81,11 +82,18 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     return Scenario.from_toml(text)
 
 
+# the fields that name a data file (plants/recorded.py), in any section that has them
+DATA_FILE_FIELDS = ("intent_file", "curve_file")
+
+
 def _files_beside(scenario: Scenario, folder: Path) -> Scenario:
-    """A scenario file's relative data paths (``operator.intent_file``) read from its folder,
+    """A scenario file's relative data paths (``operator.intent_file``,
+    ``environment.curve_file``, in every section that has them) read from its folder,
     not from wherever the command runs; written back absolute, so ``scenario.toml`` reruns."""
-    op = scenario.sections.get("operator")
-    name = getattr(op, "intent_file", "")
-    if not name or Path(name).is_absolute():
-        return scenario
-    return scenario.with_changes({"operator.intent_file": str((folder / name).resolve())})
+    changes = {}
+    for section, values in scenario.sections.items():
+        for field in DATA_FILE_FIELDS:
+            name = getattr(values, field, "")
+            if name and not Path(name).is_absolute():
+                changes[f"{section}.{field}"] = str((folder / name).resolve())
+    return scenario.with_changes(changes) if changes else scenario

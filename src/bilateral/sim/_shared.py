@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from ..plants.environment import MODEL_LINEAR, contact_force, wall_force
+from ..plants.environment import MODEL_LINEAR, contact_force, table_spring, wall_force
 from ..plants.motor import motor_substep
 from ..plants.operator import hand_force
 from .blocks import MOTOR, OPERATOR, WALL
@@ -23,7 +23,7 @@ M_INV_MASS, M_K, M_VISCOUS, M_COULOMB, M_STATIC, M_STICK_V, M_GRAVITY = MOTOR.of
 N_MOTOR = MOTOR.size
 O_MASS, O_STIFFNESS, O_DAMPING = OPERATOR.offsets
 (W_POSITION, W_STIFFNESS, W_DAMPING, W_MODEL, W_EXPONENT, W_HC_STIFFNESS, W_HC_DAMPING, W_LAYER,
- W_SUBSTRATE) = WALL.offsets
+ W_SUBSTRATE, W_TABLE_START, W_TABLE_SLOPE, W_TABLE_INTERCEPT) = WALL.offsets
 
 
 def motor_rows(motor, extra_mass_kg: float = 0.0) -> np.ndarray:
@@ -77,14 +77,17 @@ def contact_slave_substep(p, motor_p0, wall_p0, b, current, x, v, dt):
     """One physics sub-step of the slave against the environment of the element's model.
 
     As :func:`wall_slave_substep` with
-    :func:`~bilateral.plants.environment.contact_force` (linear, Hunt-Crossley or
-    layered, per element).
+    :func:`~bilateral.plants.environment.contact_force` (linear, Hunt-Crossley,
+    layered or a measured curve, :func:`~bilateral.plants.environment.table_spring`,
+    per element).
     """
+    curve = table_spring(p, wall_p0 + W_TABLE_START, wall_p0 + W_TABLE_SLOPE,
+                         wall_p0 + W_TABLE_INTERCEPT, b, x - p[wall_p0 + W_POSITION, b])
     f_env = contact_force(p[wall_p0 + W_POSITION, b], p[wall_p0 + W_STIFFNESS, b],
                           p[wall_p0 + W_DAMPING, b], p[wall_p0 + W_MODEL, b],
                           p[wall_p0 + W_EXPONENT, b], p[wall_p0 + W_HC_STIFFNESS, b],
                           p[wall_p0 + W_HC_DAMPING, b], p[wall_p0 + W_LAYER, b],
-                          p[wall_p0 + W_SUBSTRATE, b], x, v)
+                          p[wall_p0 + W_SUBSTRATE, b], curve, x, v)
     x, v, _acc = motor_substep_rows(p, motor_p0, b, current, -f_env, x, v, dt)
     return x, v, f_env
 

@@ -10,6 +10,7 @@ are placed by its roster (:mod:`bilateral.sim.roster`).
 from __future__ import annotations
 
 from ..layout import declare
+from ..plants.environment import TABLE_SEGMENTS
 
 # one motor's true parameters (inv_mass: 1 / moving mass, a hand's mass included)
 MOTOR = declare("motor", "inv_mass", "k", "viscous", "coulomb", "static", "stick_v", "gravity")
@@ -18,7 +19,8 @@ OPERATOR = declare("operator", "mass", "stiffness", "damping")
 # the environment: a push-only contact at a position, its model and each model's coefficients
 # (plants/environment.py: contact_force, environment_rows)
 WALL = declare("wall", "position", "stiffness", "damping", "model", "exponent", "hc_stiffness",
-               "hc_damping", "layer", "substrate_stiffness")
+               "hc_damping", "layer", "substrate_stiffness", ("table_start", TABLE_SEGMENTS),
+               ("table_slope", TABLE_SEGMENTS), ("table_intercept", TABLE_SEGMENTS))
 # the grasped object: a spring-damper between the two actuators
 OBJECT = declare("object", "stiffness", "damping")
 

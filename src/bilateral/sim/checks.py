@@ -7,6 +7,8 @@ They live in ``sim/`` (below the worlds), not in ``scenarios/``: a world's own c
 
 from __future__ import annotations
 
+import numpy as np
+
 from ..errors import ConfigError
 
 
@@ -43,6 +45,13 @@ def environment_checks(env, slave, dt: float, substeps: int) -> list[tuple]:
     damping ``λ F_max / k_n + B <= 0.5 m / dt``.
     """
     viscous, mass = slave.viscous_n_s_per_m, slave.mass_kg
+    if env.model == "table":
+        # the curve's steepest segment is its stiffest point (piecewise-linear)
+        from ..plants.environment import table_segments
+
+        steepest = float(np.max(table_segments(env)[1]))
+        return [("environment.curve_file", steepest, mass, "k"),
+                ("environment.damping_n_s_per_m", env.damping_n_s_per_m + viscous, mass, "d")]
     if env.model != "hunt-crossley":
         slope = (("environment.substrate_stiffness_n_per_m", env.substrate_stiffness_n_per_m)
                  if env.model == "layered" else

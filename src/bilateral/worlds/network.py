@@ -482,6 +482,11 @@ def _param_column(sc) -> np.ndarray:
                           op.hand_damping_n_s_per_m) if hand else (0.0, 0.0, 0.0))
     env = sc.environment
     col[span(WALL_P)] = assembly.wall_rows(env)
+    if op.intent == "force-file" and not hand:
+        # a reference-driven master takes x_int as a position: a force has no meaning there
+        raise ConfigError("operator.intent", "'force-file' needs a handle moved by the hand",
+                          "another intent with master_drive.mode = 'reference'; or "
+                          "master_drive.mode = 'hand'")
     # force under delay: the master knows where the environment is (§3.2.2)
     if sc.force.feedback != "none" and not hand:
         raise ConfigError("force.feedback", f"{sc.force.feedback!r} needs a handle moved by the hand",
