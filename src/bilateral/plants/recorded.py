@@ -155,6 +155,8 @@ def read_signal(path: str | Path, column: str, quantity_units: dict[str, float],
         raise ConfigError(key, f"{str(path)!r} is not a .csv, .npz or .mat file", ".csv, .npz or .mat")
     try:
         arrays, units = _read_csv(path, key) if path.suffix == ".csv" else _read_arrays(path, key)
+    except ConfigError:
+        raise  # already one line naming the file (a ConfigError is a ValueError)
     except OSError as err:
         raise ConfigError(key, f"cannot read {str(path)!r}: {err.strerror or err}",
                           "a readable .csv, .npz or .mat file") from None

@@ -148,9 +148,20 @@ def operator_intent(config, role: str | None = None) -> tuple[np.ndarray, np.nda
                                     sc.sim.duration_s, sc.sim.axis_kind)
         x, v = np.atleast_2d(x), np.atleast_2d(v)
     else:
-        motions = [intended_motion(op, t, seed) for op, seed in (_operator_of(a, role) for a in axes)]
+        motions = [_scenario_motion(op, t, seed, sc.sim.duration_s)
+                   for op, seed in (_operator_of(a, role) for a in axes)]
         x, v = np.stack([m[0] for m in motions]), np.stack([m[1] for m in motions])
     return np.ascontiguousarray(x), np.ascontiguousarray(v)
+
+
+def _scenario_motion(op, t: np.ndarray, seed, until_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """The scenario operator's intent on the ticks ``t``; a recorded one (``'file'``,
+    ``'force-file'``) covers the run only, so the ticks after ``until_s`` hold its end."""
+    if op.intent not in ("file", "force-file"):
+        return intended_motion(op, t, seed)
+    n = int(np.searchsorted(t, until_s + 1e-12, side="right"))
+    x, v = intended_motion(op, t[:n], seed)
+    return np.concatenate([x, np.full(t.size - n, x[-1])]), np.concatenate([v, np.zeros(t.size - n)])
 
 
 @njit(cache=True)

@@ -78,7 +78,12 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
             warnings.warn(DefaultWorldWarning(
                 f"{path.name} has no 'world = ...' line: taken as world 'bilateral' "
                 "(write the world to silence this)"), stacklevel=2)
-        return _files_beside(Scenario.from_toml(text), path.parent)
+        try:
+            data = tomllib.loads(text)
+        except tomllib.TOMLDecodeError:
+            return Scenario.from_toml(text)  # says what is wrong, in one line
+        # before validation: a table wall's curve is read (and checked) as its section is built
+        return Scenario.from_dict(_files_beside(data, path.parent.resolve()))
     return Scenario.from_toml(text)
 
 
@@ -86,14 +91,17 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
 DATA_FILE_FIELDS = ("intent_file", "curve_file")
 
 
-def _files_beside(scenario: Scenario, folder: Path) -> Scenario:
+def _files_beside(data: dict, folder: Path) -> dict:
     """A scenario file's relative data paths (``operator.intent_file``,
-    ``environment.curve_file``, in every section that has them) read from its folder,
-    not from wherever the command runs; written back absolute, so ``scenario.toml`` reruns."""
-    changes = {}
-    for section, values in scenario.sections.items():
-        for field in DATA_FILE_FIELDS:
-            name = getattr(values, field, "")
-            if name and not Path(name).is_absolute():
-                changes[f"{section}.{field}"] = str((folder / name).resolve())
-    return scenario.with_changes(changes) if changes else scenario
+    ``environment.curve_file``, in every table that has them: ``[operator.1]`` too) read
+    from its folder, not from wherever the command runs; written absolute, so the run's
+    ``scenario.toml`` reruns from anywhere."""
+    out = {}
+    for key, value in data.items():
+        if isinstance(value, dict):
+            value = _files_beside(value, folder)
+        elif key in DATA_FILE_FIELDS and isinstance(value, str) and value \
+                and not Path(value).is_absolute():
+            value = str(folder / value)
+        out[key] = value
+    return out
