@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from ..plants.environment import MODEL_LINEAR, contact_force, table_spring, wall_force
+from ..plants.environment import MODEL_LINEAR, MODEL_TABLE, contact_force, table_spring, wall_force
 from ..plants.motor import motor_substep
 from ..plants.operator import hand_force
 from .blocks import MOTOR, OPERATOR, WALL
@@ -73,16 +73,14 @@ def wall_slave_substep(p, motor_p0, wall_p0, b, current, x, v, dt):
 
 
 @njit(inline="always", cache=True)
-def contact_slave_substep(p, motor_p0, wall_p0, b, current, x, v, dt):
+def model_slave_substep(p, motor_p0, wall_p0, b, current, x, v, dt, curve):
     """One physics sub-step of the slave against the environment of the element's model.
 
     As :func:`wall_slave_substep` with
     :func:`~bilateral.plants.environment.contact_force` (linear, Hunt-Crossley,
-    layered or a measured curve, :func:`~bilateral.plants.environment.table_spring`,
-    per element).
+    layered or a measured curve whose force at this sub-step's penetration is
+    ``curve``, per element).
     """
-    curve = table_spring(p, wall_p0 + W_TABLE_START, wall_p0 + W_TABLE_SLOPE,
-                         wall_p0 + W_TABLE_INTERCEPT, b, x - p[wall_p0 + W_POSITION, b])
     f_env = contact_force(p[wall_p0 + W_POSITION, b], p[wall_p0 + W_STIFFNESS, b],
                           p[wall_p0 + W_DAMPING, b], p[wall_p0 + W_MODEL, b],
                           p[wall_p0 + W_EXPONENT, b], p[wall_p0 + W_HC_STIFFNESS, b],
@@ -93,12 +91,39 @@ def contact_slave_substep(p, motor_p0, wall_p0, b, current, x, v, dt):
 
 
 @njit(inline="always", cache=True)
+def contact_slave_substep(p, motor_p0, wall_p0, b, current, x, v, dt):
+    """:func:`model_slave_substep` of every model but the table (its curve's force 0): the
+    chunks without a 'table' wall run this one, which vectorises."""
+    return model_slave_substep(p, motor_p0, wall_p0, b, current, x, v, dt, 0.0)
+
+
+@njit(inline="always", cache=True)
+def table_slave_substep(p, motor_p0, wall_p0, b, current, x, v, dt):
+    """:func:`model_slave_substep` with the curve of a 'table' wall
+    (:func:`~bilateral.plants.environment.table_spring`): the chunks with one run it (the
+    scan over the curve's segment rows is scalar code), and so does real time."""
+    curve = table_spring(p, wall_p0 + W_TABLE_START, wall_p0 + W_TABLE_SLOPE,
+                         wall_p0 + W_TABLE_INTERCEPT, b, x - p[wall_p0 + W_POSITION, b])
+    return model_slave_substep(p, motor_p0, wall_p0, b, current, x, v, dt, curve)
+
+
+@njit(inline="always", cache=True)
 def nonlinear_contact(p, wall_p0, lanes):
     """Whether some lane of a chunk has a non-linear environment (its physics then runs
     :func:`contact_slave_substep` for the whole chunk; ``|``: it vectorises)."""
     out = False
     for i in range(lanes):
         out |= p[wall_p0 + W_MODEL, i] != MODEL_LINEAR
+    return out
+
+
+@njit(inline="always", cache=True)
+def table_contact(p, wall_p0, lanes):
+    """Whether some lane of a chunk has a 'table' environment (its physics then runs
+    :func:`table_slave_substep` for the whole chunk)."""
+    out = False
+    for i in range(lanes):
+        out |= p[wall_p0 + W_MODEL, i] == MODEL_TABLE
     return out
 
 
@@ -124,7 +149,7 @@ def wall_slave_rows_substep(p, s, i, dt, rows):
     """One sub-step of the slave against the environment, on column ``i``: the slave's half of
     the physics (any model: one column, the power function costs nothing here)."""
     _motor_m, _oper, motor_s, wall, _x_m, _v_m, x_s, v_s, _i_m, i_s, _x_int, _v_int, _f_op, f_env = rows
-    xs, vs, fe = contact_slave_substep(p, motor_s, wall, i, s[i_s, i], s[x_s, i], s[v_s, i], dt)
+    xs, vs, fe = table_slave_substep(p, motor_s, wall, i, s[i_s, i], s[x_s, i], s[v_s, i], dt)
     s[f_env, i] += fe
     s[x_s, i] = xs
     s[v_s, i] = vs

@@ -34,6 +34,8 @@ from ._shared import (
     hand_master_substep,
     motor_substep_rows,
     nonlinear_contact,
+    table_contact,
+    table_slave_substep,
     wall_slave_substep,
 )
 
@@ -171,11 +173,12 @@ class Wall:
     f_sum: int
 
 
-def _substep_one(rows, load, name: str, contact: bool) -> Callable:
+def _substep_one(rows, load, name: str, contact: bool | str) -> Callable:
     """One physics sub-step of one joint's actuator under its load, on column ``i`` (inlined).
 
     ``contact``: a :class:`Wall` runs the environment of each element's model
-    (``contact_slave_substep``), else the linear wall (``wall_slave_substep``).
+    (``contact_slave_substep``; ``"table"``: with the measured curves,
+    ``table_slave_substep``), else the linear wall (``wall_slave_substep``).
     """
     motor_p0, x, v, i_row = rows.motor.start, rows.x, rows.v, rows.dev_s.i_prev
     if isinstance(load, Hand):
@@ -192,7 +195,8 @@ def _substep_one(rows, load, name: str, contact: bool) -> Callable:
             s[v, i] = vn
     elif isinstance(load, Wall):
         wall_p0, f_sum = load.wall_p0, load.f_sum
-        wall_substep = contact_slave_substep if contact else wall_slave_substep
+        wall_substep = ((table_slave_substep if contact == "table" else contact_slave_substep)
+                        if contact else wall_slave_substep)
 
         @njit(inline="always")
         def sub(p, s, i, j, dt):
@@ -211,7 +215,7 @@ def _substep_one(rows, load, name: str, contact: bool) -> Callable:
     return sub
 
 
-def _device_substep(rows, load, contact: bool) -> Callable:
+def _device_substep(rows, load, contact: bool | str) -> Callable:
     """One physics sub-step of a whole device, on column ``i``.
 
     ``load`` is a plant block over the device's joints (an object with
@@ -251,7 +255,10 @@ def physics_phase(devs: Sequence, loads: Sequence, contact_models: bool = True) 
     wall alone, which needs no power function. ``contact_models=False`` builds the
     linear body alone: the phase of a world's loop for batches whose walls are all
     linear (:attr:`bilateral.sim.loop.LoopSpec.variant`), which compiles without the
-    models (the same bits: a chunk of linear walls runs that body either way).
+    models (the same bits: a chunk of linear walls runs that body either way). A chunk
+    with a 'table' wall (a measured curve) on some lane runs a third body, the models with
+    the curves' segment scan (:func:`~bilateral.sim._shared.table_slave_substep`): that
+    scan keeps the lane loop from vectorising, so the other chunks do not run it.
     """
     if len(loads) != len(devs):
         raise ValueError(f"{len(devs)} devices, {len(loads)} loads")
@@ -272,10 +279,16 @@ def physics_phase(devs: Sequence, loads: Sequence, contact_models: bool = True) 
     # whose machine code and bits are those before the models existed
     contact_body = reduce(_chain_substep, [_device_substep(d, load, True) for d, load in pairs])
     nonlinear = reduce(_either_lanes, [_wall_nonlinear(w.wall_p0) for w in walls])
+    table_body = reduce(_chain_substep, [_device_substep(d, load, "table") for d, load in pairs])
+    tabled = reduce(_either_lanes, [_wall_tabled(w.wall_p0) for w in walls])
 
     @njit(inline="always")
     def physics(p, s, lanes, n_sub, dt, rows):
-        if nonlinear(p, lanes):
+        if tabled(p, lanes):
+            for j in range(n_sub):
+                for i in range(lanes):
+                    table_body(p, s, i, j, dt)
+        elif nonlinear(p, lanes):
             for j in range(n_sub):
                 for i in range(lanes):
                     contact_body(p, s, i, j, dt)
@@ -291,6 +304,14 @@ def _wall_nonlinear(wall_p0: int) -> Callable:
     @njit(inline="always")
     def one(p, lanes):
         return nonlinear_contact(p, wall_p0, lanes)
+
+    return one
+
+
+def _wall_tabled(wall_p0: int) -> Callable:
+    @njit(inline="always")
+    def one(p, lanes):
+        return table_contact(p, wall_p0, lanes)
 
     return one
 
