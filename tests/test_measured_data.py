@@ -293,3 +293,16 @@ def test_rt_reads_the_simulators_files_with_the_simulators_reader(tmp_path, forc
     x_set, _ = intended_motion(cfg.scenario.operator, ticks[:501], 0)
     np.testing.assert_array_equal(dev.intent_x[0, :501], x_set)
     assert np.all(dev.intent_x[0, 501:] == x_set[-1])
+
+
+def test_the_example_reads_its_data_from_its_own_folder(monkeypatch, tmp_path):
+    from pathlib import Path
+
+    example = Path(__file__).resolve().parents[1] / "examples" / "data" / "foam-press.toml"
+    monkeypatch.chdir(tmp_path)  # elsewhere: the files are still found
+    sc = bl.load_scenario(example)
+    assert sc.environment.curve_file == str(example.parent / "foam-curve.csv")
+    assert sc.operator.intent_file == str(example.parent / "hand-force.csv")
+    t = np.array([0.0, 2.0, 12.0])
+    x_int, _ = intended_motion(sc.operator, t, 0)
+    assert x_int[0] == 0.0 and x_int[1] > 0.0   # the recorded push, through the hand's set point
