@@ -306,3 +306,32 @@ def test_the_example_reads_its_data_from_its_own_folder(monkeypatch, tmp_path):
     t = np.array([0.0, 2.0, 12.0])
     x_int, _ = intended_motion(sc.operator, t, 0)
     assert x_int[0] == 0.0 and x_int[1] > 0.0   # the recorded push, through the hand's set point
+
+
+def test_rts_simulated_slave_presses_a_table_wall_as_the_linear_one(dyadic):
+    """The real-time slave steps the world's own contact kernel (with the curves): a table on
+    the linear line gives its external force and motion bit for bit, a stiffer one pushes
+    back harder."""
+    import rt_helpers as h
+
+    from bilateral.realtime.devices import SimulatedDevice
+
+    wall = {"sim.duration_s": 0.2, "environment.position_m": 0.0, "environment.stiffness_n_per_m": K,
+            "environment.damping_n_s_per_m": D}
+    table = {**wall, "environment.model": "table", "environment.curve_file": str(dyadic[2])}
+    doubled = dyadic[0].parent / "doubled.csv"
+    _csv(doubled, "p [m],f [N]", np.column_stack([DYADIC_P, 2 * K * DYADIC_P]))
+    out = []
+    for changes in (wall, table, {**table, "environment.curve_file": str(doubled)}):
+        dev = SimulatedDevice(h.config(changes), "slave")
+        dev.enable()
+        dev.write_current(np.array([0.2]))  # about 2 N into the wall at x = 0
+        forces = []
+        for k in range(1, 150):
+            dev.read(k)
+            forces.append(dev.truth()[2][0])
+        out.append((np.array(forces), dev.truth()[0][0]))
+    assert np.all(out[0][0][50:] > 0.0)            # pressed
+    np.testing.assert_array_equal(out[1][0], out[0][0])
+    assert out[1][1] == out[0][1]
+    assert 0.0 < out[2][1] < out[0][1]             # the stiffer curve: a shallower press
