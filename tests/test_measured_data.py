@@ -265,6 +265,11 @@ def test_the_linear_analyses_refuse_a_table_wall_in_one_line(dyadic, capsys):
     line = _refused(capsys, ["stability", "delay-force-adaptive", "--set", "environment.model=table",
                              "--set", f"environment.curve_file={dyadic[0]}"])
     assert "environment.model: 'table'" in line and "'linear'" in line
+    # the multilateral world's one loop leaves the curves' body out (its compile time)
+    line = _refused(capsys, ["run", "multilateral-2m1s", "--set", "environment.1.model=table",
+                             "--set", f"environment.1.curve_file={dyadic[0]}", "--quiet",
+                             "--no-figures", "--out", str(dyadic[0].parent / "multi")])
+    assert "environment.1.model: 'table' is not available in world 'multilateral'" in line
 
 
 def test_rt_reads_the_simulators_files_with_the_simulators_reader(tmp_path, force_files):

@@ -240,7 +240,8 @@ def _walls(loads: Sequence) -> list:
     return [x for x in flat if isinstance(x, Wall)]
 
 
-def physics_phase(devs: Sequence, loads: Sequence, contact_models: bool = True) -> Callable:
+def physics_phase(devs: Sequence, loads: Sequence, contact_models: bool = True,
+                  curves: bool = True) -> Callable:
     """The physics phase: ``physics(p, s, lanes, n_sub, dt, rows)``, currents held over the sample.
 
     ``loads[d]`` is what acts on device ``d``: a :class:`Hand`, a :class:`Wall` or
@@ -258,7 +259,8 @@ def physics_phase(devs: Sequence, loads: Sequence, contact_models: bool = True) 
     models (the same bits: a chunk of linear walls runs that body either way). A chunk
     with a 'table' wall (a measured curve) on some lane runs a third body, the models with
     the curves' segment scan (:func:`~bilateral.sim._shared.table_slave_substep`): that
-    scan keeps the lane loop from vectorising, so the other chunks do not run it.
+    scan keeps the lane loop from vectorising, so the other chunks do not run it;
+    ``curves=False`` leaves that body out (a world that refuses 'table' walls).
     """
     if len(loads) != len(devs):
         raise ValueError(f"{len(devs)} devices, {len(loads)} loads")
@@ -279,6 +281,20 @@ def physics_phase(devs: Sequence, loads: Sequence, contact_models: bool = True) 
     # whose machine code and bits are those before the models existed
     contact_body = reduce(_chain_substep, [_device_substep(d, load, True) for d, load in pairs])
     nonlinear = reduce(_either_lanes, [_wall_nonlinear(w.wall_p0) for w in walls])
+    if not curves:
+        @njit(inline="always")
+        def physics(p, s, lanes, n_sub, dt, rows):
+            if nonlinear(p, lanes):
+                for j in range(n_sub):
+                    for i in range(lanes):
+                        contact_body(p, s, i, j, dt)
+            else:
+                for j in range(n_sub):
+                    for i in range(lanes):
+                        body(p, s, i, j, dt)
+
+        return physics
+
     table_body = reduce(_chain_substep, [_device_substep(d, load, "table") for d, load in pairs])
     tabled = reduce(_either_lanes, [_wall_tabled(w.wall_p0) for w in walls])
 

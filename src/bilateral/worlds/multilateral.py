@@ -197,7 +197,9 @@ class Shape:
             self.physics = self._held_physics(hands)
         else:
             walls = [Wall(w.start, f) for w, f in zip(self.wall_p, self.sums[masters:], strict=True)]
-            self.physics = physics_phase(devs, hands + walls)
+            # no measured curves here: their body would lengthen every compile of this world's
+            # one loop; a 'table' wall is refused when packed
+            self.physics = physics_phase(devs, hands + walls, curves=False)
         self.run_chunk = chunk_runner(self._prepare(), self._head(), self.physics, (), self.sums,
                                       self.health_rows, self.health_kinds, ring_back)
 
@@ -368,7 +370,11 @@ class Shape:
             op = sc.sections[f"operator.{m + 1}"]
             col[span(band)] = (op.hand_mass_kg, op.hand_stiffness_n_per_m, op.hand_damping_n_s_per_m)
         for j, band in enumerate(self.wall_p):
-            col[span(band)] = assembly.wall_rows(sc.sections[f"environment.{j + 1}"])
+            env = sc.sections[f"environment.{j + 1}"]
+            if env.model == "table":
+                raise ConfigError(f"environment.{j + 1}.model", "'table' is not available in world "
+                                  "'multilateral'", "'linear', 'hunt-crossley' or 'layered'")
+            col[span(band)] = assembly.wall_rows(env)
         if self.held:
             obj = sc.sections["object"]
             col[span(self.obj_p)] = (1.0 / obj.mass_kg, obj.stiffness_n_per_m, obj.damping_n_s_per_m)
