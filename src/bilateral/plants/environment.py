@@ -44,7 +44,7 @@ from .recorded import read_curve
 ENVIRONMENT_MODELS = ("linear", "hunt-crossley", "layered", "table")
 MODEL_LINEAR, MODEL_HUNT_CROSSLEY, MODEL_LAYERED, MODEL_TABLE = 0.0, 1.0, 2.0, 3.0
 # the most points of a 'table' curve: its segments are parameter rows of every wall
-# (three per segment), and the contact kernel scans them all on each sub-step
+# (three per segment), and the table body scans them all on each sub-step
 TABLE_POINTS = 32
 TABLE_SEGMENTS = TABLE_POINTS - 1
 
@@ -90,7 +90,7 @@ class WallParams(Params):
     curve_file: str = param("", doc="measured force-penetration curve ('table'): a .csv with a "
                                     "header 'p [mm], f [N]', an .npz or a .mat; piecewise-linear "
                                     "between its points, extrapolated along its last segment; "
-                                    "plus damping_n_s_per_m ṗ (docs/scenarios.md)")
+                                    "plus damping_n_s_per_m ṗ (docs/measured-data.md)")
     curve_penetration_column: str = param("p", doc="the curve's penetration column ('table'; "
                                                    "strictly increasing from 0, a length unit)")
     curve_force_column: str = param("f", doc="the curve's force column ('table'; N, never "
@@ -174,8 +174,10 @@ def table_spring(p, starts_row, slopes_row, intercepts_row, b, penetration):
 
     ``p[starts_row + j, b]`` are the segments' starts (increasing, unused ones ``+inf``),
     ``p[slopes_row + j, b]``, ``p[intercepts_row + j, b]`` their slopes and intercepts
-    (:func:`table_segments`). Every segment is scanned with selects, not a search, so
-    the lanes of a chunk stay in step; segment 0 holds ``p < p_1``.
+    (:func:`table_segments`). Every segment is checked in turn with selects (the last
+    whose start ``p`` reaches wins; segment 0 holds ``p < p_1``). The loop over segments
+    keeps the lane loop around it from vectorising, which is why only chunks with a
+    table wall run it (:func:`bilateral.sim.phases.physics_phase`).
     """
     slope = p[slopes_row, b]
     intercept = p[intercepts_row, b]

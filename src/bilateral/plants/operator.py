@@ -68,7 +68,7 @@ class OperatorParams(Params):
     intent_file: str = param("", doc="recorded intended position ('file') or hand force "
                                      "('force-file'): a .csv with a header 't [s], x [mm]', an "
                                      ".npz or a .mat with t and the column, units declared in the "
-                                     "file (bilateral.plants.recorded; docs/scenarios.md)")
+                                     "file (bilateral.plants.recorded; docs/measured-data.md)")
     intent_column: str = param("x_int", doc="the column of intent_file: a position ('file'; "
                                             "'x_m[1]': axis 1 of a run's trajectory) or a force "
                                             "in N ('force-file', added to the hand's impedance "
