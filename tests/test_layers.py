@@ -34,7 +34,8 @@ LAYERS: tuple[tuple[str, dict[str, tuple[str, ...]]], ...] = (
     ("controllers", {"controllers": ("bilateral.controllers", "bilateral.plugins")}),
     ("sim", {"sim": ("bilateral.sim",)}),
     # the teleop world built again with the loaded plug-ins' bands
-    ("worlds", {"worlds": ("bilateral.worlds", "bilateral.plugins.teleop_world")}),
+    ("worlds", {"worlds": ("bilateral.worlds", "bilateral.plugins.teleop_world",
+                           "bilateral.plugins.network_world")}),
     ("analysis", {"analysis": ("bilateral.analysis",)}),
     ("plot", {"plot": ("bilateral.plot",)}),
     ("scenarios", {"scenarios": ("bilateral.scenarios",)}),
@@ -42,7 +43,7 @@ LAYERS: tuple[tuple[str, dict[str, tuple[str, ...]]], ...] = (
     ("services", {"realtime": ("bilateral.realtime", "bilateral.view"), "sweeps": ("bilateral.sweeps",)}),
     ("hardware", {"hardware": ("bilateral.hardware",)}),
     ("commands", {"commands": ("bilateral.cli", "bilateral.cli_analysis", "bilateral.cli_args",
-                               "bilateral.cli_delay_map", "bilateral.cli_figures",
+                               "bilateral.cli_arm", "bilateral.cli_delay_map", "bilateral.cli_figures",
                                "bilateral.cli_outputs", "bilateral.compare", "bilateral.compare_modes",
                                "bilateral.estimator_compare",
                                "bilateral.report",
