@@ -51,7 +51,8 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         A preset name (``bilateral list``) or a ``.toml`` file; a file without
         ``world = ...`` is a scenario of the default world, ``bilateral`` (say it to be
         explicit; ``bilateral run`` prints which world it took). A relative
-        ``operator.intent_file`` in a file is read from the file's folder.
+        ``operator.intent_file`` or ``environment.curve_file`` in a file is read from the
+        file's folder.
 
     Returns
     -------
@@ -77,15 +78,30 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
             warnings.warn(DefaultWorldWarning(
                 f"{path.name} has no 'world = ...' line: taken as world 'bilateral' "
                 "(write the world to silence this)"), stacklevel=2)
-        return _files_beside(Scenario.from_toml(text), path.parent)
+        try:
+            data = tomllib.loads(text)
+        except tomllib.TOMLDecodeError:
+            return Scenario.from_toml(text)  # says what is wrong, in one line
+        # before validation: a table wall's curve is read (and checked) as its section is built
+        return Scenario.from_dict(_files_beside(data, path.parent.resolve()))
     return Scenario.from_toml(text)
 
 
-def _files_beside(scenario: Scenario, folder: Path) -> Scenario:
-    """A scenario file's relative data paths (``operator.intent_file``) read from its folder,
-    not from wherever the command runs; written back absolute, so ``scenario.toml`` reruns."""
-    op = scenario.sections.get("operator")
-    name = getattr(op, "intent_file", "")
-    if not name or Path(name).is_absolute():
-        return scenario
-    return scenario.with_changes({"operator.intent_file": str((folder / name).resolve())})
+# the fields that name a data file (plants/recorded.py), in any section that has them
+DATA_FILE_FIELDS = ("intent_file", "curve_file")
+
+
+def _files_beside(data: dict, folder: Path) -> dict:
+    """A scenario file's relative data paths (``operator.intent_file``,
+    ``environment.curve_file``, in every table that has them: ``[operator.1]`` too) read
+    from its folder, not from wherever the command runs; written absolute, so the run's
+    ``scenario.toml`` reruns from anywhere."""
+    out = {}
+    for key, value in data.items():
+        if isinstance(value, dict):
+            value = _files_beside(value, folder)
+        elif key in DATA_FILE_FIELDS and isinstance(value, str) and value \
+                and not Path(value).is_absolute():
+            value = str(folder / value)
+        out[key] = value
+    return out

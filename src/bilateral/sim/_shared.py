@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from ..plants.environment import MODEL_LINEAR, contact_force, wall_force
+from ..plants.environment import MODEL_LINEAR, MODEL_TABLE, contact_force, table_spring, wall_force
 from ..plants.motor import motor_substep
 from ..plants.operator import hand_force
 from .blocks import MOTOR, OPERATOR, WALL
@@ -23,7 +23,7 @@ M_INV_MASS, M_K, M_VISCOUS, M_COULOMB, M_STATIC, M_STICK_V, M_GRAVITY = MOTOR.of
 N_MOTOR = MOTOR.size
 O_MASS, O_STIFFNESS, O_DAMPING = OPERATOR.offsets
 (W_POSITION, W_STIFFNESS, W_DAMPING, W_MODEL, W_EXPONENT, W_HC_STIFFNESS, W_HC_DAMPING, W_LAYER,
- W_SUBSTRATE) = WALL.offsets
+ W_SUBSTRATE, W_TABLE_START, W_TABLE_SLOPE, W_TABLE_INTERCEPT) = WALL.offsets
 
 
 def motor_rows(motor, extra_mass_kg: float = 0.0) -> np.ndarray:
@@ -73,20 +73,38 @@ def wall_slave_substep(p, motor_p0, wall_p0, b, current, x, v, dt):
 
 
 @njit(inline="always", cache=True)
-def contact_slave_substep(p, motor_p0, wall_p0, b, current, x, v, dt):
+def model_slave_substep(p, motor_p0, wall_p0, b, current, x, v, dt, curve):
     """One physics sub-step of the slave against the environment of the element's model.
 
     As :func:`wall_slave_substep` with
-    :func:`~bilateral.plants.environment.contact_force` (linear, Hunt-Crossley or
-    layered, per element).
+    :func:`~bilateral.plants.environment.contact_force` (linear, Hunt-Crossley,
+    layered or a measured curve whose force at this sub-step's penetration is
+    ``curve``, per element).
     """
     f_env = contact_force(p[wall_p0 + W_POSITION, b], p[wall_p0 + W_STIFFNESS, b],
                           p[wall_p0 + W_DAMPING, b], p[wall_p0 + W_MODEL, b],
                           p[wall_p0 + W_EXPONENT, b], p[wall_p0 + W_HC_STIFFNESS, b],
                           p[wall_p0 + W_HC_DAMPING, b], p[wall_p0 + W_LAYER, b],
-                          p[wall_p0 + W_SUBSTRATE, b], x, v)
+                          p[wall_p0 + W_SUBSTRATE, b], curve, x, v)
     x, v, _acc = motor_substep_rows(p, motor_p0, b, current, -f_env, x, v, dt)
     return x, v, f_env
+
+
+@njit(inline="always", cache=True)
+def contact_slave_substep(p, motor_p0, wall_p0, b, current, x, v, dt):
+    """:func:`model_slave_substep` of every model but the table (its curve's force 0): the
+    chunks without a 'table' wall run this one, which vectorises."""
+    return model_slave_substep(p, motor_p0, wall_p0, b, current, x, v, dt, 0.0)
+
+
+@njit(inline="always", cache=True)
+def table_slave_substep(p, motor_p0, wall_p0, b, current, x, v, dt):
+    """:func:`model_slave_substep` with the curve of a 'table' wall
+    (:func:`~bilateral.plants.environment.table_spring`): the chunks with one run it (the
+    scan over the curve's segment rows is scalar code), and so does real time."""
+    curve = table_spring(p, wall_p0 + W_TABLE_START, wall_p0 + W_TABLE_SLOPE,
+                         wall_p0 + W_TABLE_INTERCEPT, b, x - p[wall_p0 + W_POSITION, b])
+    return model_slave_substep(p, motor_p0, wall_p0, b, current, x, v, dt, curve)
 
 
 @njit(inline="always", cache=True)
@@ -96,6 +114,16 @@ def nonlinear_contact(p, wall_p0, lanes):
     out = False
     for i in range(lanes):
         out |= p[wall_p0 + W_MODEL, i] != MODEL_LINEAR
+    return out
+
+
+@njit(inline="always", cache=True)
+def table_contact(p, wall_p0, lanes):
+    """Whether some lane of a chunk has a 'table' environment (its physics then runs
+    :func:`table_slave_substep` for the whole chunk)."""
+    out = False
+    for i in range(lanes):
+        out |= p[wall_p0 + W_MODEL, i] == MODEL_TABLE
     return out
 
 
@@ -121,7 +149,7 @@ def wall_slave_rows_substep(p, s, i, dt, rows):
     """One sub-step of the slave against the environment, on column ``i``: the slave's half of
     the physics (any model: one column, the power function costs nothing here)."""
     _motor_m, _oper, motor_s, wall, _x_m, _v_m, x_s, v_s, _i_m, i_s, _x_int, _v_int, _f_op, f_env = rows
-    xs, vs, fe = contact_slave_substep(p, motor_s, wall, i, s[i_s, i], s[x_s, i], s[v_s, i], dt)
+    xs, vs, fe = table_slave_substep(p, motor_s, wall, i, s[i_s, i], s[x_s, i], s[v_s, i], dt)
     s[f_env, i] += fe
     s[x_s, i] = xs
     s[v_s, i] = vs

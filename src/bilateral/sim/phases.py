@@ -29,7 +29,7 @@ from numba import njit
 
 from ..devices import device_functional_observer, device_sense_estimates
 from ..devices import uses_functional_observer as _device_uses_fobs
-from ..plants.environment import contact_force
+from ..plants.environment import contact_force, table_spring
 from ..plants.operator import hand_force
 from ._shared import (
     O_DAMPING,
@@ -44,10 +44,15 @@ from ._shared import (
     W_POSITION,
     W_STIFFNESS,
     W_SUBSTRATE,
+    W_TABLE_INTERCEPT,
+    W_TABLE_SLOPE,
+    W_TABLE_START,
     contact_slave_substep,
     hand_master_substep,
     motor_substep_rows,
     nonlinear_contact,
+    table_contact,
+    table_slave_substep,
     wall_slave_substep,
 )
 
@@ -197,17 +202,18 @@ class Wall:
     laws: tuple = ()
 
 
-def _substep_one(rows, load, name: str, contact: bool) -> Callable:
+def _substep_one(rows, load, name: str, contact: bool | str) -> Callable:
     """One physics sub-step of one joint's actuator under its load, on column ``i`` (inlined).
 
     ``contact``: a :class:`Wall` runs the environment of each element's model
-    (``contact_slave_substep``), else the linear wall (``wall_slave_substep``).
+    (``contact_slave_substep``; ``"table"``: with the measured curves,
+    ``table_slave_substep``), else the linear wall (``wall_slave_substep``).
     """
     motor_p0, x, v, i_row = rows.motor.start, rows.x, rows.v, rows.dev_s.i_prev
     if isinstance(load, Hand) and load.laws:
         return _hand_plugin_substep(motor_p0, x, v, i_row, load)
     if isinstance(load, Wall) and load.laws and contact:
-        return _wall_plugin_substep(motor_p0, x, v, i_row, load)
+        return _wall_plugin_substep(motor_p0, x, v, i_row, load, contact == "table")
     if isinstance(load, Hand):
         oper_p0, x_int, v_int, f_sum = load.oper_p0, load.x_int, load.v_int, load.f_sum
 
@@ -222,7 +228,8 @@ def _substep_one(rows, load, name: str, contact: bool) -> Callable:
             s[v, i] = vn
     elif isinstance(load, Wall):
         wall_p0, f_sum = load.wall_p0, load.f_sum
-        wall_substep = contact_slave_substep if contact else wall_slave_substep
+        wall_substep = ((table_slave_substep if contact == "table" else contact_slave_substep)
+                        if contact else wall_slave_substep)
 
         @njit(inline="always")
         def sub(p, s, i, j, dt):
@@ -295,18 +302,30 @@ def _hand_plugin_substep(motor_p0: int, x: int, v: int, i_row: int, load: Hand) 
     return sub
 
 
-def _wall_plugin_substep(motor_p0: int, x: int, v: int, i_row: int, load: Wall) -> Callable:
+def _wall_plugin_substep(motor_p0: int, x: int, v: int, i_row: int, load: Wall,
+                         curves: bool = False) -> Callable:
     """The wall's contact sub-step with plug-in environment laws: ``contact_slave_substep``
-    with the force selected among the laws' at the penetration ``x - x_w`` and velocity."""
+    with the force selected among the laws' at the penetration ``x - x_w`` and velocity
+    (``curves``: ``table_slave_substep``'s, the measured curves' force included)."""
     w0, f_sum = load.wall_p0, load.f_sum
     select = reduce(_select_wall, load.laws, _builtin)
+    if curves:
+        @njit(inline="always")
+        def curve_at(p, i, x0):
+            return table_spring(p, w0 + W_TABLE_START, w0 + W_TABLE_SLOPE, w0 + W_TABLE_INTERCEPT,
+                                i, x0 - p[w0 + W_POSITION, i])
+    else:
+        @njit(inline="always")
+        def curve_at(p, i, x0):
+            return 0.0
 
     @njit(inline="always")
     def sub(p, s, i, j, dt):
         x0, v0 = s[x, i], s[v, i]
         f = contact_force(p[w0 + W_POSITION, i], p[w0 + W_STIFFNESS, i], p[w0 + W_DAMPING, i],
                           p[w0 + W_MODEL, i], p[w0 + W_EXPONENT, i], p[w0 + W_HC_STIFFNESS, i],
-                          p[w0 + W_HC_DAMPING, i], p[w0 + W_LAYER, i], p[w0 + W_SUBSTRATE, i], x0, v0)
+                          p[w0 + W_HC_DAMPING, i], p[w0 + W_LAYER, i], p[w0 + W_SUBSTRATE, i],
+                          curve_at(p, i, x0), x0, v0)
         f = select(p, i, f, x0 - p[w0 + W_POSITION, i], v0, x0, v0)
         xn, vn, _acc = motor_substep_rows(p, motor_p0, i, s[i_row, i], -f, x0, v0, dt)
         s[f_sum, i] += f
@@ -316,7 +335,7 @@ def _wall_plugin_substep(motor_p0: int, x: int, v: int, i_row: int, load: Wall) 
     return sub
 
 
-def _device_substep(rows, load, contact: bool) -> Callable:
+def _device_substep(rows, load, contact: bool | str) -> Callable:
     """One physics sub-step of a whole device, on column ``i``.
 
     ``load`` is a plant block over the device's joints (an object with
@@ -341,7 +360,8 @@ def _walls(loads: Sequence) -> list:
     return [x for x in flat if isinstance(x, Wall)]
 
 
-def physics_phase(devs: Sequence, loads: Sequence, contact_models: bool = True) -> Callable:
+def physics_phase(devs: Sequence, loads: Sequence, contact_models: bool = True,
+                  curves: bool = True) -> Callable:
     """The physics phase: ``physics(p, s, lanes, n_sub, dt, rows)``, currents held over the sample.
 
     ``loads[d]`` is what acts on device ``d``: a :class:`Hand`, a :class:`Wall` or
@@ -356,7 +376,11 @@ def physics_phase(devs: Sequence, loads: Sequence, contact_models: bool = True) 
     wall alone, which needs no power function. ``contact_models=False`` builds the
     linear body alone: the phase of a world's loop for batches whose walls are all
     linear (:attr:`bilateral.sim.loop.LoopSpec.variant`), which compiles without the
-    models (the same bits: a chunk of linear walls runs that body either way).
+    models (the same bits: a chunk of linear walls runs that body either way). A chunk
+    with a 'table' wall (a measured curve) on some lane runs a third body, the models with
+    the curves' segment scan (:func:`~bilateral.sim._shared.table_slave_substep`): that
+    scan keeps the lane loop from vectorising, so the other chunks do not run it;
+    ``curves=False`` leaves that body out (a world that refuses 'table' walls).
     """
     if len(loads) != len(devs):
         raise ValueError(f"{len(devs)} devices, {len(loads)} loads")
@@ -377,10 +401,30 @@ def physics_phase(devs: Sequence, loads: Sequence, contact_models: bool = True) 
     # whose machine code and bits are those before the models existed
     contact_body = reduce(_chain_substep, [_device_substep(d, load, True) for d, load in pairs])
     nonlinear = reduce(_either_lanes, [_wall_nonlinear(w.wall_p0) for w in walls])
+    if not curves:
+        @njit(inline="always")
+        def physics(p, s, lanes, n_sub, dt, rows):
+            if nonlinear(p, lanes):
+                for j in range(n_sub):
+                    for i in range(lanes):
+                        contact_body(p, s, i, j, dt)
+            else:
+                for j in range(n_sub):
+                    for i in range(lanes):
+                        body(p, s, i, j, dt)
+
+        return physics
+
+    table_body = reduce(_chain_substep, [_device_substep(d, load, "table") for d, load in pairs])
+    tabled = reduce(_either_lanes, [_wall_tabled(w.wall_p0) for w in walls])
 
     @njit(inline="always")
     def physics(p, s, lanes, n_sub, dt, rows):
-        if nonlinear(p, lanes):
+        if tabled(p, lanes):
+            for j in range(n_sub):
+                for i in range(lanes):
+                    table_body(p, s, i, j, dt)
+        elif nonlinear(p, lanes):
             for j in range(n_sub):
                 for i in range(lanes):
                     contact_body(p, s, i, j, dt)
@@ -396,6 +440,14 @@ def _wall_nonlinear(wall_p0: int) -> Callable:
     @njit(inline="always")
     def one(p, lanes):
         return nonlinear_contact(p, wall_p0, lanes)
+
+    return one
+
+
+def _wall_tabled(wall_p0: int) -> Callable:
+    @njit(inline="always")
+    def one(p, lanes):
+        return table_contact(p, wall_p0, lanes)
 
     return one
 
