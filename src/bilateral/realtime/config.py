@@ -345,7 +345,12 @@ class RealtimeConfig:
                 raise ConfigError("realtime.emulator_capacity",
                                   f"{rt.emulator_capacity} cannot hold the {name}'s packets in flight",
                                   f">= {math.ceil(in_flight)}")
-        w_max = max_hold_bandwidth_rad_s(self.scenario.estimators, period, rt.hold_damping_ratio)
+        est = self.scenario.estimators
+        if hasattr(est, "for_joint"):
+            # an arm: the hold is per joint, through each joint's DOB; every joint shares the
+            # velocity filter the bound depends on
+            est = est.for_joint(self.scenario.slave, 0)
+        w_max = max_hold_bandwidth_rad_s(est, period, rt.hold_damping_ratio)
         if rt.hold_bandwidth_rad_s > w_max:
             raise ConfigError("realtime.hold_bandwidth_rad_s",
                               f"{rt.hold_bandwidth_rad_s:g} rad/s: the sampled safe hold rings or "

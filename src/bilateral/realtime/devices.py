@@ -290,8 +290,16 @@ class SimulatedDevice(DeviceInterface):
 
 
 def make_device(spec: str, config, role: str) -> DeviceInterface:
-    """``'sim'`` → :class:`SimulatedDevice`; ``'package.module:Class'`` → ``Class(config, role)``."""
+    """``'sim'`` → :class:`SimulatedDevice` (a device of joints:
+    :class:`~bilateral.realtime.joint_device.SimulatedJoints`); ``'package.module:Class'`` →
+    ``Class(config, role)``."""
     if spec == "sim":
+        from .worlds import world_sides
+
+        if world_sides(config.scenario)[role].joints:  # a device of coupled joints (an arm)
+            from .joint_device import SimulatedJoints
+
+            return SimulatedJoints(config, role)
         return SimulatedDevice(config, role)
     module, sep, name = spec.partition(":")
     if not sep:

@@ -27,6 +27,8 @@ def summary_of(side: Side, status, lateness, compute, work, n_ticks: int, sessio
         "work": percentiles_us(work[:n]),
         "mode": MODE_NAMES[side.mode],
         "entry_causes": cause_names(side.entry_causes),
+        # the device's safety limit behind a 'device' cause (an arm's joint_limit_s), else ''
+        "safety": getattr(side, "safety_cause", ""),
         "causes": cause_names(side.causes),
         "packets": counters,
         "handshake_rtt_s": session.rtt_s,
@@ -91,6 +93,7 @@ def format_summary(s: dict) -> str:
         *(["  ignored while waiting for the peer: "
            + ", ".join(f"{k} {v}" for k, v in ignored.items())] if ignored else []),
         f"  ended {s['mode']}: " + (", ".join(s["entry_causes"]) or "-")
+        + (f" ({s['safety']})" if s.get("safety") else "")
         + (f"; device: {', '.join(dev['causes'])}" if dev and dev["causes"] else "")
         + (f"; log {s['log']} ({s['log_records']} records)" if s["log"] else ""),
         *dev_line,

@@ -95,7 +95,9 @@ def log_header(role: str, config: RealtimeConfig, session: int, scheduling: str)
     return {"role": role, "period_s": config.period_s, "config": config.to_toml(),
             "scenario": sc.to_toml(comments=False),
             "config_hash": config.digest().hex(), "session": session, "scheduling": scheduling,
-            "axes": sc.sim.axes, "signals": list(steps.signals), "age_name": steps.age_signal}
+            # (a device of joints logs per joint: its channels)
+            "axes": steps.channels(sc.sim.axes), "signals": list(steps.signals),
+            "age_name": steps.age_signal}
 
 
 def open_log(path: Path, role: str, config: RealtimeConfig, session: int, scheduling: str,
@@ -107,7 +109,7 @@ def open_log(path: Path, role: str, config: RealtimeConfig, session: int, schedu
     steps = world_sides(config.scenario)[role]
     return LogWriter(path, log_header(role, config, session, scheduling), block_records,
                      n_blocks=n_blocks, fsync=fsync,
-                     fields=log_fields(config.scenario.sim.axes, steps.signals))
+                     fields=log_fields(steps.channels(config.scenario.sim.axes), steps.signals))
 
 
 def peer_bounds(config: RealtimeConfig, role: str, peer: str | None = None) -> np.ndarray:

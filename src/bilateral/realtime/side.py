@@ -68,14 +68,16 @@ from .log import COUNTER0, N_COMMON, F, log_fields
 from .tuning import TuningSide
 from .window import R_SEQ
 from .worlds import (
-    actuate_axes,
-    apply_and_pack,
-    copy_rows,
-    receive_and_sense,
+    actuate_channels,
+    apply_and_pack_channels,
+    gather,
+    receive_and_sense_channels,
     rows_from_values,
+    scatter,
     signal_rows,
     world_arrays,
     world_sides,
+    write_profile,
 )
 
 WAIT, RUN, SAFE_RAMP, SAFE = range(4)
@@ -136,32 +138,55 @@ class Side(TuningSide):
         self.holds_operator = steps.holds_operator
         self.p, self.s = world_arrays(sc)
         n = self.axes = self.s.shape[1]
+        # the device's channels (encoders, currents): one per axis column, or one per joint of
+        # a device of several joints in one column (an arm)
+        ch = self.channels = steps.channels(n)
         if log is not None and tuple(log.fields) != self.log_fields():
             raise ValueError(f"the {role} log's fields are not this side's (see Side.log_fields)")
-        if int(getattr(device, "axes", 1)) != n:
-            raise ConfigError("--device", f"the device has {device.axes} axes, the scenario "
-                              f"sim.axes = {n}", f"a device with {n} axes")
+        if int(getattr(device, "axes", 1)) != ch:
+            what = f"the {role} has {ch} joints" if steps.joints else f"the scenario sim.axes = {n}"
+            raise ConfigError("--device", f"the device has {device.axes} axes, {what}",
+                              f"a device with {ch} axes")
         if link.codec.axes != n:
             raise ConfigError("sim.axes", f"the link carries {link.codec.axes} axes, the scenario "
                               f"{n}", "the same axis count")
+        self._channel_rows(steps, n)
         x0, _ = device.read(0)
         # the estimators at rest at the device's reading (a real device starts where it is)
-        self.s[span(steps.dev_s)] = dev.initial_device_state(self.p[span(steps.dev_p)],
-                                                             np.array(x0, dtype=float))
+        if steps.joints:
+            for c, joint in enumerate(steps.joints):
+                self.s[span(joint.dev_s)] = dev.initial_device_state(self.p[span(joint.dev_p)],
+                                                                     np.full(n, float(x0[c])))
+        else:
+            self.s[span(steps.dev_s)] = dev.initial_device_state(self.p[span(steps.dev_p)],
+                                                                 np.array(x0, dtype=float))
+        # the world's inputs of each sample beyond the intent (the arm's clutch, joint reference)
+        self._profile = None
+        if steps.profiles is not None:
+            ticks = int(round(sc.sim.duration_s / sc.sim.period_s)) + 2
+            self._profile = np.ascontiguousarray(steps.profiles(sc, np.arange(ticks) * sc.sim.period_s))
+            self._profile_rows = np.array(steps.profile_rows, dtype=np.int64)
+        self.safety_cause = ""
         self.intent_x = self.intent_v = None
         if steps.intent_rows:
             self.intent_x, self.intent_v = operator_intent(config, role)
         self._send_rows = np.array(steps.send_rows, dtype=np.int64)
         self._recv_rows = np.array(steps.recv_from[0][1] if steps.recv_from else steps.recv_rows,
                                    dtype=np.int64)
-        self._i_row = steps.dev_s.i_prev
-        self._x_row = steps.dev_s.x_prev
-        self._v_row = steps.dev_s.v_prev
-        # what each record holds per axis beyond the device's truth and the current
-        self._log_rows = np.array((self._x_row, self._v_row, steps.dev_s.d_hat,
-                                   steps.dev_s.f_hat, steps.a_ref_row,
-                                   *signal_rows(sc.world, steps.signals)), dtype=np.int64)
-        self._log_values = np.zeros(self._log_rows.shape[0] * n)
+        # (channel 0's rows: the live view reads them)
+        self._i_row, self._x_row, self._v_row = steps.dev_s.i_prev, steps.dev_s.x_prev, steps.dev_s.v_prev
+        # what each record holds per channel beyond the device's truth and the current
+        # (x_enc, v_hat, d_hat, f_hat, a_ref), value-major, then the world's signals per column
+        bands = [j.dev_s for j in steps.joints] if steps.joints else [steps.dev_s] * n
+        dev_rows = [[ds.x_prev for ds in bands], [ds.v_prev for ds in bands], [ds.d_hat for ds in bands],
+                    [ds.f_hat for ds in bands], list(self._ch_aref)]
+        if steps.joints and steps.signals:
+            raise ValueError(f"the {role} side of joints logs no world signals (one column)")
+        sig = [(row, a) for row in signal_rows(sc.world, steps.signals) for a in range(n)]
+        self._log_r = np.array([r for rows in dev_rows for r in rows] + [r for r, _ in sig], dtype=np.int64)
+        self._log_c = np.array([int(c) for _ in dev_rows for c in self._ch_col] + [a for _, a in sig],
+                               dtype=np.int64)
+        self._log_values = np.zeros(self._log_r.shape[0])
         incoming = config.measurement_channel if self.holds_operator else config.control_channel
         self.watchdog = Watchdog(rt.watchdog_timeout_s, rt.startup_timeout_s + incoming.max_delay_s,
                                  self.start_s)
@@ -185,11 +210,13 @@ class Side(TuningSide):
         self.entry_causes = 0
         self.t_first_data = math.nan
         self.t_safe = math.nan
-        self.x_hold = np.array(self.s[self._x_row])
-        self.i_at_safe = np.zeros(n)
-        self.current_a = np.zeros(n)
-        self._zeros = np.zeros(n)
-        self._hold_a = np.zeros(n)
+        self.x_hold = np.zeros(ch)
+        gather(self.x_hold, self.s, self._ch_x, self._ch_col)
+        self._x_now, self._v_now = np.zeros(ch), np.zeros(ch)
+        self.i_at_safe = np.zeros(ch)
+        self.current_a = np.zeros(ch)
+        self._zeros = np.zeros(ch)
+        self._hold_a = np.zeros(ch)
         self.estop_requested = False
         self.shutdown_requested = False
         self._estop_sends = 0
@@ -201,7 +228,7 @@ class Side(TuningSide):
         # the drive's own limit (a servo's Current Limit may be below the scenario's): the
         # current is saturated to it here, so the DOB sees what the wire carries
         self.limit_a = np.array(np.broadcast_to(
-            np.asarray(getattr(device, "max_current_a", np.inf), dtype=float), (n,)))
+            np.asarray(getattr(device, "max_current_a", np.inf), dtype=float), (ch,)))
         self._neg_limit_a = -self.limit_a  # (preallocated: the loop allocates nothing)
         self.stall_after_s = min(rt.stall_timeout_s, rt.watchdog_timeout_s)
         self.bad_value_limit = int(rt.bad_value_limit)
@@ -222,7 +249,27 @@ class Side(TuningSide):
 
     def log_fields(self) -> tuple[str, ...]:
         """The fields of this side's log records (:func:`bilateral.realtime.log.log_fields`)."""
-        return log_fields(self.axes, self.steps.signals)
+        return log_fields(self.channels, self.steps.signals)
+
+    def _channel_rows(self, steps, n: int) -> None:
+        """Each channel's bands, column and rows (current, encoder, velocity, acceleration ref)."""
+        if steps.joints:
+            bands = [(j.dev_p, j.dev_s) for j in steps.joints]
+            cols, arefs = [0] * len(bands), list(steps.joint_a_ref_rows)
+        else:
+            bands = [(steps.dev_p, steps.dev_s)] * n
+            cols, arefs = list(range(n)), [steps.a_ref_row] * n
+
+        def rows(values):
+            return np.array(values, dtype=np.int64)
+
+        self._ch_p0 = rows([dp.start for dp, _ in bands])
+        self._ch_s0 = rows([ds.start for _, ds in bands])
+        self._ch_col = rows(cols)
+        self._ch_i = rows([ds.i_prev for _, ds in bands])
+        self._ch_x = rows([ds.x_prev for _, ds in bands])
+        self._ch_v = rows([ds.v_prev for _, ds in bands])
+        self._ch_aref = rows(arefs)
 
     # -- requests (signal handlers, tests) ---------------------------------------------------
     def request_estop(self) -> None:
@@ -288,15 +335,22 @@ class Side(TuningSide):
             j = min(k, self.intent_x.shape[1] - 1)
             s[steps.intent_rows[0]] = self.intent_x[:, j]
             s[steps.intent_rows[1]] = self.intent_v[:, j]
+        if self._profile is not None:
+            write_profile(s, self._profile_rows, self._profile, k)
         has_remote = ready = link.has_data
         for other, rows in self._other_rows:
             # the payload of every other peer this side uses, into its rows
             ready = ready and other.has_data
             if other.has_data:
                 rows_from_values(s, rows, other.current, packets.N_VALUES)
-        if not receive_and_sense(p, steps.dev_p.start, s, steps.dev_s.start, x_enc, v_true, self._recv_rows,
-                                 self.remote, has_remote, steps.fresh_row, fresh, packets.N_VALUES):
+        if not receive_and_sense_channels(p, self._ch_p0, s, self._ch_s0, self._ch_col, x_enc, v_true,
+                                          self._recv_rows, self.remote, has_remote, steps.fresh_row,
+                                          fresh, packets.N_VALUES):
             causes |= CAUSE_FAULT
+        if steps.safety is not None and not steps.safety(p, s) <= 1.0:
+            # past a safety limit of the device (the arm's joint limits, on the encoder angles)
+            causes |= CAUSE_DEVICE
+            self.safety_cause = self.safety_cause or steps.safety_name
         self.causes |= causes
         if causes and self.mode < SAFE_RAMP:
             self._enter_safe(now)
@@ -313,7 +367,7 @@ class Side(TuningSide):
             soft = self.rt.soft_start_s
             ramp = 1.0 if soft <= 0.0 else min(1.0, (now - self.t_first_data) / soft)
             steps.step(p, s, self.axes, ramp)
-            current[:] = s[self._i_row]
+            gather(current, s, self._ch_i, self._ch_col)
         elif self.mode == WAIT:
             # no current yet, but the world's step keeps its state current (and may have
             # something to send)
@@ -330,11 +384,13 @@ class Side(TuningSide):
                 a_hold[:] = 0.0
             else:
                 # hold where the safe state began, damped, through the DOB
-                np.subtract(s[self._x_row], self.x_hold, out=a_hold)
+                gather(self._x_now, s, self._ch_x, self._ch_col)
+                gather(self._v_now, s, self._ch_v, self._ch_col)
+                np.subtract(self._x_now, self.x_hold, out=a_hold)
                 a_hold *= -self.hold_kp
-                a_hold -= self.hold_kd * s[self._v_row]
-                actuate_axes(p, steps.dev_p.start, s, steps.dev_s.start, a_hold, ramp, current)
-            s[steps.a_ref_row] = a_hold
+                a_hold -= self.hold_kd * self._v_now
+                actuate_channels(p, self._ch_p0, s, self._ch_s0, self._ch_col, a_hold, ramp, current)
+            scatter(s, self._ch_aref, self._ch_col, a_hold)
             if ramp <= 0.0:
                 current[:] = 0.0
                 self.mode = SAFE
@@ -344,8 +400,8 @@ class Side(TuningSide):
         # the drive clips to its own limit: the DOB must see that, not the request
         np.clip(current, self._neg_limit_a, self.limit_a, out=current)
         # the DOB must see the current actually applied (after the ramps), not the request
-        if not apply_and_pack(s, self._i_row, current, self.tx_values, self._send_rows,
-                              packets.N_VALUES):
+        if not apply_and_pack_channels(s, self._ch_i, self._ch_col, current, self.tx_values,
+                                       self._send_rows, packets.N_VALUES):
             self.causes |= CAUSE_FAULT
         self.device.write_current(current)
         compute = self.clock.now() - t0
@@ -376,12 +432,12 @@ class Side(TuningSide):
                 row[F["outages"]] = self.n_outages
                 row[F["tunings"]] = len(self.tunings)
                 row[COUNTER0:N_COMMON] = link.counters
-                n = self.axes
+                n = self.channels
                 o = N_COMMON
                 for values in (x_true, v_true, f_ext, x_int):
                     row[o:o + n] = values
                     o += n
-                copy_rows(self._log_values, s, self._log_rows)
+                gather(self._log_values, s, self._log_r, self._log_c)
                 m = self._log_values.shape[0]
                 # x_enc, v_hat, d_hat, f_hat, a_ref, then i_cmd, then the world's signals
                 row[o:o + 5 * n] = self._log_values[:5 * n]
@@ -468,7 +524,7 @@ class Side(TuningSide):
     def _enter_safe(self, now: float) -> None:
         self.mode = SAFE_RAMP
         self.t_safe = now
-        self.x_hold[:] = self.s[self._x_row]
+        gather(self.x_hold, self.s, self._ch_x, self._ch_col)
         self.i_at_safe[:] = self.current_a
         self.entry_causes = self.causes
         self.entry_peers = {each.codec.peer: cause_names(mask)

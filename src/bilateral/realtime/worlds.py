@@ -190,3 +190,66 @@ def copy_rows(out, s, rows):
     for j in range(rows.shape[0]):
         for a in range(n):
             out[j * n + a] = s[rows[j], a]
+
+
+# -- a side's device as channels: one per axis column (one device band), or one per joint --
+# (channel c is band ch_p0[c] / ch_s0[c] on column ch_col[c]; for the axes of one band these
+# are the calls above, column by column, so the numbers are theirs)
+
+@njit(cache=True)
+def receive_and_sense_channels(p, ch_p0, s, ch_s0, ch_col, x_enc, v_true, recv_rows, remote,
+                               has_remote, fresh_row, fresh, per_axis):
+    """:func:`receive_and_sense` for a device of channels (its joints, or its axes)."""
+    if has_remote:
+        rows_from_values(s, recv_rows, remote, per_axis)
+    if fresh_row >= 0:
+        for a in range(s.shape[1]):
+            s[fresh_row, a] = 1.0 if fresh else 0.0
+    ok = True
+    for c in range(x_enc.shape[0]):
+        x, v, d_hat, f_hat = dev.device_sense(p, ch_p0[c], s, ch_s0[c], ch_col[c], x_enc[c], v_true[c])
+        ok &= math.isfinite(x) & math.isfinite(v) & math.isfinite(d_hat) & math.isfinite(f_hat)
+    return ok
+
+
+@njit(cache=True)
+def apply_and_pack_channels(s, i_rows, ch_col, current, values, send_rows, per_axis):
+    """:func:`apply_and_pack` for a device of channels: current ``c`` into ``s[i_rows[c], ch_col[c]]``."""
+    ok = True
+    for c in range(current.shape[0]):
+        if not math.isfinite(current[c]):
+            current[c] = 0.0
+            ok = False
+        s[i_rows[c], ch_col[c]] = current[c]
+    values_from_rows(values, s, send_rows, per_axis)
+    return ok
+
+
+@njit(cache=True)
+def actuate_channels(p, ch_p0, s, ch_s0, ch_col, a_ref, gain, out):
+    """``out[c]``: channel ``c``'s DOB-compensated, saturated current for ``a_ref[c]``, times ``gain``."""
+    for c in range(out.shape[0]):
+        out[c] = dev.device_actuate(p, ch_p0[c], s, ch_s0[c], ch_col[c], a_ref[c]) * gain
+
+
+@njit(cache=True)
+def gather(out, s, rows, cols):
+    """``out[c] = s[rows[c], cols[c]]``."""
+    for c in range(out.shape[0]):
+        out[c] = s[rows[c], cols[c]]
+
+
+@njit(cache=True)
+def scatter(s, rows, cols, values):
+    """``s[rows[c], cols[c]] = values[c]``."""
+    for c in range(values.shape[0]):
+        s[rows[c], cols[c]] = values[c]
+
+
+@njit(cache=True)
+def write_profile(s, rows, profile, k):
+    """Sample ``k`` of a world's profiles into its rows, on every column (``k`` past the end: the last)."""
+    j = min(k, profile.shape[1] - 1)
+    for r in range(rows.shape[0]):
+        for a in range(s.shape[1]):
+            s[rows[r], a] = profile[r, j]

@@ -48,7 +48,7 @@ from ..analysis import (
 )
 from ..plugins import teleop_world
 from ..sim.checks import check_bilateral_integrator, check_grasp_integrator
-from ..worlds import arm, bilateral, fobs, grasp, multilateral, multilateral_rt, network, teleop
+from ..worlds import arm, arm_rt, bilateral, fobs, grasp, multilateral, multilateral_rt, network, teleop
 
 
 @dataclass(frozen=True)
@@ -288,5 +288,7 @@ WORLDS: dict[str, World] = {
         check=arm.check_arm,
         # every section is the whole arm's (its joints are not sim.axes columns)
         shared_sections=tuple(arm.SECTIONS),
+        # each arm one device of n joints (worlds/arm_rt.py)
+        realtime=_realtime(arm_rt, arm_rt.assemble),
     ),
 }

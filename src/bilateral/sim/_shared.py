@@ -196,6 +196,30 @@ class SideSteps:
         ``fresh_row`` and the log's link fields are its). Every other peer is heard
         for safety only (its flags, watchdog, stale data). Empty: the two-device form,
         ``recv_rows`` from the one peer.
+    joints : tuple of JointRows
+        A device of several joints in one column (the arm world, ``Device(role, joints=n)``):
+        each joint's rows (:class:`bilateral.sim.roster.JointRows`), joint ``j`` the device's
+        channel ``j`` (encoder ``j``, current ``j``); ``dev_p``/``dev_s`` are then joint 0's.
+        Empty: one device band, one channel per axis column.
+    joint_a_ref_rows : tuple of int
+        Each joint's acceleration reference row (with ``joints``; ``a_ref_row`` is joint 0's).
+    operator : bool or None
+        Whether the operator holds this side's device, for a plant that is not
+        ``hand_master_physics`` (None: read from ``plant``, :attr:`holds_operator`).
+    profiles : callable or None
+        ``profiles(scenario, t) -> (len(profile_rows), T)``: the world's inputs of each
+        sample (the arm's hand intent, clutch and joint reference), written into
+        ``profile_rows`` at every tick, on the side (its step reads them) and on its
+        simulated device (its plant reads the hand's intent); None: ``intent_rows`` alone.
+    profile_rows : tuple of int
+    sum_rows : tuple of int
+        The plant's external force sums over the sub-steps, zeroed by the simulated device
+        before each tick's physics (with ``joints``).
+    safety : callable or None
+        ``safety(p, s) -> float`` on column 0 after sensing: a value above 1 is past a safety
+        limit of the device (the arm's joint limits, on the encoder angles), the side's
+        ``device`` cause named ``safety_name``.
+    safety_name : str
     """
 
     name: str
@@ -214,6 +238,18 @@ class SideSteps:
     signals: tuple[str, ...] = ()
     age_signal: str = ""
     recv_from: tuple = ()
+    joints: tuple = ()
+    joint_a_ref_rows: tuple[int, ...] = ()
+    operator: bool | None = None
+    profiles: Callable | None = None
+    profile_rows: tuple[int, ...] = ()
+    sum_rows: tuple[int, ...] = ()
+    safety: Callable | None = None
+    safety_name: str = ""
+
+    def channels(self, axes: int) -> int:
+        """The device's channels (encoders, currents): its joints, else one per axis column."""
+        return len(self.joints) if self.joints else int(axes)
 
     @property
     def holds_operator(self) -> bool:
@@ -223,6 +259,8 @@ class SideSteps:
         force back to the hand (its last current fades out); a side whose device meets
         the environment holds its position instead (:mod:`bilateral.realtime.side`).
         """
+        if self.operator is not None:
+            return self.operator
         return self.plant is hand_master_physics
 
 

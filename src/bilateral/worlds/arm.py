@@ -89,6 +89,9 @@ class _Variant:
     record_rows: np.ndarray
     health_signals: tuple
     health_kinds: tuple
+    # the sample's inlined steps by name, for the real-time sides (worlds/arm_rt.py): the
+    # same functions ``head`` and ``physics`` call
+    steps: dict | None = None
 
 
 def _variant(ns: int, coupled: bool = True) -> _Variant:
@@ -114,6 +117,9 @@ def _variant(ns: int, coupled: bool = True) -> _Variant:
                          "x_m0", "y_m0", "x_s0", "y_s0", "x_hold", "y_hold", "ax_m", "ay_m", "ax_s",
                          "ay_s", ("q_r", 3), ("qd_r", 3), ("qdd_r", 3))
     r["sums"] = S.rows("sums", "f_op_x", "f_op_y", "f_env_x", "f_env_y")
+    # the real-time sides' own rows (worlds/arm_rt.py: a new payload this tick, the peer heard
+    # from); last, so that no row of the simulation moves
+    r["rt"] = S.rows("rt", "fresh", "peer_seen")
     sm, sums, kin_m, kin_s = r["sample"], r["sums"], r["kin_m"], r["kin_s"]
     sense = sense_phase((master, slave))
     # one physics phase per arm, one after the other: the arms share no row in the physics, so
@@ -225,8 +231,10 @@ def _variant(ns: int, coupled: bool = True) -> _Variant:
     run_chunk = chunk_runner(prepare, head, physics, (),
                              (sums.f_env_x, sums.f_env_y, sums.f_op_x, sums.f_op_y), tuple(hrows),
                              tuple(kinds))
+    steps = {"kin_m": kin_fn_m, "kin_s": kin_fn_s, "law": clutch_and_law, "act_m": act_m, "act_s": act_s,
+             "physics_m": physics_m, "physics_s": physics_s, "profile_rows": prof_rows}
     return _Variant(ns, P, S, master, slave, r, run_chunk, tuple(signals), np.array(rec, dtype=np.int64),
-                    tuple(health), tuple(kinds))
+                    tuple(health), tuple(kinds), steps)
 
 
 VARIANTS = {ns: _variant(ns) for ns in SLAVE_JOINTS}
