@@ -12,8 +12,8 @@ from bilateral.hardware.can_mit import CanMitDevice
 from bilateral.hardware.dynamixel import DynamixelDevice
 from bilateral.hardware.emulators.dynamixel_pty import DynamixelEmulator, velocity_lsb
 from bilateral.hardware.emulators.mit_can import MitEmulator
-from bilateral.hardware.emulators.plant import PlantAxis
-from bilateral.hardware.spec import count_size, parse_device_spec, torque_constant
+from bilateral.hardware.emulators.plant import emulated_plants
+from bilateral.hardware.spec import count_size, parse_device_spec, torque_constants
 from bilateral.realtime.devices import SimulatedDevice
 from bilateral.realtime.link import Link
 from bilateral.realtime.packets import Codec
@@ -41,8 +41,9 @@ def fast_thread_switching():
 
 
 def _plants(cfg, role: str, clock: str, ids) -> dict:
-    """One emulated motor per id: id ``ids[a]`` is axis ``a`` of the scenario."""
-    return {i: PlantAxis(cfg, role, clock, axis=a) for a, i in enumerate(ids)}
+    """One emulated motor per id: id ``ids[a]`` is axis ``a`` of the scenario (an arm: joint
+    ``a`` of one coupled plant, :func:`~bilateral.hardware.emulators.plant.emulated_plants`)."""
+    return emulated_plants(cfg, role, clock, ids)
 
 
 def dynamixel(cfg, role: str, query: str = "", ids=(1,), clock: str = "tick"):
@@ -64,8 +65,8 @@ def can_mit(cfg, role: str, query: str = "", ids=(1,), clock: str = "tick",
     channel = channel or f"hw-test-{role}-{id(cfg)}"
     q = f"ids={','.join(map(str, ids))}&interface=virtual&{CAN_Q}&{query}".strip("&")
     _, params = parse_device_spec(f"can:{channel}?{q}")
-    emu = MitEmulator(_plants(cfg, role, clock, ids), params,
-                      torque_constant(params, cfg.scenario), channel).start()
+    k_t = dict(zip(ids, torque_constants(params, cfg.scenario, role), strict=True))
+    emu = MitEmulator(_plants(cfg, role, clock, ids), params, k_t, channel).start()
     dev = CanMitDevice(params, cfg, role)
     dev.moves_in_wall_time = clock == "wall"
     return dev, emu

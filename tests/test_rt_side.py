@@ -291,7 +291,7 @@ def test_every_world_with_rt_sides_has_a_real_time_form():
     from bilateral.realtime.worlds import RT_WORLDS, world_sides
     from bilateral.scenarios.worlds import WORLDS
 
-    assert set(RT_WORLDS) == {"bilateral", "network", "teleop", "multilateral"}
+    assert set(RT_WORLDS) == {"bilateral", "network", "teleop", "multilateral", "arm"}
     for world in RT_WORLDS:
         if WORLDS[world].realtime.shaped:
             continue  # its sides follow the scenario's roster: tests/test_rt_multilateral.py

@@ -23,7 +23,7 @@ from . import causes as hc
 from . import mit
 from .device import HardwareDevice, check_device_axes, drive_limits_a
 from .dynamixel import BAD_TICKS_ALLOWED
-from .spec import count_size, torque_constant
+from .spec import count_size, torque_constants
 
 STATE_CAUSES = {
     mit.STATE_OVERVOLTAGE: (hc.HW_ELECTRICAL, "over-voltage"),
@@ -56,12 +56,13 @@ class CanMitDevice(HardwareDevice):
         import can
 
         sc = config.scenario
-        check_device_axes(params, sc)
+        check_device_axes(params, sc, role)
         super().__init__(params, count_size(params, sc), drive_limits_a(sc, role), sc.sim.period_s)
-        self.k_t = torque_constant(params, sc)
-        t_lim = params.t_max / self.k_t
+        # each motor's current -> torque constant (an arm's joints may differ: N_j K_t,j)
+        self.k_t_axes = torque_constants(params, sc, role)
+        self.k_t = float(self.k_t_axes[0])
         for a in range(self.axes):
-            self.max_current_a[a] = min(self.max_current_a[a], t_lim)
+            self.max_current_a[a] = min(self.max_current_a[a], params.t_max / self.k_t_axes[a])
         for i in params.ids:
             if not 1 <= i <= 15:
                 raise ConfigError("device.ids", f"{i}: the feedback frame carries 4 id bits",
@@ -176,7 +177,7 @@ class CanMitDevice(HardwareDevice):
             self.state[a] = state
             self.position[a] = p
             self.velocity[a] = v
-            self.current[a] = t / self.k_t
+            self.current[a] = t / self.k_t_axes[a]
 
     def _drain(self) -> None:
         """Drop the frames already received (answers to frames before this one)."""
@@ -285,7 +286,7 @@ class CanMitDevice(HardwareDevice):
     _t_asked = 0.0
 
     def _frame(self, a: int) -> bytes:
-        return mit.pack_command(0.0, 0.0, 0.0, 0.0, self.command[a] * self.k_t, self.params)
+        return mit.pack_command(0.0, 0.0, 0.0, 0.0, self.command[a] * self.k_t_axes[a], self.params)
 
     def write_current(self, current) -> None:
         self.clip_command(current)  # a NaN is 0, as on the Dynamixel backend

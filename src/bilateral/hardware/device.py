@@ -21,10 +21,34 @@ from . import causes as hc
 from .causes import hw_cause_names
 
 
-def check_device_axes(params, scenario) -> None:
+def joint_arm(scenario, role: str | None):
+    """The arm section of ``role`` when its real-time side is one device of joints (the arm
+    world: one id a joint), else None."""
+    if role is None:
+        return None
+    from ..realtime.worlds import RT_WORLDS, world_sides
+
+    if scenario.world not in RT_WORLDS or not world_sides(scenario)[role].joints:
+        return None
+    return scenario.sections[role]
+
+
+def check_device_axes(params, scenario, role: str | None = None) -> None:
     """One line when the device does not fit the scenario: its ids are not the scenario's
-    ``sim.axes`` axes (one id an axis), or its ``axis_kind`` is not ``sim.axis_kind`` (counts
+    ``sim.axes`` axes (one id an axis) or, for an arm, the arm's joints (one id a joint,
+    revolute: ``axis_kind = rotary``), or its ``axis_kind`` is not ``sim.axis_kind`` (counts
     would be read as rad in a scenario of metres, or the reverse)."""
+    arm = joint_arm(scenario, role)
+    if arm is not None:
+        ids = tuple(params.ids)
+        if params.axis_kind != "rotary":
+            raise ConfigError("device.axis_kind", f"{params.axis_kind!r} for the {role} arm's "
+                              "revolute joints", "axis_kind=rotary in the device spec")
+        if len(ids) != arm.joints:
+            raise ConfigError("device.ids", f"the device has {len(ids)} axes (ids="
+                              f"{','.join(map(str, ids))}), the {role} arm has {arm.joints} joints",
+                              f"{arm.joints} ids, one a joint in joint order")
+        return
     if params.axis_kind != scenario.sim.axis_kind:
         raise ConfigError("device.axis_kind", f"{params.axis_kind!r} (the device's counts in "
                           f"{'rad' if params.axis_kind == 'rotary' else 'm'}), the scenario "
@@ -39,7 +63,11 @@ def check_device_axes(params, scenario) -> None:
 
 
 def drive_limits_a(scenario, role: str) -> np.ndarray:
-    """Each axis's current limit, A: its motor's ``max_force_n`` over its nominal ``K``."""
+    """Each axis's current limit, A: its motor's ``max_force_n`` over its nominal ``K``
+    (an arm's joint: its ``max_currents_a``)."""
+    arm = joint_arm(scenario, role)
+    if arm is not None:
+        return np.array(arm.max_currents_a, dtype=float)
     out = []
     for sc in scenario.axis_scenarios():
         motor = sc.master if role == "master" else sc.slave

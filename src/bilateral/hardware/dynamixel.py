@@ -100,7 +100,7 @@ class DynamixelDevice(HardwareDevice):
 
     def __init__(self, params, config, role: str) -> None:
         sc = config.scenario
-        check_device_axes(params, sc)
+        check_device_axes(params, sc, role)
         size = count_size(params, sc)
         super().__init__(params, size, drive_limits_a(sc, role), sc.sim.period_s)
         need = tick_bus_time_s(self.axes, params.baud, params.turnaround_us, params.return_delay_us)

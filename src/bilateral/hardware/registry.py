@@ -7,7 +7,7 @@ from ..errors import ConfigError
 
 def open_backend(spec: str, config, role: str):
     """The n-axis backend named by ``spec`` (or None when ``spec`` names no hardware)."""
-    from .spec import parse_device_spec, torque_constant
+    from .spec import parse_device_spec, torque_constants
 
     parsed = parse_device_spec(spec)
     if parsed is None:
@@ -16,7 +16,7 @@ def open_backend(spec: str, config, role: str):
     _require(kind)
     from .device import check_device_axes
 
-    check_device_axes(params, config.scenario)
+    check_device_axes(params, config.scenario, role)
     if config.scenario.estimators.velocity_source == "exact":
         raise ConfigError("estimators.velocity_source", "'exact' needs the simulator's true "
                           "velocity, which a real device does not give", "'pseudo_derivative'")
@@ -32,12 +32,12 @@ def open_backend(spec: str, config, role: str):
             raise ConfigError("device.emulate", "the emulator runs on python-can's virtual bus",
                               "interface=virtual")
         from .emulators.mit_can import MitEmulator
-        from .emulators.plant import PlantAxis
+        from .emulators.plant import emulated_plants
 
-        plants = {i: PlantAxis(config, role, params.emulate_clock, axis=a)
-                  for a, i in enumerate(params.ids)}
-        emulator = MitEmulator(plants, params, torque_constant(params, config.scenario),
-                               params.channel, params.interface).start()
+        # one plant per axis, or the joints of one coupled arm (ids in joint order)
+        plants = emulated_plants(config, role, params.emulate_clock, params.ids)
+        k_t = dict(zip(params.ids, torque_constants(params, config.scenario, role), strict=True))
+        emulator = MitEmulator(plants, params, k_t, params.channel, params.interface).start()
     return CanMitDevice(params, config, role, emulator)
 
 

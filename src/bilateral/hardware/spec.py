@@ -221,3 +221,18 @@ def torque_constant(params: AxisParams, scenario) -> float:
     """The drive's current → torque/force constant used to convert the loop's amperes."""
     return params.torque_constant or _shared(scenario, "estimators",
                                              "nominal_force_constant_n_per_a", "torque_constant")
+
+
+def torque_constants(params: AxisParams, scenario, role: str):
+    """Each axis's current → torque constant, ``(axes,)``: the device's ``torque_constant``, an
+    arm's joint ``N_j K_t,j`` (the motor behind its gear, :attr:`ArmParams.joint_torque_constants`),
+    else :func:`torque_constant` for every axis."""
+    import numpy as np
+
+    from .device import joint_arm
+
+    n = len(tuple(params.ids))
+    arm = joint_arm(scenario, role)
+    if params.torque_constant or arm is None:
+        return np.full(n, torque_constant(params, scenario))
+    return np.array(arm.joint_torque_constants, dtype=float)

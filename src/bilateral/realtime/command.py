@@ -200,6 +200,12 @@ def plot(path: Path, quiet: bool = False) -> int:
               f"{scenario.world!r}'s roster: its metrics and figures are not computed",
               file=sys.stderr)
         scenario = None
+    if scenario is not None and any(int(h.get("axes", 1)) != scenario.sim.axes for h in headers.values()):
+        # a device of joints (an arm) logs per joint: the world's task-space metrics and figures
+        # read signals (x_m, y_m, engaged, ...) that its logs do not hold
+        print(f"the logs record each device's joints, not world {scenario.world!r}'s signals: "
+              "its metrics and figures are not computed (the real-time figures are)", file=sys.stderr)
+        scenario = None
     if scenario is not None and traj.t.size > 1:
         n_ticks = int(round(scenario.sim.duration_s / scenario.sim.period_s)) + 1
         run, _ = logs_to_trajectory(path, n_ticks)

@@ -44,10 +44,13 @@ class MitEmulator:
 
     Parameters
     ----------
-    plants : dict of id -> PlantAxis
+    plants : dict of id -> PlantAxis or ArmJoint
+        An arm's joints (:class:`~.plant.ArmJoint`) advance together once each has its
+        command of the cycle: a joint's feedback waits for that, so that every motor answers
+        the same state of the arm.
     limits : CanParams (``p_max, v_max, t_max, kp_max, kd_max``, ``host_id``)
-    torque_constant : float
-        The drive's current → torque constant (N·m/A or N/A).
+    torque_constant : float or dict of id -> float
+        The drive's current → torque constant (N·m/A or N/A), or each motor's.
     channel, interface : str
     """
 
@@ -56,7 +59,9 @@ class MitEmulator:
         import can
 
         self.limits = limits
-        self.motors = {i: Motor(i, p, torque_constant) for i, p in plants.items()}
+        k = torque_constant if isinstance(torque_constant, dict) else dict.fromkeys(plants, torque_constant)
+        self.motors = {i: Motor(i, p, float(k[i])) for i, p in plants.items()}
+        self._deferred: list = []  # joints whose feedback waits for their arm's cycle
         self.bus = can.Bus(interface=interface, channel=channel, receive_own_messages=False)
         self._can = can
         self.cycles = 0
@@ -124,8 +129,15 @@ class MitEmulator:
                 if self.bus_off:
                     continue
                 self._command(motor, data)
+                if getattr(motor.plant, "waiting", False):
+                    self._deferred.append(motor)  # its arm advances with the last joint's command
+                    continue
             if not motor.silent and not self.bus_off:
                 motor.plant.sync()
+                for other in self._deferred:
+                    if not other.silent:
+                        self._feedback(other)
+                self._deferred.clear()
                 self._feedback(motor)
 
     def _command(self, motor: Motor, data: bytes) -> None:

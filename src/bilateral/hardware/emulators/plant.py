@@ -1,4 +1,5 @@
-"""One emulated axis: the simulated device's plant, stepped per bus cycle or on the wall clock."""
+"""The emulated drives' plants: one axis of the simulated device, or one joint of a coupled arm,
+stepped per bus cycle or on the wall clock."""
 
 from __future__ import annotations
 
@@ -121,3 +122,131 @@ class PlantAxis:
 def counts(position: float, count_size: float) -> int:
     """The encoder's count: ``floor(x / size + 1/2)`` (the simulator's ``quantise`` in counts)."""
     return int(np.floor(position / count_size + 0.5))
+
+
+class PlantArm:
+    """The coupled plant of one arm behind n drives: the arm world's own ``ArmPlant`` sub-steps.
+
+    One :class:`~bilateral.realtime.joint_device.SimulatedJoints` (the side's device of
+    joints: ``M(q) q'' + C q' + g = tau + J^T F``, the hand or the wall on the tip) shared
+    by the n emulated drives (:meth:`joint`: one id a joint). The joints are coupled, so
+    they cannot advance one by one as :class:`PlantAxis` does: on the tick clock the arm
+    advances one control period once every joint has taken its command of the cycle (a
+    SYNC WRITE, or one CAN command frame per motor), each with its own current; on the
+    wall clock every access brings the whole arm to the tick of the monotonic time.
+
+    Parameters
+    ----------
+    config : RealtimeConfig
+    role : str
+        The arm's device name (``master``, ``slave``).
+    clock : {'tick', 'wall'}
+    """
+
+    def __init__(self, config, role: str, clock: str = "tick") -> None:
+        from ...realtime.joint_device import SimulatedJoints
+
+        if clock not in CLOCKS:
+            raise ValueError(f"clock {clock!r} not in {CLOCKS}")
+        # compile (or load) the plant now, not in the first bus cycle's reply time
+        SimulatedJoints(config, role).read(1)
+        self.sim = SimulatedJoints(config, role)
+        self.sim.enable()
+        self.clock = clock
+        self.period_s = config.scenario.sim.period_s
+        self.joints = self.sim.axes
+        self._cmd = np.zeros(self.joints)
+        self._taken = [False] * self.joints
+        self.tick = 0
+        self._t0 = math.nan
+
+    def joint(self, j: int) -> ArmJoint:
+        """Joint ``j``'s drive (the plant interface of :class:`PlantAxis`)."""
+        if not 0 <= j < self.joints:
+            raise ValueError(f"joint {j} of a {self.joints}-joint arm")
+        return ArmJoint(self, j)
+
+    def start_clock(self) -> None:
+        if math.isnan(self._t0):
+            self._t0 = time.monotonic()
+
+    def sync(self) -> None:
+        if self.clock == "wall" and not math.isnan(self._t0):
+            self.tick = int((time.monotonic() - self._t0) / self.period_s)
+            self.sim.read(self.tick)
+
+    def set_current(self, j: int, current_a: float) -> None:
+        self._cmd[j] = current_a
+        self.sim.write_current(self._cmd)
+
+    def command_cycle(self, j: int, current_a: float) -> None:
+        """Joint ``j``'s command of a cycle; the last joint's advances the arm (tick clock)."""
+        self.sync()
+        self.set_current(j, current_a)
+        if self.clock != "tick":
+            return
+        self._taken[j] = True
+        if all(self._taken):
+            self._taken = [False] * self.joints
+            self.tick += 1
+            self.sim.read(self.tick)
+
+    def waiting(self, j: int) -> bool:
+        """Joint ``j`` has its command of this cycle and the arm has not advanced yet."""
+        return self._taken[j]
+
+
+class ArmJoint:
+    """One joint of a :class:`PlantArm` as one emulated drive (the interface of :class:`PlantAxis`)."""
+
+    def __init__(self, arm: PlantArm, j: int) -> None:
+        self.arm, self.j = arm, j
+        self.max_current_a = float(arm.sim.max_current_a[j])
+
+    def start_clock(self) -> None:
+        self.arm.start_clock()
+
+    def sync(self) -> None:
+        self.arm.sync()
+
+    def command_cycle(self, current_a: float) -> None:
+        self.arm.command_cycle(self.j, current_a)
+
+    def set_current(self, current_a: float) -> None:
+        self.arm.set_current(self.j, current_a)
+
+    @property
+    def waiting(self) -> bool:
+        return self.arm.waiting(self.j)
+
+    @property
+    def tick(self) -> int:
+        """The arm's control ticks so far (every joint's)."""
+        return self.arm.tick
+
+    @property
+    def current_a(self) -> float:
+        return float(self.arm.sim.current_a[self.j])
+
+    @property
+    def position(self) -> float:
+        return float(self.arm.sim.q[self.j])
+
+    @property
+    def velocity(self) -> float:
+        return float(self.arm.sim.qd[self.j])
+
+    def truth(self) -> tuple[float, float, float, float]:
+        return tuple(float(row[self.j]) for row in self.arm.sim.truth())
+
+
+def emulated_plants(config, role: str, clock: str, ids) -> dict:
+    """The emulated drives of a side, by id: one :class:`PlantAxis` per axis (id ``ids[a]`` is
+    axis ``a``), or, for a device of joints (an arm), the joints of one :class:`PlantArm`
+    (id ``ids[j]`` is joint ``j``)."""
+    from ...realtime.worlds import world_sides
+
+    if world_sides(config.scenario)[role].joints:
+        arm = PlantArm(config, role, clock)
+        return {i: arm.joint(j) for j, i in enumerate(ids)}
+    return {i: PlantAxis(config, role, clock, axis=a) for a, i in enumerate(ids)}
