@@ -10,7 +10,8 @@ For tick ``k`` (deadline ``start + k T``), :meth:`Side.tick` does, in this order
                   than the stall limit after the one before), a log that failed or fell
                   behind -> causes; any
                   cause latches the safe state; gaps in the new data are recorded as outages
-    3. device     read the encoders and currents of the n axes; the operator's intent
+    3. device     read the encoders and currents of the n axes (an arm: of its joints, the
+                  device's channels); the world's profiles of the tick; the operator's intent
                   at t_k into the world's intent rows (a master tracking it); the peer's
                   newest payload into the world's receive rows; the estimators on this
                   side's device band (velocity, DOB, RFOB: bilateral.devices.device_sense)
