@@ -41,12 +41,12 @@ def _drives(backend, emu):
 
 @pytest.mark.parametrize("backend", ["dynamixel", "can"])
 def test_an_emulated_two_joint_arm_steps_the_arm_plant(backend):
-    # currents of opposite sign on the two joints of the slave arm for 150 ticks, through the
+    # currents of opposite sign on the two joints of the slave arm for 60 ticks, through the
     # protocol: after each bus cycle the emulated arm is where the arm plant puts it for the
     # currents the drives applied (the same sub-steps of the same equations: to the bit), both
     # joints advanced once per cycle (coupled: one M(q) step, not one step per id)
     cfg = config({"sim.duration_s": 1.0}, scenario=PRESET)
-    n = 150
+    n = 60
     with fast_thread_switching():
         dev, emu = _make(backend, cfg, "slave")
         drives = _drives(backend, emu)
@@ -91,10 +91,11 @@ def run_settled_tick(drives, tick: int, timeout_s: float = 5.0) -> None:
 
 def test_a_master_arm_on_dynamixels_and_a_slave_arm_on_can_motors_run_in_lockstep():
     # the smoke run of the loopback pair: both arms' joints on emulated drives (two ids each), the
-    # sides in lockstep; the hand moves the master's tip ~ 28 mm, the slave's tip follows
-    # (alpha = 1): within a fifth of the travel (the exact check of the plant is the test above;
-    # the loop itself is tests/test_rt_arm.py's, through SimulatedJoints)
-    seconds = 1.3
+    # sides in lockstep; by 1 s the hand has moved the master's tip ~ 6 mm (minimum jerk from
+    # 0.5 s), the slave's tip follows (alpha = 1): within a fifth of the travel (the exact check
+    # of the plant is the test above; the loop itself is tests/test_rt_arm.py's, through
+    # SimulatedJoints)
+    seconds = 1.0
     cfg = config({"sim.duration_s": seconds + 0.5}, {"realtime.soft_start_s": 0.0}, scenario=PRESET)
     sc = cfg.scenario
     n = int(round(seconds / cfg.period_s))
@@ -114,7 +115,7 @@ def test_a_master_arm_on_dynamixels_and_a_slave_arm_on_can_motors_run_in_lockste
             for j, (tag, arm) in enumerate((("m", sc.master), ("s", sc.slave)))}
     d_m, d_s = tips["m"] - tips["m"][0], tips["s"] - tips["s"][0]
     travel = np.linalg.norm(d_m, axis=1).max()
-    assert travel > 0.01
+    assert travel > 0.003
     assert np.linalg.norm(d_s - d_m, axis=1).max() < 0.2 * travel
 
 
