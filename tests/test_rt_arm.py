@@ -20,8 +20,8 @@ from bilateral.plants.arm import forward_kinematics
 from bilateral.realtime import side as sd
 from bilateral.realtime.devices import make_device
 from bilateral.realtime.joint_device import SimulatedJoints
-from bilateral.realtime.link import Link
-from bilateral.realtime.packets import Codec
+from bilateral.realtime.link import C, Link
+from bilateral.realtime.packets import DATA, Codec
 from bilateral.realtime.run import peer_bounds
 from bilateral.realtime.side import Side
 from bilateral.realtime.timing import FakeClock
@@ -133,6 +133,27 @@ def test_a_joint_past_its_limit_is_the_named_safety_cause_in_real_time():
     past = np.nonzero(np.abs(r["enc_s"][:, 1] - q1) > 0.02)[0]
     assert past.size and s.t_safe == pytest.approx(START_S + past[0] * cfg.period_s + h.LATE_S)
     assert m.safety_cause == ""
+
+
+def test_an_arm_payload_beyond_its_reach_is_dropped_and_named_bad_value(lockstep):
+    # authentic packets of the master whose tip lies 1 % beyond its links' reach sum l_a
+    # (no arm can send that: worlds/arm_rt.py: payload_bounds) are dropped, and after
+    # realtime.bad_value_limit of them the slave names bad_value
+    cfg = lockstep[0]
+    reach = float(np.sum(cfg.scenario.master.link_lengths_m))
+    assert peer_bounds(cfg, "slave")[0] == pytest.approx(reach)
+    p = arm_pair(cfg)
+    p.step(50)
+    limit = cfg.realtime.bad_value_limit
+    for _ in range(limit):
+        forged = (1.01 * reach, *p.master.tx_values[1:])
+        buf = bytearray(Codec(h.KEY, "master").data_size)
+        n = Codec(h.KEY, "master").encode_values(buf, DATA, 0, h.SESSION, p.k, p.clock.now(), 0.0, forged)
+        p.wire_s.inject(bytes(buf[:n]))
+        p.step(1)
+    assert p.slave.link.counters[C["rx_bad_value"]] == limit
+    p.step(5)
+    assert "bad_value" in sd.cause_names(p.slave.entry_causes)
 
 
 def test_an_arm_side_refuses_a_device_of_another_joint_count(lockstep):

@@ -94,6 +94,9 @@ def payload_bounds(scenario, sender: str, per_axis: int) -> np.ndarray:
     Values beyond these come from a broken or hostile peer (1e30 with a valid MAC), never
     from a device: the receiver drops them (``rx_bad_value``) and names ``bad_value``.
     """
+    own = realtime_form(scenario.world).payload_bounds
+    if own is not None:  # the world's own bounds (the arm's task-space state)
+        return own(scenario, sender, per_axis)
     # a device of a role with several (``master.2``) sends what its role sends, and its own
     # scenario section (``[master.2]``) gives its drive's force
     role = sender.partition(".")[0]

@@ -83,6 +83,10 @@ class RealtimeForm:
     record_rows: Any
     link_stream: Callable | None = None
     link_channel: Callable | None = None
+    # ``payload_bounds(scenario, sender, per_axis) -> (per_axis * axes,)``: the world's own
+    # physical bounds of a sender's DATA values (the arm's task-space state); None: the table
+    # of realtime/worlds.py
+    payload_bounds: Callable | None = None
 
     def signal_rows(self, names) -> tuple[int, ...]:
         """The state rows the world records its signals ``names`` from."""
@@ -125,7 +129,7 @@ def _realtime(module, assemble: Callable, sides: Mapping | None = None) -> Realt
     # a shaped world's sides log no world signals beyond the device's (its rows are per shape)
     return RealtimeForm(sides, assemble, tuple(getattr(module, "SIGNALS", ())),
                         getattr(module, "RECORD_ROWS", ()), getattr(module, "link_stream", None),
-                        getattr(module, "link_channel", None))
+                        getattr(module, "link_channel", None), getattr(module, "payload_bounds", None))
 
 
 @dataclass(frozen=True)

@@ -36,6 +36,7 @@ from __future__ import annotations
 
 from functools import cache
 
+import numpy as np
 from numba import njit
 
 from ..errors import ConfigError
@@ -55,6 +56,30 @@ def check_realtime(sc) -> None:
         # (the joints' true velocities are the plant's, not the side's)
         raise ConfigError("estimators.velocity_source", "'exact' in real time (the side sees encoders)",
                           "'pseudo_derivative'")
+
+
+def payload_bounds(sc, sender: str, per_axis: int) -> np.ndarray:
+    """The largest magnitude each value of an arm's payload can physically have, ``(per_axis,)``.
+
+    * the tip ``x, y``: within the arm's reach of its base, ``sum_a l_a``;
+    * its velocity: ``|x'| = |J q'| <= sum_a l_a |omega_a|`` with ``omega_a = sum_{b <= a} q'_b``
+      (:mod:`bilateral.plants.arm`), every joint within the simulator's runaway velocity
+      ``v_run`` (the arm's health limit of a joint velocity, rad/s):
+      ``v_run sum_a (a + 1) l_a``;
+    * the force estimate ``J^#T tau_ext``: finite only (inf; the damped inverse has no
+      tighter bound that holds at every pose).
+
+    Values beyond these come from a broken or hostile peer, never from an arm: the receiver
+    drops them (``bad_value``), as for the other worlds
+    (:func:`bilateral.realtime.worlds.payload_bounds`).
+    """
+    arm_p = sc.sections[sender]
+    lengths = np.asarray(arm_p.link_lengths_m, dtype=float)
+    reach = float(lengths.sum())
+    speed = sc.sim.runaway_velocity_m_s * float(np.sum(np.arange(1, lengths.size + 1) * lengths))
+    out = np.zeros(per_axis)
+    out[:6] = (reach, reach, speed, speed, np.inf, np.inf)
+    return out
 
 
 def rt_sides(sc) -> dict[str, SideSteps]:
