@@ -18,10 +18,14 @@ Two cases, one after the other in this one invocation, on the same machine: the
 
 Each row is the master's summary: tick lateness p50/p99/p99.9/max and overruns (ticks
 skipped because a wake-up was a whole period late), and in the second case the frames
-per second the page took. Both sides ask for SCHED_FIFO (``realtime.scheduling =
-auto``); the header line says whether it was granted (root, or an rtprio limit) or why
-not: without it the lateness is the machine's scheduling noise, not the loop's. The
-issue's target: the page adds at most 10 µs to the p99 and no overruns.
+per second the page took and its updates (frames that changed a chart), counted while the
+loop ran (not the handshake before, nor the safe state and the closed view after). In
+Chromium a last line gives the page's own figures (``window.bilateralView.perf``,
+``view/static/view.js``): the time between frames, to decode and to draw one (p50/p99).
+Both sides ask for SCHED_FIFO (``realtime.scheduling = auto``); the header line says
+whether it was granted (root, or an rtprio limit) or why not: without it the lateness is
+the machine's scheduling noise, not the loop's. The issue's targets: the page adds at most
+10 µs to the p99 and no overruns; at least 30 updates a second.
 """
 
 from __future__ import annotations
@@ -72,6 +76,7 @@ def _page_chromium(url: str, stop: threading.Event, counted: dict) -> None:
     from selenium import webdriver
     from selenium.webdriver.chrome.options import Options
     from selenium.webdriver.chrome.service import Service
+    from view_page import _cpu_s
 
     opts = Options()
     opts.binary_location = shutil.which("chromium") or "/usr/bin/chromium"
@@ -84,14 +89,28 @@ def _page_chromium(url: str, stop: threading.Event, counted: dict) -> None:
                               options=opts)
     try:
         driver.get(url)
-        first = None
+        running = False
         while not stop.is_set():
-            got = driver.execute_script("return [window.bilateralView && window.bilateralView.frames,"
-                                        " performance.now()]")
+            got = driver.execute_script(
+                "const v = window.bilateralView; const s = v && v.last && v.last.head.state;"
+                " return [v ? v.frames : 0, s ? s.mode : null]")
             if got[0]:
-                first = first or got
-                counted["frames"], counted["seconds"] = got[0] - first[0], (got[1] - first[1]) / 1e3
-            time.sleep(0.5)
+                counted.setdefault("frames", 0)  # the page took frames: the slave may start
+            if got[1] == "run":
+                if not running:
+                    # the page's own figures (view.js, perf) over the loop's run only: not the
+                    # handshake's empty frames before, nor the safe state and the closed view
+                    # after
+                    driver.execute_script("window.bilateralView.perf.reset()")
+                    cpu0 = _cpu_s(driver.service.process.pid)
+                    running = True
+                perf = driver.execute_script("return window.bilateralView.perf.summary()")
+                cpu = _cpu_s(driver.service.process.pid)
+                # the browser's CPU time per frame (all its processes; bench/view_page.py)
+                perf["browser_cpu_ms_per_frame"] = (None if cpu is None or not perf["frames"]
+                                                    else (cpu - cpu0) * 1e3 / perf["frames"])
+                counted.update(perf=perf, frames=perf["frames"], seconds=perf["seconds"])
+            time.sleep(0.25)
     finally:
         driver.quit()
         shutil.rmtree(profile, ignore_errors=True)
@@ -105,14 +124,18 @@ def _page_python(url: str, stop: threading.Event, counted: dict) -> None:
     async def main():
         async with aiohttp.ClientSession() as s, s.ws_connect(f"{base}/ws?token={token}") as ws:
             await ws.send_str(json.dumps({"width": 1140}))
-            t0, n = time.monotonic(), 0
+            t0, n = None, 0
             while not stop.is_set():
                 msg = await ws.receive()
                 if msg.type != aiohttp.WSMsgType.BINARY:
                     return
-                struct.unpack_from("<I", msg.data)
-                n += 1
-                counted["frames"], counted["seconds"] = n, time.monotonic() - t0
+                length = struct.unpack_from("<I", msg.data)[0]
+                counted.setdefault("frames", 0)  # the slave may start
+                if json.loads(msg.data[4:4 + length])["state"]["mode"] == "run":
+                    # counted over the loop's run only, as the page's
+                    t0 = time.monotonic() if t0 is None else t0
+                    n += 1
+                    counted["frames"], counted["seconds"] = n - 1, time.monotonic() - t0
                 await ws.send_str('{"ack": 1}')
 
     asyncio.run(main())
@@ -161,6 +184,8 @@ def run_case(seconds: float, view: bool, page: str) -> dict:
     if view:
         row["page"] = page
         row["frames_per_s"] = counted.get("frames", 0) / max(counted.get("seconds", 0.0), 1e-9)
+        if "perf" in counted:
+            row["page_perf"] = counted["perf"]
     return row
 
 
@@ -189,9 +214,18 @@ def main(argv=None) -> int:
           f"{'ticks':>7}  page")
     for r in rows:
         tail = f"{r['page']}: {r['frames_per_s']:.1f} frames/s" if "page" in r else ""
+        if "page_perf" in r:
+            tail += f", {r['page_perf']['updates_per_s']:.1f} updates/s"
         tail += f"  (ended: {r['ended']})"
         print(f"{r['case']:<10} {r['p50_us']:8.1f} {r['p99_us']:8.1f} {r['p99.9_us']:9.1f} "
               f"{r['max_us']:8.1f} {r['overruns']:9d} {r['ticks']:7d}  {tail}")
+    if "page_perf" in rows[1]:
+        from view_page import format_perf
+
+        cpu = rows[1]["page_perf"].get("browser_cpu_ms_per_frame")
+        print(f"the page's own figures (window.bilateralView.perf, over the run): "
+              f"{format_perf(rows[1]['page_perf'])}"
+              + ("" if cpu is None else f", browser CPU {cpu:.1f} ms per frame"))
     added = rows[1]["p99_us"] - rows[0]["p99_us"]
     more = rows[1]["overruns"] - rows[0]["overruns"]
     print(f"the page adds {added:+.1f} µs to the p99 (target <= {TARGET_ADDED_P99_US:g}) and "
