@@ -48,7 +48,7 @@ from ..analysis import (
 )
 from ..plugins import network_world, teleop_world
 from ..sim.checks import check_bilateral_integrator, check_grasp_integrator
-from ..worlds import arm, bilateral, fobs, grasp, multilateral, multilateral_rt, network, teleop
+from ..worlds import arm, arm_rt, bilateral, fobs, grasp, multilateral, multilateral_rt, network, teleop
 
 
 @dataclass(frozen=True)
@@ -83,6 +83,10 @@ class RealtimeForm:
     record_rows: Any
     link_stream: Callable | None = None
     link_channel: Callable | None = None
+    # ``payload_bounds(scenario, sender, per_axis) -> (per_axis * axes,)``: the world's own
+    # physical bounds of a sender's DATA values (the arm's task-space state); None: the table
+    # of realtime/worlds.py
+    payload_bounds: Callable | None = None
 
     def signal_rows(self, names) -> tuple[int, ...]:
         """The state rows the world records its signals ``names`` from."""
@@ -125,7 +129,7 @@ def _realtime(module, assemble: Callable, sides: Mapping | None = None) -> Realt
     # a shaped world's sides log no world signals beyond the device's (its rows are per shape)
     return RealtimeForm(sides, assemble, tuple(getattr(module, "SIGNALS", ())),
                         getattr(module, "RECORD_ROWS", ()), getattr(module, "link_stream", None),
-                        getattr(module, "link_channel", None))
+                        getattr(module, "link_channel", None), getattr(module, "payload_bounds", None))
 
 
 @dataclass(frozen=True)
@@ -291,5 +295,7 @@ WORLDS: dict[str, World] = {
         check=arm.check_arm,
         # every section is the whole arm's (its joints are not sim.axes columns)
         shared_sections=tuple(arm.SECTIONS),
+        # each arm one device of n joints (worlds/arm_rt.py)
+        realtime=_realtime(arm_rt, arm_rt.assemble),
     ),
 }
