@@ -126,51 +126,6 @@ def payload_bounds(scenario, sender: str, per_axis: int) -> np.ndarray:
 # -- the compiled glue of a side's tick: the device kernels on n columns, rows <-> payload --
 
 @njit(cache=True)
-def receive_and_sense(p, dev_p0, s, dev_s0, x_enc, v_true, recv_rows, remote, has_remote,
-                      fresh_row, fresh, per_axis):
-    """The peer's newest payload into the receive rows, then :func:`sense_axes` (one call a tick)."""
-    if has_remote:
-        rows_from_values(s, recv_rows, remote, per_axis)
-    if fresh_row >= 0:
-        for a in range(s.shape[1]):
-            s[fresh_row, a] = 1.0 if fresh else 0.0
-    return sense_axes(p, dev_p0, s, dev_s0, x_enc, v_true)
-
-
-@njit(cache=True)
-def apply_and_pack(s, i_row, current, values, send_rows, per_axis):
-    """Zero non-finite currents, let the DOB see the current applied, fill the payload.
-
-    Returns whether every current was finite.
-    """
-    ok = True
-    for a in range(current.shape[0]):
-        if not math.isfinite(current[a]):
-            current[a] = 0.0
-            ok = False
-        s[i_row, a] = current[a]
-    values_from_rows(values, s, send_rows, per_axis)
-    return ok
-
-
-@njit(cache=True)
-def sense_axes(p, dev_p0, s, dev_s0, x_enc, v_true):
-    """The device's estimators on every axis' column; whether every estimate is finite."""
-    ok = True
-    for a in range(x_enc.shape[0]):
-        x, v, d_hat, f_hat = dev.device_sense(p, dev_p0, s, dev_s0, a, x_enc[a], v_true[a])
-        ok &= math.isfinite(x) & math.isfinite(v) & math.isfinite(d_hat) & math.isfinite(f_hat)
-    return ok
-
-
-@njit(cache=True)
-def actuate_axes(p, dev_p0, s, dev_s0, a_ref, gain, out):
-    """``out[a]``: the DOB-compensated, saturated current for ``a_ref[a]``, times ``gain``."""
-    for a in range(out.shape[0]):
-        out[a] = dev.device_actuate(p, dev_p0, s, dev_s0, a, a_ref[a]) * gain
-
-
-@njit(cache=True)
 def rows_from_values(s, rows, values, per_axis):
     """``s[rows[j], a] = values[a per_axis + j]``: a payload into the world's receive rows."""
     for j in range(rows.shape[0]):
@@ -186,23 +141,16 @@ def values_from_rows(values, s, rows, per_axis):
             values[a * per_axis + j] = s[rows[j], a]
 
 
-@njit(cache=True)
-def copy_rows(out, s, rows):
-    """``out[j n + a] = s[rows[j], a]``: world rows into a log record, value-major."""
-    n = s.shape[1]
-    for j in range(rows.shape[0]):
-        for a in range(n):
-            out[j * n + a] = s[rows[j], a]
-
-
 # -- a side's device as channels: one per axis column (one device band), or one per joint --
 # (channel c is band ch_p0[c] / ch_s0[c] on column ch_col[c]; for the axes of one band these
-# are the calls above, column by column, so the numbers are theirs)
+# are the device kernels column by column, as the per-axis calls they replace were, so the
+# numbers are theirs)
 
 @njit(cache=True)
 def receive_and_sense_channels(p, ch_p0, s, ch_s0, ch_col, x_enc, v_true, recv_rows, remote,
                                has_remote, fresh_row, fresh, per_axis):
-    """:func:`receive_and_sense` for a device of channels (its joints, or its axes)."""
+    """The peer's newest payload into the receive rows, then the device's estimators on every
+    channel (one call a tick); whether every estimate is finite."""
     if has_remote:
         rows_from_values(s, recv_rows, remote, per_axis)
     if fresh_row >= 0:
@@ -217,7 +165,8 @@ def receive_and_sense_channels(p, ch_p0, s, ch_s0, ch_col, x_enc, v_true, recv_r
 
 @njit(cache=True)
 def apply_and_pack_channels(s, i_rows, ch_col, current, values, send_rows, per_axis):
-    """:func:`apply_and_pack` for a device of channels: current ``c`` into ``s[i_rows[c], ch_col[c]]``."""
+    """Zero non-finite currents, let the DOB see the current applied (channel ``c``'s into
+    ``s[i_rows[c], ch_col[c]]``), fill the payload; whether every current was finite."""
     ok = True
     for c in range(current.shape[0]):
         if not math.isfinite(current[c]):
