@@ -110,13 +110,17 @@ def _plugin_changes(shared: dict, schemes: list[str]) -> dict:
 
 def network_scenario(base, thesis_changes: dict):
     """The thesis's network scheme on ``base``'s operator, devices, environment and channels."""
+    from .plugins.kinds import references
+    from .plugins.registry import KINDS_LOADED
     from .scenarios import load_scenario
     from .scenarios.schema import Scenario
 
     thesis = load_scenario(THESIS_PRESET).to_dict()
     mine = base.to_dict()
+    # a plug-in environment law's or operator model's own section goes with the section naming it
+    own = tuple(KINDS_LOADED[ref].name for _key, ref in references(base))
     data = {"name": f"{base.name}/{THESIS}", "summary": base.summary, "world": "network",
-            **{k: mine[k] for k in MAPPED if k in mine},
+            **{k: mine[k] for k in (*MAPPED, *own) if k in mine},
             **{k: thesis[k] for k in THESIS_SECTIONS if k in thesis}}
     return Scenario.from_dict(data).with_changes(thesis_changes)
 

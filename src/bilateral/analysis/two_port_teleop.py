@@ -44,9 +44,23 @@ def linear_scenario(scenario):
     """:func:`.teleop_loop.linear_scenario` in free motion, without the hand (see module doc)."""
     changes = {"operator.hand_mass_kg": 0.0, "operator.hand_stiffness_n_per_m": 0.0,
                "operator.hand_damping_n_s_per_m": 0.0}
+    if scenario.operator.model != "impedance":
+        scenario = _builtin_hand(scenario)
     if scenario.controller.scheme == "tdpa":
         changes["controller.tdpa_controller"] = False
     return _loop_linear(scenario, contact=False).with_changes(changes)
+
+
+def _builtin_hand(scenario):
+    """``scenario`` with the built-in hand in place of a plug-in operator model: the hand is a
+    termination of the two-port, which puts its port in the hand's place (then zeroes it)."""
+    from ..plugins.registry import KINDS_LOADED
+    from ..scenarios.schema import Scenario
+
+    data = scenario.to_dict()
+    data.pop(KINDS_LOADED[scenario.operator.model].name, None)
+    data["operator"]["model"] = "impedance"
+    return Scenario.from_dict(data)
 
 
 @register_world("teleop")

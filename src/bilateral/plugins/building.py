@@ -43,9 +43,11 @@ def teleop_plugins(layout) -> tuple[tuple, tuple, tuple]:
     """
     from ..controllers.teleop.scheme import Scheme
     from ..layout import declare
+    from .registry import SchemePlugin
 
+    schemes = tuple(p for p in BUILDING if isinstance(p, SchemePlugin))
     bands, records = [], []
-    for k, plugin in enumerate(BUILDING):
+    for k, plugin in enumerate(schemes):
         names = [f.name for f in dataclasses.fields(plugin.params)]
         band = layout.add(f"plugin_{k}", declare(f"plug-in {plugin.ref}", *names))
         bands.append(band)
@@ -53,7 +55,15 @@ def teleop_plugins(layout) -> tuple[tuple, tuple, tuple]:
             name=plugin.ref, title=plugin.title, fields=(), linear=plugin.linear, gain_labels=(),
             master=_wrapped(plugin.master, band.start, f"plugin_{k}_master"),
             slave=_wrapped(plugin.slave, band.start, f"plugin_{k}_slave")))
-    return tuple(BUILDING), tuple(bands), tuple(records)
+    return schemes, tuple(bands), tuple(records)
+
+
+def kind_plugins() -> tuple:
+    """The environment laws and operator models of the variant being built (``BUILDING``'s
+    plug-ins that are not schemes; ``plugins/kinds.py``), in their order; none otherwise."""
+    from .registry import SchemePlugin
+
+    return tuple(p for p in BUILDING if not isinstance(p, SchemePlugin))
 
 
 def pack_plugins(col: np.ndarray, sc, scheme_row: int, first_code: int, plugins: tuple,

@@ -42,15 +42,21 @@ class Bands(NamedTuple):
     states: tuple  # each plug-in's state band (None but for a controller with state)
 
 
-def parameter_bands(P) -> Bands:
-    """The selection band and each plug-in's parameter band, appended to the layout ``P``."""
-    if not BUILDING:
+def parameter_bands(P, plugins: tuple | None = None, prefix: str = "plugin") -> Bands:
+    """The selection band and each plug-in's parameter band, appended to the layout ``P``.
+
+    ``plugins``: those of the variant being built (default :data:`BUILDING`; the teleop world
+    passes its environment and operator plug-ins, ``plugins/building.py``), their bands named
+    ``<prefix>_<k>``.
+    """
+    plugins = BUILDING if plugins is None else plugins
+    if not plugins:
         return Bands((), None, (), ())
-    select = P.add("plugin_select", declare("plug-in selection", "operator", "controller"))
-    bands = tuple(P.add(f"plugin_{k}", declare(f"plug-in {pl.ref}", *[f.name for f in
-                                                                      dataclasses.fields(pl.params)]))
-                  for k, pl in enumerate(BUILDING))
-    return Bands(tuple(BUILDING), select, bands, ())
+    select = P.add(f"{prefix}_select", declare("plug-in selection", "operator", "controller"))
+    bands = tuple(P.add(f"{prefix}_{k}", declare(f"plug-in {pl.ref}", *[f.name for f in
+                                                                        dataclasses.fields(pl.params)]))
+                  for k, pl in enumerate(plugins))
+    return Bands(tuple(plugins), select, bands, ())
 
 
 def state_bands(S, built: Bands) -> Bands:

@@ -39,16 +39,31 @@ _BUILD_LOCK = threading.Lock()
 
 
 def plugin_refs(scenarios: Sequence) -> tuple[str, ...]:
-    """The plug-in references the scenarios' schemes name, sorted (one variant per set)."""
-    return tuple(sorted({sc.controller.scheme for sc in scenarios
-                         if registry.is_reference(sc.controller.scheme)}))
+    """The plug-in references the scenarios name, sorted (one variant per set): their schemes',
+    and their environment laws' and operator models' (``environment.model``,
+    ``operator.model``), each loaded (a scenario unpickled in a sweep's worker was not
+    validated there)."""
+    from . import kinds
+
+    refs = {sc.controller.scheme for sc in scenarios if registry.is_reference(sc.controller.scheme)}
+    for key, ref in {named for sc in scenarios for named in kinds.references(sc)}:
+        kinds.LOADERS[key](ref)
+        refs.add(ref)
+    return tuple(sorted(refs))
+
+
+def _loaded(ref: str):
+    """The loaded plug-in ``ref``: an environment law or operator model, else a scheme."""
+    return registry.KINDS_LOADED.get(ref) or registry.plugin(ref)
 
 
 def variant(refs: Sequence[str]):
-    """The world module compiled with the plug-ins ``refs`` (the package's own if none)."""
+    """The world module compiled with the plug-ins ``refs`` (the package's own if none): schemes
+    (``plugins/building.py``: a band and a record each), environment laws and operator models
+    (a band each and the hand's and wall's laws, ``plugins/network_building.py``)."""
     if not refs:
         return base
-    return build_variant(base, _PREFIX, tuple(registry.plugin(r) for r in refs), building)
+    return build_variant(base, _PREFIX, tuple(_loaded(r) for r in refs), building)
 
 
 def build_variant(world, prefix: str, plugins: tuple, builder):
@@ -111,7 +126,11 @@ def _refused(err: SimulationUnstable, scenarios: Sequence) -> ConfigError | None
     """One line naming the plug-in whose law gave a non-finite force, else None."""
     side = {"f_m_cmd": "master", "f_s_cmd": "slave"}.get(err.signal)
     b = err.batch_index
-    if side is None or np.isfinite(err.value) or not 0 <= b < len(scenarios):
+    if side is None:  # a plug-in wall's or hand's non-finite force reaches the motion first
+        from .network_world import _refused as kind_refused
+
+        return kind_refused(err, scenarios)
+    if np.isfinite(err.value) or not 0 <= b < len(scenarios):
         return None
     ref = scenarios[b].controller.scheme
     if not registry.is_reference(ref):
@@ -164,6 +183,10 @@ class _Sides(Mapping):
 
 
 def _assemble_realtime(scenarios: list) -> dict:
+    from .kinds import refuse_plugins
+
+    for sc in scenarios:
+        refuse_plugins(sc, "the real-time sides' plant halves (the built-in hand and wall)")
     return _realtime_variant().assemble_teleop(scenarios)
 
 

@@ -65,8 +65,8 @@ from ..errors import ConfigError
 from ..layout import Layout, span
 from ..network.channel import channel_receive, channel_send
 from ..network.delay import DelayParams
-from ..plants.operator import OperatorParams
-from ..plugins import building
+from ..plugins import building, network_building
+from ..plugins import kinds as plugin_kinds
 from ..plugins import registry as plugin_registry
 from ..sim import assembly
 from ..sim._shared import (
@@ -89,7 +89,7 @@ from ..sim.recording import check_memory, record_counts, sample_times, select_si
 from ..sim.roster import NETWORK_PAIR, init_devices, pack_devices
 from ..sim.sample import channel_prepare, chunk_runner, ring_back
 from ..sim.trajectory import UNITS, Trajectory
-from .network import SlaveWallParams
+from .network import NetworkOperatorParams, SlaveWallParams
 
 # units of the signals this world adds (csv headers, mat files)
 UNITS.update({name: UNITS.get(name, unit) for name, unit in (
@@ -103,11 +103,14 @@ SECTIONS: dict[str, type] = {
     "controller": TeleopParams,
     # the links' delay channels (sim/roster.py: NETWORK_PAIR): master -> slave, slave -> master
     **dict.fromkeys(NETWORK_PAIR.channels, DelayParams),
-    "operator": OperatorParams,
+    # the hand's and the wall's force laws: the built-in ones or plug-ins (plugins/kinds.py)
+    "operator": NetworkOperatorParams,
     "environment": SlaveWallParams,
 }
-# a loaded plug-in scheme's own section (plugins/registry.py)
+# a loaded plug-in scheme's own section (plugins/registry.py), an environment law's or an
+# operator model's (plugins/kinds.py)
 plugin_registry.attach_sections(SECTIONS)
+plugin_kinds.attach_sections(SECTIONS)
 
 
 def check_teleop(sc) -> None:
@@ -128,6 +131,9 @@ WALL_P = P_LAYOUT.add("wall", WALL)
 # plug-in schemes (bilateral.plugins): a band each and their records, only in a variant of this
 # module built for them (plugins/teleop_world.py); empty here, so this world is unchanged
 PLUGINS, PLUGIN_P, PLUGIN_RECORDS = building.teleop_plugins(P_LAYOUT)
+# environment laws and operator models (plugins/kinds.py): a selection band and a band each,
+# again only in a variant (plugins/network_building.py, as the network world's)
+KIND_P = network_building.parameter_bands(P_LAYOUT, building.kind_plugins(), "kind")
 N_P = P_LAYOUT.size
 
 # state layout: true motion, devices
@@ -166,8 +172,11 @@ SENSE = sense_phase((MASTER, SLAVE))
 USES_FOBS = uses_functional_observer((MASTER, SLAVE))
 PHYSICS_ROWS = physics_rows(MOTOR_M_P, OPER_P, MOTOR_S_P, WALL_P, TRUE, DEV_M_S, DEV_S_S,
                             X_INT, V_INT, F_OP_SUM, F_ENV_SUM)
-# the physics phase: the hand on the master, the wall on the slave, currents held
-_LOADS = (Hand(OPER_P.start, X_INT, V_INT, F_OP_SUM), Wall(WALL_P.start, F_ENV_SUM))
+# the physics phase: the hand on the master, the wall on the slave, currents held; a plug-in
+# hand's or wall's law selected per element (none here: the laws are empty)
+KIND_HOOKS = network_building.hooks(KIND_P, WALL_P.model, {})
+_LOADS = (Hand(OPER_P.start, X_INT, V_INT, F_OP_SUM, KIND_HOOKS.hand_laws),
+          Wall(WALL_P.start, F_ENV_SUM, KIND_HOOKS.wall_laws))
 PHYSICS = physics_phase((MASTER, SLAVE), _LOADS)
 # without the non-linear contact models (the loop of batches of linear walls: LOOP_LINEAR)
 PHYSICS_LINEAR = physics_phase((MASTER, SLAVE), _LOADS, contact_models=False)
@@ -511,7 +520,9 @@ def _param_column(sc) -> np.ndarray:
         rfob_cutoff_rad_s=sc.estimators.rfob_cutoff_rad_s)
     building.pack_plugins(col, sc, CTRL_P.scheme, len(tp.RECORDS), PLUGINS, PLUGIN_P)
     col[span(OPER_P)] = (op.hand_mass_kg, op.hand_stiffness_n_per_m, op.hand_damping_n_s_per_m)
-    col[span(WALL_P)] = assembly.wall_rows(sc.environment)
+    col[span(WALL_P)] = assembly.wall_rows(network_building.builtin_wall(sc.environment))
+    # a plug-in wall's or hand's code and band (none in this world; the hand always holds the master)
+    network_building.pack(col, sc, KIND_P, WALL_P.model, hand_attached=True)
     return col
 
 
