@@ -157,3 +157,15 @@ def test_real_time_refuses_a_plugged_wall_or_hand_in_one_line(pair):
         teleop_world._assemble_realtime([plug])
     with pytest.raises(ConfigError, match=r"^operator.model: 'mylab.hands:grip' is a plug-in"):
         teleop_world._assemble_realtime([pair[0].with_changes({"operator.model": HAND})])
+
+
+def test_a_non_finite_wall_or_hand_force_in_a_run_names_the_plugins_law(pair):
+    from bilateral.errors import SimulationUnstable
+
+    _, plug, _, _ = pair
+    refused = teleop_world._refused(SimulationUnstable("x_s", 0.25, 0, float("nan"), 1e6), [plug])
+    assert str(refused).startswith(f"plug-in {WALL} (mylab.walls.spring_damper_force): non-finite x_s")
+    refused = teleop_world._refused(SimulationUnstable("v_m", 0.25, 0, float("inf"), 1e6), [plug])
+    assert str(refused).startswith(f"plug-in {HAND} (mylab.hands.grip_force): non-finite v_m")
+    # a finite runaway is the loop's instability, not the law's fault
+    assert teleop_world._refused(SimulationUnstable("x_s", 0.25, 0, 9.0, 1.0), [plug]) is None

@@ -55,12 +55,11 @@ def _builtin_hand(scenario):
     """``scenario`` with the built-in hand in place of a plug-in operator model: the hand is a
     termination of the two-port, which puts its port in the hand's place (then zeroes it)."""
     from ..plugins.registry import KINDS_LOADED
-    from ..scenarios.schema import Scenario
 
     data = scenario.to_dict()
     data.pop(KINDS_LOADED[scenario.operator.model].name, None)
     data["operator"]["model"] = "impedance"
-    return Scenario.from_dict(data)
+    return type(scenario).from_dict(data)  # (with_changes would refuse the section left behind)
 
 
 @register_world("teleop")

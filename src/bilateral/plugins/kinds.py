@@ -274,7 +274,8 @@ def attach_sections(table: dict) -> None:
 def _check_section(table: dict, plugin) -> None:
     have = table.get(plugin.name)
     if have is not None and have is not plugin.params:
-        raise registry._fail(plugin.ref, f"name {plugin.name!r} is already a section of the network world")
+        raise registry._fail(plugin.ref, f"name {plugin.name!r} is already a section of the network "
+                             "or teleop world")
 
 
 def _register_section(plugin) -> None:
@@ -308,3 +309,21 @@ def section_values(sc, plugin) -> list[float]:
     """The plug-in's parameter band of one scenario: its section's fields in order."""
     section = sc.sections.get(plugin.name) or plugin.params()
     return [float(getattr(section, f.name)) for f in dataclasses.fields(section)]
+
+
+def nonfinite_refusal(err, scenarios, signals: dict) -> ConfigError | None:
+    """One line naming the plug-in whose law a run's non-finite value came from, else None.
+
+    ``err`` the run's :class:`~bilateral.errors.SimulationUnstable`; ``signals``: per field
+    (``environment.model``, ..) the health-check signals its law's output reaches first.
+    """
+    b = err.batch_index
+    if np.isfinite(err.value) or not 0 <= b < len(scenarios):
+        return None
+    for key, ref in references(scenarios[b]):
+        if err.signal in signals.get(key, ()):
+            names = ", ".join(law_name(law) for law, _ in registry.KINDS_LOADED[ref].laws())
+            return ConfigError(f"plug-in {ref} ({names})",
+                               f"non-finite {err.signal} = {err.value!r} at t = {err.time_s:g} s "
+                               f"(batch element {b})", "a law that returns finite values")
+    return None

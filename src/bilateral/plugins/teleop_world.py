@@ -127,9 +127,10 @@ def _refused(err: SimulationUnstable, scenarios: Sequence) -> ConfigError | None
     side = {"f_m_cmd": "master", "f_s_cmd": "slave"}.get(err.signal)
     b = err.batch_index
     if side is None:  # a plug-in wall's or hand's non-finite force reaches the motion first
-        from .network_world import _refused as kind_refused
+        from .kinds import nonfinite_refusal
 
-        return kind_refused(err, scenarios)
+        return nonfinite_refusal(err, scenarios, {"environment.model": ("x_s", "v_s"),
+                                                  "operator.model": ("x_m", "v_m")})
     if np.isfinite(err.value) or not 0 <= b < len(scenarios):
         return None
     ref = scenarios[b].controller.scheme
