@@ -14,6 +14,12 @@ here, exit status 1 if not). Issue 26's target: the plug-in at least 0.9 of the 
 thesis's eqs 56-65 written again, ``examples/plugin/mylab/net.py``) against the built-in
 ``controller.law = 'thesis'`` on ``delay-sine``, the same way (both run the loop of linear
 walls; the variant computes both controllers per sample and selects one).
+
+``--world teleop-wall``: the teleop world's plug-in wall and hand (``mylab.walls:spring_damper``
+with teleop-pp's 10 kN/m, ``mylab.hands:grip``: the linear wall and the hand written again)
+against the built-in ones on ``teleop-pp``. The built-in batch runs the loop of linear walls,
+the plugged one the loop with the contact models (a plug-in law is not known to be linear), so
+the ratio is what a user pays, the contact body included.
 """
 
 from __future__ import annotations
@@ -34,6 +40,9 @@ TARGET = 0.9
 
 # the network world's row: the preset, the field and the plug-in
 NETWORK = ("delay-sine", "controller.law", "mylab.net:observer_pd")
+# the teleop world's wall and hand: their fields and the plug-ins (the wall at teleop-pp's stiffness)
+TELEOP_WALL = {"environment.model": "mylab.walls:spring_damper",
+               "spring_damper.stiffness_n_per_m": 10000.0, "operator.model": "mylab.hands:grip"}
 
 
 def scenarios(duration_s: float, world: str = "teleop"):
@@ -43,7 +52,7 @@ def scenarios(duration_s: float, world: str = "teleop"):
         sys.path.insert(0, str(PLUGIN_DIR))
     preset, key, ref = NETWORK if world == "network" else ("teleop-pp", "controller.scheme", REF)
     base = bilateral.load_scenario(preset).with_changes({"sim.duration_s": duration_s})
-    return base, base.with_changes({key: ref})
+    return base, base.with_changes(TELEOP_WALL if world == "teleop-wall" else {key: ref})
 
 
 def measure(batch: int, duration_s: float, repeats: int, world: str = "teleop") -> dict[str, float]:
@@ -67,12 +76,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--batch", type=int, default=256)
     ap.add_argument("--duration", type=float, default=2.0)
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--world", choices=("teleop", "network"), default="teleop")
+    ap.add_argument("--world", choices=("teleop", "network", "teleop-wall"), default="teleop")
     args = ap.parse_args(argv)
     r = measure(args.batch, args.duration, args.repeats, args.world)
     ratio = r["plugin"] / r["builtin"]
     if args.world == "network":
         preset, builtin, ref = NETWORK[0], "controller.law = 'thesis'", NETWORK[2]
+    elif args.world == "teleop-wall":
+        preset, builtin, ref = "teleop-pp", "wall and hand", "spring_damper + grip"
     else:
         preset, builtin, ref = "teleop-pp", "pp", REF
     print(f"{preset} batched, B = {args.batch}, {args.duration:g} s, best of {args.repeats}")

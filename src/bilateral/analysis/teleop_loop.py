@@ -322,8 +322,12 @@ def print_teleop_stability(scenario, as_json: bool, verdicts: list | None = None
                           "scheme": scenario.controller.scheme,
                           "tests": [v.to_json() for v in verdicts]}, indent=2))
         return 0
+    from ..plugins.kinds import references
+
     c = scenario.controller
-    print(f"{scenario.name}: scheme {c.scheme}, {plugin_gains_text(scenario)}; worst-case delays "
+    # a plug-in wall or hand is in the linearised loop: say which
+    plugged = "".join(f"; {key} {ref}" for key, ref in references(scenario))
+    print(f"{scenario.name}: scheme {c.scheme}, {plugin_gains_text(scenario)}{plugged}; worst-case delays "
           f"{scenario.control_channel.max_delay_s:g} s forward, "
           f"{scenario.measurement_channel.max_delay_s:g} s back")
     for v in verdicts:
