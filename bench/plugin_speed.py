@@ -56,19 +56,41 @@ def scenarios(duration_s: float, world: str = "teleop"):
 
 
 def measure(batch: int, duration_s: float, repeats: int, world: str = "teleop") -> dict[str, float]:
-    """Steps per second (element-samples) of each, and whether the two agreed bit for bit."""
+    """Steps per second (element-samples) of each, and whether the two agreed bit for bit.
+
+    ``world = 'teleop-wall'`` adds ``builtin_contact_loop``: the built-in wall and hand on the
+    loop *with* the contact models (the one a plug-in wall runs), in the same alternation, so
+    that the ratio's share of the contact body is told from the plug-ins' own.
+    """
     pair = dict(zip(("builtin", "plugin"), scenarios(duration_s, world), strict=True))
     n = int(round(duration_s / pair["builtin"].sim.period_s)) + 1
-    warm = {k: bilateral.simulate(sc, batch=batch, signals="x_s") for k, sc in pair.items()}
-    best = dict.fromkeys(pair, float("inf"))
+    runs = {key: (sc, False) for key, sc in pair.items()}
+    if world == "teleop-wall":
+        runs["builtin_contact_loop"] = (pair["builtin"], True)
+    warm = {k: _run(sc, batch, contact) for k, (sc, contact) in runs.items()}
+    best = dict.fromkeys(runs, float("inf"))
     for _ in range(repeats):
-        for key, sc in pair.items():
+        for key, (sc, contact) in runs.items():
             t0 = time.perf_counter()
-            bilateral.simulate(sc, batch=batch, signals="x_s")
+            _run(sc, batch, contact)
             best[key] = min(best[key], time.perf_counter() - t0)
     rates = {key: batch * n / seconds for key, seconds in best.items()}
     rates["agree"] = bool(np.array_equal(warm["builtin"]["x_s"], warm["plugin"]["x_s"]))
     return rates
+
+
+def _run(sc, batch: int, contact_loop: bool):
+    """``simulate``; with ``contact_loop`` on the teleop world's loop with the contact models."""
+    if not contact_loop:
+        return bilateral.simulate(sc, batch=batch, signals="x_s")
+    from bilateral.worlds import teleop
+
+    chosen = teleop.loop_for
+    teleop.loop_for = lambda scenarios: teleop.LOOP  # what a batch with a non-linear wall runs
+    try:
+        return bilateral.simulate(sc, batch=batch, signals="x_s")
+    finally:
+        teleop.loop_for = chosen
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -90,6 +112,9 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  built-in {builtin:<20} {r['builtin']:12.4g} steps/s")
     print(f"  plug-in {ref}  {r['plugin']:12.4g} steps/s   {ratio:.3f} of the built-in "
           f"({'PASS' if ratio >= TARGET else 'MISS'}: target >= {TARGET:g})")
+    if "builtin_contact_loop" in r:
+        print(f"  built-in on the contact loop     {r['builtin_contact_loop']:12.4g} steps/s   the plug-ins "
+              f"{r['plugin'] / r['builtin_contact_loop']:.3f} of it")
     print(f"  trajectories bit for bit: {'yes' if r['agree'] else 'NO'}")
     return 0 if r["agree"] else 1
 
