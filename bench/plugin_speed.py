@@ -14,6 +14,12 @@ here, exit status 1 if not). Issue 26's target: the plug-in at least 0.9 of the 
 thesis's eqs 56-65 written again, ``examples/plugin/mylab/net.py``) against the built-in
 ``controller.law = 'thesis'`` on ``delay-sine``, the same way (both run the loop of linear
 walls; the variant computes both controllers per sample and selects one).
+
+``--world teleop-wall``: the teleop world's plug-in wall and hand (``mylab.walls:spring_damper``
+with teleop-pp's 10 kN/m, ``mylab.hands:grip``: the linear wall and the hand written again)
+against the built-in ones on ``teleop-pp``. The built-in batch runs the loop of linear walls,
+the plugged one the loop with the contact models (a plug-in law is not known to be linear), so
+the ratio is what a user pays, the contact body included.
 """
 
 from __future__ import annotations
@@ -34,6 +40,9 @@ TARGET = 0.9
 
 # the network world's row: the preset, the field and the plug-in
 NETWORK = ("delay-sine", "controller.law", "mylab.net:observer_pd")
+# the teleop world's wall and hand: their fields and the plug-ins (the wall at teleop-pp's stiffness)
+TELEOP_WALL = {"environment.model": "mylab.walls:spring_damper",
+               "spring_damper.stiffness_n_per_m": 10000.0, "operator.model": "mylab.hands:grip"}
 
 
 def scenarios(duration_s: float, world: str = "teleop"):
@@ -43,23 +52,45 @@ def scenarios(duration_s: float, world: str = "teleop"):
         sys.path.insert(0, str(PLUGIN_DIR))
     preset, key, ref = NETWORK if world == "network" else ("teleop-pp", "controller.scheme", REF)
     base = bilateral.load_scenario(preset).with_changes({"sim.duration_s": duration_s})
-    return base, base.with_changes({key: ref})
+    return base, base.with_changes(TELEOP_WALL if world == "teleop-wall" else {key: ref})
 
 
 def measure(batch: int, duration_s: float, repeats: int, world: str = "teleop") -> dict[str, float]:
-    """Steps per second (element-samples) of each, and whether the two agreed bit for bit."""
+    """Steps per second (element-samples) of each, and whether the two agreed bit for bit.
+
+    ``world = 'teleop-wall'`` adds ``builtin_contact_loop``: the built-in wall and hand on the
+    loop *with* the contact models (the one a plug-in wall runs), in the same alternation, so
+    that the ratio's share of the contact body is told from the plug-ins' own.
+    """
     pair = dict(zip(("builtin", "plugin"), scenarios(duration_s, world), strict=True))
     n = int(round(duration_s / pair["builtin"].sim.period_s)) + 1
-    warm = {k: bilateral.simulate(sc, batch=batch, signals="x_s") for k, sc in pair.items()}
-    best = dict.fromkeys(pair, float("inf"))
+    runs = {key: (sc, False) for key, sc in pair.items()}
+    if world == "teleop-wall":
+        runs["builtin_contact_loop"] = (pair["builtin"], True)
+    warm = {k: _run(sc, batch, contact) for k, (sc, contact) in runs.items()}
+    best = dict.fromkeys(runs, float("inf"))
     for _ in range(repeats):
-        for key, sc in pair.items():
+        for key, (sc, contact) in runs.items():
             t0 = time.perf_counter()
-            bilateral.simulate(sc, batch=batch, signals="x_s")
+            _run(sc, batch, contact)
             best[key] = min(best[key], time.perf_counter() - t0)
     rates = {key: batch * n / seconds for key, seconds in best.items()}
     rates["agree"] = bool(np.array_equal(warm["builtin"]["x_s"], warm["plugin"]["x_s"]))
     return rates
+
+
+def _run(sc, batch: int, contact_loop: bool):
+    """``simulate``; with ``contact_loop`` on the teleop world's loop with the contact models."""
+    if not contact_loop:
+        return bilateral.simulate(sc, batch=batch, signals="x_s")
+    from bilateral.worlds import teleop
+
+    chosen = teleop.loop_for
+    teleop.loop_for = lambda scenarios: teleop.LOOP  # what a batch with a non-linear wall runs
+    try:
+        return bilateral.simulate(sc, batch=batch, signals="x_s")
+    finally:
+        teleop.loop_for = chosen
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -67,18 +98,23 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--batch", type=int, default=256)
     ap.add_argument("--duration", type=float, default=2.0)
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--world", choices=("teleop", "network"), default="teleop")
+    ap.add_argument("--world", choices=("teleop", "network", "teleop-wall"), default="teleop")
     args = ap.parse_args(argv)
     r = measure(args.batch, args.duration, args.repeats, args.world)
     ratio = r["plugin"] / r["builtin"]
     if args.world == "network":
         preset, builtin, ref = NETWORK[0], "controller.law = 'thesis'", NETWORK[2]
+    elif args.world == "teleop-wall":
+        preset, builtin, ref = "teleop-pp", "wall and hand", "spring_damper + grip"
     else:
         preset, builtin, ref = "teleop-pp", "pp", REF
     print(f"{preset} batched, B = {args.batch}, {args.duration:g} s, best of {args.repeats}")
     print(f"  built-in {builtin:<20} {r['builtin']:12.4g} steps/s")
     print(f"  plug-in {ref}  {r['plugin']:12.4g} steps/s   {ratio:.3f} of the built-in "
           f"({'PASS' if ratio >= TARGET else 'MISS'}: target >= {TARGET:g})")
+    if "builtin_contact_loop" in r:
+        print(f"  built-in on the contact loop     {r['builtin_contact_loop']:12.4g} steps/s   the plug-ins "
+              f"{r['plugin'] / r['builtin_contact_loop']:.3f} of it")
     print(f"  trajectories bit for bit: {'yes' if r['agree'] else 'NO'}")
     return 0 if r["agree"] else 1
 
