@@ -18,7 +18,7 @@ import bilateral as bl
 from bilateral.errors import ConfigError
 from bilateral.plants.arm import forward_kinematics
 from bilateral.realtime import side as sd
-from bilateral.realtime.devices import make_device
+from bilateral.realtime.device_spec import make_device
 from bilateral.realtime.joint_device import SimulatedJoints
 from bilateral.realtime.link import C, Link
 from bilateral.realtime.packets import DATA, Codec

@@ -54,8 +54,8 @@ def _require(kind: str) -> None:
 
 def make_device(spec: str, config, role: str):
     """The side's device: a hardware backend (n axes, one per id) or, for ``sim`` and
-    ``module:Class``, :func:`bilateral.realtime.devices.make_device`."""
-    from ..realtime.devices import make_device as make_plain
+    ``module:Class``, :func:`bilateral.realtime.device_spec.make_device`."""
+    from ..realtime.device_spec import make_device as make_plain
 
     backend = open_backend(spec, config, role)
     return make_plain(spec, config, role) if backend is None else backend

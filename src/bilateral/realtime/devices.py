@@ -288,31 +288,3 @@ class SimulatedDevice(DeviceInterface):
 
     def truth(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         return self._truth
-
-
-def make_device(spec: str, config, role: str) -> DeviceInterface:
-    """``'sim'`` → :class:`SimulatedDevice` (a device of joints:
-    :class:`~bilateral.realtime.joint_device.SimulatedJoints`); ``'package.module:Class'`` →
-    ``Class(config, role)``."""
-    if spec == "sim":
-        from .worlds import world_sides
-
-        if world_sides(config.scenario)[role].joints:  # a device of coupled joints (an arm)
-            from .joint_device import SimulatedJoints
-
-            return SimulatedJoints(config, role)
-        return SimulatedDevice(config, role)
-    module, sep, name = spec.partition(":")
-    if not sep:
-        raise ConfigError("device", f"{spec!r} is not 'sim' or 'module:Class'",
-                          "sim, or package.module:Class of a DeviceInterface")
-    import importlib
-
-    try:
-        cls = getattr(importlib.import_module(module), name)
-    except (ImportError, AttributeError) as err:
-        raise ConfigError("device", f"cannot load {spec!r}: {err}", "an importable module:Class") from None
-    device = cls(config, role)
-    if not isinstance(device, DeviceInterface):
-        raise ConfigError("device", f"{spec!r} is not a DeviceInterface", "a DeviceInterface subclass")
-    return device

@@ -25,7 +25,7 @@ import numpy as np
 from ..network.channel import CONTROL_STREAM, MEASUREMENT_STREAM
 from . import packets
 from .config import RealtimeConfig, receives_measurements
-from .devices import make_device
+from .device_spec import make_device
 from .handshake import master_handshake, slave_handshake
 from .link import Link
 from .log import LogWriter
@@ -211,7 +211,7 @@ def run_side(role: str, config: RealtimeConfig, key: bytes, listen: tuple[str, i
     ``device_factory(device_spec, config, role)`` opens the side's device; the command
     layer passes the hardware registry's (``hardware.registry.make_device``), so that
     this layer, below ``hardware/``, never imports it. Default: the simulated device or a
-    ``module:Class`` (:func:`bilateral.realtime.devices.make_device`).
+    ``module:Class`` (:func:`bilateral.realtime.device_spec.make_device`).
 
     Returns a :class:`RunResult` whose ``exit_code`` is 0 for a normal end (the
     scenario's duration, SIGINT/SIGTERM, or the peer's normal end), 4 for a stop
