@@ -129,3 +129,50 @@ def test_the_ring_drops_rows_the_loop_overwrote():
     np.testing.assert_array_equal(got[:, 0], np.arange(100 - rows + 1, 100))
     got, _ = read_rows(block, 95, rows)
     np.testing.assert_array_equal(got[:, 0], np.arange(95, 100))
+
+
+def _children(pid: int) -> list[int]:
+    from pathlib import Path
+
+    found = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:
+            found.append(int(stat.parent.name))
+    return found
+
+
+@pytest.mark.skipif(not __import__("os").path.isdir("/proc/self"), reason="needs /proc to list processes")
+def test_a_closed_view_leaves_no_process_behind():
+    # the server process starts a process for the stability checks and, at once, its first
+    # (compiling) check; the view closed meanwhile, that busy process once stayed an orphan
+    # for ever (~200 MB each). Both must be gone after close, whatever the check was doing.
+    import os
+    import time
+
+    from bilateral.view.launch import start_live
+
+    view = start_live(h.config(scenario="delay-step"), "master", "127.0.0.1", 0, timeout_s=120.0)
+    server_pid = view.process.pid
+    deadline = time.monotonic() + 120.0
+    workers = _children(server_pid)
+    while not workers and time.monotonic() < deadline:
+        time.sleep(0.05)
+        workers = _children(server_pid)
+    assert workers, "the server process started no checking process"
+    view.close()
+    assert not view.process.is_alive()
+
+    def alive(pid):
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return False
+        return True
+
+    while any(alive(p) for p in workers) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not any(alive(p) for p in workers), f"left behind: {workers}"

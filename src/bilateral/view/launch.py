@@ -164,7 +164,8 @@ def _serve_live(name, n, meta, host, port, token, conn, parent_pid) -> None:
     memory = shared_memory.SharedMemory(name=name)
     # the stability test compiles and computes for up to seconds, holding the interpreter
     # lock: in a process of its own, or the server would send no frame meanwhile
-    checks = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"))
+    checks = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"),
+                                 initializer=_exit_with_parent, initargs=(os.getpid(),))
     block = None
     try:
         block = np.ndarray((n,), dtype=np.float64, buffer=memory.buf)
@@ -183,6 +184,25 @@ def _serve_live(name, n, meta, host, port, token, conn, parent_pid) -> None:
         checks.shutdown(wait=False, cancel_futures=True)
         del block
         memory.close()
+
+
+def _exit_with_parent(parent_pid: int) -> None:
+    """In the checking process: end it once the server process is gone.
+
+    ``shutdown(wait=False)`` leaves a worker that is still busy (the first stability test
+    compiles for seconds) running, and once it is done it waits on its dead parent's queue
+    for ever: one orphaned interpreter of ~200 MB per view (seen after the browser tests and
+    ``bench/view_lateness.py``). A daemon thread watches the parent instead.
+    """
+    import threading
+    import time
+
+    def watch() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(0.2)
+        os._exit(0)
+
+    threading.Thread(target=watch, name="bilateral-view-check-parent", daemon=True).start()
 
 
 def _decide(scenario_toml: str, key: str, value) -> tuple[dict, str]:
