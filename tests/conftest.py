@@ -30,23 +30,26 @@ def base() -> bl.Scenario:
     return bl.load_scenario("bilateral-free-contact")
 
 
-# -- running the suite on two workers (the README's command: ``pytest -n 2 --dist loadgroup``) --
+# -- the wall-clock tests: a marker, so that they run alone (the README's command) ----------------
 #
 # Tests that run loops against the wall clock (real-time sides, hardware emulators' threads,
-# the live view and its browser) all go to one worker, one after another, as in a serial run:
-# two of them side by side would each be the other's load (SCHED_FIFO sides starve the other
-# worker's emulator threads). The other worker runs everything else (simulations, analyses,
-# compiles), which is only CPU load to them: the load these tests are written to bear (they
-# passed under two busy-looping hogs). The split is by file: every test of these files is in
-# the group, whatever its own kind.
+# the live view and its browser) are marked ``wall_clock``. The README's test command runs
+# everything else on two workers (``pytest -n 2 -m "not wall_clock"``) and then these in one
+# process with nothing beside them (``pytest -m wall_clock``), as a serial run does: beside a
+# second worker they met its load. Grouped on one worker of two (``--dist loadgroup``), the
+# 500 ms loopback run skipped ticks while the other worker compiled, and its static ratio left
+# the loaded-machine band (1 run in 3). The split is by file: every test of these files is
+# marked, whatever its own kind. A plain ``pytest`` runs all of them, in one process.
 WALL_CLOCK_FILES = ("test_rt_", "test_hw_", "test_view_")
 WALL_CLOCK_ALSO = {"test_cli_out_errors.py"}
 
 
+def pytest_configure(config):
+    config.addinivalue_line("markers", "wall_clock: runs loops against the wall clock (run alone)")
+
+
 def pytest_collection_modifyitems(config, items):
-    if not config.pluginmanager.hasplugin("xdist"):
-        return
     for item in items:
         name = item.path.name
         if name.startswith(WALL_CLOCK_FILES) or name in WALL_CLOCK_ALSO:
-            item.add_marker(pytest.mark.xdist_group("wall_clock"))
+            item.add_marker(pytest.mark.wall_clock)

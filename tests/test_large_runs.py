@@ -286,7 +286,8 @@ def test_quickstart_is_two_one_line_commands_in_a_virtual_environment():
         assert "\n" not in command
         assert command.startswith("python3 -m venv .venv && .venv/bin/python -m pip install ")
     assert blocks[0].endswith(".venv/bin/python -m bilateral demo")
-    assert blocks[1].endswith(".venv/bin/python -m pytest -n 2 --dist loadgroup")
+    assert blocks[1].endswith('.venv/bin/python -m pytest -n 2 -m "not wall_clock" '
+                              "&& .venv/bin/python -m pytest -m wall_clock")
 
 
 def test_ci_runs_the_readmes_test_line():
