@@ -18,8 +18,6 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-import numpy as np
-
 from ..errors import ConfigError, SimulationUnstable
 from ..worlds import network as base
 from . import kinds, network_building, registry
@@ -57,17 +55,7 @@ _SIGNALS = {"environment.model": ("x_s", "v_s"), "operator.model": ("x_m", "v_m"
 
 def _refused(err: SimulationUnstable, scenarios: Sequence) -> ConfigError | None:
     """One line naming the plug-in whose law the non-finite value came from, else None."""
-    b = err.batch_index
-    if np.isfinite(err.value) or not 0 <= b < len(scenarios):
-        return None
-    for key, ref in kinds.references(scenarios[b]):
-        if err.signal in _SIGNALS[key]:
-            pl = registry.KINDS_LOADED[ref]
-            names = ", ".join(kinds.law_name(law) for law, _ in pl.laws())
-            return ConfigError(f"plug-in {ref} ({names})",
-                               f"non-finite {err.signal} = {err.value!r} at t = {err.time_s:g} s "
-                               f"(batch element {b})", "a law that returns finite values")
-    return None
+    return kinds.nonfinite_refusal(err, scenarios, _SIGNALS)
 
 
 def simulate_network(scenarios: list, progress: bool = False, signals=None):
