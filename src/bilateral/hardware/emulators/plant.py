@@ -98,8 +98,8 @@ class PlantAxis:
         self.sync()
         self.set_current(current_a)
         if self.clock == "tick":
+            self.sim.read(self.tick + 1)  # the state first, then the tick (as PlantArm's)
             self.tick += 1
-            self.sim.read(self.tick)
 
     def set_current(self, current_a: float) -> None:
         """The drive's current (clipped by the simulated drive to its limit)."""
@@ -188,8 +188,10 @@ class PlantArm:
         self._taken[j] = True
         if all(self._taken):
             self._taken = [False] * self.joints
+            # the new tick is published once the arm is there: a reader of ``tick`` in
+            # another thread (the tests) must never see it ahead of the state
+            self.sim.read(self.tick + 1)
             self.tick += 1
-            self.sim.read(self.tick)
 
     def waiting(self, j: int) -> bool:
         """Joint ``j`` has its command of this cycle and the arm has not advanced yet."""
