@@ -40,6 +40,9 @@ def cuts(first: int, end: int) -> list[int]:
 
 def run_ranges(entry: Callable, args: tuple, first: int, end: int) -> None:
     """``entry(*args, lo, hi)`` for every block of :func:`cuts`; the first block in this thread."""
+    if end - first <= 1:  # one task (a single run): no thread count to ask, nothing to hand out
+        entry(*args, first, end)
+        return
     bounds = cuts(first, end)
     n = len(bounds) - 1
     futures = [pool(n).submit(entry, *args, bounds[i], bounds[i + 1]) for i in range(1, n)]

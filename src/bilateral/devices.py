@@ -21,6 +21,7 @@ against the others; see ``bench/simd_report.py`` for what the compiler emits).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -142,10 +143,25 @@ def pack_device(est: EstimatorParams, max_force_n: float, encoder_resolution_m: 
     return p
 
 
+def _initial_one(p: np.ndarray, x0: float, s: np.ndarray) -> None:
+    """:func:`initial_device_state` of one column ``p`` into ``s``: the same IEEE operations."""
+    res = float(p[P_RESOLUTION])
+    x_prev = res * float(math.floor(x0 / res + 0.5)) if res > 0 else x0
+    s[S_X_PREV] = x_prev
+    for c0, y1, y2 in ((P_FO_V0, S_FO_V_Y1, S_FO_V_Y2), (P_FO_D0, S_FO_D_Y1, S_FO_D_Y2)):
+        first = float(p[c0 + fo.C_F1_X]) * x_prev
+        s[y1] = first
+        s[y2] = float(p[c0 + fo.C_F2_X]) * x_prev + first
+
+
 def initial_device_state(P: np.ndarray, initial_position_m: np.ndarray) -> np.ndarray:
     """Device state at rest at the given positions, shape ``(N_STATE, B)``; ``P`` is ``(N_PARAMS, B)``."""
     batch = P.shape[1]
     S = np.zeros((N_STATE, batch))
+    if batch == 1:  # a single run: the same operations on floats (a tenth of the NumPy calls' time)
+        _initial_one(P[:, 0], float(np.asarray(initial_position_m, dtype=float).reshape(-1)[0]),
+                     S[:, 0])
+        return S
     res = P[P_RESOLUTION]
     x0 = np.asarray(initial_position_m, dtype=float) * np.ones(batch)
     S[S_X_PREV] = np.where(res > 0, res * np.floor(x0 / np.where(res > 0, res, 1.0) + 0.5), x0)

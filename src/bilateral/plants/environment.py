@@ -157,15 +157,22 @@ def table_segments(env: WallParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     return starts, slopes, intercepts
 
 
+# table_segments of a wall that is not 'table' (its force rows zero, enabled or not)
+_NO_CURVE = (0.0, *[math.inf] * (TABLE_SEGMENTS - 1), *[0.0] * (2 * TABLE_SEGMENTS))
+
+
 def environment_rows(env: WallParams) -> tuple[float, ...]:
     """The rows of :data:`bilateral.sim.blocks.WALL`; every force coefficient 0 when absent."""
     on = 1.0 if env.enabled else 0.0
-    starts, slopes, intercepts = table_segments(env)
+    if env.model != "table":  # the segments of every other model: constant (table_segments)
+        curve = _NO_CURVE
+    else:
+        starts, slopes, intercepts = table_segments(env)
+        curve = (*starts, *(slopes * on), *(intercepts * on))
     return (env.position_m, env.stiffness_n_per_m * on, env.damping_n_s_per_m * on,
             float(ENVIRONMENT_MODELS.index(env.model)), env.hc_exponent,
             env.hc_stiffness_n_per_m_n * on, env.hc_damping_n_s_per_m_n1 * on,
-            env.layer_thickness_m, env.substrate_stiffness_n_per_m * on,
-            *starts, *(slopes * on), *(intercepts * on))
+            env.layer_thickness_m, env.substrate_stiffness_n_per_m * on, *curve)
 
 
 @njit(inline="always", cache=True)

@@ -63,6 +63,33 @@ def wall_rows(env) -> tuple[float, ...]:
     return environment_rows(env)
 
 
+# the intended motions of the last few runs, by value: a study that reruns one operator in
+# a Python loop (a gain at a time, a notebook cell again) computes its motion once. Only the
+# intents that are pure functions of the section and the seed (not a file, which may change),
+# and only short ones (a bound on the memory held)
+_RECENT: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
+_RECENT_MAX = 4
+_RECENT_MAX_SAMPLES = 250_000  # 4 MB per motion (position and velocity)
+_PURE_INTENTS = ("hold", "waypoints", "sine", "random")
+
+
+def _recent_motion(op, t: np.ndarray, seed) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`~bilateral.plants.operator.intended_motion`, kept for the next runs that ask for
+    the same motion on the same time grid (the arrays are shared: the loops only read them)."""
+    n = t.shape[0]
+    if op.intent not in _PURE_INTENTS or n > _RECENT_MAX_SAMPLES or n < 2:
+        return intended_motion(op, t, seed)
+    # t = k T: its length and step fix it; the seed matters to the random intent alone
+    key = (op, seed if op.intent == "random" else None, n, float(t[1]), float(t[-1]))
+    hit = _RECENT.get(key)
+    if hit is None:
+        hit = intended_motion(op, t, seed)
+        if len(_RECENT) >= _RECENT_MAX:
+            _RECENT.pop(next(iter(_RECENT)))
+        _RECENT[key] = hit
+    return hit
+
+
 def distinct_intents(scenarios: Sequence, t: np.ndarray) -> dict[str, np.ndarray]:
     """The distinct intended motions ``intent_x``, ``intent_v`` (R, T) and each element's row.
 
@@ -83,7 +110,7 @@ def distinct_intents(scenarios: Sequence, t: np.ndarray) -> dict[str, np.ndarray
             row = by_value.get((op, seed))
             if row is None:
                 row = len(rows_x)
-                xi, vi = intended_motion(op, t, intent_seed(sc.sim))
+                xi, vi = _recent_motion(op, t, intent_seed(sc.sim))
                 rows_x.append(xi)
                 rows_v.append(vi)
                 by_value[(op, seed)] = row

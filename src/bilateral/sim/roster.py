@@ -25,6 +25,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -286,6 +287,16 @@ NETWORK_PAIR = Roster(*PAIR.devices, links=(Link("master", "slave", "control_cha
 
 # -- packing a scenario by role ----------------------------------------------------------------
 
+@lru_cache(maxsize=64)
+def _device_column(est, max_force_n: float, resolution_m: float, period_s: float) -> np.ndarray:
+    """:func:`~bilateral.devices.pack_device`, once per distinct set of its arguments (frozen
+    sections: a study of single runs that changes a gain packs its devices once; read only,
+    the callers copy it into their column)."""
+    col = devices.pack_device(est, max_force_n, resolution_m, period_s)
+    col.flags.writeable = False
+    return col
+
+
 def pack_devices(col: np.ndarray, sc, devs: Sequence[DeviceRows], hand_mass_kg: float = 0.0) -> None:
     """Fill every device's true actuators and device bands of one parameter column, by role.
 
@@ -298,8 +309,8 @@ def pack_devices(col: np.ndarray, sc, devs: Sequence[DeviceRows], hand_mass_kg: 
         motor = sc.sections[rows.device.name]
         extra = hand_mass_kg if rows.device.load == "hand" else 0.0
         motor_col = motor_rows(motor, extra)
-        device_col = devices.pack_device(sc.estimators, motor.max_force_n, sc.encoder.resolution_m,
-                                         sc.sim.period_s)
+        device_col = _device_column(sc.estimators, motor.max_force_n, sc.encoder.resolution_m,
+                                    sc.sim.period_s)
         for joint in rows.joints:
             col[span(joint.motor)] = motor_col
             col[span(joint.dev_p)] = device_col

@@ -88,6 +88,7 @@ from ..sim.phases import Hand, Wall, physics_phase, sense_phase, uses_functional
 from ..sim.recording import RunEstimate, check_memory, record_counts, sample_times, select_signals
 from ..sim.roster import PAIR, init_devices, pack_devices
 from ..sim.sample import chunk_runner, intent_prepare
+from ..sim.single_lane import single_lane_physics
 from ..sim.trajectory import Trajectory
 
 # the scenario's sections ([name] tables), in TOML order
@@ -127,6 +128,8 @@ _LOADS = (Hand(OPER_P.start, X_INT, V_INT, F_OP_SUM), Wall(WALL_P.start, F_ENV_S
 PHYSICS = physics_phase((MASTER, SLAVE), _LOADS)
 # the same without the non-linear contact models (batches of linear walls: LOOP_LINEAR)
 PHYSICS_LINEAR = physics_phase((MASTER, SLAVE), _LOADS, contact_models=False)
+# the same for a single run, the devices' rows in registers (sim/single_lane.py)
+PHYSICS_LINEAR_ONE = single_lane_physics((MASTER, SLAVE), _LOADS) or PHYSICS_LINEAR
 
 SIGNALS = (
     "x_m", "x_s", "v_m", "v_s",
@@ -222,6 +225,8 @@ _run_chunk = chunk_runner(intent_prepare(USES_FOBS), _head, PHYSICS, (),
                           (F_OP_SUM, F_ENV_SUM), _HEALTH_ROWS, _HEALTH_KINDS)
 _run_chunk_linear = chunk_runner(intent_prepare(USES_FOBS), _head, PHYSICS_LINEAR, (),
                                  (F_OP_SUM, F_ENV_SUM), _HEALTH_ROWS, _HEALTH_KINDS)
+_run_chunk_linear_one = chunk_runner(intent_prepare(USES_FOBS), _head, PHYSICS_LINEAR_ONE, (),
+                                     (F_OP_SUM, F_ENV_SUM), _HEALTH_ROWS, _HEALTH_KINDS)
 
 
 # cold compile of one path (single-run or batched), s, measured by bench/compile_times.py
@@ -252,7 +257,7 @@ def _vector_chunk_linear(P, S, inputs, cfg, status, first, end):
 @njit(cache=True, error_model="numpy", nogil=True)
 def _one_lane_linear(P, S, inputs, cfg, status, first, end):
     for b in range(first, end):
-        _run_chunk_linear(P, S, inputs, cfg, status, b, 1, 1)
+        _run_chunk_linear_one(P, S, inputs, cfg, status, b, 1, 1)
 
 
 LOOP = LoopSpec(SIGNALS, RECORD_ROWS, HEALTH_SIGNALS, _HEALTH_KINDS, _vector_chunk, _one_lane,

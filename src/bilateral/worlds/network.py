@@ -110,6 +110,7 @@ from ..sim.phases import Hand, Wall, physics_phase, sense_phase, uses_functional
 from ..sim.recording import check_memory, record_counts, sample_times, select_signals
 from ..sim.roster import NETWORK_PAIR, init_devices, pack_devices
 from ..sim.sample import channel_prepare, chunk_runner, ring_back
+from ..sim.single_lane import single_lane_physics
 from ..sim.trajectory import Trajectory
 
 # -- the scenario's sections ([name] tables); force under delay (§3.1.4-3.2) is off unless turned on
@@ -233,6 +234,8 @@ _LOADS = (Hand(OPER_P.start, X_INT, V_INT, F_OP_SUM, PLUGIN_HOOKS.hand_laws),
 PHYSICS = physics_phase((MASTER, SLAVE), _LOADS)
 # without the non-linear contact models (the loop of linear walls and no estimators)
 PHYSICS_LINEAR = physics_phase((MASTER, SLAVE), _LOADS, contact_models=False)
+# the same for a single run, the devices' rows in registers (None with a plug-in hand)
+PHYSICS_LINEAR_ONE = single_lane_physics((MASTER, SLAVE), _LOADS) or PHYSICS_LINEAR
 
 # rows of the ring buffer shared by both channels
 RING_I_C, RING_X_S, RING_V_S, RING_F_S = 0, 1, 2, 3
@@ -436,6 +439,8 @@ _run_chunk = chunk_runner(channel_prepare(USES_FOBS), _head, PHYSICS, (), (F_OP_
 # the loop of batches with linear walls and no environment estimator (the same bits for them)
 _run_chunk_linear = chunk_runner(channel_prepare(USES_FOBS), _head_without_estimators, PHYSICS_LINEAR,
                                  (), (F_OP_SUM, F_ENV_SUM), _HEALTH_ROWS, _HEALTH_KINDS, ring_back)
+_run_chunk_linear_one = chunk_runner(channel_prepare(USES_FOBS), _head_without_estimators, PHYSICS_LINEAR_ONE,
+                                 (), (F_OP_SUM, F_ENV_SUM), _HEALTH_ROWS, _HEALTH_KINDS, ring_back)
 
 
 # cold compile of one path (single-run or batched), s, measured by bench/compile_times.py
@@ -465,7 +470,7 @@ def _vector_chunk_linear(P, S, inputs, cfg, status, first, end):
 @njit(cache=True, error_model="numpy", nogil=True)
 def _one_lane_linear(P, S, inputs, cfg, status, first, end):
     for b in range(first, end):
-        _run_chunk_linear(P, S, inputs, cfg, status, b, 1, 1)
+        _run_chunk_linear_one(P, S, inputs, cfg, status, b, 1, 1)
 
 
 # the network loop (tasks and record as in bilateral.sim.loop), and its linear-walls variant

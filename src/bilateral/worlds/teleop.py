@@ -88,6 +88,7 @@ from ..sim.phases import Hand, Wall, physics_phase, sense_phase, uses_functional
 from ..sim.recording import check_memory, record_counts, sample_times, select_signals
 from ..sim.roster import NETWORK_PAIR, init_devices, pack_devices
 from ..sim.sample import channel_prepare, chunk_runner, ring_back
+from ..sim.single_lane import single_lane_physics
 from ..sim.trajectory import UNITS, Trajectory
 from .network import NetworkOperatorParams, SlaveWallParams
 
@@ -180,6 +181,8 @@ _LOADS = (Hand(OPER_P.start, X_INT, V_INT, F_OP_SUM, KIND_HOOKS.hand_laws),
 PHYSICS = physics_phase((MASTER, SLAVE), _LOADS)
 # without the non-linear contact models (the loop of batches of linear walls: LOOP_LINEAR)
 PHYSICS_LINEAR = physics_phase((MASTER, SLAVE), _LOADS, contact_models=False)
+# the same for a single run, the devices' rows in registers (None with a plug-in hand)
+PHYSICS_LINEAR_ONE = single_lane_physics((MASTER, SLAVE), _LOADS) or PHYSICS_LINEAR
 
 # ring rows: forward (master -> slave) then backward, each x, v, a, f, wave, E_in; then the
 # master's local delay line of its slave model (x̂, v̂: the Smith predictor's x̂[k - N̂])
@@ -378,6 +381,8 @@ _run_chunk = chunk_runner(channel_prepare(USES_FOBS), _head, _physics, (), (F_OP
                           _HEALTH_ROWS, _HEALTH_KINDS, ring_back)
 _run_chunk_linear = chunk_runner(channel_prepare(USES_FOBS), _head, _make_physics(PHYSICS_LINEAR), (),
                                  (F_OP_SUM, F_ENV_SUM), _HEALTH_ROWS, _HEALTH_KINDS, ring_back)
+_run_chunk_linear_one = chunk_runner(channel_prepare(USES_FOBS), _head, _make_physics(PHYSICS_LINEAR_ONE), (),
+                                 (F_OP_SUM, F_ENV_SUM), _HEALTH_ROWS, _HEALTH_KINDS, ring_back)
 
 
 # cold compile of one path (single-run or batched), s (measured on the 2-core machine)
@@ -408,7 +413,7 @@ def _vector_chunk_linear(P, S, inputs, cfg, status, first, end):
 @njit(cache=True, error_model="numpy", nogil=True)
 def _one_lane_linear(P, S, inputs, cfg, status, first, end):
     for b in range(first, end):
-        _run_chunk_linear(P, S, inputs, cfg, status, b, 1, 1)
+        _run_chunk_linear_one(P, S, inputs, cfg, status, b, 1, 1)
 
 
 LOOP = LoopSpec(SIGNALS, RECORD_ROWS, HEALTH_SIGNALS, _HEALTH_KINDS, _vector_chunk, _one_lane,
