@@ -13,6 +13,15 @@
 
   (for ``n = -e_x`` this is the 1-D wall of :func:`bilateral.plants.environment.wall_force`).
 
+Plug-ins (``plugins/kinds.py``, docs/plugins.md): the wall is the 1-D wall along ``n``, so an
+environment law ``law(p, c, i, penetration, velocity)`` acts on ``delta`` and the speed into
+the wall ``-v_n``, push-only as the built-in, and its force is applied along ``n``
+(``F_env = f n``); the hand is the 1-D spring-damper on each task axis, so an operator model
+``law(p, c, i, x_int, v_int, x, v)`` runs once per axis (x, then y) with the same band. Each
+load's ``laws`` (``(code_row, code, law, c)``: an element whose row ``code_row`` holds
+``code`` feels ``law``) are selected per element after the built-in force (selects, not
+branches); with none the built-in code is unchanged.
+
 Each ``tip_force()`` returns the inlined ``f(p, s, i, j, dt, x, y, vx, vy) -> (fx, fy)`` the
 arm's sub-step (:class:`bilateral.plants.arm_kernel.ArmPlant`) calls, which also adds
 the force to its sum rows (sub-step means, recorded after the physics).
@@ -22,6 +31,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import reduce
 
 import numpy as np
 from numba import njit
@@ -29,6 +39,7 @@ from numba import njit
 from ..errors import ConfigError
 from ..layout import declare
 from ..parameters import Params, param
+from ..plugins.registry import ReferenceChoices
 
 # the hand's rows: stiffness, damping (isotropic)
 TIP_HAND = declare("tip hand", "stiffness", "damping")
@@ -52,6 +63,11 @@ class PlanarWallParams(Params):
                                      source="assumption: a stiff rubber pad")
     damping_n_s_per_m: float = param(10.0, lo=0.0, hi=1e5, unit="N s/m", doc="contact damping",
                                      source="assumption")
+    model: str = param("linear", choices=ReferenceChoices(("linear",), "environment.model"),
+                       doc="'linear': k delta - d v_n along the normal; or a plug-in law "
+                           "'package.module:attribute' of the penetration delta and the speed "
+                           "into the wall -v_n (bilateral.plugins), push only, along the normal",
+                       source="issue 24 (linear); issue 26 (plug-ins)")
 
     def __post_init__(self):
         super().__post_init__()
@@ -88,6 +104,11 @@ class PlanarOperatorParams(Params):
                                  doc="intended tip y, from the master's initial tip")
     clutch_times_s: tuple = param((), lo=0.0, hi=1e6, unit="s",
                                   doc="release, engage, release, ... times of the clutch (engaged at t = 0)")
+    model: str = param("impedance", choices=ReferenceChoices(("impedance",), "operator.model"),
+                       doc="'impedance': k_h (x_int - x) + d_h (v_int - v) per task axis; or a "
+                           "plug-in operator model 'package.module:attribute' (bilateral.plugins), "
+                           "called per task axis (x, y) with the same parameters",
+                       source="issue 24 (impedance); issue 26 (plug-ins)")
 
     def __post_init__(self):
         super().__post_init__()
@@ -117,11 +138,14 @@ class TipHand:
     hand_p0: int
     intent_rows: tuple[int, int, int, int]
     sum_rows: tuple[int, int]
+    laws: tuple = ()
 
     def tip_force(self):
         k_row, d_row = self.hand_p0, self.hand_p0 + 1
         xi, yi, vxi, vyi = self.intent_rows
         sx, sy = self.sum_rows
+        if self.laws:
+            return _plugin_hand(k_row, d_row, self.intent_rows, self.sum_rows, self.laws)
 
         @njit(inline="always")
         def force(p, s, i, j, dt, x, y, vx, vy):
@@ -146,10 +170,13 @@ class TipWall:
 
     wall_p0: int
     sum_rows: tuple[int, int]
+    laws: tuple = ()
 
     def tip_force(self):
         w0 = self.wall_p0
         sx, sy = self.sum_rows
+        if self.laws:
+            return _plugin_wall(w0, self.sum_rows, self.laws)
 
         @njit(inline="always")
         def force(p, s, i, j, dt, x, y, vx, vy):
@@ -160,3 +187,87 @@ class TipWall:
             return fx, fy
 
         return force
+
+
+@njit(inline="always")
+def _builtin(p, i, f, a, b, x, v):
+    return f
+
+
+def _select_hand(chosen, one: tuple):
+    """``chosen``, then the plug-in operator model ``one`` on one axis for the elements whose
+    code selects it (every law runs for every lane; the selection is a select)."""
+    code_row, code, law, c = one
+
+    @njit(inline="always")
+    def select(p, i, f, x_int, v_int, x, v):
+        g = law(p, c, i, x_int, v_int, x, v)
+        f = chosen(p, i, f, x_int, v_int, x, v)
+        return g if p[code_row, i] == code else f
+
+    return select
+
+
+def _select_wall(chosen, one: tuple):
+    """``chosen``, then the plug-in environment law ``one`` at the penetration and the speed
+    into the wall, push-only as the built-in (:func:`planar_wall_force`)."""
+    code_row, code, law, c = one
+
+    @njit(inline="always")
+    def select(p, i, f, depth, rate, x, v):
+        g = law(p, c, i, depth, rate)
+        g = g if (depth > 0.0) & (g > 0.0) else 0.0
+        f = chosen(p, i, f, depth, rate, x, v)
+        return g if p[code_row, i] == code else f
+
+    return select
+
+
+def _plugin_hand(k_row: int, d_row: int, intent_rows: tuple, sum_rows: tuple, laws: tuple):
+    """:class:`TipHand`'s force with plug-in operator models, per task axis (module docstring):
+    the built-in's arithmetic, then each axis's force selected among the laws'."""
+    xi, yi, vxi, vyi = intent_rows
+    sx, sy = sum_rows
+    select = reduce(_select_hand, laws, _builtin)
+
+    @njit(inline="always")
+    def force(p, s, i, j, dt, x, y, vx, vy):
+        vxt = s[vxi, i]
+        vyt = s[vyi, i]
+        tau = j * dt
+        k = p[k_row, i]
+        d = p[d_row, i]
+        x_int = s[xi, i] + vxt * tau
+        y_int = s[yi, i] + vyt * tau
+        fx = select(p, i, k * (x_int - x) + d * (vxt - vx), x_int, vxt, x, vx)
+        fy = select(p, i, k * (y_int - y) + d * (vyt - vy), y_int, vyt, y, vy)
+        s[sx, i] += fx
+        s[sy, i] += fy
+        return fx, fy
+
+    return force
+
+
+def _plugin_wall(w0: int, sum_rows: tuple, laws: tuple):
+    """:class:`TipWall`'s force with plug-in environment laws: the 1-D law along the normal
+    ``n`` at ``delta = (p_w - x) . n`` and ``-v_n = -x' . n`` (module docstring), ``f n``."""
+    sx, sy = sum_rows
+    select = reduce(_select_wall, laws, _builtin)
+
+    @njit(inline="always")
+    def force(p, s, i, j, dt, x, y, vx, vy):
+        nx = p[w0 + 2, i]
+        ny = p[w0 + 3, i]
+        # planar_wall_force's arithmetic, so that a built-in element keeps its bits
+        delta = (p[w0, i] - x) * nx + (p[w0 + 1, i] - y) * ny
+        v_n = vx * nx + vy * ny
+        f = p[w0 + 4, i] * delta - p[w0 + 5, i] * v_n
+        f = f if (delta > 0.0) & (f > 0.0) else 0.0
+        f = select(p, i, f, delta, -v_n, x, vx)
+        fx = f * nx
+        fy = f * ny
+        s[sx, i] += fx
+        s[sy, i] += fy
+        return fx, fy
+
+    return force

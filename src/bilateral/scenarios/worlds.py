@@ -46,7 +46,7 @@ from ..analysis import (
     network_metrics,
     teleop_metrics,
 )
-from ..plugins import network_world, teleop_world
+from ..plugins import arm_world, network_world, teleop_world
 from ..sim.checks import check_bilateral_integrator, check_grasp_integrator
 from ..worlds import arm, arm_rt, bilateral, fobs, grasp, multilateral, multilateral_rt, network, teleop
 
@@ -288,7 +288,7 @@ WORLDS: dict[str, World] = {
         name="arm",
         doc="a 2-link master arm and a 2- or 3-link slave arm: Table 2.1 in task space (issue 24)",
         sections=arm.SECTIONS,
-        simulate=arm.simulate_arm,
+        simulate=arm_world.simulate_arm,  # its plug-in walls and hands' variant (plugins/arm_world.py)
         metrics=arm_metrics.arm_metrics,
         metrics_module=arm_metrics,
         figures=_arm_figures,

@@ -51,6 +51,8 @@ from ..layout import Layout, span
 from ..plants.arm import ArmParams, best_manipulability, forward_kinematics
 from ..plants.arm_kernel import ArmPlant, arm_rows, arm_state, pack_arm
 from ..plants.tip_loads import TIP_HAND, TIP_WALL, PlanarOperatorParams, PlanarWallParams, TipHand, TipWall
+from ..plugins import arm_building
+from ..plugins import kinds as plugin_kinds
 from ..sim._shared import FINITE, LANES, LIMIT, POSITION, VELOCITY, chunk_index
 from ..sim.assembly import check_structural, shared_columns
 from ..sim.loop import LoopSpec, run_loop
@@ -66,6 +68,8 @@ SECTIONS: dict[str, type] = {
     "controller": TaskSpaceParams, "operator": PlanarOperatorParams, "environment": PlanarWallParams,
     "reference": JointReferenceParams,
 }
+# a loaded environment law's or operator model's own section (plugins/kinds.py)
+plugin_kinds.attach_sections(SECTIONS)
 MASTER_JOINTS = 2
 SLAVE_JOINTS = (2, 3)
 
@@ -92,6 +96,8 @@ class _Variant:
     # the sample's inlined steps by name, for the real-time sides (worlds/arm_rt.py): the
     # same functions ``head`` and ``physics`` call
     steps: dict | None = None
+    # the plug-in bands (plugins/arm_building.py): none but in a variant built for plug-ins
+    plugins: Any = None
 
 
 def _variant(ns: int, coupled: bool = True) -> _Variant:
@@ -110,6 +116,9 @@ def _variant(ns: int, coupled: bool = True) -> _Variant:
                          ("inv_half_s", ns), "w0_m", "w0_s"),
         "posture": P.rows("posture", ("q_m", MASTER_JOINTS), ("q_s", ns)),
     }
+    # plug-in hands and walls: a selection band and a band each after every row above, only in
+    # a variant of this module built for them (plugins/arm_world.py); none here
+    plug = arm_building.parameter_bands(P)
     r["scr_m"], r["scr_s"] = S.add("arm_m", arm_state(MASTER_JOINTS)), S.add("arm_s", arm_state(ns))
     r["kin_m"] = S.add("kin_m", kinematics_rows(MASTER_JOINTS))
     r["kin_s"] = S.add("kin_s", kinematics_rows(ns))
@@ -127,10 +136,12 @@ def _variant(ns: int, coupled: bool = True) -> _Variant:
     # is small enough to vectorise (bench/simd_report.py)
     physics_m = physics_phase((master,), (ArmPlant(
         r["arm_m"].start, r["scr_m"].start,
-        TipHand(r["hand"].start, (sm.x_int, sm.y_int, sm.vx_int, sm.vy_int), (sums.f_op_x, sums.f_op_y)),
+        TipHand(r["hand"].start, (sm.x_int, sm.y_int, sm.vx_int, sm.vy_int), (sums.f_op_x, sums.f_op_y),
+                arm_building.hand_laws(plug) if plug.plugins else ()),
         coupled, P_MN),))
     physics_s = physics_phase((slave,), (ArmPlant(
-        r["arm_s"].start, r["scr_s"].start, TipWall(r["wall"].start, (sums.f_env_x, sums.f_env_y)),
+        r["arm_s"].start, r["scr_s"].start, TipWall(r["wall"].start, (sums.f_env_x, sums.f_env_y),
+                                                     arm_building.wall_laws(plug) if plug.plugins else ()),
         coupled, P_MN),))
 
     @njit(inline="always")
@@ -234,7 +245,7 @@ def _variant(ns: int, coupled: bool = True) -> _Variant:
     steps = {"kin_m": kin_fn_m, "kin_s": kin_fn_s, "law": clutch_and_law, "act_m": act_m, "act_s": act_s,
              "physics_m": physics_m, "physics_s": physics_s, "profile_rows": prof_rows}
     return _Variant(ns, P, S, master, slave, r, run_chunk, tuple(signals), np.array(rec, dtype=np.int64),
-                    tuple(health), tuple(kinds), steps)
+                    tuple(health), tuple(kinds), steps, plug)
 
 
 VARIANTS = {ns: _variant(ns) for ns in SLAVE_JOINTS}
@@ -326,6 +337,7 @@ def _param_column(sc, variant: _Variant) -> np.ndarray:
     post = r["posture"]
     col[post.q_m:post.q_m + MASTER_JOINTS] = sc.master.initial_angles_rad
     col[post.q_s:post.q_s + variant.ns] = sc.slave.initial_angles_rad
+    arm_building.pack(col, sc, variant.plugins)  # plug-in codes and bands (none in this world)
     return col
 
 
