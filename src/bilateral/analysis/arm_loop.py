@@ -74,9 +74,12 @@ def linear_arm_scenario(scenario, at: Sequence[float] | None = None):
 def _rest_state(scenario):
     """``(spec, P, S*, inputs)``: the arrays of one element after its first sample at rest."""
     from ..plants.arm_kernel import arm_rows
+    from ..plugins.arm_world import world_for
     from ..sim.loop import allocate_record, run_tasks
-    from ..worlds import arm as world
 
+    # the compiled sample of the world built for the scenario's plug-in hand and wall (the
+    # package's own without): a plug-in's law is linearised as the built-in's is
+    world = world_for([scenario])
     a = world.assemble_arm([scenario])
     spec = world.LOOPS[a["variant"].ns]
     # no stick band (the schema's stick velocity is > 0): at exact rest a joint whose drive is

@@ -20,6 +20,13 @@ from .arm_two_port import AXES, arm_parts_at, coupling, ideal_axis, wall_transmi
 from .transparency import TABLE_HZ, fit_note, low_band_hz
 
 
+def _wall_kd(scenario) -> tuple[float, float]:
+    """``(k, d)`` of the scenario's wall: the built-in's, or a plug-in law's local slopes."""
+    from ..plugins.arm_world import wall_coefficients
+
+    return wall_coefficients(scenario)
+
+
 def arm_transparency_report(scenario, at: Sequence[float] | None = None, freq_hz=None,
                             table_hz=TABLE_HZ) -> dict:
     """The task-space hybrid matrix at ``at`` on a grid, per axis and in 2x2 blocks.
@@ -41,7 +48,7 @@ def arm_transparency_report(scenario, at: Sequence[float] | None = None, freq_hz
     grids = {"grid": f, "low": low, "table": tab}
     nports = {k: tp.port_admittance(parts, g) for k, g in grids.items() if g.size}
     env = scenario.environment
-    kd = (env.stiffness_n_per_m, env.damping_n_s_per_m)
+    kd = _wall_kd(scenario)
     mass = max(max(scenario.master.link_masses_kg), max(scenario.slave.link_masses_kg))
     axes = {}
     for c, name in enumerate(AXES):
@@ -114,7 +121,7 @@ def merit_at(scenario, at: Sequence[float], freq_hz: float = 1.0) -> dict:
     f = np.array([freq_hz])
     h4 = tp.port_admittance(arm_parts_at(scenario, at), f).hybrid()
     env = scenario.environment
-    z_e = tp.environment_z((env.stiffness_n_per_m, env.damping_n_s_per_m), f,
+    z_e = tp.environment_z(_wall_kd(scenario), f,
                            scenario.sim.period_s, scenario.sim.substeps)
     z_t = wall_transmitted(h4, z_e, env.normal)
     w = 2 * math.pi * freq_hz

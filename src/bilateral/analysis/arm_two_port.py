@@ -62,8 +62,16 @@ PORTS = (Port("master.x", "hand", "f_h_x", "v_m_x"), Port("master.y", "hand", "f
 
 
 def port_scenario(scenario, at: Sequence[float] | None = None):
-    """The linear scenario of the two-port: :func:`linear_arm_scenario`, the hand a carrier."""
-    return linear_arm_scenario(scenario, at).with_changes({
+    """The linear scenario of the two-port: :func:`linear_arm_scenario`, the hand a carrier.
+
+    The hand and the wall are the two-port's terminations, not part of it (module docstring):
+    the carriers are the built-in loads' springs, so a plug-in hand or wall (plugins/kinds.py)
+    is replaced by the built-in one here (a plug-in wall enters the figures against the wall
+    by its slopes, :func:`bilateral.plugins.arm_world.wall_coefficients`).
+    """
+    from ..plugins.arm_world import builtin_loads
+
+    return linear_arm_scenario(builtin_loads(scenario), at).with_changes({
         "operator.hand_mass_kg": 0.0, "operator.hand_damping_n_s_per_m": 0.0,
         "operator.hand_stiffness_n_per_m": CARRIER_STIFFNESS_N_PER_M})
 

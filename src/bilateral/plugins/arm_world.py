@@ -69,3 +69,61 @@ def simulate_arm(scenarios: list, progress: bool = False, signals=None):
         if refused is None:
             raise
         raise refused from None
+
+
+# the step of the plug-in wall's slopes: a power of 2, so that a law linear in the penetration
+# and its rate gives its own coefficients exactly (k (+h) - k (-h) = 2 k h, then / 2 h: no rounding)
+SLOPE_STEP = 2.0 ** -20
+
+
+def wall_coefficients(scenario) -> tuple[float, float]:
+    """``(k, d)`` of the scenario's wall for the linear analyses (``bilateral transparency``).
+
+    The built-in wall's ``environment.stiffness_n_per_m`` and ``damping_n_s_per_m``; a plug-in
+    law ``F(p, ṗ)``'s local slopes at first contact, by central differences of its compiled law
+    (its own expression on both sides of ``p = 0``, before the package's push-only cut)::
+
+        k = (F(h, 0) - F(-h, 0)) / 2h,   d = (F(0, h) - F(0, -h)) / 2h,   h = 2^-20
+
+    exact for a law linear in ``p`` and ``ṗ`` (a copy of the built-in gives its figures
+    bit for bit); a law whose slopes at ``p = 0`` vanish (Hunt-Crossley's ``pⁿ`` terms) is
+    felt as free motion there. A non-finite slope is refused in one line naming the law.
+    """
+    import math
+
+    import numpy as np
+    from numba import njit
+
+    from ..errors import ConfigError
+
+    env = scenario.environment
+    if not registry.is_reference(env.model):
+        return float(env.stiffness_n_per_m), float(env.damping_n_s_per_m)
+    plugin = kinds.LOADERS["environment.model"](env.model)
+    p = np.array(kinds.section_values(scenario, plugin) + [0.0])[:, None]
+    law = njit(error_model="numpy")(plugin.law.py_func)  # callable from Python (as the loader's check)
+    h = SLOPE_STEP
+    k = (law(p, 0, 0, h, 0.0) - law(p, 0, 0, -h, 0.0)) / (2.0 * h)
+    d = (law(p, 0, 0, 0.0, h) - law(p, 0, 0, 0.0, -h)) / (2.0 * h)
+    if not (math.isfinite(k) and math.isfinite(d)):
+        raise ConfigError(f"plug-in {env.model} ({kinds.law_name(plugin.law)})",
+                          f"non-finite slopes k = {k!r}, d = {d!r} at first contact",
+                          "a law with finite slopes at p = 0 (or a built-in wall)")
+    return float(k), float(d)
+
+
+_BUILTIN = {"environment.model": "linear", "operator.model": "impedance"}
+
+
+def builtin_loads(scenario):
+    """``scenario`` with the built-in wall and hand in place of its plug-ins (their sections
+    dropped): the two-port's carriers are the built-in loads (analysis/arm_two_port.py)."""
+    named = kinds.references(scenario)
+    if not named:
+        return scenario
+    data = scenario.to_dict()
+    for key, ref in named:
+        head, _, field = key.partition(".")
+        data[head][field] = _BUILTIN[key]
+        data.pop(registry.KINDS_LOADED[ref].name, None)
+    return type(scenario).from_dict(data)

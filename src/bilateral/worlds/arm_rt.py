@@ -51,7 +51,11 @@ def assemble(scenarios: list) -> dict:
 
 def check_realtime(sc) -> None:
     """What the real-time sides cannot run, in one line (before any array)."""
+    from ..plugins.kinds import refuse_plugins
+
     arm.check_arm(sc)
+    # the sides' tip loads are the built-in hand and wall (the package's own variant)
+    refuse_plugins(sc, "bilateral rt of the arm world")
     if sc.estimators.velocity_source == "exact":
         # (the joints' true velocities are the plant's, not the side's)
         raise ConfigError("estimators.velocity_source", "'exact' in real time (the side sees encoders)",
