@@ -151,6 +151,17 @@ def test_real_time_refuses_a_plugged_wall_or_hand_in_one_line(pair):
         assemble([base.with_changes({"operator.model": HAND})])
 
 
+def test_bilateral_rt_of_a_plugged_arm_is_one_line_exit_2(pair, tmp_path, capsys):
+    key = tmp_path / "key"
+    assert main(["rt", "keygen", str(key)]) == 0
+    capsys.readouterr()
+    # refused when the side assembles its arrays (worlds/arm_rt.py: check_realtime)
+    assert main(["rt", "slave", "arm-free-contact", "--set", f"environment.model={WALL}", "--key",
+                 str(key), "--listen", "127.0.0.1:0", "--out", str(tmp_path / "rt")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "is a plug-in: bilateral rt of the arm world" in err, err
+
+
 def test_a_non_finite_force_names_the_plugins_law(pair):
     _, plug, _, _ = pair
     refused = arm_world.kinds.nonfinite_refusal(
