@@ -176,9 +176,23 @@ def test_a_non_finite_force_names_the_plugins_law(pair):
         SimulationUnstable("x_s", 1.3, 0, 9.0, 1.0), [plug], arm_world._SIGNALS) is None
 
 
+def test_the_sub_step_check_reads_a_plugins_stiffness(pair, capsys):
+    base, plug, _, _ = pair
+    # the laws' local slopes at rest (step 2^-20: exact for the linear copies)
+    assert arm_world.tip_stiffnesses(plug) == (("environment.model", 3000.0), ("operator.model", 300.0))
+    assert arm_world.tip_stiffnesses(base) == (("environment.stiffness_n_per_m", 3000.0),
+                                               ("operator.hand_stiffness_n_per_m", 300.0))
+    # dt sqrt(k / m) <= 0.2 on the lightest link (worlds/arm.py: check_arm): a plugged hand of
+    # 1e7 N/m is past it at the preset's 0.1 ms sub-step, refused before any run
+    assert main(["run", "arm-free-contact", "--set", f"operator.model={HAND}", "--set",
+                 "grip.stiffness_n_per_m=1e7", "--out", "unused"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and err.startswith("bilateral: error: operator.model: 1e+07 N/m is too stiff"), err
+
+
 @pytest.mark.parametrize("setting, says", [
     ("environment.model=mylab.broken:wrong_signature", "signature (p, c); expected"),
-    ("operator.model=mylab.walls:spring_damper", "mylab.walls:spring_damper"),
+    ("operator.model=mylab.walls:spring_damper", "is EnvironmentPlugin, not a bilateral.plugins.Operator"),
     ("environment.model=elastic", "environment.model"),
 ])
 def test_a_bad_plugin_in_the_arm_world_is_one_line_exit_2(package, capsys, setting, says):  # noqa: F811

@@ -17,6 +17,7 @@ the built-in hand and wall).
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 
 from ..errors import SimulationUnstable
@@ -76,6 +77,45 @@ def simulate_arm(scenarios: list, progress: bool = False, signals=None):
 SLOPE_STEP = 2.0 ** -20
 
 
+@functools.cache
+def _compiled(ref: str):
+    """The plug-in ``ref``'s law compiled alone, callable from Python (as the loader's check)."""
+    from numba import njit
+
+    law = registry.KINDS_LOADED[ref].law
+    return njit(error_model="numpy")(law.py_func)
+
+
+def _band(scenario, plugin):
+    import numpy as np
+
+    return np.array(kinds.section_values(scenario, plugin) + [0.0])[:, None]
+
+
+def tip_stiffnesses(scenario) -> tuple[tuple[str, float], tuple[str, float]]:
+    """``((key, k_wall), (key, k_hand))``: the stiffness of each tip load the physics sub-step
+    must integrate (``worlds/arm.py: check_arm``), and the field a refusal names.
+
+    The built-in wall's and hand's own fields; a plug-in's local slope at rest, by central
+    differences of its compiled law (:data:`SLOPE_STEP`): the wall's ``∂F/∂δ`` at first
+    contact (:func:`wall_coefficients`), the hand's ``-∂f/∂x`` at ``x = x_int``, ``ẋ = ẋ_int = 0``.
+    A disabled wall has none.
+    """
+    env, op = scenario.environment, scenario.operator
+    if not env.enabled:
+        wall = ("environment.stiffness_n_per_m", 0.0)
+    elif registry.is_reference(env.model):
+        wall = ("environment.model", wall_coefficients(scenario)[0])
+    else:
+        wall = ("environment.stiffness_n_per_m", float(env.stiffness_n_per_m))
+    if not registry.is_reference(op.model):
+        return wall, ("operator.hand_stiffness_n_per_m", float(op.hand_stiffness_n_per_m))
+    plugin = kinds.LOADERS["operator.model"](op.model)
+    p, law, h = _band(scenario, plugin), _compiled(op.model), SLOPE_STEP
+    k = (law(p, 0, 0, 0.0, 0.0, -h, 0.0) - law(p, 0, 0, 0.0, 0.0, h, 0.0)) / (2.0 * h)
+    return wall, ("operator.model", float(k))
+
+
 def wall_coefficients(scenario) -> tuple[float, float]:
     """``(k, d)`` of the scenario's wall for the linear analyses (``bilateral transparency``).
 
@@ -91,18 +131,13 @@ def wall_coefficients(scenario) -> tuple[float, float]:
     """
     import math
 
-    import numpy as np
-    from numba import njit
-
     from ..errors import ConfigError
 
     env = scenario.environment
     if not registry.is_reference(env.model):
         return float(env.stiffness_n_per_m), float(env.damping_n_s_per_m)
     plugin = kinds.LOADERS["environment.model"](env.model)
-    p = np.array(kinds.section_values(scenario, plugin) + [0.0])[:, None]
-    law = njit(error_model="numpy")(plugin.law.py_func)  # callable from Python (as the loader's check)
-    h = SLOPE_STEP
+    p, law, h = _band(scenario, plugin), _compiled(env.model), SLOPE_STEP
     k = (law(p, 0, 0, h, 0.0) - law(p, 0, 0, -h, 0.0)) / (2.0 * h)
     d = (law(p, 0, 0, 0.0, h) - law(p, 0, 0, 0.0, -h)) / (2.0 * h)
     if not (math.isfinite(k) and math.isfinite(d)):

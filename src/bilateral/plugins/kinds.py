@@ -203,7 +203,11 @@ def _loader(cls: type) -> Callable:
             given = ref
             ref = given.ref or _reference_of(given)
         if ref in registry.KINDS_LOADED:
-            return registry.KINDS_LOADED[ref]
+            loaded = registry.KINDS_LOADED[ref]
+            if not isinstance(loaded, cls):  # loaded before for another field: not this kind
+                raise registry._fail(ref, f"{ref.replace(':', '.')} is {type(loaded).__name__}, not a "
+                                     f"bilateral.plugins.{cls.__name__}")
+            return loaded
         module, plugin = registry.resolve(ref, cls.key, cls)
         registry._check_params(ref, plugin.params)
         if not plugin.name.isidentifier():

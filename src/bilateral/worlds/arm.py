@@ -301,13 +301,14 @@ def check_arm(sc) -> None:
     dt = sc.sim.period_s / sc.sim.substeps
     # the stiffest contact mode: the wall (or the hand) on the lightest tip mass the arm can
     # show, bounded below by the lightest link; dt sqrt(k/m) <= 0.2 as the 1-D worlds demand
-    for key, k, arm in (("environment.stiffness_n_per_m", sc.environment.stiffness_n_per_m if
-                         sc.environment.enabled else 0.0, sc.slave),
-                        ("operator.hand_stiffness_n_per_m", sc.operator.hand_stiffness_n_per_m, sc.master)):
+    # (a plug-in wall's or hand's stiffness: its law's local slope, plugins/arm_world.py)
+    from ..plugins.arm_world import tip_stiffnesses
+
+    for (key, k), arm in zip(tip_stiffnesses(sc), (sc.slave, sc.master), strict=True):
         m = min(arm.link_masses_kg)
         limit = m * (0.2 / dt) ** 2
         if k > limit:
-            raise ConfigError(key, f"{k:g} is too stiff for the physics sub-step {dt:g} s "
+            raise ConfigError(key, f"{k:g} N/m is too stiff for the physics sub-step {dt:g} s "
                               "(raise sim.substeps)",
                               f"<= {limit:.4g} N/m at sim.substeps = {sc.sim.substeps}")
 
