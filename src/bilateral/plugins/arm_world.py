@@ -1,0 +1,164 @@
+"""The ``arm`` world with plug-in walls and hands: a variant of its module, compiled with their laws.
+
+As :mod:`bilateral.plugins.network_world` for the network world (the same builder,
+:func:`~bilateral.plugins.teleop_world.build_variant`, and the same compile cache keyed on
+the plug-ins' references and source text): for the set of environment laws and operator
+models a batch names (``environment.model``, ``operator.model``), the world's file
+``worlds/arm.py`` is executed again as the module ``bilateral.worlds._arm_plugins_<key>``
+with :data:`bilateral.plugins.arm_building.BUILDING` set, so the laws are inlined into the
+tip loads of both shapes (plants/tip_loads.py: the wall's law along its normal, the hand's
+per task axis), with no Python call per sample.
+
+The analyses read the same variant: :func:`world_for` is what ``analysis/arm_loop.py``'s
+compiled sample runs, so the exact margin of a plugged hand is that of its own law.
+Real time refuses a plug-in in one line (``worlds/arm_rt.py``: the sides' tip loads are
+the built-in hand and wall).
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Sequence
+
+from ..errors import SimulationUnstable
+from ..worlds import arm as base
+from . import arm_building, kinds, registry
+from .teleop_world import build_variant
+
+_PREFIX = "bilateral.worlds._arm_plugins_"
+
+
+def plugin_refs(scenarios: Sequence) -> tuple[str, ...]:
+    """The plug-in references the scenarios name, sorted (one variant per set); each loaded
+    (a scenario unpickled in a sweep's worker was not validated there)."""
+    named = {(key, ref) for sc in scenarios for key, ref in kinds.references(sc)}
+    for key, ref in named:
+        kinds.LOADERS[key](ref)
+    return tuple(sorted({ref for _key, ref in named}))
+
+
+def variant(refs: Sequence[str]):
+    """The world module compiled with the loaded plug-ins ``refs`` (the package's own if none)."""
+    if not refs:
+        return base
+    return build_variant(base, _PREFIX, tuple(registry.KINDS_LOADED[r] for r in refs), arm_building)
+
+
+def world_for(scenarios: Sequence):
+    """The world module that runs a batch: the variant for the plug-ins it names."""
+    return variant(plugin_refs(scenarios))
+
+
+# the health-check signals a plug-in's non-finite force reaches (its arm's tip, joint speeds and
+# joint DOB estimates: the arm's health rows, worlds/arm.py)
+_SIGNALS = {key: (f"x_{tag}", f"y_{tag}", *(f"{sig}_{tag}{j}{end}" for sig, end in (("qd", ""), ("d", "_hat"))
+                                             for j in range(3)))
+            for key, tag in (("environment.model", "s"), ("operator.model", "m"))}
+
+
+def simulate_arm(scenarios: list, progress: bool = False, signals=None):
+    """:func:`bilateral.worlds.arm.simulate_arm` in the variant for the batch's plug-ins.
+
+    A plug-in law's non-finite force stops the run as any instability does (the health
+    check of the compiled loop), and is reported as the plug-in's error in one line.
+    """
+    module = world_for(scenarios)
+    try:
+        return module.simulate_arm(scenarios, progress, signals)
+    except SimulationUnstable as err:
+        refused = kinds.nonfinite_refusal(err, scenarios, _SIGNALS)
+        if refused is None:
+            raise
+        raise refused from None
+
+
+# the step of the plug-in wall's slopes: a power of 2, so that a law linear in the penetration
+# and its rate gives its own coefficients exactly (k (+h) - k (-h) = 2 k h, then / 2 h: no rounding)
+SLOPE_STEP = 2.0 ** -20
+
+
+@functools.cache
+def _compiled(ref: str):
+    """The plug-in ``ref``'s law compiled alone, callable from Python (as the loader's check)."""
+    from numba import njit
+
+    law = registry.KINDS_LOADED[ref].law
+    return njit(error_model="numpy")(law.py_func)
+
+
+def _band(scenario, plugin):
+    import numpy as np
+
+    return np.array(kinds.section_values(scenario, plugin) + [0.0])[:, None]
+
+
+def tip_stiffnesses(scenario) -> tuple[tuple[str, float], tuple[str, float]]:
+    """``((key, k_wall), (key, k_hand))``: the stiffness of each tip load the physics sub-step
+    must integrate (``worlds/arm.py: check_arm``), and the field a refusal names.
+
+    The built-in wall's and hand's own fields; a plug-in's local slope at rest, by central
+    differences of its compiled law (:data:`SLOPE_STEP`): the wall's ``∂F/∂δ`` at first
+    contact (:func:`wall_coefficients`), the hand's ``-∂f/∂x`` at ``x = x_int``, ``ẋ = ẋ_int = 0``.
+    A disabled wall has none.
+    """
+    env, op = scenario.environment, scenario.operator
+    if not env.enabled:
+        wall = ("environment.stiffness_n_per_m", 0.0)
+    elif registry.is_reference(env.model):
+        wall = ("environment.model", wall_coefficients(scenario)[0])
+    else:
+        wall = ("environment.stiffness_n_per_m", float(env.stiffness_n_per_m))
+    if not registry.is_reference(op.model):
+        return wall, ("operator.hand_stiffness_n_per_m", float(op.hand_stiffness_n_per_m))
+    plugin = kinds.LOADERS["operator.model"](op.model)
+    p, law, h = _band(scenario, plugin), _compiled(op.model), SLOPE_STEP
+    k = (law(p, 0, 0, 0.0, 0.0, -h, 0.0) - law(p, 0, 0, 0.0, 0.0, h, 0.0)) / (2.0 * h)
+    return wall, ("operator.model", float(k))
+
+
+def wall_coefficients(scenario) -> tuple[float, float]:
+    """``(k, d)`` of the scenario's wall for the linear analyses (``bilateral transparency``).
+
+    The built-in wall's ``environment.stiffness_n_per_m`` and ``damping_n_s_per_m``; a plug-in
+    law ``F(p, ṗ)``'s local slopes at first contact, by central differences of its compiled law
+    (its own expression on both sides of ``p = 0``, before the package's push-only cut)::
+
+        k = (F(h, 0) - F(-h, 0)) / 2h,   d = (F(0, h) - F(0, -h)) / 2h,   h = 2^-20
+
+    exact for a law linear in ``p`` and ``ṗ`` (a copy of the built-in gives its figures
+    bit for bit); a law whose slopes at ``p = 0`` vanish (Hunt-Crossley's ``pⁿ`` terms) is
+    felt as free motion there. A non-finite slope is refused in one line naming the law.
+    """
+    import math
+
+    from ..errors import ConfigError
+
+    env = scenario.environment
+    if not registry.is_reference(env.model):
+        return float(env.stiffness_n_per_m), float(env.damping_n_s_per_m)
+    plugin = kinds.LOADERS["environment.model"](env.model)
+    p, law, h = _band(scenario, plugin), _compiled(env.model), SLOPE_STEP
+    k = (law(p, 0, 0, h, 0.0) - law(p, 0, 0, -h, 0.0)) / (2.0 * h)
+    d = (law(p, 0, 0, 0.0, h) - law(p, 0, 0, 0.0, -h)) / (2.0 * h)
+    if not (math.isfinite(k) and math.isfinite(d)):
+        raise ConfigError(f"plug-in {env.model} ({kinds.law_name(plugin.law)})",
+                          f"non-finite slopes k = {k!r}, d = {d!r} at first contact",
+                          "a law with finite slopes at p = 0 (or a built-in wall)")
+    return float(k), float(d)
+
+
+_BUILTIN = {"environment.model": "linear", "operator.model": "impedance"}
+
+
+def builtin_loads(scenario):
+    """``scenario`` with the built-in wall and hand in place of its plug-ins (their sections
+    dropped): the two-port's carriers are the built-in loads (analysis/arm_two_port.py)."""
+    named = kinds.references(scenario)
+    if not named:
+        return scenario
+    data = scenario.to_dict()
+    for key, ref in named:
+        head, _, field = key.partition(".")
+        data[head][field] = _BUILTIN[key]
+        data.pop(registry.KINDS_LOADED[ref].name, None)
+    return type(scenario).from_dict(data)
