@@ -46,7 +46,7 @@ from ..analysis import (
     network_metrics,
     teleop_metrics,
 )
-from ..plugins import network_world, teleop_world
+from ..plugins import bilateral_world, network_world, teleop_world
 from ..sim.checks import check_bilateral_integrator, check_grasp_integrator
 from ..worlds import arm, arm_rt, bilateral, fobs, grasp, multilateral, multilateral_rt, network, teleop
 
@@ -216,12 +216,14 @@ WORLDS: dict[str, World] = {
         name="bilateral",
         doc="master and slave linear motors with DOB/RFOB, bilateral control (thesis §2.2)",
         sections=bilateral.SECTIONS,
-        simulate=bilateral.simulate_bilateral,
+        # the world's own loop, or its variant compiled with the batch's plug-in walls and hands
+        simulate=bilateral_world.simulate_bilateral,
         metrics=metrics.scenario_metrics,
         metrics_module=metrics,
         figures=_bilateral_figures,
         check=check_bilateral_integrator,
-        realtime=_realtime(bilateral, bilateral.assemble),
+        # its own sides and arrays: a plug-in wall or hand is refused there (plugins/bilateral_world.py)
+        realtime=_realtime(bilateral, bilateral_world.assemble_realtime),
     ),
     "grasp": World(
         name="grasp",

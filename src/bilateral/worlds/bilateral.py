@@ -51,7 +51,7 @@ batch, so a batch of B is bit-for-bit B single runs.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -61,8 +61,12 @@ from ..controllers import bilateral
 from ..controllers.bilateral import BilateralParams, bilateral_accelerations, pack_bilateral
 from ..devices import device_actuate
 from ..layout import Layout, span
-from ..plants.environment import WallParams
+from ..parameters import param
+from ..plants.environment import ENVIRONMENT_MODELS, WallParams
 from ..plants.operator import OperatorParams
+from ..plugins import kinds as plugin_kinds
+from ..plugins import network_building
+from ..plugins.registry import ReferenceChoices
 from ..sim._shared import (
     FINITE,
     LANES,
@@ -90,13 +94,37 @@ from ..sim.roster import PAIR, init_devices, pack_devices
 from ..sim.sample import chunk_runner, intent_prepare
 from ..sim.trajectory import Trajectory
 
+
+@dataclass(frozen=True)
+class BilateralWallParams(WallParams):
+    """The wall ahead of the slave; its force law a built-in contact model or a plug-in's."""
+
+    model: str = param("linear", choices=ReferenceChoices(ENVIRONMENT_MODELS, "environment.model"),
+                       doc="'linear' k p + d ṗ; 'hunt-crossley' pⁿ (k_n + λ ṗ); 'layered' "
+                           "k p + d ṗ + (k_2 - k) max(0, p - h); 'table' a measured curve; or a "
+                           "plug-in law 'package.module:attribute' (bilateral.plugins); all push only",
+                       source="thesis §2.2.4 (linear); Hunt & Crossley 1975; issue 25; issue 26")
+
+
+@dataclass(frozen=True)
+class BilateralOperatorParams(OperatorParams):
+    """The operator's hand; its force law the built-in spring-damper or a plug-in's."""
+
+    model: str = param("impedance", choices=ReferenceChoices(("impedance",), "operator.model"),
+                       doc="'impedance': k_h (x_int - x_m) + d_h (v_int - v_m); or a plug-in "
+                           "operator model 'package.module:attribute' (bilateral.plugins)",
+                       source="plants/operator.py; issue 26")
+
+
 # the scenario's sections ([name] tables), in TOML order
 SECTIONS: dict[str, type] = {
     **TWO_DEVICE_SECTIONS,
     "controller": BilateralParams,
-    "operator": OperatorParams,
-    "environment": WallParams,
+    "operator": BilateralOperatorParams,
+    "environment": BilateralWallParams,
 }
+# a loaded environment law's or operator model's own section (plugins/kinds.py)
+plugin_kinds.attach_sections(SECTIONS)
 
 # parameter layout: the two-device prefix (blocks.py), the controller, the hand, the wall
 P_LAYOUT = Layout("bilateral parameters")
@@ -107,6 +135,10 @@ MOTOR_M_P, MOTOR_S_P, DEV_M_P, DEV_S_P = MASTER.motor, SLAVE.motor, MASTER.dev_p
 CTRL_P = P_LAYOUT.add("ctrl", bilateral.PARAMS)
 OPER_P = P_LAYOUT.add("oper", OPERATOR)
 WALL_P = P_LAYOUT.add("wall", WALL)
+# environment laws and operator models (plugins/kinds.py): a selection band and a band each,
+# only in a variant of this module built for them (plugins/bilateral_world.py); none here, so
+# this world is unchanged (its layout, code and golden digests)
+PLUGIN_P = network_building.parameter_bands(P_LAYOUT)
 N_P = P_LAYOUT.size
 
 # state layout: true plant, the two devices, and per-sample scratch values
@@ -122,8 +154,11 @@ USES_FOBS = uses_functional_observer((MASTER, SLAVE))
 # the rows of the real-time sides' plant halves (_shared.hand_master_physics, ...)
 PHYSICS_ROWS = physics_rows(MOTOR_M_P, OPER_P, MOTOR_S_P, WALL_P, TRUE, DEV_M_S, DEV_S_S,
                             X_INT, V_INT, F_OP_SUM, F_ENV_SUM)
-# the physics phase: the hand on the master, the wall on the slave, currents held
-_LOADS = (Hand(OPER_P.start, X_INT, V_INT, F_OP_SUM), Wall(WALL_P.start, F_ENV_SUM))
+# the physics phase: the hand on the master, the wall on the slave, currents held; a plug-in
+# hand's or wall's law selected per element (none here: the laws are empty)
+PLUGIN_HOOKS = network_building.hooks(PLUGIN_P, WALL_P.model, {})
+_LOADS = (Hand(OPER_P.start, X_INT, V_INT, F_OP_SUM, PLUGIN_HOOKS.hand_laws),
+          Wall(WALL_P.start, F_ENV_SUM, PLUGIN_HOOKS.wall_laws))
 PHYSICS = physics_phase((MASTER, SLAVE), _LOADS)
 # the same without the non-linear contact models (batches of linear walls: LOOP_LINEAR)
 PHYSICS_LINEAR = physics_phase((MASTER, SLAVE), _LOADS, contact_models=False)
@@ -325,7 +360,10 @@ def _param_column(sc) -> np.ndarray:
     col[span(CTRL_P)] = pack_bilateral(sc.controller, sc.estimators.nominal_mass_kg)
     op = sc.operator
     col[span(OPER_P)] = (op.hand_mass_kg, op.hand_stiffness_n_per_m, op.hand_damping_n_s_per_m)
-    col[span(WALL_P)] = wall_rows(sc.environment)
+    # a plug-in wall packs the linear model's rows, then its code in the model's row, and its
+    # band (plugins/network_building.py; the hand always holds the master in this world)
+    col[span(WALL_P)] = wall_rows(network_building.builtin_wall(sc.environment))
+    network_building.pack(col, sc, PLUGIN_P, WALL_P.model, hand_attached=True)
     return col
 
 
