@@ -184,10 +184,10 @@ def _run(scenarios, intent_x, intent_v):
     world = scenarios[0].world
     rows = np.arange(len(scenarios), dtype=np.int64)
     if world == "bilateral":
-        from ..worlds import bilateral as eng
-        from ..worlds.bilateral import assemble
+        from ..plugins.bilateral_world import world_for
 
-        a = assemble(scenarios)
+        eng = world_for(scenarios)  # the world's own module, or its variant with the plug-ins
+        a = eng.assemble(scenarios)
         inputs = (intent_x, intent_v, rows)
     elif world == "network":
         from ..worlds import network as eng

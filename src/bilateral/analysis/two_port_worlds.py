@@ -108,13 +108,36 @@ def block_from_step(name, step, rows, n_state_rows, inputs, outputs):
                  tuple(int(r) for r in rows[keep]))
 
 
+# the built-in block that stands in for a plug-in of each field in a two-port's linear model
+_BUILTIN_BLOCK = {"environment.model": "linear", "operator.model": "impedance"}
+
+
+def builtin_hand_and_wall(scenario):
+    """``scenario`` with the built-in hand and linear wall in place of plug-in ones (its other
+    fields kept): the hand and the wall terminate the two-port, they are not in it."""
+    from ..plugins.kinds import references
+    from ..plugins.registry import KINDS_LOADED
+
+    named = [(key, ref) for key, ref in references(scenario) if key in _BUILTIN_BLOCK]
+    if not named:
+        return scenario
+    data = scenario.to_dict()
+    for key, ref in named:
+        head, _, field = key.partition(".")
+        data.pop(KINDS_LOADED[ref].name, None)
+        data[head][field] = _BUILTIN_BLOCK[key]
+    return type(scenario).from_dict(data)  # (with_changes would refuse the section left behind)
+
+
 @register_world("bilateral")
 def bilateral_parts(scenario, operating_point: str = "rest") -> LoopParts:
     """The delay-free loop of :mod:`bilateral.worlds.bilateral` as one block (inputs ``f_h, f_e``)."""
     from ..worlds import bilateral as eng
     from ..worlds.bilateral import _param_column
 
-    lin = linear_scenario(scenario)
+    # the hand and the wall terminate the two-port (not in it): a plug-in's is replaced by the
+    # built-in block before packing (transparency.py refuses a plug-in wall where it needs one)
+    lin = linear_scenario(builtin_hand_and_wall(scenario))
     P = _param_column(lin)[:, None].copy()
     period, n_sub = lin.sim.period_s, lin.sim.substeps
     dm, ds = eng.DEV_M_S, eng.DEV_S_S

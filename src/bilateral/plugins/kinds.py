@@ -203,7 +203,11 @@ def _loader(cls: type) -> Callable:
             given = ref
             ref = given.ref or _reference_of(given)
         if ref in registry.KINDS_LOADED:
-            return registry.KINDS_LOADED[ref]
+            loaded = registry.KINDS_LOADED[ref]
+            if not isinstance(loaded, cls):  # loaded already, as another kind (another field)
+                raise registry._fail(ref, f"{ref.replace(':', '.')} is {type(loaded).__name__}, "
+                                     f"not a bilateral.plugins.{cls.__name__}")
+            return loaded
         module, plugin = registry.resolve(ref, cls.key, cls)
         registry._check_params(ref, plugin.params)
         if not plugin.name.isidentifier():
