@@ -20,6 +20,11 @@ with teleop-pp's 10 kN/m, ``mylab.hands:grip``: the linear wall and the hand wri
 against the built-in ones on ``teleop-pp``. The built-in batch runs the loop of linear walls,
 the plugged one the loop with the contact models (a plug-in law is not known to be linear), so
 the ratio is what a user pays, the contact body included.
+
+``--world bilateral-wall``: the same plug-ins in the ``bilateral`` world (Table 2.1, no delay;
+``bilateral/plugins/bilateral_world.py``) against its built-in wall and hand on
+``bilateral-free-contact`` (whose 5 kN/m, 20 N s/m wall is ``spring_damper``'s default), the
+built-in ones a third time on that world's loop with the contact models.
 """
 
 from __future__ import annotations
@@ -43,6 +48,10 @@ NETWORK = ("delay-sine", "controller.law", "mylab.net:observer_pd")
 # the teleop world's wall and hand: their fields and the plug-ins (the wall at teleop-pp's stiffness)
 TELEOP_WALL = {"environment.model": "mylab.walls:spring_damper",
                "spring_damper.stiffness_n_per_m": 10000.0, "operator.model": "mylab.hands:grip"}
+# the bilateral world's: bilateral-free-contact's wall and hand are the plug-ins' defaults
+BILATERAL_WALL = {"environment.model": "mylab.walls:spring_damper", "operator.model": "mylab.hands:grip"}
+WALLS = {"teleop-wall": ("teleop-pp", TELEOP_WALL), "bilateral-wall": ("bilateral-free-contact",
+                                                                       BILATERAL_WALL)}
 
 
 def scenarios(duration_s: float, world: str = "teleop"):
@@ -51,8 +60,9 @@ def scenarios(duration_s: float, world: str = "teleop"):
     if str(PLUGIN_DIR) not in sys.path:
         sys.path.insert(0, str(PLUGIN_DIR))
     preset, key, ref = NETWORK if world == "network" else ("teleop-pp", "controller.scheme", REF)
+    preset, plugs = WALLS.get(world, (preset, {key: ref}))
     base = bilateral.load_scenario(preset).with_changes({"sim.duration_s": duration_s})
-    return base, base.with_changes(TELEOP_WALL if world == "teleop-wall" else {key: ref})
+    return base, base.with_changes(plugs)
 
 
 def measure(batch: int, duration_s: float, repeats: int, world: str = "teleop") -> dict[str, float]:
@@ -65,7 +75,7 @@ def measure(batch: int, duration_s: float, repeats: int, world: str = "teleop") 
     pair = dict(zip(("builtin", "plugin"), scenarios(duration_s, world), strict=True))
     n = int(round(duration_s / pair["builtin"].sim.period_s)) + 1
     runs = {key: (sc, False) for key, sc in pair.items()}
-    if world == "teleop-wall":
+    if world in WALLS:
         runs["builtin_contact_loop"] = (pair["builtin"], True)
     warm = {k: _run(sc, batch, contact) for k, (sc, contact) in runs.items()}
     best = dict.fromkeys(runs, float("inf"))
@@ -80,17 +90,19 @@ def measure(batch: int, duration_s: float, repeats: int, world: str = "teleop") 
 
 
 def _run(sc, batch: int, contact_loop: bool):
-    """``simulate``; with ``contact_loop`` on the teleop world's loop with the contact models."""
+    """``simulate``; with ``contact_loop`` on the world's loop with the contact models."""
     if not contact_loop:
         return bilateral.simulate(sc, batch=batch, signals="x_s")
+    from bilateral.worlds import bilateral as delay_free
     from bilateral.worlds import teleop
 
-    chosen = teleop.loop_for
-    teleop.loop_for = lambda scenarios: teleop.LOOP  # what a batch with a non-linear wall runs
+    world = delay_free if sc.world == "bilateral" else teleop
+    chosen = world.loop_for
+    world.loop_for = lambda scenarios: world.LOOP  # what a batch with a non-linear wall runs
     try:
         return bilateral.simulate(sc, batch=batch, signals="x_s")
     finally:
-        teleop.loop_for = chosen
+        world.loop_for = chosen
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -98,14 +110,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--batch", type=int, default=256)
     ap.add_argument("--duration", type=float, default=2.0)
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--world", choices=("teleop", "network", "teleop-wall"), default="teleop")
+    ap.add_argument("--world", choices=("teleop", "network", *WALLS), default="teleop")
     args = ap.parse_args(argv)
     r = measure(args.batch, args.duration, args.repeats, args.world)
     ratio = r["plugin"] / r["builtin"]
     if args.world == "network":
         preset, builtin, ref = NETWORK[0], "controller.law = 'thesis'", NETWORK[2]
-    elif args.world == "teleop-wall":
-        preset, builtin, ref = "teleop-pp", "wall and hand", "spring_damper + grip"
+    elif args.world in WALLS:
+        preset, builtin, ref = WALLS[args.world][0], "wall and hand", "spring_damper + grip"
     else:
         preset, builtin, ref = "teleop-pp", "pp", REF
     print(f"{preset} batched, B = {args.batch}, {args.duration:g} s, best of {args.repeats}")

@@ -35,6 +35,11 @@ runs ``master_step`` or ``slave_step`` (4 and its own half of 5) on them: the
 same functions, so without delay the two sides are this loop with the peer's
 data one packet late, and the simulated devices run the two halves of 7.
 
+An environment law or operator model of the user's module (``environment.model``,
+``operator.model``: :mod:`bilateral.plugins.kinds`) runs in a *variant* of this module built
+for it (:mod:`bilateral.plugins.bilateral_world`): ``PLUGIN_P`` appends a band each, and the
+physics phase's hand and wall select their law per element; here both are empty.
+
 All parameters of a batch live in one array ``P`` of shape ``(N_P, B)`` and all
 state in one array ``S`` of shape ``(N_S, B)``; each block owns a band of rows
 (the layouts ``P_LAYOUT`` / ``S_LAYOUT`` below, assembled from the blocks'
