@@ -98,6 +98,28 @@ def test_a_sweep_over_a_plugins_parameter_and_the_toml_round_trip(pair, tmp_path
     assert peak[0] != peak[1]
 
 
+def test_bilateral_run_of_a_plugged_toml_writes_the_builtins_results(pair, tmp_path):
+    import json
+
+    base, plug, _, _ = pair
+    out = {}
+    for key, sc in (("base", base), ("plug", plug)):
+        path = tmp_path / f"{key}.toml"
+        path.write_text(sc.to_toml())
+        assert main(["run", str(path), "--out", str(tmp_path / key), "--no-figures",
+                     "--formats", "npz", "--quiet"]) == 0
+        out[key] = tmp_path / key
+    metrics = [json.loads((out[k] / "metrics.json").read_text()) for k in ("base", "plug")]
+    assert metrics[0]["metrics"] == metrics[1]["metrics"]
+    npz = [np.load(next(out[k].glob("*.npz"))) for k in ("base", "plug")]
+    assert sorted(npz[0].files) == sorted(npz[1].files)
+    for name in npz[0].files:
+        if name == "_scenario":  # the scenario's TOML: the plugged one names its plug-ins
+            assert WALL in str(npz[1][name]) and HAND in str(npz[1][name])
+            continue
+        np.testing.assert_array_equal(npz[0][name], npz[1][name], err_msg=name)
+
+
 def test_transparency_takes_a_plugged_hand_out_and_refuses_a_plugged_wall(pair, capsys):
     from bilateral.analysis.transparency import transparency_report
 
