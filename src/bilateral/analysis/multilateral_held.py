@@ -392,5 +392,10 @@ def roster_parts(scenario, operating_point: str = "rest", delay_samples: int | N
     else :func:`~bilateral.analysis.multilateral_parts.multilateral_parts`."""
     from ..worlds.multilateral import shape_of
 
-    build = held_parts if shape_of(scenario).held else multilateral_parts
+    held = shape_of(scenario).held
+    if held:
+        from ..plugins.multilateral_world import refuse_held
+
+        refuse_held(scenario, "the held object's linearised loop")
+    build = held_parts if held else multilateral_parts
     return build(scenario, operating_point, delay_samples)

@@ -87,7 +87,7 @@ def multilateral_margin(scenario) -> dict:
     out = link_margin(parts)
     out["links"] = len(parts.links)
     if math.isfinite(out["margin_samples"]) and out["stable_without_delay"]:
-        from ..worlds.multilateral import shape_of
+        from ..plugins.multilateral_world import shape_of
 
         sh = shape_of(scenario)
         beyond = unstable_mode(parts, math.floor(out["margin_samples"]) + 1, q,

@@ -68,7 +68,8 @@ def multilateral_parts(scenario, operating_point: str = "rest",
     :func:`multilateral_margin` gives (free, the common motion is a neutral double pole
     at z = 1 and no margin exists).
     """
-    from ..worlds.multilateral import shape_of
+    # the variant for the scenario's plug-in hands and walls (the world's own without)
+    from ..plugins.multilateral_world import shape_of
 
     sh = shape_of(scenario)
     if sh.held:
@@ -110,6 +111,10 @@ def _port_physics(rows, P, sign, period, n_sub):
 
 def _loaded_physics(sh, P, d, period, n_sub):
     """The world's own sub-steps of device ``d`` under its hand (held at 0) or its wall."""
+    if sh.plugins.plugins:  # the variant's own sub-steps, plug-in laws selected (plugins/)
+        from ..plugins.multilateral_world import loaded_physics
+
+        return loaded_physics(sh, P, d, period, n_sub)
     rows, dt = sh.devs[d], period / n_sub
     motor0 = rows.motor.start
     if d < sh.masters:

@@ -311,16 +311,18 @@ def section_values(sc, plugin) -> list[float]:
     return [float(getattr(section, f.name)) for f in dataclasses.fields(section)]
 
 
-def nonfinite_refusal(err, scenarios, signals: dict) -> ConfigError | None:
+def nonfinite_refusal(err, scenarios, signals: dict, named=None) -> ConfigError | None:
     """One line naming the plug-in whose law a run's non-finite value came from, else None.
 
     ``err`` the run's :class:`~bilateral.errors.SimulationUnstable`; ``signals``: per field
-    (``environment.model``, ..) the health-check signals its law's output reaches first.
+    (``environment.model``, ..) the health-check signals its law's output reaches first;
+    ``named(scenario)``: its ``(field, reference)`` pairs (default :func:`references`; the
+    multilateral world's are per device, ``environment.2.model``).
     """
     b = err.batch_index
     if np.isfinite(err.value) or not 0 <= b < len(scenarios):
         return None
-    for key, ref in references(scenarios[b]):
+    for key, ref in (named or references)(scenarios[b]):
         if err.signal in signals.get(key, ()):
             names = ", ".join(law_name(law) for law, _ in registry.KINDS_LOADED[ref].laws())
             return ConfigError(f"plug-in {ref} ({names})",

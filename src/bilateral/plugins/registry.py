@@ -304,6 +304,16 @@ def preload(changes: dict) -> None:
             value = changes[head].get(name)
         if is_reference(value):
             loader(value)
+        # per device (the multilateral world's environment.2.model, [operator.1] tables)
+        for given, value in changes.items():
+            parts = given.split(".")
+            if len(parts) == 3 and parts[0] == head and parts[1].isdigit() and parts[2] == name:
+                if is_reference(value):
+                    loader(value)
+        if isinstance(changes.get(head), dict):
+            for index, table in changes[head].items():
+                if str(index).isdigit() and isinstance(table, dict) and is_reference(table.get(name)):
+                    loader(table[name])
 
 
 def plugin_record(ref: str):
@@ -330,10 +340,20 @@ def _chosen(sections: dict, key: str):
     return getattr(sections.get(head), name, None)
 
 
+def _chooses(sections: dict, key: str, ref: str) -> bool:
+    """Whether ``key`` names ``ref``: its one section's field, or in a world with one such
+    section per device (the multilateral world's ``[environment.j]``, ``[operator.i]``) any's."""
+    head, _, name = key.partition(".")
+    if head in sections:
+        return getattr(sections[head], name, None) == ref
+    return any(getattr(obj, name, None) == ref for section, obj in sections.items()
+               if section.partition(".")[0] == head and section.partition(".")[2].isdigit())
+
+
 def unused_plugin_section(sections: dict, section: str) -> bool:
     """Whether ``section`` is a loaded plug-in's that the scenario does not choose
     (``Scenario.to_dict`` leaves it out, so that its TOML loads where the plug-in is not)."""
-    return any(p.name == section and p.ref != _chosen(sections, key) for p, key, _ in _loaded_keyed())
+    return any(p.name == section and not _chooses(sections, key, p.ref) for p, key, _ in _loaded_keyed())
 
 
 def drop_unused_plugin_sections(resolved: dict, given: dict) -> None:
@@ -344,7 +364,7 @@ def drop_unused_plugin_sections(resolved: dict, given: dict) -> None:
         return
     for p, key, what in list(_loaded_keyed()):
         chosen = _chosen(resolved, key)
-        if p.name not in resolved or p.ref == chosen:
+        if p.name not in resolved or _chooses(resolved, key, p.ref):
             continue
         section = resolved.pop(p.name)
         if p.name in given and section != p.params():

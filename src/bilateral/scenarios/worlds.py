@@ -46,7 +46,7 @@ from ..analysis import (
     network_metrics,
     teleop_metrics,
 )
-from ..plugins import network_world, teleop_world
+from ..plugins import multilateral_world, network_world, teleop_world
 from ..sim.checks import check_bilateral_integrator, check_grasp_integrator
 from ..worlds import arm, arm_rt, bilateral, fobs, grasp, multilateral, multilateral_rt, network, teleop
 
@@ -276,7 +276,8 @@ WORLDS: dict[str, World] = {
         doc="k masters and p slaves, control by modes (quarry matrix Q), each link delayed "
             "(thesis eq 9, issue 23)",
         sections=multilateral.SECTIONS,
-        simulate=multilateral.simulate_multilateral,
+        # in the variant with the batch's plug-in hands and walls (plugins/multilateral_world.py)
+        simulate=multilateral_world.simulate_multilateral,
         metrics=multilateral_metrics.scenario_metrics,
         metrics_module=multilateral_metrics,
         figures=_multilateral_figures,

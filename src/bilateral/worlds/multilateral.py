@@ -69,10 +69,12 @@ from ..errors import ConfigError
 from ..layout import Layout, declare, span
 from ..network.channel import channel_receive, channel_send
 from ..parameters import Params, param
-from ..plants.environment import WallParams
 from ..plants.grasped_object import HeldObjectParams
 from ..plants.motor import MotorParams
-from ..plants.operator import OperatorParams, intended_motion, intent_seed
+from ..plants.operator import intended_motion, intent_seed
+from ..plugins import kinds as plugin_kinds
+from ..plugins import multilateral_building as plugged
+from ..plugins.multilateral_building import DeviceOperatorParams, DeviceWallParams
 from ..sim import assembly
 from ..sim._shared import FINITE, LANES, POSITION, VELOCITY, chunk_columns, chunk_copy_3d
 from ..sim.blocks import OPERATOR, WALL
@@ -119,13 +121,19 @@ SECTIONS: dict[str, type] = {
     "encoder": TWO_DEVICE_SECTIONS["encoder"],
     "estimators": TWO_DEVICE_SECTIONS["estimators"],
     "controller": MultilateralParams,
-    **{f"operator.{i}": OperatorParams for i in range(1, MAX_PER_ROLE + 1)},
-    **{f"environment.{j}": WallParams for j in range(1, MAX_PER_ROLE + 1)},
+    # each hand's and each wall's force law: built in or a plug-in's (plugins/multilateral_building.py)
+    **{f"operator.{i}": DeviceOperatorParams for i in range(1, MAX_PER_ROLE + 1)},
+    **{f"environment.{j}": DeviceWallParams for j in range(1, MAX_PER_ROLE + 1)},
     "object": HeldObjectParams,
     "channel": LinkDelayParams,
     **{f"link.{g}": LinkGroupParams for g in range(1, LINK_GROUPS + 1)},
 }
 # sections every axis of a scenario shares (one number per key)
+# a loaded environment law's or operator model's own section (plugins/kinds.py)
+plugin_kinds.attach_sections(SECTIONS)
+# the plug-in hands and walls this module is built for: none here; a variant's set
+# (plugins/multilateral_world.py), kept for the shapes built after its import
+PLUGINS = plugged.BUILDING
 SHARED_SECTIONS = ("sim", "devices", "channel", "controller",
                    *(f"link.{g}" for g in range(1, LINK_GROUPS + 1)))
 
@@ -177,6 +185,10 @@ class Shape:
             # the held object (1/m_o, K_o, D_o) and each mode's force reference (grasp modes)
             self.obj_p = P.add("obj", declare("held object", "inv_mass", "stiffness", "damping"))
             self.ref_p = P.add("mode_ref", declare("mode references", ("f_ref", n)))
+        # plug-in hands and walls: a selection band and a band each, only in a variant of this
+        # module built for them (plugins/multilateral_world.py); none here, the laws empty
+        self.plugins = plugged.parameter_bands(P, masters, PLUGINS)
+        hand_laws, wall_laws = plugged.hooks(self.plugins, masters, self.wall_p)
         self.n_p = P.size
         self.intent = tuple(S.rows(f"intent_{d.tag}", "x_int", "v_int") for d in devices[:masters])
         # each device's view of every device: positions, velocities, forces (its own, the received)
@@ -191,15 +203,18 @@ class Shape:
         self.n_s = S.size
         self._signals(devices)
         self.uses_fobs = uses_functional_observer(devs)
-        hands = [Hand(o.start, it.x_int, it.v_int, f) for o, it, f in
-                 zip(self.oper_p, self.intent, self.sums[:masters], strict=True)]
+        hands = [Hand(o.start, it.x_int, it.v_int, f, laws) for o, it, f, laws in
+                 zip(self.oper_p, self.intent, self.sums[:masters], hand_laws, strict=True)]
         if held:
             self.physics = self._held_physics(hands)
         else:
-            walls = [Wall(w.start, f) for w, f in zip(self.wall_p, self.sums[masters:], strict=True)]
+            walls = [Wall(w.start, f, laws) for w, f, laws in
+                     zip(self.wall_p, self.sums[masters:], wall_laws, strict=True)]
             # no measured curves here: their body would lengthen every compile of this world's
             # one loop; a 'table' wall is refused when packed
             self.physics = physics_phase(devs, hands + walls, curves=False)
+        # each device's load (the stability analysis runs a plugged one's sub-step)
+        self.loads = tuple(hands) + (() if held else tuple(walls))
         self.run_chunk = chunk_runner(self._prepare(), self._head(), self.physics, (), self.sums,
                                       self.health_rows, self.health_kinds, ring_back)
 
@@ -374,11 +389,13 @@ class Shape:
             if env.model == "table":
                 raise ConfigError(f"environment.{j + 1}.model", "'table' is not available in world "
                                   "'multilateral'", "'linear', 'hunt-crossley' or 'layered'")
-            col[span(band)] = assembly.wall_rows(env)
+            col[span(band)] = assembly.wall_rows(plugged.builtin_wall(env))
         if self.held:
             obj = sc.sections["object"]
             col[span(self.obj_p)] = (1.0 / obj.mass_kg, obj.stiffness_n_per_m, obj.damping_n_s_per_m)
             col[span(self.ref_p)] = mode_references(sc.controller, self.n)
+        # the plug-in hands' and walls' codes and bands (none in this world)
+        plugged.pack(col, sc, self.plugins, self.wall_p)
         return col
 
     def assemble(self, scenarios: list) -> dict:

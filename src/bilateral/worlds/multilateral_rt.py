@@ -47,6 +47,14 @@ from . import multilateral
 from .multilateral import LINK_STREAM, shape, shape_of
 
 
+def check_realtime(sc) -> None:
+    """A plug-in hand or wall is refused in one line: the sides' simulated devices are the
+    built-in hand and wall (:func:`bilateral.plugins.multilateral_world.refuse_realtime`)."""
+    from ..plugins.multilateral_world import refuse_realtime
+
+    refuse_realtime(sc)
+
+
 def assemble(scenarios: list) -> dict:
     """The simulator's packing of a batch (``P``, ``S``, ...) for the scenarios' shape."""
     return shape_of(scenarios[0]).assemble(scenarios)

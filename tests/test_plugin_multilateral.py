@@ -1,0 +1,144 @@
+"""Plug-in hands and walls in the ``multilateral`` world, from a package outside the tree.
+
+The package is ``examples/plugin/mylab`` copied into a temporary folder (the fixture of
+``test_plugin_kinds.py``). ``walls:spring_damper`` is the built-in linear wall written again
+and ``hands:grip`` the built-in spring-damper hand: the same arithmetic in the same order,
+inlined into the same compiled sample (a variant of the world with their bands,
+plugins/multilateral_world.py), so a run, a batch and the exact margin must be the built-in's
+*bit for bit*: no tolerance to choose. A plug-in is named per device, as the built-in hand and
+wall are (``operator.1.model``, ``environment.1.model``); here master 1's hand and the slave's
+wall are plugged and master 2 keeps the built-in hand, so the selection is per device too. One
+variant (of ``multilateral-2m1s``'s shape) is compiled for the file, on the single-run path
+every run here takes (fewer than ``MIN_REAL_LANES`` elements run one lane at a time).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from test_plugin_kinds import HAND, WALL, package  # noqa: F401  (the package fixture)
+
+import bilateral as bl
+from bilateral.cli import main
+from bilateral.errors import ConfigError, SimulationUnstable
+from bilateral.plugins import multilateral_world
+
+# multilateral-2m1s for 1 s, the slave's wall moved to 1 mm so that the slave presses it within
+# the run (the masters' intent starts at 0.5 s): both plugged blocks act
+CHANGES = {"sim.duration_s": 1.0, "environment.1.position_m": 0.001}
+# master 1's hand and the slave's wall plugged (their sections carry the preset's values)
+PLUGS = {"environment.1.model": WALL, "spring_damper.stiffness_n_per_m": 5000.0,
+         "spring_damper.damping_n_s_per_m": 20.0, "operator.1.model": HAND}
+
+
+@pytest.fixture(scope="module")
+def pair(package):  # noqa: F811
+    base = bl.load_scenario("multilateral-2m1s").with_changes(CHANGES)
+    plug = base.with_changes(PLUGS)
+    return base, plug, bl.simulate(base), bl.simulate(plug)
+
+
+def _equal(a, b) -> None:
+    assert a.names == b.names
+    for name in a.names:
+        np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+
+
+def test_a_plugged_wall_and_hand_run_as_the_builtins_bit_for_bit(pair):
+    base, plug, a, b = pair
+    assert plug.sections["environment.1"].model == WALL
+    assert (plug.sections["operator.1"].model, plug.sections["operator.2"].model) == (HAND, "impedance")
+    _equal(a, b)
+    # both blocks acted: the wall pushed back, the hand moved its master
+    assert np.abs(a["f_env_s1"]).max() > 0.5 and np.abs(a["f_op_m1"]).max() > 0.3
+    module = multilateral_world.world_for([plug])
+    sh, own = module.shape_of(plug), multilateral_world.base.shape_of(base)
+    # a selection band (a row per master) and each plug-in's 2 fields; the state layout is the world's
+    assert sh.n_p == own.n_p + 2 + 2 + 2
+    assert sh.n_s == own.n_s
+    assert multilateral_world.world_for([base]) is multilateral_world.base
+
+
+@pytest.mark.parametrize("key, builtin, value, signal", [
+    ("spring_damper.stiffness_n_per_m", "environment.1.stiffness_n_per_m", 4000.0, "x_s1"),
+    ("grip.stiffness_n_per_m", "operator.1.hand_stiffness_n_per_m", 900.0, "x_m1")])
+def test_each_plugins_own_parameter_changes_the_run_as_the_builtins_does(pair, key, builtin, value,
+                                                                          signal):
+    base, plug, a, _ = pair
+    mine = bl.simulate(plug.with_changes({key: value}))
+    theirs = bl.simulate(base.with_changes({builtin: value}))
+    _equal(mine, theirs)
+    assert np.abs(mine[signal] - a[signal]).max() > 1e-6
+
+
+def test_a_batch_of_plugged_and_builtin_devices_is_each_its_own_run(pair):
+    base, plug, a, b = pair
+    # master 2's hand plugged alone: the same variant (the same plug-ins), another selection
+    other = base.with_changes({"operator.2.model": HAND})
+    traj = bl.simulate([plug, base, other])
+    for j, single in ((0, b), (1, a), (2, a)):
+        for name in ("x_m1", "x_m2", "x_s1", "f_env_s1", "f_op_m1", "f_op_m2"):
+            np.testing.assert_array_equal(traj[name][j], single[name][0], err_msg=name)
+
+
+def test_the_exact_margin_is_the_builtins_and_transparency_too(pair):
+    from bilateral.analysis.multilateral_loop import multilateral_margin, multilateral_nport
+
+    # the preset itself (its wall at 7 mm: the loaded operating point moves every wall behind
+    # its slave); the loaded loop's Jacobians come from the variant's sub-steps (plug-in laws
+    # selected), the built-in's from the world's: equal operations, so equal dicts
+    base = bl.load_scenario("multilateral-2m1s")
+    plug = base.with_changes(PLUGS)
+    mine, theirs = multilateral_margin(plug), multilateral_margin(base)
+    assert mine == theirs
+    assert theirs["stable_without_delay"]
+    # the n-port of the free devices has its ports in the hands' and walls' places: the same
+    freq = np.array([1.0, 10.0])
+    np.testing.assert_array_equal(multilateral_nport(plug, freq).admittance,
+                                  multilateral_nport(base, freq).admittance)
+
+
+def test_the_toml_round_trip_and_a_sweep_over_a_plugins_parameter(pair, tmp_path):
+    _, plug, _, _ = pair
+    assert bl.Scenario.from_toml(plug.to_toml()) == plug
+    path = tmp_path / "plug.toml"
+    path.write_text(plug.to_toml())
+    assert main(["sweep", str(path), "--values", "grip.stiffness_n_per_m=300,600",
+                 "--metrics", "masters_spread_rms_m", "--out", str(tmp_path / "out"), "--yes",
+                 "--no-figures"]) == 0
+    xr = pytest.importorskip("xarray")
+    ds = xr.open_zarr(tmp_path / "out" / "sweep.zarr", consolidated=False)
+    got = np.asarray(ds["masters_spread_rms_m"]).ravel()
+    for j, k in enumerate((300.0, 600.0)):
+        run = bl.simulate(plug.with_changes({"grip.stiffness_n_per_m": k}))
+        assert got[j] == float(np.asarray(bl.metrics(run)["masters_spread_rms_m"]).ravel()[0])
+    assert got[0] != got[1]
+
+
+def test_refusals_in_one_line(pair, capsys):
+    _, plug, _, _ = pair
+    # real time: the sides run the built-in hands and walls
+    from bilateral.worlds.multilateral_rt import check_realtime
+
+    with pytest.raises(ConfigError, match=r"^operator.1.model: 'mylab.hands:grip' is a "
+                                          r"plug-in: the real-time multilateral sides"):
+        check_realtime(plug)
+    with pytest.raises(ConfigError, match=r"^environment.1.model: 'mylab.walls:spring_damper' is a"):
+        check_realtime(pair[0].with_changes({"environment.1.model": WALL}))
+    # a non-finite wall or hand force later in a run names the law of the device's plug-in
+    refused = multilateral_world._refused(SimulationUnstable("x_s1", 0.25, 0, float("nan"), 1e6), [plug])
+    assert str(refused).startswith(f"plug-in {WALL} (mylab.walls.spring_damper_force): non-finite x_s1")
+    refused = multilateral_world._refused(SimulationUnstable("v_m1", 0.25, 0, float("inf"), 1e6), [plug])
+    assert str(refused).startswith(f"plug-in {HAND} (mylab.hands.grip_force): non-finite v_m1")
+    # master 2's hand is built in; a finite runaway is the loop's instability, not the law's fault
+    assert multilateral_world._refused(SimulationUnstable("x_m2", 0.25, 0, float("nan"), 1e6), [plug]) is None
+    assert multilateral_world._refused(SimulationUnstable("x_s1", 0.25, 0, 9.0, 1.0), [plug]) is None
+    # on the command line: a law non-finite at rest, and the held object's loop with a plug-in hand
+    for argv, words in (
+            (["run", "multilateral-2m1s", "--set", "environment.1.model=mylab.broken:non_finite"],
+             "returns nan at rest"),
+            (["stability", "multilateral-1m2s-grasp", "--set", f"operator.1.model={HAND}"],
+             "models the built-in hands only")):
+        assert main(argv) == 2
+        err = capsys.readouterr().err.strip()
+        assert "\n" not in err and words in err, err
