@@ -258,7 +258,7 @@ def load(plugin):
     return registry.load(plugin)
 
 
-# the section tables of the worlds that take these plug-ins (the network world's)
+# the section tables of the worlds that take these plug-ins (network, teleop, multilateral)
 _SECTION_TABLES: list[dict] = []
 
 
@@ -274,8 +274,8 @@ def attach_sections(table: dict) -> None:
 def _check_section(table: dict, plugin) -> None:
     have = table.get(plugin.name)
     if have is not None and have is not plugin.params:
-        raise registry._fail(plugin.ref, f"name {plugin.name!r} is already a section of the network "
-                             "or teleop world")
+        raise registry._fail(plugin.ref, f"name {plugin.name!r} is already a section of the network, "
+                             "teleop or multilateral world")
 
 
 def _register_section(plugin) -> None:

@@ -3,7 +3,9 @@
 Each of the ``n = k + p`` devices (1 <= k, p; n <= 6) is the thesis's device
 (motor, friction, encoder, DOB, RFOB: :mod:`bilateral.devices`); master ``i`` is held
 by its own operator (hand model and intended motion, section ``[operator.i]``),
-slave ``j`` meets its own environment (a wall or free space, ``[environment.j]``), or
+slave ``j`` meets its own environment (a wall or free space, ``[environment.j]``; a hand's or
+a wall's law may be a plug-in's, ``operator.i.model``, ``environment.j.model``: a variant of
+this module is built for them, :mod:`bilateral.plugins.multilateral_world`), or
 slaves 1 and 2 hold one object between them (``devices.held_object``, ``[object]``; its
 physics: :mod:`bilateral.worlds.multilateral_held`). Every ordered pair of devices is a
 link with its own delay channel (the network world's channel models,
