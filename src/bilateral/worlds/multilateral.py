@@ -130,12 +130,12 @@ SECTIONS: dict[str, type] = {
     "channel": LinkDelayParams,
     **{f"link.{g}": LinkGroupParams for g in range(1, LINK_GROUPS + 1)},
 }
-# sections every axis of a scenario shares (one number per key)
 # a loaded environment law's or operator model's own section (plugins/kinds.py)
 plugin_kinds.attach_sections(SECTIONS)
 # the plug-in hands and walls this module is built for: none here; a variant's set
 # (plugins/multilateral_world.py), kept for the shapes built after its import
 PLUGINS = plugged.BUILDING
+# sections every axis of a scenario shares (one number per key)
 SHARED_SECTIONS = ("sim", "devices", "channel", "controller",
                    *(f"link.{g}" for g in range(1, LINK_GROUPS + 1)))
 
