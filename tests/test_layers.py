@@ -35,7 +35,9 @@ LAYERS: tuple[tuple[str, dict[str, tuple[str, ...]]], ...] = (
     ("sim", {"sim": ("bilateral.sim",)}),
     # the teleop world built again with the loaded plug-ins' bands
     ("worlds", {"worlds": ("bilateral.worlds", "bilateral.plugins.teleop_world",
-                           "bilateral.plugins.network_world")}),
+                           "bilateral.plugins.network_world", "bilateral.plugins.bilateral_world",
+                           "bilateral.plugins.arm_world", "bilateral.plugins.multilateral_world",
+                           "bilateral.plugins.multilateral_building")}),
     ("analysis", {"analysis": ("bilateral.analysis",)}),
     ("plot", {"plot": ("bilateral.plot",)}),
     ("scenarios", {"scenarios": ("bilateral.scenarios",)}),

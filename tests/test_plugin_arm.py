@@ -25,7 +25,7 @@ from test_plugin_kinds import HAND, WALL, package  # noqa: F401  (the package fi
 import bilateral as bl
 from bilateral.cli import main
 from bilateral.errors import ConfigError, SimulationUnstable
-from bilateral.plugins import arm_world
+from bilateral.plugins import arm_world, law_slopes
 
 # arm-free-contact cut to 1.6 s: the slave's tip meets the 45 deg wall at 1.28 s and the hand
 # pushes (about 2 N by then), so both plugged loads act
@@ -127,8 +127,8 @@ def test_transparency_against_a_plugged_wall_is_the_builtins(pair):
 
     base, plug, _, _ = pair
     # the local slopes of a law linear in p and ṗ are its coefficients exactly (step 2^-20)
-    assert arm_world.wall_coefficients(plug) == (3000.0, 10.0)
-    assert arm_world.wall_coefficients(plug.with_changes(
+    assert law_slopes.wall_coefficients(plug) == (3000.0, 10.0)
+    assert law_slopes.wall_coefficients(plug.with_changes(
         {"spring_damper.stiffness_n_per_m": 1234.5})) == (1234.5, 10.0)
     freq = np.array([0.5, 5.0])
     mine, theirs = arm_transparency_report(plug, freq_hz=freq), arm_transparency_report(base, freq_hz=freq)
@@ -179,8 +179,8 @@ def test_a_non_finite_force_names_the_plugins_law(pair):
 def test_the_sub_step_check_reads_a_plugins_stiffness(pair, capsys):
     base, plug, _, _ = pair
     # the laws' local slopes at rest (step 2^-20: exact for the linear copies)
-    assert arm_world.tip_stiffnesses(plug) == (("environment.model", 3000.0), ("operator.model", 300.0))
-    assert arm_world.tip_stiffnesses(base) == (("environment.stiffness_n_per_m", 3000.0),
+    assert law_slopes.tip_stiffnesses(plug) == (("environment.model", 3000.0), ("operator.model", 300.0))
+    assert law_slopes.tip_stiffnesses(base) == (("environment.stiffness_n_per_m", 3000.0),
                                                ("operator.hand_stiffness_n_per_m", 300.0))
     # dt sqrt(k / m) <= 0.2 on the lightest link (worlds/arm.py: check_arm): a plugged hand of
     # 1e7 N/m is past it at the preset's 0.1 ms sub-step, refused before any run

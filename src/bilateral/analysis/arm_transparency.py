@@ -22,7 +22,7 @@ from .transparency import TABLE_HZ, fit_note, low_band_hz
 
 def _wall_kd(scenario) -> tuple[float, float]:
     """``(k, d)`` of the scenario's wall: the built-in's, or a plug-in law's local slopes."""
-    from ..plugins.arm_world import wall_coefficients
+    from ..plugins.law_slopes import wall_coefficients
 
     return wall_coefficients(scenario)
 

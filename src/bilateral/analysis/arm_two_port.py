@@ -67,7 +67,7 @@ def port_scenario(scenario, at: Sequence[float] | None = None):
     The hand and the wall are the two-port's terminations, not part of it (module docstring):
     the carriers are the built-in loads' springs, so a plug-in hand or wall (plugins/kinds.py)
     is replaced by the built-in one here (a plug-in wall enters the figures against the wall
-    by its slopes, :func:`bilateral.plugins.arm_world.wall_coefficients`).
+    by its slopes, :func:`bilateral.plugins.law_slopes.wall_coefficients`).
     """
     from ..plugins.arm_world import builtin_loads
 

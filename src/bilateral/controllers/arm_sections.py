@@ -18,6 +18,8 @@ from ..devices import EstimatorParams
 from ..errors import ConfigError
 from ..parameters import Params, param
 from ..plants.arm import ArmParams
+from ..plants.tip_loads import PlanarOperatorParams, PlanarWallParams
+from ..plugins.registry import ReferenceChoices
 
 
 @dataclass(frozen=True)
@@ -128,3 +130,25 @@ def minimum_jerk(times, points, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         v[inside] = d * (30 * s2 - 60 * s3 + 30 * s2 * s2) / span
         a[inside] = d * (60 * s - 180 * s2 + 120 * s3) / (span * span)
     return x, v, a
+
+
+@dataclass(frozen=True)
+class ArmWallParams(PlanarWallParams):
+    """The planar wall, whose law may be a plug-in (``plugins/arm_world.py``)."""
+
+    model: str = param("linear", choices=ReferenceChoices(("linear",), "environment.model"),
+                       doc="'linear': k delta - d v_n along the normal; or a plug-in law "
+                           "'package.module:attribute' of the penetration delta and the speed "
+                           "into the wall -v_n (bilateral.plugins), push only, along the normal",
+                       source="issue 24 (linear); issue 26 (plug-ins)")
+
+
+@dataclass(frozen=True)
+class ArmOperatorParams(PlanarOperatorParams):
+    """The planar hand, whose law may be a plug-in (``plugins/arm_world.py``)."""
+
+    model: str = param("impedance", choices=ReferenceChoices(("impedance",), "operator.model"),
+                       doc="'impedance': k_h (x_int - x) + d_h (v_int - v) per task axis; or a "
+                           "plug-in operator model 'package.module:attribute' (bilateral.plugins), "
+                           "called per task axis (x, y) with the same parameters",
+                       source="issue 24 (impedance); issue 26 (plug-ins)")

@@ -39,7 +39,6 @@ from numba import njit
 from ..errors import ConfigError
 from ..layout import declare
 from ..parameters import Params, param
-from ..plugins.registry import ReferenceChoices
 
 # the hand's rows: stiffness, damping (isotropic)
 TIP_HAND = declare("tip hand", "stiffness", "damping")
@@ -63,11 +62,10 @@ class PlanarWallParams(Params):
                                      source="assumption: a stiff rubber pad")
     damping_n_s_per_m: float = param(10.0, lo=0.0, hi=1e5, unit="N s/m", doc="contact damping",
                                      source="assumption")
-    model: str = param("linear", choices=ReferenceChoices(("linear",), "environment.model"),
-                       doc="'linear': k delta - d v_n along the normal; or a plug-in law "
-                           "'package.module:attribute' of the penetration delta and the speed "
-                           "into the wall -v_n (bilateral.plugins), push only, along the normal",
-                       source="issue 24 (linear); issue 26 (plug-ins)")
+    # the arm world's section takes a plug-in law here too (worlds/arm.py: ArmWallParams)
+    model: str = param("linear", choices=("linear",),
+                       doc="'linear': k delta - d v_n along the normal",
+                       source="issue 24")
 
     def __post_init__(self):
         super().__post_init__()
@@ -104,11 +102,10 @@ class PlanarOperatorParams(Params):
                                  doc="intended tip y, from the master's initial tip")
     clutch_times_s: tuple = param((), lo=0.0, hi=1e6, unit="s",
                                   doc="release, engage, release, ... times of the clutch (engaged at t = 0)")
-    model: str = param("impedance", choices=ReferenceChoices(("impedance",), "operator.model"),
-                       doc="'impedance': k_h (x_int - x) + d_h (v_int - v) per task axis; or a "
-                           "plug-in operator model 'package.module:attribute' (bilateral.plugins), "
-                           "called per task axis (x, y) with the same parameters",
-                       source="issue 24 (impedance); issue 26 (plug-ins)")
+    # the arm world's section takes a plug-in model here too (worlds/arm.py: ArmOperatorParams)
+    model: str = param("impedance", choices=("impedance",),
+                       doc="'impedance': k_h (x_int - x) + d_h (v_int - v) per task axis",
+                       source="issue 24")
 
     def __post_init__(self):
         super().__post_init__()

@@ -37,6 +37,8 @@ from numba import njit
 from ..controllers import bilateral as table21
 from ..controllers import task_space as ts
 from ..controllers.arm_sections import (
+    ArmOperatorParams,
+    ArmWallParams,
     JointEstimatorParams,
     JointReferenceParams,
     MasterArmParams,
@@ -50,7 +52,7 @@ from ..errors import ConfigError
 from ..layout import Layout, span
 from ..plants.arm import ArmParams, best_manipulability, forward_kinematics
 from ..plants.arm_kernel import ArmPlant, arm_rows, arm_state, pack_arm
-from ..plants.tip_loads import TIP_HAND, TIP_WALL, PlanarOperatorParams, PlanarWallParams, TipHand, TipWall
+from ..plants.tip_loads import TIP_HAND, TIP_WALL, TipHand, TipWall
 from ..plugins import arm_building
 from ..plugins import kinds as plugin_kinds
 from ..sim._shared import FINITE, LANES, LIMIT, POSITION, VELOCITY, chunk_index
@@ -65,7 +67,7 @@ from ..sim.trajectory import Trajectory
 
 SECTIONS: dict[str, type] = {
     "sim": SimParams, "master": MasterArmParams, "slave": ArmParams, "estimators": JointEstimatorParams,
-    "controller": TaskSpaceParams, "operator": PlanarOperatorParams, "environment": PlanarWallParams,
+    "controller": TaskSpaceParams, "operator": ArmOperatorParams, "environment": ArmWallParams,
     "reference": JointReferenceParams,
 }
 # a loaded environment law's or operator model's own section (plugins/kinds.py)
@@ -301,8 +303,8 @@ def check_arm(sc) -> None:
     dt = sc.sim.period_s / sc.sim.substeps
     # the stiffest contact mode: the wall (or the hand) on the lightest tip mass the arm can
     # show, bounded below by the lightest link; dt sqrt(k/m) <= 0.2 as the 1-D worlds demand
-    # (a plug-in wall's or hand's stiffness: its law's local slope, plugins/arm_world.py)
-    from ..plugins.arm_world import tip_stiffnesses
+    # (a plug-in wall's or hand's stiffness: its law's local slope, plugins/law_slopes.py)
+    from ..plugins.law_slopes import tip_stiffnesses
 
     for (key, k), arm in zip(tip_stiffnesses(sc), (sc.slave, sc.master), strict=True):
         m = min(arm.link_masses_kg)
