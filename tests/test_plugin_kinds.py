@@ -208,9 +208,7 @@ def test_the_real_time_sides_run_a_plugin_controller_as_the_simulator(pair):
     for name in ("x_m", "x_s", "i_m", "i_s"):
         np.testing.assert_array_equal(r[name], a[name][0][:n], err_msg=name)
     assert np.abs(r["x_s"]).max() > 3e-3
-    # an environment law in real time: refused in one line (the sides' plants are the built-in ones)
-    with pytest.raises(ConfigError, match="environment.model: 'mylab.walls:spring_damper' is a plug-in"):
-        network_world._assemble_realtime([pair[1]])
+    # (a plug-in wall and hand in real time: tests/test_rt_plugin_walls.py)
 
 
 @pytest.mark.parametrize("key, attr, says", [

@@ -20,7 +20,6 @@ from test_plugin_kinds import HAND, WALL, package  # noqa: F401  (the package fi
 
 import bilateral as bl
 from bilateral.cli import main
-from bilateral.errors import ConfigError
 from bilateral.plugins import teleop_world
 
 # teleop-pp's hand and 10 kN/m wall, the wall moved to 1 mm so that the slave presses it
@@ -148,15 +147,6 @@ def test_a_sweep_over_a_plugins_parameter(pair, tmp_path):
     for j, k in enumerate((300.0, 600.0)):
         run = bl.simulate(plug.with_changes({"grip.stiffness_n_per_m": k}))
         assert err[j] == float(np.asarray(bl.metrics(run)["tracking_error_rms_m"]).ravel()[0])
-
-
-def test_real_time_refuses_a_plugged_wall_or_hand_in_one_line(pair):
-    _, plug, _, _ = pair
-    with pytest.raises(ConfigError, match=r"^environment.model: 'mylab.walls:spring_damper' is a "
-                                          r"plug-in: the real-time sides' plant halves"):
-        teleop_world._assemble_realtime([plug])
-    with pytest.raises(ConfigError, match=r"^operator.model: 'mylab.hands:grip' is a plug-in"):
-        teleop_world._assemble_realtime([pair[0].with_changes({"operator.model": HAND})])
 
 
 def test_a_non_finite_wall_or_hand_force_in_a_run_names_the_plugins_law(pair):

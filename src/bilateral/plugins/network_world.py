@@ -9,9 +9,10 @@ and network controllers a batch names (``environment.model``, ``operator.model``
 :data:`bilateral.plugins.network_building.BUILDING` set, so the plug-ins' laws are inlined
 where the built-in blocks' are (no Python call per sample).
 
-Real time runs the variant compiled with every loaded network controller; an environment law
-or an operator model is refused there in one line (the real-time sides' plant halves are the
-built-in hand and wall, ``sim/_shared.py``).
+Real time runs the variant compiled with every loaded plug-in of these kinds: the sides call
+its steps (a plug-in controller's laws inlined), and each side's simulated device steps its
+half of the variant's physics phase (``RT_SIDES`` plants, :mod:`bilateral.sim.plant_halves`),
+so a plug-in wall meets the slave and a plug-in hand holds the master as in the simulation.
 """
 
 from __future__ import annotations
@@ -75,20 +76,19 @@ def simulate_network(scenarios: list, progress: bool = False, signals=None):
 
 
 def _realtime_variant():
-    """The variant real time runs: compiled with every loaded network controller."""
-    refs = sorted(r for r, p in registry.KINDS_LOADED.items()
-                  if isinstance(p, kinds.NetworkControllerPlugin))
+    """The variant real time runs: compiled with every loaded environment law, operator model
+    and network controller (a side's process loads those its scenario names before it asks
+    for its steps and its arrays, so both come from this one variant)."""
+    refs = sorted(r for r, p in registry.KINDS_LOADED.items() if isinstance(p, kinds.KINDS))
     return variant(tuple(refs))
 
 
 def _assemble_realtime(scenarios: list) -> dict:
-    for sc in scenarios:
-        kinds.refuse_plugins(sc, "the real-time sides' plant halves (the built-in hand and wall)",
-                             allowed=("controller.law",))
+    plugin_refs(scenarios)  # each named plug-in loaded (and checked) before the variant is chosen
     return _realtime_variant().assemble_network(scenarios)
 
 
 def realtime_parts():
-    """``(sides, assemble)`` of the network world's real-time form, plug-in controllers included
-    (the state layout's rows of the world's own signals are the same in every variant)."""
+    """``(sides, assemble)`` of the network world's real-time form, plug-ins included (the
+    state layout's rows of the world's own signals are the same in every variant)."""
     return _Sides(_realtime_variant, base), _assemble_realtime

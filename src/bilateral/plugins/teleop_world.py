@@ -160,9 +160,14 @@ def simulate_teleop(scenarios: list, progress: bool = False, signals=None):
 
 
 def _realtime_variant():
-    """The variant real time runs: compiled with every loaded plug-in (a side's process loads
-    the plug-in its scenario names before it asks for its steps and its arrays)."""
-    return variant(tuple(sorted(registry.LOADED)))
+    """The variant real time runs: compiled with every loaded scheme, environment law and
+    operator model (a side's process loads the plug-ins its scenario names before it asks for
+    its steps and its arrays; a network controller is not this world's)."""
+    from .kinds import EnvironmentPlugin, OperatorPlugin
+
+    walls_hands = [r for r, p in registry.KINDS_LOADED.items()
+                   if isinstance(p, EnvironmentPlugin | OperatorPlugin)]
+    return variant(tuple(sorted({*registry.LOADED, *walls_hands})))
 
 
 class _Sides(Mapping):
@@ -184,14 +189,12 @@ class _Sides(Mapping):
 
 
 def _assemble_realtime(scenarios: list) -> dict:
-    from .kinds import refuse_plugins
-
-    for sc in scenarios:
-        refuse_plugins(sc, "the real-time sides' plant halves (the built-in hand and wall)")
+    plugin_refs(scenarios)  # each named plug-in loaded (and checked) before the variant is chosen
     return _realtime_variant().assemble_teleop(scenarios)
 
 
 def realtime_parts() -> tuple[Mapping, object]:
-    """``(sides, assemble)`` of the teleop world's real-time form, plug-ins included (the
-    state layout, the signals and their rows are the world's own in every variant)."""
+    """``(sides, assemble)`` of the teleop world's real-time form, plug-ins included (schemes,
+    walls and hands: the state layout, the signals and their rows are the world's own in every
+    variant; each side's plant is its half of the variant's physics phase)."""
     return _Sides(), _assemble_realtime

@@ -7,7 +7,8 @@ and the world's step sit above it and do not know whether the motors are real.
 
 :class:`SimulatedDevice` steps the world's own plant phase (its side's half of
 the world's physics phase, :func:`bilateral.sim._shared.hand_master_physics` or
-``wall_slave_physics``: ``motor_substep`` with
+``wall_slave_physics``, or with a plug-in hand's or wall's law the world's phase built for
+that one device, :func:`bilateral.sim.plant_halves.plant_halves`: ``motor_substep`` with
 Karnopp friction, the hand impedance on the master, the wall on the slave) on
 its own copy of the world's row layout, one column per axis, through one control
 period per tick, with the currents held over the period exactly as the
@@ -29,6 +30,7 @@ from ..errors import ConfigError
 from ..plants.motor import quantise
 from ..plants.operator import intended_motion, intent_seed
 from ..sim._shared import hand_master_physics, wall_slave_physics
+from ..sim.plant_halves import tick_force, tick_inputs
 
 
 class DeviceInterface(ABC):
@@ -181,24 +183,14 @@ def advance_world_plant(master, p, s, rows, n_sub, dt, intent_x, intent_v, k0, k
     rows, then ``hand_master_physics`` (``master``) or ``wall_slave_physics``; the
     external force's sample mean in ``f_ext``. One compiled call per tick.
     """
-    _, _, _, _, x_m, v_m, x_s, v_s, i_m, i_s, x_int, v_int, f_op, f_env = rows
-    last = intent_x.shape[1] - 1
     lanes = s.shape[1]
-    f_row = f_op if master else f_env
-    i_row = i_m if master else i_s
     for k in range(k0, k1):
-        j = min(k, last)
-        for a in range(lanes):
-            s[x_int, a] = intent_x[a, j]
-            s[v_int, a] = intent_v[a, j]
-            s[f_row, a] = 0.0
-            s[i_row, a] = current[a]
+        tick_inputs(master, s, rows, intent_x, intent_v, k, current)
         if master:
             hand_master_physics(p, s, lanes, n_sub, dt, rows)
         else:
             wall_slave_physics(p, s, lanes, n_sub, dt, rows)
-        for a in range(lanes):
-            f_ext[a] = s[f_row, a] / n_sub
+        tick_force(master, s, rows, n_sub, f_ext)
 
 
 class SimulatedDevice(DeviceInterface):
@@ -229,10 +221,16 @@ class SimulatedDevice(DeviceInterface):
         side = world_sides(sc)[role]
         self.p, self.s = world_arrays(sc)
         n = self.axes = self.s.shape[1]
-        if side.plant not in (hand_master_physics, wall_slave_physics):
+        if side.plant in (hand_master_physics, wall_slave_physics):
+            self._advance = advance_world_plant
+        elif side.advance is not None and side.operator is not None:
+            # a half of the world's own phase (a plug-in's hand or wall): the world's tick loop
+            self._advance = side.advance
+        else:
             raise ConfigError("world", f"no simulated device for the {role} plant of world "
-                              f"{sc.world!r}", "a world whose plants are _shared's halves")
-        self.is_master_plant = side.plant is hand_master_physics
+                              f"{sc.world!r}", "a world whose plants are _shared's halves, or "
+                              "sim/plant_halves.py's with SideSteps.advance and operator")
+        self.is_master_plant = side.holds_operator
         self.rows = side.physics_rows
         self.x_row, self.v_row = side.true_rows[:2]
         self.n_sub = int(sc.sim.substeps)
@@ -272,9 +270,9 @@ class SimulatedDevice(DeviceInterface):
                 s[self.v_row] = self.intent_v[:, min(tick, last)]
             else:
                 # this side's half of the world's physics phase, tick by tick, currents held
-                advance_world_plant(self.is_master_plant, self.p, s, self.rows, self.n_sub, self.dt,
-                                    self.intent_x, self.intent_v, self.tick, tick, self.current_a,
-                                    self.f_ext)
+                self._advance(self.is_master_plant, self.p, s, self.rows, self.n_sub, self.dt,
+                              self.intent_x, self.intent_v, self.tick, tick, self.current_a,
+                              self.f_ext)
             self.tick = tick
         self.x_int[:] = self.intent_x[:, min(self.tick, last)]
         quantise_axes(self.position, s[self.x_row], self.resolution_m)

@@ -248,6 +248,12 @@ class SideSteps:
         limit of the device (the arm's joint limits, on the encoder angles), the side's
         ``device`` cause named ``safety_name``.
     safety_name : str
+    advance : numba function or None
+        ``advance(master, p, s, physics_rows, n_sub, dt, intent_x, intent_v, k0, k1, current,
+        f_ext)``: the simulated device's ticks of a ``plant`` that is not one of the shared
+        halves (a world's phase built for one device whose hand or wall has plug-in laws:
+        :mod:`bilateral.sim.plant_halves`), the world's own cached entry; None: the shared
+        halves' (``realtime/devices.py``).
     """
 
     name: str
@@ -274,6 +280,7 @@ class SideSteps:
     sum_rows: tuple[int, ...] = ()
     safety: Callable | None = None
     safety_name: str = ""
+    advance: Callable | None = None
 
     def channels(self, axes: int) -> int:
         """The device's channels (encoders, currents): its joints, else one per axis column."""

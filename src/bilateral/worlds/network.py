@@ -99,14 +99,13 @@ from ..sim._shared import (
     VELOCITY,
     SideSteps,
     copy_intent,
-    hand_master_physics,
     plant_sides,
-    wall_slave_physics,
 )
 from ..sim.blocks import OPERATOR, WALL, physics_rows
 from ..sim.loop import LoopSpec, linear_walls_only, run_loop
 from ..sim.params import TWO_DEVICE_SECTIONS
 from ..sim.phases import Hand, Wall, physics_phase, sense_phase, uses_functional_observer
+from ..sim.plant_halves import advance_half, plant_halves
 from ..sim.recording import check_memory, record_counts, sample_times, select_signals
 from ..sim.roster import NETWORK_PAIR, init_devices, pack_devices
 from ..sim.sample import channel_prepare, chunk_runner, ring_back
@@ -484,17 +483,35 @@ def loop_for(scenarios) -> LoopSpec:
 # the first measurement it uses the assumed slave position held in X_D), the slave once
 # control data arrived; the real network takes the ring buffer's place
 _TRUE_M, _TRUE_S = plant_sides(PHYSICS_ROWS)
+# each side's simulated device steps its half of the physics phase: the shared halves, or
+# with a plug-in's hand or wall law the phase built for that device (sim/plant_halves.py)
+_PLANT_M, _PLANT_S = plant_halves((MASTER, SLAVE), _LOADS)
+
+
+@njit(cache=True)
+def _rt_advance_m(master, p, s, rows, n_sub, dt, intent_x, intent_v, k0, k1, current, f_ext):
+    """Ticks ``k0 .. k1 - 1`` of the master's simulated device whose half has a plug-in's law
+    (``SideSteps.advance``; cached with this file, a variant's with its own copy)."""
+    advance_half(_PLANT_M, master, p, s, rows, n_sub, dt, intent_x, intent_v, k0, k1, current, f_ext)
+
+
+@njit(cache=True)
+def _rt_advance_s(master, p, s, rows, n_sub, dt, intent_x, intent_v, k0, k1, current, f_ext):
+    """The slave's, as :func:`_rt_advance_m`."""
+    advance_half(_PLANT_S, master, p, s, rows, n_sub, dt, intent_x, intent_v, k0, k1, current, f_ext)
+
+
 # each side is named by its device in the roster (the key, the role on the wire, its log)
 _NAME_M, _NAME_S = MASTER.device.name, SLAVE.device.name
 RT_SIDES = {
     _NAME_M: SideSteps(_NAME_M, DEV_M_P, DEV_M_S, master_step, CTRL_SEND_ROWS, MEAS_RECV_ROWS,
-                        MEAS_NEW, A_M_REF, (X_INT, V_INT), hand_master_physics, PHYSICS_ROWS,
-                        _TRUE_M, needs_peer=False,
+                        MEAS_NEW, A_M_REF, (X_INT, V_INT), _PLANT_M, PHYSICS_ROWS,
+                        _TRUE_M, needs_peer=False, operator=True, advance=_rt_advance_m,
                         signals=("x_hat", "v_hat", "tau_nw_hat", "i_c", "x_d", "v_d",
                                  "f_s_delayed", "f_s_used", "k_hat"),
                         age_signal="age_meas"),
     _NAME_S: SideSteps(_NAME_S, DEV_S_P, DEV_S_S, slave_step, MEAS_SEND_ROWS, CTRL_RECV_ROWS, -1,
-                       A_S_REF, (), wall_slave_physics, PHYSICS_ROWS, _TRUE_S,
+                       A_S_REF, (), _PLANT_S, PHYSICS_ROWS, _TRUE_S, operator=False, advance=_rt_advance_s,
                        signals=("i_rx", "x_virtual", "sigma", "u_smc"), age_signal="age_ctrl"),
 }
 

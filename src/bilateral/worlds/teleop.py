@@ -76,15 +76,14 @@ from ..sim._shared import (
     VELOCITY,
     SideSteps,
     copy_intent,
-    hand_master_physics,
     plant_sides,
-    wall_slave_physics,
 )
 from ..sim.blocks import OPERATOR, WALL, physics_rows
 from ..sim.checks import check_bilateral_integrator
 from ..sim.loop import LoopSpec, linear_walls_only, run_loop
 from ..sim.params import TWO_DEVICE_SECTIONS
 from ..sim.phases import Hand, Wall, physics_phase, sense_phase, uses_functional_observer
+from ..sim.plant_halves import advance_half, plant_halves
 from ..sim.recording import check_memory, record_counts, sample_times, select_signals
 from ..sim.roster import NETWORK_PAIR, init_devices, pack_devices
 from ..sim.sample import channel_prepare, chunk_runner, ring_back
@@ -471,16 +470,35 @@ def slave_side_step(p, s, lanes, gain):
 # the master runs from the first tick, holding the slave at its start until the first packet
 # (as the simulator's receiver: S[XB] = S[X_S]); the slave once the master's data arrived
 _TRUE_M, _TRUE_S = plant_sides(PHYSICS_ROWS)
+# each side's simulated device steps its half of the physics phase: the shared halves, or
+# with a plug-in's hand or wall law the phase built for that device (sim/plant_halves.py)
+_PLANT_M, _PLANT_S = plant_halves((MASTER, SLAVE), _LOADS)
+
+
+@njit(cache=True)
+def _rt_advance_m(master, p, s, rows, n_sub, dt, intent_x, intent_v, k0, k1, current, f_ext):
+    """Ticks ``k0 .. k1 - 1`` of the master's simulated device whose half has a plug-in's law
+    (``SideSteps.advance``; cached with this file, a variant's with its own copy)."""
+    advance_half(_PLANT_M, master, p, s, rows, n_sub, dt, intent_x, intent_v, k0, k1, current, f_ext)
+
+
+@njit(cache=True)
+def _rt_advance_s(master, p, s, rows, n_sub, dt, intent_x, intent_v, k0, k1, current, f_ext):
+    """The slave's, as :func:`_rt_advance_m`."""
+    advance_half(_PLANT_S, master, p, s, rows, n_sub, dt, intent_x, intent_v, k0, k1, current, f_ext)
+
+
 _NAME_M, _NAME_S = MASTER.device.name, SLAVE.device.name
 RT_SIDES = {
     _NAME_M: SideSteps(_NAME_M, DEV_M_P, DEV_M_S, master_side_step, MASTER_SEND_ROWS,
-                       MASTER_RECV_ROWS, -1, A_REF_M, (), hand_master_physics, PHYSICS_ROWS, _TRUE_M,
-                       needs_peer=False,
+                       MASTER_RECV_ROWS, -1, A_REF_M, (), _PLANT_M, PHYSICS_ROWS, _TRUE_M,
+                       needs_peer=False, operator=True, advance=_rt_advance_m,
                        signals=("f_h_meas", "a_m_hat", "f_m_cmd", "x_s_rx", "wave_u_m", "po_master_j",
                                 "pc_damping_m"),
                        age_signal="age_meas"),
     _NAME_S: SideSteps(_NAME_S, DEV_S_P, DEV_S_S, slave_side_step, SLAVE_SEND_ROWS,
-                       SLAVE_RECV_ROWS, -1, A_REF_S, (), wall_slave_physics, PHYSICS_ROWS, _TRUE_S,
+                       SLAVE_RECV_ROWS, -1, A_REF_S, (), _PLANT_S, PHYSICS_ROWS, _TRUE_S,
+                       operator=False, advance=_rt_advance_s,
                        signals=("f_e_meas", "a_s_hat", "f_s_cmd", "x_m_rx", "x_sd", "wave_v_s",
                                 "po_slave_j", "pc_damping_s"),
                        age_signal="age_ctrl"),
