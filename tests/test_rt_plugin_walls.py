@@ -21,7 +21,14 @@ import os
 import numpy as np
 import pytest
 from test_plugin_kinds import HAND, WALL, package  # noqa: F401  (the package fixture)
-from test_rt_loopback import _check_log_complete, _run_pair, _summary, _ticks_skipped
+from test_rt_loopback import (
+    KEY_HEX,
+    _check_log_complete,
+    _free_port,
+    _launch,
+    _summary,
+    _ticks_skipped,
+)
 
 import bilateral as bl
 from bilateral.cli import main
@@ -56,16 +63,57 @@ def test_the_network_sides_run_a_plugin_wall_and_hand_as_the_simulator(package):
     assert np.abs(sim["f_env"][0][:n]).max() > 1.0 and np.abs(r["x_m"]).max() > 3e-3
 
 
+# teleop-pp over 50 ms + U(0, 10 ms) each way with its 10 kN/m wall moved to 1 mm, as
+# test_plugin_teleop.py: the hand's intent reaches 3 mm at 0.63 s, the slave presses the wall
+TELEOP = {"sim.duration_s": 1.0, "environment.position_m": 0.001}
+TELEOP_PLUGS = {**PLUGS, "spring_damper.stiffness_n_per_m": 10000.0,
+                "spring_damper.damping_n_s_per_m": 20.0}
+
+
+def test_the_teleop_sides_run_a_plugin_wall_and_hand_as_the_simulator(package):  # noqa: F811
+    import rt_helpers as h
+
+    from bilateral.realtime.run import incoming_schedule
+
+    # (this compiles the variant's sides and plant halves into the cache the processes of the
+    # loopback test below then load, rather than both compiling them at once)
+    cfg = h.config({**TELEOP, **TELEOP_PLUGS}, {"realtime.soft_start_s": 0.0}, scenario="teleop-pp")
+    p = h.pair(cfg, incoming_schedule(cfg, "slave"), incoming_schedule(cfg, "master"))
+    r = h.record(p, TELEOP["sim.duration_s"] - cfg.period_s)
+    sim = bl.simulate(bl.load_scenario("teleop-pp").with_changes(TELEOP))
+    n = r["x_s"].size
+    for name in ("x_m", "x_s", "i_m", "i_s"):
+        np.testing.assert_array_equal(r[name], sim[name][0][:n], err_msg=name)
+    assert np.abs(sim["f_env"][0][:n]).max() > 0.5
+
+
+def _run_loopback(tmp_path, changes: dict, scenario: str):
+    """``test_rt_loopback.py``'s pair of processes, waited for up to 5 min: on a cold compile
+    cache of a loaded machine each process compiles for over a minute before its handshake."""
+    key = tmp_path / "key"
+    key.write_text(KEY_HEX)
+    key.chmod(0o600)
+    addr, out = f"127.0.0.1:{_free_port()}", tmp_path / "run"
+    slave = _launch("slave", addr, out, key, changes, scenario)
+    master = _launch("master", addr, out, key, changes, scenario)
+    try:
+        _, m_err = master.communicate(timeout=300)
+        _, s_err = slave.communicate(timeout=300)
+    finally:  # a process still running after the wait is not left behind
+        for proc in (master, slave):
+            if proc.poll() is None:
+                proc.kill()
+                proc.communicate()
+    return master.returncode, slave.returncode, out, m_err, s_err
+
+
 def test_two_processes_on_loopback_run_a_plugin_wall_and_hand_as_the_simulation(
         package, tmp_path, monkeypatch):  # noqa: F811
-    # teleop-pp over 50 ms + U(0, 10 ms) each way with its 10 kN/m wall moved to 1 mm, as
-    # test_plugin_teleop.py: the hand's intent reaches 3 mm at 0.63 s, the slave presses the wall
-    changes = {"sim.duration_s": 1.0, "environment.position_m": 0.001}
-    plugged = {**changes, "environment.enabled": "true", **PLUGS,
-               "spring_damper.stiffness_n_per_m": 10000.0, "spring_damper.damping_n_s_per_m": 20.0}
+    changes = TELEOP
+    plugged = {**changes, "environment.enabled": "true", **TELEOP_PLUGS}
     # each side's process imports the plug-ins from the package's folder
     monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(package), os.environ.get("PYTHONPATH", "")]))
-    rc_m, rc_s, out, m_err, s_err = _run_pair(tmp_path, plugged, scenario="teleop-pp")
+    rc_m, rc_s, out, m_err, s_err = _run_loopback(tmp_path, plugged, "teleop-pp")
     assert (rc_m, rc_s) == (0, 0), m_err + s_err
     for role in ("master", "slave"):
         s = _summary(out, role)
@@ -114,7 +162,7 @@ def test_a_broken_plugin_is_refused_in_one_line_before_any_socket(
     opened = []
     monkeypatch.setattr(run, "open_udp", lambda *a, **k: opened.append(a))
     key = tmp_path / "key"
-    key.write_text("5a" * 32)
+    key.write_text(KEY_HEX)
     key.chmod(0o600)
     where = ["--listen", "127.0.0.1:9"] if role == "slave" else ["--peer", "127.0.0.1:9"]
     ref = "mylab.broken:non_finite"

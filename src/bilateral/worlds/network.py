@@ -501,10 +501,18 @@ def _rt_advance_s(master, p, s, rows, n_sub, dt, intent_x, intent_v, k0, k1, cur
     advance_half(_PLANT_S, master, p, s, rows, n_sub, dt, intent_x, intent_v, k0, k1, current, f_ext)
 
 
+@njit(cache=True)
+def _rt_master_step(p, s, lanes, gain):
+    """:func:`master_step` as the real-time master calls it, once a tick: an entry of its own so
+    that it is cached with this file (``master_step`` is a closure, which numba cannot cache;
+    compiled per process it cost each master about 5 s of start-up)."""
+    master_step(p, s, lanes, gain)
+
+
 # each side is named by its device in the roster (the key, the role on the wire, its log)
 _NAME_M, _NAME_S = MASTER.device.name, SLAVE.device.name
 RT_SIDES = {
-    _NAME_M: SideSteps(_NAME_M, DEV_M_P, DEV_M_S, master_step, CTRL_SEND_ROWS, MEAS_RECV_ROWS,
+    _NAME_M: SideSteps(_NAME_M, DEV_M_P, DEV_M_S, _rt_master_step, CTRL_SEND_ROWS, MEAS_RECV_ROWS,
                         MEAS_NEW, A_M_REF, (X_INT, V_INT), _PLANT_M, PHYSICS_ROWS,
                         _TRUE_M, needs_peer=False, operator=True, advance=_rt_advance_m,
                         signals=("x_hat", "v_hat", "tau_nw_hat", "i_c", "x_d", "v_d",
