@@ -8,11 +8,14 @@ halves are :func:`~bilateral.sim._shared.hand_master_physics` and
 :func:`~bilateral.sim._shared.wall_slave_physics` (compiled once, cached). Where the world's
 loads carry plug-in laws (:class:`bilateral.sim.phases.Hand` / ``Wall`` ``laws``: a variant of
 the world built for an environment law or an operator model, ``plugins/network_building.py``)
-the half is the simulator's own phase built for that one device,
-:func:`~bilateral.sim.phases.physics_phase` ``((device,), (load,))``: the same sub-steps, with
-the same per-element selection of the law, so the side's plant is the simulation's to the bit
-(each device of the phase reads only its own rows and its load's, so stepping one device alone
-changes no operation of it).
+the half is the simulator's own sub-step of that one device
+(:func:`bilateral.sim.phases.physics_phase`'s, with the same per-element selection of the
+law), so the side's plant is the simulation's to the bit: each device of the phase reads only
+its own rows and its load's, so stepping one device alone changes no operation of it. A wall's
+half has one body, the sub-step of every model with the measured curves' scan (``"table"``),
+as the shared ``wall_slave_physics`` has: on one column per axis the chunk bodies the
+simulator picks among save nothing, and for a wall that is not a 'table' the scan's force is
+0, so every model's bits are those of the body the simulation ran.
 """
 
 from __future__ import annotations
@@ -22,7 +25,7 @@ from collections.abc import Callable, Sequence
 from numba import njit
 
 from ._shared import hand_master_physics, wall_slave_physics
-from .phases import Hand, Wall, physics_phase
+from .phases import Hand, Wall, _device_substep
 
 
 def plant_halves(devs: Sequence, loads: Sequence) -> tuple[Callable, ...]:
@@ -40,7 +43,7 @@ def plant_halves(devs: Sequence, loads: Sequence) -> tuple[Callable, ...]:
     tuple of numba functions
         ``plant(p, s, lanes, n_sub, dt, rows)`` per device: the shared half of a load without
         plug-in laws (``rows``: the world's :func:`~bilateral.sim.blocks.physics_rows`), else
-        the one-device phase (its rows are constants; ``rows`` is unused).
+        the device's own sub-step over the sample (its rows are constants; ``rows`` unused).
     """
     if len(devs) != len(loads):
         raise ValueError(f"{len(devs)} devices, {len(loads)} loads")
@@ -51,11 +54,23 @@ def plant_halves(devs: Sequence, loads: Sequence) -> tuple[Callable, ...]:
         elif isinstance(load, Wall) and not load.laws:
             out.append(wall_slave_physics)
         elif isinstance(load, Hand | Wall):
-            out.append(physics_phase((dev,), (load,)))
+            out.append(_half(_device_substep(dev, load, "table" if isinstance(load, Wall) else False)))
         else:
             raise ValueError(f"device {dev.device.name}: load {load!r}; a real-time half needs a "
                              "Hand or a Wall")
     return tuple(out)
+
+
+def _half(body: Callable) -> Callable:
+    """``body(p, s, i, j, dt)`` over the sample's sub-steps and the columns, currents held."""
+
+    @njit(inline="always")
+    def plant(p, s, lanes, n_sub, dt, rows):
+        for j in range(n_sub):
+            for i in range(lanes):
+                body(p, s, i, j, dt)
+
+    return plant
 
 
 # -- the ticks of a simulated device: one compiled call steps its half over k0 .. k1 - 1 --
