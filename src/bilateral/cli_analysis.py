@@ -131,9 +131,18 @@ def _cmd_stability(args) -> int:
         print(json.dumps(payload, indent=2))
         return 0
     g = gains_of(sc)
-    print(f"{sc.name}: b = K_n/M_n = {g['b']:.4g}, K_Pc = {g['kpc']:g}, K_Dc = {g['kdc']:g}, "
-          f"K_P = {g['kp']:g}, K_D = {g['kd']:g}, network-observer cut-off {g['g']:g} rad/s; "
-          f"worst-case delays D_c = {g['control_delay_s']:g} s, D_m = {g['measurement_delay_s']:g} s")
+    from .plugins.kinds import references
+
+    plugged = references(sc)
+    if plugged:
+        # the built-in controller's gains would not be the loop's: name the plug-ins instead
+        print(f"{sc.name}: " + ", ".join(f"{key} {ref}" for key, ref in plugged)
+              + f" (plug-ins); worst-case delays D_c = {g['control_delay_s']:g} s, "
+              f"D_m = {g['measurement_delay_s']:g} s")
+    else:
+        print(f"{sc.name}: b = K_n/M_n = {g['b']:.4g}, K_Pc = {g['kpc']:g}, K_Dc = {g['kdc']:g}, "
+              f"K_P = {g['kp']:g}, K_D = {g['kd']:g}, network-observer cut-off {g['g']:g} rad/s; "
+              f"worst-case delays D_c = {g['control_delay_s']:g} s, D_m = {g['measurement_delay_s']:g} s")
     for v in verdicts:
         print(f"  {v.test:<21} {v.model}")
         print(f"  {'':<21} {v.summary()}")

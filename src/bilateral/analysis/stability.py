@@ -350,14 +350,60 @@ TESTS: dict[str, Callable] = {
 FORCE_TESTS = ("force_loop_delayed", "force_loop_estimated")
 
 
+def check_compiled_free(scenario) -> Verdict:
+    """The exact discrete test of the loop as compiled (plug-ins included), in free motion."""
+    from .network_loop import compiled_verdict
+
+    return compiled_verdict(scenario, contact=False)
+
+
+def check_compiled_contact(scenario) -> Verdict:
+    """The same, in contact with the scenario's wall 1 cm deep (its law's local slope)."""
+    from .network_loop import compiled_verdict
+
+    return compiled_verdict(scenario, contact=True)
+
+
+# the tests of a scenario that names a plug-in (its blocks are not the ones TESTS model)
+COMPILED_TESTS: dict[str, Callable] = {
+    "compiled_loop_free": check_compiled_free,
+    "compiled_loop_contact": check_compiled_contact,
+}
+
+
+def _plugin_reasons(scenario) -> dict[str, str]:
+    """Every test of :data:`TESTS` for a scenario that names a plug-in, with the reason."""
+    from ..plugins.kinds import references
+
+    named = references(scenario)
+    if not named:
+        return {}
+    which = ", ".join(f"{key} = {ref!r}" for key, ref in named)
+    why = (f"models the built-in blocks (eqs 59-68, 77-79, or their kernels by name), not the "
+           f"plug-in ({which}); compiled_loop_* linearise the compiled loop instead")
+    out = dict.fromkeys(TESTS, why)
+    if not scenario.environment.enabled:
+        out["compiled_loop_contact"] = "environment.enabled = false: the scenario has no wall"
+    return out
+
+
 def not_applicable(scenario) -> dict[str, str]:
     """The tests of :data:`TESTS` that say nothing about this scenario, each with the reason.
+
+    A scenario that names a plug-in (``controller.law``, ``environment.model``,
+    ``operator.model``) is analysed by :data:`COMPILED_TESTS` (:mod:`.network_loop`: the
+    Jacobians of the compiled sample of the variant that runs it); every test of
+    :data:`TESTS` models the built-in blocks and is not applicable to it, and so is the
+    contact test without a wall.
 
     The force-loop tests analyse the master's force loop through the hand (§3.2): a
     master driven by a position reference (``master_drive.mode = 'reference'``) or one
     without force feedback closes no such loop, so their verdicts would describe a loop
     the run does not have.
     """
+    plugged = _plugin_reasons(scenario)
+    if plugged:
+        return plugged
     mode = scenario.master_drive.mode
     if mode != "hand":
         why = (f"master_drive.mode = {mode!r}: the master follows a position reference, no "
@@ -377,16 +423,27 @@ def stability_report(scenario, tests: list[str] | None = None) -> list[Verdict]:
     scenario : Scenario
         Of world ``network``.
     tests : list of str, optional
-        Names of :data:`TESTS`; default every test that applies (:func:`not_applicable`).
+        Names of :data:`TESTS` or :data:`COMPILED_TESTS`; default every test that applies
+        (:func:`not_applicable`): :data:`TESTS` for the built-in blocks,
+        :data:`COMPILED_TESTS` for a scenario that names a plug-in.
 
     Returns
     -------
     list of Verdict
     """
-    from ..plugins.kinds import refuse_plugins
+    from ..errors import ConfigError
+    from ..plugins.kinds import references
 
-    # the tests linearise the built-in kernels (discrete_loop.py) or model them (eqs 59-65)
-    refuse_plugins(scenario, "bilateral stability")
     skip = not_applicable(scenario)
-    names = [n for n in TESTS if n not in skip] if tests is None else tests
-    return [TESTS[name](scenario) for name in names]
+    if tests is None:
+        pool = COMPILED_TESTS if references(scenario) else TESTS
+        tests = [n for n in pool if n not in skip]
+    every = {**TESTS, **COMPILED_TESTS}
+    for name in tests:
+        if name not in every:
+            raise ConfigError("tests", f"{name!r} is no stability test", ", ".join(every))
+        if name in skip and references(scenario):
+            # a closed-form model of the built-in blocks would be a verdict on another loop
+            raise ConfigError("tests", f"{name!r}: {skip[name]}", ", ".join(
+                n for n in every if n not in skip))
+    return [every[name](scenario) for name in tests]
