@@ -261,9 +261,12 @@ def test_unfit_force_recordings_are_refused_in_one_line(pressed, folder, capsys)
                         t, 0)
 
 
-def test_the_linear_analyses_refuse_a_table_wall_in_one_line(dyadic, capsys):
-    line = _refused(capsys, ["stability", "delay-force-adaptive", "--set", "environment.model=table",
-                             "--set", f"environment.curve_file={dyadic[0]}"])
+def test_the_measured_hybrid_matrix_refuses_a_table_wall_in_one_line(dyadic, capsys):
+    # the linear analyses take the curve's local slope (tests/test_plugin_analysis.py); the
+    # identified matrix presses the nonlinear wall, whose one stiffness a curve does not have
+    line = _refused(capsys, ["transparency", "delay-force-adaptive", "--measure", "--set",
+                             "environment.model=table", "--set", f"environment.curve_file={dyadic[0]}",
+                             "--out", str(dyadic[0].parent / "tr")])
     assert "environment.model: 'table'" in line and "'linear'" in line
     # the multilateral world's one loop leaves the curves' body out (its compile time)
     line = _refused(capsys, ["run", "multilateral-2m1s", "--set", "environment.1.model=table",

@@ -120,15 +120,16 @@ def test_the_exact_margins_are_the_builtins(pair, contact):
     assert theirs["delay_independent"] if contact else math.isfinite(theirs["margin_s"])
 
 
-def test_transparency_takes_a_plugged_hand_out_and_refuses_a_plugged_wall(pair, capsys):
+def test_transparency_takes_a_plugged_hand_out_and_the_measurement_refuses_a_plugged_wall(pair, capsys):
     from bilateral.analysis.transparency import transparency_report
 
     # the two-port puts its operator port in the hand's place: the hand's model cannot matter
     free = bl.load_scenario("teleop-pp").with_changes({"environment.enabled": False})
     grip = free.with_changes({"operator.model": HAND, "grip.stiffness_n_per_m": 123.0})
     np.testing.assert_array_equal(transparency_report(grip)["h"], transparency_report(free)["h"])
-    # the transmitted impedance needs the wall's one stiffness, which a plug-in law does not declare
-    assert main(["transparency", "teleop-pp", "--set", f"environment.model={WALL}",
+    # the model takes a plugged wall's local slope (tests/test_plugin_analysis.py); the identified
+    # matrix presses the nonlinear wall, whose one stiffness a plug-in law does not declare
+    assert main(["transparency", "teleop-pp", "--measure", "--set", f"environment.model={WALL}",
                  "--out", "unused"]) == 2
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and "needs a linear wall" in err, err

@@ -107,6 +107,11 @@ def _cmd_stability(args) -> int:
         return _stability_per_axis(sc, args)
     from .analysis.stability import not_applicable
 
+    if args.map:
+        from .plugins.kinds import refuse_plugins
+
+        # before the verdicts: the map's models are of the built-in blocks (stability_map.py)
+        refuse_plugins(sc, "bilateral stability --map")
     verdicts = stability_report(sc)
     skipped = not_applicable(sc)
     payload = {"scenario": sc.name, "world": sc.world,

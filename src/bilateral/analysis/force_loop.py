@@ -154,10 +154,11 @@ def delay_margin(qp: QuasiPolynomial) -> float:
 
 def scenario_force_loop(scenario, scheme: str) -> QuasiPolynomial:
     """:func:`force_loop` with the parameters of a network-world scenario (worst-case delays)."""
-    from ..plants.environment import linear_wall
+    from .local_wall import local_wall
 
-    op, env, est, force = scenario.operator, scenario.environment, scenario.estimators, scenario.force
-    k_env, d_env = linear_wall(env, "the force loop's delay margin")
+    op, est, force = scenario.operator, scenario.estimators, scenario.force
+    # a measured table: its local slope 1 cm deep (analysis/local_wall.py)
+    k_env, d_env = local_wall(scenario, "the force loop's delay margin")
     return force_loop(
         est.nominal_mass_kg, force.force_gain, op.hand_mass_kg, op.hand_stiffness_n_per_m,
         op.hand_damping_n_s_per_m, k_env, d_env,

@@ -5,8 +5,9 @@ by name (``network_master_step``, ``slave_acceleration``, ...). A plug-in contro
 hand (``controller.law``, ``environment.model``, ``operator.model``; :mod:`bilateral.plugins`)
 is inlined into a *variant* of the world's module (:mod:`bilateral.plugins.network_world`), so
 its loop is linearised here as :mod:`bilateral.analysis.teleop_loop` does the teleop world's:
-the compiled sample ``_one_lane`` of the module that runs the scenario (sensing, the master's
-step, the slave's step, the physics with the hand and the wall, in the engine's order) is run
+the compiled sample (``_one_lane``, or ``_one_lane_linear`` for linear walls: the entry the
+simulator runs the scenario with) of the module that runs it (sensing, the master's step, the
+slave's step, the physics with the hand and the wall, in the engine's order) is run
 for one sample on the linear part of the plants (no Coulomb friction or stiction, no
 quantisation, no drive limit, the stick band gone; the hand's intent at rest; the SMC's relay
 ``μ sgn σ`` and the stiffness adaptation held, as in the two-port) with the received payloads
@@ -43,6 +44,7 @@ import numpy as np
 
 from ..network.channel import PLAN_DTYPE
 from ..worlds import network as eng
+from .local_wall import CONTACT_DEPTH_M
 from .teleop_loop import _radius
 
 # the payloads: measurement (slave -> master: x, v, F̂), control (master -> slave: i_c)
@@ -53,8 +55,6 @@ N_MEAS, N_CTRL = len(MEAS_RING), len(CTRL_RING)
 # sample), the intent (at rest) and the sub-step sums (cleared before the physics)
 _NOT_STATE = {eng.MEAS_SEQ, eng.CTRL_SEQ, eng.AGE_MEAS, eng.AGE_CTRL, eng.X_INT, eng.V_INT,
               eng.F_OP_SUM, eng.F_ENV_SUM}
-# the penetration of the contact operating point, m (as the teleop world's, teleop_loop.py)
-CONTACT_DEPTH_M = 0.01
 
 
 def state_rows(world) -> np.ndarray:
@@ -83,6 +83,9 @@ def _one_sample(scenario):
     from ..plugins.network_world import world_for
 
     world = world_for([scenario])
+    # the single-run entry the simulator runs this scenario with (the loop of linear walls, or
+    # the one with the contact models: a table or a plug-in wall), so its compile is shared
+    one_lane = world.loop_for([scenario]).one_lane_tasks
     rows = state_rows(world)
     P = world._param_column(scenario)[:, None].copy()
     S0 = world.assemble_network([scenario])["S"]
@@ -102,8 +105,8 @@ def _one_sample(scenario):
         ring[list(CTRL_RING), 0, 0] = rx[N_MEAS:]
         status = (np.empty((rec.size, 2, 1)), rec, np.zeros(1, dtype=np.int64),
                   np.full(1, -1, dtype=np.int64), np.zeros(1), np.full(1, -1, dtype=np.int64))
-        world._one_lane(P, S, (ring, plan, plan.copy(), intent, intent.copy(),
-                               np.zeros(1, dtype=np.int64)), cfg, status, 0, 1)
+        one_lane(P, S, (ring, plan, plan.copy(), intent, intent.copy(),
+                        np.zeros(1, dtype=np.int64)), cfg, status, 0, 1)
         tx = np.concatenate([ring[list(MEAS_RING), 1, 0], ring[list(CTRL_RING), 1, 0]])
         return S[rows, 0].copy(), tx
 
@@ -174,7 +177,7 @@ def closed_loop_matrix(model, n_c: int, n_m: int) -> np.ndarray:
     return M
 
 
-def network_margin(scenario, contact: bool, n_grid: int = 20001) -> dict:
+def network_margin(scenario, contact: bool, n_grid: int = 4001) -> dict:
     """Delay-independence, the exact margin and the check at the scenario's worst-case delays.
 
     Returns
@@ -185,6 +188,8 @@ def network_margin(scenario, contact: bool, n_grid: int = 20001) -> dict:
         delay-independent, 0 if unstable without delay), ``margin_s``, ``crossing_rad_s``
         (the frequencies where ``|L| = 1``).
     """
+    # (the grid finds the crossings, each then refined by bisection to 2^-40 of a step: the
+    # margin does not depend on it, sup |L| is the grid's largest value; teleop_loop's 4001)
     model = loop_model(scenario, contact)
     period = scenario.sim.period_s
     rho_open, neutral = _radius(np.linalg.eigvals(model[0]))

@@ -314,6 +314,13 @@ def check_discrete_loop(scenario) -> Verdict:
                    f"stable without delay {r['stable_without_delay']}, sup|L0| = {r['sup_loop_gain']:.3g}")
 
 
+def _wall_slope(scenario) -> float:
+    """The stiffness the force loop's model used (a measured table's local slope, 1 cm deep)."""
+    from .local_wall import local_wall
+
+    return local_wall(scenario, "the force loop's delay margin")[0]
+
+
 def check_force_loop_delayed(scenario) -> Verdict:
     """The master's local force loop through the environment with the delayed force (E20), at T_rt."""
     from .force_loop import scenario_force_loop
@@ -321,7 +328,7 @@ def check_force_loop_delayed(scenario) -> Verdict:
     qp = scenario_force_loop(scenario, "delayed")
     return _exact("force_loop_delayed", "local force loop (eqs 77-78): hand, master, round trip, "
                   "environment, delayed slave force (E20)", qp.delay_s, qp.p0, qp.p1,
-                  {"environment_stiffness_n_per_m": scenario.environment.stiffness_n_per_m})
+                  {"environment_stiffness_n_per_m": _wall_slope(scenario)})
 
 
 def check_force_loop_estimated(scenario) -> Verdict:
@@ -332,7 +339,7 @@ def check_force_loop_estimated(scenario) -> Verdict:
     delay = scenario.control_channel.max_delay_s + scenario.measurement_channel.max_delay_s
     return _exact("force_loop_estimated", "force loop with the estimated force K̂ x̂_e (eq 79): "
                   "the round trip is not in it", delay, qp.p0, np.zeros(1),
-                  {"environment_stiffness_n_per_m": scenario.environment.stiffness_n_per_m})
+                  {"environment_stiffness_n_per_m": _wall_slope(scenario)})
 
 
 TESTS: dict[str, Callable] = {

@@ -44,12 +44,17 @@ def low_band_hz(scenario) -> np.ndarray:
 
 
 def scenario_wall(scenario) -> tuple[float, float]:
-    """``(k, d)`` of the scenario's wall, or of the ``spring_damper`` entry if it has none."""
-    from ..plants.environment import linear_wall
+    """``(k, d)`` of the scenario's wall, or of the ``spring_damper`` entry if it has none.
 
-    env = scenario.environment
-    if env.enabled and linear_wall(env, "the hybrid matrix in contact")[0] > 0:
-        return env.stiffness_n_per_m, env.damping_n_s_per_m
+    A measured table or a plug-in law is linearised 1 cm deep (its local slope there,
+    :func:`~bilateral.analysis.local_wall.local_wall`).
+    """
+    from .local_wall import local_wall
+
+    if scenario.environment.enabled:
+        k, d = local_wall(scenario, "the hybrid matrix in contact")
+        if k > 0:
+            return k, d
     return tp.ENVIRONMENTS["spring_damper"]
 
 
@@ -78,8 +83,11 @@ def transparency_report(scenario, freq_hz=None, measure: bool = False, table_hz=
     """
     from ..plugins.kinds import refuse_plugins
 
-    if scenario.world == "network":  # its two-port is built of the built-in kernels
-        refuse_plugins(scenario, "bilateral transparency")
+    if scenario.world == "network":
+        # its two-port is built of the built-in controller's kernels; a plug-in hand or wall
+        # is a termination (two_port_teleop.builtin_terminations)
+        refuse_plugins(scenario, "bilateral transparency", allowed=("environment.model",
+                                                                    "operator.model"))
     period, n_sub = scenario.sim.period_s, scenario.sim.substeps
     parts = tp.loop_parts(scenario, operating_point)
     f = tp.check_frequencies(tp.default_grid(period) if freq_hz is None else freq_hz, period)

@@ -44,22 +44,29 @@ def linear_scenario(scenario):
     """:func:`.teleop_loop.linear_scenario` in free motion, without the hand (see module doc)."""
     changes = {"operator.hand_mass_kg": 0.0, "operator.hand_stiffness_n_per_m": 0.0,
                "operator.hand_damping_n_s_per_m": 0.0}
-    if scenario.operator.model != "impedance":
-        scenario = _builtin_hand(scenario)
+    scenario = builtin_terminations(scenario)
     if scenario.controller.scheme == "tdpa":
         changes["controller.tdpa_controller"] = False
     return _loop_linear(scenario, contact=False).with_changes(changes)
 
 
-def _builtin_hand(scenario):
-    """``scenario`` with the built-in hand in place of a plug-in operator model: the hand is a
-    termination of the two-port, which puts its port in the hand's place (then zeroes it)."""
-    from ..plugins.registry import KINDS_LOADED
+def builtin_terminations(scenario):
+    """``scenario`` with the built-in hand and wall in place of plug-in ones (``teleop`` and
+    ``network`` worlds): they are the two-port's terminations, which puts its ports in their
+    places (the hand zeroed, the wall off); the transmitted impedance against a plug-in wall
+    takes its law's local slope (:func:`~bilateral.analysis.local_wall.local_wall`)."""
+    from ..plugins.registry import KINDS_LOADED, is_reference
 
+    swaps = [(section, field, builtin) for section, field, builtin in (
+        ("operator", "model", "impedance"), ("environment", "model", "linear"))
+        if is_reference(getattr(getattr(scenario, section), field))]
+    if not swaps:
+        return scenario
     data = scenario.to_dict()
-    data.pop(KINDS_LOADED[scenario.operator.model].name, None)
-    data["operator"]["model"] = "impedance"
-    return type(scenario).from_dict(data)  # (with_changes would refuse the section left behind)
+    for section, field, builtin in swaps:
+        data.pop(KINDS_LOADED[data[section][field]].name, None)
+        data[section][field] = builtin
+    return type(scenario).from_dict(data)  # (with_changes would refuse the sections left behind)
 
 
 @register_world("teleop")

@@ -55,7 +55,12 @@ from .loop_parts import Block, Link, LoopParts, Port, register_world, roster_por
 
 
 def linear_scenario(scenario):
-    """The scenario without its nonlinear parts and without the hand's mass (see module doc)."""
+    """The scenario without its nonlinear parts and without the hand's mass (see module doc);
+    a plug-in hand or wall, the two-port's terminations, as the built-in ones."""
+    from .two_port_teleop import builtin_terminations
+
+    if scenario.world == "network":
+        scenario = builtin_terminations(scenario)
     sc = _linear_scenario(scenario).with_changes({"operator.hand_mass_kg": 0.0})
     if scenario.world == "network":
         sc = sc.with_changes({"compensation.switching_gain_m_s2": 0.0})
@@ -168,9 +173,10 @@ def network_parts(scenario, operating_point: str = "rest") -> LoopParts:
         # eq 79 in contact with the converged estimate K̂ = K_e (E18, E19): the master's
         # wall far behind, so K̂ max(0, x̂_s - x_w) is affine over every perturbation
         P[eng.FORCE_P.wall, 0] = -1e3
-        from ..plants.environment import linear_wall
+        from .local_wall import local_wall
 
-        k_hat = linear_wall(lin.environment, "the two-port in contact")[0]
+        # a measured table: K̂ converges to its local slope 1 cm deep (analysis/local_wall.py)
+        k_hat = local_wall(scenario, "the two-port in contact")[0]
     else:
         # eq 79 out of contact: the master's wall out of reach (module docstring)
         P[eng.FORCE_P.wall, 0] = 1e30

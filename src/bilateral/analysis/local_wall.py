@@ -1,0 +1,81 @@
+"""A wall's force law linearised at an operating point, for the linear analyses.
+
+The linear analyses (the force loop's delay margin, the two-port in contact, the
+transmitted impedance ``Z_t`` against the scenario's wall) need a stiffness ``k`` and a
+damping ``d``: the wall as ``F ≈ F(p_0, 0) + k (p - p_0) + d ṗ`` about a penetration ``p_0``
+at rest. For the linear wall that is its own ``(k, d)`` at every ``p_0 > 0``. For the others
+it is the *local* slope, a statement about one point of the law, and the analyses say so:
+
+* ``'table'`` (a measured curve, ``F = F_c(p) + d ṗ`` with ``F_c`` piecewise linear,
+  :func:`bilateral.plants.environment.table_spring`): ``k = s_j``, the slope of the segment
+  ``j`` that holds ``p_0`` (the one starting at ``p_0`` on a break point, as the kernel
+  selects; the last one continues beyond the curve), and the wall's ``d``;
+* a plug-in law (``environment.model = 'package.module:attribute'``): its partial derivatives
+  at ``(p_0, 0)`` by central differences of the law itself, ``h`` = 0.1 mm and 0.1 mm/s
+  (exact to rounding for an affine law; the plug-in declares no stiffness);
+* out of contact (``p_0 <= 0``, or a push-only law whose force there is not positive): no
+  force and no slope, ``(0, 0)``: the free-motion port.
+
+The Hunt-Crossley and layered walls are still refused in one line
+(:func:`bilateral.plants.environment.linear_wall`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+# the penetration the contact analyses linearise at, m: 1 cm deep (as the compiled loops'
+# contact operating point, analysis/teleop_loop.py and analysis/network_loop.py)
+CONTACT_DEPTH_M = 0.01
+# the central differences' steps for a plug-in law (m, m/s): far above rounding, far below
+# the millimetres over which a law bends
+_STEP = 1e-4
+
+
+def local_wall(scenario, what: str, penetration_m: float = CONTACT_DEPTH_M) -> tuple[float, float]:
+    """``(k, d)`` of the scenario's wall at the penetration ``p_0`` (module docstring).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Its ``environment`` section names the wall.
+    what : str
+        The analysis, for the one-line refusal of a wall with no linearisation here.
+    penetration_m : float
+        ``p_0 = x_s - x_w``, m.
+
+    Returns
+    -------
+    tuple of float
+        ``k`` (N/m) and ``d`` (N s/m).
+    """
+    from ..plants.environment import linear_wall, table_segments
+    from ..plugins.registry import is_reference
+
+    env = scenario.environment
+    if penetration_m <= 0.0:
+        return 0.0, 0.0
+    if env.model == "table":
+        starts, slopes, intercepts = table_segments(env)
+        j = int(np.searchsorted(starts, penetration_m, side="right")) - 1
+        force = slopes[j] * penetration_m + intercepts[j]
+        return (float(slopes[j]), env.damping_n_s_per_m) if force > 0.0 else (0.0, 0.0)
+    if is_reference(env.model):
+        return _plugin_slope(scenario, penetration_m)
+    return linear_wall(env, what)
+
+
+def _plugin_slope(scenario, penetration_m: float) -> tuple[float, float]:
+    """``(∂F/∂p, ∂F/∂ṗ)`` of a plug-in law at ``(p_0, 0)``, central differences."""
+    from ..plugins.kinds import section_values
+    from ..plugins.registry import KINDS_LOADED
+
+    pl = KINDS_LOADED[scenario.environment.model]
+    # the law reads its band p[c + j, i]: the band alone, c = 0, lane 0
+    p = np.array(section_values(scenario, pl), dtype=float)[:, None]
+    law = pl.law
+    if law(p, 0, 0, penetration_m, 0.0) <= 0.0:
+        return 0.0, 0.0  # push-only: no force, no slope
+    k = (law(p, 0, 0, penetration_m + _STEP, 0.0) - law(p, 0, 0, penetration_m - _STEP, 0.0)) / (2 * _STEP)
+    d = (law(p, 0, 0, penetration_m, _STEP) - law(p, 0, 0, penetration_m, -_STEP)) / (2 * _STEP)
+    return float(k), float(d)
