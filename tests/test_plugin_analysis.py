@@ -143,16 +143,16 @@ def test_stability_of_a_plugged_scenario_says_what_it_does_not_analyse(soft, tmp
 @pytest.mark.parametrize("argv", [
     ["stability", "{path}", "--map", "controller.position_gain_a_per_m=100:2000",
      "controller.velocity_gain_a_s_per_m=1:4", "--out", "{out}"],
-    ["transparency", "{path}", "--out", "{out}"],
+    ["transparency", "{path}", "--measure", "--out", "{out}"],
 ])
 def test_the_refusals_that_stay_are_one_line(soft, tmp_path, capsys, argv):
-    # the stability map and the network world's two-port model the built-in controller
+    # the stability map models the built-in blocks; the identified matrix presses the wall
     _base_sc, plug = soft
     path = tmp_path / "plug.toml"
     path.write_text(plug.to_toml())
     assert main([a.format(path=path, out=tmp_path / "out") for a in argv]) == 2
     err = capsys.readouterr().err.strip()
-    assert "\n" not in err and "is a plug-in" in err, err
+    assert "\n" not in err and ("is a plug-in" in err or "needs a linear wall" in err), repr(err)
 
 
 # -- a measured table wall, linearised at its local slope 1 cm deep ---------------------------
@@ -252,3 +252,25 @@ def test_transparency_with_a_plugin_wall_and_hand_is_the_builtins(package):  # n
         assert entry_deviation(mine["h"], theirs["h"]).max() < 1e-9
         np.testing.assert_allclose(mine["z_t"]["scenario_wall"], theirs["z_t"]["scenario_wall"],
                                    rtol=1e-9)
+
+
+def test_the_network_two_port_with_a_plugin_controller_is_the_builtins(package):  # noqa: F811
+    from bilateral.analysis.transparency import entry_deviation, transparency_report
+
+    # the copy's law runs through the variant's hooks with its own state band beside the
+    # built-in's (unobserved): the same matrix to rounding, compared as entry_deviation does
+    for name, point in (("delay-sine", "rest"), ("delay-force-adaptive", "contact")):
+        base = bl.load_scenario(name)
+        mine = transparency_report(base.with_changes({"controller.law": NET}), FEW_HZ,
+                                   table_hz=(1.0,), operating_point=point)
+        theirs = transparency_report(base, FEW_HZ, table_hz=(1.0,), operating_point=point)
+        assert entry_deviation(mine["h"], theirs["h"]).max() < 1e-9
+    # the plug-in's own gain changes the matrix as the built-in's does
+    gain = {"observer_pd.position_gain_a_per_m": 500.0}
+    mine = transparency_report(base.with_changes({"controller.law": NET, **gain}), FEW_HZ,
+                               table_hz=(1.0,), operating_point=point)
+    theirs = transparency_report(base.with_changes({"controller.position_gain_a_per_m": 500.0}),
+                                 FEW_HZ, table_hz=(1.0,), operating_point=point)
+    assert entry_deviation(mine["h"], theirs["h"]).max() < 1e-9
+    assert entry_deviation(mine["h"], transparency_report(base, FEW_HZ, table_hz=(1.0,),
+                                                          operating_point=point)["h"]).max() > 1e-3

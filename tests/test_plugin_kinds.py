@@ -183,15 +183,6 @@ def test_a_sweep_over_a_plugins_parameter(pair, tmp_path):
         assert err[j] == float(np.asarray(bl.metrics(run)["tracking_error_rms_m"]).ravel()[0])
 
 
-@pytest.mark.parametrize("command", [["stability"], ["transparency"]])
-def test_the_linear_analyses_refuse_a_plugin_in_one_line(pair, capsys, tmp_path, command):
-    path = tmp_path / "plug.toml"
-    path.write_text(pair[1].to_toml())
-    assert main([*command, str(path), "--out", str(tmp_path / "o")]) == 2
-    err = capsys.readouterr().err.strip()
-    assert "\n" not in err and "is a plug-in" in err and "built-in blocks only" in err, err
-
-
 def test_the_real_time_sides_run_a_plugin_controller_as_the_simulator(pair):
     import rt_helpers as h
 

@@ -81,13 +81,8 @@ def transparency_report(scenario, freq_hz=None, measure: bool = False, table_hz=
         ``"rest"`` or ``"contact"`` (:func:`~bilateral.analysis.two_port.loop_parts`); the
         measurement is always out of contact of eq 79 (``"rest"``).
     """
-    from ..plugins.kinds import refuse_plugins
-
-    if scenario.world == "network":
-        # its two-port is built of the built-in controller's kernels; a plug-in hand or wall
-        # is a termination (two_port_teleop.builtin_terminations)
-        refuse_plugins(scenario, "bilateral transparency", allowed=("environment.model",
-                                                                    "operator.model"))
+    # (plug-ins: a hand or a wall is a termination, two_port_teleop.builtin_terminations; a
+    # network controller runs through its variant's hooks, two_port_worlds.network_parts)
     period, n_sub = scenario.sim.period_s, scenario.sim.substeps
     parts = tp.loop_parts(scenario, operating_point)
     f = tp.check_frequencies(tp.default_grid(period) if freq_hz is None else freq_hz, period)

@@ -161,12 +161,19 @@ def channel_samples(channel, period_s: float) -> int:
 
 @register_world("network")
 def network_parts(scenario, operating_point: str = "rest") -> LoopParts:
-    """Slave and master blocks of :mod:`bilateral.worlds.network` and their two channels."""
+    """Slave and master blocks of :mod:`bilateral.worlds.network` and their two channels.
+
+    A plug-in controller (``controller.law``) runs as in its variant of the world
+    (:mod:`bilateral.plugins.network_world`): the variant's hooks after the built-in kernels,
+    its master law's outputs and state in place of theirs (the same compiled functions the
+    variant's loop inlines); the variant only appends rows, so every row named here is the same.
+    """
+    from ..plugins.network_world import world_for
     from ..worlds import network as eng
-    from ..worlds.network import _param_column
 
     lin = linear_scenario(scenario)
-    P = _param_column(lin)[:, None].copy()
+    world = world_for([lin])  # the package's own world without a plug-in controller
+    P = world._param_column(lin)[:, None].copy()
     period, n_sub = lin.sim.period_s, lin.sim.substeps
     ds, dm = eng.DEV_S_S, eng.DEV_M_S
     if operating_point == "contact":
@@ -188,14 +195,16 @@ def network_parts(scenario, operating_point: str = "rest") -> LoopParts:
         x_enc, v_hat = S[ds.x_prev, 0], S[ds.v_prev, 0]
         y = [x_enc, v_hat, S[ds.f_hat, 0], S[eng.X_S, 0], S[eng.V_S, 0]]
         # step 9 of the engine: actuation with the model-following compensation
-        a_s = slave_acceleration(P, eng.CTRL_P.start, 0, i_rx, x_enc, v_hat)
+        a_s = world._PLUGIN_SLAVE(P, 0, i_rx, x_enc, v_hat,
+                                  slave_acceleration(P, eng.CTRL_P.start, 0, i_rx, x_enc, v_hat))
         u_s, _sigma, _dx = model_following_update(P, eng.SMC_P.start, S, eng.SMC_S.start, 0, x_enc,
                                                   v_hat)
         i_s = device_actuate(P, eng.DEV_S_P.start, S, ds.start, 0, a_s + P[eng.SMC_P.b, 0] * u_s)
         u_applied = i_s - (P[eng.DEV_S_P.mn, 0] * a_s + S[ds.d_hat, 0]) / P[eng.DEV_S_P.kn, 0]
         u_applied = u_applied if P[eng.SMC_P.enabled, 0] > 0.5 else 0.0
-        a_v = slave_acceleration(P, eng.CTRL_P.start, 0, i_rx, S[eng.SMC_S.x_v, 0],
-                                 S[eng.SMC_S.v_v, 0])
+        a_v = world._PLUGIN_SLAVE(P, 0, i_rx, S[eng.SMC_S.x_v, 0], S[eng.SMC_S.v_v, 0],
+                                  slave_acceleration(P, eng.CTRL_P.start, 0, i_rx, S[eng.SMC_S.x_v, 0],
+                                                     S[eng.SMC_S.v_v, 0]))
         model_following_commit(S, eng.SMC_S.start, 0, a_v, u_applied)
         _physics(P, S, eng.MOTOR_S_P.start, eng.X_S, eng.V_S, S[ds.i_prev, 0], -f_e,
                  period, n_sub)
@@ -207,9 +216,12 @@ def network_parts(scenario, operating_point: str = "rest") -> LoopParts:
         _sense(P, S, eng.DEV_M_P.start, dm.start, x_m, v_m)
         x_enc, v_hat = S[dm.x_prev, 0], S[dm.v_prev, 0]
         f_m_hat = S[dm.f_hat, 0]
-        i_c, x_hat, _v_hat = network_master_step(P, eng.CTRL_P.start, S, eng.CTRL_S.start, 0, x_enc,
-                                                 v_hat,
-                                                 x_d, v_d)
+        network_master_step(P, eng.CTRL_P.start, S, eng.CTRL_S.start, 0, x_enc, v_hat, x_d, v_d)
+        # a plug-in's law reads the received measurement from its rows, and overwrites the
+        # outputs (identity without one)
+        S[eng.X_D, 0], S[eng.V_D, 0] = x_d, v_d
+        world._PLUGIN_MASTER(P, S, 1)
+        i_c, x_hat = S[eng.CTRL_S.i_c, 0], S[eng.CTRL_S.x_hat, 0]
         # step 9c: the reference tracking (reference 0 in the two-port), or the handle
         hand = P[eng.DRIVE_P.mode_hand, 0] > 0.5
         a_m = master_reference_acceleration(P, eng.DRIVE_P.start, 0, 0.0, 0.0, x_enc, v_hat)
@@ -229,10 +241,13 @@ def network_parts(scenario, operating_point: str = "rest") -> LoopParts:
                   *range(eng.SMC_S.start, eng.SMC_S.stop)]
     master_rows = [eng.X_M, eng.V_M, *range(dm.start, dm.stop),
                    *range(eng.CTRL_S.start, eng.CTRL_S.stop),
-                   *range(eng.FORCE_S.start, eng.FORCE_S.stop)]
-    slave = block_from_step("slave", slave_step, slave_rows, eng.N_S, ("i_rx", "f_e"),
+                   *range(eng.FORCE_S.start, eng.FORCE_S.stop),
+                   # a plug-in controller's own state (none in the package's world)
+                   *[r for band in world.PLUGIN_P.states if band is not None
+                     for r in range(band.start, band.stop)]]
+    slave = block_from_step("slave", slave_step, slave_rows, world.N_S, ("i_rx", "f_e"),
                    ("x_s_enc", "v_s_hat", "f_s_hat", "x_s", "v_s", "i_s"))
-    master = block_from_step("master", master_step, master_rows, eng.N_S, ("x_d", "v_d", "f_d", "f_h"),
+    master = block_from_step("master", master_step, master_rows, world.N_S, ("x_d", "v_d", "f_d", "f_h"),
                     ("i_c", "x_m", "v_m", "f_m_hat", "i_m", "x_hat"))
     n_m = channel_samples(scenario.measurement_channel, period)
     n_c = channel_samples(scenario.control_channel, period)
