@@ -59,7 +59,7 @@ def builtin_terminations(scenario):
 
     swaps = [(section, field, builtin) for section, field, builtin in (
         ("operator", "model", "impedance"), ("environment", "model", "linear"))
-        if is_reference(getattr(getattr(scenario, section), field))]
+        if is_reference(getattr(getattr(scenario, section, None), field, None))]
     if not swaps:
         return scenario
     data = scenario.to_dict()

@@ -59,8 +59,8 @@ def linear_scenario(scenario):
     a plug-in hand or wall, the two-port's terminations, as the built-in ones."""
     from .two_port_teleop import builtin_terminations
 
-    if scenario.world == "network":
-        scenario = builtin_terminations(scenario)
+    # (any world whose hand and wall are one `operator` and one `environment` section)
+    scenario = builtin_terminations(scenario)
     sc = _linear_scenario(scenario).with_changes({"operator.hand_mass_kg": 0.0})
     if scenario.world == "network":
         sc = sc.with_changes({"compensation.switching_gain_m_s2": 0.0})
