@@ -29,7 +29,7 @@ from numba import njit
 
 from ..devices import device_functional_observer, device_sense_estimates
 from ..devices import uses_functional_observer as _device_uses_fobs
-from ..plants.environment import contact_force, table_spring
+from ..plants.environment import MODEL_LINEAR, contact_force, table_spring, wall_force
 from ..plants.operator import hand_force
 from ._shared import (
     O_DAMPING,
@@ -207,13 +207,16 @@ def _substep_one(rows, load, name: str, contact: bool | str) -> Callable:
 
     ``contact``: a :class:`Wall` runs the environment of each element's model
     (``contact_slave_substep``; ``"table"``: with the measured curves,
-    ``table_slave_substep``), else the linear wall (``wall_slave_substep``).
+    ``table_slave_substep``), else the linear wall (``wall_slave_substep``); a wall with
+    plug-in laws selects among them in every body (the linear one: the linear wall's force
+    or a law's, :func:`_wall_plugin_substep`).
     """
     motor_p0, x, v, i_row = rows.motor.start, rows.x, rows.v, rows.dev_s.i_prev
     if isinstance(load, Hand) and load.laws:
         return _hand_plugin_substep(motor_p0, x, v, i_row, load)
-    if isinstance(load, Wall) and load.laws and contact:
-        return _wall_plugin_substep(motor_p0, x, v, i_row, load, contact == "table")
+    if isinstance(load, Wall) and load.laws:
+        return _wall_plugin_substep(motor_p0, x, v, i_row, load,
+                                    "table" if contact == "table" else bool(contact))
     if isinstance(load, Hand):
         oper_p0, x_int, v_int, f_sum = load.oper_p0, load.x_int, load.v_int, load.f_sum
 
@@ -303,13 +306,22 @@ def _hand_plugin_substep(motor_p0: int, x: int, v: int, i_row: int, load: Hand) 
 
 
 def _wall_plugin_substep(motor_p0: int, x: int, v: int, i_row: int, load: Wall,
-                         curves: bool = False) -> Callable:
-    """The wall's contact sub-step with plug-in environment laws: ``contact_slave_substep``
-    with the force selected among the laws' at the penetration ``x - x_w`` and velocity
-    (``curves``: ``table_slave_substep``'s, the measured curves' force included)."""
+                         models: bool | str = True) -> Callable:
+    """The wall's sub-step with plug-in environment laws: the built-in force selected among
+    the laws' at the penetration ``x - x_w`` and velocity.
+
+    ``models``: the built-in force of each element's model (``contact_slave_substep``'s
+    :func:`~bilateral.plants.environment.contact_force`; ``"table"``:
+    ``table_slave_substep``'s, the measured curves' force included), or (``False``) the
+    linear wall's (``wall_slave_substep``'s
+    :func:`~bilateral.plants.environment.wall_force`, the same bits as ``contact_force`` for a
+    linear wall). The linear body serves the chunks whose lanes are all linear walls or
+    plug-ins (:func:`physics_phase`): a plug-in law is then evaluated without the
+    Hunt-Crossley power function of every lane, and the chunk stays vectorised.
+    """
     w0, f_sum = load.wall_p0, load.f_sum
     select = reduce(_select_wall, load.laws, _builtin)
-    if curves:
+    if models == "table":
         @njit(inline="always")
         def curve_at(p, i, x0):
             return table_spring(p, w0 + W_TABLE_START, w0 + W_TABLE_SLOPE, w0 + W_TABLE_INTERCEPT,
@@ -319,13 +331,23 @@ def _wall_plugin_substep(motor_p0: int, x: int, v: int, i_row: int, load: Wall,
         def curve_at(p, i, x0):
             return 0.0
 
+    if models:
+        @njit(inline="always")
+        def builtin_force(p, i, x0, v0):
+            return contact_force(p[w0 + W_POSITION, i], p[w0 + W_STIFFNESS, i], p[w0 + W_DAMPING, i],
+                                 p[w0 + W_MODEL, i], p[w0 + W_EXPONENT, i], p[w0 + W_HC_STIFFNESS, i],
+                                 p[w0 + W_HC_DAMPING, i], p[w0 + W_LAYER, i], p[w0 + W_SUBSTRATE, i],
+                                 curve_at(p, i, x0), x0, v0)
+    else:
+        @njit(inline="always")
+        def builtin_force(p, i, x0, v0):
+            return wall_force(p[w0 + W_POSITION, i], p[w0 + W_STIFFNESS, i], p[w0 + W_DAMPING, i],
+                              x0, v0)
+
     @njit(inline="always")
     def sub(p, s, i, j, dt):
         x0, v0 = s[x, i], s[v, i]
-        f = contact_force(p[w0 + W_POSITION, i], p[w0 + W_STIFFNESS, i], p[w0 + W_DAMPING, i],
-                          p[w0 + W_MODEL, i], p[w0 + W_EXPONENT, i], p[w0 + W_HC_STIFFNESS, i],
-                          p[w0 + W_HC_DAMPING, i], p[w0 + W_LAYER, i], p[w0 + W_SUBSTRATE, i],
-                          curve_at(p, i, x0), x0, v0)
+        f = builtin_force(p, i, x0, v0)
         f = select(p, i, f, x0 - p[w0 + W_POSITION, i], v0, x0, v0)
         xn, vn, _acc = motor_substep_rows(p, motor_p0, i, s[i_row, i], -f, x0, v0, dt)
         s[f_sum, i] += f
@@ -380,7 +402,9 @@ def physics_phase(devs: Sequence, loads: Sequence, contact_models: bool = True,
     with a 'table' wall (a measured curve) on some lane runs a third body, the models with
     the curves' segment scan (:func:`~bilateral.sim._shared.table_slave_substep`): that
     scan keeps the lane loop from vectorising, so the other chunks do not run it;
-    ``curves=False`` leaves that body out (a world that refuses 'table' walls).
+    ``curves=False`` leaves that body out (a world that refuses 'table' walls). A wall's
+    plug-in laws (:attr:`Wall.laws`) count as linear here: every body selects them, and a
+    lane with one runs the linear body unless a built-in non-linear model shares its chunk.
     """
     if len(loads) != len(devs):
         raise ValueError(f"{len(devs)} devices, {len(loads)} loads")
@@ -400,7 +424,7 @@ def physics_phase(devs: Sequence, loads: Sequence, contact_models: bool = True,
     # function per sub-step, scalar calls in the vector loop); the others the linear wall alone,
     # whose machine code and bits are those before the models existed
     contact_body = reduce(_chain_substep, [_device_substep(d, load, True) for d, load in pairs])
-    nonlinear = reduce(_either_lanes, [_wall_nonlinear(w.wall_p0) for w in walls])
+    nonlinear = reduce(_either_lanes, [_wall_nonlinear(w) for w in walls])
     if not curves:
         @njit(inline="always")
         def physics(p, s, lanes, n_sub, dt, rows):
@@ -436,12 +460,49 @@ def physics_phase(devs: Sequence, loads: Sequence, contact_models: bool = True,
     return physics
 
 
-def _wall_nonlinear(wall_p0: int) -> Callable:
+def _wall_nonlinear(wall: Wall) -> Callable:
+    """``one(p, lanes)``: whether some lane of a chunk has a built-in non-linear environment.
+
+    A lane whose model row holds a plug-in law's code is not one: the linear body selects
+    its law (:func:`_wall_plugin_substep`), so a chunk of linear walls and plug-ins runs
+    no power function. Without laws: :func:`~bilateral.sim._shared.nonlinear_contact`.
+    """
+    wall_p0 = wall.wall_p0
+    if not wall.laws:
+        @njit(inline="always")
+        def one(p, lanes):
+            return nonlinear_contact(p, wall_p0, lanes)
+
+        return one
+
+    builtin = reduce(_both, [_law_not_selected(code_row, code) for code_row, code, _law, _c in wall.laws])
+
     @njit(inline="always")
-    def one(p, lanes):
-        return nonlinear_contact(p, wall_p0, lanes)
+    def one_with_laws(p, lanes):
+        out = False
+        for i in range(lanes):
+            out |= (p[wall_p0 + W_MODEL, i] != MODEL_LINEAR) & builtin(p, i)
+        return out
+
+    return one_with_laws
+
+
+def _law_not_selected(code_row: int, code: float) -> Callable:
+    @njit(inline="always")
+    def one(p, i):
+        return p[code_row, i] != code
 
     return one
+
+
+def _both(first: Callable, second: Callable) -> Callable:
+    """``first(p, i) & second(p, i)`` (inlined; ``&``, not ``and``: it vectorises)."""
+
+    @njit(inline="always")
+    def both(p, i):
+        return first(p, i) & second(p, i)
+
+    return both
 
 
 def _wall_tabled(wall_p0: int) -> Callable:
