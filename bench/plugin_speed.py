@@ -20,6 +20,11 @@ with teleop-pp's 10 kN/m, ``mylab.hands:grip``: the linear wall and the hand wri
 against the built-in ones on ``teleop-pp``. The built-in batch runs the loop of linear walls,
 the plugged one the loop with the contact models (a plug-in law is not known to be linear), so
 the ratio is what a user pays, the contact body included.
+
+``--world network-wall``: the same plug-in wall and hand in the network world, on
+``delay-contact`` (its wall's and hand's coefficients copied into the plug-ins' sections), the
+built-in on its loop of linear walls, the plugged on the loop with the contact models, and
+the built-in a third time on that loop.
 """
 
 from __future__ import annotations
@@ -43,6 +48,18 @@ NETWORK = ("delay-sine", "controller.law", "mylab.net:observer_pd")
 # the teleop world's wall and hand: their fields and the plug-ins (the wall at teleop-pp's stiffness)
 TELEOP_WALL = {"environment.model": "mylab.walls:spring_damper",
                "spring_damper.stiffness_n_per_m": 10000.0, "operator.model": "mylab.hands:grip"}
+# the network world's row of the plugged wall and hand: the preset with a wall in contact
+NETWORK_WALL = "delay-contact"
+
+
+def _plugged_wall_and_hand(sc) -> dict:
+    """The plug-in wall and hand with ``sc``'s own wall and hand coefficients (the same bits)."""
+    env, op = sc.environment, sc.operator
+    return {"environment.model": "mylab.walls:spring_damper",
+            "spring_damper.stiffness_n_per_m": env.stiffness_n_per_m,
+            "spring_damper.damping_n_s_per_m": env.damping_n_s_per_m,
+            "operator.model": "mylab.hands:grip", "grip.stiffness_n_per_m": op.hand_stiffness_n_per_m,
+            "grip.damping_n_s_per_m": op.hand_damping_n_s_per_m}
 
 
 def scenarios(duration_s: float, world: str = "teleop"):
@@ -50,6 +67,9 @@ def scenarios(duration_s: float, world: str = "teleop"):
     (``world = 'network'``) ``delay-sine`` and its plug-in controller."""
     if str(PLUGIN_DIR) not in sys.path:
         sys.path.insert(0, str(PLUGIN_DIR))
+    if world == "network-wall":
+        base = bilateral.load_scenario(NETWORK_WALL).with_changes({"sim.duration_s": duration_s})
+        return base, base.with_changes(_plugged_wall_and_hand(base))
     preset, key, ref = NETWORK if world == "network" else ("teleop-pp", "controller.scheme", REF)
     base = bilateral.load_scenario(preset).with_changes({"sim.duration_s": duration_s})
     return base, base.with_changes(TELEOP_WALL if world == "teleop-wall" else {key: ref})
@@ -58,14 +78,15 @@ def scenarios(duration_s: float, world: str = "teleop"):
 def measure(batch: int, duration_s: float, repeats: int, world: str = "teleop") -> dict[str, float]:
     """Steps per second (element-samples) of each, and whether the two agreed bit for bit.
 
-    ``world = 'teleop-wall'`` adds ``builtin_contact_loop``: the built-in wall and hand on the
-    loop *with* the contact models (the one a plug-in wall runs), in the same alternation, so
-    that the ratio's share of the contact body is told from the plug-ins' own.
+    ``world = 'teleop-wall'`` (or ``'network-wall'``) adds ``builtin_contact_loop``: the built-in
+    wall and hand on the loop *with* the contact models (the one a plug-in wall runs), in the
+    same alternation, so that the ratio's share of the contact body is told from the plug-ins'
+    own.
     """
     pair = dict(zip(("builtin", "plugin"), scenarios(duration_s, world), strict=True))
     n = int(round(duration_s / pair["builtin"].sim.period_s)) + 1
     runs = {key: (sc, False) for key, sc in pair.items()}
-    if world == "teleop-wall":
+    if world in ("teleop-wall", "network-wall"):
         runs["builtin_contact_loop"] = (pair["builtin"], True)
     warm = {k: _run(sc, batch, contact) for k, (sc, contact) in runs.items()}
     best = dict.fromkeys(runs, float("inf"))
@@ -80,17 +101,18 @@ def measure(batch: int, duration_s: float, repeats: int, world: str = "teleop") 
 
 
 def _run(sc, batch: int, contact_loop: bool):
-    """``simulate``; with ``contact_loop`` on the teleop world's loop with the contact models."""
+    """``simulate``; with ``contact_loop`` on the world's loop with the contact models."""
     if not contact_loop:
         return bilateral.simulate(sc, batch=batch, signals="x_s")
-    from bilateral.worlds import teleop
+    import importlib
 
-    chosen = teleop.loop_for
-    teleop.loop_for = lambda scenarios: teleop.LOOP  # what a batch with a non-linear wall runs
+    world = importlib.import_module(f"bilateral.worlds.{sc.world}")
+    chosen = world.loop_for
+    world.loop_for = lambda scenarios: world.LOOP  # what a batch with a non-linear wall runs
     try:
         return bilateral.simulate(sc, batch=batch, signals="x_s")
     finally:
-        teleop.loop_for = chosen
+        world.loop_for = chosen
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -98,14 +120,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--batch", type=int, default=256)
     ap.add_argument("--duration", type=float, default=2.0)
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--world", choices=("teleop", "network", "teleop-wall"), default="teleop")
+    ap.add_argument("--world", choices=("teleop", "network", "teleop-wall", "network-wall"), default="teleop")
     args = ap.parse_args(argv)
     r = measure(args.batch, args.duration, args.repeats, args.world)
     ratio = r["plugin"] / r["builtin"]
     if args.world == "network":
         preset, builtin, ref = NETWORK[0], "controller.law = 'thesis'", NETWORK[2]
-    elif args.world == "teleop-wall":
-        preset, builtin, ref = "teleop-pp", "wall and hand", "spring_damper + grip"
+    elif args.world in ("teleop-wall", "network-wall"):
+        preset = "teleop-pp" if args.world == "teleop-wall" else NETWORK_WALL
+        builtin, ref = "wall and hand", "spring_damper + grip"
     else:
         preset, builtin, ref = "teleop-pp", "pp", REF
     print(f"{preset} batched, B = {args.batch}, {args.duration:g} s, best of {args.repeats}")

@@ -64,7 +64,7 @@ TARGET_COUPLED_OF_INDEPENDENT = 0.5  # two-joint coupled plant / independent joi
 TARGET_MULTILATERAL_OF_BILATERAL = 0.3
 TARGET_ARM_OF_INDEPENDENT = 0.5  # arm world, coupled two-link arms / independent joints, at least
 TARGET_CLI_S = 2.0
-TARGET_PLUGIN_OF_BUILTIN = 0.9  # a plug-in copy of pp / the built-in pp, batched (issue 26)
+TARGET_PLUGIN_OF_BUILTIN = 0.9  # plug-in copies of pp, of the wall and hand / the built-in, batched
 # one preset per world for the per-world batched rows
 WORLD_PRESETS = {"bilateral": "bilateral-free-contact", "grasp": "grasp-step-force",
                  "fobs": "fobs-disturbance", "network": "delay-step", "network (teleop)": "teleop-delay",
@@ -310,6 +310,14 @@ class Bench:
             self.add(Row(f"teleop-pp batched, {label}", rates[key], duration, batch=B,
                          repeats=self.repeats_fast,
                          note="bench/plugin_speed.py: simulate(batch=B) end to end, x_s recorded"))
+        # the plug-in wall and hand (plugin_speed.py --world teleop-wall), the same way
+        rates = plugin_speed.measure(B, duration, self.repeats_fast, "teleop-wall")
+        if not rates["agree"]:
+            raise RuntimeError("the plug-in wall and hand do not reproduce the built-in ones")
+        for key, label in (("builtin", "built-in"), ("plugin", "plug-ins")):
+            self.add(Row(f"teleop-pp wall and hand batched, {label}", rates[key], duration, batch=B,
+                         repeats=self.repeats_fast,
+                         note="bench/plugin_speed.py --world teleop-wall: simulate(batch=B) end to end"))
 
     def arms(self, B: int) -> None:
         """The arm world batched: coupled two-link arms and independent joints (arm_world.py)."""
@@ -628,6 +636,13 @@ def evaluate_targets(bench: Bench, cli: dict) -> list[dict]:
         target(f"plug-in copy of pp >= {TARGET_PLUGIN_OF_BUILTIN:g} of the built-in pp, batched",
                ratio, ratio >= TARGET_PLUGIN_OF_BUILTIN, f"{ratio:.2f} of the built-in",
                f"plug-in {plugin.steps_per_s:.3g}, built-in {builtin.steps_per_s:.3g}")
+    plugged = find("teleop-pp wall and hand batched, plug-ins")
+    builtin = find("teleop-pp wall and hand batched, built-in")
+    if plugged and builtin:
+        ratio = plugged.steps_per_s / builtin.steps_per_s
+        target(f"plug-in wall and hand >= {TARGET_PLUGIN_OF_BUILTIN:g} of the built-in ones, batched",
+               ratio, ratio >= TARGET_PLUGIN_OF_BUILTIN, f"{ratio:.2f} of the built-in",
+               f"plug-ins {plugged.steps_per_s:.3g}, built-in {builtin.steps_per_s:.3g}")
     if cli["available"]:
         above = cli["second_s"] - cli["import_s"]
         target(f"second `bilateral run` < {TARGET_CLI_S:g} s wall", cli["second_s"],
