@@ -194,7 +194,8 @@ class Wall:
 
     ``laws``: plug-in environment laws, each ``(code_row, code, law, c)``: an element whose
     ``code_row`` (the wall's model row) holds ``code`` meets ``law(p, c, i, penetration,
-    velocity)``, kept push-only as the built-in models, in the contact body of the physics.
+    velocity)``, kept push-only as the built-in models, in every body of the physics
+    (:func:`physics_phase`).
     """
 
     wall_p0: int
