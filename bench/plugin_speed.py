@@ -25,6 +25,11 @@ the ratio is what a user pays, the contact body included.
 ``bilateral/plugins/bilateral_world.py``) against its built-in wall and hand on
 ``bilateral-free-contact`` (whose 5 kN/m, 20 N s/m wall is ``spring_damper``'s default), the
 built-in ones a third time on that world's loop with the contact models.
+
+``--world network-wall``: the same plug-in wall and hand in the network world, on
+``delay-contact`` (its wall's and hand's coefficients copied into the plug-ins' sections), the
+built-in on its loop of linear walls, the plugged on the loop with the contact models, and
+the built-in a third time on that loop.
 """
 
 from __future__ import annotations
@@ -50,8 +55,22 @@ TELEOP_WALL = {"environment.model": "mylab.walls:spring_damper",
                "spring_damper.stiffness_n_per_m": 10000.0, "operator.model": "mylab.hands:grip"}
 # the bilateral world's: bilateral-free-contact's wall and hand are the plug-ins' defaults
 BILATERAL_WALL = {"environment.model": "mylab.walls:spring_damper", "operator.model": "mylab.hands:grip"}
-WALLS = {"teleop-wall": ("teleop-pp", TELEOP_WALL), "bilateral-wall": ("bilateral-free-contact",
-                                                                       BILATERAL_WALL)}
+# the network world's row of the plugged wall and hand: the preset with a wall in contact
+NETWORK_WALL = "delay-contact"
+# --world: (preset, plug-ins; None: the preset's own wall and hand coefficients copied)
+WALLS = {"teleop-wall": ("teleop-pp", TELEOP_WALL),
+         "bilateral-wall": ("bilateral-free-contact", BILATERAL_WALL),
+         "network-wall": (NETWORK_WALL, None)}
+
+
+def _plugged_wall_and_hand(sc) -> dict:
+    """The plug-in wall and hand with ``sc``'s own wall and hand coefficients (the same bits)."""
+    env, op = sc.environment, sc.operator
+    return {"environment.model": "mylab.walls:spring_damper",
+            "spring_damper.stiffness_n_per_m": env.stiffness_n_per_m,
+            "spring_damper.damping_n_s_per_m": env.damping_n_s_per_m,
+            "operator.model": "mylab.hands:grip", "grip.stiffness_n_per_m": op.hand_stiffness_n_per_m,
+            "grip.damping_n_s_per_m": op.hand_damping_n_s_per_m}
 
 
 def scenarios(duration_s: float, world: str = "teleop"):
@@ -62,15 +81,16 @@ def scenarios(duration_s: float, world: str = "teleop"):
     preset, key, ref = NETWORK if world == "network" else ("teleop-pp", "controller.scheme", REF)
     preset, plugs = WALLS.get(world, (preset, {key: ref}))
     base = bilateral.load_scenario(preset).with_changes({"sim.duration_s": duration_s})
-    return base, base.with_changes(plugs)
+    return base, base.with_changes(_plugged_wall_and_hand(base) if plugs is None else plugs)
 
 
 def measure(batch: int, duration_s: float, repeats: int, world: str = "teleop") -> dict[str, float]:
     """Steps per second (element-samples) of each, and whether the two agreed bit for bit.
 
-    ``world = 'teleop-wall'`` adds ``builtin_contact_loop``: the built-in wall and hand on the
-    loop *with* the contact models (the one a plug-in wall runs), in the same alternation, so
-    that the ratio's share of the contact body is told from the plug-ins' own.
+    ``world = 'teleop-wall'`` (or ``'network-wall'``) adds ``builtin_contact_loop``: the built-in
+    wall and hand on the loop *with* the contact models (the one a plug-in wall runs), in the
+    same alternation, so that the ratio's share of the contact body is told from the plug-ins'
+    own.
     """
     pair = dict(zip(("builtin", "plugin"), scenarios(duration_s, world), strict=True))
     n = int(round(duration_s / pair["builtin"].sim.period_s)) + 1
@@ -93,10 +113,9 @@ def _run(sc, batch: int, contact_loop: bool):
     """``simulate``; with ``contact_loop`` on the world's loop with the contact models."""
     if not contact_loop:
         return bilateral.simulate(sc, batch=batch, signals="x_s")
-    from bilateral.worlds import bilateral as delay_free
-    from bilateral.worlds import teleop
+    import importlib
 
-    world = delay_free if sc.world == "bilateral" else teleop
+    world = importlib.import_module(f"bilateral.worlds.{sc.world}")
     chosen = world.loop_for
     world.loop_for = lambda scenarios: world.LOOP  # what a batch with a non-linear wall runs
     try:
