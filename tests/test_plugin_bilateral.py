@@ -120,7 +120,7 @@ def test_bilateral_run_of_a_plugged_toml_writes_the_builtins_results(pair, tmp_p
         np.testing.assert_array_equal(npz[0][name], npz[1][name], err_msg=name)
 
 
-def test_transparency_takes_a_plugged_hand_out_and_refuses_a_plugged_wall(pair, capsys):
+def test_transparency_takes_a_plugged_hand_out_and_a_plugged_walls_local_slope(pair):
     from bilateral.analysis.transparency import transparency_report
 
     # the hand terminates the two-port (its port is in the hand's place): its law cannot matter
@@ -129,11 +129,14 @@ def test_transparency_takes_a_plugged_hand_out_and_refuses_a_plugged_wall(pair, 
     mine, theirs = transparency_report(grip), transparency_report(base)
     for key in ("h", "z_width"):
         np.testing.assert_equal(mine[key], theirs[key])
-    # the transmitted impedance needs the wall's one stiffness, which a plug-in law does not declare
-    assert main(["transparency", "bilateral-free-contact", "--set", f"environment.model={WALL}",
-                 "--out", "unused"]) == 2
-    err = capsys.readouterr().err.strip()
-    assert "\n" not in err and "needs a linear wall" in err, err
+    # against the wall, a plug-in law enters by its local slope (analysis/local_wall.py): the
+    # linear wall's copy (its defaults are this preset's 5 kN/m, 20 N s/m) gives its figures
+    wall = base.with_changes({"environment.model": WALL})
+    plugged, builtin = transparency_report(wall), transparency_report(base)
+    assert set(plugged) == set(builtin)
+    for key, value in builtin.items():
+        if isinstance(value, np.ndarray) and value.dtype.kind in "fc":
+            np.testing.assert_allclose(plugged[key], value, rtol=1e-9, atol=0, err_msg=key)
 
 
 def test_stability_refuses_as_for_the_builtin_blocks(pair, capsys):

@@ -17,7 +17,9 @@ it is the *local* slope, a statement about one point of the law, and the analyse
   force and no slope, ``(0, 0)``: the free-motion port.
 
 The Hunt-Crossley and layered walls are still refused in one line
-(:func:`bilateral.plants.environment.linear_wall`).
+(:func:`bilateral.plants.environment.linear_wall`). :func:`builtin_terminations` puts the
+built-in hand and wall in the place of plug-in ones where they terminate a two-port (here, not
+in a two-port module, so that every world's two-port may import it without a circle).
 """
 
 from __future__ import annotations
@@ -79,3 +81,22 @@ def _plugin_slope(scenario, penetration_m: float) -> tuple[float, float]:
     k = (law(p, 0, 0, penetration_m + _STEP, 0.0) - law(p, 0, 0, penetration_m - _STEP, 0.0)) / (2 * _STEP)
     d = (law(p, 0, 0, penetration_m, _STEP) - law(p, 0, 0, penetration_m, -_STEP)) / (2 * _STEP)
     return float(k), float(d)
+
+
+def builtin_terminations(scenario):
+    """``scenario`` with the built-in hand and wall in place of plug-in ones (``teleop`` and
+    ``network`` worlds): they are the two-port's terminations, which puts its ports in their
+    places (the hand zeroed, the wall off); the transmitted impedance against a plug-in wall
+    takes its law's local slope (:func:`~bilateral.analysis.local_wall.local_wall`)."""
+    from ..plugins.registry import KINDS_LOADED, is_reference
+
+    swaps = [(section, field, builtin) for section, field, builtin in (
+        ("operator", "model", "impedance"), ("environment", "model", "linear"))
+        if is_reference(getattr(getattr(scenario, section, None), field, None))]
+    if not swaps:
+        return scenario
+    data = scenario.to_dict()
+    for section, field, builtin in swaps:
+        data.pop(KINDS_LOADED[data[section][field]].name, None)
+        data[section][field] = builtin
+    return type(scenario).from_dict(data)  # (with_changes would refuse the sections left behind)

@@ -224,7 +224,7 @@ def network_margin(scenario, contact: bool, n_grid: int = 4001) -> dict:
 
 def compiled_verdict(scenario, contact: bool):
     """The :class:`~bilateral.analysis.stability.Verdict` of :func:`network_margin`."""
-    from .stability import Verdict
+    from .delay_verdict import Verdict
 
     r = network_margin(scenario, contact)
     where = "in contact with the wall, 1 cm deep" if contact else "in free motion"

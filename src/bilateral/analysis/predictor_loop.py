@@ -239,7 +239,7 @@ def assumed_delay_interval(scenario, contact: bool, resp: LoopResponse | None = 
 def predictor_verdicts(scenario) -> list:
     """``bilateral stability`` of a predictor scheme: free motion and contact, at the scenario's
     delays, with the interval of assumed round trips that keeps each stable."""
-    from .stability import Verdict
+    from .delay_verdict import Verdict
 
     scheme = scenario.controller.scheme
     period = scenario.sim.period_s

@@ -251,7 +251,7 @@ def teleop_margin(scenario, contact: bool, n_grid: int = 4001) -> dict:
 def teleop_verdicts(scenario) -> list:
     """``bilateral stability`` for a teleop scenario: free motion and contact, or tdpa's observers."""
     from ..sim.simulate import simulate
-    from .stability import Verdict
+    from .delay_verdict import Verdict
 
     scheme = scenario.controller.scheme
     if scheme in PREDICTOR_NAMES:

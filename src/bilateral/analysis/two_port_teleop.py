@@ -30,6 +30,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..worlds import teleop as eng
+from .local_wall import builtin_terminations  # noqa: F401 (the teleop two-port's terminations)
 from .loop_parts import Link, LoopParts, register_world
 from .teleop_loop import N_PAY, STATE_ROWS, _one_sample
 from .teleop_loop import linear_scenario as _loop_linear
@@ -48,25 +49,6 @@ def linear_scenario(scenario):
     if scenario.controller.scheme == "tdpa":
         changes["controller.tdpa_controller"] = False
     return _loop_linear(scenario, contact=False).with_changes(changes)
-
-
-def builtin_terminations(scenario):
-    """``scenario`` with the built-in hand and wall in place of plug-in ones (``teleop`` and
-    ``network`` worlds): they are the two-port's terminations, which puts its ports in their
-    places (the hand zeroed, the wall off); the transmitted impedance against a plug-in wall
-    takes its law's local slope (:func:`~bilateral.analysis.local_wall.local_wall`)."""
-    from ..plugins.registry import KINDS_LOADED, is_reference
-
-    swaps = [(section, field, builtin) for section, field, builtin in (
-        ("operator", "model", "impedance"), ("environment", "model", "linear"))
-        if is_reference(getattr(getattr(scenario, section, None), field, None))]
-    if not swaps:
-        return scenario
-    data = scenario.to_dict()
-    for section, field, builtin in swaps:
-        data.pop(KINDS_LOADED[data[section][field]].name, None)
-        data[section][field] = builtin
-    return type(scenario).from_dict(data)  # (with_changes would refuse the sections left behind)
 
 
 @register_world("teleop")

@@ -57,7 +57,7 @@ from .loop_parts import Block, Link, LoopParts, Port, register_world, roster_por
 def linear_scenario(scenario):
     """The scenario without its nonlinear parts and without the hand's mass (see module doc);
     a plug-in hand or wall, the two-port's terminations, as the built-in ones."""
-    from .two_port_teleop import builtin_terminations
+    from .local_wall import builtin_terminations
 
     # (any world whose hand and wall are one `operator` and one `environment` section)
     scenario = builtin_terminations(scenario)
