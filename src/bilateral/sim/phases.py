@@ -125,22 +125,92 @@ def _estimates_one(rows) -> Callable:
     return one
 
 
-def sense_phase(devs: Sequence) -> Callable:
+def evenly_spaced(joints: Sequence) -> tuple[tuple[int, ...], tuple[int, ...]] | None:
+    """``(first, step)`` of the joints' ``sense_rows`` if joint ``m``'s are ``first + m step``, else None.
+
+    :meth:`bilateral.sim.roster.Roster.place` adds one band per joint in roster order, so
+    the joints of a whole roster are evenly spaced (``dev_p``, ``dev_s`` by their band's
+    size, ``x`` and ``v`` by 2); a world that places its bands otherwise gets None.
+    """
+    rows = [j.sense_rows for j in joints]
+    if len(rows) < 2:
+        return None
+    first = rows[0]
+    step = tuple(b - a for a, b in zip(rows[0], rows[1], strict=True))
+    for m, r in enumerate(rows):
+        if r != tuple(f + m * d for f, d in zip(first, step, strict=True)):
+            return None
+    return first, step
+
+
+def _fobs_looped(count: int, first: tuple, step: tuple) -> Callable:
+    """The functional observer of ``count`` evenly spaced joints on column ``i``: one body, a loop."""
+    dp0, ds0, x0, _v0 = first
+    dp_step, ds_step, x_step, _v_step = step
+
+    @njit(inline="always")
+    def fobs(p, s, i):
+        for m in range(count):
+            device_functional_observer(p, dp0 + m * dp_step, s, ds0 + m * ds_step, i,
+                                       s[x0 + m * x_step, i])
+
+    return fobs
+
+
+def _estimates_looped(count: int, first: tuple, step: tuple) -> Callable:
+    """Encoder, velocity, DOB and RFOB of ``count`` evenly spaced joints: a run-time loop over the
+    joints, one lane loop inside (the rows are loop-invariant in it, so it vectorises)."""
+    dp0, ds0, x0, v0 = first
+    dp_step, ds_step, x_step, v_step = step
+
+    @njit(inline="always")
+    def estimates(p, s, lanes):
+        for m in range(count):
+            dp, ds, x, v = dp0 + m * dp_step, ds0 + m * ds_step, x0 + m * x_step, v0 + m * v_step
+            for i in range(lanes):
+                device_sense_estimates(p, dp, s, ds, i, s[x, i], s[v, i])
+
+    return estimates
+
+
+def sense_phase(devs: Sequence, looped: bool = False, fobs: bool = True) -> Callable:
     """The sensing phase of ``devs``: ``sense(p, s, lanes, with_fobs)``.
 
     The functional observer first (when ``with_fobs``; every device in one lane loop),
     then one lane loop per device and joint (encoder, velocity, DOB, RFOB): smaller
     loop bodies vectorise better, and each joint reads only its own rows, so their
     order changes no result.
+
+    ``looped``: where the joints' rows are evenly spaced (:func:`evenly_spaced`), the joints
+    are a run-time loop around one inlined copy of each device kernel, not one copy per
+    joint: the same operations on every element in the same order (so the same bits), and
+    numba types and lowers each kernel once (the cold compile of a world with many joints:
+    ``bench/compile_times.py``). ``fobs = False``: a world none of whose devices can select
+    the functional observer leaves its body out (``with_fobs`` is then ignored).
     """
-    fobs = reduce(_chain_column, [_fobs_one(j) for j in _joints(devs)])
-    estimates = reduce(_chain_lanes, [_estimates_one(j) for j in _joints(devs)])
+    joints = _joints(devs)
+    spaced = evenly_spaced(joints) if looped else None
+    if spaced is not None:
+        estimates = _estimates_looped(len(joints), *spaced)
+    else:
+        estimates = reduce(_chain_lanes, [_estimates_one(j) for j in joints])
+    if not fobs:
+        @njit(inline="always")
+        def sense_only(p, s, lanes, with_fobs):
+            estimates(p, s, lanes)
+
+        return sense_only
+
+    if spaced is not None:
+        fobs_body = _fobs_looped(len(joints), *spaced)
+    else:
+        fobs_body = reduce(_chain_column, [_fobs_one(j) for j in joints])
 
     @njit(inline="always")
     def sense(p, s, lanes, with_fobs):
         if with_fobs:
             for i in range(lanes):
-                fobs(p, s, i)
+                fobs_body(p, s, i)
         estimates(p, s, lanes)
 
     return sense

@@ -121,7 +121,10 @@ def _variant(ns: int, coupled: bool = True) -> _Variant:
     # from); last, so that no row of the simulation moves
     r["rt"] = S.rows("rt", "fresh", "peer_seen")
     sm, sums, kin_m, kin_s = r["sample"], r["sums"], r["kin_m"], r["kin_s"]
-    sense = sense_phase((master, slave))
+    # every joint of both arms in one run-time loop around one copy of the device kernels (one
+    # body for numba to type and lower, sim/phases.py), and no functional observer: no joint
+    # can select it (JointEstimatorParams has no such source)
+    sense = sense_phase((master, slave), looped=True, fobs=False)
     # one physics phase per arm, one after the other: the arms share no row in the physics, so
     # this is the same arithmetic per element as one loop over both, and each arm's lane loop
     # is small enough to vectorise (bench/simd_report.py)
@@ -191,7 +194,7 @@ def _variant(ns: int, coupled: bool = True) -> _Variant:
         for row in range(n_prof):  # 1: the profiles at t_k
             for i in range(lanes):
                 s[prof_rows[row], i] = profiles[src[i], row, k]
-        sense(p, s, lanes, False)  # 2 (no joint selects the functional observer)
+        sense(p, s, lanes, False)  # 2
         # 3-6 as one lane loop per step: each element's arithmetic is that of one loop, and the
         # smaller bodies vectorise (bench/simd_report.py)
         for i in range(lanes):

@@ -59,15 +59,11 @@ from numba import njit
 from ..controllers import multilateral as law
 from ..controllers.multilateral import (
     MultilateralParams,
-    modal_acceleration,
-    modal_acceleration_referenced,
     mode_references,
     pack_multilateral,
 )
-from ..devices import device_actuate
 from ..errors import ConfigError
 from ..layout import Layout, declare, span
-from ..network.channel import channel_receive, channel_send
 from ..parameters import Params, param
 from ..plants.environment import WallParams
 from ..plants.grasped_object import HeldObjectParams
@@ -88,6 +84,7 @@ from ..sim.sample import chunk_runner, ring_back
 from ..sim.trajectory import Trajectory
 from .multilateral_held import held_physics
 from .multilateral_links import LINK_GROUPS, LinkDelayParams, LinkGroupParams, link_channels
+from .multilateral_loops import control_all, receive_all, send_all
 
 MAX_DEVICES = law.MAX_DEVICES
 MAX_PER_ROLE = MAX_DEVICES - 1
@@ -259,85 +256,17 @@ class Shape:
 
         return one
 
-    def _send_one(self, d: int):
-        """Device ``d``: its estimates into its own view, and packet ``k`` into its ring rows."""
-        ds, view, n = self.devs[d].dev_s, self.view[d], self.n
-        x_own, v_own, f_own = view.x + d, view.x + n + d, view.x + 2 * n + d
-
-        @njit(inline="always")
-        def one(p, s, work, k, lanes):
-            r = work[0]
-            for i in range(lanes):
-                s[x_own, i] = s[ds.x_prev, i]
-                s[v_own, i] = s[ds.v_prev, i]
-                s[f_own, i] = s[ds.f_hat, i]
-                channel_send(r, 3 * d, i, k, s[ds.x_prev, i])
-                channel_send(r, 3 * d + 1, i, k, s[ds.v_prev, i])
-                channel_send(r, 3 * d + 2, i, k, s[ds.f_hat, i])
-
-        return one
-
-    def _receive_one(self, link: int):
-        """Link ``link`` (sender ``j`` -> receiver ``d``): the newest packet into ``d``'s view of ``j``."""
-        j, d = self.link_pairs[link]
-        n, seq_row, view = self.n, self.seq[link], self.view[d]
-        x_row, v_row, f_row = view.x + j, view.x + n + j, view.x + 2 * n + j
-
-        @njit(inline="always")
-        def one(p, s, work, k, lanes):
-            r, plans, col = work[0], work[1], work[5]
-            for i in range(lanes):
-                planned = plans[link, col[i], k]
-                held = s[seq_row, i]
-                _, x = channel_receive(r, 3 * j, i, planned, held, s[x_row, i])
-                _, v = channel_receive(r, 3 * j + 1, i, planned, held, s[v_row, i])
-                seq, f = channel_receive(r, 3 * j + 2, i, planned, held, s[f_row, i])
-                s[x_row, i] = x
-                s[v_row, i] = v
-                s[f_row, i] = f
-                s[seq_row, i] = seq
-
-        return one
-
-    def _control_one(self, d: int):
-        """Device ``d``: the modal law on its view, its actuation (4-5)."""
-        n, ctrl0, view0, a_row = self.n, self.ctrl_p.start, self.view[d].start, self.a_ref[d]
-        dev_p0, ds = self.devs[d].dev_p.start, self.devs[d].dev_s
-        if self.held:
-            ref0 = self.ref_p.start
-
-            @njit(inline="always")
-            def one(p, s, work, k, lanes):
-                for i in range(lanes):
-                    s[a_row, i] = modal_acceleration_referenced(p, ctrl0, s, view0, n, d, i, ref0)
-                for i in range(lanes):
-                    s[ds.i_prev, i] = device_actuate(p, dev_p0, s, ds.start, i, s[a_row, i])
-
-            return one
-
-        @njit(inline="always")
-        def one(p, s, work, k, lanes):
-            for i in range(lanes):
-                s[a_row, i] = modal_acceleration(p, ctrl0, s, view0, n, d, i)
-            for i in range(lanes):
-                s[ds.i_prev, i] = device_actuate(p, dev_p0, s, ds.start, i, s[a_row, i])
-
-        return one
-
     def _held_physics(self, hands):
         """7 with the held object (:func:`bilateral.worlds.multilateral_held.held_physics`)."""
         return held_physics(self, hands)
 
     def _head(self):
-        n, sums = self.n, self.sums
-        sense = sense_phase(self.devs)
-        parts = [self._intent_one(m) for m in range(self.masters)]
-        parts += [self._send_one(d) for d in range(n)]
-        parts += [self._receive_one(link) for link in range(len(self.link_pairs))]
-        parts += [self._control_one(d) for d in range(n)]
-        # sense between the intents and the sends: split the chain there
-        intents = reduce(_chain, parts[:self.masters])
-        rest = reduce(_chain, parts[self.masters:])
+        sums = self.sums
+        # every device's sensing, sends, law and actuation, and every link's receive, as one
+        # run-time loop each around one inlined kernel (multilateral_loops.py: the cold compile)
+        sense = sense_phase(self.devs, looped=True)
+        intents = reduce(_chain, [self._intent_one(m) for m in range(self.masters)])
+        rest = reduce(_chain, [send_all(self), receive_all(self), control_all(self)])
         first_sum, n_sums = sums[0], len(sums)
 
         @njit(inline="always")
