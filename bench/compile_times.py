@@ -1,7 +1,7 @@
 """Cold compile time of every world's loop, each path in a fresh process and a fresh cache.
 
     python bench/compile_times.py              # every world
-    python bench/compile_times.py network      # some of them
+    python bench/compile_times.py network      # some of them (both network rows)
 
 For each world it runs one preset in new processes with an empty
 ``NUMBA_CACHE_DIR``: a single run (compiles the one-lane path), a batch of
@@ -23,9 +23,13 @@ import subprocess
 import sys
 import tempfile
 
-PRESETS = {"bilateral": "bilateral-free-contact", "grasp": "grasp-step-force",
-           "network": "delay-step", "fobs": "fobs-disturbance", "teleop": "teleop-delay",
-           "multilateral": "multilateral-2m1s", "arm": "arm-free-contact"}
+# (world, preset) per row: the network world twice, its plain loop (delay-step) and its whole loop
+# (teleop-delay: the SMC compensation and force reconstruction; this row was labelled "teleop"
+# before, though it is the network world); the teleop world itself on compare-wall (every scheme)
+ROWS = (("bilateral", "bilateral-free-contact"), ("grasp", "grasp-step-force"),
+        ("network", "delay-step"), ("network", "teleop-delay"), ("fobs", "fobs-disturbance"),
+        ("teleop", "compare-wall"), ("multilateral", "multilateral-2m1s"), ("arm", "arm-free-contact"))
+PRESETS = dict(ROWS[:3] + ROWS[4:])
 
 SCRIPT = """
 import json, sys, time
@@ -62,7 +66,7 @@ def main(worlds: list[str]) -> int:
         return 2
     print(f"{'world':<10} {'preset':<24} {'single-run s':>13} {'batched s':>13} {'B=1000 s':>13} "
           f"{'cached s':>13}   (wall (CPU) of the first simulate call)")
-    for world, preset in PRESETS.items():
+    for world, preset in ROWS:
         if worlds and world not in worlds:
             continue
         with tempfile.TemporaryDirectory() as c1, tempfile.TemporaryDirectory() as c2, \

@@ -56,6 +56,8 @@ VECTOR_ENTRY = {"arm": "_vector_chunk2"}
 # the worlds with a loop variant without the non-linear contact models (sim.loop.LoopSpec.variant):
 # their presets run it; the whole loop is counted too, on a batch with a Hunt-Crossley wall
 WHOLE_LOOP_CHANGES = {"environment.model": "hunt-crossley"}
+# (a world whose walls are numbered sections: its first wall)
+WHOLE_LOOP_WORLD_CHANGES = {"multilateral": {"environment.1.model": "hunt-crossley"}}
 
 
 def world_asm(world: str, whole: bool = False) -> str:
@@ -69,7 +71,8 @@ def world_asm(world: str, whole: bool = False) -> str:
 
     engine = importlib.import_module(f"bilateral.worlds.{world}")
     sc = bilateral.load_scenario(WORLD_PRESETS[world]).with_changes(
-        {"sim.duration_s": 0.01, **(WHOLE_LOOP_CHANGES if whole else {})})
+        {"sim.duration_s": 0.01,
+         **(WHOLE_LOOP_WORLD_CHANGES.get(world, WHOLE_LOOP_CHANGES) if whole else {})})
     bilateral.simulate(sc, batch=engine.LANES)
     if world in VECTOR_ENTRY or not hasattr(engine, "loop_for"):
         entry = getattr(engine, VECTOR_ENTRY.get(world, "_vector_chunk"))

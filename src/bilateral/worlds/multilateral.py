@@ -73,7 +73,7 @@ from ..sim import assembly
 from ..sim._shared import FINITE, LANES, POSITION, VELOCITY, chunk_columns, chunk_copy_3d
 from ..sim.blocks import OPERATOR, WALL
 from ..sim.checks import _check_substep_limits
-from ..sim.loop import LoopSpec, run_loop
+from ..sim.loop import LoopSpec, linear_walls_only, run_loop
 from ..sim.params import STRUCTURAL, TWO_DEVICE_SECTIONS
 
 # the held object couples two devices: its physics chains the masters' hand sub-steps with it
@@ -197,8 +197,15 @@ class Shape:
             # no measured curves here: their body would lengthen every compile of this world's
             # one loop; a 'table' wall is refused when packed
             self.physics = physics_phase(devs, hands + walls, curves=False)
-        self.run_chunk = chunk_runner(self._prepare(), self._head(), self.physics, (), self.sums,
+        head = self._head()
+        self.run_chunk = chunk_runner(self._prepare(), head, self.physics, (), self.sums,
                                       self.health_rows, self.health_kinds, ring_back)
+        # the chunk of batches whose walls are all linear (sim.loop.linear_walls_only): without the
+        # contact models' body, which such a chunk never runs (the same bits, a shorter compile);
+        # the held object's physics has no walls
+        self.run_chunk_linear = None if held else chunk_runner(
+            self._prepare(), head, physics_phase(devs, hands + walls, contact_models=False), (),
+            self.sums, self.health_rows, self.health_kinds, ring_back)
 
     # -- signals ---------------------------------------------------------------------------
     def _signals(self, devices) -> None:
@@ -460,6 +467,55 @@ def _one_lane_12h(P, S, inputs, cfg, status, first, end):
 _CACHED = {(1, 1, False): (_vector_chunk_11, _one_lane_11), (2, 1, False): (_vector_chunk, _one_lane),
            (1, 2, False): (_vector_chunk_12, _one_lane_12), (1, 2, True): (_vector_chunk_12h, _one_lane_12h)}
 
+# the same shapes for batches of linear walls (Shape.run_chunk_linear)
+_RUN_11L = shape(1, 1).run_chunk_linear
+_RUN_21L = shape(2, 1).run_chunk_linear
+_RUN_12L = shape(1, 2).run_chunk_linear
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def _vector_chunk_11_linear(P, S, inputs, cfg, status, first, end):
+    for task in range(first, end):
+        lo = task * LANES
+        _RUN_11L(P, S, inputs, cfg, status, lo, min(LANES, S.shape[1] - lo), LANES)
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def _one_lane_11_linear(P, S, inputs, cfg, status, first, end):
+    for b in range(first, end):
+        _RUN_11L(P, S, inputs, cfg, status, b, 1, 1)
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def _vector_chunk_linear(P, S, inputs, cfg, status, first, end):
+    for task in range(first, end):
+        lo = task * LANES
+        _RUN_21L(P, S, inputs, cfg, status, lo, min(LANES, S.shape[1] - lo), LANES)
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def _one_lane_linear(P, S, inputs, cfg, status, first, end):
+    for b in range(first, end):
+        _RUN_21L(P, S, inputs, cfg, status, b, 1, 1)
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def _vector_chunk_12_linear(P, S, inputs, cfg, status, first, end):
+    for task in range(first, end):
+        lo = task * LANES
+        _RUN_12L(P, S, inputs, cfg, status, lo, min(LANES, S.shape[1] - lo), LANES)
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def _one_lane_12_linear(P, S, inputs, cfg, status, first, end):
+    for b in range(first, end):
+        _RUN_12L(P, S, inputs, cfg, status, b, 1, 1)
+
+
+_CACHED_LINEAR = {(1, 1): (_vector_chunk_11_linear, _one_lane_11_linear),
+                  (2, 1): (_vector_chunk_linear, _one_lane_linear),
+                  (1, 2): (_vector_chunk_12_linear, _one_lane_12_linear)}
+
 
 def _uncached_entries(run):
     """The two entries of a shape without written-out entries (compiled in each process)."""
@@ -479,12 +535,28 @@ def _uncached_entries(run):
 
 
 @cache
-def loop(masters: int, slaves: int, held: bool = False) -> LoopSpec:
-    """The :class:`~bilateral.sim.loop.LoopSpec` of a shape."""
+def loop(masters: int, slaves: int, held: bool = False, linear: bool = False) -> LoopSpec:
+    """The :class:`~bilateral.sim.loop.LoopSpec` of a shape; ``linear``: its loop for batches whose
+    walls are all linear (``variant = 'linear walls'``; a held object has no walls: its one loop)."""
     sh = shape(masters, slaves, held)
+    if linear and not held:
+        vector, one_lane = (_CACHED_LINEAR.get((masters, slaves))
+                            or _uncached_entries(sh.run_chunk_linear))
+        return LoopSpec(sh.signals, sh.record_rows, sh.health_signals, sh.health_kinds, vector,
+                        one_lane, world="multilateral", compile_s=COMPILE_S, variant="linear walls")
     vector, one_lane = _CACHED.get((masters, slaves, bool(held))) or _uncached_entries(sh.run_chunk)
     return LoopSpec(sh.signals, sh.record_rows, sh.health_signals, sh.health_kinds, vector, one_lane,
                     world="multilateral", compile_s=COMPILE_S)
+
+
+def loop_for(scenarios) -> LoopSpec:
+    """The loop a batch runs: its shape's, without the contact models if every wall is linear."""
+    sh = shape_of(scenarios[0])
+    return loop(sh.masters, sh.slaves, sh.held, linear_walls_only(scenarios))
+
+
+# the default shape's loop for batches of linear walls (bench/simd_report.py counts both)
+LOOP_LINEAR = loop(2, 1, False, True)
 
 
 def shape_of(sc) -> Shape:
@@ -538,7 +610,7 @@ def simulate_multilateral(scenarios: list, progress: bool = False, signals=None)
     """Run a batch of ``multilateral``-world scenarios (one shape per batch)."""
     assembly.check_structural(scenarios, STRUCTURAL + SHAPE_KEYS)
     sh = shape_of(scenarios[0])
-    spec = loop(sh.masters, sh.slaves, sh.held)
+    spec = loop_for(scenarios)
     names, rows = select_signals(sh.signals, sh.record_rows, signals)
     n_samples, n_rec = record_counts(scenarios[0].sim)
     batch = len(scenarios)

@@ -30,6 +30,14 @@ from ..devices import S_F_HAT, S_I_PREV, S_V_PREV, S_X_PREV, device_actuate
 from ..network.channel import channel_receive, channel_send
 
 
+@njit(inline="always", cache=True)
+def link_ends(link, n):
+    """``(j, d)``: sender and receiver of link ``link`` among ``n`` devices (module docstring)."""
+    d = link // (n - 1)
+    rest = link % (n - 1)
+    return (rest + 1 if rest >= d else rest), d
+
+
 def _first(starts: list[int], step: int | None, what: str) -> tuple[int, int]:
     """``(first, step)`` of rows one band per device or link, in order; ValueError if uneven.
 
@@ -88,9 +96,7 @@ def receive_all(shape) -> Callable:
     def receive(p, s, work, k, lanes):
         ring, plans, col = work[0], work[1], work[5]
         for link in range(n_links):
-            d = link // (n - 1)
-            rest = link % (n - 1)
-            j = rest + 1 if rest >= d else rest
+            j, d = link_ends(link, n)
             seq_row = seq0 + link
             x_row = view0 + d * 3 * n + j
             for i in range(lanes):
