@@ -10,11 +10,15 @@ That the looped chunks give the same bits as the unrolled ones is ``tests/test_g
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
+from numba import njit
+from test_roster import _filled, _trio_world
 
 import bilateral as bl
+from bilateral import devices
 from bilateral.layout import Layout
-from bilateral.sim.phases import evenly_spaced
+from bilateral.sim.phases import evenly_spaced, sense_phase
 from bilateral.sim.roster import PAIR, Device, Roster
 from bilateral.worlds import multilateral as ml
 from bilateral.worlds.multilateral_loops import _rows, link_ends
@@ -36,6 +40,28 @@ def test_a_rosters_joints_are_evenly_spaced_and_the_loop_reproduces_every_joints
         == [j.sense_rows for j in joints]
     # x and v interleave per joint (x_0, v_0, x_1, ...): the true-motion rows step by 2
     assert step[2] == step[3] == 2
+
+
+def test_the_looped_sensing_is_the_unrolled_sensing_bit_for_bit_functional_observer_included():
+    """Two devices, the second with the functional observer as its velocity and disturbance
+    source on every lane (the arm and multilateral presets of the golden test select none)."""
+    P, S, rows, oper, wall, _ = _trio_world()
+    p, s = _filled(P, S, rows, oper, wall)
+    pair = rows[:2]
+    p[pair[1].dev_p.start + devices.P_FOBS_VELOCITY] = 1.0
+    p[pair[1].dev_p.start + devices.P_FOBS_DISTURBANCE] = 1.0
+    unrolled, looped = sense_phase(pair), sense_phase(pair, looped=True)
+
+    @njit
+    def both(p, s_unrolled, s_looped):
+        for _ in range(3):  # three samples: the observers' filters carry state between them
+            unrolled(p, s_unrolled, 4, True)
+            looped(p, s_looped, 4, True)
+
+    a, b = s.copy(), s.copy()
+    both(p, a, b)
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a, s), "sensing changed nothing: the test checks nothing"
 
 
 def test_uneven_rows_fall_back_to_the_unrolled_form():
