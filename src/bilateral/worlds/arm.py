@@ -121,10 +121,10 @@ def _variant(ns: int, coupled: bool = True) -> _Variant:
     # from); last, so that no row of the simulation moves
     r["rt"] = S.rows("rt", "fresh", "peer_seen")
     sm, sums, kin_m, kin_s = r["sample"], r["sums"], r["kin_m"], r["kin_s"]
-    # every joint of both arms in one run-time loop around one copy of the device kernels (one
-    # body for numba to type and lower, sim/phases.py), and no functional observer: no joint
-    # can select it (JointEstimatorParams has no such source)
-    sense = sense_phase((master, slave), looped=True, fobs=False)
+    # no functional observer: no joint can select it (JointEstimatorParams has no such source),
+    # so its body is not lowered at all; the joints stay unrolled (looped=True compiled a little
+    # faster but its batched loop measured up to 16 % slower on the loaded machine: bench/README.md)
+    sense = sense_phase((master, slave), fobs=False)
     # one physics phase per arm, one after the other: the arms share no row in the physics, so
     # this is the same arithmetic per element as one loop over both, and each arm's lane loop
     # is small enough to vectorise (bench/simd_report.py)

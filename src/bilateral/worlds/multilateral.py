@@ -401,8 +401,9 @@ def shape(masters: int, slaves: int, held: bool = False) -> Shape:
 
 # -- the compiled entries of the presets' shapes (cached), and of any other (compiled per process)
 
-# cold compile of one path (single-run or batched) of a three-device shape, s
-COMPILE_S = 14
+# cold compile of one path (single-run or batched) of a three-device shape, s (bench/README.md,
+# "Cold compile": 8.6 and 10.1 s CPU on the loaded 2-core machine, against 14.0 and 15.2 before)
+COMPILE_S = 9
 
 _RUN_11 = shape(1, 1).run_chunk
 _RUN_21 = shape(2, 1).run_chunk
