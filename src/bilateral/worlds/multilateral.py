@@ -190,6 +190,7 @@ class Shape:
         self.uses_fobs = uses_functional_observer(devs)
         hands = [Hand(o.start, it.x_int, it.v_int, f) for o, it, f in
                  zip(self.oper_p, self.intent, self.sums[:masters], strict=True)]
+        walls = []
         if held:
             self.physics = self._held_physics(hands)
         else:
@@ -202,8 +203,10 @@ class Shape:
                                       self.health_rows, self.health_kinds, ring_back)
         # the chunk of batches whose walls are all linear (sim.loop.linear_walls_only): without the
         # contact models' body, which such a chunk never runs (the same bits, a shorter compile);
-        # the held object's physics has no walls
-        self.run_chunk_linear = None if held else chunk_runner(
+        # the held object's physics has no walls, and a wall with plug-in laws runs them in the
+        # contact body only (sim/phases.py): neither has this chunk
+        plain = not held and not any(w.laws for w in walls)
+        self.run_chunk_linear = None if not plain else chunk_runner(
             self._prepare(), head, physics_phase(devs, hands + walls, contact_models=False), (),
             self.sums, self.health_rows, self.health_kinds, ring_back)
 
@@ -540,7 +543,7 @@ def loop(masters: int, slaves: int, held: bool = False, linear: bool = False) ->
     """The :class:`~bilateral.sim.loop.LoopSpec` of a shape; ``linear``: its loop for batches whose
     walls are all linear (``variant = 'linear walls'``; a held object has no walls: its one loop)."""
     sh = shape(masters, slaves, held)
-    if linear and not held:
+    if linear and sh.run_chunk_linear is not None:
         vector, one_lane = (_CACHED_LINEAR.get((masters, slaves))
                             or _uncached_entries(sh.run_chunk_linear))
         return LoopSpec(sh.signals, sh.record_rows, sh.health_signals, sh.health_kinds, vector,
