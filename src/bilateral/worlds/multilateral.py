@@ -405,7 +405,8 @@ def shape(masters: int, slaves: int, held: bool = False) -> Shape:
 # -- the compiled entries of the presets' shapes (cached), and of any other (compiled per process)
 
 # cold compile of one path (single-run or batched) of a three-device shape, s (bench/README.md,
-# "Cold compile": 8.6 and 10.1 s CPU on the loaded 2-core machine, against 14.0 and 15.2 before)
+# "Cold compile": 5.8 / 6.8 / 8.7 s CPU single / batched / B = 1000 on the loaded 2-core machine,
+# against 12.2 / 15.2 / 17.0 before, side by side)
 COMPILE_S = 9
 
 _RUN_11 = shape(1, 1).run_chunk
