@@ -3,9 +3,10 @@
 The looped sensing (:func:`bilateral.sim.phases.sense_phase` ``looped=True``) and the
 multilateral world's per-device and per-link loops (:mod:`bilateral.worlds.multilateral_loops`)
 compute each device's rows from the loop index; these tests check that arithmetic against
-the rows the layouts placed, for every shape the world allows, without compiling anything.
-That the looped chunks give the same bits as the unrolled ones is ``tests/test_golden.py``
-(every arm and multilateral preset, single and batched).
+the rows the layouts placed, for every shape the world allows (no compile), and the looped
+sensing against the unrolled one with the functional observer on (one small compile). That the
+looped chunks give the same bits as the unrolled ones is ``tests/test_golden.py`` (every
+multilateral preset, single and batched).
 """
 
 from __future__ import annotations
