@@ -61,15 +61,11 @@ from numba import njit
 from ..controllers import multilateral as law
 from ..controllers.multilateral import (
     MultilateralParams,
-    modal_acceleration,
-    modal_acceleration_referenced,
     mode_references,
     pack_multilateral,
 )
-from ..devices import device_actuate
 from ..errors import ConfigError
 from ..layout import Layout, declare, span
-from ..network.channel import channel_receive, channel_send
 from ..parameters import Params, param
 from ..plants.grasped_object import HeldObjectParams
 from ..plants.motor import MotorParams
@@ -81,7 +77,7 @@ from ..sim import assembly
 from ..sim._shared import FINITE, LANES, POSITION, VELOCITY, chunk_columns, chunk_copy_3d
 from ..sim.blocks import OPERATOR, WALL
 from ..sim.checks import _check_substep_limits
-from ..sim.loop import LoopSpec, run_loop
+from ..sim.loop import LoopSpec, linear_walls_only, run_loop
 from ..sim.params import STRUCTURAL, TWO_DEVICE_SECTIONS
 
 # the held object couples two devices: its physics chains the masters' hand sub-steps with it
@@ -92,6 +88,7 @@ from ..sim.sample import chunk_runner, ring_back
 from ..sim.trajectory import Trajectory
 from .multilateral_held import held_physics
 from .multilateral_links import LINK_GROUPS, LinkDelayParams, LinkGroupParams, link_channels
+from .multilateral_loops import control_all, receive_all, send_all
 
 MAX_DEVICES = law.MAX_DEVICES
 MAX_PER_ROLE = MAX_DEVICES - 1
@@ -207,6 +204,7 @@ class Shape:
         self.uses_fobs = uses_functional_observer(devs)
         hands = [Hand(o.start, it.x_int, it.v_int, f, laws) for o, it, f, laws in
                  zip(self.oper_p, self.intent, self.sums[:masters], hand_laws, strict=True)]
+        walls = []
         if held:
             self.physics = self._held_physics(hands)
         else:
@@ -217,8 +215,17 @@ class Shape:
             self.physics = physics_phase(devs, hands + walls, curves=False)
         # each device's load (the stability analysis runs a plugged one's sub-step)
         self.loads = tuple(hands) + (() if held else tuple(walls))
-        self.run_chunk = chunk_runner(self._prepare(), self._head(), self.physics, (), self.sums,
+        head = self._head()
+        self.run_chunk = chunk_runner(self._prepare(), head, self.physics, (), self.sums,
                                       self.health_rows, self.health_kinds, ring_back)
+        # the chunk of batches whose walls are all linear (sim.loop.linear_walls_only): without the
+        # contact models' body, which such a chunk never runs (the same bits, a shorter compile);
+        # the held object's physics has no walls; a batch with a plug-in wall is not all-linear
+        # to loop_for (a plug-in law is not known to be linear), so a plugged shape has none
+        plain = not held and not any(w.laws for w in walls)
+        self.run_chunk_linear = None if not plain else chunk_runner(
+            self._prepare(), head, physics_phase(devs, hands + walls, contact_models=False), (),
+            self.sums, self.health_rows, self.health_kinds, ring_back)
 
     # -- signals ---------------------------------------------------------------------------
     def _signals(self, devices) -> None:
@@ -276,85 +283,17 @@ class Shape:
 
         return one
 
-    def _send_one(self, d: int):
-        """Device ``d``: its estimates into its own view, and packet ``k`` into its ring rows."""
-        ds, view, n = self.devs[d].dev_s, self.view[d], self.n
-        x_own, v_own, f_own = view.x + d, view.x + n + d, view.x + 2 * n + d
-
-        @njit(inline="always")
-        def one(p, s, work, k, lanes):
-            r = work[0]
-            for i in range(lanes):
-                s[x_own, i] = s[ds.x_prev, i]
-                s[v_own, i] = s[ds.v_prev, i]
-                s[f_own, i] = s[ds.f_hat, i]
-                channel_send(r, 3 * d, i, k, s[ds.x_prev, i])
-                channel_send(r, 3 * d + 1, i, k, s[ds.v_prev, i])
-                channel_send(r, 3 * d + 2, i, k, s[ds.f_hat, i])
-
-        return one
-
-    def _receive_one(self, link: int):
-        """Link ``link`` (sender ``j`` -> receiver ``d``): the newest packet into ``d``'s view of ``j``."""
-        j, d = self.link_pairs[link]
-        n, seq_row, view = self.n, self.seq[link], self.view[d]
-        x_row, v_row, f_row = view.x + j, view.x + n + j, view.x + 2 * n + j
-
-        @njit(inline="always")
-        def one(p, s, work, k, lanes):
-            r, plans, col = work[0], work[1], work[5]
-            for i in range(lanes):
-                planned = plans[link, col[i], k]
-                held = s[seq_row, i]
-                _, x = channel_receive(r, 3 * j, i, planned, held, s[x_row, i])
-                _, v = channel_receive(r, 3 * j + 1, i, planned, held, s[v_row, i])
-                seq, f = channel_receive(r, 3 * j + 2, i, planned, held, s[f_row, i])
-                s[x_row, i] = x
-                s[v_row, i] = v
-                s[f_row, i] = f
-                s[seq_row, i] = seq
-
-        return one
-
-    def _control_one(self, d: int):
-        """Device ``d``: the modal law on its view, its actuation (4-5)."""
-        n, ctrl0, view0, a_row = self.n, self.ctrl_p.start, self.view[d].start, self.a_ref[d]
-        dev_p0, ds = self.devs[d].dev_p.start, self.devs[d].dev_s
-        if self.held:
-            ref0 = self.ref_p.start
-
-            @njit(inline="always")
-            def one(p, s, work, k, lanes):
-                for i in range(lanes):
-                    s[a_row, i] = modal_acceleration_referenced(p, ctrl0, s, view0, n, d, i, ref0)
-                for i in range(lanes):
-                    s[ds.i_prev, i] = device_actuate(p, dev_p0, s, ds.start, i, s[a_row, i])
-
-            return one
-
-        @njit(inline="always")
-        def one(p, s, work, k, lanes):
-            for i in range(lanes):
-                s[a_row, i] = modal_acceleration(p, ctrl0, s, view0, n, d, i)
-            for i in range(lanes):
-                s[ds.i_prev, i] = device_actuate(p, dev_p0, s, ds.start, i, s[a_row, i])
-
-        return one
-
     def _held_physics(self, hands):
         """7 with the held object (:func:`bilateral.worlds.multilateral_held.held_physics`)."""
         return held_physics(self, hands)
 
     def _head(self):
-        n, sums = self.n, self.sums
-        sense = sense_phase(self.devs)
-        parts = [self._intent_one(m) for m in range(self.masters)]
-        parts += [self._send_one(d) for d in range(n)]
-        parts += [self._receive_one(link) for link in range(len(self.link_pairs))]
-        parts += [self._control_one(d) for d in range(n)]
-        # sense between the intents and the sends: split the chain there
-        intents = reduce(_chain, parts[:self.masters])
-        rest = reduce(_chain, parts[self.masters:])
+        sums = self.sums
+        # every device's sensing, sends, law and actuation, and every link's receive, as one
+        # run-time loop each around one inlined kernel (multilateral_loops.py: the cold compile)
+        sense = sense_phase(self.devs, looped=True)
+        intents = reduce(_chain, [self._intent_one(m) for m in range(self.masters)])
+        rest = reduce(_chain, [send_all(self), receive_all(self), control_all(self)])
         first_sum, n_sums = sums[0], len(sums)
 
         @njit(inline="always")
@@ -484,8 +423,10 @@ def shape(masters: int, slaves: int, held: bool = False) -> Shape:
 
 # -- the compiled entries of the presets' shapes (cached), and of any other (compiled per process)
 
-# cold compile of one path (single-run or batched) of a three-device shape, s
-COMPILE_S = 14
+# cold compile of one path (single-run or batched) of a three-device shape, s (bench/README.md,
+# "Cold compile": 5.8 / 6.8 / 8.7 s CPU single / batched / B = 1000 on the loaded 2-core machine,
+# against 12.2 / 15.2 / 17.0 before, side by side)
+COMPILE_S = 9
 
 _RUN_11 = shape(1, 1).run_chunk
 _RUN_21 = shape(2, 1).run_chunk
@@ -550,6 +491,55 @@ def _one_lane_12h(P, S, inputs, cfg, status, first, end):
 _CACHED = {(1, 1, False): (_vector_chunk_11, _one_lane_11), (2, 1, False): (_vector_chunk, _one_lane),
            (1, 2, False): (_vector_chunk_12, _one_lane_12), (1, 2, True): (_vector_chunk_12h, _one_lane_12h)}
 
+# the same shapes for batches of linear walls (Shape.run_chunk_linear)
+_RUN_11L = shape(1, 1).run_chunk_linear
+_RUN_21L = shape(2, 1).run_chunk_linear
+_RUN_12L = shape(1, 2).run_chunk_linear
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def _vector_chunk_11_linear(P, S, inputs, cfg, status, first, end):
+    for task in range(first, end):
+        lo = task * LANES
+        _RUN_11L(P, S, inputs, cfg, status, lo, min(LANES, S.shape[1] - lo), LANES)
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def _one_lane_11_linear(P, S, inputs, cfg, status, first, end):
+    for b in range(first, end):
+        _RUN_11L(P, S, inputs, cfg, status, b, 1, 1)
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def _vector_chunk_linear(P, S, inputs, cfg, status, first, end):
+    for task in range(first, end):
+        lo = task * LANES
+        _RUN_21L(P, S, inputs, cfg, status, lo, min(LANES, S.shape[1] - lo), LANES)
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def _one_lane_linear(P, S, inputs, cfg, status, first, end):
+    for b in range(first, end):
+        _RUN_21L(P, S, inputs, cfg, status, b, 1, 1)
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def _vector_chunk_12_linear(P, S, inputs, cfg, status, first, end):
+    for task in range(first, end):
+        lo = task * LANES
+        _RUN_12L(P, S, inputs, cfg, status, lo, min(LANES, S.shape[1] - lo), LANES)
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def _one_lane_12_linear(P, S, inputs, cfg, status, first, end):
+    for b in range(first, end):
+        _RUN_12L(P, S, inputs, cfg, status, b, 1, 1)
+
+
+_CACHED_LINEAR = {(1, 1): (_vector_chunk_11_linear, _one_lane_11_linear),
+                  (2, 1): (_vector_chunk_linear, _one_lane_linear),
+                  (1, 2): (_vector_chunk_12_linear, _one_lane_12_linear)}
+
 
 def _uncached_entries(run):
     """The two entries of a shape without written-out entries (compiled in each process)."""
@@ -569,12 +559,28 @@ def _uncached_entries(run):
 
 
 @cache
-def loop(masters: int, slaves: int, held: bool = False) -> LoopSpec:
-    """The :class:`~bilateral.sim.loop.LoopSpec` of a shape."""
+def loop(masters: int, slaves: int, held: bool = False, linear: bool = False) -> LoopSpec:
+    """The :class:`~bilateral.sim.loop.LoopSpec` of a shape; ``linear``: its loop for batches whose
+    walls are all linear (``variant = 'linear walls'``; a held object has no walls: its one loop)."""
     sh = shape(masters, slaves, held)
+    if linear and sh.run_chunk_linear is not None:
+        vector, one_lane = (_CACHED_LINEAR.get((masters, slaves))
+                            or _uncached_entries(sh.run_chunk_linear))
+        return LoopSpec(sh.signals, sh.record_rows, sh.health_signals, sh.health_kinds, vector,
+                        one_lane, world="multilateral", compile_s=COMPILE_S, variant="linear walls")
     vector, one_lane = _CACHED.get((masters, slaves, bool(held))) or _uncached_entries(sh.run_chunk)
     return LoopSpec(sh.signals, sh.record_rows, sh.health_signals, sh.health_kinds, vector, one_lane,
                     world="multilateral", compile_s=COMPILE_S)
+
+
+def loop_for(scenarios) -> LoopSpec:
+    """The loop a batch runs: its shape's, without the contact models if every wall is linear."""
+    sh = shape_of(scenarios[0])
+    return loop(sh.masters, sh.slaves, sh.held, linear_walls_only(scenarios))
+
+
+# the default shape's loop for batches of linear walls (bench/simd_report.py counts both)
+LOOP_LINEAR = loop(2, 1, False, True)
 
 
 def shape_of(sc) -> Shape:
@@ -628,7 +634,7 @@ def simulate_multilateral(scenarios: list, progress: bool = False, signals=None)
     """Run a batch of ``multilateral``-world scenarios (one shape per batch)."""
     assembly.check_structural(scenarios, STRUCTURAL + SHAPE_KEYS)
     sh = shape_of(scenarios[0])
-    spec = loop(sh.masters, sh.slaves, sh.held)
+    spec = loop_for(scenarios)
     names, rows = select_signals(sh.signals, sh.record_rows, signals)
     n_samples, n_rec = record_counts(scenarios[0].sim)
     batch = len(scenarios)
