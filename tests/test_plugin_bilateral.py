@@ -145,19 +145,6 @@ def test_stability_refuses_as_for_the_builtin_blocks(pair, capsys):
     assert lines[0] == lines[1] and "\n" not in lines[0] and "no delay-stability analysis" in lines[0]
 
 
-def test_real_time_refuses_a_plugged_wall_or_hand_in_one_line(pair):
-    from bilateral.scenarios.worlds import WORLDS
-
-    base, plug, _, _ = pair
-    assemble = WORLDS["bilateral"].realtime.assemble
-    with pytest.raises(ConfigError, match=r"^environment.model: 'mylab.walls:spring_damper' is a "
-                                          r"plug-in: the real-time sides' plant halves"):
-        assemble([plug])
-    with pytest.raises(ConfigError, match=r"^operator.model: 'mylab.hands:grip' is a plug-in"):
-        assemble([base.with_changes({"operator.model": HAND})])
-    assert assemble([base])["P"].shape == (bilateral_world.base.N_P, 1)
-
-
 def test_a_non_finite_wall_or_hand_force_in_a_run_names_the_plugins_law(pair, monkeypatch):
     _, plug, _, _ = pair
     module = bilateral_world.world_for([plug])

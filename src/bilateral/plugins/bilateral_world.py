@@ -12,8 +12,11 @@ hand and wall select their law per element (:class:`bilateral.sim.phases.Hand` /
 ``laws``: every law runs, each element's is selected), so a batch that mixes plugged and
 built-in elements is one vectorised loop and each element is its own run.
 
-Real time refuses them in one line: the real-time sides' simulated devices are the built-in
-hand and wall (``sim/_shared.py``: ``hand_master_physics``, ``wall_slave_physics``).
+Real time runs the variant compiled with every loaded environment law and operator model
+(:func:`realtime_parts`, as :mod:`bilateral.plugins.network_world`): the sides call its steps,
+and each side's simulated device steps its half of the variant's physics phase (``RT_SIDES``
+plants, :mod:`bilateral.sim.plant_halves`), so a plug-in wall meets the slave and a plug-in
+hand holds the master as in the simulation.
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ from collections.abc import Sequence
 from ..errors import SimulationUnstable
 from ..worlds import bilateral as base
 from . import kinds, network_building, registry
-from .teleop_world import build_variant
+from .teleop_world import _Sides, build_variant
 
 _PREFIX = "bilateral.worlds._bilateral_plugins_"
 
@@ -71,9 +74,21 @@ def simulate_bilateral(scenarios: list, progress: bool = False, signals=None):
         raise refused from None
 
 
-def assemble_realtime(scenarios: list) -> dict:
-    """The world's own :func:`~bilateral.worlds.bilateral.assemble` for ``bilateral rt``, which
-    refuses a plug-in wall or hand in one line (its sides' plant halves are the built-in ones)."""
-    for sc in scenarios:
-        kinds.refuse_plugins(sc, "the real-time sides' plant halves (the built-in hand and wall)")
-    return base.assemble(scenarios)
+def _realtime_variant():
+    """The variant real time runs: compiled with every loaded environment law and operator model
+    (a side's process loads those its scenario names before it asks for its steps and its
+    arrays, so both come from this one variant; a network controller is not this world's)."""
+    refs = sorted(r for r, p in registry.KINDS_LOADED.items()
+                  if isinstance(p, kinds.EnvironmentPlugin | kinds.OperatorPlugin))
+    return variant(tuple(refs))
+
+
+def _assemble_realtime(scenarios: list) -> dict:
+    plugin_refs(scenarios)  # each named plug-in loaded (and checked) before the variant is chosen
+    return _realtime_variant().assemble(scenarios)
+
+
+def realtime_parts():
+    """``(sides, assemble)`` of the bilateral world's real-time form, plug-in walls and hands
+    included (the state layout, the signals and their rows are the world's own in every variant)."""
+    return _Sides(_realtime_variant, base), _assemble_realtime

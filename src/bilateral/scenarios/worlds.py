@@ -210,6 +210,8 @@ def _multilateral_figures(traj, folder, scenario) -> list:
 _TELEOP_RT_SIDES, _TELEOP_RT_ASSEMBLE = teleop_world.realtime_parts()
 # the network world's: of the variant with the loaded plug-in controllers (plugins/network_world.py)
 _NETWORK_RT_SIDES, _NETWORK_RT_ASSEMBLE = network_world.realtime_parts()
+# the bilateral world's: of the variant with the loaded plug-in walls and hands (plugins/bilateral_world.py)
+_BILATERAL_RT_SIDES, _BILATERAL_RT_ASSEMBLE = bilateral_world.realtime_parts()
 
 WORLDS: dict[str, World] = {
     "bilateral": World(
@@ -222,8 +224,8 @@ WORLDS: dict[str, World] = {
         metrics_module=metrics,
         figures=_bilateral_figures,
         check=check_bilateral_integrator,
-        # its own sides and arrays: a plug-in wall or hand is refused there (plugins/bilateral_world.py)
-        realtime=_realtime(bilateral, bilateral_world.assemble_realtime),
+        # the sides and arrays of the variant with the loaded plug-in walls and hands
+        realtime=_realtime(bilateral, _BILATERAL_RT_ASSEMBLE, _BILATERAL_RT_SIDES),
     ),
     "grasp": World(
         name="grasp",

@@ -38,7 +38,8 @@ data one packet late, and the simulated devices run the two halves of 7.
 An environment law or operator model of the user's module (``environment.model``,
 ``operator.model``: :mod:`bilateral.plugins.kinds`) runs in a *variant* of this module built
 for it (:mod:`bilateral.plugins.bilateral_world`): ``PLUGIN_P`` appends a band each, and the
-physics phase's hand and wall select their law per element; here both are empty.
+physics phase's hand and wall select their law per element; here both are empty. In real
+time each side's device then steps its half of the variant's phase (``_PLANT_M``/``_PLANT_S``).
 
 All parameters of a batch live in one array ``P`` of shape ``(N_P, B)`` and all
 state in one array ``S`` of shape ``(N_S, B)``; each block owns a band of rows
@@ -79,9 +80,7 @@ from ..sim._shared import (
     VELOCITY,
     SideSteps,
     copy_intent,
-    hand_master_physics,
     plant_sides,
-    wall_slave_physics,
 )
 from ..sim.assembly import (
     check_structural,
@@ -94,6 +93,7 @@ from ..sim.blocks import OPERATOR, WALL, physics_rows
 from ..sim.loop import LoopSpec, linear_walls_only, run_loop, run_tasks
 from ..sim.params import TWO_DEVICE_SECTIONS
 from ..sim.phases import Hand, Wall, physics_phase, sense_phase, uses_functional_observer
+from ..sim.plant_halves import advance_half, plant_halves
 from ..sim.recording import RunEstimate, check_memory, record_counts, sample_times, select_signals
 from ..sim.roster import PAIR, init_devices, pack_devices
 from ..sim.sample import chunk_runner, intent_prepare
@@ -157,7 +157,7 @@ N_S = S_LAYOUT.size
 # the sensing phase of both devices, and whether a chunk runs the functional observer
 SENSE = sense_phase((MASTER, SLAVE))
 USES_FOBS = uses_functional_observer((MASTER, SLAVE))
-# the rows of the real-time sides' plant halves (_shared.hand_master_physics, ...)
+# the rows of the real-time sides' plant halves (_PLANT_M, _PLANT_S below)
 PHYSICS_ROWS = physics_rows(MOTOR_M_P, OPER_P, MOTOR_S_P, WALL_P, TRUE, DEV_M_S, DEV_S_S,
                             X_INT, V_INT, F_OP_SUM, F_ENV_SUM)
 # the physics phase: the hand on the master, the wall on the slave, currents held; a plug-in
@@ -314,14 +314,33 @@ def loop_for(scenarios) -> LoopSpec:
 # position, velocity and force in the peer's device rows and runs its step on them (without
 # delay this is the centralised law; with delay each sees the peer one channel delay ago)
 _TRUE_M, _TRUE_S = plant_sides(PHYSICS_ROWS)
+# each side's simulated device steps its half of the physics phase: the shared halves here, a
+# variant's with a plug-in hand's or wall's law the phase built for that device (plant_halves.py)
+_PLANT_M, _PLANT_S = plant_halves((MASTER, SLAVE), _LOADS)
+
+
+@njit(cache=True)
+def _rt_advance_m(master, p, s, rows, n_sub, dt, intent_x, intent_v, k0, k1, current, f_ext):
+    """Ticks ``k0 .. k1 - 1`` of the master's simulated device whose half has a plug-in's law
+    (``SideSteps.advance``; cached with this file, a variant's with its own copy)."""
+    advance_half(_PLANT_M, master, p, s, rows, n_sub, dt, intent_x, intent_v, k0, k1, current, f_ext)
+
+
+@njit(cache=True)
+def _rt_advance_s(master, p, s, rows, n_sub, dt, intent_x, intent_v, k0, k1, current, f_ext):
+    """The slave's, as :func:`_rt_advance_m`."""
+    advance_half(_PLANT_S, master, p, s, rows, n_sub, dt, intent_x, intent_v, k0, k1, current, f_ext)
+
+
 # each side is named by its device in the roster (the key, the role on the wire, its log)
 _NAME_M, _NAME_S = MASTER.device.name, SLAVE.device.name
 RT_SIDES = {
-    _NAME_M: SideSteps(_NAME_M, DEV_M_P, DEV_M_S, master_step, MASTER_SEND_ROWS,
-                        SLAVE_SEND_ROWS, -1, A_M_REF, (), hand_master_physics, PHYSICS_ROWS,
-                        _TRUE_M),
+    _NAME_M: SideSteps(_NAME_M, DEV_M_P, DEV_M_S, master_step, MASTER_SEND_ROWS, SLAVE_SEND_ROWS,
+                       -1, A_M_REF, (), _PLANT_M, PHYSICS_ROWS, _TRUE_M, operator=True,
+                       advance=_rt_advance_m),
     _NAME_S: SideSteps(_NAME_S, DEV_S_P, DEV_S_S, slave_step, SLAVE_SEND_ROWS, MASTER_SEND_ROWS,
-                       -1, A_S_REF, (), wall_slave_physics, PHYSICS_ROWS, _TRUE_S),
+                       -1, A_S_REF, (), _PLANT_S, PHYSICS_ROWS, _TRUE_S, operator=False,
+                       advance=_rt_advance_s),
 }
 
 
