@@ -22,7 +22,7 @@ from test_plugin_kinds import HAND, WALL, package  # noqa: F401  (the package fi
 
 import bilateral as bl
 from bilateral.cli import main
-from bilateral.errors import ConfigError, SimulationUnstable
+from bilateral.errors import SimulationUnstable
 from bilateral.plugins import multilateral_world
 
 # multilateral-2m1s with its first master alone, for 1 s, the slave's wall moved to 1 mm so that
@@ -143,14 +143,7 @@ def test_the_toml_round_trip_and_a_sweep_over_a_plugins_parameter(pair, tmp_path
 
 def test_refusals_in_one_line(pair, capsys):
     _, plug, _, _ = pair
-    # real time: the sides run the built-in hands and walls
-    from bilateral.worlds.multilateral_rt import check_realtime
-
-    with pytest.raises(ConfigError, match=r"^operator.1.model: 'mylab.hands:grip' is a "
-                                          r"plug-in: the real-time multilateral sides"):
-        check_realtime(plug)
-    with pytest.raises(ConfigError, match=r"^environment.1.model: 'mylab.walls:spring_damper' is a"):
-        check_realtime(pair[0].with_changes({"environment.1.model": WALL}))
+    # (real time runs them: tests/test_rt_plugin_multilateral.py)
     # a non-finite wall or hand force later in a run names the law of the device's plug-in
     refused = multilateral_world._refused(SimulationUnstable("x_s1", 0.25, 0, float("nan"), 1e6), [plug])
     assert str(refused).startswith(f"plug-in {WALL} (mylab.walls.spring_damper_force): non-finite x_s1")

@@ -11,8 +11,9 @@ variant inlines the plug-ins' laws where the built-in hand's and wall's are (no 
 sample). The variant's preset shapes have their entries written out as the world's own, so
 numba finds them in its cache again; other shapes compile in each process.
 
-Real time (the 2m1s / 1m2s sides) runs the built-in hand and wall: a plug-in is refused there
-in one line (:func:`refuse_realtime`).
+Real time (``worlds/multilateral_rt.py``) runs the sides of the variant's shape: each device
+whose hand or wall has a plug-in's law steps its half of the variant's physics phase
+(:mod:`bilateral.sim.plant_halves`), as in the simulation.
 """
 
 from __future__ import annotations
@@ -93,15 +94,6 @@ def simulate_multilateral(scenarios: list, progress: bool = False, signals=None)
         if refused is None:
             raise
         raise refused from None
-
-
-def refuse_realtime(sc) -> None:
-    """One line where a real-time multilateral run meets a plug-in hand or wall: its sides'
-    simulated devices are the built-in hand and wall."""
-    for field, _key, ref in references(sc):
-        raise ConfigError(field, f"{ref!r} is a plug-in: the real-time multilateral sides run the "
-                          "built-in hands and walls", f"a built-in {field.rpartition('.')[2]}, or "
-                          "bilateral run / sweep")
 
 
 def loaded_physics(sh, P, d: int, period_s: float, n_sub: int):

@@ -28,8 +28,8 @@ from ._shared import hand_master_physics, wall_slave_physics
 from .phases import Hand, Wall, _device_substep
 
 
-def plant_halves(devs: Sequence, loads: Sequence) -> tuple[Callable, ...]:
-    """Each device's half of the physics phase ``physics_phase(devs, loads)``, in order.
+def plant_halves(devs: Sequence, loads: Sequence, curves: bool = True) -> tuple[Callable, ...]:
+    """Each device's half of the physics phase ``physics_phase(devs, loads, curves=curves)``, in order.
 
     Parameters
     ----------
@@ -37,6 +37,10 @@ def plant_halves(devs: Sequence, loads: Sequence) -> tuple[Callable, ...]:
         The world's devices (:meth:`bilateral.sim.roster.Roster.place`), master first.
     loads : sequence of Hand, Wall
         Their loads, as given to :func:`~bilateral.sim.phases.physics_phase`.
+    curves : bool
+        Whether the world's phase has the measured curves' body: a plugged wall's half is then
+        the body with their scan, else the contact models' body (a world that refuses 'table'
+        walls, ``physics_phase(..., curves=False)``: the multilateral world's).
 
     Returns
     -------
@@ -54,7 +58,8 @@ def plant_halves(devs: Sequence, loads: Sequence) -> tuple[Callable, ...]:
         elif isinstance(load, Wall) and not load.laws:
             out.append(wall_slave_physics)
         elif isinstance(load, Hand | Wall):
-            out.append(_half(_device_substep(dev, load, "table" if isinstance(load, Wall) else False)))
+            body = ("table" if curves else True) if isinstance(load, Wall) else False
+            out.append(_half(_device_substep(dev, load, body)))
         else:
             raise ValueError(f"device {dev.device.name}: load {load!r}; a real-time half needs a "
                              "Hand or a Wall")

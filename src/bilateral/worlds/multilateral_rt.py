@@ -19,7 +19,12 @@ simulator's own rows and kernels (:class:`~bilateral.worlds.multilateral.Shape`)
 * its plant is its half of the physics phase: a master's hand
   (``_shared.hand_master_physics``, the hand's mass in the master's inverse mass as the
   simulator packs it) or a slave's environment (``wall_slave_physics``), on rows laid
-  out in the two-device order of :func:`bilateral.sim.blocks.physics_rows`.
+  out in the two-device order of :func:`bilateral.sim.blocks.physics_rows`; a device whose
+  hand or wall has plug-in laws (``operator.i.model``, ``environment.j.model``) steps the
+  simulator's own sub-step of that device in the variant of the world built for the
+  scenario's plug-ins (:mod:`bilateral.sim.plant_halves`,
+  :mod:`bilateral.plugins.multilateral_world`), through an entry compiled per process
+  (the shape's rows are built at run time, so it cannot be cached with a file).
 
 With every link delivering each packet in the tick it was sent, each view is the
 simulator's and a run is its simulation; a packet used a tick late shifts a device's
@@ -42,22 +47,24 @@ from numba import njit
 from ..controllers.multilateral import modal_acceleration
 from ..devices import device_actuate
 from ..errors import ConfigError
-from ..sim._shared import SideSteps, hand_master_physics, wall_slave_physics
+from ..sim._shared import SideSteps
+from ..sim.plant_halves import advance_half, plant_halves
 from . import multilateral
-from .multilateral import LINK_STREAM, shape, shape_of
+from .multilateral import LINK_STREAM, shape_of
 
 
-def check_realtime(sc) -> None:
-    """A plug-in hand or wall is refused in one line: the sides' simulated devices are the
-    built-in hand and wall (:func:`bilateral.plugins.multilateral_world.refuse_realtime`)."""
-    from ..plugins.multilateral_world import refuse_realtime
+def _variant(sc):
+    """The world's module for the scenario's plug-in hands and walls (its own without), each
+    named plug-in loaded and checked (a broken one refused in one line, before any socket)."""
+    from ..plugins.multilateral_world import world_for
 
-    refuse_realtime(sc)
+    return world_for([sc])
 
 
 def assemble(scenarios: list) -> dict:
-    """The simulator's packing of a batch (``P``, ``S``, ...) for the scenarios' shape."""
-    return shape_of(scenarios[0]).assemble(scenarios)
+    """The simulator's packing of a batch (``P``, ``S``, ...) for the scenarios' shape, in the
+    variant for their plug-ins."""
+    return _variant(scenarios[0]).shape_of(scenarios[0]).assemble(scenarios)
 
 
 def link_stream(sc, sender: str, receiver: str) -> int:
@@ -80,7 +87,7 @@ def rt_sides(sc) -> dict[str, SideSteps]:
         # one object between two slave processes would need a shared plant: not a side's
         raise ConfigError("devices.held_object", "true in real time",
                           "false (the held object couples two slaves; simulation only)")
-    return sides_of_shape(sc.devices.masters, sc.devices.slaves)
+    return sides_of_shape(sc.devices.masters, sc.devices.slaves, _variant(sc))
 
 
 def _step(sh, d: int):
@@ -133,11 +140,25 @@ def _physics_rows(sh, d: int) -> tuple[int, ...]:
     return (motor, wall, motor, wall, x, v, x, v, i_row, i_row, it.x_int, it.v_int, f_sum, f_sum)
 
 
+def _advance(plant):
+    """A plugged half's ticks (``SideSteps.advance``), compiled on the first tick."""
+
+    @njit
+    def advance(master, p, s, rows, n_sub, dt, intent_x, intent_v, k0, k1, current, f_ext):
+        advance_half(plant, master, p, s, rows, n_sub, dt, intent_x, intent_v, k0, k1, current, f_ext)
+
+    return advance
+
+
 @cache
-def sides_of_shape(masters: int, slaves: int) -> dict[str, SideSteps]:
-    """The real-time sides of the shape ``(masters, slaves)`` (built once per process)."""
-    sh = shape(masters, slaves)
+def sides_of_shape(masters: int, slaves: int, module=multilateral) -> dict[str, SideSteps]:
+    """The real-time sides of the shape ``(masters, slaves)`` of ``module`` (the world's, or a
+    variant with plug-in hands and walls), built once per process."""
+    sh = module.shape(masters, slaves)
     names = sh.roster.names
+    # each device's half: the shared one, or with a plug-in's law its own sub-step (no curves:
+    # this world's phase has none)
+    plants = plant_halves(sh.devs, sh.loads, curves=False)
     out = {}
     for d, name in enumerate(names):
         rows = sh.devs[d]
@@ -150,7 +171,7 @@ def sides_of_shape(masters: int, slaves: int) -> dict[str, SideSteps]:
         out[name] = SideSteps(
             name, rows.dev_p, ds, _step(sh, d), (ds.x_prev, ds.v_prev, ds.f_hat),
             recv_from[0][1], -1, sh.a_ref[d],
-            (sh.intent[d].x_int, sh.intent[d].v_int) if is_master else (),
-            hand_master_physics if is_master else wall_slave_physics, physics,
-            (rows.x, rows.v, ds.i_prev, physics[12]), recv_from=recv_from)
+            (sh.intent[d].x_int, sh.intent[d].v_int) if is_master else (), plants[d], physics,
+            (rows.x, rows.v, ds.i_prev, physics[12]), recv_from=recv_from, operator=is_master,
+            advance=_advance(plants[d]) if sh.loads[d].laws else None)
     return out
