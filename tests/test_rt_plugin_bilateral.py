@@ -8,16 +8,16 @@ simulated device steps its half of the plug-in variant's physics phase
 (``sim/plant_halves.py``: the slave against the plug-in wall, the master held by the plug-in
 hand, their laws compiled in), and the sides run the variant's steps.
 
-The reference is the world's own real-time pair, not its simulation: this world has no
-channel, so its master uses the slave's data of the tick before (the slave ticks after it), a
-one-sample lag the simulated loop does not have (``test_rt_side.py``,
-``test_without_delay_the_pair_reproduces_the_simulator``, bounds it). Every other operation
-is the same, so the plugged pair must be the built-in pair *bit for bit* (the check is exact:
-no tolerance to choose), and a plug-in's own parameter must move it exactly as the built-in
-field does. A broken plug-in is refused in one line before any socket is opened.
+The reference is the world's own real-time pair (the package's sides and arrays), not its
+simulation: this world has no channel, so its master uses the slave's data of the tick before
+(the slave ticks after it), a one-sample lag the simulated loop does not have
+(``test_rt_side.py``, ``test_without_delay_the_pair_reproduces_the_simulator``, bounds it).
+Every other operation is the same, so the plugged pair must be the built-in pair *bit for bit*
+(the check is exact: no tolerance to choose), and a plug-in's own parameter must move it
+exactly as the built-in field does. A broken plug-in is refused in one line before any socket.
 
-Cost: one compile of the variant's sides and plant halves (the variant's simulated loop is
-``test_plugin_bilateral.py``'s, the same key), then four 1 s pairs (1000 ticks each).
+Cost: one compile of the variant's steps and plant halves (no simulated loop is run), then
+four 1 s pairs (1000 ticks each).
 """
 
 from __future__ import annotations
@@ -41,12 +41,26 @@ PLUGS = {"environment.model": WALL, "operator.model": HAND}
 SIGNALS = ("x_m", "x_s", "i_m", "i_s", "f_op", "f_env")
 
 
-def _lockstep(changes: dict) -> dict[str, np.ndarray]:
+def _lockstep(changes: dict, own: bool = False) -> dict[str, np.ndarray]:
     """The two sides of ``changes`` in lockstep (no soft start) over the run: per tick the true
-    positions, the currents, and each device's external force (its mean over the tick before)."""
+    positions, the currents, and each device's external force (its mean over the tick before).
+
+    ``own``: the package's own sides and arrays, as in a process that loaded no plug-in (real
+    time runs the variant of every loaded wall and hand, so once a test of the process loaded
+    the package's copies a built-in scenario runs in that variant too, its built-in laws selected).
+    """
+    from bilateral.plugins import bilateral_world
+
+    with pytest.MonkeyPatch.context() as mp:
+        if own:
+            mp.setattr(bilateral_world, "variant", lambda refs: bilateral_world.base)
+        return _run_pair({**CHANGES, **changes})
+
+
+def _run_pair(changes: dict) -> dict[str, np.ndarray]:
     import rt_helpers as h
 
-    cfg = h.config({**CHANGES, **changes}, {"realtime.soft_start_s": 0.0})
+    cfg = h.config(changes, {"realtime.soft_start_s": 0.0})
     p = h.pair(cfg)
     n = int(round(cfg.scenario.sim.duration_s / cfg.period_s)) - 1
     out = {name: np.empty(n) for name in SIGNALS}
@@ -61,7 +75,7 @@ def _lockstep(changes: dict) -> dict[str, np.ndarray]:
 
 @pytest.fixture(scope="module")
 def pairs(package):  # noqa: F811
-    return _lockstep({}), _lockstep(PLUGS)
+    return _lockstep({}, own=True), _lockstep(PLUGS)
 
 
 def _equal(a: dict, b: dict) -> None:
@@ -71,6 +85,7 @@ def _equal(a: dict, b: dict) -> None:
 
 def test_the_sides_run_a_plugin_wall_and_hand_as_the_builtin_sides_bit_for_bit(pairs):
     from bilateral.plugins import bilateral_world
+    from bilateral.realtime.devices import advance_world_plant
 
     builtin, plugged = pairs
     _equal(builtin, plugged)
@@ -80,7 +95,7 @@ def test_the_sides_run_a_plugin_wall_and_hand_as_the_builtin_sides_bit_for_bit(p
     for role, device in zip(("master", "slave"), plugged["sides"], strict=True):
         assert sides[role].plant is not own[role].plant
         assert device._advance is sides[role].advance
-    assert [d._advance for d in builtin["sides"]] != [d._advance for d in plugged["sides"]]
+    assert all(d._advance is advance_world_plant for d in builtin["sides"])
     # both blocks acted: the wall pushed back on the slave, the hand moved the master
     # (the first tick has none: no physics stepped before it)
     assert np.nanmax(plugged["f_env"]) > 1.0 and np.nanmax(np.abs(plugged["f_op"])) > 0.5
@@ -93,7 +108,7 @@ def test_each_plugins_own_parameter_moves_the_sides_as_the_builtins_does(pairs):
     mine = _lockstep({**PLUGS, "spring_damper.stiffness_n_per_m": 12000.0,
                       "grip.stiffness_n_per_m": 900.0})
     theirs = _lockstep({"environment.stiffness_n_per_m": 12000.0,
-                        "operator.hand_stiffness_n_per_m": 900.0})
+                        "operator.hand_stiffness_n_per_m": 900.0}, own=True)
     _equal(mine, theirs)
     # (and they did change the run: the stiffer wall and softer hand move the slave otherwise)
     assert np.abs(mine["x_s"] - builtin["x_s"]).max() > 1e-6
