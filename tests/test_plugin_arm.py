@@ -24,7 +24,7 @@ from test_plugin_kinds import HAND, WALL, package  # noqa: F401  (the package fi
 
 import bilateral as bl
 from bilateral.cli import main
-from bilateral.errors import ConfigError, SimulationUnstable
+from bilateral.errors import SimulationUnstable
 from bilateral.plugins import arm_world, law_slopes
 
 # arm-free-contact cut to 1.6 s: the slave's tip meets the 45 deg wall at 1.28 s and the hand
@@ -138,28 +138,18 @@ def test_transparency_against_a_plugged_wall_is_the_builtins(pair):
     assert mine["wall"]["stiffness_n_per_m"] == 3000.0
 
 
-def test_real_time_refuses_a_plugged_wall_or_hand_in_one_line(pair):
+def test_real_time_assembles_the_plugged_arms_in_the_variant(pair):
+    # the real-time sides' arrays are the variant's packing (its P has the plug-ins' bands after
+    # every row of the package's own, the state layout is the same); the sides running them
+    # are tests/test_rt_plugin_arm.py's
     from bilateral.scenarios.worlds import WORLDS
 
     base, plug, _, _ = pair
-    assemble = WORLDS["arm"].realtime.assemble
-    with pytest.raises(ConfigError, match=r"^environment.model: 'mylab.walls:spring_damper' is a "
-                                          r"plug-in: bilateral rt of the arm world") as err:
-        assemble([plug])
-    assert "\n" not in str(err.value)
-    with pytest.raises(ConfigError, match=r"^operator.model: 'mylab.hands:grip' is a plug-in"):
-        assemble([base.with_changes({"operator.model": HAND})])
-
-
-def test_bilateral_rt_of_a_plugged_arm_is_one_line_exit_2(pair, tmp_path, capsys):
-    key = tmp_path / "key"
-    assert main(["rt", "keygen", str(key)]) == 0
-    capsys.readouterr()
-    # refused when the side assembles its arrays (worlds/arm_rt.py: check_realtime)
-    assert main(["rt", "slave", "arm-free-contact", "--set", f"environment.model={WALL}", "--key",
-                 str(key), "--listen", "127.0.0.1:0", "--out", str(tmp_path / "rt")]) == 2
-    err = capsys.readouterr().err.strip()
-    assert "\n" not in err and "is a plug-in: bilateral rt of the arm world" in err, err
+    got = WORLDS["arm"].realtime.assemble([plug])
+    want = arm_world.world_for([plug]).assemble_arm([plug])
+    np.testing.assert_array_equal(got["P"], want["P"])
+    np.testing.assert_array_equal(got["S"], want["S"])
+    assert got["P"].shape[0] == WORLDS["arm"].realtime.assemble([base])["P"].shape[0] + 6
 
 
 def test_a_non_finite_force_names_the_plugins_law(pair):

@@ -11,8 +11,10 @@ per task axis), with no Python call per sample.
 
 The analyses read the same variant: :func:`world_for` is what ``analysis/arm_loop.py``'s
 compiled sample runs, so the exact margin of a plugged hand is that of its own law.
-Real time refuses a plug-in in one line (``worlds/arm_rt.py``: the sides' tip loads are
-the built-in hand and wall).
+Real time runs the same variant (``worlds/arm_rt.py``): the sides' arrays are its packing and
+each side's simulated arm steps its half of its physics (``RT_PLANTS``, cached entries of the
+variant's copy of the world file), the slave against the plug-in wall, the master held by the
+plug-in hand.
 """
 
 from __future__ import annotations

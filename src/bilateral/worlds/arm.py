@@ -296,6 +296,42 @@ LOOPS = {ns: LoopSpec(v.signals, v.record_rows, v.health_signals, v.health_kinds
 # the default variant's signals (registry, docs); a 3-link slave adds its joint 2's
 SIGNALS, RECORD_ROWS = VARIANTS[2].signals, VARIANTS[2].record_rows
 
+# the real-time sides' simulated arms (worlds/arm_rt.py, realtime/joint_device.py): each arm's
+# half of the physics phase, ``plant(p, s, lanes, n_sub, dt, rows)``, as a cached entry of this
+# file. A variant built for plug-in walls and hands runs from a copy of this file named by the
+# plug-ins' source digest (plugins/arm_world.py), so its entries, their laws inlined, are cached
+# with that copy: an entry built at run time would compile in every process
+_PHYSICS_M2, _PHYSICS_S2 = VARIANTS[2].steps["physics_m"], VARIANTS[2].steps["physics_s"]
+_PHYSICS_M3, _PHYSICS_S3 = VARIANTS[3].steps["physics_m"], VARIANTS[3].steps["physics_s"]
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def _rt_plant_m2(p, s, lanes, n_sub, dt, rows):
+    """The master's physics of the 2-joint-slave shape (its hand on the tip)."""
+    _PHYSICS_M2(p, s, lanes, n_sub, dt, rows)
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def _rt_plant_s2(p, s, lanes, n_sub, dt, rows):
+    """The 2-joint slave's physics (the wall on its tip)."""
+    _PHYSICS_S2(p, s, lanes, n_sub, dt, rows)
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def _rt_plant_m3(p, s, lanes, n_sub, dt, rows):
+    """The master's physics of the 3-joint-slave shape (its rows are that layout's)."""
+    _PHYSICS_M3(p, s, lanes, n_sub, dt, rows)
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def _rt_plant_s3(p, s, lanes, n_sub, dt, rows):
+    """The 3-joint slave's physics."""
+    _PHYSICS_S3(p, s, lanes, n_sub, dt, rows)
+
+
+# ``{slave joints: (master's plant, slave's plant)}``
+RT_PLANTS = {2: (_rt_plant_m2, _rt_plant_s2), 3: (_rt_plant_m3, _rt_plant_s3)}
+
 
 def check_arm(sc) -> None:
     """The cross-section checks: one set of arms (no sim.axes), contacts the sub-step integrates."""

@@ -21,8 +21,13 @@ simulator's code:
   clutch, the slave's joint reference: :func:`bilateral.worlds.arm.profiles`), written at
   every tick into the profile rows (``SideSteps.profiles``);
 * its plant is its arm's half of the physics phase (``ArmPlant``: ``M(q) q'' + C q' + g =
-  tau + J^T F`` with the hand or the wall on the tip), stepped by
+  tau + J^T F`` with the hand or the wall on the tip), the world file's cached entry
+  (:data:`bilateral.worlds.arm.RT_PLANTS`), stepped by
   :class:`bilateral.realtime.joint_device.SimulatedJoints` or by the hardware emulators;
+  with a plug-in wall or hand (``environment.model``, ``operator.model``) the sides, the
+  plants and the arrays are those of the world's variant compiled with their laws
+  (:mod:`bilateral.plugins.arm_world`), so the slave meets the plug-in wall and the plug-in
+  hand holds the master as in the simulation;
 * its safety: a joint past its limit, on the encoder angles, is the side's ``device``
   cause named ``joint_limit_m`` / ``joint_limit_s`` (the simulator's health cause of the
   same name, on the true angles).
@@ -44,18 +49,26 @@ from ..sim._shared import SideSteps
 from . import arm
 
 
+def _module(scenarios: list):
+    """The world module the sides run: the package's arm, or its variant compiled with the
+    plug-in walls and hands the scenarios name (:func:`bilateral.plugins.arm_world.world_for`;
+    each named plug-in loaded and checked first)."""
+    from ..plugins import arm_world
+
+    return arm_world.world_for(scenarios)
+
+
 def assemble(scenarios: list) -> dict:
-    """The simulator's packing of the scenarios (``P``, ``S``, ...)."""
-    return arm.assemble_arm(scenarios)
+    """The simulator's packing of the scenarios (``P``, ``S``, ...), in the variant for their
+    plug-ins (its ``P`` has the plug-ins' bands after every row of the package's own)."""
+    return _module(scenarios).assemble_arm(scenarios)
 
 
 def check_realtime(sc) -> None:
     """What the real-time sides cannot run, in one line (before any array)."""
-    from ..plugins.kinds import refuse_plugins
-
+    # a plug-in wall and hand run (each arm's plant is its half of the plug-ins' variant:
+    # sides_of_variant), checked as the simulation checks them
     arm.check_arm(sc)
-    # the sides' tip loads are the built-in hand and wall (the package's own variant)
-    refuse_plugins(sc, "bilateral rt of the arm world")
     if sc.estimators.velocity_source == "exact":
         # (the joints' true velocities are the plant's, not the side's)
         raise ConfigError("estimators.velocity_source", "'exact' in real time (the side sees encoders)",
@@ -87,8 +100,9 @@ def payload_bounds(sc, sender: str, per_axis: int) -> np.ndarray:
 
 
 def rt_sides(sc) -> dict[str, SideSteps]:
-    """``{device name: SideSteps}`` of the scenario's arms (``master``, ``slave``)."""
-    return sides_of_variant(sc.slave.joints)
+    """``{device name: SideSteps}`` of the scenario's arms (``master``, ``slave``), in the
+    world's variant for the scenario's plug-in wall and hand (the package's own without)."""
+    return sides_of_variant(sc.slave.joints, _module([sc]))
 
 
 def _side_step(kin, law, act, a_rows: tuple[int, int], i_rows: tuple[int, ...], rt_rows, engaged_row: int):
@@ -137,14 +151,21 @@ def _joint_limit(q_rows: tuple[int, ...], mid0: int, inv0: int):
 
 
 @cache
-def sides_of_variant(ns: int) -> dict[str, SideSteps]:
-    """The two sides of the arm world with a slave of ``ns`` joints (built once per process)."""
-    v = arm.VARIANTS[ns]
+def sides_of_variant(ns: int, module=arm) -> dict[str, SideSteps]:
+    """The two sides of the arm world with a slave of ``ns`` joints (built once per process and
+    world module: ``module`` the package's ``worlds/arm.py`` or a plug-in variant of it).
+
+    Each side's ``plant`` is its arm's half of ``module``'s physics phase, the cached entry
+    :data:`bilateral.worlds.arm.RT_PLANTS` of that module: the slave against its wall's law,
+    the master held by its hand's (a plug-in's inlined), as the simulation's sample.
+    """
+    v = module.VARIANTS[ns]
+    plants = module.RT_PLANTS[ns]
     st, r = v.steps, v.rows
     sm, sums, lim = r["sample"], r["sums"], r["limits"]
     out = {}
-    for tag, dev, plant, is_master in (("m", v.master, st["physics_m"], True),
-                                       ("s", v.slave, st["physics_s"], False)):
+    for tag, dev, plant, is_master in (("m", v.master, plants[0], True),
+                                       ("s", v.slave, plants[1], False)):
         kin, peer = r[f"kin_{tag}"], r["kin_s" if is_master else "kin_m"]
         joints = dev.joints
         i_rows = tuple(j.dev_s.i_prev for j in joints)
@@ -160,7 +181,7 @@ def sides_of_variant(ns: int) -> dict[str, SideSteps]:
             name, joints[0].dev_p, joints[0].dev_s, step, _task_rows(kin), _task_rows(peer), rt_rows.fresh,
             kin.qdd_ref, (), plant, (), (joints[0].x, joints[0].v, i_rows[0], f_sums[0]),
             joints=joints, joint_a_ref_rows=tuple(kin.qdd_ref + a for a in range(len(joints))),
-            operator=is_master, profiles=arm.profiles, profile_rows=st["profile_rows"], sum_rows=f_sums,
+            operator=is_master, profiles=module.profiles, profile_rows=st["profile_rows"], sum_rows=f_sums,
             safety=safety, safety_name=f"joint_limit_{tag}")
     return out
 
