@@ -7,7 +7,9 @@ the simulator's sample does before its physics phase, the world's profiles at th
 start in their rows (the hand's intended point), the plant's force sums zeroed, the held
 currents in each joint's current row, then the side's ``plant`` (the world's physics phase
 of that device: ``ArmPlant``'s coupled ``M(q)`` sub-steps with the hand or the wall on the
-tip). There is no second integrator: its motion is the simulation's for the same currents.
+tip; with a plug-in wall or hand, the arm's half of the plug-in variant's phase, their laws
+compiled in: :func:`bilateral.worlds.arm_rt.sides_of_variant`). There is no second
+integrator: its motion is the simulation's for the same currents.
 """
 
 from __future__ import annotations
