@@ -154,12 +154,34 @@ def test_refusals_in_one_line(pair, capsys):
     assert multilateral_world._refused(SimulationUnstable("x_m1", 0.25, 0, float("nan"), 1e6),
                                        [wall_only]) is None
     assert multilateral_world._refused(SimulationUnstable("x_s1", 0.25, 0, 9.0, 1.0), [plug]) is None
-    # on the command line: a law non-finite at rest, and the held object's loop with a plug-in hand
+    # on the command line: a law non-finite at rest
     for argv, words in (
             (["run", "multilateral-2m1s", "--set", "environment.1.model=mylab.broken:non_finite"],
-             "returns nan at rest"),
-            (["stability", "multilateral-1m2s-grasp", "--set", f"operator.1.model={HAND}"],
-             "models the built-in hands only")):
+             "returns nan at rest"),):
         assert main(argv) == 2
         err = capsys.readouterr().err.strip()
         assert "\n" not in err and words in err, err
+
+
+def test_the_held_objects_margin_with_a_plugged_hand_is_the_builtins(pair):
+    # the held object's loop (analysis/multilateral_held.py) holds the master's hand still in it:
+    # a plug-in copy of the built-in hand runs the variant's own sub-step there, the same values
+    from bilateral.analysis.multilateral_loop import multilateral_margin
+
+    held = bl.load_scenario("multilateral-1m2s-grasp")
+    op = held.sections["operator.1"]
+    plug = held.with_changes({"operator.1.model": HAND, "grip.stiffness_n_per_m": op.hand_stiffness_n_per_m,
+                              "grip.damping_n_s_per_m": op.hand_damping_n_s_per_m})
+    mine, theirs = multilateral_margin(plug), multilateral_margin(held)
+    assert mine.keys() == theirs.keys()
+    for key, value in theirs.items():
+        if isinstance(value, float):
+            assert mine[key] == pytest.approx(value, rel=1e-12, abs=0), key
+        elif not isinstance(value, np.ndarray | list | dict):
+            assert mine[key] == value, key
+    # its own stiffness is the hand's: a stiffer plugged hand moves the margin as the built-in's
+    stiff = 3.0 * op.hand_stiffness_n_per_m
+    moved = multilateral_margin(plug.with_changes({"grip.stiffness_n_per_m": stiff}))
+    builtin = multilateral_margin(held.with_changes({"operator.1.hand_stiffness_n_per_m": stiff}))
+    assert moved["margin_samples"] == pytest.approx(builtin["margin_samples"], rel=1e-12)
+    assert moved["margin_samples"] != theirs["margin_samples"]  # the hand is in this loop

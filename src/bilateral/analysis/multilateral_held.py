@@ -298,7 +298,9 @@ def grasp_operating_point(scenario) -> GraspPoint:
 
 
 def _operating_point(scenario) -> GraspPoint:
-    from ..worlds.multilateral import shape_of
+    # the variant for the scenario's plug-in hands (the world's own without): the masters'
+    # held hands run its sub-steps (multilateral_parts._loaded_physics)
+    from ..plugins.multilateral_world import shape_of
 
     sh = shape_of(scenario)
     lin = linear_scenario(scenario, loaded=True)
@@ -368,7 +370,7 @@ def held_parts(scenario, operating_point: str = "rest", delay_samples: int | Non
     inputs (no ports). Every link ``delay_samples`` long (default the ``[channel]``'s,
     :func:`~bilateral.analysis.multilateral_parts.link_samples`).
     """
-    from ..worlds.multilateral import shape_of
+    from ..plugins.multilateral_world import shape_of
 
     sh = shape_of(scenario)
     point = grasp_operating_point(scenario)
@@ -393,9 +395,5 @@ def roster_parts(scenario, operating_point: str = "rest", delay_samples: int | N
     from ..worlds.multilateral import shape_of
 
     held = shape_of(scenario).held
-    if held:
-        from ..plugins.multilateral_world import refuse_held
-
-        refuse_held(scenario, "the held object's linearised loop")
     build = held_parts if held else multilateral_parts
     return build(scenario, operating_point, delay_samples)

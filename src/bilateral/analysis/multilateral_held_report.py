@@ -66,7 +66,7 @@ def held_transparency(scenario, freq_hz) -> dict:
     Returns the :class:`~bilateral.analysis.two_port.NPort`, the modal impedance (F, n, n)
     over the devices (probes on the slaves, module doc), the mode functions and labels.
     """
-    from ..worlds.multilateral import shape_of
+    from ..plugins.multilateral_world import shape_of
     from .multilateral_held import held_parts
     from .two_port import loop_response, port_admittance
 

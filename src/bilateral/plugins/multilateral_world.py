@@ -121,11 +121,3 @@ def loaded_physics(sh, P, d: int, period_s: float, n_sub: int):
         S[i_row, 0] = held
 
     return physics
-
-
-def refuse_held(sc, what: str) -> None:
-    """One line where ``what`` (an analysis of the held object's loop, which models the
-    built-in hands) meets a plug-in hand."""
-    for field, _key, ref in references(sc):
-        raise ConfigError(field, f"{ref!r} is a plug-in: {what} models the built-in hands only",
-                          "a built-in hand, or bilateral run / sweep")
