@@ -140,13 +140,43 @@ def test_stability_of_a_plugged_scenario_says_what_it_does_not_analyse(soft, tmp
     assert "not analysed: thesis_lmi" in text and f"controller.law {NET}" in text
 
 
+def test_the_compiled_loops_map_of_the_copies_is_the_builtins(soft, tmp_path, capsys):
+    # the map of a plugged scenario is the compiled loop's margin at each point (one sample's
+    # Jacobian each): over the plug-in controller's own gains, the built-in's map over its own
+    from bilateral.analysis.stability_map import stability_map
+    from bilateral.plugins.registry import KINDS_LOADED
+
+    base, plug = soft
+    section = KINDS_LOADED[NET].name
+    ranges = ((1000.0, 4000.0), (0.3, 3.0))  # finite margins where K_Pc is high and K_Dc low
+    keys = ("position_gain_a_per_m", "velocity_gain_a_s_per_m")
+    mine = stability_map(plug, f"{section}.{keys[0]}", ranges[0], f"{section}.{keys[1]}", ranges[1],
+                         n=3, model="compiled_loop")
+    theirs = stability_map(base, f"controller.{keys[0]}", ranges[0], f"controller.{keys[1]}",
+                           ranges[1], n=3, model="compiled_loop")
+    np.testing.assert_allclose(mine["margin_s"], theirs["margin_s"], rtol=RTOL, atol=0.0)
+    np.testing.assert_array_equal(mine["stable"], theirs["stable"])
+    assert np.unique(theirs["margin_s"]).size > 1  # the gains move the margin over the map
+    # the closed-form models are the built-in blocks': refused for it in one line, naming the way
+    with pytest.raises(ConfigError, match="compiled_loop"):
+        stability_map(plug, f"{section}.{keys[0]}", ranges[0], f"{section}.{keys[1]}", ranges[1], n=3)
+    path = tmp_path / "plug.toml"
+    path.write_text(plug.to_toml())
+    argv = ["stability", str(path), "--map", f"{section}.{keys[0]}=1000:4000",
+            f"{section}.{keys[1]}=0.3:3", "--n", "3", "--model", "compiled_loop", "--out",
+            str(tmp_path / "map"), "--json"]
+    assert main(argv) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["map"]["model"] == "compiled_loop" and (tmp_path / "map" / "stability_map.png").exists()
+
+
 @pytest.mark.parametrize("argv", [
     ["stability", "{path}", "--map", "controller.position_gain_a_per_m=100:2000",
      "controller.velocity_gain_a_s_per_m=1:4", "--out", "{out}"],
     ["transparency", "{path}", "--measure", "--out", "{out}"],
 ])
 def test_the_refusals_that_stay_are_one_line(soft, tmp_path, capsys, argv):
-    # the stability map models the built-in blocks; the identified matrix presses the wall
+    # the map's closed-form models are the built-in blocks'; the identified matrix presses the wall
     _base_sc, plug = soft
     path = tmp_path / "plug.toml"
     path.write_text(plug.to_toml())

@@ -107,11 +107,12 @@ def _cmd_stability(args) -> int:
         return _stability_per_axis(sc, args)
     from .analysis.stability import not_applicable
 
-    if args.map:
+    if args.map and args.model != "compiled_loop":
         from .plugins.kinds import refuse_plugins
 
-        # before the verdicts: the map's models are of the built-in blocks (stability_map.py)
-        refuse_plugins(sc, "bilateral stability --map")
+        # before the verdicts: the closed-form models are of the built-in blocks (stability_map.py)
+        refuse_plugins(sc, f"the map's model {args.model!r}",
+                       hint="--model compiled_loop (the loop as compiled, plug-ins included)")
     verdicts = stability_report(sc)
     skipped = not_applicable(sc)
     payload = {"scenario": sc.name, "world": sc.world,
@@ -267,8 +268,10 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                       help="a predictor scheme (teleop smith, cdob, mmt, coupled): stability over "
                            "true x assumed round trip LO..HI s, N points each (default 25); "
                            "writes delay_map.png")
-    stab.add_argument("--model", choices=("real_loop", "thesis_exact"), default="real_loop",
-                      help="which model the map shows")
+    stab.add_argument("--model", choices=("real_loop", "thesis_exact", "compiled_loop"),
+                      default="real_loop",
+                      help="which model the map shows (compiled_loop: the loop as compiled, "
+                           "plug-ins included, in free motion)")
     stab.add_argument("--out", type=Path, default=None,
                       help=f"folder of the map figure (default {DEFAULT_OUT}/NAME)")
     stab.add_argument("--json", action="store_true", help="print the verdicts as JSON")

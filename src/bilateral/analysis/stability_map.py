@@ -2,13 +2,17 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ..errors import ConfigError
 from .delay_margin import batched_delay_margins
 from .stability import gains_of, real_loop_quasipolynomial, thesis_quasipolynomial
 
-MAP_MODELS = ("real_loop", "thesis_exact")
+MAP_MODELS = ("real_loop", "thesis_exact", "compiled_loop")
+# the closed-form models are of the built-in blocks; a plug-in's loop is the compiled one
+CLOSED_FORM_MODELS = ("real_loop", "thesis_exact")
 
 
 def stability_map(scenario, param_x: str, range_x: tuple[float, float], param_y: str,
@@ -39,9 +43,12 @@ def stability_map(scenario, param_x: str, range_x: tuple[float, float], param_y:
     """
     if model not in MAP_MODELS:
         raise ConfigError("model", f"{model!r} is not known", ", ".join(MAP_MODELS))
-    from ..plugins.kinds import refuse_plugins
+    if model in CLOSED_FORM_MODELS:
+        from ..plugins.kinds import refuse_plugins
 
-    refuse_plugins(scenario, "bilateral stability --map")  # the models are of the built-in blocks
+        # the closed forms model the built-in blocks: a plug-in's map is the compiled loop's
+        refuse_plugins(scenario, f"the map's model {model!r}",
+                       hint="--model compiled_loop (the loop as compiled, plug-ins included)")
 
     def axis(lo, hi):
         if lo > 0 and hi > 0 and max(hi / lo, lo / hi) > 20:
@@ -71,8 +78,11 @@ def point_stability(scenarios: list, model: str = "real_loop") -> dict[str, np.n
     ----------
     scenarios : list of Scenario
         Network-world scenarios.
-    model : {"real_loop", "thesis_exact"}
-        The built loop at ``T_rt = D_c + D_m``, or eq 66 at ``D_c`` (worst-case delays).
+    model : {"real_loop", "thesis_exact", "compiled_loop"}
+        The built loop at ``T_rt = D_c + D_m``, or eq 66 at ``D_c`` (worst-case delays); or
+        the loop as compiled, linearised in free motion (:func:`~.network_loop.network_margin`:
+        the exact discrete margin from the compiled sample's Jacobians, plug-ins included; one
+        sample's Jacobian per point, not batched) at ``T_rt``.
 
     Returns
     -------
@@ -81,6 +91,16 @@ def point_stability(scenarios: list, model: str = "real_loop") -> dict[str, np.n
     """
     if model not in MAP_MODELS:
         raise ConfigError("model", f"{model!r} is not known", ", ".join(MAP_MODELS))
+    if model == "compiled_loop":
+        from .network_loop import network_margin
+
+        found = [network_margin(sc, contact=False) for sc in scenarios]
+        margin = np.array([math.inf if r["delay_independent"] else r["margin_s"] for r in found])
+        delay = np.array([sc.control_channel.max_delay_s + sc.measurement_channel.max_delay_s
+                          for sc in scenarios])
+        return {"margin_s": margin, "delay_s": delay,
+                "delay_independent": np.array([r["delay_independent"] for r in found]),
+                "stable": margin > delay}
     rows = [gains_of(sc) for sc in scenarios]
     # the models are the verdicts' own (stability.py); only the margins are batched
     if model == "real_loop":

@@ -300,13 +300,13 @@ def references(scenario) -> tuple[tuple[str, str], ...]:
     return tuple(out)
 
 
-def refuse_plugins(scenario, what: str, allowed: tuple[str, ...] = ()) -> None:
+def refuse_plugins(scenario, what: str, allowed: tuple[str, ...] = (), hint: str = "") -> None:
     """A one-line refusal where ``what`` (an analysis that models the built-in blocks) meets a
-    plug-in other than those of the fields ``allowed``."""
+    plug-in other than those of the fields ``allowed``; ``hint``: what does take it."""
     for key, ref in references(scenario):
         if key not in allowed:
             raise ConfigError(key, f"{ref!r} is a plug-in: {what} models the built-in blocks only",
-                              f"a built-in {key.partition('.')[2]}, or bilateral run / sweep")
+                              hint or f"a built-in {key.partition('.')[2]}, or bilateral run / sweep")
 
 
 def section_values(sc, plugin) -> list[float]:
