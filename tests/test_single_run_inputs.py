@@ -64,9 +64,10 @@ def test_the_register_phase_takes_the_plain_loads_only():
     hand, wall = world._LOADS
     assert single_lane.single_lane_physics(devs, (hand, wall)) is not None
     assert single_lane.single_lane_physics(devs, (None, wall)) is not None
-    # a plug-in hand's law runs in the lane loop's own sub-step: no register form
+    # a plug-in hand's or wall's law runs in the lane loop's own sub-step: no register form
     plugged = Hand(hand.oper_p0, hand.x_int, hand.v_int, hand.f_sum, laws=((0, 1.0, None, 0),))
     assert single_lane.single_lane_physics(devs, (plugged, wall)) is None
+    plugged_wall = Wall(wall.wall_p0, wall.f_sum, laws=((0, 1.0, None, 0),))
+    assert single_lane.single_lane_physics(devs, (hand, plugged_wall)) is None
     assert single_lane.single_lane_physics(devs, ((hand,), wall)) is None
     assert single_lane.single_lane_physics(devs[:1], (hand, wall)) is None
-    assert isinstance(wall, Wall)

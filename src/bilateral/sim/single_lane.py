@@ -10,8 +10,8 @@ their stride is a run-time value). Here the rows are read once before the sub-st
 written once after them, with the same operations in the same order in between, so a
 single run gives the same bits as the lane loop (the golden test), only sooner.
 
-Only devices of one joint whose load is a :class:`~bilateral.sim.phases.Hand`, a
-:class:`~bilateral.sim.phases.Wall` or ``None`` take this form (the bilateral, network
+Only devices of one joint whose load is a built-in :class:`~bilateral.sim.phases.Hand`, a
+built-in :class:`~bilateral.sim.phases.Wall` (no plug-in laws) or ``None`` take this form (the bilateral, network
 and teleop worlds); :func:`single_lane_physics` returns None for any other roster, and
 the world keeps its lane-loop phase.
 """
@@ -48,8 +48,8 @@ def _carried(rows, load) -> tuple | None:
                                              s[x_int, i] + vi * (j * dt), vi, xs, vs, dt)
             return xn, vn, fs + fo
     elif isinstance(load, Wall):
-        # the linear body ignores a wall's plug-in laws (phases._substep_one): a chunk with
-        # a plug-in wall is not all-linear, and runs the contact body
+        if load.laws:  # its laws are selected in every body (phases._wall_plugin_substep)
+            return None
         wall_p0, f_sum = load.wall_p0, load.f_sum
 
         @njit(inline="always")
