@@ -170,6 +170,26 @@ def test_the_compiled_loops_map_of_the_copies_is_the_builtins(soft, tmp_path, ca
     assert out["map"]["model"] == "compiled_loop" and (tmp_path / "map" / "stability_map.png").exists()
 
 
+def test_a_sweeps_stability_of_a_plugged_point_is_the_compiled_loops(soft):
+    # a sweep's stability columns (sweeps/chunk.py) take the built loop's closed form for the
+    # built-in blocks and the compiled loop's exact margin where a point names a plug-in
+    from bilateral.analysis.network_loop import network_margin
+    from bilateral.analysis.stability_map import point_stability
+    from bilateral.sweeps.chunk import _stability
+
+    base, plug = soft
+    stiff = {"controller.position_gain_a_per_m": 4000.0, "controller.velocity_gain_a_s_per_m": 0.3}
+    from bilateral.plugins.registry import KINDS_LOADED
+
+    section = KINDS_LOADED[NET].name
+    stiff_plug = plug.with_changes({f"{section}.{k.partition('.')[2]}": v for k, v in stiff.items()})
+    got = _stability({0: base.with_changes(stiff), 1: stiff_plug}, 2)
+    assert got["delay_margin_s"][0] == point_stability([base.with_changes(stiff)], "real_loop")["margin_s"][0]
+    compiled = network_margin(stiff_plug, contact=False)
+    assert math.isfinite(compiled["margin_s"])
+    assert got["delay_margin_s"][1] == pytest.approx(compiled["margin_s"], rel=1e-12)
+
+
 @pytest.mark.parametrize("argv", [
     ["stability", "{path}", "--map", "controller.position_gain_a_per_m=100:2000",
      "controller.velocity_gain_a_s_per_m=1:4", "--out", "{out}"],

@@ -11,9 +11,9 @@ written once after them, with the same operations in the same order in between, 
 single run gives the same bits as the lane loop (the golden test), only sooner.
 
 Only devices of one joint whose load is a built-in :class:`~bilateral.sim.phases.Hand`, a
-built-in :class:`~bilateral.sim.phases.Wall` (no plug-in laws) or ``None`` take this form (the bilateral, network
-and teleop worlds); :func:`single_lane_physics` returns None for any other roster, and
-the world keeps its lane-loop phase.
+built-in :class:`~bilateral.sim.phases.Wall` (no plug-in laws) or ``None`` take this form
+(the bilateral, network and teleop worlds); :func:`single_lane_physics` returns None for any
+other roster, and the world keeps its lane-loop phase.
 """
 
 from __future__ import annotations

@@ -186,9 +186,17 @@ def _stability(scenarios: dict[int, Any], n: int) -> dict[str, np.ndarray]:
     delay = np.full(n, np.nan)
     independent = np.zeros(n, dtype=bool)
     stable = np.zeros(n, dtype=bool)
-    if scenarios:
-        idx = np.array(sorted(scenarios))
-        r = point_stability([scenarios[i] for i in idx], "real_loop")
+    from ..plugins.kinds import references
+
+    # the built loop's closed form models the built-in blocks: a point that names a plug-in
+    # gets the compiled loop's exact margin (its own laws and parameters), never the built-in's
+    plugged = {i for i, sc in scenarios.items() if references(sc)}
+    for model, chosen in (("real_loop", sorted(set(scenarios) - plugged)),
+                          ("compiled_loop", sorted(plugged))):
+        if not chosen:
+            continue
+        idx = np.array(chosen)
+        r = point_stability([scenarios[i] for i in idx], model)
         margin[idx], delay[idx] = r["margin_s"], r["delay_s"]
         independent[idx], stable[idx] = r["delay_independent"], r["stable"]
     return dict(zip(STABILITY_VARS, (margin, delay, independent, stable), strict=True))
