@@ -46,6 +46,7 @@ from ..network.channel import PLAN_DTYPE
 from ..worlds import network as eng
 from .local_wall import CONTACT_DEPTH_M
 from .teleop_loop import _radius
+from .teleop_loop import closed_loop_matrix as _closed_loop_matrix
 
 # the payloads: measurement (slave -> master: x, v, F̂), control (master -> slave: i_c)
 MEAS_RING = (eng.RING_X_S, eng.RING_V_S, eng.RING_F_S)
@@ -147,34 +148,9 @@ def loop_gain(model, theta) -> np.ndarray:
 
 
 def closed_loop_matrix(model, n_c: int, n_m: int) -> np.ndarray:
-    """The whole loop for fixed delays (samples >= 0), the delay lines as shift registers."""
-    A, B, C, D = model
-    n, pm, pc = A.shape[0], N_MEAS, N_CTRL
-    nq, nc = pm * n_m, pc * n_c
-    size = n + nq + nc
-    i_q, i_c = n, n + nq
-    # the measurement received: the oldest register, or the one sent now (no direct term)
-    rx_m = np.zeros((pm, size))
-    if n_m == 0:
-        rx_m[:, :n] = C[:pm]
-    else:
-        rx_m[:, i_q + nq - pm:i_q + nq] = np.eye(pm)
-    tx_c = np.zeros((pc, size))
-    tx_c[:, :n] = C[pm:]
-    tx_c += D[pm:, :pm] @ rx_m
-    rx_c = tx_c if n_c == 0 else np.zeros((pc, size))
-    if n_c:
-        rx_c[:, i_c + nc - pc:i_c + nc] = np.eye(pc)
-    M = np.zeros((size, size))
-    M[:n, :n] = A
-    M[:n] += B[:, :pm] @ rx_m + B[:, pm:] @ rx_c
-    if nq:
-        M[i_q:i_q + pm, :n] = C[:pm]
-        M[i_q + pm:i_q + nq, i_q:i_q + nq - pm] = np.eye(nq - pm)
-    if nc:
-        M[i_c:i_c + pc] = tx_c
-        M[i_c + pc:i_c + nc, i_c:i_c + nc - pc] = np.eye(nc - pc)
-    return M
+    """The whole loop for fixed delays (samples >= 0): the teleop world's construction
+    (:func:`.teleop_loop.closed_loop_matrix`) with the measurement and control widths."""
+    return _closed_loop_matrix(model, n_c, n_m, (N_MEAS, N_CTRL))
 
 
 def network_margin(scenario, contact: bool, n_grid: int = 4001) -> dict:

@@ -175,34 +175,39 @@ def _radius(eigs) -> tuple[float, int]:
     return (float(rest.max()) if rest.size else 0.0), int(neutral.sum())
 
 
-def closed_loop_matrix(model, n_f: int, n_b: int) -> np.ndarray:
-    """The whole loop for fixed delays (samples >= 0), the delay lines as shift registers."""
+def closed_loop_matrix(model, n_f: int, n_b: int, widths: tuple[int, int] = (N_PAY, N_PAY)) -> np.ndarray:
+    """The whole loop for fixed delays (samples >= 0), the delay lines as shift registers.
+
+    ``model``'s inputs and outputs are the backward payload then the forward one, of
+    ``widths = (p_b, p_f)`` rows (the teleop world's: both ``N_PAY``; the network world's:
+    the measurement and the control, :mod:`.network_loop`).
+    """
     A, B, C, D = model
-    n, p = A.shape[0], N_PAY
-    nb, nf = p * n_b, p * n_f
+    n, (pb, pf) = A.shape[0], widths
+    nb, nf = pb * n_b, pf * n_f
     size = n + nb + nf
     i_b, i_f = n, n + nb
     # rx_b[k] = tx_b[k - n_b] (the oldest register), or tx_b[k] = C_b S (no direct term)
-    rx_b = np.zeros((p, size))
+    rx_b = np.zeros((pb, size))
     if n_b == 0:
-        rx_b[:, :n] = C[:p]
+        rx_b[:, :n] = C[:pb]
     else:
-        rx_b[:, i_b + nb - p:i_b + nb] = np.eye(p)
-    tx_f = np.zeros((p, size))
-    tx_f[:, :n] = C[p:]
-    tx_f += D[p:, :p] @ rx_b
-    rx_f = tx_f if n_f == 0 else np.zeros((p, size))
+        rx_b[:, i_b + nb - pb:i_b + nb] = np.eye(pb)
+    tx_f = np.zeros((pf, size))
+    tx_f[:, :n] = C[pb:]
+    tx_f += D[pb:, :pb] @ rx_b
+    rx_f = tx_f if n_f == 0 else np.zeros((pf, size))
     if n_f:
-        rx_f[:, i_f + nf - p:i_f + nf] = np.eye(p)
+        rx_f[:, i_f + nf - pf:i_f + nf] = np.eye(pf)
     M = np.zeros((size, size))
     M[:n, :n] = A
-    M[:n] += B[:, :p] @ rx_b + B[:, p:] @ rx_f
+    M[:n] += B[:, :pb] @ rx_b + B[:, pb:] @ rx_f
     if nb:
-        M[i_b:i_b + p, :n] = C[:p]
-        M[i_b + p:i_b + nb, i_b:i_b + nb - p] = np.eye(nb - p)
+        M[i_b:i_b + pb, :n] = C[:pb]
+        M[i_b + pb:i_b + nb, i_b:i_b + nb - pb] = np.eye(nb - pb)
     if nf:
-        M[i_f:i_f + p] = tx_f
-        M[i_f + p:i_f + nf, i_f:i_f + nf - p] = np.eye(nf - p)
+        M[i_f:i_f + pf] = tx_f
+        M[i_f + pf:i_f + nf, i_f:i_f + nf - pf] = np.eye(nf - pf)
     return M
 
 

@@ -24,18 +24,10 @@ from collections.abc import Sequence
 from ..errors import SimulationUnstable
 from ..worlds import arm as base
 from . import arm_building, kinds, registry
+from .kinds import plugin_refs
 from .teleop_world import build_variant
 
 _PREFIX = "bilateral.worlds._arm_plugins_"
-
-
-def plugin_refs(scenarios: Sequence) -> tuple[str, ...]:
-    """The plug-in references the scenarios name, sorted (one variant per set); each loaded
-    (a scenario unpickled in a sweep's worker was not validated there)."""
-    named = {(key, ref) for sc in scenarios for key, ref in kinds.references(sc)}
-    for key, ref in named:
-        kinds.LOADERS[key](ref)
-    return tuple(sorted({ref for _key, ref in named}))
 
 
 def variant(refs: Sequence[str]):

@@ -26,6 +26,7 @@ from collections.abc import Sequence
 from ..errors import SimulationUnstable
 from ..worlds import bilateral as base
 from . import kinds, network_building, registry
+from .kinds import plugin_refs
 from .teleop_world import _Sides, build_variant
 
 _PREFIX = "bilateral.worlds._bilateral_plugins_"
@@ -33,15 +34,6 @@ _PREFIX = "bilateral.worlds._bilateral_plugins_"
 # the health-check signals a plug-in's non-finite force reaches first, per field: the wall's
 # the slave's motion, the hand's the master's (the loop checks x and v before the estimates)
 _SIGNALS = {"environment.model": ("x_s", "v_s"), "operator.model": ("x_m", "v_m")}
-
-
-def plugin_refs(scenarios: Sequence) -> tuple[str, ...]:
-    """The plug-in references the scenarios name, sorted (one variant per set); each loaded
-    (a scenario unpickled in a sweep's worker was not validated there)."""
-    named = {(key, ref) for sc in scenarios for key, ref in kinds.references(sc)}
-    for key, ref in named:
-        kinds.LOADERS[key](ref)
-    return tuple(sorted({ref for _key, ref in named}))
 
 
 def variant(refs: Sequence[str]):

@@ -39,7 +39,7 @@ from __future__ import annotations
 import dataclasses
 import inspect
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -298,6 +298,15 @@ def references(scenario) -> tuple[tuple[str, str], ...]:
         if registry.is_reference(value):
             out.append((key, value))
     return tuple(out)
+
+
+def plugin_refs(scenarios: Sequence) -> tuple[str, ...]:
+    """The plug-in references the scenarios name, sorted (a world builds one variant per set);
+    each loaded (a scenario unpickled in a sweep's worker was not validated there)."""
+    named = {(key, ref) for sc in scenarios for key, ref in references(sc)}
+    for key, ref in named:
+        LOADERS[key](ref)
+    return tuple(sorted({ref for _key, ref in named}))
 
 
 def refuse_plugins(scenario, what: str, allowed: tuple[str, ...] = (), hint: str = "") -> None:
