@@ -7,8 +7,8 @@ that the functions are compiled in this process and can be inspected) and fresh
 copies of the hand-fused batch kernels, and counts, in their machine code, the double
 precision arithmetic instructions that work on whole vectors (``vmulpd``,
 ``vaddpd``, ... : SIMD across batch elements) and on single values (``vmulsd``,
-...). A kernel whose arithmetic is all ``*sd`` runs one batch element at a time
-whatever its loop order. Diagnostic only: it prints, it does not judge.
+...), and the packed share of the two. A kernel whose arithmetic is all ``*sd``
+runs one batch element at a time whatever its loop order. Diagnostic only: it prints, it does not judge.
 """
 
 from __future__ import annotations
@@ -97,7 +97,10 @@ def fused_asm(sc, kernel) -> str:
 
 def main() -> int:
     sc = bilateral.load_scenario("bilateral-free-contact")
-    print(f"{'kernel':<48} {'packed (SIMD)':>14} {'scalar':>8}")
+    # the share of packed arithmetic, beside the counts: a kernel that loses copies of a body
+    # (a run-time loop over devices where the body was unrolled) has fewer packed instructions
+    # in its code without being less vectorised; the share says whether it is
+    print(f"{'kernel':<48} {'packed (SIMD)':>14} {'scalar':>8} {'packed share':>13}")
     worlds = []
     for w in WORLD_PRESETS:
         has_variant = hasattr(importlib.import_module(f"bilateral.worlds.{w}"), "LOOP_LINEAR")
@@ -111,7 +114,8 @@ def main() -> int:
                       ("hand-fused run_batch_inner", lambda: fused_asm(sc, fz.run_batch_inner))):
         try:
             packed, scalar = count(get())
-            print(f"{name:<48} {packed:>14} {scalar:>8}")
+            share = packed / (packed + scalar) if packed + scalar else 0.0
+            print(f"{name:<48} {packed:>14} {scalar:>8} {share:>12.0%}")
         except Exception as err:  # diagnostic: report and go on
             print(f"{name:<48} failed: {type(err).__name__}: {err}")
     return 0
