@@ -324,3 +324,67 @@ def test_the_network_two_port_with_a_plugin_controller_is_the_builtins(package):
     assert entry_deviation(mine["h"], theirs["h"]).max() < 1e-9
     assert entry_deviation(mine["h"], transparency_report(base, FEW_HZ, table_hz=(1.0,),
                                                           operating_point=point)["h"]).max() > 1e-3
+
+
+# two laws finite at rest (the loader's check) whose slopes are not: sqrt(p) is NaN just
+# outside the wall (p = -h), and 1/(p - 1 cm) is infinite at the contact analyses' depth
+SINGULAR = '''
+import math
+from dataclasses import dataclass
+
+from numba import njit
+
+from bilateral.parameters import Params, param
+from bilateral.plugins import EnvironmentPlugin, rows
+
+
+@dataclass(frozen=True)
+class SingularParams(Params):
+    """A gain."""
+
+    gain_n: float = param(1.0, lo=0.0, hi=1e3, unit="N", doc="c", source="a test")
+
+
+(C,) = rows(SingularParams)
+
+
+@njit(inline="always")
+def root_force(p, c, i, penetration_m, velocity_m_s):
+    return p[c + C, i] * math.sqrt(penetration_m)
+
+
+@njit(inline="always")
+def pole_force(p, c, i, penetration_m, velocity_m_s):
+    return p[c + C, i] / (penetration_m - 0.01) + velocity_m_s
+
+
+root = EnvironmentPlugin(name="root", title="a root law", params=SingularParams, law=root_force)
+pole = EnvironmentPlugin(name="pole", title="a pole law", params=SingularParams, law=pole_force)
+'''
+
+
+def test_a_plugin_wall_whose_slopes_are_not_finite_is_refused_in_one_line(package):  # noqa: F811
+    """Both slope users (the arm's at first contact, the contact analyses' 1 cm deep) share one
+    central difference (``plugins/law_slopes.wall_law_slopes``), which refuses a non-finite
+    slope naming the law and the point, instead of a NaN stiffness in a report."""
+    from bilateral.analysis.local_wall import CONTACT_DEPTH_M, local_wall
+    from bilateral.plugins.law_slopes import wall_coefficients
+
+    (package / "mylab" / "singular.py").write_text(SINGULAR)
+    base = _base()
+    root = base.with_changes({"environment.model": "mylab.singular:root"})
+    with pytest.raises(ConfigError) as refused:
+        wall_coefficients(root)
+    assert str(refused.value).startswith("plug-in mylab.singular:root (mylab.singular.root_force): "
+                                         "non-finite slopes k = nan")
+    assert "at first contact" in str(refused.value)
+    # 1 cm deep the root law has finite slopes: c / (2 sqrt(p)), to the central difference's
+    # truncation error h² F'''(p) / 6, relative to F'(p): h² / (8 p²) = 1.25e-5 (h = 0.1 mm, p = 1 cm)
+    k, d = local_wall(root, "transparency")
+    assert k == pytest.approx(1.0 / (2.0 * math.sqrt(CONTACT_DEPTH_M)), rel=2e-5) and d == 0.0
+    pole = base.with_changes({"environment.model": "mylab.singular:pole"})
+    with pytest.raises(ConfigError) as refused:
+        local_wall(pole, "transparency")
+    assert str(refused.value).startswith("plug-in mylab.singular:pole (mylab.singular.pole_force): "
+                                         "non-finite slopes")
+    assert f"at p = {CONTACT_DEPTH_M} m" in str(refused.value)

@@ -30,7 +30,8 @@ import numpy as np
 # contact operating point, analysis/teleop_loop.py and analysis/network_loop.py)
 CONTACT_DEPTH_M = 0.01
 # the central differences' steps for a plug-in law (m, m/s): far above rounding, far below
-# the millimetres over which a law bends
+# the millimetres over which a law bends (the arm's slopes at first contact take a smaller,
+# dyadic step, plugins/law_slopes.py: there p_0 = 0 and a linear law's slopes come out exact)
 _STEP = 1e-4
 
 
@@ -68,19 +69,13 @@ def local_wall(scenario, what: str, penetration_m: float = CONTACT_DEPTH_M) -> t
 
 
 def _plugin_slope(scenario, penetration_m: float) -> tuple[float, float]:
-    """``(∂F/∂p, ∂F/∂ṗ)`` of a plug-in law at ``(p_0, 0)``, central differences."""
-    from ..plugins.kinds import section_values
-    from ..plugins.registry import KINDS_LOADED
+    """``(∂F/∂p, ∂F/∂ṗ)`` of a plug-in law at ``(p_0, 0)``, central differences
+    (:func:`bilateral.plugins.law_slopes.wall_law_slopes`, the arm world's too)."""
+    from ..plugins.law_slopes import wall_law_force, wall_law_slopes
 
-    pl = KINDS_LOADED[scenario.environment.model]
-    # the law reads its band p[c + j, i]: the band alone, c = 0, lane 0
-    p = np.array(section_values(scenario, pl), dtype=float)[:, None]
-    law = pl.law
-    if law(p, 0, 0, penetration_m, 0.0) <= 0.0:
+    if wall_law_force(scenario, penetration_m) <= 0.0:
         return 0.0, 0.0  # push-only: no force, no slope
-    k = (law(p, 0, 0, penetration_m + _STEP, 0.0) - law(p, 0, 0, penetration_m - _STEP, 0.0)) / (2 * _STEP)
-    d = (law(p, 0, 0, penetration_m, _STEP) - law(p, 0, 0, penetration_m, -_STEP)) / (2 * _STEP)
-    return float(k), float(d)
+    return wall_law_slopes(scenario, penetration_m, _STEP)
 
 
 def builtin_terminations(scenario):

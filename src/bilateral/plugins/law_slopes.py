@@ -69,21 +69,41 @@ def wall_coefficients(scenario) -> tuple[float, float]:
     bit for bit); a law whose slopes at ``p = 0`` vanish (Hunt-Crossley's ``pⁿ`` terms) is
     felt as free motion there. A non-finite slope is refused in one line naming the law.
     """
+    env = scenario.environment
+    if not registry.is_reference(env.model):
+        return float(env.stiffness_n_per_m), float(env.damping_n_s_per_m)
+    return wall_law_slopes(scenario, 0.0, SLOPE_STEP)
+
+
+def wall_law_force(scenario, penetration_m: float, rate_m_s: float = 0.0) -> float:
+    """A plug-in wall law's own force ``F(p, ṗ)`` (before the package's push-only cut)."""
+    ref = scenario.environment.model
+    plugin = kinds.LOADERS["environment.model"](ref)
+    return float(_compiled(ref)(_band(scenario, plugin), 0, 0, penetration_m, rate_m_s))
+
+
+def wall_law_slopes(scenario, penetration_m: float, step: float) -> tuple[float, float]:
+    """``(∂F/∂p, ∂F/∂ṗ)`` of the scenario's plug-in wall law at ``(p_0, 0)``, central
+    differences of its compiled law with steps ``h`` (m, m/s)::
+
+        k = (F(p_0 + h, 0) - F(p_0 - h, 0)) / 2h,   d = (F(p_0, h) - F(p_0, -h)) / 2h
+
+    The one implementation of a plug-in wall's slope: at first contact for the arm world's
+    checks and analyses (:func:`wall_coefficients`, ``p_0 = 0``, ``h`` = :data:`SLOPE_STEP`) and
+    at the contact analyses' operating depth (:func:`bilateral.analysis.local_wall.local_wall`).
+    """
     import math
 
     from ..errors import ConfigError
 
-    env = scenario.environment
-    if not registry.is_reference(env.model):
-        return float(env.stiffness_n_per_m), float(env.damping_n_s_per_m)
-    plugin = kinds.LOADERS["environment.model"](env.model)
-    p, law, h = _band(scenario, plugin), _compiled(env.model), SLOPE_STEP
-    k = (law(p, 0, 0, h, 0.0) - law(p, 0, 0, -h, 0.0)) / (2.0 * h)
-    d = (law(p, 0, 0, 0.0, h) - law(p, 0, 0, 0.0, -h)) / (2.0 * h)
+    ref = scenario.environment.model
+    plugin = kinds.LOADERS["environment.model"](ref)
+    p, law, h = _band(scenario, plugin), _compiled(ref), step
+    k = (law(p, 0, 0, penetration_m + h, 0.0) - law(p, 0, 0, penetration_m - h, 0.0)) / (2.0 * h)
+    d = (law(p, 0, 0, penetration_m, h) - law(p, 0, 0, penetration_m, -h)) / (2.0 * h)
     if not (math.isfinite(k) and math.isfinite(d)):
-        raise ConfigError(f"plug-in {env.model} ({kinds.law_name(plugin.law)})",
-                          f"non-finite slopes k = {k!r}, d = {d!r} at first contact",
-                          "a law with finite slopes at p = 0 (or a built-in wall)")
+        where = "at first contact" if penetration_m == 0.0 else f"at p = {penetration_m} m"
+        raise ConfigError(f"plug-in {ref} ({kinds.law_name(plugin.law)})",
+                          f"non-finite slopes k = {k!r}, d = {d!r} {where}",
+                          f"a law with finite slopes at p = {penetration_m} (or a built-in wall)")
     return float(k), float(d)
-
-
