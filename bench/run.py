@@ -37,6 +37,7 @@ from bilateral.controllers.teleop.params import SCHEMES
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))  # the baselines package lives next to this script
 
+import single_timing  # noqa: E402
 from baselines import common  # noqa: E402
 
 SCENARIO = "bilateral-free-contact"
@@ -155,6 +156,7 @@ class Bench:
         # stiction and moved by then, so the agreement check is not trivial)
         self.n_framework = 3001 if quick else self.n
         self.repeats_fast = 3
+        self.single_rounds = single_timing.SINGLE_ROUNDS
         self.rows: list[Row] = []
         self.ref: dict[str, np.ndarray] = {}
 
@@ -192,15 +194,75 @@ class Bench:
 
     # -- 1: engine single run --------------------------------------------------------------------
     def engine_single(self) -> None:
+        """The single-run rows, timed together (bench/single_timing.py): the engine end to end
+        (the reference trajectory), its kernel alone and the hand-fused single loop, each the
+        best of ``single_rounds`` single calls taken in turn, so that their ratio is read on
+        the same minutes of the machine."""
         sc = self.sc
         bilateral.simulate(sc)  # warm-up: loads/compiles the kernel
-        seconds, traj = best_time(lambda: bilateral.simulate(sc), self.repeats_fast)
+        calls = {"engine": lambda: bilateral.simulate(sc)}
+        setups = {"kernel": ("engine single, kernel only", self._engine_single_kernel_call),
+                  "fused": ("hand-fused numba single", self._fused_single_call)}
+        failed = {}
+        for key, (name, setup) in setups.items():
+            try:
+                calls[key] = setup()  # compiled and called once: warm
+            except Exception as err:  # the row says why; the others are measured
+                failed[key] = Row(name, None, None, note=f"failed: {type(err).__name__}: {err}"
+                                  .splitlines()[0][:160])
+        timed = single_timing.interleaved_best(calls, self.single_rounds)
+
+        def row(key: str, name: str, note: str) -> Row:
+            t = timed[key]
+            spread = (f"best of {t['calls']} calls, in blocks taken in turn with the other "
+                      "single-run rows; "
+                      f"p10 {t['p10_s'] * 1e3:.3f} ms, median {t['median_s'] * 1e3:.3f} ms")
+            return Row(name, self.n / t["best_s"], self.horizon(self.n), seconds=t["best_s"],
+                       repeats=t["calls"], note=f"{note}; {spread}",
+                       extra={"p10_s": t["p10_s"], "median_s": t["median_s"]})
+
+        traj = timed["engine"]["result"]
         self.ref = {"x_s": traj["x_s"][0].copy(), "f_s_hat": traj["f_s_hat"][0].copy()}
-        row = Row("engine single: simulate(sc)", self.n / seconds,
-                  self.horizon(self.n), seconds=seconds, repeats=self.repeats_fast,
-                  note="reference trajectory")
-        row.dx = row.df = 0.0
-        self.add(row)
+        engine = row("engine", "engine single: simulate(sc)", "reference trajectory")
+        engine.dx = engine.df = 0.0
+        self.add(engine)
+        if "kernel" in timed:
+            kernel = row("kernel", "engine single, kernel only",
+                         "one call of its compiled loop (loop_for) over the horizon: no assembly, "
+                         "no Trajectory")
+            out = timed["kernel"]["result"]
+            sig = self.engine_internals()[1].SIGNALS
+            self.check(kernel, out[sig.index("x_s"), :, 0], out[sig.index("f_s_hat"), :, 0], self.n)
+            self.add(kernel)
+        if "fused" in timed:
+            from baselines import fused_numba as fz
+
+            fail, out1 = timed["fused"]["result"]
+            if fail >= 0:
+                failed["fused"] = Row("hand-fused numba single", None, None,
+                                      note=f"failed: run unstable at sample {fail}")
+            else:
+                fused = row("fused", "hand-fused numba single", "kernel only")
+                self.check(fused, out1[fz.SIGNALS.index("x_s"), :, 0],
+                           out1[fz.SIGNALS.index("f_s_hat"), :, 0], self.n)
+                self.add(fused)
+        for failure in failed.values():
+            self.add(failure)
+
+    def _engine_single_kernel_call(self) -> Callable[[], np.ndarray]:
+        kernel = self._engine_kernel([self.sc], 1)[1]
+        kernel()
+        return kernel
+
+    def _fused_single_call(self) -> Callable[[], tuple[int, np.ndarray]]:
+        from baselines import fused_numba as fz
+
+        P1 = np.ascontiguousarray(fz.pack(self.c)[:, None])
+        IX = np.ascontiguousarray(self.ix[None])
+        IV = np.ascontiguousarray(self.iv[None])
+        out1 = np.full((len(fz.SIGNALS), self.n, 1), np.nan)
+        fz.run_single(P1, IX, IV, 1, out1)  # compile (or load from cache)
+        return lambda: (fz.run_single(P1, IX, IV, 1, out1), out1)
 
     def engine_internals(self):
         """The engine's kernel and assembly (internal API: may change while the project moves)."""
@@ -211,6 +273,8 @@ class Bench:
     def _engine_kernel(self, scenarios: list, every: int) -> tuple[dict, Callable[[], np.ndarray]]:
         """Assembled arrays and a function that runs the whole horizon in one kernel call."""
         _, engine = self.engine_internals()
+        loop_mod = importlib.import_module("bilateral.sim.loop")
+        loop = engine.loop_for(scenarios)
         a = engine.assemble(scenarios)
         sim = scenarios[0].sim
         n = a["t"].shape[0]
@@ -227,25 +291,16 @@ class Bench:
             fail_code[:] = 0
             cfg = (sim.period_s, sim.substeps, every, sim.runaway_position_m,
                    sim.runaway_velocity_m_s, 0, n)
-            engine.run_bilateral(a["P"], S, a["intent_x"], a["intent_v"], a["intent_row"], cfg,
-                                 (out, engine.RECORD_ROWS, fail_code, fail_step, fail_value,
-                                  done_step))
+            # the loop simulate runs for these scenarios (loop_for: linear walls here), not
+            # run_bilateral's whole one (it compiles the contact models too)
+            loop_mod.run_tasks(loop, a["P"], S, (a["intent_x"], a["intent_v"], a["intent_row"]),
+                                   cfg, (out, engine.RECORD_ROWS, fail_code, fail_step, fail_value,
+                                         done_step))
             if fail_code.any():
                 raise RuntimeError("engine kernel reported an unstable element")
             return out
 
         return {"signals": engine.SIGNALS}, kernel
-
-    def engine_single_kernel(self) -> None:
-        meta, kernel = self._engine_kernel([self.sc], 1)
-        kernel()
-        seconds, out = best_time(kernel, self.repeats_fast)
-        sig = meta["signals"]
-        row = Row("engine single, kernel only", self.n / seconds,
-                  self.horizon(self.n), seconds=seconds, repeats=self.repeats_fast,
-                  note="one run_bilateral call over the horizon: no assembly, no Trajectory")
-        self.check(row, out[sig.index("x_s"), :, 0], out[sig.index("f_s_hat"), :, 0], self.n)
-        self.add(row)
 
     # -- 2: engine batched -----------------------------------------------------------------------
     def engine_batch(self) -> None:
@@ -464,21 +519,10 @@ class Bench:
     def fused(self) -> None:
         from baselines import fused_numba as fz
 
+        # (the single loop is timed with the engine's single-run rows: engine_single)
         n = self.n
-        P1 = np.ascontiguousarray(fz.pack(self.c)[:, None])
         IX = np.ascontiguousarray(self.ix[None])
         IV = np.ascontiguousarray(self.iv[None])
-        out1 = np.full((len(fz.SIGNALS), n, 1), np.nan)
-        fz.run_single(P1, IX, IV, 1, out1)  # compile (or load from cache)
-        seconds, fail = best_time(lambda: fz.run_single(P1, IX, IV, 1, out1), self.repeats_fast)
-        if fail >= 0:
-            raise RuntimeError(f"fused single run unstable at sample {fail}")
-        row = Row("hand-fused numba single", n / seconds, self.horizon(n),
-                  seconds=seconds, repeats=self.repeats_fast, note="kernel only")
-        self.check(row, out1[fz.SIGNALS.index("x_s"), :, 0],
-                   out1[fz.SIGNALS.index("f_s_hat"), :, 0], n)
-        self.add(row)
-
         B, every = self.batch, self.record_every
         PB = fz.pack_batch(self.c, B)
         rows = np.zeros(B, dtype=np.int64)
@@ -690,6 +734,9 @@ def main(argv: list[str] | None = None) -> int:
                         help="also write the results as JSON")
     parser.add_argument("--strict", action="store_true", help="exit 2 if a target is missed")
     parser.add_argument("--no-cli", action="store_true", help="skip the `bilateral run` timing")
+    parser.add_argument("--single-rows", action="store_true",
+                        help="only the single-run rows (engine, its kernel, hand-fused) and their "
+                             "target: a few seconds")
     args = parser.parse_args(argv)
 
     t_start = time.perf_counter()
@@ -703,18 +750,22 @@ def main(argv: list[str] | None = None) -> int:
           f"numba {info['numba']} with {info['numba_threads']} threads, python {info['python']}, "
           f"control {info['control']}, bdsim {info['bdsim']}")
     print("measuring (best of 3 samples, each at least 0.1 s of back-to-back calls with the "
-          "garbage collector off, as timeit; numba compiles or loads caches first):")
+          "garbage collector off, as timeit; the single-run rows: the best of "
+          f"{bench.single_rounds * single_timing.BLOCK_CALLS} single calls each, in blocks taken "
+          "in turn; numba compiles or loads caches first):")
 
-    bench.engine_single()  # the reference: everything else is checked against it
-    bench.guarded("engine single, kernel only", bench.engine_single_kernel)
-    bench.guarded("engine batched", bench.engine_batch)
-    bench.guarded("worlds batched", bench.worlds_batched)
-    bench.guarded("hand-fused numba", bench.fused)
-    bench.guarded("pure Python", bench.pure_python)
-    bench.python_control()
-    bench.bdsim()
+    # the reference (everything else is checked against it), with the engine's kernel-only
+    # and the hand-fused single rows timed in turn beside it
+    bench.engine_single()
+    if not args.single_rows:
+        bench.guarded("engine batched", bench.engine_batch)
+        bench.guarded("worlds batched", bench.worlds_batched)
+        bench.guarded("hand-fused numba", bench.fused)
+        bench.guarded("pure Python", bench.pure_python)
+        bench.python_control()
+        bench.bdsim()
 
-    if args.no_cli:
+    if args.no_cli or args.single_rows:
         cli = {"available": False, "detail": "skipped (--no-cli)", "first_s": None,
                "second_s": None, "command": ""}
     else:

@@ -71,3 +71,74 @@ def test_the_register_phase_takes_the_plain_loads_only():
     assert single_lane.single_lane_physics(devs, (hand, plugged_wall)) is None
     assert single_lane.single_lane_physics(devs, ((hand,), wall)) is None
     assert single_lane.single_lane_physics(devs[:1], (hand, wall)) is None
+
+
+def test_a_rerun_of_one_scenario_is_assembled_once_and_gives_fresh_arrays(base, monkeypatch):
+    sc = base.with_changes({"sim.duration_s": 0.2})
+    builds = []
+    monkeypatch.setattr(assembly, "_SINGLE", {})
+    assemble = world.assemble
+
+    def counted(scenarios):
+        builds.append(len(scenarios))
+        return assemble(scenarios)
+
+    first = assembly.recent_single([sc], counted)
+    first["S"][:] = np.nan  # what a run does to its state (in place) must not reach the next
+    first["t"][:] = np.nan
+    again = assembly.recent_single([sc], counted)
+    fresh = assemble([sc])
+    assert builds == [1]
+    assert set(again) == set(fresh)
+    for key in fresh:  # the same values as a fresh assembly, every bit
+        np.testing.assert_array_equal(again[key], fresh[key], err_msg=key)
+    # a with_seed copy shares every section but sim: its own entry, the same values
+    seeded = assembly.recent_single([sc.with_seed(sc.sim.seed + 1)], counted)
+    assert builds == [1, 1]
+    np.testing.assert_array_equal(seeded["P"], fresh["P"])
+    # a batch, and an intent read from a file (it may change), are assembled every time
+    assembly.recent_single([sc, sc], counted)
+    assembly.recent_single([sc, sc], counted)
+    assert builds == [1, 1, 2, 2]
+    assert len(assembly._SINGLE) == 2
+
+
+def test_the_kept_assemblies_are_few_and_skip_file_intents(base, tmp_path, monkeypatch):
+    monkeypatch.setattr(assembly, "_SINGLE", {})
+    short = base.with_changes({"sim.duration_s": 0.05})
+    for k in range(assembly._SINGLE_MAX + 3):
+        assembly.recent_single([short.with_changes({"operator.offset_m": 1e-4 * k})], world.assemble)
+    assert len(assembly._SINGLE) == assembly._SINGLE_MAX
+    path = tmp_path / "hand.csv"
+    path.write_text("t [s],x [mm]\n0,0\n1,1\n")
+    recorded = short.with_changes({"operator.intent": "file", "operator.intent_file": str(path),
+                                   "operator.intent_column": "x"})
+    before = dict(assembly._SINGLE)
+    assembly.recent_single([recorded], world.assemble)
+    assert assembly._SINGLE == before
+
+
+def test_a_rerun_through_simulate_gives_the_same_bits_as_the_first(base):
+    sc = base.with_changes({"sim.duration_s": 0.3})
+    first = bl.simulate(sc)
+    again = bl.simulate(sc)
+    assert first.names == again.names
+    np.testing.assert_array_equal(again.t, first.t)
+    for name in first.names:
+        np.testing.assert_array_equal(again[name], first[name], err_msg=name)
+    assert again["x_s"].shape == (1, first.t.shape[0])
+    assert again.scenario_toml == [sc.to_toml(comments=False)]
+
+
+def test_a_record_as_a_trajectory_is_the_checked_constructor_s():
+    from bilateral.sim.trajectory import Trajectory
+
+    record = np.arange(2 * 5 * 3, dtype=float).reshape(2, 5, 3)  # (signals, T, B)
+    t = np.linspace(0.0, 0.4, 5)
+    fast = Trajectory.of_record(t, ("a", "b"), record, lambda: ["x"] * 3)
+    checked = Trajectory(t, {"a": record[0].T, "b": record[1].T}, ["x"] * 3)
+    assert fast.names == checked.names
+    for name in ("a", "b"):
+        np.testing.assert_array_equal(fast[name], checked[name])
+        assert fast[name].shape == (3, 5)
+    assert fast.scenario_toml == checked.scenario_toml

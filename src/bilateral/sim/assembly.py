@@ -90,6 +90,50 @@ def _recent_motion(op, t: np.ndarray, seed) -> tuple[np.ndarray, np.ndarray]:
     return hit
 
 
+# the assembled arrays of the last few single runs, by their scenario: a study of single runs
+# in a Python loop (a notebook cell again, a Monte Carlo loop of ``with_seed`` copies with a
+# fixed operator, a benchmark) packs its parameters, initial state and time grid once (about
+# 0.1 ms of a 10 s single run's 0.2 ms outside its kernel, measured on the bilateral world).
+# Keyed by the scenario's sections token (one per constructed scenario, shared by its
+# ``with_seed`` copies, which share every section but ``sim``; the entry holds the token, so
+# its id is not reused while the entry lives) and its ``sim`` section by value. Only pure
+# intents (a file may change) and short runs (a bound on the memory held).
+_SINGLE: dict[tuple, tuple[object, dict[str, np.ndarray]]] = {}
+_SINGLE_MAX = 4
+
+
+def recent_single(scenarios: Sequence, assemble: Callable[[list], dict]) -> dict[str, np.ndarray]:
+    """``assemble(scenarios)``, kept for the next single runs of the same scenario.
+
+    A batch, a scenario without a sections token, an intent read from a file, or a run of
+    more than ``_RECENT_MAX_SAMPLES`` samples is assembled afresh. A hit gives fresh copies of
+    every array the run writes or hands out (``P``, ``S``, ``t``, ``intent_row``); the
+    intended motions are shared as :func:`distinct_intents` shares them (the loops only read
+    them). The arrays are the same values as a fresh assembly: they are one.
+    """
+    scenarios = list(scenarios)
+    if len(scenarios) != 1:
+        return assemble(scenarios)
+    sc = scenarios[0]
+    token = sc.__dict__.get("_sections_token")
+    sim = sc.sim
+    if (token is None or getattr(sc.operator, "intent", "file") not in _PURE_INTENTS
+            or sim.duration_s > _RECENT_MAX_SAMPLES * sim.period_s):
+        return assemble(scenarios)
+    key = (assemble, id(token), sim)
+    try:
+        hit = _SINGLE.get(key)
+    except TypeError:  # a section field that is not hashable: no key, no reuse
+        return assemble(scenarios)
+    if hit is None:
+        arrays = assemble(scenarios)
+        if len(_SINGLE) >= _SINGLE_MAX:
+            _SINGLE.pop(next(iter(_SINGLE)))
+        _SINGLE[key] = (token, {k: v.copy() for k, v in arrays.items()})
+        return arrays
+    return {k: v if k in ("intent_x", "intent_v") else v.copy() for k, v in hit[1].items()}
+
+
 def distinct_intents(scenarios: Sequence, t: np.ndarray) -> dict[str, np.ndarray]:
     """The distinct intended motions ``intent_x``, ``intent_v`` (R, T) and each element's row.
 

@@ -268,12 +268,15 @@ def run_loop(spec: LoopSpec, P: np.ndarray, S: np.ndarray, inputs: tuple, t: np.
         run_tasks(spec, P, S, inputs, cfg, status)
 
     run_in_segments(run_segment, n_samples, every, sim.period_s, fail_code, progress, first.name)
-    if fail_code.any():
+    if np.count_nonzero(fail_code):  # (not .any(): a ufunc reduce, µs on a single run's one element)
         blank_unrun(out, done_step, every)
-    signals = {name: out[i].T for i, name in enumerate(names)}
-    if finish is not None:
+    tomls = lambda: [sc.to_toml(comments=False) for sc in scenarios]  # noqa: E731 (on first use)
+    if finish is None:  # the record as it is: its shapes are right by construction
+        traj = Trajectory.of_record(t[::every], names, out, tomls)
+    else:
+        signals = {name: out[i].T for i, name in enumerate(names)}
         finish(signals)
-    traj = Trajectory(t[::every], signals, lambda: [sc.to_toml(comments=False) for sc in scenarios])
+        traj = Trajectory(t[::every], signals, tomls)
     err = unstable_error(t, fail_code, fail_step, fail_value, spec.health_signals,
                          spec.health_kinds, sim)
     if err is not None:

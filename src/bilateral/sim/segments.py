@@ -24,14 +24,16 @@ def run_in_segments(run_segment: Callable[[int, int], None], n_samples: int, rec
     """Call ``run_segment(k0, k1)`` over ``0 <= k < n_samples`` until an element fails.
 
     Segments are whole recording intervals of about one simulated second when a
-    progress bar may be shown; without one, the horizon is one segment: every call
-    of a compiled loop costs a dispatch (its arguments' types are checked again,
-    about 25 µs a call with the loops' tuple arguments, measured: a tenth of a
-    10 s single run's overhead), and the cut does not change the result.
+    progress bar may be shown; without one, the horizon is one call and no bar is
+    built (every call of a compiled loop costs a dispatch, and the bar's set-up reads
+    the environment and the stream: together about 20 µs of a 10 s single run's
+    0.2 ms outside its kernel, measured), and the cut does not change the result.
     """
-    seg = max(record_every, (int(round(1.0 / period_s)) // record_every) * record_every)
     if not progress:
-        seg = max(seg, n_samples)
+        if n_samples > 0:
+            run_segment(0, n_samples)
+        return
+    seg = max(record_every, (int(round(1.0 / period_s)) // record_every) * record_every)
     elements = fail_code.shape[0]
 
     def describe(done: float, elapsed_s: float) -> str:
@@ -64,7 +66,7 @@ def unstable_error(t: np.ndarray, fail_code: np.ndarray, fail_step: np.ndarray,
     ``health_kinds[code - 1]`` says which limit applied (``_shared.POSITION``,
     ``VELOCITY`` or ``FINITE``); ``sim`` is the scenario's ``SimParams``.
     """
-    if not fail_code.any():
+    if not np.count_nonzero(fail_code):
         return None
     failed = np.flatnonzero(fail_code)
     b = failed[np.argmin(fail_step[failed])]

@@ -6,7 +6,7 @@ import csv
 import json
 import re
 import zipfile
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -178,6 +178,22 @@ class Trajectory:
         for name, value in self.signals.items():
             if value.shape[1] != self.t.shape[0]:
                 raise ValueError(f"signal {name} has {value.shape[1]} samples, t has {len(self.t)}")
+
+    @classmethod
+    def of_record(cls, t: np.ndarray, names: Sequence[str], record: np.ndarray,
+                  scenario_toml: Callable[[], list[str]]) -> Trajectory:
+        """A simulator's own record as a Trajectory, without the constructor's checks.
+
+        ``record`` is the loop's float64 ``(signals, T, B)`` array and ``t`` its float64
+        ``(T,)`` times, so signal ``names[i]`` is the ``(B, T)`` view ``record[i].T`` and
+        every shape is right by construction; the checks and conversions of
+        ``__init__`` were about a twentieth of a single run's time outside its kernel.
+        """
+        traj = cls.__new__(cls)
+        traj.t = t
+        traj.signals = dict(zip(names, record.transpose(0, 2, 1), strict=True))
+        traj._scenario_toml = scenario_toml
+        return traj
 
     @property
     def scenario_toml(self) -> list[str]:

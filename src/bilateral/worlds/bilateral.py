@@ -86,6 +86,7 @@ from ..sim.assembly import (
     check_structural,
     count_intents,
     distinct_intents,
+    recent_single,
     shared_columns,
     wall_rows,
 )
@@ -415,7 +416,7 @@ def simulate_bilateral(scenarios: list, progress: bool = False,
     batch = len(scenarios)
     check_memory(RunEstimate(len(rows), n_rec, batch, 8 * (
         (N_P + N_S + 8) * batch + (2 * count_intents(scenarios) + 1) * n_samples)))
-    a = assemble(scenarios)
+    a = recent_single(scenarios, assemble)  # a rerun of one scenario packs it once
     inputs = (a["intent_x"], a["intent_v"], a["intent_row"])
     return run_loop(loop_for(scenarios), a["P"], a["S"], inputs, a["t"], scenarios, progress,
                     record=(names, rows))
