@@ -109,7 +109,20 @@ def recent_single(scenarios: Sequence, assemble: Callable[[list], dict]) -> dict
     more than ``_RECENT_MAX_SAMPLES`` samples is assembled afresh. A hit gives fresh copies of
     every array the run writes or hands out (``P``, ``S``, ``t``, ``intent_row``); the
     intended motions are shared as :func:`distinct_intents` shares them (the loops only read
-    them). The arrays are the same values as a fresh assembly: they are one.
+    them). The values are those of a fresh assembly: copies of the first one's.
+
+    Parameters
+    ----------
+    scenarios : sequence of Scenario
+        The batch (reused only when it is one element).
+    assemble : callable
+        The world's ``assemble(scenarios) -> dict`` of arrays (part of the key: each world,
+        and each plug-in variant of a world, keeps its own).
+
+    Returns
+    -------
+    dict of str to ndarray
+        What ``assemble(scenarios)`` returns.
     """
     scenarios = list(scenarios)
     if len(scenarios) != 1:
@@ -127,8 +140,8 @@ def recent_single(scenarios: Sequence, assemble: Callable[[list], dict]) -> dict
         return assemble(scenarios)
     if hit is None:
         arrays = assemble(scenarios)
-        if len(_SINGLE) >= _SINGLE_MAX:
-            _SINGLE.pop(next(iter(_SINGLE)))
+        if len(_SINGLE) >= _SINGLE_MAX:  # the oldest out (None, None: another thread took it)
+            _SINGLE.pop(next(iter(_SINGLE), None), None)
         _SINGLE[key] = (token, {k: v.copy() for k, v in arrays.items()})
         return arrays
     return {k: v if k in ("intent_x", "intent_v") else v.copy() for k, v in hit[1].items()}
