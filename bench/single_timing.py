@@ -32,8 +32,11 @@ from collections.abc import Callable
 
 import numpy as np
 
-SINGLE_ROUNDS = 60  # blocks per row
-BLOCK_CALLS = 4  # calls per block: 240 calls per row, ~1 s in all for the three single-run rows
+# blocks per row: 600 calls per row, ~3 s in all for the three single-run rows. More rounds,
+# more chances of the quiet milliseconds: at 60 (240 calls, ~1 s) a run in which another job
+# slowed every call for that second read the engine 7 % slower and the hand-fused loop 3 %
+SINGLE_ROUNDS = 150
+BLOCK_CALLS = 4  # calls per block
 COLLECT_EVERY = 20  # rounds between two garbage collections (outside any timed call)
 
 
