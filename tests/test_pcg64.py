@@ -40,3 +40,19 @@ def test_seeding_and_raw_words_equal_numpys(entropy, spawn_key):
 def test_entropy_it_does_not_handle_is_left_to_numpy(entropy):
     # None sends the schedule to NumPy's own generators (channel.delivery_plan)
     assert pcg64.entropy_words(entropy, (0,)) is None
+
+
+def test_a_table_of_seeds_is_their_entropy_words_row_by_row():
+    # the one-array path (tuples of one length of 32-bit ints) and the seed-by-seed path
+    # (anything else, some of it not handled) give every row entropy_words gives
+    for seeds in ([(b, 1) for b in range(5)] + [(0xFFFFFFFF, 2)],
+                  [(3, 1), 7, (1, 2, 3, 4, 5), -1, (2**40, 1), (True, 1), 1.5]):
+        words, n_words, handled = pcg64.entropy_rows(seeds, (0,))
+        for r, seed in enumerate(seeds):
+            want = pcg64.entropy_words(seed, (0,))
+            assert handled[r] == (want is not None)
+            if want is None:
+                assert n_words[r] == 0 and not words[r].any()
+            else:
+                np.testing.assert_array_equal(words[r, :n_words[r]], want)
+                assert not words[r, n_words[r]:].any()

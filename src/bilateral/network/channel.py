@@ -18,6 +18,8 @@ sequence number and payload in the caller's state array.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -104,6 +106,7 @@ def delivery_plan(params_list: list[DelayParams], n_ticks: int, period_s: float,
     rows: dict[tuple, int] = {}
     row_of = np.empty(batch, dtype=np.int64)
     keys: list[tuple] = []
+    key_channel: list[int] = []  # each schedule's channel among the distinct ones
     # channels by value, looked up by identity first: a batch usually shares a few parameter
     # objects, and hashing a frozen dataclass per element was a third of this function's Python
     canonical: dict[DelayParams, int] = {}
@@ -117,29 +120,22 @@ def delivery_plan(params_list: list[DelayParams], n_ticks: int, period_s: float,
         if row is None:
             row = rows[key] = len(keys)
             keys.append((params, seed))
+            key_channel.append(which)
         row_of[b] = row
     n_rows = len(keys)
     if not (n_rows >= COMPILED_PLANS_FROM if compiled is None else compiled):
         return _numpy_plans(keys, row_of, n_ticks, period_s, allocate)
-    par = np.zeros((n_rows, N_ROW_PAR))
-    entropy = np.zeros((n_rows, pcg64.MAX_WORDS), dtype=np.uint32)
-    n_words = np.zeros(n_rows, dtype=np.int64)
+    # the parameter rows and the entropy of all schedules at once (per schedule, this
+    # Python was about a quarter of the plans' time for a batch of 1000)
+    channels = list(canonical)
+    which_of = np.array(key_channel, dtype=np.int64)
+    par = np.array([_parameter_row(c) for c in channels]).reshape(-1, N_ROW_PAR)[which_of]
+    entropy, n_words, handled = pcg64.entropy_rows([seed for _, seed in keys], (0,))
+    handled &= np.array([drawn_in_plan(c) for c in channels], dtype=bool)[which_of]
     given_of = np.full(n_rows, -1, dtype=np.int64)  # a schedule's row among those NumPy drew
-    given: list[tuple[np.ndarray, np.ndarray]] = []
-    for r, (params, seed) in enumerate(keys):
-        words = pcg64.entropy_words(seed, (0,)) if drawn_in_plan(params) else None
-        if words is None:
-            given_of[r] = len(given)
-            given.append(raw_delays(params, n_ticks, period_s, seed))
-        else:
-            entropy[r, :words.shape[0]] = words
-            n_words[r] = words.shape[0]
-        par[r, R_CONSTANT] = params.constant_s
-        par[r, R_UNIFORM] = params.variable_s if params.variable == "uniform" else 0.0
-        par[r, R_LOSS] = params.loss_probability if params.loss == "independent" else -1.0
-        par[r, R_DUP] = params.duplicate_probability
-        par[r, R_DUP_LAG] = params.duplicate_lag_s
-        par[r, R_FIFO] = 1.0 if params.delivery == "order_preserving" else 0.0
+    given_rows = np.flatnonzero(~handled)
+    given_of[given_rows] = np.arange(given_rows.size)
+    given = [raw_delays(keys[r][0], n_ticks, period_s, keys[r][1]) for r in given_rows]
     # the seeded generator of each stream (the delay, loss and duplication children, as
     # raw_delays: the spawn key's one word, the last, is the child's index)
     drawn = np.flatnonzero(given_of < 0)
@@ -196,6 +192,18 @@ def drawn_in_plan(params: DelayParams) -> bool:
     return uniform_only and params.loss in ("none", "independent")
 
 
+def _parameter_row(params: DelayParams) -> list[float]:
+    """A channel's row of :func:`_plan_rows` parameters (columns ``R_*``)."""
+    row = [0.0] * N_ROW_PAR
+    row[R_CONSTANT] = params.constant_s
+    row[R_UNIFORM] = params.variable_s if params.variable == "uniform" else 0.0
+    row[R_LOSS] = params.loss_probability if params.loss == "independent" else -1.0
+    row[R_DUP] = params.duplicate_probability
+    row[R_DUP_LAG] = params.duplicate_lag_s
+    row[R_FIFO] = 1.0 if params.delivery == "order_preserving" else 0.0
+    return row
+
+
 # the columns of a schedule's row of parameters in _plan_rows
 R_CONSTANT, R_UNIFORM, R_LOSS, R_DUP, R_DUP_LAG, R_FIFO = range(6)
 N_ROW_PAR = 6
@@ -206,110 +214,101 @@ _DELAY_CHILD, _LOSS_CHILD, _DUP_CHILD = 0, 1, 2
 @njit(cache=True, nogil=True)
 def _plan_rows(par, states, given_of, given_delay, given_dup, first, period_s, tolerance, plan,
                longest, lo, hi):
-    """Schedules ``lo .. hi - 1``: drawn (or given), then their plans into their first element's row."""
+    """Schedules ``lo .. hi - 1``: drawn (or given), then their plans into their first element's row.
+
+    A drawn schedule is :func:`~bilateral.network.delay.raw_delays` of a model made of
+    uniform variates only, the same operations on the same variates in the same order:
+    the delay stream ``constant + (0 + v u)``; the loss stream ``u < p`` (lost: ``inf``);
+    the duplication stream, ``n`` draws ``u < p_dup`` and then ``n`` lags ``0 + lag u``
+    (``states``: the three streams' seeded generators, :mod:`~bilateral.network.pcg64`).
+
+    Then the newest sequence number held per tick and the longest delay in ticks. With
+    FIFO delivery a copy first waits behind every earlier-sent copy (the order-preserving
+    rule of :func:`~bilateral.network.delay.packet_schedule`, same arithmetic). A copy sent
+    at tick ``k`` with delay ``d`` arrives at tick ``k + max(ceil(d / T - tolerance), 0)``
+    (as :func:`~bilateral.network.delay.arrival_ticks`); lost copies (``inf``) never arrive.
+
+    Notes
+    -----
+    One function with one copy of the generator, no helpers: its cold compile is what a
+    batch of more than :data:`COMPILED_PLANS_FROM` schedules adds to a world's. (Before, the
+    draws, the generator and the plan were three compiled functions, the first inlined,
+    1.4 s of CPU to compile, against 0.5 s now; measured in a fresh cache, loaded 2 cores.)
+    """
     n_ticks = plan.shape[1]
     delay = np.empty(n_ticks)
     dup = np.empty(n_ticks)
-    uniforms = np.empty(2 * n_ticks)
+    u = np.empty(2 * n_ticks)
     for r in range(lo, hi):
         g = given_of[r]
-        n_copies = 2 if par[r, R_DUP] > 0.0 else 1
+        p_dup = par[r, R_DUP]
         if g >= 0:
-            longest[r] = _newest_and_longest(given_delay[g], given_dup[g], n_copies,
-                                             par[r, R_FIFO] > 0.5, period_s, tolerance,
-                                             plan[first[r]])
+            delay_s, dup_s = given_delay[g], given_dup[g]
         else:
-            _draw_uniform_schedule(par[r], states[r], delay, dup, uniforms)
-            longest[r] = _newest_and_longest(delay, dup, n_copies, par[r, R_FIFO] > 0.5, period_s,
-                                             tolerance, plan[first[r]])
-
-
-@njit(inline="always", cache=True)
-def _draw_uniform_schedule(row, states, delay, dup, u):
-    """:func:`~bilateral.network.delay.raw_delays` of a model drawn from uniform variates only.
-
-    The same operations on the same variates, in the same order: the delay stream
-    ``constant + (0 + v u)``; the loss stream ``u < p`` (lost: ``inf``); the
-    duplication stream, ``n`` draws ``u < p_dup`` and then ``n`` lags ``0 + lag u``
-    (``u`` is scratch of ``2 n``; ``states`` the three streams' seeded generators).
-    """
-    n = delay.shape[0]
-    constant, v = row[R_CONSTANT], row[R_UNIFORM]
-    if v != 0.0:
-        _uniforms(states[_DELAY_CHILD], u, n)
-        for k in range(n):
-            delay[k] = constant + (0.0 + v * u[k])
-    else:
-        for k in range(n):
-            delay[k] = constant + 0.0
-    p_loss = row[R_LOSS]
-    if p_loss >= 0.0:
-        _uniforms(states[_LOSS_CHILD], u, n)
-        for k in range(n):
-            if u[k] < p_loss:
-                delay[k] = np.inf
-    p_dup, lag = row[R_DUP], row[R_DUP_LAG]
-    if p_dup > 0.0:
-        _uniforms(states[_DUP_CHILD], u, 2 * n)
-        for k in range(n):
-            duplicated = u[k] < p_dup
-            dup[k] = delay[k] + (0.0 + lag * u[n + k]) if duplicated and np.isfinite(delay[k]) else np.inf
-
-
-@njit(cache=True)
-def _uniforms(state, out, count):
-    """``Generator.random()`` ``count`` times into ``out``, from a generator seeded as ``state``.
-
-    One compiled copy of the generator for the three streams (each inlined copy cost
-    0.15 s of cold compile).
-    """
-    hi, lo, inc_hi, inc_lo = state[0], state[1], state[2], state[3]
-    for k in range(count):
-        out[k], hi, lo = pcg64.next_double(hi, lo, inc_hi, inc_lo)
-
-
-@njit(cache=True)
-def _newest_and_longest(delay_s, duplicate_delay_s, n_copies, fifo, period_s, tolerance, newest):
-    """Newest sequence number held per tick (into ``newest``) and the longest delay in ticks.
-
-    With ``fifo`` the copies first wait behind every earlier-sent copy (the
-    order-preserving rule of :func:`~bilateral.network.delay.packet_schedule`,
-    same arithmetic). The arrival tick of a copy sent at tick ``k`` with delay
-    ``d`` is ``k + max(ceil(d / T - tolerance), 0)`` (as :func:`arrival_ticks`);
-    lost copies (``inf``) never arrive. ``n_copies = 1``: no duplicates were
-    drawn (``duplicate_delay_s`` is not read).
-    """
-    n_ticks = newest.shape[0]
-    for j in range(n_ticks):
-        newest[j] = -1
-    longest = 0
-    latest = -np.inf
-    # one loop over the copies in the order sent (original of k, duplicate of k, ...): copy c
-    # is of packet c >> shift. (Written as a loop over the copies of each packet, or with the
-    # copy's arithmetic in an inlined helper, LLVM made this 4-6x slower; measured.)
-    shift = 1 if n_copies == 2 else 0
-    for c in range(delay_s.shape[0] << shift):
-        k = c >> shift
-        d = duplicate_delay_s[k] if c & shift else delay_s[k]
-        if np.isfinite(d):
-            send = k * period_s
-            if fifo:
-                arrival = send + d
-                latest = arrival if arrival > latest else latest
-                d = latest - send
-            lag = np.ceil(d / period_s - tolerance)
-            ticks = int(lag) if lag > 0.0 else 0
-            longest = max(longest, ticks)
-            tick = k + ticks
-            # copies come in the order sent, so k is the newest yet at any tick: a plain store
-            if tick < n_ticks:
-                newest[tick] = k
-    # the running maximum: what the receiver holds is the newest arrived by each tick
-    held = -1
-    for j in range(n_ticks):
-        held = max(held, newest[j])
-        newest[j] = held
-    return longest
+            delay_s, dup_s = delay, dup
+            constant, v = par[r, R_CONSTANT], par[r, R_UNIFORM]
+            p_loss, lag = par[r, R_LOSS], par[r, R_DUP_LAG]
+            # the three streams in turn through one copy of the generator (each inlined copy
+            # cost 0.15 s of cold compile); a stream that is not drawn is skipped as in raw_delays
+            for child in range(3):
+                if child == _DELAY_CHILD:
+                    count = n_ticks if v != 0.0 else 0
+                elif child == _LOSS_CHILD:
+                    count = n_ticks if p_loss >= 0.0 else 0
+                else:
+                    count = 2 * n_ticks if p_dup > 0.0 else 0
+                s_hi, s_lo = states[r, child, 0], states[r, child, 1]
+                inc_hi, inc_lo = states[r, child, 2], states[r, child, 3]
+                for k in range(count):
+                    u[k], s_hi, s_lo = pcg64.next_double(s_hi, s_lo, inc_hi, inc_lo)
+                if child == _DELAY_CHILD:
+                    if count:
+                        for k in range(n_ticks):
+                            delay[k] = constant + (0.0 + v * u[k])
+                    else:
+                        for k in range(n_ticks):
+                            delay[k] = constant + 0.0
+                elif count and child == _LOSS_CHILD:
+                    for k in range(n_ticks):
+                        if u[k] < p_loss:
+                            delay[k] = np.inf
+                elif count:
+                    for k in range(n_ticks):
+                        duplicated = u[k] < p_dup and math.isfinite(delay[k])
+                        dup[k] = delay[k] + (0.0 + lag * u[n_ticks + k]) if duplicated else np.inf
+        newest = plan[first[r]]
+        for j in range(n_ticks):
+            newest[j] = -1
+        fifo = par[r, R_FIFO] > 0.5
+        most = 0
+        latest = -np.inf
+        # one loop over the copies in the order sent (original of k, duplicate of k, ...): copy c
+        # is of packet c >> shift; without duplicates (shift 0) dup_s is not read. (Written as a
+        # loop over the copies of each packet, or with the copy's arithmetic in an inlined
+        # helper, LLVM made this 4-6x slower; measured.)
+        shift = 1 if p_dup > 0.0 else 0
+        for c in range(n_ticks << shift):
+            k = c >> shift
+            d = dup_s[k] if c & shift else delay_s[k]
+            if math.isfinite(d):
+                send = k * period_s
+                if fifo:
+                    arrival = send + d
+                    latest = arrival if arrival > latest else latest
+                    d = latest - send
+                lag_ticks = math.ceil(d / period_s - tolerance)
+                ticks = lag_ticks if lag_ticks > 0 else 0
+                most = max(most, ticks)
+                tick = k + ticks
+                # copies come in the order sent, so k is the newest yet at any tick: a plain store
+                if tick < n_ticks:
+                    newest[tick] = k
+        longest[r] = most
+        # the running maximum: what the receiver holds is the newest arrived by each tick
+        held = -1
+        for j in range(n_ticks):
+            held = max(held, newest[j])
+            newest[j] = held
 
 
 @njit(inline="always", cache=True)

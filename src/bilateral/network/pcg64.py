@@ -71,6 +71,47 @@ def entropy_words(entropy, spawn_key: Sequence[int]) -> np.ndarray | None:
     return np.array(words, dtype=np.uint32) if len(words) <= MAX_WORDS else None
 
 
+def entropy_rows(seeds: Sequence, spawn_key: Sequence[int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`entropy_words` of many seeds as one table of rows.
+
+    Returns
+    -------
+    words : ndarray of uint32, shape (R, MAX_WORDS)
+        Row ``r``'s words are ``words[r, :n_words[r]]`` (zeros after them).
+    n_words : ndarray of int64, shape (R,)
+    handled : ndarray of bool, shape (R,)
+        False where :func:`entropy_words` gives ``None`` (that row is all zeros).
+
+    Notes
+    -----
+    Seeds that are all tuples of one length of 32-bit non-negative ``int`` (a batch's
+    ``(sim.seed, stream)``) take one array operation; anything else goes seed by seed.
+    (Seed by seed, a batch of 1000 cost about 6 ms of Python per channel.)
+    """
+    n_rows = len(seeds)
+    words = np.zeros((n_rows, MAX_WORDS), dtype=np.uint32)
+    spawn = _int_words(tuple(spawn_key))
+    width = len(seeds[0]) if n_rows and type(seeds[0]) is tuple else -1
+    run_width = max(width, POOL_SIZE) if spawn else width
+    if (spawn is not None and 0 < width and run_width + len(spawn) <= MAX_WORDS
+            and all(type(s) is tuple and len(s) == width for s in seeds)
+            and all(type(v) is int for s in seeds for v in s)):
+        table = np.array(seeds, dtype=object)
+        if ((table >= 0) & (table <= 0xFFFFFFFF)).all():
+            words[:, :width] = table.astype(np.uint32)
+            words[:, run_width:run_width + len(spawn)] = spawn
+            n = run_width + len(spawn)
+            return words, np.full(n_rows, n, dtype=np.int64), np.ones(n_rows, dtype=bool)
+    n_words = np.zeros(n_rows, dtype=np.int64)
+    handled = np.zeros(n_rows, dtype=bool)
+    for r, seed in enumerate(seeds):
+        row = entropy_words(seed, spawn_key)
+        if row is not None:
+            words[r, :row.shape[0]] = row
+            n_words[r], handled[r] = row.shape[0], True
+    return words, n_words, handled
+
+
 def _int_words(value) -> list[int] | None:
     if type(value) is tuple and all(type(v) is int and 0 <= v <= 0xFFFFFFFF for v in value):
         return list(value)  # the common case, a seed (sim.seed, stream): one word each
