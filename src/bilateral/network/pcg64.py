@@ -34,7 +34,9 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-from numba import njit
+from llvmlite import ir
+from numba import njit, types
+from numba.extending import intrinsic
 from numpy import uint64
 
 POOL_SIZE = 4
@@ -201,17 +203,16 @@ def _seed_rows(words: np.ndarray) -> np.ndarray:
         seed_hi, seed_lo, inc_hi, inc_lo = state.T
         inc_hi = (inc_hi << np.uint64(1)) | (inc_lo >> np.uint64(63))
         inc_lo = (inc_lo << np.uint64(1)) | np.uint64(1)
-        hi, lo = _step.py_func(zero, zero, inc_hi, inc_lo)
+        hi, lo = _step(zero, zero, inc_hi, inc_lo)
         lo2 = lo + seed_lo
         hi = hi + seed_hi + (lo2 < lo).astype(np.uint64)
-        hi, lo = _step.py_func(hi, lo2, inc_hi, inc_lo)
+        hi, lo = _step(hi, lo2, inc_hi, inc_lo)
     return np.stack([hi, lo, inc_hi, inc_lo], axis=1)
 
 
-@njit(inline="always", cache=True)
 def _step(hi, lo, inc_hi, inc_lo):
-    """``s * M + inc`` modulo 2**128, as (high, low) words (scalars here, uint64 arrays in
-    :func:`_seed_rows` through ``_step.py_func``: so no call and no ``if`` inside)."""
+    """``s * M + inc`` modulo 2**128, as (high, low) words of uint64 arrays (for :func:`_seed_rows`;
+    compiled code steps with :func:`_lcg_step`)."""
     # the high word of lo * M_lo (64 x 64 -> 128 bits) from 32-bit halves
     a_lo, a_hi = lo & _MASK32, lo >> uint64(32)
     b_lo, b_hi = _MULT_LO & _MASK32, _MULT_LO >> uint64(32)
@@ -225,10 +226,42 @@ def _step(hi, lo, inc_hi, inc_lo):
     return new_hi + inc_hi + uint64(out_lo < new_lo), out_lo
 
 
+_MULT_128 = (int(_MULT_HI) << 64) | int(_MULT_LO)
+
+
+@intrinsic
+def _lcg_step(typingctx, hi, lo, inc_hi, inc_lo):
+    """``s * M + inc`` modulo 2**128 in compiled code, as ``(high, low)`` words.
+
+    The state as LLVM's 128-bit integer: one 64 x 64 -> 128-bit multiply and two 64-bit
+    ones, where :func:`_step`'s 32-bit halves take a dozen operations in a chain (the
+    draws of the delivery plans ran about twice as fast; and numba types and lowers one
+    call instead of those operations at every cold compile). Equal to :func:`_step`
+    (tested through :func:`raw_words` against NumPy's PCG64).
+    """
+    if not all(t == types.uint64 for t in (hi, lo, inc_hi, inc_lo)):
+        return None
+    sig = types.UniTuple(types.uint64, 2)(types.uint64, types.uint64, types.uint64, types.uint64)
+
+    def codegen(context, builder, signature, args):
+        wide, word = ir.IntType(128), ir.IntType(64)
+        shift = ir.Constant(wide, 64)
+
+        def join(high, low):
+            return builder.or_(builder.shl(builder.zext(high, wide), shift), builder.zext(low, wide))
+
+        state = builder.add(builder.mul(join(args[0], args[1]), ir.Constant(wide, _MULT_128)),
+                            join(args[2], args[3]))
+        high = builder.trunc(builder.lshr(state, shift), word)
+        return context.make_tuple(builder, signature.return_type, (high, builder.trunc(state, word)))
+
+    return sig, codegen
+
+
 @njit(inline="always", cache=True)
 def next64(hi, lo, inc_hi, inc_lo):
     """One step and its 64-bit output: ``(word, hi, lo)`` (XSL-RR of the new state)."""
-    hi, lo = _step(hi, lo, inc_hi, inc_lo)
+    hi, lo = _lcg_step(hi, lo, inc_hi, inc_lo)
     x = hi ^ lo
     rot = hi >> uint64(58)
     return (x >> rot) | (x << ((uint64(64) - rot) & uint64(63))), hi, lo
