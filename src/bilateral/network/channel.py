@@ -163,7 +163,7 @@ def delivery_plan(params_list: list[DelayParams], n_ticks: int, period_s: float,
 
 #: from this many distinct schedules on, :func:`delivery_plan` builds them in compiled code;
 #: fewer (a single run, a small batch) take NumPy's array functions, about 0.2 ms a schedule,
-#: and spare a cold start the compile of the plan pass (about 1.1 s of CPU, :func:`_plan_rows`)
+#: and spare a cold start the compile of the plan pass (about 1 s of CPU, :func:`_plan_rows`)
 COMPILED_PLANS_FROM = 64
 
 
@@ -233,8 +233,8 @@ def _plan_rows(par, states, given_of, given_delay, given_dup, first, period_s, t
     One function with one copy of the generator and no compiled helpers: its cold compile is
     what a batch of :data:`COMPILED_PLANS_FROM` schedules or more adds to a world's. (As three
     compiled functions, the draws inlined here and the generator and the plan called, it took
-    1.8-2.0 s of CPU to compile after a world's loop, against 1.1 s as one; fresh cache,
-    loaded 2-core machine, two runs each.)
+    1.3-2.0 s of CPU to compile after a world's loop, against 0.95-1.7 s as one with the
+    ``i128`` step of :mod:`~bilateral.network.pcg64`; fresh cache, loaded 2-core machine.)
     """
     n_ticks = plan.shape[1]
     delay = np.empty(n_ticks)
