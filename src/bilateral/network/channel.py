@@ -126,7 +126,7 @@ def delivery_plan(params_list: list[DelayParams], n_ticks: int, period_s: float,
     if not (n_rows >= COMPILED_PLANS_FROM if compiled is None else compiled):
         return _numpy_plans(keys, row_of, n_ticks, period_s, allocate)
     # the parameter rows and the entropy of all schedules at once (per schedule, this
-    # Python was about a quarter of the plans' time for a batch of 1000)
+    # Python was about a sixth of the plans' time for a batch of 1000: 6.6-10 of 47-57 ms)
     channels = list(canonical)
     which_of = np.array(key_channel, dtype=np.int64)
     par = np.array([_parameter_row(c) for c in channels]).reshape(-1, N_ROW_PAR)[which_of]
