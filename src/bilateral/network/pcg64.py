@@ -34,7 +34,9 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-from numba import njit
+from llvmlite import ir
+from numba import njit, types
+from numba.extending import intrinsic
 from numpy import uint64
 
 POOL_SIZE = 4
@@ -69,6 +71,47 @@ def entropy_words(entropy, spawn_key: Sequence[int]) -> np.ndarray | None:
         run = run + [0] * (POOL_SIZE - len(run))
     words = run + spawn
     return np.array(words, dtype=np.uint32) if len(words) <= MAX_WORDS else None
+
+
+def entropy_rows(seeds: Sequence, spawn_key: Sequence[int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`entropy_words` of many seeds as one table of rows.
+
+    Returns
+    -------
+    words : ndarray of uint32, shape (R, MAX_WORDS)
+        Row ``r``'s words are ``words[r, :n_words[r]]`` (zeros after them).
+    n_words : ndarray of int64, shape (R,)
+    handled : ndarray of bool, shape (R,)
+        False where :func:`entropy_words` gives ``None`` (that row is all zeros).
+
+    Notes
+    -----
+    Seeds that are all tuples of one length of 32-bit non-negative ``int`` (a batch's
+    ``(sim.seed, stream)``) take one array operation; anything else goes seed by seed.
+    (Seed by seed, a batch of 1000 cost about 6 ms of Python per channel.)
+    """
+    n_rows = len(seeds)
+    words = np.zeros((n_rows, MAX_WORDS), dtype=np.uint32)
+    spawn = _int_words(tuple(spawn_key))
+    width = len(seeds[0]) if n_rows and type(seeds[0]) is tuple else -1
+    run_width = max(width, POOL_SIZE) if spawn else width
+    if (spawn is not None and 0 < width and run_width + len(spawn) <= MAX_WORDS
+            and all(type(s) is tuple and len(s) == width for s in seeds)
+            and all(type(v) is int for s in seeds for v in s)):
+        table = np.array(seeds, dtype=object)
+        if ((table >= 0) & (table <= 0xFFFFFFFF)).all():
+            words[:, :width] = table.astype(np.uint32)
+            words[:, run_width:run_width + len(spawn)] = spawn
+            n = run_width + len(spawn)
+            return words, np.full(n_rows, n, dtype=np.int64), np.ones(n_rows, dtype=bool)
+    n_words = np.zeros(n_rows, dtype=np.int64)
+    handled = np.zeros(n_rows, dtype=bool)
+    for r, seed in enumerate(seeds):
+        row = entropy_words(seed, spawn_key)
+        if row is not None:
+            words[r, :row.shape[0]] = row
+            n_words[r], handled[r] = row.shape[0], True
+    return words, n_words, handled
 
 
 def _int_words(value) -> list[int] | None:
@@ -160,17 +203,16 @@ def _seed_rows(words: np.ndarray) -> np.ndarray:
         seed_hi, seed_lo, inc_hi, inc_lo = state.T
         inc_hi = (inc_hi << np.uint64(1)) | (inc_lo >> np.uint64(63))
         inc_lo = (inc_lo << np.uint64(1)) | np.uint64(1)
-        hi, lo = _step.py_func(zero, zero, inc_hi, inc_lo)
+        hi, lo = _step(zero, zero, inc_hi, inc_lo)
         lo2 = lo + seed_lo
         hi = hi + seed_hi + (lo2 < lo).astype(np.uint64)
-        hi, lo = _step.py_func(hi, lo2, inc_hi, inc_lo)
+        hi, lo = _step(hi, lo2, inc_hi, inc_lo)
     return np.stack([hi, lo, inc_hi, inc_lo], axis=1)
 
 
-@njit(inline="always", cache=True)
 def _step(hi, lo, inc_hi, inc_lo):
-    """``s * M + inc`` modulo 2**128, as (high, low) words (scalars here, uint64 arrays in
-    :func:`_seed_rows` through ``_step.py_func``: so no call and no ``if`` inside)."""
+    """``s * M + inc`` modulo 2**128, as (high, low) words of uint64 arrays (for :func:`_seed_rows`;
+    compiled code steps with :func:`_lcg_step`)."""
     # the high word of lo * M_lo (64 x 64 -> 128 bits) from 32-bit halves
     a_lo, a_hi = lo & _MASK32, lo >> uint64(32)
     b_lo, b_hi = _MULT_LO & _MASK32, _MULT_LO >> uint64(32)
@@ -184,10 +226,42 @@ def _step(hi, lo, inc_hi, inc_lo):
     return new_hi + inc_hi + uint64(out_lo < new_lo), out_lo
 
 
+_MULT_128 = (int(_MULT_HI) << 64) | int(_MULT_LO)
+
+
+@intrinsic
+def _lcg_step(typingctx, hi, lo, inc_hi, inc_lo):
+    """``s * M + inc`` modulo 2**128 in compiled code, as ``(high, low)`` words.
+
+    The state as LLVM's 128-bit integer: one 64 x 64 -> 128-bit multiply and two 64-bit
+    ones, where :func:`_step`'s 32-bit halves take a dozen operations in a chain (the
+    draws of the delivery plans ran about twice as fast; and numba types and lowers one
+    call instead of those operations at every cold compile). Equal to :func:`_step`
+    (tested through :func:`raw_words` against NumPy's PCG64).
+    """
+    if not all(t == types.uint64 for t in (hi, lo, inc_hi, inc_lo)):
+        return None
+    sig = types.UniTuple(types.uint64, 2)(types.uint64, types.uint64, types.uint64, types.uint64)
+
+    def codegen(context, builder, signature, args):
+        wide, word = ir.IntType(128), ir.IntType(64)
+        shift = ir.Constant(wide, 64)
+
+        def join(high, low):
+            return builder.or_(builder.shl(builder.zext(high, wide), shift), builder.zext(low, wide))
+
+        state = builder.add(builder.mul(join(args[0], args[1]), ir.Constant(wide, _MULT_128)),
+                            join(args[2], args[3]))
+        high = builder.trunc(builder.lshr(state, shift), word)
+        return context.make_tuple(builder, signature.return_type, (high, builder.trunc(state, word)))
+
+    return sig, codegen
+
+
 @njit(inline="always", cache=True)
 def next64(hi, lo, inc_hi, inc_lo):
     """One step and its 64-bit output: ``(word, hi, lo)`` (XSL-RR of the new state)."""
-    hi, lo = _step(hi, lo, inc_hi, inc_lo)
+    hi, lo = _lcg_step(hi, lo, inc_hi, inc_lo)
     x = hi ^ lo
     rot = hi >> uint64(58)
     return (x >> rot) | (x << ((uint64(64) - rot) & uint64(63))), hi, lo
