@@ -112,112 +112,139 @@ class ArmPlant:
 
     def substep(self, rows):
         """The inlined sub-step ``sub(p, s, i, j, dt)`` of the arm whose joint rows are ``rows``."""
-        n = len(rows.joints)
-        q_rows = tuple(jr.x for jr in rows.joints)
-        v_rows = tuple(jr.v for jr in rows.joints)
-        i_rows = tuple(jr.dev_s.i_prev for jr in rows.joints)
-        p0 = self.params_p0
-        mu0, gam0, len0, rot0 = p0, p0 + n * n, p0 + n * n + n, p0 + n * n + 2 * n
-        kt0, vis0, cou0, sta0 = p0 + n * n + 3 * n, p0 + n * n + 4 * n, p0 + n * n + 5 * n, p0 + n * n + 6 * n
-        stick = p0 + n * n + 7 * n
-        s0 = self.scratch_s0
-        cos0, sin0, om0, m0, dr0, acc0, st0 = (s0, s0 + n, s0 + 2 * n, s0 + 3 * n, s0 + 3 * n + n * n,
-                                               s0 + 4 * n + n * n, s0 + 5 * n + n * n)
         tip_force = no_tip_load if self.load is None else self.load.tip_force()
-        coupled = self.coupled
-        mn_rows = tuple(jr.dev_p.start + self.nominal_mass_row for jr in rows.joints)
+
+        @njit(inline="always")
+        def tip(p, s, i, j, dt, x, y, vx, vy, arm):
+            return tip_force(p, s, i, j, dt, x, y, vx, vy)
+
+        body = arm_substep(tuple(jr.x for jr in rows.joints), tuple(jr.v for jr in rows.joints),
+                           tuple(jr.dev_s.i_prev for jr in rows.joints),
+                           tuple(jr.dev_p.start + self.nominal_mass_row for jr in rows.joints),
+                           self.params_p0, self.scratch_s0, tip, self.coupled, (0, 0, 0))
 
         @njit(inline="always")
         def sub(p, s, i, j, dt):
-            # absolute angles and rates, their cosines and sines, the tip and its velocity
-            theta = 0.0
-            omega = 0.0
-            x = 0.0
-            y = 0.0
-            vx = 0.0
-            vy = 0.0
-            for a in range(n):
-                theta += s[q_rows[a], i]
-                omega += s[v_rows[a], i]
-                ca = math.cos(theta)
-                sa = math.sin(theta)
-                s[cos0 + a, i] = ca
-                s[sin0 + a, i] = sa
-                s[om0 + a, i] = omega
-                la = p[len0 + a, i]
-                x += la * ca
-                y += la * sa
-                vx -= la * sa * omega
-                vy += la * ca * omega
-            fx, fy = tip_force(p, s, i, j, dt, x, y, vx, vy)
-            # absolute-angle torques Q_a - h_a - G_a, then their suffix sums (L^T) into drive
-            acc_sum = 0.0
-            for a in range(n - 1, -1, -1):
-                ca = s[cos0 + a, i]
-                sa = s[sin0 + a, i]
-                h = velocity_product(p, s, i, a, n, mu0, cos0, sin0, om0)
-                la = p[len0 + a, i]
-                if coupled:
-                    acc_sum += la * (ca * fy - sa * fx) - h - p[gam0 + a, i] * ca
-                else:
-                    acc_sum += la * (ca * fy - sa * fx)
-                s[dr0 + a, i] = acc_sum + p[kt0 + a, i] * s[i_rows[a], i]
-            # M = L^T A L + diag(rotor): B_jb = sum_{a >= j} A_ab, then M_jk = sum_{b >= k} B_jb
-            for jj in range(n if coupled else 0):
-                row = 0.0
-                for kk in range(n - 1, -1, -1):
-                    col = 0.0
-                    for a in range(jj, n):
-                        ca = s[cos0 + a, i]
-                        sa = s[sin0 + a, i]
-                        col += p[mu0 + a * n + kk, i] * (ca * s[cos0 + kk, i] + sa * s[sin0 + kk, i])
-                    row += col
-                    s[m0 + jj * n + kk, i] = row
-                s[m0 + jj * n + jj, i] += p[rot0 + jj, i]
-            # Karnopp friction per joint on its own drive (module docstring)
-            st = p[stick, i]
-            for a in range(n):
-                v = s[v_rows[a], i]
-                drive = s[dr0 + a, i]
-                slow = abs(v) < st
-                stuck = slow & (abs(drive) <= p[sta0 + a, i])
-                direction = v if not slow else drive
-                sign = 1.0 if direction > 0.0 else -1.0
-                cou = p[cou0 + a, i]
-                kinetic = (cou if cou < abs(drive) else abs(drive)) if slow else cou
-                friction = kinetic * sign + (0.0 if slow else p[vis0 + a, i] * v)
-                s[dr0 + a, i] = 0.0 if stuck else drive - friction
-                s[st0 + a, i] = 1.0 if stuck else (0.0 if abs(drive) > cou else -1.0)
-            if not coupled:  # independent joints: q''_j = drive_j / M_n,j
-                for r in range(n):
-                    s[acc0 + r, i] = s[dr0 + r, i] / p[mn_rows[r], i]
-            # Cholesky M = R R^T in place (lower triangle), then R R^T q'' = drive
-            for r in range(n if coupled else 0):
-                for c in range(r + 1):
-                    acc = s[m0 + r * n + c, i]
-                    for k in range(c):
-                        acc -= s[m0 + r * n + k, i] * s[m0 + c * n + k, i]
-                    if r == c:
-                        s[m0 + r * n + r, i] = math.sqrt(acc)
-                    else:
-                        s[m0 + r * n + c, i] = acc / s[m0 + c * n + c, i]
-            for r in range(n if coupled else 0):
-                acc = s[dr0 + r, i]
-                for k in range(r):
-                    acc -= s[m0 + r * n + k, i] * s[acc0 + k, i]
-                s[acc0 + r, i] = acc / s[m0 + r * n + r, i]
-            for r in range(n - 1 if coupled else -1, -1, -1):
-                acc = s[acc0 + r, i]
-                for k in range(r + 1, n):
-                    acc -= s[m0 + k * n + r, i] * s[acc0 + k, i]
-                s[acc0 + r, i] = acc / s[m0 + r * n + r, i]
-            for a in range(n):
-                v = s[v_rows[a], i]
-                v_new = v + s[acc0 + a, i] * dt
-                # a stuck joint rests; friction alone (drive within Coulomb) never reverses one
-                hold = (s[st0 + a, i] > 0.5) | ((v_new * v < 0.0) & (s[st0 + a, i] < -0.5))
-                v_new = 0.0 if hold else v_new
-                s[v_rows[a], i] = v_new
-                s[q_rows[a], i] = s[q_rows[a], i] + v_new * dt
+            body(p, s, i, j, dt, 0)
 
         return sub
+
+
+def arm_substep(q_rows: tuple, v_rows: tuple, i_rows: tuple, mn_rows: tuple, params_p0: int,
+                scratch_s0: int, tip_force, coupled: bool, shifts: tuple[int, int, int]):
+    """The arm's sub-step as ``sub(p, s, i, j, dt, arm)`` (inlined; the module docstring's equations).
+
+    Every row is a constant of the closure plus a shift per arm: ``arm * shifts[0]`` in ``P``,
+    ``arm * shifts[1]`` in ``S`` and ``arm * shifts[2]`` for the nominal masses ``mn_rows``
+    (``coupled = False`` only), so that one body, lowered once, steps several arms of the same
+    joint count whose bands are evenly spaced (:func:`bilateral.worlds.arm_pair.pair_physics`,
+    a run-time loop over the arms); ``shifts = (0, 0, 0)`` is one arm's own rows. ``tip_force(p,
+    s, i, j, dt, x, y, vx, vy, arm)`` is the load on the tip (it sums its force itself).
+    """
+    n = len(q_rows)
+    p0 = params_p0
+    mu0, gam0, len0, rot0 = p0, p0 + n * n, p0 + n * n + n, p0 + n * n + 2 * n
+    kt0, vis0, cou0, sta0 = p0 + n * n + 3 * n, p0 + n * n + 4 * n, p0 + n * n + 5 * n, p0 + n * n + 6 * n
+    stick = p0 + n * n + 7 * n
+    s0 = scratch_s0
+    cos0, sin0, om0, m0, dr0, acc0, st0 = (s0, s0 + n, s0 + 2 * n, s0 + 3 * n, s0 + 3 * n + n * n,
+                                           s0 + 4 * n + n * n, s0 + 5 * n + n * n)
+    p_shift, s_shift, mn_shift = shifts
+
+    @njit(inline="always")
+    def sub(p, s, i, j, dt, arm):
+        po = arm * p_shift
+        so = arm * s_shift
+        # absolute angles and rates, their cosines and sines, the tip and its velocity
+        theta = 0.0
+        omega = 0.0
+        x = 0.0
+        y = 0.0
+        vx = 0.0
+        vy = 0.0
+        for a in range(n):
+            theta += s[q_rows[a] + so, i]
+            omega += s[v_rows[a] + so, i]
+            ca = math.cos(theta)
+            sa = math.sin(theta)
+            s[cos0 + so + a, i] = ca
+            s[sin0 + so + a, i] = sa
+            s[om0 + so + a, i] = omega
+            la = p[len0 + po + a, i]
+            x += la * ca
+            y += la * sa
+            vx -= la * sa * omega
+            vy += la * ca * omega
+        fx, fy = tip_force(p, s, i, j, dt, x, y, vx, vy, arm)
+        # absolute-angle torques Q_a - h_a - G_a, then their suffix sums (L^T) into drive
+        acc_sum = 0.0
+        for a in range(n - 1, -1, -1):
+            ca = s[cos0 + so + a, i]
+            sa = s[sin0 + so + a, i]
+            h = velocity_product(p, s, i, a, n, mu0 + po, cos0 + so, sin0 + so, om0 + so)
+            la = p[len0 + po + a, i]
+            if coupled:
+                acc_sum += la * (ca * fy - sa * fx) - h - p[gam0 + po + a, i] * ca
+            else:
+                acc_sum += la * (ca * fy - sa * fx)
+            s[dr0 + so + a, i] = acc_sum + p[kt0 + po + a, i] * s[i_rows[a] + so, i]
+        # M = L^T A L + diag(rotor): B_jb = sum_{a >= j} A_ab, then M_jk = sum_{b >= k} B_jb
+        for jj in range(n if coupled else 0):
+            row = 0.0
+            for kk in range(n - 1, -1, -1):
+                col = 0.0
+                for a in range(jj, n):
+                    ca = s[cos0 + so + a, i]
+                    sa = s[sin0 + so + a, i]
+                    col += p[mu0 + po + a * n + kk, i] * (ca * s[cos0 + so + kk, i]
+                                                          + sa * s[sin0 + so + kk, i])
+                row += col
+                s[m0 + so + jj * n + kk, i] = row
+            s[m0 + so + jj * n + jj, i] += p[rot0 + po + jj, i]
+        # Karnopp friction per joint on its own drive (module docstring)
+        st = p[stick + po, i]
+        for a in range(n):
+            v = s[v_rows[a] + so, i]
+            drive = s[dr0 + so + a, i]
+            slow = abs(v) < st
+            stuck = slow & (abs(drive) <= p[sta0 + po + a, i])
+            direction = v if not slow else drive
+            sign = 1.0 if direction > 0.0 else -1.0
+            cou = p[cou0 + po + a, i]
+            kinetic = (cou if cou < abs(drive) else abs(drive)) if slow else cou
+            friction = kinetic * sign + (0.0 if slow else p[vis0 + po + a, i] * v)
+            s[dr0 + so + a, i] = 0.0 if stuck else drive - friction
+            s[st0 + so + a, i] = 1.0 if stuck else (0.0 if abs(drive) > cou else -1.0)
+        if not coupled:  # independent joints: q''_j = drive_j / M_n,j
+            for r in range(n):
+                s[acc0 + so + r, i] = s[dr0 + so + r, i] / p[mn_rows[r] + arm * mn_shift, i]
+        # Cholesky M = R R^T in place (lower triangle), then R R^T q'' = drive
+        for r in range(n if coupled else 0):
+            for c in range(r + 1):
+                acc = s[m0 + so + r * n + c, i]
+                for k in range(c):
+                    acc -= s[m0 + so + r * n + k, i] * s[m0 + so + c * n + k, i]
+                if r == c:
+                    s[m0 + so + r * n + r, i] = math.sqrt(acc)
+                else:
+                    s[m0 + so + r * n + c, i] = acc / s[m0 + so + c * n + c, i]
+        for r in range(n if coupled else 0):
+            acc = s[dr0 + so + r, i]
+            for k in range(r):
+                acc -= s[m0 + so + r * n + k, i] * s[acc0 + so + k, i]
+            s[acc0 + so + r, i] = acc / s[m0 + so + r * n + r, i]
+        for r in range(n - 1 if coupled else -1, -1, -1):
+            acc = s[acc0 + so + r, i]
+            for k in range(r + 1, n):
+                acc -= s[m0 + so + k * n + r, i] * s[acc0 + so + k, i]
+            s[acc0 + so + r, i] = acc / s[m0 + so + r * n + r, i]
+        for a in range(n):
+            v = s[v_rows[a] + so, i]
+            v_new = v + s[acc0 + so + a, i] * dt
+            # a stuck joint rests; friction alone (drive within Coulomb) never reverses one
+            hold = (s[st0 + so + a, i] > 0.5) | ((v_new * v < 0.0) & (s[st0 + so + a, i] < -0.5))
+            v_new = 0.0 if hold else v_new
+            s[v_rows[a] + so, i] = v_new
+            s[q_rows[a] + so, i] = s[q_rows[a] + so, i] + v_new * dt
+
+    return sub

@@ -268,3 +268,39 @@ def _plugin_wall(w0: int, sum_rows: tuple, laws: tuple):
         return fx, fy
 
     return force
+
+
+def hand_or_wall(tip_p0: int, intent_rows: tuple[int, int, int, int], sum_s0: int, shifts: tuple[int, int]):
+    """The tip load of a pair of arms stepped by one body: the hand on arm 0, the wall on arm 1.
+
+    ``force(p, s, i, j, dt, x, y, vx, vy, arm)``: arm ``arm``'s tip band starts at ``tip_p0 +
+    arm * shifts[0]`` in ``P`` (the hand's :data:`TIP_HAND` rows for arm 0, the wall's
+    :data:`TIP_WALL` for arm 1) and its two force-sum rows at ``sum_s0 + arm * shifts[1]`` in
+    ``S``. Both forces are evaluated on every arm, each on its own arithmetic (that of
+    :class:`TipHand` and :class:`TipWall`), and the arm's is selected, so each arm's force has
+    the bits of its own load; the other, read from rows that are not its band, is discarded.
+    """
+    p_shift, s_shift = shifts
+    xi, yi, vxi, vyi = intent_rows
+
+    @njit(inline="always")
+    def force(p, s, i, j, dt, x, y, vx, vy, arm):
+        t0 = tip_p0 + arm * p_shift
+        vxt = s[vxi, i]
+        vyt = s[vyi, i]
+        tau = j * dt
+        k = p[t0, i]
+        d = p[t0 + 1, i]
+        hx = k * (s[xi, i] + vxt * tau - x) + d * (vxt - vx)
+        hy = k * (s[yi, i] + vyt * tau - y) + d * (vyt - vy)
+        wx, wy = planar_wall_force(p[t0, i], p[t0 + 1, i], p[t0 + 2, i], p[t0 + 3, i], p[t0 + 4, i],
+                                   p[t0 + 5, i], x, y, vx, vy)
+        hand = arm == 0
+        fx = hx if hand else wx
+        fy = hy if hand else wy
+        r = sum_s0 + arm * s_shift
+        s[r, i] += fx
+        s[r + 1, i] += fy
+        return fx, fy
+
+    return force

@@ -64,6 +64,7 @@ from ..sim.recording import RunEstimate, check_memory, record_counts, sample_tim
 from ..sim.roster import Device, Roster
 from ..sim.sample import chunk_runner
 from ..sim.trajectory import Trajectory
+from .arm_pair import add_pair_bands, pair_physics
 
 SECTIONS: dict[str, type] = {
     "sim": SimParams, "master": MasterArmParams, "slave": ArmParams, "estimators": JointEstimatorParams,
@@ -109,11 +110,14 @@ def _variant(ns: int, coupled: bool = True) -> _Variant:
     roster = Roster(Device("master", joints=MASTER_JOINTS), Device("slave", joints=ns))
     P, S = Layout(f"arm{ns} parameters"), Layout(f"arm{ns} state")
     master, slave = roster.place(P, S)
-    r = {
-        "arm_m": P.add("arm_m", arm_rows(MASTER_JOINTS)), "arm_s": P.add("arm_s", arm_rows(ns)),
+    # each arm's band, then its tip's (the hand's, padded to the wall's size, and the wall's): with
+    # a slave of the master's joint count the two arms' bands are evenly spaced (worlds/arm_pair.py)
+    r = {"arm_m": P.add("arm_m", arm_rows(MASTER_JOINTS)), "hand": P.add("hand", TIP_HAND)}
+    P.rows("hand_pad", ("unused", TIP_WALL.size - TIP_HAND.size))
+    r |= {
+        "arm_s": P.add("arm_s", arm_rows(ns)), "wall": P.add("wall", TIP_WALL),
         "ctrl": P.add("ctrl", ts.PARAMS), "law_x": P.add("law_x", table21.PARAMS),
-        "law_y": P.add("law_y", table21.PARAMS), "hand": P.add("hand", TIP_HAND),
-        "wall": P.add("wall", TIP_WALL),
+        "law_y": P.add("law_y", table21.PARAMS),
         "limits": P.rows("limits", ("mid_m", MASTER_JOINTS), ("inv_half_m", MASTER_JOINTS), ("mid_s", ns),
                          ("inv_half_s", ns), "w0_m", "w0_s"),
         "posture": P.rows("posture", ("q_m", MASTER_JOINTS), ("q_s", ns)),
@@ -121,7 +125,13 @@ def _variant(ns: int, coupled: bool = True) -> _Variant:
     # plug-in hands and walls: a selection band and a band each after every row above, only in
     # a variant of this module built for them (plugins/arm_world.py); none here
     plug = arm_building.parameter_bands(P)
-    r["scr_m"], r["scr_s"] = S.add("arm_m", arm_state(MASTER_JOINTS)), S.add("arm_s", arm_state(ns))
+    # one physics body for both arms: a slave of the master's joint count and the built-in tip loads
+    pair = ns == MASTER_JOINTS and not plug.plugins
+    if pair:
+        bands = add_pair_bands(S, ns)
+        r["scr_m"], r["scr_s"] = bands["scr_m"], bands["scr_s"]
+    else:
+        r["scr_m"], r["scr_s"] = S.add("arm_m", arm_state(MASTER_JOINTS)), S.add("arm_s", arm_state(ns))
     r["kin_m"] = S.add("kin_m", kinematics_rows(MASTER_JOINTS))
     r["kin_s"] = S.add("kin_s", kinematics_rows(ns))
     r["sample"] = S.rows("sample", "x_int", "y_int", "vx_int", "vy_int", "engaged", "engaged_prev",
@@ -136,23 +146,27 @@ def _variant(ns: int, coupled: bool = True) -> _Variant:
     # so its body is not lowered at all; the joints stay unrolled (looped=True compiled a little
     # faster but its batched loop measured up to 16 % slower on the loaded machine: bench/README.md)
     sense = sense_phase((master, slave), fobs=False)
-    # one physics phase per arm, one after the other: the arms share no row in the physics, so
-    # this is the same arithmetic per element as one loop over both, and each arm's lane loop
-    # is small enough to vectorise (bench/simd_report.py)
-    physics_m = physics_phase((master,), (ArmPlant(
-        r["arm_m"].start, r["scr_m"].start,
-        TipHand(r["hand"].start, (sm.x_int, sm.y_int, sm.vx_int, sm.vy_int), (sums.f_op_x, sums.f_op_y),
-                arm_building.hand_laws(plug) if plug.plugins else ()),
-        coupled, P_MN),))
-    physics_s = physics_phase((slave,), (ArmPlant(
-        r["arm_s"].start, r["scr_s"].start, TipWall(r["wall"].start, (sums.f_env_x, sums.f_env_y),
-                                                     arm_building.wall_laws(plug) if plug.plugins else ()),
-        coupled, P_MN),))
+    if pair:
+        physics, physics_m, physics_s = pair_physics(master, slave, r, bands, coupled, P_MN)
+    else:
+        # one physics phase per arm, one after the other: the arms share no row in the physics, so
+        # this is the same arithmetic per element as one loop over both, and each arm's lane loop
+        # is small enough to vectorise (bench/simd_report.py)
+        physics_m = physics_phase((master,), (ArmPlant(
+            r["arm_m"].start, r["scr_m"].start,
+            TipHand(r["hand"].start, (sm.x_int, sm.y_int, sm.vx_int, sm.vy_int), (sums.f_op_x, sums.f_op_y),
+                    arm_building.hand_laws(plug) if plug.plugins else ()),
+            coupled, P_MN),))
+        physics_s = physics_phase((slave,), (ArmPlant(
+            r["arm_s"].start, r["scr_s"].start,
+            TipWall(r["wall"].start, (sums.f_env_x, sums.f_env_y),
+                    arm_building.wall_laws(plug) if plug.plugins else ()),
+            coupled, P_MN),))
 
-    @njit(inline="always")
-    def physics(p, s, lanes, n_sub, dt, rows):
-        physics_m(p, s, lanes, n_sub, dt, rows)
-        physics_s(p, s, lanes, n_sub, dt, rows)
+        @njit(inline="always")
+        def physics(p, s, lanes, n_sub, dt, rows):
+            physics_m(p, s, lanes, n_sub, dt, rows)
+            physics_s(p, s, lanes, n_sub, dt, rows)
 
     ctrl0, lim = r["ctrl"].start, r["limits"]
     kin_fn_m = kinematics_step(master, r["arm_m"].start, kin_m, ctrl0, lim.w0_m)

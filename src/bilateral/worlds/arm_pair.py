@@ -1,0 +1,122 @@
+"""The arm world's physics when both arms have the same joint count: one body for the two arms.
+
+The physics of the ``arm`` world steps each arm's plant (:func:`bilateral.plants.arm_kernel.arm_substep`,
+``M(q) q'' + C q' + g = tau + J^T F``) over the sample's ``n_sub`` sub-steps; the hand holds
+the master's tip, the wall stands before the slave's. Two inlined copies of that sub-step
+were a third of the world's compiled code (``bench/README.md``, "Cold compile"). When the
+slave has the master's joint count, the arms' bands are laid out evenly spaced instead, so
+that one body, typed and lowered once, steps both in a run-time loop over the arms::
+
+    for arm in (0, 1):
+        band(arm) <- q, q', i, force sums of the arm's joints         (copy in)
+        n_sub sub-steps of the lane loop: sub(p, s, i, j, dt, arm)    (one body)
+        q, q', force sums <- band(arm)                                (copy out)
+
+Arm ``a`` reads ``P`` rows ``c + a * p_shift`` (its :func:`~bilateral.plants.arm_kernel.arm_rows`
+band and its tip band: the hand's rows for the master, the wall's for the slave) and ``S``
+rows ``c + a * s_shift`` (its copy band and its scratch band), with ``c`` the master's rows.
+Within one arm every row the lane loop stores is the same run-time base plus a constant, so
+the loop vectorises as the constant rows did (``bench/simd_report.py``). The joints' own rows
+(placed by the roster, the sensing's) are not evenly spaced with the scratch, hence the copy,
+about ``5 n + 4`` rows per arm per sample against ``n_sub`` sub-steps of the whole arm.
+
+The arithmetic per arm and element is that of the arm's own sub-step (the tip's force is
+selected between the hand's and the wall's, each its own expression:
+:func:`~bilateral.plants.tip_loads.hand_or_wall`), so every trajectory keeps its bits
+(``tests/test_golden.py``). A slave of another joint count, or a variant built for plug-in
+hands and walls, keeps one physics phase per arm (``worlds/arm.py``).
+"""
+
+from __future__ import annotations
+
+from numba import njit
+
+from ..layout import declare
+from ..plants.arm_kernel import arm_state, arm_substep
+from ..plants.tip_loads import hand_or_wall
+
+
+def copy_rows(n: int):
+    """An arm's copy band: its joints' angles, rates and currents, its tip's force sums."""
+    return declare("arm copy", ("q", n), ("v", n), ("i", n), "fx", "fy")
+
+
+def add_pair_bands(S, n: int) -> dict:
+    """Append the arms' copy and scratch bands to ``S`` in the pair's order: master, then slave.
+
+    Returns the bands by name (``copy_m``, ``scr_m``, ``copy_s``, ``scr_s``) and ``s_shift``.
+    """
+    bands = {"copy_m": S.add("copy_m", copy_rows(n)), "scr_m": S.add("arm_m", arm_state(n)),
+             "copy_s": S.add("copy_s", copy_rows(n)), "scr_s": S.add("arm_s", arm_state(n))}
+    bands["s_shift"] = bands["copy_s"].start - bands["copy_m"].start
+    return bands
+
+
+def _check_even(what: str, master: tuple, slave: tuple) -> int:
+    """The one shift between the master's rows and the slave's, or ValueError (a layout bug)."""
+    shifts = {b - a for a, b in zip(master, slave, strict=True)}
+    if len(shifts) != 1:
+        raise ValueError(f"arm pair: the arms' {what} rows are not evenly spaced ({sorted(shifts)})")
+    return shifts.pop()
+
+
+def pair_physics(master, slave, rows: dict, bands: dict, coupled: bool, nominal_mass_row: int):
+    """``(physics, physics_m, physics_s)``: both arms' physics phase, and each arm's alone.
+
+    Each is ``physics(p, s, lanes, n_sub, dt, rows)`` (:mod:`bilateral.sim.sample`'s physics);
+    ``physics_m`` / ``physics_s`` step one arm (the real-time sides' plants, worlds/arm_rt.py).
+    ``rows`` are the world's bands (``arm_m``, ``arm_s``, ``hand``, ``wall``, ``sample``,
+    ``sums``), ``bands`` those of :func:`add_pair_bands`.
+    """
+    n = len(master.joints)
+    p_shift = _check_even("parameter", (rows["arm_m"].start, rows["hand"].start),
+                          (rows["arm_s"].start, rows["wall"].start))
+    s_shift = _check_even("state", (bands["copy_m"].start, bands["scr_m"].start),
+                          (bands["copy_s"].start, bands["scr_s"].start))
+    mn_shift = _check_even("nominal mass", tuple(j.dev_p.start for j in master.joints),
+                           tuple(j.dev_p.start for j in slave.joints))
+    cm, sm, sums = bands["copy_m"], rows["sample"], rows["sums"]
+    tip = hand_or_wall(rows["hand"].start, (sm.x_int, sm.y_int, sm.vx_int, sm.vy_int), cm.fx,
+                       (p_shift, s_shift))
+    body = arm_substep(tuple(cm.q + a for a in range(n)), tuple(cm.v + a for a in range(n)),
+                       tuple(cm.i + a for a in range(n)),
+                       tuple(j.dev_p.start + nominal_mass_row for j in master.joints),
+                       rows["arm_m"].start, bands["scr_m"].start, tip, coupled, (p_shift, s_shift, mn_shift))
+    # each arm's source rows in the order of its copy band (q, q', i, then the force sums)
+    sources = ()
+    for dev, f_sums in ((master, (sums.f_op_x, sums.f_op_y)), (slave, (sums.f_env_x, sums.f_env_y))):
+        sources += (*(j.x for j in dev.joints), *(j.v for j in dev.joints),
+                    *(j.dev_s.i_prev for j in dev.joints), *f_sums)
+    width = 3 * n + 2
+    c0 = cm.start
+
+    @njit(inline="always")
+    def step_arm(p, s, lanes, n_sub, dt, arm):
+        band = c0 + arm * s_shift
+        for r in range(width):
+            src = sources[arm * width + r]
+            for i in range(lanes):
+                s[band + r, i] = s[src, i]
+        for j in range(n_sub):
+            for i in range(lanes):
+                body(p, s, i, j, dt, arm)
+        # back: the angles, rates and sums (the currents come back unchanged)
+        for r in range(width):
+            dst = sources[arm * width + r]
+            for i in range(lanes):
+                s[dst, i] = s[band + r, i]
+
+    @njit(inline="always")
+    def physics(p, s, lanes, n_sub, dt, rows):
+        for arm in range(2):
+            step_arm(p, s, lanes, n_sub, dt, arm)
+
+    @njit(inline="always")
+    def physics_m(p, s, lanes, n_sub, dt, rows):
+        step_arm(p, s, lanes, n_sub, dt, 0)
+
+    @njit(inline="always")
+    def physics_s(p, s, lanes, n_sub, dt, rows):
+        step_arm(p, s, lanes, n_sub, dt, 1)
+
+    return physics, physics_m, physics_s
