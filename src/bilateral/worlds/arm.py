@@ -64,7 +64,7 @@ from ..sim.recording import RunEstimate, check_memory, record_counts, sample_tim
 from ..sim.roster import Device, Roster
 from ..sim.sample import chunk_runner
 from ..sim.trajectory import Trajectory
-from .arm_pair import add_pair_bands, pair_physics
+from .arm_pair import add_pair_bands, pair_physics, pair_steps
 
 SECTIONS: dict[str, type] = {
     "sim": SimParams, "master": MasterArmParams, "slave": ArmParams, "estimators": JointEstimatorParams,
@@ -126,8 +126,9 @@ def _variant(ns: int, coupled: bool = True) -> _Variant:
     # a variant of this module built for them (plugins/arm_world.py); none here
     plug = arm_building.parameter_bands(P)
     # one physics body for both arms: a slave of the master's joint count and the built-in tip loads
+    # (a plug-in variant keeps a phase per arm, on the same layouts: plug-ins add rows to P alone)
     pair = ns == MASTER_JOINTS and not plug.plugins
-    if pair:
+    if ns == MASTER_JOINTS:
         bands = add_pair_bands(S, ns)
         r["scr_m"], r["scr_s"] = bands["scr_m"], bands["scr_s"]
     else:
@@ -169,14 +170,35 @@ def _variant(ns: int, coupled: bool = True) -> _Variant:
             physics_s(p, s, lanes, n_sub, dt, rows)
 
     ctrl0, lim = r["ctrl"].start, r["limits"]
-    kin_fn_m = kinematics_step(master, r["arm_m"].start, kin_m, ctrl0, lim.w0_m)
-    kin_fn_s = kinematics_step(slave, r["arm_s"].start, kin_s, ctrl0, lim.w0_s)
     refs = (tuple(sm.q_r + a for a in range(ns)), tuple(sm.qd_r + a for a in range(ns)),
             tuple(sm.qdd_r + a for a in range(ns)))
-    act_m = joint_actuation_step(master, kin_m, ctrl0, (lim.mid_m, lim.inv_half_m), r["posture"].q_m, refs,
-                                 False)
-    act_s = joint_actuation_step(slave, kin_s, ctrl0, (lim.mid_s, lim.inv_half_s), r["posture"].q_s, refs,
-                                 True)
+    if pair:  # 3 and 6 of both arms: one body each (worlds/arm_pair.py)
+        kin_both, act_both, per_arm = pair_steps(master, slave, r, refs)
+        kin_fn_m, kin_fn_s, act_m, act_s = (per_arm[k] for k in ("kin_m", "kin_s", "act_m", "act_s"))
+    else:
+        kin_fn_m = kinematics_step(master, r["arm_m"].start, kin_m, ctrl0, lim.w0_m)
+        kin_fn_s = kinematics_step(slave, r["arm_s"].start, kin_s, ctrl0, lim.w0_s)
+        act_m = joint_actuation_step(master, kin_m, ctrl0, (lim.mid_m, lim.inv_half_m), r["posture"].q_m,
+                                     refs, False)
+        act_s = joint_actuation_step(slave, kin_s, ctrl0, (lim.mid_s, lim.inv_half_s), r["posture"].q_s,
+                                     refs, True)
+
+        @njit(inline="always")
+        def kin_both(p, s, lanes):
+            # one lane loop per arm: each element's arithmetic is that of one loop, and the
+            # smaller bodies vectorise (bench/simd_report.py)
+            for i in range(lanes):
+                kin_fn_m(p, s, i)
+            for i in range(lanes):
+                kin_fn_s(p, s, i)
+
+        @njit(inline="always")
+        def act_both(p, s, lanes):
+            for i in range(lanes):
+                act_m(p, s, i, s[sm.ax_m, i], s[sm.ay_m, i])
+            for i in range(lanes):
+                act_s(p, s, i, s[sm.ax_s, i], s[sm.ay_s, i])
+
     lx, ly = r["law_x"].start, r["law_y"].start
     k1, k2 = lx + table21.P_K1, lx + table21.P_K2
     prof_rows = (sm.x_int, sm.y_int, sm.vx_int, sm.vy_int, sm.engaged,
@@ -224,16 +246,11 @@ def _variant(ns: int, coupled: bool = True) -> _Variant:
         sense(p, s, lanes, False)  # 2
         # 3-6 as one lane loop per step: each element's arithmetic is that of one loop, and the
         # smaller bodies vectorise (bench/simd_report.py)
-        for i in range(lanes):
-            kin_fn_m(p, s, i)
-        for i in range(lanes):
-            kin_fn_s(p, s, i)
+        kin_both(p, s, lanes)
         for i in range(lanes):
             clutch_and_law(p, s, i)
+        act_both(p, s, lanes)
         for i in range(lanes):
-            act_m(p, s, i, s[sm.ax_m, i], s[sm.ay_m, i])
-        for i in range(lanes):
-            act_s(p, s, i, s[sm.ax_s, i], s[sm.ay_s, i])
             s[sums.f_op_x, i] = 0.0
             s[sums.f_op_y, i] = 0.0
             s[sums.f_env_x, i] = 0.0

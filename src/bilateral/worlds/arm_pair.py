@@ -31,6 +31,7 @@ from __future__ import annotations
 
 from numba import njit
 
+from ..controllers.task_space_kernels import ArmShifts, actuation_body, kinematics_body
 from ..layout import declare
 from ..plants.arm_kernel import arm_state, arm_substep
 from ..plants.tip_loads import hand_or_wall
@@ -120,3 +121,72 @@ def pair_physics(master, slave, rows: dict, bands: dict, coupled: bool, nominal_
         step_arm(p, s, lanes, n_sub, dt, 1)
 
     return physics, physics_m, physics_s
+
+
+def pair_shifts(master, slave, rows: dict) -> ArmShifts:
+    """The slave's rows less the master's, per group (:class:`ArmShifts`); ValueError where a
+    group is not evenly spaced (a layout bug)."""
+    lim, post = rows["limits"], rows["posture"]
+
+    def even(what, row):
+        return _check_even(what, tuple(row(j) for j in master.joints), tuple(row(j) for j in slave.joints))
+
+    return ArmShifts(
+        dev_s=even("device state", lambda j: j.dev_s.start),
+        dev_p=even("device parameter", lambda j: j.dev_p.start),
+        joint=even("joint", lambda j: j.x),
+        arm_p=rows["arm_s"].start - rows["arm_m"].start,
+        kin=rows["kin_s"].start - rows["kin_m"].start,
+        w0=lim.w0_s - lim.w0_m,
+        limits=_check_even("joint-limit", (lim.mid_m, lim.inv_half_m), (lim.mid_s, lim.inv_half_s)),
+        posture=post.q_s - post.q_m)
+
+
+def pair_steps(master, slave, rows: dict, refs: tuple) -> tuple:
+    """``(kinematics, actuation, per_arm)``: phases 3 and 6 of both arms, one body each.
+
+    ``kinematics(p, s, lanes)`` and ``actuation(p, s, lanes)`` run a lane loop per arm over one
+    body (:func:`~bilateral.controllers.task_space_kernels.kinematics_body`, ``actuation_body``:
+    the master's rows shifted by :func:`pair_shifts`), the actuation on each arm's task
+    acceleration rows (``ax_m, ay_m`` / ``ax_s, ay_s``). ``per_arm``: the same bodies for one
+    arm, by the names of ``_Variant.steps`` (``kin_m``, ``kin_s``, ``act_m``, ``act_s``).
+    """
+    shifts = pair_shifts(master, slave, rows)
+    ctrl0, lim, sm = rows["ctrl"].start, rows["limits"], rows["sample"]
+    kin = kinematics_body(master, rows["arm_m"].start, rows["kin_m"], ctrl0, lim.w0_m, shifts)
+    act = actuation_body(master, rows["kin_m"], ctrl0, (lim.mid_m, lim.inv_half_m), rows["posture"].q_m, refs,
+                         shifts)
+    a_shift = _check_even("task acceleration", (sm.ax_m, sm.ay_m), (sm.ax_s, sm.ay_s))
+    ax0, ay0 = sm.ax_m, sm.ay_m
+
+    @njit(inline="always")
+    def kinematics(p, s, lanes):
+        for arm in range(2):
+            for i in range(lanes):
+                kin(p, s, i, arm)
+
+    @njit(inline="always")
+    def actuation(p, s, lanes):
+        for arm in range(2):
+            ax = ax0 + arm * a_shift
+            ay = ay0 + arm * a_shift
+            for i in range(lanes):
+                act(p, s, i, s[ax, i], s[ay, i], arm)
+
+    @njit(inline="always")
+    def kin_m(p, s, i):
+        kin(p, s, i, 0)
+
+    @njit(inline="always")
+    def kin_s(p, s, i):
+        kin(p, s, i, 1)
+
+    @njit(inline="always")
+    def act_m(p, s, i, ax_ref, ay_ref):
+        act(p, s, i, ax_ref, ay_ref, 0)
+
+    @njit(inline="always")
+    def act_s(p, s, i, ax_ref, ay_ref):
+        act(p, s, i, ax_ref, ay_ref, 1)
+
+    return kinematics, actuation, {"kin_m": kin_m, "kin_s": kin_s, "act_m": act_m, "act_s": act_s}
