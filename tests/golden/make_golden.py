@@ -35,7 +35,7 @@ OUT = HERE / "presets.json"
 # world's loop is chunked, so the padded and one-lane paths are both covered
 BATCH = 17
 BATCH_PRESETS = ("bilateral-free-contact", "grasp-step-force", "fobs-disturbance", "teleop-delay",
-                 "multilateral-2m1s")
+                 "multilateral-2m1s", "arm-free-contact")
 # the teleop world batched (teleop-delay above is the network world): its five scheme presets
 # in turn, element b with seed + b, so one vector chunk mixes every scheme (the loop selects
 # each element's law per lane) and the one-lane remainder runs one more

@@ -270,37 +270,94 @@ def _plugin_wall(w0: int, sum_rows: tuple, laws: tuple):
     return force
 
 
-def hand_or_wall(tip_p0: int, intent_rows: tuple[int, int, int, int], sum_s0: int, shifts: tuple[int, int]):
+def hand_or_wall(tip_p0: int, intent_rows: tuple[int, int, int, int], sum_s0: int, shifts: tuple[int, int],
+                 hand_laws: tuple = (), wall_laws: tuple = ()):
     """The tip load of a pair of arms stepped by one body: the hand on arm 0, the wall on arm 1.
 
     ``force(p, s, i, j, dt, x, y, vx, vy, arm)``: arm ``arm``'s tip band starts at ``tip_p0 +
     arm * shifts[0]`` in ``P`` (the hand's :data:`TIP_HAND` rows for arm 0, the wall's
     :data:`TIP_WALL` for arm 1) and its two force-sum rows at ``sum_s0 + arm * shifts[1]`` in
     ``S``. Both forces are evaluated on every arm, each on its own arithmetic (that of
-    :class:`TipHand` and :class:`TipWall`), and the arm's is selected, so each arm's force has
-    the bits of its own load; the other, read from rows that are not its band, is discarded.
+    :class:`TipHand` and :class:`TipWall`, with their plug-in ``laws``), and the arm's is
+    selected, so each arm's force has the bits of its own load; the other, read from rows that
+    are not its band, is discarded.
     """
     p_shift, s_shift = shifts
-    xi, yi, vxi, vyi = intent_rows
+    hand = _hand_only(intent_rows, hand_laws)
+    wall = _wall_only(wall_laws)
 
     @njit(inline="always")
     def force(p, s, i, j, dt, x, y, vx, vy, arm):
         t0 = tip_p0 + arm * p_shift
-        vxt = s[vxi, i]
-        vyt = s[vyi, i]
-        tau = j * dt
-        k = p[t0, i]
-        d = p[t0 + 1, i]
-        hx = k * (s[xi, i] + vxt * tau - x) + d * (vxt - vx)
-        hy = k * (s[yi, i] + vyt * tau - y) + d * (vyt - vy)
-        wx, wy = planar_wall_force(p[t0, i], p[t0 + 1, i], p[t0 + 2, i], p[t0 + 3, i], p[t0 + 4, i],
-                                   p[t0 + 5, i], x, y, vx, vy)
-        hand = arm == 0
-        fx = hx if hand else wx
-        fy = hy if hand else wy
+        hx, hy = hand(p, s, i, j, dt, x, y, vx, vy, t0)
+        wx, wy = wall(p, i, x, y, vx, vy, t0)
+        on_hand = arm == 0
+        fx = hx if on_hand else wx
+        fy = hy if on_hand else wy
         r = sum_s0 + arm * s_shift
         s[r, i] += fx
         s[r + 1, i] += fy
         return fx, fy
 
     return force
+
+
+def _hand_only(intent_rows: tuple, laws: tuple):
+    """The hand's force on band ``t0`` without its sums: :class:`TipHand`'s arithmetic."""
+    xi, yi, vxi, vyi = intent_rows
+    if laws:
+        select = reduce(_select_hand, laws, _builtin)
+
+        @njit(inline="always")
+        def plugged(p, s, i, j, dt, x, y, vx, vy, t0):
+            vxt = s[vxi, i]
+            vyt = s[vyi, i]
+            tau = j * dt
+            k = p[t0, i]
+            d = p[t0 + 1, i]
+            x_int = s[xi, i] + vxt * tau
+            y_int = s[yi, i] + vyt * tau
+            fx = select(p, i, k * (x_int - x) + d * (vxt - vx), x_int, vxt, x, vx)
+            fy = select(p, i, k * (y_int - y) + d * (vyt - vy), y_int, vyt, y, vy)
+            return fx, fy
+
+        return plugged
+
+    @njit(inline="always")
+    def builtin(p, s, i, j, dt, x, y, vx, vy, t0):
+        vxt = s[vxi, i]
+        vyt = s[vyi, i]
+        tau = j * dt
+        k = p[t0, i]
+        d = p[t0 + 1, i]
+        fx = k * (s[xi, i] + vxt * tau - x) + d * (vxt - vx)
+        fy = k * (s[yi, i] + vyt * tau - y) + d * (vyt - vy)
+        return fx, fy
+
+    return builtin
+
+
+def _wall_only(laws: tuple):
+    """The wall's force on band ``t0`` without its sums: :class:`TipWall`'s arithmetic."""
+    if laws:
+        select = reduce(_select_wall, laws, _builtin)
+
+        @njit(inline="always")
+        def plugged(p, i, x, y, vx, vy, t0):
+            nx = p[t0 + 2, i]
+            ny = p[t0 + 3, i]
+            delta = (p[t0, i] - x) * nx + (p[t0 + 1, i] - y) * ny
+            v_n = vx * nx + vy * ny
+            f = p[t0 + 4, i] * delta - p[t0 + 5, i] * v_n
+            f = f if (delta > 0.0) & (f > 0.0) else 0.0
+            f = select(p, i, f, delta, -v_n, x, vx)
+            return f * nx, f * ny
+
+        return plugged
+
+    @njit(inline="always")
+    def builtin(p, i, x, y, vx, vy, t0):
+        return planar_wall_force(p[t0, i], p[t0 + 1, i], p[t0 + 2, i], p[t0 + 3, i], p[t0 + 4, i],
+                                 p[t0 + 5, i], x, y, vx, vy)
+
+    return builtin

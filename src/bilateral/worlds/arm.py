@@ -125,10 +125,10 @@ def _variant(ns: int, coupled: bool = True) -> _Variant:
     # plug-in hands and walls: a selection band and a band each after every row above, only in
     # a variant of this module built for them (plugins/arm_world.py); none here
     plug = arm_building.parameter_bands(P)
-    # one physics body for both arms: a slave of the master's joint count and the built-in tip loads
-    # (a plug-in variant keeps a phase per arm, on the same layouts: plug-ins add rows to P alone)
-    pair = ns == MASTER_JOINTS and not plug.plugins
-    if ns == MASTER_JOINTS:
+    # one physics body for both arms (and one kinematics, one actuation): a slave of the master's
+    # joint count (worlds/arm_pair.py)
+    pair = ns == MASTER_JOINTS
+    if pair:
         bands = add_pair_bands(S, ns)
         r["scr_m"], r["scr_s"] = bands["scr_m"], bands["scr_s"]
     else:
@@ -148,7 +148,8 @@ def _variant(ns: int, coupled: bool = True) -> _Variant:
     # faster but its batched loop measured up to 16 % slower on the loaded machine: bench/README.md)
     sense = sense_phase((master, slave), fobs=False)
     if pair:
-        physics, physics_m, physics_s = pair_physics(master, slave, r, bands, coupled, P_MN)
+        laws = (arm_building.hand_laws(plug), arm_building.wall_laws(plug)) if plug.plugins else ((), ())
+        physics, physics_m, physics_s = pair_physics(master, slave, r, bands, coupled, P_MN, laws)
     else:
         # one physics phase per arm, one after the other: the arms share no row in the physics, so
         # this is the same arithmetic per element as one loop over both, and each arm's lane loop

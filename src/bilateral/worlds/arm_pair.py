@@ -21,10 +21,12 @@ the loop vectorises as the constant rows did (``bench/simd_report.py``). The joi
 about ``5 n + 4`` rows per arm per sample against ``n_sub`` sub-steps of the whole arm.
 
 The arithmetic per arm and element is that of the arm's own sub-step (the tip's force is
-selected between the hand's and the wall's, each its own expression:
-:func:`~bilateral.plants.tip_loads.hand_or_wall`), so every trajectory keeps its bits
-(``tests/test_golden.py``). A slave of another joint count, or a variant built for plug-in
-hands and walls, keeps one physics phase per arm (``worlds/arm.py``).
+selected between the hand's and the wall's, each its own expression, a plug-in's law
+included: :func:`~bilateral.plants.tip_loads.hand_or_wall`), so every trajectory keeps its
+bits (``tests/test_golden.py``). The kinematics (phase 3) and the joint actuation (phase 6)
+are one body each likewise (:func:`pair_steps`), each arm's rows the master's plus a shift
+per group of rows (:func:`pair_shifts`). A slave of another joint count (3) keeps one phase
+of each per arm (``worlds/arm.py``): its joints' loops are compile-time bounds.
 """
 
 from __future__ import annotations
@@ -61,13 +63,15 @@ def _check_even(what: str, master: tuple, slave: tuple) -> int:
     return shifts.pop()
 
 
-def pair_physics(master, slave, rows: dict, bands: dict, coupled: bool, nominal_mass_row: int):
+def pair_physics(master, slave, rows: dict, bands: dict, coupled: bool, nominal_mass_row: int,
+                 laws: tuple = ((), ())):
     """``(physics, physics_m, physics_s)``: both arms' physics phase, and each arm's alone.
 
     Each is ``physics(p, s, lanes, n_sub, dt, rows)`` (:mod:`bilateral.sim.sample`'s physics);
     ``physics_m`` / ``physics_s`` step one arm (the real-time sides' plants, worlds/arm_rt.py).
     ``rows`` are the world's bands (``arm_m``, ``arm_s``, ``hand``, ``wall``, ``sample``,
-    ``sums``), ``bands`` those of :func:`add_pair_bands`.
+    ``sums``), ``bands`` those of :func:`add_pair_bands`; ``laws``: the plug-in operator models
+    and environment laws (``plugins/arm_building.py``), none for the built-in hand and wall.
     """
     n = len(master.joints)
     p_shift = _check_even("parameter", (rows["arm_m"].start, rows["hand"].start),
@@ -78,7 +82,7 @@ def pair_physics(master, slave, rows: dict, bands: dict, coupled: bool, nominal_
                            tuple(j.dev_p.start for j in slave.joints))
     cm, sm, sums = bands["copy_m"], rows["sample"], rows["sums"]
     tip = hand_or_wall(rows["hand"].start, (sm.x_int, sm.y_int, sm.vx_int, sm.vy_int), cm.fx,
-                       (p_shift, s_shift))
+                       (p_shift, s_shift), *laws)
     body = arm_substep(tuple(cm.q + a for a in range(n)), tuple(cm.v + a for a in range(n)),
                        tuple(cm.i + a for a in range(n)),
                        tuple(j.dev_p.start + nominal_mass_row for j in master.joints),
