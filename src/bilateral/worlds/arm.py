@@ -22,7 +22,9 @@ wall line at any angle stands before the slave's. The law is Table 2.1 per task-
 
 The slave's joint count shapes the loop (its rows are compile-time constants), so the
 world has one compiled variant per count (2, 3), each compiled when first used; a batch
-shares one (``slave.link_lengths_m`` is structural in length).
+shares one (``slave.link_lengths_m`` is structural in length). With a slave of the master's
+joint count, steps 3, 6 and 8 are one body each for both arms, a run-time loop over the arms
+(:mod:`bilateral.worlds.arm_pair`: a shorter cold compile, the same bits).
 """
 
 from __future__ import annotations
@@ -292,7 +294,10 @@ _run_chunk3 = VARIANTS[3].run_chunk
 _run_chunk = _run_chunk2
 
 # cold compile of one path of one variant (single-run or batched), s, on the 2-core machine
-COMPILE_S = 12
+# (bench/compile_times.py, bench/README.md): the 2-joint slave's, whose arms are one pair
+# (worlds/arm_pair.py); the 3-joint slave's, one phase per arm, took about 15 s CPU loaded
+COMPILE_S = 9
+COMPILE_S_3 = 14
 
 
 @njit(cache=True, error_model="numpy", nogil=True)
@@ -322,7 +327,7 @@ def _one_lane3(P, S, inputs, cfg, status, first, end):
 
 
 LOOPS = {ns: LoopSpec(v.signals, v.record_rows, v.health_signals, v.health_kinds, vec, one,
-                      world=f"arm (slave of {ns} joints)", compile_s=COMPILE_S)
+                      world=f"arm (slave of {ns} joints)", compile_s=COMPILE_S if ns == 2 else COMPILE_S_3)
          for (ns, v), vec, one in zip(VARIANTS.items(), (_vector_chunk2, _vector_chunk3),
                                       (_one_lane2, _one_lane3), strict=True)}
 # the default variant's signals (registry, docs); a 3-link slave adds its joint 2's
