@@ -296,7 +296,7 @@ _run_chunk = _run_chunk2
 # cold compile of one path of one variant (single-run or batched), s, on the 2-core machine
 # (bench/compile_times.py, bench/README.md): the 2-joint slave's, whose arms are one pair
 # (worlds/arm_pair.py); the 3-joint slave's, one phase per arm, took about 15 s CPU loaded
-COMPILE_S = 9
+COMPILE_S = 10
 COMPILE_S_3 = 14
 
 
