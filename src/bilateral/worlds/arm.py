@@ -22,7 +22,9 @@ wall line at any angle stands before the slave's. The law is Table 2.1 per task-
 
 The slave's joint count shapes the loop (its rows are compile-time constants), so the
 world has one compiled variant per count (2, 3), each compiled when first used; a batch
-shares one (``slave.link_lengths_m`` is structural in length).
+shares one (``slave.link_lengths_m`` is structural in length). With a slave of the master's
+joint count, steps 3, 6 and 8 are one body each for both arms, a run-time loop over the arms
+(:mod:`bilateral.worlds.arm_pair`: a shorter cold compile, the same bits).
 """
 
 from __future__ import annotations
@@ -64,6 +66,7 @@ from ..sim.recording import RunEstimate, check_memory, record_counts, sample_tim
 from ..sim.roster import Device, Roster
 from ..sim.sample import chunk_runner
 from ..sim.trajectory import Trajectory
+from .arm_pair import add_pair_bands, pair_physics, pair_steps
 
 SECTIONS: dict[str, type] = {
     "sim": SimParams, "master": MasterArmParams, "slave": ArmParams, "estimators": JointEstimatorParams,
@@ -109,11 +112,14 @@ def _variant(ns: int, coupled: bool = True) -> _Variant:
     roster = Roster(Device("master", joints=MASTER_JOINTS), Device("slave", joints=ns))
     P, S = Layout(f"arm{ns} parameters"), Layout(f"arm{ns} state")
     master, slave = roster.place(P, S)
-    r = {
-        "arm_m": P.add("arm_m", arm_rows(MASTER_JOINTS)), "arm_s": P.add("arm_s", arm_rows(ns)),
+    # each arm's band, then its tip's (the hand's, padded to the wall's size, and the wall's): with
+    # a slave of the master's joint count the two arms' bands are evenly spaced (worlds/arm_pair.py)
+    r = {"arm_m": P.add("arm_m", arm_rows(MASTER_JOINTS)), "hand": P.add("hand", TIP_HAND)}
+    P.rows("hand_pad", ("unused", TIP_WALL.size - TIP_HAND.size))
+    r |= {
+        "arm_s": P.add("arm_s", arm_rows(ns)), "wall": P.add("wall", TIP_WALL),
         "ctrl": P.add("ctrl", ts.PARAMS), "law_x": P.add("law_x", table21.PARAMS),
-        "law_y": P.add("law_y", table21.PARAMS), "hand": P.add("hand", TIP_HAND),
-        "wall": P.add("wall", TIP_WALL),
+        "law_y": P.add("law_y", table21.PARAMS),
         "limits": P.rows("limits", ("mid_m", MASTER_JOINTS), ("inv_half_m", MASTER_JOINTS), ("mid_s", ns),
                          ("inv_half_s", ns), "w0_m", "w0_s"),
         "posture": P.rows("posture", ("q_m", MASTER_JOINTS), ("q_s", ns)),
@@ -121,7 +127,14 @@ def _variant(ns: int, coupled: bool = True) -> _Variant:
     # plug-in hands and walls: a selection band and a band each after every row above, only in
     # a variant of this module built for them (plugins/arm_world.py); none here
     plug = arm_building.parameter_bands(P)
-    r["scr_m"], r["scr_s"] = S.add("arm_m", arm_state(MASTER_JOINTS)), S.add("arm_s", arm_state(ns))
+    # one physics body for both arms (and one kinematics, one actuation): a slave of the master's
+    # joint count (worlds/arm_pair.py)
+    pair = ns == MASTER_JOINTS
+    if pair:
+        bands = add_pair_bands(S, ns)
+        r["scr_m"], r["scr_s"] = bands["scr_m"], bands["scr_s"]
+    else:
+        r["scr_m"], r["scr_s"] = S.add("arm_m", arm_state(MASTER_JOINTS)), S.add("arm_s", arm_state(ns))
     r["kin_m"] = S.add("kin_m", kinematics_rows(MASTER_JOINTS))
     r["kin_s"] = S.add("kin_s", kinematics_rows(ns))
     r["sample"] = S.rows("sample", "x_int", "y_int", "vx_int", "vy_int", "engaged", "engaged_prev",
@@ -136,33 +149,59 @@ def _variant(ns: int, coupled: bool = True) -> _Variant:
     # so its body is not lowered at all; the joints stay unrolled (looped=True compiled a little
     # faster but its batched loop measured up to 16 % slower on the loaded machine: bench/README.md)
     sense = sense_phase((master, slave), fobs=False)
-    # one physics phase per arm, one after the other: the arms share no row in the physics, so
-    # this is the same arithmetic per element as one loop over both, and each arm's lane loop
-    # is small enough to vectorise (bench/simd_report.py)
-    physics_m = physics_phase((master,), (ArmPlant(
-        r["arm_m"].start, r["scr_m"].start,
-        TipHand(r["hand"].start, (sm.x_int, sm.y_int, sm.vx_int, sm.vy_int), (sums.f_op_x, sums.f_op_y),
-                arm_building.hand_laws(plug) if plug.plugins else ()),
-        coupled, P_MN),))
-    physics_s = physics_phase((slave,), (ArmPlant(
-        r["arm_s"].start, r["scr_s"].start, TipWall(r["wall"].start, (sums.f_env_x, sums.f_env_y),
-                                                     arm_building.wall_laws(plug) if plug.plugins else ()),
-        coupled, P_MN),))
+    if pair:
+        laws = (arm_building.hand_laws(plug), arm_building.wall_laws(plug)) if plug.plugins else ((), ())
+        physics, physics_m, physics_s = pair_physics(master, slave, r, bands, coupled, P_MN, laws)
+    else:
+        # one physics phase per arm, one after the other: the arms share no row in the physics, so
+        # this is the same arithmetic per element as one loop over both, and each arm's lane loop
+        # is small enough to vectorise (bench/simd_report.py)
+        physics_m = physics_phase((master,), (ArmPlant(
+            r["arm_m"].start, r["scr_m"].start,
+            TipHand(r["hand"].start, (sm.x_int, sm.y_int, sm.vx_int, sm.vy_int), (sums.f_op_x, sums.f_op_y),
+                    arm_building.hand_laws(plug) if plug.plugins else ()),
+            coupled, P_MN),))
+        physics_s = physics_phase((slave,), (ArmPlant(
+            r["arm_s"].start, r["scr_s"].start,
+            TipWall(r["wall"].start, (sums.f_env_x, sums.f_env_y),
+                    arm_building.wall_laws(plug) if plug.plugins else ()),
+            coupled, P_MN),))
 
-    @njit(inline="always")
-    def physics(p, s, lanes, n_sub, dt, rows):
-        physics_m(p, s, lanes, n_sub, dt, rows)
-        physics_s(p, s, lanes, n_sub, dt, rows)
+        @njit(inline="always")
+        def physics(p, s, lanes, n_sub, dt, rows):
+            physics_m(p, s, lanes, n_sub, dt, rows)
+            physics_s(p, s, lanes, n_sub, dt, rows)
 
     ctrl0, lim = r["ctrl"].start, r["limits"]
-    kin_fn_m = kinematics_step(master, r["arm_m"].start, kin_m, ctrl0, lim.w0_m)
-    kin_fn_s = kinematics_step(slave, r["arm_s"].start, kin_s, ctrl0, lim.w0_s)
     refs = (tuple(sm.q_r + a for a in range(ns)), tuple(sm.qd_r + a for a in range(ns)),
             tuple(sm.qdd_r + a for a in range(ns)))
-    act_m = joint_actuation_step(master, kin_m, ctrl0, (lim.mid_m, lim.inv_half_m), r["posture"].q_m, refs,
-                                 False)
-    act_s = joint_actuation_step(slave, kin_s, ctrl0, (lim.mid_s, lim.inv_half_s), r["posture"].q_s, refs,
-                                 True)
+    if pair:  # 3 and 6 of both arms: one body each (worlds/arm_pair.py)
+        kin_both, act_both, per_arm = pair_steps(master, slave, r, refs)
+        kin_fn_m, kin_fn_s, act_m, act_s = (per_arm[k] for k in ("kin_m", "kin_s", "act_m", "act_s"))
+    else:
+        kin_fn_m = kinematics_step(master, r["arm_m"].start, kin_m, ctrl0, lim.w0_m)
+        kin_fn_s = kinematics_step(slave, r["arm_s"].start, kin_s, ctrl0, lim.w0_s)
+        act_m = joint_actuation_step(master, kin_m, ctrl0, (lim.mid_m, lim.inv_half_m), r["posture"].q_m,
+                                     refs, False)
+        act_s = joint_actuation_step(slave, kin_s, ctrl0, (lim.mid_s, lim.inv_half_s), r["posture"].q_s,
+                                     refs, True)
+
+        @njit(inline="always")
+        def kin_both(p, s, lanes):
+            # one lane loop per arm: each element's arithmetic is that of one loop, and the
+            # smaller bodies vectorise (bench/simd_report.py)
+            for i in range(lanes):
+                kin_fn_m(p, s, i)
+            for i in range(lanes):
+                kin_fn_s(p, s, i)
+
+        @njit(inline="always")
+        def act_both(p, s, lanes):
+            for i in range(lanes):
+                act_m(p, s, i, s[sm.ax_m, i], s[sm.ay_m, i])
+            for i in range(lanes):
+                act_s(p, s, i, s[sm.ax_s, i], s[sm.ay_s, i])
+
     lx, ly = r["law_x"].start, r["law_y"].start
     k1, k2 = lx + table21.P_K1, lx + table21.P_K2
     prof_rows = (sm.x_int, sm.y_int, sm.vx_int, sm.vy_int, sm.engaged,
@@ -210,16 +249,11 @@ def _variant(ns: int, coupled: bool = True) -> _Variant:
         sense(p, s, lanes, False)  # 2
         # 3-6 as one lane loop per step: each element's arithmetic is that of one loop, and the
         # smaller bodies vectorise (bench/simd_report.py)
-        for i in range(lanes):
-            kin_fn_m(p, s, i)
-        for i in range(lanes):
-            kin_fn_s(p, s, i)
+        kin_both(p, s, lanes)
         for i in range(lanes):
             clutch_and_law(p, s, i)
+        act_both(p, s, lanes)
         for i in range(lanes):
-            act_m(p, s, i, s[sm.ax_m, i], s[sm.ay_m, i])
-        for i in range(lanes):
-            act_s(p, s, i, s[sm.ax_s, i], s[sm.ay_s, i])
             s[sums.f_op_x, i] = 0.0
             s[sums.f_op_y, i] = 0.0
             s[sums.f_env_x, i] = 0.0
@@ -260,7 +294,10 @@ _run_chunk3 = VARIANTS[3].run_chunk
 _run_chunk = _run_chunk2
 
 # cold compile of one path of one variant (single-run or batched), s, on the 2-core machine
-COMPILE_S = 12
+# (bench/compile_times.py, bench/README.md): the 2-joint slave's, whose arms are one pair
+# (worlds/arm_pair.py); the 3-joint slave's, one phase per arm, took about 15 s CPU loaded
+COMPILE_S = 10
+COMPILE_S_3 = 14
 
 
 @njit(cache=True, error_model="numpy", nogil=True)
@@ -290,7 +327,7 @@ def _one_lane3(P, S, inputs, cfg, status, first, end):
 
 
 LOOPS = {ns: LoopSpec(v.signals, v.record_rows, v.health_signals, v.health_kinds, vec, one,
-                      world=f"arm (slave of {ns} joints)", compile_s=COMPILE_S)
+                      world=f"arm (slave of {ns} joints)", compile_s=COMPILE_S if ns == 2 else COMPILE_S_3)
          for (ns, v), vec, one in zip(VARIANTS.items(), (_vector_chunk2, _vector_chunk3),
                                       (_one_lane2, _one_lane3), strict=True)}
 # the default variant's signals (registry, docs); a 3-link slave adds its joint 2's
