@@ -25,11 +25,14 @@ import tempfile
 
 # (world, preset) per row: the network world twice, its plain loop (delay-step) and its whole loop
 # (teleop-delay: the SMC compensation and force reconstruction; this row was labelled "teleop"
-# before, though it is the network world); the teleop world itself on compare-wall (every scheme)
+# before, though it is the network world); the teleop world itself on compare-wall (every scheme);
+# the arm world twice, since each slave joint count is a loop of its own (2 joints: the two arms
+# share one body, worlds/arm_pair.py; 3 joints: the per-arm bodies)
 ROWS = (("bilateral", "bilateral-free-contact"), ("grasp", "grasp-step-force"),
         ("network", "delay-step"), ("network", "teleop-delay"), ("fobs", "fobs-disturbance"),
-        ("teleop", "compare-wall"), ("multilateral", "multilateral-2m1s"), ("arm", "arm-free-contact"))
-PRESETS = dict(ROWS[:3] + ROWS[4:])
+        ("teleop", "compare-wall"), ("multilateral", "multilateral-2m1s"), ("arm", "arm-free-contact"),
+        ("arm", "arm-different-kinematics"))
+PRESETS = dict(ROWS[:3] + ROWS[4:-1])
 
 SCRIPT = """
 import json, sys, time
