@@ -21,7 +21,7 @@ from bilateral.analysis.teleop_loop import linear_scenario
 from bilateral.cli import main
 from bilateral.controllers.teleop import predictors as pr
 from bilateral.controllers.teleop.params import TeleopParams, pack_teleop
-from bilateral.controllers.teleop.scheme import P_PRED_DELAY
+from bilateral.controllers.teleop.scheme import P_MMT_MU, P_MMT_POLE, P_PRED_DELAY
 from bilateral.errors import ConfigError
 from bilateral.plants.motor import motor_substep
 
@@ -67,7 +67,7 @@ def test_the_laws_are_their_equations():
     xv, vv, gx, gv = pr.model_map(0.5, 2.0, 1e-3, 10)
     for k in range(6):
         x_hat, v_hat = float(s[pr.S_X_HAT, 0]), float(s[pr.S_V_HAT, 0])
-        pr.predictor_step(ring, 0, k, p, 0, s, 0, 0, x_m, v_m, float(k))
+        pr.predictor_step(ring, 0, k, p, 0, s, 0, 0, x_m, v_m, float(k), x_rx, v_rx, 0.0)
         assert s[pr.S_X_NOW, 0] == x_hat and s[pr.S_V_NOW, 0] == v_hat
         # x̂[k - 4], or the model's start at rest before 4 samples have passed
         assert s[pr.S_X_DEL, 0] == (0.001 if k < 4 else ring[0, k - 4, 0])
@@ -91,6 +91,33 @@ def test_the_laws_are_their_equations():
     assert f == pytest.approx(-(2000 * 0.002 + 10 * v_m) - 5 * v_m, abs=1e-12)
     f, _ = pr.mmt_master(p, 0, s, 0, 0, 0.002, v_m, 0.0, 0.004, v_rx, 0.0, 2.0, 0.0, 0.0)
     assert f == pytest.approx(-5 * v_m, abs=1e-12)            # outside the model's wall: no pull
+
+
+def test_the_wall_model_learns_once_per_new_packet_in_contact():
+    """``mmt_estimate`` (run in ``predictor_step``, before the laws): a new slave packet in
+    contact is one RLS step of ``environment_estimation.rls2_step`` on the low-passed depth and
+    velocity; the same packet again, or one out of contact, leaves the model as it is."""
+    from bilateral.controllers.environment_estimation import rls2_step
+
+    band = pack_teleop(TeleopParams(scheme="mmt"), 0.5, 1e-3, round_trip_s=0.004, substeps=10,
+                       known_viscous_n_s_per_m=2.0, wall_position_m=0.003, rfob_cutoff_rad_s=100.0)
+    p = band[:, None].copy()
+    s = np.zeros((pr.STATE.size, 1))
+    s[pr.S_K_HAT], s[pr.S_D_HAT], s[pr.S_P11], s[pr.S_P22] = 500.0, 5.0, 1e6, 1e2
+    s[pr.S_SEQ_SEEN], s[pr.S_SEQ_NOW] = 3.0, 4.0            # packet 4 is new
+    x_rx, v_rx, f_rx = 0.005, 0.01, 12.0                     # 2 mm into the wall at 3 mm
+    pole = band[P_MMT_POLE]
+    f_p, f_v = (1 - pole) * (x_rx - 0.003), (1 - pole) * v_rx
+    want = rls2_step(500.0, 5.0, 1e6, 0.0, 1e2, f_p, f_v, f_rx, band[P_MMT_MU], True)
+    pr.mmt_estimate(p, 0, s, 0, 0, x_rx, v_rx, f_rx)
+    got = tuple(float(s[r, 0]) for r in (pr.S_K_HAT, pr.S_D_HAT, pr.S_P11, pr.S_P12, pr.S_P22))
+    assert got == want and got[0] != 500.0
+    before = s.copy()
+    pr.mmt_estimate(p, 0, s, 0, 0, x_rx, v_rx, f_rx)         # packet 4 again: already used
+    assert np.array_equal(s, before)
+    s[pr.S_SEQ_NOW] = 5.0                                   # new, but out of contact
+    pr.mmt_estimate(p, 0, s, 0, 0, 0.002, v_rx, f_rx)
+    assert all(s[r, 0] == before[r, 0] for r in (pr.S_K_HAT, pr.S_D_HAT, pr.S_P11, pr.S_P12, pr.S_P22))
 
 
 def _exact_model(sc):

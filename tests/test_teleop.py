@@ -518,12 +518,12 @@ def test_the_compiled_selection_is_each_records_law():
             got = chosen(float(code), p, c, s_sel, 0, st, *args)
             assert got == getattr(record, side)(p, c, s_own, 0, st, *args), (side, record.name)
             # every law runs under every code (selects, not branches): the wave law keeps its
-            # state rows whichever scheme the element runs, as do the cdob and mmt masters
+            # state rows whichever scheme the element runs, as does the cdob master (MMT's wall
+            # model is updated before the laws, in predictor_step: its law only reads it)
             expected = s_before.copy()
             if side == "slave":
                 BY_NAME["wave"].slave(p, c, expected, 0, st, *args)
             else:
                 BY_NAME["cdob"].master(p, c, expected, 0, st, *args)
-                BY_NAME["mmt"].master(p, c, expected, 0, st, *args)
             assert np.array_equal(s_sel, expected), (side, record.name)
             assert on(float(code)) == record.passivity

@@ -168,7 +168,7 @@ PRED_S = S_LAYOUT.add("pred", predictors.STATE)
 N_S = S_LAYOUT.size
 
 # the sensing phase of both devices, and whether a chunk runs the functional observer
-SENSE = sense_phase((MASTER, SLAVE))
+SENSE = sense_phase((MASTER, SLAVE), looped=True)
 USES_FOBS = uses_functional_observer((MASTER, SLAVE))
 PHYSICS_ROWS = physics_rows(MOTOR_M_P, OPER_P, MOTOR_S_P, WALL_P, TRUE, DEV_M_S, DEV_S_S,
                             X_INT, V_INT, F_OP_SUM, F_ENV_SUM)
@@ -307,13 +307,12 @@ def actuate(p, s, i):
 
 
 @njit(inline="always", cache=True)
-def _send(r, row0, i, k, s, x, v, a, f, wave, e_in):
-    channel_send(r, row0, i, k, s[x, i])
-    channel_send(r, row0 + 1, i, k, s[v, i])
-    channel_send(r, row0 + 2, i, k, s[a, i])
-    channel_send(r, row0 + 3, i, k, s[f, i])
-    channel_send(r, row0 + 4, i, k, s[wave, i])
-    channel_send(r, row0 + 5, i, k, s[e_in, i])
+def _send(r, row0, i, k, s, rows):
+    """Send packet ``k``: the state rows ``rows`` (x, v, a, f, wave, E_in) into the ring's rows
+    ``row0 ..``; a run-time loop around one inlined ``channel_send`` (numba types one copy, not
+    six; LLVM unrolls the six constant rows again)."""
+    for j in range(6):
+        channel_send(r, row0 + j, i, k, s[rows[j], i])
 
 
 @njit(inline="always", cache=True)
@@ -328,6 +327,12 @@ def _receive(r, row0, i, k, seq, s, seq_row, first_row, age_row, period):
     s[age_row, i] = (k - new) * period if new >= 0.0 else np.nan
 
 
+# what each packet of the simulator's sample carries (x, v, a, f, wave, E_in): the slave's wave
+# and E_in as they stand before its law (step 3), the master's after its law (step 6)
+_SLAVE_SENDS = (DEV_S_S.x_prev, DEV_S_S.v_prev, A_S, F_E, WAVE_S_OUT, EI_S)
+_MASTER_SENDS = (DEV_M_S.x_prev, DEV_M_S.v_prev, A_M, F_H, WAVE_M_OUT, EI_M)
+
+
 @njit(inline="always", cache=True)
 def _head(p, s, work, k, lanes, period_s):
     """Phases 1-9 of sample ``k`` (the rest: :mod:`bilateral.sim.sample`)."""
@@ -336,16 +341,14 @@ def _head(p, s, work, k, lanes, period_s):
     SENSE(p, s, lanes, with_fobs)
     for i in range(lanes):
         measure(p, s, i)
-        _send(r, RB0, i, k, s, DEV_S_S.x_prev, DEV_S_S.v_prev, A_S, F_E,
-              WAVE_S_OUT, EI_S)
+        _send(r, RB0, i, k, s, _SLAVE_SENDS)
     for i in range(lanes):
         _receive(r, RB0, i, k, plan_meas[col[i], k], s, SEQ_B, XB, AGE_B, period_s)
     for i in range(lanes):
         predictors.predictor_step(r, RL0, k, p, CTRL_P.start, s, PRED_S.start, i, s[DEV_M_S.x_prev, i],
-                                  s[DEV_M_S.v_prev, i], s[SEQ_B, i])
+                                  s[DEV_M_S.v_prev, i], s[SEQ_B, i], s[XB, i], s[VB, i], s[FB, i])
         master_step(p, s, i)
-        _send(r, RF0, i, k, s, DEV_M_S.x_prev, DEV_M_S.v_prev, A_M, F_H,
-              WAVE_M_OUT, EI_M)
+        _send(r, RF0, i, k, s, _MASTER_SENDS)
     for i in range(lanes):
         _receive(r, RF0, i, k, plan_ctrl[col[i], k], s, SEQ_F, XF, AGE_F, period_s)
     for i in range(lanes):

@@ -109,11 +109,13 @@ def model_map(mass_kg: float, viscous_n_s_per_m: float, period_s: float,
 
 
 @njit(inline="always", cache=True)
-def predictor_step(r, row0, k, p, c, s, st, i, x_m, v_m, seq):
-    """The model of the slave loop over sample ``k``, and its output ``N̂`` samples back.
+def predictor_step(r, row0, k, p, c, s, st, i, x_m, v_m, seq, x_rx, v_rx, f_rx):
+    """The model of the slave loop over sample ``k``, its output ``N̂`` samples back, and MMT's
+    wall model on the slave's newest packet.
 
     Once per element and sample, before the master's law (every law of the world runs
-    for every element, so the model must not be advanced inside one):
+    for every element, so the models must not be advanced inside one: two laws, MMT's and
+    the coupled structure's, read the same wall model):
 
     1. ``x_now, v_now = x̂[k], v̂[k]``; written to slot ``k mod L`` of the ring rows
        ``row0, row0 + 1`` (the world sizes the ring so that ``L > N̂``);
@@ -122,7 +124,9 @@ def predictor_step(r, row0, k, p, c, s, st, i, x_m, v_m, seq):
     3. ``f̂ = K_p (x_m - x̂) + K_d (v_m - v̂) - B_s v̂`` (the ``pp`` slave law on the master's
        undelayed ``x_m, v_m``), then ``x̂ <- x̂ + Φ_xv v̂ + Γ_x f̂``, ``v̂ <- Φ_vv v̂ + Γ_v f̂``
        (:func:`model_map`);
-    4. ``seq_now``: the sequence number of the slave's packet held now (MMT's newness).
+    4. ``seq_now``: the sequence number of the slave's packet held now (MMT's newness);
+    5. the wall model ``(K̂, D̂)`` updated by that packet ``(x_rx, v_rx, f_rx)`` if it is new
+       (:func:`mmt_estimate`).
     """
     x_hat, v_hat = s[st + S_X_HAT, i], s[st + S_V_HAT, i]
     s[st + S_X_NOW, i], s[st + S_V_NOW, i] = x_hat, v_hat
@@ -139,6 +143,33 @@ def predictor_step(r, row0, k, p, c, s, st, i, x_m, v_m, seq):
     s[st + S_X_HAT, i] = x_hat + p[c + P_MODEL_XV, i] * v_hat + p[c + P_MODEL_GX, i] * f_hat
     s[st + S_V_HAT, i] = p[c + P_MODEL_VV, i] * v_hat + p[c + P_MODEL_GV, i] * f_hat
     s[st + S_SEQ_NOW, i] = seq
+    mmt_estimate(p, c, s, i, st, x_rx, v_rx, f_rx)
+
+
+@njit(inline="always", cache=True)
+def mmt_estimate(p, c, s, i, st, x_rx, v_rx, f_rx):
+    """MMT's wall model updated by RLS on the slave's packet held now, once per packet.
+
+    A newly arrived packet ``(x_s, v_s, f_e)`` (its sequence number ``seq_now`` not yet
+    seen), in contact (``p = x_s - x_w > 0``), updates ``θ = (K̂, D̂)`` on
+    ``f_e = K p + D ṗ`` with the regressors low-passed as the slave's RFOB low-passes
+    ``f_e`` (``environment_estimation``'s ``'rls'``); an old packet changes nothing.
+    """
+    wall = p[c + P_MMT_WALL, i]
+    new = s[st + S_SEQ_NOW, i] != s[st + S_SEQ_SEEN, i]
+    s[st + S_SEQ_SEEN, i] = s[st + S_SEQ_NOW, i]
+    depth_rx = x_rx - wall
+    touching = depth_rx > 0.0
+    pole = p[c + P_MMT_POLE, i]
+    f_p = pole * s[st + S_F_P, i] + (1.0 - pole) * (depth_rx if touching else 0.0)
+    f_v = pole * s[st + S_F_V, i] + (1.0 - pole) * (v_rx if touching else 0.0)
+    s[st + S_F_P, i] = f_p if new else s[st + S_F_P, i]
+    s[st + S_F_V, i] = f_v if new else s[st + S_F_V, i]
+    k_hat, d_hat, p11, p12, p22 = rls2_step(s[st + S_K_HAT, i], s[st + S_D_HAT, i], s[st + S_P11, i],
+                                            s[st + S_P12, i], s[st + S_P22, i], f_p, f_v, f_rx,
+                                            p[c + P_MMT_MU, i], new & touching)
+    s[st + S_K_HAT, i], s[st + S_D_HAT, i] = k_hat, d_hat
+    s[st + S_P11, i], s[st + S_P12, i], s[st + S_P22, i] = p11, p12, p22
 
 
 @njit(inline="always", cache=True)
@@ -163,27 +194,14 @@ def cdob_master(p, c, s, i, st, x, v, f_own, x_rx, v_rx, a_rx, f_rx, w_rx, frict
 
 @njit(inline="always", cache=True)
 def mmt_master(p, c, s, i, st, x, v, f_own, x_rx, v_rx, a_rx, f_rx, w_rx, friction_rx):
-    """MMT's master: the local model's force at its own ``x_m, v_m``, the model updated by RLS.
+    """MMT's master: the local wall model's force at its own ``x_m, v_m``, push only.
 
-    Each newly arrived slave packet ``(x_s, v_s, f_e)``, in contact (``p = x_s - x_w >
-    0``), updates ``θ = (K̂, D̂)`` on ``f_e = K p + D ṗ`` with the regressors low-passed
-    as the slave's RFOB low-passes ``f_e`` (``environment_estimation``'s ``'rls'``).
+    ``f_m = -F̂ - B_m v_m``, ``F̂ = K̂ (x_m - x_w) + D̂ v_m`` inside the model's wall where
+    positive, else 0; ``(K̂, D̂)`` as :func:`mmt_estimate` left them this sample (in
+    :func:`predictor_step`, before the laws).
     """
     wall = p[c + P_MMT_WALL, i]
-    new = s[st + S_SEQ_NOW, i] != s[st + S_SEQ_SEEN, i]
-    s[st + S_SEQ_SEEN, i] = s[st + S_SEQ_NOW, i]
-    depth_rx = x_rx - wall
-    touching = depth_rx > 0.0
-    pole = p[c + P_MMT_POLE, i]
-    f_p = pole * s[st + S_F_P, i] + (1.0 - pole) * (depth_rx if touching else 0.0)
-    f_v = pole * s[st + S_F_V, i] + (1.0 - pole) * (v_rx if touching else 0.0)
-    s[st + S_F_P, i] = f_p if new else s[st + S_F_P, i]
-    s[st + S_F_V, i] = f_v if new else s[st + S_F_V, i]
-    k_hat, d_hat, p11, p12, p22 = rls2_step(s[st + S_K_HAT, i], s[st + S_D_HAT, i], s[st + S_P11, i],
-                                            s[st + S_P12, i], s[st + S_P22, i], f_p, f_v, f_rx,
-                                            p[c + P_MMT_MU, i], new & touching)
-    s[st + S_K_HAT, i], s[st + S_D_HAT, i] = k_hat, d_hat
-    s[st + S_P11, i], s[st + S_P12, i], s[st + S_P22, i] = p11, p12, p22
+    k_hat, d_hat = s[st + S_K_HAT, i], s[st + S_D_HAT, i]
     depth = x - wall
     inside = depth > 0.0
     f_model = k_hat * (depth if inside else 0.0) + d_hat * v
@@ -193,11 +211,7 @@ def mmt_master(p, c, s, i, st, x, v, f_own, x_rx, v_rx, a_rx, f_rx, w_rx, fricti
 
 @njit(inline="always", cache=True)
 def coupled_master(p, c, s, i, st, x, v, f_own, x_rx, v_rx, a_rx, f_rx, w_rx, friction_rx):
-    """The coupled structure's master: MMT's (:func:`mmt_master`), and ``K̂`` sent as its wave.
-
-    The estimator's update is idempotent within a sample (each packet is used once, by its
-    sequence number), so running it in both this law and :func:`mmt_master` changes nothing.
-    """
+    """The coupled structure's master: MMT's (:func:`mmt_master`), and ``K̂`` sent as its wave."""
     f, _ = mmt_master(p, c, s, i, st, x, v, f_own, x_rx, v_rx, a_rx, f_rx, w_rx, friction_rx)
     return f, s[st + S_K_HAT, i]
 

@@ -61,6 +61,27 @@ LAW_ARGS = ("p", "c", "s", "i", "st", "x", "v", "f_own", "x_rx", "v_rx", "a_rx",
 
 
 @dataclass(frozen=True)
+class LawChoice:
+    """Laws that are other records' laws, chosen per element by a flag row of the controller band.
+
+    ``tdpa``'s force is ``pp``'s or ``pf``'s (``controller.tdpa_base``): declared so, the
+    compiled selection (:func:`select_law`) reuses those laws' outputs, already computed for
+    their own codes, instead of inlining a second copy of each.
+
+    Attributes
+    ----------
+    flag : int
+        The offset of the flag row in the controller band (``P_TDPA_PF``, ...).
+    high, low : tuple of (master law, slave law)
+        The laws where ``p[c + flag, i] > 0.5``, and otherwise.
+    """
+
+    flag: int
+    high: tuple[Callable, Callable]
+    low: tuple[Callable, Callable]
+
+
+@dataclass(frozen=True)
 class Scheme:
     """One scheme of the ``teleop`` world.
 
@@ -85,6 +106,10 @@ class Scheme:
     passivity : bool
         Whether the time-domain passivity controllers act on its forces (``tdpa``; their
         observers run under every scheme).
+    choice : LawChoice or None
+        Where its laws are a choice between other records' laws: the compiled selection
+        then selects between theirs (``master``, ``slave`` are the same choice written out,
+        for a direct call; ``tests/test_teleop.py`` checks that the two agree to the bit).
     """
 
     name: str
@@ -95,6 +120,7 @@ class Scheme:
     master: Callable
     slave: Callable
     passivity: bool = False
+    choice: LawChoice | None = None
 
     def __post_init__(self) -> None:
         for field, _label in self.gain_labels:
@@ -109,25 +135,59 @@ class Scheme:
 def select_law(records: Sequence[Scheme], side: str) -> Callable:
     """``law(scheme, p, c, s, i, st, ...)``: the ``side`` law of the element's scheme.
 
-    Every scheme's law runs and the element's is selected (selects, not branches: a
+    Every distinct law runs and the element's is selected (selects, not branches: a
     batch of mixed schemes vectorises); the last record's law is the default. numba
     inlines a kernel only where the compiled code reads it as a constant (a global or a
     closure's free variable), so the selection is generated as one flat function whose
     globals are the laws: after inlining it is the selection one would write out by
     hand (a chain of nested closures would do the same with a copy of every argument per
     level, about 10 % more of the teleop world's compiled code).
+
+    A law that several records share (``pp``'s slave law is that of ``smith``, ``cdob`` and
+    ``mmt``) is called once and selected for all of their codes: the same value for every
+    code, and one inlined copy for numba to type and lower instead of one per record (the
+    world's cold compile, ``bench/compile_times.py``). So a law runs once per sample and
+    element whichever records name it, which a law that keeps state needs. A record with a
+    :class:`LawChoice` (``tdpa``) selects between the outputs of the two laws it names.
     """
     if side not in ("master", "slave"):
         raise ValueError(f"side {side!r}; allowed: 'master', 'slave'")
-    laws = [getattr(r, side) for r in records]
-    last = len(laws) - 1
+    side_index = 0 if side == "master" else 1
+    # the distinct laws in the order of their first use, and each record's output as an
+    # expression of theirs: its own law's, or (a LawChoice) a select of two of them
+    distinct: list[Callable] = []
+
+    def output(law: Callable) -> str:
+        index = next((j for j, known in enumerate(distinct) if known is law), None)
+        if index is None:
+            distinct.append(law)
+            index = len(distinct) - 1
+        return f"{{0}}{index}"
+
+    exprs = []
+    for r in records:
+        if r.choice is None:
+            exprs.append(output(getattr(r, side)))
+        else:
+            high, low = output(r.choice.high[side_index]), output(r.choice.low[side_index])
+            exprs.append(f"({high} if p[c + {r.choice.flag}, i] > 0.5 else {low})")
+    # the codes of each distinct output; the last record's output is the default (the final else)
+    groups: dict[str, list[int]] = {}
+    for code, expr in enumerate(exprs):
+        groups.setdefault(expr, []).append(code)
+    default = exprs[-1]
+    others = [e for e in groups if e != default]
+
+    def chain(var: str) -> str:
+        tests = [f"{e.format(var)} if " + " | ".join(f"(scheme == {code})" for code in groups[e])
+                 for e in others]
+        return " else ".join([*tests, default.format(var)])
+
     args = ", ".join(LAW_ARGS)
-    forces = " else ".join([f"f{k} if scheme == {k}" for k in range(last)] + [f"f{last}"])
-    waves = " else ".join([f"w{k} if scheme == {k}" for k in range(last)] + [f"w{last}"])
     source = "\n".join([f"def select_{side}_law(scheme, {args}):",
-                         *(f"    f{k}, w{k} = law{k}({args})" for k in range(len(laws))),
-                         f"    return ({forces}), ({waves})"])
-    return _generated(source, f"select_{side}_law", {f"law{k}": law for k, law in enumerate(laws)})
+                         *(f"    f{j}, w{j} = law{j}({args})" for j in range(len(distinct))),
+                         f"    return ({chain('f')}), ({chain('w')})"])
+    return _generated(source, f"select_{side}_law", {f"law{j}": law for j, law in enumerate(distinct)})
 
 
 def select_passivity(records: Sequence[Scheme]) -> Callable:

@@ -40,9 +40,9 @@ from __future__ import annotations
 
 from numba import njit
 
-from .pf import pf_master_force, pf_slave_force
-from .pp import pp_master_force, pp_slave_force
-from .scheme import P_DAMP_M, P_DAMP_S, P_KD, P_KF, P_KP, P_TDPA_PF, Scheme
+from .pf import pf_master, pf_master_force, pf_slave, pf_slave_force
+from .pp import pp_master, pp_master_force, pp_slave, pp_slave_force
+from .scheme import P_DAMP_M, P_DAMP_S, P_KD, P_KF, P_KP, P_TDPA_PF, LawChoice, Scheme
 
 
 @njit(inline="always", cache=True)
@@ -108,4 +108,7 @@ SCHEME = Scheme(
     gain_labels=(("position_gain_n_per_m", "K_p"), ("velocity_gain_n_s_per_m", "K_d"),
                  ("master_damping_n_s_per_m", "B_m"), ("slave_damping_n_s_per_m", "B_s"),
                  ("force_reflection_gain", "K_f")),
-    master=tdpa_master, slave=tdpa_slave, passivity=True)
+    master=tdpa_master, slave=tdpa_slave, passivity=True,
+    # the compiled selection reuses pf's or pp's outputs (computed for their own codes) rather
+    # than a second copy of each law: the laws above, as a choice (the same bits)
+    choice=LawChoice(P_TDPA_PF, high=(pf_master, pf_slave), low=(pp_master, pp_slave)))
