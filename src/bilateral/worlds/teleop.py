@@ -387,8 +387,9 @@ _run_chunk_linear_one = chunk_runner(channel_prepare(USES_FOBS), _head, _make_ph
                                  (F_OP_SUM, F_ENV_SUM), _HEALTH_ROWS, _HEALTH_KINDS, ring_back)
 
 
-# cold compile of one path (single-run or batched), s (measured on the 2-core machine)
-COMPILE_S = 10
+# cold compile of one path (single-run or batched), s (measured on the 2-core machine:
+# bench/README.md "Cold compile", about 7 s single and 8 s batched of CPU after issue 22's cut)
+COMPILE_S = 9
 
 
 @njit(cache=True, error_model="numpy", nogil=True)
