@@ -110,8 +110,8 @@ MUTANTS: tuple[Mutant, ...] = (
     _m("early-channel",
        # both the schedule's arrival ticks and the simulator's compiled delivery plan
        (Edit("bilateral/network/delay.py", "np.maximum(lag, 0)", "np.maximum(lag - 1, 0)"),
-        Edit("bilateral/network/channel.py", "ticks = int(lag) if lag > 0.0 else 0",
-             "ticks = int(lag) - 1 if lag > 1.0 else 0")),
+        Edit("bilateral/network/channel.py", "ticks = lag_ticks if lag_ticks > 0 else 0",
+             "ticks = lag_ticks - 1 if lag_ticks > 1 else 0")),
        "every packet used one sample before it arrives",
        "the delay channel delivers from the future",
        (T + "test_delay.py", T + "test_network.py")),
