@@ -60,6 +60,7 @@ from ..plugins import kinds as plugin_kinds
 from ..sim._shared import FINITE, LANES, LIMIT, POSITION, VELOCITY, chunk_index
 from ..sim.assembly import check_structural, shared_columns
 from ..sim.loop import LoopSpec, run_loop
+from ..sim.outline import outlined_lanes, outlined_physics
 from ..sim.params import SimParams
 from ..sim.phases import physics_phase, sense_phase
 from ..sim.recording import RunEstimate, check_memory, record_counts, sample_times, select_signals
@@ -103,6 +104,9 @@ class _Variant:
     steps: dict | None = None
     # the plug-in bands (plugins/arm_building.py): none but in a variant built for plug-ins
     plugins: Any = None
+    # the one-lane path's chunk where it differs from ``run_chunk`` (the vector path's): a
+    # 3-joint slave's out-of-line steps are compiled per literal lane count (sim/outline.py)
+    run_chunk_one: Any = None
 
 
 def _variant(ns: int, coupled: bool = True) -> _Variant:
@@ -167,10 +171,17 @@ def _variant(ns: int, coupled: bool = True) -> _Variant:
                     arm_building.wall_laws(plug) if plug.plugins else ()),
             coupled, P_MN),))
 
-        @njit(inline="always")
-        def physics(p, s, lanes, n_sub, dt, rows):
-            physics_m(p, s, lanes, n_sub, dt, rows)
-            physics_s(p, s, lanes, n_sub, dt, rows)
+        def physics_for(lanes: int):
+            # each arm's phase out of line (sim/outline.py): the two are different bodies (2 and 3
+            # joints), so this saves no typing, but LLVM optimises each alone (bench/README.md)
+            run_m, run_s = outlined_physics(physics_m, lanes), outlined_physics(physics_s, lanes)
+
+            @njit(inline="always")
+            def physics(p, s, lanes, n_sub, dt, rows):
+                run_m(p, s, lanes, n_sub, dt, rows)
+                run_s(p, s, lanes, n_sub, dt, rows)
+
+            return physics
 
     ctrl0, lim = r["ctrl"].start, r["limits"]
     refs = (tuple(sm.q_r + a for a in range(ns)), tuple(sm.qd_r + a for a in range(ns)),
@@ -178,6 +189,7 @@ def _variant(ns: int, coupled: bool = True) -> _Variant:
     if pair:  # 3 and 6 of both arms: one body each (worlds/arm_pair.py)
         kin_both, act_both, per_arm = pair_steps(master, slave, r, refs)
         kin_fn_m, kin_fn_s, act_m, act_s = (per_arm[k] for k in ("kin_m", "kin_s", "act_m", "act_s"))
+        pair_phases = (kin_both, act_both, physics)
     else:
         kin_fn_m = kinematics_step(master, r["arm_m"].start, kin_m, ctrl0, lim.w0_m)
         kin_fn_s = kinematics_step(slave, r["arm_s"].start, kin_s, ctrl0, lim.w0_s)
@@ -186,19 +198,25 @@ def _variant(ns: int, coupled: bool = True) -> _Variant:
         act_s = joint_actuation_step(slave, kin_s, ctrl0, (lim.mid_s, lim.inv_half_s), r["posture"].q_s,
                                      refs, True)
 
+        # one lane loop per arm and step: each element's arithmetic is that of one loop, and the
+        # smaller bodies vectorise (bench/simd_report.py)
         @njit(inline="always")
-        def kin_both(p, s, lanes):
-            # one lane loop per arm: each element's arithmetic is that of one loop, and the
-            # smaller bodies vectorise (bench/simd_report.py)
+        def kin_lanes_m(p, s, lanes):
             for i in range(lanes):
                 kin_fn_m(p, s, i)
+
+        @njit(inline="always")
+        def kin_lanes_s(p, s, lanes):
             for i in range(lanes):
                 kin_fn_s(p, s, i)
 
         @njit(inline="always")
-        def act_both(p, s, lanes):
+        def act_lanes_m(p, s, lanes):
             for i in range(lanes):
                 act_m(p, s, i, s[sm.ax_m, i], s[sm.ay_m, i])
+
+        @njit(inline="always")
+        def act_lanes_s(p, s, lanes):
             for i in range(lanes):
                 act_s(p, s, i, s[sm.ax_s, i], s[sm.ay_s, i])
 
@@ -240,24 +258,49 @@ def _variant(ns: int, coupled: bool = True) -> _Variant:
         s[sm.ax_s, i] = axs if eng else hold_x
         s[sm.ay_s, i] = ays if eng else hold_y
 
-    @njit(inline="always")
-    def head(p, s, work, k, lanes, period_s):
-        profiles, src = work
-        for row in range(n_prof):  # 1: the profiles at t_k
+    def phases_for(lanes: int) -> tuple:
+        """Steps 3, 6 and 8 of a chunk of ``lanes`` lanes: the pair's inlined bodies, or each
+        arm's out of line (sim/outline.py: one compiled function per arm and step)."""
+        if pair:
+            return pair_phases
+        steps = [outlined_lanes(f, lanes) for f in (kin_lanes_m, kin_lanes_s, act_lanes_m, act_lanes_s)]
+        kin_m_run, kin_s_run, act_m_run, act_s_run = steps
+
+        @njit(inline="always")
+        def kin_both(p, s, lanes):
+            kin_m_run(p, s, lanes)
+            kin_s_run(p, s, lanes)
+
+        @njit(inline="always")
+        def act_both(p, s, lanes):
+            act_m_run(p, s, lanes)
+            act_s_run(p, s, lanes)
+
+        return kin_both, act_both, physics_for(lanes)
+
+    def head_for(kin_both, act_both):
+        """Steps 1-6 of the sample with the given steps 3 and 6."""
+
+        @njit(inline="always")
+        def head(p, s, work, k, lanes, period_s):
+            profiles, src = work
+            for row in range(n_prof):  # 1: the profiles at t_k
+                for i in range(lanes):
+                    s[prof_rows[row], i] = profiles[src[i], row, k]
+            sense(p, s, lanes, False)  # 2
+            # 3-6 as one lane loop per step: each element's arithmetic is that of one loop, and the
+            # smaller bodies vectorise (bench/simd_report.py)
+            kin_both(p, s, lanes)
             for i in range(lanes):
-                s[prof_rows[row], i] = profiles[src[i], row, k]
-        sense(p, s, lanes, False)  # 2
-        # 3-6 as one lane loop per step: each element's arithmetic is that of one loop, and the
-        # smaller bodies vectorise (bench/simd_report.py)
-        kin_both(p, s, lanes)
-        for i in range(lanes):
-            clutch_and_law(p, s, i)
-        act_both(p, s, lanes)
-        for i in range(lanes):
-            s[sums.f_op_x, i] = 0.0
-            s[sums.f_op_y, i] = 0.0
-            s[sums.f_env_x, i] = 0.0
-            s[sums.f_env_y, i] = 0.0
+                clutch_and_law(p, s, i)
+            act_both(p, s, lanes)
+            for i in range(lanes):
+                s[sums.f_op_x, i] = 0.0
+                s[sums.f_op_y, i] = 0.0
+                s[sums.f_env_x, i] = 0.0
+                s[sums.f_env_y, i] = 0.0
+
+        return head
 
     signals, rec = [], []
     for tag, dev in (("m", master), ("s", slave)):
@@ -278,18 +321,26 @@ def _variant(ns: int, coupled: bool = True) -> _Variant:
         hrows += [kin.x, kin.y] + [jr.v for jr in dev.joints] + [jr.dev_s.d_hat for jr in dev.joints] + [
             kin.limit]
         kinds += [POSITION, POSITION] + [VELOCITY] * len(dev.joints) + [FINITE] * len(dev.joints) + [LIMIT]
-    run_chunk = chunk_runner(prepare, head, physics, (),
-                             (sums.f_env_x, sums.f_env_y, sums.f_op_x, sums.f_op_y), tuple(hrows),
-                             tuple(kinds))
+    def chunk_for(lanes: int):
+        kin_both, act_both, physics = phases_for(lanes)
+        return chunk_runner(prepare, head_for(kin_both, act_both), physics, (),
+                            (sums.f_env_x, sums.f_env_y, sums.f_op_x, sums.f_op_y), tuple(hrows),
+                            tuple(kinds))
+
+    # a chunk runner per path where steps 3, 6 and 8 are out of line: each is compiled for its
+    # path's literal lane count (sim/outline.py); the pair's one runner serves both paths
+    run_chunk = chunk_for(LANES)
+    run_chunk_one = run_chunk if pair else chunk_for(1)
     steps = {"kin_m": kin_fn_m, "kin_s": kin_fn_s, "law": clutch_and_law, "act_m": act_m, "act_s": act_s,
              "physics_m": physics_m, "physics_s": physics_s, "profile_rows": prof_rows}
     return _Variant(ns, P, S, master, slave, r, run_chunk, tuple(signals), np.array(rec, dtype=np.int64),
-                    tuple(health), tuple(kinds), steps, plug)
+                    tuple(health), tuple(kinds), steps, plug, run_chunk_one)
 
 
 VARIANTS = {ns: _variant(ns) for ns in SLAVE_JOINTS}
 _run_chunk2 = VARIANTS[2].run_chunk
 _run_chunk3 = VARIANTS[3].run_chunk
+_run_chunk3_one = VARIANTS[3].run_chunk_one
 # tests/test_sample_tail.py reads a world's chunk here: the 2-link slave's
 _run_chunk = _run_chunk2
 
@@ -323,7 +374,7 @@ def _vector_chunk3(P, S, inputs, cfg, status, first, end):
 @njit(cache=True, error_model="numpy", nogil=True)
 def _one_lane3(P, S, inputs, cfg, status, first, end):
     for b in range(first, end):
-        _run_chunk3(P, S, inputs, cfg, status, b, 1, 1)
+        _run_chunk3_one(P, S, inputs, cfg, status, b, 1, 1)
 
 
 LOOPS = {ns: LoopSpec(v.signals, v.record_rows, v.health_signals, v.health_kinds, vec, one,
