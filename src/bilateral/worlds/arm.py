@@ -48,26 +48,26 @@ from ..controllers.arm_sections import (
 )
 from ..controllers.bilateral import bilateral_accelerations
 from ..controllers.task_space import TaskSpaceParams
-from ..controllers.task_space_kernels import joint_actuation_step, kinematics_rows, kinematics_step
+from ..controllers.task_space_kernels import kinematics_rows
 from ..devices import P_MN, pack_device
 from ..errors import ConfigError
 from ..layout import Layout, span
 from ..plants.arm import ArmParams, best_manipulability, forward_kinematics
-from ..plants.arm_kernel import ArmPlant, arm_rows, arm_state, pack_arm
-from ..plants.tip_loads import TIP_HAND, TIP_WALL, TipHand, TipWall
+from ..plants.arm_kernel import arm_rows, arm_state, pack_arm
+from ..plants.tip_loads import TIP_HAND, TIP_WALL
 from ..plugins import arm_building
 from ..plugins import kinds as plugin_kinds
 from ..sim._shared import FINITE, LANES, LIMIT, POSITION, VELOCITY, chunk_index
 from ..sim.assembly import check_structural, shared_columns
 from ..sim.loop import LoopSpec, run_loop
-from ..sim.outline import outlined_lanes, outlined_physics
 from ..sim.params import SimParams
-from ..sim.phases import physics_phase, sense_phase
+from ..sim.phases import sense_phase
 from ..sim.recording import RunEstimate, check_memory, record_counts, sample_times, select_signals
 from ..sim.roster import Device, Roster
 from ..sim.sample import chunk_runner
 from ..sim.trajectory import Trajectory
 from .arm_pair import add_pair_bands, pair_physics, pair_steps
+from .arm_split import split_phases, split_physics, split_steps
 
 SECTIONS: dict[str, type] = {
     "sim": SimParams, "master": MasterArmParams, "slave": ArmParams, "estimators": JointEstimatorParams,
@@ -153,37 +153,12 @@ def _variant(ns: int, coupled: bool = True) -> _Variant:
     # so its body is not lowered at all; the joints stay unrolled (looped=True compiled a little
     # faster but its batched loop measured up to 16 % slower on the loaded machine: bench/README.md)
     sense = sense_phase((master, slave), fobs=False)
+    laws = (arm_building.hand_laws(plug), arm_building.wall_laws(plug)) if plug.plugins else ((), ())
     if pair:
-        laws = (arm_building.hand_laws(plug), arm_building.wall_laws(plug)) if plug.plugins else ((), ())
         physics, physics_m, physics_s = pair_physics(master, slave, r, bands, coupled, P_MN, laws)
-    else:
-        # one physics phase per arm, one after the other: the arms share no row in the physics, so
-        # this is the same arithmetic per element as one loop over both, and each arm's lane loop
-        # is small enough to vectorise (bench/simd_report.py)
-        physics_m = physics_phase((master,), (ArmPlant(
-            r["arm_m"].start, r["scr_m"].start,
-            TipHand(r["hand"].start, (sm.x_int, sm.y_int, sm.vx_int, sm.vy_int), (sums.f_op_x, sums.f_op_y),
-                    arm_building.hand_laws(plug) if plug.plugins else ()),
-            coupled, P_MN),))
-        physics_s = physics_phase((slave,), (ArmPlant(
-            r["arm_s"].start, r["scr_s"].start,
-            TipWall(r["wall"].start, (sums.f_env_x, sums.f_env_y),
-                    arm_building.wall_laws(plug) if plug.plugins else ()),
-            coupled, P_MN),))
+    else:  # one phase per arm, out of line (worlds/arm_split.py)
+        physics_m, physics_s = split_physics(master, slave, r, coupled, P_MN, laws)
 
-        def physics_for(lanes: int):
-            # each arm's phase out of line (sim/outline.py): the two are different bodies (2 and 3
-            # joints), so this saves no typing, but LLVM optimises each alone (bench/README.md)
-            run_m, run_s = outlined_physics(physics_m, lanes), outlined_physics(physics_s, lanes)
-
-            @njit(inline="always")
-            def physics(p, s, lanes, n_sub, dt, rows):
-                run_m(p, s, lanes, n_sub, dt, rows)
-                run_s(p, s, lanes, n_sub, dt, rows)
-
-            return physics
-
-    ctrl0, lim = r["ctrl"].start, r["limits"]
     refs = (tuple(sm.q_r + a for a in range(ns)), tuple(sm.qd_r + a for a in range(ns)),
             tuple(sm.qdd_r + a for a in range(ns)))
     if pair:  # 3 and 6 of both arms: one body each (worlds/arm_pair.py)
@@ -191,34 +166,8 @@ def _variant(ns: int, coupled: bool = True) -> _Variant:
         kin_fn_m, kin_fn_s, act_m, act_s = (per_arm[k] for k in ("kin_m", "kin_s", "act_m", "act_s"))
         pair_phases = (kin_both, act_both, physics)
     else:
-        kin_fn_m = kinematics_step(master, r["arm_m"].start, kin_m, ctrl0, lim.w0_m)
-        kin_fn_s = kinematics_step(slave, r["arm_s"].start, kin_s, ctrl0, lim.w0_s)
-        act_m = joint_actuation_step(master, kin_m, ctrl0, (lim.mid_m, lim.inv_half_m), r["posture"].q_m,
-                                     refs, False)
-        act_s = joint_actuation_step(slave, kin_s, ctrl0, (lim.mid_s, lim.inv_half_s), r["posture"].q_s,
-                                     refs, True)
-
-        # one lane loop per arm and step: each element's arithmetic is that of one loop, and the
-        # smaller bodies vectorise (bench/simd_report.py)
-        @njit(inline="always")
-        def kin_lanes_m(p, s, lanes):
-            for i in range(lanes):
-                kin_fn_m(p, s, i)
-
-        @njit(inline="always")
-        def kin_lanes_s(p, s, lanes):
-            for i in range(lanes):
-                kin_fn_s(p, s, i)
-
-        @njit(inline="always")
-        def act_lanes_m(p, s, lanes):
-            for i in range(lanes):
-                act_m(p, s, i, s[sm.ax_m, i], s[sm.ay_m, i])
-
-        @njit(inline="always")
-        def act_lanes_s(p, s, lanes):
-            for i in range(lanes):
-                act_s(p, s, i, s[sm.ax_s, i], s[sm.ay_s, i])
+        per_arm, lane_steps = split_steps(master, slave, r, refs)
+        kin_fn_m, kin_fn_s, act_m, act_s = (per_arm[k] for k in ("kin_m", "kin_s", "act_m", "act_s"))
 
     lx, ly = r["law_x"].start, r["law_y"].start
     k1, k2 = lx + table21.P_K1, lx + table21.P_K2
@@ -263,20 +212,7 @@ def _variant(ns: int, coupled: bool = True) -> _Variant:
         arm's out of line (sim/outline.py: one compiled function per arm and step)."""
         if pair:
             return pair_phases
-        steps = [outlined_lanes(f, lanes) for f in (kin_lanes_m, kin_lanes_s, act_lanes_m, act_lanes_s)]
-        kin_m_run, kin_s_run, act_m_run, act_s_run = steps
-
-        @njit(inline="always")
-        def kin_both(p, s, lanes):
-            kin_m_run(p, s, lanes)
-            kin_s_run(p, s, lanes)
-
-        @njit(inline="always")
-        def act_both(p, s, lanes):
-            act_m_run(p, s, lanes)
-            act_s_run(p, s, lanes)
-
-        return kin_both, act_both, physics_for(lanes)
+        return split_phases(lanes, physics_m, physics_s, lane_steps)
 
     def head_for(kin_both, act_both):
         """Steps 1-6 of the sample with the given steps 3 and 6."""
@@ -346,9 +282,10 @@ _run_chunk = _run_chunk2
 
 # cold compile of one path of one variant (single-run or batched), s, on the 2-core machine
 # (bench/compile_times.py, bench/README.md): the 2-joint slave's, whose arms are one pair
-# (worlds/arm_pair.py); the 3-joint slave's, one phase per arm, took about 15 s CPU loaded
+# (worlds/arm_pair.py); the 3-joint slave's, its phases out of line (sim/outline.py), 11-15 s CPU
+# in alternated rounds at load 1-3, about the same as before (bench/README.md)
 COMPILE_S = 10
-COMPILE_S_3 = 14
+COMPILE_S_3 = 13
 
 
 @njit(cache=True, error_model="numpy", nogil=True)
