@@ -48,25 +48,26 @@ from ..controllers.arm_sections import (
 )
 from ..controllers.bilateral import bilateral_accelerations
 from ..controllers.task_space import TaskSpaceParams
-from ..controllers.task_space_kernels import joint_actuation_step, kinematics_rows, kinematics_step
+from ..controllers.task_space_kernels import kinematics_rows
 from ..devices import P_MN, pack_device
 from ..errors import ConfigError
 from ..layout import Layout, span
 from ..plants.arm import ArmParams, best_manipulability, forward_kinematics
-from ..plants.arm_kernel import ArmPlant, arm_rows, arm_state, pack_arm
-from ..plants.tip_loads import TIP_HAND, TIP_WALL, TipHand, TipWall
+from ..plants.arm_kernel import arm_rows, arm_state, pack_arm
+from ..plants.tip_loads import TIP_HAND, TIP_WALL
 from ..plugins import arm_building
 from ..plugins import kinds as plugin_kinds
 from ..sim._shared import FINITE, LANES, LIMIT, POSITION, VELOCITY, chunk_index
 from ..sim.assembly import check_structural, shared_columns
 from ..sim.loop import LoopSpec, run_loop
 from ..sim.params import SimParams
-from ..sim.phases import physics_phase, sense_phase
+from ..sim.phases import sense_phase
 from ..sim.recording import RunEstimate, check_memory, record_counts, sample_times, select_signals
 from ..sim.roster import Device, Roster
 from ..sim.sample import chunk_runner
 from ..sim.trajectory import Trajectory
 from .arm_pair import add_pair_bands, pair_physics, pair_steps
+from .arm_split import split_phases, split_physics, split_steps
 
 SECTIONS: dict[str, type] = {
     "sim": SimParams, "master": MasterArmParams, "slave": ArmParams, "estimators": JointEstimatorParams,
@@ -103,6 +104,9 @@ class _Variant:
     steps: dict | None = None
     # the plug-in bands (plugins/arm_building.py): none but in a variant built for plug-ins
     plugins: Any = None
+    # the one-lane path's chunk where it differs from ``run_chunk`` (the vector path's): a
+    # 3-joint slave's out-of-line steps are compiled per literal lane count (sim/outline.py)
+    run_chunk_one: Any = None
 
 
 def _variant(ns: int, coupled: bool = True) -> _Variant:
@@ -149,58 +153,21 @@ def _variant(ns: int, coupled: bool = True) -> _Variant:
     # so its body is not lowered at all; the joints stay unrolled (looped=True compiled a little
     # faster but its batched loop measured up to 16 % slower on the loaded machine: bench/README.md)
     sense = sense_phase((master, slave), fobs=False)
+    laws = (arm_building.hand_laws(plug), arm_building.wall_laws(plug)) if plug.plugins else ((), ())
     if pair:
-        laws = (arm_building.hand_laws(plug), arm_building.wall_laws(plug)) if plug.plugins else ((), ())
         physics, physics_m, physics_s = pair_physics(master, slave, r, bands, coupled, P_MN, laws)
-    else:
-        # one physics phase per arm, one after the other: the arms share no row in the physics, so
-        # this is the same arithmetic per element as one loop over both, and each arm's lane loop
-        # is small enough to vectorise (bench/simd_report.py)
-        physics_m = physics_phase((master,), (ArmPlant(
-            r["arm_m"].start, r["scr_m"].start,
-            TipHand(r["hand"].start, (sm.x_int, sm.y_int, sm.vx_int, sm.vy_int), (sums.f_op_x, sums.f_op_y),
-                    arm_building.hand_laws(plug) if plug.plugins else ()),
-            coupled, P_MN),))
-        physics_s = physics_phase((slave,), (ArmPlant(
-            r["arm_s"].start, r["scr_s"].start,
-            TipWall(r["wall"].start, (sums.f_env_x, sums.f_env_y),
-                    arm_building.wall_laws(plug) if plug.plugins else ()),
-            coupled, P_MN),))
+    else:  # one phase per arm, out of line (worlds/arm_split.py)
+        physics_m, physics_s = split_physics(master, slave, r, coupled, P_MN, laws)
 
-        @njit(inline="always")
-        def physics(p, s, lanes, n_sub, dt, rows):
-            physics_m(p, s, lanes, n_sub, dt, rows)
-            physics_s(p, s, lanes, n_sub, dt, rows)
-
-    ctrl0, lim = r["ctrl"].start, r["limits"]
     refs = (tuple(sm.q_r + a for a in range(ns)), tuple(sm.qd_r + a for a in range(ns)),
             tuple(sm.qdd_r + a for a in range(ns)))
     if pair:  # 3 and 6 of both arms: one body each (worlds/arm_pair.py)
         kin_both, act_both, per_arm = pair_steps(master, slave, r, refs)
         kin_fn_m, kin_fn_s, act_m, act_s = (per_arm[k] for k in ("kin_m", "kin_s", "act_m", "act_s"))
+        pair_phases = (kin_both, act_both, physics)
     else:
-        kin_fn_m = kinematics_step(master, r["arm_m"].start, kin_m, ctrl0, lim.w0_m)
-        kin_fn_s = kinematics_step(slave, r["arm_s"].start, kin_s, ctrl0, lim.w0_s)
-        act_m = joint_actuation_step(master, kin_m, ctrl0, (lim.mid_m, lim.inv_half_m), r["posture"].q_m,
-                                     refs, False)
-        act_s = joint_actuation_step(slave, kin_s, ctrl0, (lim.mid_s, lim.inv_half_s), r["posture"].q_s,
-                                     refs, True)
-
-        @njit(inline="always")
-        def kin_both(p, s, lanes):
-            # one lane loop per arm: each element's arithmetic is that of one loop, and the
-            # smaller bodies vectorise (bench/simd_report.py)
-            for i in range(lanes):
-                kin_fn_m(p, s, i)
-            for i in range(lanes):
-                kin_fn_s(p, s, i)
-
-        @njit(inline="always")
-        def act_both(p, s, lanes):
-            for i in range(lanes):
-                act_m(p, s, i, s[sm.ax_m, i], s[sm.ay_m, i])
-            for i in range(lanes):
-                act_s(p, s, i, s[sm.ax_s, i], s[sm.ay_s, i])
+        per_arm, lane_steps = split_steps(master, slave, r, refs)
+        kin_fn_m, kin_fn_s, act_m, act_s = (per_arm[k] for k in ("kin_m", "kin_s", "act_m", "act_s"))
 
     lx, ly = r["law_x"].start, r["law_y"].start
     k1, k2 = lx + table21.P_K1, lx + table21.P_K2
@@ -240,24 +207,36 @@ def _variant(ns: int, coupled: bool = True) -> _Variant:
         s[sm.ax_s, i] = axs if eng else hold_x
         s[sm.ay_s, i] = ays if eng else hold_y
 
-    @njit(inline="always")
-    def head(p, s, work, k, lanes, period_s):
-        profiles, src = work
-        for row in range(n_prof):  # 1: the profiles at t_k
+    def phases_for(lanes: int) -> tuple:
+        """Steps 3, 6 and 8 of a chunk of ``lanes`` lanes: the pair's inlined bodies, or each
+        arm's out of line (sim/outline.py: one compiled function per arm and step)."""
+        if pair:
+            return pair_phases
+        return split_phases(lanes, physics_m, physics_s, lane_steps)
+
+    def head_for(kin_both, act_both):
+        """Steps 1-6 of the sample with the given steps 3 and 6."""
+
+        @njit(inline="always")
+        def head(p, s, work, k, lanes, period_s):
+            profiles, src = work
+            for row in range(n_prof):  # 1: the profiles at t_k
+                for i in range(lanes):
+                    s[prof_rows[row], i] = profiles[src[i], row, k]
+            sense(p, s, lanes, False)  # 2
+            # 3-6 as one lane loop per step: each element's arithmetic is that of one loop, and the
+            # smaller bodies vectorise (bench/simd_report.py)
+            kin_both(p, s, lanes)
             for i in range(lanes):
-                s[prof_rows[row], i] = profiles[src[i], row, k]
-        sense(p, s, lanes, False)  # 2
-        # 3-6 as one lane loop per step: each element's arithmetic is that of one loop, and the
-        # smaller bodies vectorise (bench/simd_report.py)
-        kin_both(p, s, lanes)
-        for i in range(lanes):
-            clutch_and_law(p, s, i)
-        act_both(p, s, lanes)
-        for i in range(lanes):
-            s[sums.f_op_x, i] = 0.0
-            s[sums.f_op_y, i] = 0.0
-            s[sums.f_env_x, i] = 0.0
-            s[sums.f_env_y, i] = 0.0
+                clutch_and_law(p, s, i)
+            act_both(p, s, lanes)
+            for i in range(lanes):
+                s[sums.f_op_x, i] = 0.0
+                s[sums.f_op_y, i] = 0.0
+                s[sums.f_env_x, i] = 0.0
+                s[sums.f_env_y, i] = 0.0
+
+        return head
 
     signals, rec = [], []
     for tag, dev in (("m", master), ("s", slave)):
@@ -278,26 +257,35 @@ def _variant(ns: int, coupled: bool = True) -> _Variant:
         hrows += [kin.x, kin.y] + [jr.v for jr in dev.joints] + [jr.dev_s.d_hat for jr in dev.joints] + [
             kin.limit]
         kinds += [POSITION, POSITION] + [VELOCITY] * len(dev.joints) + [FINITE] * len(dev.joints) + [LIMIT]
-    run_chunk = chunk_runner(prepare, head, physics, (),
-                             (sums.f_env_x, sums.f_env_y, sums.f_op_x, sums.f_op_y), tuple(hrows),
-                             tuple(kinds))
+    def chunk_for(lanes: int):
+        kin_both, act_both, physics = phases_for(lanes)
+        return chunk_runner(prepare, head_for(kin_both, act_both), physics, (),
+                            (sums.f_env_x, sums.f_env_y, sums.f_op_x, sums.f_op_y), tuple(hrows),
+                            tuple(kinds))
+
+    # a chunk runner per path where steps 3, 6 and 8 are out of line: each is compiled for its
+    # path's literal lane count (sim/outline.py); the pair's one runner serves both paths
+    run_chunk = chunk_for(LANES)
+    run_chunk_one = run_chunk if pair else chunk_for(1)
     steps = {"kin_m": kin_fn_m, "kin_s": kin_fn_s, "law": clutch_and_law, "act_m": act_m, "act_s": act_s,
              "physics_m": physics_m, "physics_s": physics_s, "profile_rows": prof_rows}
     return _Variant(ns, P, S, master, slave, r, run_chunk, tuple(signals), np.array(rec, dtype=np.int64),
-                    tuple(health), tuple(kinds), steps, plug)
+                    tuple(health), tuple(kinds), steps, plug, run_chunk_one)
 
 
 VARIANTS = {ns: _variant(ns) for ns in SLAVE_JOINTS}
 _run_chunk2 = VARIANTS[2].run_chunk
 _run_chunk3 = VARIANTS[3].run_chunk
+_run_chunk3_one = VARIANTS[3].run_chunk_one
 # tests/test_sample_tail.py reads a world's chunk here: the 2-link slave's
 _run_chunk = _run_chunk2
 
 # cold compile of one path of one variant (single-run or batched), s, on the 2-core machine
 # (bench/compile_times.py, bench/README.md): the 2-joint slave's, whose arms are one pair
-# (worlds/arm_pair.py); the 3-joint slave's, one phase per arm, took about 15 s CPU loaded
+# (worlds/arm_pair.py); the 3-joint slave's, its phases out of line (sim/outline.py), 11-15 s CPU
+# in alternated rounds at load 1-3, about the same as before (bench/README.md)
 COMPILE_S = 10
-COMPILE_S_3 = 14
+COMPILE_S_3 = 13
 
 
 @njit(cache=True, error_model="numpy", nogil=True)
@@ -323,7 +311,7 @@ def _vector_chunk3(P, S, inputs, cfg, status, first, end):
 @njit(cache=True, error_model="numpy", nogil=True)
 def _one_lane3(P, S, inputs, cfg, status, first, end):
     for b in range(first, end):
-        _run_chunk3(P, S, inputs, cfg, status, b, 1, 1)
+        _run_chunk3_one(P, S, inputs, cfg, status, b, 1, 1)
 
 
 LOOPS = {ns: LoopSpec(v.signals, v.record_rows, v.health_signals, v.health_kinds, vec, one,
