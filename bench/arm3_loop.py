@@ -12,40 +12,19 @@ two checkouts by running this in each, alternated, on the same machine (``bench/
 from __future__ import annotations
 
 import argparse
-import time
+import sys
+from pathlib import Path
 
-import numpy as np
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-import bilateral
-from bilateral.sim.loop import chunk_plan
-from bilateral.worlds import arm
+from arm_world import loop_seconds  # noqa: E402  (the arm bench's timing of one loop)
+
+from bilateral.worlds import arm  # noqa: E402
 
 
 def run(batch: int, duration_s: float) -> float:
     """Seconds of one batched run of ``arm-different-kinematics`` (the loop alone)."""
-    sc = bilateral.load_scenario("arm-different-kinematics").with_changes({"sim.duration_s": duration_s})
-    scenarios = [sc] * batch
-    a = arm.assemble_arm(scenarios)
-    spec = arm.LOOPS[3]
-    n = a["t"].size
-    rows = spec.record_rows
-    out = np.empty((len(rows), n, batch))
-    fail = np.zeros(batch, dtype=np.int64)
-    status = (out, rows, fail, np.full(batch, -1, dtype=np.int64), np.zeros(batch),
-              np.zeros(batch, dtype=np.int64))
-    s = sc.sim
-    cfg = (s.period_s, s.substeps, 1, s.runaway_position_m, s.runaway_velocity_m_s, 0, n)
-    inputs = (a["profiles"], a["profile_row"])
-    n_vector, first_one = chunk_plan(batch)
-    start = time.perf_counter()
-    if n_vector:
-        spec.vector_tasks(a["P"], a["S"], inputs, cfg, status, 0, n_vector)
-    if first_one < batch:
-        spec.one_lane_tasks(a["P"], a["S"], inputs, cfg, status, first_one, batch)
-    seconds = time.perf_counter() - start
-    if fail.any():
-        raise RuntimeError("the 3-joint arm bench went unstable")
-    return seconds
+    return loop_seconds("arm-different-kinematics", arm.LOOPS[3], batch, duration_s)
 
 
 def main() -> int:

@@ -51,12 +51,12 @@ LOOPS = {
 }
 
 
-def run(plant: str, batch: int, duration_s: float) -> float:
-    """Seconds of one batched run of ``arm-free-contact`` (the loop alone) with ``plant``."""
-    sc = bilateral.load_scenario("arm-free-contact").with_changes({"sim.duration_s": duration_s})
+def loop_seconds(preset: str, spec: LoopSpec, batch: int, duration_s: float) -> float:
+    """Seconds of one batched run of ``preset`` through the arm loop ``spec`` alone, on the
+    assembled arrays (``bench/arm3_loop.py`` times the 3-joint slave's loop with it too)."""
+    sc = bilateral.load_scenario(preset).with_changes({"sim.duration_s": duration_s})
     scenarios = [sc] * batch
     a = arm.assemble_arm(scenarios)
-    spec = LOOPS[plant]
     n = a["t"].size
     rows = spec.record_rows
     out = np.empty((len(rows), n, batch))
@@ -74,8 +74,13 @@ def run(plant: str, batch: int, duration_s: float) -> float:
         spec.one_lane_tasks(a["P"], a["S"], inputs, cfg, status, first_one, batch)
     seconds = time.perf_counter() - start
     if fail.any():
-        raise RuntimeError(f"{plant}: the arm bench went unstable")
+        raise RuntimeError(f"{preset} ({spec.world}): the arm bench went unstable")
     return seconds
+
+
+def run(plant: str, batch: int, duration_s: float) -> float:
+    """Seconds of one batched run of ``arm-free-contact`` (the loop alone) with ``plant``."""
+    return loop_seconds("arm-free-contact", LOOPS[plant], batch, duration_s)
 
 
 def measure(batch: int = 1000, duration_s: float = 2.0, repeats: int = 3) -> dict[str, float]:
