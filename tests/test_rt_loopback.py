@@ -228,13 +228,16 @@ def test_loopback_teleop_scheme_tracks_like_its_simulation(tmp_path, scheme):
         assert s["packets"]["rx_bad_mac"] == 0 and s["packets"]["rx_wrong_session"] == 0
         assert s["entry_causes"] in (["shutdown"], ["shutdown", "peer_shutdown"])
         _check_log_complete(out, role, s)
-    traj, _ = logs_to_trajectory(out)
+    sc = bilateral.load_scenario(name).with_changes({**changes, "environment.enabled": False})
+    sim = bilateral.simulate(sc)
+    # on the simulation's grid of ticks 0, 1, ...: a first tick run late is skipped as an
+    # overrun (seen on CI: the master's log began at tick 1), and the default grid, the ticks
+    # both logs cover, would then start a tick after the simulation's
+    traj, _ = logs_to_trajectory(out, sim.t.size)
     # the world's own signals of both sides are in the trajectory, as its simulator names them
     for world_signal in ("f_m_cmd", "f_s_cmd", "x_s_rx", "x_m_rx", "wave_v_s", "po_slave_j",
                          "age_meas"):
         assert world_signal in traj.names, world_signal
-    sc = bilateral.load_scenario(name).with_changes({**changes, "environment.enabled": False})
-    sim = bilateral.simulate(sc)
     period = sc.sim.period_s
     run = traj.t <= sc.sim.duration_s - period / 2  # the shutdown ramp is not the scenario's
     n = int(run.sum())

@@ -120,9 +120,10 @@ def test_two_processes_on_loopback_run_a_plugin_wall_and_hand_as_the_simulation(
         assert s["packets"]["rx_bad_mac"] == 0 and s["packets"]["rx_wrong_session"] == 0
         assert s["entry_causes"] in (["shutdown"], ["shutdown", "peer_shutdown"])
         _check_log_complete(out, role, s)
-    traj, _ = logs_to_trajectory(out)
     sc = bl.load_scenario("teleop-pp").with_changes(changes)
     sim = bl.simulate(sc)
+    # on the simulation's ticks 0, 1, ...: a late first tick is skipped (test_rt_loopback.py)
+    traj, _ = logs_to_trajectory(out, sim.t.size)
     period = sc.sim.period_s
     n = int((traj.t <= sc.sim.duration_s - period / 2).sum())  # the shutdown ramp is not the run's
     # the wall pushed (f_env: the slave's device's mean over the tick before, so a tick behind)
