@@ -313,6 +313,18 @@ class Bench:
                   note=f"sim.record_every = {every}; setup + kernel + Trajectory")
         self.check(row, traj["x_s"].T, traj["f_s_hat"].T, self.n, every=every)
         self.add(row)
+        # the same with fresh memory for each record, as a first call gets (sim/records.py:
+        # the row above reuses the record of the call before last, as a loop of runs does)
+        records = importlib.import_module("bilateral.sim.records")
+
+        def fresh_record():
+            records.release()
+            return bilateral.simulate(sc, batch=B)
+
+        seconds, _ = best_time(fresh_record, self.repeats_fast)
+        self.add(Row("engine batched: simulate(batch=B), fresh record", B * self.n / seconds,
+                     self.horizon(self.n), batch=B, seconds=seconds, repeats=self.repeats_fast,
+                     note="as above, a fresh record each call (its page faults included)"))
 
         # the Python-side setup inside simulate(): per-element scenarios, then packing
         simulate_mod, engine = self.engine_internals()
@@ -639,6 +651,9 @@ def evaluate_targets(bench: Bench, cli: dict) -> list[dict]:
         info = f"engine {batch.steps_per_s:.3g}, hand-fused {best.steps_per_s:.3g} system-steps/s"
         if batch_kernel:
             info += f"; engine kernel only {batch_kernel.steps_per_s:.3g}"
+        fresh = find("engine batched: simulate(batch=B), fresh")
+        if fresh:
+            info += f"; a fresh record each call {fresh.steps_per_s / best.steps_per_s:.2f} of hand-fused"
         target(f"engine batched end to end >= {TARGET_BATCH_OF_FUSED:g} of hand-fused SIMD (B={batch.batch})",
                ratio, ratio >= TARGET_BATCH_OF_FUSED, f"{ratio:.2f} of hand-fused", info)
     network = find("world network batched")

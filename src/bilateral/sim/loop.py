@@ -54,6 +54,7 @@ from numba import njit
 
 from .. import _compile_cache, _threads
 from ._shared import LANES, MIN_REAL_LANES
+from .records import record_array
 from .segments import blank_unrun, run_in_segments, unstable_error
 from .trajectory import Trajectory
 
@@ -255,7 +256,8 @@ def run_loop(spec: LoopSpec, P: np.ndarray, S: np.ndarray, inputs: tuple, t: np.
     n_samples = t.shape[0]
     batch = len(scenarios)
     names, rows = record if record is not None else (spec.signals, spec.record_rows)
-    out = allocate_record(len(rows), (n_samples + every - 1) // every, batch)
+    # a free record of this shape from an earlier run, or fresh memory (records.py: page faults)
+    out = record_array((len(rows), (n_samples + every - 1) // every, batch), allocate_record)
     done_step = np.full(batch, -1, dtype=np.int64)
     fail_code = np.zeros(batch, dtype=np.int64)
     fail_step = np.full(batch, -1, dtype=np.int64)

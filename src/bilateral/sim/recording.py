@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError
+from .records import kept_free_bytes
 
 LIMIT_ENV = "BILATERAL_MEMORY_LIMIT"
 # Why three quarters of what is available: the estimate counts the record and the
@@ -105,6 +106,8 @@ def memory_limit() -> tuple[int | None, str]:
     available = available_bytes()
     if available is None:
         return None, "available memory unknown"
+    # the records kept for reuse that no one refers to are let go before a new one is made
+    available += kept_free_bytes()
     return (int(DEFAULT_FRACTION * available),
             f"{DEFAULT_FRACTION:.0%} of the {format_bytes(available)} available")
 

@@ -1,0 +1,146 @@
+"""Records reused across runs (sim/records.py): never one that something still reads, same bits."""
+
+from __future__ import annotations
+
+import gc
+import threading
+
+import numpy as np
+import pytest
+
+import bilateral as bl
+from bilateral.sim import recording, records
+
+# a short batched run of the bilateral world: its record is small, so the size floor is lifted
+BASE = bl.load_scenario("bilateral-free-contact").with_changes({"sim.duration_s": 0.3})
+SWEEP = {"controller.force_gain": [1.0, 1.5, 2.0]}
+
+
+@pytest.fixture(autouse=True)
+def pool(monkeypatch):
+    monkeypatch.setattr(records, "MIN_BYTES", 0)
+    records.release()
+    yield
+    records.release()
+
+
+def _address(array: np.ndarray) -> int:
+    return array.__array_interface__["data"][0]
+
+
+def _kept_addresses() -> set[int]:
+    return {_address(kept) for kept in records._KEPT}
+
+
+def _run(sc=BASE, sweep=SWEEP) -> bl.Trajectory:
+    return bl.simulate(sc, sweep=sweep)
+
+
+def test_a_record_in_use_is_never_handed_out_and_a_dropped_one_is():
+    first = _run()
+    copy = {name: first[name].copy() for name in first.names}
+    second = _run(sweep={"controller.force_gain": [3.0, 0.5, 1.0]})
+    assert not np.shares_memory(first["x_s"], second["x_s"])
+    for name in first.names:  # the second run wrote nothing into the first's record
+        np.testing.assert_array_equal(first[name], copy[name], err_msg=name)
+    kept = _kept_addresses()
+    assert len(kept) == records.KEEP == 2
+    old = _address(records._KEPT[0])
+    del first, copy
+    third = _run()
+    assert _address(records._KEPT[-1]) == old  # the first run's memory, not fresh memory
+    assert np.shares_memory(third["x_s"], records._KEPT[-1])
+    assert not np.shares_memory(third["x_s"], second["x_s"])
+
+
+@pytest.mark.parametrize("hold", ["signal", "view of a view", "trajectory", "memoryview"])
+def test_any_view_of_a_record_keeps_it_from_reuse(hold):
+    first = _run()
+    held = {"signal": lambda t: t["f_env"], "view of a view": lambda t: t["x_s"][1:, ::3],
+            "trajectory": lambda t: t, "memoryview": lambda t: memoryview(t["x_m"])}[hold](first)
+    address = _address(records._KEPT[0])
+    del first
+    for _ in range(3):  # each later run gets other memory while the view lives
+        later = _run()
+        assert _address(records._KEPT[-1]) != address
+        del later
+    del held
+    _run()
+    assert address in _kept_addresses()
+
+
+def test_a_reused_record_gives_the_fresh_bits_also_where_an_unstable_element_stopped():
+    # element 1 goes unstable: the samples after its stop are NaN in a fresh record; in a
+    # reused one they held the finite values of the run before, and must be NaN again
+    sc = BASE.with_changes({"master.max_force_n": 1e6, "slave.max_force_n": 1e6,
+                            "sim.duration_s": 4.0})
+    sweep = {"controller.force_gain": [1.0, 30.0]}
+    with pytest.raises(bl.SimulationUnstable) as fresh:
+        _run(sc, sweep)
+    fresh_signals = {n: fresh.value.trajectory[n].copy() for n in fresh.value.trajectory.names}
+    address = _address(records._KEPT[0])
+    # the error's trajectory and its traceback's frames held the record (a cycle: the collector)
+    del fresh
+    gc.collect()
+    stable = _run(sc, {"controller.force_gain": [1.0, 1.0]})  # finite values into that record
+    assert np.isfinite(stable["x_s"]).all() and _address(records._KEPT[-1]) == address
+    del stable
+    with pytest.raises(bl.SimulationUnstable) as again:
+        _run(sc, sweep)
+    traj = again.value.trajectory
+    assert _address(records._KEPT[-1]) == address
+    assert np.shares_memory(traj["x_s"], records._KEPT[-1])
+    for name, values in fresh_signals.items():
+        np.testing.assert_array_equal(traj[name], values, err_msg=name)
+    assert np.isnan(traj["x_s"][1][-1])
+
+
+def test_another_shape_lets_the_free_records_go_first():
+    _run()
+    assert len(records._KEPT) == 1
+    held = _run(BASE.with_changes({"sim.duration_s": 0.2}))
+    assert len(records._KEPT) == 1 and np.shares_memory(held["x_s"], records._KEPT[0])
+
+
+def test_the_memory_check_counts_free_kept_records_as_available(monkeypatch):
+    monkeypatch.delenv(recording.LIMIT_ENV, raising=False)
+    monkeypatch.setattr(recording, "available_bytes", lambda: 1000)
+    _run()
+    free = records.kept_free_bytes()
+    assert free == records._KEPT[0].nbytes > 0
+    limit, _ = recording.memory_limit()
+    assert limit == int(recording.DEFAULT_FRACTION * (1000 + free))
+    held = _run()  # the same record again, now in use: no longer available
+    assert records.kept_free_bytes() == 0 and len(records._KEPT) == 1
+    _run()  # a second record, dropped at once
+    assert records.kept_free_bytes() == records._KEPT[1].nbytes
+    del held
+    assert records.kept_free_bytes() == records._KEPT[0].nbytes + records._KEPT[1].nbytes
+
+
+def test_a_large_record_is_kept_only_within_the_bounds(monkeypatch):
+    monkeypatch.setattr(records, "MAX_BYTES", 1)
+    _run()
+    assert records._KEPT == []
+
+
+def test_threads_running_at_once_never_share_a_record():
+    # each thread checks its own runs against a reference: a record handed to two runs at once
+    # would mix their values (the gains differ per thread)
+    gains = (1.0, 2.0, 3.0)
+    want = {g: _run(sweep={"controller.force_gain": [g, g, g]})["x_s"].copy() for g in gains}
+    records.release()
+    failures = []
+
+    def work(g):
+        for _ in range(6):
+            got = _run(sweep={"controller.force_gain": [g, g, g]})["x_s"]
+            if not np.array_equal(got, want[g]):
+                failures.append(g)
+
+    threads = [threading.Thread(target=work, args=(g,)) for g in gains]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert not failures
