@@ -144,3 +144,24 @@ def test_threads_running_at_once_never_share_a_record():
     for t in threads:
         t.join()
     assert not failures
+
+
+def test_section_columns_and_structural_checks_follow_each_element():
+    # the per-section shortcuts of a batch's assembly (sim/assembly.py): with_seed copies share
+    # their sections; an element with its own section gets its own column, in its place
+    from bilateral.controllers.force_delay import initial_stiffness_state
+    from bilateral.sim import assembly
+
+    sc = bl.load_scenario("delay-step")
+    other = sc.with_changes({"adaptation.initial_stiffness_n_per_m": 123.0})
+    batch = [sc.with_seed(1), other, sc.with_seed(2), other.with_seed(5)]
+    got = assembly.section_columns(batch, "adaptation", initial_stiffness_state)
+    want = np.concatenate([initial_stiffness_state(e.adaptation) for e in batch], axis=1)
+    np.testing.assert_array_equal(got, want)
+    assert got.shape == (want.shape[0], 4) and not np.array_equal(got[:, 0], got[:, 1])
+    assembly.check_structural([sc.with_seed(b) for b in range(3)])  # seeds differ: fine
+    with pytest.raises(bl.ConfigError, match="sim.duration_s"):
+        assembly.check_structural([sc.with_seed(1), sc.with_changes({"sim.duration_s": 1.0}),
+                                   sc.with_seed(3)])
+    with pytest.raises(bl.ConfigError, match="sim.seed"):
+        assembly.check_structural([sc.with_seed(1), sc.with_seed(2)], keys=("sim.seed",))

@@ -30,7 +30,12 @@ def check_structural(scenarios: Sequence, keys: Sequence[str] = STRUCTURAL) -> N
     """
     split = [key.partition(".") for key in keys]
     ref = [getattr(scenarios[0].sections[section], name) for section, _, name in split]
+    # a with_seed copy of element 0's scenario (the same sections token) differs from it in
+    # sim.seed alone: nothing to compare unless the seed is one of the keys
+    token = scenarios[0].__dict__.get("_sections_token") if "sim.seed" not in keys else None
     for b, sc in enumerate(scenarios[1:], start=1):
+        if token is not None and sc.__dict__.get("_sections_token") is token:
+            continue
         for key, (section, _, name), value in zip(keys, split, ref, strict=True):
             mine = getattr(sc.sections[section], name)
             if mine != value:
@@ -55,6 +60,22 @@ def shared_columns(scenarios: Sequence, pack: Callable[[object], np.ndarray]) ->
             columns[key] = pack(sc)
         picked.append(columns[key])
     return np.ascontiguousarray(np.stack(picked, axis=1))
+
+
+def section_columns(scenarios: Sequence, section: str,
+                    make: Callable[[object], np.ndarray]) -> np.ndarray:
+    """``(rows, B)``: ``make(sc.sections[section])`` (a ``(rows, 1)`` column) per element, made
+    once per distinct section object (a batch's ``with_seed`` copies share theirs)."""
+    made: dict[int, int] = {}
+    columns = []
+    index = np.empty(len(scenarios), dtype=np.int64)
+    for b, sc in enumerate(scenarios):
+        one = sc.sections[section]
+        if id(one) not in made:
+            made[id(one)] = len(columns)
+            columns.append(make(one))
+        index[b] = made[id(one)]
+    return np.concatenate(columns, axis=1)[:, index]
 
 
 def wall_rows(env) -> tuple[float, ...]:

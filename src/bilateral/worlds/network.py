@@ -586,10 +586,10 @@ def assemble_network(scenarios: list) -> dict[str, Any]:
     S[AGE_MEAS] = np.nan
     S[AGE_CTRL] = np.nan
     S[span(SMC_S)] = smc.initial_model_following_state(S[X_S])
-    S[span(ADAPT_S)] = np.concatenate(
-        [force_delay.initial_stiffness_state(sc.adaptation) for sc in scenarios], axis=1)
-    S[span(ENV_S)] = np.concatenate(
-        [environment_estimation.initial_environment_state(sc.estimation) for sc in scenarios], axis=1)
+    S[span(ADAPT_S)] = assembly.section_columns(scenarios, "adaptation",
+                                                force_delay.initial_stiffness_state)
+    S[span(ENV_S)] = assembly.section_columns(scenarios, "estimation",
+                                              environment_estimation.initial_environment_state)
 
     return {"P": P, "S": S, **assembly.channel_inputs(scenarios, n_samples, N_RING),
             **assembly.distinct_intents(scenarios, t), "t": t}
