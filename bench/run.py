@@ -65,6 +65,9 @@ TARGET_COUPLED_OF_INDEPENDENT = 0.5  # two-joint coupled plant / independent joi
 TARGET_MULTILATERAL_OF_BILATERAL = 0.3
 TARGET_ARM_OF_INDEPENDENT = 0.5  # arm world, coupled two-link arms / independent joints, at least
 TARGET_CLI_S = 2.0
+# the batched targets' rows timed in turn: rounds of a block of calls per row (about 17 s)
+BATCHED_ROUNDS = 5
+BATCHED_BLOCK = 2
 TARGET_PLUGIN_OF_BUILTIN = 0.9  # plug-in copies of pp, of the wall and hand / the built-in, batched
 # one preset per world for the per-world batched rows
 WORLD_PRESETS = {"bilateral": "bilateral-free-contact", "grasp": "grasp-step-force",
@@ -557,6 +560,45 @@ class Bench:
                        n, every=every)
             self.add(row)
 
+    # -- 4: the batched targets' rows, side by side -------------------------------------------------
+    def batched_side_by_side(self) -> None:
+        """The rows of the batched targets timed in turn (bench/single_timing.py's blocks).
+
+        Timed one after the other, minutes apart, two rows of a ratio see different
+        machines: on this 2-core machine the batched end-to-end ratio read 0.74, 0.97 and
+        0.74 in three runs of one afternoon (bench/README.md). Here each row is a block of
+        ``BATCHED_BLOCK`` calls in every round, the rows taking turns, and a row's figure is
+        its best call.
+        """
+        from baselines import fused_numba as fz
+
+        B, every, n = self.batch, self.record_every, self.n
+        PB = fz.pack_batch(self.c, B)
+        IX, IV = np.ascontiguousarray(self.ix[None]), np.ascontiguousarray(self.iv[None])
+        rows, fail_step = np.zeros(B, dtype=np.int64), np.zeros(B, dtype=np.int64)
+        outB = np.full((len(fz.SIGNALS), (n + every - 1) // every, B), np.nan)
+        calls = {"hand-fused numba batched, SIMD chunks": (
+            lambda: fz.run_batch_inner(PB, IX, IV, rows, every, outB, fail_step), n, SCENARIO)}
+        for world, preset in (("bilateral", WORLD_PRESETS["bilateral"]),
+                              ("network", WORLD_PRESETS["network"]),
+                              ("multilateral", WORLD_PRESETS["multilateral"])):
+            sc = bilateral.load_scenario(preset).with_changes({"sim.record_every": every})
+            steps = int(round(sc.sim.duration_s / sc.sim.period_s)) + 1
+            calls[f"world {world} batched ({preset})"] = (
+                lambda sc=sc: bilateral.simulate(sc, batch=B), steps, world)
+        for fn, _, _ in calls.values():
+            fn()  # warm: compiled, caches and records made
+        rounds = 2 if self.quick else BATCHED_ROUNDS
+        timed = single_timing.interleaved_best({name: fn for name, (fn, _, _) in calls.items()},
+                                               rounds=rounds, block=BATCHED_BLOCK)
+        for name, (_, steps, world) in calls.items():
+            best = timed[name]["best_s"]
+            self.add(Row(f"side by side: {name}", B * steps / best, (steps - 1) * self.period,
+                         batch=B, seconds=best, repeats=timed[name]["calls"],
+                         note=f"best of {timed[name]['calls']} calls in blocks of {BATCHED_BLOCK} taken "
+                              f"in turn (median {timed[name]['median_s']:.3f} s)",
+                         extra={"devices": WORLD_DEVICES.get(world, 2)}))
+
     # -- CLI -------------------------------------------------------------------------------------
     def cli(self) -> dict:
         """Wall time of a second ``bilateral run`` beside its baselines (bench/cli_second_run.py).
@@ -626,6 +668,16 @@ def evaluate_targets(bench: Bench, cli: dict) -> list[dict]:
     batch_kernel = find("engine batched, kernel")
     fused_batch = [r for r in bench.rows if r.name.startswith("hand-fused numba batched")
                    and r.steps_per_s]
+    # the batched targets from the rows timed in turn where there are (batched_side_by_side);
+    # the rows timed one after the other are then shown beside them
+    side_engine = find("side by side: world bilateral batched")
+    side_fused = find("side by side: hand-fused numba batched")
+    apart = (f"; timed apart {batch.steps_per_s / max(r.steps_per_s for r in fused_batch):.2f}"
+             if batch and fused_batch else "")
+    if side_engine and side_fused:
+        batch, fused_batch = side_engine, [side_fused]
+    else:
+        apart = ""
     targets = []
 
     def target(name: str, value, ok: bool | None, shown: str, info: str = "") -> None:
@@ -654,26 +706,37 @@ def evaluate_targets(bench: Bench, cli: dict) -> list[dict]:
         fresh = find("engine batched: simulate(batch=B), fresh")
         if fresh:
             info += f"; a fresh record each call {fresh.steps_per_s / best.steps_per_s:.2f} of hand-fused"
+        info += apart
         target(f"engine batched end to end >= {TARGET_BATCH_OF_FUSED:g} of hand-fused SIMD (B={batch.batch})",
                ratio, ratio >= TARGET_BATCH_OF_FUSED, f"{ratio:.2f} of hand-fused", info)
     network = find("world network batched")
     network_kernel = find("world network, kernel only")
     bilateral_world = find("world bilateral batched")
+    multi = find("world multilateral batched")
+    apart_net = (f"; timed apart {network.steps_per_s / bilateral_world.steps_per_s:.2f}"
+                 if network and bilateral_world else "")
+    if side_engine and find("side by side: world network"):
+        network, bilateral_world = find("side by side: world network"), side_engine
+    else:
+        apart_net = ""
+    multi_base = bilateral_world if not apart_net else find("world bilateral batched")
+    if side_engine and find("side by side: world multilateral"):
+        multi, multi_base = find("side by side: world multilateral"), side_engine
     if network and bilateral_world:
         ratio = network.steps_per_s / bilateral_world.steps_per_s
         info = f"network {network.steps_per_s:.3g}, bilateral {bilateral_world.steps_per_s:.3g}"
+        info += apart_net
         if network_kernel:
             info += f"; network kernel only {network_kernel.steps_per_s:.3g}"
         target(f"network world batched >= {TARGET_NETWORK_OF_BILATERAL:g} of the bilateral world",
                ratio, ratio >= TARGET_NETWORK_OF_BILATERAL, f"{ratio:.2f} of bilateral", info)
-    multi = find("world multilateral batched")
-    if multi and bilateral_world:
-        per_device = (multi.steps_per_s * multi.extra["devices"]) / (bilateral_world.steps_per_s * 2)
+    if multi and multi_base:
+        per_device = (multi.steps_per_s * multi.extra["devices"]) / (multi_base.steps_per_s * 2)
         target(f"multilateral 2m1s batched >= {TARGET_MULTILATERAL_OF_BILATERAL:g} of the bilateral "
                "world per device-step", per_device, per_device >= TARGET_MULTILATERAL_OF_BILATERAL,
                f"{per_device:.2f} of bilateral",
                f"multilateral {multi.steps_per_s:.3g} system-steps/s x 3 devices, bilateral "
-               f"{bilateral_world.steps_per_s:.3g} x 2")
+               f"{multi_base.steps_per_s:.3g} x 2")
     coupled = find("joints: two-joint device, coupled")
     independent = find("joints: two-joint device, independent")
     if coupled and independent:
@@ -776,6 +839,7 @@ def main(argv: list[str] | None = None) -> int:
         bench.guarded("engine batched", bench.engine_batch)
         bench.guarded("worlds batched", bench.worlds_batched)
         bench.guarded("hand-fused numba", bench.fused)
+        bench.guarded("side by side", bench.batched_side_by_side)
         bench.guarded("pure Python", bench.pure_python)
         bench.python_control()
         bench.bdsim()
