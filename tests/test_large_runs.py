@@ -16,7 +16,7 @@ import bilateral as bl
 from bilateral import cli, progress
 from bilateral.analysis.metric_needs import NEEDS, derive_needs, partial_metrics
 from bilateral.errors import ConfigError
-from bilateral.sim import loop, recording
+from bilateral.sim import loop, recording, records
 from bilateral.sim.recording import MemoryLimitExceeded, RunEstimate, parse_size
 
 bilateral_world = importlib.import_module("bilateral.worlds.bilateral")
@@ -96,6 +96,7 @@ def test_fewer_signals_lower_the_estimate_in_proportion(capsys, monkeypatch):
 def test_default_limit_is_a_fraction_of_available_memory_and_the_variable_overrides(monkeypatch):
     monkeypatch.delenv(recording.LIMIT_ENV, raising=False)
     monkeypatch.setattr(recording, "available_bytes", lambda: 8_000_000_000)
+    records.release()  # records kept by earlier runs in this process count as available
     limit, source = recording.memory_limit()
     assert limit == int(recording.DEFAULT_FRACTION * 8e9) and "available" in source
     recording.check_memory(RunEstimate(1, 1000, 10))  # small: passes

@@ -108,8 +108,9 @@ def test_the_memory_check_counts_free_kept_records_as_available(monkeypatch):
     _run()
     free = records.kept_free_bytes()
     assert free == records._KEPT[0].nbytes > 0
-    limit, _ = recording.memory_limit()
+    limit, source = recording.memory_limit()
     assert limit == int(recording.DEFAULT_FRACTION * (1000 + free))
+    assert "kept for reuse" in source
     held = _run()  # the same record again, now in use: no longer available
     assert records.kept_free_bytes() == 0 and len(records._KEPT) == 1
     _run()  # a second record, dropped at once

@@ -107,9 +107,11 @@ def memory_limit() -> tuple[int | None, str]:
     if available is None:
         return None, "available memory unknown"
     # the records kept for reuse that no one refers to are let go before a new one is made
-    available += kept_free_bytes()
+    kept = kept_free_bytes()
+    held = f", {format_bytes(kept)} of them records kept for reuse" if kept else ""
+    available += kept
     return (int(DEFAULT_FRACTION * available),
-            f"{DEFAULT_FRACTION:.0%} of the {format_bytes(available)} available")
+            f"{DEFAULT_FRACTION:.0%} of the {format_bytes(available)} available{held}")
 
 
 @dataclass(frozen=True)
