@@ -73,7 +73,6 @@ def linear_arm_scenario(scenario, at: Sequence[float] | None = None):
 
 def _rest_state(scenario):
     """``(spec, P, S*, inputs)``: the arrays of one element after its first sample at rest."""
-    from ..plants.arm_kernel import arm_rows
     from ..plugins.arm_world import world_for
     from ..sim.loop import allocate_record, run_tasks
 
@@ -88,9 +87,7 @@ def _rest_state(scenario):
     # the coupling through M(q); the linear part keeps the viscous term at every speed and
     # never sticks, as the 1-D worlds' two-port
     for band in ("arm_m", "arm_s"):
-        rows = a["variant"].rows[band]
-        a["P"][rows.start + arm_rows(a["variant"].ns if band == "arm_s" else world.MASTER_JOINTS)
-               .offsets[-1]] = 0.0
+        a["P"][a["variant"].rows[band].stick_v] = 0.0
     S = a["S"].copy()
     inputs = (np.ascontiguousarray(a["profiles"][:, :, :1]), a["profile_row"])
     _step(spec, a["P"], S, inputs, scenario.sim, allocate_record, run_tasks)  # the clutch engages

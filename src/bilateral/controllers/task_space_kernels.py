@@ -62,11 +62,15 @@ def kinematics_step(rows, arm_p0: int, kin, ctrl_p0: int, w0_row: int) -> Any:
     return kinematics
 
 
-def kinematics_body(rows, arm_p0: int, kin, ctrl_p0: int, w0_row: int, shifts: ArmShifts) -> Any:
+def kinematics_body(rows, arm_p0: int, kin, ctrl_p0: int, w0_row: int, shifts: ArmShifts,
+                    joints: tuple[int, int] | None = None) -> Any:
     """3: the arm's task-space state from its joints' estimates, ``kinematics(p, s, i, arm)`` (inlined).
 
     ``rows``, ``arm_p0``, ``kin``, ``w0_row`` are the first arm's; arm ``arm`` reads them shifted
-    by :class:`ArmShifts` (one body, lowered once, for the arms of one joint count).
+    by :class:`ArmShifts` (one body, lowered once, for the arms of one joint count). ``joints =
+    (n0, dn)``: arm ``arm`` has ``n0 + arm * dn`` joints, at most ``len(rows.joints)``, whose
+    rows (``kin``, ``arm_p0``'s band) have room for that many (the loops guarded as in
+    :func:`bilateral.plants.arm_kernel.arm_substep`); ``None``: every arm has ``len(rows.joints)``.
 
     The joints' RFOBs see every torque their nominal model ``M_n,j q''_j`` leaves out: the
     tip's load, and the arm's own coupling, Coriolis and gravity torques. The known part
@@ -80,6 +84,7 @@ def kinematics_body(rows, arm_p0: int, kin, ctrl_p0: int, w0_row: int, shifts: A
     ``F_hat = J^#T tau_ext``.
     """
     n = len(rows.joints)
+    n0, dn = (n, 0) if joints is None else joints
     q_rows = tuple(j.dev_s.x_prev for j in rows.joints)
     v_rows = tuple(j.dev_s.v_prev for j in rows.joints)
     f_rows = tuple(j.dev_s.f_hat for j in rows.joints)
@@ -100,6 +105,7 @@ def kinematics_body(rows, arm_p0: int, kin, ctrl_p0: int, w0_row: int, shifts: A
         dp = arm * sh_dp
         ap = arm * sh_ap
         ks = arm * sh_ks
+        na = n0 + arm * dn  # this arm's joints (n: the rows' room)
         theta = 0.0
         omega = 0.0
         x = 0.0
@@ -107,6 +113,8 @@ def kinematics_body(rows, arm_p0: int, kin, ctrl_p0: int, w0_row: int, shifts: A
         ax = 0.0
         ay = 0.0
         for a in range(n):
+            if a >= na:
+                continue
             theta += s[q_rows[a] + ds, i]
             omega += s[v_rows[a] + ds, i]
             la = p[len0 + ap + a, i]
@@ -123,23 +131,31 @@ def kinematics_body(rows, arm_p0: int, kin, ctrl_p0: int, w0_row: int, shifts: A
             s[sin0 + ks + a, i] = sa
             s[om0 + ks + a, i] = omega
         for a in range(n - 2, -1, -1):  # J's columns are suffix sums of the links' terms
-            s[jx0 + ks + a, i] += s[jx0 + ks + a + 1, i]
-            s[jy0 + ks + a, i] += s[jy0 + ks + a + 1, i]
+            if a + 1 < na:
+                s[jx0 + ks + a, i] += s[jx0 + ks + a + 1, i]
+                s[jy0 + ks + a, i] += s[jy0 + ks + a + 1, i]
         # the known torques, plants/arm.py: L^T (h + G) + (L^T A L + diag(rotor) - diag(M_n)) q''
         suffix = 0.0
         for a in range(n - 1, -1, -1):
+            if a >= na:
+                continue
             ca = s[cos0 + ks + a, i]
-            h = velocity_product(p, s, i, a, n, mu0 + ap, cos0 + ks, sin0 + ks, om0 + ks)
+            h = velocity_product(p, s, i, a, na, n, mu0 + ap, cos0 + ks, sin0 + ks, om0 + ks)
             suffix += h + p[gam0 + ap + a, i] * ca
             s[te0 + ks + a, i] = suffix
         for jj in range(n):
+            if jj >= na:
+                continue
             row = 0.0
             inertial = 0.0
             for kk in range(n - 1, -1, -1):
+                if kk >= na:
+                    continue
                 col = 0.0
                 for a in range(jj, n):
-                    col += p[mu0 + ap + a * n + kk, i] * (s[cos0 + ks + a, i] * s[cos0 + ks + kk, i]
-                                                     + s[sin0 + ks + a, i] * s[sin0 + ks + kk, i])
+                    if a < na:
+                        col += p[mu0 + ap + a * n + kk, i] * (s[cos0 + ks + a, i] * s[cos0 + ks + kk, i]
+                                                         + s[sin0 + ks + a, i] * s[sin0 + ks + kk, i])
                 row += col
                 m_jk = row + (p[rot0 + ap + jj, i] - p[mn_rows[jj] + dp, i] if kk == jj else 0.0)
                 inertial += m_jk * s[qdd0 + ks + kk, i]
@@ -153,6 +169,8 @@ def kinematics_body(rows, arm_p0: int, kin, ctrl_p0: int, w0_row: int, shifts: A
         jxy = 0.0
         jyy = 0.0
         for a in range(n):
+            if a >= na:
+                continue
             jx = s[jx0 + ks + a, i]
             jy = s[jy0 + ks + a, i]
             vx += jx * s[v_rows[a] + ds, i]
@@ -164,6 +182,8 @@ def kinematics_body(rows, arm_p0: int, kin, ctrl_p0: int, w0_row: int, shifts: A
         fx = 0.0
         fy = 0.0
         for a in range(n):  # J^# = J^T G, F_hat = J^#T tau_hat
+            if a >= na:
+                continue
             jx = s[jx0 + ks + a, i]
             jy = s[jy0 + ks + a, i]
             pxa = jx * gxx + jy * gxy
@@ -203,16 +223,18 @@ def joint_actuation_step(rows, kin, ctrl_p0: int, limit_rows: tuple[int, int], p
 
 
 def actuation_body(rows, kin, ctrl_p0: int, limit_rows: tuple[int, int], posture_p0: int, ref_rows,
-                   shifts: ArmShifts):
+                   shifts: ArmShifts, joints: tuple[int, int] | None = None):
     """5-6: task acceleration -> joint references -> currents, per joint, on column ``i`` (inlined).
 
     ``actuate(p, s, i, ax_ref, ay_ref, arm)``: ``rows``, ``kin``, ``limit_rows``, ``posture_p0``
     are the first arm's, arm ``arm`` reads them shifted by :class:`ArmShifts`. In joint-tracking
     mode arm 0 (the master) holds its posture and the others (the slave) track their joint
     reference ``ref_rows`` (q_r, q_r', q_r'' rows per joint); both laws are evaluated and the
-    arm's selected, each its own expression (the same bits as a law of its own).
+    arm's selected, each its own expression (the same bits as a law of its own). ``joints``: as
+    :func:`kinematics_body`'s (an arm of more than 2 joints is redundant: its null-space term).
     """
     n = len(rows.joints)
+    n0, dn = (n, 0) if joints is None else joints
     q_rows = tuple(j.dev_s.x_prev for j in rows.joints)
     v_rows = tuple(j.dev_s.v_prev for j in rows.joints)
     true_q = tuple(j.x for j in rows.joints)
@@ -222,7 +244,8 @@ def actuation_body(rows, kin, ctrl_p0: int, limit_rows: tuple[int, int], posture
     mode_row, dob_row = ctrl_p0 + ts.P_MODE_JOINT, ctrl_p0 + ts.P_DOB
     nkd, nkp = ctrl_p0 + ts.P_NULL_KD, ctrl_p0 + ts.P_NULL_KP
     jkp, jkd = ctrl_p0 + ts.P_JOINT_KP, ctrl_p0 + ts.P_JOINT_KD
-    redundant = n > 2
+    # some arm of the body has more than 2 joints (which one: ``na > 2``, at run time)
+    any_redundant = max(n0, n0 + dn) > 2
     mid0, inv0 = limit_rows
     q_r, qd_r, qdd_r = ref_rows
     sh_ds, sh_dp, sh_j, sh_ks = shifts.dev_s, shifts.dev_p, shifts.joint, shifts.kin
@@ -235,13 +258,17 @@ def actuation_body(rows, kin, ctrl_p0: int, limit_rows: tuple[int, int], posture
         ks = arm * sh_ks
         lo = arm * sh_lim
         po = posture_p0 + arm * sh_post
+        na = n0 + arm * dn  # this arm's joints (n: the rows' room)
+        redundant = na > 2
         rx = ax_ref - s[jdqx0 + ks, i]
         ry = ay_ref - s[jdqy0 + ks, i]
         # the null-space term of a redundant arm: q''_0 - J^# J q''_0
         nx = 0.0
         ny = 0.0
-        if redundant:
+        if any_redundant and redundant:
             for a in range(n):
+                if a >= na:
+                    continue
                 q0 = -p[nkd, i] * s[v_rows[a] + ds, i] - p[nkp, i] * (s[q_rows[a] + ds, i] - p[po + a, i])
                 s[qdd0 + ks + a, i] = q0
                 nx += s[jx0 + ks + a, i] * q0
@@ -249,6 +276,8 @@ def actuation_body(rows, kin, ctrl_p0: int, limit_rows: tuple[int, int], posture
         joint_mode = p[mode_row, i] > 0.5
         limit = 0.0
         for a in range(n):
+            if a >= na:
+                continue
             task = s[px0 + ks + a, i] * (rx - nx) + s[py0 + ks + a, i] * (ry - ny)
             task = task + s[qdd0 + ks + a, i] if redundant else task
             q = s[q_rows[a] + ds, i]

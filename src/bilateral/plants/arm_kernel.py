@@ -52,27 +52,53 @@ def arm_state(joints: int) -> Declaration:
                    ("drive", n), ("acc", n), ("stuck", n))
 
 
-def pack_arm(arm: ArmParams, tip_mass_kg: float = 0.0) -> np.ndarray:
-    """The rows of :func:`arm_rows` for ``arm`` (a point mass at the tip folded into ``mu``)."""
+def pack_arm(arm: ArmParams, tip_mass_kg: float = 0.0, room: int | None = None) -> np.ndarray:
+    """The rows of :func:`arm_rows` for ``arm`` (a point mass at the tip folded into ``mu``).
+
+    ``room``: the rows of ``arm_rows(room)`` for an arm of fewer joints (its ``mu`` the top-left
+    block of ``room x room``, each per-joint group its first rows; the rest 0, never read:
+    :func:`arm_substep`'s ``joints``); None: ``arm.joints``.
+    """
+    n = arm.joints
+    room = n if room is None else room
+    if room < n:
+        raise ValueError(f"pack_arm: room for {room} joints, the arm has {n}")
     mu, gamma = link_coefficients(arm, tip_mass_kg)
-    return np.concatenate([mu.ravel(), gamma * arm.gravity_m_s2, arm.link_lengths_m,
-                           arm.reflected_rotor_inertias, arm.joint_torque_constants,
-                           arm.viscous_n_m_s_per_rad, arm.coulomb_n_m, arm.static_n_m,
+    mu_room = np.zeros((room, room))
+    mu_room[:n, :n] = mu
+
+    def pad(values):
+        out = np.zeros(room)
+        out[:n] = values
+        return out
+
+    return np.concatenate([mu_room.ravel(), pad(gamma * arm.gravity_m_s2), pad(arm.link_lengths_m),
+                           pad(arm.reflected_rotor_inertias), pad(arm.joint_torque_constants),
+                           pad(arm.viscous_n_m_s_per_rad), pad(arm.coulomb_n_m), pad(arm.static_n_m),
                            [arm.stick_velocity_rad_s]])
 
 
 @njit(inline="always", cache=True)
-def velocity_product(p, s, i, a, n, mu0, cos0, sin0, om0):
+def velocity_product(p, s, i, a, n, stride, mu0, cos0, sin0, om0):
     """``h_a = sum_b mu_ab sin(theta_a - theta_b) omega_b^2``, link ``a``'s velocity-product term
     (:mod:`.arm`), from the absolute angles' cosines, sines and rates in rows ``cos0``,
-    ``sin0``, ``om0``; the plant's dynamics and the controller's known torques share it."""
+    ``sin0``, ``om0``; the plant's dynamics and the controller's known torques share it.
+
+    ``n`` joints (the sum's ``b < n``) in rows with room for ``stride`` (``mu`` row-major
+    ``stride x stride``, ``stride`` a compile-time constant). ``n`` may be a run-time joint
+    count (:func:`bilateral.controllers.task_space_kernels.kinematics_body` of arms of
+    different joint counts): the loop runs to ``stride`` and a term past ``n`` is not taken
+    (a select, not a guarded block: the lane loop around it stays one block that vectorises),
+    so the sum is the arm's own, term for term in the same order.
+    """
     ca = s[cos0 + a, i]
     sa = s[sin0 + a, i]
     h = 0.0
-    for b in range(n):
+    for b in range(stride):
         # sin(theta_a - theta_b) = s_a c_b - c_a s_b
         ob = s[om0 + b, i]
-        h += p[mu0 + a * n + b, i] * (sa * s[cos0 + b, i] - ca * s[sin0 + b, i]) * ob * ob
+        term = p[mu0 + a * stride + b, i] * (sa * s[cos0 + b, i] - ca * s[sin0 + b, i]) * ob * ob
+        h = h + term if b < n else h
     return h
 
 
@@ -102,6 +128,9 @@ class ArmPlant:
         or gravity: the baseline ``bench/arm_world.py`` measures the coupled plant against.
     nominal_mass_row : int
         The nominal mass's offset in a device band (``bilateral.devices.P_MN``), for ``coupled = False``.
+    room : int or None
+        The joints its bands have room for (``arm_rows(room)``, ``arm_state(room)``; its own
+        joints first, :func:`pack_arm`'s ``room``), at least its joints; None: its joints.
     """
 
     params_p0: int
@@ -109,6 +138,7 @@ class ArmPlant:
     load: object = None
     coupled: bool = True
     nominal_mass_row: int = 0
+    room: int | None = None
 
     def substep(self, rows):
         """The inlined sub-step ``sub(p, s, i, j, dt)`` of the arm whose joint rows are ``rows``."""
@@ -121,7 +151,7 @@ class ArmPlant:
         body = arm_substep(tuple(jr.x for jr in rows.joints), tuple(jr.v for jr in rows.joints),
                            tuple(jr.dev_s.i_prev for jr in rows.joints),
                            tuple(jr.dev_p.start + self.nominal_mass_row for jr in rows.joints),
-                           self.params_p0, self.scratch_s0, tip, self.coupled, (0, 0, 0))
+                           self.params_p0, self.scratch_s0, tip, self.coupled, (0, 0, 0), self.room)
 
         @njit(inline="always")
         def sub(p, s, i, j, dt):
@@ -131,7 +161,8 @@ class ArmPlant:
 
 
 def arm_substep(q_rows: tuple, v_rows: tuple, i_rows: tuple, mn_rows: tuple, params_p0: int,
-                scratch_s0: int, tip_force, coupled: bool, shifts: tuple[int, int, int]):
+                scratch_s0: int, tip_force, coupled: bool, shifts: tuple[int, int, int],
+                room: int | None = None):
     """The arm's sub-step as ``sub(p, s, i, j, dt, arm)`` (inlined; the module docstring's equations).
 
     Every row is a constant of the closure plus a shift per arm: ``arm * shifts[0]`` in ``P``,
@@ -140,15 +171,21 @@ def arm_substep(q_rows: tuple, v_rows: tuple, i_rows: tuple, mn_rows: tuple, par
     joint count whose bands are evenly spaced (:func:`bilateral.worlds.arm_pair.pair_physics`,
     a run-time loop over the arms); ``shifts = (0, 0, 0)`` is one arm's own rows. ``tip_force(p,
     s, i, j, dt, x, y, vx, vy, arm)`` is the load on the tip (it sums its force itself).
+    ``room``: the joints the bands have room for (``arm_rows(room)``, ``arm_state(room)``: an
+    arm of fewer joints in bands laid out for another arm's count), at least ``len(q_rows)``;
+    None: ``len(q_rows)``. The loops run over the arm's own joints.
     """
     n = len(q_rows)
+    m = n if room is None else room  # the bands' room: their rows' strides
+    if m < n:
+        raise ValueError(f"arm_substep: bands with room for {m} joints, the arm has {n}")
     p0 = params_p0
-    mu0, gam0, len0, rot0 = p0, p0 + n * n, p0 + n * n + n, p0 + n * n + 2 * n
-    kt0, vis0, cou0, sta0 = p0 + n * n + 3 * n, p0 + n * n + 4 * n, p0 + n * n + 5 * n, p0 + n * n + 6 * n
-    stick = p0 + n * n + 7 * n
+    mu0, gam0, len0, rot0 = p0, p0 + m * m, p0 + m * m + m, p0 + m * m + 2 * m
+    kt0, vis0, cou0, sta0 = p0 + m * m + 3 * m, p0 + m * m + 4 * m, p0 + m * m + 5 * m, p0 + m * m + 6 * m
+    stick = p0 + m * m + 7 * m
     s0 = scratch_s0
-    cos0, sin0, om0, m0, dr0, acc0, st0 = (s0, s0 + n, s0 + 2 * n, s0 + 3 * n, s0 + 3 * n + n * n,
-                                           s0 + 4 * n + n * n, s0 + 5 * n + n * n)
+    cos0, sin0, om0, m0, dr0, acc0, st0 = (s0, s0 + m, s0 + 2 * m, s0 + 3 * m, s0 + 3 * m + m * m,
+                                           s0 + 4 * m + m * m, s0 + 5 * m + m * m)
     p_shift, s_shift, mn_shift = shifts
 
     @njit(inline="always")
@@ -181,7 +218,7 @@ def arm_substep(q_rows: tuple, v_rows: tuple, i_rows: tuple, mn_rows: tuple, par
         for a in range(n - 1, -1, -1):
             ca = s[cos0 + so + a, i]
             sa = s[sin0 + so + a, i]
-            h = velocity_product(p, s, i, a, n, mu0 + po, cos0 + so, sin0 + so, om0 + so)
+            h = velocity_product(p, s, i, a, n, m, mu0 + po, cos0 + so, sin0 + so, om0 + so)
             la = p[len0 + po + a, i]
             if coupled:
                 acc_sum += la * (ca * fy - sa * fx) - h - p[gam0 + po + a, i] * ca
@@ -196,11 +233,11 @@ def arm_substep(q_rows: tuple, v_rows: tuple, i_rows: tuple, mn_rows: tuple, par
                 for a in range(jj, n):
                     ca = s[cos0 + so + a, i]
                     sa = s[sin0 + so + a, i]
-                    col += p[mu0 + po + a * n + kk, i] * (ca * s[cos0 + so + kk, i]
+                    col += p[mu0 + po + a * m + kk, i] * (ca * s[cos0 + so + kk, i]
                                                           + sa * s[sin0 + so + kk, i])
                 row += col
-                s[m0 + so + jj * n + kk, i] = row
-            s[m0 + so + jj * n + jj, i] += p[rot0 + po + jj, i]
+                s[m0 + so + jj * m + kk, i] = row
+            s[m0 + so + jj * m + jj, i] += p[rot0 + po + jj, i]
         # Karnopp friction per joint on its own drive (module docstring)
         st = p[stick + po, i]
         for a in range(n):
@@ -221,23 +258,23 @@ def arm_substep(q_rows: tuple, v_rows: tuple, i_rows: tuple, mn_rows: tuple, par
         # Cholesky M = R R^T in place (lower triangle), then R R^T q'' = drive
         for r in range(n if coupled else 0):
             for c in range(r + 1):
-                acc = s[m0 + so + r * n + c, i]
+                acc = s[m0 + so + r * m + c, i]
                 for k in range(c):
-                    acc -= s[m0 + so + r * n + k, i] * s[m0 + so + c * n + k, i]
+                    acc -= s[m0 + so + r * m + k, i] * s[m0 + so + c * m + k, i]
                 if r == c:
-                    s[m0 + so + r * n + r, i] = math.sqrt(acc)
+                    s[m0 + so + r * m + r, i] = math.sqrt(acc)
                 else:
-                    s[m0 + so + r * n + c, i] = acc / s[m0 + so + c * n + c, i]
+                    s[m0 + so + r * m + c, i] = acc / s[m0 + so + c * m + c, i]
         for r in range(n if coupled else 0):
             acc = s[dr0 + so + r, i]
             for k in range(r):
-                acc -= s[m0 + so + r * n + k, i] * s[acc0 + so + k, i]
-            s[acc0 + so + r, i] = acc / s[m0 + so + r * n + r, i]
+                acc -= s[m0 + so + r * m + k, i] * s[acc0 + so + k, i]
+            s[acc0 + so + r, i] = acc / s[m0 + so + r * m + r, i]
         for r in range(n - 1 if coupled else -1, -1, -1):
             acc = s[acc0 + so + r, i]
             for k in range(r + 1, n):
-                acc -= s[m0 + so + k * n + r, i] * s[acc0 + so + k, i]
-            s[acc0 + so + r, i] = acc / s[m0 + so + r * n + r, i]
+                acc -= s[m0 + so + k * m + r, i] * s[acc0 + so + k, i]
+            s[acc0 + so + r, i] = acc / s[m0 + so + r * m + r, i]
         for a in range(n):
             v = s[v_rows[a] + so, i]
             v_new = v + s[acc0 + so + a, i] * dt

@@ -67,7 +67,7 @@ from ..sim.roster import Device, Roster
 from ..sim.sample import chunk_runner
 from ..sim.trajectory import Trajectory
 from .arm_pair import add_pair_bands, pair_physics, pair_steps
-from .arm_split import split_phases, split_physics, split_steps
+from .arm_split import split_phases, split_physics
 
 SECTIONS: dict[str, type] = {
     "sim": SimParams, "master": MasterArmParams, "slave": ArmParams, "estimators": JointEstimatorParams,
@@ -104,8 +104,8 @@ class _Variant:
     steps: dict | None = None
     # the plug-in bands (plugins/arm_building.py): none but in a variant built for plug-ins
     plugins: Any = None
-    # the one-lane path's chunk where it differs from ``run_chunk`` (the vector path's): a
-    # 3-joint slave's out-of-line steps are compiled per literal lane count (sim/outline.py)
+    # the one-lane path's chunk where it differs from ``run_chunk`` (the vector path's): out-of-line
+    # steps are compiled per literal lane count (sim/outline.py)
     run_chunk_one: Any = None
 
 
@@ -116,30 +116,32 @@ def _variant(ns: int, coupled: bool = True) -> _Variant:
     roster = Roster(Device("master", joints=MASTER_JOINTS), Device("slave", joints=ns))
     P, S = Layout(f"arm{ns} parameters"), Layout(f"arm{ns} state")
     master, slave = roster.place(P, S)
-    # each arm's band, then its tip's (the hand's, padded to the wall's size, and the wall's): with
-    # a slave of the master's joint count the two arms' bands are evenly spaced (worlds/arm_pair.py)
-    r = {"arm_m": P.add("arm_m", arm_rows(MASTER_JOINTS)), "hand": P.add("hand", TIP_HAND)}
+    # every arm band has room for the slave's joints (ns >= the master's), so that one body steps
+    # both arms (worlds/arm_pair.py); each arm's band, then its tip's (the hand's, padded to the
+    # wall's size, and the wall's): the two arms' bands are evenly spaced
+    room = ns
+    r = {"arm_m": P.add("arm_m", arm_rows(room)), "hand": P.add("hand", TIP_HAND)}
     P.rows("hand_pad", ("unused", TIP_WALL.size - TIP_HAND.size))
     r |= {
         "arm_s": P.add("arm_s", arm_rows(ns)), "wall": P.add("wall", TIP_WALL),
         "ctrl": P.add("ctrl", ts.PARAMS), "law_x": P.add("law_x", table21.PARAMS),
         "law_y": P.add("law_y", table21.PARAMS),
-        "limits": P.rows("limits", ("mid_m", MASTER_JOINTS), ("inv_half_m", MASTER_JOINTS), ("mid_s", ns),
+        "limits": P.rows("limits", ("mid_m", room), ("inv_half_m", room), ("mid_s", ns),
                          ("inv_half_s", ns), "w0_m", "w0_s"),
-        "posture": P.rows("posture", ("q_m", MASTER_JOINTS), ("q_s", ns)),
+        "posture": P.rows("posture", ("q_m", room), ("q_s", ns)),
     }
     # plug-in hands and walls: a selection band and a band each after every row above, only in
     # a variant of this module built for them (plugins/arm_world.py); none here
     plug = arm_building.parameter_bands(P)
-    # one physics body for both arms (and one kinematics, one actuation): a slave of the master's
-    # joint count (worlds/arm_pair.py)
+    # one kinematics and one actuation body for both arms (worlds/arm_pair.py); one physics body
+    # too for arms of one joint count, a physics phase per arm otherwise (worlds/arm_split.py)
     pair = ns == MASTER_JOINTS
     if pair:
         bands = add_pair_bands(S, ns)
         r["scr_m"], r["scr_s"] = bands["scr_m"], bands["scr_s"]
     else:
-        r["scr_m"], r["scr_s"] = S.add("arm_m", arm_state(MASTER_JOINTS)), S.add("arm_s", arm_state(ns))
-    r["kin_m"] = S.add("kin_m", kinematics_rows(MASTER_JOINTS))
+        r["scr_m"], r["scr_s"] = S.add("arm_m", arm_state(room)), S.add("arm_s", arm_state(ns))
+    r["kin_m"] = S.add("kin_m", kinematics_rows(room))
     r["kin_s"] = S.add("kin_s", kinematics_rows(ns))
     r["sample"] = S.rows("sample", "x_int", "y_int", "vx_int", "vy_int", "engaged", "engaged_prev",
                          "x_m0", "y_m0", "x_s0", "y_s0", "x_hold", "y_hold", "ax_m", "ay_m", "ax_s",
@@ -156,18 +158,14 @@ def _variant(ns: int, coupled: bool = True) -> _Variant:
     laws = (arm_building.hand_laws(plug), arm_building.wall_laws(plug)) if plug.plugins else ((), ())
     if pair:
         physics, physics_m, physics_s = pair_physics(master, slave, r, bands, coupled, P_MN, laws)
-    else:  # one phase per arm, out of line (worlds/arm_split.py)
-        physics_m, physics_s = split_physics(master, slave, r, coupled, P_MN, laws)
+    else:
+        physics_m, physics_s = split_physics(master, slave, r, coupled, P_MN, laws, room)
 
     refs = (tuple(sm.q_r + a for a in range(ns)), tuple(sm.qd_r + a for a in range(ns)),
             tuple(sm.qdd_r + a for a in range(ns)))
-    if pair:  # 3 and 6 of both arms: one body each (worlds/arm_pair.py)
-        kin_both, act_both, per_arm = pair_steps(master, slave, r, refs)
-        kin_fn_m, kin_fn_s, act_m, act_s = (per_arm[k] for k in ("kin_m", "kin_s", "act_m", "act_s"))
-        pair_phases = (kin_both, act_both, physics)
-    else:
-        per_arm, lane_steps = split_steps(master, slave, r, refs)
-        kin_fn_m, kin_fn_s, act_m, act_s = (per_arm[k] for k in ("kin_m", "kin_s", "act_m", "act_s"))
+    # 3 and 6 of both arms: one body each (worlds/arm_pair.py)
+    kin_both, act_both, per_arm = pair_steps(master, slave, r, refs)
+    kin_fn_m, kin_fn_s, act_m, act_s = (per_arm[k] for k in ("kin_m", "kin_s", "act_m", "act_s"))
 
     lx, ly = r["law_x"].start, r["law_y"].start
     k1, k2 = lx + table21.P_K1, lx + table21.P_K2
@@ -206,13 +204,6 @@ def _variant(ns: int, coupled: bool = True) -> _Variant:
         s[sm.ay_m, i] = aym if eng else 0.0
         s[sm.ax_s, i] = axs if eng else hold_x
         s[sm.ay_s, i] = ays if eng else hold_y
-
-    def phases_for(lanes: int) -> tuple:
-        """Steps 3, 6 and 8 of a chunk of ``lanes`` lanes: the pair's inlined bodies, or each
-        arm's out of line (sim/outline.py: one compiled function per arm and step)."""
-        if pair:
-            return pair_phases
-        return split_phases(lanes, physics_m, physics_s, lane_steps)
 
     def head_for(kin_both, act_both):
         """Steps 1-6 of the sample with the given steps 3 and 6."""
@@ -258,13 +249,14 @@ def _variant(ns: int, coupled: bool = True) -> _Variant:
             kin.limit]
         kinds += [POSITION, POSITION] + [VELOCITY] * len(dev.joints) + [FINITE] * len(dev.joints) + [LIMIT]
     def chunk_for(lanes: int):
-        kin_both, act_both, physics = phases_for(lanes)
-        return chunk_runner(prepare, head_for(kin_both, act_both), physics, (),
+        # the pair: every step inlined; a 3-joint slave: steps 3, 6 and 8 out of line, compiled
+        # for the path's literal lane count (worlds/arm_split.py, sim/outline.py)
+        kin, act, phys = (kin_both, act_both, physics) if pair else split_phases(
+            lanes, kin_both, act_both, physics_m, physics_s)
+        return chunk_runner(prepare, head_for(kin, act), phys, (),
                             (sums.f_env_x, sums.f_env_y, sums.f_op_x, sums.f_op_y), tuple(hrows),
                             tuple(kinds))
 
-    # a chunk runner per path where steps 3, 6 and 8 are out of line: each is compiled for its
-    # path's literal lane count (sim/outline.py); the pair's one runner serves both paths
     run_chunk = chunk_for(LANES)
     run_chunk_one = run_chunk if pair else chunk_for(1)
     steps = {"kin_m": kin_fn_m, "kin_s": kin_fn_s, "law": clutch_and_law, "act_m": act_m, "act_s": act_s,
@@ -388,7 +380,7 @@ def _param_column(sc, variant: _Variant) -> np.ndarray:
             est = sc.estimators.for_joint(arm, j)
             max_torque = arm.max_currents_a[j] * arm.joint_torque_constants[j]
             col[span(joint.dev_p)] = pack_device(est, max_torque, arm.encoder_resolution_rad, sc.sim.period_s)
-    col[span(r["arm_m"])] = pack_arm(sc.master, hand_mass)
+    col[span(r["arm_m"])] = pack_arm(sc.master, hand_mass, variant.ns)  # room for the slave's joints
     col[span(r["arm_s"])] = pack_arm(sc.slave)
     col[span(r["ctrl"])] = sc.controller.pack()
     col[span(r["law_x"])] = sc.controller.pack_axis(0)

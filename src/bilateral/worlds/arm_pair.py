@@ -31,12 +31,15 @@ of each per arm (``worlds/arm.py``): its joints' loops are compile-time bounds.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 from numba import njit
 
 from ..controllers.task_space_kernels import ArmShifts, actuation_body, kinematics_body
 from ..layout import declare
 from ..plants.arm_kernel import arm_state, arm_substep
 from ..plants.tip_loads import hand_or_wall
+from ..sim.roster import JointRows
 
 
 def copy_rows(n: int):
@@ -56,11 +59,45 @@ def add_pair_bands(S, n: int) -> dict:
 
 
 def _check_even(what: str, master: tuple, slave: tuple) -> int:
-    """The one shift between the master's rows and the slave's, or ValueError (a layout bug)."""
-    shifts = {b - a for a, b in zip(master, slave, strict=True)}
+    """The one shift between the master's rows and the slave's, or ValueError (a layout bug).
+
+    A slave of more joints than the master: its first ``len(master)`` rows against the master's.
+    """
+    shifts = {b - a for a, b in zip(master, slave[:len(master)], strict=True)}
     if len(shifts) != 1:
         raise ValueError(f"arm pair: the arms' {what} rows are not evenly spaced ({sorted(shifts)})")
     return shifts.pop()
+
+
+class ArmJoints(NamedTuple):
+    """The joint rows a body of both arms is built on (its ``rows.joints``): the master's, then
+    the slave's further joints shifted back by the master-to-slave shifts, so that arm 1 reads
+    the slave's own rows; arm 0 (the master) never reads those (its joint loops are guarded)."""
+
+    joints: tuple
+
+
+def _shifted(band, shift: int):
+    """A layout band (a named tuple of rows) moved by ``shift`` rows."""
+    return type(band)(*(row + shift for row in band))
+
+
+def joint_counts(master, slave) -> tuple[int, int]:
+    """``(n0, dn)``: arm ``a`` of the pair has ``n0 + a * dn`` joints (the bodies' ``joints``);
+    ValueError for a master of more joints than the slave (its rows would not be the room's)."""
+    n_m, n_s = len(master.joints), len(slave.joints)
+    if n_s < n_m:
+        raise ValueError(f"arm pair: a master of {n_m} joints and a slave of {n_s}: the slave must "
+                         "have at least the master's joints")
+    return n_m, n_s - n_m
+
+
+def room_joints(master, slave, shifts: ArmShifts) -> ArmJoints:
+    """The master's joints and, past them, the slave's shifted back (:class:`ArmJoints`)."""
+    extra = tuple(JointRows(None, _shifted(j.dev_p, -shifts.dev_p), _shifted(j.dev_s, -shifts.dev_s),
+                            j.x - shifts.joint, j.v - shifts.joint)
+                  for j in slave.joints[len(master.joints):])
+    return ArmJoints(tuple(master.joints) + extra)
 
 
 def pair_physics(master, slave, rows: dict, bands: dict, coupled: bool, nominal_mass_row: int,
@@ -74,6 +111,8 @@ def pair_physics(master, slave, rows: dict, bands: dict, coupled: bool, nominal_
     and environment laws (``plugins/arm_building.py``), none for the built-in hand and wall.
     """
     n = len(master.joints)
+    if len(slave.joints) != n:  # a slave of more joints: one physics phase per arm (worlds/arm.py)
+        raise ValueError(f"arm pair physics: a master of {n} joints and a slave of {len(slave.joints)}")
     p_shift = _check_even("parameter", (rows["arm_m"].start, rows["hand"].start),
                           (rows["arm_s"].start, rows["wall"].start))
     s_shift = _check_even("state", (bands["copy_m"].start, bands["scr_m"].start),
@@ -132,7 +171,7 @@ def pair_shifts(master, slave, rows: dict) -> ArmShifts:
     group is not evenly spaced (a layout bug)."""
     lim, post = rows["limits"], rows["posture"]
 
-    def even(what, row):
+    def even(what, row):  # a slave of more joints: its first joints against the master's
         return _check_even(what, tuple(row(j) for j in master.joints), tuple(row(j) for j in slave.joints))
 
     return ArmShifts(
@@ -156,10 +195,12 @@ def pair_steps(master, slave, rows: dict, refs: tuple) -> tuple:
     arm, by the names of ``_Variant.steps`` (``kin_m``, ``kin_s``, ``act_m``, ``act_s``).
     """
     shifts = pair_shifts(master, slave, rows)
+    counts = joint_counts(master, slave)
+    arms = room_joints(master, slave, shifts)
     ctrl0, lim, sm = rows["ctrl"].start, rows["limits"], rows["sample"]
-    kin = kinematics_body(master, rows["arm_m"].start, rows["kin_m"], ctrl0, lim.w0_m, shifts)
-    act = actuation_body(master, rows["kin_m"], ctrl0, (lim.mid_m, lim.inv_half_m), rows["posture"].q_m, refs,
-                         shifts)
+    kin = kinematics_body(arms, rows["arm_m"].start, rows["kin_m"], ctrl0, lim.w0_m, shifts, counts)
+    act = actuation_body(arms, rows["kin_m"], ctrl0, (lim.mid_m, lim.inv_half_m), rows["posture"].q_m, refs,
+                         shifts, counts)
     a_shift = _check_even("task acceleration", (sm.ax_m, sm.ay_m), (sm.ax_s, sm.ay_s))
     ax0, ay0 = sm.ax_m, sm.ay_m
 
