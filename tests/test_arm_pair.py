@@ -13,6 +13,9 @@ import numpy as np
 import pytest
 from numba import njit
 
+from bilateral.controllers.arm_sections import MasterArmParams
+from bilateral.controllers.task_space_kernels import kinematics_rows
+from bilateral.plants.arm_kernel import arm_rows, pack_arm
 from bilateral.plants.tip_loads import TIP_HAND, TIP_WALL, TipHand, TipWall, hand_or_wall
 from bilateral.worlds import arm, arm_pair
 
@@ -31,8 +34,51 @@ def test_the_two_joint_shape_lays_each_arms_rows_the_masters_plus_one_shift_per_
     for jm, js in zip(v.master.joints, v.slave.joints, strict=True):
         assert (js.x - jm.x, js.dev_s.start - jm.dev_s.start, js.dev_p.start - jm.dev_p.start) == (
             sh.joint, sh.dev_s, sh.dev_p)
-    # the 3-joint slave is not a pair: its rows are those of its own phases
+    # the 3-joint slave's physics is one phase per arm (worlds/arm_split.py): no copy bands
     assert "copy_m" not in arm.VARIANTS[3].s_layout.bands and "copy_m" in v.s_layout.bands
+
+
+def test_the_three_joint_shape_gives_both_arms_room_for_the_slaves_joints():
+    """One kinematics and one actuation body for a 2-joint master and a 3-joint slave: arm 1's
+    rows are arm 0's plus the group's shift for every joint of the slave, its third included
+    (arm_pair.room_joints), and the master's bands are laid out for 3 joints."""
+    v = arm.VARIANTS[3]
+    r = v.rows
+    assert (r["arm_m"].stop - r["arm_m"].start, r["arm_s"].stop - r["arm_s"].start) == (arm_rows(3).size,) * 2
+    assert r["kin_m"].stop - r["kin_m"].start == r["kin_s"].stop - r["kin_s"].start == kinematics_rows(3).size
+    sh = arm_pair.pair_shifts(v.master, v.slave, r)
+    assert r["arm_s"].start - r["arm_m"].start == r["wall"].start - r["hand"].start == sh.arm_p
+    assert r["posture"].q_s - r["posture"].q_m == sh.posture == 3
+    arms = arm_pair.room_joints(v.master, v.slave, sh)
+    assert arms.joints[:2] == v.master.joints and len(arms.joints) == 3
+    for virtual, js in zip(arms.joints, v.slave.joints, strict=True):
+        assert [row + sh.dev_s for row in virtual.dev_s] == list(js.dev_s)
+        assert [row + sh.dev_p for row in virtual.dev_p] == list(js.dev_p)
+        assert virtual.x + sh.joint == js.x
+    assert arm_pair.joint_counts(v.master, v.slave) == (2, 1)
+    with pytest.raises(ValueError, match="the slave must have at least the master's joints"):
+        arm_pair.joint_counts(v.slave, v.master)
+
+
+def test_an_arm_packed_with_room_keeps_its_own_values_first_and_zeros_after():
+    """``pack_arm(arm, room=3)`` of a 2-joint arm: each group of arm_rows(3) starts with the
+    arm's own values (mu as the top-left 2 x 2 block), the spare rows are 0 and never read."""
+    master = MasterArmParams()
+    own, roomy = pack_arm(master, 0.3), pack_arm(master, 0.3, room=3)
+    small, big = arm_rows(2), arm_rows(3)
+    assert roomy.size == big.size
+    mu = roomy[big.offsets[0]:big.offsets[0] + 9].reshape(3, 3)
+    assert np.array_equal(mu[:2, :2].ravel(), own[:4]) and not mu[2].any() and not mu[:, 2].any()
+    # every per-joint group (gamma g, length, rotor, K_t, viscous, Coulomb, static) and the stick band
+    groups = [name for name in small.names if name != "mu"]
+    for name in groups:
+        o_small, o_big = small.offsets[small.names.index(name)], big.offsets[big.names.index(name)]
+        width = 1 if name == "stick_v" else 2
+        assert np.array_equal(roomy[o_big:o_big + width], own[o_small:o_small + width]), name
+        if name != "stick_v":
+            assert roomy[o_big + 2] == 0.0, name
+    with pytest.raises(ValueError, match="room for 1 joints, the arm has 2"):
+        pack_arm(master, room=1)
 
 
 def test_an_uneven_layout_is_refused_naming_the_group():
