@@ -22,9 +22,12 @@ wall line at any angle stands before the slave's. The law is Table 2.1 per task-
 
 The slave's joint count shapes the loop (its rows are compile-time constants), so the
 world has one compiled variant per count (2, 3), each compiled when first used; a batch
-shares one (``slave.link_lengths_m`` is structural in length). With a slave of the master's
-joint count, steps 3, 6 and 8 are one body each for both arms, a run-time loop over the arms
-(:mod:`bilateral.worlds.arm_pair`: a shorter cold compile, the same bits).
+shares one (``slave.link_lengths_m`` is structural in length). Steps 3 and 6 are one body
+each for both arms, a run-time loop over the arms (:mod:`bilateral.worlds.arm_pair`: a
+shorter cold compile, the same bits); with a slave of more joints than the master, each arm's
+joint count is a run-time value in that body (the bands have room for the slave's joints).
+Step 8 is one body too for a slave of the master's joint count, one phase per arm otherwise
+(:mod:`bilateral.worlds.arm_split`, out of line).
 """
 
 from __future__ import annotations
@@ -274,10 +277,11 @@ _run_chunk = _run_chunk2
 
 # cold compile of one path of one variant (single-run or batched), s, on the 2-core machine
 # (bench/compile_times.py, bench/README.md): the 2-joint slave's, whose arms are one pair
-# (worlds/arm_pair.py); the 3-joint slave's, its phases out of line (sim/outline.py), 11-15 s CPU
-# in alternated rounds at load 1-3, about the same as before (bench/README.md)
+# (worlds/arm_pair.py); the 3-joint slave's, its kinematics and actuation one body for both
+# arms, its physics a phase per arm, out of line (worlds/arm_split.py): 9.4-10.8 s CPU in
+# alternated rounds at load 3-5, about 15 % less than one phase per arm and step (bench/README.md)
 COMPILE_S = 10
-COMPILE_S_3 = 13
+COMPILE_S_3 = 10
 
 
 @njit(cache=True, error_model="numpy", nogil=True)

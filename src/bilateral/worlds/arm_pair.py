@@ -25,8 +25,18 @@ selected between the hand's and the wall's, each its own expression, a plug-in's
 included: :func:`~bilateral.plants.tip_loads.hand_or_wall`), so every trajectory keeps its
 bits (``tests/test_golden.py``). The kinematics (phase 3) and the joint actuation (phase 6)
 are one body each likewise (:func:`pair_steps`), each arm's rows the master's plus a shift
-per group of rows (:func:`pair_shifts`). A slave of another joint count (3) keeps one phase
-of each per arm (``worlds/arm.py``): its joints' loops are compile-time bounds.
+per group of rows (:func:`pair_shifts`). With a slave of more joints (3) than the master (2)
+they are still one body each: every band has room for the slave's joints, the slave's joint
+``a`` is the master's row plus the group's shift for every ``a`` (:func:`room_joints`: past
+the master's joints, rows the master never reads), and each arm's joint count is a run-time
+value, ``n0 + arm * dn`` (:func:`joint_counts`). The joint loops still run to the
+compile-time room, so that LLVM unrolls them and the lane loop around the body stays the
+innermost loop; a joint past the arm's count is skipped (a guarded block), or in the
+velocity-product sum its term not taken (a select: guarded, that sum kept the kinematics'
+lane loop from vectorising, measured with ``bench/simd_report.py``'s count), so each arm's
+operations are its own, in the same order: the same bits. The
+physics of such a pair stays one phase per arm (``worlds/arm_split.py``): one body computed
+the master's missing joint on every sub-step (``bench/README.md``).
 """
 
 from __future__ import annotations
@@ -72,7 +82,7 @@ def _check_even(what: str, master: tuple, slave: tuple) -> int:
 class ArmJoints(NamedTuple):
     """The joint rows a body of both arms is built on (its ``rows.joints``): the master's, then
     the slave's further joints shifted back by the master-to-slave shifts, so that arm 1 reads
-    the slave's own rows; arm 0 (the master) never reads those (its joint loops are guarded)."""
+    the slave's own rows; arm 0 (the master) never uses those (its joint count stops before)."""
 
     joints: tuple
 
