@@ -68,9 +68,12 @@ def kinematics_body(rows, arm_p0: int, kin, ctrl_p0: int, w0_row: int, shifts: A
 
     ``rows``, ``arm_p0``, ``kin``, ``w0_row`` are the first arm's; arm ``arm`` reads them shifted
     by :class:`ArmShifts` (one body, lowered once, for the arms of one joint count). ``joints =
-    (n0, dn)``: arm ``arm`` has ``n0 + arm * dn`` joints, at most ``len(rows.joints)``, whose
-    rows (``kin``, ``arm_p0``'s band) have room for that many (the loops guarded as in
-    :func:`bilateral.plants.arm_kernel.arm_substep`); ``None``: every arm has ``len(rows.joints)``.
+    (n0, dn)``: arm ``arm`` has ``n0 + arm * dn`` joints (a run-time count, arms of different
+    joint counts in one body: :mod:`bilateral.worlds.arm_pair`), at most ``len(rows.joints)``,
+    the room its rows (``kin``, ``arm_p0``'s band) have; every joint loop runs to that literal
+    room (LLVM unrolls it, the lane loop around the body stays innermost) and skips a joint past
+    the arm's count, so each arm's operations are its own, in the same order (the same bits);
+    ``None``: every arm has ``len(rows.joints)``.
 
     The joints' RFOBs see every torque their nominal model ``M_n,j q''_j`` leaves out: the
     tip's load, and the arm's own coupling, Coriolis and gravity torques. The known part

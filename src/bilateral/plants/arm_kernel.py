@@ -56,8 +56,9 @@ def pack_arm(arm: ArmParams, tip_mass_kg: float = 0.0, room: int | None = None) 
     """The rows of :func:`arm_rows` for ``arm`` (a point mass at the tip folded into ``mu``).
 
     ``room``: the rows of ``arm_rows(room)`` for an arm of fewer joints (its ``mu`` the top-left
-    block of ``room x room``, each per-joint group its first rows; the rest 0, never read:
-    :func:`arm_substep`'s ``joints``); None: ``arm.joints``.
+    block of ``room x room``, each per-joint group its first rows; the rest 0, never read: the
+    sub-step's and the kinematics' loops stop at the arm's joints, :func:`arm_substep`'s
+    ``room``); None: ``arm.joints``.
     """
     n = arm.joints
     room = n if room is None else room
