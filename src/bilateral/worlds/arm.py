@@ -278,8 +278,9 @@ _run_chunk = _run_chunk2
 # cold compile of one path of one variant (single-run or batched), s, on the 2-core machine
 # (bench/compile_times.py, bench/README.md): the 2-joint slave's, whose arms are one pair
 # (worlds/arm_pair.py); the 3-joint slave's, its kinematics and actuation one body for both
-# arms, its physics a phase per arm, out of line (worlds/arm_split.py): 9.4-10.8 s CPU in
-# alternated rounds at load 3-5, about 15 % less than one phase per arm and step (bench/README.md)
+# arms, its physics a phase per arm, out of line (worlds/arm_split.py): 9.4-13.0 s CPU in
+# alternated rounds at load 3-5, about 13 % less than one phase per arm and step, about 9.4 s
+# single and 10.6 s batched scaled to the quiet machine (bench/README.md)
 COMPILE_S = 10
 COMPILE_S_3 = 10
 
