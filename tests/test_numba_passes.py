@@ -39,7 +39,8 @@ def test_the_patches_are_applied_to_this_numba():
     # if a numba release changes these functions, the patches are skipped and this says so
     # (compiles are then only slower)
     assert _numba_passes.INSTALLED == {"ssa": True, "liveness": True, "call_types": True,
-                                        "abi_sizes": True, "list_vars": True}
+                                        "abi_sizes": True, "list_vars": True, "stmt_lists": True,
+                                        "use_defs": True}
     assert _numba_passes.install() == _numba_passes.INSTALLED  # idempotent
 
 
@@ -109,3 +110,111 @@ def test_list_vars_in_line_gives_numbas_own_lists(which):
                 assert all(a is b for a, b in zip(got, want, strict=True))
                 checked += 1
     assert checked > 100  # the comparison covers a real kernel
+
+
+@pytest.fixture
+def numbas_own_lists(monkeypatch):
+    """A function giving numba's own ``list_vars`` of an instruction (the patches undone)."""
+    from numba.core import ir
+
+    stmt_list_vars, expr_list_vars = _numba_passes.ORIGINAL["stmt_lists"]
+
+    def own(inst):
+        with monkeypatch.context() as m:
+            m.setattr(ir.Inst, "_rec_list_vars", _numba_passes.ORIGINAL["list_vars"])
+            m.setattr(ir.Stmt, "list_vars", stmt_list_vars)
+            m.setattr(ir.Expr, "list_vars", expr_list_vars)
+            return inst.list_vars()
+
+    return own
+
+
+def _instructions(blocks):
+    from numba.core import ir
+
+    for block in blocks.values():
+        for stmt in block.body:
+            yield stmt
+            value = getattr(stmt, "value", None)
+            if isinstance(value, ir.Inst):
+                yield value
+
+
+@pytest.mark.parametrize("which", range(4))
+def test_statement_lists_in_one_frame_give_numbas_own_lists(which, numbas_own_lists):
+    # the same Var objects in the same order, for every statement and expression
+    func_ir = compiler.run_frontend(_kernels()[which])
+    checked = 0
+    for inst in _instructions(func_ir.blocks):
+        want = numbas_own_lists(inst)
+        got = inst.list_vars()
+        assert len(got) == len(want) and all(a is b for a, b in zip(got, want, strict=True))
+        checked += bool(want)
+    assert checked > 100  # the comparison covers a real kernel's variables
+
+
+def _use_defs_as_lists(usedefs):
+    # the sets as lists: their iteration order is compared too
+    return ({k: list(v) for k, v in usedefs.usemap.items()},
+            {k: list(v) for k, v in usedefs.defmap.items()})
+
+
+@pytest.mark.parametrize("which", range(4))
+def test_use_defs_give_numbas_own_maps(which, monkeypatch):
+    from numba.core import ir
+
+    func_ir = compiler.run_frontend(_kernels()[which])
+    blocks = func_ir.blocks
+    # an assignment of another shape (an extra attribute holding a variable) takes numba's steps
+    some = next(s for s in _instructions(blocks) if isinstance(s, ir.Assign)
+                and isinstance(s.value, ir.Expr))
+    some.extra = some.target.scope.redefine("extra", some.loc)
+    got = _use_defs_as_lists(analysis.compute_use_defs(blocks))
+    with monkeypatch.context() as m:
+        m.setattr(ir.Inst, "_rec_list_vars", _numba_passes.ORIGINAL["list_vars"])
+        m.setattr(ir.Stmt, "list_vars", _numba_passes.ORIGINAL["stmt_lists"][0])
+        m.setattr(ir.Expr, "list_vars", _numba_passes.ORIGINAL["stmt_lists"][1])
+        want = _use_defs_as_lists(_numba_passes.ORIGINAL["use_defs"](blocks))
+    assert got == want
+    assert any(some.extra.name in uses for uses in want[0].values())
+    assert sum(map(len, want[0].values())) > 10 and sum(map(len, want[1].values())) > 10
+
+
+# a kernel with lane loops (network.master_step inlines a dozen kernels), compiled in a
+# child process whose numba is patched or left as it is: its LLVM IR text is printed
+_LLVM_SCRIPT = """
+import numba
+import bilateral
+from bilateral.worlds import network
+kernel = network.master_step
+@numba.njit
+def wrapper(p, s, lanes, gain):
+    kernel(p, s, lanes, gain)
+sig = (numba.float64[:, :], numba.float64[:, :], numba.int64, numba.float64)
+wrapper.compile(sig)
+print(wrapper.inspect_llvm(sig))
+"""
+
+
+def test_the_patched_compile_gives_numbas_own_llvm_ir():
+    # this round's patches (statement lists, use-def maps) against numba's own code: the same
+    # LLVM text, character for character (in one process the second compile's names differ by
+    # numba's global counters, so two processes; the earlier patches stay on in both, as
+    # every preset's golden digest checks them, and numba's SSA would double this test's time)
+    import os
+    import subprocess
+    import sys
+    import tempfile
+
+    runs = []
+    with tempfile.TemporaryDirectory() as cache:
+        for as_is in ("", "stmt_lists,use_defs"):
+            own = os.path.join(cache, as_is or "patched")
+            env = {**os.environ, "BILATERAL_NUMBA_AS_IS": as_is, "NUMBA_CACHE_DIR": own,
+                   "BILATERAL_CACHE_DIR": own}
+            runs.append(subprocess.Popen([sys.executable, "-c", _LLVM_SCRIPT], env=env,
+                                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
+        patched, as_numba = [run.communicate(timeout=600) for run in runs]
+    assert all(run.returncode == 0 for run in runs), patched[1][-2000:] + as_numba[1][-2000:]
+    assert patched[0].count("\n") > 500  # a real loop's module
+    assert patched[0] == as_numba[0]

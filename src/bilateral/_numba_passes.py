@@ -274,14 +274,16 @@ def install() -> dict[str, bool]:
     """Patch the analyses once (where numba has the expected shape); which are patched.
 
     ``BILATERAL_NUMBA_AS_IS`` (a comma-separated list of ``ssa``, ``liveness``,
-    ``call_types``, ``abi_sizes``, ``list_vars``, or ``all``) leaves those parts of numba as
+    ``call_types``, ``abi_sizes``, ``list_vars``, ``stmt_lists``, ``use_defs``, or ``all``)
+    leaves those parts of numba as
     they are: for comparing compile times, or if a numba release ever disagrees with a patch.
     """
     import os
 
     as_is = {p.strip() for p in os.environ.get("BILATERAL_NUMBA_AS_IS", "").split(",") if p.strip()}
     if "all" in as_is:
-        as_is = {"ssa", "liveness", "call_types", "abi_sizes", "list_vars"}
+        as_is = {"ssa", "liveness", "call_types", "abi_sizes", "list_vars", "stmt_lists",
+                 "use_defs"}
     from numba.core import analysis, errors, ir, ir_utils, ssa
     from numba.core.types import functions
 
@@ -326,7 +328,42 @@ def install() -> dict[str, bool]:
         fast._bilateral = True
         ir.Inst._rec_list_vars = fast
         done["list_vars"] = True
+    _install_use_defs(as_is, done, ir, analysis)
     return done
+
+
+def _install_use_defs(as_is: set, done: dict, ir, analysis) -> None:
+    # the variable lists in one frame and the use-def maps (bilateral._numba_usedefs)
+    import sys
+
+    from . import _numba_usedefs as usedefs
+
+    stmt_shape = (ir.Stmt.list_vars.__code__.co_names == ("_rec_list_vars", "__dict__")
+                  and ir.Expr.list_vars.__code__.co_names == ("_rec_list_vars", "_kws"))
+    done["stmt_lists"] = getattr(ir.Stmt.list_vars, "_bilateral", False)
+    if "stmt_lists" not in as_is and not done["stmt_lists"] and stmt_shape:
+        ORIGINAL["stmt_lists"] = (ir.Stmt.list_vars, ir.Expr.list_vars)
+        collect, stmt_list_vars, expr_list_vars, _, kind_of = usedefs.fast_list_vars(ir)
+        ir.Stmt.list_vars = stmt_list_vars
+        ir.Expr.list_vars = expr_list_vars
+        done["stmt_lists"] = True
+    done["use_defs"] = getattr(analysis.compute_use_defs, "_bilateral", False)
+    use_defs_shape = (analysis.compute_use_defs.__code__.co_argcount == 1
+                      and hasattr(analysis, "_use_defs_result")
+                      and hasattr(analysis, "ir_extension_usedefs"))
+    if "use_defs" not in as_is and not done["use_defs"] and use_defs_shape:
+        original = ORIGINAL["use_defs"] = analysis.compute_use_defs
+        if not done["stmt_lists"]:
+            # the use-def maps walk values in line with a table of their own
+            collect, *_, kind_of = usedefs.fast_list_vars(ir)
+        fast = usedefs.fast_use_defs(ir, analysis, collect, kind_of)
+        # looked up on the module or imported by name
+        for name in ("numba.core.analysis", "numba.core.lowering", "numba.core.transforms",
+                     "numba.core.ir_utils", "numba.parfors.parfor"):
+            module = sys.modules.get(name)
+            if module is not None and getattr(module, "compute_use_defs", None) is original:
+                module.compute_use_defs = fast
+        done["use_defs"] = True
 
 
 INSTALLED = install()
