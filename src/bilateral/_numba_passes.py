@@ -28,6 +28,10 @@ and a fifth helper is called far more often than it needs to be:
 * **Variables of a statement** (``Inst._rec_list_vars``, behind every ``list_vars``):
   it calls itself for every value of a statement (names, locations, constants) only to
   return nothing for most; leaves are skipped in line (:func:`_fast_rec_list_vars`).
+* **Statement lists in one frame** and **use-def maps** (:mod:`bilateral._numba_usedefs`):
+  ``Stmt.list_vars`` and ``Expr.list_vars`` walk a statement in one call with the kind of
+  each value decided once per Python type, and ``compute_use_defs`` lists an assignment's
+  value once instead of twice (``BILATERAL_NUMBA_AS_IS`` names ``stmt_lists``, ``use_defs``).
 
 Measured (CPU time of the first ``simulate`` of ``delay-step`` in an empty cache, the
 patched and unpatched runs alternated on the same loaded machine): 11.5 and 14.2 s

@@ -21,6 +21,16 @@ Two patches, each giving the same lists, sets and orders as numba's code:
   when the statement's attributes are numba's ``value, target, loc`` (in that order);
   otherwise the statement is listed as numba does. The sets are filled in numba's order,
   so even their iteration order is the same.
+
+Measured (``python bench/numba_passes_ab.py``: the first ``simulate`` in fresh processes and
+empty caches, the variants alternated; both patches on against both off): Python function
+calls of the compile (cProfile, a count that does not move with the load) 27.1 against
+23.9 million for the arm's 3-joint single run, 18.1 against 16.2 million for the network
+world's ``delay-step`` and 20.9 against 18.7 million for the teleop world's ``compare-wall``
+(batches of 8): 11-12 % fewer. CPU time, best of each variant in three alternated runs on the
+loaded 2-core machine (load 3-5), both off over both on: arm 1.04 / 1.09 / 1.39, ``delay-step``
+1.00 / 1.04 / 1.01, ``compare-wall`` 1.06 / 1.19 / 1.16, while one variant's own runs spread
+by 30-100 %: a few per cent, not resolved more finely than that.
 """
 
 from __future__ import annotations
