@@ -347,7 +347,7 @@ def _install_use_defs(as_is: set, done: dict, ir, analysis) -> None:
     done["stmt_lists"] = getattr(ir.Stmt.list_vars, "_bilateral", False)
     if "stmt_lists" not in as_is and not done["stmt_lists"] and stmt_shape:
         ORIGINAL["stmt_lists"] = (ir.Stmt.list_vars, ir.Expr.list_vars)
-        collect, stmt_list_vars, expr_list_vars, _, kind_of = usedefs.fast_list_vars(ir)
+        collect, stmt_list_vars, expr_list_vars, kind_of = usedefs.fast_list_vars(ir)
         ir.Stmt.list_vars = stmt_list_vars
         ir.Expr.list_vars = expr_list_vars
         done["stmt_lists"] = True
@@ -359,7 +359,7 @@ def _install_use_defs(as_is: set, done: dict, ir, analysis) -> None:
         original = ORIGINAL["use_defs"] = analysis.compute_use_defs
         if not done["stmt_lists"]:
             # the use-def maps walk values in line with a table of their own
-            collect, *_, kind_of = usedefs.fast_list_vars(ir)
+            collect, _, _, kind_of = usedefs.fast_list_vars(ir)
         fast = usedefs.fast_use_defs(ir, analysis, collect, kind_of)
         # looked up on the module or imported by name
         for name in ("numba.core.analysis", "numba.core.lowering", "numba.core.transforms",

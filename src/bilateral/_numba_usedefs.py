@@ -40,12 +40,15 @@ _LEAF, _VAR, _STMT, _EXPR, _INST, _SEQ, _MAP = range(7)
 
 
 def fast_list_vars(ir):
-    """``(collect, stmt_list_vars, expr_list_vars, rec_list_vars, kind_of)``: lists in line.
+    """``(collect, stmt_list_vars, expr_list_vars, kind_of)``: numba's variable lists in line.
 
     ``collect(values, found)`` appends to ``found`` the variables of ``values`` exactly as
     ``Inst._rec_list_vars`` would return them (depth first, in order). ``stmt_list_vars``
     and ``expr_list_vars`` replace ``Stmt.list_vars`` and ``Expr.list_vars``
-    (``self._rec_list_vars(self.__dict__)`` and ``self._rec_list_vars(self._kws)``).
+    (``self._rec_list_vars(self.__dict__)`` and ``self._rec_list_vars(self._kws)``);
+    ``kind_of(type)`` is the kind a value of that type is walked as. A type's kind is kept
+    from its first sight: a class whose ``list_vars`` is replaced afterwards keeps its kind.
+    ``Inst._rec_list_vars`` itself, which few callers use now, stays as it is.
     """
     Var, Inst, Stmt, Expr = ir.Var, ir.Inst, ir.Stmt, ir.Expr
     kinds: dict[type, int] = {}
@@ -106,18 +109,11 @@ def fast_list_vars(ir):
             else:
                 found.extend(v.list_vars())
 
-    def rec_list_vars(self, val):
-        # Inst._rec_list_vars for its other callers: val itself is classified first
-        found: list = []
-        collect((val,), found)
-        return found
-
     def kind_of(kind: type) -> int:
         code = kinds.get(kind)
         return classify(kind) if code is None else code
 
-    rec_list_vars._bilateral = True
-    return collect, stmt_list_vars, expr_list_vars, rec_list_vars, kind_of
+    return collect, stmt_list_vars, expr_list_vars, kind_of
 
 
 def fast_use_defs(ir, analysis, collect, kind_of):
