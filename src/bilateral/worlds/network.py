@@ -443,7 +443,7 @@ _run_chunk_linear_one = chunk_runner(channel_prepare(USES_FOBS), _head_without_e
 
 
 # cold compile of one path (single-run or batched), s, measured by bench/compile_times.py
-COMPILE_S = 10
+COMPILE_S = 9
 
 
 @njit(cache=True, error_model="numpy", nogil=True)
