@@ -30,7 +30,8 @@ world's ``delay-step`` and 20.9 against 18.7 million for the teleop world's ``co
 (batches of 8): 11-12 % fewer. CPU time, best of each variant in three alternated runs on the
 loaded 2-core machine (load 3-5), both off over both on: arm 1.04 / 1.09 / 1.39, ``delay-step``
 1.00 / 1.04 / 1.01, ``compare-wall`` 1.06 / 1.19 / 1.16, while one variant's own runs spread
-by 30-100 %: a few per cent, not resolved more finely than that.
+by 30-100 %; a fourth run at load 1-1.5: 1.07 / 1.05 / 1.06 (8.9 / 7.3 / 8.4 s CPU with
+the patches, 9.5 / 7.7 / 9.0 s without): about 4-6 % less CPU.
 """
 
 from __future__ import annotations
