@@ -32,6 +32,10 @@ and a fifth helper is called far more often than it needs to be:
   ``Stmt.list_vars`` and ``Expr.list_vars`` walk a statement in one call with the kind of
   each value decided once per Python type, and ``compute_use_defs`` lists an assignment's
   value once instead of twice (``BILATERAL_NUMBA_AS_IS`` names ``stmt_lists``, ``use_defs``).
+  Both against neither (``bench/numba_passes_ab.py``, fresh processes and caches, alternated):
+  27.1 / 18.1 / 20.9 million Python calls down to 23.9 / 16.2 / 18.7 million for the arm's
+  3-joint single run and the network (``delay-step``) and teleop (``compare-wall``) worlds'
+  batches of 8; best CPU 9.5 / 7.7 / 9.0 s down to 8.9 / 7.3 / 8.4 s at load 1-1.5.
 
 Measured (CPU time of the first ``simulate`` of ``delay-step`` in an empty cache, the
 patched and unpatched runs alternated on the same loaded machine): 11.5 and 14.2 s
