@@ -23,7 +23,8 @@ PACKAGE = SRC / "bilateral"
 # sit in "commands" while the rest of their folder sits lower
 LAYERS: tuple[tuple[str, dict[str, tuple[str, ...]]], ...] = (
     ("base", {"base": ("bilateral._version", "bilateral.errors", "bilateral._compile_cache",
-                       "bilateral._numba_inline", "bilateral._numba_passes", "bilateral._kernels",
+                       "bilateral._numba_inline", "bilateral._numba_passes", "bilateral._numba_usedefs",
+                       "bilateral._kernels",
                        "bilateral._threads",
                        "bilateral.parameters", "bilateral.layout", "bilateral.profiles",
                        "bilateral.progress", "bilateral.tables")}),
