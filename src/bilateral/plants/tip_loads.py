@@ -303,38 +303,29 @@ def hand_or_wall(tip_p0: int, intent_rows: tuple[int, int, int, int], sum_s0: in
 
 
 def _hand_only(intent_rows: tuple, laws: tuple):
-    """The hand's force on band ``t0`` without its sums: :class:`TipHand`'s arithmetic."""
+    """The hand's force on band ``t0`` without its sums: :class:`TipHand`'s arithmetic.
+
+    One body for the built-in hand and the plugged one: with no ``laws`` the select is
+    :func:`_builtin`, which returns the built-in force (the same operations in the same order
+    as :class:`TipHand`'s ``k (x_d + v_d tau - x) + d (v_d - v)``, so the same bits).
+    """
     xi, yi, vxi, vyi = intent_rows
-    if laws:
-        select = reduce(_select_hand, laws, _builtin)
-
-        @njit(inline="always")
-        def plugged(p, s, i, j, dt, x, y, vx, vy, t0):
-            vxt = s[vxi, i]
-            vyt = s[vyi, i]
-            tau = j * dt
-            k = p[t0, i]
-            d = p[t0 + 1, i]
-            x_int = s[xi, i] + vxt * tau
-            y_int = s[yi, i] + vyt * tau
-            fx = select(p, i, k * (x_int - x) + d * (vxt - vx), x_int, vxt, x, vx)
-            fy = select(p, i, k * (y_int - y) + d * (vyt - vy), y_int, vyt, y, vy)
-            return fx, fy
-
-        return plugged
+    select = reduce(_select_hand, laws, _builtin)
 
     @njit(inline="always")
-    def builtin(p, s, i, j, dt, x, y, vx, vy, t0):
+    def hand(p, s, i, j, dt, x, y, vx, vy, t0):
         vxt = s[vxi, i]
         vyt = s[vyi, i]
         tau = j * dt
         k = p[t0, i]
         d = p[t0 + 1, i]
-        fx = k * (s[xi, i] + vxt * tau - x) + d * (vxt - vx)
-        fy = k * (s[yi, i] + vyt * tau - y) + d * (vyt - vy)
+        x_int = s[xi, i] + vxt * tau
+        y_int = s[yi, i] + vyt * tau
+        fx = select(p, i, k * (x_int - x) + d * (vxt - vx), x_int, vxt, x, vx)
+        fy = select(p, i, k * (y_int - y) + d * (vyt - vy), y_int, vyt, y, vy)
         return fx, fy
 
-    return builtin
+    return hand
 
 
 def _wall_only(laws: tuple):
