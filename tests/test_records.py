@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import gc
+import mmap
 import threading
 
 import numpy as np
 import pytest
 
 import bilateral as bl
-from bilateral.sim import recording, records
+from bilateral.sim import loop, recording, records
 
 # a short batched run of the bilateral world: its record is small, so the size floor is lifted
 BASE = bl.load_scenario("bilateral-free-contact").with_changes({"sim.duration_s": 0.3})
@@ -53,9 +54,13 @@ def test_a_record_in_use_is_never_handed_out_and_a_dropped_one_is():
     assert not np.shares_memory(third["x_s"], second["x_s"])
 
 
+@pytest.mark.parametrize("allocation", ["numpy", "map"])
 @pytest.mark.parametrize("hold", ["signal", "view of a view", "trajectory", "memoryview"])
-def test_any_view_of_a_record_keeps_it_from_reuse(hold):
+def test_any_view_of_a_record_keeps_it_from_reuse(hold, allocation, monkeypatch):
+    if allocation == "map":  # the anonymous map of records from 4 MiB on (sim/loop.py)
+        monkeypatch.setattr(loop, "_HUGE_PAGES_FROM", 0)
     first = _run()
+    assert isinstance(records._KEPT[0].base, mmap.mmap) == (allocation == "map")
     held = {"signal": lambda t: t["f_env"], "view of a view": lambda t: t["x_s"][1:, ::3],
             "trajectory": lambda t: t, "memoryview": lambda t: memoryview(t["x_m"])}[hold](first)
     address = _address(records._KEPT[0])
@@ -67,6 +72,26 @@ def test_any_view_of_a_record_keeps_it_from_reuse(hold):
     del held
     _run()
     assert address in _kept_addresses()
+
+
+def test_a_record_whose_views_would_not_refer_to_it_is_not_kept():
+    # a reshaped view's views refer to the array under it, so its count would read "free"
+    # while a signal is read: such a record is handed out once and never kept
+    def reshaped(*shape):
+        return np.empty(int(np.prod(shape))).reshape(shape)
+
+    first = records.record_array((2, 3, 4), reshaped)
+    assert records._KEPT == [] and first.shape == (2, 3, 4)
+    assert records.record_array((2, 3, 4), lambda *shape: np.empty(shape)) is records._KEPT[0]
+
+
+def test_a_large_record_is_a_private_writable_map_that_its_views_refer_to():
+    record = loop.allocate_record(3, 1000, 200)  # 4.8 MB: mapped
+    assert isinstance(record.base, mmap.mmap) and record.flags.writeable
+    assert record.shape == (3, 1000, 200) and record.flags.c_contiguous
+    record[...] = 2.5
+    assert record[1, 10:20, ::7].base is record and float(record.sum()) == 2.5 * record.size
+    assert not isinstance(loop.allocate_record(3, 100, 200).base, mmap.mmap)  # 480 kB: NumPy's
 
 
 def test_a_reused_record_gives_the_fresh_bits_also_where_an_unstable_element_stopped():

@@ -80,33 +80,41 @@ class OperatorParams(Params):
                                      "position's velocity is the interpolant's derivative")
 
 
-@njit(cache=True)
 def _minimum_jerk_sorted(times, points, t, x, v):
     """:func:`_minimum_jerk` on sorted times ``t``, into ``x`` (filled with ``points[0]``) and
-    ``v`` (zeros): the same operations element by element, compiled (a single run's intent
-    was a third of its Python-side cost in NumPy)."""
-    for k in range(np.searchsorted(t, times[-1]), t.shape[0]):
-        x[k] = points[-1]
-    for j in range(len(times) - 1):
-        t0, t1 = times[j], times[j + 1]
-        span = t1 - t0
-        rise = points[j + 1] - points[j]
-        for k in range(np.searchsorted(t, t0), np.searchsorted(t, t1)):
-            s = (t[k] - t0) / span
-            # powers as products, as below
-            s2 = s * s
-            s3 = s2 * s
-            s4 = s3 * s
-            s5 = s4 * s
-            x[k] = points[j] + rise * (10 * s3 - 15 * s4 + 6 * s5)
-            v[k] = rise * (30 * s2 - 60 * s3 + 30 * s4) / span
+    ``v`` (zeros): the samples of each segment are the slice of ``t`` found by bisection, and
+    all segments' samples are computed at once with each sample's segment constants, by the
+    same operations as the masked path (the same bits).
+
+    Why not masks: a single run's intent in masks was a third of its Python-side cost. Why
+    NumPy and not compiled code (as before): the compiled loop cost every world's first run
+    about 0.6 s of cold compile (its own and ``searchsorted``'s).
+    """
+    edges = np.searchsorted(t, times)
+    x[edges[-1]:] = points[-1]
+    first, end = edges[0], edges[-1]
+    if end <= first:
+        return
+    # per sample: its segment's start time, duration, start point and rise
+    counts = np.diff(edges)
+    t0 = np.repeat(times[:-1], counts)
+    span = np.repeat(np.diff(times), counts)
+    rise = np.repeat(np.diff(points), counts)
+    s = (t[first:end] - t0) / span
+    # powers as products, as below
+    s2 = s * s
+    s3 = s2 * s
+    s4 = s3 * s
+    s5 = s4 * s
+    x[first:end] = np.repeat(points[:-1], counts) + rise * (10 * s3 - 15 * s4 + 6 * s5)
+    v[first:end] = rise * (30 * s2 - 60 * s3 + 30 * s4) / span
 
 
 def _minimum_jerk(times: np.ndarray, points: np.ndarray, t: np.ndarray):
     x = np.full_like(t, points[0])
     v = np.zeros_like(t)
     if t.ndim == 1 and bool(np.all(t[1:] >= t[:-1])):
-        # sorted times (every simulation's grid): each segment is the slice found by bisection
+        # sorted times (every simulation's grid): each segment is a slice
         _minimum_jerk_sorted(times, points, t, x, v)
         return x, v
     x[t >= times[-1]] = points[-1]

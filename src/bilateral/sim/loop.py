@@ -43,6 +43,7 @@ delivery plans, ...) and of arrays it updates in place (a ring buffer).
 
 from __future__ import annotations
 
+import mmap
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -50,7 +51,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from numba import njit
 
 from .. import _compile_cache, _threads
 from ._shared import LANES, MIN_REAL_LANES
@@ -204,19 +204,40 @@ def _call(spec: LoopSpec, path: str, entry: Callable, *args) -> None:
         pass  # an unwritable cache: the notice simply shows again next time
 
 
-@njit(cache=True)
-def allocate_record(n_signals, n_records, batch):
+# NumPy asks for transparent huge pages from this size of allocation on (numpy/_core/src/
+# multiarray/alloc.c: 4 MiB)
+_HUGE_PAGES_FROM = 4 * 2**20
+# a private map, as malloc's: Python's anonymous map is shared by default on POSIX (shared
+# memory, whose first touch measured 1.5x slower); Windows' is private and has no flags
+_PRIVATE = {"flags": mmap.MAP_PRIVATE} if hasattr(mmap, "MAP_PRIVATE") else {}
+
+
+def allocate_record(n_signals: int, n_records: int, batch: int) -> np.ndarray:
     """An uninitialised ``(n_signals, n_records, batch)`` float64 array for ``out``.
 
-    Allocated by numba's allocator rather than NumPy's. Why: NumPy asks the
-    kernel for transparent huge pages on large arrays (``madvise``), and where
-    THP defragmentation is ``madvise`` (a common Linux default) the first touch
-    then waits for memory compaction. Measured on the 2-core benchmark machine
-    for a 152 MB record (B = 1000, 10 s, every 10th sample): 0.33 s to touch
-    with NumPy's allocation against 0.045 s with this one, i.e. longer than the
-    simulation itself.
+    From 4 MiB on, an anonymous memory map rather than NumPy's allocation. Why:
+    NumPy asks the kernel for transparent huge pages on large arrays (``madvise``),
+    and where THP defragmentation is ``madvise`` (a common Linux default) the first
+    touch then waits for memory compaction. Measured on the 2-core benchmark
+    machine for a 152 MB record (B = 1000, 10 s, every 10th sample): 0.33 s to
+    touch with NumPy's allocation against 0.045 s with numba's (a C ``malloc``,
+    which maps memory of this size without the advice), i.e. longer than the
+    simulation itself. A map is what that ``malloc`` did, without the compiled
+    function it took (about 0.4 s of every world's cold compile: its own and
+    ``np.empty``'s). The map is unmapped when the last array on it goes.
     """
-    return np.empty((n_signals, n_records, batch))
+    shape = (n_signals, n_records, batch)
+    nbytes = 8 * n_signals * n_records * batch
+    if nbytes < _HUGE_PAGES_FROM:
+        return np.empty(shape)
+    try:
+        memory = mmap.mmap(-1, nbytes, **_PRIVATE)
+    except OSError as err:  # the kernel refused the map: the same error as NumPy's
+        raise MemoryError(f"cannot map {nbytes / 2**20:.0f} MiB for a record of shape {shape}: "
+                          f"{err.strerror}") from None
+    # the array on the map itself, not a reshaped view of one: each view of it must refer to
+    # it (a view's base is the first array that owns no view), as records.py counts them
+    return np.ndarray(shape, dtype=np.float64, buffer=memory)
 
 
 def run_loop(spec: LoopSpec, P: np.ndarray, S: np.ndarray, inputs: tuple, t: np.ndarray,

@@ -80,6 +80,8 @@ def record_array(shape: tuple[int, int, int],
         for i in reversed(free):
             del _KEPT[i]
         record = allocate(*shape)
+        if record[:0].base is not record:  # its views would not refer to it: not countable
+            return record
         _KEPT.append(record)
         del _KEPT[:-KEEP]
         return record
