@@ -2,6 +2,7 @@
 
     python bench/compile_times.py              # every world
     python bench/compile_times.py network      # some of them (both network rows)
+    python bench/compile_times.py --rounds 3   # three rounds, then each cell's best and worst
 
 For each world it runs one preset in new processes with an empty
 ``NUMBA_CACHE_DIR``: a single run (compiles the one-lane path), a batch of
@@ -17,6 +18,7 @@ compile notice's estimate) come from this table.
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import subprocess
@@ -62,24 +64,48 @@ def _cell(wall_cpu: tuple[float, float], width: int) -> str:
     return f"{wall:.1f} ({cpu:.1f})".rjust(width)
 
 
-def main(worlds: list[str]) -> int:
-    unknown = sorted(set(worlds) - set(PRESETS))
+def _row_cells(preset: str) -> list[tuple[float, float]]:
+    """Single, batched, B = 1000 and cached (wall, CPU) of one preset, each in a fresh cache."""
+    with tempfile.TemporaryDirectory() as c1, tempfile.TemporaryDirectory() as c2, \
+            tempfile.TemporaryDirectory() as c3:
+        single = first_call_s(preset, "single", c1)
+        batched = first_call_s(preset, "batch", c2)
+        large = first_call_s(preset, "1000", c3)
+        cached = first_call_s(preset, "single", c1)
+    return [single, batched, large, cached]
+
+
+def main(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("worlds", nargs="*", help=f"worlds to time (default all): {', '.join(PRESETS)}")
+    parser.add_argument("--rounds", type=int, default=1, help="whole tables to take (default 1)")
+    args = parser.parse_args(argv)
+    unknown = sorted(set(args.worlds) - set(PRESETS))
     if unknown:
         print(f"unknown world {unknown[0]!r}; allowed: {', '.join(PRESETS)}", file=sys.stderr)
         return 2
-    print(f"{'world':<10} {'preset':<24} {'single-run s':>13} {'batched s':>13} {'B=1000 s':>13} "
-          f"{'cached s':>13}   (wall (CPU) of the first simulate call)")
-    for world, preset in ROWS:
-        if worlds and world not in worlds:
-            continue
-        with tempfile.TemporaryDirectory() as c1, tempfile.TemporaryDirectory() as c2, \
-                tempfile.TemporaryDirectory() as c3:
-            single = first_call_s(preset, "single", c1)
-            batched = first_call_s(preset, "batch", c2)
-            large = first_call_s(preset, "1000", c3)
-            cached = first_call_s(preset, "single", c1)
-        print(f"{world:<10} {preset:<24} {_cell(single, 13)} {_cell(batched, 13)} {_cell(large, 13)} "
-              f"{_cell(cached, 13)}", flush=True)
+    if not 1 <= args.rounds <= 20:
+        print(f"--rounds {args.rounds}: allowed 1 to 20", file=sys.stderr)
+        return 2
+    rows = [(world, preset) for world, preset in ROWS if not args.worlds or world in args.worlds]
+    header = (f"{'world':<10} {'preset':<24} {'single-run s':>13} {'batched s':>13} {'B=1000 s':>13} "
+              f"{'cached s':>13}")
+    taken: dict[tuple[str, str], list[list[tuple[float, float]]]] = {row: [] for row in rows}
+    for r in range(args.rounds):
+        if args.rounds > 1:
+            print(f"round {r + 1} of {args.rounds}")
+        print(header + "   (wall (CPU) of the first simulate call)")
+        for world, preset in rows:
+            cells = _row_cells(preset)
+            taken[(world, preset)].append(cells)
+            print(f"{world:<10} {preset:<24} " + " ".join(_cell(c, 13) for c in cells), flush=True)
+    if args.rounds > 1:
+        print(f"best (worst) CPU s of {args.rounds} rounds")
+        print(header)
+        for (world, preset), rounds in taken.items():
+            cpu = [[cells[j][1] for cells in rounds] for j in range(4)]
+            print(f"{world:<10} {preset:<24} "
+                  + " ".join(f"{min(c):.1f} ({max(c):.1f})".rjust(13) for c in cpu), flush=True)
     return 0
 
 

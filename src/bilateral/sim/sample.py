@@ -122,6 +122,14 @@ def _leading_rows(sum_rows: tuple[int, ...]) -> Callable:
         raise ValueError(f"more than four sub-step sum rows must be one contiguous band, got {sum_rows}")
     # a row no record row equals (-1) stands in for a missing sum
     sum_a, sum_b, sum_c, sum_d = (*sum_rows, -1, -1, -1, -1)[:4]
+    if len(sum_rows) <= 2:
+        # one pass (a second, for c and d, would strip nothing: about 110 numba statements
+        # less in every such world's loop, to type, lower and optimise)
+        @njit(inline="always")
+        def n_at_start_pair(record_rows):
+            return rows_at_sample_start(record_rows, sum_a, sum_b)
+
+        return n_at_start_pair
 
     @njit(inline="always")
     def n_at_start(record_rows):
