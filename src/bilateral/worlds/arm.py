@@ -278,11 +278,11 @@ _run_chunk = _run_chunk2
 # cold compile of one path of one variant (single-run or batched), s, on the 2-core machine
 # (bench/compile_times.py, bench/README.md): the 2-joint slave's, whose arms are one pair
 # (worlds/arm_pair.py); the 3-joint slave's, its kinematics and actuation one body for both
-# arms, its physics a phase per arm, out of line (worlds/arm_split.py): 9.4-13.0 s CPU in
-# alternated rounds at load 3-5, about 13 % less than one phase per arm and step, about 9.4 s
-# single and 10.6 s batched scaled to the quiet machine (bench/README.md)
-COMPILE_S = 10
-COMPILE_S_3 = 10
+# arms, its physics a phase per arm, out of line (worlds/arm_split.py). Best of three rounds
+# of bench/compile_times.py on the quiet machine (2026-12-21, bench/README.md "Side compiles
+# gone"), single / batched / B = 1000, CPU s: 6.4 / 7.5 / 7.5 and 8.9 / 8.4 / 8.5
+COMPILE_S = 8
+COMPILE_S_3 = 9
 
 
 @njit(cache=True, error_model="numpy", nogil=True)

@@ -271,7 +271,7 @@ _run_chunk_linear_one = chunk_runner(intent_prepare(USES_FOBS), _head, PHYSICS_L
 
 
 # cold compile of one path (single-run or batched), s, measured by bench/compile_times.py
-COMPILE_S = 6
+COMPILE_S = 5
 
 
 @njit(cache=True, error_model="numpy", nogil=True)

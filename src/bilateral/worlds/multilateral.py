@@ -424,9 +424,9 @@ def shape(masters: int, slaves: int, held: bool = False) -> Shape:
 # -- the compiled entries of the presets' shapes (cached), and of any other (compiled per process)
 
 # cold compile of one path (single-run or batched) of a three-device shape, s (bench/README.md,
-# "Cold compile": 5.8 / 6.8 / 8.7 s CPU single / batched / B = 1000 on the loaded 2-core machine,
-# against 12.2 / 15.2 / 17.0 before, side by side)
-COMPILE_S = 9
+# "Side compiles gone": 5.4 / 5.8 / 7.0 s CPU single / batched / B = 1000, the best of three
+# rounds on the quiet 2-core machine; 12.2 / 15.2 / 17.0 loaded before issue 22's cut)
+COMPILE_S = 7
 
 _RUN_11 = shape(1, 1).run_chunk
 _RUN_21 = shape(2, 1).run_chunk

@@ -443,7 +443,8 @@ _run_chunk_linear_one = chunk_runner(channel_prepare(USES_FOBS), _head_without_e
 
 
 # cold compile of one path (single-run or batched), s, measured by bench/compile_times.py
-COMPILE_S = 9
+# (about 6-7 s; B = 1000 about 7.6 s with the compiled delivery plans: bench/README.md)
+COMPILE_S = 8
 
 
 @njit(cache=True, error_model="numpy", nogil=True)

@@ -388,8 +388,9 @@ _run_chunk_linear_one = chunk_runner(channel_prepare(USES_FOBS), _head, _make_ph
 
 
 # cold compile of one path (single-run or batched), s (measured on the 2-core machine:
-# bench/README.md "Cold compile", about 7 s single and 8 s batched of CPU after issue 22's cut)
-COMPILE_S = 9
+# bench/README.md "Side compiles gone": best of three rounds 6.7 s single and 7.6 s batched
+# of CPU, 8.7 s at B = 1000)
+COMPILE_S = 8
 
 
 @njit(cache=True, error_model="numpy", nogil=True)
