@@ -71,7 +71,7 @@ def delivery_plan(params_list: list[DelayParams], n_ticks: int, period_s: float,
         Seed of each element's schedule (int or sequence of int).
     allocate : callable, optional
         ``allocate(B, T)`` returns the uninitialised int32 plan (the simulator passes
-        numba's allocator, for the reason of :func:`bilateral.sim.loop.allocate_record`);
+        an anonymous map, for the reason of :func:`bilateral.sim.loop.allocate_record`);
         default ``np.empty``.
     compiled : bool, optional
         Build the plans in compiled code (``True``) or with NumPy's array functions

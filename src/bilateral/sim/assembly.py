@@ -231,7 +231,7 @@ def channel_inputs(scenarios: Sequence, n_samples: int, n_ring_rows: int) -> dic
 
 
 def _allocate_plan(batch: int, n_samples: int) -> np.ndarray:
-    # numba's allocator, as the record's (allocate_record: no huge-page stall on first touch),
+    # the record's allocation (allocate_record: no huge-page stall on first touch),
     # as flat bytes for the (B, T) int32 plan, which is written before it is read
     count = batch * n_samples
     flat = allocate_record(1, 1, (count + 1) // 2)[0, 0].view(PLAN_DTYPE)
