@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from test_plugin_kinds import HAND, WALL, package  # noqa: F401  (the package fixture)
+from test_plugin_kinds import HAND, WALL, assert_same_signals, package, plugged_pair  # noqa: F401  (the package fixture)
 
 import bilateral as bl
 from bilateral.cli import main
@@ -38,20 +38,14 @@ PLUGS = {"environment.model": WALL, "spring_damper.stiffness_n_per_m": 3000.0,
 
 @pytest.fixture(scope="module")
 def pair(package):  # noqa: F811
-    base = bl.load_scenario("arm-free-contact").with_changes(CHANGES)
-    plug = base.with_changes(PLUGS)
-    return base, plug, bl.simulate(base), bl.simulate(plug)
+    return plugged_pair("arm-free-contact", CHANGES, PLUGS)
 
-
-def _equal(a, b) -> None:
-    for name in a.names:
-        np.testing.assert_array_equal(a[name], b[name], err_msg=name)
 
 
 def test_a_plugged_wall_and_hand_run_as_the_builtins_bit_for_bit(pair):
     base, plug, a, b = pair
     assert (plug.environment.model, plug.operator.model) == (WALL, HAND)
-    _equal(a, b)
+    assert_same_signals(a, b)
     # both loads acted: the wall pushed the slave's tip, the hand moved the master's
     assert np.hypot(a["f_env_x"], a["f_env_y"]).max() > 0.5
     assert np.hypot(a["f_op_x"], a["f_op_y"]).max() > 0.5

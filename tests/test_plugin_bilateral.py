@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from test_plugin_kinds import HAND, WALL, package  # noqa: F401  (the package fixture)
+from test_plugin_kinds import HAND, WALL, assert_same_signals, package, plugged_pair  # noqa: F401  (the package fixture)
 
 import bilateral as bl
 from bilateral.cli import main
@@ -32,14 +32,8 @@ PLUGS = {"environment.model": WALL, "operator.model": HAND}
 
 @pytest.fixture(scope="module")
 def pair(package):  # noqa: F811
-    base = bl.load_scenario("bilateral-free-contact").with_changes(CHANGES)
-    plug = base.with_changes(PLUGS)
-    return base, plug, bl.simulate(base), bl.simulate(plug)
+    return plugged_pair("bilateral-free-contact", CHANGES, PLUGS)
 
-
-def _equal(a, b) -> None:
-    for name in a.names:
-        np.testing.assert_array_equal(a[name], b[name], err_msg=name)
 
 
 def test_a_plugged_wall_and_hand_run_as_the_builtins_bit_for_bit(pair):
@@ -47,7 +41,7 @@ def test_a_plugged_wall_and_hand_run_as_the_builtins_bit_for_bit(pair):
     assert (plug.environment.model, plug.operator.model) == (WALL, HAND)
     assert (plug.sections["spring_damper"].stiffness_n_per_m, plug.sections["grip"].stiffness_n_per_m) \
         == (base.environment.stiffness_n_per_m, base.operator.hand_stiffness_n_per_m)
-    _equal(a, b)
+    assert_same_signals(a, b)
     # both blocks acted: the wall pushed back, the hand moved the master
     assert a["f_env"].max() > 1.0 and np.abs(a["f_op"]).max() > 0.5
     module = bilateral_world.world_for([plug])
@@ -64,7 +58,7 @@ def test_each_plugins_own_parameter_changes_the_run_as_the_builtins_does(pair, k
     base, plug, a, _ = pair
     mine = bl.simulate(plug.with_changes({key: value}))
     theirs = bl.simulate(base.with_changes({builtin: value}))
-    _equal(mine, theirs)
+    assert_same_signals(mine, theirs)
     assert np.abs(mine["x_s"] - a["x_s"]).max() > 1e-6
 
 

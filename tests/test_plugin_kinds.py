@@ -94,6 +94,21 @@ def package(tmp_path_factory):
         del sys.modules[name]
 
 
+def plugged_pair(preset: str, changes: dict, plugs: dict) -> tuple:
+    """``preset`` with ``changes``, the same with the plug-ins ``plugs``, and the run of each
+    (the pair the plug-in tests of every world compare bit for bit)."""
+    base = bl.load_scenario(preset).with_changes(changes)
+    plug = base.with_changes(plugs)
+    return base, plug, bl.simulate(base), bl.simulate(plug)
+
+
+def assert_same_signals(a: bl.Trajectory, b: bl.Trajectory) -> None:
+    """The two runs record the same signals with the same bits."""
+    assert a.names == b.names
+    for name in a.names:
+        np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+
+
 CHANGES = {
     "sim.duration_s": 1.5, "master_drive.mode": "hand",
     "operator.waypoint_times_s": [0.0, 0.2, 0.7], "operator.waypoint_positions_m": [0.0, 0.0, 0.005],
@@ -123,8 +138,7 @@ def pair(package):
 def test_the_three_plugins_run_in_the_same_compiled_loop_bit_for_bit(pair):
     base, plug, a, b = pair
     assert (plug.environment.model, plug.operator.model, plug.controller.law) == (WALL, HAND, NET)
-    for name in a.names:
-        np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+    assert_same_signals(a, b)
     # the blocks acted: the wall pushed, the hand moved the master, the controller sent current
     assert np.abs(a["f_env"]).max() > 1.0 and np.abs(a["x_m"]).max() > 3e-3
     assert np.abs(a["i_c"]).max() > 0.1

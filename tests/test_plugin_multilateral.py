@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from test_plugin_kinds import HAND, WALL, package  # noqa: F401  (the package fixture)
+from test_plugin_kinds import HAND, WALL, assert_same_signals, package, plugged_pair  # noqa: F401  (the package fixture)
 
 import bilateral as bl
 from bilateral.cli import main
@@ -35,22 +35,15 @@ PLUGS = {"environment.1.model": WALL, "spring_damper.stiffness_n_per_m": 5000.0,
 
 @pytest.fixture(scope="module")
 def pair(package):  # noqa: F811
-    base = bl.load_scenario("multilateral-2m1s").with_changes(CHANGES)
-    plug = base.with_changes(PLUGS)
-    return base, plug, bl.simulate(base), bl.simulate(plug)
+    return plugged_pair("multilateral-2m1s", CHANGES, PLUGS)
 
-
-def _equal(a, b) -> None:
-    assert a.names == b.names
-    for name in a.names:
-        np.testing.assert_array_equal(a[name], b[name], err_msg=name)
 
 
 def test_a_plugged_wall_and_hand_run_as_the_builtins_bit_for_bit(pair):
     base, plug, a, b = pair
     assert plug.sections["environment.1"].model == WALL
     assert plug.sections["operator.1"].model == HAND
-    _equal(a, b)
+    assert_same_signals(a, b)
     # both blocks acted: the wall pushed back, the hand moved its master
     assert np.abs(a["f_env_s1"]).max() > 0.5 and np.abs(a["f_op_m1"]).max() > 0.3
     module = multilateral_world.world_for([plug])
@@ -69,7 +62,7 @@ def test_each_plugins_own_parameter_changes_the_run_as_the_builtins_does(pair, k
     base, plug, a, _ = pair
     mine = bl.simulate(plug.with_changes({key: value}))
     theirs = bl.simulate(base.with_changes({builtin: value}))
-    _equal(mine, theirs)
+    assert_same_signals(mine, theirs)
     assert np.abs(mine[signal] - a[signal]).max() > 1e-6
 
 

@@ -16,7 +16,7 @@ import math
 
 import numpy as np
 import pytest
-from test_plugin_kinds import HAND, WALL, package  # noqa: F401  (the package fixture)
+from test_plugin_kinds import HAND, WALL, assert_same_signals, package, plugged_pair  # noqa: F401  (the package fixture)
 
 import bilateral as bl
 from bilateral.cli import main
@@ -32,20 +32,14 @@ PLUGS = {"environment.model": WALL, "spring_damper.stiffness_n_per_m": 10000.0,
 
 @pytest.fixture(scope="module")
 def pair(package):  # noqa: F811
-    base = bl.load_scenario("teleop-pp").with_changes(CHANGES)
-    plug = base.with_changes(PLUGS)
-    return base, plug, bl.simulate(base), bl.simulate(plug)
+    return plugged_pair("teleop-pp", CHANGES, PLUGS)
 
-
-def _equal(a, b) -> None:
-    for name in a.names:
-        np.testing.assert_array_equal(a[name], b[name], err_msg=name)
 
 
 def test_a_plugged_wall_and_hand_run_as_the_builtins_bit_for_bit(pair):
     base, plug, a, b = pair
     assert (plug.environment.model, plug.operator.model) == (WALL, HAND)
-    _equal(a, b)
+    assert_same_signals(a, b)
     # both blocks acted: the wall pushed back, the hand moved the master
     assert np.abs(a["f_env"]).max() > 0.5 and np.abs(a["f_op"]).max() > 0.5
     module = teleop_world.world_for([plug])
@@ -87,7 +81,7 @@ def test_compare_runs_the_plugins_in_every_scheme_bit_for_bit(pair):
     for s in schemes:
         assert (sc[s].environment.model, sc[s].operator.model) == (WALL, HAND)
         assert sc[s].sections["spring_damper"].stiffness_n_per_m == 10000.0
-        _equal(traj[s], traj0[s])
+        assert_same_signals(traj[s], traj0[s])
         # every metric the built-in's but the wall's stiffness, which a plug-in law does not
         # declare (NaN, as for the built-in non-linear models: analysis/teleop_metrics.py)
         assert math.isnan(metrics[s].pop("wall_stiffness_n_per_m"))
