@@ -94,6 +94,15 @@ def test_a_large_record_is_a_private_writable_map_that_its_views_refer_to():
     assert not isinstance(loop.allocate_record(3, 100, 200).base, mmap.mmap)  # 480 kB: NumPy's
 
 
+def test_a_map_the_kernel_refuses_is_a_memory_error_that_names_the_record(monkeypatch):
+    def refused(*args, **kwargs):
+        raise OSError(12, "Cannot allocate memory")
+
+    monkeypatch.setattr(loop.mmap, "mmap", refused)
+    with pytest.raises(MemoryError, match=r"cannot map 5 MiB for a record of shape \(3, 1000, 200\): Cannot"):
+        loop.allocate_record(3, 1000, 200)
+
+
 def test_a_reused_record_gives_the_fresh_bits_also_where_an_unstable_element_stopped():
     # element 1 goes unstable: the samples after its stop are NaN in a fresh record; in a
     # reused one they held the finite values of the run before, and must be NaN again

@@ -223,8 +223,9 @@ def allocate_record(n_signals: int, n_records: int, batch: int) -> np.ndarray:
     touch with NumPy's allocation against 0.045 s with numba's (a C ``malloc``,
     which maps memory of this size without the advice), i.e. longer than the
     simulation itself. A map is what that ``malloc`` did, without the compiled
-    function it took (about 0.4 s of every world's cold compile: its own and
-    ``np.empty``'s). The map is unmapped when the last array on it goes.
+    function it took (about 0.2 s of every world's cold compile). The map is
+    unmapped when the last array on it goes; a map the kernel refuses raises
+    ``MemoryError``, as NumPy's allocation does.
     """
     shape = (n_signals, n_records, batch)
     nbytes = 8 * n_signals * n_records * batch
@@ -235,8 +236,9 @@ def allocate_record(n_signals: int, n_records: int, batch: int) -> np.ndarray:
     except OSError as err:  # the kernel refused the map: the same error as NumPy's
         raise MemoryError(f"cannot map {nbytes / 2**20:.0f} MiB for a record of shape {shape}: "
                           f"{err.strerror}") from None
-    # the array on the map itself, not a reshaped view of one: each view of it must refer to
-    # it (a view's base is the first array that owns no view), as records.py counts them
+    # the array on the map itself, not a reshaped view of one: NumPy points a view's base past
+    # any view to the array beneath, so the views of a reshaped view would not refer to it,
+    # and records.py reads from the references to a record whether anything still views it
     return np.ndarray(shape, dtype=np.float64, buffer=memory)
 
 
