@@ -709,19 +709,22 @@ def evaluate_targets(bench: Bench, cli: dict) -> list[dict]:
         info += apart
         target(f"engine batched end to end >= {TARGET_BATCH_OF_FUSED:g} of hand-fused SIMD (B={batch.batch})",
                ratio, ratio >= TARGET_BATCH_OF_FUSED, f"{ratio:.2f} of hand-fused", info)
-    network = find("world network batched")
     network_kernel = find("world network, kernel only")
-    bilateral_world = find("world bilateral batched")
-    multi = find("world multilateral batched")
-    apart_net = (f"; timed apart {network.steps_per_s / bilateral_world.steps_per_s:.2f}"
-                 if network and bilateral_world else "")
-    if side_engine and find("side by side: world network"):
-        network, bilateral_world = find("side by side: world network"), side_engine
-    else:
-        apart_net = ""
-    multi_base = bilateral_world if not apart_net else find("world bilateral batched")
-    if side_engine and find("side by side: world multilateral"):
-        multi, multi_base = find("side by side: world multilateral"), side_engine
+    bilateral_apart = find("world bilateral batched")
+
+    def against_bilateral(world: str) -> tuple[Row | None, Row | None, bool]:
+        """``(world's row, bilateral's row, side by side)``: the pair timed in turn where there is one."""
+        side = find(f"side by side: world {world}")
+        if side_engine and side:
+            return side, side_engine, True
+        return find(f"world {world} batched"), bilateral_apart, False
+
+    network, bilateral_world, net_side = against_bilateral("network")
+    apart_net = ""
+    if net_side and find("world network batched") and bilateral_apart:
+        apart_net = (f"; timed apart "
+                     f"{find('world network batched').steps_per_s / bilateral_apart.steps_per_s:.2f}")
+    multi, multi_base, _ = against_bilateral("multilateral")
     if network and bilateral_world:
         ratio = network.steps_per_s / bilateral_world.steps_per_s
         info = f"network {network.steps_per_s:.3g}, bilateral {bilateral_world.steps_per_s:.3g}"

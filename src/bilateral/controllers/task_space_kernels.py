@@ -1,10 +1,11 @@
-"""The task-space law's per-arm steps, built per world from the arm's placed rows (issue 24).
+"""The task-space law's steps of the arms, built per world from the arm's placed rows (issue 24).
 
-:func:`kinematics_step` (fk, Jacobian, damped least-squares inverse, manipulability, the
-model-based RFOB mapped to task space) and :func:`joint_actuation_step` (task acceleration
+:func:`kinematics_body` (fk, Jacobian, damped least-squares inverse, manipulability, the
+model-based RFOB mapped to task space) and :func:`actuation_body` (task acceleration
 to joint references, the null-space term, the joint PD of ``mode = 'joint_tracking'``, the
-DOB actuation per joint, the joint-limit row) are inlined closures whose rows are the
-arm's constants (a closure's free variables, which numba compiles as constants, as
+DOB actuation per joint, the joint-limit row) are inlined closures, one body for both arms
+of a world (an arm index shifts its rows, :class:`ArmShifts`), whose rows are the arms'
+constants (a closure's free variables, which numba compiles as constants, as
 :mod:`bilateral.sim.phases` builds the roster's phases). The equations are in
 :mod:`bilateral.controllers.task_space` and :mod:`bilateral.plants.arm`; they read the
 device rows by attribute (``rows.joints[j].dev_s.x_prev``, ...).
@@ -25,7 +26,7 @@ from .task_space import dls_gram_inverse
 
 
 def kinematics_rows(n: int):
-    """The scratch rows of one arm's task-space state (:func:`kinematics_step`)."""
+    """The scratch rows of one arm's task-space state (:func:`kinematics_body`)."""
     return declare("kinematics", "x", "y", "vx", "vy", "fx", "fy", "w", "jdq_x", "jdq_y",
                    ("jx", n), ("jy", n), ("pinv_x", n), ("pinv_y", n), ("qdd_ref", n), ("cos", n),
                    ("sin", n), ("omega", n), ("tau_ext", n), ("comp_f", n), "limit")
@@ -49,17 +50,6 @@ class ArmShifts(NamedTuple):
     w0: int = 0
     limits: int = 0
     posture: int = 0
-
-
-def kinematics_step(rows, arm_p0: int, kin, ctrl_p0: int, w0_row: int) -> Any:
-    """3: :func:`kinematics_body` of one arm, ``kinematics(p, s, i)`` (inlined)."""
-    body = kinematics_body(rows, arm_p0, kin, ctrl_p0, w0_row, ArmShifts())
-
-    @njit(inline="always")
-    def kinematics(p, s, i):
-        body(p, s, i, 0)
-
-    return kinematics
 
 
 def kinematics_body(rows, arm_p0: int, kin, ctrl_p0: int, w0_row: int, shifts: ArmShifts,
@@ -206,23 +196,6 @@ def kinematics_body(rows, arm_p0: int, kin, ctrl_p0: int, w0_row: int, shifts: A
         s[kjy0 + ks, i] = ay
 
     return kinematics
-
-
-def joint_actuation_step(rows, kin, ctrl_p0: int, limit_rows: tuple[int, int], posture_p0: int, ref_rows,
-                         is_slave: bool):
-    """5-6: :func:`actuation_body` of one arm, ``actuate(p, s, i, ax_ref, ay_ref)`` (inlined).
-
-    ``is_slave``: the slave tracks the joint reference ``ref_rows`` in joint-tracking mode, the
-    master holds its posture.
-    """
-    body = actuation_body(rows, kin, ctrl_p0, limit_rows, posture_p0, ref_rows, ArmShifts())
-    arm = 1 if is_slave else 0
-
-    @njit(inline="always")
-    def actuate(p, s, i, ax_ref, ay_ref):
-        body(p, s, i, ax_ref, ay_ref, arm)
-
-    return actuate
 
 
 def actuation_body(rows, kin, ctrl_p0: int, limit_rows: tuple[int, int], posture_p0: int, ref_rows,
